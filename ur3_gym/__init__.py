@@ -1,0 +1,6 @@
+"""ur3_gym: a Gymnasium benchmark for UR3 Cartesian trajectory tracking.
+
+The kinematics (``ur3_gym.kinematics``) is pure numpy and can be used on its own.
+"""
+
+__version__ = "0.1.0"
