@@ -1,0 +1,1 @@
+"""Robot description files (URDF) packaged with ur3_gym."""
