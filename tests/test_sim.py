@@ -195,6 +195,8 @@ def test_wheel_carries_the_urdf(tmp_path):
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {**os.environ, "PYTHONPATH": str(target)}
-    out = subprocess.run([sys.executable, "-c", script, str(target)], cwd=elsewhere, env=env, capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "-c", script, str(target)], cwd=elsewhere, env=env, capture_output=True, text=True
+    )
     assert out.returncode == 0, out.stderr
     assert str(target) in out.stdout
