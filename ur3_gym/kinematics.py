@@ -49,6 +49,7 @@ __all__ = [
     "quaternion_from_rotation",
     "rotation_from_quaternion",
     "quaternion_error",
+    "fk_with_quaternion",
     "orientation_error_angle",
     "wrap_angle",
     "check_joints",
@@ -248,6 +249,12 @@ def _check_quaternion(Q, name: str = "quaternion") -> np.ndarray:
     Q = np.asarray(Q, dtype=float)
     if Q.ndim < 1 or Q.shape[-1] != 4:
         raise ValueError(f"{name}: expected (w, x, y, z) of shape (4,) or (N, 4), got shape {Q.shape}")
+    if Q.ndim == 1:
+        w, x, y, z = Q.tolist()
+        n2 = w * w + x * x + y * y + z * z  # NaN and inf fail the test below too
+        if not abs(n2 - 1.0) <= 2e-6:
+            raise ValueError(f"{name}: expected a finite unit quaternion, got {Q.tolist()} (norm^2 = {n2})")
+        return Q
     if not np.isfinite(Q).all():
         raise ValueError(f"{name}: expected finite values, got NaN or inf")
     norm = np.linalg.norm(Q, axis=-1)
@@ -296,13 +303,31 @@ def _chain(q: np.ndarray, dh: DHTable) -> list[tuple[list, list, list, list]]:
     chain = [(X, Y, Z, P)]
     for i in range(6):
         c, s = cos_q[i], sin_q[i]
-        ca, sa, a, d = math.cos(dh.alpha[i]), math.sin(dh.alpha[i]), dh.a[i], dh.d[i]
-        cx_sy = [c * X[k] + s * Y[k] for k in range(3)]
-        sx_cy = [s * X[k] - c * Y[k] for k in range(3)]
-        P = [P[k] + a * cx_sy[k] + d * Z[k] for k in range(3)]
-        X, Y, Z = cx_sy, [sa * Z[k] - ca * sx_cy[k] for k in range(3)], [sa * sx_cy[k] + ca * Z[k] for k in range(3)]
+        ca, sa, a, d = _TWIST_COS_SIN[dh.alpha[i]] + (dh.a[i], dh.d[i])
+        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = X, Y, Z
+        # Written out component by component: this is the hot path of every environment step.
+        u0, u1, u2 = c * x0 + s * y0, c * x1 + s * y1, c * x2 + s * y2
+        w0, w1, w2 = s * x0 - c * y0, s * x1 - c * y1, s * x2 - c * y2
+        P = [P[0] + a * u0 + d * z0, P[1] + a * u1 + d * z1, P[2] + a * u2 + d * z2]
+        X = [u0, u1, u2]
+        Y = [sa * z0 - ca * w0, sa * z1 - ca * w1, sa * z2 - ca * w2]
+        Z = [sa * w0 + ca * z0, sa * w1 + ca * z1, sa * w2 + ca * z2]
         chain.append((X, Y, Z, P))
     return chain
+
+
+class _TwistCosSin(dict):
+    """alpha -> (cos alpha, sin alpha), with the exact values for multiples of pi/2 (cos(pi/2) is 6e-17)."""
+
+    def __missing__(self, alpha: float) -> tuple[float, float]:
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        value = (round(ca) if abs(ca - round(ca)) < 1e-15 else ca, round(sa) if abs(sa - round(sa)) < 1e-15 else sa)
+        value = (float(value[0]), float(value[1]))
+        self[alpha] = value
+        return value
+
+
+_TWIST_COS_SIN = _TwistCosSin()
 
 
 def _matrix(frame: tuple[list, list, list, list], n: int | None) -> np.ndarray:
@@ -788,6 +813,8 @@ def quaternion_from_rotation(R) -> np.ndarray:
         Quaternion, (4,) or (N, 4).
     """
     R = _check_rotation(R)
+    if R.ndim == 2:
+        return np.array(_quaternion_from_rows(R.tolist()))
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     t = np.stack([m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22], axis=-1)
     k = np.argmax(t, axis=-1)
@@ -806,6 +833,25 @@ def quaternion_from_rotation(R) -> np.ndarray:
     Q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
     Q = Q / np.linalg.norm(Q, axis=-1, keepdims=True)
     return np.where(Q[..., :1] < 0.0, -Q, Q)
+
+
+def _quaternion_from_rows(rows: list[list[float]]) -> tuple[float, float, float, float]:
+    """Shepperd's method on Python floats: the single-rotation path, ~10x cheaper than numpy."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = (r[:3] for r in rows[:3])
+    t = (m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22)
+    k = max(range(4), key=t.__getitem__)
+    if k == 0:
+        q = (1 + t[0], m21 - m12, m02 - m20, m10 - m01)
+    elif k == 1:
+        q = (m21 - m12, 1 + t[1], m10 + m01, m02 + m20)
+    elif k == 2:
+        q = (m02 - m20, m10 + m01, 1 + t[2], m21 + m12)
+    else:
+        q = (m10 - m01, m02 + m20, m21 + m12, 1 + t[3])
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[0] < 0:
+        n = -n
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
 def rotation_from_quaternion(Q) -> np.ndarray:
@@ -851,11 +897,44 @@ def quaternion_error(Q_desired, Q_actual) -> np.ndarray:
     """
     Qd = _check_quaternion(Q_desired, "Q_desired")
     Qe = _check_quaternion(Q_actual, "Q_actual")
+    if Qd.ndim == 1 and Qe.ndim == 1:
+        return np.array(_quaternion_error_floats(Qd.tolist(), Qe.tolist()))
     eta_d, eps_d = Qd[..., :1], Qd[..., 1:]
     eta_e, eps_e = Qe[..., :1], Qe[..., 1:]
     err = eta_e * eps_d - eta_d * eps_e - _cross(eps_d, eps_e)
     eta = eta_d * eta_e + np.sum(eps_d * eps_e, axis=-1, keepdims=True)  # scalar part of Q_d * Q_e^-1
     return np.where(eta < 0.0, -err, err)
+
+
+def _quaternion_error_floats(qd: list[float], qe: list[float]) -> tuple[float, float, float]:
+    """``quaternion_error`` of two single quaternions on Python floats (the environments' hot path)."""
+    wd, xd, yd, zd = qd
+    we, xe, ye, ze = qe
+    ex = we * xd - wd * xe - (yd * ze - zd * ye)
+    ey = we * yd - wd * ye - (zd * xe - xd * ze)
+    ez = we * zd - wd * ze - (xd * ye - yd * xe)
+    if wd * we + xd * xe + yd * ye + zd * ze < 0.0:
+        return (-ex, -ey, -ez)
+    return (ex, ey, ez)
+
+
+def fk_with_quaternion(q, dh: DHTable = UR3) -> tuple[np.ndarray, np.ndarray]:
+    """Flange pose and its orientation quaternion for a single configuration, from one pass over the chain.
+
+    Args:
+        q: Joint angles [rad], (6,).
+        dh: DH table of the robot.
+
+    Returns:
+        ``(T, Q)``: the flange pose (4, 4) as ``fk`` gives it and its unit quaternion (w, x, y, z), w >= 0, as
+        ``quaternion_from_rotation`` gives it, at a fraction of their combined cost.
+    """
+    q = check_joints(q)
+    if q.ndim != 1:
+        raise ValueError(f"q: expected a single configuration of shape (6,), got shape {q.shape}")
+    frame = _chain(q, dh)[6]
+    X, Y, Z, _ = frame
+    return _matrix(frame, None), np.array(_quaternion_from_rows([[X[r], Y[r], Z[r]] for r in range(3)]))
 
 
 def orientation_error_angle(R_desired, R_actual) -> np.ndarray | float:
