@@ -376,7 +376,7 @@ _ENV_DOC = """
     ## Arguments
     | Argument | Default | Description |
     |---|---|---|
-    | `sim` | `"pybullet"` | `"pybullet"`: dynamics, velocity motors within the efforts; `"kinematic"`: exact integration |
+    | `sim` | `"pybullet"` | `"pybullet"`: dynamics, motors within the efforts; `"kinematic"`: exact integration |
     | `render_mode` | `None` | `None`, `"rgb_array"` (headless TinyRenderer frames) or `"human"` (PyBullet GUI) |
     | `randomize` | `False` | `False`: the fixed benchmark reference; `True`: a random one from `np_random` each reset |
     | `control_freq` | `25.0` | control frequency [Hz] (0.04 s per step, as panda-gym) |
