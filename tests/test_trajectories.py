@@ -122,7 +122,7 @@ def _ik_path(ref, dt=0.04):
 def test_benchmark_line_passes_close_to_the_wrist_singularity_within_speed_limits():
     path = _ik_path(traj.benchmark_line())
     s5 = np.abs(np.sin(path[:, 4]))
-    assert 0.02 < s5.min() < 0.05  # documented: |sin q5| = 0.035 at its closest
+    assert 0.01 < s5.min() < 0.03  # documented: |sin q5| = 0.0175 at its closest
     speeds = np.abs(np.diff(path, axis=0)).max(axis=0) / 0.04
     limits = np.array([180, 180, 180, 360, 360, 360]) * math.pi / 180
     assert np.all(speeds < limits)

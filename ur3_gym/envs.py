@@ -17,36 +17,11 @@ from gymnasium import spaces
 
 from ur3_gym import kinematics as kin
 from ur3_gym import trajectories as traj
+from ur3_gym.observation import OBS_LAYOUT, OBS_SIZE, obs_slice
 from ur3_gym.robots import ROBOTS, RobotSpec
 from ur3_gym.sim import make_sim
 
 __all__ = ["OBS_LAYOUT", "OBS_SIZE", "UR3TrackingEnv", "UR3LineTrackingEnv", "UR3CircleTrackingEnv", "obs_slice"]
-
-# Observation layout: name -> (start, stop). Every controller (classical or learned) reads only this vector.
-OBS_LAYOUT: dict[str, tuple[int, int]] = {}
-for _name, _size in (
-    ("q", 6),  # joint positions [rad]
-    ("qd", 6),  # joint velocities [rad/s]
-    ("position", 3),  # flange position [m], DH base frame
-    ("quaternion", 4),  # flange orientation (w, x, y, z)
-    ("desired_position", 3),  # reference position at the next control instant [m]
-    ("desired_quaternion", 4),  # reference orientation at the next control instant (w, x, y, z)
-    ("desired_linear_velocity", 3),  # mean reference velocity over the next control period [m/s]
-    ("desired_angular_velocity", 3),  # mean reference angular velocity over the next control period [rad/s]
-    ("position_error", 3),  # reference position now minus flange position [m]
-    ("orientation_error", 3),  # quaternion error of the reference orientation now and the flange's
-    ("phase", 1),  # time / duration of the reference, in [0, 1]
-):
-    _start = max((stop for _, stop in OBS_LAYOUT.values()), default=0)
-    OBS_LAYOUT[_name] = (_start, _start + _size)
-OBS_SIZE = max(stop for _, stop in OBS_LAYOUT.values())
-
-
-def obs_slice(name: str) -> slice:
-    """The slice of the observation vector that holds ``name`` (a key of ``OBS_LAYOUT``)."""
-    if name not in OBS_LAYOUT:
-        raise KeyError(f"observation has no field {name!r}; fields: {list(OBS_LAYOUT)}")
-    return slice(*OBS_LAYOUT[name])
 
 
 def _obs_bounds(spec: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -188,6 +163,7 @@ class UR3TrackingEnv(gym.Env):
         self.reference: traj.Reference = self._fixed_reference
         self._k = 0
         self._reference_drawn = False
+        self._T_d: np.ndarray | None = None
 
     # ---------------------------------------------------------------------------------------------- reference
 
@@ -221,7 +197,9 @@ class UR3TrackingEnv(gym.Env):
         super().reset(seed=seed)
         if self.randomize:
             self.reference = self._draw_reference()
-        self._tabulate_reference()
+            self._tabulate_reference()
+        elif self._T_d is None:  # the fixed reference's table is built once
+            self._tabulate_reference()
         T0 = np.eye(4)
         T0[:3, :3] = self._R_d[0]
         T0[:3, 3] = self._p_d[0]
@@ -449,7 +427,7 @@ UR3LineTrackingEnv.__doc__ += _ENV_DOC.format(
     backend_note="PyBullet dynamics or exact kinematics",
     task_text=(
         "a straight line: by default the fixed benchmark line of ``ur3_gym.trajectories.BENCHMARK_LINE``, "
-        "0.26 m at constant orientation, which passes within 2 degrees of the wrist singularity"
+        "0.26 m at constant orientation, which passes within 1 degree of the wrist singularity"
     ),
     default_duration=traj.BENCHMARK_LINE["duration"],
 )

@@ -306,17 +306,18 @@ class CircleReference(Reference):
 # Benchmark references (fixed) and random ones
 # --------------------------------------------------------------------------------------------------
 
-_C2, _S2 = math.cos(math.radians(92.0)), math.sin(math.radians(92.0))
-# The fixed line: 0.26 m along the base y axis at x = -0.28 m, z = 0.25 m, in 10 s (quintic timing), with
-# the tool held horizontal along -y and tilted 2 degrees down (orientation Rx(92 deg)). On the way its
-# last-joint axis lines up with the shoulder axes to within 2 degrees: the wrist singularity (sin q5 = 0),
-# approached to |sin q5| = 0.035, as the report's line passed through a singularity. The exact joint path
-# stays within the UR3 speed limits, so a perfect tracker exists.
+_C91, _S91 = math.cos(math.radians(91.0)), math.sin(math.radians(91.0))
+# The fixed line: 0.26 m along the base y axis at x = -0.28 m, z = 0.25 m, in 16 s (quintic timing), with
+# the tool held horizontal along -y and tilted 1 degree down (orientation Rx(91 deg)). On the way the last
+# joint's axis lines up with the shoulder axes to within 1 degree: the wrist singularity (sin q5 = 0),
+# approached to |sin q5| = 0.0175, as the report's line passed through a singularity. The exact joint path
+# stays (just) within the UR3 speed limits, so a perfect tracker exists; the Jacobian pseudo-inverse
+# saturates the wrist speeds there.
 BENCHMARK_LINE = {
     "start": (-0.28, -0.32, 0.25),
     "end": (-0.28, -0.06, 0.25),
-    "orientation": ((1.0, 0.0, 0.0), (0.0, _C2, -_S2), (0.0, _S2, _C2)),
-    "duration": 10.0,
+    "orientation": ((1.0, 0.0, 0.0), (0.0, _C91, -_S91), (0.0, _S91, _C91)),
+    "duration": 16.0,
 }
 # The fixed circle: radius 0.08 m in the horizontal plane z = 0.20 m about (-0.30, -0.10), one turn in 6 s,
 # tool pointing down: well inside the workspace (|sin q5| = 1 and |sin q3| >= 0.7 all along).

@@ -1,0 +1,64 @@
+"""Environment steps per second, each backend, beside panda-gym's PandaReach-v3 measured in the same run.
+
+Run: ``python benchmarks/bench_envs.py [--steps N]``. Random actions, resets included, control period 0.04 s
+(panda-gym's). panda-gym is optional (``pip install panda-gym``); without it its row is skipped.
+Prints a table and writes ``benchmarks/results/envs.json``.
+Targets (issue #4): PyBullet backend >= 3x PandaReach-v3; kinematic backend >= 20,000 steps/s in one env.
+"""
+
+import argparse
+import json
+import pathlib
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import ur3_gym
+
+
+def _steps_per_second(env, steps: int) -> float:
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=5000)
+    args = parser.parse_args()
+    rows = []
+    try:
+        import panda_gym  # noqa: F401
+
+        env = gym.make("PandaReach-v3")
+        rows.append(("PandaReach-v3", "pybullet (panda-gym)", "gym.make", _steps_per_second(env, args.steps)))
+        env.close()
+    except ImportError:
+        print("panda-gym not installed: PandaReach-v3 row skipped (pip install panda-gym)")
+    for env_id in ur3_gym.ENV_IDS:
+        for sim in ("pybullet", "kinematic"):
+            env = gym.make(env_id, sim=sim)
+            rows.append((env_id, sim, "gym.make", _steps_per_second(env, args.steps)))
+            rows.append((env_id, sim, "unwrapped", _steps_per_second(env.unwrapped, args.steps)))
+            env.close()
+    panda = next((r[3] for r in rows if r[0] == "PandaReach-v3"), None)
+    print(f"{'env':<22} {'backend':<22} {'api':<10} {'steps/s':>10} {'x PandaReach':>13}")
+    for env_id, sim, api, sps in rows:
+        ratio = f"{sps / panda:.2f}" if panda else "-"
+        print(f"{env_id:<22} {sim:<22} {api:<10} {sps:10.0f} {ratio:>13}")
+    out = pathlib.Path(__file__).parent / "results"
+    out.mkdir(exist_ok=True)
+    records = [{"env_id": e, "backend": s, "api": a, "steps_per_s": v} for e, s, a, v in rows]
+    (out / "envs.json").write_text(json.dumps(records, indent=2))
+
+
+if __name__ == "__main__":
+    np.set_printoptions(precision=3)
+    main()

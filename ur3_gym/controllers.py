@@ -1,0 +1,157 @@
+"""Classical controllers of the UR3 kinematics report, as policies with stable-baselines3's ``predict``.
+
+They read only the observation (``ur3_gym.observation``) and the robot model, and emit actions in the
+environments' action space: joint velocities normalised by the speed limits and clipped to [-1, 1], so they
+meet the same limits as a learned agent. Code that evaluates an SB3 model evaluates them unchanged.
+
+* ``AnalyticIK``: at each control instant, the IK solution of the next desired pose nearest the current
+  joints (``ik_closest``: branch continuity), commanded as the velocity that reaches it in one period.
+* ``CLIK``: closed-loop inverse kinematics (Siciliano et al., sec. 3.7) with the error
+  ``e = [p_d - p; e_o]`` (``e_o`` the quaternion error of Chiaverini & Siciliano):
+
+  - ``"pinv"``: ``q_dot = J^+ (v_d + K e)``,
+  - ``"transpose"``: ``q_dot = J^T K e``,
+  - ``"dls"``: ``q_dot = J^T (J J^T + lambda^2 I)^-1 (v_d + K e)`` (damped least squares).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ur3_gym import kinematics as kin
+from ur3_gym.observation import OBS_SIZE, obs_slice
+from ur3_gym.robots import UR3_SPEC, RobotSpec
+
+__all__ = ["Controller", "AnalyticIK", "CLIK", "CLIK_METHODS"]
+
+CLIK_METHODS = ("pinv", "transpose", "dls")
+
+_Q = obs_slice("q")
+_P_NEXT = obs_slice("desired_position")
+_Q_NEXT = obs_slice("desired_quaternion")
+_TWIST = slice(obs_slice("desired_linear_velocity").start, obs_slice("desired_angular_velocity").stop)
+_ERROR = slice(obs_slice("position_error").start, obs_slice("orientation_error").stop)
+
+
+class Controller:
+    """Base class: SB3-style ``predict`` over a single observation or a batch of them.
+
+    Args:
+        robot: Robot model.
+        control_period: Seconds between two actions (the environment's ``dt``).
+    """
+
+    def __init__(self, robot: RobotSpec = UR3_SPEC, control_period: float = 0.04) -> None:
+        if not (np.isfinite(control_period) and control_period > 0):
+            raise ValueError(f"control_period: expected a positive number of seconds, got {control_period}")
+        self.robot = robot
+        self.control_period = float(control_period)
+        self._qd_max = robot.qd_max_array
+
+    def joint_velocities(self, obs: np.ndarray) -> np.ndarray:
+        """Joint velocities [rad/s] (6,) for one observation (float64); subclasses implement the law."""
+        raise NotImplementedError
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """Action(s) for an observation (39,) or a batch (n, 39), as SB3's ``BasePolicy.predict``.
+
+        Args:
+            observation: Observation(s).
+            state: Recurrent state; unused, returned as given.
+            episode_start: Episode starts; unused (the controllers are memoryless).
+            deterministic: Unused (the controllers are deterministic).
+
+        Returns:
+            ``(action, state)``: action (6,) or (n, 6) float32 in [-1, 1].
+        """
+        obs = np.asarray(observation, dtype=float)
+        if obs.shape[-1:] != (OBS_SIZE,) or obs.ndim not in (1, 2):
+            raise ValueError(f"observation: expected shape ({OBS_SIZE},) or (n, {OBS_SIZE}), got {obs.shape}")
+        if not np.isfinite(obs).all():
+            raise ValueError("observation: expected finite values, got NaN or inf")
+        if obs.ndim == 2:
+            return np.stack([self._action(o) for o in obs]), state
+        return self._action(obs), state
+
+    def _action(self, obs: np.ndarray) -> np.ndarray:
+        qd = self.joint_velocities(obs)
+        return np.clip(qd / self._qd_max, -1.0, 1.0).astype(np.float32)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class AnalyticIK(Controller):
+    """Exact inverse kinematics of the next desired pose, reached in one control period.
+
+    Where the next pose has no solution within the joint limits the arm holds still (zero velocity) and
+    ``unreachable_steps`` counts it.
+
+    Args:
+        robot: Robot model.
+        control_period: Seconds between two actions.
+    """
+
+    def __init__(self, robot: RobotSpec = UR3_SPEC, control_period: float = 0.04) -> None:
+        super().__init__(robot, control_period)
+        self.unreachable_steps = 0
+
+    def joint_velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
+        q = obs[_Q]
+        T = np.eye(4)
+        Q = obs[_Q_NEXT]
+        T[:3, :3] = kin.rotation_from_quaternion(Q / np.linalg.norm(Q))  # float32 observation: renormalise
+        T[:3, 3] = obs[_P_NEXT]
+        try:
+            target = kin.ik_closest(T, q, self.robot.dh, self.robot.q_min_array, self.robot.q_max_array)
+        except kin.UnreachablePoseError:
+            self.unreachable_steps += 1
+            return np.zeros(6)
+        return (target - q) / self.control_period
+
+
+class CLIK(Controller):
+    """Closed-loop inverse kinematics with the Jacobian pseudo-inverse, transpose or damped least squares.
+
+    Args:
+        method: "pinv", "transpose" or "dls".
+        gain: K, scalar or (6,) [1/s]; the report used 1 and 10.
+        damping: lambda of "dls" [m]; ignored otherwise.
+        robot: Robot model.
+        control_period: Seconds between two actions.
+    """
+
+    def __init__(
+        self,
+        method: str = "pinv",
+        gain: float | np.ndarray = 10.0,
+        damping: float = 0.05,
+        robot: RobotSpec = UR3_SPEC,
+        control_period: float = 0.04,
+    ) -> None:
+        super().__init__(robot, control_period)
+        if method not in CLIK_METHODS:
+            raise ValueError(f"method: expected one of {CLIK_METHODS}, got {method!r}")
+        gain_arr = np.broadcast_to(np.asarray(gain, dtype=float), (6,))
+        if not (np.isfinite(gain_arr).all() and (gain_arr >= 0).all()):
+            raise ValueError(f"gain: expected finite K >= 0 (scalar or 6 values), got {gain}")
+        if not (np.isfinite(damping) and damping >= 0):
+            raise ValueError(f"damping: expected a finite lambda >= 0, got {damping}")
+        self.method = method
+        self.gain = gain_arr
+        self.damping = float(damping)
+
+    def joint_velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
+        J = kin.jacobian(obs[_Q], self.robot.dh)
+        e = obs[_ERROR]
+        if self.method == "transpose":
+            return J.T @ (self.gain * e)
+        u = obs[_TWIST] + self.gain * e
+        if self.method == "pinv":
+            return np.linalg.pinv(J) @ u
+        return J.T @ np.linalg.solve(J @ J.T + self.damping**2 * np.eye(6), u)
+
+    def __repr__(self) -> str:
+        gain = self.gain[0] if np.all(self.gain == self.gain[0]) else self.gain.tolist()
+        extra = f", damping={self.damping}" if self.method == "dls" else ""
+        return f"CLIK(method={self.method!r}, gain={gain}{extra})"
