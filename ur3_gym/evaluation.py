@@ -50,6 +50,8 @@ __all__ = [
     "run_episode",
     "evaluate",
     "main",
+    "parse_env_kwargs",
+    "markdown_table",
 ]
 
 # name -> (factory(robot, control_period, **args), allowed arguments with defaults)
@@ -503,7 +505,8 @@ def evaluate(
     return records
 
 
-def _parse_env_kwargs(items: list[str]) -> dict:
+def parse_env_kwargs(items: list[str]) -> dict:
+    """``["key=value", ...]`` -> kwargs; values are Python literals (``ast.literal_eval``) or bare strings."""
     kwargs = {}
     for item in items:
         key, eq, value = item.partition("=")
@@ -561,7 +564,7 @@ def main(argv: list[str] | None = None) -> int:
             episodes=args.episodes,
             seed=args.seed,
             sims=tuple(args.sims or DEFAULT_SIMS),
-            env_kwargs=_parse_env_kwargs(args.env_kwargs),
+            env_kwargs=parse_env_kwargs(args.env_kwargs),
             out=args.out,
             plots=not args.no_plots,
         )

@@ -1,0 +1,55 @@
+# Hyperparameters for train.py, keyed by env id; `default` applies to every env, an env's entry overrides it.
+# Each algorithm maps to SB3 constructor arguments plus the run keys n_timesteps, n_envs, policy,
+# reward_scale (training reward multiplier; evaluation always reports the env's own reward),
+# action_noise_std (SAC/TD3 Gaussian exploration noise), eval_freq and checkpoint_freq (timesteps).
+# activation_fn is a name (tanh, relu, elu, gelu), looked up in a table, never evaluated.
+default:
+  ppo:
+    n_timesteps: 300000
+    n_envs: 4
+    learning_rate: 3.0e-4
+    n_steps: 512
+    batch_size: 256
+    n_epochs: 10
+    gamma: 0.98
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    reward_scale: 10.0
+    eval_freq: 10000
+    checkpoint_freq: 50000
+    policy_kwargs:
+      net_arch: {pi: [128, 128], vf: [128, 128]}
+      activation_fn: tanh
+      log_std_init: -2.0
+  sac:
+    n_timesteps: 30000
+    learning_rate: 3.0e-4
+    buffer_size: 100000
+    batch_size: 256
+    gamma: 0.98
+    tau: 0.005
+    learning_starts: 1000
+    train_freq: 1
+    gradient_steps: 1
+    reward_scale: 10.0
+    eval_freq: 2500
+    checkpoint_freq: 10000
+    policy_kwargs:
+      net_arch: [256, 256]
+      log_std_init: -2.0
+  td3:
+    n_timesteps: 30000
+    learning_rate: 1.0e-3
+    buffer_size: 100000
+    batch_size: 256
+    gamma: 0.98
+    learning_starts: 1000
+    action_noise_std: 0.05
+    reward_scale: 10.0
+    eval_freq: 2500
+    checkpoint_freq: 10000
+    policy_kwargs:
+      net_arch: [256, 256]
+UR3LineTracking-v0: {}
+UR3CircleTracking-v0: {}
