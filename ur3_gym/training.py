@@ -24,6 +24,7 @@ import copy
 import csv
 import difflib
 import json
+import os
 import pathlib
 import shlex
 import sys
@@ -256,6 +257,9 @@ def train(
             f"env {env_id!r}: not registered; expected one of {list(ur3_gym.ENV_IDS)}."
             + _suggest(env_id, ur3_gym.ENV_IDS)
         )
+    # One thread per process: small networks gain nothing from more, and parallel runs on a small machine
+    # slow each other down badly when every process spins up all the cores.
+    torch.set_num_threads(int(hp_threads) if (hp_threads := os.environ.get("UR3_GYM_TORCH_THREADS")) else 1)
     if seed < 0:
         seed = int(np.random.SeedSequence().generate_state(1)[0] % (2**31))
         print(f"seed: drew {seed}", flush=True)
