@@ -1,0 +1,132 @@
+"""Regenerate the tables and figures of baselines/RESULTS.md.
+
+Usage: ``python baselines/results.py [--runs runs]``
+
+1. Evaluates every built-in controller on both tasks and both backends (fixed references) into
+   ``baselines/results/classical/``.
+2. Scores the learned agents trained by ``bash baselines/train_learned.sh`` (every ``RUNS/*/best_model.zip``)
+   on the same fixed references into ``baselines/results/learned/``, aggregates them over seeds (mean and
+   standard deviation) and draws their learning curves (``eval/curve.csv``) into
+   ``baselines/results/learning_curves_*.png``. The best model of each (algorithm, task, backend) is copied to
+   ``baselines/models/`` so that the learned rows can be re-scored without retraining.
+3. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays.
+"""
+
+import argparse
+import csv
+import json
+import pathlib
+import shutil
+import sys
+
+import numpy as np
+import yaml
+
+from ur3_gym.evaluation import evaluate, markdown_table
+
+HERE = pathlib.Path(__file__).resolve().parent
+BEGIN, END = "<!-- BEGIN GENERATED (python baselines/results.py) -->", "<!-- END GENERATED -->"
+
+
+def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[dict]]:
+    groups: dict[tuple[str, str, str], list[pathlib.Path]] = {}
+    for status in sorted(runs.glob("*/status.json")):
+        run = status.parent
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        sim = cfg["env_kwargs"].get("sim", "pybullet")
+        groups.setdefault((cfg["algo"], cfg["env_id"], sim), []).append(run)
+    per_seed, aggregated = [], []
+    for i, ((algo, env_id, sim), group) in enumerate(sorted(groups.items())):
+        print(f"[{i + 1}/{len(groups)}] scoring {algo} on {env_id} ({sim}), {len(group)} seed(s)", file=sys.stderr)
+        specs = [f"{algo}:{run / 'best_model.zip'}" for run in group]
+        records = evaluate([env_id], specs, sims=(sim,), out=out / f"{algo}_{env_id}_{sim}", plots=True,
+                           progress=False)  # fmt: skip
+        for run, r in zip(group, records, strict=True):
+            cfg = yaml.safe_load((run / "config.yaml").read_text())
+            r.update(algo=algo, seed=cfg["seed"], run=run.name, timesteps=cfg["timesteps"])
+            per_seed.append(r)
+        rms = np.array([r["rms_position_error_m"] for r in records])
+        ori = np.array([r["rms_orientation_error_rad"] for r in records])
+        best = group[int(np.argmin(rms))]
+        models = HERE / "models"
+        models.mkdir(exist_ok=True)
+        shutil.copy(best / "best_model.zip", models / f"{algo}_{env_id}_{sim}.zip")
+        aggregated.append({
+            "algo": algo, "env_id": env_id, "sim": sim, "seeds": len(group),
+            "timesteps": yaml.safe_load((group[0] / "config.yaml").read_text())["timesteps"],
+            "rms_position_error_mm_mean": float(rms.mean() * 1e3), "rms_position_error_mm_std": float(rms.std() * 1e3),
+            "rms_orientation_error_deg_mean": float(np.degrees(ori.mean())),
+            "rms_orientation_error_deg_std": float(np.degrees(ori.std())),
+            "max_position_error_mm_best_seed": float(min(r["max_position_error_m"] for r in records) * 1e3),
+            "mean_step_time_us": float(np.mean([r["mean_step_time_s"] for r in records]) * 1e6),
+            "success_rate": float(np.mean([r["success_rate"] for r in records])),
+        })  # fmt: skip
+        _plot_curves(group, HERE / "results" / f"learning_curves_{algo}_{env_id}_{sim}.png", f"{algo} {env_id} {sim}")
+    return per_seed, aggregated
+
+
+def _plot_curves(group: list[pathlib.Path], path: pathlib.Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for run in group:
+        rows = list(csv.DictReader((run / "eval" / "curve.csv").open()))
+        steps = [int(r["timesteps"]) for r in rows]
+        err = [float(r["rms_position_error_m"]) * 1e3 for r in rows]
+        ax.semilogy(steps, err, marker=".", label=run.name.rsplit("_", 1)[-1])
+    ax.set(xlabel="training timesteps", ylabel="RMS position error [mm]", title=f"{title}: fixed reference")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _learned_table(aggregated: list[dict]) -> str:
+    lines = [
+        "| agent | task | backend | seeds | timesteps | RMS pos [mm] mean ± std | RMS ori [deg] mean ± std "
+        "| max pos, best seed [mm] | step [us] | success |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for a in aggregated:
+        lines.append(
+            f"| {a['algo'].upper()} | {a['env_id']} | {a['sim']} | {a['seeds']} | {a['timesteps']:,} "
+            f"| {a['rms_position_error_mm_mean']:.1f} ± {a['rms_position_error_mm_std']:.1f} "
+            f"| {a['rms_orientation_error_deg_mean']:.2f} ± {a['rms_orientation_error_deg_std']:.2f} "
+            f"| {a['max_position_error_mm_best_seed']:.1f} | {a['mean_step_time_us']:.0f} | {a['success_rate']:.0%} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", default="runs", help="folder of train.py run folders (default runs)")
+    args = parser.parse_args()
+    results = HERE / "results"
+    classical = evaluate(out=results / "classical", plots=True)
+    sections = ["## Classical controllers (fixed references)\n", markdown_table(classical)]
+    runs = pathlib.Path(args.runs)
+    if runs.is_dir() and any(runs.glob("*/status.json")):
+        per_seed, aggregated = _learned(runs, results / "learned")
+        (results / "learned_summary.json").write_text(json.dumps({"aggregated": aggregated, "per_seed": per_seed},
+                                                                 indent=2))  # fmt: skip
+        sections += ["## Learned agents (best model of each seed, fixed references)\n", _learned_table(aggregated)]
+    else:
+        print(f"no trained runs in {runs}: learned rows left out (bash baselines/train_learned.sh)", file=sys.stderr)
+    generated = "\n".join([BEGIN, *sections, END])
+    path = HERE / "RESULTS.md"
+    text = path.read_text() if path.exists() else f"# Results\n\n{BEGIN}\n{END}\n"
+    if BEGIN in text and END in text:
+        text = text[: text.index(BEGIN)] + generated + text[text.index(END) + len(END) :]
+    else:
+        text += "\n" + generated + "\n"
+    path.write_text(text)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
