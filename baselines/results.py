@@ -25,6 +25,8 @@ import yaml
 from ur3_gym.evaluation import evaluate, markdown_table
 
 HERE = pathlib.Path(__file__).resolve().parent
+RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones
+RANDOM_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10", "clik-dls:gain=10,damping=0.05")
 BEGIN, END = "<!-- BEGIN GENERATED (python baselines/results.py) -->", "<!-- END GENERATED -->"
 
 
@@ -41,6 +43,9 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
         specs = [f"{algo}:{run / 'best_model.zip'}" for run in group]
         records = evaluate([env_id], specs, sims=(sim,), out=out / f"{algo}_{env_id}_{sim}", plots=True,
                            progress=False)  # fmt: skip
+        random_refs = evaluate([env_id], specs, sims=(sim,), episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
+                               env_kwargs={"randomize": True}, out=out / f"{algo}_{env_id}_{sim}_random",
+                               plots=False, progress=False)  # fmt: skip
         for run, r in zip(group, records, strict=True):
             cfg = yaml.safe_load((run / "config.yaml").read_text())
             r.update(algo=algo, seed=cfg["seed"], run=run.name, timesteps=cfg["timesteps"])
@@ -60,6 +65,8 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
             "max_position_error_mm_best_seed": float(min(r["max_position_error_m"] for r in records) * 1e3),
             "mean_step_time_us": float(np.mean([r["mean_step_time_s"] for r in records]) * 1e6),
             "success_rate": float(np.mean([r["success_rate"] for r in records])),
+            "random_rms_position_error_mm_mean": float(np.mean([r["rms_position_error_m"] for r in random_refs]) * 1e3),
+            "random_success_rate": float(np.mean([r["success_rate"] for r in random_refs])),
         })  # fmt: skip
         _plot_curves(group, HERE / "results" / f"learning_curves_{algo}_{env_id}_{sim}.png", f"{algo} {env_id} {sim}")
     return per_seed, aggregated
@@ -88,15 +95,16 @@ def _plot_curves(group: list[pathlib.Path], path: pathlib.Path, title: str) -> N
 def _learned_table(aggregated: list[dict]) -> str:
     lines = [
         "| agent | task | backend | seeds | timesteps | RMS pos [mm] mean ± std | RMS ori [deg] mean ± std "
-        "| max pos, best seed [mm] | step [us] | success |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| max pos, best seed [mm] | step [us] | success | random refs: RMS pos [mm] | random refs: success |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for a in aggregated:
         lines.append(
             f"| {a['algo'].upper()} | {a['env_id']} | {a['sim']} | {a['seeds']} | {a['timesteps']:,} "
             f"| {a['rms_position_error_mm_mean']:.1f} ± {a['rms_position_error_mm_std']:.1f} "
             f"| {a['rms_orientation_error_deg_mean']:.2f} ± {a['rms_orientation_error_deg_std']:.2f} "
-            f"| {a['max_position_error_mm_best_seed']:.1f} | {a['mean_step_time_us']:.0f} | {a['success_rate']:.0%} |"
+            f"| {a['max_position_error_mm_best_seed']:.1f} | {a['mean_step_time_us']:.0f} | {a['success_rate']:.0%} "
+            f"| {a['random_rms_position_error_mm_mean']:.1f} | {a['random_success_rate']:.0%} |"
         )
     return "\n".join(lines)
 
@@ -108,7 +116,13 @@ def main() -> None:
     args = parser.parse_args()
     results = HERE / "results"
     classical = evaluate(out=results / "classical", plots=True)
-    sections = ["## Classical controllers (fixed references)\n", markdown_table(classical)]
+    random_refs = evaluate(policies=RANDOM_POLICIES, episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
+                           env_kwargs={"randomize": True}, out=results / "classical_random", plots=False)  # fmt: skip
+    sections = [
+        "## Classical controllers (fixed references)\n", markdown_table(classical),
+        f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."
+        f"{RANDOM_SEED + RANDOM_EPISODES - 1})\n", markdown_table(random_refs),
+    ]  # fmt: skip
     runs = pathlib.Path(args.runs)
     if runs.is_dir() and any(runs.glob("*/status.json")):
         per_seed, aggregated = _learned(runs, results / "learned")

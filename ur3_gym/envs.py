@@ -61,7 +61,6 @@ class UR3TrackingEnv(gym.Env):
     Shared implementation of ``UR3LineTrackingEnv`` and ``UR3CircleTrackingEnv``; see their docstrings.
 
     Args:
-        task: "line" or "circle".
         sim: "pybullet" (dynamics) or "kinematic" (exact integration of the commanded speeds).
         render_mode: None, "rgb_array" or "human".
         randomize: Draw a new random reference from ``np_random`` at each reset instead of the fixed one.
@@ -79,9 +78,10 @@ class UR3TrackingEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
 
+    task: str | None = None  # "line" or "circle": set by the subclasses
+
     def __init__(
         self,
-        task: str = "line",
         sim: str = "pybullet",
         render_mode: str | None = None,
         randomize: bool = False,
@@ -96,8 +96,8 @@ class UR3TrackingEnv(gym.Env):
         success_orientation_threshold: float = math.radians(5.0),
         render_size: tuple[int, int] = (480, 360),
     ) -> None:
-        if task not in ("line", "circle"):
-            raise ValueError(f"task: expected 'line' or 'circle', got {task!r}")
+        if self.task not in ("line", "circle"):
+            raise TypeError("UR3TrackingEnv is abstract: use UR3LineTrackingEnv or UR3CircleTrackingEnv")
         if sim not in ("pybullet", "kinematic"):
             raise ValueError(f"sim: expected 'pybullet' or 'kinematic', got {sim!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -113,7 +113,6 @@ class UR3TrackingEnv(gym.Env):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value}")
         if timing not in traj.TIMING_LAWS:
             raise ValueError(f"timing: expected one of {sorted(traj.TIMING_LAWS)}, got {timing!r}")
-        self.task = task
         self.sim_backend = sim
         self.render_mode = render_mode
         self.randomize = bool(randomize)
@@ -129,7 +128,7 @@ class UR3TrackingEnv(gym.Env):
         # Per-instance copy: never mutate the class-level dict.
         self.metadata = {**type(self).metadata, "render_fps": self.control_freq}
 
-        default = traj.BENCHMARK_LINE if task == "line" else traj.BENCHMARK_CIRCLE
+        default = traj.BENCHMARK_LINE if self.task == "line" else traj.BENCHMARK_CIRCLE
         self.duration = float(default["duration"] if duration is None else duration)
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration: expected a positive number of seconds, got {duration}")
@@ -376,51 +375,13 @@ _ENV_DOC = """
 class UR3LineTrackingEnv(UR3TrackingEnv):
     """Track a straight line with the UR3 flange (``UR3LineTracking-v0``)."""
 
-    def __init__(
-        self,
-        sim: str = "pybullet",
-        render_mode: str | None = None,
-        randomize: bool = False,
-        control_freq: float = 25.0,
-        duration: float | None = None,
-        timing: str = "quintic",
-        orientation_weight: float = 0.1,
-        init_noise: float = 0.0,
-        robot: str = "ur3",
-        physics_time_step: float = 0.005,
-        success_position_threshold: float = 0.005,
-        success_orientation_threshold: float = math.radians(5.0),
-        render_size: tuple[int, int] = (480, 360),
-    ) -> None:
-        kwargs = dict(locals())
-        kwargs.pop("self")
-        kwargs.pop("__class__", None)
-        super().__init__(task="line", **kwargs)
+    task = "line"
 
 
 class UR3CircleTrackingEnv(UR3TrackingEnv):
     """Track a circle with the UR3 flange (``UR3CircleTracking-v0``)."""
 
-    def __init__(
-        self,
-        sim: str = "pybullet",
-        render_mode: str | None = None,
-        randomize: bool = False,
-        control_freq: float = 25.0,
-        duration: float | None = None,
-        timing: str = "quintic",
-        orientation_weight: float = 0.1,
-        init_noise: float = 0.0,
-        robot: str = "ur3",
-        physics_time_step: float = 0.005,
-        success_position_threshold: float = 0.005,
-        success_orientation_threshold: float = math.radians(5.0),
-        render_size: tuple[int, int] = (480, 360),
-    ) -> None:
-        kwargs = dict(locals())
-        kwargs.pop("self")
-        kwargs.pop("__class__", None)
-        super().__init__(task="circle", **kwargs)
+    task = "circle"
 
 
 UR3LineTrackingEnv.__doc__ += _ENV_DOC.format(
