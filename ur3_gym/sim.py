@@ -40,7 +40,6 @@ class Simulator(abc.ABC):
         self.spec = spec
         self.time_step = float(time_step)
         self.substeps = int(substeps)
-        self._closed = False
 
     @property
     def dt(self) -> float:
@@ -157,7 +156,6 @@ class BulletSim(Simulator):
 
     def close(self) -> None:  # noqa: D102
         self.world.close()
-        self._closed = True
 
 
 class KinematicSim(Simulator):
@@ -186,10 +184,6 @@ class KinematicSim(Simulator):
 
     def set_joint_velocities(self, qd) -> None:  # noqa: D102
         self._qd = self._joints(qd, "qd").copy()
-
-    def set_joint_velocities_unchecked(self, qd: np.ndarray) -> None:
-        """``set_joint_velocities`` for callers that already checked ``qd`` (the environments' hot path)."""
-        self._qd = qd
 
     def step(self) -> None:  # noqa: D102
         self._q = self._q + self._qd * self.dt
@@ -223,7 +217,6 @@ class KinematicSim(Simulator):
         if self._world is not None:
             self._world.close()
             self._world = None
-        self._closed = True
 
 
 SIM_BACKENDS = {"pybullet": BulletSim, "kinematic": KinematicSim}
