@@ -37,6 +37,7 @@ __all__ = [
     "UR_TO_REPORT_BASE_Z",
     "UnreachablePoseError",
     "fk",
+    "fk_and_jacobian",
     "frames",
     "jacobian",
     "ik",
