@@ -2,12 +2,12 @@
 # Trains the learned agents of baselines/RESULTS.md (configs: ur3_gym/configs/hyperparams.yaml), two runs at
 # a time, into runs/; then `python baselines/learned_results.py` scores them and draws the learning curves.
 # Budgets fit a 2-core CPU machine: PPO 300k steps (~3 min a run), SAC 30k steps (~8 min a run).
-# Usage: bash baselines/train_learned.sh [SIMS] [PPO_SEEDS] [SAC_SEEDS]   (defaults: "kinematic pybullet" "0 1 2" "0")
+# Usage: bash baselines/train_learned.sh [SIMS] [PPO_SEEDS] [SAC_SEEDS]   (defaults: "kinematic pybullet" "0 1 2" "0 1")
 set -euo pipefail
 cd "$(dirname "$0")/.."
 sims=${1:-"kinematic pybullet"}
 ppo_seeds=${2:-"0 1 2"}
-sac_seeds=${3:-"0"}
+sac_seeds=${3:-"0 1"}
 jobs=()
 for sim in $sims; do
   for env in UR3LineTracking-v0 UR3CircleTracking-v0; do
