@@ -1,6 +1,6 @@
 """Environment steps per second, each backend, beside panda-gym's PandaReach-v3 measured in the same run.
 
-Run: ``python benchmarks/bench_envs.py [--steps N]``. Random actions, resets included, control period 0.04 s
+Run: ``python benchmarks/bench_envs.py [--steps N]``. Random actions, resets included, best of 3 repeats, control period 0.04 s
 (panda-gym's). panda-gym is optional (``pip install panda-gym``); without it its row is skipped.
 Prints a table and writes ``benchmarks/results/envs.json``.
 Targets (issue #4): PyBullet backend >= 3x PandaReach-v3; kinematic backend >= 20,000 steps/s in one env.
@@ -17,21 +17,25 @@ import numpy as np
 import ur3_gym
 
 
-def _steps_per_second(env, steps: int) -> float:
+def _steps_per_second(env, steps: int, repeats: int = 3) -> float:
+    # Best of a few repeats: the least disturbed by whatever else the machine is doing.
     env.action_space.seed(0)
-    env.reset(seed=0)
     actions = [env.action_space.sample() for _ in range(steps)]
-    start = time.perf_counter()
-    for action in actions:
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            env.reset()
-    return steps / (time.perf_counter() - start)
+    best = 0.0
+    for _ in range(repeats):
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        best = max(best, steps / (time.perf_counter() - start))
+    return best
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--steps", type=int, default=10000)
     args = parser.parse_args()
     rows = []
     try:

@@ -248,7 +248,8 @@ class UR3TrackingEnv(gym.Env):
         ori_err = 2.0 * math.asin(min(1.0, math.sqrt(float(e_o @ e_o))))
         pos_err = math.sqrt(float(e_p @ e_p))
         obs = np.concatenate(
-            (q, qd, p, Q, self._p_d[nxt], self._Q_d[nxt], self._twist_d[k], e_p, e_o, (k / self.n_steps,))
+            (q, qd, p, Q, self._p_d[nxt], self._Q_d[nxt], self._twist_d[k], e_p, e_o, (k / self.n_steps,)),
+            dtype=np.float32,
         )
         limit = bool(((q < self._q_min) | (q > self._q_max)).any())
         contacts = self.sim.self_contacts() if k > 0 else []
@@ -263,7 +264,7 @@ class UR3TrackingEnv(gym.Env):
             "self_collision": contacts,
             "is_success": pos_err <= self.success_position_threshold and ori_err <= self.success_orientation_threshold,
         }
-        return obs.astype(np.float32), info
+        return obs, info
 
     # ---------------------------------------------------------------------------------------------- render
 
