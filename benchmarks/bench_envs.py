@@ -1,7 +1,7 @@
 """Environment steps per second, each backend, beside panda-gym's PandaReach-v3 measured in the same run.
 
-Run: ``python benchmarks/bench_envs.py [--steps N]``. Random actions, resets included, best of 3 repeats, control period 0.04 s
-(panda-gym's). panda-gym is optional (``pip install panda-gym``); without it its row is skipped.
+Run: ``python benchmarks/bench_envs.py [--steps N]``. Random actions, resets included, best of 3 repeats,
+control period 0.04 s (panda-gym's). panda-gym is optional (``pip install panda-gym``); without it its row is skipped.
 Prints a table and writes ``benchmarks/results/envs.json``.
 Targets (issue #4): PyBullet backend >= 3x PandaReach-v3; kinematic backend >= 20,000 steps/s in one env.
 """
