@@ -167,13 +167,15 @@ def test_joint_limit_violation_terminates(make):
 def test_self_collision_terminates_in_pybullet(make):
     env = make("UR3LineTracking-v0", sim="pybullet")
     env.reset(seed=0)
-    # Fold the elbow (joint 3) as fast as allowed until the forearm meets the upper arm's neighbours.
+    # Lift the shoulder and fold the elbow as fast as allowed: the forearm comes down onto the base long before
+    # the elbow reaches its 180 deg limit.
     for _ in range(200):
         _, _, terminated, _, info = env.step(np.array([0, 0.3, 1.0, 0, 0, 0], dtype=np.float32))
         if terminated:
             break
     assert terminated
-    assert info["self_collision"] or info["joint_limit_violation"]
+    assert ("base_link", "forearm_link") in info["self_collision"]
+    assert not info["joint_limit_violation"]
 
 
 def test_actions_clipped_and_bad_actions_raise(make):
