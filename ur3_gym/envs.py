@@ -178,12 +178,11 @@ class UR3TrackingEnv(gym.Env):
     def _tabulate_reference(self) -> None:
         """Desired poses at every control instant and the mean twists between them, computed once per reset."""
         t = np.arange(self.n_steps + 1) * self.dt
-        p, R, _, _ = self.reference.sample(t)
-        self._t = t
+        T = self.reference.poses(t)
+        p, R = T[:, :3, 3], T[:, :3, :3]
+        self._T_d = T
         self._p_d = p
-        self._R_d = R
         self._Q_d = kin.quaternion_from_rotation(R)
-        self._T_d = self.reference.poses(t)
         twist = np.zeros((self.n_steps + 1, 6))  # the last instant has no next period: zero twist
         twist[:-1, :3] = np.diff(p, axis=0) / self.dt
         twist[:-1, 3:] = _rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)) / self.dt
@@ -199,10 +198,7 @@ class UR3TrackingEnv(gym.Env):
             self._tabulate_reference()
         elif self._T_d is None:  # the fixed reference's table is built once
             self._tabulate_reference()
-        T0 = np.eye(4)
-        T0[:3, :3] = self._R_d[0]
-        T0[:3, 3] = self._p_d[0]
-        q0 = kin.ik_closest(T0, traj.HOME_Q, self._dh, self._q_min, self._q_max)
+        q0 = kin.ik_closest(self._T_d[0], traj.HOME_Q, self._dh, self._q_min, self._q_max)
         if self.init_noise > 0:
             q0 = np.clip(q0 + self.np_random.uniform(-self.init_noise, self.init_noise, 6), self._q_min, self._q_max)
         self.sim.reset(q0)
