@@ -51,6 +51,8 @@ __all__ = [
     "evaluate",
     "main",
     "parse_env_kwargs",
+    "check_env_id",
+    "did_you_mean",
     "markdown_table",
 ]
 
@@ -103,9 +105,19 @@ class PolicySpec:
         return re.sub(r"[^A-Za-z0-9._-]+", "_", label)
 
 
-def _suggest(word: str, choices) -> str:
+def did_you_mean(word: str, choices) -> str:
+    """`` Did you mean A, B?`` for the choices closest to ``word``, or an empty string."""
     close = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.4)
     return f" Did you mean {', '.join(close)}?" if close else ""
+
+
+def check_env_id(env_id: str) -> None:
+    """Raise ValueError, naming the closest registered ids, unless ``env_id`` is registered with Gymnasium."""
+    if env_id not in gym.registry:
+        raise ValueError(
+            f"env {env_id!r}: not registered; expected one of {list(ur3_gym.ENV_IDS)}."
+            + did_you_mean(env_id, ur3_gym.ENV_IDS)
+        )
 
 
 def parse_policy_spec(text: str) -> PolicySpec:
@@ -132,7 +144,9 @@ def parse_policy_spec(text: str) -> PolicySpec:
         return PolicySpec(text, name, {}, path)
     if name not in BUILTIN_POLICIES:
         valid = [*BUILTIN_POLICIES, *(f"{a}:PATH.zip" for a in SB3_ALGORITHMS)]
-        raise ValueError(f"policy {text!r}: unknown policy {name!r}; expected one of {valid}.{_suggest(name, valid)}")
+        raise ValueError(
+            f"policy {text!r}: unknown policy {name!r}; expected one of {valid}.{did_you_mean(name, valid)}"
+        )
     allowed = BUILTIN_POLICIES[name][1]
     args = dict(allowed)
     for item in filter(None, rest.split(",")):
@@ -429,11 +443,7 @@ def evaluate(
     """
     env_ids = list(env_ids or ur3_gym.ENV_IDS)
     for env_id in env_ids:
-        if env_id not in gym.registry:
-            raise ValueError(
-                f"env {env_id!r}: not registered; expected one of {list(ur3_gym.ENV_IDS)}."
-                + _suggest(env_id, ur3_gym.ENV_IDS)
-            )
+        check_env_id(env_id)
     specs = [p if isinstance(p, PolicySpec) else parse_policy_spec(p) for p in policies]
     env_kwargs = dict(env_kwargs or {})
     if "sim" in env_kwargs:

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
-import difflib
 import json
 import os
 import pathlib
@@ -35,7 +34,7 @@ import numpy as np
 import yaml
 
 import ur3_gym
-from ur3_gym.evaluation import parse_env_kwargs, run_episode
+from ur3_gym.evaluation import check_env_id, did_you_mean, parse_env_kwargs, run_episode
 from ur3_gym.observation import OBS_LAYOUT
 
 __all__ = ["ALGORITHMS", "TrackingFeatures", "load_config", "train", "main", "build_parser"]
@@ -92,11 +91,6 @@ class TrackingFeatures(BaseFeaturesExtractor):
         return observations * self.scale
 
 
-def _suggest(word: str, choices) -> str:
-    close = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.4)
-    return f" Did you mean {', '.join(close)}?" if close else ""
-
-
 def _deep_merge(base: dict, override: dict) -> dict:
     out = copy.deepcopy(base)
     for key, value in (override or {}).items():
@@ -120,7 +114,7 @@ def load_config(path: str | pathlib.Path, env_id: str, algo: str) -> dict:
         raise ValueError(f"config {path}: expected a mapping with a 'default' entry, got keys {list(data)}")
     unknown = [k for k in data if k != "default" and k not in gym.registry]
     if unknown:
-        raise ValueError(f"config {path}: unknown env ids {unknown}.{_suggest(unknown[0], ur3_gym.ENV_IDS)}")
+        raise ValueError(f"config {path}: unknown env ids {unknown}.{did_you_mean(unknown[0], ur3_gym.ENV_IDS)}")
     return _deep_merge((data["default"] or {}).get(algo, {}), (data.get(env_id) or {}).get(algo, {}))
 
 
@@ -251,12 +245,8 @@ def train(
         Path of ``final_model.zip``.
     """
     if algo not in ALGORITHMS:
-        raise ValueError(f"algo {algo!r}: expected one of {list(ALGORITHMS)}.{_suggest(algo, ALGORITHMS)}")
-    if env_id not in gym.registry:
-        raise ValueError(
-            f"env {env_id!r}: not registered; expected one of {list(ur3_gym.ENV_IDS)}."
-            + _suggest(env_id, ur3_gym.ENV_IDS)
-        )
+        raise ValueError(f"algo {algo!r}: expected one of {list(ALGORITHMS)}.{did_you_mean(algo, ALGORITHMS)}")
+    check_env_id(env_id)
     # One thread per process: small networks gain nothing from more, and parallel runs on a small machine
     # slow each other down badly when every process spins up all the cores.
     torch.set_num_threads(int(hp_threads) if (hp_threads := os.environ.get("UR3_GYM_TORCH_THREADS")) else 1)
