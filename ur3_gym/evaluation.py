@@ -48,6 +48,7 @@ __all__ = [
     "parse_policy_spec",
     "make_policy",
     "run_episode",
+    "episode_metrics",
     "evaluate",
     "main",
     "parse_env_kwargs",
@@ -234,7 +235,8 @@ def run_episode(env: gym.Env, policy, seed: int) -> dict[str, np.ndarray]:
     return out
 
 
-def _episode_metrics(ep: dict, env: gym.Env) -> dict:
+def episode_metrics(ep: dict, env: gym.Env) -> dict:
+    """Errors, compute time, manipulability, saturation, return and success of one ``run_episode`` result."""
     base = env.unwrapped
     pe, oe = ep["position_error"][1:], ep["orientation_error"][1:]  # errors after each step
     return {
@@ -471,7 +473,7 @@ def evaluate(
                     eps, metrics = [], []
                     for i in range(episodes):
                         ep = run_episode(env, policy, seed + i)
-                        m = _episode_metrics(ep, env)
+                        m = episode_metrics(ep, env)
                         eps.append(ep)
                         metrics.append(m)
                         episode_rows.append({"env_id": env_id, "sim": sim, "policy": spec.text, "episode": i,

@@ -34,7 +34,7 @@ import numpy as np
 import yaml
 
 import ur3_gym
-from ur3_gym.evaluation import check_env_id, did_you_mean, parse_env_kwargs, run_episode
+from ur3_gym.evaluation import check_env_id, did_you_mean, episode_metrics, parse_env_kwargs, run_episode
 from ur3_gym.observation import OBS_LAYOUT
 
 __all__ = ["ALGORITHMS", "TrackingFeatures", "load_config", "train", "main", "build_parser"]
@@ -181,16 +181,14 @@ def _callbacks(eval_env, run_dir: pathlib.Path, eval_freq: int, checkpoint_freq:
             return True
 
         def evaluate(self):
-            ep = run_episode(eval_env, self.model, seed=0)
-            pe, oe = ep["position_error"][1:], ep["orientation_error"][1:]
-            rms_p, rms_o = float(np.sqrt(np.mean(pe**2))), float(np.sqrt(np.mean(oe**2)))
-            ret = float(ep["reward"].sum())
+            m = episode_metrics(run_episode(eval_env, self.model, seed=0), eval_env)
+            rms_p, rms_o, ret = m["rms_position_error_m"], m["rms_orientation_error_rad"], m["return"]
             self.logger.record("eval/rms_position_error_m", rms_p)
             self.logger.record("eval/rms_orientation_error_rad", rms_o)
             self.logger.record("eval/return", ret)
             self.logger.dump(self.num_timesteps)
             with self.curve.open("a") as f:
-                f.write(f"{self.num_timesteps},{rms_p:.9g},{rms_o:.9g},{ret:.9g},{len(pe)}\n")
+                f.write(f"{self.num_timesteps},{rms_p:.9g},{rms_o:.9g},{ret:.9g},{m['steps']}\n")
             if rms_p < self.best:
                 self.best = rms_p
                 self.model.save(run_dir / "best_model.zip")
