@@ -102,6 +102,15 @@ def _inertial_xml(mass: float, com, inertia: np.ndarray) -> str:
     )
 
 
+def _link_xml(name: str, mass: float, com, inertia: np.ndarray, shapes) -> str:
+    """A link with its inertial, its visual shapes and slightly smaller collision shapes."""
+    return (
+        f'  <link name="{name}">\n{_inertial_xml(mass, com, inertia)}\n'
+        f"{_shape_xml(shapes, 1.0, 'visual')}\n{_shape_xml(shapes, _COLLISION_SHRINK, 'collision')}\n"
+        "  </link>"
+    )
+
+
 def build_urdf(spec: RobotSpec = UR3_SPEC) -> str:
     """The URDF text of a UR arm.
 
@@ -117,12 +126,8 @@ def build_urdf(spec: RobotSpec = UR3_SPEC) -> str:
     links, joints = [], []
     base_h = dh.d[0] * 0.6
     base_shapes = [(_fmt([0, 0, base_h / 2]), "0 0 0", spec.base_radius, base_h, _LINK_COLOUR)]
-    links.append(
-        f'  <link name="base_link">\n'
-        f"{_inertial_xml(spec.base_mass, [0, 0, base_h / 2], _inertia(spec.base_mass, spec.base_radius, base_h, np.array([0, 0, 1.0])))}\n"  # noqa: E501
-        f"{_shape_xml(base_shapes, 1.0, 'visual')}\n{_shape_xml(base_shapes, _COLLISION_SHRINK, 'collision')}\n"
-        f"  </link>"
-    )
+    base_inertia = _inertia(spec.base_mass, spec.base_radius, base_h, np.array([0, 0, 1.0]))
+    links.append(_link_xml("base_link", spec.base_mass, [0, 0, base_h / 2], base_inertia, base_shapes))
     for i in range(6):
         a, d = dh.a[i], dh.d[i]
         offset = _offset(dh, i)
@@ -131,12 +136,8 @@ def build_urdf(spec: RobotSpec = UR3_SPEC) -> str:
         axis = np.array([1.0, 0, 0]) if abs(a) > abs(d) else np.array([0, 0, 1.0])
         length = max(abs(a), abs(d), 2 * radius)
         shapes = _cylinders(radius, a, d, dh.alpha[i])
-        links.append(
-            f'  <link name="{LINK_NAMES[i + 1]}">\n'
-            f"{_inertial_xml(spec.masses[i], com, _inertia(spec.masses[i], radius, length, axis))}\n"
-            f"{_shape_xml(shapes, 1.0, 'visual')}\n{_shape_xml(shapes, _COLLISION_SHRINK, 'collision')}\n"
-            f"  </link>"
-        )
+        inertia = _inertia(spec.masses[i], radius, length, axis)
+        links.append(_link_xml(LINK_NAMES[i + 1], spec.masses[i], com, inertia, shapes))
         if i == 0:
             xyz, rpy = "0 0 0", _fmt([0, 0, math.pi])  # the DH base at Rz(pi) of base_link
         else:
