@@ -31,34 +31,33 @@ BEGIN, END = "<!-- BEGIN GENERATED (python baselines/results.py) -->", "<!-- END
 
 
 def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[dict]]:
-    groups: dict[tuple[str, str, str], list[pathlib.Path]] = {}
+    groups: dict[tuple[str, str, str], list[tuple[pathlib.Path, dict]]] = {}  # (run folder, its config)
     for status in sorted(runs.glob("*/status.json")):
         run = status.parent
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         sim = cfg["env_kwargs"].get("sim", "pybullet")
-        groups.setdefault((cfg["algo"], cfg["env_id"], sim), []).append(run)
+        groups.setdefault((cfg["algo"], cfg["env_id"], sim), []).append((run, cfg))
     per_seed, aggregated = [], []
     for i, ((algo, env_id, sim), group) in enumerate(sorted(groups.items())):
         print(f"[{i + 1}/{len(groups)}] scoring {algo} on {env_id} ({sim}), {len(group)} seed(s)", file=sys.stderr)
-        specs = [f"{algo}:{run / 'best_model.zip'}" for run in group]
+        specs = [f"{algo}:{run / 'best_model.zip'}" for run, _ in group]
         records = evaluate([env_id], specs, sims=(sim,), out=out / f"{algo}_{env_id}_{sim}", plots=True,
                            progress=False)  # fmt: skip
         random_refs = evaluate([env_id], specs, sims=(sim,), episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
                                env_kwargs={"randomize": True}, out=out / f"{algo}_{env_id}_{sim}_random",
                                plots=False, progress=False)  # fmt: skip
-        for run, r in zip(group, records, strict=True):
-            cfg = yaml.safe_load((run / "config.yaml").read_text())
+        for (run, cfg), r in zip(group, records, strict=True):
             r.update(algo=algo, seed=cfg["seed"], run=run.name, timesteps=cfg["timesteps"])
             per_seed.append(r)
         rms = np.array([r["rms_position_error_m"] for r in records])
         ori = np.array([r["rms_orientation_error_rad"] for r in records])
-        best = group[int(np.argmin(rms))]
+        best = group[int(np.argmin(rms))][0]
         models = HERE / "models"
         models.mkdir(exist_ok=True)
         shutil.copy(best / "best_model.zip", models / f"{algo}_{env_id}_{sim}.zip")
         aggregated.append({
             "algo": algo, "env_id": env_id, "sim": sim, "seeds": len(group),
-            "timesteps": yaml.safe_load((group[0] / "config.yaml").read_text())["timesteps"],
+            "timesteps": group[0][1]["timesteps"],
             "rms_position_error_mm_mean": float(rms.mean() * 1e3), "rms_position_error_mm_std": float(rms.std() * 1e3),
             "rms_orientation_error_deg_mean": float(np.degrees(ori.mean())),
             "rms_orientation_error_deg_std": float(np.degrees(ori.std())),
@@ -68,7 +67,11 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
             "random_rms_position_error_mm_mean": float(np.mean([r["rms_position_error_m"] for r in random_refs]) * 1e3),
             "random_success_rate": float(np.mean([r["success_rate"] for r in random_refs])),
         })  # fmt: skip
-        _plot_curves(group, HERE / "results" / f"learning_curves_{algo}_{env_id}_{sim}.png", f"{algo} {env_id} {sim}")
+        _plot_curves(
+            [run for run, _ in group],
+            HERE / "results" / f"learning_curves_{algo}_{env_id}_{sim}.png",
+            f"{algo} {env_id} {sim}",
+        )
     return per_seed, aggregated
 
 
