@@ -1,29 +1,117 @@
-"""The observation layout shared by the environments and every controller.
+"""The observation table: the one definition of the fields that every environment and controller reads.
 
-A controller (classical or learned) reads only this vector; ``obs_slice(name)`` gives a field's slice.
+Each field has a name, a size, a bound (the observation space is ``[-bound, bound]``, or ``[0, bound]`` for
+non-negative fields), a training scale (a typical magnitude: the learned policies divide the field by it), a
+unit and a description. The order of the observation vector, the space bounds, the training scaling, the
+controllers' slices and the environments' docstring table are all derived from ``OBS_FIELDS``.
 """
 
 from __future__ import annotations
 
-__all__ = ["OBS_LAYOUT", "OBS_SIZE", "obs_slice"]
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-# Observation layout: name -> (start, stop). Every controller (classical or learned) reads only this vector.
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ur3_gym.robots import RobotSpec
+
+__all__ = [
+    "ObsField",
+    "OBS_FIELDS",
+    "OBS_LAYOUT",
+    "OBS_SIZE",
+    "obs_slice",
+    "obs_span",
+    "observation_bounds",
+    "training_scale",
+    "markdown_table",
+]
+
+_UR3_REACH = 0.24365 + 0.21325  # |a2| + |a3| of the UR3: the v0 bounds were written for it
+
+
+@dataclass(frozen=True)
+class ObsField:
+    """One field of the observation vector.
+
+    Attributes:
+        name: Key of the field.
+        size: Number of entries.
+        bound: Half-width of the space per entry, or a function ``robot -> (size,) array`` for bounds that
+            depend on the robot (speeds, distances).
+        scale: Typical magnitude: the learned policies' feature extractor divides the field by it.
+        unit: Unit of the entries ("-" for none).
+        description: What the field holds, for the docstring table.
+        non_negative: The lower bound is 0 instead of ``-bound``.
+    """
+
+    name: str
+    size: int
+    bound: float | object
+    scale: float
+    unit: str
+    description: str
+    non_negative: bool = False
+
+    def bound_for(self, robot: RobotSpec) -> np.ndarray:
+        """The (size,) upper bound of this field for ``robot``."""
+        value = self.bound(robot) if callable(self.bound) else self.bound
+        return np.broadcast_to(np.asarray(value, dtype=float), (self.size,))
+
+
+def _reach_ratio(robot: RobotSpec) -> float:
+    # Distances are bounded relative to the robot's reach; exactly the v0 numbers for the UR3.
+    return max(1.0, robot.reach / _UR3_REACH)
+
+
+OBS_FIELDS: tuple[ObsField, ...] = (
+    # 4 pi: beyond the +-2 pi limits, a violation ends the episode one step later at most.
+    ObsField("q", 6, 4 * math.pi, math.pi, "rad", "joint positions q"),
+    # PyBullet may overshoot the commanded speed briefly.
+    ObsField("qd", 6, lambda r: 4 * r.qd_max_array, math.pi, "rad/s", "joint velocities"),
+    ObsField("position", 3, lambda r: 1.5 * _reach_ratio(r), 0.5, "m", "flange position"),
+    ObsField("quaternion", 4, 1.0, 1.0, "-", "flange orientation quaternion"),
+    ObsField(
+        "desired_position", 3, lambda r: 1.5 * _reach_ratio(r), 0.5, "m", "desired position at the next control instant"
+    ),
+    ObsField("desired_quaternion", 4, 1.0, 1.0, "-", "desired orientation quaternion at the next control instant"),
+    ObsField(
+        "desired_linear_velocity", 3, 10.0, 0.1, "m/s", "desired linear velocity: mean over the next control period"
+    ),
+    ObsField(
+        "desired_angular_velocity",
+        3,
+        50.0,
+        0.5,
+        "rad/s",
+        "desired angular velocity: mean over the next control period",
+    ),
+    ObsField(
+        "position_error",
+        3,
+        lambda r: 3.0 * _reach_ratio(r),
+        0.01,
+        "m",
+        "position error: desired position now minus flange position",
+    ),
+    ObsField(
+        "orientation_error",
+        3,
+        1.0,
+        0.01,
+        "-",
+        "orientation error: quaternion error (Chiaverini & Siciliano) of desired now vs flange",
+    ),
+    ObsField("phase", 1, 1.0, 1.0, "-", "phase: time / duration", non_negative=True),
+)
+
+# name -> (start, stop), in the order of OBS_FIELDS.
 OBS_LAYOUT: dict[str, tuple[int, int]] = {}
-for _name, _size in (
-    ("q", 6),  # joint positions [rad]
-    ("qd", 6),  # joint velocities [rad/s]
-    ("position", 3),  # flange position [m], DH base frame
-    ("quaternion", 4),  # flange orientation (w, x, y, z)
-    ("desired_position", 3),  # reference position at the next control instant [m]
-    ("desired_quaternion", 4),  # reference orientation at the next control instant (w, x, y, z)
-    ("desired_linear_velocity", 3),  # mean reference velocity over the next control period [m/s]
-    ("desired_angular_velocity", 3),  # mean reference angular velocity over the next control period [rad/s]
-    ("position_error", 3),  # reference position now minus flange position [m]
-    ("orientation_error", 3),  # quaternion error of the reference orientation now and the flange's
-    ("phase", 1),  # time / duration of the reference, in [0, 1]
-):
+for _field in OBS_FIELDS:
     _start = max((stop for _, stop in OBS_LAYOUT.values()), default=0)
-    OBS_LAYOUT[_name] = (_start, _start + _size)
+    OBS_LAYOUT[_field.name] = (_start, _start + _field.size)
 OBS_SIZE = max(stop for _, stop in OBS_LAYOUT.values())
 
 
@@ -32,3 +120,38 @@ def obs_slice(name: str) -> slice:
     if name not in OBS_LAYOUT:
         raise KeyError(f"observation has no field {name!r}; fields: {list(OBS_LAYOUT)}")
     return slice(*OBS_LAYOUT[name])
+
+
+def obs_span(*names: str) -> slice:
+    """One slice over fields that are adjacent in the table, in the given order (e.g. the twist's two halves).
+
+    Raises:
+        ValueError: The fields are not consecutive in ``OBS_FIELDS``.
+    """
+    slices = [obs_slice(name) for name in names]
+    for i in range(1, len(slices)):
+        if slices[i - 1].stop != slices[i].start:
+            raise ValueError(f"obs_span: field {names[i]!r} does not follow {names[i - 1]!r} in OBS_FIELDS")
+    return slice(slices[0].start, slices[-1].stop)
+
+
+def observation_bounds(robot: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) float32 bounds of the observation space for ``robot``."""
+    high = np.concatenate([f.bound_for(robot) for f in OBS_FIELDS])
+    low = np.concatenate([np.zeros(f.size) if f.non_negative else -f.bound_for(robot) for f in OBS_FIELDS])
+    return low.astype(np.float32), high.astype(np.float32)
+
+
+def training_scale() -> np.ndarray:
+    """Typical magnitude of every entry, float32 of length OBS_SIZE: a policy sees obs divided by it."""
+    return np.concatenate([np.full(f.size, f.scale) for f in OBS_FIELDS]).astype(np.float32)
+
+
+def markdown_table() -> str:
+    """The docstring table of the fields: index range, description, unit."""
+    rows = ["| Index | Observation | Unit |", "|---|---|---|"]
+    for f in OBS_FIELDS:
+        start, stop = OBS_LAYOUT[f.name]
+        index = str(start) if stop - start == 1 else f"{start}-{stop - 1}"
+        rows.append(f"| {index} | {f.description} | {f.unit} |")
+    return "\n".join(rows)

@@ -13,11 +13,24 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 
-__all__ = ["RobotSpec", "UR3_SPEC", "ROBOTS", "DH_BASE_IN_BASE_LINK"]
+__all__ = ["RobotSpec", "Workspace", "UR3_SPEC", "ROBOTS", "DH_BASE_IN_BASE_LINK", "get_robot"]
 
 # ROS puts base_link at Rz(pi) of the DH base (UR_FACTS.md); we follow it, so a pose in the DH base frame maps
 # to the URDF/world frame as T_world = DH_BASE_IN_BASE_LINK @ T_dh. Rz(pi) is its own inverse.
 DH_BASE_IN_BASE_LINK = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """The region random references are drawn from: a thick cylinder shell about the base axis (DH base frame).
+
+    Attributes:
+        radius: (min, max) distance of a point from the base z axis [m].
+        height: (min, max) height of a point above the base [m].
+    """
+
+    radius: tuple[float, float]
+    height: tuple[float, float]
 
 
 @dataclass(frozen=True)
@@ -37,6 +50,10 @@ class RobotSpec:
         link_radii: Radii of the joint housings shoulder..wrist 3 [m], length 6, for the shapes and the
             solid-cylinder inertia approximation.
         base_radius: Radius of the base housing [m].
+        home_q: The nominal configuration [rad] (official convention) whose IK branch the environments
+            start from: shoulder lifted, elbow up, wrist pointing down.
+        workspace: Where the random references of the tasks are drawn.
+        urdf_name: File name of the generated URDF in the ``ur3_gym.assets`` package.
     """
 
     name: str
@@ -50,6 +67,9 @@ class RobotSpec:
     effort: tuple[float, ...]
     link_radii: tuple[float, ...]
     base_radius: float
+    home_q: tuple[float, ...] = (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
+    workspace: Workspace = Workspace(radius=(0.2, 0.4), height=(0.1, 0.4))
+    urdf_name: str = "ur3.urdf"
 
     def __post_init__(self) -> None:
         """Check that every per-joint field has six entries."""
@@ -58,6 +78,23 @@ class RobotSpec:
                 raise ValueError(f"RobotSpec.{field}: expected 6 values, got {len(getattr(self, field))}")
         if np.shape(self.coms) != (6, 3):
             raise ValueError(f"RobotSpec.coms: expected shape (6, 3), got {np.shape(self.coms)}")
+
+    @property
+    def reach(self) -> float:
+        """Upper arm plus forearm length |a2| + |a3| [m]: the scale the tasks' references are sized by."""
+        return abs(self.dh.a[1]) + abs(self.dh.a[2])
+
+    @property
+    def home_q_array(self) -> np.ndarray:
+        """Home configuration as a (6,) array [rad]."""
+        return np.asarray(self.home_q, dtype=float)
+
+    @property
+    def urdf_path(self) -> str:
+        """Path of the packaged URDF of this model."""
+        from importlib import resources
+
+        return str(resources.files("ur3_gym.assets").joinpath(self.urdf_name))
 
     @property
     def q_min_array(self) -> np.ndarray:
@@ -102,3 +139,15 @@ UR3_SPEC = RobotSpec(
 )
 
 ROBOTS: dict[str, RobotSpec] = {"ur3": UR3_SPEC}
+
+
+def get_robot(name: str) -> RobotSpec:
+    """The robot description registered under ``name`` (a key of ``ROBOTS``, case-insensitive).
+
+    Raises:
+        ValueError: Unknown name; the message lists the models.
+    """
+    key = str(name).lower()
+    if key not in ROBOTS:
+        raise ValueError(f"robot: expected one of {sorted(ROBOTS)}, got {name!r}")
+    return ROBOTS[key]
