@@ -1,24 +1,27 @@
-"""ur3_gym: a Gymnasium benchmark for UR3 Cartesian trajectory tracking.
+"""ur3_gym: a Gymnasium benchmark for Cartesian trajectory tracking with the UR arms.
 
-``import ur3_gym`` registers the environments listed in ``ENV_IDS`` with Gymnasium. The kinematics
-(``ur3_gym.kinematics``) is pure numpy and can be used on its own.
+``import ur3_gym`` registers one environment per task of ``ur3_gym.tasks.TASKS`` with Gymnasium, listed in
+``ENV_IDS``; ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point", sim="kinematic")`` gives the
+native batched vector env of each. The kinematics (``ur3_gym.kinematics``) is pure numpy and can be used on its
+own.
 """
 
 import gymnasium as gym
 
 from ur3_gym.sim import UR3_URDF
+from ur3_gym.tasks import TASKS
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
-# id -> entry point. Options such as sim="kinematic" are keyword arguments of gym.make.
-_ENVS = {
-    "UR3LineTracking-v0": "ur3_gym.envs:UR3LineTrackingEnv",
-    "UR3CircleTracking-v0": "ur3_gym.envs:UR3CircleTrackingEnv",
-}
-for _env_id, _entry_point in _ENVS.items():
-    if _env_id not in gym.registry:
-        gym.register(id=_env_id, entry_point=_entry_point)
+# One id per registered task; options such as sim="kinematic" or robot="ur5" are keyword arguments of gym.make.
+for _task in TASKS.values():
+    if _task.env_id not in gym.registry:
+        gym.register(
+            id=_task.env_id,
+            entry_point=f"ur3_gym.envs:UR3{_task.env_name}TrackingEnv",
+            vector_entry_point=f"ur3_gym.vector:UR3{_task.env_name}TrackingVectorEnv",
+        )
 
-ENV_IDS = tuple(_ENVS)
+ENV_IDS = tuple(task.env_id for task in TASKS.values())
 
 __all__ = ["ENV_IDS", "UR3_URDF", "__version__"]

@@ -1,8 +1,12 @@
-"""Gymnasium environments: track a Cartesian line or circle with the UR3's flange.
+"""Gymnasium environments: track a Cartesian reference with a UR arm's flange.
 
-The environment joins three separate parts: the simulator (``ur3_gym.sim``: joints in, joint states out),
-the reference (``ur3_gym.trajectories``: desired pose and twist against time) and the kinematics
-(``ur3_gym.kinematics``: flange pose and errors). Controllers read only the observation.
+The environment joins separate parts: the simulator (``ur3_gym.sim``: joints in, joint states out), the task
+(``ur3_gym.tasks``: which references), the robot (``ur3_gym.robots``) and the task logic written once for one
+env and for a batch (``ur3_gym.tracking``: observation, reward, success, termination, start state).
+Controllers read only the observation.
+
+One env class per registered task is generated here (``UR3LineTrackingEnv``, ...); ``ENV_CLASSES`` maps the
+env ids to them. No code branches on a task's name.
 """
 
 from __future__ import annotations
@@ -15,57 +19,60 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ur3_gym import kinematics as kin
+from ur3_gym import tracking
 from ur3_gym import trajectories as traj
-from ur3_gym.observation import OBS_LAYOUT, OBS_SIZE, obs_slice
-from ur3_gym.robots import ROBOTS, RobotSpec
+from ur3_gym.observation import OBS_LAYOUT, OBS_SIZE, markdown_table, obs_slice, observation_bounds
+from ur3_gym.robots import get_robot
 from ur3_gym.sim import make_sim
+from ur3_gym.tasks import TASKS, Task
 
-__all__ = ["OBS_LAYOUT", "OBS_SIZE", "UR3TrackingEnv", "UR3LineTrackingEnv", "UR3CircleTrackingEnv", "obs_slice"]
-
-
-def _obs_bounds(spec: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
-    high = np.empty(OBS_SIZE)
-    bounds = {
-        "q": 4 * math.pi,  # beyond the +-2 pi limits: a violation ends the episode one step later at most
-        "qd": 4 * spec.qd_max_array,  # PyBullet may overshoot the commanded speed briefly
-        "position": 1.5,
-        "quaternion": 1.0,
-        "desired_position": 1.5,
-        "desired_quaternion": 1.0,
-        "desired_linear_velocity": 10.0,
-        "desired_angular_velocity": 50.0,
-        "position_error": 3.0,
-        "orientation_error": 1.0,
-        "phase": 1.0,
-    }
-    for name, value in bounds.items():
-        high[obs_slice(name)] = value
-    low = -high
-    low[obs_slice("phase")] = 0.0
-    return low.astype(np.float32), high.astype(np.float32)
+__all__ = ["OBS_LAYOUT", "OBS_SIZE", "UR3TrackingEnv", "ENV_CLASSES", "obs_slice"]
 
 
-def _rotation_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors (axis * angle) of (N, 3, 3) rotations, angles in [0, pi]."""
-    Q = kin.quaternion_from_rotation(R)
-    n = np.linalg.norm(Q[:, 1:], axis=-1)
-    angle = 2.0 * np.arctan2(n, Q[:, 0])
-    scale = np.where(n > 1e-15, angle / np.where(n > 1e-15, n, 1.0), 2.0)  # small-angle limit: 2 eps
-    return Q[:, 1:] * scale[:, None]
+def _check_arguments(sim, render_mode, control_freq, orientation_weight, init_noise, timing, modes) -> None:
+    if sim not in ("pybullet", "kinematic"):
+        raise ValueError(f"sim: expected 'pybullet' or 'kinematic', got {sim!r}")
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode: expected None or one of {modes}, got {render_mode!r}")
+    if not (np.isfinite(control_freq) and control_freq > 0):
+        raise ValueError(f"control_freq: expected a positive frequency in Hz, got {control_freq}")
+    for name, value in (("orientation_weight", orientation_weight), ("init_noise", init_noise)):
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{name}: expected a finite number >= 0, got {value}")
+    if timing not in traj.TIMING_LAWS:
+        raise ValueError(f"timing: expected one of {sorted(traj.TIMING_LAWS)}, got {timing!r}")
+
+
+def episode_steps(duration: float, control_freq: float) -> int:
+    """Number of control steps of a reference of ``duration`` seconds, checked against the bound.
+
+    Raises:
+        ValueError: ``duration`` not positive, or longer than ``tracking.MAX_EPISODE_STEPS`` steps.
+    """
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration: expected a positive number of seconds, got {duration}")
+    n_steps = max(1, round(duration * control_freq))
+    if n_steps > tracking.MAX_EPISODE_STEPS:
+        raise ValueError(
+            f"duration: expected at most {tracking.MAX_EPISODE_STEPS} control steps "
+            f"({tracking.MAX_EPISODE_STEPS / control_freq:g} s at {control_freq:g} Hz), got {duration} s "
+            f"({n_steps} steps)"
+        )
+    return n_steps
 
 
 class UR3TrackingEnv(gym.Env):
-    """Track a Cartesian reference with the UR3 flange by commanding joint velocities.
+    """Track a Cartesian reference with a UR arm's flange by commanding joint velocities.
 
-    Shared implementation of ``UR3LineTrackingEnv`` and ``UR3CircleTrackingEnv``; see their docstrings.
+    Shared implementation of the generated per-task classes (``UR3LineTrackingEnv``, ...); see their
+    docstrings for the spaces, reward and arguments.
 
     Args:
         sim: "pybullet" (dynamics) or "kinematic" (exact integration of the commanded speeds).
         render_mode: None, "rgb_array" or "human".
         randomize: Draw a new random reference from ``np_random`` at each reset instead of the fixed one.
         control_freq: Control frequency [Hz].
-        duration: Length of the reference [s]; None for the task's default.
+        duration: Length of the reference [s]; None for the task's default on this robot.
         timing: Timing law of the reference ("quintic", "trapezoidal", "linear").
         orientation_weight: Weight w of the orientation error in the reward [m/rad].
         init_noise: Half-width of the uniform perturbation of the initial joints [rad].
@@ -78,7 +85,7 @@ class UR3TrackingEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
 
-    task: str | None = None  # "line" or "circle": set by the subclasses
+    task: Task | None = None  # set by the generated subclasses
 
     def __init__(
         self,
@@ -96,23 +103,27 @@ class UR3TrackingEnv(gym.Env):
         success_orientation_threshold: float = math.radians(5.0),
         render_size: tuple[int, int] = (480, 360),
     ) -> None:
-        if self.task not in ("line", "circle"):
-            raise TypeError("UR3TrackingEnv is abstract: use UR3LineTrackingEnv or UR3CircleTrackingEnv")
-        if sim not in ("pybullet", "kinematic"):
-            raise ValueError(f"sim: expected 'pybullet' or 'kinematic', got {sim!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode: expected None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
-        if robot not in ROBOTS:
-            raise ValueError(f"robot: expected one of {sorted(ROBOTS)}, got {robot!r}")
-        if not (np.isfinite(control_freq) and control_freq > 0):
-            raise ValueError(f"control_freq: expected a positive frequency in Hz, got {control_freq}")
-        for name, value in (("orientation_weight", orientation_weight), ("init_noise", init_noise)):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a finite number >= 0, got {value}")
-        if timing not in traj.TIMING_LAWS:
-            raise ValueError(f"timing: expected one of {sorted(traj.TIMING_LAWS)}, got {timing!r}")
+        if self.task is None:
+            raise TypeError("UR3TrackingEnv is abstract: make a registered id (ur3_gym.ENV_IDS) or an ENV_CLASSES entry")
+        self._init_kwargs = {
+            "sim": sim,
+            "render_mode": render_mode,
+            "randomize": randomize,
+            "control_freq": control_freq,
+            "duration": duration,
+            "timing": timing,
+            "orientation_weight": orientation_weight,
+            "init_noise": init_noise,
+            "robot": robot,
+            "physics_time_step": physics_time_step,
+            "success_position_threshold": success_position_threshold,
+            "success_orientation_threshold": success_orientation_threshold,
+            "render_size": render_size,
+        }
+        _check_arguments(
+            sim, render_mode, control_freq, orientation_weight, init_noise, timing, self.metadata["render_modes"]
+        )
+        self.robot = get_robot(robot)
         self.sim_backend = sim
         self.render_mode = render_mode
         self.randomize = bool(randomize)
@@ -121,86 +132,86 @@ class UR3TrackingEnv(gym.Env):
         self.timing = timing
         self.orientation_weight = float(orientation_weight)
         self.init_noise = float(init_noise)
-        self.robot = ROBOTS[robot]
         self.success_position_threshold = float(success_position_threshold)
         self.success_orientation_threshold = float(success_orientation_threshold)
         self.render_size = tuple(render_size)
         # Per-instance copy: never mutate the class-level dict.
         self.metadata = {**type(self).metadata, "render_fps": self.control_freq}
-
-        default = traj.BENCHMARK_LINE if self.task == "line" else traj.BENCHMARK_CIRCLE
-        self.duration = float(default["duration"] if duration is None else duration)
-        if not (np.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration: expected a positive number of seconds, got {duration}")
-        self.n_steps = max(1, round(self.duration * self.control_freq))
-        self._fixed_reference = self._make_fixed_reference()
-
-        gui = render_mode == "human"
-        if gui and not os.environ.get("DISPLAY"):
-            # Headless machines (CI, servers) still run a human-mode env, e.g. under gymnasium's checker.
-            gym.logger.warn("render_mode='human' needs a display ($DISPLAY is not set): no window will open")
-            gui = False
-        if sim == "pybullet":
-            substeps = round(self.dt / physics_time_step)
-            if substeps < 1 or abs(substeps * physics_time_step - self.dt) > 1e-9:
-                raise ValueError(
-                    f"physics_time_step: the control period {self.dt} s must be a whole multiple of it, "
-                    f"got {physics_time_step} s"
-                )
-            self.sim = make_sim("pybullet", spec=self.robot, time_step=physics_time_step, substeps=substeps, gui=gui)
-        else:
-            self.sim = make_sim("kinematic", spec=self.robot, time_step=self.dt, substeps=1, gui=gui)
+        self.duration = float(self.task.duration_for(self.robot) if duration is None else duration)
+        self._default_n_steps = episode_steps(self.duration, self.control_freq)
+        self.n_steps = self._default_n_steps
+        self._fixed_reference = self.task.fixed_reference(self.robot, self.duration, self.timing)
+        self.sim = self._make_sim(physics_time_step)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        low, high = _obs_bounds(self.robot)
+        low, high = observation_bounds(self.robot)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
 
         self._dh = self.robot.dh
         self._qd_max = self.robot.qd_max_array
         self._q_min = self.robot.q_min_array
         self._q_max = self.robot.q_max_array
-        self.reference: traj.Reference = self._fixed_reference
+        self.reference: traj.Reference | None = self._fixed_reference
+        self._fixed_table: tracking.ReferenceTable | None = None
+        self._table: tracking.ReferenceTable | None = None
         self._k = 0
         self._reference_drawn = False
-        self._T_d: np.ndarray | None = None
+
+    def _make_sim(self, physics_time_step: float):
+        gui = self.render_mode == "human"
+        if gui and not os.environ.get("DISPLAY"):
+            # Headless machines (CI, servers) still run a human-mode env, e.g. under gymnasium's checker.
+            gym.logger.warn("render_mode='human' needs a display ($DISPLAY is not set): no window will open")
+            gui = False
+        if self.sim_backend == "kinematic":
+            return make_sim("kinematic", spec=self.robot, time_step=self.dt, substeps=1, gui=gui)
+        substeps = round(self.dt / physics_time_step)
+        if substeps < 1 or abs(substeps * physics_time_step - self.dt) > 1e-9:
+            raise ValueError(
+                f"physics_time_step: the control period {self.dt} s must be a whole multiple of it, "
+                f"got {physics_time_step} s"
+            )
+        return make_sim("pybullet", spec=self.robot, time_step=physics_time_step, substeps=substeps, gui=gui)
 
     # ---------------------------------------------------------------------------------------------- reference
 
-    def _make_fixed_reference(self) -> traj.Reference:
-        if self.task == "line":
-            return traj.benchmark_line(self.duration, self.timing, self.robot.dh)
-        return traj.benchmark_circle(self.duration, self.timing, self.robot.dh)
+    def _reference_table(self, options: dict | None) -> tracking.ReferenceTable:
+        """The reference of the next episode: the user's (``options["reference"]``), a random or the fixed one."""
+        user = (options or {}).get("reference")
+        if user is not None:
+            self.reference = None
+            return tracking.user_reference_table(user, self._default_n_steps, self.dt, self._dh)
+        if self.randomize:
+            self.reference = self.task.random_reference(self.np_random, self.robot, self.duration, self.timing)
+            return self._tabulate(self.reference)
+        if self._fixed_table is None:  # the fixed reference's table is built once
+            self._fixed_table = self._tabulate(self._fixed_reference)
+        self.reference = self._fixed_reference
+        return self._fixed_table
 
-    def _draw_reference(self) -> traj.Reference:
-        draw = traj.random_line if self.task == "line" else traj.random_circle
-        return draw(self.np_random, self.duration, self.timing, self.robot.dh)
-
-    def _tabulate_reference(self) -> None:
-        """Desired poses at every control instant and the mean twists between them, computed once per reset."""
-        t = np.arange(self.n_steps + 1) * self.dt
-        T = self.reference.poses(t)
-        p, R = T[:, :3, 3], T[:, :3, :3]
-        self._T_d = T
-        self._p_d = p
-        self._Q_d = kin.quaternion_from_rotation(R)
-        twist = np.zeros((self.n_steps + 1, 6))  # the last instant has no next period: zero twist
-        twist[:-1, :3] = np.diff(p, axis=0) / self.dt
-        twist[:-1, 3:] = _rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)) / self.dt
-        self._twist_d = twist
+    def _tabulate(self, reference: traj.Reference) -> tracking.ReferenceTable:
+        t = np.arange(self._default_n_steps + 1) * self.dt
+        return tracking.tabulate(reference.poses(t), self.dt)
 
     # ---------------------------------------------------------------------------------------------- gym API
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start an episode on the reference's first pose; see the class docstring."""
+        """Start an episode on the reference's first pose; see the class docstring.
+
+        Args:
+            seed: Seed of ``np_random``.
+            options: ``{"reference": poses}`` tracks a user reference this episode: an array
+                (n_steps + 1, 4, 4) of desired flange poses in the DH base frame at the control instants (the
+                episode lasts n_steps), or a callable t -> (4, 4) sampled at the env's control instants.
+                It is checked against the workspace like the built-in references.
+
+        Returns:
+            ``(observation, info)``.
+        """
         super().reset(seed=seed)
-        if self.randomize:
-            self.reference = self._draw_reference()
-            self._tabulate_reference()
-        elif self._T_d is None:  # the fixed reference's table is built once
-            self._tabulate_reference()
-        q0 = kin.ik_closest(self._T_d[0], traj.HOME_Q, self._dh, self._q_min, self._q_max)
-        if self.init_noise > 0:
-            q0 = np.clip(q0 + self.np_random.uniform(-self.init_noise, self.init_noise, 6), self._q_min, self._q_max)
+        self._table = self._reference_table(options)
+        self.n_steps = self._table.n_steps
+        q0 = tracking.start_joints(self._table.T[0], self.robot, self.np_random, self.init_noise)
         self.sim.reset(q0)
         self._k = 0
         self._reference_drawn = False
@@ -211,6 +222,8 @@ class UR3TrackingEnv(gym.Env):
 
     def step(self, action):
         """Apply normalised joint velocities for one control period; see the class docstring."""
+        if self._table is None:
+            raise RuntimeError("step() called before reset(): call reset() first")
         a = np.asarray(action, dtype=float)
         if a.shape != (6,):
             raise ValueError(f"action: expected shape (6,), got {a.shape}")
@@ -227,48 +240,76 @@ class UR3TrackingEnv(gym.Env):
         obs, info = self._observe(clipped)
         terminated = info["joint_limit_violation"] or bool(info["self_collision"])
         truncated = self._k >= self.n_steps and not terminated
-        reward = -(info["position_error"] + self.orientation_weight * info["orientation_error"])
+        reward = tracking.reward(info["position_error"], info["orientation_error"], self.orientation_weight)
         if self.render_mode == "human":
             self._render_human()
         return obs, reward, terminated, truncated, info
 
     def _observe(self, clipped: int):
-        k = self._k
+        k, table = self._k, self._table
         nxt = min(k + 1, self.n_steps)
         q, qd = self.sim.joint_state()
-        T, Q = kin.fk_with_quaternion(q, self._dh)
-        p = T[:3, 3]
-        e_p = self._p_d[k] - p
-        e_o = kin.quaternion_error(self._Q_d[k], Q)
-        # |e_o| = sin(theta / 2) (the error quaternion's scalar part is kept >= 0).
-        ori_err = 2.0 * math.asin(min(1.0, math.sqrt(float(e_o @ e_o))))
-        pos_err = math.sqrt(float(e_p @ e_p))
-        obs = np.concatenate(
-            (q, qd, p, Q, self._p_d[nxt], self._Q_d[nxt], self._twist_d[k], e_p, e_o, (k / self.n_steps,)),
-            dtype=np.float32,
+        obs, pos_err, ori_err, T = tracking.observe(
+            q, qd, (table.p[k], table.Q[k], table.twist[k]), (table.p[nxt], table.Q[nxt]), k / self.n_steps, self._dh
         )
-        limit = bool(((q < self._q_min) | (q > self._q_max)).any())
-        contacts = self.sim.self_contacts() if k > 0 else []
         info = {
             "time": k * self.dt,
             "position_error": pos_err,
             "orientation_error": ori_err,
-            "desired_pose": self._T_d[k].copy(),
+            "desired_pose": table.T[k].copy(),
             "actual_pose": T,
             "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "is_success": pos_err <= self.success_position_threshold and ori_err <= self.success_orientation_threshold,
+            "joint_limit_violation": bool(tracking.joint_limit_violation(q, self._q_min, self._q_max)),
+            "self_collision": self.sim.self_contacts() if k > 0 else [],
+            "is_success": bool(
+                tracking.success(
+                    pos_err, ori_err, self.success_position_threshold, self.success_orientation_threshold
+                )
+            ),
         }
         return obs, info
+
+    # ---------------------------------------------------------------------------------------------- copies
+
+    def __getstate__(self) -> dict:
+        """Constructor arguments and the episode state: a copy builds its own simulator from them."""
+        q, qd = self.sim.joint_state()
+        return {
+            "init_kwargs": self._init_kwargs,
+            "joints": (q, qd, getattr(self.sim, "commanded_velocities", qd)),
+            "episode": {
+                "_table": self._table,
+                "n_steps": self.n_steps,
+                "_k": self._k,
+                "reference": self.reference,
+                "_fixed_table": self._fixed_table,
+            },
+            "np_random": None if self._np_random is None else self._np_random.bit_generator.state,
+            "np_random_seed": self._np_random_seed,
+        }
+
+    def __setstate__(self, state: dict) -> None:
+        """Rebuild the env from its arguments (a new simulator) and put it in the saved state."""
+        self.__init__(**state["init_kwargs"])
+        self.__dict__.update(state["episode"])
+        q, qd, command = state["joints"]
+        self.sim.reset(q, qd)
+        self.sim.set_joint_velocities(command)
+        if state["np_random"] is not None:
+            rng = np.random.Generator(np.random.PCG64())
+            rng.bit_generator.state = state["np_random"]
+            self._np_random = rng
+        self._np_random_seed = state["np_random_seed"]
 
     # ---------------------------------------------------------------------------------------------- render
 
     def _show_reference(self) -> None:
+        if self._table is None:
+            return
         if not self._reference_drawn:
-            self.sim.show_reference(path=self._p_d[:: max(1, self.n_steps // 100)])
+            self.sim.show_reference(path=self._table.p[:: max(1, self.n_steps // 100)])
             self._reference_drawn = True
-        self.sim.show_reference(target=self._p_d[min(self._k, self.n_steps)])
+        self.sim.show_reference(target=self._table.p[min(self._k, self.n_steps)])
 
     def _render_human(self) -> None:
         self._show_reference()
@@ -294,38 +335,27 @@ class UR3TrackingEnv(gym.Env):
 _ENV_DOC = """
 
     ## Description
-    A UR3 arm ({backend_note}) must make its flange (the tool flange, DH frame 6) follow {task_text}
-    in position and orientation. The reference is timed: at each control instant it gives the desired
-    pose and the desired twist. Classical controllers (``ur3_gym.controllers``) and learned agents act on
-    the same observation and are scored by the same errors.
+    A UR arm (the UR3 by default; any model of ``ur3_gym.robots.ROBOTS`` with ``robot=``), simulated with
+    PyBullet dynamics or exact kinematics, must make its flange (DH frame 6) follow {summary} in position and
+    orientation: by default {benchmark_text}; with ``randomize=True`` a random one each reset; with
+    ``reset(options={{"reference": poses}})`` the user's. The reference is timed: at each control instant it
+    gives the desired pose and the desired twist. Classical controllers (``ur3_gym.controllers``) and learned
+    agents act on the same observation and are scored by the same errors. On other robots the fixed reference is
+    scaled: positions by the ratio of the reaches |a2| + |a3|, the duration by the ratio of the slowest joint
+    speed limits (``ur3_gym.tasks.base``).
 
     ## Action Space
-    ``Box(-1, 1, (6,), float32)``: joint velocities normalised by the UR3 speed limits.
-
-    | Index | Action | Unit | Scale |
-    |---|---|---|---|
-    | 0-2 | shoulder pan, shoulder lift, elbow velocity | rad/s | x pi (180 deg/s) |
-    | 3-5 | wrist 1, 2, 3 velocity | rad/s | x 2 pi (360 deg/s) |
-
-    Values outside [-1, 1] are clipped (counted in ``info["action_clipped"]``); NaN or inf raise ValueError.
+    ``Box(-1, 1, (6,), float32)``: joint velocities normalised by the robot's speed limits
+    (``RobotSpec.qd_max``; on the UR3 pi rad/s for joints 0-2 and 2 pi rad/s for the wrists, on the UR5
+    pi rad/s for all). Values outside [-1, 1] are clipped (counted in ``info["action_clipped"]``); NaN or inf
+    raise ValueError.
 
     ## Observation Space
-    ``Box((39,), float32)``; the fields and slices are in ``ur3_gym.envs.OBS_LAYOUT``. Frames: the DH base
-    frame of ``ur3_gym.kinematics`` (ROS ``base_link`` turned by Rz(pi)); quaternions (w, x, y, z).
+    ``Box(({obs_size},), float32)``, defined by the table ``ur3_gym.observation.OBS_FIELDS`` (bounds, training
+    scales). Frames: the DH base frame of ``ur3_gym.kinematics`` (ROS ``base_link`` turned by Rz(pi));
+    quaternions (w, x, y, z).
 
-    | Index | Observation | Unit |
-    |---|---|---|
-    | 0-5 | joint positions q | rad |
-    | 6-11 | joint velocities | rad/s |
-    | 12-14 | flange position | m |
-    | 15-18 | flange orientation quaternion | - |
-    | 19-21 | desired position at the next control instant | m |
-    | 22-25 | desired orientation quaternion at the next control instant | - |
-    | 26-28 | desired linear velocity: mean over the next control period | m/s |
-    | 29-31 | desired angular velocity: mean over the next control period | rad/s |
-    | 32-34 | position error: desired position now minus flange position | m |
-    | 35-37 | orientation error: quaternion error (Chiaverini & Siciliano) of desired now vs flange | - |
-    | 38 | phase: time / duration | - |
+{obs_table}
 
     The desired twist is the mean over the coming period (the finite difference of the desired poses),
     so that a discrete-time controller's feedforward moves exactly onto the next desired pose.
@@ -338,12 +368,13 @@ _ENV_DOC = """
     ``self_collision`` (pairs of links in contact) and ``is_success`` (both errors under the thresholds).
 
     ## Starting State
-    The joints of the analytic-IK solution of the reference's first pose nearest ``ur3_gym.trajectories.HOME_Q``
-    = (0, -90, 90, -90, -90, 0) deg (shoulder lifted, elbow up, wrist down), within the joint limits, plus a
-    uniform perturbation of +-``init_noise`` rad per joint; zero joint velocities.
+    The joints of the analytic-IK solution of the reference's first pose nearest the robot's home pose
+    ``RobotSpec.home_q`` = (0, -90, 90, -90, -90, 0) deg (shoulder lifted, elbow up, wrist down), within the
+    joint limits, plus a uniform perturbation of +-``init_noise`` rad per joint; zero joint velocities.
 
     ## Episode End
-    * Truncation: the end of the reference, after ``round(duration * control_freq)`` steps.
+    * Truncation: the end of the reference, after ``round(duration * control_freq)`` steps (at most
+      ``ur3_gym.tracking.MAX_EPISODE_STEPS`` = {max_steps}), or n_steps for a user reference of n_steps + 1 poses.
     * Termination: a joint outside its position limits (``info["joint_limit_violation"]``), or, in the
       PyBullet backend, two links of the arm in contact (``info["self_collision"]``).
 
@@ -354,7 +385,7 @@ _ENV_DOC = """
     | `render_mode` | `None` | `None`, `"rgb_array"` (headless TinyRenderer frames) or `"human"` (PyBullet GUI) |
     | `randomize` | `False` | `False`: the fixed benchmark reference; `True`: a random one from `np_random` each reset |
     | `control_freq` | `25.0` | control frequency [Hz] (0.04 s per step, as panda-gym) |
-    | `duration` | `None` | length of the reference [s]; `None`: {default_duration} s |
+    | `duration` | `None` | length of the reference [s]; `None`: {default_duration} s on the UR3 (x speed ratio) |
     | `timing` | `"quintic"` | timing law: `"quintic"`, `"trapezoidal"` or `"linear"` |
     | `orientation_weight` | `0.1` | weight w of the orientation error in the reward [m/rad] |
     | `init_noise` | `0.0` | half-width of the uniform initial joint perturbation [rad] |
@@ -369,31 +400,27 @@ _ENV_DOC = """
 """
 
 
-class UR3LineTrackingEnv(UR3TrackingEnv):
-    """Track a straight line with the UR3 flange (``UR3LineTracking-v0``)."""
-
-    task = "line"
+def _indent(text: str, spaces_: int = 4) -> str:
+    return "\n".join(" " * spaces_ + line for line in text.splitlines())
 
 
-class UR3CircleTrackingEnv(UR3TrackingEnv):
-    """Track a circle with the UR3 flange (``UR3CircleTracking-v0``)."""
+def _env_class(task: Task) -> type[UR3TrackingEnv]:
+    name = f"UR3{task.env_name}TrackingEnv"
+    doc = f"Track {task.summary} with a UR arm's flange (``{task.env_id}``)." + _ENV_DOC.format(
+        summary=task.summary,
+        benchmark_text=task.benchmark_text,
+        obs_size=OBS_SIZE,
+        obs_table=_indent(markdown_table()),
+        max_steps=tracking.MAX_EPISODE_STEPS,
+        default_duration=task.default_duration,
+    )
+    return type(name, (UR3TrackingEnv,), {"task": task, "__doc__": doc, "__module__": __name__})
 
-    task = "circle"
 
-
-UR3LineTrackingEnv.__doc__ += _ENV_DOC.format(
-    backend_note="PyBullet dynamics or exact kinematics",
-    task_text=(
-        "a straight line: by default the fixed benchmark line of ``ur3_gym.trajectories.BENCHMARK_LINE``, "
-        "0.26 m at constant orientation, which passes within 1 degree of the wrist singularity"
-    ),
-    default_duration=traj.BENCHMARK_LINE["duration"],
-)
-UR3CircleTrackingEnv.__doc__ += _ENV_DOC.format(
-    backend_note="PyBullet dynamics or exact kinematics",
-    task_text=(
-        "a circle: by default the fixed benchmark circle of ``ur3_gym.trajectories.BENCHMARK_CIRCLE``, "
-        "radius 0.08 m, horizontal, tool pointing down, well inside the workspace"
-    ),
-    default_duration=traj.BENCHMARK_CIRCLE["duration"],
-)
+# env id -> class, one per registered task; each class is also a module attribute (string entry points).
+ENV_CLASSES: dict[str, type[UR3TrackingEnv]] = {}
+for _task in TASKS.values():
+    _cls = _env_class(_task)
+    globals()[_cls.__name__] = _cls
+    ENV_CLASSES[_task.env_id] = _cls
+    __all__.append(_cls.__name__)

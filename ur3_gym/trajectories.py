@@ -24,19 +24,14 @@ __all__ = [
     "Reference",
     "LineReference",
     "CircleReference",
-    "benchmark_line",
-    "benchmark_circle",
-    "random_line",
-    "random_circle",
     "TOOL_DOWN",
-    "HOME_Q",
+    "MIN_HEIGHT",
+    "check_poses",
+    "rotation_about",
 ]
 
 # Tool pointing down (z6 = -z0), x6 along the base x axis.
 TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
-# The nominal configuration (official convention) whose IK branch the environments start from: shoulder
-# lifted, elbow up, wrist pointing down.
-HOME_Q = np.array([0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0])
 # Lowest height the flange may reach [m]: tracking below it would drive the tool into the floor.
 MIN_HEIGHT = 0.02
 
@@ -69,7 +64,7 @@ def _linear(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 TIMING_LAWS = {"quintic": _quintic, "trapezoidal": _trapezoidal, "linear": _linear}
 
 
-def _rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+def rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rodrigues: rotations by ``angle`` (N,) about the unit ``axis`` (3,) -> (N, 3, 3)."""
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     a = np.asarray(angle, dtype=float)[..., None, None]
@@ -156,22 +151,33 @@ class Reference(abc.ABC):
         solution at each of ``n`` evenly spaced instants.
         """
         t = np.linspace(0.0, self.duration, n)
-        T = self.poses(t)
-        low = T[:, 2, 3] < MIN_HEIGHT
-        if low.any():
-            i = int(np.argmax(low))
-            raise ValueError(
-                f"{type(self).__name__}: leaves the workspace at t = {t[i]:.3f} s, position "
-                f"{np.round(T[i, :3, 3], 4).tolist()} m: below the floor margin z >= {MIN_HEIGHT} m"
-            )
-        sol = kin.ik(T, self.dh)
-        unreachable = np.isnan(sol).any(axis=-1).all(axis=-1)
-        if unreachable.any():
-            i = int(np.argmax(unreachable))
-            raise ValueError(
-                f"{type(self).__name__}: leaves the workspace at t = {t[i]:.3f} s, position "
-                f"{np.round(T[i, :3, 3], 4).tolist()} m: {_why_unreachable(T[i], self.dh)}"
-            )
+        check_poses(self.poses(t), t, self.dh, what=type(self).__name__)
+
+
+def check_poses(T: np.ndarray, t: np.ndarray, dh: kin.DHTable, what: str = "reference") -> None:
+    """Raise ValueError naming the first instant where desired flange poses leave the reachable workspace.
+
+    Args:
+        T: Desired flange poses, (n, 4, 4), DH base frame.
+        t: Their instants [s], (n,).
+        dh: Robot.
+        what: Name of the reference, for the message.
+
+    Raises:
+        ValueError: A pose below the floor margin ``MIN_HEIGHT`` or without an IK solution; the message gives
+            the index, the time, the position and the reason.
+    """
+    low = T[:, 2, 3] < MIN_HEIGHT
+    sol = kin.ik(T, dh)
+    unreachable = np.isnan(sol).any(axis=-1).all(axis=-1)
+    bad = low | unreachable
+    if bad.any():
+        i = int(np.argmax(bad))
+        reason = f"below the floor margin z >= {MIN_HEIGHT} m" if low[i] else _why_unreachable(T[i], dh)
+        raise ValueError(
+            f"{what}: leaves the workspace at instant {i} (t = {t[i]:.3f} s), position "
+            f"{np.round(T[i, :3, 3], 4).tolist()} m: {reason} ({int(bad.sum())} of {len(bad)} instants out)"
+        )
 
 
 def _why_unreachable(T: np.ndarray, dh: kin.DHTable) -> str:
@@ -231,7 +237,7 @@ class LineReference(Reference):
             R = np.broadcast_to(self.orientation, (*np.shape(s), 3, 3)).copy()
             w = np.zeros_like(v)
         else:
-            R = self.orientation @ _rotation_about(self._axis, s * self._angle)
+            R = self.orientation @ rotation_about(self._axis, s * self._angle)
             w = (ds * self._angle)[..., None] * (self.orientation @ self._axis)
         return p, R, v, w
 
@@ -297,155 +303,6 @@ class CircleReference(Reference):
             R = np.broadcast_to(self.orientation, (*np.shape(s), 3, 3)).copy()
             w = np.zeros_like(v)
         else:
-            R = _rotation_about(self.normal, phi - self.start_angle) @ self.orientation
+            R = rotation_about(self.normal, phi - self.start_angle) @ self.orientation
             w = dphi[..., None] * self.normal
         return p, R, v, w
-
-
-# --------------------------------------------------------------------------------------------------
-# Benchmark references (fixed) and random ones
-# --------------------------------------------------------------------------------------------------
-
-_C91, _S91 = math.cos(math.radians(91.0)), math.sin(math.radians(91.0))
-# The fixed line: 0.26 m along the base y axis at x = -0.28 m, z = 0.25 m, in 16 s (quintic timing), with
-# the tool held horizontal along -y and tilted 1 degree down (orientation Rx(91 deg)). On the way the last
-# joint's axis lines up with the shoulder axes to within 1 degree: the wrist singularity (sin q5 = 0),
-# approached to |sin q5| = 0.0175, as the report's line passed through a singularity. The exact joint path
-# stays (just) within the UR3 speed limits, so a perfect tracker exists; the Jacobian pseudo-inverse
-# saturates the wrist speeds there.
-BENCHMARK_LINE = {
-    "start": (-0.28, -0.32, 0.25),
-    "end": (-0.28, -0.06, 0.25),
-    "orientation": ((1.0, 0.0, 0.0), (0.0, _C91, -_S91), (0.0, _S91, _C91)),
-    "duration": 16.0,
-}
-# The fixed circle: radius 0.08 m in the horizontal plane z = 0.20 m about (-0.30, -0.10), one turn in 6 s,
-# tool pointing down: well inside the workspace (|sin q5| = 1 and |sin q3| >= 0.7 all along).
-BENCHMARK_CIRCLE = {
-    "center": (-0.30, -0.10, 0.20),
-    "radius": 0.08,
-    "normal": (0.0, 0.0, 1.0),
-    "duration": 6.0,
-}
-
-
-def benchmark_line(duration: float | None = None, timing: str = "quintic", dh: kin.DHTable = kin.UR3) -> LineReference:
-    """The fixed benchmark line (``BENCHMARK_LINE``), passing close to the wrist singularity.
-
-    Args:
-        duration: Length [s]; default ``BENCHMARK_LINE["duration"]``.
-        timing: Timing law.
-        dh: Robot.
-
-    Returns:
-        The reference.
-    """
-    cfg = BENCHMARK_LINE
-    return LineReference(
-        duration=cfg["duration"] if duration is None else duration,
-        timing=timing,
-        dh=dh,
-        start=np.array(cfg["start"]),
-        end=np.array(cfg["end"]),
-        orientation=np.array(cfg["orientation"]),
-    )
-
-
-def benchmark_circle(
-    duration: float | None = None, timing: str = "quintic", dh: kin.DHTable = kin.UR3
-) -> CircleReference:
-    """The fixed benchmark circle (``BENCHMARK_CIRCLE``), well inside the workspace.
-
-    Args:
-        duration: Length [s]; default ``BENCHMARK_CIRCLE["duration"]``.
-        timing: Timing law.
-        dh: Robot.
-
-    Returns:
-        The reference.
-    """
-    cfg = BENCHMARK_CIRCLE
-    return CircleReference(
-        duration=cfg["duration"] if duration is None else duration,
-        timing=timing,
-        dh=dh,
-        center=np.array(cfg["center"]),
-        radius=cfg["radius"],
-        normal=np.array(cfg["normal"]),
-        orientation=TOOL_DOWN,
-    )
-
-
-def _random_tool_orientation(rng: np.random.Generator) -> np.ndarray:
-    # Tool pointing down, turned about the vertical by a random yaw and tilted by up to 30 degrees.
-    yaw, tilt_axis, tilt = rng.uniform(-math.pi, math.pi), rng.uniform(-math.pi, math.pi), rng.uniform(0, math.pi / 6)
-    axis = np.array([math.cos(tilt_axis), math.sin(tilt_axis), 0.0])
-    return _rotation_about(axis, np.array(tilt)) @ _rotation_about(np.array([0, 0, 1.0]), np.array(yaw)) @ TOOL_DOWN
-
-
-def _random_point(rng: np.random.Generator) -> np.ndarray:
-    # A point of the UR3's comfortable workspace: 0.20..0.40 m from the base axis, 0.10..0.40 m high.
-    r, phi, z = rng.uniform(0.2, 0.4), rng.uniform(-math.pi, math.pi), rng.uniform(0.1, 0.4)
-    return np.array([r * math.cos(phi), r * math.sin(phi), z])
-
-
-def _draw(rng: np.random.Generator, build, tries: int = 200):
-    for _ in range(tries):
-        try:
-            return build()
-        except ValueError:
-            continue  # unreachable draw: draw again (rejection sampling)
-    raise RuntimeError(f"no reachable reference found in {tries} draws")
-
-
-def random_line(rng: np.random.Generator, duration: float = 4.0, timing: str = "quintic", dh=kin.UR3):
-    """A random reachable line, 0.1 to 0.3 m long, drawn from ``rng``, orientation held.
-
-    Args:
-        rng: Random generator (an environment's ``np_random``).
-        duration: Length [s].
-        timing: Timing law.
-        dh: Robot.
-
-    Returns:
-        A ``LineReference``.
-    """
-
-    def build():
-        start = _random_point(rng)
-        direction = rng.normal(size=3)
-        end = start + rng.uniform(0.1, 0.3) * direction / np.linalg.norm(direction)
-        return LineReference(
-            duration=duration, timing=timing, dh=dh, start=start, end=end, orientation=_random_tool_orientation(rng)
-        )
-
-    return _draw(rng, build)
-
-
-def random_circle(rng: np.random.Generator, duration: float = 6.0, timing: str = "quintic", dh=kin.UR3):
-    """A random reachable circle, radius 0.04 to 0.10 m, drawn from ``rng``, orientation held.
-
-    Args:
-        rng: Random generator (an environment's ``np_random``).
-        duration: Length [s].
-        timing: Timing law.
-        dh: Robot.
-
-    Returns:
-        A ``CircleReference``.
-    """
-
-    def build():
-        normal = rng.normal(size=3)
-        return CircleReference(
-            duration=duration,
-            timing=timing,
-            dh=dh,
-            center=_random_point(rng),
-            radius=rng.uniform(0.04, 0.10),
-            normal=normal,
-            start_angle=rng.uniform(-math.pi, math.pi),
-            orientation=_random_tool_orientation(rng),
-        )
-
-    return _draw(rng, build)

@@ -1,0 +1,245 @@
+"""The task logic of the tracking environments, written once for one env and for a batch of them.
+
+Observation, reward, success, termination, the reference tables and the start state are functions of arrays.
+Every function takes either one env's arrays (``q: (6,)``) or a batch's (``q: (N, 6)``) and returns the same
+algebra; the single env (``ur3_gym.envs``) and the native vector env (``ur3_gym.vector``) both call them.
+A single env goes through the kinematics' Python-float path and a batch through vectorised numpy, as
+``ur3_gym.kinematics`` does everywhere: the two agree to rounding (about 1e-16 relative), not bit for bit.
+
+Pure numpy, like the kinematics: no simulator, no Gymnasium.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ur3_gym import kinematics as kin
+from ur3_gym import trajectories as traj
+from ur3_gym.observation import OBS_FIELDS
+from ur3_gym.robots import RobotSpec
+
+__all__ = [
+    "MAX_EPISODE_STEPS",
+    "ReferenceTable",
+    "tabulate",
+    "check_user_poses",
+    "user_reference_table",
+    "start_joints",
+    "observe",
+    "reward",
+    "success",
+    "joint_limit_violation",
+]
+
+# Longest episode [control steps]: the tables take about 100 bytes a step (10 MB at the bound) and a reset
+# tabulates and checks every instant, so an unbounded duration would be a MemoryError or a reset of minutes.
+MAX_EPISODE_STEPS = 100_000
+
+
+class ReferenceTable(NamedTuple):
+    """A reference tabulated at the control instants t_k = k dt, k = 0..n_steps.
+
+    Attributes:
+        T: Desired flange poses, (n_steps + 1, 4, 4), DH base frame.
+        p: Desired positions, (n_steps + 1, 3) [m].
+        Q: Desired orientations as unit quaternions (w, x, y, z), (n_steps + 1, 4).
+        twist: Mean desired twist over the period after each instant, (n_steps + 1, 6) [m/s, rad/s];
+            zero after the last instant (there is no next period).
+    """
+
+    T: np.ndarray
+    p: np.ndarray
+    Q: np.ndarray
+    twist: np.ndarray
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control periods: the episode length."""
+        return len(self.T) - 1
+
+
+def _rotation_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (axis * angle) of (N, 3, 3) rotations, angles in [0, pi]."""
+    Q = kin.quaternion_from_rotation(R)
+    n = np.linalg.norm(Q[:, 1:], axis=-1)
+    angle = 2.0 * np.arctan2(n, Q[:, 0])
+    scale = np.where(n > 1e-15, angle / np.where(n > 1e-15, n, 1.0), 2.0)  # small-angle limit: 2 eps
+    return Q[:, 1:] * scale[:, None]
+
+
+def tabulate(T: np.ndarray, dt: float) -> ReferenceTable:
+    """Tabulate desired poses at the control instants: quaternions and the mean twists between instants.
+
+    The twist is the finite difference of the poses over one period, so that a discrete-time controller's
+    feedforward moves exactly onto the next desired pose.
+
+    Args:
+        T: Desired poses, (n_steps + 1, 4, 4).
+        dt: Control period [s].
+
+    Returns:
+        The table.
+    """
+    p, R = T[:, :3, 3], T[:, :3, :3]
+    twist = np.zeros((len(T), 6))
+    twist[:-1, :3] = np.diff(p, axis=0) / dt
+    twist[:-1, 3:] = _rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)) / dt
+    return ReferenceTable(T, p, kin.quaternion_from_rotation(R), twist)
+
+
+def _first_bad(bad: np.ndarray, dt: float, what: str, expected: str) -> None:
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(
+            f"reference: expected {expected}; instant {i} (t = {i * dt:.3f} s) is not ({what}; "
+            f"{int(bad.sum())} of {len(bad)} instants bad)"
+        )
+
+
+def check_user_poses(poses, dt: float, dh: kin.DHTable) -> np.ndarray:
+    """Check desired flange poses given by a user, as the built-in references are checked.
+
+    Args:
+        poses: (n_steps + 1, 4, 4) homogeneous transforms in the DH base frame at the control instants.
+        dt: Control period [s], for the times in the messages.
+        dh: Robot whose workspace the poses must stay in.
+
+    Returns:
+        The poses as a float64 array.
+
+    Raises:
+        ValueError: Wrong shape, too short or too long, non-finite, not a rigid transform, below the floor
+            margin or out of reach; the message names the first bad instant.
+    """
+    T = np.asarray(poses, dtype=float)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"reference: expected poses of shape (n_steps + 1, 4, 4), got shape {T.shape}")
+    if not 2 <= len(T) <= MAX_EPISODE_STEPS + 1:
+        raise ValueError(f"reference: expected 2 to {MAX_EPISODE_STEPS + 1} poses (n_steps + 1), got {len(T)}")
+    _first_bad(~np.isfinite(T).all(axis=(1, 2)), dt, "NaN or inf", "finite poses")
+    R = T[:, :3, :3]
+    orthonormal = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2)) <= 1e-6
+    rigid = orthonormal & (np.linalg.det(R) > 0) & (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) <= 1e-12)
+    _first_bad(~rigid, dt, "a rotation with last row (0, 0, 0, 1)", "rigid transforms")
+    traj.check_poses(T, np.arange(len(T)) * dt, dh, what="reference")
+    return T
+
+
+def user_reference_table(reference, n_steps: int, dt: float, dh: kin.DHTable) -> ReferenceTable:
+    """The table of a user reference: an array of poses, or a callable t -> (4, 4) sampled at k dt.
+
+    Args:
+        reference: (m + 1, 4, 4) poses (the episode then lasts m steps), or a callable of the time [s]
+            returning a (4, 4) pose, sampled at the env's ``n_steps + 1`` control instants.
+        n_steps: The env's episode length, for a callable.
+        dt: Control period [s].
+        dh: Robot.
+
+    Returns:
+        The checked, tabulated reference.
+    """
+    if callable(reference):
+        poses = []
+        for k in range(n_steps + 1):
+            pose = np.asarray(reference(k * dt), dtype=float)
+            if pose.shape != (4, 4):
+                raise ValueError(f"reference: the callable must return a (4, 4) pose; at t = {k * dt:.3f} s it "
+                                 f"returned shape {pose.shape}")
+            poses.append(pose)
+        reference = np.stack(poses)
+    return tabulate(check_user_poses(reference, dt, dh), dt)
+
+
+def start_joints(T0: np.ndarray, robot: RobotSpec, rng: np.random.Generator, init_noise: float) -> np.ndarray:
+    """The start configuration: the IK solution of the first desired pose nearest the robot's home pose.
+
+    Args:
+        T0: First desired pose (4, 4).
+        robot: Robot model (home pose, joint limits).
+        rng: Generator of the perturbation (drawn only when ``init_noise > 0``).
+        init_noise: Half-width of the uniform perturbation of each joint [rad].
+
+    Returns:
+        Joint positions (6,) within the limits.
+    """
+    q_min, q_max = robot.q_min_array, robot.q_max_array
+    q0 = kin.ik_closest(T0, robot.home_q_array, robot.dh, q_min, q_max)
+    if init_noise > 0:
+        q0 = np.clip(q0 + rng.uniform(-init_noise, init_noise, 6), q_min, q_max)
+    return q0
+
+
+def _flange(q: np.ndarray, dh: kin.DHTable) -> tuple[np.ndarray, np.ndarray]:
+    if q.ndim == 1:
+        return kin.fk_with_quaternion(q, dh)
+    T = kin.fk(q, dh)
+    return T, kin.quaternion_from_rotation(T[:, :3, :3])
+
+
+def _norm(x: np.ndarray):
+    if x.ndim == 1:
+        return math.sqrt(float(x @ x))
+    return np.sqrt(np.einsum("ni,ni->n", x, x))
+
+
+def observe(q, qd, table_now: tuple, table_next: tuple, phase, dh: kin.DHTable):
+    """Observation vector and tracking errors of one env (``q: (6,)``) or a batch (``q: (N, 6)``).
+
+    Args:
+        q: Joint positions [rad].
+        qd: Joint velocities [rad/s].
+        table_now: ``(p, Q, twist)`` rows of the reference table at the current instant k.
+        table_next: ``(p, Q)`` rows at the next instant min(k + 1, n_steps).
+        phase: k / n_steps, a float or (N,).
+        dh: Robot.
+
+    Returns:
+        ``(obs, position_error, orientation_error, T)``: the float32 observation (fields in the order of
+        ``ur3_gym.observation.OBS_FIELDS``), the position error [m] and the orientation error angle [rad]
+        (floats or (N,)), and the flange pose (4, 4) or (N, 4, 4).
+    """
+    p_now, Q_now, twist_now = table_now
+    p_next, Q_next = table_next
+    T, Q = _flange(q, dh)
+    p = T[..., :3, 3]
+    e_p = p_now - p
+    e_o = kin.quaternion_error(Q_now, Q)
+    pos_err = _norm(e_p)
+    # |e_o| = sin(theta / 2) (the error quaternion's scalar part is kept >= 0).
+    if q.ndim == 1:
+        ori_err = 2.0 * math.asin(min(1.0, _norm(e_o)))
+    else:
+        ori_err = 2.0 * np.arcsin(np.minimum(1.0, _norm(e_o)))
+    fields = {
+        "q": q,
+        "qd": qd,
+        "position": p,
+        "quaternion": Q,
+        "desired_position": p_next,
+        "desired_quaternion": Q_next,
+        "desired_linear_velocity": twist_now[..., :3],
+        "desired_angular_velocity": twist_now[..., 3:],
+        "position_error": e_p,
+        "orientation_error": e_o,
+        "phase": np.asarray(phase, dtype=float)[..., None],
+    }
+    obs = np.concatenate([fields[f.name] for f in OBS_FIELDS], axis=-1, dtype=np.float32)
+    return obs, pos_err, ori_err, T
+
+
+def reward(position_error, orientation_error, orientation_weight: float):
+    """``r = -(|e_p| + w * angle)``: the tracking cost, metres and radians weighted by w [m/rad]."""
+    return -(position_error + orientation_weight * orientation_error)
+
+
+def success(position_error, orientation_error, position_threshold: float, orientation_threshold: float):
+    """On track: both errors under their thresholds (a bool or (N,) bools)."""
+    return (position_error <= position_threshold) & (orientation_error <= orientation_threshold)
+
+
+def joint_limit_violation(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray):
+    """Whether any joint is outside its position limits ``q_min``, ``q_max`` (6,) (a bool or (N,) bools)."""
+    return ((q < q_min) | (q > q_max)).any(axis=-1)
