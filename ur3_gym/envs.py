@@ -104,7 +104,7 @@ class UR3TrackingEnv(gym.Env):
         render_size: tuple[int, int] = (480, 360),
     ) -> None:
         if self.task is None:
-            raise TypeError("UR3TrackingEnv is abstract: make a registered id (ur3_gym.ENV_IDS) or an ENV_CLASSES entry")
+            raise TypeError("UR3TrackingEnv is abstract: make a registered id (ur3_gym.ENV_IDS)")
         self._init_kwargs = {
             "sim": sim,
             "render_mode": render_mode,

@@ -27,6 +27,8 @@ __all__ = [
     "TOOL_DOWN",
     "MIN_HEIGHT",
     "check_poses",
+    "check_vector",
+    "check_rotation_matrix",
     "rotation_about",
 ]
 
@@ -65,7 +67,7 @@ TIMING_LAWS = {"quintic": _quintic, "trapezoidal": _trapezoidal, "linear": _line
 
 
 def rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotations by ``angle`` (N,) about the unit ``axis`` (3,) -> (N, 3, 3)."""
+    """Rotations by ``angle`` (N,) about the unit ``axis`` (3,), (N, 3, 3), by Rodrigues' formula."""
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     a = np.asarray(angle, dtype=float)[..., None, None]
     return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
@@ -80,14 +82,16 @@ def _axis_angle(R: np.ndarray) -> tuple[np.ndarray, float]:
     return Q[1:] / n, 2.0 * math.atan2(n, Q[0])
 
 
-def _check_vector(x, name: str, size: int = 3) -> np.ndarray:
+def check_vector(x, name: str, size: int = 3) -> np.ndarray:
+    """``x`` as a float array of ``size`` finite numbers, or a ValueError naming ``name``."""
     x = np.asarray(x, dtype=float)
     if x.shape != (size,) or not np.isfinite(x).all():
         raise ValueError(f"{name}: expected {size} finite numbers, got {x.tolist() if x.size < 20 else x.shape}")
     return x
 
 
-def _check_rotation_matrix(R, name: str) -> np.ndarray:
+def check_rotation_matrix(R, name: str) -> np.ndarray:
+    """``R`` as a (3, 3) float rotation matrix, or a ValueError naming ``name``."""
     T = np.eye(4)
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3):
@@ -215,11 +219,11 @@ class LineReference(Reference):
     def __post_init__(self) -> None:
         """Validate the arguments and check the workspace."""
         self._validate_common()
-        object.__setattr__(self, "start", _check_vector(self.start, "start"))
-        object.__setattr__(self, "end", _check_vector(self.end, "end"))
-        object.__setattr__(self, "orientation", _check_rotation_matrix(self.orientation, "orientation"))
+        object.__setattr__(self, "start", check_vector(self.start, "start"))
+        object.__setattr__(self, "end", check_vector(self.end, "end"))
+        object.__setattr__(self, "orientation", check_rotation_matrix(self.orientation, "orientation"))
         if self.end_orientation is not None:
-            R1 = _check_rotation_matrix(self.end_orientation, "end_orientation")
+            R1 = check_rotation_matrix(self.end_orientation, "end_orientation")
             object.__setattr__(self, "end_orientation", R1)
             axis, angle = _axis_angle(self.orientation.T @ R1)
         else:
@@ -271,8 +275,8 @@ class CircleReference(Reference):
     def __post_init__(self) -> None:
         """Validate the arguments and check the workspace."""
         self._validate_common()
-        object.__setattr__(self, "center", _check_vector(self.center, "center"))
-        n = _check_vector(self.normal, "normal")
+        object.__setattr__(self, "center", check_vector(self.center, "center"))
+        n = check_vector(self.normal, "normal")
         if np.linalg.norm(n) < 1e-9:
             raise ValueError(f"normal: expected a non-zero vector, got {n.tolist()}")
         n = n / np.linalg.norm(n)
@@ -283,7 +287,7 @@ class CircleReference(Reference):
             raise ValueError(f"turns: expected a non-zero finite number, got {self.turns}")
         if self.orientation_mode not in ("hold", "tangent"):
             raise ValueError(f"orientation_mode: expected 'hold' or 'tangent', got {self.orientation_mode!r}")
-        object.__setattr__(self, "orientation", _check_rotation_matrix(self.orientation, "orientation"))
+        object.__setattr__(self, "orientation", check_rotation_matrix(self.orientation, "orientation"))
         ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         u = ref - n * (ref @ n)
         u = u / np.linalg.norm(u)
