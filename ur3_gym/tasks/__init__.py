@@ -15,6 +15,7 @@ __all__ = ["Task", "TASKS", "get_task"]
 _TASK_CLASSES = (
     "ur3_gym.tasks.line:LineTask",
     "ur3_gym.tasks.circle:CircleTask",
+    "ur3_gym.tasks.figure_eight:FigureEightTask",
 )
 
 
