@@ -1,6 +1,9 @@
 """Kinematics against independent references: the report's poses, finite differences, identities."""
 
+import ast
 import math
+import pathlib
+import pickle
 
 import numpy as np
 import pytest
@@ -404,7 +407,159 @@ def test_bad_input_raises_clear_errors():
         kin.quaternion_error([1, 1, 0, 0], [1, 0, 0, 0])
 
 
-def test_dh_table_is_immutable():
+def test_dh_table_is_immutable_hashable_and_picklable():
     with pytest.raises(AttributeError):
         kin.UR3.d = (0,) * 6  # type: ignore[misc]
-    assert kin.PRESETS["ur5"] is kin.UR5
+    for dh in (kin.UR3, kin.UR3_REPORT):
+        kin.ik(kin.fk(np.full(6, 0.3), dh), dh)  # fills the cached IK frame
+        assert "ik_frame" in vars(dh)
+        copy = pickle.loads(pickle.dumps(dh))
+        assert copy == dh and hash(copy) == hash(dh)
+        np.testing.assert_array_equal(
+            kin.ik(kin.fk(np.full(6, 0.3), copy), copy), kin.ik(kin.fk(np.full(6, 0.3), dh), dh)
+        )
+    # The cache belongs to the instance: an equal table built afresh solves the same.
+    fresh = kin.DHTable(d=kin.UR5.d, a=kin.UR5.a, alpha=kin.UR5.alpha, name="UR5")
+    assert fresh == kin.UR5 and hash(fresh) == hash(kin.UR5)
+    assert {kin.UR5: 1}[fresh] == 1
+
+
+# Published official DH tables (UR_FACTS.md: d1, a2, a3, d4, d5, d6), written here independently of the package.
+PUBLISHED_DH = {
+    "ur3": (0.1519, -0.24365, -0.21325, 0.11235, 0.08535, 0.0819),
+    "ur3e": (0.15185, -0.24355, -0.2132, 0.13105, 0.08535, 0.0921),
+    "ur5": (0.089159, -0.425, -0.39225, 0.10915, 0.09465, 0.0823),
+    "ur5e": (0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996),
+    "ur10": (0.1273, -0.612, -0.5723, 0.163941, 0.1157, 0.0922),
+    "ur10e": (0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655),
+    "ur16e": (0.1807, -0.4784, -0.36, 0.17415, 0.11985, 0.11655),
+}
+
+
+@pytest.mark.parametrize("model", sorted(PUBLISHED_DH))
+def test_presets_are_the_published_tables(model):
+    d1, a2, a3, d4, d5, d6 = PUBLISHED_DH[model]
+    dh = kin.PRESETS[model]
+    # Zero pose, derived by hand from the official convention: arm stretched along x (a2, a3 < 0), d4 + d6
+    # along -y, the wrist link d5 pointing down; tool z along -y.
+    T = kin.fk(np.zeros(6), dh)
+    np.testing.assert_allclose(T[:3, 3], [a2 + a3, -(d4 + d6), d1 - d5], atol=1e-12)
+    np.testing.assert_allclose(T[:3, 2], [0.0, -1.0, 0.0], atol=1e-12)
+    # Upright pose q2 = q4 = -90 deg: the upper arm and forearm stand vertically above the shoulder.
+    T = kin.fk(np.array([0, -90, 0, -90, 0, 0]) * DEG, dh)
+    np.testing.assert_allclose(T[:3, 3], [0.0, -(d4 + d6), d1 - a2 - a3 + d5], atol=1e-12)
+
+
+def test_batch_errors_count_and_name_the_first_bad_entries():
+    Q = np.tile([1.0, 1.0, 0.0, 0.0], (1024, 1))
+    with pytest.raises(ValueError, match=r"1024 of 1024 entries are bad; first: \[0\] .*norm 1.41421") as err:
+        kin.quaternion_error(Q, Q)
+    assert len(str(err.value)) < 400
+    q = np.zeros((1000, 6))
+    q[[7, 500], 2] = np.nan
+    with pytest.raises(ValueError, match=r"2 of 1000 entries are bad; first: \[7\] \[0, 0, nan") as err:
+        kin.fk(q)
+    assert len(str(err.value)) < 300
+    T = np.tile(np.eye(4), (500, 1, 1))
+    T[3:, :3, :3] *= 2.0
+    with pytest.raises(ValueError, match=r"rigid transform.*497 of 500 entries are bad; first: \[3\]") as err:
+        kin.ik(T)
+    assert len(str(err.value)) < 500
+
+
+# --------------------------------------------------------------------------------------------------
+# Rotation vector and axis-angle
+# --------------------------------------------------------------------------------------------------
+
+
+def _rodrigues(w):
+    th = np.linalg.norm(w)
+    if th == 0:
+        return np.eye(3)
+    u = w / th
+    K = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+
+
+def _rotations_with_edge_cases():
+    R = list(_random_rotations(300, seed=15))
+    u = np.array([2.0, -1.0, 2.0]) / 3.0
+    for th in (0.0, 1e-17, 1e-9, 1e-3, math.pi - 1e-9, math.pi):
+        R.append(_rodrigues(th * u))
+    return np.array(R)
+
+
+def test_rotation_vector_is_the_log_map():
+    R = _rotations_with_edge_cases()
+    w = kin.rotation_vector(R)
+    angle = np.linalg.norm(w, axis=-1)
+    assert np.all(angle <= math.pi + 1e-15)
+    for Ri, wi in zip(R, w, strict=True):
+        np.testing.assert_allclose(_rodrigues(wi), Ri, atol=1e-12)  # exp(log R) = R
+    np.testing.assert_allclose(angle, kin.orientation_error_angle(R, np.broadcast_to(np.eye(3), R.shape)), atol=1e-12)
+    np.testing.assert_array_equal(kin.rotation_vector(np.eye(3)), np.zeros(3))
+    # Batched over any leading shape, and one rotation equals its batch row.
+    np.testing.assert_array_equal(kin.rotation_vector(R[:6].reshape(2, 3, 3, 3)), w[:6].reshape(2, 3, 3))
+    np.testing.assert_allclose(kin.rotation_vector(R[0]), w[0], rtol=1e-15, atol=1e-16)
+
+
+def test_rotation_vector_is_bit_identical_to_the_replayed_formula():
+    # The expression the v0 environments used for the reference twist (stored episodes replay through it).
+    R = _rotations_with_edge_cases()
+    Q = kin.quaternion_from_rotation(R)
+    n = np.linalg.norm(Q[:, 1:], axis=-1)
+    angle = 2.0 * np.arctan2(n, Q[:, 0])
+    scale = np.where(n > 1e-15, angle / np.where(n > 1e-15, n, 1.0), 2.0)
+    np.testing.assert_array_equal(kin.rotation_vector(R), Q[:, 1:] * scale[:, None])
+
+
+def test_axis_angle():
+    R = _rotations_with_edge_cases()
+    axis, angle = kin.axis_angle(R)
+    assert axis.shape == (len(R), 3) and angle.shape == (len(R),)
+    np.testing.assert_allclose(np.linalg.norm(axis, axis=-1), 1.0, atol=1e-15)
+    assert np.all((angle >= 0) & (angle <= math.pi))
+    np.testing.assert_allclose(axis * angle[:, None], kin.rotation_vector(R), atol=1e-15)
+    a, th = kin.axis_angle(np.eye(3))
+    np.testing.assert_array_equal(a, [1.0, 0.0, 0.0])
+    assert th == 0.0
+    for Ri, ai, thi in zip(R, axis, angle, strict=True):
+        a, th = kin.axis_angle(Ri)
+        # The single-rotation path, bit for bit the references' original helper.
+        Q = kin.quaternion_from_rotation(Ri)
+        n = np.linalg.norm(Q[1:])
+        expected = (np.array([1.0, 0, 0]), 0.0) if n < 1e-15 else (Q[1:] / n, 2.0 * math.atan2(n, Q[0]))
+        np.testing.assert_array_equal(a, expected[0])
+        assert th == expected[1]
+        np.testing.assert_allclose(a, ai, atol=1e-15)
+        assert abs(th - thi) < 1e-15
+
+
+def test_kinematics_imports_numpy_only():
+    allowed = {"__future__", "math", "functools", "dataclasses", "types", "numpy", "ur3_gym.kinematics"}
+    package = pathlib.Path(kin.__file__).parent
+    for path in package.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                assert name in allowed or name.split(".")[0] in {"numpy"} or name.startswith("ur3_gym.kinematics"), (
+                    f"{path.name} imports {name}"
+                )
+
+
+def test_every_public_name_is_exported():
+    expected = {
+        "DHTable", "UR3", "UR3E", "UR5", "UR5E", "UR10", "UR10E", "UR16E", "UR3_REPORT", "PRESETS",
+        "REPORT_JOINT_OFFSET", "UnreachablePoseError", "fk", "fk_and_jacobian", "frames", "jacobian", "ik",
+        "ik_closest", "report_to_ur", "ur_to_report", "manipulability", "rpy_zyx_from_rotation",
+        "rotation_from_rpy_zyx", "quaternion_from_rotation", "rotation_from_quaternion", "quaternion_error",
+        "fk_with_quaternion", "orientation_error_angle", "wrap_angle", "check_joints", "check_transform",
+        "rotation_vector", "axis_angle",
+    }  # fmt: skip
+    assert set(kin.__all__) == expected
+    assert all(hasattr(kin, name) for name in expected)
