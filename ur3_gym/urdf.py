@@ -4,11 +4,13 @@ Frames: ``base_link`` is the root, the DH base sits at ``Rz(pi)`` of it (as in R
 frame i-1 turned by ``Rz(q_i)``; so joint i+1 sits at ``Tz(d_i) Tx(a_i) Rx(alpha_i)`` of link i, and ``tool0``
 at the same offset of link 6 is DH frame 6, the flange: ``T_base_link_tool0(q) = Rz(pi) @ fk(q)``.
 
-Shapes are cylinders sized from the link dimensions (UR light-blue joint housings, grey links), authored
-here. Inertias are those of solid cylinders of the link's mass, housing radius and length about the published
-centre of mass.
+Shapes are cylinders sized from the link dimensions and housing radii (UR light-blue joint housings, grey
+links), authored here. Each link's inertial is its ``RobotSpec`` mass, centre of mass and inertia tensor, turned
+from DH frame i into the link frame (``Tz(d_i) Tx(a_i) Rx(alpha_i)``).
 
-Regenerate the packaged file with ``python -m ur3_gym.urdf`` (a test checks it is up to date).
+One file per model of ``ur3_gym.robots.ROBOTS``, named by its ``urdf_name`` (``assets/ur3.urdf``,
+``assets/ur3e.urdf``, ...). Regenerate them all with ``python -m ur3_gym.urdf`` (a test checks every packaged
+file is up to date).
 """
 
 from __future__ import annotations
@@ -18,9 +20,9 @@ import pathlib
 
 import numpy as np
 
-from ur3_gym.robots import UR3_SPEC, RobotSpec
+from ur3_gym.robots import ROBOTS, UR3_SPEC, RobotSpec
 
-__all__ = ["JOINT_NAMES", "LINK_NAMES", "build_urdf", "main"]
+__all__ = ["JOINT_NAMES", "LINK_NAMES", "ASSETS_DIR", "build_urdf", "write_all", "main"]
 
 JOINT_NAMES = (
     "shoulder_pan_joint",
@@ -90,8 +92,15 @@ def _inertia(mass: float, radius: float, length: float, axis: np.ndarray) -> np.
     return side * (np.eye(3) - uu) + 0.5 * mass * radius**2 * uu
 
 
+def _exact_rx(alpha: float) -> np.ndarray:
+    """Rx(alpha) with exact 0 and +-1 for multiples of pi/2, so turning a tensor is a signed permutation."""
+    c, s = math.cos(alpha), math.sin(alpha)
+    c, s = (float(round(v)) if abs(v - round(v)) < 1e-15 else v for v in (c, s))
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
 def _inertial_xml(mass: float, com, inertia: np.ndarray) -> str:
-    i = inertia
+    i = inertia + 0.0  # -0.0 -> 0.0: a product of inertia of exactly zero prints as "0"
     return (
         "    <inertial>\n"
         f'      <origin xyz="{_fmt(com)}" rpy="0 0 0"/>\n'
@@ -132,11 +141,9 @@ def build_urdf(spec: RobotSpec = UR3_SPEC) -> str:
         a, d = dh.a[i], dh.d[i]
         offset = _offset(dh, i)
         com = (offset @ np.append(spec.coms[i], 1.0))[:3]  # DH frame i -> link frame
-        radius = spec.link_radii[i]
-        axis = np.array([1.0, 0, 0]) if abs(a) > abs(d) else np.array([0, 0, 1.0])
-        length = max(abs(a), abs(d), 2 * radius)
-        shapes = _cylinders(radius, a, d, dh.alpha[i])
-        inertia = _inertia(spec.masses[i], radius, length, axis)
+        rx = _exact_rx(dh.alpha[i])
+        inertia = rx @ np.asarray(spec.inertias[i], dtype=float) @ rx.T  # DH frame i axes -> link frame axes
+        shapes = _cylinders(spec.link_radii[i], a, d, dh.alpha[i])
         links.append(_link_xml(LINK_NAMES[i + 1], spec.masses[i], com, inertia, shapes))
         if i == 0:
             xyz, rpy = "0 0 0", _fmt([0, 0, math.pi])  # the DH base at Rz(pi) of base_link
@@ -167,11 +174,31 @@ def build_urdf(spec: RobotSpec = UR3_SPEC) -> str:
     return header + "\n".join(links + joints) + "\n</robot>\n"
 
 
+# The packaged assets folder of a source checkout (the wheel maps it to ``ur3_gym.assets``).
+ASSETS_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets"
+
+
+def write_all(directory: pathlib.Path = ASSETS_DIR) -> list[pathlib.Path]:
+    """Write the URDF of every model of ``ROBOTS`` into ``directory``.
+
+    Args:
+        directory: Target folder; the source checkout's ``assets/`` by default.
+
+    Returns:
+        The paths written, in ``ROBOTS`` order.
+    """
+    paths = []
+    for spec in ROBOTS.values():
+        path = pathlib.Path(directory) / spec.urdf_name
+        path.write_text(build_urdf(spec))
+        paths.append(path)
+    return paths
+
+
 def main() -> None:
-    """Write ``assets/ur3.urdf`` next to the package."""
-    path = pathlib.Path(__file__).resolve().parent.parent / "assets" / "ur3.urdf"
-    path.write_text(build_urdf(UR3_SPEC))
-    print(f"wrote {path}")
+    """Regenerate ``assets/<model>.urdf`` for every model."""
+    for path in write_all():
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":
