@@ -1,6 +1,5 @@
-"""Classical controllers on the benchmark, their control laws, and the evaluation that ranks them."""
+"""Classical controllers on the benchmark and their control laws (the evaluation itself: test_evaluation.py)."""
 
-import json
 import math
 
 import gymnasium as gym
@@ -10,7 +9,7 @@ import pytest
 import ur3_gym  # noqa: F401
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import CLIK, AnalyticIK
-from ur3_gym.evaluation import evaluate, main, parse_policy_spec
+from ur3_gym.evaluation import evaluate
 from ur3_gym.observation import OBS_SIZE, obs_slice
 
 
@@ -121,43 +120,3 @@ def test_controllers_drive_the_env_unchanged():
         assert info["position_error"] < 1e-3
     finally:
         env.close()
-
-
-def test_policy_specs():
-    spec = parse_policy_spec("clik-dls:gain=3,damping=0.1")
-    assert spec.name == "clik-dls" and spec.args == {"gain": 3.0, "damping": 0.1}
-    with pytest.raises(ValueError, match="Did you mean clik-pinv"):
-        parse_policy_spec("clik-pinvv")
-    with pytest.raises(ValueError, match="key in"):
-        parse_policy_spec("clik-pinv:damping=2")
-    with pytest.raises(ValueError, match="number"):
-        parse_policy_spec("clik-pinv:gain=ten")
-    with pytest.raises(ValueError, match="does not exist"):
-        parse_policy_spec("ppo:/no/such/model.zip")
-
-
-def test_cli_writes_its_folder(tmp_path, capsys):
-    out = tmp_path / "eval"
-    code = main(
-        ["--env", "UR3CircleTracking-v0", "--policy", "analytic-ik", "--policy", "clik-transpose:gain=1",
-         "--sim", "kinematic", "--episodes", "2", "--env-kwargs", "duration=2.0", "randomize=True", "--out", str(out)]
-    )  # fmt: skip
-    assert code == 0
-    records = json.loads((out / "summary.json").read_text())
-    assert [r["policy"] for r in records] == ["analytic-ik", "clik-transpose:gain=1"]
-    for key in ("env_id", "policy", "rms_position_error_m", "max_position_error_m", "rms_orientation_error_rad",
-                "max_orientation_error_rad", "mean_step_time_s"):  # fmt: skip
-        assert key in records[0]
-    assert records[0]["episodes"] == 2 and records[0]["steps"] == 100
-    assert len((out / "episodes.csv").read_text().strip().splitlines()) == 1 + 4
-    assert "| analytic-ik |" in (out / "results.md").read_text()
-    assert "| analytic-ik |" in capsys.readouterr().out
-    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
-    assert len(pngs) == 3 and any("comparison" in p for p in pngs)
-    assert (out / "steps" / "UR3CircleTracking-v0_kinematic_analytic-ik.csv").is_file()
-
-
-def test_cli_rejects_bad_input(capsys):
-    assert main(["--env", "UR3LineTrackin-v0", "--out", "/tmp/unused"]) == 2
-    assert "Did you mean UR3LineTracking-v0" in capsys.readouterr().err
-    assert main(["--env-kwargs", "sim=kinematic", "--out", "/tmp/unused"]) == 2

@@ -1,0 +1,149 @@
+"""The evaluation: policy specs, the report folder (what it records, all-or-nothing writing), user references."""
+
+import json
+import pathlib
+import zipfile
+
+import numpy as np
+import pytest
+
+import ur3_gym
+from ur3_gym.evaluation import evaluate, main, markdown_table, parse_policy_spec
+
+SHORT = {"duration": 2.0}
+PPO_MODEL = pathlib.Path(__file__).resolve().parent.parent / "baselines/models/ppo_UR3CircleTracking-v0_kinematic.zip"
+
+
+def test_policy_specs():
+    spec = parse_policy_spec("clik-dls:gain=3,damping=0.1")
+    assert spec.name == "clik-dls" and spec.args == {"gain": 3.0, "damping": 0.1}
+    with pytest.raises(ValueError, match="Did you mean clik-pinv"):
+        parse_policy_spec("clik-pinvv")
+    with pytest.raises(ValueError, match="key in"):
+        parse_policy_spec("clik-pinv:damping=2")
+    with pytest.raises(ValueError, match="number"):
+        parse_policy_spec("clik-pinv:gain=ten")
+    with pytest.raises(ValueError, match="does not exist"):
+        parse_policy_spec("ppo:/no/such/model.zip")
+
+
+def test_model_spec_checks_the_algorithm_and_the_file(tmp_path):
+    assert parse_policy_spec(f"ppo:{PPO_MODEL}").path.name.endswith(".zip")
+    with pytest.raises(ValueError, match="saved by PPO, not SAC; use ppo:"):
+        parse_policy_spec(f"sac:{PPO_MODEL}")
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a zip file"):
+        parse_policy_spec(f"ppo:{corrupt}")
+    other = tmp_path / "other.zip"
+    with zipfile.ZipFile(other, "w") as z:
+        z.writestr("readme.txt", "hello")
+    with pytest.raises(ValueError, match="not a stable-baselines3 model"):
+        parse_policy_spec(f"ppo:{other}")
+
+
+def test_cli_writes_its_folder(tmp_path, capsys):
+    out = tmp_path / "eval"
+    code = main(
+        ["--env", "UR3CircleTracking-v0", "--policy", "analytic-ik", "--policy", "clik-transpose:gain=1",
+         "--sim", "kinematic", "--episodes", "2", "--env-kwargs", "duration=2.0", "randomize=True", "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    records = summary["records"]
+    assert [r["policy"] for r in records] == ["analytic-ik", "clik-transpose:gain=1"]
+    for key in ("env_id", "policy", "rms_position_error_m", "max_position_error_m", "rms_orientation_error_rad",
+                "max_orientation_error_rad", "mean_step_time_s"):  # fmt: skip
+        assert key in records[0]
+    assert records[0]["episodes"] == 2 and records[0]["steps"] == 100
+    # The resolved env kwargs (defaults filled in), the suite and the versions are recorded.
+    assert records[0]["env_kwargs"]["sim"] == "kinematic" and records[0]["env_kwargs"]["randomize"] is True
+    assert records[0]["env_kwargs"]["control_freq"] == 25.0 and records[0]["env_kwargs"]["duration"] == 2.0
+    suite = summary["suite"]
+    assert suite["seeds"] == [0, 1] and suite["sims"] == ["kinematic"] and suite["episodes"] == 2
+    assert set(suite["versions"]) == {"ur3_gym", "stable-baselines3", "gymnasium", "pybullet"}
+    assert suite["versions"]["ur3_gym"] == ur3_gym.__version__
+    assert len((out / "episodes.csv").read_text().strip().splitlines()) == 1 + 4
+    md = (out / "results.md").read_text()
+    assert "| analytic-ik |" in md and "randomize=True" in md and "seeds 0..1" in md and "gymnasium" in md
+    assert "| analytic-ik |" in capsys.readouterr().out
+    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert len(pngs) == 3 and any("comparison" in p for p in pngs)
+    assert (out / "steps" / "UR3CircleTracking-v0_kinematic_analytic-ik.csv").is_file()
+
+
+def test_cli_rejects_bad_input(capsys):
+    assert main(["--env", "UR3LineTrackin-v0", "--out", "/tmp/unused"]) == 2
+    assert "Did you mean UR3LineTracking-v0" in capsys.readouterr().err
+    assert main(["--sim", "pybullet", "--env-kwargs", "sim=kinematic", "--out", "/tmp/unused"]) == 2
+    assert "--sim pybullet and --env-kwargs sim=kinematic" in capsys.readouterr().err
+
+
+def test_backend_named_either_way_means_the_same(tmp_path):
+    common = dict(env_ids=["UR3CircleTracking-v0"], policies=["clik-pinv:gain=10"], out=None, progress=False)
+    by_sims = evaluate(sims=("kinematic",), env_kwargs=SHORT, **common)
+    by_kwargs = evaluate(env_kwargs={**SHORT, "sim": "kinematic"}, **common)
+    assert [r["sim"] for r in by_kwargs] == ["kinematic"]
+    assert by_sims[0]["rms_position_error_m"] == by_kwargs[0]["rms_position_error_m"]
+    with pytest.raises(ValueError, match="no argument 'bogus'"):
+        evaluate(env_kwargs={"bogus": 1}, **common)
+
+
+def test_rerun_replaces_the_earlier_report_and_a_failure_leaves_it(tmp_path):
+    out = tmp_path / "eval"
+    (tmp_path / "keep.txt").write_text("not the evaluation's")
+    evaluate(["UR3CircleTracking-v0"], ["analytic-ik", "clik-pinv:gain=10"], sims=("kinematic",), env_kwargs=SHORT,
+             out=out, plots=True, progress=False)  # fmt: skip
+    assert len(list((out / "plots").glob("*.png"))) == 3 and len(list((out / "steps").glob("*.csv"))) == 2
+    (out / "notes.txt").write_text("mine")
+    # Re-run with one policy and no plots: nothing of the earlier run stays.
+    evaluate(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs=SHORT, out=out, plots=False,
+             progress=False)  # fmt: skip
+    assert not (out / "plots").exists() and [p.name for p in (out / "steps").iterdir()] == [
+        "UR3CircleTracking-v0_kinematic_analytic-ik.csv"
+    ]
+    assert (out / "notes.txt").read_text() == "mine"  # files the evaluation does not own stay
+    before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    # A failure in the middle (a bad kwarg value reaches the env) leaves the folder as it was, and no litter.
+    with pytest.raises(ValueError, match="timing"):
+        evaluate(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs={"timing": "cubic"},
+                 out=out, progress=False)  # fmt: skip
+    assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eval", "keep.txt"]
+    # A failed first evaluation leaves no folder at all (no empty plots/ or steps/).
+    with pytest.raises(ValueError):
+        evaluate(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs={"timing": "cubic"},
+                 out=tmp_path / "fresh", progress=False)  # fmt: skip
+    assert not (tmp_path / "fresh").exists()
+
+
+def test_markdown_header_names_the_kwargs_and_suite():
+    records = evaluate(["UR3LineTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs=SHORT, out=None,
+                       progress=False)  # fmt: skip
+    suite = {"episodes": 1, "seeds": [0, 0], "reference": None, "versions": {"ur3_gym": "9", "pybullet": None}}
+    md = markdown_table(records, suite)
+    assert md.startswith("Suite: 1 episode(s)") and "pybullet not installed" in md
+    assert "env kwargs: sim=kinematic" in md and "duration=2.0" in md
+
+
+def test_user_reference_is_tracked(tmp_path):
+    import gymnasium as gym
+
+    # The benchmark circle shifted by 2 cm along x: a reference the env would not draw itself.
+    env = gym.make("UR3CircleTracking-v0", sim="kinematic", duration=2.0)
+    base = env.unwrapped
+    t = np.arange(base.n_steps + 1) * base.dt
+    poses = base.reference.poses(t).copy()
+    env.close()
+    poses[:, 0, 3] += 0.02
+    path = tmp_path / "ref.npy"
+    np.save(path, poses)
+    out = tmp_path / "eval"
+    argv = ["--env", "UR3CircleTracking-v0", "--policy", "analytic-ik", "--sim", "kinematic",
+            "--env-kwargs", "duration=2.0", "--reference", str(path), "--out", str(out), "--no-plots"]  # fmt: skip
+    assert main(argv) == 0
+    steps = np.genfromtxt(out / "steps" / "UR3CircleTracking-v0_kinematic_analytic-ik.csv", delimiter=",", names=True)
+    np.testing.assert_allclose(steps["desired_x"], poses[:, 0, 3], atol=1e-9)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["suite"]["reference"] == str(path)
+    assert summary["records"][0]["rms_position_error_m"] < 1e-6

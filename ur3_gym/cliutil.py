@@ -1,0 +1,384 @@
+"""What the two command-line tools (``evaluate.py``, ``train.py``) share: one language, one line per failure.
+
+* ``parse_env_kwargs`` reads ``--env-kwargs key=value`` by the type of ``key`` in the environment's
+  signature (``randomize=maybe`` is an error naming the kwarg and the expected type; an unknown kwarg gets
+  the close matches);
+* ``ArgumentParser`` reports a usage error as one ``error: ...`` line (exit status 2);
+* ``run_command`` runs a command's work, turns an expected failure into one ``error: ...`` line (exit
+  status 2 for bad input, 1 for a failure of the work), Ctrl-C into status 130, and keeps PyBullet's banner
+  (``pybullet build time ...`` on stderr, ``argv[0]=`` on stdout) off the command's output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import contextlib
+import ctypes
+import difflib
+import importlib
+import inspect
+import os
+import sys
+import types
+import typing
+from collections.abc import Callable, Iterable, Sequence
+
+import gymnasium as gym
+
+import ur3_gym
+
+__all__ = [
+    "ArgumentParser",
+    "check_env_id",
+    "check_env_kwargs",
+    "did_you_mean",
+    "env_parameters",
+    "error_line",
+    "format_env_kwargs",
+    "import_pybullet_quietly",
+    "parse_env_kwargs",
+    "positive_int",
+    "quiet_native_stdout",
+    "resolve_sim",
+    "resolved_env_kwargs",
+    "run_command",
+]
+
+SIMS = ("pybullet", "kinematic")
+_TRUE, _FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """`` Did you mean A, B?`` for the choices closest to ``word``, or an empty string."""
+    close = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.4)
+    return f" Did you mean {', '.join(close)}?" if close else ""
+
+
+def check_env_id(env_id: str) -> None:
+    """Raise ValueError, naming the closest registered ids, unless ``env_id`` is registered with Gymnasium."""
+    if env_id not in gym.registry:
+        raise ValueError(
+            f"env {env_id!r}: not registered; expected one of {list(ur3_gym.ENV_IDS)}."
+            + did_you_mean(env_id, ur3_gym.ENV_IDS)
+        )
+
+
+# ------------------------------------------------------------------------------------------- env kwargs
+
+
+def env_parameters(env_id: str) -> dict[str, inspect.Parameter]:
+    """The keyword arguments of ``env_id``'s class, by name, with their annotations resolved to types.
+
+    The class comes from the registry entry point; ``gym.make``'s registry ``kwargs`` are not parameters
+    the user chooses and are left in.
+    """
+    check_env_id(env_id)
+    entry = gym.registry[env_id].entry_point
+    creator = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
+    init = creator.__init__ if inspect.isclass(creator) else creator
+    try:
+        hints = typing.get_type_hints(init)
+    except (NameError, TypeError):  # an annotation that does not resolve: fall back to the defaults' types
+        hints = {}
+    params = {}
+    for name, p in inspect.signature(init).parameters.items():
+        if name == "self" or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            continue
+        params[name] = p.replace(annotation=hints.get(name, p.annotation))
+    return params
+
+
+def _type_name(annotation) -> str:
+    if annotation is bool:
+        return "bool (true/false, 1/0, yes/no)"
+    if annotation is type(None):
+        return "None"
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(annotation))
+    if typing.get_origin(annotation) is tuple:
+        return "tuple of " + ", ".join(_type_name(a) for a in typing.get_args(annotation) if a is not Ellipsis)
+    return getattr(annotation, "__name__", str(annotation))
+
+
+def _convert(text: str, annotation):
+    """``text`` as a value of ``annotation``; raises ValueError when it is not one."""
+    origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType):
+        return _convert_union(text, typing.get_args(annotation))
+    if origin is tuple or annotation is tuple:
+        return _convert_tuple(text, typing.get_args(annotation))
+    if annotation is bool:
+        if text.lower() in _TRUE + _FALSE:
+            return text.lower() in _TRUE
+        raise ValueError
+    if annotation is int:
+        return int(text)
+    if annotation is float:
+        return float(text)
+    if annotation is str:
+        value = _literal(text)
+        return value if isinstance(value, str) else text
+    if annotation is type(None):
+        if text.lower() in ("none", "null"):
+            return None
+        raise ValueError
+    return _literal(text)  # unannotated: a Python literal, or else the bare word
+
+
+def _convert_union(text: str, options: tuple):
+    if type(None) in options and text.lower() in ("none", "null"):
+        return None
+    for option in options:
+        if option is not type(None):
+            with contextlib.suppress(ValueError):
+                return _convert(text, option)
+    raise ValueError
+
+
+def _convert_tuple(text: str, args: tuple) -> tuple:
+    value = _literal(text)
+    items = list(value) if isinstance(value, (tuple, list)) else text.strip("()[] ").split(",")
+    if len(args) == 2 and args[1] is Ellipsis:
+        args = (args[0],) * len(items)
+    elif not args:
+        args = (inspect.Parameter.empty,) * len(items)
+    if len(items) != len(args):
+        raise ValueError
+    return tuple(_convert(str(v).strip(), kind) for v, kind in zip(items, args, strict=True))
+
+
+def _literal(text: str):
+    try:
+        return ast.literal_eval(text)  # numbers, True/False/None, tuples, quoted strings; never code
+    except (ValueError, SyntaxError):
+        return text
+
+
+def _parameters_of(env_ids: Sequence[str] | str | None) -> tuple[list[str], dict[str, inspect.Parameter]]:
+    ids = [env_ids] if isinstance(env_ids, str) else list(env_ids or ur3_gym.ENV_IDS)
+    params: dict[str, inspect.Parameter] = {}
+    for env_id in ids:
+        params.update(env_parameters(env_id))
+    return ids, params
+
+
+def _unknown_kwarg(name: str, ids: list[str], params: dict) -> ValueError:
+    where = ids[0] if len(ids) == 1 else ", ".join(ids)
+    return ValueError(
+        f"--env-kwargs: {where} has no argument {name!r}; expected one of {list(params)}.{did_you_mean(name, params)}"
+    )
+
+
+def parse_env_kwargs(items: Sequence[str], env_ids: Sequence[str] | str | None = None) -> dict:
+    """``["key=value", ...]`` -> keyword arguments, each value read as the type of ``key`` in the env's signature.
+
+    Types come from the annotations of the env class (resolved from the registry entry point): ``bool``
+    takes true/false/1/0/yes/no/on/off (any case), ``int`` and ``float`` numbers, ``str`` the text (quotes
+    optional), ``None`` the word none/null, tuples ``480,360`` or ``(480, 360)``. An unannotated argument
+    takes a Python literal or else the bare word.
+
+    Args:
+        items: ``key=value`` strings.
+        env_ids: The environment id(s) the kwargs are for; default every id in ``ur3_gym.ENV_IDS``.
+
+    Returns:
+        The keyword arguments.
+
+    Raises:
+        ValueError: Not ``key=value``, unknown key (with close matches) or a value not of the expected type.
+    """
+    ids, params = _parameters_of(env_ids)
+    kwargs = {}
+    for item in items:
+        key, eq, text = item.partition("=")
+        if not eq or not key.isidentifier():
+            raise ValueError(f"--env-kwargs: expected key=value, got {item!r}")
+        if key not in params:
+            raise _unknown_kwarg(key, ids, params)
+        annotation = params[key].annotation
+        if annotation is inspect.Parameter.empty and params[key].default not in (None, inspect.Parameter.empty):
+            annotation = type(params[key].default)
+        try:
+            kwargs[key] = _convert(text, annotation)
+        except ValueError:
+            raise ValueError(f"--env-kwargs: {key}={text}: expected {_type_name(annotation)}") from None
+    return kwargs
+
+
+def check_env_kwargs(env_ids: Sequence[str] | str, kwargs: dict) -> None:
+    """Raise ValueError, with the close matches, for a key of ``kwargs`` that no env in ``env_ids`` takes."""
+    ids, params = _parameters_of(env_ids)
+    for key in kwargs:
+        if key not in params:
+            raise _unknown_kwarg(key, ids, params)
+
+
+def resolved_env_kwargs(env_id: str, kwargs: dict) -> dict:
+    """Every keyword argument of ``env_id`` as ``gym.make(env_id, **kwargs)`` gets it (defaults filled in).
+
+    Tuples become lists, so that the result is JSON (and YAML) as it stands.
+    """
+    params = env_parameters(env_id)
+    out = {name: p.default for name, p in params.items() if p.default is not inspect.Parameter.empty}
+    out.update(gym.registry[env_id].kwargs or {})
+    out.update(kwargs)
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+def format_env_kwargs(kwargs: dict) -> list[str]:
+    """``key=value`` strings that ``parse_env_kwargs`` reads back into ``kwargs``."""
+    items = []
+    for key, value in kwargs.items():
+        if isinstance(value, (tuple, list)):
+            text = ",".join(str(v) for v in value)
+        else:
+            text = str(value)
+        items.append(f"{key}={text}")
+    return items
+
+
+def resolve_sim(cli_sims: Sequence[str] | None, env_kwargs: dict) -> tuple[str, ...] | None:
+    """Join the two ways of naming the backend (``--sim X`` and ``--env-kwargs sim=X``) into one.
+
+    Args:
+        cli_sims: The ``--sim`` values (None or empty when not given).
+        env_kwargs: Parsed ``--env-kwargs``; its ``sim`` entry is removed.
+
+    Returns:
+        The backends, or None when neither form named one.
+
+    Raises:
+        ValueError: The two forms disagree, or an unknown backend.
+    """
+    from_kwargs = env_kwargs.pop("sim", None)
+    sims = tuple(cli_sims or ())
+    if from_kwargs is not None:
+        if sims and sims != (from_kwargs,):
+            raise ValueError(
+                f"backend named twice and differently: --sim {' '.join(sims)} and --env-kwargs sim={from_kwargs}"
+            )
+        sims = (from_kwargs,)
+    for sim in sims:
+        if sim not in SIMS:
+            raise ValueError(f"sim {sim!r}: expected one of {list(SIMS)}.{did_you_mean(sim, SIMS)}")
+    return sims or None
+
+
+# ------------------------------------------------------------------------------------------- the command line
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` whose usage errors are one ``error: ...`` line on stderr (exit status 2)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        """Print ``error: MESSAGE (see --help)`` and exit with status 2."""
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
+def error_line(err: BaseException) -> str:
+    """The message of ``err`` as one line, without a leading ``Error:`` (stable-baselines3 adds one)."""
+    text = " ".join(str(err).split()) or type(err).__name__
+    for prefix in ("Error: ", "error: "):
+        text = text.removeprefix(prefix)
+    return text
+
+
+def _libc_fflush() -> Callable[[], None]:
+    try:
+        libc = ctypes.CDLL(None)
+        flush = libc.fflush
+    except (OSError, AttributeError, TypeError):  # no C library to flush (Windows): the streams are unbuffered
+        return lambda: None
+    return lambda: flush(None)
+
+
+def import_pybullet_quietly() -> None:
+    """Import PyBullet (through ``ur3_gym.bullet``, its one importer) with fd 2 on the null device.
+
+    PyBullet's C code writes ``pybullet build time ...`` to the process's stderr (fd 2, unbuffered) when it
+    is imported; importing it once here, first, keeps that line out of a command's stderr. Later imports are
+    free and print nothing. Call it in every process that builds PyBullet envs (SubprocVecEnv workers too).
+    """
+    if "pybullet" in sys.modules:
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    os.close(devnull)
+    try:
+        importlib.import_module("ur3_gym.bullet")
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+@contextlib.contextmanager
+def quiet_native_stdout():
+    """Keep PyBullet's banner off the command's output; Python's ``print`` still goes through.
+
+    PyBullet prints ``pybullet build time ...`` to fd 2 at import (``import_pybullet_quietly`` takes care of
+    it, first) and ``argv[0]=`` to fd 1 at every connect, through C's buffered stdio. While this is active,
+    fd 1 points at the null device and ``sys.stdout`` writes to a duplicate of the original fd 1, so the
+    command's own output is intact; subprocesses (SubprocVecEnv workers) inherit the null fd 1. C's buffers
+    are flushed into the null device before fd 1 is restored.
+
+    fd 1 is left alone when ``sys.stdout`` is not the process's own stdout (e.g. under pytest's capture).
+    """
+    import_pybullet_quietly()
+    try:
+        own = sys.stdout is sys.__stdout__ and sys.stdout.fileno() == 1
+    except (AttributeError, OSError, ValueError):
+        own = False
+    if not own:
+        yield
+        return
+    fflush = _libc_fflush()
+    original = sys.stdout
+    original.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.close(devnull)
+    sys.stdout = open(saved, "w", buffering=1, encoding=original.encoding, errors=original.errors, closefd=False)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        fflush()
+        os.dup2(saved, 1)
+        sys.stdout.close()
+        os.close(saved)
+        sys.stdout = original
+
+
+def run_command(work: Callable[[], int]) -> int:
+    """Run a command's ``work`` and return its exit status, every expected failure as one ``error:`` line.
+
+    ValueError (bad input: a value, a file's content) gives status 2; ImportError and OSError (a missing
+    dependency, an unreadable file) give 1; Ctrl-C gives 130. Anything else is a bug and keeps its traceback.
+    """
+    with quiet_native_stdout():
+        try:
+            return work()
+        except ValueError as err:
+            print(f"error: {error_line(err)}", file=sys.stderr)
+            return 2
+        except (ImportError, OSError) as err:
+            print(f"error: {error_line(err)}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("error: interrupted", file=sys.stderr)
+            return 130

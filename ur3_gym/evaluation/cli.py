@@ -1,0 +1,102 @@
+"""The command line of ``baselines/evaluate.py`` and ``ur3-gym-evaluate``."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+
+import ur3_gym
+from ur3_gym.cliutil import SIMS, ArgumentParser, parse_env_kwargs, positive_int, resolve_sim, run_command
+from ur3_gym.evaluation.policies import DEFAULT_POLICIES
+from ur3_gym.evaluation.reports import markdown_table
+from ur3_gym.evaluation.runner import check_reference, evaluate
+
+__all__ = ["build_parser", "load_reference", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface of ``baselines/evaluate.py`` and ``ur3-gym-evaluate``."""
+    p = ArgumentParser(
+        prog="evaluate.py",
+        description="Evaluate classical controllers and trained agents on the ur3_gym tracking tasks. "
+        "With no arguments: every built-in controller on every registered task, both backends, fixed references.",
+    )
+    p.add_argument(
+        "--env",
+        action="append",
+        dest="envs",
+        metavar="ID",
+        help=f"task id (repeatable); default all of {list(ur3_gym.ENV_IDS)}",
+    )
+    p.add_argument("--policy", action="append", dest="policies", metavar="SPEC",
+                   help="analytic-ik, clik-pinv:gain=10, clik-transpose:gain=1, clik-dls:gain=10,damping=0.05, "
+                   "ppo:PATH.zip, sac:PATH.zip, td3:PATH.zip (repeatable); default the built-ins")  # fmt: skip
+    p.add_argument("--episodes", type=positive_int, default=1, help="episodes per combination (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    p.add_argument(
+        "--sim",
+        action="append",
+        dest="sims",
+        choices=SIMS,
+        help="backend (repeatable; the same as --env-kwargs sim=NAME); default both",
+    )
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="gym.make arguments, typed by the env signature (randomize=true, duration=2)")  # fmt: skip
+    p.add_argument("--reference", metavar="FILE.npy", default=None,
+                   help="(n_steps + 1, 4, 4) array of desired flange poses (DH base frame, at the control instants) "
+                   "given to every reset as options={'reference': poses}")  # fmt: skip
+    p.add_argument("--out", default="results/evaluation", help="output folder (default results/evaluation)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    return p
+
+
+def load_reference(path: str | pathlib.Path) -> np.ndarray:
+    """The (n_steps + 1, 4, 4) poses in a ``.npy`` file; ValueError naming the file when it is not one."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise ValueError(f"--reference {str(path)!r}: no such file")
+    try:
+        poses = np.load(path, allow_pickle=False)
+    except (ValueError, OSError) as err:
+        raise ValueError(f"--reference {str(path)!r}: not a .npy array ({err})") from None
+    try:
+        return check_reference(poses)
+    except ValueError as err:
+        raise ValueError(f"--reference {str(path)!r}: {err}") from None
+
+
+def _run(argv: list[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    env_ids = args.envs or list(ur3_gym.ENV_IDS)
+    env_kwargs = parse_env_kwargs(args.env_kwargs, env_ids)
+    sims = resolve_sim(args.sims, env_kwargs)
+    reference = load_reference(args.reference) if args.reference else None
+    records = evaluate(
+        env_ids=env_ids,
+        policies=args.policies or DEFAULT_POLICIES,
+        episodes=args.episodes,
+        seed=args.seed,
+        sims=sims,
+        env_kwargs=env_kwargs,
+        out=args.out,
+        plots=not args.no_plots,
+        reference=reference,
+        reference_label=args.reference,
+    )
+    print(markdown_table(records))
+    print(f"wrote {args.out}/summary.json, episodes.csv, results.md, steps/{'' if args.no_plots else ', plots/'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point: one ``error: ...`` line and a non-zero status on failure.
+
+    Args:
+        argv: Arguments (default ``sys.argv[1:]``).
+
+    Returns:
+        The exit status: 0, 1 (a failure of the work), 2 (bad input) or 130 (Ctrl-C).
+    """
+    return run_command(lambda: _run(argv))

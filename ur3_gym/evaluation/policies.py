@@ -1,0 +1,143 @@
+"""Policy specs: ``analytic-ik``, ``clik-pinv:gain=10``, ... or ``ppo:PATH.zip``, parsed and turned into policies."""
+
+from __future__ import annotations
+
+import pathlib
+import re
+from dataclasses import dataclass
+
+import gymnasium as gym
+
+from ur3_gym.algorithms import ALGORITHMS, algorithm_class, saved_algorithm
+from ur3_gym.cliutil import did_you_mean
+from ur3_gym.controllers import CLIK, AnalyticIK
+
+__all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec", "parse_policy_spec", "make_policy"]
+
+# name -> (factory(robot, control_period, **args), allowed arguments with defaults)
+BUILTIN_POLICIES = {
+    "analytic-ik": (lambda robot, dt: AnalyticIK(robot, dt), {}),
+    "clik-pinv": (lambda robot, dt, gain: CLIK("pinv", gain, robot=robot, control_period=dt), {"gain": 10.0}),
+    "clik-transpose": (
+        lambda robot, dt, gain: CLIK("transpose", gain, robot=robot, control_period=dt),
+        {"gain": 10.0},
+    ),
+    "clik-dls": (
+        lambda robot, dt, gain, damping: CLIK("dls", gain, damping, robot=robot, control_period=dt),
+        {"gain": 10.0, "damping": 0.05},
+    ),
+}
+SB3_ALGORITHMS = ALGORITHMS  # the names of ur3_gym.algorithms' table
+DEFAULT_POLICIES = (
+    "analytic-ik",
+    "clik-pinv:gain=1",
+    "clik-pinv:gain=10",
+    "clik-transpose:gain=1",
+    "clik-transpose:gain=10",
+    "clik-dls:gain=1,damping=0.05",
+    "clik-dls:gain=10,damping=0.05",
+)
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A parsed policy spec.
+
+    Attributes:
+        text: The spec as given.
+        name: Built-in name or SB3 algorithm.
+        args: Built-in arguments (empty for SB3).
+        path: Model file for SB3 algorithms, else None.
+    """
+
+    text: str
+    name: str
+    args: dict
+    path: pathlib.Path | None = None
+
+    @property
+    def slug(self) -> str:
+        """A file-name-safe label."""
+        label = f"{self.name}_{self.path.stem}" if self.path else self.text
+        return re.sub(r"[^A-Za-z0-9._-]+", "_", label)
+
+
+def _parse_model_spec(text: str, name: str, rest: str) -> PolicySpec:
+    if not rest:
+        raise ValueError(f"policy {text!r}: expected {name}:PATH.zip, a model saved by train.py")
+    path = pathlib.Path(rest)
+    if not path.is_file() and path.with_suffix(".zip").is_file():
+        path = path.with_suffix(".zip")
+    if not path.is_file():
+        raise ValueError(f"policy {text!r}: model file {str(path)!r} does not exist")
+    try:
+        saved = saved_algorithm(path)
+    except ValueError as err:
+        raise ValueError(f"policy {text!r}: {err}") from None
+    if saved is not None and saved != name:
+        raise ValueError(
+            f"policy {text!r}: {str(path)!r} was saved by {saved.upper()}, not {name.upper()}; use {saved}:{rest}"
+        )
+    return PolicySpec(text, name, {}, path)
+
+
+def parse_policy_spec(text: str) -> PolicySpec:
+    """Parse ``name[:key=value,...]`` or ``algo:PATH.zip``.
+
+    Args:
+        text: The spec.
+
+    Returns:
+        The parsed spec.
+
+    Raises:
+        ValueError: Unknown name or argument, bad value, missing model file, or a model file saved by
+            another algorithm than the spec names (or not a model at all).
+    """
+    name, _, rest = text.partition(":")
+    if name in SB3_ALGORITHMS:
+        return _parse_model_spec(text, name, rest)
+    if name not in BUILTIN_POLICIES:
+        valid = [*BUILTIN_POLICIES, *(f"{a}:PATH.zip" for a in SB3_ALGORITHMS)]
+        raise ValueError(
+            f"policy {text!r}: unknown policy {name!r}; expected one of {valid}.{did_you_mean(name, valid)}"
+        )
+    allowed = BUILTIN_POLICIES[name][1]
+    args = dict(allowed)
+    for item in filter(None, rest.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in allowed:
+            raise ValueError(
+                f"policy {text!r}: expected arguments key=value with key in {sorted(allowed) or 'none'}, got {item!r}"
+            )
+        try:
+            args[key] = float(value)
+        except ValueError:
+            raise ValueError(f"policy {text!r}: expected a number for {key}, got {value!r}") from None
+    return PolicySpec(text, name, args)
+
+
+def make_policy(spec: PolicySpec, env: gym.Env):
+    """The policy object (with SB3's ``predict``) for a spec, configured for ``env``'s robot and period.
+
+    Args:
+        spec: Parsed spec.
+        env: The environment the policy will act in.
+
+    Returns:
+        A built-in controller or a loaded SB3 model.
+
+    Raises:
+        ValueError: The model observes another shape than the environment gives.
+    """
+    base = env.unwrapped
+    if spec.path is None:
+        factory = BUILTIN_POLICIES[spec.name][0]
+        return factory(base.robot, base.dt, **spec.args)
+    model = algorithm_class(spec.name).load(spec.path, device="cpu")
+    if model.observation_space.shape != env.observation_space.shape:
+        raise ValueError(
+            f"policy {spec.text!r}: model observes shape {model.observation_space.shape}, "
+            f"the environment gives {env.observation_space.shape}"
+        )
+    return model

@@ -1,0 +1,119 @@
+"""One episode's time series (``run_episode``), its metrics (``episode_metrics``) and their aggregate over episodes.
+
+Success (documented threshold): an episode succeeds when it reaches the end of the reference without a
+termination and its position and orientation errors stay within the environment's
+``success_position_threshold`` (5 mm) and ``success_orientation_threshold`` (5 deg) at every step.
+"""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium as gym
+import numpy as np
+
+from ur3_gym import kinematics as kin
+from ur3_gym.observation import obs_slice
+
+__all__ = ["run_episode", "episode_metrics", "aggregate"]
+
+
+def run_episode(env: gym.Env, policy, seed: int, options: dict | None = None) -> dict[str, np.ndarray]:
+    """Run one episode; return its time series.
+
+    Args:
+        env: Environment.
+        policy: Object with SB3's ``predict``.
+        seed: Reset seed.
+        options: ``reset`` options (e.g. ``{"reference": poses}``).
+
+    Returns:
+        Arrays keyed by name: ``t``, ``q`` (n+1, 6), ``position_error``, ``orientation_error``, ``reward``,
+        ``step_time`` (policy only, s), ``saturated`` (a joint at its speed limit), ``joint_limit``,
+        ``desired_position``, ``position`` (n+1, 3), and ``terminated`` (bool).
+    """
+    obs, info = env.reset(seed=seed, options=options)
+    q_slice = obs_slice("q")
+    rows = {k: [] for k in ("t", "q", "position_error", "orientation_error", "desired_position", "position")}
+    steps = {k: [] for k in ("reward", "step_time", "saturated", "joint_limit")}
+
+    def record(obs, info):
+        rows["t"].append(info["time"])
+        rows["q"].append(obs[q_slice].astype(float))
+        rows["position_error"].append(info["position_error"])
+        rows["orientation_error"].append(info["orientation_error"])
+        rows["desired_position"].append(info["desired_pose"][:3, 3])
+        rows["position"].append(info["actual_pose"][:3, 3])
+
+    record(obs, info)
+    state, start, done, terminated = None, True, False, False
+    while not done:
+        tic = time.perf_counter()
+        action, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
+        steps["step_time"].append(time.perf_counter() - tic)
+        action = np.asarray(action, dtype=np.float32).reshape(6)
+        steps["saturated"].append(bool(np.any(np.abs(action) >= 1.0 - 1e-6)))
+        obs, reward, terminated, truncated, info = env.step(action)
+        steps["reward"].append(reward)
+        steps["joint_limit"].append(info["joint_limit_violation"])
+        record(obs, info)
+        start, done = False, terminated or truncated
+    out = {k: np.asarray(v) for k, v in {**rows, **steps}.items()}
+    out["terminated"] = np.asarray(terminated)
+    return out
+
+
+def episode_metrics(ep: dict, env: gym.Env) -> dict:
+    """Errors, compute time, manipulability, saturation, return and success of one ``run_episode`` result."""
+    base = env.unwrapped
+    pe, oe = ep["position_error"][1:], ep["orientation_error"][1:]  # errors after each step
+    return {
+        "steps": len(pe),
+        "rms_position_error_m": float(np.sqrt(np.mean(pe**2))),
+        "max_position_error_m": float(pe.max()),
+        "final_position_error_m": float(pe[-1]),
+        "rms_orientation_error_rad": float(np.sqrt(np.mean(oe**2))),
+        "max_orientation_error_rad": float(oe.max()),
+        "final_orientation_error_rad": float(oe[-1]),
+        "mean_step_time_s": float(ep["step_time"].mean()),
+        "p95_step_time_s": float(np.percentile(ep["step_time"], 95)),
+        "min_manipulability": float(kin.manipulability(ep["q"], base.robot.dh).min()),
+        "saturation_steps": int(ep["saturated"].sum()),
+        "joint_limit_hits": int(ep["joint_limit"].sum()),
+        "terminated": bool(ep["terminated"]),
+        "return": float(ep["reward"].sum()),
+        "success": bool(
+            not ep["terminated"]
+            and pe.max() <= base.success_position_threshold
+            and oe.max() <= base.success_orientation_threshold
+        ),
+    }
+
+
+def aggregate(episodes: list[dict], metrics: list[dict]) -> dict:
+    """The metrics of several episodes of one combination: errors over all their steps, means of the rest."""
+    pe = np.concatenate([ep["position_error"][1:] for ep in episodes])
+    oe = np.concatenate([ep["orientation_error"][1:] for ep in episodes])
+    st = np.concatenate([ep["step_time"] for ep in episodes])
+    returns = np.array([m["return"] for m in metrics])
+    rms_per_episode = np.array([m["rms_position_error_m"] for m in metrics])
+    return {
+        "episodes": len(episodes),
+        "steps": int(sum(m["steps"] for m in metrics)),
+        "rms_position_error_m": float(np.sqrt(np.mean(pe**2))),
+        "rms_position_error_std_m": float(rms_per_episode.std()),
+        "max_position_error_m": float(pe.max()),
+        "final_position_error_m": float(np.mean([m["final_position_error_m"] for m in metrics])),
+        "rms_orientation_error_rad": float(np.sqrt(np.mean(oe**2))),
+        "max_orientation_error_rad": float(oe.max()),
+        "final_orientation_error_rad": float(np.mean([m["final_orientation_error_rad"] for m in metrics])),
+        "mean_step_time_s": float(st.mean()),
+        "p95_step_time_s": float(np.percentile(st, 95)),
+        "min_manipulability": float(min(m["min_manipulability"] for m in metrics)),
+        "saturation_steps": int(sum(m["saturation_steps"] for m in metrics)),
+        "joint_limit_hits": int(sum(m["joint_limit_hits"] for m in metrics)),
+        "terminated_episodes": int(sum(m["terminated"] for m in metrics)),
+        "mean_return": float(returns.mean()),
+        "std_return": float(returns.std()),
+        "success_rate": float(np.mean([m["success"] for m in metrics])),
+    }
