@@ -1,8 +1,13 @@
-"""The simulated UR3 is the kinematic model: geometry, limits, velocity control, isolation, rendering, packaging."""
+"""The simulator backends: base frame, URDFs, isolation, state copies, rendering, bad input, packaging.
+
+Per-model checks (flange against FK, limits, velocity tracking, self-collision, short create/close cycles) are
+in tests/test_robots.py.
+"""
 
 import math
 import os
 import pathlib
+import pickle
 import subprocess
 import sys
 
@@ -11,9 +16,9 @@ import pybullet
 import pytest
 
 from ur3_gym import kinematics as kin
-from ur3_gym.robots import DH_BASE_IN_BASE_LINK
+from ur3_gym.robots import DH_BASE_IN_BASE_LINK, ROBOTS, UR3_SPEC
 from ur3_gym.sim import UR3_URDF, BulletSim, KinematicSim, make_sim
-from ur3_gym.urdf import build_urdf
+from ur3_gym.urdf import ASSETS_DIR, build_urdf
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 DEG = math.pi / 180
@@ -33,60 +38,29 @@ def kinematic():
     sim.close()
 
 
-def test_packaged_urdf_is_generated_from_the_model():
-    assert pathlib.Path(UR3_URDF).read_text() == build_urdf()
+def test_packaged_urdfs_are_generated_from_the_models():
+    assert UR3_URDF == UR3_SPEC.urdf_path
+    for spec in ROBOTS.values():
+        assert pathlib.Path(spec.urdf_path).read_text() == build_urdf(spec), "regenerate: python -m ur3_gym.urdf"
+    assert sorted(p.name for p in ASSETS_DIR.glob("*.urdf")) == sorted(spec.urdf_name for spec in ROBOTS.values())
 
 
-def test_pybullet_flange_equals_fk(bullet):
-    rng = np.random.default_rng(0)
-    rz_pi = np.diag([-1.0, -1.0, 1.0, 1.0])
-    np.testing.assert_array_equal(DH_BASE_IN_BASE_LINK, rz_pi)  # the documented base transform (ROS's)
-    worst_p = worst_r = 0.0
-    for q in rng.uniform(-math.pi, math.pi, (200, 6)):
-        bullet.reset(q)
-        T_world = bullet.world.link_pose("tool0")
-        T_expected = rz_pi @ kin.fk(q)
-        worst_p = max(worst_p, np.linalg.norm(T_world[:3, 3] - T_expected[:3, 3]))
-        worst_r = max(worst_r, kin.orientation_error_angle(T_world[:3, :3], T_expected[:3, :3]))
-    assert worst_p <= 1e-6
-    assert worst_r <= 1e-6
-
-
-def test_loaded_body_carries_published_limits(bullet):
-    # UR_FACTS.md: +-360 deg, elbow +-180 deg; 180, 180, 180, 360, 360, 360 deg/s; 56, 56, 28, 12, 12, 12 Nm.
-    info = bullet.world.joint_info
-    assert [j["name"] for j in info] == [
-        "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"
-    ]  # fmt: skip
-    np.testing.assert_allclose([j["lower"] for j in info], np.array([-360, -360, -180, -360, -360, -360]) * DEG)
-    np.testing.assert_allclose([j["upper"] for j in info], np.array([360, 360, 180, 360, 360, 360]) * DEG)
-    np.testing.assert_allclose([j["velocity"] for j in info], np.array([180, 180, 180, 360, 360, 360]) * DEG)
-    np.testing.assert_allclose([j["effort"] for j in info], [56, 56, 28, 12, 12, 12])
-    client, robot = bullet.world.client, bullet.world.bodies["robot"]
-    masses = [client.getDynamicsInfo(robot, j)[0] for j in bullet.world.joint_ids]
-    np.testing.assert_allclose(masses, [2.0, 3.42, 1.26, 0.8, 0.8, 0.35])
+def test_base_link_is_the_dh_base_turned_by_pi(bullet):
+    # Zero pose, by hand from the UR3's published DH (UR_FACTS.md): in the DH base the arm is stretched along -x,
+    # d4 + d6 along -y, the wrist link d5 pointing down, the tool axis along -y. ROS's base_link turns that by
+    # Rz(pi): tool0 at (+0.4569, +0.19425, 0.06655) with its z along +y (the ROS description's zero pose).
+    bullet.reset(np.zeros(6))
+    T = bullet.world.link_pose("tool0")
+    np.testing.assert_allclose(T[:3, 3], [0.24365 + 0.21325, 0.11235 + 0.0819, 0.1519 - 0.08535], atol=1e-7)
+    np.testing.assert_allclose(T[:3, 2], [0.0, 1.0, 0.0], atol=1e-6)
+    # The documented constant maps the DH pose onto it, at any configuration.
+    q = np.array([0.4, -1.1, 1.3, -0.9, 1.2, 0.5])
+    bullet.reset(q)
+    np.testing.assert_allclose(DH_BASE_IN_BASE_LINK @ kin.fk(q), bullet.world.link_pose("tool0"), atol=1e-6)
 
 
 Q0 = np.array([0.3, -1.2, 1.0, -1.4, -1.5, 0.2])
 QD = np.array([0.5, -0.4, 0.6, -0.8, 0.9, 1.0])
-
-
-def _hold_velocity(sim, seconds=1.0):
-    sim.reset(Q0)
-    sim.set_joint_velocities(QD)
-    for _ in range(round(seconds / sim.dt)):
-        sim.step()
-    return sim.joint_state()[0] - Q0
-
-
-def test_pybullet_velocity_command_moves_joints_by_commanded_angle(bullet):
-    moved = _hold_velocity(bullet)
-    np.testing.assert_allclose(moved, QD * 1.0, rtol=0.01)
-
-
-def test_kinematic_velocity_command_is_exact(kinematic):
-    moved = _hold_velocity(kinematic)
-    np.testing.assert_allclose(moved, QD * 1.0, rtol=0, atol=1e-13)
 
 
 def test_two_simulators_are_isolated():
@@ -113,6 +87,7 @@ def _rss_kib():
     raise RuntimeError("no VmRSS in /proc/self/status")
 
 
+@pytest.mark.slow
 def test_create_close_cycles_leave_nothing_open():
     ids, rss = [], []
     for i in range(500):
@@ -124,7 +99,7 @@ def test_create_close_cycles_leave_nothing_open():
             rss.append(_rss_kib())
     assert not any(pybullet.getConnectionInfo(physicsClientId=cid)["isConnected"] for cid in set(ids))
     growth_mib = (rss[1] - rss[0]) / 1024
-    print(f"RSS growth over cycles 100..499: {growth_mib:.2f} MiB")
+    print(f"RSS growth over cycles 100..499: {growth_mib:.2f} MiB (RSS {rss[0] / 1024:.1f} -> {rss[1] / 1024:.1f} MiB)")
     assert growth_mib < 16
 
 
@@ -164,15 +139,49 @@ def test_bad_input_raises(bullet, kinematic):
         KinematicSim(substeps=0)
 
 
-def test_self_contact_query(bullet):
-    bullet.reset(Q0)
-    assert bullet.self_contacts() == []
-    # Elbow folded back (q3 = 175 deg) and the arm pointing down: the forearm meets the shoulder or base.
-    folded = np.array([0.0, -math.pi / 2, 175 * DEG, 0.0, 0.0, 0.0])
-    bullet.reset(folded)
-    assert bullet.self_contacts() != []
+@pytest.mark.parametrize("backend", ["pybullet", "kinematic"])
+@pytest.mark.parametrize("model", ["ur3", "ur10e"])
+def test_state_copy_continues_bit_identically(backend, model):
+    kwargs = {"spec": ROBOTS[model], "time_step": 0.005, "substeps": 8}
+    original, copy = make_sim(backend, **kwargs), make_sim(backend, **kwargs)
+    try:
+        original.reset(Q0)
+        original.set_joint_velocities(QD)
+        for _ in range(10):
+            original.step()
+        state = pickle.loads(pickle.dumps(original.get_state()))  # the envs pickle it
+        assert sorted(state) == ["q", "qd", "qd_command"]
+        np.testing.assert_array_equal(state["qd_command"], QD)
+        copy.set_state(state)
+        for k in range(60):
+            command = QD * math.sin(0.2 * k)
+            for sim in (original, copy):
+                sim.set_joint_velocities(command)
+                sim.step()
+            q_a, qd_a = original.joint_state()
+            q_b, qd_b = copy.joint_state()
+            np.testing.assert_array_equal(q_a, q_b)
+            np.testing.assert_array_equal(qd_a, qd_b)
+    finally:
+        original.close()
+        copy.close()
 
 
+def test_state_copy_checks_its_input(kinematic):
+    with pytest.raises(ValueError, match="missing"):
+        kinematic.set_state({"q": np.zeros(6)})
+    with pytest.raises(ValueError, match="expected shape"):
+        kinematic.set_state({"q": np.zeros(5), "qd": np.zeros(6), "qd_command": np.zeros(6)})
+
+
+def test_every_subpackage_is_in_the_wheel_list():
+    tomllib = pytest.importorskip("tomllib")
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(REPO).parts) for p in (REPO / "ur3_gym").rglob("__init__.py")}
+    assert found <= listed, f"add {sorted(found - listed)} to [tool.setuptools] packages in pyproject.toml"
+
+
+@pytest.mark.slow
 def test_wheel_carries_the_urdf(tmp_path):
     dist = tmp_path / "dist"
     subprocess.run(
@@ -188,9 +197,12 @@ def test_wheel_carries_the_urdf(tmp_path):
         capture_output=True,
     )
     script = (
-        "import ur3_gym, ur3_gym.sim as s, pathlib, sys; "
+        "import ur3_gym, ur3_gym.sim as s, ur3_gym.kinematics as k, ur3_gym.robots as r, pathlib, sys; "
         "assert pathlib.Path(ur3_gym.__file__).is_relative_to(pathlib.Path(sys.argv[1])), ur3_gym.__file__; "
-        "sim = s.BulletSim(urdf_path=ur3_gym.UR3_URDF); sim.reset([0]*6); print(ur3_gym.UR3_URDF); sim.close()"
+        "assert pathlib.Path(k.__file__).is_relative_to(pathlib.Path(sys.argv[1])), k.__file__; "
+        "sims = [s.BulletSim(spec) for spec in r.ROBOTS.values()]; [sim.reset([0]*6) for sim in sims]; "
+        "print(ur3_gym.UR3_URDF); [sim.close() for sim in sims]; "
+        "sim = s.BulletSim(urdf_path=ur3_gym.UR3_URDF); sim.reset([0]*6); sim.close()"
     )
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()

@@ -27,6 +27,8 @@ class BulletWorld:
         time_step: Physics time step [s].
         gravity: Gravity along -z [m/s^2].
         self_collision: Load the arm with self-collision between non-adjacent links enabled.
+        view_scale: Camera distance and target height of ``render()`` relative to the UR3's framing (the arm's
+            reach over the UR3's).
     """
 
     def __init__(
@@ -36,11 +38,13 @@ class BulletWorld:
         time_step: float = 1.0 / 240.0,
         gravity: float = 9.81,
         self_collision: bool = True,
+        view_scale: float = 1.0,
     ) -> None:
         if gui and not os.environ.get("DISPLAY"):
             raise RuntimeError("BulletWorld: gui=True needs a display ($DISPLAY is not set); use gui=False")
         self._client: BulletClient | None = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self.gui = gui
+        self.view_scale = float(view_scale)
         c = self._client
         if gui:
             c.configureDebugVisualizer(c.COV_ENABLE_GUI, 0)
@@ -156,9 +160,16 @@ class BulletWorld:
         """An RGB frame (TinyRenderer, headless) from a camera that frames the arm and its workspace."""
         c = self.client
         view = c.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=[0.0, 0.0, 0.25], distance=1.05, yaw=45.0, pitch=-25.0, roll=0.0, upAxisIndex=2
+            cameraTargetPosition=[0.0, 0.0, 0.25 * self.view_scale],
+            distance=1.05 * self.view_scale,
+            yaw=45.0,
+            pitch=-25.0,
+            roll=0.0,
+            upAxisIndex=2,
         )
-        proj = c.computeProjectionMatrixFOV(fov=50.0, aspect=width / height, nearVal=0.05, farVal=5.0)
+        proj = c.computeProjectionMatrixFOV(
+            fov=50.0, aspect=width / height, nearVal=0.05 * self.view_scale, farVal=5.0 * self.view_scale
+        )
         _, _, rgba, _, _ = c.getCameraImage(width, height, view, proj, renderer=c.ER_TINY_RENDERER)
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
 

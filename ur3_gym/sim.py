@@ -3,24 +3,28 @@
 Both take joint-velocity commands and report joint states and the flange pose in the DH base frame (the frame
 of ``ur3_gym.kinematics``), so a controller or an environment never needs to know which one runs.
 
-* ``BulletSim``: the UR3 URDF in PyBullet with gravity; velocity motors bounded by the published efforts.
+* ``BulletSim``: the model's URDF (``spec.urdf_path``) in PyBullet with gravity; velocity motors bounded by the
+  published efforts.
 * ``KinematicSim``: no dynamics; the joints integrate the commanded velocities exactly (the report's Simulink
-  setting). Pure numpy; PyBullet is used only to render, created on the first ``render()``.
+  setting). Pure numpy; PyBullet is used only to render, created on the first ``render()`` or
+  ``show_reference()``.
+
+``get_state()`` / ``set_state()`` copy a simulator: a new one built with the same constructor arguments and
+given the state continues as the original does (the environments' deepcopy and pickle use it).
 """
 
 from __future__ import annotations
 
 import abc
-from importlib import resources
 
 import numpy as np
 
-from ur3_gym import kinematics as kin
-from ur3_gym.robots import DH_BASE_IN_BASE_LINK, UR3_SPEC, RobotSpec
+from ur3_gym.robots import UR3_SPEC, RobotSpec
 
 __all__ = ["UR3_URDF", "Simulator", "BulletSim", "KinematicSim", "make_sim", "SIM_BACKENDS"]
 
-UR3_URDF = str(resources.files("ur3_gym.assets").joinpath("ur3.urdf"))
+UR3_URDF = UR3_SPEC.urdf_path
+_STATE_KEYS = ("q", "qd", "qd_command")
 
 
 class Simulator(abc.ABC):
@@ -71,9 +75,25 @@ class Simulator(abc.ABC):
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions [rad] and velocities [rad/s], each (6,)."""
 
-    def flange_pose(self) -> np.ndarray:
-        """Flange pose in the DH base frame, (4, 4): the forward kinematics of the measured joints."""
-        return kin.fk(self.joint_state()[0], self.spec.dh)
+    @abc.abstractmethod
+    def get_state(self) -> dict[str, np.ndarray]:
+        """The simulator's state: ``{"q", "qd", "qd_command"}``, each a (6,) copy [rad, rad/s, rad/s].
+
+        ``set_state`` of a simulator built with the same constructor arguments puts it in this state.
+        """
+
+    @abc.abstractmethod
+    def set_state(self, state: dict) -> None:
+        """Restore a state from ``get_state()`` (joint positions, velocities and the commanded velocities)."""
+
+    @classmethod
+    def _state_arrays(cls, state: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``q, qd, qd_command`` of a state dict, checked."""
+        missing = [k for k in _STATE_KEYS if k not in state]
+        if missing:
+            raise ValueError(f"state: expected the keys {list(_STATE_KEYS)}, missing {missing}")
+        q, qd, qd_command = (cls._joints(state[k], f"state[{k!r}]") for k in _STATE_KEYS)
+        return q, qd, qd_command
 
     @abc.abstractmethod
     def self_contacts(self) -> list[tuple[str, str]]:
@@ -84,18 +104,24 @@ class Simulator(abc.ABC):
         """An RGB frame, (height, width, 3) uint8."""
 
     @abc.abstractmethod
+    def _drawing_world(self):
+        """The ``BulletWorld`` that renders this simulator and carries the reference markers."""
+
     def show_reference(self, path: np.ndarray | None = None, target: np.ndarray | None = None) -> None:
         """Draw a reference path ((n, 3) points) and/or the current target position ((3,)), DH base frame."""
+        world = self._drawing_world()
+        if path is not None:
+            world.add_path_beads(np.asarray(path, dtype=float))
+        if target is not None:
+            world.set_target_marker(target)
 
     @abc.abstractmethod
     def close(self) -> None:
         """Release the simulator; safe to call twice."""
 
-    def __enter__(self) -> Simulator:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def _view_scale(self) -> float:
+        """Camera distance relative to the UR3's framing: the model's reach over the UR3's (1.0 for the UR3)."""
+        return self.spec.reach / UR3_SPEC.reach
 
 
 class BulletSim(Simulator):
@@ -103,7 +129,7 @@ class BulletSim(Simulator):
 
     Args:
         spec: Robot description.
-        urdf_path: URDF of the arm; default the packaged UR3.
+        urdf_path: URDF of the arm; default (None) the model's packaged URDF, ``spec.urdf_path``.
         time_step: Physics time step [s].
         substeps: Physics steps per ``step()``.
         gui: Open the PyBullet GUI (needs a display).
@@ -112,7 +138,7 @@ class BulletSim(Simulator):
     def __init__(
         self,
         spec: RobotSpec = UR3_SPEC,
-        urdf_path: str = UR3_URDF,
+        urdf_path: str | None = None,
         time_step: float = 0.005,
         substeps: int = 8,
         gui: bool = False,
@@ -120,17 +146,37 @@ class BulletSim(Simulator):
         super().__init__(spec, time_step, substeps)
         from ur3_gym.bullet import BulletWorld
 
-        self.world = BulletWorld(urdf_path, gui=gui, time_step=self.time_step)
+        self.urdf_path = spec.urdf_path if urdf_path is None else str(urdf_path)
+        self.world = BulletWorld(self.urdf_path, gui=gui, time_step=self.time_step, view_scale=self._view_scale())
         self._effort = np.asarray(spec.effort, dtype=float)
+        self._qd_command = np.zeros(6)
 
     def reset(self, q, qd=None) -> None:  # noqa: D102
         q = self._joints(q, "q")
         qd = np.zeros(6) if qd is None else self._joints(qd, "qd")
         self.world.reset_joints(q, qd)
+        self._command(qd)
+
+    def _command(self, qd: np.ndarray) -> None:
         self.world.command_velocities(qd, self._effort)
+        self._qd_command = qd.copy()
 
     def set_joint_velocities(self, qd) -> None:  # noqa: D102
-        self.world.command_velocities(self._joints(qd, "qd"), self._effort)
+        self._command(self._joints(qd, "qd"))
+
+    def get_state(self) -> dict[str, np.ndarray]:  # noqa: D102
+        q, qd = self.world.joint_states()
+        return {"q": q, "qd": qd, "qd_command": self._qd_command.copy()}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from ``get_state()``: joints teleported to ``q`` with ``qd``, motors on ``qd_command``.
+
+        PyBullet's solver state (its warm start) is not part of the joint state: a restored copy stepped with
+        the same commands follows the original to round-off, not bit for bit (``tests/test_sim.py`` measures it).
+        """
+        q, qd, qd_command = self._state_arrays(state)
+        self.world.reset_joints(q, qd)
+        self._command(qd_command)
 
     def step(self) -> None:  # noqa: D102
         self.world.step(self.substeps)
@@ -138,21 +184,14 @@ class BulletSim(Simulator):
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
         return self.world.joint_states()
 
-    def simulator_flange_pose(self) -> np.ndarray:
-        """Flange pose as PyBullet computes it (``tool0`` link frame), converted to the DH base frame."""
-        return DH_BASE_IN_BASE_LINK @ self.world.link_pose("tool0")
-
     def self_contacts(self) -> list[tuple[str, str]]:  # noqa: D102
         return self.world.self_contacts()
 
     def render(self, width: int = 480, height: int = 360) -> np.ndarray:  # noqa: D102
         return self.world.render(width, height)
 
-    def show_reference(self, path=None, target=None) -> None:  # noqa: D102
-        if path is not None:
-            self.world.add_path_beads(np.asarray(path, dtype=float))
-        if target is not None:
-            self.world.set_target_marker(target)
+    def _drawing_world(self):
+        return self.world
 
     def close(self) -> None:  # noqa: D102
         self.world.close()
@@ -162,7 +201,8 @@ class KinematicSim(Simulator):
     """Exact integration of commanded joint velocities: ``q <- q + qd * dt``; no dynamics, no contacts.
 
     ``self_contacts()`` is always empty: this backend has no geometry (joint limits are still checked by the
-    environments). PyBullet is loaded only by ``render()``, to draw the arm at the current joints.
+    environments). PyBullet is loaded only to draw (``render()``, ``show_reference()``): the model's URDF,
+    ``spec.urdf_path``, at the current joints.
 
     Args:
         spec: Robot description.
@@ -191,27 +231,30 @@ class KinematicSim(Simulator):
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
         return self._q.copy(), self._qd.copy()
 
+    def get_state(self) -> dict[str, np.ndarray]:  # noqa: D102
+        return {"q": self._q.copy(), "qd": self._qd.copy(), "qd_command": self._qd.copy()}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from ``get_state()``; the joints move at ``qd_command`` (here, also the velocity)."""
+        q, _, qd_command = self._state_arrays(state)
+        self._q, self._qd = q.copy(), qd_command.copy()
+
     def self_contacts(self) -> list[tuple[str, str]]:  # noqa: D102
         return []
 
-    def _render_world(self):
+    def _drawing_world(self):
         if self._world is None:
             from ur3_gym.bullet import BulletWorld
 
-            self._world = BulletWorld(UR3_URDF, gui=self._gui, self_collision=False)
+            self._world = BulletWorld(
+                self.spec.urdf_path, gui=self._gui, self_collision=False, view_scale=self._view_scale()
+            )
         return self._world
 
     def render(self, width: int = 480, height: int = 360) -> np.ndarray:  # noqa: D102
-        world = self._render_world()
+        world = self._drawing_world()
         world.reset_joints(self._q, self._qd)
         return world.render(width, height)
-
-    def show_reference(self, path=None, target=None) -> None:  # noqa: D102
-        world = self._render_world()
-        if path is not None:
-            world.add_path_beads(np.asarray(path, dtype=float))
-        if target is not None:
-            world.set_target_marker(target)
 
     def close(self) -> None:  # noqa: D102
         if self._world is not None:
