@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 import yaml
 
@@ -60,12 +61,13 @@ def small_config(tmp_path):
 def test_smoke_train_save_and_score(algo, small_config, tmp_path):
     run = tmp_path / algo
     final = train(algo, "UR3CircleTracking-v0", run, timesteps=300, seed=1, env_kwargs=KINEMATIC_SHORT,
-                  config=small_config, progress_bar=False)  # fmt: skip
+                  config=small_config, progress_bar=False, command=f"train.py --algo {algo}")  # fmt: skip
     assert final.is_file() and (run / "best_model.zip").is_file()
     resolved = yaml.safe_load((run / "config.yaml").read_text())
     assert resolved["algo"] == algo and resolved["seed"] == 1 and resolved["env_kwargs"] == KINEMATIC_SHORT
-    assert "train.py" in (run / "command.txt").read_text() or "pytest" in (run / "command.txt").read_text()
-    assert json.loads((run / "status.json").read_text())["finished"] is True
+    assert (run / "command.txt").read_text() == f"train.py --algo {algo}\n"
+    status = json.loads((run / "status.json").read_text())
+    assert status["finished"] is True and status["state"] == "finished" and status["error"] is None
     assert list((run / "checkpoints").glob(f"{algo}_*_steps.zip"))
     assert list((run / "tb").rglob("events.out.tfevents.*"))
     curve = (run / "eval" / "curve.csv").read_text().splitlines()
@@ -74,7 +76,7 @@ def test_smoke_train_save_and_score(algo, small_config, tmp_path):
     out = tmp_path / f"eval_{algo}"
     records = evaluate(["UR3CircleTracking-v0"], [f"{algo}:{final}", "clik-pinv:gain=10"], sims=("kinematic",),
                        env_kwargs={"duration": 2.0}, out=out, plots=False, progress=False)  # fmt: skip
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())["records"]
     assert [r["policy"] for r in summary] == [f"{algo}:{final}", "clik-pinv:gain=10"]
     # An untrained agent may end early on a joint limit; it is scored all the same.
     assert 0 < records[0]["steps"] <= 50 and records[0]["rms_position_error_m"] > 0
@@ -103,6 +105,7 @@ def test_resume_continues_from_checkpoint(small_config, tmp_path):
     assert json.loads((run / "status.json").read_text())["timesteps"] >= first + 256
 
 
+@pytest.mark.slow
 def test_sigint_saves_a_loadable_model(tmp_path):
     run = tmp_path / "sigint"
     cmd = [sys.executable, str(REPO / "train.py"), "--algo", "sac", "--env", "UR3LineTracking-v0",
@@ -114,9 +117,10 @@ def test_sigint_saves_a_loadable_model(tmp_path):
     time.sleep(2.0)  # well into learn()
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 0, out
+    assert proc.returncode == 130, out
     status = json.loads((run / "status.json").read_text())
-    assert status["interrupted"] is True and 0 < status["timesteps"] < 1_000_000
+    assert status["interrupted"] is True and status["state"] == "interrupted" and 0 < status["timesteps"] < 1_000_000
+    assert "Traceback" not in out and "interrupted: saved" in out
     from stable_baselines3 import SAC
 
     model = SAC.load(run / "final_model.zip", device="cpu")
@@ -168,3 +172,144 @@ def test_negative_seed_draws_and_prints(small_config, tmp_path, capsys):
 def test_train_py_help_runs():
     out = subprocess.run([sys.executable, str(REPO / "train.py"), "--help"], capture_output=True, text=True, check=True)
     assert "--resume" in out.stdout and "--config" in out.stdout
+
+
+def test_default_command_is_the_process_command_line(small_config, tmp_path):
+    import shlex
+
+    run = tmp_path / "cmd"
+    train("ppo", "UR3LineTracking-v0", run, timesteps=64, env_kwargs=KINEMATIC_SHORT, config=small_config,
+          progress_bar=False)  # fmt: skip
+    assert (run / "command.txt").read_text() == shlex.join([sys.executable, *sys.argv]) + "\n"
+
+
+def test_run_folder_holds_one_run(small_config, tmp_path, capsys):
+    run = tmp_path / "one"
+    common = ["--algo", "ppo", "--env", "UR3CircleTracking-v0", "--sim", "kinematic", "--env-kwargs", "duration=2.0",
+              "--timesteps", "64", "--config", str(small_config), "--no-progress"]  # fmt: skip
+    assert main([*common, "--out", str(run)]) == 0
+    printed = capsys.readouterr().out
+    # The printed evaluate command scores the model on its own task and backend, into the run folder.
+    command = printed.split("evaluate with: ")[1].strip()
+    assert "--env UR3CircleTracking-v0 --sim kinematic" in command and "--env-kwargs duration=2.0" in command
+    assert command.endswith(f"--out {run / 'evaluation'}")
+    from ur3_gym.evaluation import main as evaluate_main
+
+    argv = shlex_split_after_script(command)
+    assert evaluate_main([*argv, "--no-plots"]) == 0
+    assert json.loads((run / "evaluation" / "summary.json").read_text())["records"][0]["sim"] == "kinematic"
+    before = (run / "final_model.zip").read_bytes()
+    # A second run into the same folder is refused; nothing in it changes.
+    assert main([*common, "--out", str(run), "--seed", "5"]) == 2
+    assert "already holds files" in capsys.readouterr().err
+    assert (run / "final_model.zip").read_bytes() == before
+    # --overwrite replaces the whole folder (no stale best model or curve).
+    (run / "stale.txt").write_text("old")
+    assert main([*common, "--out", str(run), "--seed", "5", "--overwrite"]) == 0
+    assert not (run / "stale.txt").exists() and yaml.safe_load((run / "config.yaml").read_text())["seed"] == 5
+    # --overwrite never deletes a folder that is not a run folder.
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "thesis.tex").write_text("x")
+    assert main([*common, "--out", str(other), "--overwrite"]) == 2
+    assert (other / "thesis.tex").is_file()
+
+
+def shlex_split_after_script(command: str) -> list[str]:
+    import shlex
+
+    argv = shlex.split(command)
+    return argv[argv.index("baselines/evaluate.py") + 1 :]
+
+
+def test_resume_continues_in_the_run_folder(small_config, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    run = tmp_path / "r"
+    common = ["--algo", "ppo", "--env", "UR3CircleTracking-v0", "--env-kwargs", "sim=kinematic", "duration=2.0",
+              "--timesteps", "128", "--config", str(small_config), "--no-progress"]  # fmt: skip
+    assert main([*common, "--out", str(run)]) == 0
+    first = json.loads((run / "status.json").read_text())["timesteps"]
+    assert main([*common, "--resume", str(run)]) == 0  # no --out: continues in RUN
+    assert json.loads((run / "status.json").read_text())["timesteps"] >= first + 128
+    assert not (tmp_path / "runs").exists()
+    assert yaml.safe_load((run / "config.yaml").read_text())["resume"].startswith(str(run))
+    with pytest.raises(ValueError, match="saved by PPO, not SAC"):
+        train("sac", "UR3CircleTracking-v0", tmp_path / "x", resume=run, config=small_config,
+              env_kwargs=KINEMATIC_SHORT)  # fmt: skip
+
+
+def test_drawn_seed_names_the_folder(small_config, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["--algo", "ppo", "--env", "UR3CircleTracking-v0", "--env-kwargs", "sim=kinematic", "duration=2.0",
+                 "--timesteps", "64", "--seed", "-1", "--config", str(small_config), "--no-progress"]) == 0  # fmt: skip
+    seed = int(capsys.readouterr().out.split("seed: drew ")[1].split()[0])
+    run = tmp_path / "runs" / f"ppo_UR3CircleTracking-v0_s{seed}"
+    assert yaml.safe_load((run / "config.yaml").read_text())["seed"] == seed
+
+
+def test_failed_run_says_so(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    # Valid names and types, but SB3 refuses the value when it builds the model.
+    bad.write_text(yaml.safe_dump({"default": {"ppo": {"n_steps": 1, "batch_size": 64, "n_envs": 1}}}))
+    run = tmp_path / "failed"
+    with pytest.raises(Exception):  # noqa: B017 - whatever SB3 raises, the folder must say so
+        train("ppo", "UR3LineTracking-v0", run, timesteps=64, config=bad, env_kwargs=KINEMATIC_SHORT)
+    status = json.loads((run / "status.json").read_text())
+    assert status["state"] == "failed" and status["finished"] is False and status["error"]
+    # A bad input is refused before any folder exists.
+    with pytest.raises(ValueError, match="Did you mean duration"):
+        train("ppo", "UR3LineTracking-v0", tmp_path / "never", config=bad, env_kwargs={"duratio": 2.0})
+    assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize(
+    ("entry", "match"),
+    [
+        ({"default": {"ppo": {"learnin_rate": 1e-3}}}, r"default\.ppo\.learnin_rate.*Did you mean learning_rate"),
+        ({"default": {"ppo": {}}, "UR3LineTracking-v0": {"ppo": {"gama": 0.9}}}, r"UR3LineTracking-v0\.ppo\.gama"),
+        ({"default": {"ppo": {"policy_kwargs": {"net_arc": [8]}}}}, r"policy_kwargs\.net_arc.*Did you mean net_arch"),
+        ({"default": {"ppo": {"learning_rate": "fast"}}}, r"learning_rate: expected float.*got 'fast'"),
+        ({"default": {"ppo": {"learning_rate": "3e-4"}}}, r"write 3\.0e-4"),
+        ({"default": {"ppo": {"n_envs": 0}}}, r"n_envs: expected a positive int"),
+        ({"default": {"n_steps": 64, "gamma": 0.9}}, r"default\.gamma: a hyperparameter where an algorithm is expected"),
+        ({"default": {"ppoo": {}}}, r"Did you mean ppo"),
+        ({"default": {"sac": {}}}, r"no ppo entry under default or UR3LineTracking-v0"),
+        ({"default": {"ppo": {"policy_kwargs": {"activation_fn": "swish"}}}}, r"activation_fn: expected one of"),
+    ],
+)
+def test_config_checks_every_level(entry, match, tmp_path):
+    path = tmp_path / "hp.yaml"
+    path.write_text(yaml.safe_dump(entry))
+    with pytest.raises(ValueError, match=match):
+        load_config(path, "UR3LineTracking-v0", "ppo")
+
+
+def test_config_file_errors(tmp_path):
+    with pytest.raises(ValueError, match="no such file"):
+        load_config(tmp_path / "missing.yaml", "UR3LineTracking-v0", "ppo")
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("default:\n  ppo:\n    gamma: [0.9\n")
+    with pytest.raises(ValueError, match="line 4"):
+        load_config(broken, "UR3LineTracking-v0", "ppo")
+
+
+def test_training_vec_env_kinds():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from ur3_gym.training import make_training_vec_env
+
+    venv = make_training_vec_env("UR3LineTracking-v0", 2, 0, KINEMATIC_SHORT, vec=None, reward_scale=10.0)
+    try:
+        assert isinstance(venv, DummyVecEnv) and venv.num_envs == 2
+        venv.reset()
+        _, rewards, _, infos = venv.step(np.zeros((2, 6), dtype=np.float32))
+        assert rewards.shape == (2,) and "position_error" in infos[0]
+    finally:
+        venv.close()
+    with pytest.raises(ValueError, match="expected one of"):
+        make_training_vec_env("UR3LineTracking-v0", 1, 0, KINEMATIC_SHORT, vec="threads")
+    import ur3_gym.vector
+
+    if not hasattr(ur3_gym.vector, "make_sb3_vec_env"):
+        with pytest.raises(ValueError, match="not available yet"):
+            make_training_vec_env("UR3LineTracking-v0", 1, 0, KINEMATIC_SHORT, vec="native")

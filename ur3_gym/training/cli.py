@@ -1,0 +1,104 @@
+"""The command line of ``train.py`` and ``ur3-gym-train``."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import shlex
+import sys
+
+import ur3_gym
+from ur3_gym.algorithms import ALGORITHMS, check_algorithm
+from ur3_gym.cliutil import (
+    SIMS,
+    ArgumentParser,
+    check_env_id,
+    format_env_kwargs,
+    parse_env_kwargs,
+    positive_int,
+    resolve_sim,
+    run_command,
+)
+from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, run_folder_for_resume, train
+from ur3_gym.training.vec import VEC_KINDS
+
+__all__ = ["build_parser", "evaluate_command", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface of ``train.py`` and ``ur3-gym-train``."""
+    p = ArgumentParser(prog="train.py", description="Train an SB3 agent on a ur3_gym tracking task.")
+    p.add_argument("--algo", default="ppo", help=f"one of {list(ALGORITHMS)} (default ppo)")
+    p.add_argument("--env", default="UR3LineTracking-v0", help=f"one of {list(ur3_gym.ENV_IDS)}")
+    p.add_argument("--sim", choices=SIMS, default=None, help="backend (the same as --env-kwargs sim=NAME)")
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="gym.make arguments, typed by the env signature (sim=kinematic, duration=2)")  # fmt: skip
+    p.add_argument("--timesteps", type=positive_int, default=None, help="training budget (default: the config's)")
+    p.add_argument("--seed", type=int, default=0, help="seed; negative draws one and prints it")
+    p.add_argument("--n-envs", type=positive_int, default=None, help="parallel environments (default: the config's)")
+    p.add_argument("--vec", choices=VEC_KINDS, default=None,
+                   help="how the environments are vectorised: dummy (default, one process), subproc (one process "
+                   "each) or native (ur3_gym.vector's batched env)")  # fmt: skip
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="hyperparameter YAML keyed by env id")
+    p.add_argument("--out", default=None,
+                   help="run folder, new or empty (default runs/ALGO_ENV_sSEED, or the --resume run)")  # fmt: skip
+    p.add_argument("--resume", default=None, help="run folder or checkpoint .zip to continue from")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return p
+
+
+def evaluate_command(algo: str, env_id: str, env_kwargs: dict, model: pathlib.Path, run_dir: pathlib.Path) -> str:
+    """The ``evaluate.py`` command that scores ``model`` on the task and backend it was trained on.
+
+    It writes into ``RUN/evaluation``, a folder of its own, not the main job's ``results/evaluation``.
+    """
+    kwargs = dict(env_kwargs)
+    sim = kwargs.pop("sim", "pybullet")
+    argv = ["python", "baselines/evaluate.py", "--env", env_id, "--sim", sim, "--policy", f"{algo}:{model}"]
+    if kwargs:
+        argv += ["--env-kwargs", *format_env_kwargs(kwargs)]
+    return shlex.join([*argv, "--out", str(run_dir / "evaluation")])
+
+
+def _run(argv: list[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    check_algorithm(args.algo)
+    check_env_id(args.env)
+    env_kwargs = parse_env_kwargs(args.env_kwargs, args.env)
+    sims = resolve_sim([args.sim] if args.sim else None, env_kwargs)
+    if sims:
+        env_kwargs = {"sim": sims[0], **env_kwargs}
+    seed = args.seed
+    if seed < 0:
+        seed = draw_seed()
+        print(f"seed: drew {seed}", flush=True)
+    if args.out:
+        out = pathlib.Path(args.out)
+    elif args.resume:
+        out = run_folder_for_resume(args.resume)
+    else:
+        out = pathlib.Path("runs") / f"{args.algo}_{args.env}_s{seed}"
+    command = shlex.join([sys.executable, *(sys.argv if argv is None else ["train.py", *argv])])
+    try:
+        final = train(algo=args.algo, env_id=args.env, out=out, timesteps=args.timesteps, seed=seed,
+                      n_envs=args.n_envs, env_kwargs=env_kwargs, config=args.config, resume=args.resume,
+                      progress_bar=not args.no_progress, command=command, overwrite=args.overwrite,
+                      vec=args.vec)  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
+        return 130
+    print(f"saved {final}; evaluate with: {evaluate_command(args.algo, args.env, env_kwargs, final, out)}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point: one ``error: ...`` line and a non-zero status on failure.
+
+    Args:
+        argv: Arguments (default ``sys.argv[1:]``).
+
+    Returns:
+        The exit status: 0, 1 (a failure of the work), 2 (bad input) or 130 (Ctrl-C; the model is saved).
+    """
+    return run_command(lambda: _run(argv))

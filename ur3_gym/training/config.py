@@ -1,0 +1,231 @@
+"""Hyperparameter files: read with ``yaml.safe_load``, checked at every level against SB3's signatures.
+
+A file maps ``default`` and env ids to algorithms, and each algorithm to its keyword arguments: SB3
+constructor arguments plus the run keys of ``RUN_KEYS``. Every name is checked (an unknown env id,
+algorithm, hyperparameter or policy argument is an error with the close matches, wherever it is) and every
+value against the type SB3 annotates (``learning_rate: fast`` is an error). ``activation_fn`` is a name looked
+up in a table, never evaluated.
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import copy
+import inspect
+import pathlib
+import re
+import types
+import typing
+
+import gymnasium as gym
+import yaml
+
+import ur3_gym
+from ur3_gym.algorithms import ALGORITHMS, algorithm_class
+from ur3_gym.cliutil import did_you_mean
+
+__all__ = ["ACTIVATIONS", "RUN_KEYS", "load_config", "read_config", "check_config"]
+
+# Keys of an algorithm entry that are not SB3 constructor arguments, with their types and checks.
+RUN_KEYS: dict[str, tuple[type, str]] = {
+    "n_timesteps": (int, "positive"),
+    "n_envs": (int, "positive"),
+    "policy": (str, ""),
+    "reward_scale": (float, "positive"),
+    "action_noise_std": (float, "non-negative"),
+    "eval_freq": (int, "positive"),
+    "checkpoint_freq": (int, "positive"),
+}
+# SB3 constructor arguments that train() sets itself.
+_SET_BY_TRAIN = ("env", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model", "action_noise")
+# Policy arguments that train() sets itself or that need objects YAML cannot hold.
+_POLICY_SET_BY_TRAIN = ("observation_space", "action_space", "lr_schedule", "features_extractor_class",
+                        "optimizer_class")  # fmt: skip
+ACTIVATIONS = ("tanh", "relu", "elu", "gelu")
+
+
+def _matches(value, annotation) -> bool:
+    """Whether a YAML value can be ``annotation``; unknown annotations (forward references, objects) pass."""
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if annotation is inspect.Parameter.empty or annotation is typing.Any:
+        return True
+    if origin in (typing.Union, types.UnionType):
+        return any(_matches(value, a) for a in args)
+    if annotation is type(None):
+        return value is None
+    if annotation is bool:
+        return isinstance(value, bool)
+    if annotation is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if annotation is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if annotation is str:
+        return isinstance(value, str)
+    if origin in (list, tuple, collections.abc.Sequence) or annotation in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            return False
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            return len(value) == len(args) and all(_matches(v, a) for v, a in zip(value, args, strict=True))
+        return not args or all(_matches(v, args[0]) for v in value)
+    if origin is dict or annotation is dict:
+        return isinstance(value, dict) and (not args or all(_matches(v, args[1]) for v in value.values()))
+    if origin is collections.abc.Callable or origin is type:
+        return False  # YAML holds no functions or classes
+    return True
+
+
+def _type_text(annotation) -> str:
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return " or ".join(_type_text(a) for a in typing.get_args(annotation))
+    if typing.get_origin(annotation) is collections.abc.Callable:
+        return "a schedule (not expressible in YAML)"
+    if annotation is type(None):
+        return "null"
+    return getattr(annotation, "__name__", None) or str(annotation)
+
+
+def _check_value(where: str, value, annotation) -> None:
+    if _matches(value, annotation):
+        return
+    hint = ""
+    if isinstance(value, str) and re.fullmatch(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?", value):
+        hint = " (YAML reads a number without a dot, like 3e-4, as a string: write 3.0e-4)"
+    raise ValueError(f"{where}: expected {_type_text(annotation)}, got {value!r}{hint}")
+
+
+def _check_run_key(where: str, key: str, value) -> None:
+    kind, rule = RUN_KEYS[key]
+    _check_value(where, value, kind)
+    if (rule == "positive" and value <= 0) or (rule == "non-negative" and value < 0):
+        raise ValueError(f"{where}: expected a {rule} {kind.__name__}, got {value!r}")
+
+
+def _check_policy_kwargs(where: str, raw, policy_class: type) -> None:
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where}: expected a mapping of policy arguments, got {raw!r}")
+    params = inspect.signature(policy_class.__init__).parameters
+    allowed = [k for k in params if k != "self" and k not in _POLICY_SET_BY_TRAIN]
+    for key, value in raw.items():
+        if key not in allowed:
+            raise ValueError(
+                f"{where}.{key}: not an argument of {policy_class.__name__}; expected one of {allowed}."
+                + did_you_mean(str(key), allowed)
+            )
+        if key == "activation_fn":
+            if value not in ACTIVATIONS:
+                raise ValueError(f"{where}.activation_fn: expected one of {list(ACTIVATIONS)}, got {value!r}")
+            continue
+        _check_value(f"{where}.{key}", value, params[key].annotation)
+
+
+def _check_algorithm_entry(where: str, algo: str, entry) -> None:
+    if entry is None:
+        return
+    if not isinstance(entry, dict):
+        raise ValueError(f"{where}: expected a mapping of hyperparameters, got {entry!r}")
+    cls = algorithm_class(algo)
+    params = inspect.signature(cls.__init__).parameters
+    allowed = [*RUN_KEYS, *(k for k in params if k not in ("self", "policy", *_SET_BY_TRAIN))]
+    for key, value in entry.items():
+        here = f"{where}.{key}"
+        if key in RUN_KEYS:
+            _check_run_key(here, key, value)
+        elif key not in allowed:
+            raise ValueError(
+                f"{here}: not a {cls.__name__} hyperparameter nor a run key.{did_you_mean(str(key), allowed)}"
+            )
+        elif key != "policy_kwargs":
+            _check_value(here, value, params[key].annotation)
+    policy = entry.get("policy", "MlpPolicy")
+    if policy not in cls.policy_aliases:
+        raise ValueError(f"{where}.policy: expected one of {list(cls.policy_aliases)}, got {policy!r}")
+    if entry.get("policy_kwargs") is not None:
+        _check_policy_kwargs(f"{where}.policy_kwargs", entry["policy_kwargs"], cls.policy_aliases[policy])
+
+
+def _is_hyperparameter(key) -> bool:
+    return key in RUN_KEYS or any(key in inspect.signature(algorithm_class(a).__init__).parameters for a in ALGORITHMS)
+
+
+def check_config(data, name: str = "config") -> None:
+    """Raise ValueError for the first wrong name or value in a parsed hyperparameter file, wherever it is.
+
+    Args:
+        data: The parsed YAML.
+        name: How messages name the file.
+    """
+    if not isinstance(data, dict) or "default" not in data:
+        keys = list(data) if isinstance(data, dict) else type(data).__name__
+        raise ValueError(f"{name}: expected a mapping with a 'default' entry, got {keys}")
+    for env_key, algos in data.items():
+        if env_key != "default" and env_key not in gym.registry:
+            raise ValueError(f"{name}: unknown env id {env_key!r}.{did_you_mean(str(env_key), ur3_gym.ENV_IDS)}")
+        if algos is None:
+            continue
+        if not isinstance(algos, dict):
+            raise ValueError(f"{name}: {env_key}: expected a mapping of algorithms {list(ALGORITHMS)}, got {algos!r}")
+        for algo, entry in algos.items():
+            if algo not in ALGORITHMS and _is_hyperparameter(algo):
+                raise ValueError(
+                    f"{name}: {env_key}.{algo}: a hyperparameter where an algorithm is expected (the algorithm "
+                    f"level is missing); write {env_key}: {{ppo: {{{algo}: ...}}}}"
+                )
+            if algo not in ALGORITHMS:
+                raise ValueError(
+                    f"{name}: {env_key}.{algo}: not an algorithm; each entry maps an algorithm "
+                    f"({', '.join(ALGORITHMS)}) to its hyperparameters.{did_you_mean(str(algo), ALGORITHMS)}"
+                )
+            _check_algorithm_entry(f"{name}: {env_key}.{algo}", algo, entry)
+
+
+def read_config(path: str | pathlib.Path) -> dict:
+    """Parse and check a hyperparameter file (``check_config``).
+
+    Raises:
+        ValueError: Missing file, YAML syntax error (with the line) or a wrong name or value.
+    """
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise ValueError(f"config {str(path)!r}: no such file")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(err, "problem", None) or str(err)
+        raise ValueError(f"config {str(path)!r}{where}: not valid YAML: {problem}") from None
+    check_config(data, f"config {path.name}")
+    return data
+
+
+def _deep_merge(base: dict, override: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in (override or {}).items():
+        out[key] = _deep_merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def load_config(path: str | pathlib.Path, env_id: str, algo: str) -> dict:
+    """Hyperparameters of ``algo`` on ``env_id``: the file's ``default`` entry overridden by the env's.
+
+    Args:
+        path: YAML file.
+        env_id: Environment id.
+        algo: Algorithm name.
+
+    Returns:
+        The resolved hyperparameters.
+
+    Raises:
+        ValueError: The file is missing, not YAML, has a wrong name or value anywhere, or has no entry for
+            ``algo`` (neither under ``default`` nor under ``env_id``: an explicit ``algo: {}`` means SB3's
+            defaults).
+    """
+    data = read_config(path)
+    default, specific = data["default"] or {}, data.get(env_id) or {}
+    if algo not in default and algo not in specific:
+        raise ValueError(
+            f"config {pathlib.Path(path).name}: no {algo} entry under default or {env_id} "
+            f"(write '{algo}: {{}}' for stable-baselines3's defaults)"
+        )
+    return _deep_merge(default.get(algo) or {}, specific.get(algo) or {})

@@ -1,0 +1,266 @@
+"""``train``: one SB3 training run into a run folder that never lies about what it holds."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import pathlib
+import shlex
+import shutil
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import stable_baselines3 as sb3
+import torch
+import yaml
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+from stable_baselines3.common.noise import NormalActionNoise
+
+import ur3_gym
+from ur3_gym.algorithms import algorithm_class, check_algorithm, saved_algorithm
+from ur3_gym.cliutil import check_env_id, check_env_kwargs
+from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics
+from ur3_gym.training.config import RUN_KEYS, load_config
+from ur3_gym.training.features import TrackingFeatures
+from ur3_gym.training.vec import make_training_vec_env
+
+__all__ = ["DEFAULT_CONFIG", "draw_seed", "latest_checkpoint", "run_folder_for_resume", "train"]
+
+DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent.parent / "configs" / "hyperparams.yaml"
+_ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU, "gelu": torch.nn.GELU}
+# What marks a folder as a run folder (safe to replace with overwrite=True).
+_RUN_MARKERS = ("config.yaml", "status.json")
+
+
+def draw_seed() -> int:
+    """A fresh seed in [0, 2**31) from the OS entropy."""
+    return int(np.random.SeedSequence().generate_state(1)[0] % (2**31))
+
+
+def _policy_kwargs(raw: dict | None) -> dict:
+    kwargs = dict(raw or {})
+    if "activation_fn" in kwargs:
+        kwargs["activation_fn"] = _ACTIVATIONS[kwargs["activation_fn"]]  # names checked by load_config
+    kwargs.setdefault("features_extractor_class", TrackingFeatures)
+    return kwargs
+
+
+def _checkpoint_steps(path: pathlib.Path) -> int:
+    return int(path.stem.rsplit("_", 2)[-2])
+
+
+def latest_checkpoint(path: str | pathlib.Path) -> pathlib.Path:
+    """The model to resume from: ``path`` itself (a .zip), or the newest model of the run folder ``path``.
+
+    In a run folder, the newest is the checkpoint with the most steps, or ``final_model.zip`` when the run
+    got further (``status.json``'s timesteps: an interrupted run saves it after its last checkpoint).
+
+    Raises:
+        ValueError: No such file or folder, or no model in the folder.
+    """
+    path = pathlib.Path(path)
+    if path.is_file():
+        return path
+    if not path.is_dir():
+        raise ValueError(f"--resume {str(path)!r}: no such run folder or checkpoint")
+    checkpoints = sorted((path / "checkpoints").glob("*_steps.zip"), key=_checkpoint_steps)
+    final = path / "final_model.zip"
+    if final.is_file():
+        status = json.loads((path / "status.json").read_text()) if (path / "status.json").is_file() else {}
+        if not checkpoints or status.get("timesteps", 0) > _checkpoint_steps(checkpoints[-1]):
+            return final
+    if not checkpoints:
+        raise ValueError(f"--resume: no checkpoint in {path} (expected checkpoints/*_steps.zip or final_model.zip)")
+    return checkpoints[-1]
+
+
+def run_folder_for_resume(resume: str | pathlib.Path) -> pathlib.Path:
+    """The run folder that ``resume`` (a run folder, or a model file in one) belongs to."""
+    path = pathlib.Path(resume)
+    if path.is_dir():
+        return path
+    return path.parent.parent if path.parent.name == "checkpoints" else path.parent
+
+
+def _prepare_run_dir(out: pathlib.Path, resume: pathlib.Path | None, overwrite: bool) -> None:
+    """Refuse to mix two runs in one folder: ``out`` must be new or empty, or the run being resumed."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r}: exists and is not a folder")
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    if resume is not None and out.resolve() == run_folder_for_resume(resume).resolve():
+        return
+    if not overwrite:
+        raise ValueError(
+            f"--out {str(out)!r}: already holds files (an earlier run?); pass --resume {out} to continue that run, "
+            "--overwrite to replace it, or another --out"
+        )
+    if not any((out / marker).is_file() for marker in _RUN_MARKERS):
+        raise ValueError(f"--overwrite: {str(out)!r} is not a run folder (no config.yaml, no status.json); kept it")
+    shutil.rmtree(out)
+
+
+def _write_status(run_dir: pathlib.Path, state: str, started: float, model=None, error: str | None = None) -> None:
+    status = {
+        "state": state,  # running, finished, interrupted or failed
+        "finished": state == "finished",
+        "interrupted": state == "interrupted",
+        "error": error,
+        "timesteps": int(model.num_timesteps) if model is not None else 0,
+        "wall_time_s": round(time.time() - started, 1),
+        "updated": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+    }
+    (run_dir / "status.json").write_text(json.dumps(status, indent=2) + "\n")
+
+
+def _make_model(algo: str, hp: dict, vec_env, seed: int, run_dir: pathlib.Path, resume_from: pathlib.Path | None):
+    algo_cls = algorithm_class(algo)
+    if resume_from is not None:
+        print(f"resuming from {resume_from}", flush=True)
+        return algo_cls.load(resume_from, env=vec_env, device="cpu", tensorboard_log=str(run_dir / "tb"))
+    kwargs = {k: v for k, v in hp.items() if k not in RUN_KEYS}
+    kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"))
+    if algo in ("sac", "td3") and hp.get("action_noise_std"):
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(6), float(hp["action_noise_std"]) * np.ones(6))
+    return algo_cls(hp.get("policy", "MlpPolicy"), vec_env, seed=seed, device="cpu",
+                    tensorboard_log=str(run_dir / "tb"), verbose=0, **kwargs)  # fmt: skip
+
+
+def _resolve_resume(resume, algo: str) -> pathlib.Path | None:
+    if not resume:
+        return None
+    path = latest_checkpoint(resume)
+    saved = saved_algorithm(path)
+    if saved is not None and saved != algo:
+        raise ValueError(f"--resume {str(resume)!r}: {path} was saved by {saved.upper()}, not {algo.upper()}")
+    return path
+
+
+def train(
+    algo: str,
+    env_id: str,
+    out: str | pathlib.Path,
+    timesteps: int | None = None,
+    seed: int = 0,
+    n_envs: int | None = None,
+    env_kwargs: dict | None = None,
+    config: str | pathlib.Path = DEFAULT_CONFIG,
+    resume: str | pathlib.Path | None = None,
+    progress_bar: bool = True,
+    command: str | None = None,
+    overwrite: bool = False,
+    vec: str | None = None,
+) -> pathlib.Path:
+    """Train ``algo`` on ``env_id`` into the run folder ``out``; return the path of the final model.
+
+    Every input is checked before the folder is created, so a bad one leaves no folder. From then on
+    ``status.json`` says what the folder holds: ``state`` is running, finished, interrupted (Ctrl-C: the
+    model is saved, then KeyboardInterrupt propagates) or failed (with the ``error``).
+
+    Args:
+        algo: "ppo", "sac" or "td3".
+        env_id: Registered environment id.
+        out: Run folder: new or empty, or the run being resumed (``resume``), or an earlier run folder to
+            replace (``overwrite``).
+        timesteps: Training budget (>= 1); default the config's ``n_timesteps``.
+        seed: Seed of the model, the environments and the evaluation; negative draws one (printed).
+        n_envs: Parallel environments (>= 1); default the config's ``n_envs`` or 1.
+        env_kwargs: ``gym.make`` keyword arguments for training and evaluation.
+        config: Hyperparameter YAML.
+        resume: Checkpoint file or run folder to continue from.
+        progress_bar: Show SB3's progress bar.
+        command: The command line to record (default ``sys.argv``).
+        overwrite: Replace an earlier run in ``out``.
+        vec: How the environments are vectorised (``make_training_vec_env``).
+
+    Returns:
+        Path of ``final_model.zip``.
+
+    Raises:
+        ValueError: A bad input (algorithm, env id or kwarg, config, budget, folder, resume source).
+        KeyboardInterrupt: Ctrl-C, after the model is saved.
+    """
+    check_algorithm(algo)
+    check_env_id(env_id)
+    env_kwargs = dict(env_kwargs or {})
+    check_env_kwargs(env_id, env_kwargs)
+    # One thread per process: small networks gain nothing from more, and parallel runs on a small machine
+    # slow each other down badly when every process spins up all the cores.
+    torch.set_num_threads(int(os.environ.get("UR3_GYM_TORCH_THREADS") or 1))
+    if seed < 0:
+        seed = draw_seed()
+        print(f"seed: drew {seed}", flush=True)
+    hp = load_config(config, env_id, algo)
+    budget = int(timesteps if timesteps is not None else hp.get("n_timesteps", 100_000))
+    n_envs = int(n_envs if n_envs is not None else hp.get("n_envs", 1))
+    for name, value in (("timesteps", budget), ("n_envs", n_envs)):
+        if value < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {value}")
+    resume_from = _resolve_resume(resume, algo)
+    run_dir = pathlib.Path(out)
+    _prepare_run_dir(run_dir, pathlib.Path(resume) if resume else None, overwrite)
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    started = time.time()
+    _write_status(run_dir, "running", started)
+    resolved = {
+        "algo": algo,
+        "env_id": env_id,
+        "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in env_kwargs.items()},
+        "seed": seed,
+        "timesteps": budget,
+        "n_envs": n_envs,
+        "vec": vec or "dummy",
+        "hyperparameters": hp,
+        "resume": str(resume_from) if resume_from else None,
+        "versions": {
+            "ur3_gym": ur3_gym.__version__,
+            "stable_baselines3": sb3.__version__,
+            "gymnasium": gym.__version__,
+            "torch": str(torch.__version__),
+        },
+    }
+    built: dict = {}  # the model, once built: its timesteps go into status.json whatever happens
+    try:
+        (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+        (run_dir / "command.txt").write_text((command or shlex.join([sys.executable, *sys.argv])) + "\n")
+        _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built)
+    except KeyboardInterrupt:
+        _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)")
+        raise
+    except BaseException as err:
+        _write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}")
+        raise
+    _write_status(run_dir, "finished", started, built["model"])
+    return run_dir / "final_model.zip"
+
+
+def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built):
+    """Build the envs and the model (into ``built["model"]``), learn, save; Ctrl-C saves, then propagates."""
+    reward_scale = float(hp.get("reward_scale", 1.0))
+    vec_env = make_training_vec_env(env_id, n_envs, seed, env_kwargs, vec=vec, reward_scale=reward_scale)
+    eval_env = gym.make(env_id, **{**env_kwargs, "randomize": False})
+    try:
+        model = built["model"] = _make_model(algo, hp, vec_env, seed, run_dir, resume_from)
+        evaluator = FixedReferenceEval(eval_env, run_dir, int(hp.get("eval_freq", 10_000)))
+        checkpoint = CheckpointCallback(save_freq=max(1, int(hp.get("checkpoint_freq", 50_000)) // n_envs),
+                                        save_path=str(run_dir / "checkpoints"), name_prefix=algo)  # fmt: skip
+        interrupted = False
+        try:
+            callbacks = CallbackList([TrackingMetrics(), evaluator, checkpoint])
+            model.learn(total_timesteps=budget, callback=callbacks, progress_bar=progress_bar,
+                        reset_num_timesteps=resume_from is None, tb_log_name=algo)  # fmt: skip
+        except KeyboardInterrupt:
+            interrupted = True
+            print("\ninterrupted: saving the model", file=sys.stderr, flush=True)
+        model.save(run_dir / "final_model.zip")
+        if not (run_dir / "best_model.zip").exists():
+            evaluator.evaluate()  # a run shorter than eval_freq still gets a best model and a curve point
+        if interrupted:
+            raise KeyboardInterrupt
+    finally:
+        vec_env.close()
+        eval_env.close()
