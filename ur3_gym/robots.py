@@ -77,7 +77,10 @@ class RobotSpec:
         base_radius: Radius of the base housing [m].
         home_q: The nominal configuration [rad] (official convention) whose IK branch the environments
             start from: shoulder lifted, elbow up, wrist pointing down.
-        workspace: Where the random references of the tasks are drawn.
+        workspace: Where the random references of the tasks are drawn: the UR3's scaled by reach / UR3 reach,
+            height included (measured from the base). On the UR5, UR5e, UR10, UR10e and UR16e its top outer
+            corner (4-11 % of it) is out of reach with the tool pointing down; the tasks reject references
+            that leave the reachable workspace.
         urdf_name: File name of the generated URDF in the ``ur3_gym.assets`` package; default
             ``"<name lower-case>.urdf"``.
     """

@@ -180,7 +180,9 @@ def _ik_unchecked(T: np.ndarray, dh: DHTable, q6_des) -> np.ndarray:
         rows = [q for q in _official_ik_branches(_SCALAR_OPS, x6, y6, z6, p, table, q6_des) if q[2] == q[2]]
         if not rows:
             return np.zeros((0, 6))
-        return wrap_angle(np.array(rows) + offset)
+        sol = np.array(rows)
+        # Adding a zero offset changes nothing that wrap_angle returns (-0.0 and 0.0 both wrap to 0.0); skip it.
+        return wrap_angle(sol + offset if flip is not None else sol)
     cols = np.ascontiguousarray(T[:, :3, :].transpose(2, 1, 0))  # (4, 3, N): x6, y6, z6, p
     branches = _official_ik_branches(_ARRAY_OPS, cols[0], cols[1], cols[2], cols[3], table, q6_des)
     sol = np.empty((len(T), 8, 6))
