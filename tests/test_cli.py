@@ -1,0 +1,131 @@
+"""Both command lines, run as a user runs them: one ``error:`` line per failure, no traceback, no PyBullet banner."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+EVALUATE = str(REPO / "baselines" / "evaluate.py")
+TRAIN = str(REPO / "train.py")
+PPO_MODEL = str(REPO / "baselines" / "models" / "ppo_UR3CircleTracking-v0_kinematic.zip")
+TINY = {"default": {"ppo": {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "n_envs": 1, "eval_freq": 64,
+                            "checkpoint_freq": 64, "policy_kwargs": {"net_arch": [8]}}}}  # fmt: skip
+
+
+def _run(script: str, *args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, script, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def _assert_one_error_line(proc: subprocess.CompletedProcess, *words: str) -> str:
+    assert proc.returncode in (1, 2), (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    assert "Traceback" not in proc.stderr and "Error: " not in lines[0]
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+def _config(tmp_path, data, name="hp.yaml") -> str:
+    path = tmp_path / name
+    path.write_text(data if isinstance(data, str) else yaml.safe_dump(data))
+    return str(path)
+
+
+@pytest.fixture
+def corrupt_zip(tmp_path):
+    path = tmp_path / "model.zip"
+    path.write_bytes(b"PK but not really a zip")
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--policy", f"sac:{PPO_MODEL}"], ["saved by PPO, not SAC", "use ppo:"]),
+        (["--env-kwargs", "bogus=1"], ["no argument 'bogus'", "expected one of"]),
+        (["--env-kwargs", "randomiz=true"], ["Did you mean randomize"]),
+        (["--env-kwargs", "randomize=maybe"], ["randomize=maybe", "expected bool"]),
+        (["--env-kwargs", "duration=long"], ["duration=long", "expected float or None"]),
+        (["--episodes", "0"], ["--episodes", "expected an integer >= 1"]),
+        (["--sim", "pybullet", "--env-kwargs", "sim=kinematic"], ["--sim pybullet and --env-kwargs sim=kinematic"]),
+        (["--env-kwargs", "sim=kinematc"], ["Did you mean kinematic"]),
+        (["--env", "UR3LineTrackin-v0"], ["Did you mean UR3LineTracking-v0"]),
+        (["--reference", "no_such.npy"], ["--reference", "no such file"]),
+    ],
+)
+def test_evaluate_errors(args, words, tmp_path):
+    _assert_one_error_line(_run(EVALUATE, *args, "--out", str(tmp_path / "out")), *words)
+    assert not (tmp_path / "out").exists()
+
+
+def test_evaluate_corrupt_zip_has_one_prefix(corrupt_zip, tmp_path):
+    _assert_one_error_line(_run(EVALUATE, "--policy", f"ppo:{corrupt_zip}", "--out", str(tmp_path / "o")), "zip")
+
+
+def test_evaluate_bad_reference_file(tmp_path):
+    import numpy as np
+
+    path = tmp_path / "ref.npy"
+    np.save(path, np.zeros((10, 3, 3)))
+    _assert_one_error_line(_run(EVALUATE, "--reference", str(path), "--out", str(tmp_path / "o")), "(10, 3, 3)")
+
+
+@pytest.mark.parametrize(
+    ("config", "args", "words"),
+    [
+        (None, ["--env-kwargs", "bogus=1"], ["no argument 'bogus'"]),
+        (None, ["--config", "missing.yaml"], ["missing.yaml", "no such file"]),
+        ("default:\n  ppo:\n    gamma: 0.9\n   n_steps: 3\n", [], ["line 4"]),
+        (None, ["--n-envs", "0"], ["--n-envs", "expected an integer >= 1"]),
+        (None, ["--timesteps", "0"], ["--timesteps", "expected an integer >= 1"]),
+        ({"default": {"ppo": {"learnin_rate": 0.001}}}, [], ["default.ppo.learnin_rate", "Did you mean learning_rate"]),
+        ({"default": {"ppo": {}}, "UR3LineTracking-v0": {"ppo": {"policy_kwargs": {"net_arc": [8]}}}}, [],
+         ["UR3LineTracking-v0.ppo.policy_kwargs.net_arc", "Did you mean net_arch"]),
+        ({"default": {"ppo": {"learning_rate": "fast"}}}, [], ["learning_rate", "expected float", "'fast'"]),
+        ({"default": {"n_steps": 64}}, [], ["default.n_steps", "algorithm level is missing"]),
+        (None, ["--algo", "ppp"], ["Did you mean ppo"]),
+        (None, ["--sim", "kinematic", "--env-kwargs", "sim=pybullet"],
+         ["--sim kinematic and --env-kwargs sim=pybullet"]),
+    ],
+)  # fmt: skip
+def test_train_errors(config, args, words, tmp_path):
+    extra = ["--config", _config(tmp_path, config)] if config is not None else []
+    out = tmp_path / "run"
+    _assert_one_error_line(_run(TRAIN, *extra, *args, "--out", str(out), cwd=tmp_path), *words)
+    assert not out.exists()
+
+
+def test_train_refuses_native_vec_until_available(tmp_path):
+    import ur3_gym.vector
+
+    if hasattr(ur3_gym.vector, "make_sb3_vec_env"):
+        pytest.skip("ur3_gym.vector provides make_sb3_vec_env")
+    proc = _run(TRAIN, "--vec", "native", "--config", _config(tmp_path, TINY), "--out", str(tmp_path / "r"))
+    _assert_one_error_line(proc, "--vec native", "not available yet")
+
+
+def test_train_prints_no_banner_and_a_working_evaluate_command(tmp_path):
+    run = tmp_path / "run"
+    config = _config(tmp_path, TINY)
+    proc = _run(TRAIN, "--env", "UR3CircleTracking-v0", "--sim", "pybullet", "--env-kwargs", "duration=0.4",
+                "--timesteps", "64", "--config", config, "--out", str(run), "--no-progress")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    for stream in (proc.stdout, proc.stderr):
+        assert "pybullet build time" not in stream and "argv[0]=" not in stream
+    command = proc.stdout.split("evaluate with: ")[1].strip()
+    assert "--sim pybullet" in command and "--env-kwargs duration=0.4" in command
+    assert json.loads((run / "status.json").read_text())["state"] == "finished"
+
+
+def test_evaluate_prints_no_banner(tmp_path):
+    proc = _run(EVALUATE, "--env", "UR3CircleTracking-v0", "--policy", "analytic-ik", "--policy", f"ppo:{PPO_MODEL}",
+                "--env-kwargs", "duration=0.4", "--out", str(tmp_path / "o"), "--no-plots")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    for stream in (proc.stdout, proc.stderr):
+        assert "pybullet build time" not in stream and "argv[0]=" not in stream
+    assert proc.stdout.startswith("### UR3CircleTracking-v0, pybullet backend")
