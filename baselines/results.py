@@ -34,6 +34,11 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
     groups: dict[tuple[str, str, str], list[tuple[pathlib.Path, dict]]] = {}  # (run folder, its config)
     for status in sorted(runs.glob("*/status.json")):
         run = status.parent
+        state = json.loads(status.read_text()).get("state", "finished")
+        if state not in ("finished", "interrupted") or not (run / "best_model.zip").is_file():
+            print(f"skipping {run}: run {state}, best model {'missing' if state == 'finished' else 'unused'}",
+                  file=sys.stderr)  # fmt: skip
+            continue
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         sim = cfg["env_kwargs"].get("sim", "pybullet")
         groups.setdefault((cfg["algo"], cfg["env_id"], sim), []).append((run, cfg))
@@ -121,8 +126,9 @@ def main() -> None:
     classical = evaluate(out=results / "classical", plots=True)
     random_refs = evaluate(policies=RANDOM_POLICIES, episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
                            env_kwargs={"randomize": True}, out=results / "classical_random", plots=False)  # fmt: skip
+    suite = json.loads((results / "classical" / "summary.json").read_text())["suite"]
     sections = [
-        "## Classical controllers (fixed references)\n", markdown_table(classical),
+        "## Classical controllers (fixed references)\n", markdown_table(classical, suite),
         f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."
         f"{RANDOM_SEED + RANDOM_EPISODES - 1})\n", markdown_table(random_refs),
     ]  # fmt: skip
