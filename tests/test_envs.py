@@ -17,11 +17,17 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import ur3_gym
 from ur3_gym import kinematics as kin
-from ur3_gym.envs import OBS_SIZE, UR3CircleTrackingEnv, UR3LineTrackingEnv, obs_slice
+from ur3_gym.envs import ENV_CLASSES, OBS_SIZE, obs_slice
+from ur3_gym.observation import OBS_FIELDS, markdown_table
+from ur3_gym.robots import ROBOTS
 from ur3_gym.video import record_episode
 
 BACKENDS = ["kinematic", "pybullet"]
 CASES = [(env_id, sim) for env_id in ur3_gym.ENV_IDS for sim in BACKENDS]
+# Every model with every backend, each on one id in turn, so that every model and every id appear.
+MODEL_CASES = [
+    (ur3_gym.ENV_IDS[i % len(ur3_gym.ENV_IDS)], robot, sim) for i, robot in enumerate(ROBOTS) for sim in BACKENDS
+]
 
 
 @pytest.fixture
@@ -39,9 +45,24 @@ def make():
 
 
 def test_ids_registered():
-    assert set(ur3_gym.ENV_IDS) >= {"UR3LineTracking-v0", "UR3CircleTracking-v0"}
+    assert set(ur3_gym.ENV_IDS) >= {"UR3LineTracking-v0", "UR3CircleTracking-v0", "UR3FigureEightTracking-v0"}
     for env_id in ur3_gym.ENV_IDS:
         assert env_id in gym.registry
+        assert gym.spec(env_id).vector_entry_point is not None
+
+
+@pytest.mark.parametrize("env_id,robot,sim", MODEL_CASES)
+def test_checkers_pass_on_every_model(env_id, robot, sim):
+    env = gym.make(env_id, sim=sim, robot=robot)
+    try:
+        gym_check_env(env.unwrapped)
+        sb3_check_env(env.unwrapped, warn=True)
+        # The start pose is the first desired pose of the reference scaled to this robot.
+        obs, info = env.reset(seed=0)
+        assert info["position_error"] < 1e-9
+        assert env.unwrapped.robot is ROBOTS[robot]
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("env_id,sim", CASES)
@@ -209,7 +230,7 @@ def test_bad_arguments_raise(kwargs, match):
         gym.make("UR3LineTracking-v0", **kwargs)
 
 
-@pytest.mark.parametrize("cls", [UR3LineTrackingEnv, UR3CircleTrackingEnv])
+@pytest.mark.parametrize("cls", list(ENV_CLASSES.values()))
 def test_docstring_arguments_match_signature(cls):
     rows = dict(re.findall(r"^\s*\| `(\w+)` \| `([^`]*)` \|", cls.__doc__, flags=re.M))
     params = {n: p.default for n, p in inspect.signature(cls.__init__).parameters.items() if n != "self"}
@@ -218,22 +239,31 @@ def test_docstring_arguments_match_signature(cls):
         assert rows[name] == repr(default).replace("'", '"'), name
     for section in ("Description", "Action Space", "Observation Space", "Rewards", "Starting State", "Episode End"):
         assert f"## {section}" in cls.__doc__
-    # The documented observation table covers every index.
-    assert f"| {OBS_SIZE - 1} | phase" in cls.__doc__
+    # The documented observation table is the one generated from OBS_FIELDS, row for row.
+    doc_rows = [line.strip() for line in cls.__doc__.splitlines() if re.match(r"\s*\| \d", line)]
+    table_rows = [line for line in markdown_table().splitlines() if re.match(r"\| \d", line)]
+    assert doc_rows == table_rows
+    assert len(table_rows) == len(OBS_FIELDS)
+    assert table_rows[-1].startswith(f"| {OBS_SIZE - 1} |")
 
 
-def test_many_envs_in_one_process():
+def test_many_envs_in_one_process_are_independent():
     envs = [gym.make(env_id, sim=sim) for env_id, sim in CASES * 2]
     try:
-        for i, env in enumerate(envs):
-            env.reset(seed=i)
+        starts = [env.reset(seed=i)[0] for i, env in enumerate(envs)]
+        # Step only the first env of each pair: its twin (same id, backend and seed) must not move.
         for _ in range(5):
-            for env in envs:
-                env.step(env.action_space.sample())
+            for env in envs[: len(CASES)]:
+                obs, *_ = env.step(np.full(6, 0.5, dtype=np.float32))
+        for i, env in enumerate(envs[len(CASES) :]):
+            q_twin = env.unwrapped.sim.joint_state()[0]
+            np.testing.assert_allclose(q_twin, starts[len(CASES) + i][obs_slice("q")], atol=1e-6)
+            q_moved = envs[i].unwrapped.sim.joint_state()[0]
+            assert np.abs(q_moved - q_twin).max() > 0.1
     finally:
         for env in envs:
             env.close()
-            env.close()
+            env.close()  # closing twice is safe
 
 
 @pytest.mark.parametrize("sim", BACKENDS)

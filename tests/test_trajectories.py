@@ -7,6 +7,9 @@ import pytest
 
 from ur3_gym import kinematics as kin
 from ur3_gym import trajectories as traj
+from ur3_gym.robots import UR3_SPEC
+from ur3_gym.tasks import TASKS
+from ur3_gym.tasks.figure_eight import FigureEightReference
 
 
 def _skew_to_vec(S):
@@ -19,8 +22,16 @@ def _rx(deg):
 
 
 REFERENCES = {
-    "benchmark_line": lambda: traj.benchmark_line(),
-    "benchmark_circle": lambda: traj.benchmark_circle(),
+    **{f"benchmark_{name}": (lambda task=task: task.fixed_reference(UR3_SPEC, task.default_duration, "quintic"))
+       for name, task in TASKS.items()},
+    "tangent_figure_eight": lambda: FigureEightReference(
+        duration=5.0,
+        center=np.array([-0.3, -0.1, 0.25]),
+        half_length=0.08,
+        axis=np.array([1.0, 0.5, 0.2]),
+        normal=np.array([0.1, 0.0, 1.0]),
+        orientation_mode="tangent",
+    ),
     "slerp_line": lambda: traj.LineReference(
         duration=3.0,
         start=np.array([-0.3, -0.1, 0.2]),
@@ -94,52 +105,26 @@ def test_timing_laws(law):
 
 
 def test_leaving_the_workspace_raises_with_where_and_why():
-    with pytest.raises(ValueError, match=r"leaves the workspace at t = .* beyond the arm's reach"):
+    with pytest.raises(ValueError, match=r"leaves the workspace at instant \d+ \(t = .* beyond the arm's reach"):
         traj.LineReference(duration=2.0, start=np.array([-0.3, 0, 0.2]), end=np.array([-0.9, 0, 0.2]))
     with pytest.raises(ValueError, match="below the floor"):
         traj.LineReference(duration=2.0, start=np.array([-0.3, 0, 0.2]), end=np.array([-0.3, 0, -0.1]))
     with pytest.raises(ValueError, match="inside the shoulder offset"):
         traj.CircleReference(duration=2.0, center=np.array([0.0, 0.0, 0.3]), radius=0.02)
     with pytest.raises(ValueError, match="timing"):
-        traj.benchmark_line(timing="cubic")
+        TASKS["line"].fixed_reference(UR3_SPEC, 16.0, "cubic")
     with pytest.raises(ValueError, match="radius"):
         traj.CircleReference(center=np.array([-0.3, 0, 0.2]), radius=-1.0)
     with pytest.raises(ValueError, match="start"):
         traj.LineReference(start=np.array([np.nan, 0, 0]), end=np.zeros(3))
 
 
-def _ik_path(ref, dt=0.04):
-    t = np.arange(0, ref.duration + 1e-9, dt)
-    T = ref.poses(t)
-    q = kin.ik_closest(T[0], traj.HOME_Q)
-    path = [q]
-    for Ti in T[1:]:
-        q = kin.ik_closest(Ti, q)
-        path.append(q)
-    return np.array(path)
-
-
-def test_benchmark_line_passes_close_to_the_wrist_singularity_within_speed_limits():
-    path = _ik_path(traj.benchmark_line())
-    s5 = np.abs(np.sin(path[:, 4]))
-    assert 0.01 < s5.min() < 0.03  # documented: |sin q5| = 0.0175 at its closest
-    speeds = np.abs(np.diff(path, axis=0)).max(axis=0) / 0.04
-    limits = np.array([180, 180, 180, 360, 360, 360]) * math.pi / 180
-    assert np.all(speeds < limits)
-
-
-def test_benchmark_circle_is_well_inside():
-    path = _ik_path(traj.benchmark_circle())
-    assert np.abs(np.sin(path[:, 4])).min() > 0.99
-    assert np.abs(np.sin(path[:, 2])).min() > 0.7
-
-
 def test_random_references_are_reachable_and_seeded():
-    a = traj.random_line(np.random.default_rng(3))
-    b = traj.random_line(np.random.default_rng(3))
-    np.testing.assert_array_equal(a.start, b.start)
-    for seed in range(5):
-        rng = np.random.default_rng(seed)
-        for ref in (traj.random_line(rng), traj.random_circle(rng)):
+    for task in TASKS.values():
+        a = task.random_reference(np.random.default_rng(3), UR3_SPEC, 4.0, "quintic")
+        b = task.random_reference(np.random.default_rng(3), UR3_SPEC, 4.0, "quintic")
+        np.testing.assert_array_equal(a.poses(np.linspace(0, 4, 9)), b.poses(np.linspace(0, 4, 9)))
+        for seed in range(5):
+            ref = task.random_reference(np.random.default_rng(seed), UR3_SPEC, 4.0, "quintic")
             T = ref.poses(np.linspace(0, ref.duration, 50))
             assert not np.isnan(kin.ik(T)).all(axis=-1).all(axis=-1).any()

@@ -273,10 +273,9 @@ class UR3TrackingEnv(gym.Env):
 
     def __getstate__(self) -> dict:
         """Constructor arguments and the episode state: a copy builds its own simulator from them."""
-        q, qd = self.sim.joint_state()
         return {
             "init_kwargs": self._init_kwargs,
-            "joints": (q, qd, getattr(self.sim, "commanded_velocities", qd)),
+            "sim": self.sim.get_state(),
             "episode": {
                 "_table": self._table,
                 "n_steps": self.n_steps,
@@ -292,9 +291,7 @@ class UR3TrackingEnv(gym.Env):
         """Rebuild the env from its arguments (a new simulator) and put it in the saved state."""
         self.__init__(**state["init_kwargs"])
         self.__dict__.update(state["episode"])
-        q, qd, command = state["joints"]
-        self.sim.reset(q, qd)
-        self.sim.set_joint_velocities(command)
+        self.sim.set_state(state["sim"])
         if state["np_random"] is not None:
             rng = np.random.Generator(np.random.PCG64())
             rng.bit_generator.state = state["np_random"]

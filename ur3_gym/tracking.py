@@ -61,15 +61,6 @@ class ReferenceTable(NamedTuple):
         return len(self.T) - 1
 
 
-def _rotation_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors (axis * angle) of (N, 3, 3) rotations, angles in [0, pi]."""
-    Q = kin.quaternion_from_rotation(R)
-    n = np.linalg.norm(Q[:, 1:], axis=-1)
-    angle = 2.0 * np.arctan2(n, Q[:, 0])
-    scale = np.where(n > 1e-15, angle / np.where(n > 1e-15, n, 1.0), 2.0)  # small-angle limit: 2 eps
-    return Q[:, 1:] * scale[:, None]
-
-
 def tabulate(T: np.ndarray, dt: float) -> ReferenceTable:
     """Tabulate desired poses at the control instants: quaternions and the mean twists between instants.
 
@@ -86,7 +77,7 @@ def tabulate(T: np.ndarray, dt: float) -> ReferenceTable:
     p, R = T[:, :3, 3], T[:, :3, :3]
     twist = np.zeros((len(T), 6))
     twist[:-1, :3] = np.diff(p, axis=0) / dt
-    twist[:-1, 3:] = _rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)) / dt
+    twist[:-1, 3:] = kin.rotation_vector(R[1:] @ np.swapaxes(R[:-1], 1, 2)) / dt
     return ReferenceTable(T, p, kin.quaternion_from_rotation(R), twist)
 
 

@@ -73,15 +73,6 @@ def rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
 
 
-def _axis_angle(R: np.ndarray) -> tuple[np.ndarray, float]:
-    """Unit axis and angle in [0, pi] of a rotation matrix (axis x for the identity)."""
-    Q = kin.quaternion_from_rotation(R)
-    n = np.linalg.norm(Q[1:])
-    if n < 1e-15:
-        return np.array([1.0, 0.0, 0.0]), 0.0
-    return Q[1:] / n, 2.0 * math.atan2(n, Q[0])
-
-
 def check_vector(x, name: str, size: int = 3) -> np.ndarray:
     """``x`` as a float array of ``size`` finite numbers, or a ValueError naming ``name``."""
     x = np.asarray(x, dtype=float)
@@ -225,7 +216,7 @@ class LineReference(Reference):
         if self.end_orientation is not None:
             R1 = check_rotation_matrix(self.end_orientation, "end_orientation")
             object.__setattr__(self, "end_orientation", R1)
-            axis, angle = _axis_angle(self.orientation.T @ R1)
+            axis, angle = kin.axis_angle(self.orientation.T @ R1)
         else:
             axis, angle = np.array([1.0, 0.0, 0.0]), 0.0
         object.__setattr__(self, "_axis", axis)  # in the start frame

@@ -228,8 +228,8 @@ class TrackingVectorEnv(VectorEnv):
         Returns:
             ``(observations (N, 39), info)``.
         """
-        super().reset(seed=seed)
         seeds = self._seeds(seed)
+        super().reset(seed=seeds[0])  # the batch's own np_random (unused by the envs, seeded for completeness)
         mask = np.asarray((options or {}).get("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
         if mask.shape != (self.num_envs,):
             raise ValueError(f"options['reset_mask']: expected shape ({self.num_envs},), got {mask.shape}")

@@ -37,8 +37,18 @@ def speed_scale(robot: RobotSpec) -> float:
 
 
 def scale_point(point, robot: RobotSpec) -> np.ndarray:
-    """A UR3 benchmark point (DH base frame) scaled to ``robot``: horizontal and height by the reach ratio."""
-    return np.asarray(point, dtype=float) * reach_scale(robot)
+    """A UR3 benchmark point (DH base frame) scaled to ``robot`` about the shoulder by the reach ratio.
+
+    The point's offset from the UR3's shoulder joint (0, 0, d1) is scaled by ``reach_scale`` and put at the
+    robot's shoulder: the arm then stretches to the same fraction of its reach (the wrist offsets d4..d6 do
+    not scale exactly, so the closest approach to a singularity changes a little; ``tests/test_tasks.py``
+    reports it for every model). The UR3's points are returned unchanged.
+    """
+    p = np.asarray(point, dtype=float)
+    if robot.dh == UR3_SPEC.dh:
+        return p.copy()
+    shoulder_ur3 = np.array([0.0, 0.0, UR3_SPEC.dh.d[0]])
+    return np.array([0.0, 0.0, robot.dh.d[0]]) + reach_scale(robot) * (p - shoulder_ur3)
 
 
 def random_point(rng: np.random.Generator, robot: RobotSpec) -> np.ndarray:

@@ -12,8 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ur3_gym import kinematics as kin
 from ur3_gym import trajectories as traj
-from ur3_gym.robots import RobotSpec
+from ur3_gym.robots import UR3_SPEC, RobotSpec
 from ur3_gym.tasks.base import Task, draw_reachable, random_point, random_tool_orientation, reach_scale, scale_point
 
 __all__ = ["FigureEightReference", "FigureEightTask", "BENCHMARK_FIGURE_EIGHT"]
@@ -88,8 +89,10 @@ class FigureEightReference(traj.Reference):
 # far lobe reaches out to 0.53 m from the base axis and stretches the arm to 13 degrees of the elbow singularity
 # (sin q3 = 0, the boundary of the workspace), where the Jacobian loses rank: the pseudo-inverse needs large
 # shoulder and elbow speeds there and the transpose loses the feedforward. The exact joint path stays within a
-# third of the speed limits, so a perfect tracker exists. Other robots: positions x reach ratio, duration x
-# speed ratio.
+# third of the speed limits, so a perfect tracker exists. Other robots: positions x reach ratio about the
+# shoulder, duration x speed ratio, and then the figure slid along its axis until the far tip bends the elbow
+# exactly as on the UR3 (the wrist offsets do not scale with the reach, so plain scaling would leave it
+# beyond reach on the UR5 and larger arms).
 BENCHMARK_FIGURE_EIGHT = {
     "center": (-0.41, -0.137, 0.20),
     "half_length": 0.10,
@@ -97,6 +100,30 @@ BENCHMARK_FIGURE_EIGHT = {
     "normal": (0.0, 0.0, 1.0),
     "duration": 10.0,
 }
+
+
+def _tip_elbow_angle(center: np.ndarray, half_length: float, axis: np.ndarray, robot: RobotSpec) -> float:
+    """|q3| [rad] at the far tip (tool down) on the IK branch of the home pose; 0 where it is out of reach."""
+    T = np.eye(4)
+    T[:3, :3] = traj.TOOL_DOWN
+    T[:3, 3] = center + half_length * axis
+    try:
+        q = kin.ik_closest(T, robot.home_q_array, robot.dh, robot.q_min_array, robot.q_max_array)
+    except kin.UnreachablePoseError:
+        return 0.0
+    return abs(float(q[2]))
+
+
+def _match_tip_elbow(center, half_length, axis, robot: RobotSpec, target: float) -> np.ndarray:
+    """Slide ``center`` along ``axis`` (bisection) until the far tip's elbow angle is ``target``."""
+    lo, hi = -half_length, half_length  # the elbow straightens as the figure slides out along the axis
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if _tip_elbow_angle(center + mid * axis, half_length, axis, robot) > target:
+            lo = mid
+        else:
+            hi = mid
+    return center + lo * axis
 
 
 class FigureEightTask(Task):
@@ -114,13 +141,19 @@ class FigureEightTask(Task):
 
     def fixed_reference(self, robot: RobotSpec, duration: float, timing: str) -> FigureEightReference:  # noqa: D102
         cfg = BENCHMARK_FIGURE_EIGHT
+        axis = np.array(cfg["axis"])
+        half_length = cfg["half_length"] * reach_scale(robot)
+        center = scale_point(cfg["center"], robot)
+        if robot.dh != UR3_SPEC.dh:
+            target = _tip_elbow_angle(np.array(cfg["center"]), cfg["half_length"], axis, UR3_SPEC)
+            center = _match_tip_elbow(center, half_length, axis, robot, target)
         return FigureEightReference(
             duration=duration,
             timing=timing,
             dh=robot.dh,
-            center=scale_point(cfg["center"], robot),
-            half_length=cfg["half_length"] * reach_scale(robot),
-            axis=np.array(cfg["axis"]),
+            center=center,
+            half_length=half_length,
+            axis=axis,
             normal=np.array(cfg["normal"]),
         )
 
