@@ -1,0 +1,211 @@
+"""The native vector env: Gymnasium's vector API, equivalence with the single env, and the SB3 adapter."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import ur3_gym
+from ur3_gym.observation import obs_slice
+from ur3_gym.robots import ROBOTS
+
+N = 4
+
+
+def make_vec(env_id="UR3LineTracking-v0", n=N, **kwargs):
+    return gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", sim="kinematic", **kwargs)
+
+
+@pytest.mark.parametrize("randomize", [False, True])
+@pytest.mark.parametrize("env_id", ur3_gym.ENV_IDS)
+def test_every_sub_env_follows_the_single_env(env_id, randomize):
+    """Same seeds and actions, full episodes with resets: sub-env i equals a single env seeded with s + i.
+
+    The joints are bit-identical (the same integration of the same actions). The errors and rewards agree to
+    1e-12, not bit for bit: a single env's kinematics runs on Python floats and a batch's on vectorised numpy,
+    the same algebra rounded in a different order (measured: at most a few 1e-15). The float32 observations
+    agree to one unit in the last place for the same reason.
+    """
+    kwargs = {"randomize": randomize, "init_noise": 0.02, "duration": 1.2}
+    venv = make_vec(env_id, **kwargs)
+    envs = [gym.make(env_id, sim="kinematic", **kwargs) for _ in range(N)]
+    try:
+        vobs, vinfo = venv.reset(seed=10)
+        for i, env in enumerate(envs):
+            obs, info = env.reset(seed=10 + i)
+            np.testing.assert_array_max_ulp(vobs[i], obs, maxulp=1)
+        rng = np.random.default_rng(0)
+        pending = [False] * N
+        resets = 0
+        for _ in range(100):  # 30 steps an episode: several autoresets per env
+            actions = rng.uniform(-1.2, 1.2, (N, 6)).astype(np.float32) * 0.4
+            vobs, vrew, vterm, vtrunc, vinfo = venv.step(actions)
+            for i, env in enumerate(envs):
+                if pending[i]:  # NEXT_STEP autoreset: this step resets env i and ignores its action
+                    obs, info = env.reset()
+                    reward, terminated, truncated = 0.0, False, False
+                    resets += 1
+                else:
+                    obs, reward, terminated, truncated, info = env.step(actions[i])
+                pending[i] = terminated or truncated
+                assert (vterm[i], vtrunc[i]) == (terminated, truncated)
+                np.testing.assert_array_equal(venv.unwrapped._q[i], env.unwrapped.sim.joint_state()[0])
+                np.testing.assert_array_max_ulp(vobs[i], obs, maxulp=1)
+                assert abs(vrew[i] - reward) <= 1e-12
+                for key in ("position_error", "orientation_error"):
+                    assert abs(vinfo[key][i] - info[key]) <= 1e-12
+                assert vinfo["is_success"][i] == info["is_success"]
+                assert vinfo["action_clipped"][i] == info["action_clipped"]
+        assert resets >= 2 * N
+    finally:
+        venv.close()
+        for env in envs:
+            env.close()
+
+
+def test_vector_api():
+    venv = make_vec("UR3CircleTracking-v0", n=3)
+    try:
+        assert isinstance(venv, gym.vector.VectorEnv)
+        assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        assert venv.observation_space.shape == (3, 39) and venv.action_space.shape == (3, 6)
+        assert venv.single_observation_space.shape == (39,)
+        obs, info = venv.reset(seed=0)
+        assert venv.observation_space.contains(obs)
+        obs, reward, terminated, truncated, info = venv.step(np.zeros((3, 6), dtype=np.float32))
+        assert reward.shape == (3,) and terminated.dtype == bool and truncated.dtype == bool
+        for key in ("position_error", "orientation_error", "is_success", "time", "action_clipped"):
+            assert info[key].shape == (3,) and info[f"_{key}"].all()
+        np.testing.assert_allclose(info["time"], 0.04)
+        with pytest.raises(ValueError, match=r"actions: expected shape \(3, 6\)"):
+            venv.step(np.zeros((2, 6)))
+        bad = np.zeros((3, 6))
+        bad[1, 2] = np.nan
+        with pytest.raises(ValueError, match="1 of 3 envs have NaN or inf .first: env 1"):
+            venv.step(bad)
+    finally:
+        venv.close()
+
+
+def test_step_before_reset_and_pybullet_are_clear_errors():
+    venv = make_vec()
+    with pytest.raises(RuntimeError, match="before reset"):
+        venv.step(np.zeros((N, 6)))
+    venv.close()
+    with pytest.raises(ValueError, match="vectorization_mode='async', sim='pybullet'"):
+        gym.make_vec("UR3LineTracking-v0", num_envs=2, vectorization_mode="vector_entry_point", sim="pybullet")
+
+
+def test_pybullet_runs_in_subprocess_envs():
+    venv = gym.make_vec("UR3LineTracking-v0", num_envs=2, vectorization_mode="async", sim="pybullet")
+    try:
+        obs, _ = venv.reset(seed=0)
+        obs, reward, *_ = venv.step(np.zeros((2, 6), dtype=np.float32))
+        assert obs.shape == (2, 39) and np.all(reward <= 0)
+    finally:
+        venv.close()
+
+
+def test_same_step_autoreset_gives_final_observations():
+    venv = make_vec(n=2, duration=0.2, autoreset_mode="SameStep")
+    try:
+        venv.reset(seed=0)
+        for _ in range(4):
+            obs, _, _, truncated, info = venv.step(np.zeros((2, 6)))
+            assert not truncated.any() and "final_obs" not in info
+        obs, _, _, truncated, info = venv.step(np.zeros((2, 6)))
+        assert truncated.all() and info["_final_obs"].all()
+        assert info["final_obs"][0][obs_slice("phase")][0] == 1.0  # the last observation of the episode
+        assert obs[0, obs_slice("phase")][0] == 0.0  # and already the first of the next
+        assert info["final_info"]["time"][0] == pytest.approx(0.2)
+    finally:
+        venv.close()
+
+
+def test_user_references_per_env_and_reset_mask():
+    venv = make_vec(n=2, duration=1.0)
+    single = gym.make("UR3LineTracking-v0", sim="kinematic", duration=1.0)
+    try:
+        venv.reset(seed=0)
+        single.reset(seed=0)
+        # Env 1 gets a user reference: the next 8 poses of the fixed line, one step ahead.
+        poses = np.stack([single.step(np.zeros(6, dtype=np.float32))[4]["desired_pose"] for _ in range(8)])
+        obs, _ = venv.reset(options={"reference": [None, poses], "reset_mask": np.array([False, True])})
+        np.testing.assert_allclose(obs[1, obs_slice("desired_position")], poses[1, :3, 3], atol=1e-6)
+        for _ in range(7):
+            _, _, _, truncated, _ = venv.step(np.zeros((2, 6)))
+        assert truncated.tolist() == [False, True]  # env 1's episode lasted 7 steps
+        with pytest.raises(ValueError, match="a list of 2"):
+            venv.reset(options={"reference": [poses]})
+    finally:
+        venv.close()
+        single.close()
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_every_robot_batches(robot):
+    venv = make_vec("UR3FigureEightTracking-v0", n=2, robot=robot)
+    try:
+        obs, info = venv.reset(seed=0)
+        assert np.all(info["position_error"] < 1e-9)
+        obs, *_ = venv.step(np.zeros((2, 6)))
+        assert venv.observation_space.contains(obs)
+    finally:
+        venv.close()
+
+
+def test_render_first_env():
+    venv = make_vec(n=2, render_mode="rgb_array", render_size=(96, 72))
+    try:
+        venv.reset(seed=0)
+        frame = venv.render()
+        assert frame.shape == (72, 96, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    finally:
+        venv.close()
+        venv.close()
+
+
+# ---------------------------------------------------------------------------------------------------- SB3
+
+
+def test_sb3_adapter_episode_infos():
+    from ur3_gym.sb3 import make_sb3_vec_env
+
+    vec = make_sb3_vec_env("UR3LineTracking-v0", 3, seed=1, duration=0.2)
+    try:
+        obs = vec.reset()
+        last = obs
+        total = np.zeros(3)
+        for _ in range(5):
+            vec.step_async(np.zeros((3, 6), dtype=np.float32))
+            obs, rewards, dones, infos = vec.step_wait()
+            total += rewards
+            if not dones.any():
+                last = obs
+        assert dones.all()
+        for i, info in enumerate(infos):
+            assert info["TimeLimit.truncated"] is True
+            assert info["episode"]["l"] == 5
+            assert info["episode"]["r"] == pytest.approx(total[i], rel=1e-6)
+            assert info["terminal_observation"][obs_slice("phase")][0] == 1.0
+            assert "position_error" in info
+        # The adapter's reset seeded env i with 1 + i: the same start as a single env seeded so.
+        single = gym.make("UR3LineTracking-v0", sim="kinematic", duration=0.2)
+        np.testing.assert_array_max_ulp(single.reset(seed=2)[0], vec.reset()[1], maxulp=1)
+        single.close()
+        assert last.shape == (3, 39)
+    finally:
+        vec.close()
+
+
+def test_sb3_ppo_learns_on_the_native_vector_env():
+    from stable_baselines3 import PPO
+
+    from ur3_gym.sb3 import make_sb3_vec_env
+
+    vec = make_sb3_vec_env("UR3CircleTracking-v0", 64, seed=0, randomize=True, duration=0.4)
+    model = PPO("MlpPolicy", vec, n_steps=8, batch_size=256, n_epochs=1, seed=0, device="cpu")
+    model.learn(64 * 8 * 3)
+    assert model.num_timesteps == 64 * 8 * 3
+    assert len(model.ep_info_buffer) > 0  # Monitor-style episode statistics reached SB3's logger
+    vec.close()
