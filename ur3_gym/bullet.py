@@ -81,6 +81,8 @@ class BulletWorld:
                         "velocity": info[11],
                     }
                 )
+        # link index -> name, for the contact pairs (-1 is the base)
+        self._link_names = {v: k for k, v in self.link_ids.items()} | {-1: "base_link"}
         # Velocity motors replace PyBullet's default ones; no joint damping, so the motors alone act.
         for j in self.joint_ids:
             c.changeDynamics(robot, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
@@ -112,8 +114,8 @@ class BulletWorld:
             self.bodies["robot"],
             self.joint_ids,
             c.VELOCITY_CONTROL,
-            targetVelocities=[float(v) for v in qd],
-            forces=[float(f) for f in max_force],
+            targetVelocities=np.asarray(qd, dtype=float).tolist(),  # tolist: one C call, not six float()s
+            forces=np.asarray(max_force, dtype=float).tolist(),
         )
 
     def step(self, substeps: int) -> None:
@@ -135,8 +137,7 @@ class BulletWorld:
         """Pairs of robot links in contact with each other."""
         c, robot = self.client, self.bodies["robot"]
         c.performCollisionDetection()
-        names = {v: k for k, v in self.link_ids.items()}
-        names[-1] = "base_link"
+        names = self._link_names
         pairs = {tuple(sorted((names[p[3]], names[p[4]]))) for p in c.getContactPoints(bodyA=robot, bodyB=robot)}
         return sorted(pairs)
 

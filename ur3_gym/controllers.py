@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ur3_gym import kinematics as kin
-from ur3_gym.observation import OBS_SIZE, obs_slice
+from ur3_gym.observation import OBS_SIZE, obs_slice, obs_span
 from ur3_gym.robots import UR3_SPEC, RobotSpec
 
 __all__ = ["Controller", "AnalyticIK", "CLIK", "CLIK_METHODS"]
@@ -29,8 +29,8 @@ CLIK_METHODS = ("pinv", "transpose", "dls")
 _Q = obs_slice("q")
 _P_NEXT = obs_slice("desired_position")
 _Q_NEXT = obs_slice("desired_quaternion")
-_TWIST = slice(obs_slice("desired_linear_velocity").start, obs_slice("desired_angular_velocity").stop)
-_ERROR = slice(obs_slice("position_error").start, obs_slice("orientation_error").stop)
+_TWIST = obs_span("desired_linear_velocity", "desired_angular_velocity")  # raises if the table splits them
+_ERROR = obs_span("position_error", "orientation_error")
 
 
 class Controller:
