@@ -100,13 +100,24 @@ def test_train_errors(config, args, words, tmp_path):
     assert not out.exists()
 
 
-def test_train_refuses_native_vec_until_available(tmp_path):
+def test_train_native_vec(tmp_path):
     import ur3_gym.vector
 
-    if hasattr(ur3_gym.vector, "make_sb3_vec_env"):
-        pytest.skip("ur3_gym.vector provides make_sb3_vec_env")
-    proc = _run(TRAIN, "--vec", "native", "--config", _config(tmp_path, TINY), "--out", str(tmp_path / "r"))
-    _assert_one_error_line(proc, "--vec native", "not available yet")
+    config = _config(tmp_path, TINY)
+    if not hasattr(ur3_gym.vector, "make_sb3_vec_env"):
+        proc = _run(TRAIN, "--vec", "native", "--sim", "kinematic", "--config", config, "--out", str(tmp_path / "r"))
+        _assert_one_error_line(proc, "--vec native", "not available yet")
+        return
+    # PyBullet (the default backend) is not batched: one line, no folder.
+    proc = _run(TRAIN, "--vec", "native", "--timesteps", "64", "--config", config, "--out", str(tmp_path / "p"))
+    _assert_one_error_line(proc, "--vec native", "kinematic backend only")
+    assert not (tmp_path / "p").exists()
+    run = tmp_path / "k"
+    proc = _run(TRAIN, "--vec", "native", "--sim", "kinematic", "--n-envs", "4", "--env-kwargs", "duration=1.0",
+                "--timesteps", "256", "--config", config, "--out", str(run), "--no-progress")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((run / "status.json").read_text())["state"] == "finished"
+    assert yaml.safe_load((run / "config.yaml").read_text())["vec"] == "native"
 
 
 def test_train_prints_no_banner_and_a_working_evaluate_command(tmp_path):

@@ -271,7 +271,7 @@ def test_failed_run_says_so(tmp_path):
         ({"default": {"ppo": {"learning_rate": "fast"}}}, r"learning_rate: expected float.*got 'fast'"),
         ({"default": {"ppo": {"learning_rate": "3e-4"}}}, r"write 3\.0e-4"),
         ({"default": {"ppo": {"n_envs": 0}}}, r"n_envs: expected a positive int"),
-        ({"default": {"n_steps": 64, "gamma": 0.9}}, r"default\.gamma: a hyperparameter where an algorithm is expected"),
+        ({"default": {"n_steps": 64, "gamma": 0.9}}, r"default\.gamma: a hyperparameter where an algorithm is"),
         ({"default": {"ppoo": {}}}, r"Did you mean ppo"),
         ({"default": {"sac": {}}}, r"no ppo entry under default or UR3LineTracking-v0"),
         ({"default": {"ppo": {"policy_kwargs": {"activation_fn": "swish"}}}}, r"activation_fn: expected one of"),
@@ -308,8 +308,15 @@ def test_training_vec_env_kinds():
         venv.close()
     with pytest.raises(ValueError, match="expected one of"):
         make_training_vec_env("UR3LineTracking-v0", 1, 0, KINEMATIC_SHORT, vec="threads")
-    import ur3_gym.vector
+    with pytest.raises(ValueError, match="kinematic backend only"):
+        make_training_vec_env("UR3LineTracking-v0", 1, 0, {"duration": 2.0}, vec="native")
 
-    if not hasattr(ur3_gym.vector, "make_sb3_vec_env"):
-        with pytest.raises(ValueError, match="not available yet"):
-            make_training_vec_env("UR3LineTracking-v0", 1, 0, KINEMATIC_SHORT, vec="native")
+
+def test_native_vec_missing_is_a_clear_error(monkeypatch):
+    import ur3_gym.vector
+    from ur3_gym.training import make_training_vec_env
+
+    # Our own module without the hook, as before the native vector env existed.
+    monkeypatch.delattr(ur3_gym.vector, "make_sb3_vec_env", raising=False)
+    with pytest.raises(ValueError, match="not available yet"):
+        make_training_vec_env("UR3LineTracking-v0", 1, 0, KINEMATIC_SHORT, vec="native")

@@ -25,7 +25,7 @@ from ur3_gym.cliutil import check_env_id, check_env_kwargs
 from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics
 from ur3_gym.training.config import RUN_KEYS, load_config
 from ur3_gym.training.features import TrackingFeatures
-from ur3_gym.training.vec import make_training_vec_env
+from ur3_gym.training.vec import check_vec, make_training_vec_env
 
 __all__ = ["DEFAULT_CONFIG", "draw_seed", "latest_checkpoint", "run_folder_for_resume", "train"]
 
@@ -199,6 +199,7 @@ def train(
     for name, value in (("timesteps", budget), ("n_envs", n_envs)):
         if value < 1:
             raise ValueError(f"{name}: expected an integer >= 1, got {value}")
+    check_vec(vec, env_kwargs)
     resume_from = _resolve_resume(resume, algo)
     run_dir = pathlib.Path(out)
     _prepare_run_dir(run_dir, pathlib.Path(resume) if resume else None, overwrite)

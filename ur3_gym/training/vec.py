@@ -10,7 +10,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 from ur3_gym.cliutil import import_pybullet_quietly
 
-__all__ = ["VEC_KINDS", "make_training_vec_env"]
+__all__ = ["VEC_KINDS", "check_vec", "make_training_vec_env"]
 
 VEC_KINDS = ("native", "subproc", "dummy")
 
@@ -50,17 +50,29 @@ class _ScaleVecReward(VecEnvWrapper):
         return obs, rewards * self.scale, dones, infos
 
 
-def _native(env_id: str, n_envs: int, seed: int, env_kwargs: dict) -> VecEnv:
+def _native_maker():
     try:
         vector = importlib.import_module("ur3_gym.vector")
     except ImportError:
         vector = None
-    make = getattr(vector, "make_sb3_vec_env", None)
-    if make is None:
+    return getattr(vector, "make_sb3_vec_env", None)
+
+
+def check_vec(vec: str | None, env_kwargs: dict) -> None:
+    """Raise ValueError unless ``make_training_vec_env`` can build ``vec`` for ``env_kwargs`` (checked first)."""
+    if vec is not None and vec not in VEC_KINDS:
+        raise ValueError(f"vec {vec!r}: expected one of {list(VEC_KINDS)}")
+    if vec != "native":
+        return
+    if _native_maker() is None:
         raise ValueError(
             "--vec native: not available yet (ur3_gym.vector has no make_sb3_vec_env); use --vec dummy or subproc"
         )
-    return make(env_id, n_envs, seed, **env_kwargs)
+    if env_kwargs.get("sim", "pybullet") != "kinematic":  # the env's default backend is PyBullet
+        raise ValueError(
+            "--vec native: the native vector env steps the kinematic backend only (add --sim kinematic); "
+            "for PyBullet use --vec subproc"
+        )
 
 
 def make_training_vec_env(
@@ -80,23 +92,23 @@ def make_training_vec_env(
         env_kwargs: ``gym.make`` keyword arguments.
         vec: "dummy" (``DummyVecEnv``: the environments stepped in turn in this process), "subproc"
             (``SubprocVecEnv``: one process each), "native" (``ur3_gym.vector.make_sb3_vec_env``: one batched
-            environment; expected to fill ``info["episode"]`` and the tracking ``info`` keys itself), or None:
-            "dummy", today's behaviour (the shipped budgets run two trainings side by side on 2 cores, where
-            worker processes only add overhead).
+            environment of the kinematic backend, which fills ``info["episode"]`` and the tracking ``info`` keys
+            itself), or None: "dummy", today's behaviour (the shipped budgets run two trainings side by side
+            on 2 cores, where worker processes only add overhead).
         reward_scale: Factor of the training reward (the Monitor statistics keep the env's own reward).
 
     Returns:
         An SB3 ``VecEnv`` (with per-env Monitor statistics for "dummy" and "subproc").
 
     Raises:
-        ValueError: Unknown ``vec``, or "native" while ``ur3_gym.vector`` does not provide it.
+        ValueError: Unknown ``vec``; "native" for the PyBullet backend, or while ``ur3_gym.vector`` does not
+            provide it.
     """
     env_kwargs = dict(env_kwargs or {})
+    check_vec(vec, env_kwargs)
     vec = vec or "dummy"
-    if vec not in VEC_KINDS:
-        raise ValueError(f"vec {vec!r}: expected one of {list(VEC_KINDS)}")
     if vec == "native":
-        venv = _native(env_id, n_envs, seed, env_kwargs)
+        venv = _native_maker()(env_id, n_envs, seed, **env_kwargs)
         return _ScaleVecReward(venv, reward_scale) if reward_scale != 1.0 else venv
     return make_vec_env(
         _MakeEnv(env_id),
