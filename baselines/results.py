@@ -34,10 +34,13 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
     groups: dict[tuple[str, str, str], list[tuple[pathlib.Path, dict]]] = {}  # (run folder, its config)
     for status in sorted(runs.glob("*/status.json")):
         run = status.parent
-        state = json.loads(status.read_text()).get("state", "finished")
-        if state not in ("finished", "interrupted") or not (run / "best_model.zip").is_file():
-            print(f"skipping {run}: run {state}, best model {'missing' if state == 'finished' else 'unused'}",
-                  file=sys.stderr)  # fmt: skip
+        state = json.loads(status.read_text()).get("state", "finished")  # runs older than the state key finished
+        has_best = (run / "best_model.zip").is_file()
+        if state not in ("finished", "interrupted") or not has_best:
+            print(
+                f"skipping {run}: status {state}, best_model.zip {'present' if has_best else 'missing'}",
+                file=sys.stderr,
+            )
             continue
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         sim = cfg["env_kwargs"].get("sim", "pybullet")
