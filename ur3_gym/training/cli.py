@@ -37,8 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed; negative draws one and prints it")
     p.add_argument("--n-envs", type=positive_int, default=None, help="parallel environments (default: the config's)")
     p.add_argument("--vec", choices=VEC_KINDS, default=None,
-                   help="how the environments are vectorised: dummy (default, one process), subproc (one process "
-                   "each) or native (ur3_gym.vector's batched env)")  # fmt: skip
+                   help="how the environments are vectorised: native (ur3_gym.vector's batched env, the default for "
+                   "the kinematic backend, with the config's large-batch 'native' settings), subproc (one process "
+                   "each, the default for PyBullet) or dummy (one process)")  # fmt: skip
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="hyperparameter YAML keyed by env id")
     p.add_argument("--out", default=None,
                    help="run folder, new or empty (default runs/ALGO_ENV_sSEED, or the --resume run)")  # fmt: skip

@@ -24,7 +24,7 @@ import ur3_gym
 from ur3_gym.algorithms import ALGORITHMS, algorithm_class
 from ur3_gym.cliutil import did_you_mean
 
-__all__ = ["ACTIVATIONS", "RUN_KEYS", "load_config", "read_config", "check_config"]
+__all__ = ["ACTIVATIONS", "NATIVE_KEY", "RUN_KEYS", "load_config", "read_config", "check_config"]
 
 # Keys of an algorithm entry that are not SB3 constructor arguments, with their types and checks.
 RUN_KEYS: dict[str, tuple[type, str]] = {
@@ -42,6 +42,9 @@ _SET_BY_TRAIN = ("env", "seed", "device", "tensorboard_log", "verbose", "_init_s
 _POLICY_SET_BY_TRAIN = ("observation_space", "action_space", "lr_schedule", "features_extractor_class",
                         "optimizer_class")  # fmt: skip
 ACTIVATIONS = ("tanh", "relu", "elu", "gelu")
+# An algorithm entry's overrides for training on the native vector env (``--vec native``): its large-batch
+# settings (many envs, short rollouts, large minibatches) replace the entry's when the envs are batched.
+NATIVE_KEY = "native"
 
 
 def _matches(value, annotation) -> bool:
@@ -118,7 +121,7 @@ def _check_policy_kwargs(where: str, raw, policy_class: type) -> None:
         _check_value(f"{where}.{key}", value, params[key].annotation)
 
 
-def _check_algorithm_entry(where: str, algo: str, entry) -> None:
+def _check_algorithm_entry(where: str, algo: str, entry, nested: bool = False) -> None:
     if entry is None:
         return
     if not isinstance(entry, dict):
@@ -126,9 +129,13 @@ def _check_algorithm_entry(where: str, algo: str, entry) -> None:
     cls = algorithm_class(algo)
     params = inspect.signature(cls.__init__).parameters
     allowed = [*RUN_KEYS, *(k for k in params if k not in ("self", "policy", *_SET_BY_TRAIN))]
+    if not nested:
+        allowed.append(NATIVE_KEY)
     for key, value in entry.items():
         here = f"{where}.{key}"
-        if key in RUN_KEYS:
+        if key == NATIVE_KEY and not nested:
+            _check_algorithm_entry(here, algo, value, nested=True)
+        elif key in RUN_KEYS:
             _check_run_key(here, key, value)
         elif key not in allowed:
             raise ValueError(
@@ -205,13 +212,17 @@ def _deep_merge(base: dict, override: dict) -> dict:
     return out
 
 
-def load_config(path: str | pathlib.Path, env_id: str, algo: str) -> dict:
+def load_config(path: str | pathlib.Path, env_id: str, algo: str, vec: str | None = None) -> dict:
     """Hyperparameters of ``algo`` on ``env_id``: the file's ``default`` entry overridden by the env's.
+
+    With ``vec="native"`` the entry's ``native`` overrides (the large-batch settings) are applied on top;
+    otherwise they are dropped.
 
     Args:
         path: YAML file.
         env_id: Environment id.
         algo: Algorithm name.
+        vec: How the training envs are vectorised ("native", "dummy", "subproc" or None).
 
     Returns:
         The resolved hyperparameters.
@@ -228,4 +239,6 @@ def load_config(path: str | pathlib.Path, env_id: str, algo: str) -> dict:
             f"config {pathlib.Path(path).name}: no {algo} entry under default or {env_id} "
             f"(write '{algo}: {{}}' for stable-baselines3's defaults)"
         )
-    return _deep_merge(default.get(algo) or {}, specific.get(algo) or {})
+    hp = _deep_merge(default.get(algo) or {}, specific.get(algo) or {})
+    native = hp.pop(NATIVE_KEY, None) or {}
+    return _deep_merge(hp, native) if vec == "native" else hp

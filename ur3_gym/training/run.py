@@ -25,7 +25,7 @@ from ur3_gym.cliutil import check_env_id, check_env_kwargs
 from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics
 from ur3_gym.training.config import RUN_KEYS, load_config
 from ur3_gym.training.features import TrackingFeatures
-from ur3_gym.training.vec import check_vec, make_training_vec_env
+from ur3_gym.training.vec import check_vec, default_vec, make_training_vec_env
 
 __all__ = ["DEFAULT_CONFIG", "draw_seed", "latest_checkpoint", "run_folder_for_resume", "train"]
 
@@ -174,7 +174,9 @@ def train(
         progress_bar: Show SB3's progress bar.
         command: The command line to record (default ``sys.argv``).
         overwrite: Replace an earlier run in ``out``.
-        vec: How the environments are vectorised (``make_training_vec_env``).
+        vec: How the environments are vectorised (``make_training_vec_env``); None: ``default_vec`` (native
+            for the kinematic backend, subprocess envs for PyBullet). "native" applies the config's
+            ``native`` (large-batch) overrides.
 
     Returns:
         Path of ``final_model.zip``.
@@ -193,13 +195,16 @@ def train(
     if seed < 0:
         seed = draw_seed()
         print(f"seed: drew {seed}", flush=True)
-    hp = load_config(config, env_id, algo)
+    check_vec(vec, env_kwargs)
+    if vec is None and env_kwargs.get("sim", "pybullet") == "kinematic":
+        vec = "native"
+    hp = load_config(config, env_id, algo, vec)
     budget = int(timesteps if timesteps is not None else hp.get("n_timesteps", 100_000))
     n_envs = int(n_envs if n_envs is not None else hp.get("n_envs", 1))
     for name, value in (("timesteps", budget), ("n_envs", n_envs)):
         if value < 1:
             raise ValueError(f"{name}: expected an integer >= 1, got {value}")
-    check_vec(vec, env_kwargs)
+    vec = vec or default_vec(env_kwargs, n_envs)
     resume_from = _resolve_resume(resume, algo)
     run_dir = pathlib.Path(out)
     _prepare_run_dir(run_dir, pathlib.Path(resume) if resume else None, overwrite)
@@ -214,7 +219,7 @@ def train(
         "seed": seed,
         "timesteps": budget,
         "n_envs": n_envs,
-        "vec": vec or "dummy",
+        "vec": vec,
         "hyperparameters": hp,
         "resume": str(resume_from) if resume_from else None,
         "versions": {

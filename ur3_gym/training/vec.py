@@ -10,7 +10,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 from ur3_gym.cliutil import import_pybullet_quietly
 
-__all__ = ["VEC_KINDS", "check_vec", "make_training_vec_env"]
+__all__ = ["VEC_KINDS", "check_vec", "default_vec", "make_training_vec_env"]
 
 VEC_KINDS = ("native", "subproc", "dummy")
 
@@ -56,6 +56,17 @@ def _native_maker():
     except ImportError:
         vector = None
     return getattr(vector, "make_sb3_vec_env", None)
+
+
+def default_vec(env_kwargs: dict, n_envs: int | None = None) -> str:
+    """The vectorisation when none is asked for.
+
+    The native batched env for the kinematic backend; subprocess envs for PyBullet when ``n_envs > 1``
+    (one process each); otherwise the one env in this process.
+    """
+    if env_kwargs.get("sim", "pybullet") == "kinematic":
+        return "native"
+    return "subproc" if (n_envs or 1) > 1 else "dummy"
 
 
 def check_vec(vec: str | None, env_kwargs: dict) -> None:
