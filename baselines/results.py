@@ -4,12 +4,15 @@ Usage: ``python baselines/results.py [--runs runs]``
 
 1. Evaluates every built-in controller on both tasks and both backends (fixed references) into
    ``baselines/results/classical/``.
-2. Scores the learned agents trained by ``bash baselines/train_learned.sh`` (every ``RUNS/*/best_model.zip``)
+2. Evaluates analytic IK, CLIK pinv, DLS and transpose (K = 10) on every UR model, every task and both backends
+   (fixed references, scaled to each robot) into ``baselines/results/models/<robot>/``: a table per model.
+3. Scores the learned agents trained by ``bash baselines/train_learned.sh`` (every ``RUNS/*/best_model.zip``)
    on the same fixed references into ``baselines/results/learned/``, aggregates them over seeds (mean and
    standard deviation) and draws their learning curves (``eval/curve.csv``) into
    ``baselines/results/learning_curves_*.png``. The best model of each (algorithm, task, backend) is copied to
    ``baselines/models/`` so that the learned rows can be re-scored without retraining.
-3. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays.
+   Without a ``RUNS`` folder the learned table is rebuilt from the stored ``baselines/results/learned_summary.json``.
+4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays.
 """
 
 import argparse
@@ -27,6 +30,7 @@ from ur3_gym.evaluation import evaluate, markdown_table
 HERE = pathlib.Path(__file__).resolve().parent
 RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones
 RANDOM_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10", "clik-dls:gain=10,damping=0.05")
+MODEL_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-dls:gain=10,damping=0.05", "clik-transpose:gain=10")
 BEGIN, END = "<!-- BEGIN GENERATED (python baselines/results.py) -->", "<!-- END GENERATED -->"
 
 
@@ -103,6 +107,37 @@ def _plot_curves(group: list[pathlib.Path], path: pathlib.Path, title: str) -> N
     plt.close(fig)
 
 
+def _model_table(records: list[dict]) -> str:
+    lines = [
+        "| task | backend | policy | RMS pos [mm] | max pos [mm] | RMS ori [deg] | saturated steps | limit hits "
+        "| success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in records:
+        lines.append(
+            f"| {r['env_id']} | {r['sim']} | {r['policy']} | {r['rms_position_error_m'] * 1e3:.3g} "
+            f"| {r['max_position_error_m'] * 1e3:.3g} | {np.degrees(r['rms_orientation_error_rad']):.3g} "
+            f"| {r['saturation_steps']} | {r['joint_limit_hits']} | {r['success_rate']:.0%} |"
+        )
+    return "\n".join(lines)
+
+
+def _models(out: pathlib.Path) -> list[str]:
+    from ur3_gym.robots import ROBOTS
+
+    sections = [
+        "## Every UR model (fixed references scaled to the robot)\n",
+        "Positions scaled about the shoulder by the reach ratio, durations by the slowest joint's speed ratio "
+        "(`ur3_gym/tasks/base.py`); the figure-eight is then slid until its far tip bends the elbow as on the UR3.\n",
+    ]
+    for i, (name, spec) in enumerate(ROBOTS.items()):
+        print(f"[{i + 1}/{len(ROBOTS)}] every task on the {spec.name}", file=sys.stderr)
+        records = evaluate(policies=MODEL_POLICIES, env_kwargs={"robot": name}, out=out / name, plots=False,
+                           progress=False)  # fmt: skip
+        sections += [f"### {spec.name} (`robot=\"{name}\"`, reach {spec.reach:.4f} m)\n", _model_table(records), ""]
+    return sections
+
+
 def _learned_table(aggregated: list[dict]) -> str:
     lines = [
         "| agent | task | backend | seeds | timesteps | RMS pos [mm] mean ± std | RMS ori [deg] mean ± std "
@@ -135,14 +170,20 @@ def main() -> None:
         f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."
         f"{RANDOM_SEED + RANDOM_EPISODES - 1})\n", markdown_table(random_refs),
     ]  # fmt: skip
+    sections += _models(results / "models")
     runs = pathlib.Path(args.runs)
+    stored = results / "learned_summary.json"
     if runs.is_dir() and any(runs.glob("*/status.json")):
         per_seed, aggregated = _learned(runs, results / "learned")
-        (results / "learned_summary.json").write_text(json.dumps({"aggregated": aggregated, "per_seed": per_seed},
-                                                                 indent=2))  # fmt: skip
-        sections += ["## Learned agents (best model of each seed, fixed references)\n", _learned_table(aggregated)]
+        stored.write_text(json.dumps({"aggregated": aggregated, "per_seed": per_seed}, indent=2))
+    elif stored.is_file():
+        print(f"no trained runs in {runs}: learned rows from {stored}", file=sys.stderr)
+        aggregated = json.loads(stored.read_text())["aggregated"]
     else:
+        aggregated = None
         print(f"no trained runs in {runs}: learned rows left out (bash baselines/train_learned.sh)", file=sys.stderr)
+    if aggregated:
+        sections += ["## Learned agents (best model of each seed, fixed references)\n", _learned_table(aggregated)]
     generated = "\n".join([BEGIN, *sections, END])
     path = HERE / "RESULTS.md"
     text = path.read_text() if path.exists() else f"# Results\n\n{BEGIN}\n{END}\n"

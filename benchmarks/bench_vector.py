@@ -116,24 +116,24 @@ def memory_per_env(n_envs: int = 4096) -> dict:
     return {"n_envs": n_envs, "state_bytes_per_env": state / n_envs, "table_bytes_per_env": tables / n_envs}
 
 
-def ppo_steps_per_s(vec: str, n_envs: int, hyper: dict, iterations: int) -> float:
+def ppo_steps_per_s(vec: str, n_envs: int, hp: dict, iterations: int, threads: int = 1) -> float:
+    """PPO learn steps/s with a config as train.py builds it (policy, features, reward scale), no callbacks."""
+    import tempfile
+
     import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
 
-    from ur3_gym.sb3 import make_sb3_vec_env
+    from ur3_gym.training.run import _make_model
+    from ur3_gym.training.vec import make_training_vec_env
 
-    torch.set_num_threads(1)
-    if vec == "native":
-        env = make_sb3_vec_env(ENV_ID, n_envs, seed=0, randomize=True)
-    else:
-        env = make_vec_env(ENV_ID, n_envs=n_envs, seed=0, env_kwargs=KW)
-    model = PPO("MlpPolicy", env, seed=0, device="cpu", verbose=0, **hyper)
-    batch = n_envs * hyper["n_steps"]
-    model.learn(batch)  # warm-up: first resets, torch's lazy initialisation
-    start = time.perf_counter()
-    model.learn(batch * iterations, reset_num_timesteps=False)
-    out = batch * iterations / (time.perf_counter() - start)
+    torch.set_num_threads(threads)
+    env = make_training_vec_env(ENV_ID, n_envs, 0, KW, vec=vec, reward_scale=float(hp.get("reward_scale", 1.0)))
+    with tempfile.TemporaryDirectory() as tmp:
+        model = _make_model("ppo", hp, env, 0, pathlib.Path(tmp), None)
+        batch = n_envs * hp["n_steps"]
+        model.learn(batch)  # warm-up: first resets, torch's lazy initialisation
+        start = time.perf_counter()
+        model.learn(batch * iterations, reset_num_timesteps=False)
+        out = batch * iterations / (time.perf_counter() - start)
     env.close()
     return out
 
@@ -163,8 +163,12 @@ def pybullet_physics_share(steps: int = 2000) -> dict:
             "physics_share": physics[0] / total}
 
 
-LARGE_BATCH = {"n_steps": 16, "batch_size": 4096, "n_epochs": 4}  # ur3_gym/configs/hyperparams.yaml, native
-TODAY = {"n_steps": 512, "batch_size": 256, "n_epochs": 10}  # the default ppo entry with n_envs 4
+def ppo_configs() -> tuple[dict, dict]:
+    """The default PPO entry of ``ur3_gym/configs/hyperparams.yaml`` and its large-batch ``native`` version."""
+    from ur3_gym.training.config import load_config
+    from ur3_gym.training.run import DEFAULT_CONFIG
+
+    return load_config(DEFAULT_CONFIG, ENV_ID, "ppo"), load_config(DEFAULT_CONFIG, ENV_ID, "ppo", vec="native")
 
 
 def main() -> None:
@@ -208,17 +212,20 @@ def main() -> None:
           f"reference tables {m['table_bytes_per_env']:,.0f} B/env")
     if not args.skip_ppo:
         iters = 2 if args.quick else 6
+        today, large = ppo_configs()
         rows = [
-            ("native, large-batch config", "native", 1024, LARGE_BATCH, iters),
-            ("DummyVecEnv, large-batch config", "dummy", 1024, LARGE_BATCH, 1),
-            ("DummyVecEnv, today's default config", "dummy", 4, TODAY, max(1, iters // 2)),
+            ("native, large-batch config", "native", large, iters, 1),
+            ("native, large-batch config, 2 threads", "native", large, iters, 2),
+            ("DummyVecEnv, large-batch config", "dummy", large, 1, 1),
+            ("DummyVecEnv, today's default config", "dummy", today, max(1, iters // 2), 1),
         ]
         results["ppo_steps_per_s"] = []
-        print(f"\n{'PPO learn':<40} {'n_envs':>6} {'steps/s':>10}")
-        for name, vec, n, hyper, it in rows:
-            sps = ppo_steps_per_s(vec, n, hyper, it)
-            results["ppo_steps_per_s"].append({"setup": name, "n_envs": n, **hyper, "steps_per_s": sps})
-            print(f"{name:<40} {n:>6} {sps:10,.0f}")
+        print(f"\n{'PPO learn (train.py configs)':<40} {'n_envs':>6} {'n_steps':>7} {'epochs':>6} {'steps/s':>10}")
+        for name, vec, hp, it, threads in rows:
+            sps = ppo_steps_per_s(vec, hp["n_envs"], hp, it, threads)
+            keys = ("n_envs", "n_steps", "batch_size", "n_epochs", "learning_rate")
+            results["ppo_steps_per_s"].append({"setup": name, **{k: hp[k] for k in keys}, "steps_per_s": sps})
+            print(f"{name:<40} {hp['n_envs']:>6} {hp['n_steps']:>7} {hp['n_epochs']:>6} {sps:10,.0f}")
         base = results["ppo_steps_per_s"][-1]["steps_per_s"]
         print(f"native large-batch / today's default: {results['ppo_steps_per_s'][0]['steps_per_s'] / base:.1f}x")
     results["pybullet"] = pybullet_physics_share(int(2000 * scale) or 100)

@@ -137,6 +137,29 @@ def test_config_resolution(small_config):
             assert load_config(REPO / "ur3_gym" / "configs" / "hyperparams.yaml", env_id, algo)["n_timesteps"] > 0
 
 
+def test_native_block_applies_to_the_native_vector_env_only(tmp_path):
+    path = tmp_path / "hp.yaml"
+    path.write_text(yaml.safe_dump({"default": {"ppo": {"n_steps": 512, "n_envs": 4, "native": {"n_envs": 64}}}}))
+    assert load_config(path, "UR3LineTracking-v0", "ppo") == {"n_steps": 512, "n_envs": 4}
+    assert load_config(path, "UR3LineTracking-v0", "ppo", vec="native") == {"n_steps": 512, "n_envs": 64}
+    path.write_text(yaml.safe_dump({"default": {"ppo": {"native": {"learnin_rate": 1e-3}}}}))
+    with pytest.raises(ValueError, match=r"default.ppo.native.learnin_rate: not a PPO hyperparameter.*learning_rate"):
+        load_config(path, "UR3LineTracking-v0", "ppo")
+    # The committed large-batch block: many envs, short rollouts, large minibatches.
+    native = load_config(REPO / "ur3_gym" / "configs" / "hyperparams.yaml", "UR3LineTracking-v0", "ppo", "native")
+    assert native["n_envs"] >= 256 and native["n_steps"] <= 32 and native["batch_size"] >= 1024
+
+
+def test_default_vectorisation_follows_the_backend(small_config, tmp_path):
+    train("ppo", "UR3LineTracking-v0", tmp_path / "k", timesteps=64, config=small_config, env_kwargs=KINEMATIC_SHORT,
+          n_envs=2, progress_bar=False)  # fmt: skip
+    assert yaml.safe_load((tmp_path / "k" / "config.yaml").read_text())["vec"] == "native"
+    from ur3_gym.training.vec import default_vec
+
+    assert default_vec({"sim": "pybullet"}, 4) == "subproc"
+    assert default_vec({}, 1) == "dummy"
+
+
 def test_config_errors(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"default": {}, "UR3LineTrackin-v0": {}}))

@@ -209,3 +209,41 @@ def test_sb3_ppo_learns_on_the_native_vector_env():
     assert model.num_timesteps == 64 * 8 * 3
     assert len(model.ep_info_buffer) > 0  # Monitor-style episode statistics reached SB3's logger
     vec.close()
+
+
+def test_first_episode_steps_staggers_the_envs():
+    venv = make_vec(n=3, duration=0.4)  # 10 steps an episode
+    try:
+        venv.reset(seed=0, options={"first_episode_steps": np.array([2, 5, 50])})
+        ends = {i: [] for i in range(3)}
+        for k in range(1, 26):
+            _, _, _, truncated, _ = venv.step(np.zeros((3, 6)))
+            for i in np.flatnonzero(truncated):
+                ends[int(i)].append(k)
+        # First episodes cut after 2 and 5 steps (50 is beyond the 10-step episode); then full episodes of 10
+        # steps, each after the autoreset step of NEXT_STEP mode.
+        assert ends == {0: [2, 13, 24], 1: [5, 16], 2: [10, 21]}
+        with pytest.raises(ValueError, match="first_episode_steps"):
+            venv.reset(options={"first_episode_steps": np.array([0, 1, 1])})
+    finally:
+        venv.close()
+
+
+def test_sb3_adapter_staggers_first_episodes_reproducibly():
+    from ur3_gym.sb3 import make_sb3_vec_env
+
+    lengths = []
+    for _ in range(2):
+        vec = make_sb3_vec_env("UR3LineTracking-v0", 8, seed=3, duration=0.4)
+        vec.reset()
+        ended = np.zeros(8, dtype=int)
+        for k in range(1, 11):
+            vec.step_async(np.zeros((8, 6), dtype=np.float32))
+            _, _, dones, infos = vec.step_wait()
+            ended[dones & (ended == 0)] = k
+            assert all(info["TimeLimit.truncated"] for info, d in zip(infos, dones, strict=True) if d)
+        lengths.append(ended)
+        vec.close()
+    np.testing.assert_array_equal(lengths[0], lengths[1])  # seeded
+    assert len(set(lengths[0].tolist())) > 2  # out of phase
+    assert lengths[0].min() >= 1 and lengths[0].max() <= 10

@@ -29,12 +29,17 @@ class SB3VecEnv(VecEnv):
 
     Args:
         venv: The vector env.
+        stagger: At each ``reset()``, truncate env i's first episode after a number of steps drawn uniformly
+            from 1..n_steps (from the seed's generator), so that the envs run out of phase: without it, every
+            env of a fixed reference is at the same instant of it and each rollout holds the same few steps
+            of the trajectory (PPO then forgets the rest). The truncation bootstraps (``TimeLimit.truncated``).
     """
 
-    def __init__(self, venv: TrackingVectorEnv) -> None:
+    def __init__(self, venv: TrackingVectorEnv, stagger: bool = True) -> None:
         if venv.autoreset_mode != AutoresetMode.SAME_STEP:
             raise ValueError(f"venv: expected autoreset_mode SAME_STEP, got {venv.autoreset_mode}")
         self.venv = venv
+        self.stagger = bool(stagger)
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self.render_mode = venv.render_mode
         self._actions: np.ndarray | None = None
@@ -45,7 +50,11 @@ class SB3VecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         """Reset every env (seeded by ``seed()`` if it was called: env i gets seed + i); the observations."""
         seeds = list(self._seeds) if any(s is not None for s in self._seeds) else None
-        obs, _ = self.venv.reset(seed=seeds, options=self._options[0] if self._options else None)
+        options = dict(self._options[0]) if self._options and self._options[0] else {}
+        if self.stagger:
+            rng = np.random.default_rng(None if seeds is None else seeds[0])
+            options["first_episode_steps"] = rng.integers(1, self.venv._n_steps + 1)
+        obs, _ = self.venv.reset(seed=seeds, options=options)
         self._reset_seeds()
         self._reset_options()
         self._returns[:] = 0.0
@@ -112,13 +121,16 @@ class SB3VecEnv(VecEnv):
         return [False] * len(self._indices_list(indices))
 
 
-def make_sb3_vec_env(env_id: str, n_envs: int, seed: int | None = None, **env_kwargs) -> SB3VecEnv:
+def make_sb3_vec_env(
+    env_id: str, n_envs: int, seed: int | None = None, stagger: bool = True, **env_kwargs
+) -> SB3VecEnv:
     """A native vector env of ``env_id`` (kinematic backend) as an SB3 ``VecEnv``, seeded with seed + i.
 
     Args:
         env_id: A registered ur3_gym id.
         n_envs: Number of envs.
         seed: Seed of env 0 (env i gets seed + i) at the first reset; None for random seeds.
+        stagger: Stagger the envs' first episodes (``SB3VecEnv``).
         **env_kwargs: The env's arguments (``sim`` must be "kinematic" if given).
 
     Returns:
@@ -132,7 +144,7 @@ def make_sb3_vec_env(env_id: str, n_envs: int, seed: int | None = None, **env_kw
         autoreset_mode=AutoresetMode.SAME_STEP,
         **env_kwargs,
     )
-    vec = SB3VecEnv(venv.unwrapped if hasattr(venv, "unwrapped") else venv)
+    vec = SB3VecEnv(venv.unwrapped if hasattr(venv, "unwrapped") else venv, stagger=stagger)
     if seed is not None:
         vec.seed(seed)
     return vec

@@ -157,6 +157,8 @@ class TrackingVectorEnv(VectorEnv):
         self._qd = np.zeros((n, 6))
         self._k = np.zeros(n, dtype=np.int64)
         self._n_steps = np.full(n, self._default_n_steps, dtype=np.int64)
+        # Step at which each env's episode is truncated: n_steps, or earlier for a staggered first episode.
+        self._limit = self._n_steps.copy()
         self._slot = np.zeros(n, dtype=np.int64)
         self._needs_reset = np.zeros(n, dtype=bool)
         self._started = False
@@ -201,6 +203,7 @@ class TrackingVectorEnv(VectorEnv):
         self._q[i] = q0
         self._qd[i] = 0.0
         self._k[i] = 0
+        self._limit[i] = self._n_steps[i]
         self._needs_reset[i] = False
 
     def _user_references(self, options: dict | None) -> list:
@@ -224,6 +227,10 @@ class TrackingVectorEnv(VectorEnv):
             seed: An int s (env i gets s + i, as ``SyncVectorEnv``), a list of N seeds, or None.
             options: ``"reference"``: one user reference for all envs or a list of N (None: the default);
                 see the single env's ``reset``. ``"reset_mask"``: (N,) bools, reset only those envs.
+                ``"first_episode_steps"``: (N,) ints, truncate each env's coming episode after that many
+                steps (at most its length): envs that start together then end at different times, so
+                that a batch of rollouts covers every phase of the reference rather than the same few
+                steps of it (Isaac Lab randomises the initial episode length for the same reason).
 
         Returns:
             ``(observations (N, 39), info)``.
@@ -238,9 +245,20 @@ class TrackingVectorEnv(VectorEnv):
             if seeds[i] is not None:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
             self._reset_env(int(i), users[i])
+        self._stagger((options or {}).get("first_episode_steps"), mask)
         self._started = True
         obs, info, _ = self._observe(np.zeros(self.num_envs, dtype=np.int64))
         return obs, info
+
+    def _stagger(self, steps, mask: np.ndarray) -> None:
+        if steps is None:
+            return
+        steps = np.asarray(steps)
+        if steps.shape != (self.num_envs,) or not np.issubdtype(steps.dtype, np.integer) or (steps < 1).any():
+            raise ValueError(
+                f"options['first_episode_steps']: expected ({self.num_envs},) integers >= 1, got {steps!r:.80}"
+            )
+        self._limit[mask] = np.minimum(steps[mask], self._n_steps[mask])
 
     def _seeds(self, seed) -> list:
         if seed is None:
@@ -290,7 +308,7 @@ class TrackingVectorEnv(VectorEnv):
         obs, info, (pos_err, ori_err) = self._observe(clipped)
         rewards = tracking.reward(pos_err, ori_err, self.orientation_weight)
         terminated = info["joint_limit_violation"] & ~resetting
-        truncated = (self._k >= self._n_steps) & ~terminated & ~resetting
+        truncated = (self._k >= self._limit) & ~terminated & ~resetting
         rewards[resetting] = 0.0
         done = terminated | truncated
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():

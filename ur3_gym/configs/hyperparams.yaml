@@ -3,6 +3,8 @@
 # reward_scale (training reward multiplier; evaluation always reports the env's own reward),
 # action_noise_std (SAC/TD3 Gaussian exploration noise), eval_freq and checkpoint_freq (timesteps).
 # activation_fn is a name (tanh, relu, elu, gelu), looked up in a table, never evaluated.
+# An algorithm's `native` block overrides its entry when training on the native batched vector env (the
+# default for the kinematic backend): many envs, short rollouts, large minibatches, as the GPU-parallel peers.
 default:
   ppo:
     n_timesteps: 300000
@@ -22,6 +24,13 @@ default:
       net_arch: {pi: [128, 128], vf: [128, 128]}
       activation_fn: tanh
       log_std_init: -2.0
+    native:
+      n_envs: 512
+      n_steps: 16
+      batch_size: 2048
+      n_epochs: 8
+      learning_rate: 6.0e-4
+      eval_freq: 50000
   sac:
     n_timesteps: 30000
     learning_rate: 3.0e-4

@@ -1,0 +1,150 @@
+"""Learning per step: PPO with the large-batch config on the native vector env against today's default config.
+
+Run: ``python benchmarks/learning_per_step.py [--timesteps N] [--seeds 0 1 2] [--task UR3LineTracking-v0]``.
+Both configs come from ``ur3_gym/configs/hyperparams.yaml`` (``default.ppo`` and its ``native`` override), train
+on the fixed reference (kinematic backend), and are evaluated deterministically on it every ``--eval-every``
+steps (RMS position error of one episode). Writes ``benchmarks/results/learning_<task>.csv`` (one row per
+evaluation) and ``learning_<task>.png`` (both curves against timesteps, mean over seeds), and prints the final
+errors and the wall time of each run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import pathlib
+import time
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+import ur3_gym  # noqa: F401
+
+OUT = pathlib.Path(__file__).parent / "results"
+CONFIG = pathlib.Path(ur3_gym.__file__).parent / "configs" / "hyperparams.yaml"
+
+
+def load_configs(override: dict | None = None) -> dict[str, dict]:
+    """The two PPO configs: today's default and the large-batch one (its ``native`` override applied)."""
+    ppo = dict(yaml.safe_load(CONFIG.read_text())["default"]["ppo"])
+    native = override if override is not None else ppo.pop("native")
+    if "policy_kwargs" in native:
+        native = {**native, "policy_kwargs": {**ppo.get("policy_kwargs", {}), **native["policy_kwargs"]}}
+    ppo.pop("native", None)
+    return {"default (DummyVecEnv)": ppo, "large-batch (native)": {**ppo, **native}}
+
+
+def rms_on_fixed_reference(model, env_id: str) -> float:
+    env = gym.make(env_id, sim="kinematic")
+    obs, _ = env.reset(seed=0)
+    errors, done = [], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(model.predict(obs, deterministic=True)[0])
+        errors.append(info["position_error"])
+        done = terminated or truncated
+    env.close()
+    return float(np.sqrt(np.mean(np.square(errors)))) if not terminated else float("nan")
+
+
+def train_one(name: str, hyper: dict, env_id: str, seed: int, timesteps: int, eval_every: int) -> list[dict]:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from ur3_gym.training.features import TrackingFeatures
+    from ur3_gym.training.vec import make_training_vec_env
+
+    torch.set_num_threads(1)
+    hyper = dict(hyper)
+    n_envs = hyper.pop("n_envs")
+    reward_scale = hyper.pop("reward_scale", 1.0)
+    policy_kwargs = dict(hyper.pop("policy_kwargs", {}))
+    activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[policy_kwargs.pop("activation_fn", "tanh")]
+    for key in ("n_timesteps", "eval_freq", "checkpoint_freq"):
+        hyper.pop(key, None)
+    vec = "native" if "native" in name else "dummy"
+    env = make_training_vec_env(env_id, n_envs, seed, {"sim": "kinematic"}, vec=vec, reward_scale=reward_scale)
+    model = PPO(
+        "MlpPolicy",
+        env,
+        seed=seed,
+        device="cpu",
+        policy_kwargs={**policy_kwargs, "activation_fn": activation, "features_extractor_class": TrackingFeatures},
+        **hyper,
+    )
+    rows: list[dict] = []
+    start = time.perf_counter()
+
+    class Eval(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next = eval_every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                self.next += eval_every
+                rows.append(
+                    {
+                        "config": name,
+                        "seed": seed,
+                        "timesteps": self.num_timesteps,
+                        "wall_s": round(time.perf_counter() - start, 2),
+                        "rms_position_error_m": rms_on_fixed_reference(self.model, env_id),
+                    }
+                )
+                rms = rows[-1]["rms_position_error_m"]
+                print(f"{name:<24} seed {seed} {self.num_timesteps:>9} steps  rms {rms:.2e} m", flush=True)
+            return True
+
+    model.learn(timesteps, callback=Eval())
+    env.close()
+    return rows
+
+
+def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name in dict.fromkeys(r["config"] for r in rows):
+        mine = [r for r in rows if r["config"] == name]
+        steps = sorted({r["timesteps"] for r in mine})
+        mean = [np.nanmean([r["rms_position_error_m"] for r in mine if r["timesteps"] == s]) * 1e3 for s in steps]
+        ax.plot(steps, mean, marker=".", label=name)
+    ax.set(xlabel="training timesteps", ylabel="RMS position error, fixed reference [mm]", yscale="log", title=title)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="UR3LineTracking-v0")
+    parser.add_argument("--timesteps", type=int, default=1_000_000)
+    parser.add_argument("--eval-every", type=int, default=50_000)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    args = parser.parse_args()
+    rows: list[dict] = []
+    for name, hyper in load_configs().items():
+        for seed in args.seeds:
+            rows += train_one(name, hyper, args.task, seed, args.timesteps, args.eval_every)
+    OUT.mkdir(exist_ok=True)
+    stem = f"learning_{args.task}"
+    with (OUT / f"{stem}.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    plot(rows, OUT / f"{stem}.png", f"PPO on {args.task}, kinematic, fixed reference")
+    for name in dict.fromkeys(r["config"] for r in rows):
+        last = [r for r in rows if r["config"] == name and r["timesteps"] == max(x["timesteps"] for x in rows)]
+        print(f"{name:<24} final RMS {np.nanmean([r['rms_position_error_m'] for r in last]) * 1e3:.3f} mm, "
+              f"wall {np.mean([r['wall_s'] for r in last]):.0f} s")
+
+
+if __name__ == "__main__":
+    main()
