@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import textwrap
 import time
 
 import gymnasium as gym
@@ -332,14 +333,7 @@ class UR3TrackingEnv(gym.Env):
 _ENV_DOC = """
 
     ## Description
-    A UR arm (the UR3 by default; any model of ``ur3_gym.robots.ROBOTS`` with ``robot=``), simulated with
-    PyBullet dynamics or exact kinematics, must make its flange (DH frame 6) follow {summary} in position and
-    orientation: by default {benchmark_text}; with ``randomize=True`` a random one each reset; with
-    ``reset(options={{"reference": poses}})`` the user's. The reference is timed: at each control instant it
-    gives the desired pose and the desired twist. Classical controllers (``ur3_gym.controllers``) and learned
-    agents act on the same observation and are scored by the same errors. On other robots the fixed reference is
-    scaled: positions by the ratio of the reaches |a2| + |a3|, the duration by the ratio of the slowest joint
-    speed limits (``ur3_gym.tasks.base``).
+{description}
 
     ## Action Space
     ``Box(-1, 1, (6,), float32)``: joint velocities normalised by the robot's speed limits
@@ -397,15 +391,27 @@ _ENV_DOC = """
 """
 
 
+_DESCRIPTION = (
+    "A UR arm (the UR3 by default; any model of ``ur3_gym.robots.ROBOTS`` with ``robot=``), simulated with "
+    "PyBullet dynamics or exact kinematics, must make its flange (DH frame 6) follow {summary} in position and "
+    "orientation: by default {benchmark_text}; with ``randomize=True`` a random one each reset; with "
+    '``reset(options={{"reference": poses}})`` the user\'s. The reference is timed: at each control instant it '
+    "gives the desired pose and the desired twist. Classical controllers (``ur3_gym.controllers``) and learned "
+    "agents act on the same observation and are scored by the same errors. On other robots the fixed reference "
+    "is scaled: positions about the shoulder by the ratio of the reaches |a2| + |a3|, the duration by the ratio "
+    "of the slowest joint speed limits (``ur3_gym.tasks.base``)."
+)
+
+
 def _indent(text: str, spaces_: int = 4) -> str:
     return "\n".join(" " * spaces_ + line for line in text.splitlines())
 
 
 def _env_class(task: Task) -> type[UR3TrackingEnv]:
     name = f"UR3{task.env_name}TrackingEnv"
+    description = _DESCRIPTION.format(summary=task.summary, benchmark_text=task.benchmark_text)
     doc = f"Track {task.summary} with a UR arm's flange (``{task.env_id}``)." + _ENV_DOC.format(
-        summary=task.summary,
-        benchmark_text=task.benchmark_text,
+        description=textwrap.fill(description, width=114, initial_indent="    ", subsequent_indent="    "),
         obs_size=OBS_SIZE,
         obs_table=_indent(markdown_table()),
         max_steps=tracking.MAX_EPISODE_STEPS,
