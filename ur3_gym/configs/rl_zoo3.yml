@@ -14,3 +14,4 @@ UR3LineTracking-v0: &ppo
   learning_rate: !!float 3e-4
   policy_kwargs: "dict(log_std_init=-2.0, net_arch=dict(pi=[128, 128], vf=[128, 128]))"
 UR3CircleTracking-v0: *ppo
+UR3FigureEightTracking-v0: *ppo
