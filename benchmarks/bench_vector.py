@@ -175,6 +175,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps (a smoke run, noisy figures)")
     parser.add_argument("--skip-ppo", action="store_true")
+    parser.add_argument("--native", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="override the large-batch config, e.g. n_envs=1024 batch_size=4096 n_epochs=5")
     args = parser.parse_args()
     scale = 0.1 if args.quick else 1.0
     results: dict = {"env_steps_per_s": [], "device": "CPU"}
@@ -213,6 +215,11 @@ def main() -> None:
     if not args.skip_ppo:
         iters = 2 if args.quick else 6
         today, large = ppo_configs()
+        import yaml
+
+        for item in args.native:
+            key, _, value = item.partition("=")
+            large[key] = yaml.safe_load(value)
         rows = [
             ("native, large-batch config", "native", large, iters, 1),
             ("native, large-batch config, 2 threads", "native", large, iters, 2),

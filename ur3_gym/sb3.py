@@ -53,7 +53,7 @@ class SB3VecEnv(VecEnv):
         options = dict(self._options[0]) if self._options and self._options[0] else {}
         if self.stagger:
             rng = np.random.default_rng(None if seeds is None else seeds[0])
-            options["first_episode_steps"] = rng.integers(1, self.venv._n_steps + 1)
+            options["first_episode_steps"] = rng.integers(1, self.venv.episode_steps + 1)
         obs, _ = self.venv.reset(seed=seeds, options=options)
         self._reset_seeds()
         self._reset_options()

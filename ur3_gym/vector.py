@@ -364,6 +364,11 @@ class TrackingVectorEnv(VectorEnv):
     # ---------------------------------------------------------------------------------------------- misc
 
     @property
+    def episode_steps(self) -> np.ndarray:
+        """Length [control steps] of each env's current episode, (N,) (a copy)."""
+        return self._n_steps.copy()
+
+    @property
     def table_bytes(self) -> int:
         """Memory held by the reference tables [bytes]."""
         return self._bank.nbytes
