@@ -171,7 +171,7 @@ def test_render_first_env():
 def test_sb3_adapter_episode_infos():
     from ur3_gym.sb3 import make_sb3_vec_env
 
-    vec = make_sb3_vec_env("UR3LineTracking-v0", 3, seed=1, duration=0.2)
+    vec = make_sb3_vec_env("UR3LineTracking-v0", 3, seed=1, stagger=False, duration=0.2)
     try:
         obs = vec.reset()
         last = obs
