@@ -1,0 +1,164 @@
+"""Held-out suites: disjoint from every training seed and from each other, versioned, tagged, fast, reproducible."""
+
+import math
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils import seeding
+
+import ur3_gym
+from ur3_gym import kinematics as kin
+from ur3_gym import suites
+from ur3_gym.robots import ROBOTS, UR3_SPEC
+from ur3_gym.tasks import TASKS
+
+TRAIN_SEEDS = range(2000)
+
+
+def _pcg_inc(seed_seq) -> int:
+    return np.random.PCG64(seed_seq).state["state"]["inc"]
+
+
+def test_seed_sequences_have_a_spawn_key_no_training_seed_has():
+    # What training draws from: Gymnasium's np_random(seed), i.e. SeedSequence(seed) with an empty spawn key.
+    rng, _ = seeding.np_random(7)
+    assert rng.bit_generator.seed_seq.spawn_key == () and rng.bit_generator.seed_seq.entropy == 7
+    train_pools = {tuple(np.random.SeedSequence(s).pool) for s in TRAIN_SEEDS}
+    train_incs = {_pcg_inc(np.random.SeedSequence(s)) for s in TRAIN_SEEDS}
+    held_out = {}
+    for env_id in ur3_gym.ENV_IDS:
+        for name in ("validation", "test"):
+            for i in range(suites.SUITE_SIZE):
+                ss = suites.suite_seed_sequence(env_id, name, i)
+                assert len(ss.spawn_key) == 3 and ss.spawn_key[1] == suites.SUITE_VERSION[env_id]
+                held_out[(env_id, name, i)] = (tuple(ss.pool), _pcg_inc(ss))
+    pools = [p for p, _ in held_out.values()]
+    incs = [c for _, c in held_out.values()]
+    assert len(set(pools)) == len(pools) and len(set(incs)) == len(incs)  # every reference its own stream
+    assert not train_pools & set(pools)
+    assert not train_incs & set(incs)  # a training generator never runs into a suite's stream
+
+
+@pytest.mark.parametrize("env_id", ur3_gym.ENV_IDS)
+def test_suites_differ_from_the_training_draws_and_from_each_other(env_id):
+    val, test = suites.suite(env_id, "validation"), suites.suite(env_id, "test")
+    assert len(val) == len(test) == suites.SUITE_SIZE >= 100
+    starts = np.concatenate([val.poses[:, 0, :3, 3], test.poses[:, 0, :3, 3]])
+    # Validation and test share no reference (nor any start point).
+    gaps = np.linalg.norm(val.poses[:, None, 0, :3, 3] - test.poses[None, :, 0, :3, 3], axis=-1)
+    assert gaps.min() > 1e-6
+    # The training env with randomize=True (first episode of seeds 0..49) starts on none of them.
+    env = gym.make(env_id, sim="kinematic", randomize=True)
+    try:
+        for seed in range(50):
+            env.reset(seed=seed)
+            first = env.unwrapped._table.T[0, :3, 3]
+            assert np.linalg.norm(starts - first, axis=-1).min() > 1e-6, seed
+    finally:
+        env.close()
+
+
+def test_suite_is_the_task_distribution_tabulated_for_the_env():
+    env_id = ur3_gym.ENV_IDS[1]
+    task = next(t for t in TASKS.values() if t.env_id == env_id)
+    s = suites.suite(env_id, "test", size=3)
+    ref = task.random_reference(np.random.default_rng(suites.suite_seed_sequence(env_id, "test", 2)), UR3_SPEC,
+                                task.duration_for(UR3_SPEC), "quintic")  # fmt: skip
+    n_steps = round(task.duration_for(UR3_SPEC) * 25)
+    assert s.poses.shape == (3, n_steps + 1, 4, 4)
+    np.testing.assert_array_equal(s.poses[2], ref.poses(np.arange(n_steps + 1) / 25.0))
+    # A prefix: the first K references do not depend on the size asked for.
+    np.testing.assert_array_equal(suites.suite(env_id, "test", size=5).poses[:3], s.poses)
+    # Other configurations: another robot, duration and frequency.
+    other = suites.suite(env_id, "test", size=2, robot="ur10", duration=3.0, control_freq=10.0)
+    assert other.poses.shape == (2, 31, 4, 4)
+    assert not other.poses.flags.writeable
+    # The env tracks it as given.
+    env = gym.make(env_id, sim="kinematic")
+    try:
+        env.reset(seed=0, options={"reference": s.poses[0]})
+        np.testing.assert_allclose(env.unwrapped._table.T, s.poses[0])
+        assert suites.suite_for_env(env, "test", 3).poses is s.poses  # the cache
+    finally:
+        env.close()
+
+
+def _sequential_exact_path(T, robot):
+    """tests/test_tasks.py::exact_joint_path on a tabulated reference: one IK call per instant."""
+    q = kin.ik_closest(T[0], robot.home_q_array, robot.dh, robot.q_min_array, robot.q_max_array)
+    path = [q]
+    for pose in T[1:]:
+        q = kin.ik_closest(pose, q, robot.dh, robot.q_min_array, robot.q_max_array)
+        path.append(q)
+    return np.array(path)
+
+
+@pytest.mark.parametrize("robot", ["ur3", "ur10"])
+def test_tags_come_from_the_exact_joint_path(robot):
+    spec = ROBOTS[robot]
+    env_id = ur3_gym.ENV_IDS[2]
+    s = suites.suite(env_id, "validation", size=6, robot=robot)
+    q, valid = suites.exact_joint_paths(np.asarray(s.poses), spec)
+    for j in range(len(s)):
+        assert valid[j].all()
+        ref = _sequential_exact_path(s.poses[j], spec)
+        np.testing.assert_allclose(q[j], ref, atol=1e-12)
+        np.testing.assert_allclose(kin.fk(q[j], spec.dh), s.poses[j], atol=1e-9)
+        tags = s.tags[j]
+        assert tags.wrist_deg == pytest.approx(math.degrees(math.asin(np.abs(np.sin(ref[:, 4])).min())))
+        assert tags.elbow_deg == pytest.approx(math.degrees(math.asin(np.abs(np.sin(ref[:, 2])).min())))
+        ratio = (np.abs(np.diff(ref, axis=0)) * 25.0 / spec.qd_max_array).max()
+        assert tags.max_speed_ratio == pytest.approx(ratio)
+        # The shoulder factor of det J: det J = a2 a3 s3 s5 * factor, checked against the Jacobian itself.
+        J = kin.jacobian(ref, spec.dh)
+        factor = np.abs(np.linalg.det(J) / (spec.dh.a[1] * spec.dh.a[2] * np.sin(ref[:, 2]) * np.sin(ref[:, 4])))
+        assert tags.shoulder_m == pytest.approx(factor.min(), rel=1e-6)
+        expect_hard = min(tags.wrist_deg, tags.elbow_deg) < suites.HARD_SINGULARITY_DEG or ratio > 1.0
+        assert tags.hard == expect_hard
+
+
+def test_fixed_line_is_tagged_as_the_task_says():
+    # Independent reference: the fixed line passes within 1 deg of the wrist singularity (tests/test_tasks.py).
+    task = next(iter(TASKS.values()))
+    dur = task.duration_for(UR3_SPEC)
+    T = task.fixed_reference(UR3_SPEC, dur, "quintic").poses(np.arange(round(dur * 25) + 1) / 25)
+    (tags,) = suites.difficulty_tags(T[None], UR3_SPEC, 0.04)
+    assert tags.wrist_deg == pytest.approx(1.0, abs=0.15) and tags.hard and tags.feasible
+    assert tags.max_speed_ratio < 1.0
+
+
+def test_an_unreachable_instant_marks_the_path_infeasible():
+    task = next(iter(TASKS.values()))
+    dur = task.duration_for(UR3_SPEC)
+    T = task.fixed_reference(UR3_SPEC, dur, "quintic").poses(np.arange(round(dur * 25) + 1) / 25)
+    far = T.copy()
+    far[200:, :3, 3] = [2.0, 0.0, 0.2]  # 2 m away: beyond reach from instant 200 on
+    q, valid = suites.exact_joint_paths(np.stack([T, far]), UR3_SPEC)
+    assert valid[0].all() and valid[1, :200].all() and not valid[1, 200:].any()
+    tags = suites.difficulty_tags(np.stack([T, far]), UR3_SPEC, 0.04)
+    assert tags[0].feasible and not tags[1].feasible and tags[1].hard
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="expected one of"):
+        suites.suite(ur3_gym.ENV_IDS[0], "train")
+    with pytest.raises(ValueError, match="no suite"):
+        suites.suite("CartPole-v1", "test")
+    with pytest.raises(ValueError, match="suite size"):
+        suites.suite(ur3_gym.ENV_IDS[0], "test", size=0)
+    with pytest.raises(ValueError, match="fixed suite draws nothing"):
+        suites.suite_seed_sequence(ur3_gym.ENV_IDS[0], "fixed", 0)
+    with pytest.raises(ValueError, match="expected one of"):
+        suites.check_suite_name("tset")
+
+
+def test_every_suite_is_fast_to_build():
+    suites._suite.cache_clear()
+    tic = time.perf_counter()
+    for env_id in ur3_gym.ENV_IDS:
+        for name in ("validation", "test"):
+            suites.suite(env_id, name)
+    # Measured about 1.7 s for all six suites of 100 references on a 2-core machine.
+    assert time.perf_counter() - tic < 15.0

@@ -1,0 +1,294 @@
+"""Held-out reference suites: ``validation`` (model selection) and ``test`` (the leaderboard), per task.
+
+Protocol (issue 11): an agent trains on the references ``randomize=True`` draws (the *train* distribution),
+is selected on the ``validation`` suite and scored on the ``test`` suite. Both suites hold ``SUITE_SIZE`` (100)
+references per task, drawn from the task's own training distribution (``Task.random_reference``), so they
+measure generalisation within the distribution, not extrapolation. The fixed benchmark reference of each task
+stays as the suite ``fixed``.
+
+Why no training seed can produce a suite reference. Reference i of suite S for the task of registry index k
+is drawn from ``np.random.default_rng(SeedSequence(entropy=SUITE_ENTROPY[S], spawn_key=(k, version, i)))``
+(``version`` = ``SUITE_VERSION[env_id]``). An env's ``np_random`` (Gymnasium's ``seeding.np_random(seed)``,
+which every ``reset(seed=s)``, SB3's ``seed + i`` and the native vector env use) is built from
+``SeedSequence(seed)``: the same entropy pool mixing, with an *empty* spawn key. For any seed below 2**128
+the words fed to the mixing differ (at most 4 words of entropy against 4 + 3), and so does the stream: the
+PCG64 stream increment (``inc``, fixed for a generator's whole life) comes from that pool, so a training
+generator, however many references it draws, never runs into a suite generator's stream.
+``tests/test_suites.py`` checks the pools, the increments and the first draws against the training seeds,
+and that validation and test are disjoint. (A crafted integer seed >= 2**128 whose 32-bit words spell
+``SUITE_ENTROPY[S]`` padded to 4 words followed by ``(k, version, i)`` would reproduce a reference; neither
+``train.py`` (seeds < 2**31) nor any documented use comes near that.) Because every reference has its own
+generator, the first K references of a suite are the same whatever its size: ``--suite-size K`` is a
+prefix.
+
+Versioning: a suite is named by its env id and ``SUITE_VERSION[env_id]``; changing what a suite holds (the
+distribution, the entropy, the tags' definition) bumps that version, and the version enters the spawn key.
+
+Each reference carries difficulty tags (``ReferenceTags``) from its exact joint path: the IK of each control
+instant on the branch nearest the previous instant's joints, starting from the IK solution nearest
+``robot.home_q`` (as the env's start state). The hard subset is where the classical controllers break.
+
+Suites are tabulated on demand, for the env's robot, duration, control frequency and timing, into
+(n_steps + 1, 4, 4) pose arrays that ``reset(options={"reference": poses})`` takes, and cached per process.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ur3_gym import kinematics as kin
+from ur3_gym.envs import episode_steps
+from ur3_gym.robots import RobotSpec, get_robot
+from ur3_gym.tasks import TASKS
+
+__all__ = [
+    "HARD_SINGULARITY_DEG",
+    "SUITES",
+    "SUITE_ENTROPY",
+    "SUITE_SIZE",
+    "SUITE_VERSION",
+    "ReferenceTags",
+    "Suite",
+    "check_suite_name",
+    "difficulty_tags",
+    "exact_joint_paths",
+    "suite",
+    "suite_for_env",
+    "suite_seed_sequence",
+]
+
+SUITES = ("fixed", "validation", "test")
+SUITE_SIZE = 100
+# Fixed 128-bit entropy of each held-out suite (drawn once from os.urandom; never change them: bump
+# SUITE_VERSION instead).
+SUITE_ENTROPY = {
+    "validation": 0x5A0C6E3B1D2F47C8961E0B7A3C5D4E2F,
+    "test": 0xC3E1A97F02B84D6E5F1A2B3C4D5E6F70,
+}
+# Version of each env's suites; it enters the spawn key, so bumping it redraws them.
+SUITE_VERSION: dict[str, int] = {task.env_id: 0 for task in TASKS.values()}
+# A reference is hard when its exact path comes this close to the wrist or elbow singularity.
+HARD_SINGULARITY_DEG = 3.0
+
+
+def check_suite_name(name: str) -> str:
+    """``name`` if it is a suite of ``SUITES``; ValueError naming them otherwise."""
+    if name not in SUITES:
+        raise ValueError(f"suite {name!r}: expected one of {list(SUITES)}")
+    return name
+
+
+def _task_of(env_id: str):
+    for index, task in enumerate(TASKS.values()):
+        if task.env_id == env_id:
+            return index, task
+    raise ValueError(f"env {env_id!r}: no suite; expected one of {[t.env_id for t in TASKS.values()]}")
+
+
+def suite_seed_sequence(env_id: str, name: str, i: int) -> np.random.SeedSequence:
+    """The ``SeedSequence`` reference ``i`` of held-out suite ``name`` of ``env_id`` is drawn from.
+
+    Raises:
+        ValueError: Unknown env id, ``name`` not "validation" or "test", or ``i`` negative.
+    """
+    if name not in SUITE_ENTROPY:
+        raise ValueError(f"suite {name!r}: expected one of {list(SUITE_ENTROPY)} (the fixed suite draws nothing)")
+    if i < 0:
+        raise ValueError(f"reference index: expected an integer >= 0, got {i}")
+    index, task = _task_of(env_id)
+    return np.random.SeedSequence(entropy=SUITE_ENTROPY[name], spawn_key=(index, SUITE_VERSION[env_id], int(i)))
+
+
+@dataclass(frozen=True)
+class ReferenceTags:
+    """Difficulty of one reference, from its exact joint path.
+
+    Attributes:
+        wrist_deg: Closest approach to the wrist singularity, asin(min |sin q5|) [deg].
+        elbow_deg: Closest approach to the elbow singularity (arm stretched), asin(min |sin q3|) [deg].
+        shoulder_m: Closest approach to the shoulder singularity, min |a2 c2 + a3 c23 + d5 s234| [m] (the
+            factor of det J = a2 a3 s3 s5 (a2 c2 + a3 c23 + d5 s234): the wrist centre on the base axis plane).
+        max_speed_ratio: Largest joint speed of the path over its limit (> 1: no tracker within the limits
+            follows it exactly).
+        feasible: Every instant has an IK solution within the joint limits (else the path stops there and
+            the other tags describe its feasible part).
+        hard: Within ``HARD_SINGULARITY_DEG`` of the wrist or elbow singularity, over the speed limits, or
+            not feasible.
+    """
+
+    wrist_deg: float
+    elbow_deg: float
+    shoulder_m: float
+    max_speed_ratio: float
+    feasible: bool
+    hard: bool
+
+    def as_dict(self) -> dict:
+        """The tags as a JSON-ready dict."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A tabulated suite: poses and tags of each reference, for one env configuration.
+
+    Attributes:
+        env_id: The env id.
+        name: "validation" or "test".
+        version: ``SUITE_VERSION[env_id]``.
+        poses: (K, n_steps + 1, 4, 4) desired flange poses at the control instants (read-only).
+        tags: One ``ReferenceTags`` per reference.
+    """
+
+    env_id: str
+    name: str
+    version: int
+    poses: np.ndarray
+    tags: tuple[ReferenceTags, ...]
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    @property
+    def hard(self) -> np.ndarray:
+        """(K,) bools: the hard references."""
+        return np.array([t.hard for t in self.tags], dtype=bool)
+
+
+def exact_joint_paths(T: np.ndarray, robot: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The exact joint paths of K references at once: IK per instant on the branch nearest the previous.
+
+    The first instant takes the solution nearest ``robot.home_q`` (the env's start state); each later one the
+    solution nearest the previous joints (``kinematics.ik_closest``, within the joint limits). The K paths
+    advance together, one batched IK per instant.
+
+    Args:
+        T: (K, N, 4, 4) poses.
+        robot: Robot model.
+
+    Returns:
+        ``(q, valid)``: joints (K, N, 6) and (K, N) bools, False from the first instant without a solution on
+        (those joints repeat the last solved ones).
+    """
+    K, N = T.shape[:2]
+    lim = (robot.dh, robot.q_min_array, robot.q_max_array)
+    q = np.empty((K, N, 6))
+    valid = np.ones((K, N), dtype=bool)
+    prev = np.tile(robot.home_q_array, (K, 1))
+    alive = np.ones(K, dtype=bool)
+    for k in range(N):
+        idx = np.flatnonzero(alive)
+        try:
+            prev[idx] = kin.ik_closest(T[idx, k], prev[idx], *lim)
+        except kin.UnreachablePoseError:  # rare: solve this instant one reference at a time
+            for j in idx:
+                try:
+                    prev[j] = kin.ik_closest(T[j, k], prev[j], *lim)
+                except kin.UnreachablePoseError:
+                    alive[j] = False
+        valid[~alive, k] = False
+        q[:, k] = prev
+    return q, valid
+
+
+def difficulty_tags(T: np.ndarray, robot: RobotSpec, dt: float) -> list[ReferenceTags]:
+    """The difficulty tags of K references (``ReferenceTags``).
+
+    Args:
+        T: (K, N, 4, 4) poses at the control instants.
+        robot: Robot model.
+        dt: Control period [s].
+
+    Returns:
+        One ``ReferenceTags`` per reference.
+    """
+    q, valid = exact_joint_paths(T, robot)
+    dh = robot.dh
+    q2, q23 = q[..., 1], q[..., 1] + q[..., 2]
+    shoulder = np.abs(dh.a[1] * np.cos(q2) + dh.a[2] * np.cos(q23) + dh.d[4] * np.sin(q23 + q[..., 3]))
+    speed = np.abs(np.diff(q, axis=1)) / dt / robot.qd_max_array  # (K, N - 1, 6)
+    step_valid = valid[:, 1:]
+    out = []
+    hard_sin = math.sin(math.radians(HARD_SINGULARITY_DEG))
+    for j in range(len(T)):
+        v = valid[j]
+        wrist = float(np.abs(np.sin(q[j, v, 4])).min())
+        elbow = float(np.abs(np.sin(q[j, v, 2])).min())
+        ratio = float(speed[j, step_valid[j]].max()) if step_valid[j].any() else 0.0
+        feasible = bool(v.all())
+        out.append(
+            ReferenceTags(
+                wrist_deg=math.degrees(math.asin(min(wrist, 1.0))),
+                elbow_deg=math.degrees(math.asin(min(elbow, 1.0))),
+                shoulder_m=float(shoulder[j, v].min()),
+                max_speed_ratio=ratio,
+                feasible=feasible,
+                hard=bool(min(wrist, elbow) < hard_sin or ratio > 1.0 or not feasible),
+            )
+        )
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _suite(env_id, name, size, robot_name, duration, control_freq, timing) -> Suite:
+    _, task = _task_of(env_id)
+    robot = get_robot(robot_name)
+    n_steps = episode_steps(duration, control_freq)
+    t = np.arange(n_steps + 1) / control_freq
+    poses = np.empty((size, n_steps + 1, 4, 4))
+    for i in range(size):
+        rng = np.random.default_rng(suite_seed_sequence(env_id, name, i))
+        poses[i] = task.random_reference(rng, robot, duration, timing).poses(t)
+    poses.flags.writeable = False  # shared by every caller of the cache
+    tags = tuple(difficulty_tags(poses, robot, 1.0 / control_freq))
+    return Suite(env_id, name, SUITE_VERSION[env_id], poses, tags)
+
+
+def suite(
+    env_id: str,
+    name: str,
+    size: int | None = None,
+    robot: str | RobotSpec = "ur3",
+    duration: float | None = None,
+    control_freq: float = 25.0,
+    timing: str = "quintic",
+) -> Suite:
+    """Held-out suite ``name`` of ``env_id``, tabulated for an env configuration (cached per process).
+
+    Args:
+        env_id: Registered env id.
+        name: "validation" or "test".
+        size: Number of references (the first ``size`` of the suite); default ``SUITE_SIZE``.
+        robot: Robot model or its name.
+        duration: Reference length [s]; None for the task's default on this robot (as the env).
+        control_freq: Control frequency [Hz] (the env's).
+        timing: Timing law (the env's).
+
+    Returns:
+        The ``Suite``; its poses go to ``reset(options={"reference": suite.poses[i]})``.
+
+    Raises:
+        ValueError: Unknown env id or suite, ``size`` not in 1..SUITE_SIZE, bad duration or frequency.
+    """
+    if name not in SUITE_ENTROPY:
+        raise ValueError(f"suite {name!r}: expected one of {list(SUITE_ENTROPY)}")
+    _, task = _task_of(env_id)
+    size = SUITE_SIZE if size is None else int(size)
+    if not 1 <= size <= SUITE_SIZE:
+        raise ValueError(f"suite size: expected 1..{SUITE_SIZE}, got {size}")
+    spec = get_robot(robot) if isinstance(robot, str) else robot
+    if duration is None:
+        duration = task.duration_for(spec)
+    if not (np.isfinite(control_freq) and control_freq > 0):
+        raise ValueError(f"control_freq: expected a positive frequency in Hz, got {control_freq}")
+    return _suite(env_id, name, size, spec.name, float(duration), float(control_freq), timing)
+
+
+def suite_for_env(env, name: str, size: int | None = None) -> Suite:
+    """Held-out suite ``name`` tabulated for an env's robot, duration, control frequency and timing."""
+    base = env.unwrapped
+    return suite(base.task.env_id, name, size, base.robot, base.duration, base.control_freq, base.timing)
