@@ -12,6 +12,11 @@ meet the same limits as a learned agent. Code that evaluates an SB3 model evalua
   - ``"pinv"``: ``q_dot = J^+ (v_d + K e)``,
   - ``"transpose"``: ``q_dot = J^T K e``,
   - ``"dls"``: ``q_dot = J^T (J J^T + lambda^2 I)^-1 (v_d + K e)`` (damped least squares).
+
+* ``AdaptiveDLS``: damped least squares whose damping grows only near a singularity, from the smallest
+  singular value of J (Maciejewski & Klein 1988; Chiaverini 1997): ``lambda^2 = lambda_max^2 (1 -
+  (sigma_min / eps)^2)`` when ``sigma_min < eps``, 0 above, so it is the pseudo-inverse away from the
+  singularities and a DLS of damping up to ``lambda_max`` at one.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from ur3_gym import kinematics as kin
 from ur3_gym.observation import OBS_SIZE, obs_slice, obs_span
 from ur3_gym.robots import UR3_SPEC, RobotSpec
 
-__all__ = ["Controller", "AnalyticIK", "CLIK", "CLIK_METHODS"]
+__all__ = ["Controller", "AnalyticIK", "CLIK", "CLIK_METHODS", "AdaptiveDLS", "adaptive_dls_velocities"]
 
 CLIK_METHODS = ("pinv", "transpose", "dls")
 
@@ -155,3 +160,76 @@ class CLIK(Controller):
         gain = self.gain[0] if np.all(self.gain == self.gain[0]) else self.gain.tolist()
         extra = f", damping={self.damping}" if self.method == "dls" else ""
         return f"CLIK(method={self.method!r}, gain={gain}{extra})"
+
+
+def adaptive_dls_velocities(J: np.ndarray, u: np.ndarray, damping: float, eps: float) -> np.ndarray:
+    """Adaptive damped least squares ``q_dot = V diag(s / (s^2 + lambda^2)) U^T u``, from the SVD of J.
+
+    ``lambda^2 = damping^2 (1 - (s_min / eps)^2)`` when the smallest singular value ``s_min < eps``, else 0
+    (then this is ``pinv(J) @ u``). At an exact singularity (``s_min = 0``) the damping is ``damping`` and the
+    result stays finite.
+
+    Args:
+        J: Jacobian(s), (6, 6) or (n, 6, 6).
+        u: Desired task velocities, (6,) or (n, 6).
+        damping: lambda_max (>= 0), in the units of the singular values.
+        eps: Size of the singular region (> 0).
+
+    Returns:
+        Joint velocities, (6,) or (n, 6).
+    """
+    U, sv, Vt = np.linalg.svd(J)
+    s_min = sv[..., -1:]
+    lam2 = np.where(s_min < eps, damping**2 * (1.0 - (s_min / eps) ** 2), 0.0)
+    # A zero singular value with zero damping (damping=0 at an exact singularity) is dropped, as pinv does.
+    denom = sv**2 + lam2
+    gain = np.divide(sv, denom, out=np.zeros_like(sv), where=denom > 0)
+    proj = np.einsum("...ji,...j->...i", U, u)  # U^T u
+    return np.einsum("...ji,...j->...i", Vt, gain * proj)  # V (gain * U^T u)
+
+
+class AdaptiveDLS(Controller):
+    """CLIK with a damping that grows only near singularities (``adaptive_dls_velocities``).
+
+    ``q_dot = J^#(v_d + K e)`` with ``J^#`` the adaptively damped inverse of the geometric Jacobian.
+
+    Args:
+        gain: K, scalar or (6,) [1/s].
+        damping: lambda_max, the damping at an exact singularity (>= 0).
+        eps: sigma_min below which the damping is switched on (> 0).
+        robot: Robot model.
+        control_period: Seconds between two actions.
+    """
+
+    def __init__(
+        self,
+        gain: float | np.ndarray = 10.0,
+        damping: float = 0.05,
+        eps: float = 0.05,
+        robot: RobotSpec = UR3_SPEC,
+        control_period: float = 0.04,
+    ) -> None:
+        super().__init__(robot, control_period)
+        gain_arr = np.broadcast_to(np.asarray(gain, dtype=float), (6,))
+        if not (np.isfinite(gain_arr).all() and (gain_arr >= 0).all()):
+            raise ValueError(f"gain: expected finite K >= 0 (scalar or 6 values), got {gain}")
+        if not (np.isfinite(damping) and damping >= 0):
+            raise ValueError(f"damping: expected a finite lambda_max >= 0, got {damping}")
+        if not (np.isfinite(eps) and eps > 0):
+            raise ValueError(f"eps: expected a finite singular-value threshold > 0, got {eps}")
+        self.gain = gain_arr
+        self.damping = float(damping)
+        self.eps = float(eps)
+
+    def joint_velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
+        J = kin.jacobian(obs[_Q], self.robot.dh)
+        return adaptive_dls_velocities(J, obs[_TWIST] + self.gain * obs[_ERROR], self.damping, self.eps)
+
+    def batch_joint_velocities(self, obs: np.ndarray) -> np.ndarray:
+        """Joint velocities (n, 6) of a batch of observations (n, 39) in one set of array operations."""
+        J = kin.jacobian(obs[:, _Q], self.robot.dh)
+        return adaptive_dls_velocities(J, obs[:, _TWIST] + self.gain * obs[:, _ERROR], self.damping, self.eps)
+
+    def __repr__(self) -> str:
+        gain = self.gain[0] if np.all(self.gain == self.gain[0]) else self.gain.tolist()
+        return f"AdaptiveDLS(gain={gain}, damping={self.damping}, eps={self.eps})"

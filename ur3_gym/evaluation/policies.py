@@ -10,7 +10,7 @@ import gymnasium as gym
 
 from ur3_gym.algorithms import ALGORITHMS, algorithm_class, saved_algorithm
 from ur3_gym.cliutil import did_you_mean
-from ur3_gym.controllers import CLIK, AnalyticIK
+from ur3_gym.controllers import CLIK, AdaptiveDLS, AnalyticIK
 
 __all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec", "parse_policy_spec", "make_policy"]
 
@@ -26,6 +26,11 @@ BUILTIN_POLICIES = {
         lambda robot, dt, gain, damping: CLIK("dls", gain, damping, robot=robot, control_period=dt),
         {"gain": 10.0, "damping": 0.05},
     ),
+    # DLS damped only near a singularity (sigma_min < eps): the pseudo-inverse elsewhere.
+    "clik-adaptive-dls": (
+        lambda robot, dt, gain, damping, eps: AdaptiveDLS(gain, damping, eps, robot=robot, control_period=dt),
+        {"gain": 10.0, "damping": 0.05, "eps": 0.05},
+    ),
 }
 SB3_ALGORITHMS = ALGORITHMS  # the names of ur3_gym.algorithms' table
 DEFAULT_POLICIES = (
@@ -36,6 +41,7 @@ DEFAULT_POLICIES = (
     "clik-transpose:gain=10",
     "clik-dls:gain=1,damping=0.05",
     "clik-dls:gain=10,damping=0.05",
+    "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05",
 )
 
 
