@@ -35,7 +35,8 @@ def load_configs(override: dict | None = None) -> dict[str, dict]:
     return {"default (DummyVecEnv)": ppo, "large-batch (native)": {**ppo, **native}}
 
 
-def rms_on_fixed_reference(model, env_id: str) -> float:
+def rms_on_fixed_reference(model, env_id: str) -> tuple[float, bool]:
+    """RMS position error [m] of one deterministic episode on the fixed reference, and whether it terminated."""
     env = gym.make(env_id, sim="kinematic")
     obs, _ = env.reset(seed=0)
     errors, done = [], False
@@ -44,7 +45,7 @@ def rms_on_fixed_reference(model, env_id: str) -> float:
         errors.append(info["position_error"])
         done = terminated or truncated
     env.close()
-    return float(np.sqrt(np.mean(np.square(errors)))) if not terminated else float("nan")
+    return float(np.sqrt(np.mean(np.square(errors)))), bool(terminated)
 
 
 def train_one(name: str, hyper: dict, env_id: str, seed: int, timesteps: int, eval_every: int) -> list[dict]:
@@ -84,17 +85,19 @@ def train_one(name: str, hyper: dict, env_id: str, seed: int, timesteps: int, ev
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next:
                 self.next += eval_every
+                rms, terminated = rms_on_fixed_reference(self.model, env_id)
                 rows.append(
                     {
                         "config": name,
                         "seed": seed,
                         "timesteps": self.num_timesteps,
                         "wall_s": round(time.perf_counter() - start, 2),
-                        "rms_position_error_m": rms_on_fixed_reference(self.model, env_id),
+                        "rms_position_error_m": rms,
+                        "terminated": terminated,
                     }
                 )
-                rms = rows[-1]["rms_position_error_m"]
-                print(f"{name:<24} seed {seed} {self.num_timesteps:>9} steps  rms {rms:.2e} m", flush=True)
+                flag = " (terminated: joint limit)" if terminated else ""
+                print(f"{name:<24} seed {seed} {self.num_timesteps:>9} steps  rms {rms:.2e} m{flag}", flush=True)
             return True
 
     model.learn(timesteps, callback=Eval())
@@ -108,15 +111,19 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(6.5, 4))
     for name in dict.fromkeys(r["config"] for r in rows):
         mine = [r for r in rows if r["config"] == name]
-        steps = sorted({r["timesteps"] for r in mine})
-        mean = [np.nanmean([r["rms_position_error_m"] for r in mine if r["timesteps"] == s]) * 1e3 for s in steps]
-        ax.plot(steps, mean, marker=".", label=name)
+        for seed in dict.fromkeys(r["seed"] for r in mine):
+            run = [r for r in mine if r["seed"] == seed]
+            label = f"{name}, seed {seed}"
+            line = ax.plot([r["timesteps"] for r in run], [r["rms_position_error_m"] * 1e3 for r in run], label=label)
+            bad = [r for r in run if r["terminated"]]  # the episode ended on a joint limit: a failed evaluation
+            ax.plot([r["timesteps"] for r in bad], [r["rms_position_error_m"] * 1e3 for r in bad], "x",
+                    color=line[0].get_color())
     ax.set(xlabel="training timesteps", ylabel="RMS position error, fixed reference [mm]", yscale="log", title=title)
     ax.grid(True, alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=7, title="x: episode ended on a joint limit", title_fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -141,9 +148,15 @@ def main() -> None:
         writer.writerows(rows)
     plot(rows, OUT / f"{stem}.png", f"PPO on {args.task}, kinematic, fixed reference")
     for name in dict.fromkeys(r["config"] for r in rows):
-        last = [r for r in rows if r["config"] == name and r["timesteps"] == max(x["timesteps"] for x in rows)]
-        print(f"{name:<24} final RMS {np.nanmean([r['rms_position_error_m'] for r in last]) * 1e3:.3f} mm, "
-              f"wall {np.mean([r['wall_s'] for r in last]):.0f} s")
+        mine = [r for r in rows if r["config"] == name]
+        for seed in dict.fromkeys(r["seed"] for r in mine):
+            run = [r for r in mine if r["seed"] == seed]
+            best = min(run, key=lambda r: (r["terminated"], r["rms_position_error_m"]))
+            last = run[-1]
+            print(f"{name:<24} seed {seed}: final {last['rms_position_error_m'] * 1e3:.3f} mm"
+                  f"{' (terminated)' if last['terminated'] else ''}, best {best['rms_position_error_m'] * 1e3:.3f} mm "
+                  f"at {best['timesteps']:,}, failed evaluations {sum(r['terminated'] for r in run)}/{len(run)}, "
+                  f"wall {last['wall_s']:.0f} s")
 
 
 if __name__ == "__main__":
