@@ -134,6 +134,7 @@ def _models(out: pathlib.Path) -> list[str]:
         print(f"[{i + 1}/{len(ROBOTS)}] every task on the {spec.name}", file=sys.stderr)
         records = evaluate(policies=MODEL_POLICIES, env_kwargs={"robot": name}, out=out / name, plots=False,
                            progress=False)  # fmt: skip
+        shutil.rmtree(out / name / "steps", ignore_errors=True)  # 15 MB of per-step series: regenerable, not kept
         sections += [f"### {spec.name} (`robot=\"{name}\"`, reach {spec.reach:.4f} m)\n", _model_table(records), ""]
     return sections
 
