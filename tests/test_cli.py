@@ -91,6 +91,9 @@ def test_evaluate_bad_reference_file(tmp_path):
         (None, ["--algo", "ppp"], ["Did you mean ppo"]),
         (None, ["--sim", "kinematic", "--env-kwargs", "sim=pybullet"],
          ["--sim kinematic and --env-kwargs sim=pybullet"]),
+        # PyBullet's default is subprocess envs: the bound must be one line here too, not a broken pipe.
+        (None, ["--env-kwargs", "duration=1e9"], ["duration: expected at most 100000 control steps"]),
+        (None, ["--sim", "kinematic", "--env-kwargs", "duration=1e6"], ["duration: expected at most 100000"]),
     ],
 )  # fmt: skip
 def test_train_errors(config, args, words, tmp_path):

@@ -21,7 +21,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 import ur3_gym
 from ur3_gym.algorithms import algorithm_class, check_algorithm, saved_algorithm
-from ur3_gym.cliutil import check_env_id, check_env_kwargs
+from ur3_gym.cliutil import check_env_id, check_env_kwargs, import_pybullet_quietly
 from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics
 from ur3_gym.training.config import RUN_KEYS, load_config
 from ur3_gym.training.features import TrackingFeatures
@@ -116,6 +116,15 @@ def _write_status(run_dir: pathlib.Path, state: str, started: float, model=None,
     (run_dir / "status.json").write_text(json.dumps(status, indent=2) + "\n")
 
 
+def _check_env_builds(env_id: str, env_kwargs: dict) -> None:
+    """Build one env in this process (and close it), so a bad value fails here, in one clear line.
+
+    In SubprocVecEnv workers the same ValueError would surface as a broken pipe, after the run folder exists.
+    """
+    import_pybullet_quietly()
+    gym.make(env_id, **env_kwargs).close()
+
+
 def _make_model(algo: str, hp: dict, vec_env, seed: int, run_dir: pathlib.Path, resume_from: pathlib.Path | None):
     algo_cls = algorithm_class(algo)
     if resume_from is not None:
@@ -205,6 +214,7 @@ def train(
         if value < 1:
             raise ValueError(f"{name}: expected an integer >= 1, got {value}")
     vec = vec or default_vec(env_kwargs, n_envs)
+    _check_env_builds(env_id, env_kwargs)
     resume_from = _resolve_resume(resume, algo)
     run_dir = pathlib.Path(out)
     _prepare_run_dir(run_dir, pathlib.Path(resume) if resume else None, overwrite)
