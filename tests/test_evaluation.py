@@ -1,5 +1,6 @@
 """The evaluation: policy specs, the report folder (what it records, all-or-nothing writing), user references."""
 
+import csv
 import json
 import pathlib
 import zipfile
@@ -147,3 +148,91 @@ def test_user_reference_is_tracked(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["suite"]["reference"] == str(path)
     assert summary["records"][0]["rms_position_error_m"] < 1e-6
+
+
+def test_held_out_suites_statistics_tags_and_plots(tmp_path):
+    from ur3_gym import suites
+
+    out = tmp_path / "suite"
+    env_id = "UR3CircleTracking-v0"
+    argv = ["--env", env_id, "--sim", "kinematic", "--policy", "clik-pinv", "--policy", "clik-dls",
+            "--suite", "validation", "--suite", "test", "--suite-size", "8", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["suite"]["suites"] == ["validation", "test"] and summary["suite"]["suite_size"] == 8
+    assert summary["suite"]["suite_versions"] == {env_id: suites.SUITE_VERSION[env_id]}
+    records = {(r["policy"], r["suite"]): r for r in summary["records"]}
+    assert len(records) == 4
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    held_out = suites.suite(env_id, "test", size=8)
+    for (policy, name), r in records.items():
+        mine = [row for row in rows if row["policy"] == policy and row["suite"] == name]
+        assert [int(row["reference"]) for row in mine] == list(range(8))
+        rms = np.array([float(row["rms_position_error_m"]) for row in mine])
+        st = r["statistics"]
+        assert st["n"] == 8 and r["episodes"] == 8
+        # Independent: numpy's median and the mean of the middle four of eight sorted values.
+        assert st["rms_position_error_m"]["median"] == pytest.approx(np.median(rms))
+        assert st["rms_position_error_m"]["iqm"] == pytest.approx(np.sort(rms)[2:6].mean())
+        lo, hi = st["rms_position_error_m"]["median_ci"]
+        assert rms.min() <= lo <= np.median(rms) <= hi <= rms.max()
+        success = np.array([row["success"] == "True" for row in mine])
+        assert st["success_rate"]["value"] == pytest.approx(success.mean())
+        assert st["max_position_error_m"]["worst"] == pytest.approx(
+            max(float(row["max_position_error_m"]) for row in mine)
+        )
+        hard = [row for row in mine if row["hard"] == "True"]
+        assert r["hard"]["n"] == len(hard)
+        if name == "test":
+            assert [row["hard"] == "True" for row in mine] == [t.hard for t in held_out.tags]
+            assert float(mine[3]["wrist_deg"]) == pytest.approx(held_out.tags[3].wrist_deg)
+    md = (out / "results.md").read_text()
+    assert "test suite (8 references" in md and "Hard references" in md and "[" in md
+    for name in ("validation", "test"):
+        assert (out / "plots" / f"{env_id}_kinematic_{name}_distribution.png").is_file()
+        assert (out / "plots" / f"{env_id}_kinematic_{name}_per_reference.png").is_file()
+        assert (out / "steps" / f"{env_id}_kinematic_{name}_clik-pinv.csv").is_file()
+    # Same seed, same result: a second run gives the same statistics, intervals included.
+    again = evaluate([env_id], ["clik-pinv"], sims=("kinematic",), out=None, progress=False, suites=("test",),
+                     suite_size=8)  # fmt: skip
+    assert again[0]["statistics"] == records[("clik-pinv", "test")]["statistics"]
+
+
+def test_suite_episodes_track_the_suite_references():
+    from ur3_gym import suites
+
+    env_id = "UR3LineTracking-v0"
+    (rec,) = evaluate([env_id], ["analytic-ik"], sims=("kinematic",), out=None, progress=False,
+                      suites=("validation",), suite_size=3)  # fmt: skip
+    # The analytic IK tracks any feasible reference exactly: the episodes ran on the suite's own poses.
+    feasible = [not t.hard for t in suites.suite(env_id, "validation", 3).tags]
+    assert all(feasible) and rec["statistics"]["rms_position_error_m"]["median"] < 1e-6
+    assert rec["statistics"]["success_rate"]["value"] == 1.0
+
+
+def test_default_suite_is_the_fixed_one_and_suite_errors(capsys, tmp_path):
+    (rec,) = evaluate(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None, progress=False)
+    assert rec["suite"] == "fixed" and "statistics" not in rec
+    with pytest.raises(ValueError, match="with --suite fixed only"):
+        evaluate(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None, suites=("test",),
+                 reference=np.tile(np.eye(4), (3, 1, 1)))  # fmt: skip
+    with pytest.raises(ValueError, match="suite 'train'"):
+        evaluate(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None, suites=("train",))
+    with pytest.raises(SystemExit) as exc:
+        main(["--suite", "tset", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2 and "invalid choice: 'tset'" in capsys.readouterr().err
+
+
+def test_bootstrap_intervals():
+    from ur3_gym.evaluation.stats import bootstrap_ci, iqm, suite_statistics
+
+    x = np.random.default_rng(0).normal(10.0, 1.0, 400)
+    lo, hi = bootstrap_ci(x, np.mean, seed=1)
+    se = x.std(ddof=1) / np.sqrt(len(x))  # independent: the normal approximation of the mean's interval
+    assert lo == pytest.approx(x.mean() - 1.96 * se, abs=0.3 * se) and hi == pytest.approx(
+        x.mean() + 1.96 * se, abs=0.3 * se
+    )
+    assert bootstrap_ci(x, np.mean, seed=1) == [lo, hi]  # seeded
+    assert bootstrap_ci([1.0], np.mean) is None and bootstrap_ci([2.0, 2.0], np.mean) == [2.0, 2.0]
+    assert iqm(np.arange(8.0)) == pytest.approx(3.5)
+    assert suite_statistics([])["n"] == 0 and suite_statistics([])["success_rate"] is None

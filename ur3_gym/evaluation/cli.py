@@ -12,6 +12,7 @@ from ur3_gym.cliutil import SIMS, ArgumentParser, parse_env_kwargs, positive_int
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES
 from ur3_gym.evaluation.reports import markdown_table
 from ur3_gym.evaluation.runner import check_reference, evaluate
+from ur3_gym.suites import SUITE_SIZE, SUITES
 
 __all__ = ["build_parser", "load_reference", "main"]
 
@@ -47,6 +48,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", metavar="FILE.npy", default=None,
                    help="(n_steps + 1, 4, 4) array of desired flange poses (DH base frame, at the control instants) "
                    "given to every reset as options={'reference': poses}")  # fmt: skip
+    p.add_argument("--suite", action="append", dest="suites", choices=SUITES,
+                   help="reference suite (repeatable): fixed (the env's own references, --episodes of them; the "
+                   "default), validation or test (held-out references, ur3_gym.suites, one episode each)")  # fmt: skip
+    p.add_argument("--suite-size", type=positive_int, default=None, metavar="K",
+                   help=f"the first K references of each held-out suite (default all {SUITE_SIZE})")  # fmt: skip
     p.add_argument("--out", default="results/evaluation", help="output folder (default results/evaluation)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     return p
@@ -84,6 +90,8 @@ def _run(argv: list[str] | None) -> int:
         plots=not args.no_plots,
         reference=reference,
         reference_label=args.reference,
+        suites=args.suites or ("fixed",),
+        suite_size=args.suite_size,
     )
     print(markdown_table(records))
     print(f"wrote {args.out}/summary.json, episodes.csv, results.md, steps/{'' if args.no_plots else ', plots/'}")

@@ -17,7 +17,16 @@ from collections.abc import Iterator
 
 import numpy as np
 
-__all__ = ["REPORT_ENTRIES", "markdown_table", "pyplot", "staged_report", "write_combination", "write_report"]
+__all__ = [
+    "REPORT_ENTRIES",
+    "markdown_table",
+    "pyplot",
+    "staged_report",
+    "suite_table",
+    "write_combination",
+    "write_report",
+    "write_suite_plots",
+]
 
 # What an evaluation owns in its output folder; anything else there is left alone.
 REPORT_ENTRIES = ("summary.json", "episodes.csv", "results.md", "steps", "plots")
@@ -58,9 +67,18 @@ def _suite_line(suite: dict) -> str:
     versions = ", ".join(f"{name} {version or 'not installed'}" for name, version in suite["versions"].items())
     first, last = suite["seeds"]
     reference = suite.get("reference") or "the env's (env kwargs)"
+    held_out = [name for name in suite.get("suites", ["fixed"]) if name != "fixed"]
+    extra = ""
+    if held_out:
+        size = suite.get("suite_size") or "all"
+        extra = (
+            f"; held-out suites {', '.join(held_out)} ({size} references each, suite versions "
+            + ", ".join(f"{env_id} v{v}" for env_id, v in suite.get("suite_versions", {}).items())
+            + ")"
+        )
     return (
         f"Suite: {suite['episodes']} episode(s) per combination, reset seeds {first}..{last}, "
-        f"reference {reference}; {versions}.\n"
+        f"reference {reference}{extra}; {versions}.\n"
     )
 
 
@@ -78,10 +96,13 @@ def markdown_table(records: list[dict], suite: dict | None = None) -> str:
         The Markdown text.
     """
     out = [_suite_line(suite)] if suite else []
-    groups: dict[tuple[str, str], list[dict]] = {}
+    groups: dict[tuple[str, str, str], list[dict]] = {}
     for r in records:
-        groups.setdefault((r["env_id"], r["sim"]), []).append(r)
-    for (env_id, sim), rows in groups.items():
+        groups.setdefault((r["env_id"], r["sim"], r.get("suite", "fixed")), []).append(r)
+    for (env_id, sim, name), rows in groups.items():
+        if name != "fixed":
+            out.append(suite_table(rows))
+            continue
         out.append(f"### {env_id}, {sim} backend ({rows[0]['episodes']} episode(s) each)\n")
         if "env_kwargs" in rows[0]:
             kwargs = ", ".join(f"{k}={v}" for k, v in rows[0]["env_kwargs"].items())
@@ -166,9 +187,15 @@ def _plot_comparison(path: pathlib.Path, runs: list[tuple[str, dict]], title: st
     plt.close(fig)
 
 
-def write_combination(folder: pathlib.Path, env_id: str, sim: str, first_episodes: list, plots: bool) -> None:
-    """The steps CSV and plots of one (environment, backend): ``first_episodes`` is [(spec, episode), ...]."""
-    stem = f"{env_id}_{sim}"
+def write_combination(
+    folder: pathlib.Path, env_id: str, sim: str, first_episodes: list, plots: bool, suite: str = "fixed"
+) -> None:
+    """The steps CSV and plots of one (environment, backend, suite): ``first_episodes`` is [(spec, episode), ...].
+
+    The files of a held-out suite (its first reference) are named ``ENV_SIM_SUITE_*``; the fixed suite's keep
+    the first release's names ``ENV_SIM_*``.
+    """
+    stem = f"{env_id}_{sim}" if suite == "fixed" else f"{env_id}_{sim}_{suite}"
     (folder / "steps").mkdir(exist_ok=True)
     for spec, ep in first_episodes:
         _write_steps_csv(folder / "steps" / f"{stem}_{spec.slug}.csv", ep)
@@ -180,8 +207,147 @@ def write_combination(folder: pathlib.Path, env_id: str, sim: str, first_episode
     _plot_comparison(
         folder / "plots" / f"{stem}_comparison.png",
         [(s.text, ep) for s, ep in first_episodes],
-        f"{env_id}, {sim} backend: tracking errors",
+        f"{env_id}, {sim} backend{'' if suite == 'fixed' else f', {suite} suite reference 0'}: tracking errors",
     )
+
+
+def _ci_cell(entry: dict | None, stat: str, scale: float) -> str:
+    if entry is None:
+        return "-"
+    ci = entry.get(f"{stat}_ci")
+    text = _number(entry[stat] * scale)
+    return f"{text} [{_number(ci[0] * scale)}, {_number(ci[1] * scale)}]" if ci else text
+
+
+def _rate_cell(entry: dict | None) -> str:
+    if entry is None:
+        return "-"
+    ci = entry["ci"]
+    return f"{entry['value']:.0%} [{ci[0]:.0%}, {ci[1]:.0%}]" if ci else f"{entry['value']:.0%}"
+
+
+_SUITE_HEADER = (
+    "policy",
+    "n",
+    "median RMS pos [mm]",
+    "IQM RMS pos [mm]",
+    "mean RMS pos [mm]",
+    "median RMS ori [deg]",
+    "IQM RMS ori [deg]",
+    "success",
+    "median max pos [mm]",
+    "worst max pos [mm]",
+    "step mean [us]",
+)
+
+
+def _suite_row(label: str, stats: dict, step_time: float | None) -> str:
+    pos, ori, mx = stats["rms_position_error_m"], stats["rms_orientation_error_rad"], stats["max_position_error_m"]
+    cells = [
+        label,
+        str(stats["n"]),
+        _ci_cell(pos, "median", 1e3),
+        _ci_cell(pos, "iqm", 1e3),
+        _ci_cell(pos, "mean", 1e3),
+        _ci_cell(ori, "median", np.degrees(1.0)),
+        _ci_cell(ori, "iqm", np.degrees(1.0)),
+        _rate_cell(stats["success_rate"]),
+        _ci_cell(mx, "median", 1e3),
+        "-" if mx is None else _number(mx["worst"] * 1e3),
+        "-" if step_time is None else f"{step_time * 1e6:.0f}",
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def suite_table(records: list[dict]) -> str:
+    """Markdown tables of one (environment, backend, held-out suite): every reference, then the hard subset.
+
+    Each cell gives the statistic and its 95 % bootstrap interval in brackets (``ur3_gym.evaluation.stats``).
+    """
+    first = records[0]
+    n_hard = first["hard"]["n"]
+    out = [
+        f"### {first['env_id']}, {first['sim']} backend, {first['suite']} suite "
+        f"({first['statistics']['n']} references, {n_hard} hard)\n"
+    ]
+    if "env_kwargs" in first:
+        out.append("env kwargs: " + ", ".join(f"{k}={v}" for k, v in first["env_kwargs"].items()) + "\n")
+    head = "| " + " | ".join(_SUITE_HEADER) + " |\n|" + "---|" * len(_SUITE_HEADER)
+    out += ["All references (95 % bootstrap CIs in brackets):\n", head]
+    out += [_suite_row(r["policy"], r["statistics"], r["mean_step_time_s"]) for r in records]
+    out += ["", "Hard references (near the wrist or elbow singularity, or over the joint speed limits):\n", head]
+    out += [_suite_row(r["policy"], r["hard"], None) for r in records]
+    out.append("")
+    return "\n".join(out)
+
+
+def _reference_policy(runs: list[tuple]) -> int:
+    """Index of the best built-in controller (lowest median RMS position error), else of the first policy."""
+
+    def median(rows):
+        return float(np.median([r["rms_position_error_m"] for r in rows]))
+
+    builtin = [i for i, (spec, _) in enumerate(runs) if spec.path is None]
+    return min(builtin or range(len(runs)), key=lambda i: median(runs[i][1]))
+
+
+def write_suite_plots(folder: pathlib.Path, env_id: str, sim: str, name: str, runs: list[tuple]) -> None:
+    """Per-episode error distributions of each policy, and each against the best classical, reference by reference.
+
+    Args:
+        folder: Report folder (plots go into ``plots/``).
+        env_id: Environment id.
+        sim: Backend.
+        name: Suite name.
+        runs: [(spec, episode rows)] of every policy on the suite.
+    """
+    plt = pyplot()
+    (folder / "plots").mkdir(exist_ok=True)
+    stem = folder / "plots" / f"{env_id}_{sim}_{name}"
+    errs = [np.maximum([r["rms_position_error_m"] * 1e3 for r in rows], 1e-9) for _, rows in runs]
+    hard = np.array([bool(r["hard"]) for r in runs[0][1]])
+    fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(runs)), 4.5))
+    ax.boxplot(errs, whis=(5, 95), showfliers=False)
+    jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(hard))  # fixed: the same plot every run
+    for i, e in enumerate(errs, start=1):
+        ax.scatter(i + jitter[~hard], e[~hard], s=6, alpha=0.5, color="tab:blue")
+        ax.scatter(i + jitter[hard], e[hard], s=10, alpha=0.8, color="tab:red")
+    ax.set_yscale("log")
+    ax.set_xticks(range(1, len(runs) + 1), [spec.text for spec, _ in runs], rotation=25, ha="right", fontsize=7)
+    ax.set(ylabel="per-episode RMS position error [mm]", title=f"{env_id}, {sim}, {name} suite (red: hard)")
+    ax.grid(alpha=0.3, which="both", axis="y")
+    fig.tight_layout()
+    fig.savefig(f"{stem}_distribution.png", dpi=90)
+    plt.close(fig)
+    if len(runs) < 2:
+        return
+    ref = _reference_policy(runs)
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    for i, (spec, _) in enumerate(runs):
+        if i != ref:
+            ax.scatter(errs[ref], errs[i], s=10, alpha=0.7, label=spec.text)
+    ax.scatter(
+        errs[ref][hard],
+        np.min(errs, axis=0)[hard],
+        s=40,
+        facecolors="none",
+        edgecolors="tab:red",
+        label="hard reference (lowest policy)",
+    )
+    lo, hi = float(np.min(errs)), float(np.max(errs))
+    ax.plot([lo, hi], [lo, hi], "k--", lw=1)
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel=f"{runs[ref][0].text}: RMS position error [mm]",
+        ylabel="other policy: RMS position error [mm]",
+        title=f"{env_id}, {sim}, {name} suite\nbelow the diagonal: better than {runs[ref][0].text}",
+    )
+    ax.legend(fontsize=6)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(f"{stem}_per_reference.png", dpi=90)
+    plt.close(fig)
 
 
 def write_report(folder: pathlib.Path, suite: dict, records: list[dict], episode_rows: list[dict]) -> None:

@@ -1,4 +1,11 @@
-"""``evaluate``: every (environment, backend, policy) combination for seeded episodes, and the report."""
+"""``evaluate``: every (environment, backend, policy, suite) combination for seeded episodes, and the report.
+
+Suites (``ur3_gym.suites``): ``fixed`` runs ``episodes`` episodes on the env's own references (the fixed
+benchmark reference, or random ones with ``randomize=True``), as the first release did; ``validation`` and
+``test`` run one episode per held-out reference (reset seed ``seed + i`` for reference i), and their records
+add the suite statistics (``ur3_gym.evaluation.stats``: median, IQM and mean with 95 % bootstrap CIs) over all
+references and over the hard subset, and each episode row its reference's difficulty tags.
+"""
 
 from __future__ import annotations
 
@@ -14,8 +21,10 @@ import numpy as np
 import ur3_gym
 from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
-from ur3_gym.evaluation.reports import pyplot, staged_report, write_combination, write_report
+from ur3_gym.evaluation.reports import pyplot, staged_report, write_combination, write_report, write_suite_plots
 from ur3_gym.evaluation.rollout import aggregate, episode_metrics, run_episode
+from ur3_gym.evaluation.stats import suite_statistics
+from ur3_gym.suites import SUITE_VERSION, check_suite_name, suite_for_env
 
 __all__ = ["DEFAULT_SIMS", "evaluate", "versions", "check_reference"]
 
@@ -55,7 +64,8 @@ class _Progress:
         self.done += 1
         if self.enabled:
             print(
-                f"[{self.done}/{self.total}] {env_id} sim={sim} {spec.text}: RMS position error "
+                f"[{self.done}/{self.total}] {env_id} sim={sim} suite={record['suite']} {spec.text}: RMS position "
+                "error "
                 f"{record['rms_position_error_m'] * 1e3:.4g} mm over {record['episodes']} episode(s) ({seconds:.1f} s, "
                 f"{time.perf_counter() - self.started:.0f} s total)",
                 file=sys.stderr,
@@ -63,28 +73,84 @@ class _Progress:
             )
 
 
-def _evaluate_env(env_id, sim, specs, episodes, seed, env_kwargs, options, progress):
-    """Records, episode rows and [(spec, first episode)] of every policy on one (environment, backend)."""
-    kwargs = {"sim": sim, **env_kwargs}
+_TAG_KEYS = ("wrist_deg", "elbow_deg", "shoulder_m", "max_speed_ratio", "feasible", "hard")
+
+
+def _episode_plan(env, suite_name, episodes, seed, options, suite_size):
+    """[(reset seed, reset options, reference index or None, tags dict or None)] of one suite on ``env``."""
+    if suite_name == "fixed":
+        return [(seed + i, options, None, None) for i in range(episodes)]
+    held_out = suite_for_env(env, suite_name, suite_size)
+    return [(seed + i, {"reference": held_out.poses[i]}, i, held_out.tags[i].as_dict()) for i in range(len(held_out))]
+
+
+def _suite_record(metrics, plan, seed) -> dict:
+    """The suite statistics of a held-out suite's episodes: over all references and over the hard ones."""
+    hard = [m for m, (_, _, _, tags) in zip(metrics, plan, strict=True) if tags["hard"]]
+    return {"statistics": suite_statistics(metrics, seed), "hard": suite_statistics(hard, seed)}
+
+
+def _run_combination(env, env_id, sim, spec, policy, plan, suite_name):
+    """Episodes, their rows and the record of one policy on one suite."""
+    eps = [run_episode(env, policy, s, opts) for s, opts, _, _ in plan]
+    metrics = [episode_metrics(ep, env) for ep in eps]
+    rows = []
+    for i, (m, (s, _, ref, tags)) in enumerate(zip(metrics, plan, strict=True)):
+        tag_cols = {k: (tags or {}).get(k) for k in _TAG_KEYS}
+        rows.append(
+            {
+                "env_id": env_id,
+                "sim": sim,
+                "suite": suite_name,
+                "policy": spec.text,
+                "episode": i,
+                "seed": s,
+                "reference": ref,
+                **tag_cols,
+                **m,
+            }
+        )
+    record = {"env_id": env_id, "sim": sim, "suite": suite_name, "policy": spec.text, **aggregate(eps, metrics)}
+    if suite_name != "fixed":
+        record.update(_suite_record(metrics, plan, 0))
+    return eps, rows, record
+
+
+def _evaluate_env(env_id, sim, specs, suites, run, progress):
+    """Records, episode rows and {suite: [(spec, first episode, all episodes' metrics)]} on one (env, backend)."""
+    kwargs = {"sim": sim, **run["env_kwargs"]}
     resolved = resolved_env_kwargs(env_id, kwargs)
-    records, rows, first = [], [], []
+    records, rows, per_suite = [], [], {name: [] for name in suites}
     env = gym.make(env_id, **kwargs)
     try:
+        plans = {
+            name: _episode_plan(env, name, run["episodes"], run["seed"], run["options"], run["suite_size"])
+            for name in suites
+        }
         for spec in specs:
             policy = make_policy(spec, env)
-            tic = time.perf_counter()
-            eps = [run_episode(env, policy, seed + i, options) for i in range(episodes)]
-            metrics = [episode_metrics(ep, env) for ep in eps]
-            rows += [{"env_id": env_id, "sim": sim, "policy": spec.text, "episode": i, "seed": seed + i, **m}
-                     for i, m in enumerate(metrics)]  # fmt: skip
-            record = {"env_id": env_id, "sim": sim, "policy": spec.text, **aggregate(eps, metrics),
-                      "env_kwargs": resolved}  # fmt: skip
-            records.append(record)
-            first.append((spec, eps[0]))
-            progress.report(env_id, sim, spec, record, time.perf_counter() - tic)
+            for name in suites:
+                tic = time.perf_counter()
+                eps, new_rows, record = _run_combination(env, env_id, sim, spec, policy, plans[name], name)
+                record["env_kwargs"] = resolved
+                records.append(record)
+                rows += new_rows
+                per_suite[name].append((spec, eps[0], new_rows))
+                progress.report(env_id, sim, spec, record, time.perf_counter() - tic)
     finally:
         env.close()
-    return records, rows, first
+    return records, rows, per_suite
+
+
+def _check_suites(suites, suite_size, reference) -> tuple[str, ...]:
+    suites = tuple(dict.fromkeys(suites or ("fixed",)))  # in order, without repeats
+    for name in suites:
+        check_suite_name(name)
+    if reference is not None and suites != ("fixed",):
+        raise ValueError("--reference replaces the env's references: use it with --suite fixed only")
+    if suite_size is not None and suite_size < 1:
+        raise ValueError(f"suite_size: expected at least 1, got {suite_size}")
+    return suites
 
 
 def evaluate(
@@ -99,13 +165,15 @@ def evaluate(
     progress: bool = True,
     reference=None,
     reference_label: str | None = None,
+    suites=("fixed",),
+    suite_size: int | None = None,
 ) -> list[dict]:
-    """Evaluate policies on environments and backends; write the result files.
+    """Evaluate policies on environments, backends and reference suites; write the result files.
 
     Args:
         env_ids: Environment ids; default every id in ``ur3_gym.ENV_IDS``.
         policies: Policy specs (strings) or parsed ``PolicySpec``.
-        episodes: Episodes per combination; episode i is reset with seed ``seed + i``.
+        episodes: Episodes per combination of the ``fixed`` suite; episode i is reset with seed ``seed + i``.
         seed: Base seed.
         sims: Backends ("pybullet", "kinematic"); default both, or the one named by ``env_kwargs["sim"]``
             (naming it both ways is allowed when they agree).
@@ -118,12 +186,18 @@ def evaluate(
         reference: (n_steps + 1, 4, 4) desired flange poses (DH base frame, at the control instants) given
             to every reset as ``options={"reference": poses}``; None for the environments' own.
         reference_label: How the report names ``reference`` (e.g. its file); default its shape.
+        suites: Reference suites (``ur3_gym.suites.SUITES``): "fixed" (the env's own references, ``episodes``
+            of them), "validation", "test" (one episode per held-out reference).
+        suite_size: Number of held-out references (the first K of each suite); default all
+            (``ur3_gym.suites.SUITE_SIZE``).
 
     Returns:
-        One record per (environment, backend, policy), with the resolved env kwargs.
+        One record per (environment, backend, policy, suite), with the resolved env kwargs; held-out suites'
+        records add ``statistics`` and ``hard`` (``ur3_gym.evaluation.stats.suite_statistics``).
 
     Raises:
-        ValueError: Unknown env id, policy, env kwarg or backend, bad ``episodes`` or ``reference``.
+        ValueError: Unknown env id, policy, env kwarg, backend or suite, bad ``episodes``, ``suite_size`` or
+            ``reference``.
     """
     env_ids = list(env_ids or ur3_gym.ENV_IDS)
     for env_id in env_ids:
@@ -134,6 +208,7 @@ def evaluate(
     sims = resolve_sim(sims, env_kwargs) or DEFAULT_SIMS
     if episodes < 1:
         raise ValueError(f"episodes: expected at least 1, got {episodes}")
+    suites = _check_suites(suites, suite_size, reference)
     options = None
     if reference is not None:
         reference = check_reference(reference)
@@ -149,18 +224,24 @@ def evaluate(
         "seeds": [seed, seed + episodes - 1],
         "env_kwargs": env_kwargs,
         "reference": reference_label,
+        "suites": list(suites),
+        "suite_size": suite_size,
+        "suite_versions": {env_id: SUITE_VERSION.get(env_id) for env_id in env_ids},
         "versions": versions(),
     }
-    progress_ = _Progress(len(env_ids) * len(sims) * len(specs), progress)
+    run = {"episodes": episodes, "seed": seed, "env_kwargs": env_kwargs, "options": options, "suite_size": suite_size}
+    progress_ = _Progress(len(env_ids) * len(sims) * len(specs) * len(suites), progress)
     results = [
-        (env_id, sim, *_evaluate_env(env_id, sim, specs, episodes, seed, env_kwargs, options, progress_))
-        for env_id in env_ids
-        for sim in sims
+        (env_id, sim, *_evaluate_env(env_id, sim, specs, suites, run, progress_)) for env_id in env_ids for sim in sims
     ]
     records = [r for _, _, recs, _, _ in results for r in recs]
     if out is not None:
         with staged_report(pathlib.Path(out)) as folder:
-            for env_id, sim, _, _, first in results:
-                write_combination(folder, env_id, sim, first, plots)
+            for env_id, sim, _, _, per_suite in results:
+                for name, runs in per_suite.items():
+                    firsts = [(spec, ep) for spec, ep, _ in runs]
+                    write_combination(folder, env_id, sim, firsts, plots, suite=name)
+                    if name != "fixed" and plots:
+                        write_suite_plots(folder, env_id, sim, name, [(spec, rows) for spec, _, rows in runs])
             write_report(folder, suite, records, [row for _, _, _, rows, _ in results for row in rows])
     return records
