@@ -7,6 +7,7 @@ renderer of the kinematic backend talk to it, never to pybullet directly.
 
 from __future__ import annotations
 
+import functools
 import os
 
 import numpy as np
@@ -81,11 +82,23 @@ class BulletWorld:
                         "velocity": info[11],
                     }
                 )
+        # The per-step calls, bound once: BulletClient's __getattr__ builds a partial on every call (about 4 %
+        # of a step).
+        cid = c._client
+        self._step_once = functools.partial(pybullet.stepSimulation, physicsClientId=cid)
+        self._get_joint_states = functools.partial(pybullet.getJointStates, physicsClientId=cid)
+        self._set_motors = functools.partial(pybullet.setJointMotorControlArray, physicsClientId=cid)
+        self._detect = functools.partial(pybullet.performCollisionDetection, physicsClientId=cid)
+        self._contacts = functools.partial(pybullet.getContactPoints, physicsClientId=cid)
         # link index -> name, for the contact pairs (-1 is the base)
         self._link_names = {v: k for k, v in self.link_ids.items()} | {-1: "base_link"}
         # Velocity motors replace PyBullet's default ones; no joint damping, so the motors alone act.
         for j in self.joint_ids:
             c.changeDynamics(robot, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+
+    def _check_open(self) -> None:
+        if self._client is None:
+            raise RuntimeError("BulletWorld: the simulator is closed")
 
     @property
     def client(self) -> BulletClient:
@@ -104,25 +117,26 @@ class BulletWorld:
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions [rad] and velocities [rad/s], each (6,)."""
-        states = self.client.getJointStates(self.bodies["robot"], self.joint_ids)
+        self._check_open()
+        states = self._get_joint_states(self.bodies["robot"], self.joint_ids)
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def command_velocities(self, qd: np.ndarray, max_force: np.ndarray) -> None:
         """Velocity motors on every joint, each limited to its effort."""
-        c = self.client
-        c.setJointMotorControlArray(
+        self._check_open()
+        self._set_motors(
             self.bodies["robot"],
             self.joint_ids,
-            c.VELOCITY_CONTROL,
+            pybullet.VELOCITY_CONTROL,
             targetVelocities=np.asarray(qd, dtype=float).tolist(),  # tolist: one C call, not six float()s
             forces=np.asarray(max_force, dtype=float).tolist(),
         )
 
     def step(self, substeps: int) -> None:
         """Advance the physics ``substeps`` time steps."""
-        c = self.client
+        self._check_open()
         for _ in range(substeps):
-            c.stepSimulation()
+            self._step_once()
 
     def link_pose(self, link: str) -> np.ndarray:
         """World pose of a URDF link frame (not its centre of mass) as a 4x4 matrix."""
@@ -135,10 +149,11 @@ class BulletWorld:
 
     def self_contacts(self) -> list[tuple[str, str]]:
         """Pairs of robot links in contact with each other."""
-        c, robot = self.client, self.bodies["robot"]
-        c.performCollisionDetection()
+        self._check_open()
+        robot = self.bodies["robot"]
+        self._detect()
         names = self._link_names
-        pairs = {tuple(sorted((names[p[3]], names[p[4]]))) for p in c.getContactPoints(bodyA=robot, bodyB=robot)}
+        pairs = {tuple(sorted((names[p[3]], names[p[4]]))) for p in self._contacts(bodyA=robot, bodyB=robot)}
         return sorted(pairs)
 
     def body_count(self) -> int:
