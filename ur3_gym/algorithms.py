@@ -12,7 +12,7 @@ import zipfile
 
 from ur3_gym.cliutil import did_you_mean
 
-__all__ = ["ALGORITHMS", "algorithm_class", "algorithm_table", "check_algorithm", "saved_algorithm"]
+__all__ = ["ALGORITHMS", "algorithm_class", "algorithm_table", "check_algorithm", "saved_algorithm", "saved_residual"]
 
 # name -> class name in stable_baselines3. The one place that lists the algorithms.
 _CLASS_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3"}
@@ -78,3 +78,18 @@ def saved_algorithm(path: str | pathlib.Path) -> str | None:
         if module in {cls.__module__ for cls in algorithm_class(name).policy_aliases.values()}:
             return name
     return None
+
+
+def saved_residual(path: str | pathlib.Path) -> dict | None:
+    """The residual spec (``{"base": SPEC, "scale": S}``) saved in the model file ``path``, read without loading it.
+
+    ``train.py --residual`` stores it as the model attribute ``ur3_gym.residual.RESIDUAL_ATTRIBUTE``, which SB3
+    writes into the zip's ``data`` (and restores on ``load``).
+
+    Returns:
+        The dict, or None for a model trained without ``--residual``.
+
+    Raises:
+        ValueError: The file is not a zip file or not a stable-baselines3 model.
+    """
+    return _read_data(pathlib.Path(path)).get("ur3_gym_residual")

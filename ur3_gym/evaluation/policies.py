@@ -11,6 +11,7 @@ import gymnasium as gym
 from ur3_gym.algorithms import ALGORITHMS, algorithm_class, saved_algorithm
 from ur3_gym.cliutil import did_you_mean
 from ur3_gym.controllers import CLIK, AdaptiveDLS, AnalyticIK
+from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 
 __all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec", "parse_policy_spec", "make_policy"]
 
@@ -131,10 +132,12 @@ def make_policy(spec: PolicySpec, env: gym.Env):
         env: The environment the policy will act in.
 
     Returns:
-        A built-in controller or a loaded SB3 model.
+        A built-in controller, a loaded SB3 model, or for a model trained with ``train.py --residual`` a
+        ``ResidualPolicy`` of the model and its saved base controller and scale.
 
     Raises:
-        ValueError: The model observes another shape than the environment gives.
+        ValueError: The model observes another shape than the environment gives, or its saved residual spec
+            is not one.
     """
     base = env.unwrapped
     if spec.path is None:
@@ -146,4 +149,11 @@ def make_policy(spec: PolicySpec, env: gym.Env):
             f"policy {spec.text!r}: model observes shape {model.observation_space.shape}, "
             f"the environment gives {env.observation_space.shape}"
         )
-    return model
+    saved = getattr(model, RESIDUAL_ATTRIBUTE, None)
+    if saved is None:
+        return model
+    try:
+        residual = ResidualSpec.from_dict(saved)
+    except ValueError as err:
+        raise ValueError(f"policy {spec.text!r}: {err}") from None
+    return ResidualPolicy(model, make_base(residual, base.robot, base.dt), residual.scale)

@@ -1,17 +1,25 @@
-"""Training callbacks: tracking errors beside the reward, and evaluation on the fixed reference."""
+"""Training callbacks: tracking errors beside the reward, and model selection (fixed reference or validation suite).
+
+Model selection: ``FixedReferenceEval`` (training on the fixed reference) scores one episode on it;
+``ValidationSuiteEval`` (training with ``randomize=True``) scores the validation suite (``ur3_gym.suites``),
+never the test suite, by the median over its references of the per-episode RMS position error. Both append a
+row to ``RUN/eval/curve.csv`` and keep ``RUN/best_model.zip``.
+"""
 
 from __future__ import annotations
 
 import csv
 import pathlib
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from ur3_gym.evaluation import episode_metrics, run_episode
+from ur3_gym.suites import suite_for_env
 
-__all__ = ["TrackingMetrics", "FixedReferenceEval"]
+__all__ = ["TrackingMetrics", "FixedReferenceEval", "ValidationSuiteEval"]
 
 CURVE_HEADER = "timesteps,rms_position_error_m,rms_orientation_error_rad,return,steps\n"
 
@@ -47,23 +55,24 @@ class TrackingMetrics(BaseCallback):
         self._flush()
 
 
-class FixedReferenceEval(BaseCallback):
-    """Evaluates on the fixed reference every ``eval_freq`` steps; keeps the best model by RMS position error.
+class _ModelSelection(BaseCallback):
+    """Scores the model every ``eval_freq`` steps (``score``); keeps the best model by RMS position error.
 
     Each evaluation appends a row to ``RUN/eval/curve.csv`` and logs ``eval/*``; a lower RMS position error
     than every earlier row (of this run, resumed runs included) saves ``RUN/best_model.zip``.
 
     Args:
-        eval_env: The environment to evaluate on (one episode, seed 0).
         run_dir: The run folder.
         eval_freq: Timesteps between evaluations.
+        policy: Turns the model into the policy that acts (e.g. a residual agent with its base); default the
+            model itself.
     """
 
-    def __init__(self, eval_env: gym.Env, run_dir: pathlib.Path, eval_freq: int) -> None:
+    def __init__(self, run_dir: pathlib.Path, eval_freq: int, policy: Callable | None = None) -> None:
         super().__init__()
-        self.eval_env = eval_env
         self.run_dir = pathlib.Path(run_dir)
         self.eval_freq = eval_freq
+        self.policy = policy or (lambda model: model)
         self.best = np.inf
         self.next_eval = 0
         self.curve = self.run_dir / "eval" / "curve.csv"
@@ -85,9 +94,13 @@ class FixedReferenceEval(BaseCallback):
             self.evaluate()
         return True
 
+    def score(self, policy) -> dict:
+        """``rms_position_error_m``, ``rms_orientation_error_rad``, ``return`` and ``steps`` of ``policy``."""
+        raise NotImplementedError
+
     def evaluate(self) -> dict:
-        """Run one evaluation episode now; return its metrics."""
-        m = episode_metrics(run_episode(self.eval_env, self.model, seed=0), self.eval_env)
+        """Run one evaluation now; return its metrics."""
+        m = self.score(self.policy(self.model))
         rms_p, rms_o, ret = m["rms_position_error_m"], m["rms_orientation_error_rad"], m["return"]
         self.logger.record("eval/rms_position_error_m", rms_p)
         self.logger.record("eval/rms_orientation_error_rad", rms_o)
@@ -99,3 +112,75 @@ class FixedReferenceEval(BaseCallback):
             self.best = rms_p
             self.model.save(self.run_dir / "best_model.zip")
         return m
+
+
+class FixedReferenceEval(_ModelSelection):
+    """Evaluates one episode (seed 0) on the fixed reference every ``eval_freq`` steps; keeps the best model.
+
+    Args:
+        eval_env: The environment to evaluate on (its fixed reference).
+        run_dir: The run folder.
+        eval_freq: Timesteps between evaluations.
+        policy: Turns the model into the acting policy; default the model.
+    """
+
+    def __init__(self, eval_env: gym.Env, run_dir: pathlib.Path, eval_freq: int, policy: Callable | None = None):
+        super().__init__(run_dir, eval_freq, policy)
+        self.eval_env = eval_env
+
+    def score(self, policy) -> dict:  # noqa: D102
+        return episode_metrics(run_episode(self.eval_env, policy, seed=0), self.eval_env)
+
+
+class ValidationSuiteEval(_ModelSelection):
+    """Evaluates the validation suite every ``eval_freq`` steps; keeps the best model by its median RMS error.
+
+    The score is the median over the references of the per-episode RMS position error (the orientation
+    error likewise; the return is the mean). With ``vector_env`` (a native ``TrackingVectorEnv`` of as many
+    envs as references) every reference runs at once, one batched ``predict`` per step; otherwise the
+    references run one after the other in ``eval_env``.
+
+    Args:
+        eval_env: A single env of the training configuration (robot, duration, frequency, timing).
+        run_dir: The run folder.
+        eval_freq: Timesteps between evaluations.
+        size: Number of validation references (the first ``size`` of the suite).
+        policy: Turns the model into the acting policy; default the model.
+        vector_env: Native vector env with ``size`` envs, or None.
+    """
+
+    def __init__(self, eval_env, run_dir, eval_freq, size, policy=None, vector_env=None) -> None:
+        super().__init__(run_dir, eval_freq, policy)
+        self.eval_env = eval_env
+        self.vector_env = vector_env
+        self.suite = suite_for_env(eval_env, "validation", size)
+        if vector_env is not None and vector_env.num_envs != len(self.suite):
+            raise ValueError(f"vector_env: expected {len(self.suite)} envs, got {vector_env.num_envs}")
+
+    def score(self, policy) -> dict:  # noqa: D102
+        if self.vector_env is None:
+            eps = [run_episode(self.eval_env, policy, i, {"reference": p}) for i, p in enumerate(self.suite.poses)]
+            ms = [episode_metrics(ep, self.eval_env) for ep in eps]
+            pos, ori = [m["rms_position_error_m"] for m in ms], [m["rms_orientation_error_rad"] for m in ms]
+            ret, steps = float(np.mean([m["return"] for m in ms])), int(sum(m["steps"] for m in ms))
+        else:
+            pos, ori, ret, steps = _batched_suite_errors(self.vector_env, policy, self.suite.poses)
+        return {"rms_position_error_m": float(np.median(pos)), "rms_orientation_error_rad": float(np.median(ori)),
+                "return": ret, "steps": steps}  # fmt: skip
+
+
+def _batched_suite_errors(venv, policy, poses):
+    """Per-reference RMS errors of ``policy`` on ``poses`` (K references) in a native vector env of K envs."""
+    obs, _ = venv.reset(seed=list(range(len(poses))), options={"reference": list(poses)})
+    K = len(poses)
+    sq_p, sq_o, ret, n = np.zeros(K), np.zeros(K), np.zeros(K), np.zeros(K, dtype=int)
+    running = np.ones(K, dtype=bool)
+    while running.any():
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, reward, terminated, truncated, info = venv.step(np.asarray(action, dtype=np.float32))
+        sq_p[running] += np.asarray(info["position_error"])[running] ** 2
+        sq_o[running] += np.asarray(info["orientation_error"])[running] ** 2
+        ret[running] += np.asarray(reward)[running]
+        n[running] += 1
+        running &= ~(np.asarray(terminated) | np.asarray(truncated))
+    return np.sqrt(sq_p / n), np.sqrt(sq_o / n), float(ret.mean()), int(n.sum())

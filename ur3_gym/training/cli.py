@@ -40,6 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the environments are vectorised: native (ur3_gym.vector's batched env, the default for "
                    "the kinematic backend, with the config's large-batch 'native' settings), subproc (one process "
                    "each, the default for PyBullet) or dummy (one process)")  # fmt: skip
+    p.add_argument("--residual", default=None, metavar="SPEC",
+                   help="train a residual agent on this built-in controller (e.g. clik-dls:gain=10,damping=0.05): the "
+                   "env receives clip(base + scale * action, -1, 1); saved with the model")  # fmt: skip
+    p.add_argument("--residual-scale", type=float, default=None, metavar="S",
+                   help="factor of the agent's action in a residual agent (default 0.1)")  # fmt: skip
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="hyperparameter YAML keyed by env id")
     p.add_argument("--out", default=None,
                    help="run folder, new or empty (default runs/ALGO_ENV_sSEED, or the --resume run)")  # fmt: skip
@@ -70,6 +75,8 @@ def _run(argv: list[str] | None) -> int:
     sims = resolve_sim([args.sim] if args.sim else None, env_kwargs)
     if sims:
         env_kwargs = {"sim": sims[0], **env_kwargs}
+    if args.residual_scale is not None and not args.residual:
+        raise ValueError("--residual-scale: only with --residual SPEC")
     seed = args.seed
     if seed < 0:
         seed = draw_seed()
@@ -85,7 +92,8 @@ def _run(argv: list[str] | None) -> int:
         final = train(algo=args.algo, env_id=args.env, out=out, timesteps=args.timesteps, seed=seed,
                       n_envs=args.n_envs, env_kwargs=env_kwargs, config=args.config, resume=args.resume,
                       progress_bar=not args.no_progress, command=command, overwrite=args.overwrite,
-                      vec=args.vec)  # fmt: skip
+                      vec=args.vec, residual=args.residual,
+                      residual_scale=0.1 if args.residual_scale is None else args.residual_scale)  # fmt: skip
     except KeyboardInterrupt:
         print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
         return 130

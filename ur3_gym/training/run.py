@@ -20,9 +20,10 @@ from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.noise import NormalActionNoise
 
 import ur3_gym
-from ur3_gym.algorithms import algorithm_class, check_algorithm, saved_algorithm
+from ur3_gym.algorithms import algorithm_class, check_algorithm, saved_algorithm, saved_residual
 from ur3_gym.cliutil import check_env_id, check_env_kwargs, import_pybullet_quietly
-from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics
+from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
+from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics, ValidationSuiteEval
 from ur3_gym.training.config import RUN_KEYS, load_config
 from ur3_gym.training.features import TrackingFeatures
 from ur3_gym.training.vec import check_vec, default_vec, make_training_vec_env
@@ -148,6 +149,21 @@ def _resolve_resume(resume, algo: str) -> pathlib.Path | None:
     return path
 
 
+def _resolve_residual(residual, residual_scale, resume_from: pathlib.Path | None) -> ResidualSpec | None:
+    """The residual spec of the run: the one asked for, or on resume the one saved in the model (must agree)."""
+    asked = ResidualSpec(residual, residual_scale) if residual else None
+    if resume_from is None:
+        return asked
+    data = saved_residual(resume_from)
+    saved = ResidualSpec.from_dict(data) if data is not None else None
+    if asked is not None and asked != saved:
+        raise ValueError(
+            f"--residual {residual} --residual-scale {residual_scale}: {resume_from} was trained with "
+            f"{saved.as_dict() if saved else 'no residual'}; resume without --residual to keep it"
+        )
+    return saved
+
+
 def train(
     algo: str,
     env_id: str,
@@ -162,6 +178,8 @@ def train(
     command: str | None = None,
     overwrite: bool = False,
     vec: str | None = None,
+    residual: str | None = None,
+    residual_scale: float = 0.1,
 ) -> pathlib.Path:
     """Train ``algo`` on ``env_id`` into the run folder ``out``; return the path of the final model.
 
@@ -186,6 +204,14 @@ def train(
         vec: How the environments are vectorised (``make_training_vec_env``); None: ``default_vec`` (native
             for the kinematic backend, subprocess envs for PyBullet). "native" applies the config's
             ``native`` (large-batch) overrides.
+        residual: Train a residual agent on this built-in controller spec (``ur3_gym.residual``): the env
+            receives ``clip(base + residual_scale * action, -1, 1)``. Saved in the model (and config.yaml);
+            a resumed run keeps the saved one.
+        residual_scale: Factor of the agent's action in a residual agent (> 0).
+
+    Model selection: with ``randomize=True`` the best model is chosen on the validation suite
+    (``ValidationSuiteEval``: the first ``validation_size`` references, a run key, default 100 for the
+    kinematic backend and 20 for PyBullet), never on the test suite; otherwise on the fixed reference.
 
     Returns:
         Path of ``final_model.zip``.
@@ -216,6 +242,7 @@ def train(
     vec = vec or default_vec(env_kwargs, n_envs)
     _check_env_builds(env_id, env_kwargs)
     resume_from = _resolve_resume(resume, algo)
+    spec = _resolve_residual(residual, residual_scale, resume_from)
     run_dir = pathlib.Path(out)
     _prepare_run_dir(run_dir, pathlib.Path(resume) if resume else None, overwrite)
 
@@ -231,6 +258,8 @@ def train(
         "n_envs": n_envs,
         "vec": vec,
         "hyperparameters": hp,
+        "residual": spec.as_dict() if spec else None,
+        "model_selection": "validation" if env_kwargs.get("randomize") else "fixed",
         "resume": str(resume_from) if resume_from else None,
         "versions": {
             "ur3_gym": ur3_gym.__version__,
@@ -243,7 +272,8 @@ def train(
     try:
         (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
         (run_dir / "command.txt").write_text((command or shlex.join([sys.executable, *sys.argv])) + "\n")
-        _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built)
+        _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built,
+               spec)  # fmt: skip
     except KeyboardInterrupt:
         _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)")
         raise
@@ -254,14 +284,43 @@ def train(
     return run_dir / "final_model.zip"
 
 
-def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built):
+def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, spec: ResidualSpec | None):
+    """The model-selection callback and the envs it owns: the validation suite with randomize=True, else fixed."""
+    eval_env = gym.make(env_id, **{**env_kwargs, "randomize": False})
+    owned = [eval_env]
+    policy = None
+    if spec is not None:  # score the agent with its base controller, as evaluate.py will
+        base = make_base(spec, eval_env.unwrapped.robot, eval_env.unwrapped.dt)
+
+        def policy(model):
+            return ResidualPolicy(model, base, spec.scale)
+    freq = int(hp.get("eval_freq", 10_000))
+    if not env_kwargs.get("randomize"):
+        return FixedReferenceEval(eval_env, run_dir, freq, policy), owned
+    kinematic = env_kwargs.get("sim", "pybullet") == "kinematic"
+    size = int(hp.get("validation_size", 100 if kinematic else 20))
+    vector_env = None
+    if kinematic:  # every validation reference at once, one batched predict per step
+        # randomize=True only preallocates a reference slot per env (every reset passes the suite's
+        # references): growing the slots one reset at a time fails in vector._TableBank.ensure beyond 2 envs.
+        vector_env = gym.make_vec(env_id, num_envs=size, vectorization_mode="vector_entry_point",
+                                  **{**env_kwargs, "randomize": True})  # fmt: skip
+        owned.append(vector_env)
+    return ValidationSuiteEval(eval_env, run_dir, freq, size, policy, vector_env), owned
+
+
+def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built, spec):
     """Build the envs and the model (into ``built["model"]``), learn, save; Ctrl-C saves, then propagates."""
     reward_scale = float(hp.get("reward_scale", 1.0))
-    vec_env = make_training_vec_env(env_id, n_envs, seed, env_kwargs, vec=vec, reward_scale=reward_scale)
-    eval_env = gym.make(env_id, **{**env_kwargs, "randomize": False})
+    vec_env = make_training_vec_env(env_id, n_envs, seed, env_kwargs, vec=vec, reward_scale=reward_scale,
+                                    residual=spec)  # fmt: skip
+    owned = [vec_env]
     try:
+        evaluator, eval_envs = _selection(env_id, env_kwargs, hp, run_dir, spec)
+        owned += eval_envs
         model = built["model"] = _make_model(algo, hp, vec_env, seed, run_dir, resume_from)
-        evaluator = FixedReferenceEval(eval_env, run_dir, int(hp.get("eval_freq", 10_000)))
+        if spec is not None:  # saved with every checkpoint and model: evaluate.py finds the base there
+            setattr(model, RESIDUAL_ATTRIBUTE, spec.as_dict())
         checkpoint = CheckpointCallback(save_freq=max(1, int(hp.get("checkpoint_freq", 50_000)) // n_envs),
                                         save_path=str(run_dir / "checkpoints"), name_prefix=algo)  # fmt: skip
         interrupted = False
@@ -278,5 +337,5 @@ def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, res
         if interrupted:
             raise KeyboardInterrupt
     finally:
-        vec_env.close()
-        eval_env.close()
+        for env in owned:
+            env.close()

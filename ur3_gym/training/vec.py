@@ -8,9 +8,11 @@ import gymnasium as gym
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
-from ur3_gym.cliutil import import_pybullet_quietly
+from ur3_gym.cliutil import import_pybullet_quietly, resolved_env_kwargs
+from ur3_gym.residual import ResidualSpec, base_actions, combine, make_base
+from ur3_gym.robots import get_robot
 
-__all__ = ["VEC_KINDS", "check_vec", "default_vec", "make_training_vec_env"]
+__all__ = ["VEC_KINDS", "ResidualVecEnv", "check_vec", "default_vec", "make_training_vec_env"]
 
 VEC_KINDS = ("native", "subproc", "dummy")
 
@@ -48,6 +50,45 @@ class _ScaleVecReward(VecEnvWrapper):
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         return obs, rewards * self.scale, dones, infos
+
+
+class ResidualVecEnv(VecEnvWrapper):
+    """A VecEnv whose actions are residuals on a base controller (``ur3_gym.residual``), for any VecEnv kind.
+
+    The base controller's actions are computed from the last observations of all envs at once
+    (``residual.base_actions``: batched Jacobians for the CLIK laws), and the envs receive
+    ``clip(base + scale * action, -1, 1)``. After an automatic reset the last observation is the new
+    episode's first, so the base acts on the right state.
+
+    Args:
+        venv: The VecEnv of tracking envs (dummy, subproc or native).
+        spec: Base spec and scale.
+        robot: Robot model of the envs.
+        control_period: Their control period [s].
+    """
+
+    def __init__(self, venv: VecEnv, spec: ResidualSpec, robot, control_period: float) -> None:
+        super().__init__(venv)
+        self.residual = spec
+        self.base = make_base(spec, robot, control_period)
+        self._obs = None
+
+    def reset(self):
+        """Reset every env; remember the observations."""
+        self._obs = self.venv.reset()
+        return self._obs
+
+    def step_async(self, actions) -> None:
+        """Send ``clip(base(obs) + scale * actions, -1, 1)`` to the envs."""
+        if self._obs is None:
+            raise RuntimeError("step_async() called before reset(): call reset() first")
+        self.venv.step_async(combine(base_actions(self.base, self._obs), actions, self.residual.scale))
+
+    def step_wait(self):
+        """Step the envs; remember the observations."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self._obs = obs
+        return obs, rewards, dones, infos
 
 
 def _native_maker():
@@ -93,6 +134,7 @@ def make_training_vec_env(
     env_kwargs: dict | None = None,
     vec: str | None = None,
     reward_scale: float = 1.0,
+    residual: ResidualSpec | None = None,
 ) -> VecEnv:
     """The VecEnv that training steps: ``n_envs`` copies of ``env_id``, sub-env i seeded ``seed + i``.
 
@@ -107,6 +149,7 @@ def make_training_vec_env(
             itself), or None: "dummy", today's behaviour (the shipped budgets run two trainings side by side
             on 2 cores, where worker processes only add overhead).
         reward_scale: Factor of the training reward (the Monitor statistics keep the env's own reward).
+        residual: Make the agent's actions residuals on this base controller (``ResidualVecEnv``).
 
     Returns:
         An SB3 ``VecEnv`` (with per-env Monitor statistics for "dummy" and "subproc").
@@ -117,7 +160,14 @@ def make_training_vec_env(
     """
     env_kwargs = dict(env_kwargs or {})
     check_vec(vec, env_kwargs)
-    vec = vec or "dummy"
+    venv = _make_vec(env_id, n_envs, seed, env_kwargs, vec or "dummy", reward_scale)
+    if residual is None:
+        return venv
+    resolved = resolved_env_kwargs(env_id, env_kwargs)
+    return ResidualVecEnv(venv, residual, get_robot(resolved["robot"]), 1.0 / float(resolved["control_freq"]))
+
+
+def _make_vec(env_id: str, n_envs: int, seed: int, env_kwargs: dict, vec: str, reward_scale: float) -> VecEnv:
     if vec == "native":
         venv = _native_maker()(env_id, n_envs, seed, **env_kwargs)
         return _ScaleVecReward(venv, reward_scale) if reward_scale != 1.0 else venv

@@ -1,0 +1,182 @@
+"""Residual agents: a learned correction added to a built-in controller's action (residual RL).
+
+The env receives ``clip(base(obs) + scale * agent(obs), -1, 1)``: the base is a built-in controller spec
+(``clik-dls:gain=10,damping=0.05``, ...) configured for the env's robot and control period, ``scale`` the
+size of the agent's authority (its action stays in [-1, 1]). Johannink et al. (2019) and Silver et al. (2018)
+learn on top of a model-based controller this way: the agent starts from the controller's behaviour and
+only has to learn what it misses.
+
+* ``ResidualSpec``: base spec and scale; ``train.py --residual`` stores it in the model (the SB3 attribute
+  ``RESIDUAL_ATTRIBUTE``, saved in the zip's ``data`` with every checkpoint), so that ``evaluate.py --policy
+  ppo:model.zip`` scores the residual agent without extra flags.
+* ``ResidualPolicy``: an agent and its base as one policy with SB3's ``predict``.
+* ``ResidualActionWrapper``: the same composition as a Gymnasium wrapper of a single env (the agent acts on it
+  directly); ``ur3_gym.training.vec.ResidualVecEnv`` does it for a whole SB3 VecEnv at once.
+* ``base_actions``: a controller's actions of a batch of observations, in one set of array operations for the
+  CLIK laws (the controllers' own ``predict`` loops over the rows).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from ur3_gym import kinematics as kin
+from ur3_gym.controllers import CLIK, AdaptiveDLS, Controller
+from ur3_gym.observation import obs_slice, obs_span
+
+__all__ = [
+    "RESIDUAL_ATTRIBUTE",
+    "ResidualActionWrapper",
+    "ResidualPolicy",
+    "ResidualSpec",
+    "base_actions",
+    "combine",
+    "make_base",
+]
+
+# The SB3 model attribute that holds the residual spec (a JSON dict: SB3 saves it in the zip's data).
+RESIDUAL_ATTRIBUTE = "ur3_gym_residual"
+
+_Q = obs_slice("q")
+_TWIST = obs_span("desired_linear_velocity", "desired_angular_velocity")
+_ERROR = obs_span("position_error", "orientation_error")
+
+
+@dataclass(frozen=True)
+class ResidualSpec:
+    """A residual agent's base controller and scale.
+
+    Attributes:
+        base: A built-in policy spec (``ur3_gym.evaluation.BUILTIN_POLICIES``), e.g. ``clik-dls:gain=10``.
+        scale: Factor of the agent's action (> 0).
+    """
+
+    base: str
+    scale: float
+
+    def __post_init__(self) -> None:
+        """Check the base spec (a built-in controller, not a model) and the scale."""
+        from ur3_gym.evaluation.policies import parse_policy_spec  # evaluation imports this module
+
+        try:
+            spec = parse_policy_spec(self.base)
+        except ValueError as err:
+            raise ValueError(f"--residual: {err}") from None
+        if spec.path is not None:
+            raise ValueError(f"--residual {self.base!r}: expected a built-in controller spec, not a model")
+        if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"--residual-scale: expected a finite number > 0, got {self.scale!r}")
+        object.__setattr__(self, "scale", float(self.scale))
+
+    def as_dict(self) -> dict:
+        """``{"base": ..., "scale": ...}``: what is saved with the model."""
+        return {"base": self.base, "scale": self.scale}
+
+    @classmethod
+    def from_dict(cls, data) -> ResidualSpec:
+        """The spec saved with a model; ValueError when it is not one."""
+        if not isinstance(data, dict) or set(data) != {"base", "scale"}:
+            raise ValueError(f"residual spec: expected {{'base': SPEC, 'scale': S}}, got {data!r}")
+        return cls(str(data["base"]), data["scale"])
+
+
+def make_base(spec: ResidualSpec, robot, control_period: float) -> Controller:
+    """The base controller of ``spec`` for a robot and control period."""
+    from ur3_gym.evaluation.policies import BUILTIN_POLICIES, parse_policy_spec
+
+    parsed = parse_policy_spec(spec.base)
+    return BUILTIN_POLICIES[parsed.name][0](robot, control_period, **parsed.args)
+
+
+def base_actions(controller: Controller, obs) -> np.ndarray:
+    """The controller's actions (n, 6) float32 of observations (n, 39), as its ``predict`` gives them.
+
+    CLIK (pinv, transpose, dls) and the adaptive DLS are computed for the whole batch at once (batched
+    Jacobians and solves); other controllers go through their ``predict``.
+    """
+    obs = np.asarray(obs, dtype=float)
+    if isinstance(controller, AdaptiveDLS):
+        qd = controller.batch_joint_velocities(obs)
+    elif isinstance(controller, CLIK):
+        J = kin.jacobian(obs[:, _Q], controller.robot.dh)  # (n, 6, 6)
+        e = obs[:, _ERROR]
+        Jt = np.swapaxes(J, -1, -2)
+        if controller.method == "transpose":
+            qd = np.einsum("nij,nj->ni", Jt, controller.gain * e)
+        else:
+            u = obs[:, _TWIST] + controller.gain * e
+            if controller.method == "pinv":
+                qd = np.einsum("nij,nj->ni", np.linalg.pinv(J), u)
+            else:
+                A = J @ Jt + controller.damping**2 * np.eye(6)
+                qd = np.einsum("nij,nj->ni", Jt, np.linalg.solve(A, u[..., None])[..., 0])
+    else:
+        return np.asarray(controller.predict(obs)[0], dtype=np.float32).reshape(len(obs), 6)
+    return np.clip(qd / controller.robot.qd_max_array, -1.0, 1.0).astype(np.float32)
+
+
+def combine(base: np.ndarray, agent: np.ndarray, scale: float) -> np.ndarray:
+    """``clip(base + scale * clip(agent, -1, 1), -1, 1)`` as float32: what the env receives."""
+    agent = np.clip(np.asarray(agent, dtype=np.float32), -1.0, 1.0)
+    return np.clip(np.asarray(base, dtype=np.float32) + np.float32(scale) * agent, -1.0, 1.0).astype(np.float32)
+
+
+class ResidualPolicy:
+    """A residual agent as one policy with SB3's ``predict``: the base controller's action plus the agent's.
+
+    Args:
+        model: The agent (an SB3 model or anything with ``predict``).
+        base: The base controller.
+        scale: Factor of the agent's action.
+    """
+
+    def __init__(self, model, base: Controller, scale: float) -> None:
+        self.model = model
+        self.base = base
+        self.scale = float(scale)
+        self.observation_space = getattr(model, "observation_space", None)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """The combined action(s) for an observation (39,) or a batch (n, 39); ``(action, state)``."""
+        obs = np.asarray(observation)
+        agent, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        batch = obs.reshape(-1, obs.shape[-1])
+        action = combine(base_actions(self.base, batch), np.asarray(agent).reshape(len(batch), -1), self.scale)
+        return (action if obs.ndim == 2 else action[0]), state
+
+    def __repr__(self) -> str:
+        return f"ResidualPolicy(base={self.base!r}, scale={self.scale})"
+
+
+class ResidualActionWrapper(gym.Wrapper):
+    """A single env whose actions are residuals on a base controller: the env gets ``combine(base(obs), a)``.
+
+    Args:
+        env: The tracking env.
+        spec: Base spec and scale; the base is built for the env's robot and control period.
+    """
+
+    def __init__(self, env: gym.Env, spec: ResidualSpec) -> None:
+        super().__init__(env)
+        self.residual = spec
+        self.base = make_base(spec, env.unwrapped.robot, env.unwrapped.dt)
+        self._obs: np.ndarray | None = None
+
+    def reset(self, **kwargs):
+        """Reset the env and remember the observation the base acts on."""
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        """Step with the base controller's action plus ``scale * action``."""
+        if self._obs is None:
+            raise RuntimeError("step() called before reset(): call reset() first")
+        full = combine(base_actions(self.base, self._obs[None])[0], action, self.residual.scale)
+        obs, reward, terminated, truncated, info = self.env.step(full)
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
