@@ -1,0 +1,211 @@
+"""Training sweeps as Ray Tune trials: the grid algo x task x backend x residual x seed, one run folder per trial.
+
+``baselines/sweep.py`` is the command line. Each trial is one ``ur3_gym.training.train`` call into
+``OUT/NAME`` (``NAME`` = ``ALGO_ENV_SIM_RESIDUAL_sSEED``, ``RESIDUAL`` = ``pure`` or a slug of the base spec),
+so a sweep's folder holds ordinary run folders that ``evaluate.py`` and ``baselines/results.py`` read as
+they read a single run. A finished run (``status.json`` says so) is skipped; an unfinished one (failed,
+interrupted) is started again from scratch, so rerunning a sweep completes it.
+
+Ray runs the trials: on this machine by default (``ray.init()`` starts a local instance with one trial per
+``cpus_per_trial`` cores), or on a cluster when ``RAY_ADDRESS`` is set (``ray start --head`` on the head node,
+``ray start --address=HEAD:6379`` on each worker; every node needs ur3_gym installed and, to find the run
+folders in one place, ``OUT`` on a shared file system). Ray is an optional dependency
+(``pip install "ur3-gym[sweep]"``); nothing here imports it before a sweep runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import os
+import pathlib
+import re
+from dataclasses import asdict, dataclass
+
+from ur3_gym.algorithms import check_algorithm
+from ur3_gym.cliutil import check_env_id, check_env_kwargs
+from ur3_gym.residual import ResidualSpec
+
+__all__ = ["Trial", "grid", "run_trial", "sweep", "trial_summary"]
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One training run of a sweep.
+
+    Attributes:
+        algo: SB3 algorithm.
+        env_id: Env id.
+        sim: Backend.
+        residual: Base controller spec of a residual agent, or None for a pure agent.
+        residual_scale: Factor of the residual agent's action.
+        seed: Seed.
+        out: Run folder (absolute: Ray runs trials in folders of its own).
+        timesteps: Budget, or None for the config's.
+        config: Hyperparameter YAML (absolute).
+        env_kwargs: Further ``gym.make`` arguments (e.g. ``randomize=True``).
+    """
+
+    algo: str
+    env_id: str
+    sim: str
+    residual: str | None
+    residual_scale: float
+    seed: int
+    out: str
+    timesteps: int | None
+    config: str
+    env_kwargs: dict
+
+    @property
+    def name(self) -> str:
+        """The run folder's name."""
+        return pathlib.Path(self.out).name
+
+
+def _residual_slug(residual: str | None, scale: float) -> str:
+    if residual is None:
+        return "pure"
+    return "res-" + re.sub(r"[^A-Za-z0-9.]+", "-", residual).strip("-") + f"-x{scale:g}"
+
+
+def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=None, env_kwargs=None,
+         residual_scale: float = 0.1) -> list[Trial]:  # fmt: skip
+    """Every combination of the grid, checked before anything runs.
+
+    Args:
+        algos: Algorithms.
+        env_ids: Env ids.
+        sims: Backends.
+        residuals: Base specs; None (or "none") for pure agents.
+        seeds: Seeds.
+        out: Sweep folder; trial runs go to ``OUT/NAME``.
+        timesteps: Budget per run; None for the config's.
+        config: Hyperparameter YAML; None for the default.
+        env_kwargs: Further ``gym.make`` arguments of every run.
+        residual_scale: Factor of the residual agents' action.
+
+    Returns:
+        The trials, in grid order.
+
+    Raises:
+        ValueError: Unknown algorithm, env id, backend, env kwarg or residual spec; a repeated trial.
+    """
+    from ur3_gym.training.run import DEFAULT_CONFIG
+
+    env_kwargs = dict(env_kwargs or {})
+    if "sim" in env_kwargs:
+        raise ValueError("--env-kwargs sim=...: give the backends with --sim")
+    for algo in algos:
+        check_algorithm(algo)
+    for env_id in env_ids:
+        check_env_id(env_id)
+    check_env_kwargs(list(env_ids), env_kwargs)
+    for sim in sims:
+        if sim not in ("pybullet", "kinematic"):
+            raise ValueError(f"sim {sim!r}: expected 'pybullet' or 'kinematic'")
+    bases = [None if r in (None, "none") else r for r in residuals]
+    for base in filter(None, bases):
+        ResidualSpec(base, residual_scale)
+    root = pathlib.Path(out).resolve()
+    config = str(pathlib.Path(config or DEFAULT_CONFIG).resolve())
+    trials = []
+    for algo, env_id, sim, base, seed in itertools.product(algos, env_ids, sims, bases, seeds):
+        name = f"{algo}_{env_id}_{sim}_{_residual_slug(base, residual_scale)}_s{seed}"
+        trials.append(Trial(algo, env_id, sim, base, float(residual_scale), int(seed), str(root / name), timesteps,
+                            config, env_kwargs))  # fmt: skip
+    names = [t.name for t in trials]
+    if len(set(names)) != len(names):
+        raise ValueError("sweep: the grid repeats a trial (a value given twice)")
+    return trials
+
+
+def _finished(run: pathlib.Path) -> bool:
+    try:
+        return json.loads((run / "status.json").read_text()).get("state") == "finished"
+    except (OSError, ValueError):
+        return False
+
+
+def trial_summary(trial: Trial) -> dict:
+    """The trial's run folder, state and best model-selection score (lowest RMS position error of its curve)."""
+    run = pathlib.Path(trial.out)
+    state = "missing"
+    if (run / "status.json").is_file():
+        state = json.loads((run / "status.json").read_text()).get("state", "unknown")
+    best = None
+    if (run / "eval" / "curve.csv").is_file():
+        with (run / "eval" / "curve.csv").open() as f:
+            values = [float(r["rms_position_error_m"]) for r in csv.DictReader(f)]
+        best = min(values) if values else None
+    return {**asdict(trial), "name": trial.name, "state": state, "best_selection_rms_position_error_m": best}
+
+
+def run_trial(config: dict) -> None:
+    """The Ray Tune trainable: one training run (``config["trial"]``, a ``Trial`` as a dict); reports its summary.
+
+    A finished run is skipped; an unfinished one is replaced.
+    """
+    from ur3_gym.training.run import train
+
+    trial = Trial(**config["trial"])
+    run = pathlib.Path(trial.out)
+    if not _finished(run):
+        train(trial.algo, trial.env_id, run, timesteps=trial.timesteps, seed=trial.seed,
+              env_kwargs={"sim": trial.sim, **trial.env_kwargs}, config=trial.config, progress_bar=False,
+              overwrite=run.exists(), residual=trial.residual, residual_scale=trial.residual_scale,
+              command=f"sweep trial {trial.name}")  # fmt: skip
+    summary = trial_summary(trial)
+    score = summary["best_selection_rms_position_error_m"]
+    from ray import tune
+
+    tune.report({"finished": summary["state"] == "finished", **({} if score is None else {"rms": score})})
+
+
+def _ray():
+    try:
+        import ray
+        from ray import tune
+    except ImportError as err:
+        raise ImportError('sweeps need Ray Tune: pip install "ur3-gym[sweep]"') from err
+    return ray, tune
+
+
+def sweep(trials: list[Trial], out, cpus_per_trial: float = 1.0, num_cpus: int | None = None) -> list[dict]:
+    """Run ``trials`` as Ray Tune trials; write ``OUT/sweep.json``; return each trial's summary.
+
+    Args:
+        trials: From ``grid``.
+        out: Sweep folder (Ray Tune's own records go to ``OUT/_ray``).
+        cpus_per_trial: Cores reserved per trial (Ray runs as many trials at once as the cores allow).
+        num_cpus: Cores of the local Ray instance (default all); ignored on a cluster (``RAY_ADDRESS``).
+
+    Returns:
+        ``trial_summary`` of every trial, in grid order.
+
+    Raises:
+        ImportError: Ray Tune is not installed.
+        RuntimeError: Some trials failed (their run folders say why); the summary is written first.
+    """
+    ray, tune = _ray()
+    root = pathlib.Path(out).resolve()
+    root.mkdir(parents=True, exist_ok=True)
+    address = os.environ.get("RAY_ADDRESS")
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address)
+        else:  # local: no dashboard, quiet; a sweep is an ordinary process on this machine
+            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+    tuner = tune.Tuner(
+        tune.with_resources(run_trial, {"cpu": cpus_per_trial}),
+        param_space={"trial": tune.grid_search([asdict(t) for t in trials])},
+        run_config=tune.RunConfig(name="sweep", storage_path=str(root / "_ray"), verbose=0),
+    )
+    results = tuner.fit()
+    summaries = [trial_summary(t) for t in trials]
+    (root / "sweep.json").write_text(json.dumps({"ray_address": address, "trials": summaries}, indent=2) + "\n")
+    failed = [s["name"] for s in summaries if s["state"] != "finished"]
+    if results.errors or failed:
+        raise RuntimeError(f"sweep: {len(failed)} of {len(trials)} trial(s) did not finish: {failed[:5]}")
+    return summaries
