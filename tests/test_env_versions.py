@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import ur3_gym  # noqa: F401
+import ur3_gym
 
 DATA = np.load(pathlib.Path(__file__).parent / "data" / "v0_episodes.npz")
 EPISODES = sorted({key.rsplit("|", 1)[0] for key in DATA.files})
@@ -45,3 +45,10 @@ def test_stored_v0_episode_replays_identically(episode):
     np.testing.assert_array_equal(np.array(ori), DATA[f"{episode}|orientation_error"])
     np.testing.assert_array_equal(np.array(flags)[:, 0], DATA[f"{episode}|terminated"])
     np.testing.assert_array_equal(np.array(flags)[:, 1], DATA[f"{episode}|truncated"])
+
+
+def test_package_version_is_the_distribution_version():
+    import re
+
+    text = (pathlib.Path(__file__).parent.parent / "pyproject.toml").read_text()
+    assert re.search(r'^version = "([^"]+)"', text, flags=re.M).group(1) == ur3_gym.__version__
