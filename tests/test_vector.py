@@ -247,3 +247,25 @@ def test_sb3_adapter_staggers_first_episodes_reproducibly():
     np.testing.assert_array_equal(lengths[0], lengths[1])  # seeded
     assert len(set(lengths[0].tolist())) > 2  # out of phase
     assert lengths[0].min() >= 1 and lengths[0].max() <= 10
+
+
+def test_user_references_grow_the_tables_of_a_fixed_reference_batch():
+    # Per-env user references in a fixed-reference batch, twice: the second grows tables that already hold
+    # several slots, longer than the fixed reference's.
+    venv = make_vec(n=3, duration=0.4)  # 10 steps
+    single = gym.make("UR3LineTracking-v0", sim="kinematic", duration=1.0)
+    try:
+        single.reset(seed=0)
+        poses = np.stack([single.step(np.zeros(6, dtype=np.float32))[4]["desired_pose"] for _ in range(20)])
+        venv.reset(seed=0, options={"reference": [poses[:6], None, poses[:8]]})
+        obs, _ = venv.reset(options={"reference": [None, poses, poses[:15]]})
+        np.testing.assert_allclose(obs[1, obs_slice("desired_position")], poses[1, :3, 3], atol=1e-6)
+        np.testing.assert_allclose(obs[2, obs_slice("desired_position")], poses[1, :3, 3], atol=1e-6)
+        ends = np.zeros(3, dtype=int)
+        for k in range(1, 20):
+            _, _, _, truncated, info = venv.step(np.zeros((3, 6)))
+            ends[truncated & (ends == 0)] = k
+        assert ends.tolist() == [10, 19, 14]
+    finally:
+        venv.close()
+        single.close()

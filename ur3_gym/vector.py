@@ -54,12 +54,12 @@ class _TableBank:
         """Grow to ``n_slots`` slots of ``length`` instants each (new room filled with the fixed table)."""
         if self.p.shape[0] >= n_slots and self.length >= length:
             return
-        slots, old_len = max(n_slots, self.p.shape[0]), self.length
-        new_len = max(length, old_len)
+        old_slots, old_len = self.p.shape[:2]  # read before the loop replaces p
+        slots, new_len = max(n_slots, old_slots), max(length, old_len)
         for name, width in (("p", 3), ("Q", 4), ("twist", 6)):
             grown = np.zeros((slots, new_len, width))
             grown[:] = np.pad(getattr(self.fixed, name), ((0, new_len - len(self.fixed.p)), (0, 0)), mode="edge")
-            grown[: self.p.shape[0], :old_len] = getattr(self, name)
+            grown[:old_slots, :old_len] = getattr(self, name)
             setattr(self, name, grown)
 
     def write(self, slot: int, table: tracking.ReferenceTable) -> None:
