@@ -6,9 +6,9 @@ Usage: ``python baselines/results.py [--runs runs]``
    ``baselines/results/classical/``.
 2. Evaluates analytic IK, CLIK pinv, DLS and transpose (K = 10) on every UR model, every task and both backends
    (fixed references, scaled to each robot) into ``baselines/results/models/<robot>/``: a table per model.
-3. Scores the learned agents trained into ``RUNS`` by ``train.py`` or ``baselines/sweep.py`` (every ``RUNS/*/best_model.zip``)
-   on the same fixed references into ``baselines/results/learned/``, aggregates them over seeds (mean and
-   standard deviation) and draws their learning curves (``eval/curve.csv``) into
+3. Scores the learned agents trained into ``RUNS`` by ``train.py`` or ``baselines/sweep.py`` (every
+   ``RUNS/*/best_model.zip``) on the same fixed references into ``baselines/results/learned/``, aggregates
+   them over seeds (mean and standard deviation) and draws their learning curves (``eval/curve.csv``) into
    ``baselines/results/learning_curves_*.png``. The best model of each (algorithm, task, backend) is copied to
    ``baselines/models/`` so that the learned rows can be re-scored without retraining.
    Without a ``RUNS`` folder the learned table is rebuilt from the stored ``baselines/results/learned_summary.json``.
@@ -182,7 +182,7 @@ def main() -> None:
         aggregated = json.loads(stored.read_text())["aggregated"]
     else:
         aggregated = None
-        print(f"no trained runs in {runs}: learned rows left out (python baselines/sweep.py --out runs)", file=sys.stderr)
+        print(f"no trained runs in {runs}: learned rows left out (baselines/sweep.py --out runs)", file=sys.stderr)
     if aggregated:
         sections += ["## Learned agents (best model of each seed, fixed references)\n", _learned_table(aggregated)]
     generated = "\n".join([BEGIN, *sections, END])
