@@ -139,6 +139,47 @@ def _models(out: pathlib.Path) -> list[str]:
     return sections
 
 
+def _mm(row: dict) -> str:
+    ended = " (ended)" if row["terminated"] == "True" else ""
+    return f"{float(row['rms_position_error_m']) * 1e3:.2f}{ended}"
+
+
+def _at(run: list[dict], steps: int) -> str:
+    return _mm(min(run, key=lambda r: abs(int(r["timesteps"]) - steps)))
+
+
+def _curve_row(config: str, seed: str, run: list[dict]) -> str:
+    ok = [r for r in run if r["terminated"] != "True"]
+    best = min(ok, key=lambda r: float(r["rms_position_error_m"])) if ok else None
+    best_text = f"{_mm(best)} ({int(best['timesteps']):,})" if best else "-"
+    failed = sum(r["terminated"] == "True" for r in run)
+    return (f"| {config} | {seed} | {_at(run, 300_000)} | {_at(run, 600_000)} | {_at(run, 1_200_000)} | {best_text} "
+            f"| {failed}/{len(run)} | {float(run[-1]['wall_s']):.0f} |")  # fmt: skip
+
+
+def _batch_learning(results: pathlib.Path) -> list[str]:
+    """The section on large-batch PPO (``benchmarks/learning_per_step.py``), from its CSV files."""
+    sections = []
+    for path in sorted(results.glob("learning_*.csv")):
+        rows = list(csv.DictReader(path.open()))
+        task = path.stem.removeprefix("learning_")
+        lines = [
+            f"### {task}: PPO, default config (4 envs in one process) against the large-batch config (native)\n",
+            f"![learning curves](results/{path.stem}.png)\n",
+            "| config | seed | RMS pos at 300k [mm] | at 600k | at 1.2M | best [mm] (at) "
+            "| evaluations ended on a joint limit | wall [s] |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for config in dict.fromkeys(r["config"] for r in rows):
+            for seed in dict.fromkeys(r["seed"] for r in rows if r["config"] == config):
+                lines.append(_curve_row(config, seed, [r for r in rows if (r["config"], r["seed"]) == (config, seed)]))
+        sections += ["\n".join(lines), ""]
+    if sections:
+        title = "## Large-batch PPO on the native vector env (fixed reference, `benchmarks/learning_per_step.py`)\n"
+        sections.insert(0, title)
+    return sections
+
+
 def _learned_table(aggregated: list[dict]) -> str:
     lines = [
         "| agent | task | backend | seeds | timesteps | RMS pos [mm] mean ± std | RMS ori [deg] mean ± std "
@@ -185,6 +226,7 @@ def main() -> None:
         print(f"no trained runs in {runs}: learned rows left out (baselines/sweep.py --out runs)", file=sys.stderr)
     if aggregated:
         sections += ["## Learned agents (best model of each seed, fixed references)\n", _learned_table(aggregated)]
+    sections += _batch_learning(results)
     generated = "\n".join([BEGIN, *sections, END])
     path = HERE / "RESULTS.md"
     text = path.read_text() if path.exists() else f"# Results\n\n{BEGIN}\n{END}\n"

@@ -4,8 +4,9 @@ Run: ``python benchmarks/learning_per_step.py [--timesteps N] [--seeds 0 1 2] [-
 Both configs come from ``ur3_gym/configs/hyperparams.yaml`` (``default.ppo`` and its ``native`` override), train
 on the fixed reference (kinematic backend), and are evaluated deterministically on it every ``--eval-every``
 steps (RMS position error of one episode). Writes ``benchmarks/results/learning_<task>.csv`` (one row per
-evaluation) and ``learning_<task>.png`` (both curves against timesteps, mean over seeds), and prints the final
-errors and the wall time of each run.
+evaluation) and ``learning_<task>.png`` (both curves against timesteps, one line per seed) into
+``baselines/results/`` (``--out``), where ``baselines/results.py`` puts them in RESULTS.md; prints the final and
+best errors and the wall time of each run.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import yaml
 
 import ur3_gym  # noqa: F401
 
-OUT = pathlib.Path(__file__).parent / "results"
+OUT = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "results"
 CONFIG = pathlib.Path(ur3_gym.__file__).parent / "configs" / "hyperparams.yaml"
 
 
@@ -132,21 +133,22 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="UR3LineTracking-v0")
-    parser.add_argument("--timesteps", type=int, default=1_000_000)
-    parser.add_argument("--eval-every", type=int, default=50_000)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--timesteps", type=int, default=1_200_000)
+    parser.add_argument("--eval-every", type=int, default=100_000)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--out", type=pathlib.Path, default=OUT)
     args = parser.parse_args()
     rows: list[dict] = []
     for name, hyper in load_configs().items():
         for seed in args.seeds:
             rows += train_one(name, hyper, args.task, seed, args.timesteps, args.eval_every)
-    OUT.mkdir(exist_ok=True)
+    args.out.mkdir(parents=True, exist_ok=True)
     stem = f"learning_{args.task}"
-    with (OUT / f"{stem}.csv").open("w", newline="") as f:
+    with (args.out / f"{stem}.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    plot(rows, OUT / f"{stem}.png", f"PPO on {args.task}, kinematic, fixed reference")
+    plot(rows, args.out / f"{stem}.png", f"PPO on {args.task}, kinematic, fixed reference")
     for name in dict.fromkeys(r["config"] for r in rows):
         mine = [r for r in rows if r["config"] == name]
         for seed in dict.fromkeys(r["seed"] for r in mine):
