@@ -1,11 +1,11 @@
 """Batched stepping, side by side in one run: the native vector env, the single env, Gymnasium's SyncVectorEnv.
 
 Run: ``python benchmarks/bench_vector.py [--quick] [--skip-ppo]``. Kinematic backend, ``UR3LineTracking-v0``,
-best of 3 repeats. Actions: Gaussian, std 0.135 (the initial exploration of the PPO config, log_std -2), with the
-fixed reference and with ``randomize=True`` (a random reference drawn at every reset); a last row uses uniform
-actions in [-1, 1], whose joint-limit terminations make every env reset often (the worst case for
-randomised resets). Prints tables and writes
-``benchmarks/results/vector.json``. Sections:
+best of 3 repeats, the native env's first episodes staggered (resets at a steady rate). Actions: Gaussian,
+std 0.135 (the initial exploration of the PPO config, log_std -2), with the fixed reference and with
+``randomize=True`` (a random reference drawn at every reset); a last row uses uniform actions in [-1, 1], whose
+joint-limit terminations make every env reset often (the worst case for randomised resets). Prints tables and
+writes ``benchmarks/results/vector.json``. Sections:
 
 * env steps/s: native vector env at N = 1, 64, 1024, 4096; the single env (``gym.make``); ``SyncVectorEnv`` of
   N single envs. Targets (issue #10): >= 500,000 env-steps/s at N = 1024 and >= 20x the single env.
@@ -46,8 +46,11 @@ def _best(fn, repeats: int = 3) -> float:
 def native_steps_per_s(n_envs: int, steps: int, randomize: bool = True, uniform: bool = False) -> float:
     kwargs = {**KW, "randomize": randomize}
     venv = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode="vector_entry_point", **kwargs)
-    venv.reset(seed=0)
-    actions = _actions(np.random.default_rng(0), (16, n_envs, 6), uniform)
+    rng = np.random.default_rng(0)
+    # Staggered first episodes: the envs reset at a steady rate (N / episode length per step), as in training,
+    # instead of all at once after one episode.
+    venv.reset(seed=0, options={"first_episode_steps": rng.integers(1, venv.unwrapped.episode_steps + 1)})
+    actions = _actions(rng, (16, n_envs, 6), uniform)
     for a in actions[:4]:  # warm-up
         venv.step(a)
 
@@ -186,7 +189,7 @@ def main() -> None:
         single = single_steps_per_s(int(20000 * scale) or 100, randomize)
         rows.append({"env": "single (gym.make)", "reference": ref, "n_envs": 1, "steps_per_s": single})
         for n in (1, 64, 1024, 4096):
-            steps = max(10, int(scale * max(200, 400000 // n)))
+            steps = max(10, int(scale * max(200, min(5000, 400000 // n))))
             sps = native_steps_per_s(n, steps, randomize)
             rows.append({"env": "native", "reference": ref, "n_envs": n, "steps_per_s": sps})
         for n in (64, 1024):
