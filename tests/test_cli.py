@@ -104,13 +104,7 @@ def test_train_errors(config, args, words, tmp_path):
 
 
 def test_train_native_vec(tmp_path):
-    import ur3_gym.vector
-
     config = _config(tmp_path, TINY)
-    if not hasattr(ur3_gym.vector, "make_sb3_vec_env"):
-        proc = _run(TRAIN, "--vec", "native", "--sim", "kinematic", "--config", config, "--out", str(tmp_path / "r"))
-        _assert_one_error_line(proc, "--vec native", "not available yet")
-        return
     # PyBullet (the default backend) is not batched: one line, no folder.
     proc = _run(TRAIN, "--vec", "native", "--timesteps", "64", "--config", config, "--out", str(tmp_path / "p"))
     _assert_one_error_line(proc, "--vec native", "kinematic backend only")

@@ -333,13 +333,3 @@ def test_training_vec_env_kinds():
         make_training_vec_env("UR3LineTracking-v0", 1, 0, KINEMATIC_SHORT, vec="threads")
     with pytest.raises(ValueError, match="kinematic backend only"):
         make_training_vec_env("UR3LineTracking-v0", 1, 0, {"duration": 2.0}, vec="native")
-
-
-def test_native_vec_missing_is_a_clear_error(monkeypatch):
-    import ur3_gym.vector
-    from ur3_gym.training import make_training_vec_env
-
-    # Our own module without the hook, as before the native vector env existed.
-    monkeypatch.delattr(ur3_gym.vector, "make_sb3_vec_env", raising=False)
-    with pytest.raises(ValueError, match="not available yet"):
-        make_training_vec_env("UR3LineTracking-v0", 1, 0, KINEMATIC_SHORT, vec="native")

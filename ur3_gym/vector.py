@@ -34,7 +34,7 @@ from ur3_gym.observation import observation_bounds
 from ur3_gym.robots import get_robot
 from ur3_gym.tasks import TASKS, Task
 
-__all__ = ["TrackingVectorEnv", "VECTOR_ENV_CLASSES", "make_sb3_vec_env"]
+__all__ = ["TrackingVectorEnv", "VECTOR_ENV_CLASSES"]
 
 _INFO_KEYS = ("time", "position_error", "orientation_error", "action_clipped", "joint_limit_violation", "is_success")
 
@@ -411,12 +411,3 @@ for _task in TASKS.values():
     VECTOR_ENV_CLASSES[_task.env_id] = _cls
     __all__.append(_cls.__name__)
 
-
-def make_sb3_vec_env(env_id: str, n_envs: int, seed: int | None = None, **env_kwargs):
-    """The native vector env of ``env_id`` as a stable-baselines3 ``VecEnv``; see ``ur3_gym.sb3``.
-
-    Imported lazily, so that this module does not need stable-baselines3.
-    """
-    from ur3_gym.sb3 import make_sb3_vec_env as make
-
-    return make(env_id, n_envs, seed, **env_kwargs)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
-
 import gymnasium as gym
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
@@ -11,6 +9,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from ur3_gym.cliutil import import_pybullet_quietly, resolved_env_kwargs
 from ur3_gym.residual import ResidualSpec, base_actions, combine, make_base
 from ur3_gym.robots import get_robot
+from ur3_gym.sb3 import make_sb3_vec_env
 
 __all__ = ["VEC_KINDS", "ResidualVecEnv", "check_vec", "default_vec", "make_training_vec_env"]
 
@@ -91,14 +90,6 @@ class ResidualVecEnv(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-def _native_maker():
-    try:
-        vector = importlib.import_module("ur3_gym.vector")
-    except ImportError:
-        vector = None
-    return getattr(vector, "make_sb3_vec_env", None)
-
-
 def default_vec(env_kwargs: dict, n_envs: int | None = None) -> str:
     """The vectorisation when none is asked for.
 
@@ -114,13 +105,7 @@ def check_vec(vec: str | None, env_kwargs: dict) -> None:
     """Raise ValueError unless ``make_training_vec_env`` can build ``vec`` for ``env_kwargs`` (checked first)."""
     if vec is not None and vec not in VEC_KINDS:
         raise ValueError(f"vec {vec!r}: expected one of {list(VEC_KINDS)}")
-    if vec != "native":
-        return
-    if _native_maker() is None:
-        raise ValueError(
-            "--vec native: not available yet (ur3_gym.vector has no make_sb3_vec_env); use --vec dummy or subproc"
-        )
-    if env_kwargs.get("sim", "pybullet") != "kinematic":  # the env's default backend is PyBullet
+    if vec == "native" and env_kwargs.get("sim", "pybullet") != "kinematic":  # the env's default backend is PyBullet
         raise ValueError(
             "--vec native: the native vector env steps the kinematic backend only (add --sim kinematic); "
             "for PyBullet use --vec subproc"
@@ -144,7 +129,7 @@ def make_training_vec_env(
         seed: Seed of the first environment.
         env_kwargs: ``gym.make`` keyword arguments.
         vec: "dummy" (``DummyVecEnv``: the environments stepped in turn in this process), "subproc"
-            (``SubprocVecEnv``: one process each), "native" (``ur3_gym.vector.make_sb3_vec_env``: one batched
+            (``SubprocVecEnv``: one process each), "native" (``ur3_gym.sb3.make_sb3_vec_env``: one batched
             environment of the kinematic backend, which fills ``info["episode"]`` and the tracking ``info`` keys
             itself), or None: "dummy", today's behaviour (the shipped budgets run two trainings side by side
             on 2 cores, where worker processes only add overhead).
@@ -155,8 +140,7 @@ def make_training_vec_env(
         An SB3 ``VecEnv`` (with per-env Monitor statistics for "dummy" and "subproc").
 
     Raises:
-        ValueError: Unknown ``vec``; "native" for the PyBullet backend, or while ``ur3_gym.vector`` does not
-            provide it.
+        ValueError: Unknown ``vec``, or "native" for the PyBullet backend.
     """
     env_kwargs = dict(env_kwargs or {})
     check_vec(vec, env_kwargs)
@@ -169,7 +153,7 @@ def make_training_vec_env(
 
 def _make_vec(env_id: str, n_envs: int, seed: int, env_kwargs: dict, vec: str, reward_scale: float) -> VecEnv:
     if vec == "native":
-        venv = _native_maker()(env_id, n_envs, seed, **env_kwargs)
+        venv = make_sb3_vec_env(env_id, n_envs, seed, **env_kwargs)
         return _ScaleVecReward(venv, reward_scale) if reward_scale != 1.0 else venv
     return make_vec_env(
         _MakeEnv(env_id),
