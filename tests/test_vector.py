@@ -269,3 +269,20 @@ def test_user_references_grow_the_tables_of_a_fixed_reference_batch():
     finally:
         venv.close()
         single.close()
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"control_freq": -1.0}, "control_freq"),
+        ({"orientation_weight": -0.1}, "orientation_weight"),
+        ({"init_noise": float("nan")}, "init_noise"),
+        ({"timing": "cubic"}, "timing"),
+        ({"render_mode": "human"}, "render_mode"),
+        ({"robot": "ur99"}, "robot"),
+        ({"duration": 1e9}, "duration"),
+    ],
+)
+def test_bad_arguments_raise_as_in_the_single_env(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_vec(n=2, **kwargs)

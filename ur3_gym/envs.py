@@ -44,6 +44,51 @@ def _check_arguments(sim, render_mode, control_freq, orientation_weight, init_no
         raise ValueError(f"timing: expected one of {sorted(traj.TIMING_LAWS)}, got {timing!r}")
 
 
+def configure_tracking(
+    env,
+    render_modes,
+    *,
+    sim,
+    render_mode,
+    randomize,
+    control_freq,
+    duration,
+    timing,
+    orientation_weight,
+    init_noise,
+    robot,
+    physics_time_step,
+    success_position_threshold,
+    success_orientation_threshold,
+    render_size,
+) -> None:
+    """Check the arguments shared by the single and the vector env and set the settings both derive from them.
+
+    Sets ``robot``, ``render_mode``, ``randomize``, ``control_freq``, ``dt``, ``timing``, ``orientation_weight``,
+    ``init_noise``, the success thresholds, ``render_size``, ``duration``, ``_default_n_steps`` and
+    ``_fixed_reference`` (the task's, sized for the robot) on ``env``, whose class sets ``task``.
+    ``physics_time_step`` is checked where the PyBullet simulator is built.
+
+    Raises:
+        ValueError: A bad argument, with what was expected.
+    """
+    _check_arguments(sim, render_mode, control_freq, orientation_weight, init_noise, timing, render_modes)
+    env.robot = get_robot(robot)
+    env.render_mode = render_mode
+    env.randomize = bool(randomize)
+    env.control_freq = float(control_freq)
+    env.dt = 1.0 / env.control_freq
+    env.timing = timing
+    env.orientation_weight = float(orientation_weight)
+    env.init_noise = float(init_noise)
+    env.success_position_threshold = float(success_position_threshold)
+    env.success_orientation_threshold = float(success_orientation_threshold)
+    env.render_size = tuple(render_size)
+    env.duration = float(env.task.duration_for(env.robot) if duration is None else duration)
+    env._default_n_steps = episode_steps(env.duration, env.control_freq)
+    env._fixed_reference = env.task.fixed_reference(env.robot, env.duration, env.timing)
+
+
 def episode_steps(duration: float, control_freq: float) -> int:
     """Number of control steps of a reference of ``duration`` seconds, checked against the bound.
 
@@ -121,27 +166,11 @@ class UR3TrackingEnv(gym.Env):
             "success_orientation_threshold": success_orientation_threshold,
             "render_size": render_size,
         }
-        _check_arguments(
-            sim, render_mode, control_freq, orientation_weight, init_noise, timing, self.metadata["render_modes"]
-        )
-        self.robot = get_robot(robot)
+        configure_tracking(self, self.metadata["render_modes"], **self._init_kwargs)
         self.sim_backend = sim
-        self.render_mode = render_mode
-        self.randomize = bool(randomize)
-        self.control_freq = float(control_freq)
-        self.dt = 1.0 / self.control_freq
-        self.timing = timing
-        self.orientation_weight = float(orientation_weight)
-        self.init_noise = float(init_noise)
-        self.success_position_threshold = float(success_position_threshold)
-        self.success_orientation_threshold = float(success_orientation_threshold)
-        self.render_size = tuple(render_size)
         # Per-instance copy: never mutate the class-level dict.
         self.metadata = {**type(self).metadata, "render_fps": self.control_freq}
-        self.duration = float(self.task.duration_for(self.robot) if duration is None else duration)
-        self._default_n_steps = episode_steps(self.duration, self.control_freq)
         self.n_steps = self._default_n_steps
-        self._fixed_reference = self.task.fixed_reference(self.robot, self.duration, self.timing)
         self.sim = self._make_sim(physics_time_step)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)

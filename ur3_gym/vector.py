@@ -29,9 +29,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ur3_gym import tracking
-from ur3_gym.envs import episode_steps
+from ur3_gym.envs import configure_tracking
 from ur3_gym.observation import observation_bounds
-from ur3_gym.robots import get_robot
 from ur3_gym.tasks import TASKS, Task
 
 __all__ = ["TrackingVectorEnv", "VECTOR_ENV_CLASSES"]
@@ -116,27 +115,32 @@ class TrackingVectorEnv(VectorEnv):
             )
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive integer, got {num_envs}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         if self.autoreset_mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode: expected NEXT_STEP or SAME_STEP, got DISABLED")
-        self.metadata = {**type(self).metadata, "render_fps": control_freq, "autoreset_mode": self.autoreset_mode}
         self.num_envs = int(num_envs)
-        self.render_mode = render_mode
-        self.robot = get_robot(robot)
-        self.randomize = bool(randomize)
-        self.control_freq = float(control_freq)
-        self.dt = 1.0 / self.control_freq
-        self.timing = timing
-        self.orientation_weight = float(orientation_weight)
-        self.init_noise = float(init_noise)
-        self.success_position_threshold = float(success_position_threshold)
-        self.success_orientation_threshold = float(success_orientation_threshold)
-        self.render_size = tuple(render_size)
-        self.duration = float(self.task.duration_for(self.robot) if duration is None else duration)
-        self._default_n_steps = episode_steps(self.duration, self.control_freq)
-        self._fixed_reference = self.task.fixed_reference(self.robot, self.duration, self.timing)
+        configure_tracking(
+            self,
+            type(self).metadata["render_modes"],
+            sim=sim,
+            render_mode=render_mode,
+            randomize=randomize,
+            control_freq=control_freq,
+            duration=duration,
+            timing=timing,
+            orientation_weight=orientation_weight,
+            init_noise=init_noise,
+            robot=robot,
+            physics_time_step=physics_time_step,
+            success_position_threshold=success_position_threshold,
+            success_orientation_threshold=success_orientation_threshold,
+            render_size=render_size,
+        )
+        self.metadata = {
+            **type(self).metadata,
+            "render_fps": self.control_freq,
+            "autoreset_mode": self.autoreset_mode,
+        }
         t = np.arange(self._default_n_steps + 1) * self.dt
         self._bank = _TableBank(tracking.tabulate(self._fixed_reference.poses(t), self.dt))
         if self.randomize:
