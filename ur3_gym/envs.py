@@ -213,15 +213,11 @@ class UR3TrackingEnv(gym.Env):
             return tracking.user_reference_table(user, self._default_n_steps, self.dt, self._dh)
         if self.randomize:
             self.reference = self.task.random_reference(self.np_random, self.robot, self.duration, self.timing)
-            return self._tabulate(self.reference)
+            return tracking.tabulate_reference(self.reference, self._default_n_steps, self.dt)
         if self._fixed_table is None:  # the fixed reference's table is built once
-            self._fixed_table = self._tabulate(self._fixed_reference)
+            self._fixed_table = tracking.tabulate_reference(self._fixed_reference, self._default_n_steps, self.dt)
         self.reference = self._fixed_reference
         return self._fixed_table
-
-    def _tabulate(self, reference: traj.Reference) -> tracking.ReferenceTable:
-        t = np.arange(self._default_n_steps + 1) * self.dt
-        return tracking.tabulate(reference.poses(t), self.dt)
 
     # ---------------------------------------------------------------------------------------------- gym API
 

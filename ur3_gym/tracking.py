@@ -27,7 +27,9 @@ __all__ = [
     "tabulate",
     "check_user_poses",
     "user_reference_table",
+    "tabulate_reference",
     "start_joints",
+    "perturb_joints",
     "observe",
     "reward",
     "success",
@@ -79,6 +81,11 @@ def tabulate(T: np.ndarray, dt: float) -> ReferenceTable:
     twist[:-1, :3] = np.diff(p, axis=0) / dt
     twist[:-1, 3:] = kin.rotation_vector(R[1:] @ np.swapaxes(R[:-1], 1, 2)) / dt
     return ReferenceTable(T, p, kin.quaternion_from_rotation(R), twist)
+
+
+def tabulate_reference(reference: traj.Reference, n_steps: int, dt: float) -> ReferenceTable:
+    """``tabulate`` a built-in reference at its control instants k dt, k = 0..n_steps."""
+    return tabulate(reference.poses(np.arange(n_steps + 1) * dt), dt)
 
 
 def _first_bad(bad: np.ndarray, dt: float, what: str, expected: str) -> None:
@@ -156,10 +163,14 @@ def start_joints(T0: np.ndarray, robot: RobotSpec, rng: np.random.Generator, ini
     Returns:
         Joint positions (6,) within the limits.
     """
-    q_min, q_max = robot.q_min_array, robot.q_max_array
-    q0 = kin.ik_closest(T0, robot.home_q_array, robot.dh, q_min, q_max)
+    q0 = kin.ik_closest(T0, robot.home_q_array, robot.dh, robot.q_min_array, robot.q_max_array)
+    return perturb_joints(q0, robot, rng, init_noise)
+
+
+def perturb_joints(q0: np.ndarray, robot: RobotSpec, rng: np.random.Generator, init_noise: float) -> np.ndarray:
+    """``q0`` plus a uniform perturbation of +-``init_noise`` rad per joint (drawn only when > 0), in the limits."""
     if init_noise > 0:
-        q0 = np.clip(q0 + rng.uniform(-init_noise, init_noise, 6), q_min, q_max)
+        q0 = np.clip(q0 + rng.uniform(-init_noise, init_noise, 6), robot.q_min_array, robot.q_max_array)
     return q0
 
 

@@ -141,8 +141,7 @@ class TrackingVectorEnv(VectorEnv):
             "render_fps": self.control_freq,
             "autoreset_mode": self.autoreset_mode,
         }
-        t = np.arange(self._default_n_steps + 1) * self.dt
-        self._bank = _TableBank(tracking.tabulate(self._fixed_reference.poses(t), self.dt))
+        self._bank = _TableBank(tracking.tabulate_reference(self._fixed_reference, self._default_n_steps, self.dt))
         if self.randomize:
             self._bank.ensure(self.num_envs + 1, self._default_n_steps + 1)
 
@@ -183,7 +182,7 @@ class TrackingVectorEnv(VectorEnv):
             table = tracking.user_reference_table(user, self._default_n_steps, self.dt, self._dh)
         elif self.randomize:
             ref = self.task.random_reference(self._rng(i), self.robot, self.duration, self.timing)
-            table = tracking.tabulate(ref.poses(np.arange(self._default_n_steps + 1) * self.dt), self.dt)
+            table = tracking.tabulate_reference(ref, self._default_n_steps, self.dt)
         else:
             self._slot[i] = 0
             self._n_steps[i] = self._default_n_steps
@@ -198,10 +197,7 @@ class TrackingVectorEnv(VectorEnv):
         if table is None:
             if self._q0_fixed is None:  # the start of the fixed reference, computed once
                 self._q0_fixed = tracking.start_joints(self._bank.fixed.T[0], self.robot, None, 0.0)
-            q0 = self._q0_fixed
-            if self.init_noise > 0:
-                noise = self._rng(i).uniform(-self.init_noise, self.init_noise, 6)
-                q0 = np.clip(q0 + noise, self._q_min, self._q_max)
+            q0 = tracking.perturb_joints(self._q0_fixed, self.robot, self._rng(i), self.init_noise)
         else:
             q0 = tracking.start_joints(table.T[0], self.robot, self._rng(i), self.init_noise)
         self._q[i] = q0
