@@ -50,31 +50,20 @@ def rms_on_fixed_reference(model, env_id: str) -> tuple[float, bool]:
 
 
 def train_one(name: str, hyper: dict, env_id: str, seed: int, timesteps: int, eval_every: int) -> list[dict]:
+    import tempfile
+
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from ur3_gym.training.features import TrackingFeatures
+    from ur3_gym.training.run import _make_model
     from ur3_gym.training.vec import make_training_vec_env
 
     torch.set_num_threads(1)
-    hyper = dict(hyper)
-    n_envs = hyper.pop("n_envs")
-    reward_scale = hyper.pop("reward_scale", 1.0)
-    policy_kwargs = dict(hyper.pop("policy_kwargs", {}))
-    activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[policy_kwargs.pop("activation_fn", "tanh")]
-    for key in ("n_timesteps", "eval_freq", "checkpoint_freq"):
-        hyper.pop(key, None)
     vec = "native" if "native" in name else "dummy"
-    env = make_training_vec_env(env_id, n_envs, seed, {"sim": "kinematic"}, vec=vec, reward_scale=reward_scale)
-    model = PPO(
-        "MlpPolicy",
-        env,
-        seed=seed,
-        device="cpu",
-        policy_kwargs={**policy_kwargs, "activation_fn": activation, "features_extractor_class": TrackingFeatures},
-        **hyper,
-    )
+    env = make_training_vec_env(env_id, hyper["n_envs"], seed, {"sim": "kinematic"}, vec=vec,
+                                reward_scale=float(hyper.get("reward_scale", 1.0)))  # fmt: skip
+    tmp = tempfile.TemporaryDirectory()  # the model's TensorBoard folder, not kept
+    model = _make_model("ppo", hyper, env, seed, pathlib.Path(tmp.name), None)  # as train.py builds it
     rows: list[dict] = []
     start = time.perf_counter()
 
@@ -103,6 +92,7 @@ def train_one(name: str, hyper: dict, env_id: str, seed: int, timesteps: int, ev
 
     model.learn(timesteps, callback=Eval())
     env.close()
+    tmp.cleanup()
     return rows
 
 
