@@ -171,3 +171,34 @@ def test_randomized_training_selects_on_the_validation_suite(sim, tiny_config, t
     (rec,) = evaluate([ENV], [f"ppo:{run / 'best_model.zip'}"], sims=(sim,), env_kwargs={"duration": 1.0},
                       out=None, progress=False, suites=("validation",), suite_size=4)  # fmt: skip
     assert rec["statistics"]["rms_position_error_m"]["median"] == pytest.approx(best, rel=1e-5)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_zeroed_action_head_acts_zero(algo):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from ur3_gym.algorithms import algorithm_class
+    from ur3_gym.training.run import zero_action_head
+
+    venv = make_vec_env(ENV, n_envs=1, env_kwargs=SHORT)
+    kwargs = {} if algo == "ppo" else {"buffer_size": 100}
+    model = algorithm_class(algo)("MlpPolicy", venv, seed=0, device="cpu", **kwargs)
+    obs = _observations(10)
+    assert np.abs(model.predict(obs, deterministic=True)[0]).max() > 0  # SB3's own init: not zero
+    zero_action_head(model)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], 0.0)
+    venv.close()
+
+
+def test_residual_run_is_scored_as_its_base_before_learning(tiny_config, tmp_path):
+    """The first curve row (timestep 0) of a residual run is the base controller's own validation score."""
+    run = tmp_path / "res"
+    kwargs = {"sim": "kinematic", "duration": 1.0, "randomize": True}
+    train("ppo", ENV, run, timesteps=128, seed=0, env_kwargs=kwargs, config=tiny_config, progress_bar=False,
+          residual=DLS, residual_scale=0.5)  # fmt: skip
+    first = next(csv.DictReader((run / "eval" / "curve.csv").open()))
+    assert int(first["timesteps"]) == 0
+    (rec,) = evaluate([ENV], [DLS], sims=("kinematic",), env_kwargs={"duration": 1.0}, out=None, progress=False,
+                      suites=("validation",), suite_size=4)  # fmt: skip
+    assert float(first["rms_position_error_m"]) == pytest.approx(rec["statistics"]["rms_position_error_m"]["median"],
+                                                                 rel=1e-9)  # fmt: skip

@@ -59,7 +59,8 @@ class _ModelSelection(BaseCallback):
     """Scores the model every ``eval_freq`` steps (``score``); keeps the best model by RMS position error.
 
     Each evaluation appends a row to ``RUN/eval/curve.csv`` and logs ``eval/*``; a lower RMS position error
-    than every earlier row (of this run, resumed runs included) saves ``RUN/best_model.zip``.
+    than every earlier row (of this run, resumed runs included) saves ``RUN/best_model.zip``. A fresh run is
+    scored before its first update too, so a residual agent that learns nothing useful is selected as its base.
 
     Args:
         run_dir: The run folder.
@@ -87,6 +88,8 @@ class _ModelSelection(BaseCallback):
 
     def _on_training_start(self) -> None:
         self.next_eval = self.num_timesteps + self.eval_freq
+        if self.num_timesteps == 0:  # a fresh run: the untrained model (a residual agent's base) is a candidate
+            self.evaluate()
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self.next_eval:

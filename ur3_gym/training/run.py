@@ -126,6 +126,44 @@ def _check_env_builds(env_id: str, env_kwargs: dict) -> None:
     gym.make(env_id, **env_kwargs).close()
 
 
+def torch_threads(vec: str) -> int:
+    """Torch threads of a run: ``UR3_GYM_TORCH_THREADS`` if set, else every core with the native vector env, else 1.
+
+    The native env steps all envs in this process between two updates, so the update (3/4 of the time of PPO's
+    large-batch config) may use every core; subprocess envs need the cores for themselves, and parallel runs
+    (a sweep sets the variable to its cores per trial) slow each other down badly when each spins up all cores.
+    """
+    asked = os.environ.get("UR3_GYM_TORCH_THREADS")
+    if asked:
+        if not asked.isdigit() or int(asked) < 1:
+            raise ValueError(f"UR3_GYM_TORCH_THREADS: expected an integer >= 1, got {asked!r}")
+        return int(asked)
+    if vec != "native":
+        return 1
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def zero_action_head(model) -> None:
+    """Zero the last layer of the actor's mean: the agent's deterministic action is 0 for every observation.
+
+    A residual agent then starts as its base controller exactly (Silver et al. 2018 initialise the residual
+    this way), and learning only has to find what the base misses; SB3's own initialisation leaves a mean of
+    up to ~1e-2, a drift that the base's feedback has to fight from the first step.
+    """
+    policy = model.policy
+    if hasattr(policy, "action_net"):  # PPO, A2C: the Gaussian's mean
+        layers = [policy.action_net]
+    else:  # SAC: actor.mu; TD3: actor.mu = Sequential(..., Linear, Tanh), and its target copy
+        mu = policy.actor.mu
+        layers = [mu if isinstance(mu, torch.nn.Linear) else [m for m in mu if isinstance(m, torch.nn.Linear)][-1]]
+    with torch.no_grad():
+        for layer in layers:
+            layer.weight.zero_()
+            layer.bias.zero_()
+    if getattr(policy, "actor_target", None) is not None:
+        policy.actor_target.load_state_dict(policy.actor.state_dict())
+
+
 def _make_model(algo: str, hp: dict, vec_env, seed: int, run_dir: pathlib.Path, resume_from: pathlib.Path | None):
     algo_cls = algorithm_class(algo)
     if resume_from is not None:
@@ -224,9 +262,6 @@ def train(
     check_env_id(env_id)
     env_kwargs = dict(env_kwargs or {})
     check_env_kwargs(env_id, env_kwargs)
-    # One thread per process: small networks gain nothing from more, and parallel runs on a small machine
-    # slow each other down badly when every process spins up all the cores.
-    torch.set_num_threads(int(os.environ.get("UR3_GYM_TORCH_THREADS") or 1))
     if seed < 0:
         seed = draw_seed()
         print(f"seed: drew {seed}", flush=True)
@@ -240,6 +275,7 @@ def train(
         if value < 1:
             raise ValueError(f"{name}: expected an integer >= 1, got {value}")
     vec = vec or default_vec(env_kwargs, n_envs)
+    torch.set_num_threads(torch_threads(vec))
     _check_env_builds(env_id, env_kwargs)
     resume_from = _resolve_resume(resume, algo)
     spec = _resolve_residual(residual, residual_scale, resume_from)
@@ -321,6 +357,8 @@ def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, res
         model = built["model"] = _make_model(algo, hp, vec_env, seed, run_dir, resume_from)
         if spec is not None:  # saved with every checkpoint and model: evaluate.py finds the base there
             setattr(model, RESIDUAL_ATTRIBUTE, spec.as_dict())
+            if resume_from is None:
+                zero_action_head(model)
         checkpoint = CheckpointCallback(save_freq=max(1, int(hp.get("checkpoint_freq", 50_000)) // n_envs),
                                         save_path=str(run_dir / "checkpoints"), name_prefix=algo)  # fmt: skip
         interrupted = False

@@ -145,11 +145,15 @@ def trial_summary(trial: Trial) -> dict:
 def run_trial(config: dict) -> None:
     """The Ray Tune trainable: one training run (``config["trial"]``, a ``Trial`` as a dict); reports its summary.
 
+    ``config["threads"]`` (default 1) sets the run's torch threads.
+
     A finished run is skipped; an unfinished one is replaced.
     """
     from ur3_gym.training.run import train
 
     trial = Trial(**config["trial"])
+    # Torch threads = the cores Ray reserved for the trial (not every core of the node).
+    os.environ["UR3_GYM_TORCH_THREADS"] = str(config.get("threads", 1))
     run = pathlib.Path(trial.out)
     if not _finished(run):
         train(trial.algo, trial.env_id, run, timesteps=trial.timesteps, seed=trial.seed,
@@ -199,7 +203,7 @@ def sweep(trials: list[Trial], out, cpus_per_trial: float = 1.0, num_cpus: int |
             ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
     tuner = tune.Tuner(
         tune.with_resources(run_trial, {"cpu": cpus_per_trial}),
-        param_space={"trial": tune.grid_search([asdict(t) for t in trials])},
+        param_space={"trial": tune.grid_search([asdict(t) for t in trials]), "threads": max(1, int(cpus_per_trial))},
         run_config=tune.RunConfig(name="sweep", storage_path=str(root / "_ray"), verbose=0),
     )
     results = tuner.fit()
