@@ -29,6 +29,8 @@ from ur3_gym.residual import ResidualSpec
 
 __all__ = ["Trial", "grid", "run_trial", "sweep", "trial_summary"]
 
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "UR3_GYM_TORCH_THREADS")
+
 
 @dataclass(frozen=True)
 class Trial:
@@ -142,24 +144,40 @@ def trial_summary(trial: Trial) -> dict:
     return {**asdict(trial), "name": trial.name, "state": state, "best_selection_rms_position_error_m": best}
 
 
+def _train_trial(trial: dict) -> None:
+    """One trial's training run (in a child process of the Ray worker: see ``run_trial``)."""
+    from ur3_gym.training.run import train
+
+    trial = Trial(**trial)
+    run = pathlib.Path(trial.out)
+    train(trial.algo, trial.env_id, run, timesteps=trial.timesteps, seed=trial.seed,
+          env_kwargs={"sim": trial.sim, **trial.env_kwargs}, config=trial.config, progress_bar=False,
+          overwrite=run.exists(), residual=trial.residual, residual_scale=trial.residual_scale,
+          command=f"sweep trial {trial.name}")  # fmt: skip
+
+
 def run_trial(config: dict) -> None:
     """The Ray Tune trainable: one training run (``config["trial"]``, a ``Trial`` as a dict); reports its summary.
 
-    ``config["threads"]`` (default 1) sets the run's torch threads.
-
+    ``config["threads"]`` (default 1) sets the run's torch threads. The run goes into a child process: in the
+    Ray worker itself, training shares the interpreter with Ray's threads, whose main thread then burns a core
+    of its own while it waits (two trials on two cores ran at 55 % of the speed of one plain process each).
     A finished run is skipped; an unfinished one is replaced.
+
+    Raises:
+        RuntimeError: The training process failed (its run folder's ``status.json`` says why).
     """
-    from ur3_gym.training.run import train
+    import multiprocessing
 
     trial = Trial(**config["trial"])
     # Torch threads = the cores Ray reserved for the trial (not every core of the node).
     os.environ["UR3_GYM_TORCH_THREADS"] = str(config.get("threads", 1))
-    run = pathlib.Path(trial.out)
-    if not _finished(run):
-        train(trial.algo, trial.env_id, run, timesteps=trial.timesteps, seed=trial.seed,
-              env_kwargs={"sim": trial.sim, **trial.env_kwargs}, config=trial.config, progress_bar=False,
-              overwrite=run.exists(), residual=trial.residual, residual_scale=trial.residual_scale,
-              command=f"sweep trial {trial.name}")  # fmt: skip
+    if not _finished(pathlib.Path(trial.out)):
+        child = multiprocessing.get_context("spawn").Process(target=_train_trial, args=(asdict(trial),))
+        child.start()
+        child.join()
+        if child.exitcode != 0:
+            raise RuntimeError(f"trial {trial.name}: training exited with status {child.exitcode}")
     summary = trial_summary(trial)
     score = summary["best_selection_rms_position_error_m"]
     from ray import tune
@@ -196,14 +214,18 @@ def sweep(trials: list[Trial], out, cpus_per_trial: float = 1.0, num_cpus: int |
     root = pathlib.Path(out).resolve()
     root.mkdir(parents=True, exist_ok=True)
     address = os.environ.get("RAY_ADDRESS")
+    threads = max(1, int(cpus_per_trial))
+    # Every thread pool of a trial (OpenMP under torch, BLAS under numpy) sized to its cores: left at their
+    # defaults, each trial spins a thread per core of the node and two trials on two cores run at half speed.
+    runtime_env = {"env_vars": {name: str(threads) for name in _THREAD_VARIABLES}}
     if not ray.is_initialized():
         if address:
-            ray.init(address=address)
+            ray.init(address=address, runtime_env=runtime_env)
         else:  # local: no dashboard, quiet; a sweep is an ordinary process on this machine
-            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
     tuner = tune.Tuner(
         tune.with_resources(run_trial, {"cpu": cpus_per_trial}),
-        param_space={"trial": tune.grid_search([asdict(t) for t in trials]), "threads": max(1, int(cpus_per_trial))},
+        param_space={"trial": tune.grid_search([asdict(t) for t in trials]), "threads": threads},
         run_config=tune.RunConfig(name="sweep", storage_path=str(root / "_ray"), verbose=0),
     )
     results = tuner.fit()
