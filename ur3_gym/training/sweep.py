@@ -16,11 +16,14 @@ folders in one place, ``OUT`` on a shared file system). Ray is an optional depen
 from __future__ import annotations
 
 import csv
+import ctypes
 import itertools
 import json
 import os
 import pathlib
 import re
+import signal
+import sys
 from dataclasses import asdict, dataclass
 
 from ur3_gym.algorithms import check_algorithm
@@ -29,6 +32,7 @@ from ur3_gym.residual import ResidualSpec
 
 __all__ = ["Trial", "grid", "run_trial", "sweep", "trial_summary"]
 
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "UR3_GYM_TORCH_THREADS")
 
 
@@ -147,6 +151,9 @@ def trial_summary(trial: Trial) -> dict:
 def _train_trial(trial: dict) -> None:
     """One trial's training run (in a child process of the Ray worker: see ``run_trial``)."""
     from ur3_gym.training.run import train
+
+    if sys.platform.startswith("linux"):  # SIGINT when the worker dies (Ray stopped): save, mark interrupted, exit
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
 
     trial = Trial(**trial)
     run = pathlib.Path(trial.out)

@@ -1,0 +1,308 @@
+"""The test-suite leaderboard: classical controllers and the learned agents of a sweep on held-out references.
+
+Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinematic pybullet] [--pybullet-size 50]``
+
+1. Reads the sweep folder of ``baselines/sweep.py`` (its ``sweep.json`` and run folders): every finished run's
+   ``best_model.zip``, chosen on the validation suite during training, is a learned agent; runs are grouped
+   into agent kinds (algorithm and residual base).
+2. For every task and backend, evaluates the built-in controllers (``CLASSICAL``) and every learned agent on the
+   test suite (``evaluate.py --suite test``: 100 references a task; the first ``--pybullet-size`` with PyBullet,
+   whose steps cost ~20x more) into ``baselines/results/leaderboard/<sim>/`` (summary.json, episodes.csv,
+   results.md and the per-reference plots of ``evaluate``). The agents were trained on the kinematic backend;
+   on PyBullet they run zero-shot.
+3. Writes ``baselines/results/leaderboard/leaderboard.json``: per task and backend one row per controller, and
+   per agent kind a row for the seed chosen on the validation suite and a row of the seeds pooled (each
+   reference's metrics averaged over the seeds, then the suite statistics over the references, so the
+   intervals resample references, the unit the suite draws); the hard subset likewise; and the trials of the
+   sweep with their budgets and wall times. ``baselines/results.py`` renders it at the top of RESULTS.md.
+4. Copies the chosen seed's model of each agent kind and task to ``baselines/models/leaderboard/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import pathlib
+import shutil
+import sys
+
+import numpy as np
+import yaml
+
+from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation.stats import suite_statistics
+
+HERE = pathlib.Path(__file__).resolve().parent
+OUT = HERE / "results" / "leaderboard"
+CLASSICAL = (
+    "analytic-ik",
+    "clik-pinv:gain=10",
+    "clik-transpose:gain=10",
+    "clik-dls:gain=10,damping=0.05",
+    "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05",
+)
+ANCHOR = "clik-dls:gain=10,damping=0.05"  # goal 1 of the protocol compares the best agent with this one
+EPISODE_KEYS = ("rms_position_error_m", "rms_orientation_error_rad", "max_position_error_m", "success")
+
+
+def agent_kind(cfg: dict) -> str:
+    """``ppo pure`` or ``ppo residual on BASE x SCALE``: what a run trained, from its ``config.yaml``."""
+    residual = cfg.get("residual")
+    if not residual:
+        return f"{cfg['algo']} pure"
+    return f"{cfg['algo']} residual on {residual['base']} x{residual['scale']:g}"
+
+
+def finished_runs(sweep: pathlib.Path) -> list[dict]:
+    """The sweep's finished runs with a best model: folder, config, kind, selection score, wall time."""
+    runs = []
+    for status_file in sorted(sweep.glob("*/status.json")):
+        run = status_file.parent
+        status = json.loads(status_file.read_text())
+        if status.get("state") != "finished" or not (run / "best_model.zip").is_file():
+            print(f"skipping {run.name}: {status.get('state')}", file=sys.stderr)
+            continue
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        with (run / "eval" / "curve.csv").open() as f:
+            curve = list(csv.DictReader(f))
+        best = min(curve, key=lambda r: float(r["rms_position_error_m"]))
+        runs.append({
+            "run": run.name, "path": str(run), "env_id": cfg["env_id"], "kind": agent_kind(cfg), "seed": cfg["seed"],
+            "timesteps": status["timesteps"], "wall_time_s": status["wall_time_s"],
+            "validation_median_rms_position_error_m": float(best["rms_position_error_m"]),
+            "selected_at_timesteps": int(best["timesteps"]),
+        })  # fmt: skip
+    return runs
+
+
+def _episodes(folder: pathlib.Path) -> dict[tuple[str, str, str], list[dict]]:
+    """episodes.csv of an evaluation, grouped by (env id, sim, policy), ordered by reference."""
+    groups: dict[tuple[str, str, str], list[dict]] = {}
+    with (folder / "episodes.csv").open() as f:
+        for row in csv.DictReader(f):
+            groups.setdefault((row["env_id"], row["sim"], row["policy"]), []).append(row)
+    for rows in groups.values():
+        rows.sort(key=lambda r: int(r["reference"]))
+    return groups
+
+
+def _metrics(rows: list[dict]) -> list[dict]:
+    return [{k: float(r[k] == "True") if k == "success" else float(r[k]) for k in EPISODE_KEYS} for r in rows]
+
+
+def _pooled(per_seed: list[list[dict]]) -> tuple[list[dict], list[bool]]:
+    """Each reference's metrics averaged over the seeds (success: the fraction of seeds), and its hard flag."""
+    n = len(per_seed[0])
+    pooled = [{k: float(np.mean([_metrics([s[i]])[0][k] for s in per_seed])) for k in EPISODE_KEYS} for i in range(n)]
+    return pooled, [per_seed[0][i]["hard"] == "True" for i in range(n)]
+
+
+def _row(label: str, kind: str, metrics: list[dict], hard: list[bool], step_s: float | None, **extra) -> dict:
+    return {
+        "policy": label,
+        "kind": kind,
+        "all": suite_statistics(metrics),
+        "hard": suite_statistics([m for m, h in zip(metrics, hard, strict=True) if h]),
+        "mean_step_time_s": step_s,
+        **extra,
+    }
+
+
+def score(runs: list[dict], sims: list[str], pybullet_size: int, out: pathlib.Path) -> list[dict]:
+    """Evaluate controllers and agents on the test suite; the leaderboard's rows, per task and backend."""
+    rows = []
+    env_ids = list(dict.fromkeys(r["env_id"] for r in runs))
+    for sim in sims:
+        folder = out / sim
+        specs = list(CLASSICAL)
+        # One evaluation per task: each task has its own agents.
+        for env_id in env_ids:
+            mine = [r for r in runs if r["env_id"] == env_id]
+            agent_specs = [f"ppo:{pathlib.Path(r['path']) / 'best_model.zip'}" for r in mine]
+            size = pybullet_size if sim == "pybullet" else None
+            print(f"test suite: {env_id} ({sim}), {len(specs)} controllers and {len(mine)} agents", file=sys.stderr)
+            records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=size,
+                               out=folder / env_id, plots=True, progress=True)  # fmt: skip
+            step = {r["policy"]: r["mean_step_time_s"] for r in records}
+            episodes = _episodes(folder / env_id)
+            for spec in specs:
+                eps = episodes[(env_id, sim, spec)]
+                rows.append({"env_id": env_id, "sim": sim, **_row(spec, "classical", _metrics(eps),
+                                                                  [e["hard"] == "True" for e in eps], step[spec])})
+            for kind in dict.fromkeys(r["kind"] for r in mine):
+                group = [(r, s) for r, s in zip(mine, agent_specs, strict=True) if r["kind"] == kind]
+                chosen, chosen_spec = min(group, key=lambda g: g[0]["validation_median_rms_position_error_m"])
+                eps = episodes[(env_id, sim, chosen_spec)]
+                rows.append({"env_id": env_id, "sim": sim, **_row(
+                    f"{kind}, seed {chosen['seed']} (chosen on validation)", "learned", _metrics(eps),
+                    [e["hard"] == "True" for e in eps], step[chosen_spec], agent=kind, seeds=[chosen["seed"]],
+                    run=chosen["run"],
+                    validation_median_rms_position_error_m=chosen["validation_median_rms_position_error_m"],
+                )})  # fmt: skip
+                pooled, hard = _pooled([episodes[(env_id, sim, s)] for _, s in group])
+                rows.append({"env_id": env_id, "sim": sim, **_row(
+                    f"{kind}, {len(group)} seeds pooled", "learned-pooled", pooled, hard,
+                    float(np.mean([step[s] for _, s in group])), agent=kind,
+                    seeds=sorted(r["seed"] for r, _ in group))})  # fmt: skip
+    return rows
+
+
+def _cell(entry: dict | None, stat: str) -> str:
+    """``value [low, high]`` in mm of an RMS statistic (``suite_statistics`` entry), or ``-``."""
+    if entry is None:
+        return "-"
+    ci = entry.get(f"{stat}_ci")
+    value = f"{entry[stat] * 1e3:.3g}"
+    return f"{value} [{ci[0] * 1e3:.3g}, {ci[1] * 1e3:.3g}]" if ci else value
+
+
+def _rate(entry: dict | None) -> str:
+    if entry is None:
+        return "-"
+    ci = entry["ci"]
+    return f"{entry['value']:.0%} [{ci[0]:.0%}, {ci[1]:.0%}]" if ci else f"{entry['value']:.0%}"
+
+
+def _table(rows: list[dict]) -> str:
+    lines = [
+        "| policy | median RMS pos [mm] | IQM RMS pos [mm] | success | hard: n | hard: success "
+        "| hard: mean RMS pos [mm] | step [us] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        a, h = r["all"], r["hard"]
+        step = "-" if r["mean_step_time_s"] is None else f"{r['mean_step_time_s'] * 1e6:.0f}"
+        lines.append(
+            f"| {r['policy']} | {_cell(a['rms_position_error_m'], 'median')} "
+            f"| {_cell(a['rms_position_error_m'], 'iqm')} "
+            f"| {_rate(a['success_rate'])} | {h['n']} | {_rate(h['success_rate'])} "
+            f"| {_cell(h['rms_position_error_m'], 'mean')} | {step} |"
+        )
+    return "\n".join(lines)
+
+
+def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
+    """The protocol's three goals, checked on one task and backend's rows: a line each, with the numbers."""
+    classical = {r["policy"]: r for r in rows if r["kind"] == "classical"}
+    learned = [r for r in rows if r["kind"] == "learned"]
+    if not learned or anchor not in classical:
+        return ["no learned agent or no anchor on this task"]
+    best = min(learned, key=lambda r: r["validation_median_rms_position_error_m"])
+    b, dls, ik = best["all"], classical[anchor]["all"], classical["analytic-ik"]["all"]
+    med = b["rms_position_error_m"]["median"]
+    ok1 = med <= dls["rms_position_error_m"]["median"] and b["success_rate"]["value"] >= 0.95
+    lines = [
+        f"best learned agent (lowest validation median): {best['policy']}",
+        f"goal 1 (median RMS <= {anchor}'s, success >= 95 %): {'met' if ok1 else 'not met'}: median "
+        f"{_cell(b['rms_position_error_m'], 'median')} mm against {_cell(dls['rms_position_error_m'], 'median')} mm, "
+        f"success {_rate(b['success_rate'])}",
+    ]
+    hard = [r for r in classical.values() if r["hard"]["n"]]
+    if best["hard"]["n"] and hard:
+        top_rate = max(r["hard"]["success_rate"]["value"] for r in hard)
+        low = min(hard, key=lambda r: r["hard"]["rms_position_error_m"]["mean"])
+        bh = best["hard"]
+        ok2 = bh["success_rate"]["value"] >= top_rate and (
+            bh["rms_position_error_m"]["mean"] < low["hard"]["rms_position_error_m"]["mean"])  # fmt: skip
+        lines.append(
+            f"goal 2 (hard references: success >= every controller's, mean RMS < every controller's): "
+            f"{'met' if ok2 else 'not met'}: success {_rate(bh['success_rate'])} against at best {top_rate:.0%}, "
+            f"mean RMS {_cell(bh['rms_position_error_m'], 'mean')} mm against {low['policy']}'s "
+            f"{_cell(low['hard']['rms_position_error_m'], 'mean')} mm"
+        )
+    else:
+        lines.append("goal 2: no hard references in this suite")
+    lines.append(
+        f"goal 3 (where learning cannot win): the analytic IK's median RMS is "
+        f"{ik['rms_position_error_m']['median'] * 1e3:.2g} "
+        f"mm, {med / ik['rms_position_error_m']['median']:.3g}x lower than the best agent's"
+    )
+    return lines
+
+
+def render(data: dict) -> list[str]:
+    """The leaderboard section of RESULTS.md (Markdown lines) from ``leaderboard.json``."""
+    rows = data["rows"]
+    runs = data["runs"]
+    budgets = sorted({r["timesteps"] for r in runs})
+    out = [
+        "## Test-suite leaderboard (held-out references)\n",
+        "Every controller and every learned agent on the **test suite** (`ur3_gym.suites`: 100 references a task "
+        "that training, `randomize=True`, and model selection, the validation suite, never draw). Agents: PPO on "
+        "the native vector env, `randomize=True`, kinematic backend, the best model of each run chosen on the "
+        f"validation suite, {len(runs)} runs of {', '.join(f'{b:,}' for b in budgets)} steps "
+        "(`baselines/leaderboard.yaml`). A row *chosen on validation* is one trained model (the seed with the "
+        "lowest validation median); a *pooled* row averages each reference's metrics over the seeds. Brackets: "
+        "95 % bootstrap intervals over the references. *Hard*: within 3 deg of the wrist or elbow singularity, or "
+        "a joint path over the speed limits. Step: compute per control step, policy only. With PyBullet, the "
+        f"first {data['pybullet_size']} references, agents zero-shot (trained on the kinematic backend). "
+        "Regenerate: `python baselines/leaderboard.py`, then `python baselines/results.py`.\n",
+    ]
+    for sim in ("kinematic", "pybullet"):
+        for env_id in dict.fromkeys(r["env_id"] for r in rows if r["sim"] == sim):
+            mine = [r for r in rows if (r["env_id"], r["sim"]) == (env_id, sim)]
+            plots = f"results/leaderboard/{sim}/{env_id}/plots/{env_id}_{sim}_test"
+            out += [
+                f"### {env_id}, {sim} backend\n",
+                _table(mine),
+                "",
+                *[f"- {line}" for line in goals(mine)],
+                "",
+                f"Per-episode errors: [distribution]({plots}_distribution.png), "
+                f"[reference by reference against the best controller]({plots}_per_reference.png).\n",
+            ]
+    out += [
+        "### The runs (what was tried)\n",
+        "| run | task | agent | seed | timesteps | wall [min] | validation median RMS [mm] | chosen at step |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        out.append(
+            f"| {r['run']} | {r['env_id']} | {r['kind']} | {r['seed']} | {r['timesteps']:,} | "
+            f"{r['wall_time_s'] / 60:.1f} | {r['validation_median_rms_position_error_m'] * 1e3:.3g} | "
+            f"{r['selected_at_timesteps']:,} |"
+        )
+    out.append("")
+    return out
+
+
+def copy_models(runs: list[dict], models: pathlib.Path) -> None:
+    """The validation-chosen seed's best model of each (task, agent kind) into ``models``."""
+    models.mkdir(parents=True, exist_ok=True)
+    for env_id in dict.fromkeys(r["env_id"] for r in runs):
+        for kind in dict.fromkeys(r["kind"] for r in runs if r["env_id"] == env_id):
+            group = [r for r in runs if (r["env_id"], r["kind"]) == (env_id, kind)]
+            chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
+            name = f"{env_id}_{kind.split(' on ')[0].replace(' ', '_')}.zip"
+            shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sweep", default="runs/leaderboard", help="sweep folder (default runs/leaderboard)")
+    parser.add_argument("--sim", nargs="+", default=["kinematic", "pybullet"], choices=["kinematic", "pybullet"])
+    parser.add_argument("--pybullet-size", type=int, default=50, help="test references with PyBullet (default 50)")
+    args = parser.parse_args(argv)
+    sweep = pathlib.Path(args.sweep)
+    runs = finished_runs(sweep)
+    if not runs:
+        raise SystemExit(f"error: no finished runs in {sweep} (run baselines/sweep.py --out {sweep} first)")
+    rows = score(runs, args.sim, args.pybullet_size, OUT)
+    copy_models(runs, HERE / "models" / "leaderboard")
+    sweep_json = sweep / "sweep.json"
+    data = {
+        "sweep": str(sweep),
+        "pybullet_size": args.pybullet_size,
+        "anchor": ANCHOR,
+        "runs": [{k: v for k, v in r.items() if k != "path"} for r in runs],
+        "sweep_trials": json.loads(sweep_json.read_text())["trials"] if sweep_json.is_file() else None,
+        "rows": rows,
+    }
+    (OUT / "leaderboard.json").write_text(json.dumps(data, indent=2) + "\n")
+    print(f"wrote {OUT / 'leaderboard.json'}")
+
+
+if __name__ == "__main__":
+    main()
