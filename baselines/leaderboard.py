@@ -109,8 +109,18 @@ def _row(label: str, kind: str, metrics: list[dict], hard: list[bool], step_s: f
     }
 
 
-def score(runs: list[dict], sims: list[str], pybullet_size: int, out: pathlib.Path) -> list[dict]:
-    """Evaluate controllers and agents on the test suite; the leaderboard's rows, per task and backend."""
+def score(runs: list[dict], sims: list[str], pybullet_size: int, out: pathlib.Path, size: int | None = None,
+          progress: bool = True) -> list[dict]:  # fmt: skip
+    """Evaluate controllers and agents on the test suite; the leaderboard's rows, per task and backend.
+
+    Args:
+        runs: ``finished_runs``.
+        sims: Backends.
+        pybullet_size: Test references with PyBullet (the first K).
+        out: Folder of the evaluations (``OUT/<sim>/<env id>/``).
+        size: Test references with the kinematic backend (default all).
+        progress: Print each evaluation's progress.
+    """
     rows = []
     env_ids = list(dict.fromkeys(r["env_id"] for r in runs))
     for sim in sims:
@@ -120,10 +130,10 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int, out: pathlib.Pa
         for env_id in env_ids:
             mine = [r for r in runs if r["env_id"] == env_id]
             agent_specs = [f"ppo:{pathlib.Path(r['path']) / 'best_model.zip'}" for r in mine]
-            size = pybullet_size if sim == "pybullet" else None
+            k = pybullet_size if sim == "pybullet" else size
             print(f"test suite: {env_id} ({sim}), {len(specs)} controllers and {len(mine)} agents", file=sys.stderr)
-            records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=size,
-                               out=folder / env_id, plots=True, progress=True)  # fmt: skip
+            records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=k,
+                               out=folder / env_id, plots=True, progress=progress)  # fmt: skip
             step = {r["policy"]: r["mean_step_time_s"] for r in records}
             episodes = _episodes(folder / env_id)
             for spec in specs:
@@ -278,30 +288,32 @@ def copy_models(runs: list[dict], models: pathlib.Path) -> None:
             shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Command-line entry point."""
+def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
+    """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", default="runs/leaderboard", help="sweep folder (default runs/leaderboard)")
     parser.add_argument("--sim", nargs="+", default=["kinematic", "pybullet"], choices=["kinematic", "pybullet"])
     parser.add_argument("--pybullet-size", type=int, default=50, help="test references with PyBullet (default 50)")
+    parser.add_argument("--size", type=int, default=None, help="test references, kinematic backend (default all)")
     args = parser.parse_args(argv)
     sweep = pathlib.Path(args.sweep)
     runs = finished_runs(sweep)
     if not runs:
         raise SystemExit(f"error: no finished runs in {sweep} (run baselines/sweep.py --out {sweep} first)")
-    rows = score(runs, args.sim, args.pybullet_size, OUT)
-    copy_models(runs, HERE / "models" / "leaderboard")
+    rows = score(runs, args.sim, args.pybullet_size, out, args.size)
+    copy_models(runs, models / "leaderboard")
     sweep_json = sweep / "sweep.json"
     data = {
         "sweep": str(sweep),
+        "size": args.size,
         "pybullet_size": args.pybullet_size,
         "anchor": ANCHOR,
         "runs": [{k: v for k, v in r.items() if k != "path"} for r in runs],
         "sweep_trials": json.loads(sweep_json.read_text())["trials"] if sweep_json.is_file() else None,
         "rows": rows,
     }
-    (OUT / "leaderboard.json").write_text(json.dumps(data, indent=2) + "\n")
-    print(f"wrote {OUT / 'leaderboard.json'}")
+    (out / "leaderboard.json").write_text(json.dumps(data, indent=2) + "\n")
+    print(f"wrote {out / 'leaderboard.json'}")
 
 
 if __name__ == "__main__":

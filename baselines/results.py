@@ -12,7 +12,9 @@ Usage: ``python baselines/results.py [--runs runs]``
    ``baselines/results/learning_curves_*.png``. The best model of each (algorithm, task, backend) is copied to
    ``baselines/models/`` so that the learned rows can be re-scored without retraining.
    Without a ``RUNS`` folder the learned table is rebuilt from the stored ``baselines/results/learned_summary.json``.
-4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays.
+4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays. It
+   leads with the test-suite leaderboard of ``baselines/leaderboard.py`` (from its stored
+   ``baselines/results/leaderboard/leaderboard.json``).
 """
 
 import argparse
@@ -26,6 +28,9 @@ import numpy as np
 import yaml
 
 from ur3_gym.evaluation import evaluate, markdown_table
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
 
 HERE = pathlib.Path(__file__).resolve().parent
 RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones
@@ -207,7 +212,11 @@ def main() -> None:
     random_refs = evaluate(policies=RANDOM_POLICIES, episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
                            env_kwargs={"randomize": True}, out=results / "classical_random", plots=False)  # fmt: skip
     suite = json.loads((results / "classical" / "summary.json").read_text())["suite"]
-    sections = [
+    board = results / "leaderboard" / "leaderboard.json"
+    sections = leaderboard.render(json.loads(board.read_text())) if board.is_file() else []
+    if not sections:
+        print(f"no {board}: the leaderboard is left out (python baselines/leaderboard.py)", file=sys.stderr)
+    sections += [
         "## Classical controllers (fixed references)\n", markdown_table(classical, suite),
         f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."
         f"{RANDOM_SEED + RANDOM_EPISODES - 1})\n", markdown_table(random_refs),

@@ -1,0 +1,109 @@
+"""baselines/leaderboard.py on real runs: controllers and agents on the test suite, seeds chosen and pooled, goals."""
+
+import csv
+import importlib.util
+import json
+import pathlib
+
+import numpy as np
+import pytest
+import yaml
+
+from ur3_gym.evaluation import evaluate
+from ur3_gym.training import train
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+ENV = "UR3CircleTracking-v0"
+TINY = {"default": {"ppo": {"n_steps": 64, "batch_size": 64, "n_epochs": 1, "n_envs": 2, "eval_freq": 128,
+                            "checkpoint_freq": 1024, "validation_size": 4,
+                            "policy_kwargs": {"net_arch": [16, 16]}}}}  # fmt: skip
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("leaderboard", ROOT / "baselines" / "leaderboard.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def board(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("board")
+    config = tmp / "hp.yaml"
+    config.write_text(yaml.safe_dump(TINY))
+    sweep = tmp / "sweep"
+    for seed in (0, 1):
+        train("ppo", ENV, sweep / f"pure_s{seed}", timesteps=256, seed=seed, config=config, progress_bar=False,
+              env_kwargs={"sim": "kinematic", "randomize": True})  # fmt: skip
+    lb = _module()
+    lb.main(["--sweep", str(sweep), "--sim", "kinematic", "--size", "3"], out=tmp / "out", models=tmp / "models")
+    return lb, tmp, json.loads((tmp / "out" / "leaderboard.json").read_text())
+
+
+def test_rows_chosen_seed_and_pooled_seeds(board):
+    lb, tmp, data = board
+    rows = data["rows"]
+    assert [r["policy"] for r in rows if r["kind"] == "classical"] == list(lb.CLASSICAL)
+    (chosen,) = [r for r in rows if r["kind"] == "learned"]
+    (pooled,) = [r for r in rows if r["kind"] == "learned-pooled"]
+    assert pooled["seeds"] == [0, 1] and all(r["all"]["n"] == 3 for r in rows)
+    # The chosen seed is the one with the lower validation median (from the runs' own curves).
+    best = {}
+    for seed in (0, 1):
+        with (tmp / "sweep" / f"pure_s{seed}" / "eval" / "curve.csv").open() as f:
+            best[seed] = min(float(r["rms_position_error_m"]) for r in csv.DictReader(f))
+    assert chosen["seeds"] == [min(best, key=best.get)]
+    # Its statistics are those of an independent evaluation of its model on the same 3 test references.
+    (rec,) = evaluate([ENV], [f"ppo:{tmp / 'sweep' / chosen['run'] / 'best_model.zip'}"], sims=("kinematic",),
+                      suites=("test",), suite_size=3, out=None, progress=False)  # fmt: skip
+    assert chosen["all"]["rms_position_error_m"]["median"] == pytest.approx(
+        rec["statistics"]["rms_position_error_m"]["median"], rel=1e-12)  # fmt: skip
+    # Pooled: each reference's RMS averaged over the two seeds, then the median over the references.
+    with (tmp / "out" / "kinematic" / ENV / "episodes.csv").open() as f:
+        eps = [r for r in csv.DictReader(f) if "pure_s" in r["policy"]]
+    per_ref = {}
+    for r in eps:
+        per_ref.setdefault(int(r["reference"]), []).append(float(r["rms_position_error_m"]))
+    assert all(len(v) == 2 for v in per_ref.values())
+    expected = np.median([np.mean(v) for v in per_ref.values()])
+    assert pooled["all"]["rms_position_error_m"]["median"] == pytest.approx(expected, rel=1e-12)
+    assert (tmp / "models" / "leaderboard" / f"{ENV}_ppo_pure.zip").is_file()
+
+
+def test_render_and_goals(board):
+    lb, _, data = board
+    text = "\n".join(lb.render(data))
+    assert f"### {ENV}, kinematic backend" in text and "goal 1" in text and "goal 3" in text
+    assert "pure_s0" in text and "pure_s1" in text  # the runs table
+    rows = [r for r in data["rows"] if r["sim"] == "kinematic"]
+    ik = next(r for r in rows if r["policy"] == "analytic-ik")["all"]["rms_position_error_m"]["median"]
+    learned = next(r for r in rows if r["kind"] == "learned")["all"]["rms_position_error_m"]["median"]
+    assert f"{learned / ik:.3g}x lower" in text
+
+
+def _stats(median, success, n=10):
+    entry = {"median": median, "median_ci": None, "iqm": median, "iqm_ci": None, "mean": median, "mean_ci": None}
+    return {"n": n, "rms_position_error_m": entry, "success_rate": {"value": success, "ci": None}}
+
+
+def _row(policy, kind, median, success, hard_mean, hard_success):
+    return {"policy": policy, "kind": kind, "all": _stats(median, success), "hard": _stats(hard_mean, hard_success, 2),
+            "mean_step_time_s": 1e-4, "validation_median_rms_position_error_m": median}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("agent", "goal1", "goal2"),
+    [((1e-4, 0.96, 0.010, 0.5), "met", "met"), ((3e-4, 0.96, 0.030, 0.5), "not met", "not met"),
+     ((1e-4, 0.90, 0.010, 0.0), "not met", "not met")],  # fmt: skip
+)
+def test_goals_compare_with_the_anchor_and_every_controller(agent, goal1, goal2):
+    lb = _module()
+    rows = [
+        _row("analytic-ik", "classical", 1e-8, 0.9, 0.050, 0.0),
+        _row(lb.ANCHOR, "classical", 2e-4, 0.88, 0.030, 0.0),
+        _row("clik-adaptive-dls", "classical", 3e-6, 0.88, 0.020, 0.5),
+        _row("ppo pure, seed 0", "learned", *agent),
+    ]
+    lines = lb.goals(rows)
+    assert lines[1].startswith(f"goal 1 (median RMS <= {lb.ANCHOR}'s, success >= 95 %): {goal1}:")
+    assert f"): {goal2}: " in lines[2] and "clik-adaptive-dls's" in lines[2]
