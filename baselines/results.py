@@ -165,7 +165,7 @@ def _curve_row(config: str, seed: str, run: list[dict]) -> str:
 def _batch_learning(results: pathlib.Path) -> list[str]:
     """The section on large-batch PPO (``benchmarks/learning_per_step.py``), from its CSV files."""
     sections = []
-    for path in sorted(results.glob("learning_*.csv")):
+    for path in sorted(p for p in results.glob("learning_*.csv") if not p.name.startswith("learning_variants_")):
         rows = list(csv.DictReader(path.open()))
         task = path.stem.removeprefix("learning_")
         lines = [
@@ -178,6 +178,27 @@ def _batch_learning(results: pathlib.Path) -> list[str]:
         for config in dict.fromkeys(r["config"] for r in rows):
             for seed in dict.fromkeys(r["seed"] for r in rows if r["config"] == config):
                 lines.append(_curve_row(config, seed, [r for r in rows if (r["config"], r["seed"]) == (config, seed)]))
+        sections += ["\n".join(lines), ""]
+    variants = HERE.parent / "benchmarks" / "results" / "ppo_variants.json"
+    if variants.is_file():
+        data = json.loads(variants.read_text())
+        steps = range(100_000, 700_000, 100_000)
+        lines = [
+            f"### The trade-off: PPO learn steps/s against learning per step ({data['task']})\n",
+            "Steps/s: `python benchmarks/ppo_variants.py` (one run, end to end as train.py builds the model, "
+            "kinematic backend, random references); RMS: median over 3 seeds on the fixed reference "
+            "(`learning_per_step.py` and `learning_per_step.py --variants`). What makes PPO faster on this CPU "
+            "(fewer epochs, larger minibatches, smaller networks) costs learning per step.\n",
+            "| config | steps/s, 1 thread | 2 threads | x default | " + " | ".join(f"{s // 1000}k [mm]" for s in steps)
+            + " |",
+            "|---|---|---|---|" + "---|" * len(steps),
+        ]
+        base = data["rows"][0]["steps_per_s_1_threads"]
+        for r in data["rows"]:
+            curve = r["median_rms_m_by_timesteps"]
+            cells = ["-" if str(s) not in curve else f"{curve[str(s)] * 1e3:.2f}" for s in steps]
+            lines.append(f"| {r['config']} | {r['steps_per_s_1_threads']:,.0f} | {r['steps_per_s_2_threads']:,.0f} "
+                         f"| {r['steps_per_s_2_threads'] / base:.1f} | " + " | ".join(cells) + " |")  # fmt: skip
         sections += ["\n".join(lines), ""]
     if sections:
         title = "## Large-batch PPO on the native vector env (fixed reference, `benchmarks/learning_per_step.py`)\n"

@@ -1,6 +1,7 @@
 """Learning per step: PPO with the large-batch config on the native vector env against today's default config.
 
-Run: ``python benchmarks/learning_per_step.py [--timesteps N] [--seeds 0 1 2] [--task UR3LineTracking-v0]``.
+Run: ``python benchmarks/learning_per_step.py [--timesteps N] [--seeds 0 1 2] [--task UR3LineTracking-v0]``;
+``--variants --timesteps 600000`` trains the faster variants of the large-batch config (``VARIANTS``) instead.
 Both configs come from ``ur3_gym/configs/hyperparams.yaml`` (``default.ppo`` and its ``native`` override), train
 on the fixed reference (kinematic backend), and are evaluated deterministically on it every ``--eval-every``
 steps (RMS position error of one episode). Writes ``benchmarks/results/learning_<task>.csv`` (one row per
@@ -34,6 +35,17 @@ def load_configs(override: dict | None = None) -> dict[str, dict]:
         native = {**native, "policy_kwargs": {**ppo.get("policy_kwargs", {}), **native["policy_kwargs"]}}
     ppo.pop("native", None)
     return {"default (DummyVecEnv)": ppo, "large-batch (native)": {**ppo, **native}}
+
+
+# Variants of the large-batch config (overrides of its ``native`` block) tried for issue #10's trade-off between
+# PPO learn steps/s and learning per step: fewer epochs and larger minibatches are faster, smaller networks too.
+VARIANTS = {
+    "5 epochs": {"n_epochs": 5},
+    "5 epochs, lr 1e-3": {"n_epochs": 5, "learning_rate": 1e-3},
+    "4 epochs, batch 4096, lr 1e-3": {"n_epochs": 4, "batch_size": 4096, "learning_rate": 1e-3},
+    "4 epochs, batch 1024": {"n_epochs": 4, "batch_size": 1024},
+    "64x64 networks": {"policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}},
+}
 
 
 def rms_on_fixed_reference(model, env_id: str) -> tuple[float, bool]:
@@ -127,13 +139,22 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=100_000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--out", type=pathlib.Path, default=OUT)
+    parser.add_argument("--variants", action="store_true",
+                        help="train the large-batch variants of VARIANTS instead (into learning_variants_<task>.csv)")
     args = parser.parse_args()
     rows: list[dict] = []
-    for name, hyper in load_configs().items():
+    configs = load_configs()
+    if args.variants:
+        large = configs["large-batch (native)"]
+        configs = {}
+        for name, override in VARIANTS.items():
+            kwargs = {**large.get("policy_kwargs", {}), **override.get("policy_kwargs", {})}
+            configs[f"large-batch (native), {name}"] = {**large, **override, "policy_kwargs": kwargs}
+    for name, hyper in configs.items():
         for seed in args.seeds:
             rows += train_one(name, hyper, args.task, seed, args.timesteps, args.eval_every)
     args.out.mkdir(parents=True, exist_ok=True)
-    stem = f"learning_{args.task}"
+    stem = f"learning_variants_{args.task}" if args.variants else f"learning_{args.task}"
     with (args.out / f"{stem}.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
