@@ -30,6 +30,7 @@ import sys
 import numpy as np
 import yaml
 
+import ur3_gym
 from ur3_gym.evaluation import evaluate
 from ur3_gym.evaluation.stats import suite_statistics
 
@@ -122,7 +123,7 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int, out: pathlib.Pa
         progress: Print each evaluation's progress.
     """
     rows = []
-    env_ids = list(dict.fromkeys(r["env_id"] for r in runs))
+    env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(r["env_id"] == env_id for r in runs)]
     for sim in sims:
         folder = out / sim
         specs = list(CLASSICAL)
@@ -295,12 +296,23 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     parser.add_argument("--sim", nargs="+", default=["kinematic", "pybullet"], choices=["kinematic", "pybullet"])
     parser.add_argument("--pybullet-size", type=int, default=50, help="test references with PyBullet (default 50)")
     parser.add_argument("--size", type=int, default=None, help="test references, kinematic backend (default all)")
+    parser.add_argument("--env", nargs="+", default=None, metavar="ID",
+                        help="score these tasks only; the stored rows of the others stay (default every task)")
     args = parser.parse_args(argv)
     sweep = pathlib.Path(args.sweep)
     runs = finished_runs(sweep)
     if not runs:
         raise SystemExit(f"error: no finished runs in {sweep} (run baselines/sweep.py --out {sweep} first)")
-    rows = score(runs, args.sim, args.pybullet_size, out, args.size)
+    scored = [r for r in runs if args.env is None or r["env_id"] in args.env]
+    if not scored:
+        raise SystemExit(f"error: no finished runs of {args.env} in {sweep}")
+    rows = score(scored, args.sim, args.pybullet_size, out, args.size)
+    stored = out / "leaderboard.json"
+    if args.env is not None and stored.is_file():  # keep the other tasks' rows, in task order
+        redone = {(r["env_id"], r["sim"]) for r in rows}
+        rows = [r for r in json.loads(stored.read_text())["rows"] if (r["env_id"], r["sim"]) not in redone] + rows
+        order = {env_id: i for i, env_id in enumerate(ur3_gym.ENV_IDS)}
+        rows.sort(key=lambda r: order.get(r["env_id"], len(order)))
     copy_models(runs, models / "leaderboard")
     sweep_json = sweep / "sweep.json"
     data = {

@@ -107,3 +107,16 @@ def test_goals_compare_with_the_anchor_and_every_controller(agent, goal1, goal2)
     lines = lb.goals(rows)
     assert lines[1].startswith(f"goal 1 (median RMS <= {lb.ANCHOR}'s, success >= 95 %): {goal1}:")
     assert f"): {goal2}: " in lines[2] and "clik-adaptive-dls's" in lines[2]
+
+
+def test_rescoring_one_task_keeps_the_rows(board, tmp_path):
+    lb, tmp, data = board
+    out = tmp_path / "out"
+    out.mkdir()
+    other = {**data["rows"][0], "env_id": "UR3LineTracking-v0"}  # a stored row of another task
+    (out / "leaderboard.json").write_text(json.dumps({**data, "rows": [other]}))
+    lb.main(["--sweep", str(tmp / "sweep"), "--sim", "kinematic", "--size", "3", "--env", ENV], out=out,
+            models=tmp_path / "models")  # fmt: skip
+    rows = json.loads((out / "leaderboard.json").read_text())["rows"]
+    assert rows[0] == other  # the line comes first (registry order) and is kept as stored
+    assert [r["policy"] for r in rows[1:]] == [r["policy"] for r in data["rows"]]
