@@ -55,6 +55,15 @@ def agent_kind(cfg: dict) -> str:
     return f"{cfg['algo']} residual on {residual['base']} x{residual['scale']:g}"
 
 
+def short_kind(kind: str) -> str:
+    """An agent kind without the base's arguments (``ppo residual on clik-adaptive-dls x0.1``), for tables."""
+    if " on " not in kind:
+        return kind
+    head, base = kind.split(" on ", 1)
+    spec, _, scale = base.rpartition(" ")
+    return f"{head} on {spec.split(':')[0]} {scale}"
+
+
 def finished_runs(sweep: pathlib.Path) -> list[dict]:
     """The sweep's finished runs with a best model: folder, config, kind, selection score, wall time."""
     runs = []
@@ -146,14 +155,16 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int, out: pathlib.Pa
                 chosen, chosen_spec = min(group, key=lambda g: g[0]["validation_median_rms_position_error_m"])
                 eps = episodes[(env_id, sim, chosen_spec)]
                 rows.append({"env_id": env_id, "sim": sim, **_row(
-                    f"{kind}, seed {chosen['seed']} (chosen on validation)", "learned", _metrics(eps),
+                    f"{short_kind(kind)}, seed {chosen['seed']} (chosen on validation)", "learned", _metrics(eps),
                     [e["hard"] == "True" for e in eps], step[chosen_spec], agent=kind, seeds=[chosen["seed"]],
                     run=chosen["run"],
                     validation_median_rms_position_error_m=chosen["validation_median_rms_position_error_m"],
                 )})  # fmt: skip
+                if len(group) < 2:  # one seed: the pooled row would repeat the chosen one
+                    continue
                 pooled, hard = _pooled([episodes[(env_id, sim, s)] for _, s in group])
                 rows.append({"env_id": env_id, "sim": sim, **_row(
-                    f"{kind}, {len(group)} seeds pooled", "learned-pooled", pooled, hard,
+                    f"{short_kind(kind)}, {len(group)} seeds pooled", "learned-pooled", pooled, hard,
                     float(np.mean([step[s] for _, s in group])), agent=kind,
                     seeds=sorted(r["seed"] for r, _ in group))})  # fmt: skip
     return rows
@@ -203,11 +214,13 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
     b, dls, ik = best["all"], classical[anchor]["all"], classical["analytic-ik"]["all"]
     med = b["rms_position_error_m"]["median"]
     ok1 = med <= dls["rms_position_error_m"]["median"] and b["success_rate"]["value"] >= 0.95
+    top = max(classical.values(), key=lambda r: r["all"]["success_rate"]["value"])
     lines = [
         f"best learned agent (lowest validation median): {best['policy']}",
         f"goal 1 (median RMS <= {anchor}'s, success >= 95 %): {'met' if ok1 else 'not met'}: median "
         f"{_cell(b['rms_position_error_m'], 'median')} mm against {_cell(dls['rms_position_error_m'], 'median')} mm, "
-        f"success {_rate(b['success_rate'])}",
+        f"success {_rate(b['success_rate'])} (the most of any controller: {top['policy']}'s "
+        f"{top['all']['success_rate']['value']:.0%})",
     ]
     hard = [r for r in classical.values() if r["hard"]["n"]]
     if best["hard"]["n"] and hard:

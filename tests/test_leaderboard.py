@@ -47,6 +47,7 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
     (chosen,) = [r for r in rows if r["kind"] == "learned"]
     (pooled,) = [r for r in rows if r["kind"] == "learned-pooled"]
     assert pooled["seeds"] == [0, 1] and all(r["all"]["n"] == 3 for r in rows)
+    assert chosen["policy"] == f"ppo pure, seed {chosen['seeds'][0]} (chosen on validation)"
     # The chosen seed is the one with the lower validation median (from the runs' own curves).
     best = {}
     for seed in (0, 1):
@@ -120,3 +121,10 @@ def test_rescoring_one_task_keeps_the_rows(board, tmp_path):
     rows = json.loads((out / "leaderboard.json").read_text())["rows"]
     assert rows[0] == other  # the line comes first (registry order) and is kept as stored
     assert [r["policy"] for r in rows[1:]] == [r["policy"] for r in data["rows"]]
+
+
+def test_short_kind_drops_the_base_arguments():
+    lb = _module()
+    assert lb.short_kind("ppo residual on clik-adaptive-dls:gain=10,damping=0.05,eps=0.05 x0.1") == (
+        "ppo residual on clik-adaptive-dls x0.1")  # fmt: skip
+    assert lb.short_kind("ppo pure") == "ppo pure"
