@@ -1,13 +1,13 @@
 """The test-suite leaderboard: classical controllers and the learned agents of a sweep on held-out references.
 
-Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinematic pybullet] [--pybullet-size 50]``
+Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinematic pybullet] [--env ID ...]``
 
 1. Reads the sweep folder of ``baselines/sweep.py`` (its ``sweep.json`` and run folders): every finished run's
    ``best_model.zip``, chosen on the validation suite during training, is a learned agent; runs are grouped
    into agent kinds (algorithm and residual base).
 2. For every task and backend, evaluates the built-in controllers (``CLASSICAL``) and every learned agent on the
-   test suite (``evaluate.py --suite test``: 100 references a task; the first ``--pybullet-size`` with PyBullet,
-   whose steps cost ~20x more) into ``baselines/results/leaderboard/<sim>/`` (summary.json, episodes.csv,
+   test suite (``evaluate.py --suite test``: 100 references a task; ``--size`` / ``--pybullet-size`` K take the
+   first K) into ``baselines/results/leaderboard/<sim>/`` (summary.json, episodes.csv,
    results.md and the per-reference plots of ``evaluate``). The agents were trained on the kinematic backend;
    on PyBullet they run zero-shot.
 3. Writes ``baselines/results/leaderboard/leaderboard.json``: per task and backend one row per controller, and
@@ -119,14 +119,14 @@ def _row(label: str, kind: str, metrics: list[dict], hard: list[bool], step_s: f
     }
 
 
-def score(runs: list[dict], sims: list[str], pybullet_size: int, out: pathlib.Path, size: int | None = None,
+def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pathlib.Path, size: int | None = None,
           progress: bool = True) -> list[dict]:  # fmt: skip
     """Evaluate controllers and agents on the test suite; the leaderboard's rows, per task and backend.
 
     Args:
         runs: ``finished_runs``.
         sims: Backends.
-        pybullet_size: Test references with PyBullet (the first K).
+        pybullet_size: Test references with PyBullet (the first K; default all).
         out: Folder of the evaluations (``OUT/<sim>/<env id>/``).
         size: Test references with the kinematic backend (default all).
         progress: Print each evaluation's progress.
@@ -260,7 +260,8 @@ def render(data: dict) -> list[str]:
         "lowest validation median); a *pooled* row averages each reference's metrics over the seeds. Brackets: "
         "95 % bootstrap intervals over the references. *Hard*: within 3 deg of the wrist or elbow singularity, or "
         "a joint path over the speed limits. Step: compute per control step, policy only. With PyBullet, the "
-        f"first {data['pybullet_size']} references, agents zero-shot (trained on the kinematic backend). "
+        f"{'all' if data['pybullet_size'] is None else 'the first ' + str(data['pybullet_size'])} test references, "
+        "agents zero-shot (trained on the kinematic backend). "
         "Regenerate: `python baselines/leaderboard.py`, then `python baselines/results.py`.\n",
     ]
     for sim in ("kinematic", "pybullet"):
@@ -307,7 +308,8 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", default="runs/leaderboard", help="sweep folder (default runs/leaderboard)")
     parser.add_argument("--sim", nargs="+", default=["kinematic", "pybullet"], choices=["kinematic", "pybullet"])
-    parser.add_argument("--pybullet-size", type=int, default=50, help="test references with PyBullet (default 50)")
+    parser.add_argument("--pybullet-size", type=int, default=None,
+                        help="test references with PyBullet (default all: about 2 min a task here)")
     parser.add_argument("--size", type=int, default=None, help="test references, kinematic backend (default all)")
     parser.add_argument("--env", nargs="+", default=None, metavar="ID",
                         help="score these tasks only; the stored rows of the others stay (default every task)")
