@@ -250,6 +250,8 @@ def render(data: dict) -> list[str]:
     rows = data["rows"]
     runs = data["runs"]
     budgets = sorted({r["timesteps"] for r in runs})
+    k = data["pybullet_size"]
+    pb = "all test references" if k is None else f"the first {k} test references"
     out = [
         "## Test-suite leaderboard (held-out references)\n",
         "Every controller and every learned agent on the **test suite** (`ur3_gym.suites`: 100 references a task "
@@ -259,9 +261,8 @@ def render(data: dict) -> list[str]:
         "(`baselines/leaderboard.yaml`). A row *chosen on validation* is one trained model (the seed with the "
         "lowest validation median); a *pooled* row averages each reference's metrics over the seeds. Brackets: "
         "95 % bootstrap intervals over the references. *Hard*: within 3 deg of the wrist or elbow singularity, or "
-        "a joint path over the speed limits. Step: compute per control step, policy only. With PyBullet, the "
-        f"{'all' if data['pybullet_size'] is None else 'the first ' + str(data['pybullet_size'])} test references, "
-        "agents zero-shot (trained on the kinematic backend). "
+        "a joint path over the speed limits, or not exactly reachable. Step: compute per control step, policy "
+        f"only. With PyBullet: {pb}, agents zero-shot (trained on the kinematic backend). "
         "Regenerate: `python baselines/leaderboard.py`, then `python baselines/results.py`.\n",
     ]
     for sim in ("kinematic", "pybullet"):
