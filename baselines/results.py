@@ -179,7 +179,7 @@ def _batch_learning(results: pathlib.Path) -> list[str]:
             for seed in dict.fromkeys(r["seed"] for r in rows if r["config"] == config):
                 lines.append(_curve_row(config, seed, [r for r in rows if (r["config"], r["seed"]) == (config, seed)]))
         sections += ["\n".join(lines), ""]
-    variants = HERE.parent / "benchmarks" / "results" / "ppo_variants.json"
+    variants = results / "ppo_variants.json"
     if variants.is_file():
         data = json.loads(variants.read_text())
         steps = range(100_000, 700_000, 100_000)

@@ -6,7 +6,8 @@ PPO learn steps/s end to end as ``train.py`` builds the model (``bench_vector.pp
 large-batch ``native`` config and each variant of ``learning_per_step.VARIANTS``, with 1 and 2 torch threads; then
 joins the learning curves of ``baselines/results/learning_<task>.csv`` and ``learning_variants_<task>.csv``
 (``learning_per_step.py`` and ``learning_per_step.py --variants``: median over the seeds of the RMS error on the
-fixed reference at each evaluation). Prints a table and writes ``benchmarks/results/ppo_variants.json``.
+fixed reference at each evaluation). Prints a table and writes ``baselines/results/ppo_variants.json`` (beside the
+curves: ``baselines/results.py`` puts the table in RESULTS.md).
 """
 
 from __future__ import annotations
@@ -66,10 +67,9 @@ def main() -> None:
         text = " ".join("-" if v is None else f"{v * 1e3:.2f}" for v in curve)
         print(f"{row['config']:<50} {row['steps_per_s_1_threads']:9,.0f} {row['steps_per_s_2_threads']:9,.0f} "
               f"{row['steps_per_s_2_threads'] / base:9.1f}  {text}")
-    out = pathlib.Path(__file__).parent / "results"
-    out.mkdir(exist_ok=True)
-    (out / "ppo_variants.json").write_text(json.dumps({"task": TASK, "rows": rows}, indent=2) + "\n")
-    print(f"wrote {out / 'ppo_variants.json'}")
+    CURVES.mkdir(parents=True, exist_ok=True)
+    (CURVES / "ppo_variants.json").write_text(json.dumps({"task": TASK, "rows": rows}, indent=2) + "\n")
+    print(f"wrote {CURVES / 'ppo_variants.json'}")
 
 
 if __name__ == "__main__":
