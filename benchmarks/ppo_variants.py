@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import pathlib
 
 import bench_vector
 import numpy as np
