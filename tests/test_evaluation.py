@@ -236,3 +236,16 @@ def test_bootstrap_intervals():
     assert bootstrap_ci([1.0], np.mean) is None and bootstrap_ci([2.0, 2.0], np.mean) == [2.0, 2.0]
     assert iqm(np.arange(8.0)) == pytest.approx(3.5)
     assert suite_statistics([])["n"] == 0 and suite_statistics([])["success_rate"] is None
+
+
+def test_unique_slugs_tell_models_of_one_file_name_apart(tmp_path):
+    from ur3_gym.evaluation.policies import PolicySpec
+    from ur3_gym.evaluation.reports import unique_slugs
+
+    a, b = tmp_path / "run_a" / "best_model.zip", tmp_path / "run_b" / "best_model.zip"
+    specs = [PolicySpec("clik-pinv:gain=10", "clik-pinv", {"gain": 10.0}), PolicySpec(f"ppo:{a}", "ppo", {}, a),
+             PolicySpec(f"ppo:{b}", "ppo", {}, b), PolicySpec(f"sac:{a}", "sac", {}, a)]  # fmt: skip
+    assert unique_slugs(specs) == ["clik-pinv_gain_10", "ppo_run_a_best_model", "ppo_run_b_best_model",
+                                   "sac_best_model"]  # fmt: skip
+    twice = [specs[1], specs[1]]  # the same model twice: numbered
+    assert unique_slugs(twice) == ["ppo_run_a_best_model_1", "ppo_run_a_best_model_2"]

@@ -69,6 +69,8 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
     expected = np.median([np.mean(v) for v in per_ref.values()])
     assert pooled["all"]["rms_position_error_m"]["median"] == pytest.approx(expected, rel=1e-12)
     assert (tmp / "models" / "leaderboard" / f"{ENV}_ppo_pure.zip").is_file()
+    # One steps file per policy: the two best_model.zip files do not overwrite each other.
+    assert len(list((tmp / "out" / "kinematic" / ENV / "steps").glob("*.csv"))) == len(lb.CLASSICAL) + 2
 
 
 def test_render_and_goals(board):

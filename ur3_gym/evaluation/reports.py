@@ -11,6 +11,7 @@ import contextlib
 import csv
 import json
 import pathlib
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -187,6 +188,26 @@ def _plot_comparison(path: pathlib.Path, runs: list[tuple[str, dict]], title: st
     plt.close(fig)
 
 
+def unique_slugs(specs: list) -> list[str]:
+    """File-name labels of ``specs``, distinct: models of the same file name are told apart by their folder.
+
+    Each spec keeps its own ``slug`` unless another spec has the same one (``ppo:RUN_A/best_model.zip`` and
+    ``ppo:RUN_B/best_model.zip``); those get ``ppo_RUN_A_best_model``, and a number if that still repeats.
+    """
+    first = [spec.slug for spec in specs]
+    slugs = [
+        re.sub(r"[^A-Za-z0-9._-]+", "_", f"{spec.name}_{spec.path.parent.name}_{spec.path.stem}")
+        if first.count(slug) > 1 and spec.path is not None else slug
+        for spec, slug in zip(specs, first, strict=True)
+    ]  # fmt: skip
+    seen: dict[str, int] = {}
+    out = []
+    for slug in slugs:
+        seen[slug] = seen.get(slug, 0) + 1
+        out.append(f"{slug}_{seen[slug]}" if slugs.count(slug) > 1 else slug)
+    return out
+
+
 def write_combination(
     folder: pathlib.Path, env_id: str, sim: str, first_episodes: list, plots: bool, suite: str = "fixed"
 ) -> None:
@@ -197,13 +218,14 @@ def write_combination(
     """
     stem = f"{env_id}_{sim}" if suite == "fixed" else f"{env_id}_{sim}_{suite}"
     (folder / "steps").mkdir(exist_ok=True)
-    for spec, ep in first_episodes:
-        _write_steps_csv(folder / "steps" / f"{stem}_{spec.slug}.csv", ep)
+    slugs = unique_slugs([spec for spec, _ in first_episodes])
+    for slug, (_, ep) in zip(slugs, first_episodes, strict=True):
+        _write_steps_csv(folder / "steps" / f"{stem}_{slug}.csv", ep)
     if not plots:
         return
     (folder / "plots").mkdir(exist_ok=True)
-    for spec, ep in first_episodes:
-        _plot_episode(folder / "plots" / f"{stem}_{spec.slug}.png", ep, f"{env_id}, {sim}: {spec.text}")
+    for slug, (spec, ep) in zip(slugs, first_episodes, strict=True):
+        _plot_episode(folder / "plots" / f"{stem}_{slug}.png", ep, f"{env_id}, {sim}: {spec.text}")
     _plot_comparison(
         folder / "plots" / f"{stem}_comparison.png",
         [(s.text, ep) for s, ep in first_episodes],
