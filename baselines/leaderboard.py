@@ -11,9 +11,9 @@ Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinem
    results.md and the per-reference plots of ``evaluate``). The agents were trained on the kinematic backend;
    on PyBullet they run zero-shot.
 3. Writes ``baselines/results/leaderboard/leaderboard.json``: per task and backend one row per controller, and
-   per agent kind a row for the seed chosen on the validation suite and a row of the seeds pooled (each
-   reference's metrics averaged over the seeds, then the suite statistics over the references, so the
-   intervals resample references, the unit the suite draws); the hard subset likewise; and the trials of the
+   per agent kind a row for the seed chosen on the validation suite and, with several seeds, a row of the seeds
+   pooled (each reference's metrics averaged over the seeds, then the suite statistics over the references, so
+   the intervals resample references, the unit the suite draws); the hard subset likewise; and the trials of the
    sweep with their budgets and wall times. ``baselines/results.py`` renders it at the top of RESULTS.md.
 4. Copies the chosen seed's model of each agent kind and task to ``baselines/models/leaderboard/``.
 """
@@ -24,6 +24,7 @@ import argparse
 import csv
 import json
 import pathlib
+import re
 import shutil
 import sys
 
@@ -48,11 +49,17 @@ EPISODE_KEYS = ("rms_position_error_m", "rms_orientation_error_rad", "max_positi
 
 
 def agent_kind(cfg: dict) -> str:
-    """``ppo pure`` or ``ppo residual on BASE x SCALE``: what a run trained, from its ``config.yaml``."""
+    """``ppo pure`` or ``ppo residual on BASE xSCALE``: what a run trained, from its ``config.yaml``.
+
+    Agents trained on PyBullet get `` (pybullet-trained)``: they are another kind than the kinematic ones.
+    """
     residual = cfg.get("residual")
-    if not residual:
-        return f"{cfg['algo']} pure"
-    return f"{cfg['algo']} residual on {residual['base']} x{residual['scale']:g}"
+    if residual:
+        kind = f"{cfg['algo']} residual on {residual['base']} x{residual['scale']:g}"
+    else:
+        kind = f"{cfg['algo']} pure"
+    sim = cfg["env_kwargs"].get("sim", "pybullet")
+    return kind if sim == "kinematic" else f"{kind} ({sim}-trained)"
 
 
 def short_kind(kind: str) -> str:
@@ -60,7 +67,7 @@ def short_kind(kind: str) -> str:
     if " on " not in kind:
         return kind
     head, base = kind.split(" on ", 1)
-    spec, _, scale = base.rpartition(" ")
+    spec, _, scale = base.partition(" ")
     return f"{head} on {spec.split(':')[0]} {scale}"
 
 
@@ -74,11 +81,17 @@ def finished_runs(sweep: pathlib.Path) -> list[dict]:
             print(f"skipping {run.name}: {status.get('state')}", file=sys.stderr)
             continue
         cfg = yaml.safe_load((run / "config.yaml").read_text())
+        if cfg.get("model_selection") != "validation":  # trained on the fixed reference: not this protocol's agent
+            print(f"skipping {run.name}: model selection {cfg.get('model_selection')!r}, not 'validation'",
+                  file=sys.stderr)  # fmt: skip
+            continue
         with (run / "eval" / "curve.csv").open() as f:
             curve = list(csv.DictReader(f))
+        # The first row of the lowest score, as the selection callback kept it (strictly lower replaces).
         best = min(curve, key=lambda r: float(r["rms_position_error_m"]))
         runs.append({
-            "run": run.name, "path": str(run), "env_id": cfg["env_id"], "kind": agent_kind(cfg), "seed": cfg["seed"],
+            "run": run.name, "path": str(run), "env_id": cfg["env_id"], "algo": cfg["algo"], "kind": agent_kind(cfg),
+            "seed": cfg["seed"],
             "timesteps": status["timesteps"], "wall_time_s": status["wall_time_s"],
             "validation_median_rms_position_error_m": float(best["rms_position_error_m"]),
             "selected_at_timesteps": int(best["timesteps"]),
@@ -104,6 +117,9 @@ def _metrics(rows: list[dict]) -> list[dict]:
 def _pooled(per_seed: list[list[dict]]) -> tuple[list[dict], list[bool]]:
     """Each reference's metrics averaged over the seeds (success: the fraction of seeds), and its hard flag."""
     n = len(per_seed[0])
+    for rows in per_seed:  # the same references, in the same order, for every seed
+        if [r["reference"] for r in rows] != [r["reference"] for r in per_seed[0]]:
+            raise ValueError("pooling seeds: their episodes are not on the same references")
     pooled = [{k: float(np.mean([_metrics([s[i]])[0][k] for s in per_seed])) for k in EPISODE_KEYS} for i in range(n)]
     return pooled, [per_seed[0][i]["hard"] == "True" for i in range(n)]
 
@@ -139,7 +155,7 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
         # One evaluation per task: each task has its own agents.
         for env_id in env_ids:
             mine = [r for r in runs if r["env_id"] == env_id]
-            agent_specs = [f"ppo:{pathlib.Path(r['path']) / 'best_model.zip'}" for r in mine]
+            agent_specs = [f"{r['algo']}:{pathlib.Path(r['path']) / 'best_model.zip'}" for r in mine]
             k = pybullet_size if sim == "pybullet" else size
             print(f"test suite: {env_id} ({sim}), {len(specs)} controllers and {len(mine)} agents", file=sys.stderr)
             records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=k,
@@ -149,24 +165,27 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
             for spec in specs:
                 eps = episodes[(env_id, sim, spec)]
                 rows.append({"env_id": env_id, "sim": sim, **_row(spec, "classical", _metrics(eps),
-                                                                  [e["hard"] == "True" for e in eps], step[spec])})
+                                                                  [e["hard"] == "True" for e in eps], step[spec],
+                                                                  suite_size=k)})  # fmt: skip
             for kind in dict.fromkeys(r["kind"] for r in mine):
                 group = [(r, s) for r, s in zip(mine, agent_specs, strict=True) if r["kind"] == kind]
                 chosen, chosen_spec = min(group, key=lambda g: g[0]["validation_median_rms_position_error_m"])
                 eps = episodes[(env_id, sim, chosen_spec)]
                 rows.append({"env_id": env_id, "sim": sim, **_row(
-                    f"{short_kind(kind)}, seed {chosen['seed']} (chosen on validation)", "learned", _metrics(eps),
+                    f"{short_kind(kind)}, seed {chosen['seed']} (chosen on validation"
+                    f"{', at step 0: the untrained model' if chosen['selected_at_timesteps'] == 0 else ''})",
+                    "learned", _metrics(eps),
                     [e["hard"] == "True" for e in eps], step[chosen_spec], agent=kind, seeds=[chosen["seed"]],
-                    run=chosen["run"],
+                    run=chosen["run"], selected_at_timesteps=chosen["selected_at_timesteps"],
                     validation_median_rms_position_error_m=chosen["validation_median_rms_position_error_m"],
-                )})  # fmt: skip
+                    suite_size=k)})  # fmt: skip
                 if len(group) < 2:  # one seed: the pooled row would repeat the chosen one
                     continue
                 pooled, hard = _pooled([episodes[(env_id, sim, s)] for _, s in group])
                 rows.append({"env_id": env_id, "sim": sim, **_row(
                     f"{short_kind(kind)}, {len(group)} seeds pooled", "learned-pooled", pooled, hard,
                     float(np.mean([step[s] for _, s in group])), agent=kind,
-                    seeds=sorted(r["seed"] for r, _ in group))})  # fmt: skip
+                    seeds=sorted(r["seed"] for r, _ in group), suite_size=k)})  # fmt: skip
     return rows
 
 
@@ -207,16 +226,22 @@ def _table(rows: list[dict]) -> str:
 def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
     """The protocol's three goals, checked on one task and backend's rows: a line each, with the numbers."""
     classical = {r["policy"]: r for r in rows if r["kind"] == "classical"}
-    learned = [r for r in rows if r["kind"] == "learned"]
-    if not learned or anchor not in classical:
-        return ["no learned agent or no anchor on this task"]
+    chosen = [r for r in rows if r["kind"] == "learned"]
+    # A model chosen at step 0 is the untrained one: for a residual agent its base controller, exactly (the
+    # zeroed head): learning never beat it on validation. It is no learned agent for the goals.
+    learned = [r for r in chosen if r.get("selected_at_timesteps", 1) > 0]
+    base_only = [r["policy"] for r in chosen if r.get("selected_at_timesteps", 1) == 0]
+    note = [f"chosen at step 0 (learning never beat the untrained model on validation): {', '.join(base_only)}"]
+    if not learned or anchor not in classical or "analytic-ik" not in classical:
+        return [*note[: bool(base_only)], "no learned agent that improved on its start, or no anchor, on this task"]
     best = min(learned, key=lambda r: r["validation_median_rms_position_error_m"])
     b, dls, ik = best["all"], classical[anchor]["all"], classical["analytic-ik"]["all"]
     med = b["rms_position_error_m"]["median"]
     ok1 = med <= dls["rms_position_error_m"]["median"] and b["success_rate"]["value"] >= 0.95
     top = max(classical.values(), key=lambda r: r["all"]["success_rate"]["value"])
     lines = [
-        f"best learned agent (lowest validation median): {best['policy']}",
+        *note[: bool(base_only)],
+        f"best learned agent (lowest validation median among those chosen after step 0): {best['policy']}",
         f"goal 1 (median RMS <= {anchor}'s, success >= 95 %): {'met' if ok1 else 'not met'}: median "
         f"{_cell(b['rms_position_error_m'], 'median')} mm against {_cell(dls['rms_position_error_m'], 'median')} mm, "
         f"success {_rate(b['success_rate'])} (the most of any controller: {top['policy']}'s "
@@ -237,10 +262,11 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
         )
     else:
         lines.append("goal 2: no hard references in this suite")
+    ik_med = ik["rms_position_error_m"]["median"]
+    ratio = f"{med / ik_med:.3g} times" if ik_med > 0 else "infinitely many times"
     lines.append(
-        f"goal 3 (where learning cannot win): the analytic IK's median RMS is "
-        f"{ik['rms_position_error_m']['median'] * 1e3:.2g} "
-        f"mm, {med / ik['rms_position_error_m']['median']:.3g}x lower than the best agent's"
+        f"goal 3 (where learning cannot win): the analytic IK's median RMS is {ik_med * 1e3:.2g} mm; the best "
+        f"agent's is {ratio} that"
     )
     return lines
 
@@ -255,9 +281,9 @@ def render(data: dict) -> list[str]:
     out = [
         "## Test-suite leaderboard (held-out references)\n",
         "Every controller and every learned agent on the **test suite** (`ur3_gym.suites`: 100 references a task "
-        "that training, `randomize=True`, and model selection, the validation suite, never draw). Agents: PPO on "
-        "the native vector env, `randomize=True`, kinematic backend, the best model of each run chosen on the "
-        f"validation suite, {len(runs)} runs of {', '.join(f'{b:,}' for b in budgets)} steps "
+        "that training, `randomize=True`, and model selection, the validation suite, never draw). Agents: "
+        f"{'/'.join(sorted({r['algo'].upper() for r in runs}))}, `randomize=True`, the best model of each run "
+        f"chosen on the validation suite, {len(runs)} runs of {', '.join(f'{b:,}' for b in budgets)} steps "
         "(`baselines/leaderboard.yaml`). A row *chosen on validation* is one trained model (the seed with the "
         "lowest validation median); a *pooled* row averages each reference's metrics over the seeds. Brackets: "
         "95 % bootstrap intervals over the references. *Hard*: within 3 deg of the wrist or elbow singularity, or "
@@ -273,7 +299,7 @@ def render(data: dict) -> list[str]:
                 f"### {env_id}, {sim} backend\n",
                 _table(mine),
                 "",
-                *[f"- {line}" for line in goals(mine)],
+                *[f"- {line}" for line in goals(mine, data.get("anchor", ANCHOR))],
                 "",
                 f"Per-episode errors: [distribution]({plots}_distribution.png), "
                 f"[reference by reference against the best controller]({plots}_per_reference.png).\n",
@@ -300,7 +326,7 @@ def copy_models(runs: list[dict], models: pathlib.Path) -> None:
         for kind in dict.fromkeys(r["kind"] for r in runs if r["env_id"] == env_id):
             group = [r for r in runs if (r["env_id"], r["kind"]) == (env_id, kind)]
             chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
-            name = f"{env_id}_{kind.split(' on ')[0].replace(' ', '_')}.zip"
+            name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{short_kind(kind)}") + ".zip"
             shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
 
 
@@ -313,7 +339,8 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
                         help="test references with PyBullet (default all: about 2 min a task here)")
     parser.add_argument("--size", type=int, default=None, help="test references, kinematic backend (default all)")
     parser.add_argument("--env", nargs="+", default=None, metavar="ID",
-                        help="score these tasks only; the stored rows of the others stay (default every task)")
+                        help="score these tasks only (default every task); stored rows of (task, backend) pairs "
+                             "not scored stay")  # fmt: skip
     args = parser.parse_args(argv)
     sweep = pathlib.Path(args.sweep)
     runs = finished_runs(sweep)
@@ -324,7 +351,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         raise SystemExit(f"error: no finished runs of {args.env} in {sweep}")
     rows = score(scored, args.sim, args.pybullet_size, out, args.size)
     stored = out / "leaderboard.json"
-    if args.env is not None and stored.is_file():  # keep the other tasks' rows, in task order
+    if stored.is_file():  # keep the stored rows of the (task, backend) pairs not scored now, in task order
         redone = {(r["env_id"], r["sim"]) for r in rows}
         rows = [r for r in json.loads(stored.read_text())["rows"] if (r["env_id"], r["sim"]) not in redone] + rows
         order = {env_id: i for i, env_id in enumerate(ur3_gym.ENV_IDS)}

@@ -47,7 +47,7 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
     (chosen,) = [r for r in rows if r["kind"] == "learned"]
     (pooled,) = [r for r in rows if r["kind"] == "learned-pooled"]
     assert pooled["seeds"] == [0, 1] and all(r["all"]["n"] == 3 for r in rows)
-    assert chosen["policy"] == f"ppo pure, seed {chosen['seeds'][0]} (chosen on validation)"
+    assert chosen["policy"].startswith(f"ppo pure, seed {chosen['seeds'][0]} (chosen on validation")
     # The chosen seed is the one with the lower validation median (from the runs' own curves).
     best = {}
     for seed in (0, 1):
@@ -75,13 +75,14 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
 
 def test_render_and_goals(board):
     lb, _, data = board
-    text = "\n".join(lb.render(data))
+    # 256 training steps may leave the untrained model the best on validation; render as if chosen later.
+    rows = [{**r, "selected_at_timesteps": 128} if r["kind"] == "learned" else r for r in data["rows"]]
+    text = "\n".join(lb.render({**data, "rows": rows}))
     assert f"### {ENV}, kinematic backend" in text and "goal 1" in text and "goal 3" in text
     assert "pure_s0" in text and "pure_s1" in text  # the runs table
-    rows = [r for r in data["rows"] if r["sim"] == "kinematic"]
     ik = next(r for r in rows if r["policy"] == "analytic-ik")["all"]["rms_position_error_m"]["median"]
     learned = next(r for r in rows if r["kind"] == "learned")["all"]["rms_position_error_m"]["median"]
-    assert f"{learned / ik:.3g}x lower" in text
+    assert f"the best agent's is {learned / ik:.3g} times that" in text
 
 
 def _stats(median, success, n=10):
@@ -130,3 +131,19 @@ def test_short_kind_drops_the_base_arguments():
     assert lb.short_kind("ppo residual on clik-adaptive-dls:gain=10,damping=0.05,eps=0.05 x0.1") == (
         "ppo residual on clik-adaptive-dls x0.1")  # fmt: skip
     assert lb.short_kind("ppo pure") == "ppo pure"
+
+
+def test_goals_skip_agents_chosen_at_step_0():
+    """A residual agent whose untrained model (its base, exactly) won validation is no learned agent."""
+    lb = _module()
+    rows = [
+        _row("analytic-ik", "classical", 1e-8, 0.9, 0.050, 0.0),
+        _row(lb.ANCHOR, "classical", 2e-4, 0.88, 0.030, 0.0),
+        {**_row("ppo residual, seed 0", "learned", 3e-6, 0.88, 0.020, 0.0), "selected_at_timesteps": 0},
+        {**_row("ppo pure, seed 1", "learned", 5e-3, 0.3, 0.1, 0.0), "selected_at_timesteps": 500_000},
+    ]
+    lines = lb.goals(rows)
+    assert lines[0].startswith("chosen at step 0") and "ppo residual, seed 0" in lines[0]
+    assert lines[1].endswith(": ppo pure, seed 1") and ": not met:" in lines[2]
+    rows[3]["selected_at_timesteps"] = 0
+    assert lb.goals(rows)[-1].startswith("no learned agent that improved")

@@ -148,12 +148,22 @@ def trial_summary(trial: Trial) -> dict:
     return {**asdict(trial), "name": trial.name, "state": state, "best_selection_rms_position_error_m": best}
 
 
-def _train_trial(trial: dict) -> None:
-    """One trial's training run (in a child process of the Ray worker: see ``run_trial``)."""
-    from ur3_gym.training.run import train
+def _die_with_parent(parent: int) -> None:
+    """Linux: SIGINT (train saves, marks the run interrupted, exits) when the Ray worker ``parent`` dies."""
+    if not sys.platform.startswith("linux"):
+        return
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # Ray's threads block it; the mask is inherited
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    if ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGINT) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG)")
+    if os.getppid() != parent:  # the worker died before the signal was armed
+        raise SystemExit(f"sweep trial: its Ray worker (pid {parent}) is gone")
 
-    if sys.platform.startswith("linux"):  # SIGINT when the worker dies (Ray stopped): save, mark interrupted, exit
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
+
+def _train_trial(trial: dict, parent: int) -> None:
+    """One trial's training run (in a child process of the Ray worker ``parent``: see ``run_trial``)."""
+    _die_with_parent(parent)
+    from ur3_gym.training.run import train
 
     trial = Trial(**trial)
     run = pathlib.Path(trial.out)
@@ -172,7 +182,8 @@ def run_trial(config: dict) -> None:
     A finished run is skipped; an unfinished one is replaced.
 
     Raises:
-        RuntimeError: The training process failed (its run folder's ``status.json`` says why).
+        RuntimeError: The training process failed (its run folder's ``status.json`` says why, or the worker's
+            log when it failed before the run started).
     """
     import multiprocessing
 
@@ -180,11 +191,12 @@ def run_trial(config: dict) -> None:
     # Torch threads = the cores Ray reserved for the trial (not every core of the node).
     os.environ["UR3_GYM_TORCH_THREADS"] = str(config.get("threads", 1))
     if not _finished(pathlib.Path(trial.out)):
-        child = multiprocessing.get_context("spawn").Process(target=_train_trial, args=(asdict(trial),))
+        child = multiprocessing.get_context("spawn").Process(target=_train_trial, args=(asdict(trial), os.getpid()))
         child.start()
         child.join()
         if child.exitcode != 0:
-            raise RuntimeError(f"trial {trial.name}: training exited with status {child.exitcode}")
+            raise RuntimeError(f"trial {trial.name}: training exited with status {child.exitcode} (the run folder's "
+                               "status.json, or the Ray worker's log if the run never started, says why)")
     summary = trial_summary(trial)
     score = summary["best_selection_rms_position_error_m"]
     from ray import tune
