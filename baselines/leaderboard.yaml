@@ -1,8 +1,8 @@
 # The leaderboard's PPO runs (baselines/RESULTS.md): the large-batch config of ur3_gym/configs/hyperparams.yaml
 # at the budget of the held-out protocol, 20 M steps a run on the native vector env, with 5 epochs instead of 8
-# (1.4x the steps/s on this 2-core machine, where two runs share the cores) and sparser model selection (the
-# validation suite every 500 k steps) and checkpoints. Used by
-#   python baselines/sweep.py --config baselines/leaderboard.yaml ...  (the command is in RESULTS.md)
+# (1.3x the PPO steps/s with 2 threads, 1.8x with 1, on this 2-core machine: baselines/results/ppo_variants.json),
+# and sparser model selection (the validation suite every 500 k steps) and checkpoints. Used by
+#   python baselines/sweep.py --config baselines/leaderboard.yaml ...  (the command is in README.md, Results)
 default:
   ppo:
     n_timesteps: 300000

@@ -189,16 +189,20 @@ def _batch_learning(results: pathlib.Path) -> list[str]:
             "kinematic backend, random references); RMS: median over 3 seeds on the fixed reference "
             "(`learning_per_step.py` and `learning_per_step.py --variants`). What makes PPO faster on this CPU "
             "(fewer epochs, larger minibatches, smaller networks) costs learning per step.\n",
-            "| config | steps/s, 1 thread | 2 threads | x default | " + " | ".join(f"{s // 1000}k [mm]" for s in steps)
+            "| config | steps/s, 1 thread | 2 threads | best / default's best | "
+            + " | ".join(f"{s // 1000}k [mm]" for s in steps)
             + " |",
             "|---|---|---|---|" + "---|" * len(steps),
         ]
-        base = data["rows"][0]["steps_per_s_1_threads"]
+        def best(r):
+            return max(r["steps_per_s_1_threads"], r["steps_per_s_2_threads"])
+
+        base = best(data["rows"][0])
         for r in data["rows"]:
             curve = r["median_rms_m_by_timesteps"]
             cells = ["-" if str(s) not in curve else f"{curve[str(s)] * 1e3:.2f}" for s in steps]
             lines.append(f"| {r['config']} | {r['steps_per_s_1_threads']:,.0f} | {r['steps_per_s_2_threads']:,.0f} "
-                         f"| {r['steps_per_s_2_threads'] / base:.1f} | " + " | ".join(cells) + " |")  # fmt: skip
+                         f"| {best(r) / base:.1f} | " + " | ".join(cells) + " |")  # fmt: skip
         sections += ["\n".join(lines), ""]
     if sections:
         title = "## Large-batch PPO on the native vector env (fixed reference, `benchmarks/learning_per_step.py`)\n"

@@ -4,7 +4,7 @@ Run: ``python benchmarks/learning_per_step.py [--timesteps N] [--seeds 0 1 2] [-
 ``--variants --timesteps 600000`` trains the faster variants of the large-batch config (``VARIANTS``) instead.
 Both configs come from ``ur3_gym/configs/hyperparams.yaml`` (``default.ppo`` and its ``native`` override), train
 on the fixed reference (kinematic backend), and are evaluated deterministically on it every ``--eval-every``
-steps (RMS position error of one episode). Writes ``benchmarks/results/learning_<task>.csv`` (one row per
+steps (RMS position error of one episode). Writes ``learning_<task>.csv`` (one row per
 evaluation) and ``learning_<task>.png`` (both curves against timesteps, one line per seed) into
 ``baselines/results/`` (``--out``), where ``baselines/results.py`` puts them in RESULTS.md; prints the final and
 best errors and the wall time of each run.

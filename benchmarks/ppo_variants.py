@@ -59,13 +59,16 @@ def main() -> None:
         row["median_rms_m_by_timesteps"] = curves.get(name, {})
         rows.append(row)
         print(f"{name:<50} {row['steps_per_s_1_threads']:9,.0f} {row['steps_per_s_2_threads']:9,.0f}", flush=True)
-    base = rows[0]["steps_per_s_1_threads"]
+    def best(row):
+        return max(row["steps_per_s_1_threads"], row["steps_per_s_2_threads"])
+
+    base = best(rows[0])
     print(f"\n{'config':<50} {'1 thread':>9} {'2 threads':>9} {'x default':>9}  median RMS [mm] at 100k..600k")
     for row in rows:
         curve = [row["median_rms_m_by_timesteps"].get(s) for s in range(100_000, 700_000, 100_000)]
         text = " ".join("-" if v is None else f"{v * 1e3:.2f}" for v in curve)
         print(f"{row['config']:<50} {row['steps_per_s_1_threads']:9,.0f} {row['steps_per_s_2_threads']:9,.0f} "
-              f"{row['steps_per_s_2_threads'] / base:9.1f}  {text}")
+              f"{best(row) / base:9.1f}  {text}")
     CURVES.mkdir(parents=True, exist_ok=True)
     (CURVES / "ppo_variants.json").write_text(json.dumps({"task": TASK, "rows": rows}, indent=2) + "\n")
     print(f"wrote {CURVES / 'ppo_variants.json'}")
