@@ -342,6 +342,11 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
                         help="score these tasks only (default every task); stored rows of (task, backend) pairs "
                              "not scored stay")  # fmt: skip
     args = parser.parse_args(argv)
+    import torch
+
+    # One thread: the agents act on one observation at a time, where more threads only add contention (and
+    # inflate the step times the leaderboard reports when anything else runs).
+    torch.set_num_threads(1)
     sweep = pathlib.Path(args.sweep)
     runs = finished_runs(sweep)
     if not runs:
