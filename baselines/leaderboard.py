@@ -33,6 +33,7 @@ import yaml
 
 import ur3_gym
 from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation.reports import ci_cell, rate_cell
 from ur3_gym.evaluation.stats import suite_statistics
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -189,20 +190,13 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
     return rows
 
 
+def _mm(x: float) -> str:
+    return f"{x:.3g}"
+
+
 def _cell(entry: dict | None, stat: str) -> str:
     """``value [low, high]`` in mm of an RMS statistic (``suite_statistics`` entry), or ``-``."""
-    if entry is None:
-        return "-"
-    ci = entry.get(f"{stat}_ci")
-    value = f"{entry[stat] * 1e3:.3g}"
-    return f"{value} [{ci[0] * 1e3:.3g}, {ci[1] * 1e3:.3g}]" if ci else value
-
-
-def _rate(entry: dict | None) -> str:
-    if entry is None:
-        return "-"
-    ci = entry["ci"]
-    return f"{entry['value']:.0%} [{ci[0]:.0%}, {ci[1]:.0%}]" if ci else f"{entry['value']:.0%}"
+    return ci_cell(entry, stat, 1e3, _mm)
 
 
 def _table(rows: list[dict]) -> str:
@@ -217,7 +211,7 @@ def _table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['policy']} | {_cell(a['rms_position_error_m'], 'median')} "
             f"| {_cell(a['rms_position_error_m'], 'iqm')} "
-            f"| {_rate(a['success_rate'])} | {h['n']} | {_rate(h['success_rate'])} "
+            f"| {rate_cell(a['success_rate'])} | {h['n']} | {rate_cell(h['success_rate'])} "
             f"| {_cell(h['rms_position_error_m'], 'mean')} | {step} |"
         )
     return "\n".join(lines)
@@ -244,7 +238,7 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
         f"best learned agent (lowest validation median among those chosen after step 0): {best['policy']}",
         f"goal 1 (median RMS <= {anchor}'s, success >= 95 %): {'met' if ok1 else 'not met'}: median "
         f"{_cell(b['rms_position_error_m'], 'median')} mm against {_cell(dls['rms_position_error_m'], 'median')} mm, "
-        f"success {_rate(b['success_rate'])} (the most of any controller: {top['policy']}'s "
+        f"success {rate_cell(b['success_rate'])} (the most of any controller: {top['policy']}'s "
         f"{top['all']['success_rate']['value']:.0%})",
     ]
     hard = [r for r in classical.values() if r["hard"]["n"]]
@@ -256,7 +250,7 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
             bh["rms_position_error_m"]["mean"] < low["hard"]["rms_position_error_m"]["mean"])  # fmt: skip
         lines.append(
             f"goal 2 (hard references: success >= every controller's, mean RMS < every controller's): "
-            f"{'met' if ok2 else 'not met'}: success {_rate(bh['success_rate'])} against at best {top_rate:.0%}, "
+            f"{'met' if ok2 else 'not met'}: success {rate_cell(bh['success_rate'])} against at best {top_rate:.0%}, "
             f"mean RMS {_cell(bh['rms_position_error_m'], 'mean')} mm against {low['policy']}'s "
             f"{_cell(low['hard']['rms_position_error_m'], 'mean')} mm"
         )

@@ -20,8 +20,10 @@ import numpy as np
 
 __all__ = [
     "REPORT_ENTRIES",
+    "ci_cell",
     "markdown_table",
     "pyplot",
+    "rate_cell",
     "staged_report",
     "suite_table",
     "write_combination",
@@ -233,15 +235,20 @@ def write_combination(
     )
 
 
-def _ci_cell(entry: dict | None, stat: str, scale: float) -> str:
+def ci_cell(entry: dict | None, stat: str, scale: float, number=_number) -> str:
+    """``value [low, high]`` of a ``suite_statistics`` entry's ``stat`` times ``scale``, or ``-``.
+
+    ``number`` formats each figure (default: fixed-point, scientific below 1e-3).
+    """
     if entry is None:
         return "-"
     ci = entry.get(f"{stat}_ci")
-    text = _number(entry[stat] * scale)
-    return f"{text} [{_number(ci[0] * scale)}, {_number(ci[1] * scale)}]" if ci else text
+    text = number(entry[stat] * scale)
+    return f"{text} [{number(ci[0] * scale)}, {number(ci[1] * scale)}]" if ci else text
 
 
-def _rate_cell(entry: dict | None) -> str:
+def rate_cell(entry: dict | None) -> str:
+    """``rate [low, high]`` of a ``suite_statistics`` success entry, or ``-``."""
     if entry is None:
         return "-"
     ci = entry["ci"]
@@ -268,13 +275,13 @@ def _suite_row(label: str, stats: dict, step_time: float | None) -> str:
     cells = [
         label,
         str(stats["n"]),
-        _ci_cell(pos, "median", 1e3),
-        _ci_cell(pos, "iqm", 1e3),
-        _ci_cell(pos, "mean", 1e3),
-        _ci_cell(ori, "median", np.degrees(1.0)),
-        _ci_cell(ori, "iqm", np.degrees(1.0)),
-        _rate_cell(stats["success_rate"]),
-        _ci_cell(mx, "median", 1e3),
+        ci_cell(pos, "median", 1e3),
+        ci_cell(pos, "iqm", 1e3),
+        ci_cell(pos, "mean", 1e3),
+        ci_cell(ori, "median", np.degrees(1.0)),
+        ci_cell(ori, "iqm", np.degrees(1.0)),
+        rate_cell(stats["success_rate"]),
+        ci_cell(mx, "median", 1e3),
         "-" if mx is None else _number(mx["worst"] * 1e3),
         "-" if step_time is None else f"{step_time * 1e6:.0f}",
     ]
