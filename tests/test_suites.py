@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils import seeding
+from test_tasks import exact_path_of_poses  # the reference IK walk, one call per instant
 
 import ur3_gym
 from ur3_gym import kinematics as kin
@@ -85,16 +86,6 @@ def test_suite_is_the_task_distribution_tabulated_for_the_env():
         env.close()
 
 
-def _sequential_exact_path(T, robot):
-    """tests/test_tasks.py::exact_joint_path on a tabulated reference: one IK call per instant."""
-    q = kin.ik_closest(T[0], robot.home_q_array, robot.dh, robot.q_min_array, robot.q_max_array)
-    path = [q]
-    for pose in T[1:]:
-        q = kin.ik_closest(pose, q, robot.dh, robot.q_min_array, robot.q_max_array)
-        path.append(q)
-    return np.array(path)
-
-
 @pytest.mark.parametrize("robot", ["ur3", "ur10"])
 def test_tags_come_from_the_exact_joint_path(robot):
     spec = ROBOTS[robot]
@@ -103,7 +94,7 @@ def test_tags_come_from_the_exact_joint_path(robot):
     q, valid = suites.exact_joint_paths(np.asarray(s.poses), spec)
     for j in range(len(s)):
         assert valid[j].all()
-        ref = _sequential_exact_path(s.poses[j], spec)
+        ref = exact_path_of_poses(s.poses[j], spec)
         np.testing.assert_allclose(q[j], ref, atol=1e-12)
         np.testing.assert_allclose(kin.fk(q[j], spec.dh), s.poses[j], atol=1e-9)
         tags = s.tags[j]

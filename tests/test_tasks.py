@@ -19,7 +19,11 @@ PACKAGE = pathlib.Path(ur3_gym.__file__).parent
 
 def exact_joint_path(ref, robot, dt=0.04):
     """The joints that track ``ref`` exactly: IK at each control instant on the branch nearest the last."""
-    T = ref.poses(np.arange(round(ref.duration / dt) + 1) * dt)
+    return exact_path_of_poses(ref.poses(np.arange(round(ref.duration / dt) + 1) * dt), robot)
+
+
+def exact_path_of_poses(T, robot):
+    """``exact_joint_path`` of tabulated poses (n, 4, 4): one IK call per instant, from the home pose."""
     q = kin.ik_closest(T[0], robot.home_q_array, robot.dh, robot.q_min_array, robot.q_max_array)
     path = [q]
     for pose in T[1:]:
