@@ -1,7 +1,8 @@
-# The leaderboard's PPO runs (baselines/RESULTS.md): the large-batch config of ur3_gym/configs/hyperparams.yaml
+# The leaderboard's runs (baselines/RESULTS.md): PPO with the large-batch config of ur3_gym/configs/hyperparams.yaml
 # at the budget of the held-out protocol, 20 M steps a run on the native vector env, with 5 epochs instead of 8
 # (1.3x the PPO steps/s with 2 threads, 1.8x with 1, on this 2-core machine: baselines/results/ppo_variants.json),
-# and sparser model selection (the validation suite every 500 k steps) and checkpoints. Used by
+# and sparser model selection (the validation suite every 500 k steps) and checkpoints; SAC at the budget the
+# CPU allows (below). Used by
 #   python baselines/sweep.py --config baselines/leaderboard.yaml ...  (the command is in README.md, Results)
 default:
   ppo:
@@ -37,3 +38,30 @@ default:
       learning_rate: 0.0006
       eval_freq: 500000
       checkpoint_freq: 2000000
+  # SAC at the budget the CPU allows beside the PPO sweep: 1 M steps, 64 native envs, 4 gradient steps per
+  # batch step (one update per 16 transitions): about 1,100 steps/s on one core here, 15 min a run alone.
+  sac:
+    n_timesteps: 30000
+    learning_rate: 3.0e-4
+    buffer_size: 100000
+    batch_size: 256
+    gamma: 0.98
+    tau: 0.005
+    learning_starts: 1000
+    train_freq: 1
+    gradient_steps: 1
+    reward_scale: 10.0
+    eval_freq: 2500
+    checkpoint_freq: 10000
+    policy_kwargs:
+      net_arch: [256, 256]
+      log_std_init: -2.0
+    native:
+      n_timesteps: 1000000
+      n_envs: 64
+      buffer_size: 1000000
+      batch_size: 512
+      learning_starts: 10000
+      gradient_steps: 4
+      eval_freq: 100000
+      checkpoint_freq: 500000
