@@ -183,8 +183,12 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
                 if len(group) < 2:  # one seed: the pooled row would repeat the chosen one
                     continue
                 pooled, hard = _pooled([episodes[(env_id, sim, s)] for _, s in group])
+                at_zero = sum(r["selected_at_timesteps"] == 0 for r, _ in group)
+                untrained = f", {at_zero} of them at step 0" if at_zero else ""
+                if at_zero == len(group):
+                    untrained = ", all at step 0: the untrained model"
                 rows.append({"env_id": env_id, "sim": sim, **_row(
-                    f"{short_kind(kind)}, {len(group)} seeds pooled", "learned-pooled", pooled, hard,
+                    f"{short_kind(kind)}, {len(group)} seeds pooled{untrained}", "learned-pooled", pooled, hard,
                     float(np.mean([step[s] for _, s in group])), agent=kind,
                     seeds=sorted(r["seed"] for r, _ in group), suite_size=k)})  # fmt: skip
     return rows
@@ -269,28 +273,32 @@ def render(data: dict) -> list[str]:
     """The leaderboard section of RESULTS.md (Markdown lines) from ``leaderboard.json``."""
     rows = data["rows"]
     runs = data["runs"]
-    budgets = sorted({r["timesteps"] for r in runs})
-    k = data["pybullet_size"]
-    pb = "all test references" if k is None else f"the first {k} test references"
+    budgets = []
+    for algo in sorted({r["algo"] for r in runs}):
+        mine = [r for r in runs if r["algo"] == algo]
+        steps = ", ".join(f"{b:,}" for b in sorted({r["timesteps"] for r in mine}))
+        budgets.append(f"{algo.upper()}: {len(mine)} run{'s' * (len(mine) > 1)} of {steps} steps")
     out = [
         "## Test-suite leaderboard (held-out references)\n",
         "Every controller and every learned agent on the **test suite** (`ur3_gym.suites`: 100 references a task "
-        "that training, `randomize=True`, and model selection, the validation suite, never draw). Agents: "
+        "that training, `randomize=True`, and model selection, the validation suite, never draw; each table scores "
+        "its first *n*). Agents: "
         f"{'/'.join(sorted({r['algo'].upper() for r in runs}))}, `randomize=True`, the best model of each run "
-        f"chosen on the validation suite, {len(runs)} runs of {', '.join(f'{b:,}' for b in budgets)} steps "
-        "(`baselines/leaderboard.yaml`). A row *chosen on validation* is one trained model (the seed with the "
-        "lowest validation median); a *pooled* row averages each reference's metrics over the seeds. Brackets: "
-        "95 % bootstrap intervals over the references. *Hard*: within 3 deg of the wrist or elbow singularity, or "
-        "a joint path over the speed limits, or not exactly reachable. Step: compute per control step, policy "
-        f"only. With PyBullet: {pb}, agents zero-shot (trained on the kinematic backend). "
-        "Regenerate: `python baselines/leaderboard.py`, then `python baselines/results.py`.\n",
+        f"chosen on the validation suite ({'; '.join(budgets)}: `baselines/leaderboard.yaml`). A row *chosen on "
+        "validation* is one trained model (the seed with the lowest validation median); a *pooled* row averages "
+        "each reference's metrics over the seeds. Brackets: 95 % bootstrap intervals over the references (for a "
+        "pooled row with its seeds held fixed: they do not cover the spread between seeds). *Hard*: within 3 deg "
+        "of the wrist or elbow singularity, or a joint path over the speed limits, or not exactly reachable. Step: "
+        "compute per control step, policy only. With PyBullet the agents run zero-shot (trained on the kinematic "
+        "backend). Regenerate: `python baselines/leaderboard.py`, then `python baselines/results.py`.\n",
     ]
     for sim in ("kinematic", "pybullet"):
         for env_id in dict.fromkeys(r["env_id"] for r in rows if r["sim"] == sim):
             mine = [r for r in rows if (r["env_id"], r["sim"]) == (env_id, sim)]
             plots = f"results/leaderboard/{sim}/{env_id}/plots/{env_id}_{sim}_test"
+            n = mine[0]["all"]["n"]
             out += [
-                f"### {env_id}, {sim} backend\n",
+                f"### {env_id}, {sim} backend (n = {n} test references)\n",
                 _table(mine),
                 "",
                 *[f"- {line}" for line in goals(mine, data.get("anchor", ANCHOR))],
@@ -314,8 +322,19 @@ def render(data: dict) -> list[str]:
 
 
 def copy_models(runs: list[dict], models: pathlib.Path) -> None:
-    """The validation-chosen seed's best model of each (task, agent kind) into ``models``."""
+    """The validation-chosen seed's best model of each (task, agent kind) into ``models`` (replacing its zips).
+
+    Raises:
+        ValueError: Two agent kinds of a task with the same file name (``short_kind`` drops the base's arguments).
+    """
+    names = {}
+    for env_id, kind in dict.fromkeys((r["env_id"], r["kind"]) for r in runs):
+        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{short_kind(kind)}") + ".zip"
+        if names.setdefault(name, kind) != kind:
+            raise ValueError(f"agent kinds {names[name]!r} and {kind!r} would both be saved as {name}")
     models.mkdir(parents=True, exist_ok=True)
+    for stale in models.glob("*.zip"):
+        stale.unlink()
     for env_id in dict.fromkeys(r["env_id"] for r in runs):
         for kind in dict.fromkeys(r["kind"] for r in runs if r["env_id"] == env_id):
             group = [r for r in runs if (r["env_id"], r["kind"]) == (env_id, kind)]
@@ -350,9 +369,17 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         raise SystemExit(f"error: no finished runs of {args.env} in {sweep}")
     rows = score(scored, args.sim, args.pybullet_size, out, args.size)
     stored = out / "leaderboard.json"
+    pybullet_size = args.pybullet_size
     if stored.is_file():  # keep the stored rows of the (task, backend) pairs not scored now, in task order
+        old = json.loads(stored.read_text())
         redone = {(r["env_id"], r["sim"]) for r in rows}
-        rows = [r for r in json.loads(stored.read_text())["rows"] if (r["env_id"], r["sim"]) not in redone] + rows
+        rows = [r for r in old["rows"] if (r["env_id"], r["sim"]) not in redone] + rows
+        if "pybullet" not in args.sim:
+            pybullet_size = old.get("pybullet_size")
+        kept = sorted({r["env_id"] + " " + r["sim"] for r in old["rows"] if (r["env_id"], r["sim"]) not in redone})
+        if kept:
+            print(f"kept the stored rows of {', '.join(kept)} (not rescored: runs finished since then are not "
+                  "in them)", file=sys.stderr)  # fmt: skip
         order = {env_id: i for i, env_id in enumerate(ur3_gym.ENV_IDS)}
         rows.sort(key=lambda r: order.get(r["env_id"], len(order)))
     copy_models(runs, models / "leaderboard")
@@ -360,7 +387,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     data = {
         "sweep": str(sweep),
         "size": args.size,
-        "pybullet_size": args.pybullet_size,
+        "pybullet_size": pybullet_size,
         "anchor": ANCHOR,
         "runs": [{k: v for k, v in r.items() if k != "path"} for r in runs],
         "sweep_trials": json.loads(sweep_json.read_text())["trials"] if sweep_json.is_file() else None,

@@ -147,3 +147,20 @@ def test_goals_skip_agents_chosen_at_step_0():
     assert lines[1].endswith(": ppo pure, seed 1") and ": not met:" in lines[2]
     rows[3]["selected_at_timesteps"] = 0
     assert lb.goals(rows)[-1].startswith("no learned agent that improved")
+
+
+def test_copy_models_replaces_old_copies_and_refuses_clashing_names(tmp_path):
+    lb = _module()
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "best_model.zip").write_bytes(b"model")
+    models = tmp_path / "models"
+    models.mkdir()
+    (models / "UR3LineTracking-v0_ppo_residual.zip").write_bytes(b"stale")  # a name of an earlier release
+    runs = [{"env_id": "UR3LineTracking-v0", "kind": "ppo pure", "path": str(run),
+             "validation_median_rms_position_error_m": 1e-3}]  # fmt: skip
+    lb.copy_models(runs, models)
+    assert sorted(p.name for p in models.iterdir()) == ["UR3LineTracking-v0_ppo_pure.zip"]
+    twins = [{**runs[0], "kind": f"ppo residual on clik-dls:gain={g} x0.1"} for g in (1, 10)]
+    with pytest.raises(ValueError, match="would both be saved as UR3LineTracking-v0_ppo_residual_on_clik-dls_x0.1"):
+        lb.copy_models(twins, models)

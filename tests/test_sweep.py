@@ -74,3 +74,13 @@ def test_two_trial_sweep_runs_locally(local_ray, tmp_path, capsys, monkeypatch):
     assert _cli().main(argv) == 0
     assert (pure / "final_model.zip").stat().st_mtime_ns == stamp
     assert "wrote" in capsys.readouterr().out
+
+
+def test_sweep_json_keeps_the_trials_of_earlier_sweeps(tmp_path):
+    from ur3_gym.training.sweep import _write_summary
+
+    path = tmp_path / "sweep.json"
+    _write_summary(path, None, [{"name": "a", "state": "finished"}, {"name": "b", "state": "failed"}])
+    _write_summary(path, None, [{"name": "b", "state": "finished"}, {"name": "c", "state": "finished"}])
+    trials = json.loads(path.read_text())["trials"]
+    assert [(t["name"], t["state"]) for t in trials] == [("a", "finished"), ("b", "finished"), ("c", "finished")]

@@ -109,8 +109,8 @@ class _ModelSelection(BaseCallback):
         self.logger.record("eval/rms_orientation_error_rad", rms_o)
         self.logger.record("eval/return", ret)
         self.logger.dump(self.num_timesteps)
-        with self.curve.open("a") as f:
-            f.write(f"{self.num_timesteps},{rms_p:.9g},{rms_o:.9g},{ret:.9g},{m['steps']}\n")
+        with self.curve.open("a") as f:  # full precision: the leaderboard reads the selected step back from it
+            f.write(f"{self.num_timesteps},{float(rms_p)!r},{float(rms_o)!r},{float(ret)!r},{m['steps']}\n")
         if rms_p < self.best:
             self.best = rms_p
             self.model.save(self.run_dir / "best_model.zip")

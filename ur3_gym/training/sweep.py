@@ -148,6 +148,14 @@ def trial_summary(trial: Trial) -> dict:
     return {**asdict(trial), "name": trial.name, "state": state, "best_selection_rms_position_error_m": best}
 
 
+def _write_summary(path: pathlib.Path, address: str | None, summaries: list[dict]) -> None:
+    """``sweep.json``: these trials' summaries, after those of earlier sweeps into the folder that they do not redo."""
+    names = {s["name"] for s in summaries}
+    earlier = json.loads(path.read_text())["trials"] if path.is_file() else []
+    trials = [s for s in earlier if s["name"] not in names] + summaries
+    path.write_text(json.dumps({"ray_address": address, "trials": trials}, indent=2) + "\n")
+
+
 def _die_with_parent(parent: int) -> None:
     """Linux: SIGINT (train saves, marks the run interrupted, exits) when the Ray worker ``parent`` dies."""
     if not sys.platform.startswith("linux"):
@@ -249,7 +257,7 @@ def sweep(trials: list[Trial], out, cpus_per_trial: float = 1.0, num_cpus: int |
     )
     results = tuner.fit()
     summaries = [trial_summary(t) for t in trials]
-    (root / "sweep.json").write_text(json.dumps({"ray_address": address, "trials": summaries}, indent=2) + "\n")
+    _write_summary(root / "sweep.json", address, summaries)
     failed = [s["name"] for s in summaries if s["state"] != "finished"]
     if results.errors or failed:
         raise RuntimeError(f"sweep: {len(failed)} of {len(trials)} trial(s) did not finish: {failed[:5]}")
