@@ -52,6 +52,11 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
             )
             continue
         cfg = yaml.safe_load((run / "config.yaml").read_text())
+        if cfg.get("residual") or cfg.get("model_selection", "fixed") != "fixed":
+            # Residual agents and agents of the held-out protocol are the leaderboard's (baselines/leaderboard.py),
+            # not rows of this fixed-reference table, which groups runs by algorithm, task and backend only.
+            print(f"skipping {run}: a leaderboard run (baselines/leaderboard.py scores it)", file=sys.stderr)
+            continue
         sim = cfg["env_kwargs"].get("sim", "pybullet")
         groups.setdefault((cfg["algo"], cfg["env_id"], sim), []).append((run, cfg))
     per_seed, aggregated = [], []
