@@ -136,6 +136,17 @@ def _row(label: str, kind: str, metrics: list[dict], hard: list[bool], step_s: f
     }
 
 
+def _wins(agent: list[dict], controllers: list[list[dict]]) -> dict:
+    """On how many references the agent's RMS position error is below every controller's: overall and hard."""
+    for rows in controllers:
+        if [r["reference"] for r in rows] != [r["reference"] for r in agent]:
+            raise ValueError("leaderboard: the agent and the controllers were scored on different references")
+    best = np.min([[float(r["rms_position_error_m"]) for r in rows] for rows in controllers], axis=0)
+    below = np.array([float(r["rms_position_error_m"]) for r in agent]) < best
+    hard = np.array([r["hard"] == "True" for r in agent])
+    return {"all": int(below.sum()), "n": len(agent), "hard": int(below[hard].sum()), "n_hard": int(hard.sum())}
+
+
 def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pathlib.Path, size: int | None = None,
           progress: bool = True) -> list[dict]:  # fmt: skip
     """Evaluate controllers and agents on the test suite; the leaderboard's rows, per task and backend.
@@ -179,7 +190,7 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
                     [e["hard"] == "True" for e in eps], step[chosen_spec], agent=kind, seeds=[chosen["seed"]],
                     run=chosen["run"], selected_at_timesteps=chosen["selected_at_timesteps"],
                     validation_median_rms_position_error_m=chosen["validation_median_rms_position_error_m"],
-                    suite_size=k)})  # fmt: skip
+                    wins=_wins(eps, [episodes[(env_id, sim, c)] for c in specs]), suite_size=k)})  # fmt: skip
                 if len(group) < 2:  # one seed: the pooled row would repeat the chosen one
                     continue
                 pooled, hard = _pooled([episodes[(env_id, sim, s)] for _, s in group])
@@ -269,6 +280,20 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
     return lines
 
 
+def _wins_lines(rows: list[dict]) -> list[str]:
+    """Reference by reference: where each chosen agent beats every controller, near singularities and elsewhere."""
+    lines = []
+    for r in rows:
+        w = r.get("wins")
+        if w is None:
+            continue
+        n_easy, easy = w["n"] - w["n_hard"], w["all"] - w["hard"]
+        lines.append(f"reference by reference, {r['policy']} has a lower RMS position error than every controller "
+                     f"on {w['all']} of {w['n']} references: {w['hard']} of the {w['n_hard']} hard ones, {easy} of "
+                     f"the {n_easy} others")  # fmt: skip
+    return lines
+
+
 def render(data: dict) -> list[str]:
     """The leaderboard section of RESULTS.md (Markdown lines) from ``leaderboard.json``."""
     rows = data["rows"]
@@ -302,6 +327,7 @@ def render(data: dict) -> list[str]:
                 _table(mine),
                 "",
                 *[f"- {line}" for line in goals(mine, data.get("anchor", ANCHOR))],
+                *[f"- {line}" for line in _wins_lines(mine)],
                 "",
                 f"Per-episode errors: [distribution]({plots}_distribution.png), "
                 f"[reference by reference against the best controller]({plots}_per_reference.png).\n",

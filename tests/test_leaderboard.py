@@ -164,3 +164,18 @@ def test_copy_models_replaces_old_copies_and_refuses_clashing_names(tmp_path):
     twins = [{**runs[0], "kind": f"ppo residual on clik-dls:gain={g} x0.1"} for g in (1, 10)]
     with pytest.raises(ValueError, match="would both be saved as UR3LineTracking-v0_ppo_residual_on_clik-dls_x0.1"):
         lb.copy_models(twins, models)
+
+
+def test_wins_count_references_where_the_agent_beats_every_controller():
+    lb = _module()
+
+    def rows(errors, hard=(True, False, False)):
+        return [{"reference": str(i), "rms_position_error_m": str(e), "hard": str(h)}
+                for i, (e, h) in enumerate(zip(errors, hard, strict=True))]  # fmt: skip
+
+    # Per reference the best controller has 2, 4, 1: the agent is below it on the first (hard) one only.
+    wins = lb._wins(rows([1, 5, 2]), [rows([2, 4, 3]), rows([3, 6, 1])])
+    assert wins == {"all": 1, "n": 3, "hard": 1, "n_hard": 1}
+    assert lb._wins(rows([1, 4, 0.5]), [rows([2, 4, 3])])["all"] == 2  # a tie is no win
+    with pytest.raises(ValueError, match="different references"):
+        lb._wins(rows([1, 5, 2]), [rows([2, 4, 3])[::-1]])
