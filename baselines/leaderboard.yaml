@@ -38,8 +38,8 @@ default:
       learning_rate: 0.0006
       eval_freq: 500000
       checkpoint_freq: 2000000
-  # SAC at the budget the CPU allows beside the PPO sweep: 1 M steps, 64 native envs, 4 gradient steps per
-  # batch step (one update per 16 transitions): about 1,100 steps/s on one core here, 15 min a run alone.
+  # SAC at the budget the CPU allows beside the PPO sweep: 500 k steps, 64 native envs, 4 gradient steps per
+  # batch step (one update per 16 transitions): about 1,100 steps/s on one core here, 8 min a run alone.
   sac:
     n_timesteps: 30000
     learning_rate: 3.0e-4
@@ -57,11 +57,11 @@ default:
       net_arch: [256, 256]
       log_std_init: -2.0
     native:
-      n_timesteps: 1000000
+      n_timesteps: 500000
       n_envs: 64
       buffer_size: 1000000
       batch_size: 512
       learning_starts: 10000
       gradient_steps: 4
-      eval_freq: 100000
-      checkpoint_freq: 500000
+      eval_freq: 50000
+      checkpoint_freq: 250000
