@@ -39,7 +39,8 @@ default:
       eval_freq: 500000
       checkpoint_freq: 2000000
   # SAC at the budget the CPU allows beside the PPO sweep: 500 k steps, 64 native envs, 4 gradient steps per
-  # batch step (one update per 16 transitions): about 1,100 steps/s on one core here, 8 min a run alone.
+  # batch step (one update per 16 transitions): 727 steps/s measured on a 40 k-step probe while two PPO runs
+  # shared the 2 cores; the runs took 22 to 75 min beside the sweep.
   sac:
     n_timesteps: 30000
     learning_rate: 3.0e-4
