@@ -195,9 +195,10 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
                     continue
                 pooled, hard = _pooled([episodes[(env_id, sim, s)] for _, s in group])
                 at_zero = sum(r["selected_at_timesteps"] == 0 for r, _ in group)
-                untrained = f", {at_zero} of them at step 0" if at_zero else ""
                 if at_zero == len(group):
                     untrained = ", all at step 0: the untrained model"
+                else:
+                    untrained = f", {at_zero} of them at step 0" if at_zero else ""
                 rows.append({"env_id": env_id, "sim": sim, **_row(
                     f"{short_kind(kind)}, {len(group)} seeds pooled{untrained}", "learned-pooled", pooled, hard,
                     float(np.mean([step[s] for _, s in group])), agent=kind,
@@ -353,20 +354,18 @@ def copy_models(runs: list[dict], models: pathlib.Path) -> None:
     Raises:
         ValueError: Two agent kinds of a task with the same file name (``short_kind`` drops the base's arguments).
     """
-    names = {}
-    for env_id, kind in dict.fromkeys((r["env_id"], r["kind"]) for r in runs):
-        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{short_kind(kind)}") + ".zip"
-        if names.setdefault(name, kind) != kind:
-            raise ValueError(f"agent kinds {names[name]!r} and {kind!r} would both be saved as {name}")
+    names = {}  # file name -> (task, agent kind)
+    for key in dict.fromkeys((r["env_id"], r["kind"]) for r in runs):
+        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{key[0]}_{short_kind(key[1])}") + ".zip"
+        if names.setdefault(name, key) != key:
+            raise ValueError(f"agent kinds {names[name][1]!r} and {key[1]!r} would both be saved as {name}")
     models.mkdir(parents=True, exist_ok=True)
     for stale in models.glob("*.zip"):
         stale.unlink()
-    for env_id in dict.fromkeys(r["env_id"] for r in runs):
-        for kind in dict.fromkeys(r["kind"] for r in runs if r["env_id"] == env_id):
-            group = [r for r in runs if (r["env_id"], r["kind"]) == (env_id, kind)]
-            chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
-            name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{short_kind(kind)}") + ".zip"
-            shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
+    for name, key in names.items():
+        group = [r for r in runs if (r["env_id"], r["kind"]) == key]
+        chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
+        shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
 
 
 def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
@@ -399,12 +398,13 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     if stored.is_file():  # keep the stored rows of the (task, backend) pairs not scored now, in task order
         old = json.loads(stored.read_text())
         redone = {(r["env_id"], r["sim"]) for r in rows}
-        rows = [r for r in old["rows"] if (r["env_id"], r["sim"]) not in redone] + rows
+        kept = [r for r in old["rows"] if (r["env_id"], r["sim"]) not in redone]
+        rows = kept + rows
         if "pybullet" not in args.sim:
             pybullet_size = old.get("pybullet_size")
-        kept = sorted({r["env_id"] + " " + r["sim"] for r in old["rows"] if (r["env_id"], r["sim"]) not in redone})
         if kept:
-            print(f"kept the stored rows of {', '.join(kept)} (not rescored: runs finished since then are not "
+            pairs = sorted({r["env_id"] + " " + r["sim"] for r in kept})
+            print(f"kept the stored rows of {', '.join(pairs)} (not rescored: runs finished since then are not "
                   "in them)", file=sys.stderr)  # fmt: skip
         order = {env_id: i for i, env_id in enumerate(ur3_gym.ENV_IDS)}
         rows.sort(key=lambda r: order.get(r["env_id"], len(order)))
