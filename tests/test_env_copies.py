@@ -40,9 +40,9 @@ def test_copy_steps_like_the_original_and_independently(sim, how):
         # Same generator state: the next random reference is the same.
         np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])
         # Independent: stepping the copy leaves the original where it is.
-        q = env.unwrapped.sim.joint_state()[0]
+        q = env.unwrapped.joint_state()[0]
         twin.step(np.ones(6, dtype=np.float32))
-        np.testing.assert_array_equal(env.unwrapped.sim.joint_state()[0], q)
+        np.testing.assert_array_equal(env.unwrapped.joint_state()[0], q)
     finally:
         twin.close()
         env.close()

@@ -182,7 +182,7 @@ def test_joint_limit_violation_terminates(make):
         if terminated:
             break
     assert terminated and info["joint_limit_violation"]
-    assert env.unwrapped.sim.joint_state()[0][2] > math.pi
+    assert env.unwrapped.joint_state()[0][2] > math.pi
 
 
 def test_self_collision_terminates_in_pybullet(make):
@@ -195,17 +195,18 @@ def test_self_collision_terminates_in_pybullet(make):
         if terminated:
             break
     assert terminated
-    assert ("base_link", "forearm_link") in info["self_collision"]
+    assert info["self_collision"] >= 1
+    assert ("base_link", "forearm_link") in info["contact_pairs"]
     assert not info["joint_limit_violation"]
 
 
 def test_actions_clipped_and_bad_actions_raise(make):
     env = make("UR3LineTracking-v0", sim="kinematic")
     env.reset(seed=0)
-    q0 = env.unwrapped.sim.joint_state()[0]
+    q0 = env.unwrapped.joint_state()[0]
     _, _, _, _, info = env.step(np.array([5, -5, 0, 0, 0, 0], dtype=np.float32))
     assert info["action_clipped"] == 2
-    moved = env.unwrapped.sim.joint_state()[0] - q0
+    moved = env.unwrapped.joint_state()[0] - q0
     np.testing.assert_allclose(moved[:2], np.array([1, -1]) * math.pi * env.unwrapped.dt, atol=1e-12)
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan, 0, 0, 0, 0, 0], dtype=np.float32))
@@ -256,9 +257,9 @@ def test_many_envs_in_one_process_are_independent():
             for env in envs[: len(CASES)]:
                 obs, *_ = env.step(np.full(6, 0.5, dtype=np.float32))
         for i, env in enumerate(envs[len(CASES) :]):
-            q_twin = env.unwrapped.sim.joint_state()[0]
+            q_twin = env.unwrapped.joint_state()[0]
             np.testing.assert_allclose(q_twin, starts[len(CASES) + i][obs_slice("q")], atol=1e-6)
-            q_moved = envs[i].unwrapped.sim.joint_state()[0]
+            q_moved = envs[i].unwrapped.joint_state()[0]
             assert np.abs(q_moved - q_twin).max() > 0.1
     finally:
         for env in envs:

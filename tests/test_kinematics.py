@@ -559,7 +559,7 @@ def test_every_public_name_is_exported():
         "ik_closest", "report_to_ur", "ur_to_report", "manipulability", "rpy_zyx_from_rotation",
         "rotation_from_rpy_zyx", "quaternion_from_rotation", "rotation_from_quaternion", "quaternion_error",
         "fk_with_quaternion", "orientation_error_angle", "wrap_angle", "check_joints", "check_transform",
-        "rotation_vector", "axis_angle",
+        "rotation_vector", "axis_angle", "fk_tables", "rotation_from_rotation_vector",
     }  # fmt: skip
     assert set(kin.__all__) == expected
     assert all(hasattr(kin, name) for name in expected)

@@ -55,7 +55,7 @@ def test_suites_differ_from_the_training_draws_and_from_each_other(env_id):
     try:
         for seed in range(50):
             env.reset(seed=seed)
-            first = env.unwrapped._table.T[0, :3, 3]
+            first = env.unwrapped.table.T[0, :3, 3]
             assert np.linalg.norm(starts - first, axis=-1).min() > 1e-6, seed
     finally:
         env.close()
@@ -80,7 +80,7 @@ def test_suite_is_the_task_distribution_tabulated_for_the_env():
     env = gym.make(env_id, sim="kinematic")
     try:
         env.reset(seed=0, options={"reference": s.poses[0]})
-        np.testing.assert_allclose(env.unwrapped._table.T, s.poses[0])
+        np.testing.assert_allclose(env.unwrapped.table.T, s.poses[0])
         assert suites.suite_for_env(env, "test", 3).poses is s.poses  # the cache
     finally:
         env.close()

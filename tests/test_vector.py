@@ -49,7 +49,7 @@ def test_every_sub_env_follows_the_single_env(env_id, randomize):
                     obs, reward, terminated, truncated, info = env.step(actions[i])
                 pending[i] = terminated or truncated
                 assert (vterm[i], vtrunc[i]) == (terminated, truncated)
-                np.testing.assert_array_equal(venv.unwrapped._q[i], env.unwrapped.sim.joint_state()[0])
+                np.testing.assert_array_equal(venv.unwrapped.core.q[i], env.unwrapped.joint_state()[0])
                 np.testing.assert_array_max_ulp(vobs[i], obs, maxulp=1)
                 assert abs(vrew[i] - reward) <= 1e-12
                 for key in ("position_error", "orientation_error"):
@@ -154,12 +154,15 @@ def test_every_robot_batches(robot):
         venv.close()
 
 
-def test_render_first_env():
-    venv = make_vec(n=2, render_mode="rgb_array", render_size=(96, 72))
+def test_render_gives_a_frame_per_env():
+    venv = make_vec(n=2, render_mode="rgb_array", render_size=(96, 72), randomize=True)
     try:
         venv.reset(seed=0)
-        frame = venv.render()
-        assert frame.shape == (72, 96, 3) and frame.dtype == np.uint8 and frame.std() > 0
+        frames = venv.render()
+        assert isinstance(frames, tuple) and len(frames) == 2
+        for frame in frames:
+            assert frame.shape == (72, 96, 3) and frame.dtype == np.uint8 and frame.std() > 0
+        assert not np.array_equal(frames[0], frames[1])  # two random references: two different scenes
     finally:
         venv.close()
         venv.close()

@@ -142,6 +142,7 @@ class BulletSim(Simulator):
         time_step: float = 0.005,
         substeps: int = 8,
         gui: bool = False,
+        realism=None,
     ) -> None:
         super().__init__(spec, time_step, substeps)
         from ur3_gym.bullet import BulletWorld
@@ -150,6 +151,9 @@ class BulletSim(Simulator):
         self.world = BulletWorld(self.urdf_path, gui=gui, time_step=self.time_step, view_scale=self._view_scale())
         self._effort = np.asarray(spec.effort, dtype=float)
         self._qd_command = np.zeros(6)
+        self.true_dh = spec.dh
+        if realism is not None and realism.pybullet_only_fields():
+            raise NotImplementedError(f"realism: {realism.pybullet_only_fields()} are not implemented yet")
 
     def reset(self, q, qd=None) -> None:  # noqa: D102
         q = self._joints(q, "q")
@@ -178,8 +182,15 @@ class BulletSim(Simulator):
         self.world.reset_joints(q, qd)
         self._command(qd_command)
 
-    def step(self) -> None:  # noqa: D102
-        self.world.step(self.substeps)
+    def step(self, substeps: int | None = None) -> None:
+        """Advance ``substeps`` physics steps (default: ``self.substeps``, one control period)."""
+        self.world.step(self.substeps if substeps is None else substeps)
+
+    def set_true_table(self, dh) -> None:
+        """Make the simulated arm's geometry the DH table ``dh`` (the true table of a calibration error)."""
+        if dh == self.true_dh:
+            return
+        raise NotImplementedError("realism: a DH error in the PyBullet backend is not implemented yet")
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
         return self.world.joint_states()

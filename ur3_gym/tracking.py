@@ -31,6 +31,8 @@ __all__ = [
     "start_joints",
     "perturb_joints",
     "observe",
+    "observation",
+    "orientation_angle",
     "reward",
     "success",
     "joint_limit_violation",
@@ -187,8 +189,58 @@ def _norm(x: np.ndarray):
     return np.sqrt(np.einsum("ni,ni->n", x, x))
 
 
+def orientation_angle(Q_desired, Q, e_o=None):
+    """Angle [rad] of the rotation between desired and actual quaternions, from the quaternion error.
+
+    ``|e_o| = sin(theta / 2)`` (the error quaternion's scalar part is kept >= 0); a float for (4,) inputs,
+    (N,) for a batch. ``e_o``: the quaternion error, if already computed.
+    """
+    if e_o is None:
+        e_o = kin.quaternion_error(Q_desired, Q)
+    if e_o.ndim == 1:
+        return 2.0 * math.asin(min(1.0, _norm(e_o)))
+    return 2.0 * np.arcsin(np.minimum(1.0, _norm(e_o)))
+
+
+def observation(q, qd, p, Q, table_now: tuple, table_next: tuple, phase, errors=None) -> np.ndarray:
+    """The float32 observation vector(s) of joints ``q, qd`` and a seen flange pose ``p, Q``.
+
+    Args:
+        q: (Measured) joint positions [rad], (6,) or (N, 6).
+        qd: Joint velocities [rad/s].
+        p: Flange position [m] as the env sees it, (3,) or (N, 3).
+        Q: Flange orientation quaternion as the env sees it, (4,) or (N, 4).
+        table_now: ``(p, Q, twist)`` rows of the reference table at the current instant k.
+        table_next: ``(p, Q)`` rows at the next instant.
+        phase: k / n_steps.
+        errors: ``(e_p, e_o)``, the position and quaternion errors of ``p, Q``, if already computed.
+
+    Returns:
+        The observation, fields in the order of ``ur3_gym.observation.OBS_FIELDS``.
+    """
+    p_now, Q_now, twist_now = table_now
+    p_next, Q_next = table_next
+    e_p, e_o = (p_now - p, kin.quaternion_error(Q_now, Q)) if errors is None else errors
+    fields = {
+        "q": q,
+        "qd": qd,
+        "position": p,
+        "quaternion": Q,
+        "desired_position": p_next,
+        "desired_quaternion": Q_next,
+        "desired_linear_velocity": twist_now[..., :3],
+        "desired_angular_velocity": twist_now[..., 3:],
+        "position_error": e_p,
+        "orientation_error": e_o,
+        "phase": np.asarray(phase, dtype=float)[..., None],
+    }
+    return np.concatenate([fields[f.name] for f in OBS_FIELDS], axis=-1, dtype=np.float32)
+
+
 def observe(q, qd, table_now: tuple, table_next: tuple, phase, dh: kin.DHTable):
     """Observation vector and tracking errors of one env (``q: (6,)``) or a batch (``q: (N, 6)``).
+
+    The flange pose is the FK of ``q`` on ``dh``: the ideal arm, whose model, joints and pose are exact.
 
     Args:
         q: Joint positions [rad].
@@ -203,33 +255,11 @@ def observe(q, qd, table_now: tuple, table_next: tuple, phase, dh: kin.DHTable):
         ``ur3_gym.observation.OBS_FIELDS``), the position error [m] and the orientation error angle [rad]
         (floats or (N,)), and the flange pose (4, 4) or (N, 4, 4).
     """
-    p_now, Q_now, twist_now = table_now
-    p_next, Q_next = table_next
     T, Q = _flange(q, dh)
     p = T[..., :3, 3]
-    e_p = p_now - p
-    e_o = kin.quaternion_error(Q_now, Q)
-    pos_err = _norm(e_p)
-    # |e_o| = sin(theta / 2) (the error quaternion's scalar part is kept >= 0).
-    if q.ndim == 1:
-        ori_err = 2.0 * math.asin(min(1.0, _norm(e_o)))
-    else:
-        ori_err = 2.0 * np.arcsin(np.minimum(1.0, _norm(e_o)))
-    fields = {
-        "q": q,
-        "qd": qd,
-        "position": p,
-        "quaternion": Q,
-        "desired_position": p_next,
-        "desired_quaternion": Q_next,
-        "desired_linear_velocity": twist_now[..., :3],
-        "desired_angular_velocity": twist_now[..., 3:],
-        "position_error": e_p,
-        "orientation_error": e_o,
-        "phase": np.asarray(phase, dtype=float)[..., None],
-    }
-    obs = np.concatenate([fields[f.name] for f in OBS_FIELDS], axis=-1, dtype=np.float32)
-    return obs, pos_err, ori_err, T
+    e_p, e_o = table_now[0] - p, kin.quaternion_error(table_now[1], Q)
+    obs = observation(q, qd, p, Q, table_now, table_next, phase, (e_p, e_o))
+    return obs, _norm(e_p), orientation_angle(table_now[1], Q, e_o), T
 
 
 def reward(position_error, orientation_error, orientation_weight: float):

@@ -42,7 +42,15 @@ from ur3_gym.kinematics.dh import (
     report_to_ur,
     ur_to_report,
 )
-from ur3_gym.kinematics.forward import fk, fk_and_jacobian, fk_with_quaternion, frames, jacobian, manipulability
+from ur3_gym.kinematics.forward import (
+    fk,
+    fk_and_jacobian,
+    fk_tables,
+    fk_with_quaternion,
+    frames,
+    jacobian,
+    manipulability,
+)
 from ur3_gym.kinematics.inverse import UnreachablePoseError, ik, ik_closest
 from ur3_gym.kinematics.rotations import (
     axis_angle,
@@ -50,6 +58,7 @@ from ur3_gym.kinematics.rotations import (
     quaternion_error,
     quaternion_from_rotation,
     rotation_from_quaternion,
+    rotation_from_rotation_vector,
     rotation_from_rpy_zyx,
     rotation_vector,
     rpy_zyx_from_rotation,
@@ -70,6 +79,8 @@ __all__ = [
     "REPORT_JOINT_OFFSET",
     "UnreachablePoseError",
     "fk",
+    "fk_tables",
+    "rotation_from_rotation_vector",
     "fk_and_jacobian",
     "frames",
     "jacobian",

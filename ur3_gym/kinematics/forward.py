@@ -14,7 +14,7 @@ from ur3_gym.kinematics.checks import check_joints
 from ur3_gym.kinematics.dh import UR3, DHTable
 from ur3_gym.kinematics.rotations import _quaternion_from_rows
 
-__all__ = ["frames", "fk", "jacobian", "fk_and_jacobian", "manipulability", "fk_with_quaternion"]
+__all__ = ["frames", "fk", "fk_tables", "jacobian", "fk_and_jacobian", "manipulability", "fk_with_quaternion"]
 
 
 def _chain(q: np.ndarray, dh: DHTable) -> list[tuple[list, list, list, list]]:
@@ -192,3 +192,35 @@ def fk_with_quaternion(q, dh: DHTable = UR3) -> tuple[np.ndarray, np.ndarray]:
     frame = _chain(q, dh)[6]
     X, Y, Z, _ = frame
     return _matrix(frame, None), np.array(_quaternion_from_rows([[X[r], Y[r], Z[r]] for r in range(3)]))
+
+
+def fk_tables(q, d, a, alpha, offset) -> np.ndarray:
+    """Flange poses of a batch whose rows each have their own DH table (e.g. each a calibration draw).
+
+    The same chain as ``fk``, with the parameters as (N, 6) arrays instead of one ``DHTable``.
+
+    Args:
+        q: Joint angles [rad], (N, 6).
+        d: Link offsets [m], (N, 6).
+        a: Link lengths [m], (N, 6).
+        alpha: Link twists [rad], (N, 6).
+        offset: Joint offsets [rad], (N, 6).
+
+    Returns:
+        Flange poses in the DH base frame, (N, 4, 4).
+    """
+    q = check_joints(q)
+    if q.ndim != 2:
+        raise ValueError(f"q: expected a batch of shape (N, 6), got shape {q.shape}")
+    theta = (q + offset).T
+    cos_q, sin_q = np.cos(theta), np.sin(theta)
+    ca_all, sa_all = np.cos(np.asarray(alpha).T), np.sin(np.asarray(alpha).T)
+    a_all, d_all = np.asarray(a).T, np.asarray(d).T
+    X, Y, Z, P = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]
+    for i in range(6):
+        c, s, ca, sa, ai, di = cos_q[i], sin_q[i], ca_all[i], sa_all[i], a_all[i], d_all[i]
+        u = [c * X[r] + s * Y[r] for r in range(3)]
+        w = [s * X[r] - c * Y[r] for r in range(3)]
+        P = [P[r] + ai * u[r] + di * Z[r] for r in range(3)]
+        X, Y, Z = u, [sa * Z[r] - ca * w[r] for r in range(3)], [sa * w[r] + ca * Z[r] for r in range(3)]
+    return _matrix((X, Y, Z, P), len(q))

@@ -277,3 +277,23 @@ def axis_angle(R) -> tuple[np.ndarray, np.ndarray | float]:
     axis = np.where(small[..., None], np.array([1.0, 0.0, 0.0]), Q[..., 1:] / np.where(small, 1.0, n)[..., None])
     angle = np.where(small, 0.0, 2.0 * np.arctan2(n, Q[..., 0]))
     return axis, angle
+
+
+def rotation_from_rotation_vector(v) -> np.ndarray:
+    """Rotation matrices of rotation vectors (axis * angle): the exp map of SO(3) (Rodrigues' formula).
+
+    Args:
+        v: Rotation vectors [rad], (3,) or (..., 3).
+
+    Returns:
+        Rotation matrices, (3, 3) or (..., 3, 3).
+    """
+    v = np.asarray(v, dtype=float)
+    angle = np.linalg.norm(v, axis=-1)
+    small = angle < _SMALL_ANGLE
+    k = v / np.where(small, 1.0, angle)[..., None]
+    K = np.zeros((*v.shape[:-1], 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = k[..., 2], -k[..., 1], k[..., 0]
+    s, c = np.sin(angle)[..., None, None], (1.0 - np.cos(angle))[..., None, None]
+    return np.eye(3) + s * K + c * (K @ K)

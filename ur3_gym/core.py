@@ -1,0 +1,462 @@
+"""The tracking core: the state of N tracking envs and every law of the task, written once for both envs.
+
+``TrackingCore`` holds N envs' joints, reference tables, episode clocks, realism draws and command pipeline,
+and implements, for all N at once, what a step does: action mapping and clipping, the realism terms
+(``ur3_gym.realism``), integration (the kinematic backend here, or PyBullet's physics for N = 1),
+termination, observation, reward, success, and what a reset does (reference, start joints, draws). The single
+env (``ur3_gym.envs``) is a core of N = 1 behind Gymnasium's ``Env`` API, the native vector env
+(``ur3_gym.vector``) a core of N behind ``VectorEnv``'s: neither implements any of these behaviours itself.
+
+For N = 1 the kinematics runs on the Python-float path of ``ur3_gym.kinematics`` (the single env's speed and
+its v0 numbers, bit for bit); a batch runs vectorised numpy. The two agree to rounding (about 1e-16 relative).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ur3_gym import kinematics as kin
+from ur3_gym import tracking
+from ur3_gym import trajectories as traj
+from ur3_gym.options import EnvConfig
+from ur3_gym.realism import CommandPipeline, EpisodeDraws, draw_episode, measure_joints
+from ur3_gym.tasks import Task
+
+__all__ = ["INFO_KEYS", "TableBank", "TrackingCore", "episode_steps"]
+
+# The per-step info keys, each a fixed shape and dtype: (N,) or (N, 6) / (N, 4, 4) arrays in a batch.
+INFO_KEYS = (
+    "time",
+    "position_error",
+    "orientation_error",
+    "action_clipped",
+    "joint_limit_violation",
+    "self_collision",
+    "on_track",
+    "is_success",
+    "q",
+)
+
+
+def episode_steps(duration: float, control_freq: float) -> int:
+    """Number of control steps of a reference of ``duration`` seconds, checked against the bound.
+
+    Raises:
+        ValueError: ``duration`` not positive, or longer than ``tracking.MAX_EPISODE_STEPS`` steps.
+    """
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration: expected a positive number of seconds, got {duration}")
+    n_steps = max(1, round(duration * control_freq))
+    if n_steps > tracking.MAX_EPISODE_STEPS:
+        raise ValueError(
+            f"duration: expected at most {tracking.MAX_EPISODE_STEPS} control steps "
+            f"({tracking.MAX_EPISODE_STEPS / control_freq:g} s at {control_freq:g} Hz), got {duration} s "
+            f"({n_steps} steps)"
+        )
+    return n_steps
+
+
+class TableBank:
+    """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user)."""
+
+    def __init__(self, fixed: tracking.ReferenceTable) -> None:
+        self.fixed = fixed
+        self.p, self.Q, self.twist = fixed.p[None], fixed.Q[None], fixed.twist[None]
+        self.T0 = fixed.T[None, 0]  # each slot's first desired pose (the start IK's target)
+
+    @property
+    def length(self) -> int:
+        """Instants per slot."""
+        return self.p.shape[1]
+
+    def ensure(self, n_slots: int, length: int) -> None:
+        """Grow to ``n_slots`` slots of ``length`` instants each (new room filled with the fixed table)."""
+        if self.p.shape[0] >= n_slots and self.length >= length:
+            return
+        old_slots, old_len = self.p.shape[:2]  # read before the loop replaces p
+        slots, new_len = max(n_slots, old_slots), max(length, old_len)
+        for name, width in (("p", 3), ("Q", 4), ("twist", 6)):
+            grown = np.zeros((slots, new_len, width))
+            grown[:] = np.pad(getattr(self.fixed, name), ((0, new_len - len(self.fixed.p)), (0, 0)), mode="edge")
+            grown[:old_slots, :old_len] = getattr(self, name)
+            setattr(self, name, grown)
+        T0 = np.repeat(self.fixed.T[None, 0], slots, axis=0)
+        T0[:old_slots] = self.T0
+        self.T0 = T0
+
+    def write(self, slot: int, table: tracking.ReferenceTable) -> None:
+        """Put ``table`` in ``slot``."""
+        n = len(table.p)
+        self.ensure(slot + 1, n)
+        self.p[slot, :n], self.Q[slot, :n], self.twist[slot, :n] = table.p, table.Q, table.twist
+        self.T0[slot] = table.T[0]
+
+    def pose(self, slot: int, k: int) -> np.ndarray:
+        """The desired pose (4, 4) of ``slot`` at instant k."""
+        T = np.eye(4)
+        T[:3, :3] = kin.rotation_from_quaternion(self.Q[slot, k])
+        T[:3, 3] = self.p[slot, k]
+        return T
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the tables [bytes]."""
+        return self.p.nbytes + self.Q.nbytes + self.twist.nbytes + self.T0.nbytes
+
+
+class _EpisodeTables:
+    """The per-step realism draws of N envs, (N, length, ...) arrays grown to the longest episode."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.joint_noise: np.ndarray | None = None
+        self.delay_jitter: np.ndarray | None = None
+        self.pose_noise: np.ndarray | None = None
+
+    def write(self, i: int, draws: EpisodeDraws) -> None:
+        for name in ("joint_noise", "delay_jitter", "pose_noise"):
+            table = getattr(draws, name)
+            if table is None:
+                continue
+            held = getattr(self, name)
+            if held is None or held.shape[1] < len(table):
+                grown = np.zeros((self.n, len(table), *table.shape[1:]))
+                if held is not None:
+                    grown[:, : held.shape[1]] = held
+                setattr(self, name, grown)
+                held = grown
+            held[i, : len(table)] = table
+
+    def get_state(self) -> dict:
+        return {k: None if getattr(self, k) is None else getattr(self, k).copy()
+                for k in ("joint_noise", "delay_jitter", "pose_noise")}
+
+    def set_state(self, state: dict) -> None:
+        for key, value in state.items():
+            setattr(self, key, None if value is None else value.copy())
+
+
+class TrackingCore:
+    """N tracking envs of one task: their state, and every behaviour of a step and a reset.
+
+    Args:
+        config: The envs' checked arguments.
+        task: The task (which references).
+        num_envs: N.
+        sim: The PyBullet simulator for ``config.sim == "pybullet"`` (then N must be 1), else None: the core
+            integrates the kinematic backend itself.
+    """
+
+    def __init__(self, config: EnvConfig, task: Task, num_envs: int, sim=None) -> None:
+        if sim is not None and num_envs != 1:
+            raise ValueError(f"num_envs: a PyBullet core holds one env, got {num_envs}")
+        self.config = config
+        self.task = task
+        self.n = int(num_envs)
+        self.sim = sim
+        robot = config.robot
+        self.robot = robot
+        self.dh = robot.dh
+        self.dt = config.dt
+        self.duration = float(task.duration_for(robot) if config.duration is None else config.duration)
+        self.default_n_steps = episode_steps(self.duration, config.control_freq)
+        self.fixed_reference = task.fixed_reference(robot, self.duration, config.timing)
+        self.bank = TableBank(tracking.tabulate_reference(self.fixed_reference, self.default_n_steps, self.dt))
+        if config.randomize:
+            self.bank.ensure(self.n + 1, self.default_n_steps + 1)
+        self.realism = config.realism
+        self.ideal = config.realism.is_ideal  # read every step: computed once
+        self._corrupts_joints = config.realism.corrupts_joints
+        self.qd_max = robot.qd_max_array
+        self.q_min, self.q_max = robot.q_min_array, robot.q_max_array
+        n = self.n
+        self.q = np.zeros((n, 6))  # true joints [rad]
+        self.qd = np.zeros((n, 6))  # true joint speeds [rad/s]
+        self.k = np.zeros(n, dtype=np.int64)
+        self.n_steps = np.full(n, self.default_n_steps, dtype=np.int64)
+        self.limit = self.n_steps.copy()  # step at which each episode is truncated (staggered first episodes)
+        self.slot = np.zeros(n, dtype=np.int64)
+        self.on_track_so_far = np.ones(n, dtype=bool)
+        self.references: list[traj.Reference | None] = [self.fixed_reference] * n
+        self._q0_fixed: np.ndarray | None = None
+        self.last_table: tracking.ReferenceTable | None = None
+        self.contact_pairs: list = []
+        # Realism: the true tables, the measured joints' bias and the per-step draws of each env.
+        self.true_dh: list[kin.DHTable] = [self.dh] * n
+        self._dh_arrays: tuple[np.ndarray, ...] | None = None  # (N, 6) d, a, alpha, offset when tables differ
+        self.bias = np.zeros((n, 6))
+        self.draws = _EpisodeTables(n)
+        self.pipeline = (
+            CommandPipeline(self.realism, n, self.dt, self.qd_max) if self.realism.shapes_commands else None
+        )
+
+    # ---------------------------------------------------------------------------------------------- reset
+
+    def reference_table(self, i: int, rng: np.random.Generator, user) -> tracking.ReferenceTable | None:
+        """Env i's table this episode (written into its slot), or None for the fixed reference (slot 0)."""
+        if user is not None:
+            self.references[i] = None
+            table = tracking.user_reference_table(user, self.default_n_steps, self.dt, self.dh)
+        elif self.config.randomize:
+            ref = self.task.random_reference(rng, self.robot, self.duration, self.config.timing)
+            self.references[i] = ref
+            table = tracking.tabulate_reference(ref, self.default_n_steps, self.dt)
+        else:
+            self.references[i] = self.fixed_reference
+            self.slot[i] = 0
+            self.n_steps[i] = self.default_n_steps
+            return None
+        self.bank.write(i + 1, table)
+        if self.n == 1:  # the single env reports the desired pose (4, 4) of every step
+            self.last_table = table
+        self.slot[i] = i + 1
+        self.n_steps[i] = table.n_steps
+        return table
+
+    def reset_env(self, i: int, rng: np.random.Generator, user=None) -> None:
+        """Start env i's episode: its reference, start joints and realism draws, in that order from ``rng``."""
+        table = self.reference_table(i, rng, user)
+        init_noise = self.config.init_noise
+        if table is None:
+            if self._q0_fixed is None:  # the start of the fixed reference, computed once
+                self._q0_fixed = tracking.start_joints(self.bank.fixed.T[0], self.robot, None, 0.0)
+            q0 = tracking.perturb_joints(self._q0_fixed, self.robot, rng, init_noise)
+        else:
+            q0 = tracking.start_joints(table.T[0], self.robot, rng, init_noise)
+        if not self.ideal:
+            self._draw(i, rng)
+        self.q[i] = q0
+        self.qd[i] = 0.0
+        self.k[i] = 0
+        self.limit[i] = self.n_steps[i]
+        self.on_track_so_far[i] = True
+        if self.pipeline is not None:
+            self.pipeline.reset(i, q0)
+        if self.sim is not None:
+            self.sim.reset(q0)
+
+    def _draw(self, i: int, rng: np.random.Generator) -> None:
+        draws = draw_episode(self.realism, rng, int(self.n_steps[i]), self.dh)
+        self.true_dh[i] = draws.dh
+        if draws.dh is not self.dh:
+            if self._dh_arrays is None:
+                self._dh_arrays = tuple(np.tile(np.asarray(getattr(self.dh, c)), (self.n, 1))
+                                        for c in ("d", "a", "alpha", "offset"))
+            for arr, column in zip(self._dh_arrays, ("d", "a", "alpha", "offset"), strict=True):
+                arr[i] = getattr(draws.dh, column)
+            if self.sim is not None:
+                self.sim.set_true_table(draws.dh)
+        self.bias[i] = draws.bias
+        self.draws.write(i, draws)
+
+    def stagger(self, steps, mask: np.ndarray) -> None:
+        """Truncate the coming episode of the envs of ``mask`` after ``steps`` (N,) steps (at most its length)."""
+        steps = np.asarray(steps)
+        if steps.shape != (self.n,) or not np.issubdtype(steps.dtype, np.integer) or (steps < 1).any():
+            raise ValueError(f"options['first_episode_steps']: expected ({self.n},) integers >= 1, got {steps!r:.80}")
+        self.limit[mask] = np.minimum(steps[mask], self.n_steps[mask])
+
+    # ---------------------------------------------------------------------------------------------- step
+
+    def apply(self, actions: np.ndarray) -> np.ndarray:
+        """Apply checked, finite actions (N, 6) for one control period; returns the clipped-entry counts (N,).
+
+        Velocity control without realism is the v0 integration ``q <- q + clip(a) qd_max dt`` (PyBullet:
+        the velocity motors); otherwise the commands go through the pipeline of ``ur3_gym.realism``.
+        """
+        clipped = np.count_nonzero((actions > 1.0) | (actions < -1.0), axis=1)
+        a = np.clip(actions, -1.0, 1.0) if clipped.any() else actions
+        if self.pipeline is None:
+            qd = a * self.qd_max
+            if self.sim is None:
+                self.q = self.q + qd * self.dt  # exact integration of the commanded speeds (the report's setting)
+                self.qd = qd
+            else:
+                self.sim.set_joint_velocities(qd[0])
+                self.sim.step()
+        else:
+            self._apply_pipeline(a)
+        if self.sim is not None:
+            q, qd = self.sim.joint_state()
+            self.q[0], self.qd[0] = q, qd
+        self.k += 1
+        return clipped
+
+    def _apply_pipeline(self, a: np.ndarray) -> None:
+        pipe = self.pipeline
+        jitter = None
+        if self.draws.delay_jitter is not None:
+            jitter = self.draws.delay_jitter[np.arange(self.n), np.minimum(self.k, self.draws.delay_jitter.shape[1] - 1)]
+        pipe.send(a, jitter)
+        pipe.begin_period()
+        if self.sim is None:
+            pipe.advance(self.dt)
+            self.q, self.qd = pipe.q.copy(), pipe.qd.copy()
+        else:
+            # PyBullet: the motors follow the pipeline's motion substep by substep (each substep's mean speed),
+            # so a delayed command takes effect at the substep it arrives in.
+            h = self.sim.time_step
+            for s in range(self.sim.substeps):
+                before = pipe.q[0].copy()
+                pipe.advance(min((s + 1) * h, self.dt))
+                self.sim.set_joint_velocities((pipe.q[0] - before) / h)
+                self.sim.step(1)
+        pipe.end_period()
+
+    # ---------------------------------------------------------------------------------------------- observe
+
+    def _true_pose(self):
+        """The true flange poses (T, Q) of every env: (N, 4, 4) and (N, 4)."""
+        if self.n == 1:
+            T, Q = kin.fk_with_quaternion(self.q[0], self.true_dh[0])
+            return T[None], Q[None]
+        if self._dh_arrays is None:
+            T = kin.fk(self.q, self.dh)
+        else:
+            T = kin.fk_tables(self.q, *self._dh_arrays)
+        return T, kin.quaternion_from_rotation(T[:, :3, :3])
+
+    def measured_joints(self) -> np.ndarray:
+        """The encoders' reading of every env's joints (N, 6): the true joints when no sensor term is on."""
+        r = self.realism
+        if not self._corrupts_joints:
+            return self.q
+        noise = None
+        if self.draws.joint_noise is not None:
+            noise = self.draws.joint_noise[np.arange(self.n), self.k]
+        return measure_joints(self.q, self.bias, noise, r.encoder_resolution)
+
+    def observe(self, clipped: np.ndarray):
+        """Observations (N, obs) float32, the info arrays and the true errors ``(pos_err, ori_err)`` (N,).
+
+        The observation holds the measured joints and the nominal model's (or the external tracker's) flange
+        pose; the errors in ``info`` and the reward come from the true flange pose.
+        """
+        k, slot, n_steps, bank = self.k, self.slot, self.n_steps, self.bank
+        c = self.config
+        nxt = np.minimum(k + 1, n_steps)
+        now = (bank.p[slot, k], bank.Q[slot, k], bank.twist[slot, k])
+        later = (bank.p[slot, nxt], bank.Q[slot, nxt])
+        phase = k / n_steps
+        if self.ideal:
+            obs, pos_err, ori_err, T = tracking.observe(self.q, self.qd, now, later, phase, self.dh)
+        else:
+            obs, pos_err, ori_err, T = self._observe_real(now, later, phase)
+        on_track = tracking.success(pos_err, ori_err, c.success_position_threshold, c.success_orientation_threshold)
+        limit = tracking.joint_limit_violation(self.q, self.q_min, self.q_max)
+        contacts = np.zeros(self.n, dtype=np.int64)
+        is_success = self._episode_success(on_track, limit, contacts > 0, k > 0)
+        info = {
+            "time": k * self.dt,
+            "position_error": pos_err,
+            "orientation_error": ori_err,
+            "action_clipped": clipped,
+            "joint_limit_violation": limit,
+            "self_collision": contacts,
+            "on_track": on_track,
+            "is_success": is_success,
+            "q": self.q.copy(),
+            "actual_pose": T,
+        }
+        return obs, info, (pos_err, ori_err)
+
+    def observe_one(self, clipped: int):
+        """``observe`` of a core of one env, as the single env reports it: (39,) and Python scalars.
+
+        The same laws as ``observe`` (the functions of ``ur3_gym.tracking``) on the Python-float path of the
+        kinematics, which is several times cheaper than numpy on arrays of one row.
+        """
+        bank, c = self.bank, self.config
+        s, k, n = int(self.slot[0]), int(self.k[0]), int(self.n_steps[0])
+        nx = min(k + 1, n)
+        now = (bank.p[s, k], bank.Q[s, k], bank.twist[s, k])
+        later = (bank.p[s, nx], bank.Q[s, nx])
+        if self.ideal:
+            obs, pos_err, ori_err, T = tracking.observe(self.q[0], self.qd[0], now, later, k / n, self.dh)
+        else:
+            rows = lambda x: tuple(v[None] for v in x)  # noqa: E731
+            obs, pe, oe, T = self._observe_real(rows(now), rows(later), np.array([k / n]))
+            obs, pos_err, ori_err, T = obs[0], float(pe[0]), float(oe[0]), T[0]
+        on_track = bool(tracking.success(pos_err, ori_err, c.success_position_threshold,
+                                         c.success_orientation_threshold))
+        q = self.q[0]
+        limit = bool(tracking.joint_limit_violation(q, self.q_min, self.q_max))
+        self.contact_pairs = self.sim.self_contacts() if self.sim is not None and k > 0 else []
+        contacts = len(self.contact_pairs)
+        is_success = bool(self._episode_success(on_track, limit, contacts > 0, k > 0)[0])
+        info = {
+            "time": k * self.dt,
+            "position_error": pos_err,
+            "orientation_error": ori_err,
+            "action_clipped": clipped,
+            "joint_limit_violation": limit,
+            "self_collision": contacts,
+            "on_track": on_track,
+            "is_success": is_success,
+            "q": q.copy(),
+            "actual_pose": T,
+        }
+        return obs, info, (pos_err, ori_err)
+
+    def _episode_success(self, on_track, limit, collision, started):
+        """The episode's success so far: every step since the reset on track and no termination (N,)."""
+        self.on_track_so_far &= np.logical_or(on_track, np.logical_not(started))
+        return self.on_track_so_far & np.logical_not(np.logical_or(limit, collision))
+
+    def _observe_rows(self, q, qd, now, later, phase, dh):
+        """``tracking.observe`` of N envs: one env on the Python-float path, a batch vectorised."""
+        if self.n == 1:
+            obs, pos_err, ori_err, T = tracking.observe(
+                q[0], qd[0], tuple(x[0] for x in now), tuple(x[0] for x in later), float(phase[0]), dh
+            )
+            return obs[None], np.array([pos_err]), np.array([ori_err]), T[None]
+        return tracking.observe(q, qd, now, later, phase, dh)
+
+    def _observe_real(self, now, later, phase):
+        r = self.realism
+        T_true, Q_true = self._true_pose()
+        p_true = T_true[:, :3, 3]
+        pos_err = np.linalg.norm(now[0] - p_true, axis=1)
+        ori_err = tracking.orientation_angle(now[1], Q_true)
+        q_meas = self.measured_joints()
+        if r.pose_sensor_noise is None:
+            obs, _, _, _ = self._observe_rows(q_meas, self.qd, now, later, phase, self.dh)
+        else:
+            noise = self.draws.pose_noise[np.arange(self.n), self.k]
+            p_seen = p_true + noise[:, :3]
+            R_seen = kin.rotation_from_rotation_vector(noise[:, 3:]) @ T_true[:, :3, :3]
+            Q_seen = kin.quaternion_from_rotation(R_seen)
+            obs = tracking.observation(q_meas, self.qd, p_seen, Q_seen, now, later, phase)
+        return obs, pos_err, ori_err, T_true
+
+    def rewards(self, pos_err, ori_err) -> np.ndarray:
+        """The env's reward of the true errors (N,)."""
+        return tracking.reward(pos_err, ori_err, self.config.orientation_weight)
+
+    # ---------------------------------------------------------------------------------------------- state
+
+    def get_state(self) -> dict:
+        """Every mutable array of the core (copies), for pickling and deepcopy."""
+        state = {k: np.copy(getattr(self, k)) for k in ("q", "qd", "k", "n_steps", "limit", "slot",
+                                                        "on_track_so_far", "bias")}
+        state["bank"] = {k: getattr(self.bank, k).copy() for k in ("p", "Q", "twist", "T0")}
+        state["references"] = list(self.references)
+        state["true_dh"] = list(self.true_dh)
+        state["dh_arrays"] = None if self._dh_arrays is None else tuple(a.copy() for a in self._dh_arrays)
+        state["draws"] = self.draws.get_state()
+        state["pipeline"] = None if self.pipeline is None else self.pipeline.get_state()
+        return state
+
+    def set_state(self, state: dict) -> None:
+        """Restore ``get_state()``."""
+        for key in ("q", "qd", "k", "n_steps", "limit", "slot", "on_track_so_far", "bias"):
+            setattr(self, key, np.copy(state[key]))
+        for key, value in state["bank"].items():
+            setattr(self.bank, key, value.copy())
+        self.references = list(state["references"])
+        self.true_dh = list(state["true_dh"])
+        self._dh_arrays = None if state["dh_arrays"] is None else tuple(a.copy() for a in state["dh_arrays"])
+        self.draws.set_state(state["draws"])
+        if self.pipeline is not None:
+            self.pipeline.set_state(state["pipeline"])
+

@@ -1,0 +1,563 @@
+"""The real arm's imperfections: calibration error, sensor noise, command delay, speed-loop lag, position control.
+
+A real UR arm is not its nominal DH table, its commands arrive late, its speed loops lag, its encoders are
+noisy and it may carry a tool. ``Realism`` holds one field per term; every term is off by default (the
+``"ideal"`` preset: the simulated arm is exactly the controllers' model, as in v0). The envs take it as
+``gym.make(id, realism=...)``: a preset name (``"ideal"``, ``"typical"``), a dict of fields (with an optional
+``"preset"`` key whose values the fields override) or a ``Realism``.
+
+Who knows what:
+
+* The simulated arm (the kinematic backend's forward kinematics, PyBullet's geometry) is the *true* table:
+  nominal + ``dh_error`` + a ``dh_error_std`` draw.
+* The observation and every classical controller know only the nominal table and the *measured* joints
+  (noise, bias, quantisation); the flange pose in the observation is the nominal FK of the measured joints,
+  or, with ``pose_sensor_noise``, the true pose measured by an external tracker with that noise.
+* Reward, metrics, success and the ``info`` errors always come from the true flange pose; ``info["q"]`` holds
+  the true joints.
+
+Every random draw comes from the env's own generator (``np_random``), in a fixed order at reset (after the
+reference and the start perturbation): the calibration draw, the joint biases, then the episode's tables of
+joint noise, delay jitter and pose-sensor noise. The single env and sub-env i of the vector env seeded alike
+therefore draw the same numbers. A term that is off draws nothing, so the v0 episodes replay bit for bit.
+
+Units are SI: metres, radians, seconds, kilograms. The figures of the ``"typical"`` preset and their sources:
+
+============================  ===============================  =====================================================
+field                         typical                          source
+============================  ===============================  =====================================================
+``dh_error_std``              (0.5 mm, 0.5 mm, 1 mrad, 1 mrad) UR's ``ur_calibration`` (doc/algorithm.rst): a real
+                                                               arm's calibrated alphas deviate 0.1-7 mrad from
+                                                               nominal; without the calibration "end effector
+                                                               positions might be off in the magnitude of
+                                                               centimeters". The split over a and d is an
+                                                               *assumption*, sized so that the flange error is of
+                                                               the 1.89 mm mean of a nominal DH model
+                                                               (doi:10.1177/16878132221090094).
+``action_delay``              0.008 s                          one CB3 controller cycle (125 Hz real-time loop;
+                                                               RTDE streams at that rate). Treating it as the
+                                                               whole latency is an *assumption* (no citable
+                                                               measurement of RTDE command latency was found).
+``action_delay_jitter``       0.008 s                          the command waits for the next 125 Hz tick: up to
+                                                               one more cycle (*assumption* on the uniform law).
+``velocity_time_constant``    0.03 s                           of the order of servoj's shortest
+                                                               ``lookahead_time`` (0.03-0.2 s, URScript manual),
+                                                               which smooths and adds lag; *assumption* for speedj.
+``joint_noise_std``           2e-5 rad                         *assumption* (no published UR encoder figure).
+``encoder_resolution``        2 pi / 2^18 rad                  *assumption*: an 18-bit absolute encoder.
+``pose_sensor_noise``         (1e-4 m, 1e-3 rad)               *assumption*: an optical tracker's sub-millimetre
+                                                               accuracy.
+============================  ===============================  =====================================================
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ur3_gym import kinematics as kin
+
+__all__ = [
+    "CONTROL_MODES",
+    "PRESETS",
+    "PYBULLET_ONLY",
+    "Realism",
+    "EpisodeDraws",
+    "CommandPipeline",
+    "resolve_realism",
+    "parse_realism",
+    "draw_episode",
+    "perturbed_table",
+    "measure_joints",
+]
+
+CONTROL_MODES = ("velocity", "position")
+# Fields that only the PyBullet backend models (the kinematic backend has no masses or joint torques).
+PYBULLET_ONLY = ("payload_mass", "payload_com", "joint_friction", "joint_damping")
+
+
+def _finite_nonneg(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"realism.{name}: expected a number >= 0, got {value!r} ({type(value).__name__})")
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"realism.{name}: expected a finite number >= 0, got {value}")
+    return value
+
+
+def _vector(name: str, value, size: int, nonneg: bool = True) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes, bool)) or np.ndim(value) == 0:
+        raise TypeError(f"realism.{name}: expected {size} numbers, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"realism.{name}: expected {size} numbers, got {value!r}") from None
+    if arr.shape != (size,):
+        raise ValueError(f"realism.{name}: expected {size} numbers, got shape {arr.shape}")
+    if not np.isfinite(arr).all() or (nonneg and (arr < 0).any()):
+        raise ValueError(f"realism.{name}: expected finite numbers{' >= 0' if nonneg else ''}, got {arr.tolist()}")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class Realism:
+    """The imperfections of the simulated arm; every field is off by default.
+
+    Attributes:
+        dh_error: (6, 4) deviations [a (m), d (m), alpha (rad), theta offset (rad)] per joint added to the
+            nominal table for the simulated arm, fixed for the env's life; None for none.
+        dh_error_std: Standard deviations (a, d, alpha, offset) [m, m, rad, rad] of a new Gaussian draw of the
+            deviations at every reset (a controller without its calibration file), on top of ``dh_error``.
+        joint_noise_std: Standard deviation of the white noise on each measured joint position, each step [rad].
+        joint_bias_std: Standard deviation of a constant offset of each measured joint, drawn at reset [rad].
+        encoder_resolution: Quantisation step of the measured joint positions [rad]; 0 for none.
+        pose_sensor_noise: (position std [m], orientation std [rad]) of an external tracker that measures the
+            true flange pose; when given, the observation's flange pose is that measurement instead of the
+            nominal FK of the measured joints. None for no tracker.
+        action_delay: Time from a command's issue to its effect [s]; any value, not only whole periods.
+        action_delay_jitter: Extra delay drawn uniformly in [0, jitter] per command [s]; commands never
+            overtake each other (an arrival is never earlier than the previous one's).
+        velocity_time_constant: First-order lag of each joint's speed behind its command [s]; 0 for none.
+        max_joint_acceleration: Bound on each joint's acceleration [rad/s^2]; None for none.
+        control: "velocity" (speedj: the action is the joint speed over the speed limits) or "position"
+            (servoj: the action is a joint position increment a * qd_max * dt for the period, added to the
+            previous target; the servo moves to each target within one period at most the speed limit).
+        payload_mass: Mass of a tool at the flange [kg] (PyBullet only).
+        payload_com: Its centre of mass in the flange frame [m] (PyBullet only).
+        joint_friction: Coulomb friction torque of each joint [Nm] (PyBullet only).
+        joint_damping: Viscous damping of each joint [Nm s/rad] (PyBullet only).
+    """
+
+    dh_error: tuple | None = None
+    dh_error_std: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    joint_noise_std: float = 0.0
+    joint_bias_std: float = 0.0
+    encoder_resolution: float = 0.0
+    pose_sensor_noise: tuple[float, float] | None = None
+    action_delay: float = 0.0
+    action_delay_jitter: float = 0.0
+    velocity_time_constant: float = 0.0
+    max_joint_acceleration: float | None = None
+    control: str = "velocity"
+    payload_mass: float = 0.0
+    payload_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    joint_friction: float = 0.0
+    joint_damping: float = 0.0
+    preset: str = field(default="custom", compare=False)
+
+    def __post_init__(self) -> None:
+        """Check every field; store numbers as floats and arrays as tuples (hashable, picklable, JSON-able)."""
+        put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
+        if self.dh_error is not None:
+            arr = np.asarray(self.dh_error, dtype=float) if not isinstance(self.dh_error, str) else None
+            if arr is None or arr.shape != (6, 4) or not np.isfinite(arr).all():
+                shape = None if arr is None else arr.shape
+                raise ValueError(f"realism.dh_error: expected a finite (6, 4) array [a, d, alpha, offset], got "
+                                 f"{self.dh_error!r:.80}" + (f" of shape {shape}" if shape is not None else ""))
+            put("dh_error", tuple(tuple(float(v) for v in row) for row in arr))
+        put("dh_error_std", _vector("dh_error_std", self.dh_error_std, 4))
+        for name in ("joint_noise_std", "joint_bias_std", "encoder_resolution", "action_delay",
+                     "action_delay_jitter", "velocity_time_constant", "payload_mass", "joint_friction",
+                     "joint_damping"):
+            put(name, _finite_nonneg(name, getattr(self, name)))
+        if self.pose_sensor_noise is not None:
+            put("pose_sensor_noise", _vector("pose_sensor_noise", self.pose_sensor_noise, 2))
+        if self.max_joint_acceleration is not None:
+            value = _finite_nonneg("max_joint_acceleration", self.max_joint_acceleration)
+            if value <= 0:
+                raise ValueError("realism.max_joint_acceleration: expected a number > 0 rad/s^2 or None, got 0")
+            put("max_joint_acceleration", value)
+        if self.control not in CONTROL_MODES:
+            raise ValueError(f"realism.control: expected one of {CONTROL_MODES}, got {self.control!r}")
+        put("payload_com", _vector("payload_com", self.payload_com, 3, nonneg=False))
+
+    # ------------------------------------------------------------------------------------------ derived
+
+    @property
+    def is_ideal(self) -> bool:
+        """Every term off: the simulated arm is the nominal model, commands act at once, sensors are exact."""
+        return self == Realism()
+
+    @property
+    def draws_calibration(self) -> bool:
+        """The true DH table differs from the nominal one."""
+        return self.dh_error is not None or any(s > 0 for s in self.dh_error_std)
+
+    @property
+    def shapes_commands(self) -> bool:
+        """Commands go through the pipeline (delay, lag, acceleration bound, position servo)."""
+        return (
+            self.action_delay > 0
+            or self.action_delay_jitter > 0
+            or self.velocity_time_constant > 0
+            or self.max_joint_acceleration is not None
+            or self.control == "position"
+        )
+
+    @property
+    def corrupts_joints(self) -> bool:
+        """The measured joints differ from the true ones."""
+        return self.joint_noise_std > 0 or self.joint_bias_std > 0 or self.encoder_resolution > 0
+
+    def pybullet_only_fields(self) -> list[str]:
+        """The PyBullet-only fields that are set (not at their off value)."""
+        off = Realism()
+        return [name for name in PYBULLET_ONLY if getattr(self, name) != getattr(off, name)]
+
+    def as_dict(self) -> dict:
+        """The fields as a JSON-ready dict (tuples as lists), ``preset`` first; ``resolve_realism`` reads it back."""
+        out = {"preset": self.preset}
+        for f in dataclasses.fields(self):
+            if f.name == "preset":
+                continue
+            value = getattr(self, f.name)
+            if isinstance(value, tuple):
+                value = [list(v) if isinstance(v, tuple) else v for v in value]
+            out[f.name] = value
+        return out
+
+    def replace(self, **changes) -> Realism:
+        """A copy with some fields changed (checked); its preset becomes "custom" unless given."""
+        changes.setdefault("preset", "custom")
+        return dataclasses.replace(self, **changes)
+
+
+PRESETS: dict[str, Realism] = {
+    "ideal": Realism(preset="ideal"),
+    "typical": Realism(
+        dh_error_std=(0.5e-3, 0.5e-3, 1e-3, 1e-3),
+        joint_noise_std=2e-5,
+        encoder_resolution=2 * math.pi / 2**18,
+        pose_sensor_noise=(1e-4, 1e-3),
+        action_delay=0.008,
+        action_delay_jitter=0.008,
+        velocity_time_constant=0.03,
+        preset="typical",
+    ),
+}
+_FIELDS = tuple(f.name for f in dataclasses.fields(Realism) if f.name != "preset")
+
+
+def _close(word: str, choices) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.4)
+    return f" Did you mean {', '.join(close)}?" if close else ""
+
+
+def resolve_realism(value) -> Realism:
+    """A ``Realism`` from a preset name, a dict of fields (optionally with ``"preset"``), a Realism or None.
+
+    Raises:
+        ValueError: Unknown preset or field (with close matches), or a bad value (naming the field).
+        TypeError: Neither a name, a dict nor a Realism.
+    """
+    if value is None:
+        return PRESETS["ideal"]
+    if isinstance(value, Realism):
+        return value
+    if isinstance(value, str):
+        if value not in PRESETS:
+            raise ValueError(f"realism: expected a preset {list(PRESETS)} or a dict of fields, got {value!r}."
+                             + _close(value, PRESETS))
+        return PRESETS[value]
+    if isinstance(value, dict):
+        fields = dict(value)
+        preset = fields.pop("preset", "ideal")
+        base = resolve_realism(preset if preset != "custom" else "ideal")
+        for key in fields:
+            if key not in _FIELDS:
+                raise ValueError(f"realism: no field {key!r}; expected one of {list(_FIELDS)}." + _close(key, _FIELDS))
+        if not fields:
+            return base
+        return base.replace(preset="custom" if preset in ("ideal", "custom") else f"{preset}+", **fields)
+    raise TypeError(f"realism: expected a preset name {list(PRESETS)}, a dict of fields or a Realism, got "
+                    f"{type(value).__name__}")
+
+
+def _split_top(text: str) -> list[str]:
+    """Split on commas outside brackets: ``a=1,b=(2,3)`` -> ``["a=1", "b=(2,3)"]``."""
+    items, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += ch in "([{"
+        depth -= ch in ")]}"
+        if ch == "," and depth == 0:
+            items.append(text[start:i])
+            start = i + 1
+    items.append(text[start:])
+    return [item.strip() for item in items if item.strip()]
+
+
+def parse_realism(text: str) -> Realism:
+    """The command-line form: ``typical``, ``typical,action_delay=0.04`` or ``joint_noise_std=1e-4,control=position``.
+
+    A bare word is a preset, ``field=value`` overrides it (values are Python literals: numbers, tuples
+    ``(1e-4,1e-3)``, ``None``; a bare word is a string); a ``{...}`` text is read as a dict literal.
+
+    Raises:
+        ValueError: Bad syntax, unknown preset or field, or a bad value.
+    """
+    text = text.strip()
+    if text.startswith("{"):
+        try:
+            value = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            raise ValueError(f"realism: expected a dict literal, got {text!r}") from None
+        return resolve_realism(value)
+    fields: dict = {}
+    for item in _split_top(text):
+        key, eq, raw = item.partition("=")
+        if not eq:
+            if "preset" in fields:
+                raise ValueError(f"realism: expected one preset, got {fields['preset']!r} and {item!r}")
+            fields["preset"] = key
+            continue
+        try:
+            fields[key.strip()] = ast.literal_eval(raw.strip())
+        except (ValueError, SyntaxError):
+            fields[key.strip()] = raw.strip()
+    try:
+        return resolve_realism(fields)
+    except TypeError as err:
+        raise ValueError(str(err)) from None
+
+
+# ---------------------------------------------------------------------------------------------- draws
+
+
+@dataclass
+class EpisodeDraws:
+    """The random draws of one env's episode, made at reset from the env's generator.
+
+    Attributes:
+        dh: The true DH table of the simulated arm this episode (the nominal one without calibration error).
+        bias: Constant offsets of the measured joints (6,) [rad].
+        joint_noise: (n_steps + 1, 6) white noise of the measured joints at each instant [rad], or None.
+        delay_jitter: (n_steps,) extra delay of each command [s], or None.
+        pose_noise: (n_steps + 1, 6) tracker noise at each instant: position [m], rotation vector [rad], or None.
+    """
+
+    dh: kin.DHTable
+    bias: np.ndarray
+    joint_noise: np.ndarray | None
+    delay_jitter: np.ndarray | None
+    pose_noise: np.ndarray | None
+
+
+def perturbed_table(dh: kin.DHTable, deviation: np.ndarray) -> kin.DHTable:
+    """``dh`` with (6, 4) deviations [a, d, alpha, offset] added (a table the IK no longer solves; FK does)."""
+    dev = np.asarray(deviation, dtype=float)
+    return kin.DHTable(
+        d=np.add(dh.d, dev[:, 1]),
+        a=np.add(dh.a, dev[:, 0]),
+        alpha=np.add(dh.alpha, dev[:, 2]),
+        offset=np.add(dh.offset, dev[:, 3]),
+        name=f"{dh.name} (true)",
+    )
+
+
+def draw_episode(realism: Realism, rng: np.random.Generator, n_steps: int, dh: kin.DHTable) -> EpisodeDraws:
+    """The episode's draws from ``rng``, in the documented order; a term that is off draws nothing.
+
+    Args:
+        realism: The terms.
+        rng: The env's generator.
+        n_steps: Episode length [control steps].
+        dh: The nominal table.
+
+    Returns:
+        The draws.
+    """
+    true_dh = dh
+    if realism.draws_calibration:
+        deviation = np.zeros((6, 4)) if realism.dh_error is None else np.array(realism.dh_error)
+        std = np.asarray(realism.dh_error_std)
+        if (std > 0).any():
+            deviation = deviation + rng.standard_normal((6, 4)) * std
+        true_dh = perturbed_table(dh, deviation)
+    bias = rng.standard_normal(6) * realism.joint_bias_std if realism.joint_bias_std > 0 else np.zeros(6)
+    noise = rng.standard_normal((n_steps + 1, 6)) * realism.joint_noise_std if realism.joint_noise_std > 0 else None
+    jitter = rng.uniform(0.0, realism.action_delay_jitter, n_steps) if realism.action_delay_jitter > 0 else None
+    pose = None
+    if realism.pose_sensor_noise is not None:
+        pose = rng.standard_normal((n_steps + 1, 6)) * np.repeat(realism.pose_sensor_noise, 3)
+    return EpisodeDraws(true_dh, bias, noise, jitter, pose)
+
+
+def measure_joints(q_true: np.ndarray, bias: np.ndarray, noise, resolution: float) -> np.ndarray:
+    """Encoder reading: ``round((q + bias + noise) / resolution) * resolution`` (no rounding when 0)."""
+    q = q_true + bias
+    if noise is not None:
+        q = q + noise
+    if resolution > 0:
+        q = np.round(q / resolution) * resolution
+    return q
+
+
+# ---------------------------------------------------------------------------------------------- commands
+
+
+def _lag_piece(qd, u, h, tau: float, acc):
+    """Exact motion over ``h`` of a speed that follows ``u`` with lag ``tau`` and acceleration bound ``acc``.
+
+    ``qd' = clip((u - qd) / tau, -acc, acc)`` (with ``tau = 0``: a ramp at ``acc`` onto ``u``; with no bound
+    the first-order lag; with neither the speed jumps to ``u``). Returns ``(dq, qd_end)``.
+    """
+    if tau == 0 and acc is None:
+        return u * h, np.broadcast_to(u, np.shape(qd)).copy()
+    e = u - qd
+    mag = np.abs(e)
+    sign = np.sign(e)
+    if acc is None:
+        t_sat = np.zeros_like(mag)
+    else:
+        t_sat = np.maximum(0.0, (mag - acc * tau) / acc)
+    t1 = np.minimum(h, t_sat)
+    a1 = 0.0 if acc is None else acc
+    dq = qd * t1 + 0.5 * sign * a1 * t1**2
+    qd1 = qd + sign * a1 * t1
+    h2 = h - t1
+    e1 = u - qd1
+    if tau > 0:
+        decay = np.exp(-h2 / tau)
+        dq = dq + u * h2 - e1 * tau * (1.0 - decay)
+        qd2 = u - e1 * decay
+    else:  # the ramp reached u: the speed is u from there on
+        dq = dq + u * h2
+        qd2 = np.where(h2 > 0, u, qd1)
+    return dq, qd2
+
+
+class CommandPipeline:
+    """What happens to N envs' commands between the action and the joints: delay, servo, lag, acceleration.
+
+    A command issued at the start of a period arrives ``action_delay`` (+ jitter) later; until the first
+    arrival the joints hold still. In velocity control an arrived command is a joint speed held until the next
+    arrival; in position control it is a target (the previous target plus the period's increment) that the
+    servo reaches within one period at a constant speed (at most the speed limit) and then holds. The speed
+    that results follows with the first-order lag and the acceleration bound. The motion is integrated
+    exactly, piece by piece between arrivals (``advance``), so any delay works, not only whole periods.
+
+    State arrays are (N, ...) and every method works on all N envs at once (the single env is N = 1).
+
+    Args:
+        realism: The terms.
+        num_envs: N.
+        dt: Control period [s].
+        qd_max: Joint speed limits (6,) [rad/s].
+    """
+
+    def __init__(self, realism: Realism, num_envs: int, dt: float, qd_max: np.ndarray) -> None:
+        self.realism = realism
+        self.n = num_envs
+        self.dt = float(dt)
+        self.qd_max = np.asarray(qd_max, dtype=float)
+        self.position = realism.control == "position"
+        self.tau = realism.velocity_time_constant
+        self.acc = realism.max_joint_acceleration
+        # Commands in flight at once: those issued within the longest delay, plus the one issued now.
+        self.slots = int(math.ceil((realism.action_delay + realism.action_delay_jitter) / self.dt + 1e-9)) + 1
+        n, m = num_envs, self.slots
+        self.pending = np.zeros((n, m, 6))  # FIFO of commands in flight (speeds or targets)
+        self.arrival = np.full((n, m), np.inf)  # their arrival times, relative to the current period's start
+        self.last_arrival = np.full(n, -np.inf)  # the latest queued arrival (commands never overtake)
+        self.q = np.zeros((n, 6))  # the joints the speed loop has reached (the kinematic backend's true joints)
+        self.qd = np.zeros((n, 6))  # their speed
+        self.active = np.zeros((n, 6))  # the speed command in force
+        self.until = np.full(n, np.inf)  # end of the active position move (relative time), inf in velocity mode
+        self.target = np.zeros((n, 6))  # position control: the latest target issued
+
+    def reset(self, idx, q0: np.ndarray) -> None:
+        """Envs ``idx`` start at rest at ``q0`` ((len(idx), 6) or (6,)) with nothing in flight."""
+        self.pending[idx] = 0.0
+        self.arrival[idx] = np.inf
+        self.last_arrival[idx] = -np.inf
+        self.q[idx] = q0
+        self.qd[idx] = 0.0
+        self.active[idx] = 0.0
+        self.until[idx] = np.inf
+        self.target[idx] = q0
+
+    def send(self, actions: np.ndarray, jitter: np.ndarray | None) -> None:
+        """Queue the period's commands: actions (N, 6) in [-1, 1], extra delays (N,) [s] or None."""
+        if self.position:
+            self.target = self.target + actions * self.qd_max * self.dt
+            command = self.target
+        else:
+            command = actions * self.qd_max
+        delay = self.realism.action_delay + (0.0 if jitter is None else jitter)
+        arrival = np.maximum(delay, self.last_arrival)
+        self.last_arrival = np.broadcast_to(arrival, (self.n,)).copy()
+        free = np.argmax(np.isinf(self.arrival), axis=1)  # the FIFO's first empty slot
+        rows = np.arange(self.n)
+        self.pending[rows, free] = command
+        self.arrival[rows, free] = arrival
+
+    def _arrive(self, hit: np.ndarray, command: np.ndarray, at: np.ndarray) -> None:
+        if self.position:
+            speed = np.clip((command - self.q) / self.dt, -self.qd_max, self.qd_max)
+            self.active = np.where(hit[:, None], speed, self.active)
+            self.until = np.where(hit, at + self.dt, self.until)
+        else:
+            self.active = np.where(hit[:, None], command, self.active)
+
+    def _move(self, t0: np.ndarray, t1: np.ndarray) -> None:
+        """Integrate from t0 to t1 (N,) under the active command (a position move ends at ``until``)."""
+        if self.position:
+            mid = np.clip(self.until, t0, t1)
+            dq, qd = _lag_piece(self.qd, self.active, (mid - t0)[:, None], self.tau, self.acc)
+            self.q, self.qd = self.q + dq, qd
+            ended = self.until <= t1
+            self.active = np.where(ended[:, None], 0.0, self.active)
+            self.until = np.where(ended, np.inf, self.until)
+            t0 = mid
+        dq, qd = _lag_piece(self.qd, self.active, (t1 - t0)[:, None], self.tau, self.acc)
+        self.q, self.qd = self.q + dq, qd
+
+    def advance(self, t_end: float) -> None:
+        """Move every env from the period's current time to ``t_end`` [s after the period's start], in order.
+
+        Call it with increasing ``t_end`` up to ``dt`` (PyBullet: once a substep; kinematic: once), then
+        ``end_period()``.
+        """
+        t_end_arr = np.full(self.n, t_end)
+        t = self._t
+        for m in range(self.slots):
+            at = np.minimum(self.arrival[:, m], t_end_arr)
+            hit = self.arrival[:, m] <= t_end_arr
+            at = np.maximum(at, t)
+            self._move(t, at)
+            self._arrive(hit & np.isfinite(self.arrival[:, m]), self.pending[:, m], at)
+            self.arrival[:, m] = np.where(hit, -np.inf, self.arrival[:, m])  # consumed
+            t = at
+        self._move(t, t_end_arr)
+        self._t = t_end_arr
+
+    _t: np.ndarray | float = 0.0
+
+    def begin_period(self) -> None:
+        """Start a control period at relative time 0."""
+        self._t = np.zeros(self.n)
+
+    def end_period(self) -> None:
+        """Drop the consumed commands and shift every time by one period."""
+        consumed = self.arrival == -np.inf
+        order = np.argsort(consumed, axis=1, kind="stable")  # in-flight commands first, in FIFO order
+        self.arrival = np.take_along_axis(np.where(consumed, np.inf, self.arrival), order, axis=1) - self.dt
+        self.pending = np.take_along_axis(self.pending, order[:, :, None], axis=1)
+        self.last_arrival = self.last_arrival - self.dt
+        self.until = self.until - self.dt
+
+    def get_state(self) -> dict:
+        """Copies of every state array (for pickling and deepcopy)."""
+        return {k: np.copy(getattr(self, k)) for k in ("pending", "arrival", "last_arrival", "q", "qd", "active",
+                                                      "until", "target")}
+
+    def set_state(self, state: dict) -> None:
+        """Restore ``get_state()``."""
+        for key, value in state.items():
+            setattr(self, key, np.copy(value))
