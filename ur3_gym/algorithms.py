@@ -10,7 +10,7 @@ import json
 import pathlib
 import zipfile
 
-from ur3_gym.cliutil import did_you_mean
+from ur3_gym.names import did_you_mean
 
 __all__ = ["ALGORITHMS", "algorithm_class", "algorithm_table", "check_algorithm", "saved_algorithm", "saved_residual"]
 

@@ -7,6 +7,10 @@
 * ``run_command`` runs a command's work, turns an expected failure into one ``error: ...`` line (exit
   status 2 for bad input, 1 for a failure of the work), Ctrl-C into status 130, and keeps PyBullet's banner
   (``pybullet build time ...`` on stderr, ``argv[0]=`` on stdout) off the command's output.
+
+The checks of names that library code shares (``did_you_mean``, ``check_env_id``, ``check_env_kwargs``,
+``resolved_env_kwargs``, ``resolve_sim``, ...) live in ``ur3_gym.names`` and PyBullet's quiet import in
+``ur3_gym.quiet``; both are re-exported here.
 """
 
 from __future__ import annotations
@@ -15,20 +19,30 @@ import argparse
 import ast
 import contextlib
 import ctypes
-import difflib
-import importlib
 import inspect
 import os
 import sys
 import types
 import typing
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 
-import gymnasium as gym
-
-import ur3_gym
+# Re-exported: the names' checks live in ur3_gym.names and PyBullet's quiet import in ur3_gym.quiet, so that
+# library modules get them without importing this command-line module.
+from ur3_gym.names import (
+    SIMS,
+    _parameters_of,
+    _unknown_kwarg,
+    check_env_id,
+    check_env_kwargs,
+    did_you_mean,
+    env_parameters,
+    resolve_sim,
+    resolved_env_kwargs,
+)
+from ur3_gym.quiet import import_pybullet_quietly
 
 __all__ = [
+    "SIMS",
     "ArgumentParser",
     "check_env_id",
     "check_env_kwargs",
@@ -45,48 +59,10 @@ __all__ = [
     "run_command",
 ]
 
-SIMS = ("pybullet", "kinematic")
 _TRUE, _FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
 
 
-def did_you_mean(word: str, choices: Iterable[str]) -> str:
-    """`` Did you mean A, B?`` for the choices closest to ``word``, or an empty string."""
-    close = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.4)
-    return f" Did you mean {', '.join(close)}?" if close else ""
-
-
-def check_env_id(env_id: str) -> None:
-    """Raise ValueError, naming the closest registered ids, unless ``env_id`` is registered with Gymnasium."""
-    if env_id not in gym.registry:
-        raise ValueError(
-            f"env {env_id!r}: not registered; expected one of {list(ur3_gym.ENV_IDS)}."
-            + did_you_mean(env_id, ur3_gym.ENV_IDS)
-        )
-
-
 # ------------------------------------------------------------------------------------------- env kwargs
-
-
-def env_parameters(env_id: str) -> dict[str, inspect.Parameter]:
-    """The keyword arguments of ``env_id``'s class, by name, with their annotations resolved to types.
-
-    The class comes from the registry entry point; ``gym.make``'s registry ``kwargs`` are not parameters
-    the user chooses and are left in.
-    """
-    check_env_id(env_id)
-    entry = gym.registry[env_id].entry_point
-    creator = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
-    init = creator.__init__ if inspect.isclass(creator) else creator
-    try:
-        hints = typing.get_type_hints(init)
-    except (NameError, TypeError):  # an annotation that does not resolve: fall back to the defaults' types
-        hints = {}
-    params = {}
-    for name, p in inspect.signature(init).parameters.items():
-        if name == "self" or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-            continue
-        params[name] = p.replace(annotation=hints.get(name, p.annotation))
-    return params
 
 
 def _type_name(annotation) -> str:
@@ -155,21 +131,6 @@ def _literal(text: str):
         return text
 
 
-def _parameters_of(env_ids: Sequence[str] | str | None) -> tuple[list[str], dict[str, inspect.Parameter]]:
-    ids = [env_ids] if isinstance(env_ids, str) else list(env_ids or ur3_gym.ENV_IDS)
-    params: dict[str, inspect.Parameter] = {}
-    for env_id in ids:
-        params.update(env_parameters(env_id))
-    return ids, params
-
-
-def _unknown_kwarg(name: str, ids: list[str], params: dict) -> ValueError:
-    where = ids[0] if len(ids) == 1 else ", ".join(ids)
-    return ValueError(
-        f"--env-kwargs: {where} has no argument {name!r}; expected one of {list(params)}.{did_you_mean(name, params)}"
-    )
-
-
 def parse_env_kwargs(items: Sequence[str], env_ids: Sequence[str] | str | None = None) -> dict:
     """``["key=value", ...]`` -> keyword arguments, each value read as the type of ``key`` in the env's signature.
 
@@ -206,26 +167,6 @@ def parse_env_kwargs(items: Sequence[str], env_ids: Sequence[str] | str | None =
     return kwargs
 
 
-def check_env_kwargs(env_ids: Sequence[str] | str, kwargs: dict) -> None:
-    """Raise ValueError, with the close matches, for a key of ``kwargs`` that no env in ``env_ids`` takes."""
-    ids, params = _parameters_of(env_ids)
-    for key in kwargs:
-        if key not in params:
-            raise _unknown_kwarg(key, ids, params)
-
-
-def resolved_env_kwargs(env_id: str, kwargs: dict) -> dict:
-    """Every keyword argument of ``env_id`` as ``gym.make(env_id, **kwargs)`` gets it (defaults filled in).
-
-    Tuples become lists, so that the result is JSON (and YAML) as it stands.
-    """
-    params = env_parameters(env_id)
-    out = {name: p.default for name, p in params.items() if p.default is not inspect.Parameter.empty}
-    out.update(gym.registry[env_id].kwargs or {})
-    out.update(kwargs)
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
-
-
 def format_env_kwargs(kwargs: dict) -> list[str]:
     """``key=value`` strings that ``parse_env_kwargs`` reads back into ``kwargs``."""
     items = []
@@ -236,33 +177,6 @@ def format_env_kwargs(kwargs: dict) -> list[str]:
             text = str(value)
         items.append(f"{key}={text}")
     return items
-
-
-def resolve_sim(cli_sims: Sequence[str] | None, env_kwargs: dict) -> tuple[str, ...] | None:
-    """Join the two ways of naming the backend (``--sim X`` and ``--env-kwargs sim=X``) into one.
-
-    Args:
-        cli_sims: The ``--sim`` values (None or empty when not given).
-        env_kwargs: Parsed ``--env-kwargs``; its ``sim`` entry is removed.
-
-    Returns:
-        The backends, or None when neither form named one.
-
-    Raises:
-        ValueError: The two forms disagree, or an unknown backend.
-    """
-    from_kwargs = env_kwargs.pop("sim", None)
-    sims = tuple(cli_sims or ())
-    if from_kwargs is not None:
-        if sims and sims != (from_kwargs,):
-            raise ValueError(
-                f"backend named twice and differently: --sim {' '.join(sims)} and --env-kwargs sim={from_kwargs}"
-            )
-        sims = (from_kwargs,)
-    for sim in sims:
-        if sim not in SIMS:
-            raise ValueError(f"sim {sim!r}: expected one of {list(SIMS)}.{did_you_mean(sim, SIMS)}")
-    return sims or None
 
 
 # ------------------------------------------------------------------------------------------- the command line
@@ -302,27 +216,6 @@ def _libc_fflush() -> Callable[[], None]:
     except (OSError, AttributeError, TypeError):  # no C library to flush (Windows): the streams are unbuffered
         return lambda: None
     return lambda: flush(None)
-
-
-def import_pybullet_quietly() -> None:
-    """Import PyBullet (through ``ur3_gym.bullet``, its one importer) with fd 2 on the null device.
-
-    PyBullet's C code writes ``pybullet build time ...`` to the process's stderr (fd 2, unbuffered) when it
-    is imported; importing it once here, first, keeps that line out of a command's stderr. Later imports are
-    free and print nothing. Call it in every process that builds PyBullet envs (SubprocVecEnv workers too).
-    """
-    if "pybullet" in sys.modules:
-        return
-    sys.stderr.flush()
-    saved = os.dup(2)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 2)
-    os.close(devnull)
-    try:
-        importlib.import_module("ur3_gym.bullet")
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
 
 
 @contextlib.contextmanager

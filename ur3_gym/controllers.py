@@ -1,4 +1,4 @@
-"""Classical controllers of the UR3 kinematics report, as policies with stable-baselines3's ``predict``.
+"""Classical controllers of the UR3 kinematics report, as policies with SB3's ``predict``, and their registry.
 
 They read only the observation (``ur3_gym.observation``) and the robot model, and emit actions in the
 environments' action space: joint velocities normalised by the speed limits and clipped to [-1, 1], so they
@@ -17,19 +17,50 @@ meet the same limits as a learned agent. Code that evaluates an SB3 model evalua
   singular value of J (Maciejewski & Klein 1988; Chiaverini 1997): ``lambda^2 = lambda_max^2 (1 -
   (sigma_min / eps)^2)`` when ``sigma_min < eps``, 0 above, so it is the pseudo-inverse away from the
   singularities and a DLS of damping up to ``lambda_max`` at one.
+
+The registry. ``BUILTIN_CONTROLLERS`` names every built-in controller with its spec arguments and defaults;
+``parse_controller_spec`` reads a spec string (``"clik-dls:gain=10,damping=0.05"``) and ``make`` builds the
+controller for an env (its robot, control period and control mode) or for a robot and period given directly.
+``check_robot`` refuses a controller built for another robot than the env's (``run_episode`` calls it).
+
+Control modes (``CONTROL_MODES``). An env reads the action ``a`` either as joint velocities ``a * qd_max``
+("velocity") or as the joint increment ``a * qd_max * dt`` of one control period ("position", as the UR
+controller's servoj). A controller's law gives joint velocities ``q_dot``, and its action ``q_dot / qd_max``
+is right in both modes (the increment it asks for is ``q_dot * dt``), so the mode is stored on the controller
+(``control_mode``, for the record and for laws that will depend on it) and changes no action.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
 import numpy as np
 
 from ur3_gym import kinematics as kin
+from ur3_gym.names import did_you_mean
 from ur3_gym.observation import OBS_SIZE, obs_slice, obs_span
-from ur3_gym.robots import UR3_SPEC, RobotSpec
+from ur3_gym.robots import UR3_SPEC, RobotSpec, resolve_robot
 
-__all__ = ["Controller", "AnalyticIK", "CLIK", "CLIK_METHODS", "AdaptiveDLS", "adaptive_dls_velocities"]
+__all__ = [
+    "BUILTIN_CONTROLLERS",
+    "CLIK",
+    "CLIK_METHODS",
+    "CONTROL_MODES",
+    "AdaptiveDLS",
+    "AnalyticIK",
+    "BuiltinController",
+    "Controller",
+    "ControllerSpec",
+    "adaptive_dls_velocities",
+    "check_robot",
+    "make",
+    "parse_controller_spec",
+]
 
 CLIK_METHODS = ("pinv", "transpose", "dls")
+CONTROL_MODES = ("velocity", "position")
 
 _Q = obs_slice("q")
 _P_NEXT = obs_slice("desired_position")
@@ -42,16 +73,28 @@ class Controller:
     """Base class: SB3-style ``predict`` over a single observation or a batch of them.
 
     Args:
-        robot: Robot model.
+        robot: Robot model: a name of ``ur3_gym.robots.ROBOTS`` ("ur5e") or a ``RobotSpec``.
         control_period: Seconds between two actions (the environment's ``dt``).
+        control_mode: How the env reads the action, "velocity" or "position" (``CONTROL_MODES``); the action
+            is the same in both (the module's docstring says why).
+
+    Attributes:
+        robot: The ``RobotSpec`` the controller was built for; ``check_robot`` refuses an env of another.
+        control_period: Seconds between two actions.
+        control_mode: "velocity" or "position".
     """
 
-    def __init__(self, robot: RobotSpec = UR3_SPEC, control_period: float = 0.04) -> None:
+    def __init__(
+        self, robot: str | RobotSpec = UR3_SPEC, control_period: float = 0.04, control_mode: str = "velocity"
+    ) -> None:
         if not (np.isfinite(control_period) and control_period > 0):
             raise ValueError(f"control_period: expected a positive number of seconds, got {control_period}")
-        self.robot = robot
+        if control_mode not in CONTROL_MODES:
+            raise ValueError(f"control_mode: expected one of {list(CONTROL_MODES)}, got {control_mode!r}")
+        self.robot = resolve_robot(robot)
         self.control_period = float(control_period)
-        self._qd_max = robot.qd_max_array
+        self.control_mode = control_mode
+        self._qd_max = self.robot.qd_max_array
 
     def joint_velocities(self, obs: np.ndarray) -> np.ndarray:
         """Joint velocities [rad/s] (6,) for one observation (float64); subclasses implement the law."""
@@ -93,12 +136,15 @@ class AnalyticIK(Controller):
     ``unreachable_steps`` counts it.
 
     Args:
-        robot: Robot model.
+        robot: Robot model or its name.
         control_period: Seconds between two actions.
+        control_mode: "velocity" or "position" (``CONTROL_MODES``).
     """
 
-    def __init__(self, robot: RobotSpec = UR3_SPEC, control_period: float = 0.04) -> None:
-        super().__init__(robot, control_period)
+    def __init__(
+        self, robot: str | RobotSpec = UR3_SPEC, control_period: float = 0.04, control_mode: str = "velocity"
+    ) -> None:
+        super().__init__(robot, control_period, control_mode)
         self.unreachable_steps = 0
 
     def joint_velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
@@ -122,8 +168,9 @@ class CLIK(Controller):
         method: "pinv", "transpose" or "dls".
         gain: K, scalar or (6,) [1/s]; the report used 1 and 10.
         damping: lambda of "dls" [m]; ignored otherwise.
-        robot: Robot model.
+        robot: Robot model or its name.
         control_period: Seconds between two actions.
+        control_mode: "velocity" or "position" (``CONTROL_MODES``).
     """
 
     def __init__(
@@ -131,10 +178,11 @@ class CLIK(Controller):
         method: str = "pinv",
         gain: float | np.ndarray = 10.0,
         damping: float = 0.05,
-        robot: RobotSpec = UR3_SPEC,
+        robot: str | RobotSpec = UR3_SPEC,
         control_period: float = 0.04,
+        control_mode: str = "velocity",
     ) -> None:
-        super().__init__(robot, control_period)
+        super().__init__(robot, control_period, control_mode)
         if method not in CLIK_METHODS:
             raise ValueError(f"method: expected one of {CLIK_METHODS}, got {method!r}")
         gain_arr = np.broadcast_to(np.asarray(gain, dtype=float), (6,))
@@ -197,8 +245,9 @@ class AdaptiveDLS(Controller):
         gain: K, scalar or (6,) [1/s].
         damping: lambda_max, the damping at an exact singularity (>= 0).
         eps: sigma_min below which the damping is switched on (> 0).
-        robot: Robot model.
+        robot: Robot model or its name.
         control_period: Seconds between two actions.
+        control_mode: "velocity" or "position" (``CONTROL_MODES``).
     """
 
     def __init__(
@@ -206,10 +255,11 @@ class AdaptiveDLS(Controller):
         gain: float | np.ndarray = 10.0,
         damping: float = 0.05,
         eps: float = 0.05,
-        robot: RobotSpec = UR3_SPEC,
+        robot: str | RobotSpec = UR3_SPEC,
         control_period: float = 0.04,
+        control_mode: str = "velocity",
     ) -> None:
-        super().__init__(robot, control_period)
+        super().__init__(robot, control_period, control_mode)
         gain_arr = np.broadcast_to(np.asarray(gain, dtype=float), (6,))
         if not (np.isfinite(gain_arr).all() and (gain_arr >= 0).all()):
             raise ValueError(f"gain: expected finite K >= 0 (scalar or 6 values), got {gain}")
@@ -233,3 +283,179 @@ class AdaptiveDLS(Controller):
     def __repr__(self) -> str:
         gain = self.gain[0] if np.all(self.gain == self.gain[0]) else self.gain.tolist()
         return f"AdaptiveDLS(gain={gain}, damping={self.damping}, eps={self.eps})"
+
+
+# ------------------------------------------------------------------------------------------- the registry
+
+
+class BuiltinController(NamedTuple):
+    """One entry of ``BUILTIN_CONTROLLERS``.
+
+    Attributes:
+        factory: ``factory(robot, control_period, control_mode=..., **args)`` -> the controller.
+        defaults: The spec's arguments (``name:key=value,...``) and their default values; no others are taken.
+    """
+
+    factory: Callable[..., Controller]
+    defaults: dict[str, float]
+
+
+# name -> how to build it and which spec arguments it takes. The names are the policy names of evaluate.py and
+# the bases of train.py --residual; never rename one (stored results and model zips name them).
+BUILTIN_CONTROLLERS: dict[str, BuiltinController] = {
+    "analytic-ik": BuiltinController(lambda robot, dt, **kw: AnalyticIK(robot, dt, **kw), {}),
+    "clik-pinv": BuiltinController(
+        lambda robot, dt, **kw: CLIK("pinv", robot=robot, control_period=dt, **kw), {"gain": 10.0}
+    ),
+    "clik-transpose": BuiltinController(
+        lambda robot, dt, **kw: CLIK("transpose", robot=robot, control_period=dt, **kw), {"gain": 10.0}
+    ),
+    "clik-dls": BuiltinController(
+        lambda robot, dt, **kw: CLIK("dls", robot=robot, control_period=dt, **kw), {"gain": 10.0, "damping": 0.05}
+    ),
+    # DLS damped only near a singularity (sigma_min < eps): the pseudo-inverse elsewhere.
+    "clik-adaptive-dls": BuiltinController(
+        lambda robot, dt, **kw: AdaptiveDLS(robot=robot, control_period=dt, **kw),
+        {"gain": 10.0, "damping": 0.05, "eps": 0.05},
+    ),
+}
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A parsed built-in controller spec.
+
+    Attributes:
+        text: The spec as given, e.g. ``"clik-dls:gain=10,damping=0.05"``.
+        name: A key of ``BUILTIN_CONTROLLERS``.
+        args: Every argument of that controller: the spec's values over the defaults.
+    """
+
+    text: str
+    name: str
+    args: dict
+
+
+def parse_controller_spec(text: str, label: str = "controller") -> ControllerSpec:
+    """Parse a built-in controller spec ``name[:key=value,...]`` (``"clik-dls:gain=10,damping=0.05"``).
+
+    Args:
+        text: The spec.
+        label: What the spec is, for the error messages (e.g. "policy", "--residual").
+
+    Returns:
+        The parsed spec, every argument filled in (the defaults of ``BUILTIN_CONTROLLERS``).
+
+    Raises:
+        ValueError: Unknown name (with the close matches), unknown argument, or a value that is not a number.
+    """
+    name, _, rest = str(text).partition(":")
+    if name not in BUILTIN_CONTROLLERS:
+        raise ValueError(
+            f"{label} {text!r}: unknown controller {name!r}; expected a built-in controller spec, one of "
+            f"{list(BUILTIN_CONTROLLERS)}.{did_you_mean(name, BUILTIN_CONTROLLERS)}"
+        )
+    allowed = BUILTIN_CONTROLLERS[name].defaults
+    args = dict(allowed)
+    for item in filter(None, rest.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in allowed:
+            raise ValueError(
+                f"{label} {text!r}: expected arguments key=value with key in {sorted(allowed) or 'none'}, got {item!r}"
+            )
+        try:
+            args[key] = float(value)
+        except ValueError:
+            raise ValueError(f"{label} {text!r}: expected a number for {key}, got {value!r}") from None
+    return ControllerSpec(text, name, args)
+
+
+def _env_settings(env) -> tuple[RobotSpec, float, str]:
+    """The robot, control period and control mode of an env (single, wrapped or the native vector env)."""
+    base = getattr(env, "unwrapped", env)
+    try:
+        robot, dt = base.robot, base.dt
+    except AttributeError:
+        raise TypeError(
+            f"env: expected a ur3_gym tracking env (a single env, a wrapped one or the native vector env, with "
+            f".robot and .dt), got {type(env).__name__}"
+        ) from None
+    # Envs from before the control option have velocity control only.
+    return resolve_robot(robot), float(dt), getattr(base, "control_mode", "velocity")
+
+
+def make(
+    spec: str | ControllerSpec,
+    env=None,
+    *,
+    robot: str | RobotSpec | None = None,
+    control_period: float | None = None,
+    control_mode: str | None = None,
+) -> Controller:
+    """Build a built-in controller from its spec, for an env or for a robot and control period.
+
+    ``make("clik-dls:gain=10,damping=0.05", env)`` configures it for the env's robot
+    (``env.unwrapped.robot``), control period (``.dt``) and control mode (``.control_mode``; "velocity" for an
+    env that has none). Without an env (a residual base before its env exists, a controller for a study) give
+    ``robot`` and ``control_period`` instead: ``make(spec, robot="ur5e", control_period=0.04)``.
+
+    Args:
+        spec: A spec string (``parse_controller_spec``) or a parsed ``ControllerSpec``.
+        env: The env the controller acts in: a single env, a wrapped one, or the native vector env.
+        robot: Without ``env``: the robot model or its name.
+        control_period: Without ``env``: seconds between two actions.
+        control_mode: Without ``env``: "velocity" (the default) or "position".
+
+    Returns:
+        The controller.
+
+    Raises:
+        ValueError: A bad spec or value; both ``env`` and ``robot``/``control_period``/``control_mode``, or
+            neither.
+        TypeError: ``env`` is not a tracking env.
+    """
+    parsed = spec if isinstance(spec, ControllerSpec) else parse_controller_spec(spec)
+    if env is not None:
+        if robot is not None or control_period is not None or control_mode is not None:
+            raise ValueError(
+                "make: expected an env or robot, control_period (and control_mode), not both: the env gives its "
+                f"own; got robot={robot!r}, control_period={control_period!r}, control_mode={control_mode!r}"
+            )
+        robot, control_period, control_mode = _env_settings(env)
+    elif robot is None or control_period is None:
+        raise ValueError(
+            f"make: expected an env, or robot and control_period; got robot={robot!r}, "
+            f"control_period={control_period!r}"
+        )
+    elif control_mode is None:
+        control_mode = "velocity"
+    factory = BUILTIN_CONTROLLERS[parsed.name].factory
+    return factory(robot, control_period, control_mode=control_mode, **parsed.args)
+
+
+def check_robot(policy, env) -> None:
+    """Refuse a policy built for another robot than the env simulates.
+
+    A policy that carries a robot model (a ``Controller``, a residual policy through its base) acts on that
+    model's kinematics; on an env of another robot its actions are wrong without any error. Policies without
+    one (learned agents) are not checked. A policy built from the env (``make(spec, env)``, ``make_policy``)
+    always passes.
+
+    Args:
+        policy: The policy (anything with ``predict``; its ``robot`` attribute is read if it has one).
+        env: The env it is about to act in.
+
+    Raises:
+        ValueError: The policy's robot is not the env's; the message names both.
+    """
+    robot = getattr(policy, "robot", None)
+    if not isinstance(robot, RobotSpec):
+        return
+    env_robot = _env_settings(env)[0]
+    if robot == env_robot:
+        return
+    which = f"{robot.name}, another model than the env's of that name" if robot.name == env_robot.name else robot.name
+    raise ValueError(
+        f"policy {policy!r}: built for the robot {which}, but the env simulates the {env_robot.name}; "
+        f"build it for the env, e.g. ur3_gym.controllers.make(spec, env)"
+    )

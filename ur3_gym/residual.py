@@ -1,7 +1,8 @@
 """Residual agents: a learned correction added to a built-in controller's action (residual RL).
 
 The env receives ``clip(base(obs) + scale * agent(obs), -1, 1)``: the base is a built-in controller spec
-(``clik-dls:gain=10,damping=0.05``, ...) configured for the env's robot and control period, ``scale`` the
+(``clik-dls:gain=10,damping=0.05``, ...; ``ur3_gym.controllers.BUILTIN_CONTROLLERS``) configured for the env's
+robot, control period and control mode (``ur3_gym.controllers.make``), ``scale`` the
 size of the agent's authority (its action stays in [-1, 1]). Johannink et al. (2019) and Silver et al. (2018)
 learn on top of a model-based controller this way: the agent starts from the controller's behaviour and
 only has to learn what it misses.
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import CLIK, AdaptiveDLS, Controller
 from ur3_gym.observation import obs_slice, obs_span
@@ -51,7 +53,7 @@ class ResidualSpec:
     """A residual agent's base controller and scale.
 
     Attributes:
-        base: A built-in policy spec (``ur3_gym.evaluation.BUILTIN_POLICIES``), e.g. ``clik-dls:gain=10``.
+        base: A built-in controller spec (``ur3_gym.controllers.BUILTIN_CONTROLLERS``), e.g. ``clik-dls:gain=10``.
         scale: Factor of the agent's action (> 0).
     """
 
@@ -60,14 +62,7 @@ class ResidualSpec:
 
     def __post_init__(self) -> None:
         """Check the base spec (a built-in controller, not a model) and the scale."""
-        from ur3_gym.evaluation.policies import parse_policy_spec  # evaluation imports this module
-
-        try:
-            spec = parse_policy_spec(self.base)
-        except ValueError as err:
-            raise ValueError(f"--residual: {err}") from None
-        if spec.path is not None:
-            raise ValueError(f"--residual {self.base!r}: expected a built-in controller spec, not a model")
+        controllers.parse_controller_spec(self.base, label="--residual")  # a model spec is no controller
         if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"--residual-scale: expected a finite number > 0, got {self.scale!r}")
         object.__setattr__(self, "scale", float(self.scale))
@@ -84,12 +79,27 @@ class ResidualSpec:
         return cls(str(data["base"]), data["scale"])
 
 
-def make_base(spec: ResidualSpec, robot, control_period: float) -> Controller:
-    """The base controller of ``spec`` for a robot and control period."""
-    from ur3_gym.evaluation.policies import BUILTIN_POLICIES, parse_policy_spec
+def make_base(
+    spec: ResidualSpec,
+    robot=None,
+    control_period: float | None = None,
+    *,
+    env=None,
+    control_mode: str | None = None,
+) -> Controller:
+    """The base controller of ``spec``, for an env or for a robot and control period (``controllers.make``).
 
-    parsed = parse_policy_spec(spec.base)
-    return BUILTIN_POLICIES[parsed.name][0](robot, control_period, **parsed.args)
+    Args:
+        spec: The residual spec.
+        robot: Without ``env``: the robot model or its name.
+        control_period: Without ``env``: seconds between two actions.
+        env: The env the residual agent acts in (its robot, period and control mode are used).
+        control_mode: Without ``env``: "velocity" (the default) or "position".
+
+    Raises:
+        ValueError: Both ``env`` and ``robot``/``control_period``, or neither.
+    """
+    return controllers.make(spec.base, env, robot=robot, control_period=control_period, control_mode=control_mode)
 
 
 def base_actions(controller: Controller, obs) -> np.ndarray:
@@ -140,6 +150,11 @@ class ResidualPolicy:
         self.scale = float(scale)
         self.observation_space = getattr(model, "observation_space", None)
 
+    @property
+    def robot(self):
+        """The base controller's robot model (``ur3_gym.controllers.check_robot`` reads it)."""
+        return self.base.robot
+
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The combined action(s) for an observation (39,) or a batch (n, 39); ``(action, state)``."""
         obs = np.asarray(observation)
@@ -157,13 +172,13 @@ class ResidualActionWrapper(gym.Wrapper):
 
     Args:
         env: The tracking env.
-        spec: Base spec and scale; the base is built for the env's robot and control period.
+        spec: Base spec and scale; the base is built for the env's robot, control period and control mode.
     """
 
     def __init__(self, env: gym.Env, spec: ResidualSpec) -> None:
         super().__init__(env)
         self.residual = spec
-        self.base = make_base(spec, env.unwrapped.robot, env.unwrapped.dt)
+        self.base = make_base(spec, env=env)
         self._obs: np.ndarray | None = None
 
     def reset(self, **kwargs):

@@ -2,7 +2,8 @@
 
 Pure Python and numpy, like ``ur3_gym.kinematics``. A robot is a parameter everywhere: environments,
 controllers and the URDF generator take a ``RobotSpec``; ``UR3_SPEC`` is the default and ``ROBOTS`` (or
-``get_robot``) holds every model: "ur3", "ur3e", "ur5", "ur5e", "ur10", "ur10e", "ur16e".
+``get_robot``) holds every model: "ur3", "ur3e", "ur5", "ur5e", "ur10", "ur10e", "ur16e". Wherever a
+``robot`` argument is taken, ``resolve_robot`` reads it: a model name or a ``RobotSpec``.
 
 Sources (UR_FACTS.md): the official DH tables (``ur3_gym.kinematics`` presets); masses, centres of mass,
 inertias, joint limits from Universal_Robots_ROS2_Description ``config/<model>/{physical_parameters,
@@ -29,7 +30,16 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 
-__all__ = ["RobotSpec", "Workspace", "UR3_SPEC", "ROBOTS", "DH_BASE_IN_BASE_LINK", "get_robot", "ros_link_to_dh"]
+__all__ = [
+    "RobotSpec",
+    "Workspace",
+    "UR3_SPEC",
+    "ROBOTS",
+    "DH_BASE_IN_BASE_LINK",
+    "get_robot",
+    "resolve_robot",
+    "ros_link_to_dh",
+]
 
 # ROS puts base_link at Rz(pi) of the DH base (UR_FACTS.md); we follow it, so a pose in the DH base frame maps
 # to the URDF/world frame as T_world = DH_BASE_IN_BASE_LINK @ T_dh. Rz(pi) is its own inverse.
@@ -421,3 +431,28 @@ def get_robot(name: str) -> RobotSpec:
     if key not in ROBOTS:
         raise ValueError(f"robot: expected one of {sorted(ROBOTS)}, got {name!r}")
     return ROBOTS[key]
+
+
+def resolve_robot(robot: str | RobotSpec) -> RobotSpec:
+    """The robot description that a ``robot`` argument means: a model name or a ``RobotSpec``.
+
+    Every ``robot=`` argument (environments, controllers, residual bases, suites) goes through this, so that it
+    means one thing everywhere.
+
+    Args:
+        robot: A key of ``ROBOTS`` (case-insensitive, e.g. "ur5e") or a ``RobotSpec`` (returned as it is).
+
+    Returns:
+        The ``RobotSpec``.
+
+    Raises:
+        ValueError: Unknown model name; the message lists the models.
+        TypeError: Neither a string nor a ``RobotSpec``.
+    """
+    if isinstance(robot, RobotSpec):
+        return robot
+    if isinstance(robot, str):
+        return get_robot(robot)
+    raise TypeError(
+        f"robot: expected a model name (one of {sorted(ROBOTS)}) or a RobotSpec, got {type(robot).__name__} {robot!r}"
+    )

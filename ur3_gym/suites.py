@@ -6,9 +6,10 @@ references per task, drawn from the task's own training distribution (``Task.ran
 measure generalisation within the distribution, not extrapolation. The fixed benchmark reference of each task
 stays as the suite ``fixed``.
 
-Why no training seed can produce a suite reference. Reference i of suite S for the task of registry index k
-is drawn from ``np.random.default_rng(SeedSequence(entropy=SUITE_ENTROPY[S], spawn_key=(k, version, i)))``
-(``version`` = ``SUITE_VERSION[env_id]``). An env's ``np_random`` (Gymnasium's ``seeding.np_random(seed)``,
+Why no training seed can produce a suite reference. Reference i of suite S for the task of suite index k
+(``SUITE_INDEX[env_id]``: fixed for each env id, whatever the order of the task registry) is drawn from
+``np.random.default_rng(SeedSequence(entropy=SUITE_ENTROPY[S], spawn_key=(k, version, i)))`` (``version`` =
+``SUITE_VERSION[env_id]``). An env's ``np_random`` (Gymnasium's ``seeding.np_random(seed)``,
 which every ``reset(seed=s)``, SB3's ``seed + i`` and the native vector env use) is built from
 ``SeedSequence(seed)``: the same entropy pool mixing, with an *empty* spawn key. For any seed below 2**128
 the words fed to the mixing differ (at most 4 words of entropy against 4 + 3), and so does the stream: the
@@ -49,6 +50,7 @@ __all__ = [
     "HARD_SINGULARITY_DEG",
     "SUITES",
     "SUITE_ENTROPY",
+    "SUITE_INDEX",
     "SUITE_SIZE",
     "SUITE_VERSION",
     "ReferenceTags",
@@ -69,6 +71,14 @@ SUITE_ENTROPY = {
     "validation": 0x5A0C6E3B1D2F47C8961E0B7A3C5D4E2F,
     "test": 0xC3E1A97F02B84D6E5F1A2B3C4D5E6F70,
 }
+# The suite index of each env id: the first word of its suites' spawn keys. Fixed for ever, and not the order
+# of the task registry, so that adding a task anywhere there redraws no suite; a new task takes the next free
+# index (values are never reused). 0, 1, 2 are the registry positions the suites were first drawn with.
+SUITE_INDEX: dict[str, int] = {
+    "UR3LineTracking-v0": 0,
+    "UR3CircleTracking-v0": 1,
+    "UR3FigureEightTracking-v0": 2,
+}
 # Version of each env's suites; it enters the spawn key, so bumping it redraws them.
 SUITE_VERSION: dict[str, int] = {task.env_id: 0 for task in TASKS.values()}
 # A reference is hard when its exact path comes this close to the wrist or elbow singularity.
@@ -83,17 +93,24 @@ def check_suite_name(name: str) -> str:
 
 
 def _task_of(env_id: str):
-    for index, task in enumerate(TASKS.values()):
-        if task.env_id == env_id:
-            return index, task
-    raise ValueError(f"env {env_id!r}: no suite; expected one of {[t.env_id for t in TASKS.values()]}")
+    """``(SUITE_INDEX[env_id], task)`` of a registered env id; ValueError for an unknown one or one without index."""
+    task = next((t for t in TASKS.values() if t.env_id == env_id), None)
+    if task is None:
+        raise ValueError(f"env {env_id!r}: no suite; expected one of {[t.env_id for t in TASKS.values()]}")
+    if env_id not in SUITE_INDEX:
+        raise ValueError(
+            f"env {env_id!r}: no suite index; add it to ur3_gym.suites.SUITE_INDEX with the next unused value "
+            f"(after {max(SUITE_INDEX.values())}; never reuse or change one), which has {sorted(SUITE_INDEX)}"
+        )
+    return SUITE_INDEX[env_id], task
 
 
 def suite_seed_sequence(env_id: str, name: str, i: int) -> np.random.SeedSequence:
     """The ``SeedSequence`` reference ``i`` of held-out suite ``name`` of ``env_id`` is drawn from.
 
     Raises:
-        ValueError: Unknown env id, ``name`` not "validation" or "test", or ``i`` negative.
+        ValueError: Unknown env id or one without a ``SUITE_INDEX``, ``name`` not "validation" or "test", or
+            ``i`` negative.
     """
     if name not in SUITE_ENTROPY:
         raise ValueError(f"suite {name!r}: expected one of {list(SUITE_ENTROPY)} (the fixed suite draws nothing)")

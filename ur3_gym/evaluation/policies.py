@@ -1,4 +1,9 @@
-"""Policy specs: ``analytic-ik``, ``clik-pinv:gain=10``, ... or ``ppo:PATH.zip``, parsed and turned into policies."""
+"""Policy specs: ``analytic-ik``, ``clik-pinv:gain=10``, ... or ``ppo:PATH.zip``, parsed and turned into policies.
+
+The built-in controllers and their specs are ``ur3_gym.controllers``' (``BUILTIN_CONTROLLERS``,
+``parse_controller_spec``, ``make``); this module adds the SB3 models (``ppo|sac|td3:PATH.zip``) and their
+saved residual bases.
+"""
 
 from __future__ import annotations
 
@@ -8,31 +13,16 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 
+from ur3_gym import controllers
 from ur3_gym.algorithms import ALGORITHMS, algorithm_class, saved_algorithm
-from ur3_gym.cliutil import did_you_mean
-from ur3_gym.controllers import CLIK, AdaptiveDLS, AnalyticIK
+from ur3_gym.names import did_you_mean
 from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 
 __all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec", "parse_policy_spec", "make_policy"]
 
-# name -> (factory(robot, control_period, **args), allowed arguments with defaults)
-BUILTIN_POLICIES = {
-    "analytic-ik": (lambda robot, dt: AnalyticIK(robot, dt), {}),
-    "clik-pinv": (lambda robot, dt, gain: CLIK("pinv", gain, robot=robot, control_period=dt), {"gain": 10.0}),
-    "clik-transpose": (
-        lambda robot, dt, gain: CLIK("transpose", gain, robot=robot, control_period=dt),
-        {"gain": 10.0},
-    ),
-    "clik-dls": (
-        lambda robot, dt, gain, damping: CLIK("dls", gain, damping, robot=robot, control_period=dt),
-        {"gain": 10.0, "damping": 0.05},
-    ),
-    # DLS damped only near a singularity (sigma_min < eps): the pseudo-inverse elsewhere.
-    "clik-adaptive-dls": (
-        lambda robot, dt, gain, damping, eps: AdaptiveDLS(gain, damping, eps, robot=robot, control_period=dt),
-        {"gain": 10.0, "damping": 0.05, "eps": 0.05},
-    ),
-}
+# The built-in controllers' registry (ur3_gym.controllers owns it): name -> (factory(robot, control_period,
+# **args), allowed arguments with defaults).
+BUILTIN_POLICIES = controllers.BUILTIN_CONTROLLERS
 SB3_ALGORITHMS = ALGORITHMS  # the names of ur3_gym.algorithms' table
 DEFAULT_POLICIES = (
     "analytic-ik",
@@ -109,23 +99,12 @@ def parse_policy_spec(text: str) -> PolicySpec:
         raise ValueError(
             f"policy {text!r}: unknown policy {name!r}; expected one of {valid}.{did_you_mean(name, valid)}"
         )
-    allowed = BUILTIN_POLICIES[name][1]
-    args = dict(allowed)
-    for item in filter(None, rest.split(",")):
-        key, eq, value = item.partition("=")
-        if not eq or key not in allowed:
-            raise ValueError(
-                f"policy {text!r}: expected arguments key=value with key in {sorted(allowed) or 'none'}, got {item!r}"
-            )
-        try:
-            args[key] = float(value)
-        except ValueError:
-            raise ValueError(f"policy {text!r}: expected a number for {key}, got {value!r}") from None
-    return PolicySpec(text, name, args)
+    parsed = controllers.parse_controller_spec(text, label="policy")
+    return PolicySpec(text, parsed.name, parsed.args)
 
 
 def make_policy(spec: PolicySpec, env: gym.Env):
-    """The policy object (with SB3's ``predict``) for a spec, configured for ``env``'s robot and period.
+    """The policy object (with SB3's ``predict``) for a spec, configured for ``env``'s robot, period and control mode.
 
     Args:
         spec: Parsed spec.
@@ -139,10 +118,8 @@ def make_policy(spec: PolicySpec, env: gym.Env):
         ValueError: The model observes another shape than the environment gives, or its saved residual spec
             is not one.
     """
-    base = env.unwrapped
     if spec.path is None:
-        factory = BUILTIN_POLICIES[spec.name][0]
-        return factory(base.robot, base.dt, **spec.args)
+        return controllers.make(controllers.ControllerSpec(spec.text, spec.name, spec.args), env)
     model = algorithm_class(spec.name).load(spec.path, device="cpu")
     if model.observation_space.shape != env.observation_space.shape:
         raise ValueError(
@@ -156,4 +133,4 @@ def make_policy(spec: PolicySpec, env: gym.Env):
         residual = ResidualSpec.from_dict(saved)
     except ValueError as err:
         raise ValueError(f"policy {spec.text!r}: {err}") from None
-    return ResidualPolicy(model, make_base(residual, base.robot, base.dt), residual.scale)
+    return ResidualPolicy(model, make_base(residual, env=env), residual.scale)

@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from ur3_gym import kinematics as kin
+from ur3_gym.controllers import check_robot
 from ur3_gym.observation import obs_slice
 
 __all__ = ["run_episode", "episode_metrics", "aggregate"]
@@ -31,7 +32,11 @@ def run_episode(env: gym.Env, policy, seed: int, options: dict | None = None) ->
         Arrays keyed by name: ``t``, ``q`` (n+1, 6), ``position_error``, ``orientation_error``, ``reward``,
         ``step_time`` (policy only, s), ``saturated`` (a joint at its speed limit), ``joint_limit``,
         ``desired_position``, ``position`` (n+1, 3), and ``terminated`` (bool).
+
+    Raises:
+        ValueError: The policy carries a robot model (a controller) of another robot than the env's.
     """
+    check_robot(policy, env)
     obs, info = env.reset(seed=seed, options=options)
     q_slice = obs_slice("q")
     rows = {k: [] for k in ("t", "q", "position_error", "orientation_error", "desired_position", "position")}

@@ -22,7 +22,7 @@ import yaml
 
 import ur3_gym
 from ur3_gym.algorithms import ALGORITHMS, algorithm_class
-from ur3_gym.cliutil import did_you_mean
+from ur3_gym.names import did_you_mean
 
 __all__ = ["ACTIVATIONS", "NATIVE_KEY", "RUN_KEYS", "load_config", "read_config", "check_config"]
 

@@ -21,7 +21,8 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 import ur3_gym
 from ur3_gym.algorithms import algorithm_class, check_algorithm, saved_algorithm, saved_residual
-from ur3_gym.cliutil import check_env_id, check_env_kwargs, import_pybullet_quietly
+from ur3_gym.names import check_env_id, check_env_kwargs
+from ur3_gym.quiet import import_pybullet_quietly
 from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics, ValidationSuiteEval
 from ur3_gym.training.config import RUN_KEYS, load_config

@@ -6,7 +6,8 @@ import gymnasium as gym
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
-from ur3_gym.cliutil import import_pybullet_quietly, resolved_env_kwargs
+from ur3_gym.names import resolved_env_kwargs
+from ur3_gym.quiet import import_pybullet_quietly
 from ur3_gym.residual import ResidualSpec, base_actions, combine, make_base
 from ur3_gym.robots import get_robot
 from ur3_gym.sb3 import make_sb3_vec_env
