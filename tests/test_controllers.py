@@ -1,5 +1,6 @@
 """Classical controllers on the benchmark and their control laws (the evaluation itself: test_evaluation.py)."""
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -7,11 +8,13 @@ import numpy as np
 import pytest
 
 import ur3_gym  # noqa: F401
+from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import CLIK, AdaptiveDLS, AnalyticIK, adaptive_dls_velocities
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import BUILTIN_POLICIES, evaluate, parse_policy_spec, run_episode
 from ur3_gym.observation import OBS_SIZE, obs_slice
-from ur3_gym.robots import UR3_SPEC
+from ur3_gym.residual import ResidualPolicy
+from ur3_gym.robots import ROBOTS, UR3_SPEC, resolve_robot
 
 
 @pytest.fixture(scope="module")
@@ -201,3 +204,133 @@ def test_adaptive_dls_on_the_benchmark():
     # The figure-eight approaches the elbow singularity: damped only there, it beats the constant DLS.
     dls = recs[(eight, "clik-dls:gain=10,damping=0.05")]["rms_position_error_m"]
     assert recs[(eight, "clik-adaptive-dls")]["rms_position_error_m"] < 0.5 * dls
+
+
+# ------------------------------------------------------------------------------------------- the registry
+
+REGISTRY_SPECS = {
+    "analytic-ik": (AnalyticIK, {}),
+    "clik-pinv:gain=10": (CLIK, {"method": "pinv", "gain": 10.0}),
+    "clik-transpose:gain=1": (CLIK, {"method": "transpose", "gain": 1.0}),
+    "clik-dls:gain=10,damping=0.05": (CLIK, {"method": "dls", "gain": 10.0, "damping": 0.05}),
+    "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05": (AdaptiveDLS, {"gain": 10.0, "damping": 0.05, "eps": 0.05}),
+}
+
+
+def _settings(ctrl, keys):
+    """The attributes ``keys`` of a controller (its scalar gain as a float), to compare with what was asked for."""
+    return {k: float(ctrl.gain[0]) if k == "gain" else getattr(ctrl, k) if k != "robot" else ctrl.robot.name
+            for k in keys}  # fmt: skip
+
+
+@pytest.mark.parametrize("spec", REGISTRY_SPECS)
+def test_make_builds_each_builtin_for_a_single_a_wrapped_and_the_vector_env(spec):
+    cls, args = REGISTRY_SPECS[spec]
+    # A non-default robot and control frequency, so that a controller configured with the defaults is caught.
+    single = gym.make("UR3CircleTracking-v0", sim="kinematic", robot="ur5e", control_freq=50.0)
+    wrapped = gym.wrappers.ClipAction(gym.make("UR3CircleTracking-v0", sim="kinematic", robot="ur5e",
+                                               control_freq=50.0))  # fmt: skip
+    vector = gym.make_vec("UR3CircleTracking-v0", 3, vectorization_mode="vector_entry_point", sim="kinematic",
+                          robot="ur5e", control_freq=50.0)  # fmt: skip
+    try:
+        obs, _ = single.reset(seed=2)
+        batch, _ = vector.reset(seed=2)
+        expected = {"robot": "UR5e", "control_period": 0.02, "control_mode": "velocity", **args}
+        # The same law, built by hand, is the independent reference for the actions.
+        by_hand = cls(**args, robot=ROBOTS["ur5e"], control_period=0.02)
+        for env in (single, wrapped, vector):
+            ctrl = controllers.make(spec, env)
+            assert type(ctrl) is cls
+            assert _settings(ctrl, expected) == expected
+            assert ctrl.robot is single.unwrapped.robot
+            np.testing.assert_array_equal(ctrl.predict(obs)[0], by_hand.predict(obs)[0])
+            np.testing.assert_array_equal(ctrl.predict(batch)[0], by_hand.predict(batch)[0])
+        # Without an env: from a robot (name or RobotSpec) and a control period.
+        for robot in ("ur5e", ROBOTS["ur5e"]):
+            ctrl = controllers.make(spec, robot=robot, control_period=0.02)
+            assert _settings(ctrl, expected) == expected
+    finally:
+        single.close()
+        wrapped.close()
+        vector.close()
+
+
+def test_make_and_parse_controller_spec_refuse_bad_input():
+    with pytest.raises(ValueError, match="unknown controller 'clik-dsl'.*Did you mean clik-dls"):
+        controllers.make("clik-dsl", robot="ur3", control_period=0.04)
+    with pytest.raises(ValueError, match=r"key in \['gain'\], got 'damping=2'"):
+        controllers.parse_controller_spec("clik-pinv:damping=2")
+    with pytest.raises(ValueError, match="expected a number for gain, got 'ten'"):
+        controllers.parse_controller_spec("clik-pinv:gain=ten")
+    with pytest.raises(ValueError, match="gain: expected finite K >= 0"):  # the constructor's own check
+        controllers.make("clik-pinv:gain=-1", robot="ur3", control_period=0.04)
+    env = gym.make("UR3LineTracking-v0", sim="kinematic")
+    try:
+        with pytest.raises(ValueError, match="not both"):
+            controllers.make("analytic-ik", env, robot="ur3")
+        with pytest.raises(ValueError, match="not both"):
+            controllers.make("analytic-ik", env, control_mode="position")
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="expected an env, or robot and control_period"):
+        controllers.make("analytic-ik", robot="ur3")
+    with pytest.raises(TypeError, match="expected a ur3_gym tracking env"):
+        controllers.make("analytic-ik", gym.make("CartPole-v1"))
+    # The evaluation's names are the registry's.
+    assert BUILTIN_POLICIES is controllers.BUILTIN_CONTROLLERS
+    assert parse_policy_spec("clik-dls:gain=3").args == controllers.parse_controller_spec("clik-dls:gain=3").args
+
+
+def test_control_mode_is_stored_and_leaves_the_action_as_it_is():
+    rng = np.random.default_rng(6)
+    obs = _generic_obs(rng)
+    for spec in REGISTRY_SPECS:
+        velocity = controllers.make(spec, robot="ur3", control_period=0.04)
+        position = controllers.make(spec, robot="ur3", control_period=0.04, control_mode="position")
+        assert (velocity.control_mode, position.control_mode) == ("velocity", "position")
+        # In position mode the env moves the joints by a * qd_max * dt in the period: the same q_dot * dt.
+        np.testing.assert_array_equal(position.predict(obs)[0], velocity.predict(obs)[0])
+    with pytest.raises(ValueError, match=r"control_mode: expected one of \['velocity', 'position'\], got 'torque'"):
+        AnalyticIK(control_mode="torque")
+
+
+def test_robot_is_a_name_or_a_robot_spec_everywhere():
+    assert AnalyticIK(robot="ur5e").robot is ROBOTS["ur5e"]
+    assert CLIK("dls", robot="UR10").robot is ROBOTS["ur10"]
+    assert AdaptiveDLS(robot=ROBOTS["ur16e"]).robot is ROBOTS["ur16e"]
+    assert resolve_robot("ur3e") is ROBOTS["ur3e"] and resolve_robot(UR3_SPEC) is UR3_SPEC
+    with pytest.raises(ValueError, match=r"robot: expected one of \[.*'ur5e'.*\], got 'ur6'"):
+        AnalyticIK(robot="ur6")
+    with pytest.raises(TypeError, match="robot: expected a model name .* or a RobotSpec, got int 5"):
+        resolve_robot(5)
+    # The name's robot drives its own arm: the analytic IK tracks the UR5e env exactly.
+    env = gym.make("UR3CircleTracking-v0", sim="kinematic", robot="ur5e")
+    try:
+        ctrl = AnalyticIK(robot="ur5e", control_period=env.unwrapped.dt)
+        obs, _ = env.reset(seed=0)
+        for _ in range(10):
+            obs, _, _, _, info = env.step(ctrl.predict(obs)[0])
+        assert info["position_error"] < 1e-6
+    finally:
+        env.close()
+
+
+def test_a_controller_of_another_robot_is_refused_by_the_evaluation():
+    env = gym.make("UR3CircleTracking-v0", sim="kinematic", robot="ur10")
+    try:
+        with pytest.raises(ValueError, match="built for the robot UR3, but the env simulates the UR10"):
+            run_episode(env, CLIK("dls", control_period=env.unwrapped.dt), seed=0)
+        # A residual policy carries its base's robot.
+        residual = ResidualPolicy(AnalyticIK(), AnalyticIK(robot="ur5"), 0.1)
+        with pytest.raises(ValueError, match="built for the robot UR5, but the env simulates the UR10"):
+            run_episode(env, residual, seed=0)
+        # Same name, other model: refused too.
+        tweaked = dataclasses.replace(ROBOTS["ur10"], qd_max=(1.0,) * 6)
+        with pytest.raises(ValueError, match="UR10, another model than the env's of that name"):
+            controllers.check_robot(AnalyticIK(robot=tweaked), env)
+        # Built from the env (or for its robot): accepted, and the episode runs.
+        for ctrl in (controllers.make("analytic-ik", env), AnalyticIK(robot="ur10", control_period=0.04)):
+            episode = run_episode(env, ctrl, seed=0)
+            assert episode["position_error"].max() < 1e-6
+    finally:
+        env.close()

@@ -11,7 +11,7 @@ import ur3_gym  # noqa: F401
 from ur3_gym.algorithms import saved_residual
 from ur3_gym.evaluation import evaluate, make_policy, parse_policy_spec
 from ur3_gym.residual import ResidualActionWrapper, ResidualPolicy, ResidualSpec, base_actions, combine, make_base
-from ur3_gym.robots import UR3_SPEC
+from ur3_gym.robots import ROBOTS, UR3_SPEC
 from ur3_gym.training import make_training_vec_env, train
 
 ENV = "UR3CircleTracking-v0"
@@ -78,6 +78,27 @@ def test_combination_and_spec_checks():
         ResidualSpec("ppo:baselines/models/ppo_UR3CircleTracking-v0_kinematic.zip", 0.1)
     with pytest.raises(ValueError, match="expected"):
         ResidualSpec.from_dict({"base": DLS})
+
+
+def test_base_is_built_from_the_controllers_registry_for_an_env_or_a_robot():
+    env = gym.make(ENV, sim="kinematic", robot="ur10", control_freq=50.0)
+    try:
+        spec = ResidualSpec(DLS, 0.1)
+        from_env = make_base(spec, env=env)
+        assert (from_env.robot, from_env.control_period, from_env.control_mode) == (ROBOTS["ur10"], 0.02, "velocity")
+        # A robot name means the same as its RobotSpec.
+        by_name = make_base(spec, "ur10", 0.02)
+        assert by_name.robot is ROBOTS["ur10"] and by_name.control_period == 0.02
+        assert repr(by_name) == repr(from_env) == "CLIK(method='dls', gain=10.0, damping=0.05)"
+        wrapper = ResidualActionWrapper(env, spec)
+        assert wrapper.base.robot is ROBOTS["ur10"] and wrapper.base.control_period == 0.02
+        assert ResidualPolicy(None, from_env, 0.1).robot is ROBOTS["ur10"]  # what the evaluation's robot check reads
+        with pytest.raises(ValueError, match="not both"):
+            make_base(spec, "ur10", 0.02, env=env)
+        with pytest.raises(ValueError, match="expected an env, or robot and control_period"):
+            make_base(spec, "ur10")
+    finally:
+        env.close()
 
 
 def _base_rollout(seed, steps, kwargs):

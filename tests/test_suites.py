@@ -153,3 +153,77 @@ def test_every_suite_is_fast_to_build():
             suites.suite(env_id, name)
     # Measured about 1.7 s for all six suites of 100 references on a 2-core machine.
     assert time.perf_counter() - tic < 15.0
+
+
+# ------------------------------------------------------------------------------------------- suite indices
+
+# The first reference of each suite as it was drawn when the suites were first released (start and end flange
+# positions on the UR3 at the default settings). No change to the registry may move them.
+FIRST_REFERENCE = {
+    ("UR3LineTracking-v0", "validation"): ([-0.35136104109114363, -0.11198815945910537, 0.3871641195868005],
+                                           [-0.23330538853524485, -0.13513360395980534, 0.365618160541956]),
+    ("UR3LineTracking-v0", "test"): ([0.10176628234774047, 0.28488805669621786, 0.2722159346732401],
+                                     [0.24115752000460217, 0.28803054756924973, 0.28321871766789414]),
+    ("UR3CircleTracking-v0", "validation"): ([0.03834574183798903, 0.28185440614346513, 0.4297512903216597],
+                                             [0.03834574183798903, 0.2818544061434651, 0.4297512903216597]),
+    ("UR3CircleTracking-v0", "test"): ([-0.09973286633122763, -0.3089559716111298, 0.15520352219329697],
+                                       [-0.09973286633122767, -0.30895597161112975, 0.15520352219329697]),
+    ("UR3FigureEightTracking-v0", "validation"): ([-0.017229104149035595, -0.333381294784856, 0.26442752665464214],
+                                                  [-0.017229104149035574, -0.333381294784856, 0.2644275266546421]),
+    ("UR3FigureEightTracking-v0", "test"): ([0.28158416066711195, 0.10791370939819146, 0.21636099339120599],
+                                            [0.28158416066711195, 0.10791370939819146, 0.21636099339120596]),
+}  # fmt: skip
+# The spawn-key index each task's suites were first drawn with (its position in the registry then).
+FIRST_INDEX = {"UR3LineTracking-v0": 0, "UR3CircleTracking-v0": 1, "UR3FigureEightTracking-v0": 2}
+
+
+@pytest.fixture
+def fresh_suite_cache():
+    """Tabulate the suites anew in the test (the per-process cache would hide a change) and after it."""
+    suites._suite.cache_clear()
+    yield
+    suites._suite.cache_clear()
+
+
+def _assert_first_references_unchanged():
+    for (env_id, name), (start, end) in FIRST_REFERENCE.items():
+        poses = suites.suite(env_id, name, size=1).poses[0]
+        np.testing.assert_allclose(poses[0, :3, 3], start, rtol=0, atol=1e-15, err_msg=f"{env_id} {name}")
+        np.testing.assert_allclose(poses[-1, :3, 3], end, rtol=0, atol=1e-15, err_msg=f"{env_id} {name}")
+
+
+def test_each_task_has_its_first_suite_index_and_the_same_suites(fresh_suite_cache):
+    assert suites.SUITE_INDEX == FIRST_INDEX
+    assert set(suites.SUITE_INDEX) == set(ur3_gym.ENV_IDS)
+    assert len(set(suites.SUITE_INDEX.values())) == len(suites.SUITE_INDEX)  # never two tasks on one stream
+    for env_id, index in FIRST_INDEX.items():
+        for name in ("validation", "test"):
+            for i in (0, 1, 99):
+                first = np.random.SeedSequence(
+                    entropy=suites.SUITE_ENTROPY[name], spawn_key=(index, suites.SUITE_VERSION[env_id], i)
+                )
+                ss = suites.suite_seed_sequence(env_id, name, i)
+                assert (ss.entropy, ss.spawn_key) == (first.entropy, first.spawn_key)
+                np.testing.assert_array_equal(ss.generate_state(4), first.generate_state(4))
+    _assert_first_references_unchanged()
+
+
+class _SpiralTask(type(TASKS["line"])):
+    """A new task (the line's references under another name), to add to the registry."""
+
+    name = "spiral"
+    env_name = "Spiral"
+
+
+def test_a_task_added_anywhere_in_the_registry_redraws_no_suite(monkeypatch, fresh_suite_cache):
+    spiral = _SpiralTask()
+    # Put first: under a registry-order index every other task's suites would move by one.
+    monkeypatch.setattr(suites, "TASKS", {"spiral": spiral, **TASKS})
+    _assert_first_references_unchanged()
+    # The new task has no suite until it is given an index of its own.
+    with pytest.raises(ValueError, match=r"env 'UR3SpiralTracking-v0': no suite index; add it to .*SUITE_INDEX"):
+        suites.suite(spiral.env_id, "test", size=1)
+    with pytest.raises(ValueError, match="no suite index"):
+        suites.suite_seed_sequence(spiral.env_id, "validation", 0)
+    with pytest.raises(ValueError, match=r"env 'UR3NoSuchTracking-v0': no suite; expected one of"):
+        suites.suite_seed_sequence("UR3NoSuchTracking-v0", "validation", 0)
