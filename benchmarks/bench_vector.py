@@ -113,7 +113,10 @@ def reset_cost_us(n: int = 200) -> float:
 def memory_per_env(n_envs: int = 4096) -> dict:
     venv = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode="vector_entry_point", **KW).unwrapped
     venv.reset(seed=0)
-    state = sum(a.nbytes for a in (venv._q, venv._qd, venv._k, venv._n_steps, venv._slot, venv._needs_reset))
+    core = venv.core
+    arrays = (core.q, core.qd, core.k, core.n_steps, core.limit, core.slot, core.on_track_so_far, core.bias,
+              venv._needs_reset, venv._ended)
+    state = sum(a.nbytes for a in arrays)
     tables = venv.table_bytes
     venv.close()
     return {"n_envs": n_envs, "state_bytes_per_env": state / n_envs, "table_bytes_per_env": tables / n_envs}

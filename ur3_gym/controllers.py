@@ -17,6 +17,11 @@ meet the same limits as a learned agent. Code that evaluates an SB3 model evalua
   singular value of J (Maciejewski & Klein 1988; Chiaverini 1997): ``lambda^2 = lambda_max^2 (1 -
   (sigma_min / eps)^2)`` when ``sigma_min < eps``, 0 above, so it is the pseudo-inverse away from the
   singularities and a DLS of damping up to ``lambda_max`` at one.
+* ``DelayCompensatedCLIK``: the adaptive DLS with a Smith predictor of a known command delay.
+
+What they know. Every controller knows the nominal DH table of its robot, the control period and the
+observation (the measured joints, the flange pose that the nominal model or an external tracker gives, the
+reference); never the true table, the true delay or the noise-free joints of ``ur3_gym.realism``.
 
 The registry. ``BUILTIN_CONTROLLERS`` names every built-in controller with its spec arguments and defaults;
 ``parse_controller_spec`` reads a spec string (``"clik-dls:gain=10,damping=0.05"``) and ``make`` builds the
@@ -51,6 +56,7 @@ __all__ = [
     "AdaptiveDLS",
     "AnalyticIK",
     "BuiltinController",
+    "DelayCompensatedCLIK",
     "Controller",
     "ControllerSpec",
     "adaptive_dls_velocities",
@@ -285,6 +291,103 @@ class AdaptiveDLS(Controller):
         return f"AdaptiveDLS(gain={gain}, damping={self.damping}, eps={self.eps})"
 
 
+def _delay_weights(delay: float, dt: float) -> np.ndarray:
+    """Seconds of [t_k, t_k + delay] during which the command of period k - m (m = 1, 2, ...) acts.
+
+    Command k - m acts over [t_{k-m} + delay, t_{k-m+1} + delay]; its overlap with the window is
+    ``min(delay, delay - (m - 1) dt) - max(0, delay - m dt)`` (0 when negative).
+    """
+    m = np.arange(1, int(np.ceil(delay / dt - 1e-12)) + 2)
+    return np.maximum(0.0, np.minimum(delay, delay - (m - 1) * dt) - np.maximum(0.0, delay - m * dt))
+
+
+class DelayCompensatedCLIK(AdaptiveDLS):
+    """The adaptive DLS CLIK with a Smith predictor of the command delay.
+
+    A command issued at ``t_k`` acts from ``t_k + delay``; a law fed the measured state acts on the past. This
+    controller predicts, from its own commands still in flight (the ones it sent in the last ``delay``
+    seconds), the joints at ``t_k + delay``: ``q_hat = q + sum_m w_m qd_{k-m}`` with ``w_m`` the time each
+    pending command acts before then (``_delay_weights``). It advances the observed error to that instant to
+    first order: the desired pose moves by the desired twist times ``delay``, the flange by ``J dq``
+    (``e_o`` is a half-angle, so its rotation terms are halved), and applies the adaptive DLS law at
+    ``q_hat`` with the desired twist extrapolated to the period the command will act in (from the last two
+steps' twists). With ``delay = 0`` it is ``AdaptiveDLS``.
+
+    It knows the nominal model, its own commands and its ``delay`` parameter (a figure of the system, e.g. the
+    controller cycle), never the env's true delay or the truth of any other realism term. It keeps the history
+    of each batch row and clears a row at ``episode_start``; call ``predict`` once per control step.
+
+    Args:
+        gain: K [1/s].
+        damping: lambda_max of the adaptive DLS.
+        eps: Its singular-value threshold.
+        delay: The command delay it compensates [s] (>= 0).
+        robot: Robot model or its name.
+        control_period: Seconds between two actions.
+        control_mode: "velocity" or "position" (the prediction is the same: a position increment acts over
+            the same period as a speed).
+    """
+
+    def __init__(
+        self,
+        gain: float | np.ndarray = 10.0,
+        damping: float = 0.05,
+        eps: float = 0.05,
+        delay: float = 0.0,
+        robot: str | RobotSpec = UR3_SPEC,
+        control_period: float = 0.04,
+        control_mode: str = "velocity",
+    ) -> None:
+        super().__init__(gain, damping, eps, robot, control_period, control_mode)
+        if not (np.isfinite(delay) and delay >= 0):
+            raise ValueError(f"delay: expected a finite number of seconds >= 0, got {delay}")
+        self.delay = float(delay)
+        self._weights = _delay_weights(self.delay, self.control_period) if self.delay > 0 else np.zeros(0)
+        self._history: np.ndarray | None = None  # (n, len(weights), 6) joint speeds of the last commands
+        self._last_twist: np.ndarray | None = None  # (n, 6) the desired twist of the previous step
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """Action(s) for an observation (39,) or a batch (n, 39); rows with ``episode_start`` forget their past."""
+        obs = np.asarray(observation, dtype=float)
+        if obs.shape[-1:] != (OBS_SIZE,) or obs.ndim not in (1, 2):
+            raise ValueError(f"observation: expected shape ({OBS_SIZE},) or (n, {OBS_SIZE}), got {obs.shape}")
+        if not np.isfinite(obs).all():
+            raise ValueError("observation: expected finite values, got NaN or inf")
+        batch = obs.reshape(-1, OBS_SIZE)
+        n, h = len(batch), len(self._weights)
+        u = batch[:, _TWIST]
+        if self._history is None or len(self._history) != n:
+            self._history = np.zeros((n, h, 6))
+            self._last_twist = u.copy()
+        if episode_start is not None:
+            start = np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,))
+            self._history[start] = 0.0
+            self._last_twist[start] = u[start]
+        q = batch[:, _Q]
+        e = batch[:, _ERROR].copy()
+        if h:
+            # The twist of the period the command will act in, extrapolated from the last two steps' twists.
+            u_now, u = u, u + (u - self._last_twist) * (self.delay / self.control_period)
+            self._last_twist = u_now
+            dq = np.einsum("m,nmj->nj", self._weights, self._history)
+            J = kin.jacobian(q, self.robot.dh)
+            moved = np.einsum("nij,nj->ni", J, dq)
+            e[:, :3] += u_now[:, :3] * self.delay - moved[:, :3]
+            e[:, 3:] += 0.5 * (u_now[:, 3:] * self.delay - moved[:, 3:])
+            q = q + dq
+        J = kin.jacobian(q, self.robot.dh)
+        qd = adaptive_dls_velocities(J, u + self.gain * e, self.damping, self.eps)
+        action = np.clip(qd / self._qd_max, -1.0, 1.0).astype(np.float32)
+        if h:  # what the arm will do: the clipped command
+            self._history = np.roll(self._history, 1, axis=1)
+            self._history[:, 0] = action * self._qd_max
+        return (action if obs.ndim == 2 else action[0]), state
+
+    def __repr__(self) -> str:
+        gain = self.gain[0] if np.all(self.gain == self.gain[0]) else self.gain.tolist()
+        return f"DelayCompensatedCLIK(gain={gain}, damping={self.damping}, eps={self.eps}, delay={self.delay})"
+
+
 # ------------------------------------------------------------------------------------------- the registry
 
 
@@ -317,6 +420,11 @@ BUILTIN_CONTROLLERS: dict[str, BuiltinController] = {
     "clik-adaptive-dls": BuiltinController(
         lambda robot, dt, **kw: AdaptiveDLS(robot=robot, control_period=dt, **kw),
         {"gain": 10.0, "damping": 0.05, "eps": 0.05},
+    ),
+    # The adaptive DLS with a Smith predictor of a command delay of `delay` seconds.
+    "clik-delay-compensated": BuiltinController(
+        lambda robot, dt, **kw: DelayCompensatedCLIK(robot=robot, control_period=dt, **kw),
+        {"gain": 10.0, "damping": 0.05, "eps": 0.05, "delay": 0.0},
     ),
 }
 
