@@ -114,7 +114,13 @@ def check_user_poses(poses, dt: float, dh: kin.DHTable) -> np.ndarray:
         ValueError: Wrong shape, too short or too long, non-finite, not a rigid transform, below the floor
             margin or out of reach; the message names the first bad instant.
     """
-    T = np.asarray(poses, dtype=float)
+    try:
+        T = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"reference: expected an (n_steps + 1, 4, 4) array of poses or a callable t -> (4, 4), got "
+            f"{type(poses).__name__} {poses!r:.60}"
+        ) from None
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"reference: expected poses of shape (n_steps + 1, 4, 4), got shape {T.shape}")
     if not 2 <= len(T) <= MAX_EPISODE_STEPS + 1:

@@ -44,7 +44,8 @@ def run_episode(env: gym.Env, policy, seed: int, options: dict | None = None) ->
 
     def record(obs, info):
         rows["t"].append(info["time"])
-        rows["q"].append(obs[q_slice].astype(float))
+        # The true joints (info["q"]): under realism the observation holds the measured ones.
+        rows["q"].append(np.asarray(info["q"], dtype=float) if "q" in info else obs[q_slice].astype(float))
         rows["position_error"].append(info["position_error"])
         rows["orientation_error"].append(info["orientation_error"])
         rows["desired_position"].append(info["desired_pose"][:3, 3])

@@ -1,0 +1,229 @@
+"""How the classical controllers degrade under each imperfection of a real arm (``ur3_gym.realism``).
+
+Usage: ``python baselines/robustness.py [--envs ID ...] [--size 100] [--out baselines/results/robustness]``
+
+Every controller of the leaderboard, and the delay-compensated CLIK, on the test suite of each task
+(kinematic backend, one batch of the native vector env per condition): each term of the ``"typical"``
+preset alone at 0, 0.5, 1 and 2 times its typical value, and the whole preset. The realism draws are seeded
+(env i of a condition with ``SEED + i``), so every controller meets the same calibration errors, noise and
+jitter. The controllers know the nominal model only; the delay-compensated CLIK is told the typical delay
+(``action_delay + action_delay_jitter / 2``, a figure of the system) in every condition, never the true one.
+
+Writes ``robustness.json`` (per reference RMS position errors, and the median with its 95 % bootstrap
+interval per controller and condition), ``robustness.csv`` and ``robustness_<task>.png`` (median RMS error
+against the magnitude, a panel per term, a line per controller). ``baselines/results.py`` renders the table
+into RESULTS.md from the JSON (``render``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+import ur3_gym
+from ur3_gym import controllers, suites
+from ur3_gym.evaluation.batched import make_batch_env, run_batch
+from ur3_gym.evaluation.rollout import episode_metrics
+from ur3_gym.evaluation.stats import bootstrap_ci
+from ur3_gym.realism import PRESETS
+
+HERE = pathlib.Path(__file__).resolve().parent
+TYPICAL = PRESETS["typical"]
+# Each term of the typical preset that the kinematic backend models, as it scales with a magnitude.
+TERMS = (
+    "dh_error_std",
+    "action_delay",
+    "action_delay_jitter",
+    "velocity_time_constant",
+    "joint_noise_std",
+    "encoder_resolution",
+    "pose_sensor_noise",
+)
+MAGNITUDES = (0.0, 0.5, 1.0, 2.0)
+TYPICAL_DELAY = TYPICAL.action_delay + 0.5 * TYPICAL.action_delay_jitter
+CONTROLLERS = (
+    "analytic-ik",
+    "clik-pinv:gain=10",
+    "clik-transpose:gain=10",
+    "clik-dls:gain=10,damping=0.05",
+    "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05",
+    f"clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay={TYPICAL_DELAY:g}",
+)
+SEED = 7_000_000  # env i of every condition is seeded SEED + i: the same draws for every controller
+SHORT = {
+    "analytic-ik": "analytic IK",
+    "clik-pinv": "pinv",
+    "clik-transpose": "transpose",
+    "clik-dls": "DLS",
+    "clik-adaptive-dls": "adaptive DLS",
+    "clik-delay-compensated": "delay-comp. CLIK",
+}
+
+
+def scaled(term: str, magnitude: float) -> dict:
+    """The realism fields of ``term`` at ``magnitude`` times its typical value."""
+    value = getattr(TYPICAL, term)
+    if isinstance(value, tuple):
+        return {term: tuple(magnitude * v for v in value)}
+    return {term: magnitude * value}
+
+
+def conditions() -> list[tuple[str, float, dict | str]]:
+    """(term, magnitude, realism) of every condition: the ideal arm, each term at each magnitude, the preset."""
+    out = [("ideal", 0.0, "ideal")]
+    for term in TERMS:
+        out += [(term, m, scaled(term, m)) for m in MAGNITUDES if m > 0]
+    out.append(("typical", 1.0, "typical"))
+    return out
+
+
+def label(spec: str) -> str:
+    """A short name of a controller spec for tables and legends."""
+    return SHORT.get(spec.partition(":")[0], spec)
+
+
+def run(env_ids, size: int) -> dict:
+    """Score every controller in every condition; the JSON-ready results."""
+    results = {"suite": "test", "size": size, "controllers": list(CONTROLLERS), "seed": SEED,
+               "typical": TYPICAL.as_dict(), "magnitudes": list(MAGNITUDES), "envs": {},
+               "versions": {"ur3_gym": ur3_gym.__version__}}
+    todo = conditions()
+    for env_id in env_ids:
+        suite = suites.suite(env_id, "test", size)
+        rows = []
+        start = time.perf_counter()
+        for n, (term, magnitude, realism) in enumerate(todo):
+            venv = make_batch_env(env_id, size, {"realism": realism})
+            for spec in CONTROLLERS:
+                policy = controllers.make(spec, venv)
+                episodes = run_batch(venv, policy, suite.poses, SEED)
+                metrics = [episode_metrics(ep, venv) for ep in episodes]
+                rms = np.array([m["rms_position_error_m"] for m in metrics])
+                rows.append({
+                    "term": term, "magnitude": magnitude, "controller": spec,
+                    "median_rms_mm": float(np.median(rms) * 1e3),
+                    "median_rms_ci_mm": [v * 1e3 for v in bootstrap_ci(rms, lambda x, axis=-1: np.median(x, axis=axis))],
+                    "success_rate": float(np.mean([m["success"] for m in metrics])),
+                    "rms_mm": (rms * 1e3).tolist(),
+                })  # fmt: skip
+            venv.close()
+            print(f"{env_id}: {n + 1}/{len(todo)} conditions ({term} x{magnitude:g}), "
+                  f"{time.perf_counter() - start:.0f} s", flush=True)
+        results["envs"][env_id] = rows
+    return results
+
+
+def _row(rows, term, magnitude, spec):
+    for r in rows:
+        if r["term"] == term and r["magnitude"] == magnitude and r["controller"] == spec:
+            return r
+    return None
+
+
+def _cell(r) -> str:
+    if r is None:
+        return "-"
+    lo, hi = r["median_rms_ci_mm"]
+    return f"{r['median_rms_mm']:.3g} [{lo:.3g}, {hi:.3g}]"
+
+
+def render(data: dict) -> list[str]:
+    """The markdown sections of RESULTS.md: per task, median RMS [mm] per controller at 1x each term."""
+    specs = data["controllers"]
+    out = [
+        "## Robustness: the classical controllers under a real arm's imperfections\n",
+        f"`python baselines/robustness.py`: test suite ({data['size']} references a task), kinematic backend, each "
+        "term of the `\"typical\"` realism preset alone at its typical value (1x; the JSON and the plots also hold "
+        "0.5x and 2x), and the whole preset. Median RMS position error [mm] with 95 % bootstrap intervals; the "
+        "realism draws are the same for every controller. The delay-compensated CLIK is told the typical delay "
+        f"({TYPICAL_DELAY * 1e3:g} ms), never the true one.\n",
+    ]
+    for env_id, rows in data["envs"].items():
+        lines = [f"### {env_id}\n", "| condition | " + " | ".join(label(s) for s in specs) + " |",
+                 "|---|" + "---|" * len(specs)]
+        for term, magnitude in [("ideal", 0.0), *[(t, 1.0) for t in TERMS], ("typical", 1.0)]:
+            name = "ideal arm" if term == "ideal" else ("whole `typical` preset" if term == "typical" else f"`{term}`")
+            lines.append(f"| {name} | " + " | ".join(_cell(_row(rows, term, magnitude, s)) for s in specs) + " |")
+        out += ["\n".join(lines), ""]
+        best = min(specs, key=lambda s: _row(rows, "typical", 1.0, s)["median_rms_mm"])
+        out.append(f"Under the whole preset the best is {label(best)} "
+                   f"({_row(rows, 'typical', 1.0, best)['median_rms_mm']:.3g} mm median). "
+                   f"![robustness](results/robustness/robustness_{env_id}.png)\n")
+    return out
+
+
+def write_csv(data: dict, path: pathlib.Path) -> None:
+    """One row per task, condition and controller."""
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["env_id", "term", "magnitude", "controller", "median_rms_mm", "ci_low_mm", "ci_high_mm",
+                    "success_rate"])
+        for env_id, rows in data["envs"].items():
+            for r in rows:
+                w.writerow([env_id, r["term"], r["magnitude"], r["controller"], f"{r['median_rms_mm']:.6g}",
+                            f"{r['median_rms_ci_mm'][0]:.6g}", f"{r['median_rms_ci_mm'][1]:.6g}",
+                            f"{r['success_rate']:.3f}"])
+
+
+def plot(data: dict, out: pathlib.Path) -> list[pathlib.Path]:
+    """A PNG per task: median RMS error against the magnitude of each term, a line per controller."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for env_id, rows in data["envs"].items():
+        fig, axes = plt.subplots(2, 4, figsize=(15, 7), sharey=True)
+        for ax, term in zip(axes.flat, TERMS, strict=False):
+            for spec in data["controllers"]:
+                xs = list(data["magnitudes"])
+                ys = [(_row(rows, "ideal", 0.0, spec) if m == 0 else _row(rows, term, m, spec))["median_rms_mm"]
+                      for m in xs]
+                ax.plot(xs, ys, marker="o", label=label(spec))
+            ax.set_title(term, fontsize=10)
+            ax.set_xlabel("x typical value")
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+        for ax in axes[:, 0]:
+            ax.set_ylabel("median RMS position error [mm]")
+        last = axes.flat[-1]
+        last.axis("off")
+        handles, labels = axes.flat[0].get_legend_handles_labels()
+        last.legend(handles, labels, loc="center", title="controller")
+        fig.suptitle(f"{env_id}: test suite, kinematic backend, each realism term alone")
+        fig.tight_layout()
+        path = out / f"robustness_{env_id}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def main(argv=None) -> int:
+    """Run the study and write its files."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--envs", nargs="+", default=list(ur3_gym.ENV_IDS), choices=list(ur3_gym.ENV_IDS))
+    parser.add_argument("--size", type=int, default=suites.SUITE_SIZE, help="references a task (a prefix of the suite)")
+    parser.add_argument("--out", type=pathlib.Path, default=HERE / "results" / "robustness")
+    args = parser.parse_args(argv)
+    if not 2 <= args.size <= suites.SUITE_SIZE:
+        parser.error(f"--size: expected 2..{suites.SUITE_SIZE}, got {args.size}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    data = run(args.envs, args.size)
+    (args.out / "robustness.json").write_text(json.dumps(data, indent=1) + "\n")
+    write_csv(data, args.out / "robustness.csv")
+    for path in plot(data, args.out):
+        print(f"wrote {path}")
+    print("\n".join(render(data)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
