@@ -88,6 +88,10 @@ def label(spec: str) -> str:
     return SHORT.get(spec.partition(":")[0], spec)
 
 
+def _median(x, axis=-1):
+    return np.median(x, axis=axis)
+
+
 def run(env_ids, size: int) -> dict:
     """Score every controller in every condition; the JSON-ready results."""
     results = {"suite": "test", "size": size, "controllers": list(CONTROLLERS), "seed": SEED,
@@ -108,7 +112,7 @@ def run(env_ids, size: int) -> dict:
                 rows.append({
                     "term": term, "magnitude": magnitude, "controller": spec,
                     "median_rms_mm": float(np.median(rms) * 1e3),
-                    "median_rms_ci_mm": [v * 1e3 for v in bootstrap_ci(rms, lambda x, axis=-1: np.median(x, axis=axis))],
+                    "median_rms_ci_mm": [v * 1e3 for v in bootstrap_ci(rms, _median)],
                     "success_rate": float(np.mean([m["success"] for m in metrics])),
                     "rms_mm": (rms * 1e3).tolist(),
                 })  # fmt: skip

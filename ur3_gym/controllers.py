@@ -311,7 +311,7 @@ class DelayCompensatedCLIK(AdaptiveDLS):
     first order: the desired pose moves by the desired twist times ``delay``, the flange by ``J dq``
     (``e_o`` is a half-angle, so its rotation terms are halved), and applies the adaptive DLS law at
     ``q_hat`` with the desired twist extrapolated to the period the command will act in (from the last two
-steps' twists). With ``delay = 0`` it is ``AdaptiveDLS``.
+    steps' twists). With ``delay = 0`` it is ``AdaptiveDLS``.
 
     It knows the nominal model, its own commands and its ``delay`` parameter (a figure of the system, e.g. the
     controller cycle), never the env's true delay or the truth of any other realism term. It keeps the history

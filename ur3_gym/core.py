@@ -286,7 +286,8 @@ class TrackingCore:
         pipe = self.pipeline
         jitter = None
         if self.draws.delay_jitter is not None:
-            jitter = self.draws.delay_jitter[np.arange(self.n), np.minimum(self.k, self.draws.delay_jitter.shape[1] - 1)]
+            table = self.draws.delay_jitter
+            jitter = table[np.arange(self.n), np.minimum(self.k, table.shape[1] - 1)]
         pipe.send(a, jitter)
         pipe.begin_period()
         if self.sim is None:
