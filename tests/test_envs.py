@@ -300,3 +300,53 @@ def test_episode_hash_differs_between_backends():
         env.close()
         digests.append(h.hexdigest())
     assert digests[0] != digests[1]
+
+
+# ---------------------------------------------------------------------------------------------------- success
+
+
+class _Zero:
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.zeros((len(obs), 6) if np.ndim(obs) == 2 else 6, dtype=np.float32), state
+
+
+@pytest.mark.parametrize("spec", ["analytic-ik", "zero", "clik-transpose:gain=1"])
+def test_last_step_is_success_is_the_episode_success_that_sb3_and_the_evaluation_read(spec):
+    """SB3's success rate (the last step's info["is_success"], as EvalCallback reads it) equals the evaluation's."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from ur3_gym import controllers
+    from ur3_gym.evaluation.rollout import episode_metrics, run_episode
+
+    env_id, kwargs = "UR3CircleTracking-v0", {"sim": "kinematic", "duration": 3.0}
+    env = gym.make(env_id, **kwargs)
+    policy = _Zero() if spec == "zero" else controllers.make(spec, env)
+    expected = [episode_metrics(run_episode(env, policy, seed), env)["success"] for seed in range(3)]
+    env.close()
+    sb3_env = DummyVecEnv([lambda: gym.make(env_id, **kwargs)])
+    sb3_env.seed(0)
+    seen = []
+
+    def callback(local, _globals):
+        if local["done"]:
+            seen.append(bool(local["info"]["is_success"]))
+
+    evaluate_policy(policy, sb3_env, n_eval_episodes=3, callback=callback, warn=False)
+    sb3_env.close()
+    assert seen == expected
+    assert expected == ([True] * 3 if spec == "analytic-ik" else [False] * 3)
+
+
+def test_on_track_is_per_step_and_is_success_remembers_a_miss():
+    env = gym.make("UR3CircleTracking-v0", sim="kinematic")
+    env.reset(seed=0)
+    on_track, success = [], []
+    for _ in range(60):
+        _, _, _, _, info = env.step(np.zeros(6))
+        on_track.append(info["on_track"])
+        success.append(info["is_success"])
+    env.close()
+    first_miss = on_track.index(False)
+    assert all(success[:first_miss]) and not any(success[first_miss:])
+    assert np.array_equal(np.array(success), np.cumprod(on_track).astype(bool))

@@ -264,8 +264,11 @@ class TrackingCore:
         Velocity control without realism is the v0 integration ``q <- q + clip(a) qd_max dt`` (PyBullet:
         the velocity motors); otherwise the commands go through the pipeline of ``ur3_gym.realism``.
         """
-        clipped = np.count_nonzero((actions > 1.0) | (actions < -1.0), axis=1)
-        a = np.clip(actions, -1.0, 1.0) if clipped.any() else actions
+        outside = (actions > 1.0) | (actions < -1.0)
+        if outside.any():
+            clipped, a = outside.sum(axis=1), np.clip(actions, -1.0, 1.0)
+        else:  # the common case: nothing to clip (np.clip and a count cost more than the test)
+            clipped, a = np.zeros(self.n, dtype=np.int64), actions
         if self.pipeline is None:
             qd = a * self.qd_max
             if self.sim is None:
@@ -401,6 +404,10 @@ class TrackingCore:
 
     def _episode_success(self, on_track, limit, collision, started):
         """The episode's success so far: every step since the reset on track and no termination (N,)."""
+        if self.n == 1 and isinstance(on_track, bool):  # one env: Python bools (numpy's per-call cost dominates)
+            so_far = bool(self.on_track_so_far[0]) and (on_track or not started)
+            self.on_track_so_far[0] = so_far
+            return np.array([so_far and not (limit or collision)])
         self.on_track_so_far &= np.logical_or(on_track, np.logical_not(started))
         return self.on_track_so_far & np.logical_not(np.logical_or(limit, collision))
 
