@@ -3,12 +3,45 @@
 ``BulletWorld`` owns one ``BulletClient`` (DIRECT by default, GUI when asked), the floor and the arm, a
 name -> body-id map, and a ``close()`` that is safe to call twice. ``BulletSim`` (in ``ur3_gym.sim``) and the
 renderer of the kinematic backend talk to it, never to pybullet directly.
+
+The arm can be replaced by another URDF at any time (``load_robot``: the true DH table of a calibration error,
+a payload); the floor, the markers, the collision filter and the joint set-up (damping, friction) carry over.
+
+Joint friction and damping (``ur3_gym.realism``'s ``joint_friction`` and ``joint_damping``) act against the
+velocity motors, which are the actuators (an ideal speed loop bounded by each joint's effort):
+
+* Coulomb friction is a joint torque ``-friction * sign(qd_command)`` against each joint's commanded speed,
+  applied at every physics step (``TORQUE_CONTROL``, which adds a joint torque for the next step and leaves
+  the velocity motors' targets and bounds as they are: ``PhysicsServerCommandProcessor`` only calls
+  ``addJointTorqueMultiDof`` for it). A joint commanded to hold still gets none: its motor holds it, as the
+  motor and static friction would together. Its sign is the command's, not the measured speed's, so that it
+  never chatters about zero speed: a motor within its effort reaches the commanded speed within the step, so
+  the friction opposes the motion that step makes, exactly; a saturated motor then gains on its command at
+  ``effort - friction``. (Were a saturated motor losing ground, moving its joint against the command, the
+  friction would wrongly keep the command's side.) ``BulletSim`` refuses a friction that reaches a joint's
+  effort: such a motor could never move its joint, and this explicit torque would drive it backwards.
+  PyBullet's usual recipe, a velocity motor with target 0 and the friction as its maximum force (Bullet's
+  ``btMultiBodyLink.h``), needs a second motor on the joint; emulated with a ``JOINT_GEAR`` row of the joint
+  with itself it was measured wrong: the motor's and the friction's rows fight in the iterative solver; at
+  PyBullet's 50 iterations the UR3's wrist 3 under 1 Nm of friction stopped instead of turning at 1 rad/s,
+  and even at 200 (2.6 times the step's cost) it stopped under 0.5 Nm at commanded speeds of 0.03 rad/s and
+  below.
+* Viscous damping is PyBullet's own joint damping (``changeDynamics(jointDamping=...)``): a torque
+  ``-damping * qd`` from the velocity at the start of each physics step (``PhysicsServerCommandProcessor``
+  adds it before every step). It is explicit: while a motor is within its effort the motor absorbs it exactly
+  (the joint keeps its commanded speed, the motor's torque grows by ``damping * qd``); at a motor's effort
+  bound it is stable while ``damping * time_step < 2 * I`` (I the inertia about that joint).
+
+In both the velocity motors still deliver the commanded speed whenever their effort allows; friction and damping
+show in the motor torques (``motor_torques``) and in the speeds a saturated motor reaches.
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
 import os
+import tempfile
 
 import numpy as np
 import pybullet
@@ -18,34 +51,51 @@ from ur3_gym.robots import DH_BASE_IN_BASE_LINK
 
 __all__ = ["BulletWorld"]
 
+# A per-process serial for the temporary URDF files (unique with the process id, across every world).
+_TEMP_SERIAL = itertools.count()
+
 
 class BulletWorld:
     """A PyBullet client with the floor and one UR arm on a fixed base.
 
     Args:
-        urdf_path: URDF of the arm.
+        urdf_path: URDF file of the arm; or None with ``urdf_text``.
         gui: Open the GUI (needs a display) instead of the headless DIRECT mode.
         time_step: Physics time step [s].
         gravity: Gravity along -z [m/s^2].
         self_collision: Load the arm with self-collision between non-adjacent links enabled.
         view_scale: Camera distance and target height of ``render()`` relative to the UR3's framing (the arm's
             reach over the UR3's).
+        urdf_text: The arm's URDF document instead of a file (see ``load_robot``).
+        joint_damping: Viscous damping of every joint [Nm s/rad] (module docstring).
+        joint_friction: Coulomb friction of every joint [Nm] (module docstring).
     """
 
     def __init__(
         self,
-        urdf_path: str,
+        urdf_path: str | None,
         gui: bool = False,
         time_step: float = 1.0 / 240.0,
         gravity: float = 9.81,
         self_collision: bool = True,
         view_scale: float = 1.0,
+        urdf_text: str | None = None,
+        joint_damping: float = 0.0,
+        joint_friction: float = 0.0,
     ) -> None:
         if gui and not os.environ.get("DISPLAY"):
             raise RuntimeError("BulletWorld: gui=True needs a display ($DISPLAY is not set); use gui=False")
+        if (urdf_path is None) == (urdf_text is None):
+            raise ValueError("BulletWorld: expected one of urdf_path and urdf_text")
+        for name, value in (("joint_damping", joint_damping), ("joint_friction", joint_friction)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"BulletWorld: {name}: expected a finite number >= 0, got {value}")
         self._client: BulletClient | None = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self.gui = gui
         self.view_scale = float(view_scale)
+        self.time_step = float(time_step)
+        self.joint_damping = float(joint_damping)
+        self.joint_friction = float(joint_friction)
         c = self._client
         if gui:
             c.configureDebugVisualizer(c.COV_ENABLE_GUI, 0)
@@ -58,16 +108,66 @@ class BulletWorld:
             c.GEOM_BOX, halfExtents=[2.0, 2.0, 0.001], visualFramePosition=[0, 0, -0.001], rgbaColor=[0.9, 0.9, 0.9, 1]
         )
         self.bodies["floor"] = c.createMultiBody(0, floor_shape, floor_visual)
-        flags = c.URDF_USE_INERTIA_FROM_FILE
+        self._flags = c.URDF_USE_INERTIA_FROM_FILE
         if self_collision:
-            flags |= c.URDF_USE_SELF_COLLISION | c.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
-        self.bodies["robot"] = c.loadURDF(urdf_path, useFixedBase=True, flags=flags)
-        robot = self.bodies["robot"]
-        # The base stands on the floor: that contact is the mounting, not a collision.
-        c.setCollisionFilterPair(self.bodies["floor"], robot, -1, -1, 0)
+            self._flags |= c.URDF_USE_SELF_COLLISION | c.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        self._friction_torques: list[float] | None = None  # per joint, against the command; None without friction
+        # This world's temporary URDF file: one name for every load, so that PyBullet's cache of graphics
+        # shapes (keyed by file name) serves them all; the file's contents are read afresh each time.
+        self._urdf_temp = os.path.join(tempfile.gettempdir(), f"ur3_gym-{os.getpid()}-{next(_TEMP_SERIAL)}.urdf")
         self.joint_ids: list[int] = []
         self.link_ids: dict[str, int] = {}
         self.joint_info: list[dict] = []
+        # Bound once: BulletClient's __getattr__ builds a partial on every call (about 4 % of a step).
+        cid = c._client
+        self._step_once = functools.partial(pybullet.stepSimulation, physicsClientId=cid)
+        self._get_joint_states = functools.partial(pybullet.getJointStates, physicsClientId=cid)
+        self._set_motors = functools.partial(pybullet.setJointMotorControlArray, physicsClientId=cid)
+        self._detect = functools.partial(pybullet.performCollisionDetection, physicsClientId=cid)
+        self._contacts = functools.partial(pybullet.getContactPoints, physicsClientId=cid)
+        self.load_robot(urdf_path, urdf_text)
+
+    def load_robot(self, urdf_path: str | None = None, urdf_text: str | None = None) -> None:
+        """Load the arm from a URDF file or document, replacing the arm loaded before (if any).
+
+        The floor, the markers and the collision filter stay; the new arm gets the joint set-up of this world
+        (damping, friction) and starts at zero joints with PyBullet's default motors: set its joints and
+        motors afterwards. A document is written to this world's temporary file (``tempfile.gettempdir()``,
+        named by the process and a serial), removed once PyBullet has read it; PyBullet's file cache is off for
+        that load, since it keys files by name: it would serve the previous document again.
+
+        Args:
+            urdf_path: A URDF file.
+            urdf_text: A URDF document (exactly one of the two).
+        """
+        if (urdf_path is None) == (urdf_text is None):
+            raise ValueError("BulletWorld.load_robot: expected one of urdf_path and urdf_text")
+        c = self.client
+        old = self.bodies.pop("robot", None)
+        if old is not None:
+            c.removeBody(old)
+        if urdf_text is None:
+            robot = c.loadURDF(urdf_path, useFixedBase=True, flags=self._flags)
+        else:
+            path = self._urdf_temp
+            with open(path, "w") as f:
+                f.write(urdf_text)
+            # Headless, the graphics shapes of the GUI are unused: caching them by file name saves about 40 % of
+            # a load (TinyRenderer, which draws render(), converts the shapes of every load itself). In the GUI
+            # they would be the first load's, so there every load converts its own.
+            flags = self._flags if self.gui else self._flags | c.URDF_ENABLE_CACHED_GRAPHICS_SHAPES
+            try:
+                c.setPhysicsEngineParameter(enableFileCaching=0)
+                robot = c.loadURDF(path, useFixedBase=True, flags=flags)
+            finally:
+                c.setPhysicsEngineParameter(enableFileCaching=1)
+                os.remove(path)
+        self.bodies["robot"] = robot
+        # The base stands on the floor: that contact is the mounting, not a collision.
+        c.setCollisionFilterPair(self.bodies["floor"], robot, -1, -1, 0)
+        self.joint_ids = []
+        self.link_ids = {}
+        self.joint_info = []
         for j in range(c.getNumJoints(robot)):
             info = c.getJointInfo(robot, j)
             self.link_ids[info[12].decode()] = j
@@ -82,19 +182,13 @@ class BulletWorld:
                         "velocity": info[11],
                     }
                 )
-        # The per-step calls, bound once: BulletClient's __getattr__ builds a partial on every call (about 4 %
-        # of a step).
-        cid = c._client
-        self._step_once = functools.partial(pybullet.stepSimulation, physicsClientId=cid)
-        self._get_joint_states = functools.partial(pybullet.getJointStates, physicsClientId=cid)
-        self._set_motors = functools.partial(pybullet.setJointMotorControlArray, physicsClientId=cid)
-        self._detect = functools.partial(pybullet.performCollisionDetection, physicsClientId=cid)
-        self._contacts = functools.partial(pybullet.getContactPoints, physicsClientId=cid)
         # link index -> name, for the contact pairs (-1 is the base)
         self._link_names = {v: k for k, v in self.link_ids.items()} | {-1: "base_link"}
-        # Velocity motors replace PyBullet's default ones; no joint damping, so the motors alone act.
+        # Velocity motors replace PyBullet's default ones; no link damping, and the joints' damping is the
+        # realism term (0 by default, so the motors alone act).
         for j in self.joint_ids:
-            c.changeDynamics(robot, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+            c.changeDynamics(robot, j, linearDamping=0.0, angularDamping=0.0, jointDamping=self.joint_damping)
+        self._friction_torques = [0.0] * len(self.joint_ids) if self.joint_friction > 0 else None
 
     def _check_open(self) -> None:
         if self._client is None:
@@ -122,20 +216,38 @@ class BulletWorld:
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def command_velocities(self, qd: np.ndarray, max_force: np.ndarray) -> None:
-        """Velocity motors on every joint, each limited to its effort."""
+        """Velocity motors on every joint, each limited to its effort; the friction turns against the command."""
         self._check_open()
+        qd = np.asarray(qd, dtype=float)
         self._set_motors(
             self.bodies["robot"],
             self.joint_ids,
             pybullet.VELOCITY_CONTROL,
-            targetVelocities=np.asarray(qd, dtype=float).tolist(),  # tolist: one C call, not six float()s
+            targetVelocities=qd.tolist(),  # tolist: one C call, not six float()s
             forces=np.asarray(max_force, dtype=float).tolist(),
         )
+        if self._friction_torques is not None:
+            self._friction_torques = (-self.joint_friction * np.sign(qd)).tolist()
+
+    def motor_torques(self) -> np.ndarray:
+        """The torque each joint's velocity motor applied in the last physics step [Nm], (6,).
+
+        Friction and damping are not in it: they are loads the motor works against (its torque grows by them).
+        """
+        self._check_open()
+        return np.array([s[3] for s in self._get_joint_states(self.bodies["robot"], self.joint_ids)])
 
     def step(self, substeps: int) -> None:
         """Advance the physics ``substeps`` time steps."""
         self._check_open()
+        if self._friction_torques is None:
+            for _ in range(substeps):
+                self._step_once()
+            return
+        robot, joints, torques = self.bodies["robot"], self.joint_ids, self._friction_torques
         for _ in range(substeps):
+            # A TORQUE_CONTROL torque lasts one physics step: applied before each.
+            self._set_motors(robot, joints, pybullet.TORQUE_CONTROL, forces=torques)
             self._step_once()
 
     def link_pose(self, link: str) -> np.ndarray:

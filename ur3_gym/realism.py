@@ -126,10 +126,19 @@ class Realism:
         control: "velocity" (speedj: the action is the joint speed over the speed limits) or "position"
             (servoj: the action is a joint position increment a * qd_max * dt for the period, added to the
             previous target; the servo moves to each target within one period at most the speed limit).
-        payload_mass: Mass of a tool at the flange [kg] (PyBullet only).
-        payload_com: Its centre of mass in the flange frame [m] (PyBullet only).
-        joint_friction: Coulomb friction torque of each joint [Nm] (PyBullet only).
-        joint_damping: Viscous damping of each joint [Nm s/rad] (PyBullet only).
+        payload_mass: Mass of a tool at the flange [kg]; 0 for none (PyBullet only). A point mass rigidly
+            attached at ``payload_com``, as UR's own payload setting (mass and centre of gravity): the inertial
+            of the URDF's ``tool0`` link, so it loads the joints with its weight and its inertia ``m r^2``.
+        payload_com: Its centre of mass in the flange frame (DH frame 6, the URDF's ``tool0``) [m]
+            (PyBullet only; read only with a payload).
+        joint_friction: Coulomb friction torque of each joint [Nm]; 0 for none (PyBullet only). A torque
+            against each joint's commanded speed, at every physics step, which the velocity motor overcomes
+            within its effort (its torque grows by it; at its effort bound the joint gains speed at
+            ``effort - friction``). Less than every joint's effort (12 Nm at the UR3's wrists).
+            ``ur3_gym.bullet`` says why this form.
+        joint_damping: Viscous damping of each joint [Nm s/rad]; 0 for none (PyBullet only). PyBullet's joint
+            damping: ``-joint_damping * qd`` from the speed at the start of each physics step, which the
+            motor overcomes within its effort (a saturated joint then settles at ``effort / joint_damping``).
     """
 
     dh_error: tuple | None = None

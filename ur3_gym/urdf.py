@@ -1,12 +1,16 @@
 """URDF of a UR arm, generated from its ``RobotSpec`` so that its geometry is the DH model exactly.
 
 Frames: ``base_link`` is the root, the DH base sits at ``Rz(pi)`` of it (as in ROS). The frame of link i is DH
-frame i-1 turned by ``Rz(q_i)``; so joint i+1 sits at ``Tz(d_i) Tx(a_i) Rx(alpha_i)`` of link i, and ``tool0``
-at the same offset of link 6 is DH frame 6, the flange: ``T_base_link_tool0(q) = Rz(pi) @ fk(q)``.
+frame i-1 turned by ``Rz(q_i)``; so joint i+1 sits at ``Rz(offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` of link i
+(URDF origin ``xyz = (a_i cos offset_i, a_i sin offset_i, d_i)``, ``rpy = (alpha_i, 0, offset_i)``), and
+``tool0`` at the same offset of link 6 is DH frame 6, the flange: ``T_base_link_tool0(q) = Rz(pi) @ fk(q, dh)``.
+That holds for any standard-DH table, joint offsets and arbitrary twists included: ``build_urdf(spec, dh)``
+writes the arm of another table (the true table of a calibration error, ``ur3_gym.realism``), and a payload
+at the flange (``payload_mass``, ``payload_com``) as the inertial of ``tool0``.
 
 Shapes are cylinders sized from the link dimensions and housing radii (UR light-blue joint housings, grey
 links), authored here. Each link's inertial is its ``RobotSpec`` mass, centre of mass and inertia tensor, turned
-from DH frame i into the link frame (``Tz(d_i) Tx(a_i) Rx(alpha_i)``).
+from DH frame i into the link frame (``Rz(offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``).
 
 One file per model of ``ur3_gym.robots.ROBOTS``, named by its ``urdf_name`` (``assets/ur3.urdf``,
 ``assets/ur3e.urdf``, ...). Regenerate them all with ``python -m ur3_gym.urdf`` (a test checks every packaged
@@ -22,7 +26,7 @@ import numpy as np
 
 from ur3_gym.robots import ROBOTS, UR3_SPEC, RobotSpec
 
-__all__ = ["JOINT_NAMES", "LINK_NAMES", "ASSETS_DIR", "build_urdf", "write_all", "main"]
+__all__ = ["JOINT_NAMES", "LINK_NAMES", "ASSETS_DIR", "build_urdf", "same_geometry", "write_all", "main"]
 
 JOINT_NAMES = (
     "shoulder_pan_joint",
@@ -50,24 +54,43 @@ def _fmt(values) -> str:
     return " ".join(f"{float(v):.17g}" for v in values)
 
 
+def _rz(theta: float) -> np.ndarray:
+    """Rz(theta) as a 4x4 matrix."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
 def _offset(dh, i: int) -> np.ndarray:
-    """``Tz(d_i) Tx(a_i) Rx(alpha_i)`` as a 4x4 matrix (joint i+1's origin in link i, 0-based i)."""
+    """``Rz(offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` as a 4x4 matrix (joint i+1's origin in link i, 0-based i)."""
     ca, sa = math.cos(dh.alpha[i]), math.sin(dh.alpha[i])
-    return np.array([[1, 0, 0, dh.a[i]], [0, ca, -sa, 0], [0, sa, ca, dh.d[i]], [0, 0, 0, 1.0]])
+    T = np.array([[1, 0, 0, dh.a[i]], [0, ca, -sa, 0], [0, sa, ca, dh.d[i]], [0, 0, 0, 1.0]])
+    # No product with Rz(0): the nominal tables' files stay byte for byte what they were before offsets existed.
+    return T if dh.offset[i] == 0 else _rz(dh.offset[i]) @ T
 
 
-def _cylinders(radius: float, a: float, d: float, alpha: float) -> list[tuple[str, str, float, float, str]]:
+def _origin(a: float, d: float, alpha: float, offset: float) -> tuple[str, str]:
+    """URDF ``xyz`` and ``rpy`` of ``Rz(offset) Tz(d) Tx(a) Rx(alpha)`` (URDF rpy is ``Rz(yaw) Ry(pitch) Rx(roll)``)."""
+    if offset == 0:  # the nominal tables' text, unchanged
+        return _fmt([a, 0, d]), _fmt([alpha, 0, 0])
+    return _fmt([a * math.cos(offset), a * math.sin(offset), d]), _fmt([alpha, 0, offset])
+
+
+def _cylinders(radius: float, a: float, d: float, alpha: float, offset: float = 0.0):
     """Cylinders (xyz, rpy, radius, length, colour) of one link: its tube and the housing of the next joint.
 
-    In link i's frame the tube runs from the origin (on joint i's axis) to ``(a_i, 0, d_i)``, where joint
-    i+1's housing sits along that joint's axis ``Rx(alpha_i) z``.
+    In link i's frame the tube runs from the origin (on joint i's axis) along z to ``d_i`` and then along
+    ``Rz(offset_i) x`` by ``a_i``, to where joint i+1's housing sits along that joint's axis
+    ``Rz(offset_i) Rx(alpha_i) z``.
     """
     tube = 0.8 * radius
-    shapes = [(_fmt([a, 0, d]), _fmt([alpha, 0, 0]), radius, 2.4 * radius, _JOINT_COLOUR)]
+    shapes = [(*_origin(a, d, alpha, offset), radius, 2.4 * radius, _JOINT_COLOUR)]
     if abs(d) > 1e-9:
         shapes.append((_fmt([0, 0, d / 2]), "0 0 0", tube, abs(d), _LINK_COLOUR))
     if abs(a) > 1e-9:
-        shapes.append((_fmt([a / 2, 0, d]), _fmt([0, math.pi / 2, 0]), tube, abs(a), _LINK_COLOUR))
+        # A cylinder's axis is its z: Ry(pi/2) lays it along x, Rz(offset) turns it with the link's offset.
+        xyz, _ = _origin(a / 2, d, 0.0, offset)
+        rpy = _fmt([0, math.pi / 2, 0]) if offset == 0 else _fmt([0, math.pi / 2, offset])
+        shapes.append((xyz, rpy, tube, abs(a), _LINK_COLOUR))
     return shapes
 
 
@@ -111,6 +134,11 @@ def _inertial_xml(mass: float, com, inertia: np.ndarray) -> str:
     )
 
 
+def _table_text(dh) -> str:
+    """The four columns of a DH table, for a generated file's header comment."""
+    return "; ".join(f"{name}=({_fmt(getattr(dh, name))})" for name in ("a", "d", "alpha", "offset"))
+
+
 def _link_xml(name: str, mass: float, com, inertia: np.ndarray, shapes) -> str:
     """A link with its inertial, its visual shapes and slightly smaller collision shapes."""
     return (
@@ -120,18 +148,51 @@ def _link_xml(name: str, mass: float, com, inertia: np.ndarray, shapes) -> str:
     )
 
 
-def build_urdf(spec: RobotSpec = UR3_SPEC) -> str:
+def same_geometry(a, b) -> bool:
+    """Whether two DH tables have the same four columns (``DHTable`` equality also compares their names)."""
+    return all(getattr(a, c) == getattr(b, c) for c in ("d", "a", "alpha", "offset"))
+
+
+def _payload_inertial(mass: float, com) -> str:
+    """``tool0``'s inertial: a point mass at ``com`` (flange frame), or PyBullet's placeholder for none."""
+    if mass == 0:
+        # PyBullet gives a link without <inertial> 1 kg; the flange frame gets a negligible mass instead.
+        return _inertial_xml(1e-6, [0, 0, 0], np.eye(3) * 1e-9)
+    # A point mass, as UR's own payload setting (mass and centre of gravity); the 1e-9 kg m^2 keeps the tensor
+    # positive definite, as PyBullet needs, and is negligible next to the wrist's ~1e-4 kg m^2.
+    return (
+        "    <inertial>\n"
+        f'      <origin xyz="{_fmt(com)}" rpy="0 0 0"/>\n'
+        f'      <mass value="{mass:.17g}"/>\n'
+        '      <inertia ixx="1e-09" ixy="0" ixz="0" iyy="1e-09" iyz="0" izz="1e-09"/>\n'
+        "    </inertial>"
+    )
+
+
+def build_urdf(spec: RobotSpec = UR3_SPEC, dh=None, payload_mass: float = 0.0, payload_com=(0.0, 0.0, 0.0)) -> str:
     """The URDF text of a UR arm.
 
     Args:
         spec: Robot description (DH table, masses, centres of mass, limits, housing radii).
+        dh: The standard-DH table of the arm's geometry (``ur3_gym.kinematics.DHTable``: any lengths, twists
+            and joint offsets); default ``spec.dh``. The links' masses, centres of mass and inertias stay the
+            spec's, attached to the DH frames of this table.
+        payload_mass: Mass of a payload rigidly attached at the flange [kg]; 0 for none.
+        payload_com: Its centre of mass in the flange frame (``tool0``, DH frame 6) [m].
 
     Returns:
-        The URDF document.
+        The URDF document; ``build_urdf(spec)`` is the packaged file of the model.
+
+    Raises:
+        ValueError: A negative or non-finite payload mass, or a centre of mass that is not 3 finite numbers.
     """
-    dh = spec.dh
-    if any(abs(o) > 0 for o in dh.offset):
-        raise ValueError(f"build_urdf: expected an official DH table without offsets, got offsets {dh.offset}")
+    nominal = dh is None or same_geometry(dh, spec.dh)
+    dh = spec.dh if dh is None else dh
+    payload_com = np.asarray(payload_com, dtype=float)
+    if not (math.isfinite(payload_mass) and payload_mass >= 0):
+        raise ValueError(f"build_urdf: payload_mass: expected a finite mass >= 0 kg, got {payload_mass}")
+    if payload_com.shape != (3,) or not np.isfinite(payload_com).all():
+        raise ValueError(f"build_urdf: payload_com: expected 3 finite numbers [m], got {payload_com.tolist()}")
     links, joints = [], []
     base_h = dh.d[0] * 0.6
     base_shapes = [(_fmt([0, 0, base_h / 2]), "0 0 0", spec.base_radius, base_h, _LINK_COLOUR)]
@@ -141,14 +202,16 @@ def build_urdf(spec: RobotSpec = UR3_SPEC) -> str:
         a, d = dh.a[i], dh.d[i]
         offset = _offset(dh, i)
         com = (offset @ np.append(spec.coms[i], 1.0))[:3]  # DH frame i -> link frame
-        rx = _exact_rx(dh.alpha[i])
-        inertia = rx @ np.asarray(spec.inertias[i], dtype=float) @ rx.T  # DH frame i axes -> link frame axes
-        shapes = _cylinders(spec.link_radii[i], a, d, dh.alpha[i])
+        rot = _exact_rx(dh.alpha[i])
+        if dh.offset[i] != 0:
+            rot = _rz(dh.offset[i])[:3, :3] @ rot
+        inertia = rot @ np.asarray(spec.inertias[i], dtype=float) @ rot.T  # DH frame i axes -> link frame axes
+        shapes = _cylinders(spec.link_radii[i], a, d, dh.alpha[i], dh.offset[i])
         links.append(_link_xml(LINK_NAMES[i + 1], spec.masses[i], com, inertia, shapes))
         if i == 0:
             xyz, rpy = "0 0 0", _fmt([0, 0, math.pi])  # the DH base at Rz(pi) of base_link
         else:
-            xyz, rpy = _fmt([dh.a[i - 1], 0, dh.d[i - 1]]), _fmt([dh.alpha[i - 1], 0, 0])
+            xyz, rpy = _origin(dh.a[i - 1], dh.d[i - 1], dh.alpha[i - 1], dh.offset[i - 1])
         joints.append(
             f'  <joint name="{JOINT_NAMES[i]}" type="revolute">\n'
             f'    <parent link="{LINK_NAMES[i]}"/>\n    <child link="{LINK_NAMES[i + 1]}"/>\n'
@@ -158,17 +221,20 @@ def build_urdf(spec: RobotSpec = UR3_SPEC) -> str:
             f'    <dynamics damping="0.0" friction="0.0"/>\n'
             f"  </joint>"
         )
+    xyz, rpy = _origin(dh.a[5], dh.d[5], dh.alpha[5], dh.offset[5])
     joints.append(
         '  <joint name="flange_fixed_joint" type="fixed">\n'
         '    <parent link="wrist_3_link"/>\n    <child link="tool0"/>\n'
-        f'    <origin xyz="{_fmt([dh.a[5], 0, dh.d[5]])}" rpy="{_fmt([dh.alpha[5], 0, 0])}"/>\n'
+        f'    <origin xyz="{xyz}" rpy="{rpy}"/>\n'
         "  </joint>"
     )
-    # PyBullet gives a link without <inertial> 1 kg; the flange frame gets a negligible mass instead.
-    links.append('  <link name="tool0">\n' + _inertial_xml(1e-6, [0, 0, 0], np.eye(3) * 1e-9) + "\n  </link>")
+    links.append('  <link name="tool0">\n' + _payload_inertial(float(payload_mass), payload_com) + "\n  </link>")
+    source = "its DH table" if nominal else f"the DH table {_table_text(dh)}"
+    if payload_mass > 0:
+        source += f", a {payload_mass:g} kg payload at {_fmt(payload_com)} m in tool0"
     header = (
         '<?xml version="1.0"?>\n'
-        f"<!-- {spec.name} generated by ur3_gym.urdf from its DH table and published figures; do not edit. -->\n"
+        f"<!-- {spec.name} generated by ur3_gym.urdf from {source} and published figures; do not edit. -->\n"
         f'<robot name="{spec.name.lower()}">\n'
     )
     return header + "\n".join(links + joints) + "\n</robot>\n"
