@@ -158,8 +158,8 @@ def _payload_inertial(mass: float, com) -> str:
     if mass == 0:
         # PyBullet gives a link without <inertial> 1 kg; the flange frame gets a negligible mass instead.
         return _inertial_xml(1e-6, [0, 0, 0], np.eye(3) * 1e-9)
-    # A point mass, as UR's own payload setting (mass and centre of gravity); the 1e-9 kg m^2 keeps the tensor
-    # positive definite, as PyBullet needs, and is negligible next to the wrist's ~1e-4 kg m^2.
+    # A point mass, as UR's own payload setting (mass and centre of gravity). Its tensor is not quite zero, which
+    # no rigid body has (RobotSpec refuses it too); 1e-9 kg m^2 is negligible next to wrist 3's ~2e-4 kg m^2.
     return (
         "    <inertial>\n"
         f'      <origin xyz="{_fmt(com)}" rpy="0 0 0"/>\n'
