@@ -137,3 +137,25 @@ def test_evaluate_prints_no_banner(tmp_path):
     for stream in (proc.stdout, proc.stderr):
         assert "pybullet build time" not in stream and "argv[0]=" not in stream
     assert proc.stdout.startswith("### UR3CircleTracking-v0, pybullet backend")
+
+
+_RENDER = """
+import gymnasium as gym
+import ur3_gym
+
+for sim in ("kinematic", "pybullet"):
+    env = gym.make("UR3CircleTracking-v0", sim=sim, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    print(sim, frame.shape, int(frame.std() > 0))
+    env.close()
+"""
+
+
+def test_rgb_array_envs_print_nothing_on_stdout():
+    # A plain script, not a ur3_gym command: the banner must not reach fd 1 in any process. Through a pipe C's
+    # stdio is fully buffered, so a banner would surface at exit: the whole stdout is checked, not its start.
+    proc = subprocess.run([sys.executable, "-c", _RENDER], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "argv[0]" not in proc.stdout and "argv[0]" not in proc.stderr
+    assert proc.stdout.splitlines() == ["kinematic (360, 480, 3) 1", "pybullet (360, 480, 3) 1"]

@@ -19,6 +19,25 @@ from ur3_gym.robots import DH_BASE_IN_BASE_LINK
 __all__ = ["BulletWorld"]
 
 
+class _QuietClient(BulletClient):
+    """A ``BulletClient`` that connects without an ``options`` string, so that PyBullet prints nothing.
+
+    ``BulletClient`` always passes ``options=""`` to ``pybullet.connect``; PyBullet's C code then splits the
+    string into an argv and ``printf``s each entry, so every client printed ``argv[0]=`` to the process's
+    stdout (fd 1, through C's buffered stdio, where ``contextlib.redirect_stdout`` cannot reach it: in a pipe it
+    even surfaced at exit, after the program's own output). ``pybullet.connect(mode)`` with no options skips that
+    branch, so nothing reaches fd 1 in any process, with no file descriptor juggling (which would also swallow
+    other threads' output while it lasted). The attributes set are those ``BulletClient.__init__`` sets.
+    """
+
+    def __init__(self, connection_mode: int) -> None:
+        self._shapes = {}
+        self._pid = os.getpid()
+        self._client = pybullet.connect(connection_mode)
+        if self._client < 0:
+            raise RuntimeError(f"BulletWorld: pybullet.connect({connection_mode}) failed")
+
+
 class BulletWorld:
     """A PyBullet client with the floor and one UR arm on a fixed base.
 
@@ -43,7 +62,7 @@ class BulletWorld:
     ) -> None:
         if gui and not os.environ.get("DISPLAY"):
             raise RuntimeError("BulletWorld: gui=True needs a display ($DISPLAY is not set); use gui=False")
-        self._client: BulletClient | None = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._client: BulletClient | None = _QuietClient(pybullet.GUI if gui else pybullet.DIRECT)
         self.gui = gui
         self.view_scale = float(view_scale)
         c = self._client

@@ -5,8 +5,8 @@
   the close matches);
 * ``ArgumentParser`` reports a usage error as one ``error: ...`` line (exit status 2);
 * ``run_command`` runs a command's work, turns an expected failure into one ``error: ...`` line (exit
-  status 2 for bad input, 1 for a failure of the work), Ctrl-C into status 130, and keeps PyBullet's banner
-  (``pybullet build time ...`` on stderr, ``argv[0]=`` on stdout) off the command's output.
+  status 2 for bad input, 1 for a failure of the work), Ctrl-C into status 130, and keeps PyBullet's native
+  output (``pybullet build time ...`` on stderr, its C ``printf`` warnings on stdout) off the command's output.
 """
 
 from __future__ import annotations
@@ -327,13 +327,15 @@ def import_pybullet_quietly() -> None:
 
 @contextlib.contextmanager
 def quiet_native_stdout():
-    """Keep PyBullet's banner off the command's output; Python's ``print`` still goes through.
+    """Keep PyBullet's native output off the command's output; Python's ``print`` still goes through.
 
     PyBullet prints ``pybullet build time ...`` to fd 2 at import (``import_pybullet_quietly`` takes care of
-    it, first) and ``argv[0]=`` to fd 1 at every connect, through C's buffered stdio. While this is active,
-    fd 1 points at the null device and ``sys.stdout`` writes to a duplicate of the original fd 1, so the
-    command's own output is intact; subprocesses (SubprocVecEnv workers) inherit the null fd 1. C's buffers
-    are flushed into the null device before fd 1 is restored.
+    it, first), and its C code's messages (``b3Printf`` warnings, e.g. of a URDF) to fd 1 through C's buffered
+    stdio. (The ``argv[0]=`` line that every ``BulletClient`` printed is gone at its source:
+    ``ur3_gym.bullet`` connects without an options string, in every process.) While this is active, fd 1
+    points at the null device and ``sys.stdout`` writes to a duplicate of the original fd 1, so the command's
+    own output is intact; subprocesses (SubprocVecEnv workers) inherit the null fd 1. C's buffers are flushed
+    into the null device before fd 1 is restored.
 
     fd 1 is left alone when ``sys.stdout`` is not the process's own stdout (e.g. under pytest's capture).
     """
