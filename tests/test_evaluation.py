@@ -249,3 +249,22 @@ def test_unique_slugs_tell_models_of_one_file_name_apart(tmp_path):
                                    "sac_best_model"]  # fmt: skip
     twice = [specs[1], specs[1]]  # the same model twice: numbered
     assert unique_slugs(twice) == ["ppo_run_a_best_model_1", "ppo_run_a_best_model_2"]
+
+
+def test_progress_line_prints_the_tables_statistic(capsys):
+    import re
+
+    env_id = "UR3CircleTracking-v0"
+    fixed, held_out = evaluate([env_id], ["clik-dls"], sims=("kinematic",), out=None, suites=("fixed", "test"),
+                               suite_size=5)  # fmt: skip
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2 and "suite=fixed" in lines[0] and "suite=test" in lines[1]
+    # The held-out suite's table leads with the median over the references, and so does its progress line.
+    median_cell = markdown_table([held_out]).split("| clik-dls | 5 | ")[1].split(" [")[0]
+    assert f"median RMS position error {median_cell} mm over 5 references" in lines[1], lines[1]
+    pooled = held_out["rms_position_error_m"] * 1e3  # in no column of that table: must not be printed
+    assert float(median_cell) != pytest.approx(pooled, rel=1e-3)
+    assert not re.search(rf"\b{pooled:.4g}\b", lines[1])
+    # The fixed suite's table has the RMS over its episodes, as its line has.
+    fixed_cell = markdown_table([fixed]).split("| clik-dls | ")[1].split(" |")[0]
+    assert f"RMS position error {fixed_cell} mm over 1 episode(s)" in lines[0], lines[0]

@@ -21,6 +21,7 @@ import numpy as np
 __all__ = [
     "REPORT_ENTRIES",
     "ci_cell",
+    "format_number",
     "markdown_table",
     "pyplot",
     "rate_cell",
@@ -53,16 +54,16 @@ _TABLE_COLUMNS = (
 
 def _cell(value, fmt: str) -> str:
     if fmt == "mm":
-        return _number(value * 1e3)
+        return format_number(value * 1e3)
     if fmt == "deg":
-        return _number(np.degrees(value))
+        return format_number(np.degrees(value))
     if fmt == "us":
         return f"{value * 1e6:.0f}"
     return fmt.format(value)
 
 
-def _number(x: float) -> str:
-    # Fixed-point where readable, scientific for the tiny errors of exact trackers.
+def format_number(x: float) -> str:
+    """``x`` as the tables print it: fixed-point where readable, scientific for the tiny errors of exact trackers."""
     return f"{x:.3f}" if x == 0 or abs(x) >= 1e-3 else f"{x:.1e}"
 
 
@@ -235,7 +236,7 @@ def write_combination(
     )
 
 
-def ci_cell(entry: dict | None, stat: str, scale: float, number=_number) -> str:
+def ci_cell(entry: dict | None, stat: str, scale: float, number=format_number) -> str:
     """``value [low, high]`` of a ``suite_statistics`` entry's ``stat`` times ``scale``, or ``-``.
 
     ``number`` formats each figure (default: fixed-point, scientific below 1e-3).
@@ -282,7 +283,7 @@ def _suite_row(label: str, stats: dict, step_time: float | None) -> str:
         ci_cell(ori, "iqm", np.degrees(1.0)),
         rate_cell(stats["success_rate"]),
         ci_cell(mx, "median", 1e3),
-        "-" if mx is None else _number(mx["worst"] * 1e3),
+        "-" if mx is None else format_number(mx["worst"] * 1e3),
         "-" if step_time is None else f"{step_time * 1e6:.0f}",
     ]
     return "| " + " | ".join(cells) + " |"

@@ -21,7 +21,14 @@ import numpy as np
 import ur3_gym
 from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
-from ur3_gym.evaluation.reports import pyplot, staged_report, write_combination, write_report, write_suite_plots
+from ur3_gym.evaluation.reports import (
+    format_number,
+    pyplot,
+    staged_report,
+    write_combination,
+    write_report,
+    write_suite_plots,
+)
 from ur3_gym.evaluation.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.evaluation.stats import suite_statistics
 from ur3_gym.suites import SUITE_VERSION, check_suite_name, suite_for_env
@@ -64,13 +71,25 @@ class _Progress:
         self.done += 1
         if self.enabled:
             print(
-                f"[{self.done}/{self.total}] {env_id} sim={sim} suite={record['suite']} {spec.text}: RMS position "
-                "error "
-                f"{record['rms_position_error_m'] * 1e3:.4g} mm over {record['episodes']} episode(s) ({seconds:.1f} s, "
-                f"{time.perf_counter() - self.started:.0f} s total)",
+                f"[{self.done}/{self.total}] {env_id} sim={sim} suite={record['suite']} {spec.text}: "
+                f"{_headline(record)} ({seconds:.1f} s, {time.perf_counter() - self.started:.0f} s total)",
                 file=sys.stderr,
                 flush=True,
             )
+
+
+def _headline(record: dict) -> str:
+    """The RMS position error of a record as its table shows it, for the progress line.
+
+    A held-out suite's table leads with the median over the references, not the error pooled over every
+    step of every episode (``rms_position_error_m``, in no column of that table), so that is what is printed.
+    """
+    if record["suite"] == "fixed":
+        rms, over = record["rms_position_error_m"], f"{record['episodes']} episode(s)"
+        return f"RMS position error {format_number(rms * 1e3)} mm over {over}"
+    stats = record["statistics"]
+    median = stats["rms_position_error_m"]["median"]
+    return f"median RMS position error {format_number(median * 1e3)} mm over {stats['n']} references"
 
 
 _TAG_KEYS = ("wrist_deg", "elbow_deg", "shoulder_m", "max_speed_ratio", "feasible", "hard")
