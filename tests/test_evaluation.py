@@ -268,3 +268,114 @@ def test_progress_line_prints_the_tables_statistic(capsys):
     # The fixed suite's table has the RMS over its episodes, as its line has.
     fixed_cell = markdown_table([fixed]).split("| clik-dls | ")[1].split(" |")[0]
     assert f"RMS position error {fixed_cell} mm over 1 episode(s)" in lines[0], lines[0]
+
+
+def _one_error(capsys, argv, *words) -> str:
+    """Run the command line in-process: exit status 2 and one ``error:`` line, naming ``words``."""
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    # One line: no progress line either, so the check came before any episode ran.
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: "), (code, err)
+    for word in words:
+        assert word in err[0], err[0]
+    return err[0]
+
+
+QUICK = ["--env", "UR3CircleTracking-v0", "--sim", "kinematic", "--policy", "analytic-ik", "--env-kwargs",
+         "duration=0.4"]  # fmt: skip
+
+
+def test_out_is_checked_before_any_work(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    _one_error(capsys, [*QUICK, "--out", str(afile)], "--out", "exists and is not a folder")
+    _one_error(capsys, [*QUICK, "--out", str(afile / "sub")], "--out", "is not a folder")
+    _one_error(capsys, [*QUICK, "--out", str(tmp_path / ("x" * 300))], "--out", "File name too long")
+    if pathlib.Path("/sys").is_dir():  # sysfs takes no new folders, not even from root
+        _one_error(capsys, [*QUICK, "--out", "/sys/ur3_gym_eval"], "--out '/sys/ur3_gym_eval'",
+                   "cannot write there (")  # fmt: skip
+    assert afile.read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_out_in_a_read_only_folder(tmp_path, capsys):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        try:
+            (locked / "probe").mkdir()
+        except PermissionError:
+            pass
+        else:  # root (with CAP_DAC_OVERRIDE) writes into any folder
+            pytest.skip("this user writes into read-only folders")
+        _one_error(capsys, [*QUICK, "--out", str(locked / "eval")], "--out", "Permission denied")
+        _one_error(capsys, [*QUICK, "--out", str(locked)], "--out", "Permission denied")
+        assert list(locked.iterdir()) == []
+    finally:
+        locked.chmod(0o755)
+
+
+@pytest.mark.parametrize(
+    ("markers", "words"),
+    [
+        (["config.yaml", "status.json"], ["holds a train.py run (config.yaml, status.json)"]),
+        (["status.json"], ["holds a train.py run (status.json)"]),
+        (["sweep.json"], ["holds a sweep"]),
+        (["leaderboard.json"], ["holds a leaderboard"]),
+    ],
+)
+def test_out_refuses_another_tools_folder_unless_overwrite(markers, words, tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in markers:
+        (run / name).write_text("theirs")
+    _one_error(capsys, [*QUICK, "--out", str(run)], "--out", "--overwrite", *words)
+    assert sorted(p.name for p in run.iterdir()) == sorted(markers)
+    assert main([*QUICK, "--out", str(run), "--overwrite", "--no-plots"]) == 0
+    assert all((run / name).read_text() == "theirs" for name in markers)
+    assert (run / "summary.json").is_file()
+    # A folder of an earlier evaluation is the evaluation's own: no --overwrite needed to redo it.
+    assert main([*QUICK, "--out", str(tmp_path / "eval"), "--no-plots"]) == 0
+    assert main([*QUICK, "--out", str(tmp_path / "eval"), "--no-plots"]) == 0
+
+
+class _TouchOnLoad:
+    """Unpickling it creates a file: the proof that a loader ran the pickle."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return pathlib.Path.touch, (pathlib.Path(self.marker),)
+
+
+def test_reference_files_are_read_without_pickle(tmp_path, capsys):
+    marker = tmp_path / "pickle_ran"
+    path = tmp_path / "ref.npy"
+    np.save(path, np.array([_TouchOnLoad(marker)], dtype=object), allow_pickle=True)
+    np.load(path, allow_pickle=True)  # the file is a live pickle: loading it that way runs it
+    assert marker.exists()
+    marker.unlink()
+    _one_error(capsys, [*QUICK, "--reference", str(path), "--out", str(tmp_path / "o")], "--reference",
+               "holds Python objects (a pickle)")  # fmt: skip
+    assert not marker.exists() and not (tmp_path / "o").exists()
+
+
+def test_bad_reference_files_name_the_option(tmp_path, capsys):
+    good = np.tile(np.eye(4), (3, 1, 1))
+    cases = {"text.npy": "not a .npy file", "archive.npz": "not a .npy file", "complex.npy": "dtype complex128",
+             "bool.npy": "dtype bool", "str.npy": "dtype <U1", "folder.npy": "is a folder",
+             "text.npy/x.npy": "cannot reach it (Not a directory)", "x" * 300 + ".npy": "cannot reach it (File name",
+             "missing.npy": "no such file", "shape.npy": "(3, 3, 3)"}  # fmt: skip
+    (tmp_path / "text.npy").write_text("0 0 0 1\n")
+    np.savez(tmp_path / "archive.npz", poses=good)
+    np.save(tmp_path / "complex.npy", good + 0j)
+    np.save(tmp_path / "bool.npy", good.astype(bool))
+    np.save(tmp_path / "str.npy", np.full((3, 4, 4), "a"))
+    (tmp_path / "folder.npy").mkdir()
+    np.save(tmp_path / "shape.npy", np.zeros((3, 3, 3)))
+    for name, words in cases.items():
+        path = str(tmp_path / name)
+        _one_error(capsys, [*QUICK, "--reference", path, "--out", str(tmp_path / "o")], f"--reference {path!r}",
+                   words)  # fmt: skip
+    assert not (tmp_path / "o").exists()

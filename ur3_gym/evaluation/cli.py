@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import stat
 
 import numpy as np
 
@@ -53,24 +54,66 @@ def build_parser() -> argparse.ArgumentParser:
                    "default), validation or test (held-out references, ur3_gym.suites, one episode each)")  # fmt: skip
     p.add_argument("--suite-size", type=positive_int, default=None, metavar="K",
                    help=f"the first K references of each held-out suite (default all {SUITE_SIZE})")  # fmt: skip
-    p.add_argument("--out", default="results/evaluation", help="output folder (default results/evaluation)")
+    p.add_argument("--out", default="results/evaluation",
+                   help="output folder (default results/evaluation), checked before any work; an earlier "
+                   "evaluation's files there are replaced, other files stay")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into --out even when it is another tool's folder (a train.py run, a sweep, a "
+                   "leaderboard), adding the evaluation's files to its own")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     return p
 
 
+_NPY_MAGIC = b"\x93NUMPY"  # the first bytes of every .npy file (numpy.lib.format)
+
+
 def load_reference(path: str | pathlib.Path) -> np.ndarray:
-    """The (n_steps + 1, 4, 4) poses in a ``.npy`` file; ValueError naming the file when it is not one."""
+    """The (n_steps + 1, 4, 4) poses in a ``.npy`` file, read without pickle; ValueError naming ``--reference``.
+
+    The file is read with ``allow_pickle=False``: a ``.npy`` of Python objects is a pickle, which would run
+    code while loading, so it is refused, not loaded.
+
+    Args:
+        path: The ``.npy`` file.
+
+    Returns:
+        The poses as a float array.
+
+    Raises:
+        ValueError: The file cannot be reached or read (the OS's reason), is not a ``.npy`` file, holds no
+            numbers (Python objects, strings, booleans, complex numbers, records) or not an (n, 4, 4) array.
+    """
+    where = f"--reference {str(path)!r}"
     path = pathlib.Path(path)
-    if not path.is_file():
-        raise ValueError(f"--reference {str(path)!r}: no such file")
     try:
-        poses = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as err:
-        raise ValueError(f"--reference {str(path)!r}: not a .npy array ({err})") from None
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise ValueError(f"{where}: no such file") from None
+    except OSError as err:
+        raise ValueError(f"{where}: cannot reach it ({err.strerror or err})") from None
+    if stat.S_ISDIR(mode):
+        raise ValueError(f"{where}: is a folder, expected a .npy file")
+    if not stat.S_ISREG(mode):  # a pipe or a device would block or never end
+        raise ValueError(f"{where}: not a regular file, expected a .npy file")
+    try:
+        with path.open("rb") as f:
+            header = f.read(len(_NPY_MAGIC))
+            f.seek(0)
+            poses = np.load(f, allow_pickle=False) if header == _NPY_MAGIC else None
+    except OSError as err:
+        raise ValueError(f"{where}: cannot read it ({err.strerror or err})") from None
+    except ValueError as err:
+        if "allow_pickle" in str(err):  # numpy's words for an array of Python objects
+            raise ValueError(f"{where}: holds Python objects (a pickle), not numbers; reference files are "
+                             "read without pickle: save a float array") from None  # fmt: skip
+        raise ValueError(f"{where}: not a readable .npy array ({err})") from None
+    if poses is None:  # a text file, a .npz archive, a pickle: numpy would try to unpickle what is not .npy
+        raise ValueError(f"{where}: not a .npy file (it does not start with NumPy's header); save the poses "
+                         "with numpy.save")  # fmt: skip
     try:
         return check_reference(poses)
     except ValueError as err:
-        raise ValueError(f"--reference {str(path)!r}: {err}") from None
+        raise ValueError(f"{where}: {str(err).removeprefix('reference: ')}") from None
 
 
 def _run(argv: list[str] | None) -> int:
@@ -92,6 +135,7 @@ def _run(argv: list[str] | None) -> int:
         reference_label=args.reference,
         suites=args.suites or ("fixed",),
         suite_size=args.suite_size,
+        overwrite=args.overwrite,
     )
     print(markdown_table(records))
     print(f"wrote {args.out}/summary.json, episodes.csv, results.md, steps/{'' if args.no_plots else ', plots/'}")

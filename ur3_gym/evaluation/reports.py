@@ -2,7 +2,8 @@
 
 ``write_report`` writes every file into a temporary folder beside ``out`` and moves the finished files into
 ``out`` only at the end: a failed evaluation leaves ``out`` as it was, and a new evaluation replaces every
-file of the earlier one (no stale plots or steps).
+file of the earlier one (no stale plots or steps). ``check_out`` tells, before any work, whether that will be
+possible: ``out`` a folder (or not there yet), writable, and not another tool's folder.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
+import os
 import pathlib
 import re
 import shutil
@@ -19,7 +21,9 @@ from collections.abc import Iterator
 import numpy as np
 
 __all__ = [
+    "FOREIGN_MARKERS",
     "REPORT_ENTRIES",
+    "check_out",
     "ci_cell",
     "format_number",
     "markdown_table",
@@ -34,6 +38,13 @@ __all__ = [
 
 # What an evaluation owns in its output folder; anything else there is left alone.
 REPORT_ENTRIES = ("summary.json", "episodes.csv", "results.md", "steps", "plots")
+# Files that mark another tool's folder, and that tool: an evaluation does not write into one unless told to.
+FOREIGN_MARKERS = {
+    "config.yaml": "a train.py run",
+    "status.json": "a train.py run",
+    "sweep.json": "a sweep (baselines/sweep.py)",
+    "leaderboard.json": "a leaderboard (baselines/leaderboard.py)",
+}
 
 _TABLE_COLUMNS = (
     ("policy", "policy", "{}"),
@@ -390,6 +401,62 @@ def write_report(folder: pathlib.Path, suite: dict, records: list[dict], episode
     (folder / "results.md").write_text(markdown_table(records, suite))
 
 
+def _os_reason(err: OSError) -> str:
+    return err.strerror or str(err)
+
+
+def _probe_writable(folder: pathlib.Path) -> None:
+    """Create and remove a hidden folder in ``folder``: what the report's writing does there (OSError if not)."""
+    os.rmdir(tempfile.mkdtemp(prefix=".probe-", dir=folder))
+
+
+def check_out(out: str | pathlib.Path, overwrite: bool = False) -> pathlib.Path:
+    """Check, before any work, that a report can be written into ``out``; nothing is left behind.
+
+    ``out`` must be a folder or not exist yet (its missing parents are created at the end), it and the
+    folder beside it that stages the files must be writable, and it must not be another tool's folder
+    (``FOREIGN_MARKERS``: a ``train.py`` run, a sweep, a leaderboard), whose files an evaluation would mix
+    into, unless ``overwrite``. An earlier evaluation's folder is fine: its report is replaced.
+
+    Args:
+        out: The output folder.
+        overwrite: Write into another tool's folder all the same (its files stay; the report's are added).
+
+    Returns:
+        ``out`` as a path.
+
+    Raises:
+        ValueError: One of the above, naming ``--out`` and, for an OS error, its reason (``Permission
+            denied``, ``Operation not permitted``, ``Not a directory``, ``Read-only file system``, ...).
+    """
+    out = pathlib.Path(out)
+    where = f"--out {str(out)!r}"
+    try:
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"{where}: exists and is not a folder")
+        if out.is_dir():
+            found = [name for name in FOREIGN_MARKERS if (out / name).exists()]
+            if found and not overwrite:
+                tools = " and ".join(dict.fromkeys(FOREIGN_MARKERS[name] for name in found))
+                raise ValueError(
+                    f"{where}: holds {tools} ({', '.join(found)}), which the evaluation's files would mix into; "
+                    f"choose another folder (e.g. {str(out / 'evaluation')!r}) or pass --overwrite"
+                )
+            probes = [out, out.parent]  # renames into out; the staging folder beside it
+        else:
+            base = out.parent
+            while not base.exists():  # the first folder that exists: the missing ones are made in it
+                base = base.parent
+            if not base.is_dir():
+                raise ValueError(f"{where}: {str(base)!r} is not a folder")
+            probes = [base]
+        for folder in dict.fromkeys(probes):
+            _probe_writable(folder)
+    except OSError as err:
+        raise ValueError(f"{where}: cannot write there ({_os_reason(err)})") from None
+    return out
+
+
 @contextlib.contextmanager
 def staged_report(out: pathlib.Path) -> Iterator[pathlib.Path]:
     """A temporary folder beside ``out`` to write the report into; moved into ``out`` when the block succeeds.
@@ -400,11 +467,16 @@ def staged_report(out: pathlib.Path) -> Iterator[pathlib.Path]:
 
     Raises:
         ValueError: ``out`` exists and is not a folder.
+        OSError: Writing failed (a full disk, a folder made read-only since ``check_out``); the message names
+            ``--out``.
     """
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {str(out)!r}: exists and is not a folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+    except OSError as err:
+        raise OSError(f"--out {str(out)!r}: cannot write there ({_os_reason(err)})") from err
     try:
         yield staging
         out.mkdir(exist_ok=True)
@@ -418,5 +490,7 @@ def staged_report(out: pathlib.Path) -> Iterator[pathlib.Path]:
                     (staging / name).rename(out / name)
         finally:
             shutil.rmtree(trash)
+    except OSError as err:  # the report's own writing: say which option's folder it was
+        raise OSError(f"--out {str(out)!r}: writing the report failed ({_os_reason(err)})") from err
     finally:
-        shutil.rmtree(staging)
+        shutil.rmtree(staging, ignore_errors=True)

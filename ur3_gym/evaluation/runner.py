@@ -22,6 +22,7 @@ import ur3_gym
 from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
 from ur3_gym.evaluation.reports import (
+    check_out,
     format_number,
     pyplot,
     staged_report,
@@ -50,8 +51,15 @@ def versions() -> dict[str, str | None]:
 
 
 def check_reference(poses) -> np.ndarray:
-    """``poses`` as an (N, 4, 4) float array of flange poses (N >= 2, finite); ValueError otherwise."""
-    arr = np.asarray(poses, dtype=float)
+    """``poses`` as an (N, 4, 4) float array of flange poses (N >= 2, finite); ValueError otherwise.
+
+    Integers and floats only: booleans, complex numbers (whose imaginary part a float conversion would drop
+    with only a warning), strings, objects and records are refused.
+    """
+    arr = np.asarray(poses)
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"reference: expected an array of real numbers, got dtype {arr.dtype}")
+    arr = arr.astype(float)
     if arr.ndim != 3 or arr.shape[1:] != (4, 4) or arr.shape[0] < 2:
         raise ValueError(f"reference: expected an (n_steps + 1, 4, 4) array of poses, n_steps >= 1, got {arr.shape}")
     bad = np.flatnonzero(~np.isfinite(arr).all(axis=(1, 2)))
@@ -186,6 +194,7 @@ def evaluate(
     reference_label: str | None = None,
     suites=("fixed",),
     suite_size: int | None = None,
+    overwrite: bool = False,
 ) -> list[dict]:
     """Evaluate policies on environments, backends and reference suites; write the result files.
 
@@ -197,9 +206,10 @@ def evaluate(
         sims: Backends ("pybullet", "kinematic"); default both, or the one named by ``env_kwargs["sim"]``
             (naming it both ways is allowed when they agree).
         env_kwargs: Extra ``gym.make`` keyword arguments.
-        out: Output folder, or None to write nothing. The files are written into a temporary folder and
-            moved into ``out`` at the end: a failure leaves ``out`` as it was, and an earlier evaluation's
-            files there are replaced, never mixed with the new ones.
+        out: Output folder, or None to write nothing. Checked before any episode runs
+            (``reports.check_out``: a folder or not there yet, writable, not another tool's folder). The files
+            are written into a temporary folder and moved into ``out`` at the end: a failure leaves ``out`` as
+            it was, and an earlier evaluation's files there are replaced, never mixed with the new ones.
         plots: Write PNG plots (needs matplotlib).
         progress: Print progress to stderr.
         reference: (n_steps + 1, 4, 4) desired flange poses (DH base frame, at the control instants) given
@@ -209,6 +219,8 @@ def evaluate(
             of them), "validation", "test" (one episode per held-out reference).
         suite_size: Number of held-out references (the first K of each suite); default all
             (``ur3_gym.suites.SUITE_SIZE``).
+        overwrite: Write into ``out`` even when it is another tool's folder (a ``train.py`` run, a sweep, a
+            leaderboard); its own files stay.
 
     Returns:
         One record per (environment, backend, policy, suite), with the resolved env kwargs; held-out suites'
@@ -216,7 +228,8 @@ def evaluate(
 
     Raises:
         ValueError: Unknown env id, policy, env kwarg, backend or suite, bad ``episodes``, ``suite_size`` or
-            ``reference``.
+            ``reference``, or an ``out`` that cannot take the report.
+        OSError: Writing the report failed at the end (the message names ``--out``).
     """
     env_ids = list(env_ids or ur3_gym.ENV_IDS)
     for env_id in env_ids:
@@ -233,8 +246,10 @@ def evaluate(
         reference = check_reference(reference)
         options = {"reference": reference}
         reference_label = reference_label or f"array {reference.shape}"
-    if out is not None and plots:
-        pyplot()  # fail now, not after the runs, when matplotlib is missing
+    if out is not None:
+        out = check_out(out, overwrite)  # fail now, not after the runs
+        if plots:
+            pyplot()  # likewise when matplotlib is missing
     suite = {
         "env_ids": env_ids,
         "sims": list(sims),
@@ -255,7 +270,7 @@ def evaluate(
     ]
     records = [r for _, _, recs, _, _ in results for r in recs]
     if out is not None:
-        with staged_report(pathlib.Path(out)) as folder:
+        with staged_report(out) as folder:
             for env_id, sim, _, _, per_suite in results:
                 for name, runs in per_suite.items():
                     firsts = [(spec, ep) for spec, ep, _ in runs]
