@@ -1,6 +1,7 @@
 """The test-suite leaderboard: classical controllers and the learned agents of a sweep on held-out references.
 
-Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinematic pybullet] [--env ID ...]``
+Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinematic pybullet] [--env ID ...]``;
+``python baselines/leaderboard.py --replot`` only draws the stored evaluations' plots again, from their files.
 
 1. Reads the sweep folder of ``baselines/sweep.py`` (its ``sweep.json`` and run folders): every finished run's
    ``best_model.zip``, chosen on the validation suite during training, is a learned agent; runs are grouped
@@ -33,7 +34,7 @@ import yaml
 
 import ur3_gym
 from ur3_gym.evaluation import evaluate
-from ur3_gym.evaluation.reports import ci_cell, rate_cell
+from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
 from ur3_gym.evaluation.stats import suite_statistics
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -70,6 +71,36 @@ def short_kind(kind: str) -> str:
     head, base = kind.split(" on ", 1)
     spec, _, scale = base.partition(" ")
     return f"{head} on {spec.split(':')[0]} {scale}"
+
+
+def plot_labels(runs: list[dict]) -> dict[str, str]:
+    """How the plots name a task's agents: algorithm, kind and seed (``PPO residual s1``), not the run's path.
+
+    Where two runs would share a name (residual agents on two bases, a PyBullet-trained kind beside a kinematic
+    one), the kind's short form (``short_kind``) tells them apart, and the run's folder if that is not enough.
+
+    Args:
+        runs: ``finished_runs`` of one task.
+
+    Returns:
+        {policy spec of the run's best model: label}.
+    """
+
+    def spec(r):
+        return f"{r['algo']}:{pathlib.Path(r['path']) / 'best_model.zip'}"
+
+    def first(r):
+        word = "residual" if " residual " in f"{r['kind']} " else "pure"
+        return f"{r['algo'].upper()} {word} s{r['seed']}"
+
+    def second(r):
+        return f"{r['algo'].upper()} {short_kind(r['kind']).split(' ', 1)[1]} s{r['seed']}"
+
+    labels = {spec(r): first(r) for r in runs}
+    for fallback in (second, lambda r: f"{second(r)} ({r['run']})"):
+        taken = list(labels.values())
+        labels = {spec(r): fallback(r) if taken.count(labels[spec(r)]) > 1 else labels[spec(r)] for r in runs}
+    return labels
 
 
 def finished_runs(sweep: pathlib.Path) -> list[dict]:
@@ -171,7 +202,8 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
             k = pybullet_size if sim == "pybullet" else size
             print(f"test suite: {env_id} ({sim}), {len(specs)} controllers and {len(mine)} agents", file=sys.stderr)
             records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=k,
-                               out=folder / env_id, plots=True, progress=progress)  # fmt: skip
+                               out=folder / env_id, plots=True, progress=progress,
+                               labels=plot_labels(mine))  # fmt: skip
             step = {r["policy"]: r["mean_step_time_s"] for r in records}
             episodes = _episodes(folder / env_id)
             for spec in specs:
@@ -368,6 +400,28 @@ def copy_models(runs: list[dict], models: pathlib.Path) -> None:
         shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
 
 
+def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
+    """The plots of every stored evaluation under ``out`` drawn again from its files, the agents named short.
+
+    The labels come from ``leaderboard.json``'s runs (their sweep folders need not exist any more).
+    """
+    data = json.loads((out / "leaderboard.json").read_text())
+    written = []
+    for summary in sorted(out.glob("*/*/summary.json")):
+        folder = summary.parent
+        policies = json.loads(summary.read_text())["suite"]["policies"]
+        # The run of each agent spec, by its folder name (the spec's model file is RUN/best_model.zip).
+        by_name = {r["run"]: r for r in data["runs"] if r["env_id"] == folder.name}
+        mine = []
+        for text in policies:
+            algo, _, path = text.partition(":")
+            run = by_name.get(pathlib.Path(path).parent.name) if path else None
+            if run is not None and algo == run["algo"]:
+                mine.append({**run, "path": str(pathlib.Path(path).parent)})
+        written += replot_report(folder, plot_labels(mine))
+    return written
+
+
 def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
     """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -379,7 +433,14 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     parser.add_argument("--env", nargs="+", default=None, metavar="ID",
                         help="score these tasks only (default every task); stored rows of (task, backend) pairs "
                              "not scored stay")  # fmt: skip
+    parser.add_argument("--replot", action="store_true",
+                        help="only draw the plots of the stored evaluations in OUT again, from their files (with "
+                             "the agents' short labels); no run is needed")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.replot:
+        for path in replot(out):
+            print(f"wrote {path}")
+        return
     import torch
 
     # One thread: the agents act on one observation at a time, where more threads only add contention (and

@@ -379,3 +379,117 @@ def test_bad_reference_files_name_the_option(tmp_path, capsys):
         _one_error(capsys, [*QUICK, "--reference", path, "--out", str(tmp_path / "o")], f"--reference {path!r}",
                    words)  # fmt: skip
     assert not (tmp_path / "o").exists()
+
+
+@pytest.fixture(scope="module")
+def line_episodes():
+    """[(label, first episode)] of two controllers on the line, one that tracks (mm) and one that drifts."""
+    import gymnasium as gym
+
+    from ur3_gym.evaluation.policies import make_policy
+    from ur3_gym.evaluation.rollout import run_episode
+
+    env = gym.make("UR3LineTracking-v0", sim="kinematic", duration=2.0)
+    try:
+        return [(text, run_episode(env, make_policy(parse_policy_spec(text), env), 0))
+                for text in ("clik-dls:gain=10,damping=0.05", "clik-transpose:gain=1")]  # fmt: skip
+    finally:
+        env.close()
+
+
+def _legends(fig) -> list:
+    return [leg for ax in fig.axes if (leg := ax.get_legend()) is not None] + list(fig.legends)
+
+
+def _assert_legends_outside_the_axes(fig, n_legends: int) -> None:
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    legends = _legends(fig)
+    assert len(legends) == n_legends
+    figure_box = fig.bbox
+    for leg in legends:
+        box = leg.get_window_extent(renderer)
+        for ax in fig.axes:  # never over a curve: off every axes' plotting area (twin axes included)
+            assert not box.overlaps(ax.get_window_extent(renderer)), (leg.get_texts()[0].get_text(), ax)
+        # Inside the figure, not cut off at its edge.
+        assert figure_box.x0 <= box.x0 and box.x1 <= figure_box.x1 and figure_box.y0 <= box.y0
+        assert box.y1 <= figure_box.y1
+
+
+def test_episode_figure_path_is_equal_aspect_and_legends_are_outside(line_episodes):
+    from ur3_gym.evaluation import reports
+
+    for _, ep in line_episodes:
+        fig = reports._episode_figure(ep, "title")
+        (ax3,) = [ax for ax in fig.axes if ax.name == "3d"]
+        spans = np.array([np.ptp(ax3.get_xlim()), np.ptp(ax3.get_ylim()), np.ptp(ax3.get_zlim())])
+        # Equal scales: the same data length per unit of the box's side along x, y and z.
+        per_unit = spans / np.asarray(ax3.get_box_aspect())
+        assert per_unit == pytest.approx(np.full(3, per_unit[0]), rel=1e-9)
+        # Every point of both paths is in the cube.
+        pts = np.vstack([ep["desired_position"], ep["position"]])
+        for k, lim in enumerate((ax3.get_xlim(), ax3.get_ylim(), ax3.get_zlim())):
+            assert lim[0] <= pts[:, k].min() and pts[:, k].max() <= lim[1]
+        _assert_legends_outside_the_axes(fig, n_legends=2)
+        reports.pyplot().close(fig)
+    # A path that is flat in one direction does not fill the box in that direction.
+    flat = {**line_episodes[0][1]}
+    flat["position"] = flat["desired_position"] * [1, 1, 0] + [0, 0, 0.2]
+    flat["desired_position"] = flat["position"] + [0, 0, 3e-4]  # 0.3 mm apart in z
+    fig = reports._episode_figure(flat, "flat")
+    (ax3,) = [ax for ax in fig.axes if ax.name == "3d"]
+    assert np.ptp(ax3.get_zlim()) == pytest.approx(np.ptp(ax3.get_xlim())) and np.ptp(ax3.get_zlim()) > 100 * 3e-4
+    reports.pyplot().close(fig)
+
+
+def test_comparison_and_suite_figures_legends_outside_and_labels(line_episodes):
+    from ur3_gym.evaluation import reports
+
+    runs = [(f"policy {i}", ep) for i, (_, ep) in enumerate(line_episodes * 6)]  # 12: past the colour cycle
+    fig = reports._comparison_figure(runs, "title")
+    _assert_legends_outside_the_axes(fig, n_legends=1)
+    styles = {(line.get_color(), line.get_linestyle()) for line in fig.axes[0].get_lines()}
+    assert len(styles) == 12  # every policy its own colour and line style
+    reports.pyplot().close(fig)
+    # The suite plots name the policies by their labels, the legend beside the axes.
+    specs = [parse_policy_spec("clik-dls"), parse_policy_spec(f"ppo:{PPO_MODEL}")]
+    rows = [{"rms_position_error_m": 1e-3 * (i + 1), "hard": i == 0} for i in range(4)]
+    figs = reports._suite_figures("E", "kinematic", "test", [(specs[0], rows), (specs[1], rows[::-1])],
+                                  labels={f"ppo:{PPO_MODEL}": "PPO pure s0"})  # fmt: skip
+    ticks = [t.get_text() for t in figs["distribution"].axes[0].get_xticklabels()]
+    assert ticks == ["clik-dls", "PPO pure s0"]
+    _assert_legends_outside_the_axes(figs["per_reference"], n_legends=1)
+    legend = [t.get_text() for t in figs["per_reference"].axes[0].get_legend().get_texts()]
+    assert legend == ["PPO pure s0", "hard reference (lowest policy)"]
+    for fig in figs.values():
+        reports.pyplot().close(fig)
+
+
+def test_labels_are_recorded_and_checked(tmp_path):
+    common = dict(env_ids=["UR3CircleTracking-v0"], sims=("kinematic",), env_kwargs=SHORT, progress=False)
+    evaluate(policies=["analytic-ik", "clik-dls"], labels={"clik-dls": "DLS"}, out=tmp_path / "e", **common)
+    assert json.loads((tmp_path / "e" / "summary.json").read_text())["suite"]["labels"] == {"clik-dls": "DLS"}
+    with pytest.raises(ValueError, match="'clik-pinv' is none of the policies"):
+        evaluate(policies=["clik-dls"], labels={"clik-pinv": "x"}, out=None, **common)
+    with pytest.raises(ValueError, match="both be shown as 'analytic-ik'"):
+        evaluate(policies=["analytic-ik", "clik-dls"], labels={"clik-dls": "analytic-ik"}, out=None, **common)
+
+
+def test_replot_draws_the_stored_report_again(tmp_path):
+    from ur3_gym.evaluation.reports import replot_report
+
+    out = tmp_path / "e"
+    # Written without plots: the replot draws them from summary.json, steps/ and episodes.csv alone.
+    evaluate(["UR3CircleTracking-v0"], ["analytic-ik", "clik-dls"], sims=("kinematic",), suites=("fixed", "test"),
+             suite_size=2, env_kwargs=SHORT, out=out, plots=False, progress=False)  # fmt: skip
+    steps = {p.name: p.read_bytes() for p in (out / "steps").iterdir()}
+    (out / "plots").mkdir()
+    (out / "plots" / "stale.png").write_bytes(b"")  # plots/ is replaced as a whole
+    written = replot_report(out, {"clik-dls": "DLS"})
+    stem = "UR3CircleTracking-v0_kinematic"
+    expected = [f"{stem}{suite}_{kind}.png" for suite in ("", "_test")
+                for kind in ("analytic-ik", "clik-dls", "comparison")]  # fmt: skip
+    expected += [f"{stem}_test_distribution.png", f"{stem}_test_per_reference.png"]
+    assert sorted(p.name for p in written) == sorted(expected) == sorted(p.name for p in (out / "plots").iterdir())
+    assert {p.name: p.read_bytes() for p in (out / "steps").iterdir()} == steps
+    assert sorted(p.name for p in out.iterdir()) == ["episodes.csv", "plots", "results.md", "steps", "summary.json"]

@@ -179,3 +179,39 @@ def test_wins_count_references_where_the_agent_beats_every_controller():
     assert lb._wins(rows([1, 4, 0.5]), [rows([2, 4, 3])])["all"] == 2  # a tie is no win
     with pytest.raises(ValueError, match="different references"):
         lb._wins(rows([1, 5, 2]), [rows([2, 4, 3])[::-1]])
+
+
+def test_plots_name_the_agents_short(board):
+    lb, tmp, data = board
+    folder = tmp / "out" / "kinematic" / ENV
+    labels = json.loads((folder / "summary.json").read_text())["suite"]["labels"]
+    runs = {r["run"]: r for r in data["runs"]}
+    assert sorted(labels.values()) == ["PPO pure s0", "PPO pure s1"]
+    for spec, label in labels.items():  # each label is its own run's
+        assert label == f"PPO pure s{runs[pathlib.Path(spec).parent.name]['seed']}"
+    # Drawn again from the stored files alone (the sweep's runs need not exist), with the same labels.
+    before = sorted(p.name for p in (folder / "plots").iterdir())
+    written = lb.replot(tmp / "out")
+    assert sorted(p.name for p in written) == before and all(p.stat().st_size > 0 for p in written)
+
+
+def test_plot_labels_are_algorithm_kind_and_seed():
+    lb = _module()
+    dls = "clik-dls:gain=10,damping=0.05"
+
+    def run(kind, seed, algo="ppo"):
+        return {"algo": algo, "kind": kind, "seed": seed, "run": f"{algo}_{kind}_{seed}".replace(" ", "-"),
+                "path": f"runs/lb/{algo}_{kind}_{seed}".replace(" ", "-")}  # fmt: skip
+
+    runs = [run("ppo pure", 0), run(f"ppo residual on {dls} x0.1", 1), run("sac pure", 0, "sac")]
+    assert list(lb.plot_labels(runs).values()) == ["PPO pure s0", "PPO residual s1", "SAC pure s0"]
+    assert list(lb.plot_labels(runs)) == [f"{r['algo']}:{r['path']}/best_model.zip" for r in runs]
+    # Two residual bases, a PyBullet-trained kind: told apart by the kind's short form, only where needed.
+    runs = [run(f"ppo residual on {dls} x0.1", 1), run("ppo residual on clik-pinv:gain=10 x0.1", 1),
+            run("ppo pure", 2), run("ppo pure (pybullet-trained)", 2), run("ppo pure", 3)]  # fmt: skip
+    assert list(lb.plot_labels(runs).values()) == [
+        "PPO residual on clik-dls x0.1 s1", "PPO residual on clik-pinv x0.1 s1", "PPO pure s2",
+        "PPO pure (pybullet-trained) s2", "PPO pure s3"]  # fmt: skip
+    # The same kind and seed twice (two sweeps' folders): the run's folder says which.
+    twins = [run("ppo pure", 0), {**run("ppo pure", 0), "run": "other", "path": "runs/other"}]
+    assert list(lb.plot_labels(twins).values()) == ["PPO pure s0 (ppo_ppo-pure_0)", "PPO pure s0 (other)"]

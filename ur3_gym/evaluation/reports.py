@@ -25,10 +25,12 @@ __all__ = [
     "REPORT_ENTRIES",
     "check_out",
     "ci_cell",
+    "equal_aspect_3d",
     "format_number",
     "markdown_table",
     "pyplot",
     "rate_cell",
+    "replot_report",
     "staged_report",
     "suite_table",
     "write_combination",
@@ -158,48 +160,102 @@ def pyplot():
     return plt
 
 
-def _plot_episode(path: pathlib.Path, ep: dict, title: str) -> None:
+_DPI = 90  # of the saved PNGs
+
+
+def _save(fig, path) -> None:
+    """Save ``fig`` cropped to everything drawn, so the legends beside and below the axes are in the image."""
+    fig.savefig(path, dpi=_DPI, bbox_inches="tight")
+    pyplot().close(fig)
+
+
+def _legend_outside(ax, handles=None, labels=None, where: str = "right", **kwargs):
+    """A legend beside (``right``) or below (``below``) ``ax``, never over its curves."""
+    if where == "right":
+        place = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "borderaxespad": 0.0}
+    else:  # below the tick labels and the axis label
+        place = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.16), "borderaxespad": 0.0}
+    args = () if handles is None else (handles, labels)
+    return ax.legend(*args, **place, **{"fontsize": 7, **kwargs})
+
+
+def _colour(i: int) -> str:
+    return f"C{i % 10}"
+
+
+def _dashes(i: int) -> str:
+    # The colour cycle has 10 colours: the policies after the tenth get another line style, told apart.
+    return ("-", "--", ":", "-.")[i // 10 % 4]
+
+
+def _marker(i: int) -> str:
+    return ("o", "s", "^", "D")[i // 10 % 4]
+
+
+def equal_aspect_3d(ax, points: np.ndarray, margin: float = 0.05, floor: float = 1e-3) -> None:
+    """Equal scales on the three axes of a 3-D ``ax``: one cube of limits around the centre of ``points``.
+
+    Matplotlib's default stretches each axis to its own data range, so that a path flat to 0.3 mm in z fills
+    as much height as 100 mm in x and its tiny deviations look large. Here a millimetre is as long along z as
+    along x and y. ``floor`` [data units] is the smallest half-side, for a path that stands still.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    points = points[np.isfinite(points).all(axis=1)]
+    lo, hi = (points.min(axis=0), points.max(axis=0)) if len(points) else (np.zeros(3), np.zeros(3))
+    centre = (lo + hi) / 2
+    half = max(float((hi - lo).max()) / 2 * (1 + margin), floor)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1.0, 1.0, 1.0))
+
+
+def _episode_figure(ep: dict, title: str):
+    """Joint angles, tracking errors and the 3-D path (equal-aspect) of one episode."""
     plt = pyplot()
-    fig = plt.figure(figsize=(15, 4.2))
+    fig = plt.figure(figsize=(15, 4.8))
     ax = fig.add_subplot(1, 3, 1)
     ax.plot(ep["t"], np.degrees(ep["q"]))
     ax.set(xlabel="t [s]", ylabel="joint angle [deg]", title="joint angles")
-    ax.legend([f"q{i + 1}" for i in range(6)], fontsize=7, ncol=2)
+    _legend_outside(ax, ax.get_lines(), [f"q{i + 1}" for i in range(6)], where="below", ncol=6)
     ax.grid(alpha=0.3)
     ax = fig.add_subplot(1, 3, 2)
-    ax.plot(ep["t"][1:], ep["position_error"][1:] * 1e3, label="position [mm]")
-    ax.set(xlabel="t [s]", ylabel="position error [mm]", title="tracking errors")
+    ax.plot(ep["t"][1:], ep["position_error"][1:] * 1e3, color="tab:blue")
+    ax.set(xlabel="t [s]", title="tracking errors")
+    ax.set_ylabel("position error [mm]", color="tab:blue")  # the axis colours say which curve is which
     ax.grid(alpha=0.3)
     ax2 = ax.twinx()
-    ax2.plot(ep["t"][1:], np.degrees(ep["orientation_error"][1:]), color="tab:orange", label="orientation [deg]")
+    ax2.plot(ep["t"][1:], np.degrees(ep["orientation_error"][1:]), color="tab:orange")
     ax2.set_ylabel("orientation error [deg]", color="tab:orange")
     ax = fig.add_subplot(1, 3, 3, projection="3d")
     d, p = ep["desired_position"], ep["position"]
     ax.plot(d[:, 0], d[:, 1], d[:, 2], "k--", label="reference")
     ax.plot(p[:, 0], p[:, 1], p[:, 2], "tab:blue", label="achieved")
-    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="path (DH base frame)")
-    ax.legend(fontsize=7)
+    equal_aspect_3d(ax, np.vstack([d, p]))
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="path (DH base frame, equal scales)")
+    ax.tick_params(labelsize=7)
+    _legend_outside(ax, where="below", ncol=2)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    return fig
 
 
-def _plot_comparison(path: pathlib.Path, runs: list[tuple[str, dict]], title: str) -> None:
+def _comparison_figure(runs: list[tuple[str, dict]], title: str):
+    """Position and orientation errors of several policies on one episode; one legend, right of both."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-    for label, ep in runs:
-        axes[0].semilogy(ep["t"][1:], np.maximum(ep["position_error"][1:] * 1e3, 1e-9), label=label)
-        axes[1].semilogy(ep["t"][1:], np.maximum(np.degrees(ep["orientation_error"][1:]), 1e-9), label=label)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4))
+    for i, (label, ep) in enumerate(runs):
+        style = {"label": label, "color": _colour(i), "linestyle": _dashes(i)}
+        axes[0].semilogy(ep["t"][1:], np.maximum(ep["position_error"][1:] * 1e3, 1e-9), **style)
+        axes[1].semilogy(ep["t"][1:], np.maximum(np.degrees(ep["orientation_error"][1:]), 1e-9), **style)
     axes[0].set(xlabel="t [s]", ylabel="position error [mm]")
     axes[1].set(xlabel="t [s]", ylabel="orientation error [deg]")
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
-    axes[0].legend(fontsize=7)
+    _legend_outside(axes[1])
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    return fig
 
 
 def unique_slugs(specs: list) -> list[str]:
@@ -222,13 +278,24 @@ def unique_slugs(specs: list) -> list[str]:
     return out
 
 
+def _label(spec, labels: dict | None) -> str:
+    return (labels or {}).get(spec.text, spec.text)
+
+
 def write_combination(
-    folder: pathlib.Path, env_id: str, sim: str, first_episodes: list, plots: bool, suite: str = "fixed"
+    folder: pathlib.Path,
+    env_id: str,
+    sim: str,
+    first_episodes: list,
+    plots: bool,
+    suite: str = "fixed",
+    labels: dict[str, str] | None = None,
 ) -> None:
     """The steps CSV and plots of one (environment, backend, suite): ``first_episodes`` is [(spec, episode), ...].
 
     The files of a held-out suite (its first reference) are named ``ENV_SIM_SUITE_*``; the fixed suite's keep
-    the first release's names ``ENV_SIM_*``.
+    the first release's names ``ENV_SIM_*``. ``labels`` maps a spec's text to how the plots name it (default
+    the text).
     """
     stem = f"{env_id}_{sim}" if suite == "fixed" else f"{env_id}_{sim}_{suite}"
     (folder / "steps").mkdir(exist_ok=True)
@@ -239,12 +306,13 @@ def write_combination(
         return
     (folder / "plots").mkdir(exist_ok=True)
     for slug, (spec, ep) in zip(slugs, first_episodes, strict=True):
-        _plot_episode(folder / "plots" / f"{stem}_{slug}.png", ep, f"{env_id}, {sim}: {spec.text}")
-    _plot_comparison(
-        folder / "plots" / f"{stem}_comparison.png",
-        [(s.text, ep) for s, ep in first_episodes],
+        fig = _episode_figure(ep, f"{env_id}, {sim}: {_label(spec, labels)}")
+        _save(fig, folder / "plots" / f"{stem}_{slug}.png")
+    fig = _comparison_figure(
+        [(_label(spec, labels), ep) for spec, ep in first_episodes],
         f"{env_id}, {sim} backend{'' if suite == 'fixed' else f', {suite} suite reference 0'}: tracking errors",
     )
+    _save(fig, folder / "plots" / f"{stem}_comparison.png")
 
 
 def ci_cell(entry: dict | None, stat: str, scale: float, number=format_number) -> str:
@@ -332,41 +400,31 @@ def _reference_policy(runs: list[tuple]) -> int:
     return min(builtin or range(len(runs)), key=lambda i: median(runs[i][1]))
 
 
-def write_suite_plots(folder: pathlib.Path, env_id: str, sim: str, name: str, runs: list[tuple]) -> None:
-    """Per-episode error distributions of each policy, and each against the best classical, reference by reference.
-
-    Args:
-        folder: Report folder (plots go into ``plots/``).
-        env_id: Environment id.
-        sim: Backend.
-        name: Suite name.
-        runs: [(spec, episode rows)] of every policy on the suite.
-    """
+def _suite_figures(env_id: str, sim: str, name: str, runs: list[tuple], labels: dict | None = None) -> dict:
+    """{"distribution": figure, "per_reference": figure (with two policies or more)} of ``write_suite_plots``."""
     plt = pyplot()
-    (folder / "plots").mkdir(exist_ok=True)
-    stem = folder / "plots" / f"{env_id}_{sim}_{name}"
+    names = [_label(spec, labels) for spec, _ in runs]
     errs = [np.maximum([r["rms_position_error_m"] * 1e3 for r in rows], 1e-9) for _, rows in runs]
     hard = np.array([bool(r["hard"]) for r in runs[0][1]])
-    fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(runs)), 4.5))
+    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(runs) + 2), 4.5))
     ax.boxplot(errs, whis=(5, 95), showfliers=False)
     jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(hard))  # fixed: the same plot every run
     for i, e in enumerate(errs, start=1):
         ax.scatter(i + jitter[~hard], e[~hard], s=6, alpha=0.5, color="tab:blue")
         ax.scatter(i + jitter[hard], e[hard], s=10, alpha=0.8, color="tab:red")
     ax.set_yscale("log")
-    ax.set_xticks(range(1, len(runs) + 1), [spec.text for spec, _ in runs], rotation=25, ha="right", fontsize=7)
+    ax.set_xticks(range(1, len(runs) + 1), names, rotation=25, ha="right", fontsize=7)
     ax.set(ylabel="per-episode RMS position error [mm]", title=f"{env_id}, {sim}, {name} suite (red: hard)")
     ax.grid(alpha=0.3, which="both", axis="y")
     fig.tight_layout()
-    fig.savefig(f"{stem}_distribution.png", dpi=90)
-    plt.close(fig)
+    figures = {"distribution": fig}
     if len(runs) < 2:
-        return
+        return figures
     ref = _reference_policy(runs)
-    fig, ax = plt.subplots(figsize=(5.5, 5))
-    for i, (spec, _) in enumerate(runs):
-        if i != ref:
-            ax.scatter(errs[ref], errs[i], s=10, alpha=0.7, label=spec.text)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    others = [i for i in range(len(names)) if i != ref]
+    for k, i in enumerate(others):
+        ax.scatter(errs[ref], errs[i], s=10, alpha=0.7, label=names[i], color=_colour(k), marker=_marker(k))
     ax.scatter(
         errs[ref][hard],
         np.min(errs, axis=0)[hard],
@@ -380,15 +438,106 @@ def write_suite_plots(folder: pathlib.Path, env_id: str, sim: str, name: str, ru
     ax.set(
         xscale="log",
         yscale="log",
-        xlabel=f"{runs[ref][0].text}: RMS position error [mm]",
+        xlabel=f"{names[ref]}: RMS position error [mm]",
         ylabel="other policy: RMS position error [mm]",
-        title=f"{env_id}, {sim}, {name} suite\nbelow the diagonal: better than {runs[ref][0].text}",
+        title=f"{env_id}, {sim}, {name} suite\nbelow the diagonal: better than {names[ref]}",
     )
-    ax.legend(fontsize=6)
+    _legend_outside(ax)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    fig.savefig(f"{stem}_per_reference.png", dpi=90)
-    plt.close(fig)
+    figures["per_reference"] = fig
+    return figures
+
+
+def write_suite_plots(
+    folder: pathlib.Path, env_id: str, sim: str, name: str, runs: list[tuple], labels: dict[str, str] | None = None
+) -> None:
+    """Per-episode error distributions of each policy, and each against the best classical, reference by reference.
+
+    Args:
+        folder: Report folder (plots go into ``plots/``).
+        env_id: Environment id.
+        sim: Backend.
+        name: Suite name.
+        runs: [(spec, episode rows)] of every policy on the suite.
+        labels: How the plots name a spec (by its text); default the text.
+    """
+    (folder / "plots").mkdir(exist_ok=True)
+    for kind, fig in _suite_figures(env_id, sim, name, runs, labels).items():
+        _save(fig, folder / "plots" / f"{env_id}_{sim}_{name}_{kind}.png")
+
+
+def _stored_spec(text: str):
+    """The spec of a stored report's policy, its model file not needed (nor checked): for names and slugs."""
+    from ur3_gym.evaluation.policies import SB3_ALGORITHMS, PolicySpec
+
+    name, _, rest = text.partition(":")
+    return PolicySpec(text, name, {}, pathlib.Path(rest)) if name in SB3_ALGORITHMS else PolicySpec(text, name, {})
+
+
+def _read_steps(path: pathlib.Path) -> dict:
+    """An episode's time series as ``run_episode`` gives them, from its ``steps/*.csv``."""
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+
+    def col(*names):
+        return np.array([[float(r[n]) for n in names] for r in rows])
+
+    return {
+        "t": col("t")[:, 0],
+        "q": col(*[f"q{i + 1}" for i in range(6)]),
+        "position_error": col("position_error_m")[:, 0],
+        "orientation_error": col("orientation_error_rad")[:, 0],
+        "desired_position": col("desired_x", "desired_y", "desired_z"),
+        "position": col("x", "y", "z"),
+    }
+
+
+def replot_report(folder: str | pathlib.Path, labels: dict[str, str] | None = None) -> list[pathlib.Path]:
+    """Draw every plot of a written report again from its own files, without running anything.
+
+    The plots come from ``summary.json`` (which combinations), ``steps/*.csv`` (each first episode) and
+    ``episodes.csv`` (the held-out suites' episodes), so a report whose models are gone (a sweep's runs) gets
+    today's figures, and ``labels`` (spec text -> name in the plots; default the summary's own) for them.
+    ``plots/`` is replaced as a whole.
+
+    Args:
+        folder: A folder written by ``evaluate``.
+        labels: How the plots name the policies.
+
+    Returns:
+        The PNG files written.
+    """
+    folder = pathlib.Path(folder)
+    summary = json.loads((folder / "summary.json").read_text())
+    labels = labels if labels is not None else summary["suite"].get("labels") or {}
+    with (folder / "episodes.csv").open() as f:
+        episodes = list(csv.DictReader(f))
+    combos: dict[tuple[str, str, str], list] = {}
+    for r in summary["records"]:
+        combos.setdefault((r["env_id"], r["sim"], r.get("suite", "fixed")), []).append(_stored_spec(r["policy"]))
+    staging = pathlib.Path(tempfile.mkdtemp(prefix=".replot-", dir=folder))
+    try:
+        for (env_id, sim, name), specs in combos.items():
+            stem = f"{env_id}_{sim}" if name == "fixed" else f"{env_id}_{sim}_{name}"
+            steps = [_read_steps(folder / "steps" / f"{stem}_{slug}.csv") for slug in unique_slugs(specs)]
+            # (Its steps CSVs go into the staging folder and are dropped: the stored ones stay as they are.)
+            write_combination(staging, env_id, sim, list(zip(specs, steps, strict=True)), True, name, labels)
+            if name != "fixed":
+                runs = []
+                for spec in specs:
+                    mine = [e for e in episodes if (e["env_id"], e["sim"], e["suite"], e["policy"]) ==
+                            (env_id, sim, name, spec.text)]  # fmt: skip
+                    rows = [{"rms_position_error_m": float(e["rms_position_error_m"]), "hard": e["hard"] == "True"}
+                            for e in sorted(mine, key=lambda e: int(e["reference"]))]  # fmt: skip
+                    runs.append((spec, rows))
+                write_suite_plots(staging, env_id, sim, name, runs, labels)
+        if (folder / "plots").exists():
+            shutil.rmtree(folder / "plots")
+        (staging / "plots").rename(folder / "plots")
+    finally:
+        shutil.rmtree(staging)
+    return sorted((folder / "plots").glob("*.png"))
 
 
 def write_report(folder: pathlib.Path, suite: dict, records: list[dict], episode_rows: list[dict]) -> None:

@@ -180,6 +180,20 @@ def _check_suites(suites, suite_size, reference) -> tuple[str, ...]:
     return suites
 
 
+def _check_labels(labels, specs) -> dict[str, str]:
+    """``labels`` as {spec text: label}, each naming a policy of ``specs`` and no two the same."""
+    labels = dict(labels or {})
+    texts = [spec.text for spec in specs]
+    for text in labels:
+        if text not in texts:
+            raise ValueError(f"labels: {text!r} is none of the policies {texts}")
+    shown = [labels.get(text, text) for text in texts]
+    twice = sorted({label for label in shown if shown.count(label) > 1})
+    if twice:
+        raise ValueError(f"labels: two policies would both be shown as {twice[0]!r}")
+    return labels
+
+
 def evaluate(
     env_ids=None,
     policies=DEFAULT_POLICIES,
@@ -195,6 +209,7 @@ def evaluate(
     suites=("fixed",),
     suite_size: int | None = None,
     overwrite: bool = False,
+    labels: dict[str, str] | None = None,
 ) -> list[dict]:
     """Evaluate policies on environments, backends and reference suites; write the result files.
 
@@ -221,6 +236,9 @@ def evaluate(
             (``ur3_gym.suites.SUITE_SIZE``).
         overwrite: Write into ``out`` even when it is another tool's folder (a ``train.py`` run, a sweep, a
             leaderboard); its own files stay.
+        labels: How the plots name a policy, by its spec text (e.g. ``{"ppo:runs/x/best_model.zip": "PPO
+            pure s0"}``); default the spec text. Recorded in ``summary.json``; the tables and files keep the
+            spec text.
 
     Returns:
         One record per (environment, backend, policy, suite), with the resolved env kwargs; held-out suites'
@@ -241,6 +259,7 @@ def evaluate(
     if episodes < 1:
         raise ValueError(f"episodes: expected at least 1, got {episodes}")
     suites = _check_suites(suites, suite_size, reference)
+    labels = _check_labels(labels, specs)
     options = None
     if reference is not None:
         reference = check_reference(reference)
@@ -261,6 +280,7 @@ def evaluate(
         "suites": list(suites),
         "suite_size": suite_size,
         "suite_versions": {env_id: SUITE_VERSION.get(env_id) for env_id in env_ids},
+        "labels": labels,
         "versions": versions(),
     }
     run = {"episodes": episodes, "seed": seed, "env_kwargs": env_kwargs, "options": options, "suite_size": suite_size}
@@ -274,8 +294,9 @@ def evaluate(
             for env_id, sim, _, _, per_suite in results:
                 for name, runs in per_suite.items():
                     firsts = [(spec, ep) for spec, ep, _ in runs]
-                    write_combination(folder, env_id, sim, firsts, plots, suite=name)
+                    write_combination(folder, env_id, sim, firsts, plots, suite=name, labels=labels)
                     if name != "fixed" and plots:
-                        write_suite_plots(folder, env_id, sim, name, [(spec, rows) for spec, _, rows in runs])
+                        write_suite_plots(folder, env_id, sim, name, [(spec, rows) for spec, _, rows in runs],
+                                          labels)  # fmt: skip
             write_report(folder, suite, records, [row for _, _, _, rows, _ in results for row in rows])
     return records
