@@ -493,3 +493,11 @@ def test_replot_draws_the_stored_report_again(tmp_path):
     assert sorted(p.name for p in written) == sorted(expected) == sorted(p.name for p in (out / "plots").iterdir())
     assert {p.name: p.read_bytes() for p in (out / "steps").iterdir()} == steps
     assert sorted(p.name for p in out.iterdir()) == ["episodes.csv", "plots", "results.md", "steps", "summary.json"]
+
+
+def test_help_warns_that_a_model_zip_is_partly_a_pickle():
+    from ur3_gym.evaluation import build_parser
+
+    text = " ".join(build_parser().format_help().split())
+    assert "a stable-baselines3 zip is partly a pickle" in text and "load only model files you trust" in text
+    assert "Reference files (--reference) are read without pickle" in text

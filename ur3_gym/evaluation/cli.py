@@ -24,6 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="evaluate.py",
         description="Evaluate classical controllers and trained agents on the ur3_gym tracking tasks. "
         "With no arguments: every built-in controller on every registered task, both backends, fixed references.",
+        epilog="Model files: a stable-baselines3 zip is partly a pickle (SB3 saves some of a model's attributes "
+        "with cloudpickle), and loading one can run any code it holds: load only model files you trust. "
+        "Reference files (--reference) are read without pickle.",
     )
     p.add_argument(
         "--env",
@@ -34,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--policy", action="append", dest="policies", metavar="SPEC",
                    help="analytic-ik, clik-pinv:gain=10, clik-transpose:gain=1, clik-dls:gain=10,damping=0.05, "
-                   "ppo:PATH.zip, sac:PATH.zip, td3:PATH.zip (repeatable); default the built-ins")  # fmt: skip
+                   "ppo:PATH.zip, sac:PATH.zip, td3:PATH.zip (repeatable; a model zip is partly a pickle: "
+                   "load only files you trust); default the built-ins")  # fmt: skip
     p.add_argument("--episodes", type=positive_int, default=1, help="episodes per combination (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
     p.add_argument(
@@ -48,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gym.make arguments, typed by the env signature (randomize=true, duration=2)")  # fmt: skip
     p.add_argument("--reference", metavar="FILE.npy", default=None,
                    help="(n_steps + 1, 4, 4) array of desired flange poses (DH base frame, at the control instants) "
-                   "given to every reset as options={'reference': poses}")  # fmt: skip
+                   "given to every reset as options={'reference': poses}; read without pickle")  # fmt: skip
     p.add_argument("--suite", action="append", dest="suites", choices=SUITES,
                    help="reference suite (repeatable): fixed (the env's own references, --episodes of them; the "
                    "default), validation or test (held-out references, ur3_gym.suites, one episode each)")  # fmt: skip
