@@ -55,6 +55,25 @@ __all__ = ["BulletWorld"]
 _TEMP_SERIAL = itertools.count()
 
 
+class _QuietClient(BulletClient):
+    """A ``BulletClient`` that connects without an ``options`` string, so that PyBullet prints nothing.
+
+    ``BulletClient`` always passes ``options=""`` to ``pybullet.connect``; PyBullet's C code then splits the
+    string into an argv and ``printf``s each entry, so every client printed ``argv[0]=`` to the process's
+    stdout (fd 1, through C's buffered stdio, where ``contextlib.redirect_stdout`` cannot reach it: in a pipe it
+    even surfaced at exit, after the program's own output). ``pybullet.connect(mode)`` with no options skips that
+    branch, so nothing reaches fd 1 in any process, with no file descriptor juggling (which would also swallow
+    other threads' output while it lasted). The attributes set are those ``BulletClient.__init__`` sets.
+    """
+
+    def __init__(self, connection_mode: int) -> None:
+        self._shapes = {}
+        self._pid = os.getpid()
+        self._client = pybullet.connect(connection_mode)
+        if self._client < 0:
+            raise RuntimeError(f"BulletWorld: pybullet.connect({connection_mode}) failed")
+
+
 class BulletWorld:
     """A PyBullet client with the floor and one UR arm on a fixed base.
 
@@ -90,7 +109,7 @@ class BulletWorld:
         for name, value in (("joint_damping", joint_damping), ("joint_friction", joint_friction)):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"BulletWorld: {name}: expected a finite number >= 0, got {value}")
-        self._client: BulletClient | None = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._client: BulletClient | None = _QuietClient(pybullet.GUI if gui else pybullet.DIRECT)
         self.gui = gui
         self.view_scale = float(view_scale)
         self.time_step = float(time_step)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import stat
 
 import numpy as np
 
@@ -23,6 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="evaluate.py",
         description="Evaluate classical controllers and trained agents on the ur3_gym tracking tasks. "
         "With no arguments: every built-in controller on every registered task, both backends, fixed references.",
+        epilog="Model files: a stable-baselines3 zip is partly a pickle (SB3 saves some of a model's attributes "
+        "with cloudpickle), and loading one can run any code it holds: load only model files you trust. "
+        "Reference files (--reference) are read without pickle.",
     )
     p.add_argument(
         "--env",
@@ -33,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--policy", action="append", dest="policies", metavar="SPEC",
                    help="analytic-ik, clik-pinv:gain=10, clik-transpose:gain=1, clik-dls:gain=10,damping=0.05, "
-                   "ppo:PATH.zip, sac:PATH.zip, td3:PATH.zip (repeatable); default the built-ins")  # fmt: skip
+                   "ppo:PATH.zip, sac:PATH.zip, td3:PATH.zip (repeatable; a model zip is partly a pickle: "
+                   "load only files you trust); default the built-ins")  # fmt: skip
     p.add_argument("--episodes", type=positive_int, default=1, help="episodes per combination (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
     p.add_argument(
@@ -47,30 +52,72 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gym.make arguments, typed by the env signature (randomize=true, duration=2)")  # fmt: skip
     p.add_argument("--reference", metavar="FILE.npy", default=None,
                    help="(n_steps + 1, 4, 4) array of desired flange poses (DH base frame, at the control instants) "
-                   "given to every reset as options={'reference': poses}")  # fmt: skip
+                   "given to every reset as options={'reference': poses}; read without pickle")  # fmt: skip
     p.add_argument("--suite", action="append", dest="suites", choices=SUITES,
                    help="reference suite (repeatable): fixed (the env's own references, --episodes of them; the "
                    "default), validation or test (held-out references, ur3_gym.suites, one episode each)")  # fmt: skip
     p.add_argument("--suite-size", type=positive_int, default=None, metavar="K",
                    help=f"the first K references of each held-out suite (default all {SUITE_SIZE})")  # fmt: skip
-    p.add_argument("--out", default="results/evaluation", help="output folder (default results/evaluation)")
+    p.add_argument("--out", default="results/evaluation",
+                   help="output folder (default results/evaluation), checked before any work; an earlier "
+                   "evaluation's files there are replaced, other files stay")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into --out even when it is another tool's folder (a train.py run, a sweep, a "
+                   "leaderboard), adding the evaluation's files to its own")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     return p
 
 
+_NPY_MAGIC = b"\x93NUMPY"  # the first bytes of every .npy file (numpy.lib.format)
+
+
 def load_reference(path: str | pathlib.Path) -> np.ndarray:
-    """The (n_steps + 1, 4, 4) poses in a ``.npy`` file; ValueError naming the file when it is not one."""
+    """The (n_steps + 1, 4, 4) poses in a ``.npy`` file, read without pickle; ValueError naming ``--reference``.
+
+    The file is read with ``allow_pickle=False``: a ``.npy`` of Python objects is a pickle, which would run
+    code while loading, so it is refused, not loaded.
+
+    Args:
+        path: The ``.npy`` file.
+
+    Returns:
+        The poses as a float array.
+
+    Raises:
+        ValueError: The file cannot be reached or read (the OS's reason), is not a ``.npy`` file, holds no
+            numbers (Python objects, strings, booleans, complex numbers, records) or not an (n, 4, 4) array.
+    """
+    where = f"--reference {str(path)!r}"
     path = pathlib.Path(path)
-    if not path.is_file():
-        raise ValueError(f"--reference {str(path)!r}: no such file")
     try:
-        poses = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as err:
-        raise ValueError(f"--reference {str(path)!r}: not a .npy array ({err})") from None
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise ValueError(f"{where}: no such file") from None
+    except OSError as err:
+        raise ValueError(f"{where}: cannot reach it ({err.strerror or err})") from None
+    if stat.S_ISDIR(mode):
+        raise ValueError(f"{where}: is a folder, expected a .npy file")
+    if not stat.S_ISREG(mode):  # a pipe or a device would block or never end
+        raise ValueError(f"{where}: not a regular file, expected a .npy file")
+    try:
+        with path.open("rb") as f:
+            header = f.read(len(_NPY_MAGIC))
+            f.seek(0)
+            poses = np.load(f, allow_pickle=False) if header == _NPY_MAGIC else None
+    except OSError as err:
+        raise ValueError(f"{where}: cannot read it ({err.strerror or err})") from None
+    except ValueError as err:
+        if "allow_pickle" in str(err):  # numpy's words for an array of Python objects
+            raise ValueError(f"{where}: holds Python objects (a pickle), not numbers; reference files are "
+                             "read without pickle: save a float array") from None  # fmt: skip
+        raise ValueError(f"{where}: not a readable .npy array ({err})") from None
+    if poses is None:  # a text file, a .npz archive, a pickle: numpy would try to unpickle what is not .npy
+        raise ValueError(f"{where}: not a .npy file (it does not start with NumPy's header); save the poses "
+                         "with numpy.save")  # fmt: skip
     try:
         return check_reference(poses)
     except ValueError as err:
-        raise ValueError(f"--reference {str(path)!r}: {err}") from None
+        raise ValueError(f"{where}: {str(err).removeprefix('reference: ')}") from None
 
 
 def _run(argv: list[str] | None) -> int:
@@ -92,6 +139,7 @@ def _run(argv: list[str] | None) -> int:
         reference_label=args.reference,
         suites=args.suites or ("fixed",),
         suite_size=args.suite_size,
+        overwrite=args.overwrite,
     )
     print(markdown_table(records))
     print(f"wrote {args.out}/summary.json, episodes.csv, results.md, steps/{'' if args.no_plots else ', plots/'}")
