@@ -159,3 +159,24 @@ def test_rgb_array_envs_print_nothing_on_stdout():
     assert proc.returncode == 0, proc.stderr
     assert "argv[0]" not in proc.stdout and "argv[0]" not in proc.stderr
     assert proc.stdout.splitlines() == ["kinematic (360, 480, 3) 1", "pybullet (360, 480, 3) 1"]
+
+
+def test_evaluate_realism_flag(tmp_path):
+    out = tmp_path / "real"
+    proc = _run("baselines/evaluate.py", "--env", "UR3CircleTracking-v0", "--sim", "kinematic", "--policy",
+                "clik-adaptive-dls", "--realism", "typical,action_delay=0.02", "--no-plots", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert "typical,action_delay=0.02" in json.dumps(summary)
+    ideal = tmp_path / "ideal"
+    proc = _run("baselines/evaluate.py", "--env", "UR3CircleTracking-v0", "--sim", "kinematic", "--policy",
+                "clik-adaptive-dls", "--no-plots", "--out", str(ideal))
+    rms = [json.loads((d / "summary.json").read_text()) for d in (out, ideal)]
+    assert json.dumps(rms[0]) != json.dumps(rms[1])
+    for args, words in (
+        (["--realism", "typcal"], ["--realism", "typical"]),
+        (["--realism", "typical", "--env-kwargs", "realism=ideal"], ["--realism", "twice"]),
+        (["--realism", "action_delay=-1"], ["action_delay"]),
+    ):
+        proc = _run("baselines/evaluate.py", "--sim", "kinematic", "--out", str(tmp_path / "x"), *args)
+        _assert_one_error_line(proc, *words)

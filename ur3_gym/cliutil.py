@@ -46,6 +46,8 @@ __all__ = [
     "ArgumentParser",
     "check_env_id",
     "check_env_kwargs",
+    "add_realism_argument",
+    "apply_realism",
     "did_you_mean",
     "env_parameters",
     "error_line",
@@ -188,6 +190,34 @@ class ArgumentParser(argparse.ArgumentParser):
     def error(self, message: str) -> typing.NoReturn:
         """Print ``error: MESSAGE (see --help)`` and exit with status 2."""
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+def add_realism_argument(parser: argparse.ArgumentParser) -> None:
+    """``--realism SPEC``: the env's ``realism`` (a preset, ``typical,action_delay=0.02`` or fields)."""
+    parser.add_argument(
+        "--realism", default=None, metavar="SPEC",
+        help="the real arm's imperfections (ur3_gym.realism): a preset (ideal, typical), preset,field=value,... "
+        "or field=value,...; the same as --env-kwargs realism=SPEC",
+    )  # fmt: skip
+
+
+def apply_realism(realism: str | None, env_kwargs: dict) -> dict:
+    """``env_kwargs`` with ``--realism``'s value checked and set (one of the two ways to give it, not both).
+
+    Raises:
+        ValueError: Both ``--realism`` and ``--env-kwargs realism=...``, or a bad spec (naming the field).
+    """
+    if realism is None:
+        return env_kwargs
+    if "realism" in env_kwargs:
+        raise ValueError("--realism: given twice (also as --env-kwargs realism=...); give it once")
+    from ur3_gym.realism import parse_realism
+
+    try:
+        parse_realism(realism)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"--realism {realism}: {err}") from None
+    return {**env_kwargs, "realism": realism}
 
 
 def positive_int(text: str) -> int:

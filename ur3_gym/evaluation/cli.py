@@ -9,7 +9,16 @@ import stat
 import numpy as np
 
 import ur3_gym
-from ur3_gym.cliutil import SIMS, ArgumentParser, parse_env_kwargs, positive_int, resolve_sim, run_command
+from ur3_gym.cliutil import (
+    SIMS,
+    ArgumentParser,
+    add_realism_argument,
+    apply_realism,
+    parse_env_kwargs,
+    positive_int,
+    resolve_sim,
+    run_command,
+)
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES
 from ur3_gym.evaluation.reports import markdown_table
 from ur3_gym.evaluation.runner import check_reference, evaluate
@@ -50,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
                    help="gym.make arguments, typed by the env signature (randomize=true, duration=2)")  # fmt: skip
+    add_realism_argument(p)
     p.add_argument("--reference", metavar="FILE.npy", default=None,
                    help="(n_steps + 1, 4, 4) array of desired flange poses (DH base frame, at the control instants) "
                    "given to every reset as options={'reference': poses}; read without pickle")  # fmt: skip
@@ -123,7 +133,7 @@ def load_reference(path: str | pathlib.Path) -> np.ndarray:
 def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     env_ids = args.envs or list(ur3_gym.ENV_IDS)
-    env_kwargs = parse_env_kwargs(args.env_kwargs, env_ids)
+    env_kwargs = apply_realism(args.realism, parse_env_kwargs(args.env_kwargs, env_ids))
     sims = resolve_sim(args.sims, env_kwargs)
     reference = load_reference(args.reference) if args.reference else None
     records = evaluate(
