@@ -437,6 +437,22 @@ class TrackingCore:
             obs = tracking.observation(q_meas, self.qd, p_seen, Q_seen, now, later, phase)
         return obs, pos_err, ori_err, T_true
 
+    def privileged(self) -> dict:
+        """The truth of N envs, for teachers only (never the observation, never the classical baselines).
+
+        Returns:
+            ``q`` and ``qd`` (N, 6): the true (noise-free) joints and speeds; ``dh``: the true DH table of each
+            env (N ``DHTable``); ``flange``: the true flange poses (N, 4, 4); ``realism``: the env's terms
+            (the delay, the noise figures); ``pending``: (N,) the number of commands in flight (0 without a
+            delay).
+        """
+        T, _ = self._true_pose()
+        pending = np.zeros(self.n, dtype=np.int64)
+        if self.pipeline is not None:
+            pending = np.isfinite(self.pipeline.arrival).sum(axis=1)
+        return {"q": self.q.copy(), "qd": self.qd.copy(), "dh": list(self.true_dh), "flange": T,
+                "realism": self.realism, "pending": pending}
+
     def rewards(self, pos_err, ori_err) -> np.ndarray:
         """The env's reward of the true errors (N,)."""
         return tracking.reward(pos_err, ori_err, self.config.orientation_weight)

@@ -105,6 +105,16 @@ class UR3TrackingEnv(gym.Env):
         """The built-in reference of the current episode (None for a user reference)."""
         return self.core.references[0]
 
+    def privileged(self) -> dict:
+        """The truth, for a privileged teacher only: true joints, true DH table, true flange pose, the terms.
+
+        The observation never holds it and the classical controllers never read it (``TrackingCore.privileged``
+        lists the keys; here each for the one env: ``q`` (6,), ``dh`` a ``DHTable``, ``flange`` (4, 4)).
+        """
+        truth = self.core.privileged()
+        return {key: (value[0] if key in ("q", "qd", "dh", "flange", "pending") else value)
+                for key, value in truth.items()}
+
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """The true joint positions [rad] and velocities [rad/s], (6,) copies."""
         return self.core.q[0].copy(), self.core.qd[0].copy()

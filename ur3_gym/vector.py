@@ -259,6 +259,10 @@ class TrackingVectorEnv(VectorEnv):
 
     # ---------------------------------------------------------------------------------------------- misc
 
+    def privileged(self) -> dict:
+        """The truth of every env, for a privileged teacher only (``TrackingCore.privileged``)."""
+        return self.core.privileged()
+
     @property
     def episode_steps(self) -> np.ndarray:
         """Length [control steps] of each env's current episode, (N,) (a copy)."""
