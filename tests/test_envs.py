@@ -350,3 +350,47 @@ def test_on_track_is_per_step_and_is_success_remembers_a_miss():
     first_miss = on_track.index(False)
     assert all(success[:first_miss]) and not any(success[first_miss:])
     assert np.array_equal(np.array(success), np.cumprod(on_track).astype(bool))
+
+
+# ---------------------------------------------------------------------------------------------------- preview
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_preview_steps_adds_the_next_desired_poses_in_both_envs(k):
+    from ur3_gym.observation import OBS_SIZE, observation_size
+
+    env = gym.make("UR3CircleTracking-v0", sim="kinematic", randomize=True, preview_steps=k)
+    venv = gym.make_vec("UR3CircleTracking-v0", num_envs=2, vectorization_mode="vector_entry_point", sim="kinematic",
+                        randomize=True, preview_steps=k)
+    assert env.observation_space.shape == (observation_size(k),) == (OBS_SIZE + 7 * k,)
+    assert venv.single_observation_space.shape == (OBS_SIZE + 7 * k,)
+    obs, _ = env.reset(seed=3)
+    vobs, _ = venv.reset(seed=3)
+    table = env.unwrapped.table
+    n = env.unwrapped.n_steps
+    for step in range(n + 1):
+        preview = obs[OBS_SIZE:].reshape(k, 7)
+        for j in range(k):
+            i = min(step + 2 + j, n)  # the poses after the next instant; the last one repeats past the end
+            np.testing.assert_allclose(preview[j, :3], table.p[i], atol=1e-6)
+            np.testing.assert_allclose(preview[j, 3:], table.Q[i], atol=1e-6)
+        np.testing.assert_allclose(vobs[0], obs, atol=1e-6)
+        assert env.observation_space.contains(obs)
+        if step == n:
+            break
+        obs, _, terminated, truncated, _ = env.step(np.zeros(6))
+        vobs, *_ = venv.step(np.zeros((2, 6)))
+        assert not terminated
+    # Controllers read the first 39 entries and act the same with or without the preview.
+    from ur3_gym import controllers
+
+    ctrl = controllers.make("clik-dls", env)
+    np.testing.assert_array_equal(ctrl.predict(obs)[0], ctrl.predict(obs[:OBS_SIZE])[0])
+    env.close()
+    venv.close()
+
+
+@pytest.mark.parametrize("bad", [-1, 51, 1.5, True, "2"])
+def test_preview_steps_is_checked(bad):
+    with pytest.raises((TypeError, ValueError), match="preview_steps"):
+        gym.make("UR3CircleTracking-v0", sim="kinematic", preview_steps=bad)

@@ -45,7 +45,7 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym.names import did_you_mean
-from ur3_gym.observation import OBS_SIZE, obs_slice, obs_span
+from ur3_gym.observation import OBS_SIZE, obs_slice, obs_span, preview_steps_of
 from ur3_gym.robots import UR3_SPEC, RobotSpec, resolve_robot
 
 __all__ = [
@@ -73,6 +73,26 @@ _P_NEXT = obs_slice("desired_position")
 _Q_NEXT = obs_slice("desired_quaternion")
 _TWIST = obs_span("desired_linear_velocity", "desired_angular_velocity")  # raises if the table splits them
 _ERROR = obs_span("position_error", "orientation_error")
+
+
+def _checked_observation(observation) -> np.ndarray:
+    """The observation(s) as float64, checked: (39 + 7 k,) or (n, 39 + 7 k), finite.
+
+    The previewed poses of ``preview_steps`` (after the first 39 entries) are accepted and not read.
+    """
+    obs = np.asarray(observation, dtype=float)
+    ok = obs.ndim in (1, 2) and obs.shape[-1] >= OBS_SIZE
+    if ok:
+        try:
+            preview_steps_of(obs.shape[-1])
+        except ValueError:
+            ok = False
+    if not ok:
+        raise ValueError(f"observation: expected shape ({OBS_SIZE} + 7 k,) or (n, {OBS_SIZE} + 7 k) with k previewed "
+                         f"poses, got {obs.shape}")
+    if not np.isfinite(obs).all():
+        raise ValueError("observation: expected finite values, got NaN or inf")
+    return obs
 
 
 class Controller:
@@ -118,11 +138,7 @@ class Controller:
         Returns:
             ``(action, state)``: action (6,) or (n, 6) float32 in [-1, 1].
         """
-        obs = np.asarray(observation, dtype=float)
-        if obs.shape[-1:] != (OBS_SIZE,) or obs.ndim not in (1, 2):
-            raise ValueError(f"observation: expected shape ({OBS_SIZE},) or (n, {OBS_SIZE}), got {obs.shape}")
-        if not np.isfinite(obs).all():
-            raise ValueError("observation: expected finite values, got NaN or inf")
+        obs = _checked_observation(observation)
         if obs.ndim == 2:
             return np.stack([self._action(o) for o in obs]), state
         return self._action(obs), state
@@ -348,12 +364,8 @@ class DelayCompensatedCLIK(AdaptiveDLS):
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """Action(s) for an observation (39,) or a batch (n, 39); rows with ``episode_start`` forget their past."""
-        obs = np.asarray(observation, dtype=float)
-        if obs.shape[-1:] != (OBS_SIZE,) or obs.ndim not in (1, 2):
-            raise ValueError(f"observation: expected shape ({OBS_SIZE},) or (n, {OBS_SIZE}), got {obs.shape}")
-        if not np.isfinite(obs).all():
-            raise ValueError("observation: expected finite values, got NaN or inf")
-        batch = obs.reshape(-1, OBS_SIZE)
+        obs = _checked_observation(observation)
+        batch = obs.reshape(-1, obs.shape[-1])
         n, h = len(batch), len(self._weights)
         u = batch[:, _TWIST]
         if self._history is None or len(self._history) != n:

@@ -346,6 +346,8 @@ class TrackingCore:
             obs, pos_err, ori_err, T = tracking.observe(self.q, self.qd, now, later, phase, self.dh)
         else:
             obs, pos_err, ori_err, T = self._observe_real(now, later, phase)
+        if c.preview_steps:
+            obs = np.concatenate([obs, self._preview(slot, k, n_steps)], axis=1)
         on_track = tracking.success(pos_err, ori_err, c.success_position_threshold, c.success_orientation_threshold)
         limit = tracking.joint_limit_violation(self.q, self.q_min, self.q_max)
         contacts = np.zeros(self.n, dtype=np.int64)
@@ -381,6 +383,8 @@ class TrackingCore:
             rows = lambda x: tuple(v[None] for v in x)  # noqa: E731
             obs, pe, oe, T = self._observe_real(rows(now), rows(later), np.array([k / n]))
             obs, pos_err, ori_err, T = obs[0], float(pe[0]), float(oe[0]), T[0]
+        if c.preview_steps:
+            obs = np.concatenate([obs, self._preview(self.slot, self.k, self.n_steps)[0]])
         on_track = bool(tracking.success(pos_err, ori_err, c.success_position_threshold,
                                          c.success_orientation_threshold))
         q = self.q[0]
@@ -401,6 +405,13 @@ class TrackingCore:
             "actual_pose": T,
         }
         return obs, info, (pos_err, ori_err)
+
+    def _preview(self, slot, k, n_steps) -> np.ndarray:
+        """The preview row group (N, 7 p): desired poses at k + 2 .. k + 1 + p (the last one past the end)."""
+        p = self.config.preview_steps
+        idx = np.minimum(k[:, None] + 2 + np.arange(p), n_steps[:, None])  # (N, p)
+        poses = np.concatenate([self.bank.p[slot[:, None], idx], self.bank.Q[slot[:, None], idx]], axis=2)
+        return poses.reshape(self.n, -1).astype(np.float32)
 
     def _episode_success(self, on_track, limit, collision, started):
         """The episode's success so far: every step since the reset on track and no termination (N,)."""

@@ -75,7 +75,7 @@ class UR3TrackingEnv(gym.Env):
         self._default_n_steps = self.core.default_n_steps
         self.n_steps = self._default_n_steps
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        low, high = observation_bounds(self.robot)
+        low, high = observation_bounds(self.robot, c.preview_steps)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.table: tracking.ReferenceTable | None = None
         self._started = False

@@ -22,9 +22,12 @@ __all__ = [
     "OBS_FIELDS",
     "OBS_LAYOUT",
     "OBS_SIZE",
+    "PREVIEW_POSE_SIZE",
     "obs_slice",
     "obs_span",
     "observation_bounds",
+    "observation_size",
+    "preview_steps_of",
     "training_scale",
     "markdown_table",
 ]
@@ -115,6 +118,35 @@ for _field in OBS_FIELDS:
 OBS_SIZE = max(stop for _, stop in OBS_LAYOUT.values())
 
 
+# The preview row group (the env option ``preview_steps`` = k, off by default): after the fields above, the k
+# desired poses that follow the next control instant, each as position (3) and quaternion (4).
+PREVIEW_POSE_SIZE = 7
+
+
+def _preview_bound(robot: RobotSpec, k: int) -> np.ndarray:
+    one = np.concatenate([np.full(3, 1.5 * _reach_ratio(robot)), np.ones(4)])
+    return np.tile(one, k)
+
+
+def observation_size(preview_steps: int = 0) -> int:
+    """Length of the observation vector with ``preview_steps`` previewed poses."""
+    return OBS_SIZE + PREVIEW_POSE_SIZE * int(preview_steps)
+
+
+def preview_steps_of(size: int) -> int:
+    """The ``preview_steps`` of an observation of ``size`` entries.
+
+    Raises:
+        ValueError: ``size`` is not 39 + 7 k.
+    """
+    k, rest = divmod(int(size) - OBS_SIZE, PREVIEW_POSE_SIZE)
+    if k < 0 or rest:
+        raise ValueError(
+            f"observation: expected {OBS_SIZE} + {PREVIEW_POSE_SIZE} k entries (k previewed poses), got {size}"
+        )
+    return k
+
+
 def obs_slice(name: str) -> slice:
     """The slice of the observation vector that holds ``name`` (a key of ``OBS_LAYOUT``)."""
     if name not in OBS_LAYOUT:
@@ -135,23 +167,28 @@ def obs_span(*names: str) -> slice:
     return slice(slices[0].start, slices[-1].stop)
 
 
-def observation_bounds(robot: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) float32 bounds of the observation space for ``robot``."""
-    high = np.concatenate([f.bound_for(robot) for f in OBS_FIELDS])
-    low = np.concatenate([np.zeros(f.size) if f.non_negative else -f.bound_for(robot) for f in OBS_FIELDS])
+def observation_bounds(robot: RobotSpec, preview_steps: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) float32 bounds of the observation space for ``robot`` (and ``preview_steps`` poses)."""
+    high = np.concatenate([f.bound_for(robot) for f in OBS_FIELDS] + [_preview_bound(robot, preview_steps)])
+    low = np.concatenate([np.zeros(f.size) if f.non_negative else -f.bound_for(robot) for f in OBS_FIELDS]
+                         + [-_preview_bound(robot, preview_steps)])
     return low.astype(np.float32), high.astype(np.float32)
 
 
-def training_scale() -> np.ndarray:
-    """Typical magnitude of every entry, float32 of length OBS_SIZE: a policy sees obs divided by it."""
-    return np.concatenate([np.full(f.size, f.scale) for f in OBS_FIELDS]).astype(np.float32)
+def training_scale(preview_steps: int = 0) -> np.ndarray:
+    """Typical magnitude of every entry, float32 of the observation's length: a policy sees obs divided by it."""
+    preview = np.tile(np.concatenate([np.full(3, 0.5), np.ones(4)]), preview_steps)
+    return np.concatenate([np.full(f.size, f.scale) for f in OBS_FIELDS] + [preview]).astype(np.float32)
 
 
 def markdown_table() -> str:
-    """The docstring table of the fields: index range, description, unit."""
+    """The docstring table of the fields: index range, description, unit (the preview group last)."""
     rows = ["| Index | Observation | Unit |", "|---|---|---|"]
     for f in OBS_FIELDS:
         start, stop = OBS_LAYOUT[f.name]
         index = str(start) if stop - start == 1 else f"{start}-{stop - 1}"
         rows.append(f"| {index} | {f.description} | {f.unit} |")
+    rows.append(f"| {OBS_SIZE}-{OBS_SIZE}+{PREVIEW_POSE_SIZE}k-1 | with `preview_steps` = k > 0 only: the k desired "
+                "poses after the next control instant (position [m], then quaternion, each; the last pose repeats "
+                "past the end) | m, - |")
     return "\n".join(rows)

@@ -89,6 +89,17 @@ def _check_robot(name, value):
     return get_robot(value.lower())
 
 
+MAX_PREVIEW_STEPS = 50
+
+
+def _check_preview(name, value):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an integer number of poses, got {value!r} ({type(value).__name__})")
+    if not 0 <= int(value) <= MAX_PREVIEW_STEPS:
+        raise ValueError(f"{name}: expected 0..{MAX_PREVIEW_STEPS} poses, got {value}")
+    return int(value)
+
+
 def _check_realism(name, value):
     if isinstance(value, str) and ("=" in value or "," in value or value.strip().startswith("{")):
         return parse_realism(value)
@@ -145,6 +156,9 @@ ENV_OPTIONS: tuple[EnvOption, ...] = (
               "orientation error [rad] (5 deg) under which a step is on track"),
     EnvOption("render_size", tuple[int, int], (480, 360), _check_render_size,
               f"width and height of `rgb_array` frames (1..{MAX_RENDER_SIDE} pixels each)"),
+    EnvOption("preview_steps", int, 0, _check_preview,
+              "number k of desired poses after the next instant added to the observation (the preview row group "
+              "of the observation table); 0: none, the v0 observation"),
     EnvOption("realism", str | dict | Realism, "ideal", _check_realism,
               'the real arm\'s imperfections (`ur3_gym.realism`): `"ideal"` (all off), `"typical"`, a dict of '
               "fields (with an optional `\"preset\"`) or a `Realism`"),
@@ -186,6 +200,7 @@ class EnvConfig:
     success_position_threshold: float = 0.005
     success_orientation_threshold: float = math.radians(5.0)
     render_size: tuple[int, int] = (480, 360)
+    preview_steps: int = 0
     realism: Realism = dataclasses.field(default_factory=lambda: resolve_realism("ideal"))
 
     @classmethod

@@ -92,7 +92,7 @@ class TrackingVectorEnv(VectorEnv):
             "autoreset_mode": self.autoreset_mode,
         }
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        low, high = observation_bounds(self.robot)
+        low, high = observation_bounds(self.robot, c.preview_steps)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
