@@ -14,7 +14,8 @@ Usage: ``python baselines/results.py [--runs runs]``
    Without a ``RUNS`` folder the learned table is rebuilt from the stored ``baselines/results/learned_summary.json``.
 4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays. It
    leads with the test-suite leaderboard of ``baselines/leaderboard.py`` (from its stored
-   ``baselines/results/leaderboard/leaderboard.json``).
+   ``baselines/results/leaderboard/leaderboard.json``), then the robustness study of ``baselines/robustness.py``
+   (from ``baselines/results/robustness/robustness.json``).
 """
 
 import argparse
@@ -31,6 +32,7 @@ from ur3_gym.evaluation import evaluate, markdown_table
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
+import robustness  # noqa: E402  (baselines/robustness.py, beside this script)
 
 HERE = pathlib.Path(__file__).resolve().parent
 RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones
@@ -246,6 +248,11 @@ def main() -> None:
     sections = leaderboard.render(json.loads(board.read_text())) if board.is_file() else []
     if not sections:
         print(f"no {board}: the leaderboard is left out (python baselines/leaderboard.py)", file=sys.stderr)
+    study = results / "robustness" / "robustness.json"
+    if study.is_file():
+        sections += robustness.render(json.loads(study.read_text()))
+    else:
+        print(f"no {study}: the robustness study is left out (python baselines/robustness.py)", file=sys.stderr)
     sections += [
         "## Classical controllers (fixed references)\n", markdown_table(classical, suite),
         f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."

@@ -92,19 +92,19 @@ def _median(x, axis=-1):
     return np.median(x, axis=axis)
 
 
-def run(env_ids, size: int) -> dict:
-    """Score every controller in every condition; the JSON-ready results."""
-    results = {"suite": "test", "size": size, "controllers": list(CONTROLLERS), "seed": SEED,
+def run(env_ids, size: int, todo=None, specs=CONTROLLERS) -> dict:
+    """Score every controller of ``specs`` in every condition of ``todo`` (default all); JSON-ready results."""
+    results = {"suite": "test", "size": size, "controllers": list(specs), "seed": SEED,
                "typical": TYPICAL.as_dict(), "magnitudes": list(MAGNITUDES), "envs": {},
                "versions": {"ur3_gym": ur3_gym.__version__}}
-    todo = conditions()
+    todo = conditions() if todo is None else todo
     for env_id in env_ids:
         suite = suites.suite(env_id, "test", size)
         rows = []
         start = time.perf_counter()
         for n, (term, magnitude, realism) in enumerate(todo):
             venv = make_batch_env(env_id, size, {"realism": realism})
-            for spec in CONTROLLERS:
+            for spec in specs:
                 policy = controllers.make(spec, venv)
                 episodes = run_batch(venv, policy, suite.poses, SEED)
                 metrics = [episode_metrics(ep, venv) for ep in episodes]
@@ -187,10 +187,10 @@ def plot(data: dict, out: pathlib.Path) -> list[pathlib.Path]:
         fig, axes = plt.subplots(2, 4, figsize=(15, 7), sharey=True)
         for ax, term in zip(axes.flat, TERMS, strict=False):
             for spec in data["controllers"]:
-                xs = list(data["magnitudes"])
-                ys = [(_row(rows, "ideal", 0.0, spec) if m == 0 else _row(rows, term, m, spec))["median_rms_mm"]
-                      for m in xs]
-                ax.plot(xs, ys, marker="o", label=label(spec))
+                points = [(m, _row(rows, "ideal", 0.0, spec) if m == 0 else _row(rows, term, m, spec))
+                          for m in data["magnitudes"]]
+                points = [(m, r["median_rms_mm"]) for m, r in points if r is not None]  # a partial study
+                ax.plot(*zip(*points, strict=True), marker="o", label=label(spec))
             ax.set_title(term, fontsize=10)
             ax.set_xlabel("x typical value")
             ax.set_yscale("log")
