@@ -361,3 +361,25 @@ def test_same_seed_same_episode_under_typical():
         env.close()
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     assert runs[0][1] == runs[1][1]
+
+
+@pytest.mark.parametrize(
+    "realism", [{"control": "position"}, {"control": "position", "action_delay": 0.05, "velocity_time_constant": 0.03}]
+)
+def test_pybullet_follows_the_command_pipeline_as_the_kinematic_backend(realism):
+    """Delay, lag and position control act in PyBullet substep by substep: the same tracking error to 0.05 mm."""
+    from ur3_gym import controllers
+
+    rms = []
+    for sim in ("kinematic", "pybullet"):
+        env = gym.make("UR3CircleTracking-v0", sim=sim, realism=realism, duration=4.0)
+        ctrl = controllers.make("clik-adaptive-dls", env)
+        obs, _ = env.reset(seed=0)
+        errors, done = [], False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(ctrl.predict(obs)[0])
+            errors.append(info["position_error"])
+            done = terminated or truncated
+        env.close()
+        rms.append(math.sqrt(np.mean(np.square(errors))))
+    assert rms[1] == pytest.approx(rms[0], abs=5e-5)
