@@ -12,7 +12,8 @@ import zipfile
 
 from ur3_gym.names import did_you_mean
 
-__all__ = ["ALGORITHMS", "algorithm_class", "algorithm_table", "check_algorithm", "saved_algorithm", "saved_residual"]
+__all__ = ["ALGORITHMS", "algorithm_class", "algorithm_table", "check_algorithm", "saved_algorithm", "saved_attribute",
+           "saved_residual"]
 
 # name -> class name in stable_baselines3. The one place that lists the algorithms.
 _CLASS_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3"}
@@ -93,3 +94,14 @@ def saved_residual(path: str | pathlib.Path) -> dict | None:
         ValueError: The file is not a zip file or not a stable-baselines3 model.
     """
     return _read_data(pathlib.Path(path)).get("ur3_gym_residual")
+
+
+def saved_attribute(path: str | pathlib.Path, name: str):
+    """The JSON value of the model attribute ``name`` saved in the model file ``path`` (None if absent).
+
+    Read without loading the model: SB3 writes a model's JSON-able attributes into the zip's ``data``.
+
+    Raises:
+        ValueError: The file is not a zip file or not a stable-baselines3 model.
+    """
+    return _read_data(pathlib.Path(path)).get(name)

@@ -15,6 +15,11 @@ only has to learn what it misses.
   directly); ``ur3_gym.training.vec.ResidualVecEnv`` does it for a whole SB3 VecEnv at once.
 * ``base_actions``: a controller's actions of a batch of observations, in one set of array operations for the
   CLIK laws (the controllers' own ``predict`` loops over the rows).
+* ``gate_factors``: the optional singularity gate (``ResidualSpec.gate``): the residual is scaled by
+  ``g = floor + (1 - floor) * max(0, 1 - (sigma_min / eps)^2)``, sigma_min the smallest singular value of the
+  Jacobian at the observed joints. The factor follows the adaptive DLS's damping profile
+  (``lambda^2 = L^2 (1 - (sigma_min / eps)^2)`` below eps): the residual acts where the base damps its
+  solution and so leaves an error, and with ``floor = 0`` the agent is its base exactly elsewhere.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ __all__ = [
     "ResidualSpec",
     "base_actions",
     "combine",
+    "gate_factors",
     "make_base",
 ]
 
@@ -55,28 +61,45 @@ class ResidualSpec:
     Attributes:
         base: A built-in controller spec (``ur3_gym.controllers.BUILTIN_CONTROLLERS``), e.g. ``clik-dls:gain=10``.
         scale: Factor of the agent's action (> 0).
+        gate: eps of the singularity gate (``gate_factors``), or None for no gate.
+        gate_floor: The gate's factor far from singularities, in [0, 1].
     """
 
     base: str
     scale: float
+    gate: float | None = None
+    gate_floor: float = 0.0
 
     def __post_init__(self) -> None:
-        """Check the base spec (a built-in controller, not a model) and the scale."""
+        """Check the base spec (a built-in controller, not a model), the scale and the gate."""
         controllers.parse_controller_spec(self.base, label="--residual")  # a model spec is no controller
         if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"--residual-scale: expected a finite number > 0, got {self.scale!r}")
         object.__setattr__(self, "scale", float(self.scale))
+        if self.gate is not None:
+            if isinstance(self.gate, bool) or not isinstance(self.gate, (int, float)) or not (
+                math.isfinite(self.gate) and self.gate > 0
+            ):
+                raise ValueError(f"residual_gate: expected a number > 0 (eps of sigma_min) or null, got {self.gate!r}")
+            object.__setattr__(self, "gate", float(self.gate))
+        floor = self.gate_floor
+        if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0 <= floor <= 1:
+            raise ValueError(f"residual_gate_floor: expected a number in [0, 1], got {floor!r}")
+        object.__setattr__(self, "gate_floor", float(floor))
 
     def as_dict(self) -> dict:
-        """``{"base": ..., "scale": ...}``: what is saved with the model."""
-        return {"base": self.base, "scale": self.scale}
+        """``{"base": ..., "scale": ...}`` (and ``gate``, ``gate_floor`` with a gate): saved with the model."""
+        data = {"base": self.base, "scale": self.scale}
+        if self.gate is not None:
+            data.update(gate=self.gate, gate_floor=self.gate_floor)
+        return data
 
     @classmethod
     def from_dict(cls, data) -> ResidualSpec:
         """The spec saved with a model; ValueError when it is not one."""
-        if not isinstance(data, dict) or set(data) != {"base", "scale"}:
-            raise ValueError(f"residual spec: expected {{'base': SPEC, 'scale': S}}, got {data!r}")
-        return cls(str(data["base"]), data["scale"])
+        if not isinstance(data, dict) or not {"base", "scale"} <= set(data) <= {"base", "scale", "gate", "gate_floor"}:
+            raise ValueError(f"residual spec: expected {{'base': SPEC, 'scale': S[, 'gate': EPS]}}, got {data!r}")
+        return cls(str(data["base"]), data["scale"], data.get("gate"), data.get("gate_floor", 0.0))
 
 
 def make_base(
@@ -129,10 +152,29 @@ def base_actions(controller: Controller, obs) -> np.ndarray:
     return np.clip(qd / controller.robot.qd_max_array, -1.0, 1.0).astype(np.float32)
 
 
-def combine(base: np.ndarray, agent: np.ndarray, scale: float) -> np.ndarray:
-    """``clip(base + scale * clip(agent, -1, 1), -1, 1)`` as float32: what the env receives."""
+def combine(base: np.ndarray, agent: np.ndarray, scale: float, gate: np.ndarray | None = None) -> np.ndarray:
+    """``clip(base + scale * gate * clip(agent, -1, 1), -1, 1)`` as float32: what the env receives.
+
+    ``gate`` is one factor per row (``gate_factors``), or None for 1.
+    """
     agent = np.clip(np.asarray(agent, dtype=np.float32), -1.0, 1.0)
+    if gate is not None:
+        agent = agent * np.asarray(gate, dtype=np.float32).reshape(-1, 1)
     return np.clip(np.asarray(base, dtype=np.float32) + np.float32(scale) * agent, -1.0, 1.0).astype(np.float32)
+
+
+def gate_factors(spec: ResidualSpec, robot, obs) -> np.ndarray | None:
+    """The singularity gate's factor (n,) of each observation (n, 39 + 7 k), or None when ``spec`` has no gate.
+
+    ``floor + (1 - floor) * max(0, 1 - (sigma_min / eps)^2)``, sigma_min the smallest singular value of the
+    Jacobian of ``robot``'s nominal model at the observed joints: 1 at a singularity, ``floor`` from eps on.
+    """
+    if spec.gate is None:
+        return None
+    obs = np.asarray(obs, dtype=float).reshape(-1, np.shape(obs)[-1])
+    sigma = np.linalg.svd(kin.jacobian(obs[:, _Q], robot.dh), compute_uv=False)[:, -1]
+    closeness = np.maximum(0.0, 1.0 - (sigma / spec.gate) ** 2)
+    return (spec.gate_floor + (1.0 - spec.gate_floor) * closeness).astype(np.float32)
 
 
 class ResidualPolicy:
@@ -142,12 +184,14 @@ class ResidualPolicy:
         model: The agent (an SB3 model or anything with ``predict``).
         base: The base controller.
         scale: Factor of the agent's action.
+        spec: The residual spec, for its singularity gate (None: no gate).
     """
 
-    def __init__(self, model, base: Controller, scale: float) -> None:
+    def __init__(self, model, base: Controller, scale: float, spec: ResidualSpec | None = None) -> None:
         self.model = model
         self.base = base
         self.scale = float(scale)
+        self.spec = spec
         self.observation_space = getattr(model, "observation_space", None)
 
     @property
@@ -160,7 +204,8 @@ class ResidualPolicy:
         obs = np.asarray(observation)
         agent, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
         batch = obs.reshape(-1, obs.shape[-1])
-        action = combine(base_actions(self.base, batch), np.asarray(agent).reshape(len(batch), -1), self.scale)
+        gate = gate_factors(self.spec, self.base.robot, batch) if self.spec is not None else None
+        action = combine(base_actions(self.base, batch), np.asarray(agent).reshape(len(batch), -1), self.scale, gate)
         return (action if obs.ndim == 2 else action[0]), state
 
     def __repr__(self) -> str:
@@ -191,7 +236,9 @@ class ResidualActionWrapper(gym.Wrapper):
         """Step with the base controller's action plus ``scale * action``."""
         if self._obs is None:
             raise RuntimeError("step() called before reset(): call reset() first")
-        full = combine(base_actions(self.base, self._obs[None])[0], action, self.residual.scale)
+        gate = gate_factors(self.residual, self.base.robot, self._obs[None])
+        agent = np.asarray(action, dtype=np.float32).reshape(1, -1)
+        full = combine(base_actions(self.base, self._obs[None]), agent, self.residual.scale, gate)[0]
         obs, reward, terminated, truncated, info = self.env.step(full)
         self._obs = obs
         return obs, reward, terminated, truncated, info

@@ -1,8 +1,11 @@
 """Policy specs: ``analytic-ik``, ``clik-pinv:gain=10``, ... or ``ppo:PATH.zip``, parsed and turned into policies.
 
 The built-in controllers and their specs are ``ur3_gym.controllers``' (``BUILTIN_CONTROLLERS``,
-``parse_controller_spec``, ``make``); this module adds the SB3 models (``ppo|sac|td3:PATH.zip``) and their
-saved residual bases.
+``parse_controller_spec``, ``make``); this module adds the SB3 models (``ppo|sac|td3:PATH.zip``), their
+saved residual bases and their saved ``PolicyIO`` (``ur3_gym.training.transforms``: the features, the action
+scale and the ``preview_steps`` they were trained with). ``policy_env_kwargs`` says which env options a model
+needs (``evaluate`` builds that env for it), ``make_policy`` wraps the model so that it acts on the env's
+observations.
 """
 
 from __future__ import annotations
@@ -14,11 +17,13 @@ from dataclasses import dataclass
 import gymnasium as gym
 
 from ur3_gym import controllers
-from ur3_gym.algorithms import ALGORITHMS, algorithm_class, saved_algorithm
+from ur3_gym.algorithms import ALGORITHMS, algorithm_class, saved_algorithm, saved_attribute
 from ur3_gym.names import did_you_mean
+from ur3_gym.observation import observation_size, preview_steps_of
 from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 
-__all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec", "parse_policy_spec", "make_policy"]
+__all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec", "make_policy", "parse_policy_spec",
+           "policy_env_kwargs"]
 
 # The built-in controllers' registry (ur3_gym.controllers owns it): name -> (factory(robot, control_period,
 # **args), allowed arguments with defaults).
@@ -103,34 +108,74 @@ def parse_policy_spec(text: str) -> PolicySpec:
     return PolicySpec(text, parsed.name, parsed.args)
 
 
+def _policy_io(spec: PolicySpec, data, observation_shape=None):
+    """The model's ``PolicyIO`` (``ur3_gym.training.transforms``; needs SB3).
+
+    The saved one (``data``), or for a model saved before models carried one, the raw observation of its shape
+    (``observation_shape``).
+    """
+    from ur3_gym.training.transforms import PolicyIO
+
+    if data is None:
+        k = preview_steps_of(observation_shape[0]) if observation_shape else 0
+        return PolicyIO(preview_steps=k)
+    try:
+        return PolicyIO.from_dict(data)
+    except ValueError as err:
+        raise ValueError(f"policy {spec.text!r}: {err}") from None
+
+
+def policy_env_kwargs(spec: PolicySpec) -> dict:
+    """The env options the policy needs beyond the evaluation's (``{}`` for a controller).
+
+    ``{"preview_steps": k}`` for a model trained with k previewed poses (0 included), read from the model file
+    without loading it; ``{}`` for a model saved before models carried a ``PolicyIO`` (it observes 39 entries).
+    """
+    if spec.path is None:
+        return {}
+    from ur3_gym.training.transforms import IO_ATTRIBUTE
+
+    data = saved_attribute(spec.path, IO_ATTRIBUTE)
+    k = _policy_io(spec, data).preview_steps if data is not None else 0
+    return {"preview_steps": k}
+
+
 def make_policy(spec: PolicySpec, env: gym.Env):
     """The policy object (with SB3's ``predict``) for a spec, configured for ``env``'s robot, period and control mode.
 
     Args:
         spec: Parsed spec.
-        env: The environment the policy will act in.
+        env: The environment the policy will act in; for a model, one with the model's ``preview_steps``
+            (``policy_env_kwargs``).
 
     Returns:
-        A built-in controller, a loaded SB3 model, or for a model trained with ``train.py --residual`` a
-        ``ResidualPolicy`` of the model and its saved base controller and scale.
+        A built-in controller, a loaded SB3 model, or for a model with features or an action scale a
+        ``TrainedPolicy`` around it (``ur3_gym.training.transforms``), and for a model trained with
+        ``train.py --residual`` a ``ResidualPolicy`` of that and its saved base controller, scale and gate.
 
     Raises:
         ValueError: The model observes another shape than the environment gives, or its saved residual spec
-            is not one.
+            or policy io is not one.
     """
     if spec.path is None:
         return controllers.make(controllers.ControllerSpec(spec.text, spec.name, spec.args), env)
+    from ur3_gym.training.transforms import IO_ATTRIBUTE, TrainedPolicy
+
     model = algorithm_class(spec.name).load(spec.path, device="cpu")
-    if model.observation_space.shape != env.observation_space.shape:
+    io = _policy_io(spec, getattr(model, IO_ATTRIBUTE, None), model.observation_space.shape)
+    if env.observation_space.shape != (io.observation_size,) or model.observation_space.shape != (io.feature_size,):
         raise ValueError(
-            f"policy {spec.text!r}: model observes shape {model.observation_space.shape}, "
-            f"the environment gives {env.observation_space.shape}"
+            f"policy {spec.text!r}: model observes shape {(io.observation_size,)} (preview_steps="
+            f"{io.preview_steps}), the environment gives {env.observation_space.shape}"
+            + (f"; build the env with preview_steps={io.preview_steps}" if io.observation_size != observation_size()
+               else "")
         )
+    acting = TrainedPolicy(model, io) if io.wraps else model
     saved = getattr(model, RESIDUAL_ATTRIBUTE, None)
     if saved is None:
-        return model
+        return acting
     try:
         residual = ResidualSpec.from_dict(saved)
     except ValueError as err:
         raise ValueError(f"policy {spec.text!r}: {err}") from None
-    return ResidualPolicy(model, make_base(residual, env=env), residual.scale)
+    return ResidualPolicy(acting, make_base(residual, env=env), residual.scale, residual)

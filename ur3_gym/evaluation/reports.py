@@ -121,9 +121,7 @@ def markdown_table(records: list[dict], suite: dict | None = None) -> str:
             out.append(suite_table(rows))
             continue
         out.append(f"### {env_id}, {sim} backend ({rows[0]['episodes']} episode(s) each)\n")
-        if "env_kwargs" in rows[0]:
-            kwargs = ", ".join(f"{k}={v}" for k, v in rows[0]["env_kwargs"].items())
-            out.append(f"env kwargs: {kwargs}\n")
+        out += _env_kwargs_lines(rows)
         out.append("| " + " | ".join(c[0] for c in _TABLE_COLUMNS) + " |")
         out.append("|" + "---|" * len(_TABLE_COLUMNS))
         for r in rows:
@@ -368,6 +366,19 @@ def _suite_row(label: str, stats: dict, step_time: float | None) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
+def _env_kwargs_lines(records: list[dict]) -> list[str]:
+    """The first record's env kwargs, then each record's that differ (a model's own ``preview_steps``)."""
+    if "env_kwargs" not in records[0]:
+        return []
+    first = records[0]["env_kwargs"]
+    lines = ["env kwargs: " + ", ".join(f"{k}={v}" for k, v in first.items()) + "\n"]
+    for r in records[1:]:
+        diff = {k: v for k, v in r.get("env_kwargs", first).items() if first.get(k) != v}
+        if diff:
+            lines.append(f"{r['policy']} runs with " + ", ".join(f"{k}={v}" for k, v in diff.items()) + "\n")
+    return lines
+
+
 def suite_table(records: list[dict]) -> str:
     """Markdown tables of one (environment, backend, held-out suite): every reference, then the hard subset.
 
@@ -379,8 +390,7 @@ def suite_table(records: list[dict]) -> str:
         f"### {first['env_id']}, {first['sim']} backend, {first['suite']} suite "
         f"({first['statistics']['n']} references, {n_hard} hard)\n"
     ]
-    if "env_kwargs" in first:
-        out.append("env kwargs: " + ", ".join(f"{k}={v}" for k, v in first["env_kwargs"].items()) + "\n")
+    out += _env_kwargs_lines(records)
     head = "| " + " | ".join(_SUITE_HEADER) + " |\n|" + "---|" * len(_SUITE_HEADER)
     out += ["All references (95 % bootstrap CIs in brackets):\n", head]
     out += [_suite_row(r["policy"], r["statistics"], r["mean_step_time_s"]) for r in records]

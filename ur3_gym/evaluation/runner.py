@@ -20,7 +20,13 @@ import numpy as np
 
 import ur3_gym
 from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
-from ur3_gym.evaluation.policies import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
+from ur3_gym.evaluation.policies import (
+    DEFAULT_POLICIES,
+    PolicySpec,
+    make_policy,
+    parse_policy_spec,
+    policy_env_kwargs,
+)
 from ur3_gym.evaluation.reports import (
     check_out,
     format_number,
@@ -144,17 +150,33 @@ def _run_combination(env, env_id, sim, spec, policy, plan, suite_name):
 
 
 def _evaluate_env(env_id, sim, specs, suites, run, progress):
-    """Records, episode rows and {suite: [(spec, first episode, all episodes' metrics)]} on one (env, backend)."""
+    """Records, episode rows and {suite: [(spec, first episode, all episodes' metrics)]} on one (env, backend).
+
+    Each policy acts in an env with the options it needs (``policies.policy_env_kwargs``: a model's
+    ``preview_steps``), over the evaluation's: policies that need the same options share one env, and every
+    env runs the same references with the same reset seeds (an option that only adds observation entries
+    changes no episode), so all policies are scored on the same episodes.
+    """
     kwargs = {"sim": sim, **run["env_kwargs"]}
-    resolved = resolved_env_kwargs(env_id, kwargs)
     records, rows, per_suite = [], [], {name: [] for name in suites}
-    env = gym.make(env_id, **kwargs)
+    envs: list[tuple[dict, gym.Env, dict]] = []  # (resolved kwargs, env, plans): one per distinct option set
+
+    def env_for(spec):
+        own = {**kwargs, **policy_env_kwargs(spec)}
+        resolved = resolved_env_kwargs(env_id, own)
+        for known, env, plans in envs:
+            if known == resolved:
+                return known, env, plans
+        env = gym.make(env_id, **own)
+        envs.append((resolved, env, {}))
+        plans = envs[-1][2]
+        for name in suites:
+            plans[name] = _episode_plan(env, name, run["episodes"], run["seed"], run["options"], run["suite_size"])
+        return resolved, env, plans
+
     try:
-        plans = {
-            name: _episode_plan(env, name, run["episodes"], run["seed"], run["options"], run["suite_size"])
-            for name in suites
-        }
         for spec in specs:
+            resolved, env, plans = env_for(spec)
             policy = make_policy(spec, env)
             for name in suites:
                 tic = time.perf_counter()
@@ -165,7 +187,8 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress):
                 per_suite[name].append((spec, eps[0], new_rows))
                 progress.report(env_id, sim, spec, record, time.perf_counter() - tic)
     finally:
-        env.close()
+        for _, env, _ in envs:
+            env.close()
     return records, rows, per_suite
 
 

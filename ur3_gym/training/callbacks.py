@@ -2,26 +2,67 @@
 
 Model selection: ``FixedReferenceEval`` (training on the fixed reference) scores one episode on it;
 ``ValidationSuiteEval`` (training with ``randomize=True``) scores the validation suite (``ur3_gym.suites``),
-never the test suite, by the median over its references of the per-episode RMS position error. Both append a
-row to ``RUN/eval/curve.csv`` and keep ``RUN/best_model.zip``.
+never the test suite, by the median over its references of the per-episode RMS position error (or, with
+``selection``, their mean or the mean over the hard references, where a residual agent's gain is). Both append
+a row to ``RUN/eval/curve.csv`` (``rms_position_error_m`` is the median; ``score`` the selection's figure;
+``wall_s`` the seconds since the run started) and keep ``RUN/best_model.zip``. ``LogStdCap`` caps PPO's
+exploration std.
 """
 
 from __future__ import annotations
 
 import csv
+import math
 import pathlib
+import time
 from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
+import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 from ur3_gym.evaluation import episode_metrics, run_episode
 from ur3_gym.suites import suite_for_env
 
-__all__ = ["TrackingMetrics", "FixedReferenceEval", "ValidationSuiteEval"]
+__all__ = ["CURVE_HEADER", "FixedReferenceEval", "LogStdCap", "TrackingMetrics", "ValidationSuiteEval"]
 
-CURVE_HEADER = "timesteps,rms_position_error_m,rms_orientation_error_rad,return,steps\n"
+CURVE_HEADER = ("timesteps,rms_position_error_m,rms_orientation_error_rad,return,steps,"
+                "mean_rms_position_error_m,hard_mean_rms_position_error_m,score,wall_s\n")  # fmt: skip
+# The header of the curves written before the selection columns (a resumed run keeps its file's columns).
+_OLD_HEADER = "timesteps,rms_position_error_m,rms_orientation_error_rad,return,steps\n"
+
+
+class LogStdCap(BaseCallback):
+    """Caps PPO's state-independent exploration std: ``log_std <= log_std_max`` before every rollout.
+
+    SB3's Gaussian policy learns ``log_std`` freely; on these tasks its std grows back above the size of the
+    error the policy has to resolve (issue 18: 0.056-0.088 in normalised joint speed, 3-6 mm of flange motion
+    a step). A clamp before each rollout bounds the noise the rollouts see.
+
+    Args:
+        log_std_max: The cap (e.g. -4.0: std <= 0.018).
+    """
+
+    def __init__(self, log_std_max: float) -> None:
+        super().__init__()
+        self.log_std_max = float(log_std_max)
+
+    def _clamp(self) -> None:
+        log_std = getattr(self.model.policy, "log_std", None)
+        if log_std is None:
+            raise ValueError("log_std_max: the policy has no state-independent log_std (PPO and A2C have)")
+        with torch.no_grad():
+            log_std.clamp_(max=self.log_std_max)
+
+    def _on_training_start(self) -> None:
+        self._clamp()
+
+    def _on_rollout_start(self) -> None:
+        self._clamp()
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class TrackingMetrics(BaseCallback):
@@ -76,17 +117,24 @@ class _ModelSelection(BaseCallback):
         self.policy = policy or (lambda model: model)
         self.best = np.inf
         self.next_eval = 0
+        self.wall_offset = 0.0
+        self.started = time.time()
         self.curve = self.run_dir / "eval" / "curve.csv"
         self.curve.parent.mkdir(parents=True, exist_ok=True)
+        self.columns = CURVE_HEADER
         if not self.curve.exists():
             self.curve.write_text(CURVE_HEADER)
-        else:  # resumed run: keep the best so far
+        else:  # resumed run: keep the best so far, and the file's columns
             with self.curve.open() as f:
+                self.columns = f.readline()
+                f.seek(0)
                 rows = list(csv.DictReader(f))
             if rows:
-                self.best = min(float(r["rms_position_error_m"]) for r in rows)
+                self.best = min(float(r.get("score") or r["rms_position_error_m"]) for r in rows)
+                self.wall_offset = float(rows[-1].get("wall_s") or 0.0)
 
     def _on_training_start(self) -> None:
+        self.started = time.time()
         self.next_eval = self.num_timesteps + self.eval_freq
         if self.num_timesteps == 0:  # a fresh run: the untrained model (a residual agent's base) is a candidate
             self.evaluate()
@@ -98,21 +146,31 @@ class _ModelSelection(BaseCallback):
         return True
 
     def score(self, policy) -> dict:
-        """``rms_position_error_m``, ``rms_orientation_error_rad``, ``return`` and ``steps`` of ``policy``."""
+        """``rms_position_error_m``, ``rms_orientation_error_rad``, ``return``, ``steps`` and ``score`` of ``policy``.
+
+        ``score`` is what selection minimises; ``mean_rms_position_error_m`` and
+        ``hard_mean_rms_position_error_m`` (NaN without hard references) are recorded beside it.
+        """
         raise NotImplementedError
 
     def evaluate(self) -> dict:
         """Run one evaluation now; return its metrics."""
         m = self.score(self.policy(self.model))
-        rms_p, rms_o, ret = m["rms_position_error_m"], m["rms_orientation_error_rad"], m["return"]
+        rms_p, rms_o, ret, score = m["rms_position_error_m"], m["rms_orientation_error_rad"], m["return"], m["score"]
+        wall = self.wall_offset + time.time() - self.started
         self.logger.record("eval/rms_position_error_m", rms_p)
         self.logger.record("eval/rms_orientation_error_rad", rms_o)
         self.logger.record("eval/return", ret)
+        self.logger.record("eval/score", score)
         self.logger.dump(self.num_timesteps)
+        row = f"{self.num_timesteps},{float(rms_p)!r},{float(rms_o)!r},{float(ret)!r},{m['steps']}"
+        if self.columns != _OLD_HEADER:
+            mean, hard = m.get("mean_rms_position_error_m", rms_p), m.get("hard_mean_rms_position_error_m", math.nan)
+            row += f",{float(mean)!r},{float(hard)!r},{float(score)!r},{wall:.2f}"
         with self.curve.open("a") as f:  # full precision: the leaderboard reads the selected step back from it
-            f.write(f"{self.num_timesteps},{float(rms_p)!r},{float(rms_o)!r},{float(ret)!r},{m['steps']}\n")
-        if rms_p < self.best:
-            self.best = rms_p
+            f.write(row + "\n")
+        if score < self.best:
+            self.best = score
             self.model.save(self.run_dir / "best_model.zip")
         return m
 
@@ -132,15 +190,19 @@ class FixedReferenceEval(_ModelSelection):
         self.eval_env = eval_env
 
     def score(self, policy) -> dict:  # noqa: D102
-        return episode_metrics(run_episode(self.eval_env, policy, seed=0), self.eval_env)
+        m = episode_metrics(run_episode(self.eval_env, policy, seed=0), self.eval_env)
+        return {**m, "score": m["rms_position_error_m"], "mean_rms_position_error_m": m["rms_position_error_m"]}
 
 
 class ValidationSuiteEval(_ModelSelection):
     """Evaluates the validation suite every ``eval_freq`` steps; keeps the best model by its median RMS error.
 
-    The score is the median over the references of the per-episode RMS position error (the orientation
-    error likewise; the return is the mean). With ``vector_env`` (a native ``TrackingVectorEnv`` of as many
-    envs as references) every reference runs at once, one batched ``predict`` per step; otherwise the
+    The curve's error is the median over the references of the per-episode RMS position error (the
+    orientation error likewise; the return is the mean). The selection score is that median, or with
+    ``selection="mean"`` the mean over the references (a residual's gain on the few hard references moves the
+    mean, rarely the median), or with ``"hard_mean"`` the mean over the hard references (``suites``' tags; the
+    mean of all where the first ``size`` hold none). With ``vector_env`` (a native ``TrackingVectorEnv`` of as
+    many envs as references) every reference runs at once, one batched ``predict`` per step; otherwise the
     references run one after the other in ``eval_env``.
 
     Args:
@@ -150,13 +212,18 @@ class ValidationSuiteEval(_ModelSelection):
         size: Number of validation references (the first ``size`` of the suite).
         policy: Turns the model into the acting policy; default the model.
         vector_env: Native vector env with ``size`` envs, or None.
+        selection: "median", "mean" or "hard_mean".
     """
 
-    def __init__(self, eval_env, run_dir, eval_freq, size, policy=None, vector_env=None) -> None:
+    def __init__(self, eval_env, run_dir, eval_freq, size, policy=None, vector_env=None, selection="median") -> None:
         super().__init__(run_dir, eval_freq, policy)
+        if selection not in ("median", "mean", "hard_mean"):
+            raise ValueError(f"selection: expected 'median', 'mean' or 'hard_mean', got {selection!r}")
+        self.selection = selection
         self.eval_env = eval_env
         self.vector_env = vector_env
         self.suite = suite_for_env(eval_env, "validation", size)
+        self.hard = np.array([tags.hard for tags in self.suite.tags], dtype=bool)
         if vector_env is not None and vector_env.num_envs != len(self.suite):
             raise ValueError(f"vector_env: expected {len(self.suite)} envs, got {vector_env.num_envs}")
 
@@ -168,8 +235,14 @@ class ValidationSuiteEval(_ModelSelection):
             ret, steps = float(np.mean([m["return"] for m in ms])), int(sum(m["steps"] for m in ms))
         else:
             pos, ori, ret, steps = _batched_suite_errors(self.vector_env, policy, self.suite.poses)
+        pos = np.asarray(pos)
+        mean = float(np.mean(pos))
+        hard = float(np.mean(pos[self.hard])) if self.hard.any() else math.nan
+        score = {"median": float(np.median(pos)), "mean": mean,
+                 "hard_mean": hard if self.hard.any() else mean}[self.selection]  # fmt: skip
         return {"rms_position_error_m": float(np.median(pos)), "rms_orientation_error_rad": float(np.median(ori)),
-                "return": ret, "steps": steps}  # fmt: skip
+                "return": ret, "steps": steps, "mean_rms_position_error_m": mean,
+                "hard_mean_rms_position_error_m": hard, "score": score}  # fmt: skip
 
 
 def _batched_suite_errors(venv, policy, poses):
@@ -178,8 +251,10 @@ def _batched_suite_errors(venv, policy, poses):
     K = len(poses)
     sq_p, sq_o, ret, n = np.zeros(K), np.zeros(K), np.zeros(K), np.zeros(K, dtype=int)
     running = np.ones(K, dtype=bool)
+    start = np.ones(K, dtype=bool)  # stateful policies (the error integral, a Smith predictor) restart here
     while running.any():
-        action, _ = policy.predict(obs, deterministic=True)
+        action, _ = policy.predict(obs, episode_start=start, deterministic=True)
+        start = np.zeros(K, dtype=bool)
         obs, reward, terminated, truncated, info = venv.step(np.asarray(action, dtype=np.float32))
         sq_p[running] += np.asarray(info["position_error"])[running] ** 2
         sq_o[running] += np.asarray(info["orientation_error"])[running] ** 2

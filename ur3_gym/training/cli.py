@@ -19,6 +19,7 @@ from ur3_gym.cliutil import (
     resolve_sim,
     run_command,
 )
+from ur3_gym.training.config import parse_overrides
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, run_folder_for_resume, train
 from ur3_gym.training.vec import VEC_KINDS
 
@@ -46,6 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--residual-scale", type=float, default=None, metavar="S",
                    help="factor of the agent's action in a residual agent (default 0.1)")  # fmt: skip
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="hyperparameter YAML keyed by env id")
+    p.add_argument("--variant", default=None, metavar="NAME",
+                   help="a named override set of the config entry (its 'variants', e.g. precision)")  # fmt: skip
+    p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="hyperparameters over the config's, values as YAML, dotted keys nest: "
+                   "learning_rate=lin_6e-4 target_kl=0.02 policy_kwargs.log_std_init=-4 features=[heading,sincos] "
+                   "normalize_reward=true")  # fmt: skip
     p.add_argument("--out", default=None,
                    help="run folder, new or empty (default runs/ALGO_ENV_sSEED, or the --resume run)")  # fmt: skip
     p.add_argument("--resume", default=None, help="run folder or checkpoint .zip to continue from")
@@ -77,6 +84,7 @@ def _run(argv: list[str] | None) -> int:
         env_kwargs = {"sim": sims[0], **env_kwargs}
     if args.residual_scale is not None and not args.residual:
         raise ValueError("--residual-scale: only with --residual SPEC")
+    overrides = parse_overrides(args.hp)
     seed = args.seed
     if seed < 0:
         seed = draw_seed()
@@ -93,7 +101,8 @@ def _run(argv: list[str] | None) -> int:
                       n_envs=args.n_envs, env_kwargs=env_kwargs, config=args.config, resume=args.resume,
                       progress_bar=not args.no_progress, command=command, overwrite=args.overwrite,
                       vec=args.vec, residual=args.residual,
-                      residual_scale=0.1 if args.residual_scale is None else args.residual_scale)  # fmt: skip
+                      residual_scale=0.1 if args.residual_scale is None else args.residual_scale,
+                      variant=args.variant, overrides=overrides)  # fmt: skip
     except KeyboardInterrupt:
         print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
         return 130

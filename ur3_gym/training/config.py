@@ -4,7 +4,13 @@ A file maps ``default`` and env ids to algorithms, and each algorithm to its key
 constructor arguments plus the run keys of ``RUN_KEYS``. Every name is checked (an unknown env id,
 algorithm, hyperparameter or policy argument is an error with the close matches, wherever it is) and every
 value against the type SB3 annotates (``learning_rate: fast`` is an error). ``activation_fn`` is a name looked
-up in a table, never evaluated.
+up in a table, never evaluated. A schedule is a string (``learning_rate: lin_6e-4``, rl-zoo3's form;
+``ur3_gym.training.schedules``) where SB3 takes a callable.
+
+An algorithm entry may hold ``native`` (overrides for the native vector env) and ``variants``: named override
+sets (``variants: {precision: {...}}``) that ``train(variant=NAME)`` / ``train.py --variant NAME`` applies
+last, merged over ``default`` and the env's entry like the rest (a task's variant can add its own action
+scale). ``train(overrides=...)`` / ``train.py --hp KEY=VALUE`` override single keys on top, checked the same way.
 """
 
 from __future__ import annotations
@@ -23,11 +29,42 @@ import yaml
 import ur3_gym
 from ur3_gym.algorithms import ALGORITHMS, algorithm_class
 from ur3_gym.names import did_you_mean
+from ur3_gym.training.schedules import is_schedule_text, parse_schedule
+from ur3_gym.training.transforms import PolicyIO, RewardSpec
 
-__all__ = ["ACTIVATIONS", "NATIVE_KEY", "RUN_KEYS", "load_config", "read_config", "check_config"]
+__all__ = ["ACTIVATIONS", "NATIVE_KEY", "RUN_KEYS", "SELECTIONS", "VARIANTS_KEY", "apply_overrides", "check_config",
+           "load_config", "parse_overrides", "read_config"]  # fmt: skip
 
-# Keys of an algorithm entry that are not SB3 constructor arguments, with their types and checks.
-RUN_KEYS: dict[str, tuple[type, str]] = {
+# Model-selection scores of the validation suite (``callbacks.ValidationSuiteEval``).
+SELECTIONS = ("median", "mean", "hard_mean")
+
+
+def _check_with(build):
+    def check(where: str, value) -> None:
+        try:
+            build(value)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{where}: {err}") from None
+
+    return check
+
+
+def _unit_interval(where: str, value) -> None:
+    if not 0 <= value <= 1:
+        raise ValueError(f"{where}: expected a number in [0, 1], got {value!r}")
+
+
+def _one_of(choices):
+    def check(where: str, value) -> None:
+        if value not in choices:
+            raise ValueError(f"{where}: expected one of {list(choices)}, got {value!r}")
+
+    return check
+
+
+# Keys of an algorithm entry that are not SB3 constructor arguments, with their types and checks (a rule
+# name, or a function (where, value) that raises ValueError).
+RUN_KEYS: dict[str, tuple[object, object]] = {
     "n_timesteps": (int, "positive"),
     "n_envs": (int, "positive"),
     "policy": (str, ""),
@@ -36,9 +73,22 @@ RUN_KEYS: dict[str, tuple[type, str]] = {
     "eval_freq": (int, "positive"),
     "checkpoint_freq": (int, "positive"),
     "validation_size": (int, "positive"),
+    # Issue 18's training settings, all off by default (the transforms: ur3_gym.training.transforms).
+    "action_scale": (float | list[float], _check_with(lambda v: PolicyIO(action_scale=v))),
+    "log_std_max": (float, ""),
+    "training_reward": (dict, _check_with(RewardSpec.from_config)),
+    "normalize_reward": (bool, ""),
+    "features": (list[str], _check_with(lambda v: PolicyIO(features=tuple(v)))),
+    "preview_steps": (int, "non-negative"),
+    "selection": (str, _one_of(SELECTIONS)),
+    "residual_log_std_init": (float, ""),
+    "residual_gate": (float | None, "positive"),
+    "residual_gate_floor": (float, _unit_interval),
 }
 # SB3 constructor arguments that train() sets itself.
 _SET_BY_TRAIN = ("env", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model", "action_noise")
+# An algorithm entry's named override sets (``train(variant=NAME)``).
+VARIANTS_KEY = "variants"
 # Policy arguments that train() sets itself or that need objects YAML cannot hold.
 _POLICY_SET_BY_TRAIN = ("observation_space", "action_space", "lr_schedule", "features_extractor_class",
                         "optimizer_class")  # fmt: skip
@@ -82,13 +132,25 @@ def _type_text(annotation) -> str:
     if typing.get_origin(annotation) in (typing.Union, types.UnionType):
         return " or ".join(_type_text(a) for a in typing.get_args(annotation))
     if typing.get_origin(annotation) is collections.abc.Callable:
-        return "a schedule (not expressible in YAML)"
+        return "a schedule (lin_<number>)"
     if annotation is type(None):
         return "null"
     return getattr(annotation, "__name__", None) or str(annotation)
 
 
+def _takes_callable(annotation) -> bool:
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return any(_takes_callable(a) for a in typing.get_args(annotation))
+    return typing.get_origin(annotation) is collections.abc.Callable or annotation is collections.abc.Callable
+
+
 def _check_value(where: str, value, annotation) -> None:
+    if is_schedule_text(value) and _takes_callable(annotation):
+        try:
+            parse_schedule(value)
+        except ValueError as err:
+            raise ValueError(f"{where}: {err}") from None
+        return
     if _matches(value, annotation):
         return
     hint = ""
@@ -100,8 +162,10 @@ def _check_value(where: str, value, annotation) -> None:
 def _check_run_key(where: str, key: str, value) -> None:
     kind, rule = RUN_KEYS[key]
     _check_value(where, value, kind)
-    if (rule == "positive" and value <= 0) or (rule == "non-negative" and value < 0):
-        raise ValueError(f"{where}: expected a {rule} {kind.__name__}, got {value!r}")
+    if callable(rule):
+        rule(where, value)
+    elif value is not None and ((rule == "positive" and value <= 0) or (rule == "non-negative" and value < 0)):
+        raise ValueError(f"{where}: expected a {rule} {_type_text(kind)}, got {value!r}")
 
 
 def _check_policy_kwargs(where: str, raw, policy_class: type) -> None:
@@ -131,11 +195,16 @@ def _check_algorithm_entry(where: str, algo: str, entry, nested: bool = False) -
     params = inspect.signature(cls.__init__).parameters
     allowed = [*RUN_KEYS, *(k for k in params if k not in ("self", "policy", *_SET_BY_TRAIN))]
     if not nested:
-        allowed.append(NATIVE_KEY)
+        allowed += [NATIVE_KEY, VARIANTS_KEY]
     for key, value in entry.items():
         here = f"{where}.{key}"
         if key == NATIVE_KEY and not nested:
             _check_algorithm_entry(here, algo, value, nested=True)
+        elif key == VARIANTS_KEY and not nested:
+            if not isinstance(value, dict):
+                raise ValueError(f"{here}: expected a mapping of variant names to hyperparameters, got {value!r}")
+            for name, variant in value.items():
+                _check_algorithm_entry(f"{here}.{name}", algo, variant, nested=True)
         elif key in RUN_KEYS:
             _check_run_key(here, key, value)
         elif key not in allowed:
@@ -213,25 +282,27 @@ def _deep_merge(base: dict, override: dict) -> dict:
     return out
 
 
-def load_config(path: str | pathlib.Path, env_id: str, algo: str, vec: str | None = None) -> dict:
+def load_config(path: str | pathlib.Path, env_id: str, algo: str, vec: str | None = None,
+                variant: str | None = None) -> dict:  # fmt: skip
     """Hyperparameters of ``algo`` on ``env_id``: the file's ``default`` entry overridden by the env's.
 
     With ``vec="native"`` the entry's ``native`` overrides (the large-batch settings) are applied on top;
-    otherwise they are dropped.
+    otherwise they are dropped. Then the ``variants`` entry ``variant`` (if given) on top of everything.
 
     Args:
         path: YAML file.
         env_id: Environment id.
         algo: Algorithm name.
         vec: How the training envs are vectorised ("native", "dummy", "subproc" or None).
+        variant: A name of the entry's ``variants``, or None.
 
     Returns:
-        The resolved hyperparameters.
+        The resolved hyperparameters (without ``native`` and ``variants``).
 
     Raises:
         ValueError: The file is missing, not YAML, has a wrong name or value anywhere, or has no entry for
             ``algo`` (neither under ``default`` nor under ``env_id``: an explicit ``algo: {}`` means SB3's
-            defaults).
+            defaults), or no variant ``variant``.
     """
     data = read_config(path)
     default, specific = data["default"] or {}, data.get(env_id) or {}
@@ -242,4 +313,57 @@ def load_config(path: str | pathlib.Path, env_id: str, algo: str, vec: str | Non
         )
     hp = _deep_merge(default.get(algo) or {}, specific.get(algo) or {})
     native = hp.pop(NATIVE_KEY, None) or {}
-    return _deep_merge(hp, native) if vec == "native" else hp
+    variants = hp.pop(VARIANTS_KEY, None) or {}
+    if vec == "native":
+        hp = _deep_merge(hp, native)
+    if variant is None:
+        return hp
+    if variant not in variants:
+        raise ValueError(
+            f"config {pathlib.Path(path).name}: no variant {variant!r} of {algo} for {env_id}; "
+            f"variants: {sorted(variants)}.{did_you_mean(str(variant), list(variants))}"
+        )
+    return _deep_merge(hp, variants[variant] or {})
+
+
+def parse_overrides(items) -> dict:
+    """``["KEY=VALUE", ...]`` (``train.py --hp``) -> a nested dict; values read as YAML, dotted keys nest.
+
+    ``learning_rate=lin_6e-4``, ``target_kl=0.02``, ``features=[heading,sincos]``,
+    ``policy_kwargs.log_std_init=-4`` (into ``policy_kwargs``), ``training_reward.action_rate=0.1``.
+
+    Raises:
+        ValueError: An item that is not KEY=VALUE, or a value that is not YAML.
+    """
+    out: dict = {}
+    for item in items or ():
+        key, eq, text = str(item).partition("=")
+        if not eq or not key or any(not part.isidentifier() for part in key.split(".")):
+            raise ValueError(f"--hp: expected KEY=VALUE (KEY may be dotted: policy_kwargs.log_std_init), got {item!r}")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ValueError(f"--hp {item}: the value is not YAML") from None
+        *parents, last = key.split(".")
+        here = out
+        for part in parents:
+            here = here.setdefault(part, {})
+            if not isinstance(here, dict):
+                raise ValueError(f"--hp {item}: {part} is given both as a value and as a mapping")
+        here[last] = value
+    return out
+
+
+def apply_overrides(hp: dict, overrides: dict | None, algo: str, where: str = "--hp") -> dict:
+    """``hp`` with ``overrides`` merged over it (mappings merge, values replace), checked as a config entry.
+
+    Raises:
+        ValueError: A wrong name or value, as in a file.
+    """
+    if not overrides:
+        return hp
+    if not isinstance(overrides, dict):
+        raise ValueError(f"{where}: expected a mapping of hyperparameters, got {overrides!r}")
+    merged = _deep_merge(hp, overrides)
+    _check_algorithm_entry(where, algo, merged, nested=True)
+    return merged

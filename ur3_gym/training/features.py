@@ -7,7 +7,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from ur3_gym.observation import OBS_SIZE, training_scale
+from ur3_gym.observation import preview_steps_of, training_scale
 
 __all__ = ["TrackingFeatures"]
 
@@ -19,16 +19,19 @@ class TrackingFeatures(BaseFeaturesExtractor):
     similar sizes and a saved model is self-contained: the scale is a buffer of the saved state.
 
     Args:
-        observation_space: The environments' observation space, ``(OBS_SIZE,)``.
+        observation_space: The environments' observation space, ``(39 + 7 k,)`` with ``preview_steps`` = k.
     """
 
     def __init__(self, observation_space: gym.spaces.Box) -> None:
-        if observation_space.shape != (OBS_SIZE,):
-            raise ValueError(
-                f"TrackingFeatures: expected observations of shape ({OBS_SIZE},), got {observation_space.shape}"
-            )
-        super().__init__(observation_space, features_dim=OBS_SIZE)
-        scale = (1.0 / training_scale().astype(np.float64)).astype(np.float32)
+        shape = observation_space.shape
+        try:
+            if len(shape) != 1:
+                raise ValueError(f"expected a vector, got shape {shape}")
+            k = preview_steps_of(shape[0])
+        except ValueError as err:
+            raise ValueError(f"TrackingFeatures: {err}") from None
+        super().__init__(observation_space, features_dim=shape[0])
+        scale = (1.0 / training_scale(k).astype(np.float64)).astype(np.float32)
         self.register_buffer("scale", torch.as_tensor(scale))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:

@@ -18,15 +18,18 @@ import torch
 import yaml
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import VecNormalize
 
 import ur3_gym
-from ur3_gym.algorithms import algorithm_class, check_algorithm, saved_algorithm, saved_residual
-from ur3_gym.names import check_env_id, check_env_kwargs
+from ur3_gym.algorithms import algorithm_class, check_algorithm, saved_algorithm, saved_attribute, saved_residual
+from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs
 from ur3_gym.quiet import import_pybullet_quietly
 from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
-from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics, ValidationSuiteEval
-from ur3_gym.training.config import RUN_KEYS, load_config
+from ur3_gym.training.callbacks import FixedReferenceEval, LogStdCap, TrackingMetrics, ValidationSuiteEval
+from ur3_gym.training.config import RUN_KEYS, apply_overrides, load_config
 from ur3_gym.training.features import TrackingFeatures
+from ur3_gym.training.schedules import parse_schedules
+from ur3_gym.training.transforms import IO_ATTRIBUTE, PolicyIO, RewardSpec, TrainedPolicy
 from ur3_gym.training.vec import check_vec, default_vec, make_training_vec_env
 
 __all__ = ["DEFAULT_CONFIG", "draw_seed", "latest_checkpoint", "run_folder_for_resume", "train"]
@@ -42,11 +45,12 @@ def draw_seed() -> int:
     return int(np.random.SeedSequence().generate_state(1)[0] % (2**31))
 
 
-def _policy_kwargs(raw: dict | None) -> dict:
+def _policy_kwargs(raw: dict | None, io: PolicyIO | None = None) -> dict:
     kwargs = dict(raw or {})
     if "activation_fn" in kwargs:
         kwargs["activation_fn"] = _ACTIVATIONS[kwargs["activation_fn"]]  # names checked by load_config
-    kwargs.setdefault("features_extractor_class", TrackingFeatures)
+    if io is None or not io.features:  # the features are scaled already (transforms.feature_vector): SB3's flatten
+        kwargs.setdefault("features_extractor_class", TrackingFeatures)
     return kwargs
 
 
@@ -165,13 +169,16 @@ def zero_action_head(model) -> None:
         policy.actor_target.load_state_dict(policy.actor.state_dict())
 
 
-def _make_model(algo: str, hp: dict, vec_env, seed: int, run_dir: pathlib.Path, resume_from: pathlib.Path | None):
+def _make_model(algo: str, hp: dict, vec_env, seed: int, run_dir: pathlib.Path, resume_from: pathlib.Path | None,
+                io: PolicyIO | None = None, residual: ResidualSpec | None = None):  # fmt: skip
     algo_cls = algorithm_class(algo)
     if resume_from is not None:
         print(f"resuming from {resume_from}", flush=True)
         return algo_cls.load(resume_from, env=vec_env, device="cpu", tensorboard_log=str(run_dir / "tb"))
-    kwargs = {k: v for k, v in hp.items() if k not in RUN_KEYS}
-    kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"))
+    kwargs = parse_schedules({k: v for k, v in hp.items() if k not in RUN_KEYS})
+    kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"), io)
+    if residual is not None and hp.get("residual_log_std_init") is not None:  # a residual's smaller start std
+        kwargs["policy_kwargs"]["log_std_init"] = float(hp["residual_log_std_init"])
     if algo in ("sac", "td3") and hp.get("action_noise_std"):
         kwargs["action_noise"] = NormalActionNoise(np.zeros(6), float(hp["action_noise_std"]) * np.ones(6))
     return algo_cls(hp.get("policy", "MlpPolicy"), vec_env, seed=seed, device="cpu",
@@ -188,9 +195,13 @@ def _resolve_resume(resume, algo: str) -> pathlib.Path | None:
     return path
 
 
-def _resolve_residual(residual, residual_scale, resume_from: pathlib.Path | None) -> ResidualSpec | None:
+def _resolve_residual(residual, residual_scale, resume_from: pathlib.Path | None, hp: dict | None = None
+                      ) -> ResidualSpec | None:  # fmt: skip
     """The residual spec of the run: the one asked for, or on resume the one saved in the model (must agree)."""
-    asked = ResidualSpec(residual, residual_scale) if residual else None
+    hp = hp or {}
+    asked = None
+    if residual:
+        asked = ResidualSpec(residual, residual_scale, hp.get("residual_gate"), hp.get("residual_gate_floor", 0.0))
     if resume_from is None:
         return asked
     data = saved_residual(resume_from)
@@ -201,6 +212,31 @@ def _resolve_residual(residual, residual_scale, resume_from: pathlib.Path | None
             f"{saved.as_dict() if saved else 'no residual'}; resume without --residual to keep it"
         )
     return saved
+
+
+def _with_preview_steps(env_kwargs: dict, hp: dict) -> dict:
+    """``env_kwargs`` with the config's ``preview_steps`` (the env option); ValueError when both give another."""
+    if "preview_steps" not in hp:
+        return env_kwargs
+    asked = int(hp["preview_steps"])
+    if "preview_steps" in env_kwargs and int(env_kwargs["preview_steps"]) != asked:
+        given = env_kwargs["preview_steps"]
+        raise ValueError(f"preview_steps: the config says {asked}, --env-kwargs preview_steps={given}")
+    return {**env_kwargs, "preview_steps": asked} if asked or "preview_steps" in env_kwargs else env_kwargs
+
+
+def _resolve_io(env_id: str, env_kwargs: dict, hp: dict, resume_from: pathlib.Path | None) -> PolicyIO:
+    """What the model observes and outputs (``PolicyIO``); on resume it must be what the model was trained with."""
+    resolved = resolved_env_kwargs(env_id, env_kwargs)
+    io = PolicyIO(int(resolved.get("preview_steps", 0)), tuple(hp.get("features") or ()), hp.get("action_scale"),
+                  1.0 / float(resolved["control_freq"]))  # fmt: skip
+    if resume_from is not None:
+        data = saved_attribute(resume_from, IO_ATTRIBUTE)
+        saved = PolicyIO.from_dict(data) if data is not None else PolicyIO(control_period=io.control_period)
+        if saved != io:
+            raise ValueError(f"--resume: {resume_from} was trained with {saved.as_dict()}, the config now gives "
+                             f"{io.as_dict()} (features, action_scale, preview_steps must stay)")  # fmt: skip
+    return io
 
 
 def train(
@@ -219,6 +255,8 @@ def train(
     vec: str | None = None,
     residual: str | None = None,
     residual_scale: float = 0.1,
+    variant: str | None = None,
+    overrides: dict | None = None,
 ) -> pathlib.Path:
     """Train ``algo`` on ``env_id`` into the run folder ``out``; return the path of the final model.
 
@@ -247,6 +285,16 @@ def train(
             receives ``clip(base + residual_scale * action, -1, 1)``. Saved in the model (and config.yaml);
             a resumed run keeps the saved one.
         residual_scale: Factor of the agent's action in a residual agent (> 0).
+        variant: A named override set of the config entry (``variants``; ``config.load_config``).
+        overrides: Hyperparameters over the config's (``train.py --hp``; ``config.parse_overrides``).
+
+    Training settings (run keys, all off by default; ``ur3_gym.training.transforms``): ``action_scale``,
+    ``log_std_max`` (PPO: a cap on the exploration std, applied before every rollout), ``training_reward``,
+    ``normalize_reward`` (SB3's ``VecNormalize(norm_obs=False, norm_reward=True)``, its statistics saved as
+    ``vecnormalize.pkl`` and with the checkpoints), ``features``, ``preview_steps`` (the env option, into
+    ``env_kwargs``), ``selection``, ``residual_log_std_init``, ``residual_gate`` and ``residual_gate_floor``. What
+    changes what the model observes or outputs is saved in the model (``transforms.IO_ATTRIBUTE``), so
+    ``evaluate.py`` scores it with no flag; the env's own reward and spaces never change.
 
     Model selection: with ``randomize=True`` the best model is chosen on the validation suite
     (``ValidationSuiteEval``: the first ``validation_size`` references, a run key, default 100 for the
@@ -269,7 +317,11 @@ def train(
     check_vec(vec, env_kwargs)
     if vec is None and env_kwargs.get("sim", "pybullet") == "kinematic":
         vec = "native"
-    hp = load_config(config, env_id, algo, vec)
+    hp = apply_overrides(load_config(config, env_id, algo, vec, variant), overrides, algo)
+    env_kwargs = _with_preview_steps(env_kwargs, hp)
+    check_env_kwargs(env_id, env_kwargs)
+    if hp.get("log_std_max") is not None and algo != "ppo":
+        raise ValueError(f"log_std_max: a cap on PPO's state-independent std; {algo.upper()} has none")
     budget = int(timesteps if timesteps is not None else hp.get("n_timesteps", 100_000))
     n_envs = int(n_envs if n_envs is not None else hp.get("n_envs", 1))
     for name, value in (("timesteps", budget), ("n_envs", n_envs)):
@@ -279,7 +331,8 @@ def train(
     torch.set_num_threads(torch_threads(vec))
     _check_env_builds(env_id, env_kwargs)
     resume_from = _resolve_resume(resume, algo)
-    spec = _resolve_residual(residual, residual_scale, resume_from)
+    spec = _resolve_residual(residual, residual_scale, resume_from, hp)
+    io = _resolve_io(env_id, env_kwargs, hp, resume_from)
     run_dir = pathlib.Path(out)
     _prepare_run_dir(run_dir, pathlib.Path(resume) if resume else None, overwrite)
 
@@ -296,6 +349,9 @@ def train(
         "vec": vec,
         "hyperparameters": hp,
         "residual": spec.as_dict() if spec else None,
+        "variant": variant,
+        "overrides": overrides or None,
+        "policy_io": io.as_dict(),
         "model_selection": "validation" if env_kwargs.get("randomize") else "fixed",
         "resume": str(resume_from) if resume_from else None,
         "versions": {
@@ -310,7 +366,7 @@ def train(
         (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
         (run_dir / "command.txt").write_text((command or shlex.join([sys.executable, *sys.argv])) + "\n")
         _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built,
-               spec)  # fmt: skip
+               spec, io)  # fmt: skip
     except KeyboardInterrupt:
         _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)")
         raise
@@ -321,16 +377,24 @@ def train(
     return run_dir / "final_model.zip"
 
 
-def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, spec: ResidualSpec | None):
+def _acting_policy(io: PolicyIO, spec: ResidualSpec | None, base=None):
+    """Turns the model into the policy that acts on the env's observations, as ``evaluate.py`` will build it."""
+
+    def policy(model):
+        acting = TrainedPolicy(model, io) if io.wraps else model
+        return ResidualPolicy(acting, base, spec.scale, spec) if spec is not None else acting
+
+    return policy
+
+
+def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, spec: ResidualSpec | None,
+               io: PolicyIO | None = None):  # fmt: skip
     """The model-selection callback and the envs it owns: the validation suite with randomize=True, else fixed."""
+    io = io or PolicyIO()
     eval_env = gym.make(env_id, **{**env_kwargs, "randomize": False})
     owned = [eval_env]
-    policy = None
-    if spec is not None:  # score the agent with its base controller, as evaluate.py will
-        base = make_base(spec, eval_env.unwrapped.robot, eval_env.unwrapped.dt)
-
-        def policy(model):
-            return ResidualPolicy(model, base, spec.scale)
+    base = make_base(spec, eval_env.unwrapped.robot, eval_env.unwrapped.dt) if spec is not None else None
+    policy = _acting_policy(io, spec, base) if (spec is not None or io.wraps) else None
     freq = int(hp.get("eval_freq", 10_000))
     if not env_kwargs.get("randomize"):
         return FixedReferenceEval(eval_env, run_dir, freq, policy), owned
@@ -343,34 +407,66 @@ def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, s
         vector_env = gym.make_vec(env_id, num_envs=size, vectorization_mode="vector_entry_point",
                                   **{**env_kwargs, "randomize": True})  # fmt: skip
         owned.append(vector_env)
-    return ValidationSuiteEval(eval_env, run_dir, freq, size, policy, vector_env), owned
+    selection = hp.get("selection", "median")
+    return ValidationSuiteEval(eval_env, run_dir, freq, size, policy, vector_env, selection), owned
 
 
-def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built, spec):
+def _vecnormalize_file(resume_from: pathlib.Path) -> pathlib.Path:
+    """The return-normalisation statistics saved with the model ``resume_from`` (a checkpoint or a run's model)."""
+    # CheckpointCallback's names: ppo_1000_steps.zip beside ppo_vecnormalize_1000_steps.pkl
+    if resume_from.parent.name == "checkpoints":
+        prefix, steps = resume_from.stem.rsplit("_", 2)[0], _checkpoint_steps(resume_from)
+        return resume_from.parent / f"{prefix}_vecnormalize_{steps}_steps.pkl"
+    return resume_from.parent / "vecnormalize.pkl"
+
+
+def _normalized(vec_env, hp: dict, resume_from: pathlib.Path | None):
+    """``vec_env`` under ``VecNormalize(norm_obs=False, norm_reward=True)`` (statistics of the resumed run if saved)."""
+    if resume_from is not None and _vecnormalize_file(resume_from).is_file():
+        return VecNormalize.load(str(_vecnormalize_file(resume_from)), vec_env)
+    if resume_from is not None:
+        print(f"resume: no {_vecnormalize_file(resume_from).name} beside {resume_from}: the return statistics "
+              "start again", file=sys.stderr, flush=True)  # fmt: skip
+    return VecNormalize(vec_env, norm_obs=False, norm_reward=True, gamma=float(hp.get("gamma", 0.99)))
+
+
+def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built, spec,
+           io=None):  # fmt: skip
     """Build the envs and the model (into ``built["model"]``), learn, save; Ctrl-C saves, then propagates."""
+    io = io or PolicyIO()
     reward_scale = float(hp.get("reward_scale", 1.0))
+    reward = RewardSpec.from_config(hp["training_reward"]) if hp.get("training_reward") else None
     vec_env = make_training_vec_env(env_id, n_envs, seed, env_kwargs, vec=vec, reward_scale=reward_scale,
-                                    residual=spec)  # fmt: skip
+                                    residual=spec, io=io, reward=reward)  # fmt: skip
     owned = [vec_env]
+    normalize = bool(hp.get("normalize_reward", False))
+    if normalize:
+        vec_env = owned[0] = _normalized(vec_env, hp, resume_from)
     try:
-        evaluator, eval_envs = _selection(env_id, env_kwargs, hp, run_dir, spec)
+        evaluator, eval_envs = _selection(env_id, env_kwargs, hp, run_dir, spec, io)
         owned += eval_envs
-        model = built["model"] = _make_model(algo, hp, vec_env, seed, run_dir, resume_from)
+        model = built["model"] = _make_model(algo, hp, vec_env, seed, run_dir, resume_from, io, spec)
+        setattr(model, IO_ATTRIBUTE, io.as_dict())  # saved with every model: evaluate.py builds what it observes
         if spec is not None:  # saved with every checkpoint and model: evaluate.py finds the base there
             setattr(model, RESIDUAL_ATTRIBUTE, spec.as_dict())
             if resume_from is None:
                 zero_action_head(model)
         checkpoint = CheckpointCallback(save_freq=max(1, int(hp.get("checkpoint_freq", 50_000)) // n_envs),
-                                        save_path=str(run_dir / "checkpoints"), name_prefix=algo)  # fmt: skip
+                                        save_path=str(run_dir / "checkpoints"), name_prefix=algo,
+                                        save_vecnormalize=normalize)  # fmt: skip
         interrupted = False
         try:
-            callbacks = CallbackList([TrackingMetrics(), evaluator, checkpoint])
-            model.learn(total_timesteps=budget, callback=callbacks, progress_bar=progress_bar,
+            callbacks = [TrackingMetrics(), evaluator, checkpoint]
+            if hp.get("log_std_max") is not None:
+                callbacks.insert(0, LogStdCap(float(hp["log_std_max"])))
+            model.learn(total_timesteps=budget, callback=CallbackList(callbacks), progress_bar=progress_bar,
                         reset_num_timesteps=resume_from is None, tb_log_name=algo)  # fmt: skip
         except KeyboardInterrupt:
             interrupted = True
             print("\ninterrupted: saving the model", file=sys.stderr, flush=True)
         model.save(run_dir / "final_model.zip")
+        if normalize:
+            vec_env.save(str(run_dir / "vecnormalize.pkl"))
         if not (run_dir / "best_model.zip").exists():
             evaluator.evaluate()  # a run shorter than eval_freq still gets a best model and a curve point
         if interrupted:

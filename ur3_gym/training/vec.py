@@ -3,16 +3,37 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 from ur3_gym.names import resolved_env_kwargs
+from ur3_gym.observation import obs_slice
 from ur3_gym.quiet import import_pybullet_quietly
-from ur3_gym.residual import ResidualSpec, base_actions, combine, make_base
+from ur3_gym.residual import ResidualSpec, base_actions, combine, gate_factors, make_base
 from ur3_gym.robots import get_robot
 from ur3_gym.sb3 import make_sb3_vec_env
+from ur3_gym.training.transforms import (
+    ErrorIntegral,
+    PolicyIO,
+    RewardSpec,
+    action_rate_penalty,
+    feature_vector,
+    precision_reward,
+)
 
-__all__ = ["VEC_KINDS", "ResidualVecEnv", "check_vec", "default_vec", "make_training_vec_env"]
+__all__ = [
+    "VEC_KINDS",
+    "ActionScaleVecEnv",
+    "FeatureVecEnv",
+    "ResidualVecEnv",
+    "TrainingRewardVecEnv",
+    "check_vec",
+    "default_vec",
+    "make_training_vec_env",
+]
+
+_ERRORS = slice(obs_slice("position_error").start, obs_slice("orientation_error").stop)
 
 VEC_KINDS = ("native", "subproc", "dummy")
 
@@ -71,6 +92,7 @@ class ResidualVecEnv(VecEnvWrapper):
         super().__init__(venv)
         self.residual = spec
         self.base = make_base(spec, robot, control_period)
+        self.robot = get_robot(robot) if isinstance(robot, str) else robot
         self._obs = None
 
     def reset(self):
@@ -79,10 +101,11 @@ class ResidualVecEnv(VecEnvWrapper):
         return self._obs
 
     def step_async(self, actions) -> None:
-        """Send ``clip(base(obs) + scale * actions, -1, 1)`` to the envs."""
+        """Send ``clip(base(obs) + scale * gate(obs) * actions, -1, 1)`` to the envs (gate 1 without one)."""
         if self._obs is None:
             raise RuntimeError("step_async() called before reset(): call reset() first")
-        self.venv.step_async(combine(base_actions(self.base, self._obs), actions, self.residual.scale))
+        gate = gate_factors(self.residual, self.robot, self._obs)
+        self.venv.step_async(combine(base_actions(self.base, self._obs), actions, self.residual.scale, gate))
 
     def step_wait(self):
         """Step the envs; remember the observations."""
@@ -90,6 +113,134 @@ class ResidualVecEnv(VecEnvWrapper):
         self._obs = obs
         return obs, rewards, dones, infos
 
+
+class ActionScaleVecEnv(VecEnvWrapper):
+    """The envs receive ``scale * clip(action, -1, 1)`` per joint: the policy's unit range covers ``scale``.
+
+    Args:
+        venv: The VecEnv.
+        scale: (6,) factors in (0, 1].
+    """
+
+    def __init__(self, venv: VecEnv, scale) -> None:
+        super().__init__(venv)
+        self.scale = np.asarray(scale, dtype=np.float32)
+
+    def reset(self):
+        """Reset every env."""
+        return self.venv.reset()
+
+    def step_async(self, actions) -> None:
+        """Send the scaled actions."""
+        self.venv.step_async(self.scale * np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0))
+
+    def step_wait(self):
+        """Step the envs."""
+        return self.venv.step_wait()
+
+
+class TrainingRewardVecEnv(VecEnvWrapper):
+    """The training reward: the env's reward plus ``RewardSpec``'s terms, times the run's ``reward_scale``.
+
+    The envs' own reward reaches this wrapper already multiplied by ``reward_scale`` (``_make_vec``); the
+    terms are added at the same scale. The episode statistics (``info["episode"]``) keep the env's own return.
+
+    Args:
+        venv: The VecEnv (inside any ``ActionScaleVecEnv``: the actions seen here are the env's units).
+        spec: The terms.
+        reward_scale: The run's reward factor.
+        agent_gain: The factor between this wrapper's actions and the env's (a residual agent's scale; 1
+            for a pure agent): the penalties are on ``agent_gain * action``.
+    """
+
+    def __init__(self, venv: VecEnv, spec: RewardSpec, reward_scale: float = 1.0, agent_gain: float = 1.0) -> None:
+        super().__init__(venv)
+        self.spec = spec
+        self.reward_scale = float(reward_scale)
+        self.agent_gain = float(agent_gain)
+        self._previous = np.zeros((self.num_envs, 6))
+        self._has_previous = np.zeros(self.num_envs, dtype=bool)
+        self._actions = np.zeros((self.num_envs, 6))
+
+    def reset(self):
+        """Reset every env; no previous action."""
+        self._has_previous[:] = False
+        return self.venv.reset()
+
+    def step_async(self, actions) -> None:
+        """Remember the actions (for the penalties) and send them unchanged."""
+        self._actions = self.agent_gain * np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        """Step the envs; add the terms to the reward."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        extra = np.zeros(self.num_envs)
+        if self.spec.tanh_sigmas and self.spec.tanh_weight:
+            errors = np.array([info["position_error"] for info in infos])
+            extra += self.spec.tanh_weight * precision_reward(errors, self.spec.tanh_sigmas)
+        if self.spec.action_rate:
+            extra -= self.spec.action_rate * action_rate_penalty(self._actions, self._previous, self._has_previous)
+        if self.spec.residual_size:
+            extra -= self.spec.residual_size * np.sum(self._actions**2, axis=1)
+        self._previous = self._actions
+        self._has_previous = ~np.asarray(dones, dtype=bool)  # the next step of an ended env is a new episode's first
+        return obs, (rewards + self.reward_scale * extra).astype(np.float32), dones, infos
+
+
+class FeatureVecEnv(VecEnvWrapper):
+    """The agent observes ``transforms.feature_vector`` of the envs' observations (and of terminal ones).
+
+    Keeps the error integral of each env (``transforms.ErrorIntegral``): started at every reset, carried
+    through each step, the terminal observation's features computed with the ended episode's integral.
+
+    Args:
+        venv: The VecEnv of raw observations (39 + 7 k).
+        io: The features (``io.features`` not empty).
+    """
+
+    def __init__(self, venv: VecEnv, io: PolicyIO) -> None:
+        space = gym.spaces.Box(-np.inf, np.inf, (io.feature_size,), np.float32)
+        super().__init__(venv, observation_space=space)
+        if venv.observation_space.shape != (io.observation_size,):
+            raise ValueError(f"FeatureVecEnv: expected observations of shape ({io.observation_size},) "
+                             f"(preview_steps={io.preview_steps}), got {venv.observation_space.shape}")  # fmt: skip
+        self.io = io
+        self.integral = ErrorIntegral(io.control_period) if io.stateful else None
+
+    def _features(self, obs, integral=None):
+        return feature_vector(obs, self.io, integral)
+
+    def reset(self):
+        """Reset every env; start every integral."""
+        obs = self.venv.reset()
+        if self.integral is None:
+            return self._features(obs)
+        self.integral.start(obs)
+        return self._features(obs, self.integral.value)
+
+    def step_wait(self):
+        """Step the envs; their features, and the terminal observations' features in the infos."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        ended = np.flatnonzero(dones)
+        previous = None
+        if self.integral is not None:
+            previous = self.integral.value.copy()
+            self.integral.advance(obs)  # the rows that ended start again below, on their new episode's first obs
+        for i in ended:
+            terminal = infos[i].get("terminal_observation")
+            if terminal is None:
+                continue
+            terminal = np.asarray(terminal, dtype=np.float64)[None]
+            last = None
+            if previous is not None:  # the ended episode's integral, one more step: on its terminal observation
+                last = self.integral.decay * previous[i : i + 1] + self.integral.dt * terminal[:, _ERRORS]
+            infos[i]["terminal_observation"] = self._features(terminal, last)[0]
+        if self.integral is None:
+            return self._features(obs), rewards, dones, infos
+        if len(ended):
+            self.integral.start(obs, ended)
+        return self._features(obs, self.integral.value), rewards, dones, infos
 
 def default_vec(env_kwargs: dict, n_envs: int | None = None) -> str:
     """The vectorisation when none is asked for.
@@ -121,8 +272,14 @@ def make_training_vec_env(
     vec: str | None = None,
     reward_scale: float = 1.0,
     residual: ResidualSpec | None = None,
+    io: PolicyIO | None = None,
+    reward: RewardSpec | None = None,
 ) -> VecEnv:
     """The VecEnv that training steps: ``n_envs`` copies of ``env_id``, sub-env i seeded ``seed + i``.
+
+    The wrappers, from the envs outwards: the residual's base (``ResidualVecEnv``, on the raw observations),
+    the training reward's terms (``TrainingRewardVecEnv``), the action scale (``ActionScaleVecEnv``) and the
+    features (``FeatureVecEnv``). Return normalisation (``VecNormalize``) is the caller's, outermost.
 
     Args:
         env_id: Registered environment id.
@@ -136,6 +293,8 @@ def make_training_vec_env(
             on 2 cores, where worker processes only add overhead).
         reward_scale: Factor of the training reward (the Monitor statistics keep the env's own reward).
         residual: Make the agent's actions residuals on this base controller (``ResidualVecEnv``).
+        io: The agent's features and action scale (``transforms.PolicyIO``); None: the raw observation.
+        reward: The training reward's terms (``transforms.RewardSpec``); None: the env's reward alone.
 
     Returns:
         An SB3 ``VecEnv`` (with per-env Monitor statistics for "dummy" and "subproc").
@@ -146,10 +305,16 @@ def make_training_vec_env(
     env_kwargs = dict(env_kwargs or {})
     check_vec(vec, env_kwargs)
     venv = _make_vec(env_id, n_envs, seed, env_kwargs, vec or "dummy", reward_scale)
-    if residual is None:
-        return venv
-    resolved = resolved_env_kwargs(env_id, env_kwargs)
-    return ResidualVecEnv(venv, residual, get_robot(resolved["robot"]), 1.0 / float(resolved["control_freq"]))
+    if residual is not None:
+        resolved = resolved_env_kwargs(env_id, env_kwargs)
+        venv = ResidualVecEnv(venv, residual, get_robot(resolved["robot"]), 1.0 / float(resolved["control_freq"]))
+    if reward is not None and reward.active:
+        venv = TrainingRewardVecEnv(venv, reward, reward_scale, residual.scale if residual is not None else 1.0)
+    if io is not None and io.action_scale is not None:
+        venv = ActionScaleVecEnv(venv, io.action_scale)
+    if io is not None and io.features:
+        venv = FeatureVecEnv(venv, io)
+    return venv
 
 
 def _make_vec(env_id: str, n_envs: int, seed: int, env_kwargs: dict, vec: str, reward_scale: float) -> VecEnv:
