@@ -38,6 +38,34 @@ default:
       learning_rate: 0.0006
       eval_freq: 500000
       checkpoint_freq: 2000000
+    # Issue 18's settings (ur3_gym/configs/hyperparams.yaml documents each key; benchmarks/ablation.py measures
+    # them one at a time): train with --variant precision (pure) or --variant precision-residual (residual).
+    variants:
+      precision: &precision
+        learning_rate: lin_6e-4
+        target_kl: 0.02
+        max_grad_norm: 0.5
+        eval_freq: 100000
+        log_std_max: -3.0
+        policy_kwargs:
+          log_std_init: -4.0
+        training_reward:
+          tanh_sigmas: [0.01, 0.001, 0.0001]
+          tanh_weight: 0.1
+          action_rate: 1.0
+        normalize_reward: true
+        features: [heading, sincos, error_integral]
+        preview_steps: 3
+      precision-residual:
+        <<: *precision
+        action_scale: null
+        residual_log_std_init: -5.0
+        selection: mean
+        training_reward:
+          tanh_sigmas: [0.01, 0.001, 0.0001]
+          tanh_weight: 0.1
+          action_rate: 1.0
+          residual_size: 1.0
   # SAC at the budget the CPU allows beside the PPO sweep: 500 k steps, 64 native envs, 4 gradient steps per
   # batch step (one update per 16 transitions): 727 steps/s measured on a 40 k-step probe while two PPO runs
   # shared the 2 cores; the runs took 22 to 75 min beside the sweep.
@@ -66,3 +94,15 @@ default:
       gradient_steps: 4
       eval_freq: 50000
       checkpoint_freq: 250000
+# The precision variant's policy-output scale per joint, from the adaptive DLS's largest |action| on 200 random
+# references per task (python benchmarks/action_percentiles.py; the figures are in ur3_gym/configs/hyperparams.yaml).
+UR3LineTracking-v0:
+  ppo:
+    variants:
+      precision:
+        action_scale: [0.16, 0.083, 0.15, 0.055, 0.02, 0.076]
+UR3CircleTracking-v0:
+  ppo:
+    variants:
+      precision:
+        action_scale: [1.0, 1.0, 1.0, 1.0, 0.093, 0.51]

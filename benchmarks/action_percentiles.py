@@ -5,7 +5,7 @@ adaptive DLS (default ``clik-adaptive-dls:gain=10,damping=0.05,eps=0.05``) track
 references of the task's training distribution (``randomize=True``, env i reset with seed ``SEED + i``: the
 same draws as training's first envs would never see, since training seeds start at the run's seed) in the
 native vector env, and the percentiles of |action| (normalised joint speeds, what the env receives) are taken
-per joint over every step of every episode. Writes ``benchmarks/results/action_percentiles.json``; the
+per joint over every step of every episode. Writes ``baselines/results/action_percentiles.json``; the
 figures are copied, with this command, into the ``action_scale`` comments of ``ur3_gym/configs/hyperparams.yaml``
 and ``baselines/leaderboard.yaml``.
 """
@@ -24,7 +24,7 @@ import ur3_gym
 from ur3_gym import controllers
 from ur3_gym.residual import base_actions
 
-OUT = pathlib.Path(__file__).resolve().parent / "results" / "action_percentiles.json"
+OUT = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "results" / "action_percentiles.json"
 PERCENTILES = (50, 90, 99, 99.9, 100)
 # Far above any training seed (runs use seeds 0, 1, 2, ...), so the measured references are none of training's.
 SEED = 10_000_000

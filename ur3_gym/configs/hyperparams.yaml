@@ -5,6 +5,20 @@
 # activation_fn is a name (tanh, relu, elu, gelu), looked up in a table, never evaluated.
 # An algorithm's `native` block overrides its entry when training on the native batched vector env (the
 # default for the kinematic backend): many envs, short rollouts, large minibatches, as the GPU-parallel peers.
+# `variants` are named override sets applied last (train.py --variant NAME), merged over default and the env's
+# entry like the rest; train.py --hp KEY=VALUE overrides single keys on top (ur3_gym.training.config).
+# Schedules are strings: learning_rate: lin_6e-4 (linear from 6e-4 to 0 over the run).
+# Issue 18's training settings (run keys, all off unless set; ur3_gym.training.transforms; none changes the env's
+# own reward, spaces or metrics, which the evaluation reports):
+#   action_scale: per-joint factor of the policy's action (the env gets scale * clip(a, -1, 1)), saved in the model;
+#   log_std_max: a cap on PPO's exploration log-std, applied before every rollout;
+#   training_reward: {tanh_sigmas: [m, ...], tanh_weight, action_rate, residual_size}: beside the env's reward,
+#     tanh_weight * sum(1 - tanh(|e_p| / sigma)) - action_rate * |a_t - a_t-1|^2 - residual_size * |scale a|^2;
+#   normalize_reward: SB3's VecNormalize(norm_obs=False, norm_reward=True), statistics saved with the run;
+#   features: [heading, sincos, error_integral] (targets and errors turned by -q1, sin/cos of q, a leaky error
+#     integral), saved in the model; preview_steps: the env option (k desired poses more), saved in the model;
+#   selection: median (default), mean or hard_mean of the validation suite's RMS errors;
+#   residual_log_std_init, residual_gate (eps of sigma_min(J)), residual_gate_floor: residual agents only.
 default:
   ppo:
     n_timesteps: 300000
@@ -31,6 +45,36 @@ default:
       n_epochs: 8
       learning_rate: 6.0e-4
       eval_freq: 50000
+    variants:
+      # Every setting of issue 18 at once (benchmarks/ablation.py adds them one at a time). The exploration is
+      # sized to the task: std 0.018 at the start, at most 0.05, on an action scaled per joint (the env entries).
+      precision: &precision
+        learning_rate: lin_6e-4
+        target_kl: 0.02
+        max_grad_norm: 0.5
+        eval_freq: 100000
+        log_std_max: -3.0
+        policy_kwargs:
+          log_std_init: -4.0
+        training_reward:
+          tanh_sigmas: [0.01, 0.001, 0.0001]
+          tanh_weight: 0.1
+          action_rate: 1.0
+        normalize_reward: true
+        features: [heading, sincos, error_integral]
+        preview_steps: 3
+      # The same for residual agents: no action scale beyond the residual's own, a smaller start std (0.0067 x
+      # the residual scale), a penalty on the residual's size, selection on the validation mean.
+      precision-residual:
+        <<: *precision
+        action_scale: null
+        residual_log_std_init: -5.0
+        selection: mean
+        training_reward:
+          tanh_sigmas: [0.01, 0.001, 0.0001]
+          tanh_weight: 0.1
+          action_rate: 1.0
+          residual_size: 1.0
   sac:
     n_timesteps: 30000
     learning_rate: 3.0e-4
@@ -60,5 +104,19 @@ default:
     checkpoint_freq: 10000
     policy_kwargs:
       net_arch: [256, 256]
-UR3LineTracking-v0: {}
-UR3CircleTracking-v0: {}
+# The precision variant's policy-output scale per joint: 1.25 x the largest |action| of the adaptive DLS
+# (clik-adaptive-dls:gain=10,damping=0.05,eps=0.05) on 200 random references per task, at least 0.02, rounded up:
+#   python benchmarks/action_percentiles.py   # -> baselines/results/action_percentiles.json
+# line max |a| 0.121 0.066 0.116 0.044 0.010 0.060 (p99 0.043 0.042 0.052 0.026 0.005 0.021);
+# circle 0.808 1 1 0.851 0.074 0.404 (p99 0.225 0.316 0.339 0.167 0.029 0.112); figure-eight 1 on every joint
+# but the fifth (0.979): no scale there.
+UR3LineTracking-v0:
+  ppo:
+    variants:
+      precision:
+        action_scale: [0.16, 0.083, 0.15, 0.055, 0.02, 0.076]
+UR3CircleTracking-v0:
+  ppo:
+    variants:
+      precision:
+        action_scale: [1.0, 1.0, 1.0, 1.0, 0.093, 0.51]

@@ -367,12 +367,13 @@ def _suite_row(label: str, stats: dict, step_time: float | None) -> str:
 
 
 def _env_kwargs_lines(records: list[dict]) -> list[str]:
-    """The first record's env kwargs, then each record's that differ (a model's own ``preview_steps``)."""
+    """The env kwargs most records share, then each record's that differ (a model's own ``preview_steps``)."""
     if "env_kwargs" not in records[0]:
         return []
-    first = records[0]["env_kwargs"]
+    kinds = [json.dumps(r.get("env_kwargs"), sort_keys=True, default=str) for r in records]
+    first = records[max(range(len(kinds)), key=lambda i: (kinds.count(kinds[i]), -i))]["env_kwargs"]
     lines = ["env kwargs: " + ", ".join(f"{k}={v}" for k, v in first.items()) + "\n"]
-    for r in records[1:]:
+    for r in records:
         diff = {k: v for k, v in r.get("env_kwargs", first).items() if first.get(k) != v}
         if diff:
             lines.append(f"{r['policy']} runs with " + ", ".join(f"{k}={v}" for k, v in diff.items()) + "\n")

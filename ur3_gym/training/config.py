@@ -74,7 +74,7 @@ RUN_KEYS: dict[str, tuple[object, object]] = {
     "checkpoint_freq": (int, "positive"),
     "validation_size": (int, "positive"),
     # Issue 18's training settings, all off by default (the transforms: ur3_gym.training.transforms).
-    "action_scale": (float | list[float], _check_with(lambda v: PolicyIO(action_scale=v))),
+    "action_scale": (float | list[float] | None, _check_with(lambda v: PolicyIO(action_scale=v))),
     "log_std_max": (float, ""),
     "training_reward": (dict, _check_with(RewardSpec.from_config)),
     "normalize_reward": (bool, ""),

@@ -1,0 +1,263 @@
+"""Ablation of issue 18's training settings: the leaderboard's large-batch PPO with each change added in turn.
+
+Run: ``python baselines/ablation.py [--timesteps 300000] [--seeds 0] [--env UR3LineTracking-v0 UR3CircleTracking-v0]``
+(``--render`` only redraws the figure and the Markdown from the stored JSON). Every run is ``train.py``'s
+``train()`` with ``baselines/leaderboard.yaml``'s PPO (native vector env, kinematic backend, random references,
+model selection on the validation suite) plus the overrides of ``STEPS`` up to and including its step, so
+step i is step i - 1 with one more change. Runs go to ``--runs`` (default ``runs/ablation``; a finished run of
+the same budget is kept, so rerunning completes an ablation); the results to ``baselines/results/ablation/``:
+``ablation.json`` (every run's validation curve: timesteps, wall-clock seconds, median / mean RMS position
+error), ``ablation.png`` (validation median against steps and against wall-clock, one panel per task) and
+``ablation.md`` (the section ``baselines/results.py`` puts into RESULTS.md, ``render``).
+
+The validation suite is scored every ``--eval-every`` steps in every run (a measurement, the same for all
+steps; the leaderboard's own configs validate every 500 k, the precision variant every 100 k). Wall-clock
+includes the validations and depends on the machine's load (recorded, ``load_average``): compare the steps
+axis across machines, the wall-clock axis only within one ablation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import pathlib
+import platform
+import sys
+import time
+
+HERE = pathlib.Path(__file__).resolve().parent
+CONFIG = HERE / "leaderboard.yaml"
+OUT = HERE / "results" / "ablation"
+TASKS = ("UR3LineTracking-v0", "UR3CircleTracking-v0")
+ENV_KWARGS = {"sim": "kinematic", "randomize": True}
+# Per-task action scales: the precision variant's (baselines/leaderboard.yaml), measured by
+# benchmarks/action_percentiles.py; the figure-eight needs the whole range (no scale).
+ACTION_SCALE = {
+    "UR3LineTracking-v0": [0.16, 0.083, 0.15, 0.055, 0.02, 0.076],
+    "UR3CircleTracking-v0": [1.0, 1.0, 1.0, 1.0, 0.093, 0.51],
+}
+
+# (name, what it adds, overrides): each step adds its overrides to every earlier step's. The exploration step
+# takes its action scale from ACTION_SCALE (per task).
+STEPS: tuple[tuple[str, str, dict], ...] = (
+    ("baseline", "the leaderboard's PPO (log_std_init -2, constant lr 6e-4, linear reward)", {}),
+    ("+ exploration", "action scale per joint, log_std_init -4, log_std_max -3",
+     {"action_scale": "per task", "log_std_max": -3.0, "policy_kwargs": {"log_std_init": -4.0}}),
+    ("+ precision reward", "sum of 1 - tanh(|e| / sigma), sigma = 10, 1, 0.1 mm (weight 0.1), action rate 1.0",
+     {"training_reward": {"tanh_sigmas": [0.01, 0.001, 0.0001], "tanh_weight": 0.1, "action_rate": 1.0}}),
+    ("+ return normalisation", "VecNormalize(norm_obs=False, norm_reward=True)", {"normalize_reward": True}),
+    ("+ lr schedule, KL target", "lin_6e-4, target_kl 0.02, max_grad_norm 0.5",
+     {"learning_rate": "lin_6e-4", "target_kl": 0.02, "max_grad_norm": 0.5}),
+    ("+ features", "heading frame (-q1), sin/cos q, error integral",
+     {"features": ["heading", "sincos", "error_integral"]}),
+    ("+ preview", "preview_steps 3", {"preview_steps": 3}),
+)  # fmt: skip
+
+
+def _merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def step_overrides(index: int, env_id: str, eval_every: int) -> dict:
+    """The overrides of step ``index`` on ``env_id``: every step's up to it, plus the ablation's measurement keys."""
+    out = {"eval_freq": int(eval_every), "checkpoint_freq": 10**9}  # one checkpoint a run is enough here
+    for _, _, overrides in STEPS[: index + 1]:
+        out = _merge(out, overrides)
+    if out.get("action_scale") == "per task":
+        out["action_scale"] = ACTION_SCALE.get(env_id)
+    return out
+
+
+def _slug(index: int, name: str) -> str:
+    return f"{index}_" + "".join(c if c.isalnum() else "-" for c in name.strip("+ ")).strip("-")
+
+
+def read_curve(run: pathlib.Path) -> list[dict]:
+    """The validation curve of a run folder: timesteps, wall_s, median and mean RMS position error [m]."""
+    with (run / "eval" / "curve.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    return [{"timesteps": int(r["timesteps"]), "wall_s": float(r["wall_s"]),
+             "median_rms_m": float(r["rms_position_error_m"]), "mean_rms_m": float(r["mean_rms_position_error_m"])}
+            for r in rows]  # fmt: skip
+
+
+def _finished(run: pathlib.Path, timesteps: int) -> bool:
+    try:
+        status = json.loads((run / "status.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return status.get("state") == "finished" and status.get("timesteps", 0) >= timesteps
+
+
+def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.Path, steps=None) -> dict:
+    """Train every (task, step, seed) not finished yet in ``runs``; the results as ``ablation.json`` holds them.
+
+    ``steps``: the step indices to run (default all).
+    """
+    steps = range(len(STEPS)) if steps is None else sorted(set(steps))
+    from ur3_gym.training import train
+
+    results = {"timesteps": timesteps, "eval_every": eval_every, "seeds": list(seeds), "config": str(CONFIG.name),
+               "env_kwargs": ENV_KWARGS, "steps": [{"name": n, "adds": a} for n, a, _ in STEPS],
+               "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                           "torch_threads": os.environ.get("UR3_GYM_TORCH_THREADS")}, "load_average": {},
+               "runs": []}  # fmt: skip
+    total = len(env_ids) * len(steps) * len(seeds)
+    done = 0
+    started = time.time()
+    for env_id in env_ids:
+        for index in steps:
+            name = STEPS[index][0]
+            for seed in seeds:
+                done += 1
+                run = runs / f"{env_id}_{_slug(index, name)}_s{seed}"
+                overrides = step_overrides(index, env_id, eval_every)
+                if _finished(run, timesteps):
+                    print(f"[{done}/{total}] {env_id} {name} seed {seed}: finished earlier ({run})", flush=True)
+                else:
+                    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+                    print(f"[{done}/{total}] {env_id} {name} seed {seed}: training {timesteps:,} steps "
+                          f"(load {load}) ...", flush=True)  # fmt: skip
+                    tic = time.time()
+                    train("ppo", env_id, run, timesteps=timesteps, seed=seed, env_kwargs=ENV_KWARGS, config=CONFIG,
+                          progress_bar=False, overwrite=True, overrides=overrides,
+                          command=f"baselines/ablation.py step {index} ({name})")  # fmt: skip
+                    results["load_average"][run.name] = [load, os.getloadavg()[0] if load is not None else None]
+                    print(f"    {time.time() - tic:.0f} s ({time.time() - started:.0f} s total)", flush=True)
+                curve = read_curve(run)
+                best = min(curve, key=lambda r: r["median_rms_m"])
+                print(f"    validation median {curve[0]['median_rms_m'] * 1e3:.2f} mm at 0 -> "
+                      f"{curve[-1]['median_rms_m'] * 1e3:.2f} mm at {curve[-1]['timesteps']:,} "
+                      f"(best {best['median_rms_m'] * 1e3:.2f} mm at {best['timesteps']:,})", flush=True)  # fmt: skip
+                results["runs"].append({"env_id": env_id, "step": index, "name": name, "seed": seed,
+                                        "run": str(run), "overrides": overrides, "curve": curve})  # fmt: skip
+    return results
+
+
+def summary(results: dict) -> list[dict]:
+    """Per (task, step), one figure per seed: the best and last validation median [mm], where the best was.
+
+    Also the last mean, the run's wall-clock and the wall-clock to the first median <= 1 mm (None: never).
+    """
+    rows = []
+    for env_id in dict.fromkeys(r["env_id"] for r in results["runs"]):
+        for index, step in enumerate(results["steps"]):
+            mine = [r for r in results["runs"] if r["env_id"] == env_id and r["step"] == index]
+            if not mine:
+                continue
+            bests = [min(r["curve"], key=lambda c: c["median_rms_m"]) for r in mine]
+            firsts = [next((c for c in r["curve"] if c["median_rms_m"] <= 1e-3), None) for r in mine]
+            rows.append({
+                "env_id": env_id, "step": index, "name": step["name"], "seeds": len(mine),
+                "best_median_mm": [b["median_rms_m"] * 1e3 for b in bests],
+                "best_at_steps": [b["timesteps"] for b in bests],
+                "best_at_wall_s": [b["wall_s"] for b in bests],
+                "last_median_mm": [r["curve"][-1]["median_rms_m"] * 1e3 for r in mine],
+                "last_mean_mm": [r["curve"][-1]["mean_rms_m"] * 1e3 for r in mine],
+                "wall_s": [r["curve"][-1]["wall_s"] for r in mine],
+                "first_1mm_wall_s": [None if f is None else f["wall_s"] for f in firsts],
+            })  # fmt: skip
+    return rows
+
+
+def plot(results: dict, path: pathlib.Path) -> None:
+    """Validation median against steps (left) and wall-clock (right), one row per task, one line per step and seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(r["env_id"] for r in results["runs"]))
+    fig, axes = plt.subplots(len(tasks), 2, figsize=(11, 3.6 * len(tasks)), squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for row, env_id in zip(axes, tasks, strict=True):
+        for r in (r for r in results["runs"] if r["env_id"] == env_id):
+            style = {"color": colours[r["step"] % len(colours)], "linestyle": ("-", "--", ":")[r["seed"] % 3]}
+            label = r["name"] if r["seed"] == results["seeds"][0] else None
+            median = [c["median_rms_m"] * 1e3 for c in r["curve"]]
+            row[0].plot([c["timesteps"] for c in r["curve"]], median, label=label, marker=".", **style)
+            row[1].plot([c["wall_s"] for c in r["curve"]], median, marker=".", **style)
+        for ax, xlabel in zip(row, ("training steps", "wall-clock [s]"), strict=True):
+            ax.axhline(1.0, color="grey", linewidth=0.8, linestyle="-.")  # the issue's goal: 1 mm
+            ax.set(xlabel=xlabel, ylabel="validation median RMS [mm]", yscale="log", title=env_id)
+            ax.grid(True, alpha=0.3)
+        row[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _cells(values, fmt="{:.2f}") -> str:
+    return " / ".join("-" if v is None else fmt.format(v) for v in values)
+
+
+def render(results: dict) -> list[str]:
+    """The Markdown section of RESULTS.md: the steps, one table per task, the figure."""
+    seeds = results["seeds"]
+    out = [
+        "## Ablation: issue 18's training settings, one at a time\n",
+        f"`python baselines/ablation.py --timesteps {results['timesteps']} --seeds {' '.join(map(str, seeds))}`: "
+        f"the leaderboard's large-batch PPO (`baselines/leaderboard.yaml`, native vector env, random references), "
+        f"{results['timesteps']:,} steps a run, {len(seeds)} seed(s), the validation suite every "
+        f"{results['eval_every']:,} steps. Each step adds one change to the one above. Figures per seed "
+        "(a / b / c); wall-clock on this machine under its load at the time, validations included.\n",
+        "| step | adds |", "|---|---|",
+        *[f"| {s['name']} | {s['adds']} |" for s in results["steps"]], "",
+    ]  # fmt: skip
+    rows = summary(results)
+    for env_id in dict.fromkeys(r["env_id"] for r in rows):
+        out += [f"### {env_id}\n",
+                "| step | best validation median [mm] | at steps | last median [mm] | last mean [mm] | run wall [s] "
+                "| wall to median <= 1 mm [s] |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in (r for r in rows if r["env_id"] == env_id):
+            out.append(f"| {r['name']} | {_cells(r['best_median_mm'])} | {_cells(r['best_at_steps'], '{:,}')} "
+                       f"| {_cells(r['last_median_mm'])} | {_cells(r['last_mean_mm'])} "
+                       f"| {_cells(r['wall_s'], '{:.0f}')} | {_cells(r['first_1mm_wall_s'], '{:.0f}')} |")  # fmt: skip
+        out.append("")
+    out.append("![ablation](results/ablation/ablation.png)\n")
+    return out
+
+
+def write(results: dict, out: pathlib.Path) -> None:
+    """``ablation.json``, ``ablation.png`` and ``ablation.md`` into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    results = {**results, "summary": summary(results)}
+    (out / "ablation.json").write_text(json.dumps(results, indent=2) + "\n")
+    plot(results, out / "ablation.png")
+    (out / "ablation.md").write_text("\n".join(render(results)) + "\n")
+    print(f"wrote {out / 'ablation.json'}, ablation.png, ablation.md", flush=True)
+
+
+def main(argv=None) -> int:
+    """Command-line entry point; the exit status."""
+    # One torch thread: on a shared machine (here 2 cores, several jobs) two threads spin against each other
+    # and PPO's update runs ~10x slower (measured: 40 k steps in 60 s with 2 threads, 6 s with 1).
+    os.environ.setdefault("UR3_GYM_TORCH_THREADS", "1")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", nargs="+", default=list(TASKS))
+    parser.add_argument("--timesteps", type=int, default=300_000)
+    parser.add_argument("--eval-every", type=int, default=50_000)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--steps", type=int, nargs="+", default=None, help="only these step indices (default all)")
+    parser.add_argument("--runs", type=pathlib.Path, default=pathlib.Path("runs/ablation"))
+    parser.add_argument("--out", type=pathlib.Path, default=OUT)
+    parser.add_argument("--render", action="store_true", help="redraw the PNG and the Markdown from the stored JSON")
+    args = parser.parse_args(argv)
+    if args.render:
+        write(json.loads((args.out / "ablation.json").read_text()), args.out)
+        return 0
+    for index in args.steps or ():
+        if not 0 <= index < len(STEPS):
+            parser.error(f"--steps: {index} is no step index (0..{len(STEPS) - 1})")
+    results = run_ablation(args.env, args.seeds, args.timesteps, args.eval_every, args.runs, args.steps)
+    write(results, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
