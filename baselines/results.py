@@ -15,7 +15,8 @@ Usage: ``python baselines/results.py [--runs runs]``
 4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays. It
    leads with the test-suite leaderboard of ``baselines/leaderboard.py`` (from its stored
    ``baselines/results/leaderboard/leaderboard.json``), then the robustness study of ``baselines/robustness.py``
-   (from ``baselines/results/robustness/robustness.json``).
+   (from ``baselines/results/robustness/robustness.json``) and the training-settings ablation of
+   ``baselines/ablation.py`` (from ``baselines/results/ablation/ablation.json``).
 """
 
 import argparse
@@ -31,6 +32,7 @@ import yaml
 from ur3_gym.evaluation import evaluate, markdown_table
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import ablation  # noqa: E402  (baselines/ablation.py, beside this script)
 import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
 import robustness  # noqa: E402  (baselines/robustness.py, beside this script)
 
@@ -253,6 +255,11 @@ def main() -> None:
         sections += robustness.render(json.loads(study.read_text()))
     else:
         print(f"no {study}: the robustness study is left out (python baselines/robustness.py)", file=sys.stderr)
+    study = results / "ablation" / "ablation.json"
+    if study.is_file():
+        sections += ablation.render(json.loads(study.read_text()))
+    else:
+        print(f"no {study}: the ablation is left out (python baselines/ablation.py)", file=sys.stderr)
     sections += [
         "## Classical controllers (fixed references)\n", markdown_table(classical, suite),
         f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."

@@ -31,6 +31,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="seeds (default 0 1 2)")
     p.add_argument("--timesteps", type=positive_int, default=None, help="budget per run (default: the config's)")
     p.add_argument("--config", default=None, help="hyperparameter YAML (default ur3_gym/configs/hyperparams.yaml)")
+    p.add_argument("--variant", default=None, metavar="NAME",
+                   help="a named override set of the config's entries for every trial (e.g. precision)")  # fmt: skip
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
                    help="gym.make arguments of every run (randomize=true)")  # fmt: skip
     p.add_argument("--out", default="runs/sweep", help="sweep folder (default runs/sweep)")
@@ -46,7 +48,7 @@ def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     env_kwargs = parse_env_kwargs(args.env_kwargs, args.envs)
     trials = grid(args.algo, args.envs, args.sim, args.residual, args.seeds, args.out, args.timesteps, args.config,
-                  env_kwargs, args.residual_scale)  # fmt: skip
+                  env_kwargs, args.residual_scale, args.variant)  # fmt: skip
     if args.dry_run:
         print("\n".join(t.out for t in trials))
         return 0

@@ -2,10 +2,9 @@
 
 Run: ``python benchmarks/action_percentiles.py [--references 200] [--controller SPEC]``. For each task, the
 adaptive DLS (default ``clik-adaptive-dls:gain=10,damping=0.05,eps=0.05``) tracks ``--references`` random
-references of the task's training distribution (``randomize=True``, env i reset with seed ``SEED + i``: the
-same draws as training's first envs would never see, since training seeds start at the run's seed) in the
-native vector env, and the percentiles of |action| (normalised joint speeds, what the env receives) are taken
-per joint over every step of every episode. Writes ``baselines/results/action_percentiles.json``; the
+references of the task's training distribution (``randomize=True``, env i reset with seed ``SEED + i``, far
+from the seeds training runs use) in the native vector env, and the percentiles of |action| (normalised joint
+speeds, what the env receives) are taken per joint over every step of every episode. Writes ``baselines/results/action_percentiles.json``; the
 figures are copied, with this command, into the ``action_scale`` comments of ``ur3_gym/configs/hyperparams.yaml``
 and ``baselines/leaderboard.yaml``.
 """

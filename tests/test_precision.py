@@ -499,3 +499,37 @@ def test_preview_steps_given_twice_must_agree(tiny_config, tmp_path):
     with pytest.raises(ValueError, match="log_std_max"):
         train("sac", ENV, tmp_path / "s", timesteps=64, env_kwargs=SHORT, progress_bar=False,
               overrides={"log_std_max": -3.0})  # fmt: skip
+
+
+def test_sweep_grid_takes_a_variant(tmp_path):
+    from ur3_gym.training.sweep import grid
+
+    trials = grid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0], tmp_path, variant="precision")
+    assert trials[0].variant == "precision" and trials[0].name == "ppo_UR3LineTracking-v0_kinematic_pure_vprecision_s0"
+    assert grid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0], tmp_path)[0].name.endswith("_pure_s0")
+    with pytest.raises(ValueError, match="no variant 'fast'"):
+        grid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0], tmp_path, variant="fast")
+
+
+def test_ablation_steps_add_one_change_each():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "ablation.py"
+    spec = importlib.util.spec_from_file_location("ablation", path)
+    ablation = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablation)
+    line = [ablation.step_overrides(i, "UR3LineTracking-v0", 50_000) for i in range(len(ablation.STEPS))]
+    for before, after in zip(line, line[1:], strict=False):
+        assert all(after[k] == v for k, v in before.items() if k != "policy_kwargs") and len(after) > len(before)
+    assert line[1]["action_scale"] == ablation.ACTION_SCALE["UR3LineTracking-v0"]
+    assert ablation.step_overrides(1, "UR3FigureEightTracking-v0", 50_000)["action_scale"] is None
+    hp = load_config("baselines/leaderboard.yaml", "UR3LineTracking-v0", "ppo", "native")
+    apply_overrides(hp, line[-1], "ppo", where="ablation")  # every step is a valid config
+    # The rendering of a stored result (two evaluations of one run) names the first 1 mm crossing.
+    results = {"timesteps": 100, "eval_every": 50, "seeds": [0], "steps": [{"name": "baseline", "adds": "-"}],
+               "runs": [{"env_id": "UR3LineTracking-v0", "step": 0, "name": "baseline", "seed": 0, "curve": [
+                   {"timesteps": 0, "wall_s": 1.0, "median_rms_m": 0.1, "mean_rms_m": 0.2},
+                   {"timesteps": 50, "wall_s": 9.0, "median_rms_m": 0.0008, "mean_rms_m": 0.002}]}]}  # fmt: skip
+    text = "\n".join(ablation.render(results))
+    assert "| baseline | 0.80 | 50 | 0.80 | 2.00 | 9 | 9 |" in text

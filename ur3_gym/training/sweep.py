@@ -51,6 +51,7 @@ class Trial:
         timesteps: Budget, or None for the config's.
         config: Hyperparameter YAML (absolute).
         env_kwargs: Further ``gym.make`` arguments (e.g. ``randomize=True``).
+        variant: A named override set of the config (``train(variant=...)``), or None.
     """
 
     algo: str
@@ -63,6 +64,7 @@ class Trial:
     timesteps: int | None
     config: str
     env_kwargs: dict
+    variant: str | None = None
 
     @property
     def name(self) -> str:
@@ -77,7 +79,7 @@ def _residual_slug(residual: str | None, scale: float) -> str:
 
 
 def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=None, env_kwargs=None,
-         residual_scale: float = 0.1) -> list[Trial]:  # fmt: skip
+         residual_scale: float = 0.1, variant: str | None = None) -> list[Trial]:  # fmt: skip
     """Every combination of the grid, checked before anything runs.
 
     Args:
@@ -91,13 +93,16 @@ def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=Non
         config: Hyperparameter YAML; None for the default.
         env_kwargs: Further ``gym.make`` arguments of every run.
         residual_scale: Factor of the residual agents' action.
+        variant: A named override set of the config's entries (``variants``) for every trial; its name is part
+            of the run folders' names (``..._vNAME_sSEED``).
 
     Returns:
         The trials, in grid order.
 
     Raises:
-        ValueError: Unknown algorithm, env id, backend, env kwarg or residual spec; a repeated trial.
+        ValueError: Unknown algorithm, env id, backend, env kwarg, residual spec or variant; a repeated trial.
     """
+    from ur3_gym.training.config import load_config
     from ur3_gym.training.run import DEFAULT_CONFIG
 
     env_kwargs = dict(env_kwargs or {})
@@ -116,11 +121,15 @@ def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=Non
         ResidualSpec(base, residual_scale)
     root = pathlib.Path(out).resolve()
     config = str(pathlib.Path(config or DEFAULT_CONFIG).resolve())
+    if variant is not None:  # every entry has it, before anything runs
+        for algo, env_id, sim in itertools.product(algos, env_ids, sims):
+            load_config(config, env_id, algo, "native" if sim == "kinematic" else None, variant)
+    tag = "" if variant is None else "_v" + re.sub(r"[^A-Za-z0-9.-]+", "-", variant)
     trials = []
     for algo, env_id, sim, base, seed in itertools.product(algos, env_ids, sims, bases, seeds):
-        name = f"{algo}_{env_id}_{sim}_{_residual_slug(base, residual_scale)}_s{seed}"
+        name = f"{algo}_{env_id}_{sim}_{_residual_slug(base, residual_scale)}{tag}_s{seed}"
         trials.append(Trial(algo, env_id, sim, base, float(residual_scale), int(seed), str(root / name), timesteps,
-                            config, env_kwargs))  # fmt: skip
+                            config, env_kwargs, variant))  # fmt: skip
     names = [t.name for t in trials]
     if len(set(names)) != len(names):
         raise ValueError("sweep: the grid repeats a trial (a value given twice)")
@@ -135,17 +144,24 @@ def _finished(run: pathlib.Path) -> bool:
 
 
 def trial_summary(trial: Trial) -> dict:
-    """The trial's run folder, state and best model-selection score (lowest RMS position error of its curve)."""
+    """The trial's run folder, state and best model-selection figures of its curve.
+
+    ``best_selection_rms_position_error_m``: the lowest median RMS position error; ``best_selection_score``: the
+    lowest selection score (the median, or the mean / hard mean a run selects on; the median for curves written
+    before the score column).
+    """
     run = pathlib.Path(trial.out)
     state = "missing"
     if (run / "status.json").is_file():
         state = json.loads((run / "status.json").read_text()).get("state", "unknown")
-    best = None
+    best = score = None
     if (run / "eval" / "curve.csv").is_file():
         with (run / "eval" / "curve.csv").open() as f:
-            values = [float(r["rms_position_error_m"]) for r in csv.DictReader(f)]
-        best = min(values) if values else None
-    return {**asdict(trial), "name": trial.name, "state": state, "best_selection_rms_position_error_m": best}
+            rows = list(csv.DictReader(f))
+        best = min((float(r["rms_position_error_m"]) for r in rows), default=None)
+        score = min((float(r.get("score") or r["rms_position_error_m"]) for r in rows), default=None)
+    return {**asdict(trial), "name": trial.name, "state": state, "best_selection_rms_position_error_m": best,
+            "best_selection_score": score}  # fmt: skip
 
 
 def _write_summary(path: pathlib.Path, address: str | None, summaries: list[dict]) -> None:
@@ -178,7 +194,7 @@ def _train_trial(trial: dict, parent: int) -> None:
     train(trial.algo, trial.env_id, run, timesteps=trial.timesteps, seed=trial.seed,
           env_kwargs={"sim": trial.sim, **trial.env_kwargs}, config=trial.config, progress_bar=False,
           overwrite=run.exists(), residual=trial.residual, residual_scale=trial.residual_scale,
-          command=f"sweep trial {trial.name}")  # fmt: skip
+          variant=trial.variant, command=f"sweep trial {trial.name}")  # fmt: skip
 
 
 def run_trial(config: dict) -> None:
@@ -206,7 +222,7 @@ def run_trial(config: dict) -> None:
             raise RuntimeError(f"trial {trial.name}: training exited with status {child.exitcode} (the run folder's "
                                "status.json, or the Ray worker's log if the run never started, says why)")
     summary = trial_summary(trial)
-    score = summary["best_selection_rms_position_error_m"]
+    score = summary["best_selection_score"]
     from ray import tune
 
     tune.report({"finished": summary["state"] == "finished", **({} if score is None else {"rms": score})})
