@@ -1,19 +1,22 @@
 """Ablation of issue 18's training settings: the leaderboard's large-batch PPO with each change added in turn.
 
-Run: ``python baselines/ablation.py [--timesteps 300000] [--seeds 0] [--env UR3LineTracking-v0 UR3CircleTracking-v0]``
-(``--render`` only redraws the figure and the Markdown from the stored JSON). Every run is ``train.py``'s
-``train()`` with ``baselines/leaderboard.yaml``'s PPO (native vector env, kinematic backend, random references,
-model selection on the validation suite) plus the overrides of ``STEPS`` up to and including its step, so
-step i is step i - 1 with one more change. Runs go to ``--runs`` (default ``runs/ablation``; a finished run of
-the same budget is kept, so rerunning completes an ablation); the results to ``baselines/results/ablation/``:
-``ablation.json`` (every run's validation curve: timesteps, wall-clock seconds, median / mean RMS position
-error), ``ablation.png`` (validation median against steps and against wall-clock, one panel per task) and
-``ablation.md`` (the section ``baselines/results.py`` puts into RESULTS.md, ``render``).
+Run: ``python baselines/ablation.py [--reference random|fixed] [--timesteps 500000] [--seeds 0]
+[--env UR3LineTracking-v0 UR3CircleTracking-v0]`` (``--render`` only redraws the figure and the Markdown from the
+stored JSON). Every run is ``train.py``'s ``train()`` with ``baselines/leaderboard.yaml``'s PPO (native vector
+env, kinematic backend) plus the overrides of ``STEPS`` up to and including its step, so step i is step i - 1
+with one more change. ``--reference random`` (the leaderboard's protocol: random references, model selection
+on the validation suite, its median RMS position error on the curve) or ``fixed`` (the task's fixed reference,
+one evaluation episode: a screen that learns ~40x faster, to see within a small budget whether a change
+helps or breaks learning). Runs go to ``--runs`` (default ``runs/ablation``; a finished run of the same budget
+is kept, so rerunning completes an ablation); the results to ``baselines/results/ablation/``:
+``ablation_<reference>.json`` (every run's curve: timesteps, wall-clock seconds, median / mean RMS position
+error), ``ablation_<reference>.png`` (the error against steps and against wall-clock, one row per task) and
+``ablation_<reference>.md`` (the section ``baselines/results.py`` puts into RESULTS.md, ``render``).
 
-The validation suite is scored every ``--eval-every`` steps in every run (a measurement, the same for all
-steps; the leaderboard's own configs validate every 500 k, the precision variant every 100 k). Wall-clock
-includes the validations and depends on the machine's load (recorded, ``load_average``): compare the steps
-axis across machines, the wall-clock axis only within one ablation.
+The evaluation runs every ``--eval-every`` steps in every run (a measurement, the same for all steps; the
+leaderboard's own configs validate every 500 k, the precision variant every 100 k). Wall-clock includes the
+evaluations and depends on the machine's load (recorded, ``load_average``): compare the steps axis across
+machines, the wall-clock axis only within one ablation.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 CONFIG = HERE / "leaderboard.yaml"
 OUT = HERE / "results" / "ablation"
 TASKS = ("UR3LineTracking-v0", "UR3CircleTracking-v0")
-ENV_KWARGS = {"sim": "kinematic", "randomize": True}
+REFERENCES = {"random": {"sim": "kinematic", "randomize": True}, "fixed": {"sim": "kinematic"}}
 # Per-task action scales: the precision variant's (baselines/leaderboard.yaml), measured by
 # benchmarks/action_percentiles.py; the figure-eight needs the whole range (no scale).
 ACTION_SCALE = {
@@ -39,20 +42,32 @@ ACTION_SCALE = {
     "UR3CircleTracking-v0": [1.0, 1.0, 1.0, 1.0, 0.093, 0.51],
 }
 
-# (name, what it adds, overrides): each step adds its overrides to every earlier step's. The exploration step
-# takes its action scale from ACTION_SCALE (per task).
+# (name, what it adds, overrides): each step adds its overrides to every earlier step's. The action-scale step
+# takes its scale from ACTION_SCALE (per task). The order comes from a screen on the fixed line (300 k steps,
+# seed 0, `--reference fixed`): the changes that broke learning there (action scale, return normalisation) come
+# last, so that they do not mask the others. The schedule comes before the smaller exploration: PPO's KL per
+# update grows as 1 / std^2 at a fixed learning rate (Adam's step in the mean does not shrink with the std;
+# measured with log_std_init -4 and lr 6e-4: approx_kl 0.1-0.9, clip fraction 0.5-0.8, no learning), so the
+# std is annealed (a cap moving from -2 to -4 over the run) while the learning rate decays. target_kl 0.05 is a
+# safeguard only: 0.02 stopped most updates after their first minibatch, and SB3 stops the value function's
+# training with them. The action-rate weight is 0.01: at 1.0 the penalty on the sampled actions (mostly the
+# exploration noise, 2 std^2 a joint) outweighed the tracking reward.
 STEPS: tuple[tuple[str, str, dict], ...] = (
     ("baseline", "the leaderboard's PPO (log_std_init -2, constant lr 6e-4, linear reward)", {}),
-    ("+ exploration", "action scale per joint, log_std_init -4, log_std_max -3",
-     {"action_scale": "per task", "log_std_max": -3.0, "policy_kwargs": {"log_std_init": -4.0}}),
-    ("+ precision reward", "sum of 1 - tanh(|e| / sigma), sigma = 10, 1, 0.1 mm (weight 0.1), action rate 1.0",
-     {"training_reward": {"tanh_sigmas": [0.01, 0.001, 0.0001], "tanh_weight": 0.1, "action_rate": 1.0}}),
-    ("+ return normalisation", "VecNormalize(norm_obs=False, norm_reward=True)", {"normalize_reward": True}),
-    ("+ lr schedule, KL target", "lin_6e-4, target_kl 0.02, max_grad_norm 0.5",
-     {"learning_rate": "lin_6e-4", "target_kl": 0.02, "max_grad_norm": 0.5}),
-    ("+ features", "heading frame (-q1), sin/cos q, error integral",
+    ("+ lr schedule", "lin_6e-4, target_kl 0.05, max_grad_norm 0.5",
+     {"learning_rate": "lin_6e-4", "target_kl": 0.05, "max_grad_norm": 0.5}),
+    ("+ precision reward", "0.1 x sum of 1 - tanh(|e| / sigma), sigma = 10, 1, 0.1 mm; action rate 0.01",
+     {"training_reward": {"tanh_sigmas": [0.01, 0.001, 0.0001], "tanh_weight": 0.1, "action_rate": 0.01}}),
+    ("+ annealed exploration", "log_std capped at -2 -> -4 over the run (std 0.135 -> 0.018)",
+     {"log_std_max": [-2.0, -4.0]}),
+    ("+ heading frame", "targets, errors, velocities turned by -q1", {"features": ["heading"]}),
+    ("+ sin/cos", "sin q, cos q beside q", {"features": ["heading", "sincos"]}),
+    ("+ error integral", "a leaky error integral (1 s), reset each episode",
      {"features": ["heading", "sincos", "error_integral"]}),
     ("+ preview", "preview_steps 3", {"preview_steps": 3}),
+    ("+ action scale", "per-joint policy-output scale (1.25 x the adaptive DLS's largest |action|)",
+     {"action_scale": "per task"}),
+    ("+ return normalisation", "VecNormalize(norm_obs=False, norm_reward=True)", {"normalize_reward": True}),
 )  # fmt: skip
 
 
@@ -94,16 +109,18 @@ def _finished(run: pathlib.Path, timesteps: int) -> bool:
     return status.get("state") == "finished" and status.get("timesteps", 0) >= timesteps
 
 
-def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.Path, steps=None) -> dict:
-    """Train every (task, step, seed) not finished yet in ``runs``; the results as ``ablation.json`` holds them.
+def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.Path, steps=None,
+                 reference: str = "random") -> dict:  # fmt: skip
+    """Train every (task, step, seed) not finished yet in ``runs``; the results as ``ablation_<reference>.json`` holds.
 
-    ``steps``: the step indices to run (default all).
+    ``steps``: the step indices to run (default all); ``reference``: "random" or "fixed".
     """
+    env_kwargs = REFERENCES[reference]
     steps = range(len(STEPS)) if steps is None else sorted(set(steps))
     from ur3_gym.training import train
 
     results = {"timesteps": timesteps, "eval_every": eval_every, "seeds": list(seeds), "config": str(CONFIG.name),
-               "env_kwargs": ENV_KWARGS, "steps": [{"name": n, "adds": a} for n, a, _ in STEPS],
+               "reference": reference, "env_kwargs": env_kwargs, "steps": [{"name": n, "adds": a} for n, a, _ in STEPS],
                "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                            "torch_threads": os.environ.get("UR3_GYM_TORCH_THREADS")}, "load_average": {},
                "runs": []}  # fmt: skip
@@ -115,7 +132,7 @@ def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.
             name = STEPS[index][0]
             for seed in seeds:
                 done += 1
-                run = runs / f"{env_id}_{_slug(index, name)}_s{seed}"
+                run = runs / reference / f"{env_id}_{_slug(index, name)}_s{seed}"
                 overrides = step_overrides(index, env_id, eval_every)
                 if _finished(run, timesteps):
                     print(f"[{done}/{total}] {env_id} {name} seed {seed}: finished earlier ({run})", flush=True)
@@ -124,14 +141,15 @@ def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.
                     print(f"[{done}/{total}] {env_id} {name} seed {seed}: training {timesteps:,} steps "
                           f"(load {load}) ...", flush=True)  # fmt: skip
                     tic = time.time()
-                    train("ppo", env_id, run, timesteps=timesteps, seed=seed, env_kwargs=ENV_KWARGS, config=CONFIG,
+                    train("ppo", env_id, run, timesteps=timesteps, seed=seed, env_kwargs=env_kwargs, config=CONFIG,
                           progress_bar=False, overwrite=True, overrides=overrides,
                           command=f"baselines/ablation.py step {index} ({name})")  # fmt: skip
                     results["load_average"][run.name] = [load, os.getloadavg()[0] if load is not None else None]
                     print(f"    {time.time() - tic:.0f} s ({time.time() - started:.0f} s total)", flush=True)
                 curve = read_curve(run)
                 best = min(curve, key=lambda r: r["median_rms_m"])
-                print(f"    validation median {curve[0]['median_rms_m'] * 1e3:.2f} mm at 0 -> "
+                print(f"    {'validation median' if reference == 'random' else 'fixed-reference RMS'} "
+                      f"{curve[0]['median_rms_m'] * 1e3:.2f} mm at 0 -> "
                       f"{curve[-1]['median_rms_m'] * 1e3:.2f} mm at {curve[-1]['timesteps']:,} "
                       f"(best {best['median_rms_m'] * 1e3:.2f} mm at {best['timesteps']:,})", flush=True)  # fmt: skip
                 results["runs"].append({"env_id": env_id, "step": index, "name": name, "seed": seed,
@@ -165,29 +183,37 @@ def summary(results: dict) -> list[dict]:
     return rows
 
 
+def _error_label(results: dict) -> str:
+    random = results.get("reference", "random") == "random"
+    return "validation median RMS [mm]" if random else "RMS, fixed reference [mm]"
+
+
 def plot(results: dict, path: pathlib.Path) -> None:
-    """Validation median against steps (left) and wall-clock (right), one row per task, one line per step and seed."""
+    """The error against steps (left) and wall-clock (right), one row per task, one line per step and seed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     tasks = list(dict.fromkeys(r["env_id"] for r in results["runs"]))
-    fig, axes = plt.subplots(len(tasks), 2, figsize=(11, 3.6 * len(tasks)), squeeze=False)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, axes = plt.subplots(len(tasks), 2, figsize=(11, 3.8 * len(tasks)), squeeze=False)
+    colours = plt.get_cmap("tab10").colors
+    markers = "o^sv<>Dph*"
     for row, env_id in zip(axes, tasks, strict=True):
         for r in (r for r in results["runs"] if r["env_id"] == env_id):
-            style = {"color": colours[r["step"] % len(colours)], "linestyle": ("-", "--", ":")[r["seed"] % 3]}
+            style = {"color": colours[r["step"] % 10], "marker": markers[r["step"] % 10], "markersize": 3,
+                     "linestyle": ("-", "--", ":")[r["seed"] % 3]}  # fmt: skip
             label = r["name"] if r["seed"] == results["seeds"][0] else None
             median = [c["median_rms_m"] * 1e3 for c in r["curve"]]
-            row[0].plot([c["timesteps"] for c in r["curve"]], median, label=label, marker=".", **style)
-            row[1].plot([c["wall_s"] for c in r["curve"]], median, marker=".", **style)
+            row[0].plot([c["timesteps"] for c in r["curve"]], median, label=label, **style)
+            row[1].plot([c["wall_s"] for c in r["curve"]], median, **style)
         for ax, xlabel in zip(row, ("training steps", "wall-clock [s]"), strict=True):
             ax.axhline(1.0, color="grey", linewidth=0.8, linestyle="-.")  # the issue's goal: 1 mm
-            ax.set(xlabel=xlabel, ylabel="validation median RMS [mm]", yscale="log", title=env_id)
+            ax.set(xlabel=xlabel, ylabel=_error_label(results), yscale="log", title=env_id)
             ax.grid(True, alpha=0.3)
-        row[0].legend(fontsize=7)
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=8, bbox_to_anchor=(0.5, -0.01 * len(tasks)))
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
@@ -199,38 +225,44 @@ def _cells(values, fmt="{:.2f}") -> str:
 def render(results: dict) -> list[str]:
     """The Markdown section of RESULTS.md: the steps, one table per task, the figure."""
     seeds = results["seeds"]
+    reference = results.get("reference", "random")
+    stem = f"ablation_{reference}"
+    what = ("random references, the validation suite's median RMS" if reference == "random"
+            else "the task's fixed reference, the RMS of one evaluation episode")  # fmt: skip
+    error = "validation median" if reference == "random" else "RMS"
     out = [
-        "## Ablation: issue 18's training settings, one at a time\n",
-        f"`python baselines/ablation.py --timesteps {results['timesteps']} --seeds {' '.join(map(str, seeds))}`: "
-        f"the leaderboard's large-batch PPO (`baselines/leaderboard.yaml`, native vector env, random references), "
-        f"{results['timesteps']:,} steps a run, {len(seeds)} seed(s), the validation suite every "
+        f"## Ablation ({reference} references): issue 18's training settings, one at a time\n",
+        f"`python baselines/ablation.py --reference {reference} --timesteps {results['timesteps']} --seeds "
+        f"{' '.join(map(str, seeds))}`: the leaderboard's large-batch PPO (`baselines/leaderboard.yaml`, native "
+        f"vector env), {what}, {results['timesteps']:,} steps a run, {len(seeds)} seed(s), evaluated every "
         f"{results['eval_every']:,} steps. Each step adds one change to the one above. Figures per seed "
-        "(a / b / c); wall-clock on this machine under its load at the time, validations included.\n",
+        "(a / b / c); wall-clock on this machine under its load at the time, evaluations included.\n",
         "| step | adds |", "|---|---|",
         *[f"| {s['name']} | {s['adds']} |" for s in results["steps"]], "",
     ]  # fmt: skip
     rows = summary(results)
     for env_id in dict.fromkeys(r["env_id"] for r in rows):
         out += [f"### {env_id}\n",
-                "| step | best validation median [mm] | at steps | last median [mm] | last mean [mm] | run wall [s] "
-                "| wall to median <= 1 mm [s] |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+                f"| step | best {error} [mm] | at steps | last {error} [mm] | last mean [mm] | run wall [s] "
+                f"| wall to {error} <= 1 mm [s] |", "|---|---|---|---|---|---|---|"]  # fmt: skip
         for r in (r for r in rows if r["env_id"] == env_id):
             out.append(f"| {r['name']} | {_cells(r['best_median_mm'])} | {_cells(r['best_at_steps'], '{:,}')} "
                        f"| {_cells(r['last_median_mm'])} | {_cells(r['last_mean_mm'])} "
                        f"| {_cells(r['wall_s'], '{:.0f}')} | {_cells(r['first_1mm_wall_s'], '{:.0f}')} |")  # fmt: skip
         out.append("")
-    out.append("![ablation](results/ablation/ablation.png)\n")
+    out.append(f"![ablation](results/ablation/{stem}.png)\n")
     return out
 
 
 def write(results: dict, out: pathlib.Path) -> None:
-    """``ablation.json``, ``ablation.png`` and ``ablation.md`` into ``out``."""
+    """``ablation_<reference>.json``, ``.png`` and ``.md`` into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     results = {**results, "summary": summary(results)}
-    (out / "ablation.json").write_text(json.dumps(results, indent=2) + "\n")
-    plot(results, out / "ablation.png")
-    (out / "ablation.md").write_text("\n".join(render(results)) + "\n")
-    print(f"wrote {out / 'ablation.json'}, ablation.png, ablation.md", flush=True)
+    stem = f"ablation_{results.get('reference', 'random')}"
+    (out / f"{stem}.json").write_text(json.dumps(results, indent=2) + "\n")
+    plot(results, out / f"{stem}.png")
+    (out / f"{stem}.md").write_text("\n".join(render(results)) + "\n")
+    print(f"wrote {out / stem}.json, .png, .md", flush=True)
 
 
 def main(argv=None) -> int:
@@ -239,8 +271,10 @@ def main(argv=None) -> int:
     # and PPO's update runs ~10x slower (measured: 40 k steps in 60 s with 2 threads, 6 s with 1).
     os.environ.setdefault("UR3_GYM_TORCH_THREADS", "1")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reference", choices=sorted(REFERENCES), default="random",
+                        help="random references and the validation suite (default), or the fixed one")  # fmt: skip
     parser.add_argument("--env", nargs="+", default=list(TASKS))
-    parser.add_argument("--timesteps", type=int, default=300_000)
+    parser.add_argument("--timesteps", type=int, default=500_000)
     parser.add_argument("--eval-every", type=int, default=50_000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--steps", type=int, nargs="+", default=None, help="only these step indices (default all)")
@@ -249,12 +283,13 @@ def main(argv=None) -> int:
     parser.add_argument("--render", action="store_true", help="redraw the PNG and the Markdown from the stored JSON")
     args = parser.parse_args(argv)
     if args.render:
-        write(json.loads((args.out / "ablation.json").read_text()), args.out)
+        write(json.loads((args.out / f"ablation_{args.reference}.json").read_text()), args.out)
         return 0
     for index in args.steps or ():
         if not 0 <= index < len(STEPS):
             parser.error(f"--steps: {index} is no step index (0..{len(STEPS) - 1})")
-    results = run_ablation(args.env, args.seeds, args.timesteps, args.eval_every, args.runs, args.steps)
+    results = run_ablation(args.env, args.seeds, args.timesteps, args.eval_every, args.runs, args.steps,
+                           args.reference)  # fmt: skip
     write(results, args.out)
     return 0
 

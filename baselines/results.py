@@ -16,7 +16,7 @@ Usage: ``python baselines/results.py [--runs runs]``
    leads with the test-suite leaderboard of ``baselines/leaderboard.py`` (from its stored
    ``baselines/results/leaderboard/leaderboard.json``), then the robustness study of ``baselines/robustness.py``
    (from ``baselines/results/robustness/robustness.json``) and the training-settings ablation of
-   ``baselines/ablation.py`` (from ``baselines/results/ablation/ablation.json``).
+   ``baselines/ablation.py`` (from ``baselines/results/ablation/ablation_{random,fixed}.json``).
 """
 
 import argparse
@@ -255,11 +255,12 @@ def main() -> None:
         sections += robustness.render(json.loads(study.read_text()))
     else:
         print(f"no {study}: the robustness study is left out (python baselines/robustness.py)", file=sys.stderr)
-    study = results / "ablation" / "ablation.json"
-    if study.is_file():
-        sections += ablation.render(json.loads(study.read_text()))
-    else:
-        print(f"no {study}: the ablation is left out (python baselines/ablation.py)", file=sys.stderr)
+    for reference in ("random", "fixed"):
+        study = results / "ablation" / f"ablation_{reference}.json"
+        if study.is_file():
+            sections += ablation.render(json.loads(study.read_text()))
+        else:
+            print(f"no {study}: left out (python baselines/ablation.py --reference {reference})", file=sys.stderr)
     sections += [
         "## Classical controllers (fixed references)\n", markdown_table(classical, suite),
         f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."

@@ -4,9 +4,9 @@ Run: ``python benchmarks/action_percentiles.py [--references 200] [--controller 
 adaptive DLS (default ``clik-adaptive-dls:gain=10,damping=0.05,eps=0.05``) tracks ``--references`` random
 references of the task's training distribution (``randomize=True``, env i reset with seed ``SEED + i``, far
 from the seeds training runs use) in the native vector env, and the percentiles of |action| (normalised joint
-speeds, what the env receives) are taken per joint over every step of every episode. Writes ``baselines/results/action_percentiles.json``; the
-figures are copied, with this command, into the ``action_scale`` comments of ``ur3_gym/configs/hyperparams.yaml``
-and ``baselines/leaderboard.yaml``.
+speeds, what the env receives) are taken per joint over every step of every episode. Writes
+``baselines/results/action_percentiles.json``; the figures are copied, with this command, into the
+``action_scale`` comments of ``ur3_gym/configs/hyperparams.yaml`` and ``baselines/leaderboard.yaml``.
 """
 
 from __future__ import annotations

@@ -405,6 +405,30 @@ def test_trained_model_gets_the_schedule_and_its_cap(tiny_config, tmp_path):
     venv.close()
 
 
+def test_log_std_cap_moves_with_the_progress(tiny_config, tmp_path):
+    cap = LogStdCap([-2.0, -4.0])
+    assert (cap.cap(1.0), cap.cap(0.5), cap.cap(0.0)) == (-2.0, -3.0, -4.0)
+    starts = []
+
+    class Watch(BaseCallback):
+        def _on_rollout_start(self):
+            starts.append(float(self.model.policy.log_std.detach().max()))
+
+        def _on_step(self):
+            return True
+
+    venv = make_training_vec_env(ENV, 2, 0, SHORT, vec="native")
+    from ur3_gym.training.run import _make_model
+
+    hp = {**load_config(tiny_config, ENV, "ppo"), "policy_kwargs": {"log_std_init": 0.0}}
+    model = _make_model("ppo", hp, venv, 0, tmp_path, None)
+    model.learn(192, callback=[LogStdCap([-1.0, -3.0]), Watch()])  # 3 rollouts of 64: progress 1, 2/3, 1/3
+    np.testing.assert_allclose(starts, [-1.0, -1.0 - 2 / 3, -1.0 - 4 / 3], atol=1e-5)  # the std never grew past it
+    venv.close()
+    with pytest.raises(ValueError, match="start, end"):
+        apply_overrides(load_config(tiny_config, ENV, "ppo"), {"log_std_max": [-2.0, -3.0, -4.0]}, "ppo")
+
+
 # ------------------------------------------------------------------------------------------------ end to end
 def test_preview_and_features_end_to_end_through_train_and_evaluate(tiny_config, tmp_path):
     """train.py --hp preview_steps, features, action scale, precision reward, return normalisation, mean
@@ -521,13 +545,19 @@ def test_ablation_steps_add_one_change_each():
     spec.loader.exec_module(ablation)
     line = [ablation.step_overrides(i, "UR3LineTracking-v0", 50_000) for i in range(len(ablation.STEPS))]
     for before, after in zip(line, line[1:], strict=False):
-        assert all(after[k] == v for k, v in before.items() if k != "policy_kwargs") and len(after) > len(before)
-    assert line[1]["action_scale"] == ablation.ACTION_SCALE["UR3LineTracking-v0"]
-    assert ablation.step_overrides(1, "UR3FigureEightTracking-v0", 50_000)["action_scale"] is None
+        assert set(before) <= set(after)  # nothing is taken away
+        changed = {k for k in after if k not in before or after[k] != before[k]}
+        assert changed and (changed <= {"features"} or not changed & set(before))  # a new key, or one feature more
+        assert set(before.get("features", [])) <= set(after.get("features", []))
+    scaled = next(i for i, (_, _, o) in enumerate(ablation.STEPS) if "action_scale" in o)
+    assert line[scaled]["action_scale"] == ablation.ACTION_SCALE["UR3LineTracking-v0"]
+    assert ablation.step_overrides(scaled, "UR3FigureEightTracking-v0", 50_000)["action_scale"] is None
+    assert "action_scale" not in line[scaled - 1]
     hp = load_config("baselines/leaderboard.yaml", "UR3LineTracking-v0", "ppo", "native")
     apply_overrides(hp, line[-1], "ppo", where="ablation")  # every step is a valid config
     # The rendering of a stored result (two evaluations of one run) names the first 1 mm crossing.
     results = {"timesteps": 100, "eval_every": 50, "seeds": [0], "steps": [{"name": "baseline", "adds": "-"}],
+               "reference": "random",
                "runs": [{"env_id": "UR3LineTracking-v0", "step": 0, "name": "baseline", "seed": 0, "curve": [
                    {"timesteps": 0, "wall_s": 1.0, "median_rms_m": 0.1, "mean_rms_m": 0.2},
                    {"timesteps": 50, "wall_s": 9.0, "median_rms_m": 0.0008, "mean_rms_m": 0.002}]}]}  # fmt: skip

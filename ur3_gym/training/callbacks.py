@@ -34,26 +34,36 @@ _OLD_HEADER = "timesteps,rms_position_error_m,rms_orientation_error_rad,return,s
 
 
 class LogStdCap(BaseCallback):
-    """Caps PPO's state-independent exploration std: ``log_std <= log_std_max`` before every rollout.
+    """Caps PPO's state-independent exploration std: ``log_std <= cap`` before every rollout.
 
-    SB3's Gaussian policy learns ``log_std`` freely; on these tasks its std grows back above the size of the
-    error the policy has to resolve (issue 18: 0.056-0.088 in normalised joint speed, 3-6 mm of flange motion
-    a step). A clamp before each rollout bounds the noise the rollouts see.
+    SB3's Gaussian policy learns ``log_std`` freely; on these tasks its std stays above the size of the error
+    the policy has to resolve (issue 18: 0.056-0.088 in normalised joint speed, 3-6 mm of flange motion a
+    step). A clamp before each rollout bounds the noise the rollouts see. A cap ``[start, end]`` moves linearly
+    with the progress (``start`` at the first rollout, ``end`` at the last): a small std from the start slows
+    the first phase, where the errors are centimetres, many times over (measured on the fixed line: 186 mm
+    instead of 2.7 mm after 300 k steps with ``log_std_init -4``), while the last phase needs it small.
 
     Args:
-        log_std_max: The cap (e.g. -4.0: std <= 0.018).
+        log_std_max: The cap (e.g. -4.0: std <= 0.018), or ``[start, end]``.
     """
 
-    def __init__(self, log_std_max: float) -> None:
+    def __init__(self, log_std_max) -> None:
         super().__init__()
-        self.log_std_max = float(log_std_max)
+        if isinstance(log_std_max, (list, tuple)):
+            self.start, self.end = (float(v) for v in log_std_max)
+        else:
+            self.start = self.end = float(log_std_max)
+
+    def cap(self, progress_remaining: float) -> float:
+        """The cap at ``progress_remaining`` (1 at the start of training, 0 at its end)."""
+        return self.end + (self.start - self.end) * float(progress_remaining)
 
     def _clamp(self) -> None:
         log_std = getattr(self.model.policy, "log_std", None)
         if log_std is None:
             raise ValueError("log_std_max: the policy has no state-independent log_std (PPO and A2C have)")
         with torch.no_grad():
-            log_std.clamp_(max=self.log_std_max)
+            log_std.clamp_(max=self.cap(self.model._current_progress_remaining))
 
     def _on_training_start(self) -> None:
         self._clamp()

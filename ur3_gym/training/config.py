@@ -54,6 +54,11 @@ def _unit_interval(where: str, value) -> None:
         raise ValueError(f"{where}: expected a number in [0, 1], got {value!r}")
 
 
+def _cap_pair(where: str, value) -> None:
+    if isinstance(value, list) and len(value) != 2:
+        raise ValueError(f"{where}: expected a number or [start, end] (linear in the progress), got {value!r}")
+
+
 def _one_of(choices):
     def check(where: str, value) -> None:
         if value not in choices:
@@ -75,7 +80,7 @@ RUN_KEYS: dict[str, tuple[object, object]] = {
     "validation_size": (int, "positive"),
     # Issue 18's training settings, all off by default (the transforms: ur3_gym.training.transforms).
     "action_scale": (float | list[float] | None, _check_with(lambda v: PolicyIO(action_scale=v))),
-    "log_std_max": (float, ""),
+    "log_std_max": (float | list[float], lambda where, v: _cap_pair(where, v)),
     "training_reward": (dict, _check_with(RewardSpec.from_config)),
     "normalize_reward": (bool, ""),
     "features": (list[str], _check_with(lambda v: PolicyIO(features=tuple(v)))),

@@ -458,7 +458,7 @@ def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, res
         try:
             callbacks = [TrackingMetrics(), evaluator, checkpoint]
             if hp.get("log_std_max") is not None:
-                callbacks.insert(0, LogStdCap(float(hp["log_std_max"])))
+                callbacks.insert(0, LogStdCap(hp["log_std_max"]))
             model.learn(total_timesteps=budget, callback=CallbackList(callbacks), progress_bar=progress_bar,
                         reset_num_timesteps=resume_from is None, tb_log_name=algo)  # fmt: skip
         except KeyboardInterrupt:

@@ -65,8 +65,11 @@ FEATURES = ("heading", "sincos", "error_integral")
 # Leaky integral: 1 s forgets a transient within an episode (line 16 s, circle 6 s) yet holds a bias long
 # enough to integrate it; the leak also bounds the state (|I| <= tau max|e|), where a plain sum would wind up.
 INTEGRAL_TIME_CONSTANT = 1.0  # s
-# A 1 mm (or 1e-3 quaternion-error) bias held for 1 s integrates to 1e-3: the feature is then 1.
-INTEGRAL_SCALE = 1e-3
+# The error fields' training scale (0.01) times the time constant: the integral of an error enters the network
+# at the size the error itself does. (1e-3, to make a 1 mm bias a feature of 1, gave features of ~100 in the
+# first phase, where the errors are 10 cm, and stalled learning on the fixed line: 27 mm instead of 0.8 mm
+# after 300 k steps.)
+INTEGRAL_SCALE = 0.01 * INTEGRAL_TIME_CONSTANT
 
 _Q = obs_slice("q")
 _ERRORS = slice(obs_slice("position_error").start, obs_slice("orientation_error").stop)
