@@ -196,7 +196,7 @@ def test_self_collision_terminates_in_pybullet(make):
             break
     assert terminated
     assert info["self_collision"] >= 1
-    assert ("base_link", "forearm_link") in info["contact_pairs"]
+    assert ("base_link", "forearm_link") in env.unwrapped.core.contact_pairs  # the link names, not in info
     assert not info["joint_limit_violation"]
 
 

@@ -6,6 +6,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import ur3_gym
+from ur3_gym.core import INFO_KEYS
 from ur3_gym.observation import obs_slice
 from ur3_gym.robots import ROBOTS
 
@@ -54,6 +55,8 @@ def test_every_sub_env_follows_the_single_env(env_id, randomize):
                 assert abs(vrew[i] - reward) <= 1e-12
                 for key in ("position_error", "orientation_error"):
                     assert abs(vinfo[key][i] - info[key]) <= 1e-12
+                for key in ("desired_pose", "actual_pose", "q"):
+                    np.testing.assert_allclose(vinfo[key][i], info[key], rtol=0, atol=1e-12)
                 assert vinfo["is_success"][i] == info["is_success"]
                 assert vinfo["action_clipped"][i] == info["action_clipped"]
         assert resets >= 2 * N
@@ -130,10 +133,13 @@ def test_user_references_per_env_and_reset_mask():
         single.reset(seed=0)
         # Env 1 gets a user reference: the next 8 poses of the fixed line, one step ahead.
         poses = np.stack([single.step(np.zeros(6, dtype=np.float32))[4]["desired_pose"] for _ in range(8)])
-        obs, _ = venv.reset(options={"reference": [None, poses], "reset_mask": np.array([False, True])})
+        obs, info = venv.reset(options={"reference": [None, poses], "reset_mask": np.array([False, True])})
         np.testing.assert_allclose(obs[1, obs_slice("desired_position")], poses[1, :3, 3], atol=1e-6)
-        for _ in range(7):
-            _, _, _, truncated, _ = venv.step(np.zeros((2, 6)))
+        np.testing.assert_allclose(info["desired_pose"][1], poses[0], rtol=0, atol=1e-12)
+        for k in range(1, 8):
+            _, _, _, truncated, info = venv.step(np.zeros((2, 6)))
+            np.testing.assert_allclose(info["desired_pose"][1], poses[k], rtol=0, atol=1e-12)  # its own poses
+            np.testing.assert_allclose(info["desired_pose"][0], single.unwrapped.table.T[k], rtol=0, atol=0)
         assert truncated.tolist() == [False, True]  # env 1's episode lasted 7 steps
         with pytest.raises(ValueError, match="a list of 2"):
             venv.reset(options={"reference": [poses]})
@@ -289,3 +295,104 @@ def test_user_references_grow_the_tables_of_a_fixed_reference_batch():
 def test_bad_arguments_raise_as_in_the_single_env(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_vec(n=2, **kwargs)
+
+
+# ---------------------------------------------------------------------------------------------- info, autoreset
+
+
+def _layout(info: dict) -> dict:
+    return {key: (np.asarray(value).shape, np.asarray(value).dtype) for key, value in info.items()}
+
+
+def test_single_env_info_has_the_same_keys_shapes_and_dtypes_every_step():
+    # The PyBullet episode drives the forearm onto the base: the terminating step of a self-collision has the
+    # same keys as the others (the link names are on the core, not in info).
+    for sim, action in (("kinematic", None), ("pybullet", np.array([0, 0.3, 1.0, 0, 0, 0], dtype=np.float32))):
+        env = gym.make("UR3LineTracking-v0", sim=sim, duration=0.8 if sim == "kinematic" else None)
+        try:
+            _, info = env.reset(seed=0)
+            assert tuple(info) == INFO_KEYS
+            first = _layout(info)
+            for value in info.values():
+                assert hasattr(value, "dtype")  # torchrl's info reader reads .dtype: no Python scalars
+            rng = np.random.default_rng(0)
+            for _ in range(200):
+                a = rng.uniform(-1, 1, 6).astype(np.float32) if action is None else action
+                _, _, terminated, truncated, info = env.step(a)
+                assert _layout(info) == first
+                assert type(terminated) is bool and type(truncated) is bool
+                if terminated or truncated:
+                    break
+            assert terminated or truncated
+            if sim == "pybullet":
+                assert terminated and info["self_collision"] >= 1
+                assert ("base_link", "forearm_link") in env.unwrapped.core.contact_pairs
+        finally:
+            env.close()
+
+
+@pytest.mark.parametrize("randomize", [False, True])
+def test_native_info_matches_gymnasiums_sync_and_async_vector_envs(randomize):
+    kwargs = {"sim": "kinematic", "randomize": randomize, "duration": 0.4}
+    layouts = {}
+    for mode in ("vector_entry_point", "sync", "async"):
+        venv = gym.make_vec("UR3CircleTracking-v0", num_envs=2, vectorization_mode=mode, **kwargs)
+        try:
+            _, reset_info = venv.reset(seed=3)
+            _, _, _, _, info = venv.step(np.full((2, 6), 0.1, dtype=np.float32))
+            assert _layout(reset_info) == _layout(info)
+            layouts[mode] = _layout(info)
+            if mode == "vector_entry_point":
+                native = info
+        finally:
+            venv.close()
+    assert layouts["vector_entry_point"] == layouts["sync"] == layouts["async"]
+    assert set(native) == set(INFO_KEYS) | {f"_{key}" for key in INFO_KEYS}
+    for key in INFO_KEYS:  # the same dtypes as a batch of single envs: nothing batched as objects
+        assert native[key].dtype != object and native[key].shape[0] == 2
+    # Every mask is its own array: editing one leaves the others.
+    masks = [native[f"_{key}"] for key in INFO_KEYS]
+    assert len({id(m) for m in masks}) == len(masks)
+    native["_time"][0] = False
+    assert all(native[f"_{key}"].all() for key in INFO_KEYS if key != "time")
+
+
+def test_reset_mask_sets_the_info_masks_of_the_reset_envs():
+    venv = make_vec(n=3)
+    try:
+        venv.reset(seed=0)
+        venv.step(np.zeros((3, 6)))
+        mask = np.array([False, True, False])
+        _, info = venv.reset(options={"reset_mask": mask})
+        for key in INFO_KEYS:
+            np.testing.assert_array_equal(info[f"_{key}"], mask)
+        np.testing.assert_allclose(info["time"], [0.04, 0.0, 0.04])
+    finally:
+        venv.close()
+
+
+def test_disabled_autoreset_waits_for_reset_mask():
+    venv = make_vec(n=2, duration=0.2, autoreset_mode=AutoresetMode.DISABLED)  # 5 steps an episode
+    try:
+        assert venv.metadata["autoreset_mode"] == AutoresetMode.DISABLED
+        venv.reset(seed=0, options={"first_episode_steps": np.array([2, 5])})
+        for _ in range(2):
+            _, _, _, truncated, info = venv.step(np.zeros((2, 6)))
+        assert truncated.tolist() == [True, False] and "final_obs" not in info
+        with pytest.raises(RuntimeError, match=r"envs \[0\] ended and autoreset_mode is DISABLED"):
+            venv.step(np.zeros((2, 6)))
+        obs, info = venv.reset(options={"reset_mask": np.array([True, False])})
+        assert obs[0, obs_slice("phase")][0] == 0.0 and info["time"].tolist() == [0.0, pytest.approx(0.08)]
+        _, reward, _, truncated, info = venv.step(np.zeros((2, 6)))
+        # Env 0 started its new episode (no dummy step: its first step is a real one), env 1 went on.
+        assert info["time"].tolist() == [pytest.approx(0.04), pytest.approx(0.12)] and (reward < 0).all()
+    finally:
+        venv.close()
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_every_autoreset_mode_is_accepted_by_name_and_value(mode):
+    for value in (mode, mode.value):
+        venv = make_vec(n=2, autoreset_mode=value)
+        assert venv.autoreset_mode == mode and venv.metadata["autoreset_mode"] == mode
+        venv.close()

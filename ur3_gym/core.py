@@ -24,7 +24,8 @@ from ur3_gym.tasks import Task
 
 __all__ = ["INFO_KEYS", "TableBank", "TrackingCore", "episode_steps"]
 
-# The per-step info keys, each a fixed shape and dtype: (N,) or (N, 6) / (N, 4, 4) arrays in a batch.
+# The per-step info keys of both envs, every step, each of a fixed shape and dtype: a numpy scalar or 0-d array,
+# (6,) or (4, 4) in the single env; (N,), (N, 6) or (N, 4, 4) arrays, each with its ``_key`` mask, in a batch.
 INFO_KEYS = (
     "time",
     "position_error",
@@ -35,6 +36,8 @@ INFO_KEYS = (
     "on_track",
     "is_success",
     "q",
+    "actual_pose",
+    "desired_pose",
 )
 
 
@@ -365,7 +368,7 @@ class TrackingCore:
         return obs, info, (pos_err, ori_err)
 
     def observe_one(self, clipped: int):
-        """``observe`` of a core of one env, as the single env reports it: (39,) and Python scalars.
+        """``observe`` of a core of one env, as the single env reports it: (39,), and numpy scalars in ``info``.
 
         The same laws as ``observe`` (the functions of ``ur3_gym.tracking``) on the Python-float path of the
         kinematics, which is several times cheaper than numpy on arrays of one row.
@@ -388,15 +391,18 @@ class TrackingCore:
         self.contact_pairs = self.sim.self_contacts() if self.sim is not None and k > 0 else []
         contacts = len(self.contact_pairs)
         is_success = bool(self._episode_success(on_track, limit, contacts > 0, k > 0)[0])
+        # Every value has a dtype (torchrl's info reader reads ``.dtype``) that Gymnasium's Sync/Async vector
+        # envs batch into a typed (N,) array: numbers as numpy scalars, flags as 0-d arrays (a numpy bool
+        # scalar is not an ``np.number``, so those vector envs would batch it into an object array).
         info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
+            "time": np.float64(k * self.dt),
+            "position_error": np.float64(pos_err),
+            "orientation_error": np.float64(ori_err),
+            "action_clipped": np.int64(clipped),
+            "joint_limit_violation": np.array(limit),
+            "self_collision": np.int64(contacts),
+            "on_track": np.array(on_track),
+            "is_success": np.array(is_success),
             "q": q.copy(),
             "actual_pose": T,
         }

@@ -151,7 +151,7 @@ class UR3TrackingEnv(gym.Env):
             raise RuntimeError("step() called after the episode ended; call reset()")
         clipped = core.apply(a[None])
         obs, info = self._observe(int(clipped[0]))
-        terminated = info["joint_limit_violation"] or info["self_collision"] > 0
+        terminated = bool(info["joint_limit_violation"]) or bool(info["self_collision"])  # a bool, not a 0-d array
         truncated = bool(core.k[0] >= self.n_steps) and not terminated
         reward = float(core.rewards(info["position_error"], info["orientation_error"]))
         if self.render_mode == "human":
@@ -162,8 +162,9 @@ class UR3TrackingEnv(gym.Env):
         core = self.core
         obs, info, _ = core.observe_one(clipped)
         info["desired_pose"] = self.table.T[int(core.k[0])].copy()
-        if core.contact_pairs:
-            info["contact_pairs"] = core.contact_pairs
+        # The names of the links in contact stay out of info (core.contact_pairs): a key that appears only on
+        # contact, holding a list of varying length, breaks every client that batches or stores infos by key
+        # (Minari's record_infos, tianshou's buffer, torchrl's info reader).
         return obs, info
 
     # ---------------------------------------------------------------------------------------------- copies
@@ -274,9 +275,11 @@ _ENV_DOC = """
     ``orientation_weight``. ``info`` carries ``position_error`` [m], ``orientation_error`` [rad],
     ``desired_pose`` and ``actual_pose`` (the true flange pose, 4x4), ``q`` (the true joints), ``time`` [s],
     ``action_clipped``, ``joint_limit_violation``, ``self_collision`` (the number of pairs of links in
-    contact; the pairs themselves under ``contact_pairs``, only when there are some), ``on_track`` (both
-    errors under the thresholds at this step) and ``is_success`` (the episode so far: every step on track and
-    no termination; on the last step, the episode's success as the evaluation defines it).
+    contact; their link names are ``env.unwrapped.core.contact_pairs``), ``on_track`` (both errors under the
+    thresholds at this step) and ``is_success`` (the episode so far: every step on track and no termination;
+    on the last step, the episode's success as the evaluation defines it). Every step has these keys, each of
+    a fixed shape and dtype (``ur3_gym.core.INFO_KEYS``): numbers are numpy scalars (float64, int64), flags
+    0-d bool arrays, so that vector envs, replay buffers and dataset writers batch them into typed arrays.
 
     ## Starting State
     The joints of the analytic-IK solution of the reference's first pose nearest the robot's home pose

@@ -27,16 +27,13 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ur3_gym.core import INFO_KEYS, TrackingCore
+from ur3_gym.core import TrackingCore
 from ur3_gym.envs import check_reset_options
 from ur3_gym.observation import observation_bounds
 from ur3_gym.options import EnvConfig, env_signature
 from ur3_gym.tasks import TASKS, Task
 
 __all__ = ["TrackingVectorEnv", "VECTOR_ENV_CLASSES"]
-
-# Info keys with a value for every env (each with its own ``_key`` mask array).
-_INFO_KEYS = INFO_KEYS
 
 
 class TrackingVectorEnv(VectorEnv):
@@ -148,7 +145,8 @@ class TrackingVectorEnv(VectorEnv):
                 Other keys are refused.
 
         Returns:
-            ``(observations (N, 39), info)``.
+            ``(observations (N, 39), info)``: info as ``step``'s, every ``_key`` mask True for the envs reset
+            (Gymnasium's vector envs report only those; the others' values here are their current ones).
         """
         options = check_reset_options(options, _RESET_OPTIONS)
         seeds = self._seeds(seed)
@@ -165,7 +163,7 @@ class TrackingVectorEnv(VectorEnv):
         if options.get("first_episode_steps") is not None:
             self.core.stagger(options["first_episode_steps"], mask)
         self._started = True
-        obs, info, _ = self._observe(np.zeros(self.num_envs, dtype=np.int64))
+        obs, info, _ = self._observe(np.zeros(self.num_envs, dtype=np.int64), mask)
         return obs, info
 
     def _seeds(self, seed) -> list:
@@ -208,9 +206,10 @@ class TrackingVectorEnv(VectorEnv):
         Returns:
             ``(observations (N, 39) float32, rewards (N,), terminated (N,), truncated (N,), info)``; info holds
             (N, ...) arrays ``time``, ``position_error``, ``orientation_error``, ``action_clipped``,
-            ``joint_limit_violation``, ``self_collision``, ``on_track``, ``is_success``, ``q`` and
-            ``actual_pose``, each with its own ``_key`` mask; in SAME_STEP mode also ``final_obs`` and
-            ``final_info`` for the envs that ended.
+            ``joint_limit_violation``, ``self_collision``, ``on_track``, ``is_success``, ``q``, ``actual_pose``
+            and ``desired_pose`` (``ur3_gym.core.INFO_KEYS``: the single env's keys, dtypes and shapes, so
+            the same as in Gymnasium's Sync/Async vector envs of it), each with its own ``_key`` mask array;
+            in SAME_STEP mode also ``final_obs`` and ``final_info`` for the envs that ended.
         """
         a = self._check_actions(actions)
         core = self.core
@@ -251,11 +250,38 @@ class TrackingVectorEnv(VectorEnv):
         info.update(final_obs=final_obs, _final_obs=done, final_info=final_info, _final_info=done.copy())
         return obs, info
 
-    def _observe(self, clipped: np.ndarray):
+    def _observe(self, clipped: np.ndarray, mask: np.ndarray | None = None):
         obs, info, errors = self.core.observe(clipped)
+        info["desired_pose"] = self._desired_poses()
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
         for key in list(info):
-            info[f"_{key}"] = np.ones(self.num_envs, dtype=bool)  # one mask array per key (edits stay local)
+            info[f"_{key}"] = mask.copy()  # one mask array per key (edits stay local), as Gymnasium's _add_info
         return obs, info, errors
+
+    def _desired_poses(self) -> np.ndarray:
+        """The desired pose (N, 4, 4) of every env at its current instant, as the single env's ``desired_pose``.
+
+        The envs of the fixed reference (slot 0) gather its tabulated poses, a copy of 128 bytes an env; the
+        others (random or user references) build theirs from their table's quaternion and position.
+        """
+        core = self.core
+        k, slot, bank = core.k, core.slot, core.bank
+        own = np.flatnonzero(slot)
+
+        def rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
+            # (slot, instant) rows of a (slots, length, d) table: np.take on the flat view is several times
+            # cheaper than fancy indexing with two index arrays.
+            return np.take(table.reshape(-1, table.shape[-1]), slot[index] * table.shape[1] + k[index], axis=0)
+
+        if own.size == self.num_envs:  # randomize=True: every env tracks its own reference
+            return _poses(rows(bank.Q, own), rows(bank.p, own))
+        # A new array, ours to fill; mode="clip" bounds the instants of the longer own references (overwritten
+        # below) and is cheaper than np.minimum and fancy indexing.
+        T = np.take(bank.fixed.T, k, axis=0, mode="clip")
+        if own.size:
+            T[own] = _poses(rows(bank.Q, own), rows(bank.p, own))
+        return T
 
     # ---------------------------------------------------------------------------------------------- misc
 
@@ -303,6 +329,24 @@ class TrackingVectorEnv(VectorEnv):
 
 
 _RESET_OPTIONS = ("reference", "reset_mask", "first_episode_steps")
+
+
+def _poses(Q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Homogeneous poses (M, 4, 4) of unit quaternions (w, x, y, z) (M, 4) and positions (M, 3).
+
+    ``kinematics.rotation_from_quaternion``'s algebra without its input checks and normalisation, which cost
+    half as much again on every step of a random-reference batch: the reference tables' quaternions are unit
+    by construction (``tracking.tabulate_reference``).
+    """
+    w, x, y, z = Q[:, 0], Q[:, 1], Q[:, 2], Q[:, 3]
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    T = np.empty((len(Q), 4, 4))
+    T[:, 0, 0], T[:, 0, 1], T[:, 0, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+    T[:, 1, 0], T[:, 1, 1], T[:, 1, 2] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+    T[:, 2, 0], T[:, 2, 1], T[:, 2, 2] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+    T[:, :3, 3] = p
+    T[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return T
 
 
 def _vector_class(task: Task) -> type[TrackingVectorEnv]:
