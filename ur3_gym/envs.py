@@ -163,8 +163,8 @@ class UR3TrackingEnv(gym.Env):
         obs, info, _ = core.observe_one(clipped)
         info["desired_pose"] = self.table.T[int(core.k[0])].copy()
         # The names of the links in contact stay out of info (core.contact_pairs): a key that appears only on
-        # contact, holding a list of varying length, breaks every client that batches or stores infos by key
-        # (Minari's record_infos, tianshou's buffer, torchrl's info reader).
+        # contact, holding a list of varying length, fails Minari's record_infos (every step must have the
+        # reset's keys) and is an object array in Gymnasium's vector envs.
         return obs, info
 
     # ---------------------------------------------------------------------------------------------- copies
