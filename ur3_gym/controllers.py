@@ -157,6 +157,9 @@ class AnalyticIK(Controller):
     Where the next pose has no solution within the joint limits the arm holds still (zero velocity) and
     ``unreachable_steps`` counts it.
 
+    It knows the nominal DH table and reads the measured joints and the next desired pose; it never reads the
+    observed flange pose or error (open loop), so a calibration error or a pose tracker does not reach it.
+
     Args:
         robot: Robot model or its name.
         control_period: Seconds between two actions.
@@ -185,6 +188,10 @@ class AnalyticIK(Controller):
 
 class CLIK(Controller):
     """Closed-loop inverse kinematics with the Jacobian pseudo-inverse, transpose or damped least squares.
+
+    It knows the nominal DH table (its Jacobian) and reads the measured joints, the desired twist and the
+    observed pose error: with an external pose tracker (``realism`` ``pose_sensor_noise``) that error is the
+    measured true one, so the loop closes on the true pose; otherwise on the nominal FK of the measured joints.
 
     Args:
         method: "pinv", "transpose" or "dls".
@@ -261,7 +268,8 @@ def adaptive_dls_velocities(J: np.ndarray, u: np.ndarray, damping: float, eps: f
 class AdaptiveDLS(Controller):
     """CLIK with a damping that grows only near singularities (``adaptive_dls_velocities``).
 
-    ``q_dot = J^#(v_d + K e)`` with ``J^#`` the adaptively damped inverse of the geometric Jacobian.
+    ``q_dot = J^#(v_d + K e)`` with ``J^#`` the adaptively damped inverse of the geometric Jacobian. It knows
+    and reads what ``CLIK`` does.
 
     Args:
         gain: K, scalar or (6,) [1/s].
