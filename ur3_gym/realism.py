@@ -479,6 +479,7 @@ class CommandPipeline:
         self.active = np.zeros((n, 6))  # the speed command in force
         self.until = np.full(n, np.inf)  # end of the active position move (relative time), inf in velocity mode
         self.target = np.zeros((n, 6))  # position control: the latest target issued
+        self._t = np.zeros(n)  # how far into the current period each env has been integrated [s]
 
     def reset(self, idx, q0: np.ndarray) -> None:
         """Envs ``idx`` start at rest at ``q0`` ((len(idx), 6) or (6,)) with nothing in flight."""
@@ -545,8 +546,6 @@ class CommandPipeline:
             t = at
         self._move(t, t_end_arr)
         self._t = t_end_arr
-
-    _t: np.ndarray | float = 0.0
 
     def begin_period(self) -> None:
         """Start a control period at relative time 0."""
