@@ -244,8 +244,8 @@ def test_docstring_arguments_match_signature(cls):
     doc_rows = [line.strip() for line in cls.__doc__.splitlines() if re.match(r"\s*\| \d", line)]
     table_rows = [line for line in markdown_table().splitlines() if re.match(r"\| \d", line)]
     assert doc_rows == table_rows
-    assert len(table_rows) == len(OBS_FIELDS)
-    assert table_rows[-1].startswith(f"| {OBS_SIZE - 1} |")
+    assert len(table_rows) == len(OBS_FIELDS) + 1  # the fields, then the preview group of preview_steps
+    assert table_rows[-2].startswith(f"| {OBS_SIZE - 1} |") and table_rows[-1].startswith(f"| {OBS_SIZE}-")
 
 
 def test_many_envs_in_one_process_are_independent():

@@ -56,6 +56,22 @@ def episode_steps(duration: float, control_freq: float) -> int:
     return n_steps
 
 
+def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q, flange) -> dict:
+    """The per-step info of ``INFO_KEYS`` (and the true flange pose), for one env or a batch."""
+    return {
+        "time": time,
+        "position_error": pos_err,
+        "orientation_error": ori_err,
+        "action_clipped": clipped,
+        "joint_limit_violation": limit,
+        "self_collision": contacts,
+        "on_track": on_track,
+        "is_success": is_success,
+        "q": q,
+        "actual_pose": flange,
+    }
+
+
 class TableBank:
     """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user)."""
 
@@ -352,18 +368,7 @@ class TrackingCore:
         limit = tracking.joint_limit_violation(self.q, self.q_min, self.q_max)
         contacts = np.zeros(self.n, dtype=np.int64)
         is_success = self._episode_success(on_track, limit, contacts > 0, k > 0)
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": self.q.copy(),
-            "actual_pose": T,
-        }
+        info = _info(k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, self.q.copy(), T)
         return obs, info, (pos_err, ori_err)
 
     def observe_one(self, clipped: int):
@@ -392,18 +397,7 @@ class TrackingCore:
         self.contact_pairs = self.sim.self_contacts() if self.sim is not None and k > 0 else []
         contacts = len(self.contact_pairs)
         is_success = bool(self._episode_success(on_track, limit, contacts > 0, k > 0)[0])
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": q.copy(),
-            "actual_pose": T,
-        }
+        info = _info(k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q.copy(), T)
         return obs, info, (pos_err, ori_err)
 
     def _preview(self, slot, k, n_steps) -> np.ndarray:

@@ -58,15 +58,8 @@ class UR3TrackingEnv(gym.Env):
             raise TypeError("UR3TrackingEnv is abstract: make a registered id (ur3_gym.ENV_IDS)")
         self.config = EnvConfig.from_kwargs(kwargs, self.metadata["render_modes"])
         c = self.config
-        self.robot = c.robot
-        self.render_mode = c.render_mode
+        c.expose(self)
         self.sim_backend = c.sim
-        self.realism = c.realism
-        self.control_mode = c.realism.control
-        for name in ("randomize", "control_freq", "timing", "orientation_weight", "init_noise",
-                     "success_position_threshold", "success_orientation_threshold", "render_size"):
-            setattr(self, name, getattr(c, name))
-        self.dt = c.dt
         # Per-instance copy: never mutate the class-level dict.
         self.metadata = {**type(self).metadata, "render_fps": self.control_freq}
         self.sim = self._make_sim(c.physics_time_step)

@@ -243,6 +243,15 @@ class EnvConfig:
         """Control period [s]."""
         return 1.0 / self.control_freq
 
+    def expose(self, env) -> None:
+        """Set the settings an env shows as attributes (``env.robot``, ``env.dt``, ``env.control_mode``, ...)."""
+        for name in ("robot", "render_mode", "realism", "randomize", "control_freq", "timing", "orientation_weight",
+                     "init_noise", "success_position_threshold", "success_orientation_threshold", "render_size",
+                     "preview_steps"):
+            setattr(env, name, getattr(self, name))
+        env.control_mode = self.realism.control
+        env.dt = self.dt
+
 
 def markdown_table(vector: bool = False) -> str:
     """The docstring's argument table: argument, default, description."""

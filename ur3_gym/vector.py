@@ -75,14 +75,7 @@ class TrackingVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.config = EnvConfig.from_kwargs(kwargs, type(self).metadata["render_modes"], vector=True)
         c = self.config
-        self.robot = c.robot
-        self.render_mode = c.render_mode
-        self.realism = c.realism
-        self.control_mode = c.realism.control
-        for name in ("randomize", "control_freq", "timing", "orientation_weight", "init_noise",
-                     "success_position_threshold", "success_orientation_threshold", "render_size"):
-            setattr(self, name, getattr(c, name))
-        self.dt = c.dt
+        c.expose(self)
         self.core = TrackingCore(c, self.task, self.num_envs)
         self.duration = self.core.duration
         self._default_n_steps = self.core.default_n_steps
