@@ -59,6 +59,22 @@ def episode_steps(duration: float, control_freq: float) -> int:
     return n_steps
 
 
+def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q, flange) -> dict:
+    """The per-step info of ``INFO_KEYS`` but ``desired_pose`` (which the envs add), for one env or a batch."""
+    return {
+        "time": time,
+        "position_error": pos_err,
+        "orientation_error": ori_err,
+        "action_clipped": clipped,
+        "joint_limit_violation": limit,
+        "self_collision": contacts,
+        "on_track": on_track,
+        "is_success": is_success,
+        "q": q,
+        "actual_pose": flange,
+    }
+
+
 class TableBank:
     """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user)."""
 
@@ -349,22 +365,13 @@ class TrackingCore:
             obs, pos_err, ori_err, T = tracking.observe(self.q, self.qd, now, later, phase, self.dh)
         else:
             obs, pos_err, ori_err, T = self._observe_real(now, later, phase)
+        if c.preview_steps:
+            obs = np.concatenate([obs, self._preview(slot, k, n_steps)], axis=1)
         on_track = tracking.success(pos_err, ori_err, c.success_position_threshold, c.success_orientation_threshold)
         limit = tracking.joint_limit_violation(self.q, self.q_min, self.q_max)
         contacts = np.zeros(self.n, dtype=np.int64)
         is_success = self._episode_success(on_track, limit, contacts > 0, k > 0)
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": self.q.copy(),
-            "actual_pose": T,
-        }
+        info = _info(k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, self.q.copy(), T)
         return obs, info, (pos_err, ori_err)
 
     def observe_one(self, clipped: int):
@@ -384,6 +391,8 @@ class TrackingCore:
             rows = lambda x: tuple(v[None] for v in x)  # noqa: E731
             obs, pe, oe, T = self._observe_real(rows(now), rows(later), np.array([k / n]))
             obs, pos_err, ori_err, T = obs[0], float(pe[0]), float(oe[0]), T[0]
+        if c.preview_steps:
+            obs = np.concatenate([obs, self._preview(self.slot, self.k, self.n_steps)[0]])
         on_track = bool(tracking.success(pos_err, ori_err, c.success_position_threshold,
                                          c.success_orientation_threshold))
         q = self.q[0]
@@ -394,19 +403,16 @@ class TrackingCore:
         # Every value has a dtype (torchrl's info reader reads ``.dtype``) that Gymnasium's Sync/Async vector
         # envs batch into a typed (N,) array: numbers as numpy scalars, flags as 0-d arrays (a numpy bool
         # scalar is not an ``np.number``, so those vector envs would batch it into an object array).
-        info = {
-            "time": np.float64(k * self.dt),
-            "position_error": np.float64(pos_err),
-            "orientation_error": np.float64(ori_err),
-            "action_clipped": np.int64(clipped),
-            "joint_limit_violation": np.array(limit),
-            "self_collision": np.int64(contacts),
-            "on_track": np.array(on_track),
-            "is_success": np.array(is_success),
-            "q": q.copy(),
-            "actual_pose": T,
-        }
+        info = _info(np.float64(k * self.dt), np.float64(pos_err), np.float64(ori_err), np.int64(clipped),
+                     np.array(limit), np.int64(contacts), np.array(on_track), np.array(is_success), q.copy(), T)
         return obs, info, (pos_err, ori_err)
+
+    def _preview(self, slot, k, n_steps) -> np.ndarray:
+        """The preview row group (N, 7 p): desired poses at k + 2 .. k + 1 + p (the last one past the end)."""
+        p = self.config.preview_steps
+        idx = np.minimum(k[:, None] + 2 + np.arange(p), n_steps[:, None])  # (N, p)
+        poses = np.concatenate([self.bank.p[slot[:, None], idx], self.bank.Q[slot[:, None], idx]], axis=2)
+        return poses.reshape(self.n, -1).astype(np.float32)
 
     def _episode_success(self, on_track, limit, collision, started):
         """The episode's success so far: every step since the reset on track and no termination (N,)."""
@@ -442,6 +448,22 @@ class TrackingCore:
             Q_seen = kin.quaternion_from_rotation(R_seen)
             obs = tracking.observation(q_meas, self.qd, p_seen, Q_seen, now, later, phase)
         return obs, pos_err, ori_err, T_true
+
+    def privileged(self) -> dict:
+        """The truth of N envs, for teachers only (never the observation, never the classical baselines).
+
+        Returns:
+            ``q`` and ``qd`` (N, 6): the true (noise-free) joints and speeds; ``dh``: the true DH table of each
+            env (N ``DHTable``); ``flange``: the true flange poses (N, 4, 4); ``realism``: the env's terms
+            (the delay, the noise figures); ``pending``: (N,) the number of commands in flight (0 without a
+            delay).
+        """
+        T, _ = self._true_pose()
+        pending = np.zeros(self.n, dtype=np.int64)
+        if self.pipeline is not None:
+            pending = np.isfinite(self.pipeline.arrival).sum(axis=1)
+        return {"q": self.q.copy(), "qd": self.qd.copy(), "dh": list(self.true_dh), "flange": T,
+                "realism": self.realism, "pending": pending}
 
     def rewards(self, pos_err, ori_err) -> np.ndarray:
         """The env's reward of the true errors (N,)."""

@@ -58,15 +58,8 @@ class UR3TrackingEnv(gym.Env):
             raise TypeError("UR3TrackingEnv is abstract: make a registered id (ur3_gym.ENV_IDS)")
         self.config = EnvConfig.from_kwargs(kwargs, self.metadata["render_modes"])
         c = self.config
-        self.robot = c.robot
-        self.render_mode = c.render_mode
+        c.expose(self)
         self.sim_backend = c.sim
-        self.realism = c.realism
-        self.control_mode = c.realism.control
-        for name in ("randomize", "control_freq", "timing", "orientation_weight", "init_noise",
-                     "success_position_threshold", "success_orientation_threshold", "render_size"):
-            setattr(self, name, getattr(c, name))
-        self.dt = c.dt
         # Per-instance copy: never mutate the class-level dict.
         self.metadata = {**type(self).metadata, "render_fps": self.control_freq}
         self.sim = self._make_sim(c.physics_time_step)
@@ -75,7 +68,7 @@ class UR3TrackingEnv(gym.Env):
         self._default_n_steps = self.core.default_n_steps
         self.n_steps = self._default_n_steps
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        low, high = observation_bounds(self.robot)
+        low, high = observation_bounds(self.robot, c.preview_steps)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.table: tracking.ReferenceTable | None = None
         self._started = False
@@ -104,6 +97,16 @@ class UR3TrackingEnv(gym.Env):
     def reference(self) -> traj.Reference | None:
         """The built-in reference of the current episode (None for a user reference)."""
         return self.core.references[0]
+
+    def privileged(self) -> dict:
+        """The truth, for a privileged teacher only: true joints, true DH table, true flange pose, the terms.
+
+        The observation never holds it and the classical controllers never read it (``TrackingCore.privileged``
+        lists the keys; here each for the one env: ``q`` (6,), ``dh`` a ``DHTable``, ``flange`` (4, 4)).
+        """
+        truth = self.core.privileged()
+        return {key: (value[0] if key in ("q", "qd", "dh", "flange", "pending") else value)
+                for key, value in truth.items()}
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """The true joint positions [rad] and velocities [rad/s], (6,) copies."""
