@@ -1,7 +1,8 @@
 """The v0 semantics of the existing ids: stored v0 episodes replay to the same numbers, and the versioning rule.
 
-``tests/data/v0_episodes.npz`` was recorded by ``tests/data/record_v0.py`` with the first release (commit
-a492c72): for each existing id, both backends, fixed and random references, 80 steps of noisy CLIK actions.
+``tests/data/v0_episodes.npz`` was recorded by ``tests/data/record_v0.py``: for each v0 id, both backends, fixed
+and random references, 80 steps of noisy CLIK actions (the line and the circle with the first release, commit
+a492c72; the figure-eight, added later, as it was introduced).
 """
 
 import pathlib
@@ -16,10 +17,21 @@ DATA = np.load(pathlib.Path(__file__).parent / "data" / "v0_episodes.npz")
 EPISODES = sorted({key.rsplit("|", 1)[0] for key in DATA.files})
 
 
+# Every v0 id that ur3_gym registers, read from Gymnasium's registry (not a hand list, which a new task would
+# silently miss): ur3_gym's ids are those whose entry point is in the package.
+V0_IDS = sorted(
+    env_id
+    for env_id, spec in gym.registry.items()
+    if str(spec.entry_point).startswith("ur3_gym.") and env_id.endswith("-v0")
+)
+
+
 def test_every_v0_id_and_backend_is_stored():
-    assert {tuple(e.split("|")[:2]) for e in EPISODES} == {
-        (i, s) for i in ("UR3LineTracking-v0", "UR3CircleTracking-v0") for s in ("kinematic", "pybullet")
-    }
+    assert {i for i in ur3_gym.ENV_IDS if i.endswith("-v0")} <= set(V0_IDS)
+    assert "UR3FigureEightTracking-v0" in V0_IDS  # the registry read finds the task added after the first release
+    stored = {tuple(e.split("|")) for e in EPISODES}
+    expected = {(i, s, m) for i in V0_IDS for s in ("kinematic", "pybullet") for m in ("fixed", "random")}
+    assert stored == expected, f"missing {sorted(expected - stored)}; run tests/data/record_v0.py"
 
 
 @pytest.mark.parametrize("episode", EPISODES)
