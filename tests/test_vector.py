@@ -198,17 +198,41 @@ def test_sb3_adapter_episode_infos():
         vec.close()
 
 
+def _fixed_reference_rms(model, **env_kwargs) -> float:
+    """RMS position error (m) of ``model``'s deterministic actions over one episode of the fixed circle."""
+    env = gym.make("UR3CircleTracking-v0", sim="kinematic", **env_kwargs)
+    try:
+        obs, info = env.reset(seed=0)
+        errors, done = [info["position_error"]], False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            errors.append(info["position_error"])
+            done = terminated or truncated
+    finally:
+        env.close()
+    return float(np.sqrt(np.mean(np.square(errors))))
+
+
 def test_sb3_ppo_learns_on_the_native_vector_env():
     from stable_baselines3 import PPO
 
     from ur3_gym.sb3 import make_sb3_vec_env
 
-    vec = make_sb3_vec_env("UR3CircleTracking-v0", 64, seed=0, randomize=True, duration=0.4)
-    model = PPO("MlpPolicy", vec, n_steps=8, batch_size=256, n_epochs=1, seed=0, device="cpu")
-    model.learn(64 * 8 * 3)
-    assert model.num_timesteps == 64 * 8 * 3
+    # A short but real PPO run (30 k steps, ~3 s) on 64 native envs of the fixed circle, 1 s episodes.
+    vec = make_sb3_vec_env("UR3CircleTracking-v0", 64, seed=0, duration=1.0)
+    try:
+        model = PPO("MlpPolicy", vec, n_steps=16, batch_size=256, n_epochs=4, learning_rate=1e-3, gamma=0.95,
+                    seed=0, device="cpu", policy_kwargs={"net_arch": [64, 64], "log_std_init": -1.0})  # fmt: skip
+        untrained = _fixed_reference_rms(model, duration=1.0)  # ~85 mm: the arm barely moves
+        model.learn(30_000)
+        trained = _fixed_reference_rms(model, duration=1.0)
+    finally:
+        vec.close()
+    assert model.num_timesteps == 30_720  # whole rollouts of 16 steps x 64 envs
     assert len(model.ep_info_buffer) > 0  # Monitor-style episode statistics reached SB3's logger
-    vec.close()
+    # The evaluation error on the fixed reference falls: seeds 0..7 give 0.43..0.55 of the untrained error.
+    assert trained < 0.7 * untrained, (untrained, trained)
 
 
 def test_first_episode_steps_staggers_the_envs():
