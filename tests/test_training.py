@@ -1,7 +1,9 @@
 """train.py: real SB3 training for a few hundred steps, saving, scoring, SIGINT, resume, config handling."""
 
 import json
+import math
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,6 +15,7 @@ import yaml
 
 from ur3_gym.evaluation import evaluate
 from ur3_gym.training import load_config, main, train
+from ur3_gym.training.run import saved_timesteps
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
@@ -95,14 +98,18 @@ def test_tensorboard_has_tracking_metrics(small_config, tmp_path):
     assert "rollout/ep_rew_mean" in tags or "train/loss" in tags
 
 
-def test_resume_continues_from_checkpoint(small_config, tmp_path):
+def test_library_resume_reads_the_run_and_extends_it(small_config, tmp_path):
     run = tmp_path / "resume"
     train("ppo", "UR3CircleTracking-v0", run, timesteps=256, env_kwargs=KINEMATIC_SHORT, config=small_config,
           progress_bar=False)  # fmt: skip
-    first = json.loads((run / "status.json").read_text())["timesteps"]
-    train("ppo", "UR3CircleTracking-v0", run, timesteps=256, env_kwargs=KINEMATIC_SHORT, config=small_config,
-          resume=run, progress_bar=False)  # fmt: skip
-    assert json.loads((run / "status.json").read_text())["timesteps"] >= first + 256
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    assert json.loads((run / "status.json").read_text())["timesteps"] == 256
+    # No env, kwargs, config or seed: they are the run's. timesteps=256 trains 256 more steps.
+    train(resume=run, timesteps=256, progress_bar=False)
+    assert json.loads((run / "status.json").read_text())["timesteps"] == saved_timesteps(run / "final_model.zip") == 512
+    assert yaml.safe_load((run / "config.yaml").read_text()) == {**config, "timesteps": 512}
+    with pytest.raises(ValueError, match="--algo sac: the run in .* was trained with algorithm ppo"):
+        train("sac", "UR3CircleTracking-v0", resume=run, config=small_config, env_kwargs=KINEMATIC_SHORT)
 
 
 @pytest.mark.slow
@@ -245,22 +252,6 @@ def shlex_split_after_script(command: str) -> list[str]:
     return argv[argv.index("baselines/evaluate.py") + 1 :]
 
 
-def test_resume_continues_in_the_run_folder(small_config, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    run = tmp_path / "r"
-    common = ["--algo", "ppo", "--env", "UR3CircleTracking-v0", "--env-kwargs", "sim=kinematic", "duration=2.0",
-              "--timesteps", "128", "--config", str(small_config), "--no-progress"]  # fmt: skip
-    assert main([*common, "--out", str(run)]) == 0
-    first = json.loads((run / "status.json").read_text())["timesteps"]
-    assert main([*common, "--resume", str(run)]) == 0  # no --out: continues in RUN
-    assert json.loads((run / "status.json").read_text())["timesteps"] >= first + 128
-    assert not (tmp_path / "runs").exists()
-    assert yaml.safe_load((run / "config.yaml").read_text())["resume"].startswith(str(run))
-    with pytest.raises(ValueError, match="saved by PPO, not SAC"):
-        train("sac", "UR3CircleTracking-v0", tmp_path / "x", resume=run, config=small_config,
-              env_kwargs=KINEMATIC_SHORT)  # fmt: skip
-
-
 def test_drawn_seed_names_the_folder(small_config, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["--algo", "ppo", "--env", "UR3CircleTracking-v0", "--env-kwargs", "sim=kinematic", "duration=2.0",
@@ -294,6 +285,7 @@ def test_failed_run_says_so(tmp_path):
         ({"default": {"ppo": {"learning_rate": "fast"}}}, r"learning_rate: expected float.*got 'fast'"),
         ({"default": {"ppo": {"learning_rate": "3e-4"}}}, r"write 3\.0e-4"),
         ({"default": {"ppo": {"n_envs": 0}}}, r"n_envs: expected a positive int"),
+        ({"default": {"ppo": {"keep_checkpoints": 0}}}, r"keep_checkpoints: expected a positive int"),
         ({"default": {"n_steps": 64, "gamma": 0.9}}, r"default\.gamma: a hyperparameter where an algorithm is"),
         ({"default": {"ppoo": {}}}, r"Did you mean ppo"),
         ({"default": {"sac": {}}}, r"no ppo entry under default or UR3LineTracking-v0"),
@@ -333,3 +325,153 @@ def test_training_vec_env_kinds():
         make_training_vec_env("UR3LineTracking-v0", 1, 0, KINEMATIC_SHORT, vec="threads")
     with pytest.raises(ValueError, match="kinematic backend only"):
         make_training_vec_env("UR3LineTracking-v0", 1, 0, {"duration": 2.0}, vec="native")
+
+
+# A run that SIGINT stops part-way: 2048 steps of PPO on two native envs of the short circle (rollouts of 128
+# steps, a checkpoint every 256, one evaluation every 1024), seed 3: nothing here is a default of train.py.
+RESUMABLE = {**SMALL, "default": {**SMALL["default"], "ppo": {**SMALL["default"]["ppo"], "eval_freq": 1024,
+                                                               "checkpoint_freq": 256}}}  # fmt: skip
+RESUMABLE_ARGS = ["--algo", "ppo", "--env", "UR3CircleTracking-v0", "--sim", "kinematic", "--env-kwargs",
+                  "duration=2.0", "--seed", "3", "--n-envs", "2", "--timesteps", "2048", "--no-progress"]  # fmt: skip
+
+
+def _ignore_sigint() -> None:
+    # What a shell without job control does to a command it starts in the background (`train.py ... &`).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.fixture(scope="module")
+def interrupted_run(tmp_path_factory):
+    """A train.py process started with SIGINT ignored, sent SIGINT after its first checkpoint.
+
+    Returns:
+        The run folder, the exit status and the process's output.
+    """
+    root = tmp_path_factory.mktemp("interrupted")
+    config = root / "hp.yaml"
+    config.write_text(yaml.safe_dump(RESUMABLE))
+    run = root / "run"
+    cmd = [sys.executable, str(REPO / "train.py"), *RESUMABLE_ARGS, "--config", str(config), "--out", str(run)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=root,
+                            preexec_fn=_ignore_sigint)  # fmt: skip
+    deadline = time.time() + 120
+    while not list((run / "checkpoints").glob("*_steps.zip")) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:  # SIGINT ignored: the run goes on; end it so that the test can fail
+        proc.kill()
+        out, _ = proc.communicate()
+    return run, proc.returncode, out
+
+
+def test_sigint_stops_and_saves_a_run_started_with_sigint_ignored(interrupted_run):
+    run, code, out = interrupted_run
+    assert code == 130, out
+    status = json.loads((run / "status.json").read_text())
+    assert status["state"] == "interrupted" and 256 <= status["timesteps"] < 2048
+    assert saved_timesteps(run / "final_model.zip") == status["timesteps"]
+    assert "Traceback" not in out and f"interrupted: saved {run / 'final_model.zip'}" in out
+
+
+def _copy_run(src: pathlib.Path, dst: pathlib.Path) -> pathlib.Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_resume_with_no_other_argument_continues_the_run_as_configured(interrupted_run, tmp_path, monkeypatch,
+                                                                        capsys):  # fmt: skip
+    from stable_baselines3 import PPO
+
+    run = _copy_run(interrupted_run[0], tmp_path / "run")
+    monkeypatch.chdir(tmp_path)  # a run of train.py's defaults would land in ./runs
+    config = (run / "config.yaml").read_bytes()
+    before = saved_timesteps(run / "final_model.zip")
+    assert main(["--resume", str(run)]) == 0
+    printed = capsys.readouterr().out
+    # The run goes on where it stopped, as it was configured: config.yaml is untouched, the model continues
+    # to the run's budget with its envs, seed and hyperparameters, in its own folder.
+    assert (run / "config.yaml").read_bytes() == config
+    model = PPO.load(run / "final_model.zip", device="cpu")
+    # SIGINT may have landed inside a rollout: from there PPO goes on by whole rollouts of 128 steps.
+    end = before + math.ceil((2048 - before) / 128) * 128
+    assert model.num_timesteps == end >= 2048 > before
+    assert model.n_envs == 2 and model.n_steps == 64 and model.gamma == 0.9 and model.seed == 3
+    status = json.loads((run / "status.json").read_text())
+    assert status["state"] == "finished" and status["resumed_from"]["timesteps"] == before
+    assert len((run / "command.txt").read_text().splitlines()) == 2  # the first command, then the resume
+    assert not (tmp_path / "runs").exists()
+    # The printed evaluate command names the run's own task and backend.
+    command = printed.split("evaluate with: ")[1].strip()
+    assert "--env UR3CircleTracking-v0 --sim kinematic --policy ppo:" in command and "duration=2.0" in command
+    # At its budget the run has nothing left to do: --timesteps N trains N more steps, with the same settings
+    # accepted when they are the run's (they change nothing).
+    assert main(["--resume", str(run)]) == 2
+    assert f"the run is at its budget ({end} of 2048 steps)" in capsys.readouterr().err
+    same = ["--algo", "ppo", "--env", "UR3CircleTracking-v0", "--sim", "kinematic", "--env-kwargs", "duration=2.0",
+            "--seed", "3", "--n-envs", "2", "--vec", "native", "--out", str(run)]  # fmt: skip
+    assert main(["--resume", str(run), "--timesteps", "256", *same, "--no-progress"]) == 0
+    assert saved_timesteps(run / "final_model.zip") == end + 256
+    assert yaml.safe_load((run / "config.yaml").read_text()) == {**yaml.safe_load(config), "timesteps": end + 256}
+    # An older checkpoint of a run that went on is refused: two continuations would share one folder.
+    oldest = min((run / "checkpoints").glob("*_steps.zip"), key=saved_timesteps)
+    assert main(["--resume", str(oldest)]) == 2
+    assert f"the run went on to {end + 256} steps" in capsys.readouterr().err
+
+
+def test_resume_from_the_newest_checkpoint_inside_a_run(interrupted_run, tmp_path, capsys):
+    run = _copy_run(interrupted_run[0], tmp_path / "run")
+    (run / "final_model.zip").unlink()  # as a run killed outright (SIGKILL, power cut) leaves its folder
+    config = (run / "config.yaml").read_bytes()
+    newest = max((run / "checkpoints").glob("*_steps.zip"), key=saved_timesteps)
+    start = saved_timesteps(newest)
+    assert main(["--resume", str(newest), "--no-progress"]) == 0
+    assert (run / "config.yaml").read_bytes() == config
+    assert saved_timesteps(run / "final_model.zip") == 2048 > start
+    assert f"resuming {run} from {newest}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "flag",
+    [
+        ["--seed", "4"],
+        ["--seed", "-1"],
+        ["--algo", "sac"],
+        ["--env", "UR3LineTracking-v0"],
+        ["--sim", "pybullet"],
+        ["--env-kwargs", "duration=3.0"],
+        ["--env-kwargs", "randomize=true"],
+        ["--n-envs", "4"],
+        ["--vec", "dummy"],
+        ["--residual", "clik-dls:gain=10,damping=0.05"],
+        ["--residual-scale", "0.5"],
+        ["--config", str(REPO / "ur3_gym" / "configs" / "hyperparams.yaml")],
+        ["--out", "elsewhere"],
+        ["--overwrite"],
+    ],
+)
+def test_resume_refuses_a_flag_that_would_change_the_run(flag, interrupted_run, capsys):
+    run = interrupted_run[0]
+    files = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    assert main(["--resume", str(run), *flag]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {flag[0]}") and len(err.splitlines()) == 1, err
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == files  # nothing touched
+
+
+def test_keep_checkpoints_prunes_and_the_rounded_budget_is_stated(tmp_path, capsys):
+    config = tmp_path / "hp.yaml"
+    hp = {**SMALL["default"]["ppo"], "checkpoint_freq": 64, "keep_checkpoints": 2}
+    config.write_text(yaml.safe_dump({"default": {"ppo": hp}}))
+    run = tmp_path / "run"
+    assert main(["--env", "UR3LineTracking-v0", "--sim", "kinematic", "--env-kwargs", "duration=2.0", "--timesteps",
+                 "500", "--config", str(config), "--out", str(run), "--no-progress"]) == 0  # fmt: skip
+    # PPO collects whole rollouts (n_steps 64 x 1 env): 500 steps become 512, and the output says so.
+    assert "timesteps: 500 rounds up to 512 (PPO collects whole rollouts of n_steps 64 x n_envs 1" in (
+        capsys.readouterr().out
+    )
+    assert json.loads((run / "status.json").read_text())["timesteps"] == 512
+    # Eight checkpoints were written (every 64 steps); the newest two are kept, and the best and final models.
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["ppo_448_steps.zip", "ppo_512_steps.zip"]
+    assert (run / "best_model.zip").is_file() and (run / "final_model.zip").is_file()

@@ -1,7 +1,8 @@
 # Hyperparameters for train.py, keyed by env id; `default` applies to every env, an env's entry overrides it.
 # Each algorithm maps to SB3 constructor arguments plus the run keys n_timesteps, n_envs, policy,
 # reward_scale (training reward multiplier; evaluation always reports the env's own reward),
-# action_noise_std (SAC/TD3 Gaussian exploration noise), eval_freq and checkpoint_freq (timesteps).
+# action_noise_std (SAC/TD3 Gaussian exploration noise), eval_freq and checkpoint_freq (timesteps), and
+# keep_checkpoints (how many of the newest checkpoints stay; best_model.zip and final_model.zip always do).
 # activation_fn is a name (tanh, relu, elu, gelu), looked up in a table, never evaluated.
 # An algorithm's `native` block overrides its entry when training on the native batched vector env (the
 # default for the kinematic backend): many envs, short rollouts, large minibatches, as the GPU-parallel peers.
@@ -20,6 +21,7 @@ default:
     reward_scale: 10.0
     eval_freq: 10000
     checkpoint_freq: 50000
+    keep_checkpoints: 5
     policy_kwargs:
       net_arch: {pi: [128, 128], vf: [128, 128]}
       activation_fn: tanh
@@ -44,6 +46,7 @@ default:
     reward_scale: 10.0
     eval_freq: 2500
     checkpoint_freq: 10000
+    keep_checkpoints: 5
     policy_kwargs:
       net_arch: [256, 256]
       log_std_init: -2.0
@@ -58,6 +61,7 @@ default:
     reward_scale: 10.0
     eval_freq: 2500
     checkpoint_freq: 10000
+    keep_checkpoints: 5
     policy_kwargs:
       net_arch: [256, 256]
 UR3LineTracking-v0: {}

@@ -9,17 +9,25 @@ row to ``RUN/eval/curve.csv`` and keep ``RUN/best_model.zip``.
 from __future__ import annotations
 
 import csv
+import os
 import pathlib
 from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
 from ur3_gym.evaluation import episode_metrics, run_episode
 from ur3_gym.suites import suite_for_env
 
-__all__ = ["TrackingMetrics", "FixedReferenceEval", "ValidationSuiteEval"]
+__all__ = [
+    "FixedReferenceEval",
+    "PrunedCheckpoints",
+    "TrackingMetrics",
+    "ValidationSuiteEval",
+    "checkpoint_steps",
+    "save_model",
+]
 
 CURVE_HEADER = "timesteps,rms_position_error_m,rms_orientation_error_rad,return,steps\n"
 
@@ -53,6 +61,57 @@ class TrackingMetrics(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         self._flush()
+
+
+def checkpoint_steps(path: pathlib.Path) -> int:
+    """The step count in a checkpoint's name (``ppo_57344_steps.zip`` -> 57344)."""
+    return int(pathlib.Path(path).stem.rsplit("_", 2)[-2])
+
+
+def save_model(model, path: pathlib.Path) -> None:
+    """``model.save(path)`` that never leaves a partial file at ``path``.
+
+    The model is written beside ``path`` and renamed over it (atomic on POSIX), so that a Ctrl-C during a
+    save (KeyboardInterrupt can land inside SB3's zip writer) leaves the previous file or none, never a
+    truncated zip that ``--resume`` would then pick as the newest model.
+    """
+    path = pathlib.Path(path)
+    partial = path.with_name(f".{path.name}.partial")
+    try:
+        model.save(partial)
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+class PrunedCheckpoints(CheckpointCallback):
+    """SB3's ``CheckpointCallback`` that saves whole files only and keeps the ``keep`` with the most steps.
+
+    Each save (``save_model``: never a partial file) deletes the older checkpoints (``*_steps.zip``) of
+    ``save_path``; a long run keeps a few to step back to, not one per ``save_freq`` (a 3 M-step run left 61).
+    The best and final models live outside ``save_path`` and are never touched. The replay buffer of
+    SAC/TD3 is not saved (as with SB3's default).
+
+    Args:
+        save_freq: Calls (steps of the vector env) between two checkpoints.
+        save_path: The checkpoint folder.
+        name_prefix: Checkpoint names start with it (``PREFIX_STEPS_steps.zip``).
+        keep: Checkpoints to keep (>= 1).
+    """
+
+    def __init__(self, save_freq: int, save_path: pathlib.Path, name_prefix: str, keep: int) -> None:
+        if keep < 1:
+            raise ValueError(f"keep_checkpoints: expected a positive int, got {keep!r}")
+        super().__init__(save_freq=save_freq, save_path=str(save_path), name_prefix=name_prefix)
+        self.keep = keep
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            save_model(self.model, pathlib.Path(self._checkpoint_path(extension="zip")))
+            saved = sorted(pathlib.Path(self.save_path).glob("*_steps.zip"), key=checkpoint_steps)
+            for old in saved[: -self.keep]:
+                old.unlink(missing_ok=True)
+        return True
 
 
 class _ModelSelection(BaseCallback):
@@ -113,7 +172,7 @@ class _ModelSelection(BaseCallback):
             f.write(f"{self.num_timesteps},{float(rms_p)!r},{float(rms_o)!r},{float(ret)!r},{m['steps']}\n")
         if rms_p < self.best:
             self.best = rms_p
-            self.model.save(self.run_dir / "best_model.zip")
+            save_model(self.model, self.run_dir / "best_model.zip")
         return m
 
 

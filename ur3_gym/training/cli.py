@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import pathlib
 import shlex
+import signal
 import sys
+import threading
 
 import ur3_gym
 from ur3_gym.algorithms import ALGORITHMS, check_algorithm
@@ -19,7 +21,7 @@ from ur3_gym.cliutil import (
     resolve_sim,
     run_command,
 )
-from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, run_folder_for_resume, train
+from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
 from ur3_gym.training.vec import VEC_KINDS
 
 __all__ = ["build_parser", "evaluate_command", "main"]
@@ -33,7 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", choices=SIMS, default=None, help="backend (the same as --env-kwargs sim=NAME)")
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
                    help="gym.make arguments, typed by the env signature (sim=kinematic, duration=2)")  # fmt: skip
-    p.add_argument("--timesteps", type=positive_int, default=None, help="training budget (default: the config's)")
+    p.add_argument("--timesteps", type=positive_int, default=None,
+                   help="steps to train (default: the config's budget; with --resume: what is left of the run's "
+                   "budget, and N trains N more steps)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed; negative draws one and prints it")
     p.add_argument("--n-envs", type=positive_int, default=None, help="parallel environments (default: the config's)")
     p.add_argument("--vec", choices=VEC_KINDS, default=None,
@@ -48,7 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="hyperparameter YAML keyed by env id")
     p.add_argument("--out", default=None,
                    help="run folder, new or empty (default runs/ALGO_ENV_sSEED, or the --resume run)")  # fmt: skip
-    p.add_argument("--resume", default=None, help="run folder or checkpoint .zip to continue from")
+    p.add_argument("--resume", default=None, metavar="RUN_OR_CHECKPOINT",
+                   help="continue the run in this folder (or from this checkpoint of it, its newest) as it was "
+                   "configured: env, kwargs, seed, vectorisation, envs, hyperparameters and residual come from "
+                   "the run; only --timesteps may change")  # fmt: skip
     p.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
@@ -67,37 +74,67 @@ def evaluate_command(algo: str, env_id: str, env_kwargs: dict, model: pathlib.Pa
     return shlex.join([*argv, "--out", str(run_dir / "evaluation")])
 
 
+def _given(argv: list[str] | None) -> set[str]:
+    """The options that ``argv`` sets explicitly (``--seed 0`` included, though 0 is the default)."""
+    parser = build_parser()
+    for action in parser._actions:  # set_defaults(SUPPRESS) would not do: argparse types string defaults
+        action.default = argparse.SUPPRESS
+    return set(vars(parser.parse_args(argv)))
+
+
+def _env_kwargs(args: argparse.Namespace, env_id: str) -> dict:
+    """``--env-kwargs`` typed by ``env_id``'s signature, with ``--sim`` folded in as ``sim``."""
+    env_kwargs = parse_env_kwargs(args.env_kwargs, env_id)
+    sims = resolve_sim([args.sim] if args.sim else None, env_kwargs)
+    return {"sim": sims[0], **env_kwargs} if sims else env_kwargs
+
+
+def _resume_arguments(args: argparse.Namespace, given: set[str]) -> dict:
+    """``train`` arguments of ``--resume``: the options given (checked there against the run), None for the rest."""
+    if not pathlib.Path(args.resume).exists():
+        raise ValueError(f"--resume {args.resume!r}: no such run folder or checkpoint")
+    cfg = read_run_config(run_folder_for_resume(args.resume))
+    if "env" in given:
+        check_env_id(args.env)
+    kwargs = _env_kwargs(args, args.env if "env" in given else cfg["env_id"]) if given & {"sim", "env_kwargs"} else None
+    if "seed" in given and args.seed < 0:
+        raise ValueError(f"--seed {args.seed}: the run in {args.resume} has its seed ({cfg['seed']}); leave --seed out")
+    # CLI option -> train() argument; the ones not given stay None (the run's value).
+    names = {"env": "env_id"}
+    options = ("algo", "env", "seed", "n_envs", "vec", "config", "residual", "residual_scale", "out", "timesteps")
+    out = {names.get(o, o): getattr(args, o) if o in given else None for o in options}
+    return {**out, "env_kwargs": kwargs, "overwrite": args.overwrite}
+
+
 def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    check_algorithm(args.algo)
-    check_env_id(args.env)
-    env_kwargs = parse_env_kwargs(args.env_kwargs, args.env)
-    sims = resolve_sim([args.sim] if args.sim else None, env_kwargs)
-    if sims:
-        env_kwargs = {"sim": sims[0], **env_kwargs}
-    if args.residual_scale is not None and not args.residual:
-        raise ValueError("--residual-scale: only with --residual SPEC")
-    seed = args.seed
-    if seed < 0:
-        seed = draw_seed()
-        print(f"seed: drew {seed}", flush=True)
-    if args.out:
-        out = pathlib.Path(args.out)
-    elif args.resume:
+    command = shlex.join([sys.executable, *(sys.argv if argv is None else ["train.py", *argv])])
+    if args.resume:
+        kwargs = _resume_arguments(args, _given(argv))
         out = run_folder_for_resume(args.resume)
     else:
-        out = pathlib.Path("runs") / f"{args.algo}_{args.env}_s{seed}"
-    command = shlex.join([sys.executable, *(sys.argv if argv is None else ["train.py", *argv])])
+        check_algorithm(args.algo)
+        check_env_id(args.env)
+        env_kwargs = _env_kwargs(args, args.env)
+        if args.residual_scale is not None and not args.residual:
+            raise ValueError("--residual-scale: only with --residual SPEC")
+        seed = args.seed
+        if seed < 0:
+            seed = draw_seed()
+            print(f"seed: drew {seed}", flush=True)
+        out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / f"{args.algo}_{args.env}_s{seed}"
+        kwargs = {"algo": args.algo, "env_id": args.env, "out": out, "timesteps": args.timesteps, "seed": seed,
+                  "n_envs": args.n_envs, "env_kwargs": env_kwargs, "config": args.config, "vec": args.vec,
+                  "residual": args.residual, "residual_scale": args.residual_scale,
+                  "overwrite": args.overwrite}  # fmt: skip
     try:
-        final = train(algo=args.algo, env_id=args.env, out=out, timesteps=args.timesteps, seed=seed,
-                      n_envs=args.n_envs, env_kwargs=env_kwargs, config=args.config, resume=args.resume,
-                      progress_bar=not args.no_progress, command=command, overwrite=args.overwrite,
-                      vec=args.vec, residual=args.residual,
-                      residual_scale=0.1 if args.residual_scale is None else args.residual_scale)  # fmt: skip
+        final = train(**kwargs, resume=args.resume, progress_bar=not args.no_progress, command=command)
     except KeyboardInterrupt:
         print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
         return 130
-    print(f"saved {final}; evaluate with: {evaluate_command(args.algo, args.env, env_kwargs, final, out)}")
+    cfg = read_run_config(out)  # the run's own task and backend, whether new or resumed
+    evaluate = evaluate_command(cfg["algo"], cfg["env_id"], cfg["env_kwargs"], final, out)
+    print(f"saved {final}; evaluate with: {evaluate}")
     return 0
 
 
@@ -107,7 +144,14 @@ def main(argv: list[str] | None = None) -> int:
     Args:
         argv: Arguments (default ``sys.argv[1:]``).
 
+    With ``argv`` None (the process's own command line: ``train.py``, ``ur3-gym-train``) SIGINT gets Python's
+    default handler back first: a shell without job control starts a background command with SIGINT
+    ignored, and Python keeps an inherited SIG_IGN, so Ctrl-C or ``kill -INT`` would not stop (and save)
+    the run. Called with a list (a test, a notebook), the caller's handlers stay as they are.
+
     Returns:
         The exit status: 0, 1 (a failure of the work), 2 (bad input) or 130 (Ctrl-C; the model is saved).
     """
+    if argv is None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     return run_command(lambda: _run(argv))

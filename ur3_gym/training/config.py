@@ -35,6 +35,7 @@ RUN_KEYS: dict[str, tuple[type, str]] = {
     "action_noise_std": (float, "non-negative"),
     "eval_freq": (int, "positive"),
     "checkpoint_freq": (int, "positive"),
+    "keep_checkpoints": (int, "positive"),
     "validation_size": (int, "positive"),
 }
 # SB3 constructor arguments that train() sets itself.

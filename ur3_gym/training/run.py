@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import math
 import os
 import pathlib
 import shlex
@@ -16,24 +17,56 @@ import numpy as np
 import stable_baselines3 as sb3
 import torch
 import yaml
-from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
 import ur3_gym
-from ur3_gym.algorithms import algorithm_class, check_algorithm, saved_algorithm, saved_residual
-from ur3_gym.cliutil import check_env_id, check_env_kwargs, import_pybullet_quietly
+from ur3_gym.algorithms import _read_data, algorithm_class, check_algorithm, saved_algorithm, saved_residual
+from ur3_gym.cliutil import (
+    check_env_id,
+    check_env_kwargs,
+    format_env_kwargs,
+    import_pybullet_quietly,
+    resolved_env_kwargs,
+)
 from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
-from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics, ValidationSuiteEval
+from ur3_gym.training.callbacks import (
+    FixedReferenceEval,
+    PrunedCheckpoints,
+    TrackingMetrics,
+    ValidationSuiteEval,
+    checkpoint_steps,
+    save_model,
+)
 from ur3_gym.training.config import RUN_KEYS, load_config
 from ur3_gym.training.features import TrackingFeatures
 from ur3_gym.training.vec import check_vec, default_vec, make_training_vec_env
 
-__all__ = ["DEFAULT_CONFIG", "draw_seed", "latest_checkpoint", "run_folder_for_resume", "train"]
+__all__ = [
+    "DEFAULT_CONFIG",
+    "DEFAULT_KEEP_CHECKPOINTS",
+    "draw_seed",
+    "latest_checkpoint",
+    "planned_timesteps",
+    "read_run_config",
+    "run_folder_for_resume",
+    "saved_timesteps",
+    "train",
+]
 
 DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent.parent / "configs" / "hyperparams.yaml"
 _ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU, "gelu": torch.nn.GELU}
 # What marks a folder as a run folder (safe to replace with overwrite=True).
 _RUN_MARKERS = ("config.yaml", "status.json")
+# Checkpoints kept when the config has no keep_checkpoints: enough to step back a few saves, not the 61 files
+# of a 3 M-step run (best_model.zip and final_model.zip live beside checkpoints/ and are never pruned).
+DEFAULT_KEEP_CHECKPOINTS = 5
+# What config.yaml must hold for --resume to continue the run as it was configured.
+_RUN_SETTINGS = ("algo", "env_id", "env_kwargs", "seed", "timesteps", "n_envs", "hyperparameters")
 
 
 def draw_seed() -> int:
@@ -49,15 +82,21 @@ def _policy_kwargs(raw: dict | None) -> dict:
     return kwargs
 
 
-def _checkpoint_steps(path: pathlib.Path) -> int:
-    return int(path.stem.rsplit("_", 2)[-2])
+def saved_timesteps(path: str | pathlib.Path) -> int:
+    """The step count (``num_timesteps``) that SB3 saved in the model file ``path``.
+
+    Raises:
+        ValueError: The file is not a stable-baselines3 model.
+    """
+    return int(_read_data(pathlib.Path(path)).get("num_timesteps", 0))
 
 
 def latest_checkpoint(path: str | pathlib.Path) -> pathlib.Path:
     """The model to resume from: ``path`` itself (a .zip), or the newest model of the run folder ``path``.
 
-    In a run folder, the newest is the checkpoint with the most steps, or ``final_model.zip`` when the run
-    got further (``status.json``'s timesteps: an interrupted run saves it after its last checkpoint).
+    In a run folder, the newest is the checkpoint with the most steps, or ``final_model.zip`` when it holds
+    more steps (an interrupted run saves it after its last checkpoint; a run killed outright leaves its
+    checkpoints newer than the final model of an earlier session). The steps are read from the files.
 
     Raises:
         ValueError: No such file or folder, or no model in the folder.
@@ -67,12 +106,10 @@ def latest_checkpoint(path: str | pathlib.Path) -> pathlib.Path:
         return path
     if not path.is_dir():
         raise ValueError(f"--resume {str(path)!r}: no such run folder or checkpoint")
-    checkpoints = sorted((path / "checkpoints").glob("*_steps.zip"), key=_checkpoint_steps)
+    checkpoints = sorted((path / "checkpoints").glob("*_steps.zip"), key=checkpoint_steps)
     final = path / "final_model.zip"
-    if final.is_file():
-        status = json.loads((path / "status.json").read_text()) if (path / "status.json").is_file() else {}
-        if not checkpoints or status.get("timesteps", 0) > _checkpoint_steps(checkpoints[-1]):
-            return final
+    if final.is_file() and (not checkpoints or saved_timesteps(final) > saved_timesteps(checkpoints[-1])):
+        return final
     if not checkpoints:
         raise ValueError(f"--resume: no checkpoint in {path} (expected checkpoints/*_steps.zip or final_model.zip)")
     return checkpoints[-1]
@@ -86,13 +123,11 @@ def run_folder_for_resume(resume: str | pathlib.Path) -> pathlib.Path:
     return path.parent.parent if path.parent.name == "checkpoints" else path.parent
 
 
-def _prepare_run_dir(out: pathlib.Path, resume: pathlib.Path | None, overwrite: bool) -> None:
-    """Refuse to mix two runs in one folder: ``out`` must be new or empty, or the run being resumed."""
+def _prepare_run_dir(out: pathlib.Path, overwrite: bool) -> None:
+    """Refuse to mix two runs in one folder: ``out`` must be new or empty, or an earlier run to replace."""
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {str(out)!r}: exists and is not a folder")
     if not out.is_dir() or not any(out.iterdir()):
-        return
-    if resume is not None and out.resolve() == run_folder_for_resume(resume).resolve():
         return
     if not overwrite:
         raise ValueError(
@@ -104,13 +139,15 @@ def _prepare_run_dir(out: pathlib.Path, resume: pathlib.Path | None, overwrite: 
     shutil.rmtree(out)
 
 
-def _write_status(run_dir: pathlib.Path, state: str, started: float, model=None, error: str | None = None) -> None:
+def _write_status(run_dir: pathlib.Path, state: str, started: float, model=None, error: str | None = None,
+                  resumed_from: dict | None = None) -> None:  # fmt: skip
     status = {
         "state": state,  # running, finished, interrupted or failed
         "finished": state == "finished",
         "interrupted": state == "interrupted",
         "error": error,
-        "timesteps": int(model.num_timesteps) if model is not None else 0,
+        "timesteps": int(model.num_timesteps) if model is not None else (resumed_from or {}).get("timesteps", 0),
+        "resumed_from": resumed_from,  # this session's start: {"model": path, "timesteps": n}, or None
         "wall_time_s": round(time.time() - started, 1),
         "updated": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
     }
@@ -167,7 +204,6 @@ def zero_action_head(model) -> None:
 def _make_model(algo: str, hp: dict, vec_env, seed: int, run_dir: pathlib.Path, resume_from: pathlib.Path | None):
     algo_cls = algorithm_class(algo)
     if resume_from is not None:
-        print(f"resuming from {resume_from}", flush=True)
         return algo_cls.load(resume_from, env=vec_env, device="cpu", tensorboard_log=str(run_dir / "tb"))
     kwargs = {k: v for k, v in hp.items() if k not in RUN_KEYS}
     kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"))
@@ -177,75 +213,261 @@ def _make_model(algo: str, hp: dict, vec_env, seed: int, run_dir: pathlib.Path, 
                     tensorboard_log=str(run_dir / "tb"), verbose=0, **kwargs)  # fmt: skip
 
 
-def _resolve_resume(resume, algo: str) -> pathlib.Path | None:
-    if not resume:
-        return None
-    path = latest_checkpoint(resume)
-    saved = saved_algorithm(path)
-    if saved is not None and saved != algo:
-        raise ValueError(f"--resume {str(resume)!r}: {path} was saved by {saved.upper()}, not {algo.upper()}")
-    return path
+def planned_timesteps(model: BaseAlgorithm, budget: int) -> tuple[int, str]:
+    """Where ``model.learn`` up to ``budget`` steps in all really stops, from ``model.num_timesteps``, and why.
+
+    SB3 checks the budget only between two collections: PPO collects whole rollouts of ``n_steps`` steps of
+    every env, SAC and TD3 ``train_freq`` steps of every env (with a ``train_freq`` counted in episodes the
+    end cannot be known in advance: the budget is returned).
+
+    Returns:
+        The step count at the end, and the collection that rounds it ("" when nothing rounds).
+    """
+    start = int(model.num_timesteps)
+    if isinstance(model, OnPolicyAlgorithm):
+        chunk = model.n_steps * model.n_envs
+        why = f"whole rollouts of n_steps {model.n_steps} x n_envs {model.n_envs} = {chunk} steps"
+    elif isinstance(model, OffPolicyAlgorithm) and model.train_freq.unit == TrainFrequencyUnit.STEP:
+        chunk = model.train_freq.frequency * model.n_envs
+        why = f"train_freq {model.train_freq.frequency} x n_envs {model.n_envs} = {chunk} steps between updates"
+    else:
+        return budget, ""
+    end = start + math.ceil(max(budget - start, 0) / chunk) * chunk
+    return end, why if end != budget else ""
 
 
-def _resolve_residual(residual, residual_scale, resume_from: pathlib.Path | None) -> ResidualSpec | None:
-    """The residual spec of the run: the one asked for, or on resume the one saved in the model (must agree)."""
-    asked = ResidualSpec(residual, residual_scale) if residual else None
-    if resume_from is None:
-        return asked
-    data = saved_residual(resume_from)
-    saved = ResidualSpec.from_dict(data) if data is not None else None
-    if asked is not None and asked != saved:
+def read_run_config(run_dir: str | pathlib.Path) -> dict:
+    """The settings of the run in ``run_dir``: its ``config.yaml`` (what ``train`` resolved when it started).
+
+    Raises:
+        ValueError: No config.yaml (not a train.py run folder), or one without the settings of a run.
+    """
+    path = pathlib.Path(run_dir) / "config.yaml"
+    if not path.is_file():
         raise ValueError(
-            f"--residual {residual} --residual-scale {residual_scale}: {resume_from} was trained with "
-            f"{saved.as_dict() if saved else 'no residual'}; resume without --residual to keep it"
+            f"--resume: {str(run_dir)!r} is not a train.py run folder (no config.yaml); --resume continues a run "
+            "as it was configured, from its run folder or a checkpoint in it"
         )
-    return saved
+    try:
+        cfg = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ValueError(f"--resume: {path} is not valid YAML: {err}") from None
+    missing = [key for key in _RUN_SETTINGS if not isinstance(cfg, dict) or key not in cfg]
+    if missing:
+        raise ValueError(f"--resume: {path} lacks {missing}: not the config of a train.py run")
+    return cfg
+
+
+def _differs(flag: str, value, run_dir: pathlib.Path, what: str) -> ValueError:
+    return ValueError(
+        f"{flag} {value}: the run in {run_dir} was trained with {what}; --resume continues a run as it was "
+        "configured, so leave the flag out (only --timesteps N may be added: N more steps)"
+    )
+
+
+def _check_env_kwargs_agree(given: dict, env_id: str, cfg: dict, run_dir: pathlib.Path) -> None:
+    """Every given env kwarg must be the run's value (the env's default where the run did not set it)."""
+    check_env_kwargs(env_id, given)
+    run = resolved_env_kwargs(env_id, cfg["env_kwargs"] or {})
+    for key, value in given.items():
+        value = list(value) if isinstance(value, tuple) else value
+        if value != run.get(key):
+            if key == "sim":
+                raise _differs("--sim", value, run_dir, f"the {run.get(key)} backend")
+            (text,) = format_env_kwargs({key: value})
+            (was,) = format_env_kwargs({key: run.get(key)})
+            raise _differs("--env-kwargs", text, run_dir, was)
+
+
+def _check_config_agrees(config, cfg: dict, run_dir: pathlib.Path) -> None:
+    """The hyperparameters that ``config`` gives the run's algorithm, env and vectorisation must be the run's."""
+    hp = load_config(config, cfg["env_id"], cfg["algo"], cfg.get("vec"))
+    run_hp = cfg["hyperparameters"]
+    for key in sorted(set(hp) | set(run_hp)):
+        if hp.get(key) != run_hp.get(key):
+            raise ValueError(
+                f"--config {config}: gives {cfg['algo']} on {cfg['env_id']} {key}={hp.get(key)!r}, the run in "
+                f"{run_dir} was trained with {key}={run_hp.get(key)!r}; --resume continues the run with its own "
+                "hyperparameters (config.yaml), so leave --config out"
+            )
+
+
+def _check_given(given: dict, cfg: dict, run_dir: pathlib.Path) -> None:
+    """Refuse every given setting (None: not given) that is not the run's, naming its flag."""
+    for key, flag, name in (("algo", "--algo", "algorithm"), ("env_id", "--env", "env"), ("seed", "--seed", "seed"),
+                            ("n_envs", "--n-envs", "n_envs"), ("vec", "--vec", "vec")):  # fmt: skip
+        if given.get(key) is not None and given[key] != cfg.get(key):
+            raise _differs(flag, given[key], run_dir, f"{name} {cfg.get(key)}")
+    if given.get("env_kwargs") is not None:
+        _check_env_kwargs_agree(dict(given["env_kwargs"]), cfg["env_id"], cfg, run_dir)
+    run_spec = ResidualSpec.from_dict(cfg["residual"]) if cfg.get("residual") else None
+    scale = given.get("residual_scale")
+    if given.get("residual") is not None:
+        asked = ResidualSpec(given["residual"], scale if scale is not None else run_spec.scale if run_spec else 0.1)
+        if asked != run_spec:
+            what = f"residual {run_spec.base} x{run_spec.scale}" if run_spec else "no residual"
+            raise _differs("--residual", given["residual"], run_dir, what)
+    elif scale is not None and (run_spec is None or scale != run_spec.scale):
+        what = f"residual scale {run_spec.scale}" if run_spec else "no residual"
+        raise _differs("--residual-scale", scale, run_dir, what)
+    if given.get("config") is not None:
+        _check_config_agrees(given["config"], cfg, run_dir)
+
+
+def _resume_source(resume, cfg: dict, run_dir: pathlib.Path) -> tuple[pathlib.Path, int]:
+    """The model to continue from and its step count; it must be the run's, and the run's newest."""
+    resume_from = latest_checkpoint(resume)
+    saved = saved_algorithm(resume_from)
+    if saved is not None and saved != cfg["algo"]:
+        raise ValueError(f"--resume {str(resume)!r}: {resume_from} was saved by {saved.upper()}, "
+                         f"not by the run's {cfg['algo'].upper()}")  # fmt: skip
+    data = saved_residual(resume_from)
+    if data != cfg.get("residual"):
+        raise ValueError(f"--resume {str(resume)!r}: {resume_from} holds residual {data}, the run's config.yaml "
+                         f"{cfg.get('residual')}")  # fmt: skip
+    start = saved_timesteps(resume_from)
+    try:
+        newest = latest_checkpoint(run_dir)
+    except ValueError:  # a model file in a run folder that holds no checkpoint nor final model
+        newest = resume_from
+    if saved_timesteps(newest) > start:
+        # The run went on past this model: continuing from it would put two continuations in one folder
+        # (the later checkpoints, curve rows and best model of the other).
+        raise ValueError(
+            f"--resume {str(resume)!r}: the run went on to {saved_timesteps(newest)} steps ({newest}) after this "
+            f"model's {start}; resume the run folder {run_dir} to continue from its newest model, or copy the folder "
+            "and delete the later models in the copy to branch from this one"
+        )
+    return resume_from, start
+
+
+def _resume_plan(resume, out, overwrite: bool, timesteps: int | None, given: dict) -> dict:
+    """The settings of a resumed run: the run's own (config.yaml), every given one checked against them.
+
+    Args:
+        resume: The run folder, or a model file in it.
+        out: The folder asked for (must be the run folder) or None.
+        overwrite: Asked to replace the folder (refused: it holds the run being resumed).
+        timesteps: Steps to train beyond the model's, or None (what is left of the run's budget).
+        given: The other settings asked for, None where not given (algo, env_id, env_kwargs, seed, n_envs,
+            vec, residual, residual_scale, config).
+
+    Raises:
+        ValueError: A setting that would change the run, or nothing left to train.
+    """
+    if not pathlib.Path(resume).exists():
+        raise ValueError(f"--resume {str(resume)!r}: no such run folder or checkpoint")
+    run_dir = run_folder_for_resume(resume)
+    cfg = read_run_config(run_dir)
+    if overwrite:
+        raise ValueError(f"--overwrite: not with --resume (it would delete the run in {run_dir} being resumed)")
+    if out is not None and pathlib.Path(out).resolve() != run_dir.resolve():
+        raise ValueError(
+            f"--out {str(out)!r}: --resume continues the run in its own folder {run_dir}; leave --out out (to "
+            "branch a run, copy its folder and resume the copy)"
+        )
+    _check_given(given, cfg, run_dir)
+    resume_from, start = _resume_source(resume, cfg, run_dir)
+    # --timesteps N trains N steps in every case: a new run's budget, or N more steps of a resumed one.
+    budget = start + int(timesteps) if timesteps is not None else int(cfg["timesteps"])
+    if budget <= start:
+        raise ValueError(
+            f"--resume {str(resume)!r}: the run is at its budget ({start} of {budget} steps); pass --timesteps N "
+            "to train N more steps"
+        )
+    # config.yaml holds tuples (render_size) as lists; gym.make gets them back as the CLI parses them.
+    env_kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in (cfg["env_kwargs"] or {}).items()}
+    vec = cfg.get("vec") or default_vec(env_kwargs, int(cfg["n_envs"]))  # runs from before --vec: the old default
+    spec = ResidualSpec.from_dict(cfg["residual"]) if cfg.get("residual") else None
+    return {"cfg": cfg, "run_dir": run_dir, "resume_from": resume_from, "start": start, "budget": budget,
+            "algo": cfg["algo"], "env_id": cfg["env_id"], "env_kwargs": env_kwargs, "seed": int(cfg["seed"]),
+            "n_envs": int(cfg["n_envs"]), "vec": vec, "hp": cfg["hyperparameters"], "spec": spec}  # fmt: skip
+
+
+def _fresh_plan(algo, env_id, out, timesteps, seed, n_envs, env_kwargs, config, vec, residual, residual_scale):
+    """The settings of a new run: the arguments, the config's hyperparameters and the defaults."""
+    if algo is None or env_id is None or out is None:
+        raise ValueError("train: a new run needs algo, env_id and out (only a resumed run reads them from its folder)")
+    check_algorithm(algo)
+    check_env_id(env_id)
+    env_kwargs = dict(env_kwargs or {})
+    check_env_kwargs(env_id, env_kwargs)
+    seed = 0 if seed is None else int(seed)
+    if seed < 0:
+        seed = draw_seed()
+        print(f"seed: drew {seed}", flush=True)
+    check_vec(vec, env_kwargs)
+    if vec is None and env_kwargs.get("sim", "pybullet") == "kinematic":
+        vec = "native"
+    hp = load_config(DEFAULT_CONFIG if config is None else config, env_id, algo, vec)
+    budget = int(timesteps if timesteps is not None else hp.get("n_timesteps", 100_000))
+    n_envs = int(n_envs if n_envs is not None else hp.get("n_envs", 1))
+    for name, value in (("timesteps", budget), ("n_envs", n_envs)):
+        if value < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {value}")
+    if residual_scale is not None and not residual:
+        raise ValueError("--residual-scale: only with --residual SPEC")
+    spec = ResidualSpec(residual, 0.1 if residual_scale is None else residual_scale) if residual else None
+    return {"cfg": None, "run_dir": pathlib.Path(out), "resume_from": None, "start": 0, "budget": budget,
+            "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "seed": seed, "n_envs": n_envs,
+            "vec": vec or default_vec(env_kwargs, n_envs), "hp": hp, "spec": spec}  # fmt: skip
 
 
 def train(
-    algo: str,
-    env_id: str,
-    out: str | pathlib.Path,
+    algo: str | None = None,
+    env_id: str | None = None,
+    out: str | pathlib.Path | None = None,
     timesteps: int | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     n_envs: int | None = None,
     env_kwargs: dict | None = None,
-    config: str | pathlib.Path = DEFAULT_CONFIG,
+    config: str | pathlib.Path | None = None,
     resume: str | pathlib.Path | None = None,
     progress_bar: bool = True,
     command: str | None = None,
     overwrite: bool = False,
     vec: str | None = None,
     residual: str | None = None,
-    residual_scale: float = 0.1,
+    residual_scale: float | None = None,
 ) -> pathlib.Path:
-    """Train ``algo`` on ``env_id`` into the run folder ``out``; return the path of the final model.
+    """Train ``algo`` on ``env_id`` into the run folder ``out``, or continue a run (``resume``); the final model.
 
-    Every input is checked before the folder is created, so a bad one leaves no folder. From then on
-    ``status.json`` says what the folder holds: ``state`` is running, finished, interrupted (Ctrl-C: the
-    model is saved, then KeyboardInterrupt propagates) or failed (with the ``error``).
+    Every input is checked before the folder is created or touched, so a bad one leaves no folder and
+    changes no run. From then on ``status.json`` says what the folder holds: ``state`` is running, finished,
+    interrupted (Ctrl-C: the model is saved, then KeyboardInterrupt propagates) or failed (with the ``error``).
+
+    A resumed run continues as it was configured: its env, env kwargs, seed, vectorisation, number of envs,
+    hyperparameters and residual are read from its ``config.yaml``, and every argument given besides
+    ``resume`` must agree with them (ValueError naming the flag otherwise; ``out``, if given, must be the run
+    folder). Without ``timesteps`` it trains what is left of the run's budget; ``timesteps`` N extends the run
+    by N steps beyond its model's (the new total goes into ``config.yaml``, which is left as it was
+    otherwise). The command line is appended to ``command.txt``.
 
     Args:
-        algo: "ppo", "sac" or "td3".
-        env_id: Registered environment id.
-        out: Run folder: new or empty, or the run being resumed (``resume``), or an earlier run folder to
-            replace (``overwrite``).
-        timesteps: Training budget (>= 1); default the config's ``n_timesteps``.
-        seed: Seed of the model, the environments and the evaluation; negative draws one (printed).
+        algo: "ppo", "sac" or "td3" (required for a new run).
+        env_id: Registered environment id (required for a new run).
+        out: Run folder: new or empty, or an earlier run folder to replace (``overwrite``). On resume: the
+            run folder (default).
+        timesteps: Steps to train (>= 1): a new run's budget, default the config's ``n_timesteps``; on resume,
+            steps beyond the model's, default what is left of the run's budget. SB3 stops at the end of a
+            collection: the step count it rounds up to is printed when it differs (``planned_timesteps``).
+        seed: Seed of the model, the environments and the evaluation (default 0); negative draws one (printed).
         n_envs: Parallel environments (>= 1); default the config's ``n_envs`` or 1.
         env_kwargs: ``gym.make`` keyword arguments for training and evaluation.
-        config: Hyperparameter YAML.
-        resume: Checkpoint file or run folder to continue from.
+        config: Hyperparameter YAML (default ``DEFAULT_CONFIG``). Its run keys include ``checkpoint_freq``
+            and ``keep_checkpoints`` (default ``DEFAULT_KEEP_CHECKPOINTS``: older checkpoints are deleted;
+            ``best_model.zip`` and ``final_model.zip`` are always kept).
+        resume: Run folder to continue from its newest model, or a model file in it that is the newest
+            (an older one is refused: the run went on past it).
         progress_bar: Show SB3's progress bar.
         command: The command line to record (default ``sys.argv``).
-        overwrite: Replace an earlier run in ``out``.
+        overwrite: Replace an earlier run in ``out`` (not with ``resume``).
         vec: How the environments are vectorised (``make_training_vec_env``); None: ``default_vec`` (native
             for the kinematic backend, subprocess envs for PyBullet). "native" applies the config's
             ``native`` (large-batch) overrides.
         residual: Train a residual agent on this built-in controller spec (``ur3_gym.residual``): the env
-            receives ``clip(base + residual_scale * action, -1, 1)``. Saved in the model (and config.yaml);
-            a resumed run keeps the saved one.
-        residual_scale: Factor of the agent's action in a residual agent (> 0).
+            receives ``clip(base + residual_scale * action, -1, 1)``. Saved in the model and config.yaml.
+        residual_scale: Factor of the agent's action in a residual agent (> 0, default 0.1).
 
     Model selection: with ``randomize=True`` the best model is chosen on the validation suite
     (``ValidationSuiteEval``: the first ``validation_size`` references, a run key, default 100 for the
@@ -255,48 +477,68 @@ def train(
         Path of ``final_model.zip``.
 
     Raises:
-        ValueError: A bad input (algorithm, env id or kwarg, config, budget, folder, resume source).
+        ValueError: A bad input (algorithm, env id or kwarg, config, budget, folder, resume source, a setting
+            that would change a resumed run).
         KeyboardInterrupt: Ctrl-C, after the model is saved.
     """
-    check_algorithm(algo)
-    check_env_id(env_id)
-    env_kwargs = dict(env_kwargs or {})
-    check_env_kwargs(env_id, env_kwargs)
-    if seed < 0:
-        seed = draw_seed()
-        print(f"seed: drew {seed}", flush=True)
-    check_vec(vec, env_kwargs)
-    if vec is None and env_kwargs.get("sim", "pybullet") == "kinematic":
-        vec = "native"
-    hp = load_config(config, env_id, algo, vec)
-    budget = int(timesteps if timesteps is not None else hp.get("n_timesteps", 100_000))
-    n_envs = int(n_envs if n_envs is not None else hp.get("n_envs", 1))
-    for name, value in (("timesteps", budget), ("n_envs", n_envs)):
-        if value < 1:
-            raise ValueError(f"{name}: expected an integer >= 1, got {value}")
-    vec = vec or default_vec(env_kwargs, n_envs)
+    if resume:
+        given = {"algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "seed": seed, "n_envs": n_envs,
+                 "vec": vec, "residual": residual, "residual_scale": residual_scale, "config": config}  # fmt: skip
+        plan = _resume_plan(resume, out, overwrite, timesteps, given)
+    else:
+        plan = _fresh_plan(algo, env_id, out, timesteps, seed, n_envs, env_kwargs, config, vec, residual,
+                           residual_scale)  # fmt: skip
+    algo, env_id, env_kwargs, seed, vec = plan["algo"], plan["env_id"], plan["env_kwargs"], plan["seed"], plan["vec"]
+    run_dir, resume_from, start, budget, spec = (plan[k] for k in ("run_dir", "resume_from", "start", "budget", "spec"))
     torch.set_num_threads(torch_threads(vec))
     _check_env_builds(env_id, env_kwargs)
-    resume_from = _resolve_resume(resume, algo)
-    spec = _resolve_residual(residual, residual_scale, resume_from)
-    run_dir = pathlib.Path(out)
-    _prepare_run_dir(run_dir, pathlib.Path(resume) if resume else None, overwrite)
+    if resume_from is None:
+        _prepare_run_dir(run_dir, overwrite)
 
     run_dir.mkdir(parents=True, exist_ok=True)
     started = time.time()
-    _write_status(run_dir, "running", started)
-    resolved = {
-        "algo": algo,
-        "env_id": env_id,
+    resumed = {"model": str(resume_from), "timesteps": start} if resume_from is not None else None
+    _write_status(run_dir, "running", started, resumed_from=resumed)
+    if resume_from is not None:
+        print(f"resuming {run_dir} from {resume_from} at {start} steps, to {budget}", flush=True)
+    built: dict = {}  # the model, once built: its timesteps go into status.json whatever happens
+    try:
+        command = (command or shlex.join([sys.executable, *sys.argv])) + "\n"
+        if resume_from is None:
+            (run_dir / "config.yaml").write_text(yaml.safe_dump(_resolved(plan), sort_keys=False))
+            (run_dir / "command.txt").write_text(command)
+        else:
+            if budget != plan["cfg"]["timesteps"]:  # the one setting a resume may change: the total budget
+                (run_dir / "config.yaml").write_text(yaml.safe_dump({**plan["cfg"], "timesteps": budget},
+                                                                    sort_keys=False))  # fmt: skip
+            with (run_dir / "command.txt").open("a") as f:  # the run's first command, then each resume
+                f.write(command)
+        _learn(algo, env_id, env_kwargs, plan["hp"], seed, budget, plan["n_envs"], vec, run_dir, resume_from,
+               progress_bar, built, spec)  # fmt: skip
+    except KeyboardInterrupt:
+        _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)", resumed)
+        raise
+    except BaseException as err:
+        _write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}", resumed)
+        raise
+    _write_status(run_dir, "finished", started, built["model"], resumed_from=resumed)
+    return run_dir / "final_model.zip"
+
+
+def _resolved(plan: dict) -> dict:
+    """The ``config.yaml`` of a new run: everything ``--resume`` needs to continue it as configured."""
+    env_kwargs, spec = plan["env_kwargs"], plan["spec"]
+    return {
+        "algo": plan["algo"],
+        "env_id": plan["env_id"],
         "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in env_kwargs.items()},
-        "seed": seed,
-        "timesteps": budget,
-        "n_envs": n_envs,
-        "vec": vec,
-        "hyperparameters": hp,
+        "seed": plan["seed"],
+        "timesteps": plan["budget"],
+        "n_envs": plan["n_envs"],
+        "vec": plan["vec"],
+        "hyperparameters": plan["hp"],
         "residual": spec.as_dict() if spec else None,
         "model_selection": "validation" if env_kwargs.get("randomize") else "fixed",
-        "resume": str(resume_from) if resume_from else None,
         "versions": {
             "ur3_gym": ur3_gym.__version__,
             "stable_baselines3": sb3.__version__,
@@ -304,20 +546,6 @@ def train(
             "torch": str(torch.__version__),
         },
     }
-    built: dict = {}  # the model, once built: its timesteps go into status.json whatever happens
-    try:
-        (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
-        (run_dir / "command.txt").write_text((command or shlex.join([sys.executable, *sys.argv])) + "\n")
-        _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, resume_from, progress_bar, built,
-               spec)  # fmt: skip
-    except KeyboardInterrupt:
-        _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)")
-        raise
-    except BaseException as err:
-        _write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}")
-        raise
-    _write_status(run_dir, "finished", started, built["model"])
-    return run_dir / "final_model.zip"
 
 
 def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, spec: ResidualSpec | None):
@@ -359,17 +587,23 @@ def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, res
             setattr(model, RESIDUAL_ATTRIBUTE, spec.as_dict())
             if resume_from is None:
                 zero_action_head(model)
-        checkpoint = CheckpointCallback(save_freq=max(1, int(hp.get("checkpoint_freq", 50_000)) // n_envs),
-                                        save_path=str(run_dir / "checkpoints"), name_prefix=algo)  # fmt: skip
+        checkpoint = PrunedCheckpoints(save_freq=max(1, int(hp.get("checkpoint_freq", 50_000)) // n_envs),
+                                       save_path=run_dir / "checkpoints", name_prefix=algo,
+                                       keep=int(hp.get("keep_checkpoints", DEFAULT_KEEP_CHECKPOINTS)))  # fmt: skip
+        end, why = planned_timesteps(model, budget)
+        if why:  # say so before the run, not only in status.json after it
+            print(f"timesteps: {budget} rounds up to {end} ({algo.upper()} collects {why})", flush=True)
         interrupted = False
         try:
             callbacks = CallbackList([TrackingMetrics(), evaluator, checkpoint])
-            model.learn(total_timesteps=budget, callback=callbacks, progress_bar=progress_bar,
-                        reset_num_timesteps=resume_from is None, tb_log_name=algo)  # fmt: skip
+            # SB3 counts a resumed model's budget on top of the steps it holds: ask for what is left.
+            model.learn(total_timesteps=budget - int(model.num_timesteps), callback=callbacks,
+                        progress_bar=progress_bar, reset_num_timesteps=resume_from is None,
+                        tb_log_name=algo)  # fmt: skip
         except KeyboardInterrupt:
             interrupted = True
             print("\ninterrupted: saving the model", file=sys.stderr, flush=True)
-        model.save(run_dir / "final_model.zip")
+        save_model(model, run_dir / "final_model.zip")
         if not (run_dir / "best_model.zip").exists():
             evaluator.evaluate()  # a run shorter than eval_freq still gets a best model and a curve point
         if interrupted:
