@@ -182,7 +182,7 @@ def test_joint_limit_violation_terminates(make):
         if terminated:
             break
     assert terminated and info["joint_limit_violation"]
-    assert env.unwrapped.sim.joint_state()[0][2] > math.pi
+    assert env.unwrapped.joint_state()[0][2] > math.pi
 
 
 def test_self_collision_terminates_in_pybullet(make):
@@ -195,17 +195,18 @@ def test_self_collision_terminates_in_pybullet(make):
         if terminated:
             break
     assert terminated
-    assert ("base_link", "forearm_link") in info["self_collision"]
+    assert info["self_collision"] >= 1
+    assert ("base_link", "forearm_link") in info["contact_pairs"]
     assert not info["joint_limit_violation"]
 
 
 def test_actions_clipped_and_bad_actions_raise(make):
     env = make("UR3LineTracking-v0", sim="kinematic")
     env.reset(seed=0)
-    q0 = env.unwrapped.sim.joint_state()[0]
+    q0 = env.unwrapped.joint_state()[0]
     _, _, _, _, info = env.step(np.array([5, -5, 0, 0, 0, 0], dtype=np.float32))
     assert info["action_clipped"] == 2
-    moved = env.unwrapped.sim.joint_state()[0] - q0
+    moved = env.unwrapped.joint_state()[0] - q0
     np.testing.assert_allclose(moved[:2], np.array([1, -1]) * math.pi * env.unwrapped.dt, atol=1e-12)
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan, 0, 0, 0, 0, 0], dtype=np.float32))
@@ -256,9 +257,9 @@ def test_many_envs_in_one_process_are_independent():
             for env in envs[: len(CASES)]:
                 obs, *_ = env.step(np.full(6, 0.5, dtype=np.float32))
         for i, env in enumerate(envs[len(CASES) :]):
-            q_twin = env.unwrapped.sim.joint_state()[0]
+            q_twin = env.unwrapped.joint_state()[0]
             np.testing.assert_allclose(q_twin, starts[len(CASES) + i][obs_slice("q")], atol=1e-6)
-            q_moved = envs[i].unwrapped.sim.joint_state()[0]
+            q_moved = envs[i].unwrapped.joint_state()[0]
             assert np.abs(q_moved - q_twin).max() > 0.1
     finally:
         for env in envs:
@@ -299,3 +300,53 @@ def test_episode_hash_differs_between_backends():
         env.close()
         digests.append(h.hexdigest())
     assert digests[0] != digests[1]
+
+
+# ---------------------------------------------------------------------------------------------------- success
+
+
+class _Zero:
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.zeros((len(obs), 6) if np.ndim(obs) == 2 else 6, dtype=np.float32), state
+
+
+@pytest.mark.parametrize("spec", ["analytic-ik", "zero", "clik-transpose:gain=1"])
+def test_last_step_is_success_is_the_episode_success_that_sb3_and_the_evaluation_read(spec):
+    """SB3's success rate (the last step's info["is_success"], as EvalCallback reads it) equals the evaluation's."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from ur3_gym import controllers
+    from ur3_gym.evaluation.rollout import episode_metrics, run_episode
+
+    env_id, kwargs = "UR3CircleTracking-v0", {"sim": "kinematic", "duration": 3.0}
+    env = gym.make(env_id, **kwargs)
+    policy = _Zero() if spec == "zero" else controllers.make(spec, env)
+    expected = [episode_metrics(run_episode(env, policy, seed), env)["success"] for seed in range(3)]
+    env.close()
+    sb3_env = DummyVecEnv([lambda: gym.make(env_id, **kwargs)])
+    sb3_env.seed(0)
+    seen = []
+
+    def callback(local, _globals):
+        if local["done"]:
+            seen.append(bool(local["info"]["is_success"]))
+
+    evaluate_policy(policy, sb3_env, n_eval_episodes=3, callback=callback, warn=False)
+    sb3_env.close()
+    assert seen == expected
+    assert expected == ([True] * 3 if spec == "analytic-ik" else [False] * 3)
+
+
+def test_on_track_is_per_step_and_is_success_remembers_a_miss():
+    env = gym.make("UR3CircleTracking-v0", sim="kinematic")
+    env.reset(seed=0)
+    on_track, success = [], []
+    for _ in range(60):
+        _, _, _, _, info = env.step(np.zeros(6))
+        on_track.append(info["on_track"])
+        success.append(info["is_success"])
+    env.close()
+    first_miss = on_track.index(False)
+    assert all(success[:first_miss]) and not any(success[first_miss:])
+    assert np.array_equal(np.array(success), np.cumprod(on_track).astype(bool))

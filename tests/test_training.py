@@ -119,9 +119,12 @@ def test_sigint_saves_a_loadable_model(tmp_path):
            "--env-kwargs", "sim=kinematic", "--timesteps", "1000000", "--out", str(run), "--no-progress"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 120
-    while not list((run / "tb").rglob("events.out.tfevents.*")) and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(2.0)  # well into learn()
+    curve = run / "eval" / "curve.csv"
+    # The step-0 evaluation done (its curve row written): learn() is taking steps. Waiting for the TensorBoard
+    # file instead (written before that evaluation) let SIGINT land in it on a loaded machine, at 0 steps.
+    while not (curve.is_file() and len(curve.read_text().splitlines()) >= 2) and time.time() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 130, out

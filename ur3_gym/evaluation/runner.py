@@ -21,7 +21,15 @@ import numpy as np
 import ur3_gym
 from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
-from ur3_gym.evaluation.reports import pyplot, staged_report, write_combination, write_report, write_suite_plots
+from ur3_gym.evaluation.reports import (
+    check_out,
+    format_number,
+    pyplot,
+    staged_report,
+    write_combination,
+    write_report,
+    write_suite_plots,
+)
 from ur3_gym.evaluation.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.evaluation.stats import suite_statistics
 from ur3_gym.suites import SUITE_VERSION, check_suite_name, suite_for_env
@@ -43,8 +51,15 @@ def versions() -> dict[str, str | None]:
 
 
 def check_reference(poses) -> np.ndarray:
-    """``poses`` as an (N, 4, 4) float array of flange poses (N >= 2, finite); ValueError otherwise."""
-    arr = np.asarray(poses, dtype=float)
+    """``poses`` as an (N, 4, 4) float array of flange poses (N >= 2, finite); ValueError otherwise.
+
+    Integers and floats only: booleans, complex numbers (whose imaginary part a float conversion would drop
+    with only a warning), strings, objects and records are refused.
+    """
+    arr = np.asarray(poses)
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"reference: expected an array of real numbers, got dtype {arr.dtype}")
+    arr = arr.astype(float)
     if arr.ndim != 3 or arr.shape[1:] != (4, 4) or arr.shape[0] < 2:
         raise ValueError(f"reference: expected an (n_steps + 1, 4, 4) array of poses, n_steps >= 1, got {arr.shape}")
     bad = np.flatnonzero(~np.isfinite(arr).all(axis=(1, 2)))
@@ -64,13 +79,25 @@ class _Progress:
         self.done += 1
         if self.enabled:
             print(
-                f"[{self.done}/{self.total}] {env_id} sim={sim} suite={record['suite']} {spec.text}: RMS position "
-                "error "
-                f"{record['rms_position_error_m'] * 1e3:.4g} mm over {record['episodes']} episode(s) ({seconds:.1f} s, "
-                f"{time.perf_counter() - self.started:.0f} s total)",
+                f"[{self.done}/{self.total}] {env_id} sim={sim} suite={record['suite']} {spec.text}: "
+                f"{_headline(record)} ({seconds:.1f} s, {time.perf_counter() - self.started:.0f} s total)",
                 file=sys.stderr,
                 flush=True,
             )
+
+
+def _headline(record: dict) -> str:
+    """The RMS position error of a record as its table shows it, for the progress line.
+
+    A held-out suite's table leads with the median over the references, not the error pooled over every
+    step of every episode (``rms_position_error_m``, in no column of that table), so that is what is printed.
+    """
+    if record["suite"] == "fixed":
+        rms, over = record["rms_position_error_m"], f"{record['episodes']} episode(s)"
+        return f"RMS position error {format_number(rms * 1e3)} mm over {over}"
+    stats = record["statistics"]
+    median = stats["rms_position_error_m"]["median"]
+    return f"median RMS position error {format_number(median * 1e3)} mm over {stats['n']} references"
 
 
 _TAG_KEYS = ("wrist_deg", "elbow_deg", "shoulder_m", "max_speed_ratio", "feasible", "hard")
@@ -153,6 +180,20 @@ def _check_suites(suites, suite_size, reference) -> tuple[str, ...]:
     return suites
 
 
+def _check_labels(labels, specs) -> dict[str, str]:
+    """``labels`` as {spec text: label}, each naming a policy of ``specs`` and no two the same."""
+    labels = dict(labels or {})
+    texts = [spec.text for spec in specs]
+    for text in labels:
+        if text not in texts:
+            raise ValueError(f"labels: {text!r} is none of the policies {texts}")
+    shown = [labels.get(text, text) for text in texts]
+    twice = sorted({label for label in shown if shown.count(label) > 1})
+    if twice:
+        raise ValueError(f"labels: two policies would both be shown as {twice[0]!r}")
+    return labels
+
+
 def evaluate(
     env_ids=None,
     policies=DEFAULT_POLICIES,
@@ -167,6 +208,8 @@ def evaluate(
     reference_label: str | None = None,
     suites=("fixed",),
     suite_size: int | None = None,
+    overwrite: bool = False,
+    labels: dict[str, str] | None = None,
 ) -> list[dict]:
     """Evaluate policies on environments, backends and reference suites; write the result files.
 
@@ -178,9 +221,10 @@ def evaluate(
         sims: Backends ("pybullet", "kinematic"); default both, or the one named by ``env_kwargs["sim"]``
             (naming it both ways is allowed when they agree).
         env_kwargs: Extra ``gym.make`` keyword arguments.
-        out: Output folder, or None to write nothing. The files are written into a temporary folder and
-            moved into ``out`` at the end: a failure leaves ``out`` as it was, and an earlier evaluation's
-            files there are replaced, never mixed with the new ones.
+        out: Output folder, or None to write nothing. Checked before any episode runs
+            (``reports.check_out``: a folder or not there yet, writable, not another tool's folder). The files
+            are written into a temporary folder and moved into ``out`` at the end: a failure leaves ``out`` as
+            it was, and an earlier evaluation's files there are replaced, never mixed with the new ones.
         plots: Write PNG plots (needs matplotlib).
         progress: Print progress to stderr.
         reference: (n_steps + 1, 4, 4) desired flange poses (DH base frame, at the control instants) given
@@ -190,6 +234,11 @@ def evaluate(
             of them), "validation", "test" (one episode per held-out reference).
         suite_size: Number of held-out references (the first K of each suite); default all
             (``ur3_gym.suites.SUITE_SIZE``).
+        overwrite: Write into ``out`` even when it is another tool's folder (a ``train.py`` run, a sweep, a
+            leaderboard); its own files stay.
+        labels: How the plots name a policy, by its spec text (e.g. ``{"ppo:runs/x/best_model.zip": "PPO
+            pure s0"}``); default the spec text. Recorded in ``summary.json``; the tables and files keep the
+            spec text.
 
     Returns:
         One record per (environment, backend, policy, suite), with the resolved env kwargs; held-out suites'
@@ -197,7 +246,8 @@ def evaluate(
 
     Raises:
         ValueError: Unknown env id, policy, env kwarg, backend or suite, bad ``episodes``, ``suite_size`` or
-            ``reference``.
+            ``reference``, or an ``out`` that cannot take the report.
+        OSError: Writing the report failed at the end (the message names ``--out``).
     """
     env_ids = list(env_ids or ur3_gym.ENV_IDS)
     for env_id in env_ids:
@@ -209,13 +259,16 @@ def evaluate(
     if episodes < 1:
         raise ValueError(f"episodes: expected at least 1, got {episodes}")
     suites = _check_suites(suites, suite_size, reference)
+    labels = _check_labels(labels, specs)
     options = None
     if reference is not None:
         reference = check_reference(reference)
         options = {"reference": reference}
         reference_label = reference_label or f"array {reference.shape}"
-    if out is not None and plots:
-        pyplot()  # fail now, not after the runs, when matplotlib is missing
+    if out is not None:
+        out = check_out(out, overwrite)  # fail now, not after the runs
+        if plots:
+            pyplot()  # likewise when matplotlib is missing
     suite = {
         "env_ids": env_ids,
         "sims": list(sims),
@@ -227,6 +280,7 @@ def evaluate(
         "suites": list(suites),
         "suite_size": suite_size,
         "suite_versions": {env_id: SUITE_VERSION.get(env_id) for env_id in env_ids},
+        "labels": labels,
         "versions": versions(),
     }
     run = {"episodes": episodes, "seed": seed, "env_kwargs": env_kwargs, "options": options, "suite_size": suite_size}
@@ -236,12 +290,13 @@ def evaluate(
     ]
     records = [r for _, _, recs, _, _ in results for r in recs]
     if out is not None:
-        with staged_report(pathlib.Path(out)) as folder:
+        with staged_report(out) as folder:
             for env_id, sim, _, _, per_suite in results:
                 for name, runs in per_suite.items():
                     firsts = [(spec, ep) for spec, ep, _ in runs]
-                    write_combination(folder, env_id, sim, firsts, plots, suite=name)
+                    write_combination(folder, env_id, sim, firsts, plots, suite=name, labels=labels)
                     if name != "fixed" and plots:
-                        write_suite_plots(folder, env_id, sim, name, [(spec, rows) for spec, _, rows in runs])
+                        write_suite_plots(folder, env_id, sim, name, [(spec, rows) for spec, _, rows in runs],
+                                          labels)  # fmt: skip
             write_report(folder, suite, records, [row for _, _, _, rows, _ in results for row in rows])
     return records

@@ -26,13 +26,8 @@ from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
 import ur3_gym
 from ur3_gym.algorithms import _read_data, algorithm_class, check_algorithm, saved_algorithm, saved_residual
-from ur3_gym.cliutil import (
-    check_env_id,
-    check_env_kwargs,
-    format_env_kwargs,
-    import_pybullet_quietly,
-    resolved_env_kwargs,
-)
+from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs
+from ur3_gym.quiet import import_pybullet_quietly
 from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 from ur3_gym.training.callbacks import (
     FixedReferenceEval,
@@ -265,6 +260,11 @@ def _differs(flag: str, value, run_dir: pathlib.Path, what: str) -> ValueError:
     )
 
 
+def _key_value(key: str, value) -> str:
+    """``key=value`` as ``--env-kwargs`` takes it (a tuple as ``480,360``)."""
+    return f"{key}={','.join(map(str, value)) if isinstance(value, (list, tuple)) else value}"
+
+
 def _check_env_kwargs_agree(given: dict, env_id: str, cfg: dict, run_dir: pathlib.Path) -> None:
     """Every given env kwarg must be the run's value (the env's default where the run did not set it)."""
     check_env_kwargs(env_id, given)
@@ -274,9 +274,7 @@ def _check_env_kwargs_agree(given: dict, env_id: str, cfg: dict, run_dir: pathli
         if value != run.get(key):
             if key == "sim":
                 raise _differs("--sim", value, run_dir, f"the {run.get(key)} backend")
-            (text,) = format_env_kwargs({key: value})
-            (was,) = format_env_kwargs({key: run.get(key)})
-            raise _differs("--env-kwargs", text, run_dir, was)
+            raise _differs("--env-kwargs", _key_value(key, value), run_dir, _key_value(key, run.get(key)))
 
 
 def _check_config_agrees(config, cfg: dict, run_dir: pathlib.Path) -> None:
@@ -405,8 +403,7 @@ def _fresh_plan(algo, env_id, out, timesteps, seed, n_envs, env_kwargs, config, 
     for name, value in (("timesteps", budget), ("n_envs", n_envs)):
         if value < 1:
             raise ValueError(f"{name}: expected an integer >= 1, got {value}")
-    if residual_scale is not None and not residual:
-        raise ValueError("--residual-scale: only with --residual SPEC")
+    # residual_scale without residual is ignored here (sweeps pass one for every trial); the CLI refuses it.
     spec = ResidualSpec(residual, 0.1 if residual_scale is None else residual_scale) if residual else None
     return {"cfg": None, "run_dir": pathlib.Path(out), "resume_from": None, "start": 0, "budget": budget,
             "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "seed": seed, "n_envs": n_envs,
