@@ -55,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", default=None, metavar="RUN_OR_CHECKPOINT",
                    help="continue the run in this folder (or from this checkpoint of it, its newest) as it was "
                    "configured: env, kwargs, seed, vectorisation, envs, hyperparameters and residual come from "
-                   "the run; only --timesteps may change")  # fmt: skip
+                   "the run; only --timesteps N (N more steps) may be added")  # fmt: skip
     p.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
@@ -98,7 +98,10 @@ def _resume_arguments(args: argparse.Namespace, given: set[str]) -> dict:
         check_env_id(args.env)
     kwargs = _env_kwargs(args, args.env if "env" in given else cfg["env_id"]) if given & {"sim", "env_kwargs"} else None
     if "seed" in given and args.seed < 0:
-        raise ValueError(f"--seed {args.seed}: the run in {args.resume} has its seed ({cfg['seed']}); leave --seed out")
+        raise ValueError(
+            f"--seed {args.seed}: the run in {run_folder_for_resume(args.resume)} has its seed ({cfg['seed']}); "
+            "--resume continues a run as it was configured, so leave --seed out"
+        )
     # CLI option -> train() argument; the ones not given stay None (the run's value).
     names = {"env": "env_id"}
     options = ("algo", "env", "seed", "n_envs", "vec", "config", "residual", "residual_scale", "out", "timesteps")
@@ -141,13 +144,13 @@ def _run(argv: list[str] | None) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point: one ``error: ...`` line and a non-zero status on failure.
 
-    Args:
-        argv: Arguments (default ``sys.argv[1:]``).
-
     With ``argv`` None (the process's own command line: ``train.py``, ``ur3-gym-train``) SIGINT gets Python's
     default handler back first: a shell without job control starts a background command with SIGINT
     ignored, and Python keeps an inherited SIG_IGN, so Ctrl-C or ``kill -INT`` would not stop (and save)
     the run. Called with a list (a test, a notebook), the caller's handlers stay as they are.
+
+    Args:
+        argv: Arguments (default ``sys.argv[1:]``).
 
     Returns:
         The exit status: 0, 1 (a failure of the work), 2 (bad input) or 130 (Ctrl-C; the model is saved).
