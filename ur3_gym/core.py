@@ -56,6 +56,22 @@ def episode_steps(duration: float, control_freq: float) -> int:
     return n_steps
 
 
+def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q, flange) -> dict:
+    """The per-step info of ``INFO_KEYS`` (and the true flange pose), for one env or a batch."""
+    return {
+        "time": time,
+        "position_error": pos_err,
+        "orientation_error": ori_err,
+        "action_clipped": clipped,
+        "joint_limit_violation": limit,
+        "self_collision": contacts,
+        "on_track": on_track,
+        "is_success": is_success,
+        "q": q,
+        "actual_pose": flange,
+    }
+
+
 class TableBank:
     """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user)."""
 
@@ -346,22 +362,13 @@ class TrackingCore:
             obs, pos_err, ori_err, T = tracking.observe(self.q, self.qd, now, later, phase, self.dh)
         else:
             obs, pos_err, ori_err, T = self._observe_real(now, later, phase)
+        if c.preview_steps:
+            obs = np.concatenate([obs, self._preview(slot, k, n_steps)], axis=1)
         on_track = tracking.success(pos_err, ori_err, c.success_position_threshold, c.success_orientation_threshold)
         limit = tracking.joint_limit_violation(self.q, self.q_min, self.q_max)
         contacts = np.zeros(self.n, dtype=np.int64)
         is_success = self._episode_success(on_track, limit, contacts > 0, k > 0)
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": self.q.copy(),
-            "actual_pose": T,
-        }
+        info = _info(k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, self.q.copy(), T)
         return obs, info, (pos_err, ori_err)
 
     def observe_one(self, clipped: int):
@@ -381,6 +388,8 @@ class TrackingCore:
             rows = lambda x: tuple(v[None] for v in x)  # noqa: E731
             obs, pe, oe, T = self._observe_real(rows(now), rows(later), np.array([k / n]))
             obs, pos_err, ori_err, T = obs[0], float(pe[0]), float(oe[0]), T[0]
+        if c.preview_steps:
+            obs = np.concatenate([obs, self._preview(self.slot, self.k, self.n_steps)[0]])
         on_track = bool(tracking.success(pos_err, ori_err, c.success_position_threshold,
                                          c.success_orientation_threshold))
         q = self.q[0]
@@ -388,19 +397,15 @@ class TrackingCore:
         self.contact_pairs = self.sim.self_contacts() if self.sim is not None and k > 0 else []
         contacts = len(self.contact_pairs)
         is_success = bool(self._episode_success(on_track, limit, contacts > 0, k > 0)[0])
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": q.copy(),
-            "actual_pose": T,
-        }
+        info = _info(k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q.copy(), T)
         return obs, info, (pos_err, ori_err)
+
+    def _preview(self, slot, k, n_steps) -> np.ndarray:
+        """The preview row group (N, 7 p): desired poses at k + 2 .. k + 1 + p (the last one past the end)."""
+        p = self.config.preview_steps
+        idx = np.minimum(k[:, None] + 2 + np.arange(p), n_steps[:, None])  # (N, p)
+        poses = np.concatenate([self.bank.p[slot[:, None], idx], self.bank.Q[slot[:, None], idx]], axis=2)
+        return poses.reshape(self.n, -1).astype(np.float32)
 
     def _episode_success(self, on_track, limit, collision, started):
         """The episode's success so far: every step since the reset on track and no termination (N,)."""

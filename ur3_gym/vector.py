@@ -75,14 +75,7 @@ class TrackingVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.config = EnvConfig.from_kwargs(kwargs, type(self).metadata["render_modes"], vector=True)
         c = self.config
-        self.robot = c.robot
-        self.render_mode = c.render_mode
-        self.realism = c.realism
-        self.control_mode = c.realism.control
-        for name in ("randomize", "control_freq", "timing", "orientation_weight", "init_noise",
-                     "success_position_threshold", "success_orientation_threshold", "render_size"):
-            setattr(self, name, getattr(c, name))
-        self.dt = c.dt
+        c.expose(self)
         self.core = TrackingCore(c, self.task, self.num_envs)
         self.duration = self.core.duration
         self._default_n_steps = self.core.default_n_steps
@@ -92,7 +85,7 @@ class TrackingVectorEnv(VectorEnv):
             "autoreset_mode": self.autoreset_mode,
         }
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        low, high = observation_bounds(self.robot)
+        low, high = observation_bounds(self.robot, c.preview_steps)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
