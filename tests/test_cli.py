@@ -180,3 +180,16 @@ def test_evaluate_realism_flag(tmp_path):
     ):
         proc = _run("baselines/evaluate.py", "--sim", "kinematic", "--out", str(tmp_path / "x"), *args)
         _assert_one_error_line(proc, *words)
+
+
+def test_train_realism_flag(tmp_path):
+    import yaml as _yaml
+
+    out = tmp_path / "run"
+    proc = _run("train.py", "--algo", "ppo", "--env", "UR3CircleTracking-v0", "--sim", "kinematic", "--realism",
+                "typical", "--timesteps", "256", "--n-envs", "1", "--vec", "dummy", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    cfg = _yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["env_kwargs"]["realism"] == "typical"
+    proc = _run("train.py", "--sim", "kinematic", "--realism", "typo", "--out", str(tmp_path / "x"))
+    _assert_one_error_line(proc, "--realism", "typical")

@@ -14,6 +14,8 @@ from ur3_gym.algorithms import ALGORITHMS, check_algorithm
 from ur3_gym.cliutil import (
     SIMS,
     ArgumentParser,
+    add_realism_argument,
+    apply_realism,
     check_env_id,
     format_env_kwargs,
     parse_env_kwargs,
@@ -35,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", choices=SIMS, default=None, help="backend (the same as --env-kwargs sim=NAME)")
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
                    help="gym.make arguments, typed by the env signature (sim=kinematic, duration=2)")  # fmt: skip
+    add_realism_argument(p)
     p.add_argument("--timesteps", type=positive_int, default=None,
                    help="steps to train (default: the config's budget; with --resume: what is left of the run's "
                    "budget, and N trains N more steps)")  # fmt: skip
@@ -84,7 +87,7 @@ def _given(argv: list[str] | None) -> set[str]:
 
 def _env_kwargs(args: argparse.Namespace, env_id: str) -> dict:
     """``--env-kwargs`` typed by ``env_id``'s signature, with ``--sim`` folded in as ``sim``."""
-    env_kwargs = parse_env_kwargs(args.env_kwargs, env_id)
+    env_kwargs = apply_realism(getattr(args, "realism", None), parse_env_kwargs(args.env_kwargs, env_id))
     sims = resolve_sim([args.sim] if args.sim else None, env_kwargs)
     return {"sim": sims[0], **env_kwargs} if sims else env_kwargs
 
@@ -96,7 +99,8 @@ def _resume_arguments(args: argparse.Namespace, given: set[str]) -> dict:
     cfg = read_run_config(run_folder_for_resume(args.resume))
     if "env" in given:
         check_env_id(args.env)
-    kwargs = _env_kwargs(args, args.env if "env" in given else cfg["env_id"]) if given & {"sim", "env_kwargs"} else None
+    changes_env = given & {"sim", "env_kwargs", "realism"}
+    kwargs = _env_kwargs(args, args.env if "env" in given else cfg["env_id"]) if changes_env else None
     if "seed" in given and args.seed < 0:
         raise ValueError(
             f"--seed {args.seed}: the run in {run_folder_for_resume(args.resume)} has its seed ({cfg['seed']}); "
