@@ -196,7 +196,7 @@ def test_self_collision_terminates_in_pybullet(make):
             break
     assert terminated
     assert info["self_collision"] >= 1
-    assert ("base_link", "forearm_link") in info["contact_pairs"]
+    assert ("base_link", "forearm_link") in env.unwrapped.core.contact_pairs  # the link names, not in info
     assert not info["joint_limit_violation"]
 
 
@@ -244,8 +244,8 @@ def test_docstring_arguments_match_signature(cls):
     doc_rows = [line.strip() for line in cls.__doc__.splitlines() if re.match(r"\s*\| \d", line)]
     table_rows = [line for line in markdown_table().splitlines() if re.match(r"\| \d", line)]
     assert doc_rows == table_rows
-    assert len(table_rows) == len(OBS_FIELDS)
-    assert table_rows[-1].startswith(f"| {OBS_SIZE - 1} |")
+    assert len(table_rows) == len(OBS_FIELDS) + 1  # the fields, then the preview group of preview_steps
+    assert table_rows[-2].startswith(f"| {OBS_SIZE - 1} |") and table_rows[-1].startswith(f"| {OBS_SIZE}-")
 
 
 def test_many_envs_in_one_process_are_independent():

@@ -24,7 +24,8 @@ from ur3_gym.tasks import Task
 
 __all__ = ["INFO_KEYS", "TableBank", "TrackingCore", "episode_steps"]
 
-# The per-step info keys, each a fixed shape and dtype: (N,) or (N, 6) / (N, 4, 4) arrays in a batch.
+# The per-step info keys of both envs, every step, each of a fixed shape and dtype: a numpy scalar or 0-d array,
+# (6,) or (4, 4) in the single env; (N,), (N, 6) or (N, 4, 4) arrays, each with its ``_key`` mask, in a batch.
 INFO_KEYS = (
     "time",
     "position_error",
@@ -35,6 +36,8 @@ INFO_KEYS = (
     "on_track",
     "is_success",
     "q",
+    "actual_pose",
+    "desired_pose",
 )
 
 
@@ -54,6 +57,22 @@ def episode_steps(duration: float, control_freq: float) -> int:
             f"({n_steps} steps)"
         )
     return n_steps
+
+
+def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q, flange) -> dict:
+    """The per-step info of ``INFO_KEYS`` but ``desired_pose`` (which the envs add), for one env or a batch."""
+    return {
+        "time": time,
+        "position_error": pos_err,
+        "orientation_error": ori_err,
+        "action_clipped": clipped,
+        "joint_limit_violation": limit,
+        "self_collision": contacts,
+        "on_track": on_track,
+        "is_success": is_success,
+        "q": q,
+        "actual_pose": flange,
+    }
 
 
 class TableBank:
@@ -352,22 +371,11 @@ class TrackingCore:
         limit = tracking.joint_limit_violation(self.q, self.q_min, self.q_max)
         contacts = np.zeros(self.n, dtype=np.int64)
         is_success = self._episode_success(on_track, limit, contacts > 0, k > 0)
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": self.q.copy(),
-            "actual_pose": T,
-        }
+        info = _info(k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, self.q.copy(), T)
         return obs, info, (pos_err, ori_err)
 
     def observe_one(self, clipped: int):
-        """``observe`` of a core of one env, as the single env reports it: (39,) and Python scalars.
+        """``observe`` of a core of one env, as the single env reports it: (39,), and numpy scalars in ``info``.
 
         The same laws as ``observe`` (the functions of ``ur3_gym.tracking``) on the Python-float path of the
         kinematics, which is several times cheaper than numpy on arrays of one row.
@@ -392,18 +400,11 @@ class TrackingCore:
         self.contact_pairs = self.sim.self_contacts() if self.sim is not None and k > 0 else []
         contacts = len(self.contact_pairs)
         is_success = bool(self._episode_success(on_track, limit, contacts > 0, k > 0)[0])
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": q.copy(),
-            "actual_pose": T,
-        }
+        # Every value has a dtype (torchrl's info reader reads ``.dtype``) that Gymnasium's Sync/Async vector
+        # envs batch into a typed (N,) array: numbers as numpy scalars, flags as 0-d arrays (a numpy bool
+        # scalar is not an ``np.number``, so those vector envs would batch it into an object array).
+        info = _info(np.float64(k * self.dt), np.float64(pos_err), np.float64(ori_err), np.int64(clipped),
+                     np.array(limit), np.int64(contacts), np.array(on_track), np.array(is_success), q.copy(), T)
         return obs, info, (pos_err, ori_err)
 
     def _preview(self, slot, k, n_steps) -> np.ndarray:

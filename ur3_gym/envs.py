@@ -58,15 +58,8 @@ class UR3TrackingEnv(gym.Env):
             raise TypeError("UR3TrackingEnv is abstract: make a registered id (ur3_gym.ENV_IDS)")
         self.config = EnvConfig.from_kwargs(kwargs, self.metadata["render_modes"])
         c = self.config
-        self.robot = c.robot
-        self.render_mode = c.render_mode
+        c.expose(self)
         self.sim_backend = c.sim
-        self.realism = c.realism
-        self.control_mode = c.realism.control
-        for name in ("randomize", "control_freq", "timing", "orientation_weight", "init_noise",
-                     "success_position_threshold", "success_orientation_threshold", "render_size"):
-            setattr(self, name, getattr(c, name))
-        self.dt = c.dt
         # Per-instance copy: never mutate the class-level dict.
         self.metadata = {**type(self).metadata, "render_fps": self.control_freq}
         self.sim = self._make_sim(c.physics_time_step)
@@ -161,7 +154,7 @@ class UR3TrackingEnv(gym.Env):
             raise RuntimeError("step() called after the episode ended; call reset()")
         clipped = core.apply(a[None])
         obs, info = self._observe(int(clipped[0]))
-        terminated = info["joint_limit_violation"] or info["self_collision"] > 0
+        terminated = bool(info["joint_limit_violation"]) or bool(info["self_collision"])  # a bool, not a 0-d array
         truncated = bool(core.k[0] >= self.n_steps) and not terminated
         reward = float(core.rewards(info["position_error"], info["orientation_error"]))
         if self.render_mode == "human":
@@ -172,8 +165,9 @@ class UR3TrackingEnv(gym.Env):
         core = self.core
         obs, info, _ = core.observe_one(clipped)
         info["desired_pose"] = self.table.T[int(core.k[0])].copy()
-        if core.contact_pairs:
-            info["contact_pairs"] = core.contact_pairs
+        # The names of the links in contact stay out of info (core.contact_pairs): a key that appears only on
+        # contact, holding a list of varying length, fails Minari's record_infos (every step must have the
+        # reset's keys) and is an object array in Gymnasium's vector envs.
         return obs, info
 
     # ---------------------------------------------------------------------------------------------- copies
@@ -284,9 +278,11 @@ _ENV_DOC = """
     ``orientation_weight``. ``info`` carries ``position_error`` [m], ``orientation_error`` [rad],
     ``desired_pose`` and ``actual_pose`` (the true flange pose, 4x4), ``q`` (the true joints), ``time`` [s],
     ``action_clipped``, ``joint_limit_violation``, ``self_collision`` (the number of pairs of links in
-    contact; the pairs themselves under ``contact_pairs``, only when there are some), ``on_track`` (both
-    errors under the thresholds at this step) and ``is_success`` (the episode so far: every step on track and
-    no termination; on the last step, the episode's success as the evaluation defines it).
+    contact; their link names are ``env.unwrapped.core.contact_pairs``), ``on_track`` (both errors under the
+    thresholds at this step) and ``is_success`` (the episode so far: every step on track and no termination;
+    on the last step, the episode's success as the evaluation defines it). Every step has these keys, each of
+    a fixed shape and dtype (``ur3_gym.core.INFO_KEYS``): numbers are numpy scalars (float64, int64), flags
+    0-d bool arrays, so that vector envs, replay buffers and dataset writers batch them into typed arrays.
 
     ## Starting State
     The joints of the analytic-IK solution of the reference's first pose nearest the robot's home pose

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import pathlib
 import time
 from collections.abc import Callable
@@ -20,12 +21,21 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
 from ur3_gym.evaluation import episode_metrics, run_episode
 from ur3_gym.suites import suite_for_env
 
-__all__ = ["CURVE_HEADER", "FixedReferenceEval", "LogStdCap", "TrackingMetrics", "ValidationSuiteEval"]
+__all__ = [
+    "CURVE_HEADER",
+    "FixedReferenceEval",
+    "LogStdCap",
+    "PrunedCheckpoints",
+    "TrackingMetrics",
+    "ValidationSuiteEval",
+    "checkpoint_steps",
+    "save_model",
+]
 
 CURVE_HEADER = ("timesteps,rms_position_error_m,rms_orientation_error_rad,return,steps,"
                 "mean_rms_position_error_m,hard_mean_rms_position_error_m,score,wall_s\n")  # fmt: skip
@@ -106,6 +116,66 @@ class TrackingMetrics(BaseCallback):
         self._flush()
 
 
+def checkpoint_steps(path: pathlib.Path) -> int:
+    """The step count in a checkpoint's name (``ppo_57344_steps.zip`` -> 57344)."""
+    return int(pathlib.Path(path).stem.rsplit("_", 2)[-2])
+
+
+def save_model(model, path: pathlib.Path) -> None:
+    """``model.save(path)`` that never leaves a partial file at ``path``.
+
+    The model is written beside ``path`` and renamed over it (atomic on POSIX), so that a Ctrl-C during a
+    save (KeyboardInterrupt can land inside SB3's zip writer) leaves the previous file or none, never a
+    truncated zip that ``--resume`` would then pick as the newest model.
+    """
+    path = pathlib.Path(path)
+    partial = path.with_name(f".{path.name}.partial")
+    try:
+        model.save(partial)
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+class PrunedCheckpoints(CheckpointCallback):
+    """SB3's ``CheckpointCallback`` that saves whole files only and keeps the ``keep`` with the most steps.
+
+    Each save (``save_model``: never a partial file) deletes the older checkpoints (``*_steps.zip``) of
+    ``save_path``; a long run keeps a few to step back to, not one per ``save_freq`` (a 3 M-step run left 61).
+    The best and final models live outside ``save_path`` and are never touched. The replay buffer of
+    SAC/TD3 is not saved (as with SB3's default). With ``save_vecnormalize`` the return-normalisation
+    statistics go beside each checkpoint (``PREFIX_vecnormalize_STEPS_steps.pkl``, SB3's name), pruned with it.
+
+    Args:
+        save_freq: Calls (steps of the vector env) between two checkpoints.
+        save_path: The checkpoint folder.
+        name_prefix: Checkpoint names start with it (``PREFIX_STEPS_steps.zip``).
+        keep: Checkpoints to keep (>= 1).
+        save_vecnormalize: Save the model's ``VecNormalize`` statistics with each checkpoint.
+    """
+
+    def __init__(self, save_freq: int, save_path: pathlib.Path, name_prefix: str, keep: int,
+                 save_vecnormalize: bool = False) -> None:  # fmt: skip
+        if keep < 1:
+            raise ValueError(f"keep_checkpoints: expected a positive int, got {keep!r}")
+        super().__init__(save_freq=save_freq, save_path=str(save_path), name_prefix=name_prefix,
+                         save_vecnormalize=save_vecnormalize)  # fmt: skip
+        self.keep = keep
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            save_model(self.model, pathlib.Path(self._checkpoint_path(extension="zip")))
+            normalize = self.model.get_vec_normalize_env() if self.save_vecnormalize else None
+            if normalize is not None:
+                normalize.save(self._checkpoint_path("vecnormalize_", extension="pkl"))
+            saved = sorted(pathlib.Path(self.save_path).glob("*_steps.zip"), key=checkpoint_steps)
+            for old in saved[: -self.keep]:
+                old.unlink(missing_ok=True)
+                old.with_name(old.name.replace(f"{self.name_prefix}_", f"{self.name_prefix}_vecnormalize_", 1)
+                              ).with_suffix(".pkl").unlink(missing_ok=True)  # fmt: skip
+        return True
+
+
 class _ModelSelection(BaseCallback):
     """Scores the model every ``eval_freq`` steps (``score``); keeps the best model by RMS position error.
 
@@ -181,7 +251,7 @@ class _ModelSelection(BaseCallback):
             f.write(row + "\n")
         if score < self.best:
             self.best = score
-            self.model.save(self.run_dir / "best_model.zip")
+            save_model(self.model, self.run_dir / "best_model.zip")
         return m
 
 

@@ -77,6 +77,7 @@ RUN_KEYS: dict[str, tuple[object, object]] = {
     "action_noise_std": (float, "non-negative"),
     "eval_freq": (int, "positive"),
     "checkpoint_freq": (int, "positive"),
+    "keep_checkpoints": (int, "positive"),
     "validation_size": (int, "positive"),
     # Issue 18's training settings, all off by default (the transforms: ur3_gym.training.transforms).
     "action_scale": (float | list[float] | None, _check_with(lambda v: PolicyIO(action_scale=v))),
