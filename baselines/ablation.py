@@ -35,8 +35,8 @@ CONFIG = HERE / "leaderboard.yaml"
 OUT = HERE / "results" / "ablation"
 TASKS = ("UR3LineTracking-v0", "UR3CircleTracking-v0")
 REFERENCES = {"random": {"sim": "kinematic", "randomize": True}, "fixed": {"sim": "kinematic"}}
-# Per-task action scales: the precision variant's (baselines/leaderboard.yaml), measured by
-# benchmarks/action_percentiles.py; the figure-eight needs the whole range (no scale).
+# Per-task action scales, measured by benchmarks/action_percentiles.py (the figures and their rule are in the
+# comment at the end of ur3_gym/configs/hyperparams.yaml); the figure-eight needs the whole range (no scale).
 ACTION_SCALE = {
     "UR3LineTracking-v0": [0.16, 0.083, 0.15, 0.055, 0.02, 0.076],
     "UR3CircleTracking-v0": [1.0, 1.0, 1.0, 1.0, 0.093, 0.51],
@@ -56,7 +56,7 @@ STEPS: tuple[tuple[str, str, dict], ...] = (
     ("baseline", "the leaderboard's PPO (log_std_init -2, constant lr 6e-4, linear reward)", {}),
     ("+ lr schedule", "lin_6e-4, target_kl 0.05, max_grad_norm 0.5",
      {"learning_rate": "lin_6e-4", "target_kl": 0.05, "max_grad_norm": 0.5}),
-    ("+ precision reward", "0.1 x sum of 1 - tanh(|e| / sigma), sigma = 10, 1, 0.1 mm; action rate 0.01",
+    ("+ precision reward", "0.1 x sum of 1 - tanh(e / sigma), sigma = 10, 1, 0.1 mm; action rate 0.01",
      {"training_reward": {"tanh_sigmas": [0.01, 0.001, 0.0001], "tanh_weight": 0.1, "action_rate": 0.01}}),
     ("+ annealed exploration", "log_std capped at -2 -> -4 over the run (std 0.135 -> 0.018)",
      {"log_std_max": [-2.0, -4.0]}),
@@ -65,10 +65,21 @@ STEPS: tuple[tuple[str, str, dict], ...] = (
     ("+ error integral", "a leaky error integral (1 s), reset each episode",
      {"features": ["heading", "sincos", "error_integral"]}),
     ("+ preview", "preview_steps 3", {"preview_steps": 3}),
-    ("+ action scale", "per-joint policy-output scale (1.25 x the adaptive DLS's largest |action|)",
+    ("+ action scale", "per-joint policy-output scale (1.25 x the adaptive DLS's largest action)",
      {"action_scale": "per task"}),
     ("+ return normalisation", "VecNormalize(norm_obs=False, norm_reward=True)", {"normalize_reward": True}),
 )  # fmt: skip
+# Single configurations (``--ladder single``), each the baseline plus the changes named, not cumulative: which
+# change of the ladder carries its gain, and what the precision variant (baselines/leaderboard.yaml) gives.
+_LR = {"learning_rate": "lin_6e-4", "target_kl": 0.05, "max_grad_norm": 0.5}
+_REWARD = {"training_reward": {"tanh_sigmas": [0.01, 0.001, 0.0001], "tanh_weight": 0.1, "action_rate": 0.01}}
+SINGLES: tuple[tuple[str, str, dict], ...] = (
+    ("baseline", "the leaderboard's PPO", {}),
+    ("baseline + heading frame", "the heading frame alone", {"features": ["heading"]}),
+    ("lr schedule + precision reward + heading frame", "the ladder's steps 1, 2 and 4, no annealed exploration",
+     {**_LR, **_REWARD, "features": ["heading"]}),
+)  # fmt: skip
+LADDERS = {"steps": (STEPS, True), "single": (SINGLES, False)}
 
 
 def _merge(base: dict, override: dict) -> dict:
@@ -78,10 +89,14 @@ def _merge(base: dict, override: dict) -> dict:
     return out
 
 
-def step_overrides(index: int, env_id: str, eval_every: int) -> dict:
-    """The overrides of step ``index`` on ``env_id``: every step's up to it, plus the ablation's measurement keys."""
+def step_overrides(index: int, env_id: str, eval_every: int, ladder: str = "steps") -> dict:
+    """The overrides of step ``index`` on ``env_id``, with the ablation's measurement keys.
+
+    In a cumulative ladder every step's up to ``index``, else the step's own.
+    """
+    rows, cumulative = LADDERS[ladder]
     out = {"eval_freq": int(eval_every), "checkpoint_freq": 10**9}  # one checkpoint a run is enough here
-    for _, _, overrides in STEPS[: index + 1]:
+    for _, _, overrides in rows[: index + 1] if cumulative else rows[index : index + 1]:
         out = _merge(out, overrides)
     if out.get("action_scale") == "per task":
         out["action_scale"] = ACTION_SCALE.get(env_id)
@@ -110,17 +125,20 @@ def _finished(run: pathlib.Path, timesteps: int) -> bool:
 
 
 def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.Path, steps=None,
-                 reference: str = "random") -> dict:  # fmt: skip
+                 reference: str = "random", ladder: str = "steps") -> dict:  # fmt: skip
     """Train every (task, step, seed) not finished yet in ``runs``; the results as ``ablation_<reference>.json`` holds.
 
-    ``steps``: the step indices to run (default all); ``reference``: "random" or "fixed".
+    ``steps``: the step indices to run (default all); ``reference``: "random" or "fixed"; ``ladder``: "steps"
+    (``STEPS``, cumulative) or "single" (``SINGLES``).
     """
     env_kwargs = REFERENCES[reference]
-    steps = range(len(STEPS)) if steps is None else sorted(set(steps))
+    rows, cumulative = LADDERS[ladder]
+    steps = range(len(rows)) if steps is None else sorted(set(steps))
     from ur3_gym.training import train
 
     results = {"timesteps": timesteps, "eval_every": eval_every, "seeds": list(seeds), "config": str(CONFIG.name),
-               "reference": reference, "env_kwargs": env_kwargs, "steps": [{"name": n, "adds": a} for n, a, _ in STEPS],
+               "reference": reference, "ladder": ladder, "cumulative": cumulative, "env_kwargs": env_kwargs,
+               "steps": [{"name": n, "adds": a} for n, a, _ in rows],
                "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                            "torch_threads": os.environ.get("UR3_GYM_TORCH_THREADS")}, "load_average": {},
                "runs": []}  # fmt: skip
@@ -129,11 +147,12 @@ def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.
     started = time.time()
     for env_id in env_ids:
         for index in steps:
-            name = STEPS[index][0]
+            name = rows[index][0]
             for seed in seeds:
                 done += 1
-                run = runs / reference / f"{env_id}_{_slug(index, name)}_s{seed}"
-                overrides = step_overrides(index, env_id, eval_every)
+                folder = reference if ladder == "steps" else f"{reference}_{ladder}"
+                run = runs / folder / f"{env_id}_{_slug(index, name)}_s{seed}"
+                overrides = step_overrides(index, env_id, eval_every, ladder)
                 if _finished(run, timesteps):
                     print(f"[{done}/{total}] {env_id} {name} seed {seed}: finished earlier ({run})", flush=True)
                 else:
@@ -143,7 +162,7 @@ def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.
                     tic = time.time()
                     train("ppo", env_id, run, timesteps=timesteps, seed=seed, env_kwargs=env_kwargs, config=CONFIG,
                           progress_bar=False, overwrite=True, overrides=overrides,
-                          command=f"baselines/ablation.py step {index} ({name})")  # fmt: skip
+                          command=f"baselines/ablation.py {ladder} {index} ({name})")  # fmt: skip
                     results["load_average"][run.name] = [load, os.getloadavg()[0] if load is not None else None]
                     print(f"    {time.time() - tic:.0f} s ({time.time() - started:.0f} s total)", flush=True)
                 curve = read_curve(run)
@@ -226,17 +245,23 @@ def render(results: dict) -> list[str]:
     """The Markdown section of RESULTS.md: the steps, one table per task, the figure."""
     seeds = results["seeds"]
     reference = results.get("reference", "random")
-    stem = f"ablation_{reference}"
+    stem = results.get("stem", f"ablation_{reference}")
+    cumulative = results.get("cumulative", True)
+    ladder = results.get("ladder", "steps")
     what = ("random references, the validation suite's median RMS" if reference == "random"
             else "the task's fixed reference, the RMS of one evaluation episode")  # fmt: skip
     error = "validation median" if reference == "random" else "RMS"
+    title = "one at a time" if cumulative else "single configurations"
+    how = "Each step adds one change to the one above." if cumulative else "Each row is the baseline plus its changes."
+    envs = " ".join(dict.fromkeys(r["env_id"] for r in results["runs"]))
     out = [
-        f"## Ablation ({reference} references): issue 18's training settings, one at a time\n",
-        f"`python baselines/ablation.py --reference {reference} --timesteps {results['timesteps']} --seeds "
-        f"{' '.join(map(str, seeds))}`: the leaderboard's large-batch PPO (`baselines/leaderboard.yaml`, native "
-        f"vector env), {what}, {results['timesteps']:,} steps a run, {len(seeds)} seed(s), evaluated every "
-        f"{results['eval_every']:,} steps. Each step adds one change to the one above. Figures per seed "
-        "(a / b / c); wall-clock on this machine under its load at the time, evaluations included.\n",
+        f"## Ablation ({reference} references): issue 18's training settings, {title}\n",
+        f"`python baselines/ablation.py --reference {reference} --ladder {ladder} --timesteps {results['timesteps']} "
+        f"--eval-every {results['eval_every']} --seeds {' '.join(map(str, seeds))} --env {envs}`: the "
+        f"leaderboard's large-batch PPO (`baselines/leaderboard.yaml`, native vector env), {what}, "
+        f"{results['timesteps']:,} steps a run, {len(seeds)} seed(s), evaluated every {results['eval_every']:,} "
+        f"steps. {how} Figures per seed (a / b / c); wall-clock on this machine under its load at the time "
+        "(2 cores shared with other jobs, one torch thread), evaluations included.\n",
         "| step | adds |", "|---|---|",
         *[f"| {s['name']} | {s['adds']} |" for s in results["steps"]], "",
     ]  # fmt: skip
@@ -255,10 +280,10 @@ def render(results: dict) -> list[str]:
 
 
 def write(results: dict, out: pathlib.Path) -> None:
-    """``ablation_<reference>.json``, ``.png`` and ``.md`` into ``out``."""
+    """``<stem>.json``, ``.png`` and ``.md`` into ``out`` (``stem``: ``ablation_<reference>[_<name>]``)."""
     out.mkdir(parents=True, exist_ok=True)
     results = {**results, "summary": summary(results)}
-    stem = f"ablation_{results.get('reference', 'random')}"
+    stem = results.get("stem", f"ablation_{results.get('reference', 'random')}")
     (out / f"{stem}.json").write_text(json.dumps(results, indent=2) + "\n")
     plot(results, out / f"{stem}.png")
     (out / f"{stem}.md").write_text("\n".join(render(results)) + "\n")
@@ -273,6 +298,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reference", choices=sorted(REFERENCES), default="random",
                         help="random references and the validation suite (default), or the fixed one")  # fmt: skip
+    parser.add_argument("--ladder", choices=sorted(LADDERS), default="steps",
+                        help="steps: the cumulative ladder STEPS (default); single: the SINGLES")  # fmt: skip
+    parser.add_argument("--name", default=None, help="suffix of the result files (ablation_REFERENCE_NAME.*)")
     parser.add_argument("--env", nargs="+", default=list(TASKS))
     parser.add_argument("--timesteps", type=int, default=500_000)
     parser.add_argument("--eval-every", type=int, default=50_000)
@@ -282,15 +310,17 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=pathlib.Path, default=OUT)
     parser.add_argument("--render", action="store_true", help="redraw the PNG and the Markdown from the stored JSON")
     args = parser.parse_args(argv)
+    stem = f"ablation_{args.reference}" + (f"_{args.name}" if args.name else "")
     if args.render:
-        write(json.loads((args.out / f"ablation_{args.reference}.json").read_text()), args.out)
+        write({**json.loads((args.out / f"{stem}.json").read_text()), "stem": stem}, args.out)
         return 0
+    rows = LADDERS[args.ladder][0]
     for index in args.steps or ():
-        if not 0 <= index < len(STEPS):
-            parser.error(f"--steps: {index} is no step index (0..{len(STEPS) - 1})")
+        if not 0 <= index < len(rows):
+            parser.error(f"--steps: {index} is no step index (0..{len(rows) - 1})")
     results = run_ablation(args.env, args.seeds, args.timesteps, args.eval_every, args.runs, args.steps,
-                           args.reference)  # fmt: skip
-    write(results, args.out)
+                           args.reference, args.ladder)  # fmt: skip
+    write({**results, "stem": stem}, args.out)
     return 0
 
 

@@ -41,31 +41,36 @@ default:
     # Issue 18's settings (ur3_gym/configs/hyperparams.yaml documents each key; benchmarks/ablation.py measures
     # them one at a time): train with --variant precision (pure) or --variant precision-residual (residual).
     variants:
+      # What baselines/ablation.py measured to help (RESULTS.md, "Ablation"; seed 0, random references, 500 k
+      # steps): the schedule, the precision reward and the heading frame, which alone took the line from 96 mm
+      # to 3.3 mm validation median and the circle from 77 to 12 mm; all three: 2.2 / 7.0 mm. Left out, as they
+      # did not help there: the annealed exploration cap (log_std_max: [-2.0, -4.0]; circle 35 mm instead of
+      # 7), sincos and error_integral features, preview_steps 3, the action scale and return normalisation
+      # (normalize_reward: its fixed-line run diverged, 102 mm against 0.8 mm). target_kl 0.05 is a safeguard:
+      # 0.02 stopped most updates after one minibatch (and with them the value function's training).
       precision: &precision
         learning_rate: lin_6e-4
-        target_kl: 0.02
+        target_kl: 0.05
         max_grad_norm: 0.5
         eval_freq: 100000
-        log_std_max: -3.0
-        policy_kwargs:
-          log_std_init: -4.0
         training_reward:
           tanh_sigmas: [0.01, 0.001, 0.0001]
           tanh_weight: 0.1
-          action_rate: 1.0
-        normalize_reward: true
-        features: [heading, sincos, error_integral]
-        preview_steps: 3
+          action_rate: 0.01
+        features: [heading]
+      # The same for residual agents: a smaller start std (0.05 x the residual scale) with a smaller learning
+      # rate (PPO's KL per update grows as (lr / std)^2), a penalty on the residual's size, selection on the
+      # validation mean (a residual's gain is on the hard references, which move the mean, not the median).
       precision-residual:
         <<: *precision
-        action_scale: null
-        residual_log_std_init: -5.0
+        learning_rate: lin_2e-4
+        residual_log_std_init: -3.0
         selection: mean
         training_reward:
           tanh_sigmas: [0.01, 0.001, 0.0001]
           tanh_weight: 0.1
-          action_rate: 1.0
-          residual_size: 1.0
+          action_rate: 0.01
+          residual_size: 0.1
   # SAC at the budget the CPU allows beside the PPO sweep: 500 k steps, 64 native envs, 4 gradient steps per
   # batch step (one update per 16 transitions): 727 steps/s measured on a 40 k-step probe while two PPO runs
   # shared the 2 cores; the runs took 22 to 75 min beside the sweep.
@@ -94,15 +99,3 @@ default:
       gradient_steps: 4
       eval_freq: 50000
       checkpoint_freq: 250000
-# The precision variant's policy-output scale per joint, from the adaptive DLS's largest |action| on 200 random
-# references per task (python benchmarks/action_percentiles.py; the figures are in ur3_gym/configs/hyperparams.yaml).
-UR3LineTracking-v0:
-  ppo:
-    variants:
-      precision:
-        action_scale: [0.16, 0.083, 0.15, 0.055, 0.02, 0.076]
-UR3CircleTracking-v0:
-  ppo:
-    variants:
-      precision:
-        action_scale: [1.0, 1.0, 1.0, 1.0, 0.093, 0.51]

@@ -371,11 +371,13 @@ def test_config_takes_schedules_and_the_new_run_keys(tiny_config):
 def test_shipped_configs_have_the_precision_variants(path):
     read_config(path)
     line = load_config(path, "UR3LineTracking-v0", "ppo", "native", "precision")
-    eight = load_config(path, "UR3FigureEightTracking-v0", "ppo", "native", "precision")
     residual = load_config(path, "UR3LineTracking-v0", "ppo", "native", "precision-residual")
-    assert line["action_scale"][4] == 0.02 and "action_scale" not in eight and residual["action_scale"] is None
-    assert line["learning_rate"] == "lin_6e-4" and line["eval_freq"] == 100_000 and line["normalize_reward"]
+    assert line["learning_rate"] == "lin_6e-4" and line["eval_freq"] == 100_000 and line["features"] == ["heading"]
+    assert line["target_kl"] == 0.05 and line["training_reward"]["tanh_sigmas"] == [0.01, 0.001, 0.0001]
+    assert "action_scale" not in line and not line.get("normalize_reward")  # measured not to help (the ablation)
     assert residual["selection"] == "mean" and residual["training_reward"]["residual_size"] > 0
+    assert residual["residual_log_std_init"] < line.get("policy_kwargs", {}).get("log_std_init", -2.0)
+    assert residual["features"] == ["heading"] and residual["learning_rate"] == "lin_2e-4"
     assert load_config(path, "UR3LineTracking-v0", "ppo", "native")["policy_kwargs"]["log_std_init"] == -2.0
     with pytest.raises(ValueError, match="no variant 'precison'.*precision"):
         load_config(path, "UR3LineTracking-v0", "ppo", "native", "precison")

@@ -12,7 +12,8 @@
 # Issue 18's training settings (run keys, all off unless set; ur3_gym.training.transforms; none changes the env's
 # own reward, spaces or metrics, which the evaluation reports):
 #   action_scale: per-joint factor of the policy's action (the env gets scale * clip(a, -1, 1)), saved in the model;
-#   log_std_max: a cap on PPO's exploration log-std, applied before every rollout;
+#   log_std_max: a cap on PPO's exploration log-std before every rollout: a number, or [start, end] moved
+#     linearly with the progress (a small std from the first step stalls the first phase);
 #   training_reward: {tanh_sigmas: [m, ...], tanh_weight, action_rate, residual_size}: beside the env's reward,
 #     tanh_weight * sum(1 - tanh(|e_p| / sigma)) - action_rate * |a_t - a_t-1|^2 - residual_size * |scale a|^2;
 #   normalize_reward: SB3's VecNormalize(norm_obs=False, norm_reward=True), statistics saved with the run;
@@ -48,35 +49,36 @@ default:
       learning_rate: 6.0e-4
       eval_freq: 50000
     variants:
-      # Every setting of issue 18 at once (benchmarks/ablation.py adds them one at a time). The exploration is
-      # sized to the task: std 0.018 at the start, at most 0.05, on an action scaled per joint (the env entries).
+      # What baselines/ablation.py measured to help (RESULTS.md, "Ablation"; seed 0, random references, 500 k
+      # steps): the schedule, the precision reward and the heading frame, which alone took the line from 96 mm
+      # to 3.3 mm validation median and the circle from 77 to 12 mm; all three: 2.2 / 7.0 mm. Left out, as they
+      # did not help there: the annealed exploration cap (log_std_max: [-2.0, -4.0]; circle 35 mm instead of
+      # 7), sincos and error_integral features, preview_steps 3, the action scale and return normalisation
+      # (normalize_reward: its fixed-line run diverged, 102 mm against 0.8 mm). target_kl 0.05 is a safeguard:
+      # 0.02 stopped most updates after one minibatch (and with them the value function's training).
       precision: &precision
         learning_rate: lin_6e-4
-        target_kl: 0.02
+        target_kl: 0.05
         max_grad_norm: 0.5
         eval_freq: 100000
-        log_std_max: -3.0
-        policy_kwargs:
-          log_std_init: -4.0
         training_reward:
           tanh_sigmas: [0.01, 0.001, 0.0001]
           tanh_weight: 0.1
-          action_rate: 1.0
-        normalize_reward: true
-        features: [heading, sincos, error_integral]
-        preview_steps: 3
-      # The same for residual agents: no action scale beyond the residual's own, a smaller start std (0.0067 x
-      # the residual scale), a penalty on the residual's size, selection on the validation mean.
+          action_rate: 0.01
+        features: [heading]
+      # The same for residual agents: a smaller start std (0.05 x the residual scale) with a smaller learning
+      # rate (PPO's KL per update grows as (lr / std)^2), a penalty on the residual's size, selection on the
+      # validation mean (a residual's gain is on the hard references, which move the mean, not the median).
       precision-residual:
         <<: *precision
-        action_scale: null
-        residual_log_std_init: -5.0
+        learning_rate: lin_2e-4
+        residual_log_std_init: -3.0
         selection: mean
         training_reward:
           tanh_sigmas: [0.01, 0.001, 0.0001]
           tanh_weight: 0.1
-          action_rate: 1.0
-          residual_size: 1.0
+          action_rate: 0.01
+          residual_size: 0.1
   sac:
     n_timesteps: 30000
     learning_rate: 3.0e-4
@@ -108,19 +110,13 @@ default:
     keep_checkpoints: 5
     policy_kwargs:
       net_arch: [256, 256]
-# The precision variant's policy-output scale per joint: 1.25 x the largest |action| of the adaptive DLS
-# (clik-adaptive-dls:gain=10,damping=0.05,eps=0.05) on 200 random references per task, at least 0.02, rounded up:
+# action_scale, measured (not in the variants: on the random line it took the validation median from 22.6 to
+# 62 mm at 500 k steps; the figures stay for runs that set it, e.g. --hp action_scale=[0.16,...]): 1.25 x the
+# largest |action| of the adaptive DLS (clik-adaptive-dls:gain=10,damping=0.05,eps=0.05) on 200 random
+# references per task, at least 0.02, rounded up:
 #   python benchmarks/action_percentiles.py   # -> baselines/results/action_percentiles.json
-# line max |a| 0.121 0.066 0.116 0.044 0.010 0.060 (p99 0.043 0.042 0.052 0.026 0.005 0.021);
-# circle 0.808 1 1 0.851 0.074 0.404 (p99 0.225 0.316 0.339 0.167 0.029 0.112); figure-eight 1 on every joint
-# but the fifth (0.979): no scale there.
-UR3LineTracking-v0:
-  ppo:
-    variants:
-      precision:
-        action_scale: [0.16, 0.083, 0.15, 0.055, 0.02, 0.076]
-UR3CircleTracking-v0:
-  ppo:
-    variants:
-      precision:
-        action_scale: [1.0, 1.0, 1.0, 1.0, 0.093, 0.51]
+# line [0.16, 0.083, 0.15, 0.055, 0.02, 0.076] (max |a| 0.121 0.066 0.116 0.044 0.010 0.060; p99 0.043 0.042
+# 0.052 0.026 0.005 0.021); circle [1.0, 1.0, 1.0, 1.0, 0.093, 0.51] (max 0.808 1 1 0.851 0.074 0.404; p99 0.225
+# 0.316 0.339 0.167 0.029 0.112); figure-eight 1 on every joint but the fifth (0.979): no scale.
+UR3LineTracking-v0: {}
+UR3CircleTracking-v0: {}
