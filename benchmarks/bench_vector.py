@@ -1,16 +1,26 @@
 """Batched stepping, side by side in one run: the native vector env, the single env, Gymnasium's SyncVectorEnv.
 
-Run: ``python benchmarks/bench_vector.py [--quick] [--skip-ppo]``. Kinematic backend, ``UR3LineTracking-v0``,
-best of 3 repeats, the native env's first episodes staggered (resets at a steady rate). Actions: Gaussian,
-std 0.135 (the initial exploration of the PPO config, log_std -2), with the fixed reference and with
-``randomize=True`` (a random reference drawn at every reset); a last row uses uniform actions in [-1, 1], whose
-joint-limit terminations make every env reset often (the worst case for randomised resets). Prints tables and
-writes ``benchmarks/results/vector.json``. Sections:
+Run: ``python benchmarks/bench_vector.py [--quick] [--skip-ppo] [--only resets] [--baseline DIR]``. Kinematic
+backend, ``UR3LineTracking-v0``, best of 3 repeats, the native env's first episodes staggered (resets at a steady
+rate). Actions: Gaussian, std 0.135 (the initial exploration of the PPO config, log_std -2), with the fixed
+reference and with ``randomize=True`` (a random reference drawn at every reset); a last row uses uniform actions
+in [-1, 1], whose joint-limit terminations make every env reset often (the worst case for randomised resets).
+Prints tables and writes ``benchmarks/results/vector.json``. Sections:
 
 * env steps/s: native vector env at N = 1, 64, 1024, 4096; the single env (``gym.make``); ``SyncVectorEnv`` of
   N single envs. Targets (issue #10): >= 500,000 env-steps/s at N = 1024 and >= 20x the single env.
-* reset: the cost of one randomised reset (draw, workspace check, tabulation, start IK) in the native env.
-* memory: bytes per env at N = 4096 (state, reference tables), from the arrays' sizes.
+* random references (issue #19): every task at N = 1024 in steady state (staggered first episodes, autoresets),
+  the fixed reference, random references at the task's default duration and random references of 2 s (a reset
+  every 50 steps), measured in turns (each repeat runs every configuration once, so that the machine's load
+  drifts alike over all of them; best of ``--repeats``, the spread of the repeats printed as the noise). Each
+  random row gives its rate against the fixed reference's, the resets per step, the time spent in the batched
+  resets per step and per reset, and the rest of the step. Target: random at the default durations >= half the
+  fixed rate. ``--baseline DIR`` runs the same measurement on another checkout (e.g. ``git worktree add DIR
+  <commit>``) in the same turns, for the old path against the new.
+* reset: what a batched reset costs per env for batches of 1 to 256 envs (``TrackingCore.reset_envs``).
+* memory: bytes per env at N = 4096 (state, reference tables), from the arrays' sizes; the process's peak
+  resident memory per env (from N = 1024 and N = 8192 envs stepped with random references: tables, state,
+  references, generators and step temporaries) and the N it puts within 24 GB.
 * SB3 PPO learn steps/s end to end (one torch thread): the native env with the large-batch config, DummyVecEnv
   with the same n_envs and config, and DummyVecEnv with today's default config. Targets: >= 40,000 steps/s and
   >= 8x today's default in the same run.
@@ -21,13 +31,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
+import subprocess
+import sys
 import time
 
 import gymnasium as gym
 import numpy as np
 
-import ur3_gym  # noqa: F401
+import ur3_gym
 
 ENV_ID = "UR3LineTracking-v0"
 KW = {"sim": "kinematic", "randomize": True}
@@ -99,15 +112,134 @@ def sync_steps_per_s(n_envs: int, steps: int) -> float:
     return out
 
 
-def reset_cost_us(n: int = 200) -> float:
-    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **KW).unwrapped
-    venv.reset(seed=0)
-    start = time.perf_counter()
-    for i in range(n):
-        venv._reset_env(i)
-    cost = (time.perf_counter() - start) / n * 1e6
-    venv.close()
-    return cost
+RESET_CONFIGS = {"fixed": (False, None), "random": (True, None), "random, 2 s": (True, 2.0)}
+
+
+def _steady_vec(env_id: str, n_envs: int, randomize: bool, duration: float | None):
+    """A native vector env in steady state: staggered first episodes, warmed up; and its actions."""
+    kwargs = {**KW, "randomize": randomize, **({} if duration is None else {"duration": duration})}
+    venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **kwargs)
+    rng = np.random.default_rng(0)
+    venv.reset(seed=0, options={"first_episode_steps": rng.integers(1, venv.unwrapped.episode_steps + 1)})
+    actions = _actions(rng, (16, n_envs, 6))
+    for a in actions[:8]:  # warm-up: the first resets of the staggered episodes, numpy's caches
+        venv.step(a)
+    return venv, actions
+
+
+def _timed_steps(venv, actions, steps: int) -> dict:
+    """Run ``steps`` steps: env-steps/s, resets per step and the seconds spent in the core's batched resets."""
+    core = venv.unwrapped.core
+    name = "reset_envs" if hasattr(core, "reset_envs") else "reset_env"  # a checkout before batched resets
+    reset, spent = getattr(core, name), [0.0]
+
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        reset(*args, **kwargs)
+        spent[0] += time.perf_counter() - start
+
+    setattr(core, name, timed)  # an instance attribute: this env's resets only, removed below
+    resets = 0
+    try:
+        start, cpu = time.perf_counter(), time.process_time()
+        for k in range(steps):
+            _, _, terminated, truncated, _ = venv.step(actions[k % len(actions)])
+            resets += int(np.count_nonzero(terminated | truncated))
+        elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
+    finally:
+        delattr(core, name)
+    n = venv.num_envs
+    # CPU time beside wall time: on a shared machine the process waits for a core, which the wall clock counts.
+    return {"steps_per_s": steps * n / elapsed, "cpu_steps_per_s": steps * n / cpu, "resets_per_step": resets / steps,
+            "reset_s_per_step": spent[0] / steps, "s_per_step": elapsed / steps}
+
+
+def reset_round(n_envs: int, steps: int, env_ids=None) -> dict:
+    """One turn of the random-reference section: every task and configuration of ``RESET_CONFIGS`` once."""
+    out = {}
+    for env_id in env_ids or ur3_gym.ENV_IDS:
+        for name, (randomize, duration) in RESET_CONFIGS.items():
+            venv, actions = _steady_vec(env_id, n_envs, randomize, duration)
+            out[f"{env_id}|{name}"] = _timed_steps(venv, actions, steps)
+            venv.close()
+    return out
+
+
+def _round_in(checkout: str, n_envs: int, steps: int) -> dict:
+    """``reset_round`` in a fresh interpreter on the package of ``checkout`` (this file's functions)."""
+    code = (f"import json, sys; sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r}); import bench_vector; "
+            f"out = bench_vector.reset_round({n_envs}, {steps}); out['package'] = bench_vector.ur3_gym.__file__; "
+            f"print(json.dumps(out))")
+    root = str(pathlib.Path(checkout).resolve())
+    # Run in the checkout: "python -c" puts the working directory first on sys.path.
+    done = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": root}, cwd=root,
+                          capture_output=True, text=True, check=True)
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    if not out.pop("package").startswith(root):
+        raise RuntimeError(f"the round for {checkout} imported another ur3_gym")
+    return out
+
+
+def random_reference_rates(n_envs: int, steps: int, repeats: int, baseline: str | None) -> dict:
+    """The random-reference section: the best of ``repeats`` turns per checkout, and each row's spread.
+
+    Each turn runs every configuration of every checkout once, each in a fresh interpreter, so that the old
+    and the new path (and the fixed and the random reference) meet the same load.
+    """
+    checkouts = {"new": str(pathlib.Path(__file__).resolve().parent.parent)}
+    if baseline:
+        checkouts["old"] = baseline
+    turns: dict = {name: [] for name in checkouts}
+    for _ in range(repeats):
+        for name, checkout in checkouts.items():
+            turns[name].append(_round_in(checkout, n_envs, steps))
+    table = {}
+    for name, rounds in turns.items():
+        for key in rounds[0]:
+            rates = [r[key]["steps_per_s"] for r in rounds]
+            best = max(rounds, key=lambda r, key=key: r[key]["steps_per_s"])[key]
+            table[f"{name}|{key}"] = {**best, "spread": (max(rates) - min(rates)) / max(rates), "rates": rates}
+    for name in checkouts:
+        for env_id in ur3_gym.ENV_IDS:
+            fixed = table[f"{name}|{env_id}|fixed"]
+            for config in RESET_CONFIGS:
+                row = table[f"{name}|{env_id}|{config}"]
+                row["x_fixed"] = row["steps_per_s"] / fixed["steps_per_s"]
+                resets = row["resets_per_step"]
+                row["reset_us"] = row["reset_s_per_step"] / resets * 1e6 if resets else None
+                # What the rest of the step costs beside the fixed reference's (reading every env's own table).
+                row["rest_over_fixed"] = (row["s_per_step"] - row["reset_s_per_step"]) / fixed["s_per_step"]
+    return table
+
+
+def print_reset_table(table: dict) -> None:
+    print(f"\n{'random references, N = 1024':<44} {'env-steps/s':>12} {'x fixed':>8} {'resets':>7} "
+          f"{'reset ms':>9} {'us/reset':>9} {'rest':>6} {'spread':>7}")
+    print(f"{'(checkout | env | reference)':<44} {'':>12} {'':>8} {'/step':>7} {'/step':>9} {'':>9} {'x fix':>6}")
+    for key, row in table.items():
+        us = "" if row["reset_us"] is None else f"{row['reset_us']:9.0f}"
+        print(f"{key.replace('Tracking-v0', ''):<44} {row['steps_per_s']:12,.0f} {row['x_fixed']:8.2f} "
+              f"{row['resets_per_step']:7.2f} {row['reset_s_per_step'] * 1e3:9.2f} {us:>9} "
+              f"{row['rest_over_fixed']:6.2f} {row['spread']:7.0%}")
+
+
+def reset_cost_us(batches=(1, 4, 16, 64, 256), repeats: int = 3) -> dict:
+    """Microseconds per env of ``TrackingCore.reset_envs`` on batches of random-reference envs, per task."""
+    out = {}
+    for env_id in ur3_gym.ENV_IDS:
+        venv = gym.make_vec(env_id, num_envs=max(batches), vectorization_mode="vector_entry_point", **KW).unwrapped
+        venv.reset(seed=0)
+        rngs = [venv._rng(i) for i in range(max(batches))]
+        out[env_id] = {}
+        for b in batches:
+            best = float("inf")
+            for _ in range(repeats):
+                start = time.perf_counter()
+                venv.core.reset_envs(np.arange(b), rngs[:b])
+                best = min(best, (time.perf_counter() - start) / b * 1e6)
+            out[env_id][b] = best
+        venv.close()
+    return out
 
 
 def memory_per_env(n_envs: int = 4096) -> dict:
@@ -120,6 +252,27 @@ def memory_per_env(n_envs: int = 4096) -> dict:
     tables = venv.table_bytes
     venv.close()
     return {"n_envs": n_envs, "state_bytes_per_env": state / n_envs, "table_bytes_per_env": tables / n_envs}
+
+
+def peak_rss_bytes(n_envs: int, steps: int = 200) -> int:
+    """Peak resident memory of a fresh interpreter that steps ``n_envs`` random-reference envs ``steps`` steps."""
+    code = (f"import resource, sys; sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r}); import bench_vector; "
+            f"v, a = bench_vector._steady_vec(bench_vector.ENV_ID, {n_envs}, True, None); "
+            f"[v.step(a[k % 16]) for k in range({steps})]; "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
+    root = str(pathlib.Path(__file__).resolve().parent.parent)
+    done = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": root}, cwd=root,
+                          capture_output=True, text=True, check=True)
+    return int(done.stdout.strip().splitlines()[-1])
+
+
+def memory_capacity(small: int = 1024, large: int = 8192, budget: float = 24e9) -> dict:
+    """Resident bytes per env (the slope between two N) and the N that fits ``budget`` bytes."""
+    low, high = peak_rss_bytes(small), peak_rss_bytes(large)
+    per_env = (high - low) / (large - small)
+    base = low - per_env * small
+    return {"rss_bytes": {small: low, large: high}, "rss_bytes_per_env": per_env, "base_bytes": base,
+            "budget_bytes": budget, "n_envs_in_budget": int((budget - base) / per_env)}
 
 
 def ppo_steps_per_s(vec: str, n_envs: int, hp: dict, iterations: int, threads: int = 1) -> float:
@@ -177,16 +330,9 @@ def ppo_configs() -> tuple[dict, dict]:
     return load_config(DEFAULT_CONFIG, ENV_ID, "ppo"), load_config(DEFAULT_CONFIG, ENV_ID, "ppo", vec="native")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer steps (a smoke run, noisy figures)")
-    parser.add_argument("--skip-ppo", action="store_true")
-    parser.add_argument("--native", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="override the large-batch config, e.g. n_envs=1024 batch_size=4096 n_epochs=5")
-    args = parser.parse_args()
-    scale = 0.1 if args.quick else 1.0
-    results: dict = {"env_steps_per_s": [], "device": "CPU"}
-    rows = results["env_steps_per_s"]
+def env_step_rows(scale: float) -> list:
+    """The env steps/s section: native at several N, the single env, SyncVectorEnv, uniform actions."""
+    rows = []
     for randomize in (False, True):
         ref = "random" if randomize else "fixed"
         single = single_steps_per_s(int(20000 * scale) or 100, randomize)
@@ -212,13 +358,45 @@ def main() -> None:
     for row in rows:
         print(f"{row['env']:<24} {row['reference']:<9} {row['n_envs']:>6} {row['steps_per_s']:14,.0f} "
               f"{row['x_single']:9.1f}")
-    results["reset_us"] = reset_cost_us()
+    return rows
+
+
+def reset_sections(results: dict, args, scale: float) -> None:
+    """The random-reference, reset-cost and memory sections (issue #19)."""
+    table = random_reference_rates(1024, max(20, int(300 * scale)), args.repeats, args.baseline)
+    results["random_references"] = table
+    print_reset_table(table)
+    results["reset_us_per_env"] = reset_cost_us()
+    print("\nbatched reset, us per env (TrackingCore.reset_envs of B random-reference envs):")
+    for env_id, by_batch in results["reset_us_per_env"].items():
+        print(f"  {env_id:<28} " + "  ".join(f"B={b}: {us:,.0f}" for b, us in by_batch.items()))
     results["memory"] = memory_per_env()
-    print(f"randomised reset: {results['reset_us']:.0f} us per env")
     m = results["memory"]
     print(f"memory at N = {m['n_envs']}: state {m['state_bytes_per_env']:.0f} B/env, "
           f"reference tables {m['table_bytes_per_env']:,.0f} B/env")
-    if not args.skip_ppo:
+    if not args.quick:
+        results["memory_capacity"] = cap = memory_capacity()
+        print(f"peak resident memory: {cap['rss_bytes_per_env'] / 1e3:,.1f} kB/env (N = 1024 to 8192), "
+              f"{cap['base_bytes'] / 1e6:,.0f} MB base: {cap['n_envs_in_budget']:,} envs in 24 GB")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps (a smoke run, noisy figures)")
+    parser.add_argument("--skip-ppo", action="store_true")
+    parser.add_argument("--only", choices=("all", "resets"), default="all",
+                        help="resets: the random-reference, reset and memory sections only")
+    parser.add_argument("--repeats", type=int, default=5, help="turns of the random-reference section")
+    parser.add_argument("--baseline", metavar="DIR", help="another checkout to measure in the same turns")
+    parser.add_argument("--native", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="override the large-batch config, e.g. n_envs=1024 batch_size=4096 n_epochs=5")
+    args = parser.parse_args()
+    scale = 0.1 if args.quick else 1.0
+    results: dict = {"device": "CPU", "load_average": os.getloadavg()}
+    if args.only == "all":
+        results["env_steps_per_s"] = env_step_rows(scale)
+    reset_sections(results, args, scale)
+    if args.only == "all" and not args.skip_ppo:
         iters = 2 if args.quick else 6
         today, large = ppo_configs()
         import yaml
@@ -241,13 +419,15 @@ def main() -> None:
             print(f"{name:<40} {hp['n_envs']:>6} {hp['n_steps']:>7} {hp['n_epochs']:>6} {sps:10,.0f}")
         base = results["ppo_steps_per_s"][-1]["steps_per_s"]
         print(f"native large-batch / today's default: {results['ppo_steps_per_s'][0]['steps_per_s'] / base:.1f}x")
-    results["pybullet"] = pybullet_physics_share(int(2000 * scale) or 100)
-    pb = results["pybullet"]
-    print(f"\nPyBullet step: {pb['us_per_step']:.0f} us, stepSimulation {pb['physics_us_per_step']:.0f} us "
-          f"({pb['physics_share']:.0%})")
+    if args.only == "all":
+        results["pybullet"] = pybullet_physics_share(int(2000 * scale) or 100)
+        pb = results["pybullet"]
+        print(f"\nPyBullet step: {pb['us_per_step']:.0f} us, stepSimulation {pb['physics_us_per_step']:.0f} us "
+              f"({pb['physics_share']:.0%})")
     out = pathlib.Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)
-    (out / "vector.json").write_text(json.dumps(results, indent=2))
+    name = "vector.json" if args.only == "all" else "vector_resets.json"
+    (out / name).write_text(json.dumps(results, indent=2))
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ import pytest
 
 import ur3_gym
 from ur3_gym import kinematics as kin
+from ur3_gym import trajectories as traj
 from ur3_gym.robots import ROBOTS, UR3_SPEC
 from ur3_gym.tasks import TASKS, get_task
 from ur3_gym.tasks.base import reach_scale, speed_scale
@@ -114,3 +115,53 @@ def test_tasks_draw_random_references_inside_each_robots_workspace():
             p = ref.poses(np.linspace(0, 4.0, 21))[:, :3, 3]
             r = np.hypot(p[:, 0], p[:, 1])
             assert r.max() < 2 * spec.workspace.radius[1], name  # the start is drawn inside, the path near
+
+
+def _one_at_a_time(task, rng, robot, duration):
+    """The rejection loop of a reset alone, written out: candidates until one passes ``check_workspace``."""
+    drawn = 0
+    while True:
+        drawn += 1
+        try:
+            with traj.deferred_workspace_checks():
+                ref = task.random_candidate(rng, robot, duration, "quintic")
+            ref.check_workspace()  # outside the block: the check of a reference built alone
+            return ref, drawn
+        except ValueError:
+            continue
+
+
+@pytest.mark.parametrize("robot", ["ur3", "ur10"])
+@pytest.mark.parametrize("task", TASKS)
+def test_a_batch_of_draws_rejects_and_redraws_as_each_generator_alone(task, robot):
+    """``random_references`` of 80 generators: each reference and each generator's state as drawn alone.
+
+    Against the plain rejection loop, candidate by candidate: the same references (their poses bit for bit),
+    the generators left in the same states, and rejections among them (so the redraws are exercised).
+    """
+    spec, t = ROBOTS[robot], TASKS[task]
+    seeds = range(100, 180)
+    batch_rngs = [np.random.default_rng(s) for s in seeds]
+    batch = t.random_references(batch_rngs, spec, 6.0, "quintic")
+    times = np.linspace(0.0, 6.0, 31)
+    total = 0
+    for s, ref, rng in zip(seeds, batch, batch_rngs, strict=True):
+        alone_rng = np.random.default_rng(s)
+        alone, drawn = _one_at_a_time(t, alone_rng, spec, 6.0)
+        total += drawn
+        assert type(ref) is type(alone)
+        np.testing.assert_array_equal(ref.poses(times), alone.poses(times))
+        assert rng.bit_generator.state == alone_rng.bit_generator.state
+    assert total > len(batch)  # candidates were rejected and redrawn
+
+
+def test_a_generator_given_twice_draws_its_references_in_turn():
+    # Two envs sharing one generator: the batch draws them one after the other, as two resets in a row would.
+    task = TASKS["circle"]
+    shared = np.random.default_rng(5)
+    a, b = task.random_references([shared, shared], UR3_SPEC, 4.0, "quintic")
+    rng = np.random.default_rng(5)
+    first, second = (task.random_reference(rng, UR3_SPEC, 4.0, "quintic") for _ in range(2))
+    np.testing.assert_array_equal(a.poses(1.0), first.poses(1.0))
+    np.testing.assert_array_equal(b.poses(1.0), second.poses(1.0))
+    assert shared.bit_generator.state == rng.bit_generator.state

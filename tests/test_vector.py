@@ -289,3 +289,90 @@ def test_user_references_grow_the_tables_of_a_fixed_reference_batch():
 def test_bad_arguments_raise_as_in_the_single_env(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_vec(n=2, **kwargs)
+
+
+# ------------------------------------------------------------------------------------------ batched resets
+
+
+def _table_of(venv, i):
+    """Sub-env i's tabulated reference this episode: desired positions, quaternions and twists."""
+    core = venv.unwrapped.core
+    s, n = core.slot[i], core.n_steps[i]
+    return core.bank.p[s, : n + 1].copy(), core.bank.Q[s, : n + 1].copy(), core.bank.twist[s, : n + 1].copy()
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+@pytest.mark.parametrize("env_id", ur3_gym.ENV_IDS)
+def test_batched_resets_give_each_sub_env_the_single_envs_references(env_id, mode):
+    """Over many autoresets, in batches of every size, sub-env i's references are the single env's, seeded s + i.
+
+    The envs' first episodes are staggered, so that the envs reset in batches of one to several and in other
+    company each time; their generators also draw the start perturbation and the realism terms after each
+    reference, so a batch that drew in another order than a reset alone would shift every later reference.
+    The single env's k-th reference comes from resetting it k times: nothing is drawn between resets.
+    """
+    kwargs = {"randomize": True, "init_noise": 0.02, "duration": 0.4, "realism": {"joint_noise_std": 1e-3}}
+    n, seed = 6, 40
+    venv = make_vec(env_id, n=n, autoreset_mode=mode, **kwargs)
+    tables = {i: [] for i in range(n)}
+    try:
+        venv.reset(seed=seed, options={"first_episode_steps": np.array([2, 2, 2, 5, 5, 9])})
+        for i in range(n):
+            tables[i].append(_table_of(venv, i))
+        batch_sizes = set()
+        for _ in range(45):
+            steps = venv.unwrapped.core.k.copy()
+            _, _, terminated, truncated, _ = venv.step(np.zeros((n, 6)))
+            fresh = np.flatnonzero(venv.unwrapped.core.k < steps + 1)  # reset this step: the clock went back
+            batch_sizes.add(len(fresh))
+            for i in fresh:
+                tables[int(i)].append(_table_of(venv, int(i)))
+    finally:
+        venv.close()
+    assert {1, 2, 3} <= batch_sizes  # resets alone and in batches
+    for i in range(n):
+        single = gym.make(env_id, sim="kinematic", **kwargs)
+        single.reset(seed=seed + i)
+        assert len(tables[i]) >= 4
+        for k, (p, Q, twist) in enumerate(tables[i]):
+            if k:
+                single.reset()
+            table = single.unwrapped.table
+            for got, expected in ((p, table.p), (Q, table.Q), (twist, table.twist)):
+                np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+        single.close()
+        # Different episodes, different references: a batch that reused a table would not pass the above by luck.
+        assert not np.allclose(tables[i][0][0], tables[i][1][0])
+
+
+def test_a_batch_with_a_bad_user_reference_leaves_every_env_as_it_was():
+    venv = make_vec(n=3, randomize=True, duration=0.4)
+    try:
+        venv.reset(seed=0)
+        for _ in range(3):
+            venv.step(np.zeros((3, 6)))
+        core = venv.unwrapped.core
+        before = (core.q.copy(), core.k.copy(), core.bank.p.copy(), [r for r in core.references])
+        state = [venv.unwrapped._rngs[i].bit_generator.state for i in range(3)]
+        bad = np.tile(np.eye(4), (5, 1, 1))  # the base frame: below the floor margin
+        with pytest.raises(ValueError, match="reference"):
+            venv.reset(options={"reference": [None, bad, None]})
+        np.testing.assert_array_equal(core.q, before[0])
+        np.testing.assert_array_equal(core.k, before[1])
+        np.testing.assert_array_equal(core.bank.p, before[2])
+        assert core.references == before[3]
+        assert [venv.unwrapped._rngs[i].bit_generator.state for i in range(3)] == state  # nothing drawn
+    finally:
+        venv.close()
+
+
+def test_random_reference_tables_stay_within_41_7_kb_an_env_at_4096_envs():
+    # Issue 19's figure: 4096 envs with random references (the 16 s line, 401 instants) hold 41.7 kB of tables
+    # each: 13 float64 an instant (position, quaternion, twist), the fixed reference's slot shared.
+    venv = make_vec(n=4096, randomize=True)
+    try:
+        venv.reset(seed=0)
+        venv.step(np.zeros((4096, 6)))
+        assert venv.unwrapped.table_bytes / 4096 == pytest.approx(401 * 13 * 8 * 4097 / 4096)  # 41,714 B
+    finally:
+        venv.close()

@@ -13,11 +13,14 @@ its v0 numbers, bit for bit); a batch runs vectorised numpy. The two agree to ro
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym import tracking
 from ur3_gym import trajectories as traj
+from ur3_gym.kinematics.inverse import ik_closest_each
 from ur3_gym.options import EnvConfig
 from ur3_gym.realism import CommandPipeline, EpisodeDraws, draw_episode, measure_joints
 from ur3_gym.tasks import Task
@@ -36,6 +39,10 @@ INFO_KEYS = (
     "is_success",
     "q",
 )
+
+
+# Envs reset in one batch at most (``TrackingCore.reset_envs``).
+_RESET_CHUNK = 256
 
 
 def episode_steps(duration: float, control_freq: float) -> int:
@@ -57,12 +64,15 @@ def episode_steps(duration: float, control_freq: float) -> int:
 
 
 class TableBank:
-    """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user)."""
+    """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user).
+
+    Positions, quaternions and twists only (13 float64 an instant, what a step reads); the start pose is read
+    from the table being written, not kept.
+    """
 
     def __init__(self, fixed: tracking.ReferenceTable) -> None:
         self.fixed = fixed
         self.p, self.Q, self.twist = fixed.p[None], fixed.Q[None], fixed.twist[None]
-        self.T0 = fixed.T[None, 0]  # each slot's first desired pose (the start IK's target)
 
     @property
     def length(self) -> int:
@@ -80,16 +90,18 @@ class TableBank:
             grown[:] = np.pad(getattr(self.fixed, name), ((0, new_len - len(self.fixed.p)), (0, 0)), mode="edge")
             grown[:old_slots, :old_len] = getattr(self, name)
             setattr(self, name, grown)
-        T0 = np.repeat(self.fixed.T[None, 0], slots, axis=0)
-        T0[:old_slots] = self.T0
-        self.T0 = T0
 
     def write(self, slot: int, table: tracking.ReferenceTable) -> None:
         """Put ``table`` in ``slot``."""
         n = len(table.p)
         self.ensure(slot + 1, n)
         self.p[slot, :n], self.Q[slot, :n], self.twist[slot, :n] = table.p, table.Q, table.twist
-        self.T0[slot] = table.T[0]
+
+    def write_many(self, slots: np.ndarray, table: tracking.ReferenceTable) -> None:
+        """Put the tables of a batch (``tracking.tabulate_references``: (B, n + 1, ...) arrays) in ``slots`` (B,)."""
+        n = table.p.shape[1]
+        self.ensure(int(slots.max()) + 1, n)
+        self.p[slots, :n], self.Q[slots, :n], self.twist[slots, :n] = table.p, table.Q, table.twist
 
     def pose(self, slot: int, k: int) -> np.ndarray:
         """The desired pose (4, 4) of ``slot`` at instant k."""
@@ -101,7 +113,15 @@ class TableBank:
     @property
     def nbytes(self) -> int:
         """Memory held by the tables [bytes]."""
-        return self.p.nbytes + self.Q.nbytes + self.twist.nbytes + self.T0.nbytes
+        return self.p.nbytes + self.Q.nbytes + self.twist.nbytes
+
+
+class _Drawn(NamedTuple):
+    """The random references of a batch: their positions in it, the references and their (b, n + 1, ...) table."""
+
+    positions: list[int]
+    refs: list[traj.Reference]
+    table: tracking.ReferenceTable
 
 
 class _EpisodeTables:
@@ -192,48 +212,108 @@ class TrackingCore:
 
     # ---------------------------------------------------------------------------------------------- reset
 
-    def reference_table(self, i: int, rng: np.random.Generator, user) -> tracking.ReferenceTable | None:
-        """Env i's table this episode (written into its slot), or None for the fixed reference (slot 0)."""
-        if user is not None:
-            self.references[i] = None
-            table = tracking.user_reference_table(user, self.default_n_steps, self.dt, self.dh)
-        elif self.config.randomize:
-            ref = self.task.random_reference(rng, self.robot, self.duration, self.config.timing)
-            self.references[i] = ref
-            table = tracking.tabulate_reference(ref, self.default_n_steps, self.dt)
-        else:
-            self.references[i] = self.fixed_reference
-            self.slot[i] = 0
-            self.n_steps[i] = self.default_n_steps
-            return None
-        self.bank.write(i + 1, table)
-        if self.n == 1:  # the single env reports the desired pose (4, 4) of every step
-            self.last_table = table
-        self.slot[i] = i + 1
-        self.n_steps[i] = table.n_steps
-        return table
-
     def reset_env(self, i: int, rng: np.random.Generator, user=None) -> None:
-        """Start env i's episode: its reference, start joints and realism draws, in that order from ``rng``."""
-        table = self.reference_table(i, rng, user)
-        init_noise = self.config.init_noise
-        if table is None:
-            if self._q0_fixed is None:  # the start of the fixed reference, computed once
-                self._q0_fixed = tracking.start_joints(self.bank.fixed.T[0], self.robot, None, 0.0)
-            q0 = tracking.perturb_joints(self._q0_fixed, self.robot, rng, init_noise)
-        else:
-            q0 = tracking.start_joints(table.T[0], self.robot, rng, init_noise)
-        if not self.ideal:
-            self._draw(i, rng)
-        self.q[i] = q0
-        self.qd[i] = 0.0
-        self.k[i] = 0
-        self.limit[i] = self.n_steps[i]
-        self.on_track_so_far[i] = True
+        """Start env i's episode: its reference, start joints and realism draws, in that order from ``rng``.
+
+        The batch of one of ``reset_envs``: the single env resets through the same code as a vector env.
+        """
+        self.reset_envs(np.array([i]), [rng], [user])
+
+    def reset_envs(self, idx, rngs: list, users: list | None = None) -> None:
+        """Start the episodes of the distinct envs ``idx`` as one batch: references, start joints, realism draws.
+
+        Env ``idx[j]`` draws from ``rngs[j]`` (its own generator) in the order of a reset alone: its reference
+        (every rejected candidate included), then the start perturbation, then the realism draws. Its
+        episode is therefore the one it gets reset alone, bit for bit, whatever else is in the batch: the
+        random references are drawn and checked against the workspace by ``Task.random_references`` (one IK
+        call per rejection round), tabulated by ``tracking.tabulate_references`` and started by
+        ``tracking.start_joints_each``, each operation elementwise or per env over the batch.
+
+        Args:
+            idx: Env indices (B,), distinct.
+            rngs: Their generators (B).
+            users: Their user references (B; None for the task's), or None for none at all.
+        """
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        users = [None] * len(idx) if users is None else list(users)
+        # Chunks bound the batch's temporaries (poses, quaternion candidates: ~150 kB an env at 400 steps) when
+        # every env resets at once; past a few hundred envs a larger batch is no cheaper per env.
+        for start in range(0, len(idx), _RESET_CHUNK):
+            end = start + _RESET_CHUNK
+            self._reset_chunk(idx[start:end], rngs[start:end], users[start:end])
+
+    def _reset_chunk(self, idx: np.ndarray, rngs: list, users: list) -> None:
+        """``reset_envs`` of at most ``_RESET_CHUNK`` envs."""
+        # References, tables and start joints first, the state after: a bad user reference (ValueError) leaves
+        # every env of the batch as it was.
+        own = np.array([user is not None or self.config.randomize for user in users])  # not the fixed table
+        user_tables = {j: tracking.user_reference_table(user, self.default_n_steps, self.dt, self.dh)
+                       for j, user in enumerate(users) if user is not None}
+        drawn = self._draw_references(rngs, users)
+        q0 = tracking.perturb_joints_each(self._start_joints(own, user_tables, drawn), self.robot, rngs,
+                                          self.config.init_noise)
+        self._write_tables(idx, own, user_tables, drawn)
+        if not self.ideal:  # the realism draws, env by env (an episode's tables each, from its own generator)
+            for j, i in enumerate(idx.tolist()):
+                self._draw(i, rngs[j])
+        self.q[idx] = q0
+        self.qd[idx] = 0.0
+        self.k[idx] = 0
+        self.limit[idx] = self.n_steps[idx]
+        self.on_track_so_far[idx] = True
         if self.pipeline is not None:
-            self.pipeline.reset(i, q0)
+            self.pipeline.reset(idx, q0)
         if self.sim is not None:
-            self.sim.reset(q0)
+            self.sim.reset(q0[0])
+
+    def _draw_references(self, rngs: list, users: list) -> _Drawn | None:
+        """The random references of a batch's envs without a user one: drawn, checked and tabulated as one batch."""
+        if not self.config.randomize:
+            return None
+        positions = [j for j, user in enumerate(users) if user is None]
+        if not positions:
+            return None
+        refs = self.task.random_references([rngs[j] for j in positions], self.robot, self.duration,
+                                           self.config.timing)
+        return _Drawn(positions, refs, tracking.tabulate_references(refs, self.default_n_steps, self.dt))
+
+    def _start_joints(self, own: np.ndarray, user_tables: dict, drawn: _Drawn | None) -> np.ndarray:
+        """The unperturbed start joints (B, 6): the IK of each first pose, the fixed reference's computed once."""
+        q0 = np.empty((len(own), 6))
+        if not own.all():
+            if self._q0_fixed is None:
+                self._q0_fixed = tracking.start_joints(self.bank.fixed.T[0], self.robot, None, 0.0)
+            q0[~own] = self._q0_fixed
+        if own.any():
+            T0 = np.empty((len(own), 4, 4))
+            for j, table in user_tables.items():
+                T0[j] = table.T[0]
+            if drawn is not None:
+                T0[drawn.positions] = drawn.table.T[:, 0]
+            home = np.broadcast_to(self.robot.home_q_array, (int(own.sum()), 6))
+            # Each pose's branch angles on the single-pose path: the start the env gets when reset alone.
+            q0[own] = ik_closest_each(T0[own], home, self.dh, self.q_min, self.q_max)
+        return q0
+
+    def _write_tables(self, idx: np.ndarray, own: np.ndarray, user_tables: dict, drawn: _Drawn | None) -> None:
+        """Put a batch's references and tables in the envs' slots (slot 0: the fixed reference's)."""
+        for j, table in user_tables.items():
+            i = int(idx[j])
+            self.bank.write(i + 1, table)
+            self.references[i], self.n_steps[i] = None, table.n_steps
+        if drawn is not None:
+            envs = idx[drawn.positions]
+            self.bank.write_many(envs + 1, drawn.table)
+            self.n_steps[envs] = self.default_n_steps
+            for i, ref in zip(envs.tolist(), drawn.refs, strict=True):
+                self.references[i] = ref
+        for i in idx[~own].tolist():
+            self.references[i] = self.fixed_reference
+        self.n_steps[idx[~own]] = self.default_n_steps
+        self.slot[idx] = np.where(own, idx + 1, 0)
+        if self.n == 1 and own[0]:  # the single env reports the desired pose (4, 4) of every step
+            self.last_table = user_tables[0] if 0 in user_tables else tracking.ReferenceTable(
+                *(x[0] for x in drawn.table))
 
     def _draw(self, i: int, rng: np.random.Generator) -> None:
         draws = draw_episode(self.realism, rng, int(self.n_steps[i]), self.dh)
@@ -447,7 +527,7 @@ class TrackingCore:
         """Every mutable array of the core (copies), for pickling and deepcopy."""
         state = {k: np.copy(getattr(self, k)) for k in ("q", "qd", "k", "n_steps", "limit", "slot",
                                                         "on_track_so_far", "bias")}
-        state["bank"] = {k: getattr(self.bank, k).copy() for k in ("p", "Q", "twist", "T0")}
+        state["bank"] = {k: getattr(self.bank, k).copy() for k in ("p", "Q", "twist")}
         state["references"] = list(self.references)
         state["true_dh"] = list(self.true_dh)
         state["dh_arrays"] = None if self._dh_arrays is None else tuple(a.copy() for a in self._dh_arrays)

@@ -18,6 +18,8 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym import trajectories as traj
+from ur3_gym.kinematics.inverse import ik_closest_each
+from ur3_gym.kinematics.rotations import rotation_vector_of_quaternion
 from ur3_gym.observation import OBS_FIELDS
 from ur3_gym.robots import RobotSpec
 
@@ -28,7 +30,9 @@ __all__ = [
     "check_user_poses",
     "user_reference_table",
     "tabulate_reference",
+    "tabulate_references",
     "start_joints",
+    "start_joints_each",
     "perturb_joints",
     "observe",
     "observation",
@@ -65,29 +69,53 @@ class ReferenceTable(NamedTuple):
         return len(self.T) - 1
 
 
-def tabulate(T: np.ndarray, dt: float) -> ReferenceTable:
+def tabulate(T: np.ndarray, dt: float, held: bool | None = None) -> ReferenceTable:
     """Tabulate desired poses at the control instants: quaternions and the mean twists between instants.
 
     The twist is the finite difference of the poses over one period, so that a discrete-time controller's
     feedforward moves exactly onto the next desired pose.
 
     Args:
-        T: Desired poses, (n_steps + 1, 4, 4).
+        T: Desired poses, (n_steps + 1, 4, 4), or a batch of references' (B, n_steps + 1, 4, 4).
         dt: Control period [s].
+        held: Whether every reference holds its orientation (all of its rotations equal), if known; None
+            compares the rotations.
 
     Returns:
-        The table.
+        The table (its arrays with the batch's leading axis for a batch). Each reference's rows are what it
+        gives alone, bit for bit: every operation is elementwise or per pose, on the same memory layout.
     """
-    p, R = T[:, :3, 3], T[:, :3, :3]
-    twist = np.zeros((len(T), 6))
-    twist[:-1, :3] = np.diff(p, axis=0) / dt
-    twist[:-1, 3:] = kin.rotation_vector(R[1:] @ np.swapaxes(R[:-1], 1, 2)) / dt
-    return ReferenceTable(T, p, kin.quaternion_from_rotation(R), twist)
+    p, R = T[..., :3, 3], T[..., :3, :3]
+    twist = np.zeros((*T.shape[:-2], 6))
+    twist[..., :-1, :3] = np.diff(p, axis=-2) / dt
+    if (R == R[..., :1, :, :]).all() if held is None else held:
+        # Every reference holds its orientation (the line's, the circle's): the quaternion and the relative
+        # rotation are those of the first instants, computed once instead of at every instant, both in one
+        # quaternion call (the same numbers: the functions act pose by pose). Sliced, not copied, so that the
+        # product sees the layout it sees on the whole table.
+        relative = R[..., 1:2, :, :] @ np.swapaxes(R[..., :1, :, :], -1, -2)
+        both = kin.quaternion_from_rotation(np.concatenate([R[..., :1, :, :], relative], axis=-3))
+        Q = np.repeat(both[..., :1, :], R.shape[-3], axis=-2)
+        twist[..., :-1, 3:] = rotation_vector_of_quaternion(both[..., 1:, :]) / dt
+    else:
+        relative = R[..., 1:, :, :] @ np.swapaxes(R[..., :-1, :, :], -1, -2)
+        Q = kin.quaternion_from_rotation(R)
+        twist[..., :-1, 3:] = kin.rotation_vector(relative) / dt
+    return ReferenceTable(T, p, Q, twist)
 
 
 def tabulate_reference(reference: traj.Reference, n_steps: int, dt: float) -> ReferenceTable:
     """``tabulate`` a built-in reference at its control instants k dt, k = 0..n_steps."""
     return tabulate(reference.poses(np.arange(n_steps + 1) * dt), dt)
+
+
+def tabulate_references(references: list[traj.Reference], n_steps: int, dt: float) -> ReferenceTable:
+    """``tabulate_reference`` of B references as one batch: a table of (B, n_steps + 1, ...) arrays.
+
+    Row b equals ``tabulate_reference(references[b], n_steps, dt)`` bit for bit.
+    """
+    held = all(traj.batchable(ref) for ref in references)  # every rotation of each table its first
+    return tabulate(traj.poses_of(references, np.arange(n_steps + 1) * dt), dt, held)
 
 
 def _first_bad(bad: np.ndarray, dt: float, what: str, expected: str) -> None:
@@ -179,6 +207,28 @@ def perturb_joints(q0: np.ndarray, robot: RobotSpec, rng: np.random.Generator, i
     """``q0`` plus a uniform perturbation of +-``init_noise`` rad per joint (drawn only when > 0), in the limits."""
     if init_noise > 0:
         q0 = np.clip(q0 + rng.uniform(-init_noise, init_noise, 6), robot.q_min_array, robot.q_max_array)
+    return q0
+
+
+def start_joints_each(T0: np.ndarray, robot: RobotSpec, rngs: list, init_noise: float) -> np.ndarray:
+    """``start_joints`` of B first poses (B, 4, 4), one generator each: row b is ``start_joints(T0[b], rngs[b])``.
+
+    Bit for bit: the IK runs on ``ik_closest_each`` (each pose's branch angles on the single-pose path),
+    each perturbation is drawn from its own generator, and the sum and clip act elementwise.
+
+    Returns:
+        Joint positions (B, 6) within the limits.
+    """
+    home = np.broadcast_to(robot.home_q_array, (len(T0), 6))
+    q0 = ik_closest_each(T0, home, robot.dh, robot.q_min_array, robot.q_max_array)
+    return perturb_joints_each(q0, robot, rngs, init_noise)
+
+
+def perturb_joints_each(q0: np.ndarray, robot: RobotSpec, rngs: list, init_noise: float) -> np.ndarray:
+    """``perturb_joints`` of B configurations (B, 6), row b perturbed from ``rngs[b]``."""
+    if init_noise > 0:
+        noise = np.stack([rng.uniform(-init_noise, init_noise, 6) for rng in rngs])
+        q0 = np.clip(q0 + noise, robot.q_min_array, robot.q_max_array)
     return q0
 
 

@@ -12,12 +12,15 @@ velocity profile.
 from __future__ import annotations
 
 import abc
+import contextlib
+import contextvars
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ur3_gym import kinematics as kin
+from ur3_gym.kinematics.inverse import ik_exists
 
 __all__ = [
     "TIMING_LAWS",
@@ -27,6 +30,10 @@ __all__ = [
     "TOOL_DOWN",
     "MIN_HEIGHT",
     "check_poses",
+    "deferred_workspace_checks",
+    "batchable",
+    "poses_of",
+    "workspace_mask",
     "check_vector",
     "check_rotation_matrix",
     "rotation_about",
@@ -34,8 +41,30 @@ __all__ = [
 
 # Tool pointing down (z6 = -z0), x6 along the base x axis.
 TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
+_EYE3 = np.eye(3)
 # Lowest height the flange may reach [m]: tracking below it would drive the tool into the floor.
 MIN_HEIGHT = 0.02
+# Instants at which ``Reference.check_workspace`` (and ``workspace_mask``) checks a reference.
+CHECK_INSTANTS = 201
+
+# True while references are built for a batched check (``deferred_workspace_checks``): their constructors then
+# skip the check, which ``workspace_mask`` does for all of them in one IK call.
+_DEFERRED = contextvars.ContextVar("deferred_workspace_checks", default=False)
+
+
+@contextlib.contextmanager
+def deferred_workspace_checks():
+    """Build references without their workspace check, for ``workspace_mask`` to check them as one batch.
+
+    Inside the block ``Reference.check_workspace`` returns at once, so a constructor validates its arguments
+    (and raises ValueError for bad ones) but does not solve the IK. The caller must then pass the references
+    to ``workspace_mask`` and keep only those it accepts: a reference built here is not known to be reachable.
+    """
+    token = _DEFERRED.set(True)
+    try:
+        yield
+    finally:
+        _DEFERRED.reset(token)
 
 
 def _quintic(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -68,9 +97,10 @@ TIMING_LAWS = {"quintic": _quintic, "trapezoidal": _trapezoidal, "linear": _line
 
 def rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotations by ``angle`` (N,) about the unit ``axis`` (3,), (N, 3, 3), by Rodrigues' formula."""
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    x, y, z = axis.tolist()  # floats: building K from them costs a third of indexing numpy scalars
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     a = np.asarray(angle, dtype=float)[..., None, None]
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
+    return _EYE3 + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
 
 
 def check_vector(x, name: str, size: int = 3) -> np.ndarray:
@@ -130,6 +160,20 @@ class Reference(abc.ABC):
             angular velocity (..., 3) [rad/s], in the DH base frame.
         """
 
+    @property
+    def holds_orientation(self) -> bool:
+        """Whether the orientation is ``self.orientation`` all along (then ``_held_positions`` may batch it)."""
+        return False
+
+    @classmethod
+    def _held_positions(cls, references: list, s: np.ndarray) -> np.ndarray | None:
+        """Positions (B, n, 3) of references of this class that hold their orientation, at path parameters s (n,).
+
+        The same numbers as each one's ``sample`` (the same elementwise expressions, broadcast over the
+        batch); None where the class has no batched form (``poses_of`` then samples one by one).
+        """
+        return None
+
     def poses(self, t) -> np.ndarray:
         """Desired flange poses as homogeneous transforms, (..., 4, 4)."""
         p, R, _, _ = self.sample(t)
@@ -139,12 +183,14 @@ class Reference(abc.ABC):
         T[..., 3, 3] = 1.0
         return T
 
-    def check_workspace(self, n: int = 201) -> None:
+    def check_workspace(self, n: int = CHECK_INSTANTS) -> None:
         """Raise ValueError, saying where and why, if the reference leaves the reachable workspace.
 
         Reachable means: the flange stays at least ``MIN_HEIGHT`` above the floor and the analytic IK has a
-        solution at each of ``n`` evenly spaced instants.
+        solution at each of ``n`` evenly spaced instants. Does nothing inside ``deferred_workspace_checks``.
         """
+        if _DEFERRED.get():
+            return
         t = np.linspace(0.0, self.duration, n)
         check_poses(self.poses(t), t, self.dh, what=type(self).__name__)
 
@@ -163,9 +209,7 @@ def check_poses(T: np.ndarray, t: np.ndarray, dh: kin.DHTable, what: str = "refe
             the index, the time, the position and the reason.
     """
     low = T[:, 2, 3] < MIN_HEIGHT
-    sol = kin.ik(T, dh)
-    unreachable = np.isnan(sol).any(axis=-1).all(axis=-1)
-    bad = low | unreachable
+    bad = low | ~ik_exists(T, dh)  # exactly where kin.ik finds no branch, at a third of its cost
     if bad.any():
         i = int(np.argmax(bad))
         reason = f"below the floor margin z >= {MIN_HEIGHT} m" if low[i] else _why_unreachable(T[i], dh)
@@ -173,6 +217,90 @@ def check_poses(T: np.ndarray, t: np.ndarray, dh: kin.DHTable, what: str = "refe
             f"{what}: leaves the workspace at instant {i} (t = {t[i]:.3f} s), position "
             f"{np.round(T[i, :3, 3], 4).tolist()} m: {reason} ({int(bad.sum())} of {len(bad)} instants out)"
         )
+
+
+def _owner(cls: type, name: str) -> type | None:
+    return next((k for k in cls.__mro__ if name in vars(k)), None)
+
+
+def batchable(reference: Reference) -> bool:
+    """Whether ``reference`` holds its orientation and its poses are those of its class's batched form.
+
+    That is, ``holds_orientation`` and ``_held_positions`` come from the class that defines its ``sample``, and
+    ``poses`` is the base class's: a subclass that samples otherwise is sampled (and tabulated) on its own.
+    """
+    cls = type(reference)
+    owner = _owner(cls, "sample")
+    return (_owner(cls, "poses") is Reference and _owner(cls, "_held_positions") is owner
+            and _owner(cls, "holds_orientation") is owner and reference.holds_orientation)
+
+
+def poses_of(references: list[Reference], t: np.ndarray) -> np.ndarray:
+    """``np.stack([ref.poses(t) for ref in references])``, (B, n, 4, 4), bit for bit, in fewer numpy calls.
+
+    References of one class, duration and timing that hold their orientation (``batchable``) share their
+    path parameter and are sampled together (``Reference._held_positions``); the others one by one.
+
+    Args:
+        references: References.
+        t: Times (n,) [s].
+    """
+    t = np.asarray(t, dtype=float)
+    T = np.zeros((len(references), len(t), 4, 4))
+    T[..., 3, 3] = 1.0
+    groups: dict = {}
+    for b, ref in enumerate(references):
+        key = (type(ref), ref.duration, ref.timing) if batchable(ref) else b
+        groups.setdefault(key, []).append(b)
+    for key, members in groups.items():
+        refs = [references[b] for b in members]
+        p = None if isinstance(key, int) else key[0]._held_positions(refs, refs[0]._s(t)[0])
+        if p is None:
+            for b, ref in zip(members, refs, strict=True):
+                T[b] = ref.poses(t)
+            continue
+        rows = slice(None) if len(members) == len(references) else members  # one group: a view, not a gather
+        T[rows, :, :3, 3] = p
+        T[rows, :, :3, :3] = np.stack([ref.orientation for ref in refs])[:, None]
+    return T
+
+
+def workspace_mask(references: list[Reference], n: int = CHECK_INSTANTS) -> np.ndarray:
+    """Which references pass ``check_workspace(n)``, all checked in one IK call: (B,) bools.
+
+    The same verdict as ``check_workspace`` reference by reference (the same instants, poses and IK
+    expressions; ``ik_exists`` is elementwise, so a pose's verdict does not depend on its batch). A batch
+    that ``ik_exists`` refuses as a whole (a pose that is not a rigid transform) is checked one reference
+    at a time, so that only the references with such a pose are rejected, as ``check_workspace`` rejects them.
+
+    Args:
+        references: References, typically built inside ``deferred_workspace_checks``, all on one robot.
+        n: Instants per reference.
+
+    Returns:
+        True where the reference stays in the workspace.
+    """
+    if not references:
+        return np.zeros(0, dtype=bool)
+    dh = references[0].dh
+    if any(ref.dh != dh for ref in references):
+        raise ValueError("workspace_mask: expected references of one robot (one DH table)")
+    if len({ref.duration for ref in references}) == 1:
+        T = poses_of(references, np.linspace(0.0, references[0].duration, n)).reshape(-1, 4, 4)
+    else:
+        T = np.concatenate([ref.poses(np.linspace(0.0, ref.duration, n)) for ref in references])
+    try:
+        ok = (T[:, 2, 3] >= MIN_HEIGHT) & ik_exists(T, dh)
+    except ValueError:
+        mask = np.zeros(len(references), dtype=bool)
+        for i, (ref, poses) in enumerate(zip(references, np.split(T, len(references)), strict=True)):
+            try:
+                check_poses(poses, np.linspace(0.0, ref.duration, n), dh)
+                mask[i] = True
+            except ValueError:
+                pass  # out of the workspace, or not a rigid transform: rejected as check_workspace would
+        return mask
+    return ok.reshape(len(references), n).all(axis=1)
 
 
 def _why_unreachable(T: np.ndarray, dh: kin.DHTable) -> str:
@@ -222,6 +350,16 @@ class LineReference(Reference):
         object.__setattr__(self, "_axis", axis)  # in the start frame
         object.__setattr__(self, "_angle", angle)
         self.check_workspace()
+
+    @property
+    def holds_orientation(self) -> bool:  # noqa: D102
+        return self._angle == 0.0
+
+    @classmethod
+    def _held_positions(cls, references, s):  # noqa: D102
+        start = np.stack([ref.start for ref in references])[:, None, :]
+        d = np.stack([ref.end - ref.start for ref in references])[:, None, :]
+        return start + s[:, None] * d  # sample's start + s d
 
     def sample(self, t):  # noqa: D102
         s, ds = self._s(t)
@@ -285,6 +423,20 @@ class CircleReference(Reference):
         object.__setattr__(self, "_u", u)
         object.__setattr__(self, "_w", np.cross(n, u))
         self.check_workspace()
+
+    @property
+    def holds_orientation(self) -> bool:  # noqa: D102
+        return self.orientation_mode == "hold"
+
+    @classmethod
+    def _held_positions(cls, references, s):  # noqa: D102
+        column = lambda name: np.array([getattr(ref, name) for ref in references])[:, None]  # noqa: E731
+        sweep = np.array([2.0 * math.pi * ref.turns for ref in references])[:, None]
+        phi = column("start_angle") + sweep * s
+        c, sn = np.cos(phi)[..., None], np.sin(phi)[..., None]
+        u, w = np.stack([ref._u for ref in references])[:, None], np.stack([ref._w for ref in references])[:, None]
+        center = np.stack([ref.center for ref in references])[:, None]
+        return center + column("radius")[..., None] * (c * u + sn * w)  # sample's expressions
 
     def sample(self, t):  # noqa: D102
         s, ds = self._s(t)

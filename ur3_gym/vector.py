@@ -6,10 +6,11 @@ functions as the single env's, so sub-env i with seed s + i follows the single e
 rounding: a batch goes through vectorised numpy, one env through Python floats).
 
 * Step: one call of the batched kinematics for all N envs; no Python loop over the envs.
-* Reset: the envs that reset in a step are reset one by one (their reference is drawn from their own
-  generator and tabulated; the start joints come from the IK), the others are not stalled by it. With the
-  fixed reference a reset is a copy of the precomputed start; with ``randomize=True`` it costs what drawing,
-  checking and tabulating one reference costs (``benchmarks/bench_vector.py`` measures it).
+* Reset: the envs that reset in a step (or in ``reset()``) are reset as one batch of the core
+  (``TrackingCore.reset_envs``): each draws its reference from its own generator, and the batch's candidates
+  are checked against the workspace in one IK call, tabulated and given their start joints together; the other
+  envs are not stalled by it. With the fixed reference a reset is a copy of the precomputed start;
+  ``benchmarks/bench_vector.py`` measures what a randomised one costs.
 * Autoreset: ``AutoresetMode.NEXT_STEP`` by default (Gymnasium's default), ``SAME_STEP`` on request
   (``autoreset_mode=``), which the SB3 adapter (``ur3_gym.sb3``) uses, or ``DISABLED`` (reset the ended envs
   yourself with ``options["reset_mask"]``: torchrl's way).
@@ -113,11 +114,14 @@ class TrackingVectorEnv(VectorEnv):
             self._rngs[i] = seeding.np_random(None)[0]
         return self._rngs[i]
 
-    def _reset_env(self, i: int, user=None) -> None:
-        self.core.reset_env(i, self._rng(i), user)
-        self._needs_reset[i] = False
-        self._ended[i] = False
-        if self._paths_drawn:
+    def _reset_envs(self, idx: np.ndarray, users: list | None = None) -> None:
+        """Reset the envs ``idx`` as one batch of the core, each from its own generator."""
+        if len(idx) == 0:
+            return
+        self.core.reset_envs(idx, [self._rng(i) for i in idx.tolist()], users)
+        self._needs_reset[idx] = False
+        self._ended[idx] = False
+        for i in idx.tolist() if self._paths_drawn else ():
             self._paths_drawn[i] = False
 
     def _user_references(self, options: dict) -> list:
@@ -158,10 +162,11 @@ class TrackingVectorEnv(VectorEnv):
             raise ValueError(f"options['reset_mask']: expected ({self.num_envs},) bools, got {mask.dtype} "
                              f"of shape {mask.shape}")
         users = self._user_references(options)
-        for i in np.flatnonzero(mask):
+        idx = np.flatnonzero(mask)
+        for i in idx.tolist():
             if seeds[i] is not None:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
-            self._reset_env(int(i), users[i])
+        self._reset_envs(idx, [users[i] for i in idx.tolist()])
         if options.get("first_episode_steps") is not None:
             self.core.stagger(options["first_episode_steps"], mask)
         self._started = True
@@ -216,8 +221,7 @@ class TrackingVectorEnv(VectorEnv):
         core = self.core
         resetting = self._needs_reset.copy()  # NEXT_STEP: these envs reset now and ignore their action
         clipped = core.apply(a)
-        for i in np.flatnonzero(resetting):
-            self._reset_env(int(i))
+        self._reset_envs(np.flatnonzero(resetting))
         clipped[resetting] = 0
         obs, info, (pos_err, ori_err) = self._observe(clipped)
         rewards = core.rewards(pos_err, ori_err)
@@ -241,8 +245,7 @@ class TrackingVectorEnv(VectorEnv):
         final_info = {key: value.copy() for key, value in info.items() if not key.startswith("_")}
         for key in list(final_info):
             final_info[f"_{key}"] = done.copy()
-        for i in idx:
-            self._reset_env(int(i))
+        self._reset_envs(idx)
         new_obs, new_info, _ = self._observe(np.zeros(self.num_envs, dtype=np.int64))
         obs[idx] = new_obs[idx]
         for key in new_info:

@@ -245,7 +245,15 @@ def rotation_vector(R) -> np.ndarray:
     Returns:
         The rotation vector [rad], (3,) or (..., 3).
     """
-    Q = quaternion_from_rotation(R)
+    return rotation_vector_of_quaternion(quaternion_from_rotation(R))
+
+
+def rotation_vector_of_quaternion(Q: np.ndarray) -> np.ndarray:
+    """``rotation_vector`` of the rotations whose ``quaternion_from_rotation`` is Q (..., 4) (unchecked).
+
+    For a caller that needs the quaternions of some rotations and the rotation vectors of others: one
+    ``quaternion_from_rotation`` call gives both, with the same numbers.
+    """
     n = np.linalg.norm(Q[..., 1:], axis=-1)
     angle = 2.0 * np.arctan2(n, Q[..., 0])
     # Same expression as the environments' original rotation log, so stored episodes replay bit-identically.

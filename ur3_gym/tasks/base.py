@@ -72,8 +72,10 @@ def random_tool_orientation(rng: np.random.Generator) -> np.ndarray:
 class Task(abc.ABC):
     """A family of timed Cartesian references of the flange.
 
-    Subclasses set the class attributes and implement ``fixed_reference`` and ``random_reference``. The
-    registry (``ur3_gym.tasks.TASKS``) builds the env id ``UR3<env_name>Tracking-v<version>`` from them.
+    Subclasses set the class attributes and implement ``fixed_reference`` and ``random_candidate`` (one draw
+    of the training distribution, unchecked); ``random_reference`` and ``random_references`` keep the draws
+    that stay in the workspace (rejection sampling, one env or a batch of them). The registry
+    (``ur3_gym.tasks.TASKS``) builds the env id ``UR3<env_name>Tracking-v<version>`` from them.
 
     Attributes:
         name: Short key, e.g. "line".
@@ -114,8 +116,32 @@ class Task(abc.ABC):
         """
 
     @abc.abstractmethod
+    def random_candidate(self, rng: np.random.Generator, robot: RobotSpec, duration: float, timing: str):
+        """One draw of the training distribution from ``rng``, which may leave ``robot.workspace``.
+
+        Called inside ``ur3_gym.trajectories.deferred_workspace_checks``: the reference's constructor validates
+        its arguments but leaves the workspace check to the caller (``random_reference`` and
+        ``random_references`` redraw until it passes). Every draw from ``rng`` must happen here, so that a
+        candidate is a function of the generator's state alone.
+
+        Args:
+            rng: Random generator (an env's ``np_random``): all the randomness comes from it.
+            robot: Robot model.
+            duration: Length [s].
+            timing: Timing law.
+
+        Returns:
+            The reference (not yet checked against the workspace).
+
+        Raises:
+            ValueError: An invalid draw (e.g. a degenerate axis); it is redrawn like an unreachable one.
+        """
+
     def random_reference(self, rng: np.random.Generator, robot: RobotSpec, duration: float, timing: str):
         """A random instance of the training distribution, drawn from ``rng``, inside ``robot.workspace``.
+
+        Candidates are drawn from ``rng`` until one passes the workspace check (rejection sampling): the batch
+        of one of ``random_references``.
 
         Args:
             rng: Random generator (an env's ``np_random``): all the randomness comes from it.
@@ -125,21 +151,75 @@ class Task(abc.ABC):
 
         Returns:
             The reference (checked against the robot's workspace).
+
+        Raises:
+            RuntimeError: No reachable candidate in 200 draws.
         """
+        return self.random_references([rng], robot, duration, timing)[0]
+
+    def random_references(self, rngs, robot: RobotSpec, duration: float, timing: str) -> list:
+        """One random reference from each generator of ``rngs``, checked against the workspace as one batch.
+
+        Reference j is exactly ``random_reference(rngs[j], ...)`` and leaves ``rngs[j]`` in the same state:
+        see ``draw_reachable``.
+
+        Args:
+            rngs: Random generators, one per reference (each env's ``np_random``).
+            robot: Robot model.
+            duration: Length [s].
+            timing: Timing law.
+
+        Returns:
+            The references, in the order of ``rngs``.
+
+        Raises:
+            RuntimeError: Some generator gave no reachable candidate in 200 draws.
+        """
+        return draw_reachable(lambda rng: self.random_candidate(rng, robot, duration, timing), rngs)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
 
 
-def draw_reachable(build, tries: int = 200):
-    """Call ``build()`` until it returns a reference inside the workspace (rejection sampling).
+def draw_reachable(build, rngs, tries: int = 200) -> list:
+    """Rejection sampling for a batch: ``build(rng)`` for each generator until its candidate is reachable.
+
+    Round r builds one candidate for every generator still without a reachable one and checks the round's
+    candidates in one ``trajectories.workspace_mask`` call; a rejected candidate is redrawn in the next round
+    from the same generator. Each generator thus draws exactly the sequence of candidates that a loop of
+    ``build(rng)`` until reachable draws alone, and ends in the same state, whatever the batch. A generator
+    that appears twice in ``rngs`` would interleave its two sequences: such a batch is drawn one generator
+    at a time instead.
+
+    Args:
+        build: ``rng -> Reference``, called inside ``deferred_workspace_checks``; a ValueError is a rejected
+            draw.
+        rngs: Random generators.
+        tries: Candidates per generator before giving up.
+
+    Returns:
+        One reachable reference per generator, in the order of ``rngs``.
 
     Raises:
-        RuntimeError: No reachable reference in ``tries`` draws.
+        RuntimeError: A generator gave no reachable reference in ``tries`` draws.
     """
+    if len({id(rng) for rng in rngs}) < len(rngs):
+        return [draw_reachable(build, [rng], tries)[0] for rng in rngs]
+    found: list = [None] * len(rngs)
+    pending = list(range(len(rngs)))
     for _ in range(tries):
-        try:
-            return build()
-        except ValueError:
-            continue  # unreachable draw: draw again
+        built, owners = [], []
+        with traj.deferred_workspace_checks():
+            for j in pending:
+                try:
+                    built.append(build(rngs[j]))
+                except ValueError:
+                    continue  # invalid draw: drawn again next round from the same generator
+                owners.append(j)
+        for j, ref, ok in zip(owners, built, traj.workspace_mask(built), strict=True):
+            if ok:
+                found[j] = ref
+        pending = [j for j in pending if found[j] is None]
+        if not pending:
+            return found
     raise RuntimeError(f"no reachable reference found in {tries} draws")

@@ -8,7 +8,7 @@ import numpy as np
 
 from ur3_gym import trajectories as traj
 from ur3_gym.robots import RobotSpec
-from ur3_gym.tasks.base import Task, draw_reachable, random_point, random_tool_orientation, reach_scale, scale_point
+from ur3_gym.tasks.base import Task, random_point, random_tool_orientation, reach_scale, scale_point
 
 __all__ = ["CircleTask", "BENCHMARK_CIRCLE"]
 
@@ -47,21 +47,17 @@ class CircleTask(Task):
             orientation=traj.TOOL_DOWN,
         )
 
-    def random_reference(self, rng, robot: RobotSpec, duration: float, timing: str) -> traj.CircleReference:
-        """A random reachable circle, radius 0.04 to 0.10 m on the UR3 (x reach ratio), orientation held."""
+    def random_candidate(self, rng, robot: RobotSpec, duration: float, timing: str) -> traj.CircleReference:
+        """A random circle, radius 0.04 to 0.10 m on the UR3 (x reach ratio), orientation held (unchecked)."""
         scale = reach_scale(robot)
-
-        def build():
-            normal = rng.normal(size=3)
-            return traj.CircleReference(
-                duration=duration,
-                timing=timing,
-                dh=robot.dh,
-                center=random_point(rng, robot),
-                radius=scale * rng.uniform(0.04, 0.10),
-                normal=normal,
-                start_angle=rng.uniform(-math.pi, math.pi),
-                orientation=random_tool_orientation(rng),
-            )
-
-        return draw_reachable(build)
+        normal = rng.normal(size=3)
+        return traj.CircleReference(
+            duration=duration,
+            timing=timing,
+            dh=robot.dh,
+            center=random_point(rng, robot),
+            radius=scale * rng.uniform(0.04, 0.10),
+            normal=normal,
+            start_angle=rng.uniform(-math.pi, math.pi),
+            orientation=random_tool_orientation(rng),
+        )

@@ -15,7 +15,7 @@ import numpy as np
 from ur3_gym import kinematics as kin
 from ur3_gym import trajectories as traj
 from ur3_gym.robots import UR3_SPEC, RobotSpec
-from ur3_gym.tasks.base import Task, draw_reachable, random_point, random_tool_orientation, reach_scale, scale_point
+from ur3_gym.tasks.base import Task, random_point, random_tool_orientation, reach_scale, scale_point
 
 __all__ = ["FigureEightReference", "FigureEightTask", "BENCHMARK_FIGURE_EIGHT"]
 
@@ -63,6 +63,19 @@ class FigureEightReference(traj.Reference):
     def _heading(self, phi: np.ndarray) -> np.ndarray:
         # Angle of the tangent (cos phi, cos 2 phi) in the (u, w) plane, unwrapped continuously from phi = 0.
         return np.arctan2(np.cos(2 * phi), np.cos(phi)) - math.atan2(1.0, 1.0)
+
+    @property
+    def holds_orientation(self) -> bool:  # noqa: D102
+        return self.orientation_mode == "hold"
+
+    @classmethod
+    def _held_positions(cls, references, s):  # noqa: D102
+        phi = 2.0 * math.pi * s
+        sn, c = np.sin(phi)[:, None], np.cos(phi)[:, None]
+        a = np.array([ref.half_length for ref in references])[:, None, None]
+        axis, w = np.stack([ref.axis for ref in references])[:, None], np.stack([ref._w for ref in references])[:, None]
+        center = np.stack([ref.center for ref in references])[:, None]
+        return center + a * (sn * axis + sn * c * w)  # sample's expressions
 
     def sample(self, t):  # noqa: D102
         s, ds = self._s(t)
@@ -157,22 +170,18 @@ class FigureEightTask(Task):
             normal=np.array(cfg["normal"]),
         )
 
-    def random_reference(self, rng, robot: RobotSpec, duration: float, timing: str) -> FigureEightReference:
-        """A random reachable figure-eight, 0.1 to 0.3 m long on the UR3 (x reach ratio), held or tangent."""
+    def random_candidate(self, rng, robot: RobotSpec, duration: float, timing: str) -> FigureEightReference:
+        """A random figure-eight, 0.1 to 0.3 m long on the UR3 (x reach ratio), held or tangent (unchecked)."""
         scale = reach_scale(robot)
-
-        def build():
-            axis, normal = rng.normal(size=3), rng.normal(size=3)
-            return FigureEightReference(
-                duration=duration,
-                timing=timing,
-                dh=robot.dh,
-                center=random_point(rng, robot),
-                half_length=scale * rng.uniform(0.05, 0.15),
-                axis=axis,
-                normal=normal,
-                orientation=random_tool_orientation(rng),
-                orientation_mode=("hold", "tangent")[int(rng.integers(2))],
-            )
-
-        return draw_reachable(build)
+        axis, normal = rng.normal(size=3), rng.normal(size=3)
+        return FigureEightReference(
+            duration=duration,
+            timing=timing,
+            dh=robot.dh,
+            center=random_point(rng, robot),
+            half_length=scale * rng.uniform(0.05, 0.15),
+            axis=axis,
+            normal=normal,
+            orientation=random_tool_orientation(rng),
+            orientation_mode=("hold", "tangent")[int(rng.integers(2))],
+        )

@@ -8,7 +8,7 @@ import numpy as np
 
 from ur3_gym import trajectories as traj
 from ur3_gym.robots import RobotSpec
-from ur3_gym.tasks.base import Task, draw_reachable, random_point, random_tool_orientation, reach_scale, scale_point
+from ur3_gym.tasks.base import Task, random_point, random_tool_orientation, reach_scale, scale_point
 
 __all__ = ["LineTask", "BENCHMARK_LINE"]
 
@@ -50,21 +50,17 @@ class LineTask(Task):
             orientation=np.array(cfg["orientation"]),
         )
 
-    def random_reference(self, rng, robot: RobotSpec, duration: float, timing: str) -> traj.LineReference:
-        """A random reachable line, 0.1 to 0.3 m long on the UR3 (x reach ratio), orientation held."""
+    def random_candidate(self, rng, robot: RobotSpec, duration: float, timing: str) -> traj.LineReference:
+        """A random line, 0.1 to 0.3 m long on the UR3 (x reach ratio), orientation held (unchecked)."""
         scale = reach_scale(robot)
-
-        def build():
-            start = random_point(rng, robot)
-            direction = rng.normal(size=3)
-            end = start + scale * rng.uniform(0.1, 0.3) * direction / np.linalg.norm(direction)
-            return traj.LineReference(
-                duration=duration,
-                timing=timing,
-                dh=robot.dh,
-                start=start,
-                end=end,
-                orientation=random_tool_orientation(rng),
-            )
-
-        return draw_reachable(build)
+        start = random_point(rng, robot)
+        direction = rng.normal(size=3)
+        end = start + scale * rng.uniform(0.1, 0.3) * direction / np.linalg.norm(direction)
+        return traj.LineReference(
+            duration=duration,
+            timing=timing,
+            dh=robot.dh,
+            start=start,
+            end=end,
+            orientation=random_tool_orientation(rng),
+        )
