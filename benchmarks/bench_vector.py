@@ -13,10 +13,12 @@ Prints tables and writes ``benchmarks/results/vector.json``. Sections:
   the fixed reference, random references at the task's default duration and random references of 2 s (a reset
   every 50 steps), measured in turns (each repeat runs every configuration once, so that the machine's load
   drifts alike over all of them; best of ``--repeats``, the spread of the repeats printed as the noise). Each
-  random row gives its rate against the fixed reference's, the resets per step, the time spent in the batched
-  resets per step and per reset, and the rest of the step. Target: random at the default durations >= half the
-  fixed rate. ``--baseline DIR`` runs the same measurement on another checkout (e.g. ``git worktree add DIR
-  <commit>``) in the same turns, for the old path against the new.
+  random row gives its rate against the fixed reference's, the resets per step, the time spent resetting per
+  step and per reset, and the rest of the step against the fixed reference's whole step; each row also has the
+  rate in CPU time (the process's, which a shared machine's other work inflates much less than the wall
+  clock). Target: random at the default durations >= half the fixed rate. ``--baseline DIR`` runs the same
+  measurement on another checkout (``git worktree add DIR <commit>``) in the same turns: the old path against
+  the new.
 * reset: what a batched reset costs per env for batches of 1 to 256 envs (``TrackingCore.reset_envs``).
 * memory: bytes per env at N = 4096 (state, reference tables), from the arrays' sizes; the process's peak
   resident memory per env (from N = 1024 and N = 8192 envs stepped with random references: tables, state,
@@ -130,7 +132,7 @@ def _steady_vec(env_id: str, n_envs: int, randomize: bool, duration: float | Non
 def _timed_steps(venv, actions, steps: int) -> dict:
     """Run ``steps`` steps: env-steps/s, resets per step and the seconds spent in the core's batched resets."""
     core = venv.unwrapped.core
-    name = "reset_envs" if hasattr(core, "reset_envs") else "reset_env"  # a checkout before batched resets
+    name = "reset_envs" if hasattr(core, "reset_envs") else "reset_env"  # before batching: one env at a time
     reset, spent = getattr(core, name), [0.0]
 
     def timed(*args, **kwargs):
@@ -198,13 +200,16 @@ def random_reference_rates(n_envs: int, steps: int, repeats: int, baseline: str 
         for key in rounds[0]:
             rates = [r[key]["steps_per_s"] for r in rounds]
             best = max(rounds, key=lambda r, key=key: r[key]["steps_per_s"])[key]
-            table[f"{name}|{key}"] = {**best, "spread": (max(rates) - min(rates)) / max(rates), "rates": rates}
+            cpu = [r[key]["cpu_steps_per_s"] for r in rounds]
+            table[f"{name}|{key}"] = {**best, "spread": (max(rates) - min(rates)) / max(rates), "rates": rates,
+                                      "cpu_steps_per_s": max(cpu), "cpu_spread": (max(cpu) - min(cpu)) / max(cpu)}
     for name in checkouts:
         for env_id in ur3_gym.ENV_IDS:
             fixed = table[f"{name}|{env_id}|fixed"]
             for config in RESET_CONFIGS:
                 row = table[f"{name}|{env_id}|{config}"]
                 row["x_fixed"] = row["steps_per_s"] / fixed["steps_per_s"]
+                row["cpu_x_fixed"] = row["cpu_steps_per_s"] / fixed["cpu_steps_per_s"]
                 resets = row["resets_per_step"]
                 row["reset_us"] = row["reset_s_per_step"] / resets * 1e6 if resets else None
                 # What the rest of the step costs beside the fixed reference's (reading every env's own table).
@@ -213,14 +218,16 @@ def random_reference_rates(n_envs: int, steps: int, repeats: int, baseline: str 
 
 
 def print_reset_table(table: dict) -> None:
-    print(f"\n{'random references, N = 1024':<44} {'env-steps/s':>12} {'x fixed':>8} {'resets':>7} "
-          f"{'reset ms':>9} {'us/reset':>9} {'rest':>6} {'spread':>7}")
-    print(f"{'(checkout | env | reference)':<44} {'':>12} {'':>8} {'/step':>7} {'/step':>9} {'':>9} {'x fix':>6}")
+    print(f"\n{'random references, N = 1024':<38} {'env-steps/s':>11} {'x fixed':>7} {'spread':>6} {'CPU':>11} "
+          f"{'x fixed':>7} {'spread':>6} {'resets':>6} {'reset ms':>8} {'us per':>7} {'rest':>5}")
+    print(f"{'(checkout | task | reference)':<38} {'(wall)':>11} {'':>7} {'':>6} {'env-steps/s':>11} {'':>7} "
+          f"{'':>6} {'/step':>6} {'/step':>8} {'reset':>7} {'x fix':>5}")
     for key, row in table.items():
-        us = "" if row["reset_us"] is None else f"{row['reset_us']:9.0f}"
-        print(f"{key.replace('Tracking-v0', ''):<44} {row['steps_per_s']:12,.0f} {row['x_fixed']:8.2f} "
-              f"{row['resets_per_step']:7.2f} {row['reset_s_per_step'] * 1e3:9.2f} {us:>9} "
-              f"{row['rest_over_fixed']:6.2f} {row['spread']:7.0%}")
+        us = "" if row["reset_us"] is None else f"{row['reset_us']:7.0f}"
+        print(f"{key.replace('Tracking-v0', ''):<38} {row['steps_per_s']:11,.0f} {row['x_fixed']:7.2f} "
+              f"{row['spread']:6.0%} {row['cpu_steps_per_s']:11,.0f} {row['cpu_x_fixed']:7.2f} "
+              f"{row['cpu_spread']:6.0%} {row['resets_per_step']:6.2f} {row['reset_s_per_step'] * 1e3:8.2f} "
+              f"{us:>7} {row['rest_over_fixed']:5.2f}")
 
 
 def reset_cost_us(batches=(1, 4, 16, 64, 256), repeats: int = 3) -> dict:
@@ -258,7 +265,7 @@ def peak_rss_bytes(n_envs: int, steps: int = 200) -> int:
     """Peak resident memory of a fresh interpreter that steps ``n_envs`` random-reference envs ``steps`` steps."""
     code = (f"import resource, sys; sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r}); import bench_vector; "
             f"v, a = bench_vector._steady_vec(bench_vector.ENV_ID, {n_envs}, True, None); "
-            f"[v.step(a[k % 16]) for k in range({steps})]; "
+            f"exec('for k in range({steps}): v.step(a[k % 16])'); "  # a loop: keep no step's arrays
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
     root = str(pathlib.Path(__file__).resolve().parent.parent)
     done = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": root}, cwd=root,
