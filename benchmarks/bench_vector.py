@@ -20,9 +20,9 @@ Prints tables and writes ``benchmarks/results/vector.json``. Sections:
   measurement on another checkout (``git worktree add DIR <commit>``) in the same turns: the old path against
   the new.
 * reset: what a batched reset costs per env for batches of 1 to 256 envs (``TrackingCore.reset_envs``).
-* memory: bytes per env at N = 4096 (state, reference tables), from the arrays' sizes; the process's peak
-  resident memory per env (from N = 1024 and N = 8192 envs stepped with random references: tables, state,
-  references, generators and step temporaries) and the N it puts within 24 GB.
+* memory: bytes per env at N = 4096 (state, reference tables), from the arrays' sizes; the process's resident
+  memory per env (the slope over N = 1024, 4096, 8192 envs stepped with random references: tables, state,
+  references, generators, a step's arrays), its peak, and the N that fits in 24 GB.
 * SB3 PPO learn steps/s end to end (one torch thread): the native env with the large-batch config, DummyVecEnv
   with the same n_envs and config, and DummyVecEnv with today's default config. Targets: >= 40,000 steps/s and
   >= 8x today's default in the same run.
@@ -261,25 +261,32 @@ def memory_per_env(n_envs: int = 4096) -> dict:
     return {"n_envs": n_envs, "state_bytes_per_env": state / n_envs, "table_bytes_per_env": tables / n_envs}
 
 
-def peak_rss_bytes(n_envs: int, steps: int = 200) -> int:
-    """Peak resident memory of a fresh interpreter that steps ``n_envs`` random-reference envs ``steps`` steps."""
-    code = (f"import resource, sys; sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r}); import bench_vector; "
-            f"v, a = bench_vector._steady_vec(bench_vector.ENV_ID, {n_envs}, True, None); "
+def resident_bytes(n_envs: int, steps: int = 200) -> dict:
+    """Resident memory of a fresh interpreter stepping ``n_envs`` random-reference envs: after, and at the peak."""
+    code = (f"import os, resource, sys; sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r}); "
+            f"import bench_vector; v, a = bench_vector._steady_vec(bench_vector.ENV_ID, {n_envs}, True, None); "
             f"exec('for k in range({steps}): v.step(a[k % 16])'); "  # a loop: keep no step's arrays
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
+            "now = int(open('/proc/self/statm').read().split()[1]) * os.sysconf('SC_PAGE_SIZE'); "
+            "print(now, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
     root = str(pathlib.Path(__file__).resolve().parent.parent)
     done = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": root}, cwd=root,
                           capture_output=True, text=True, check=True)
-    return int(done.stdout.strip().splitlines()[-1])
+    now, peak = map(int, done.stdout.strip().splitlines()[-1].split())
+    return {"resident": now, "peak": peak}
 
 
-def memory_capacity(small: int = 1024, large: int = 8192, budget: float = 24e9) -> dict:
-    """Resident bytes per env (the slope between two N) and the N that fits ``budget`` bytes."""
-    low, high = peak_rss_bytes(small), peak_rss_bytes(large)
-    per_env = (high - low) / (large - small)
-    base = low - per_env * small
-    return {"rss_bytes": {small: low, large: high}, "rss_bytes_per_env": per_env, "base_bytes": base,
-            "budget_bytes": budget, "n_envs_in_budget": int((budget - base) / per_env)}
+def memory_capacity(sizes=(1024, 4096, 8192), budget: float = 24e9) -> dict:
+    """Resident bytes per env (least-squares slope over ``sizes``) and the N whose peak fits ``budget`` bytes.
+
+    The slope is that of the memory held after stepping (tables, state, references, generators, a step's
+    arrays); the peak (the first reset's temporaries, in chunks of a fixed size) adds a fixed amount on top.
+    """
+    rows = {n: resident_bytes(n) for n in sizes}
+    n = np.array(sizes, dtype=float)
+    per_env, base = np.polyfit(n, [rows[k]["resident"] for k in sizes], 1)
+    extra = max(rows[k]["peak"] - rows[k]["resident"] for k in sizes)  # the largest transient seen
+    return {"bytes": rows, "resident_bytes_per_env": per_env, "base_bytes": base, "peak_extra_bytes": extra,
+            "budget_bytes": budget, "n_envs_in_budget": int((budget - base - extra) / per_env)}
 
 
 def ppo_steps_per_s(vec: str, n_envs: int, hp: dict, iterations: int, threads: int = 1) -> float:
@@ -383,8 +390,9 @@ def reset_sections(results: dict, args, scale: float) -> None:
           f"reference tables {m['table_bytes_per_env']:,.0f} B/env")
     if not args.quick:
         results["memory_capacity"] = cap = memory_capacity()
-        print(f"peak resident memory: {cap['rss_bytes_per_env'] / 1e3:,.1f} kB/env (N = 1024 to 8192), "
-              f"{cap['base_bytes'] / 1e6:,.0f} MB base: {cap['n_envs_in_budget']:,} envs in 24 GB")
+        print(f"resident memory: {cap['resident_bytes_per_env'] / 1e3:,.1f} kB/env (N = 1024 to 8192), "
+              f"{cap['base_bytes'] / 1e6:,.0f} MB base, peak {cap['peak_extra_bytes'] / 1e6:,.0f} MB above: "
+              f"{cap['n_envs_in_budget']:,} envs in 24 GB")
 
 
 def main() -> None:

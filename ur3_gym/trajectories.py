@@ -14,6 +14,7 @@ from __future__ import annotations
 import abc
 import contextlib
 import contextvars
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -219,8 +220,11 @@ def check_poses(T: np.ndarray, t: np.ndarray, dh: kin.DHTable, what: str = "refe
         )
 
 
-def _owner(cls: type, name: str) -> type | None:
-    return next((k for k in cls.__mro__ if name in vars(k)), None)
+@functools.cache
+def _batched_form(cls: type) -> bool:
+    """Whether ``cls`` samples by its own ``_held_positions``: it defines that, ``holds_orientation`` and ``sample``."""
+    owner = lambda name: next((k for k in cls.__mro__ if name in vars(k)), None)  # noqa: E731
+    return owner("poses") is Reference and owner("_held_positions") is owner("sample") is owner("holds_orientation")
 
 
 def batchable(reference: Reference) -> bool:
@@ -229,10 +233,7 @@ def batchable(reference: Reference) -> bool:
     That is, ``holds_orientation`` and ``_held_positions`` come from the class that defines its ``sample``, and
     ``poses`` is the base class's: a subclass that samples otherwise is sampled (and tabulated) on its own.
     """
-    cls = type(reference)
-    owner = _owner(cls, "sample")
-    return (_owner(cls, "poses") is Reference and _owner(cls, "_held_positions") is owner
-            and _owner(cls, "holds_orientation") is owner and reference.holds_orientation)
+    return _batched_form(type(reference)) and reference.holds_orientation
 
 
 def poses_of(references: list[Reference], t: np.ndarray) -> np.ndarray:
