@@ -13,12 +13,12 @@ Prints tables and writes ``benchmarks/results/vector.json``. Sections:
   the fixed reference, random references at the task's default duration and random references of 2 s (a reset
   every 50 steps), measured in turns (each repeat runs every configuration once, so that the machine's load
   drifts alike over all of them; best of ``--repeats``, the spread of the repeats printed as the noise). Each
-  random row gives its rate against the fixed reference's, the resets per step, the time spent resetting per
-  step and per reset, and the rest of the step against the fixed reference's whole step; each row also has the
-  rate in CPU time (the process's, which a shared machine's other work inflates much less than the wall
-  clock). Target: random at the default durations >= half the fixed rate. ``--baseline DIR`` runs the same
-  measurement on another checkout (``git worktree add DIR <commit>``) in the same turns: the old path against
-  the new.
+  random row gives its rate against the fixed reference's (the median over the turns of the ratio within a
+  turn), the resets per step, the time spent resetting per step and per reset, and the rest of the step
+  against the fixed reference's whole step; each row also has the rate in CPU time (the process's, which a
+  shared machine's other work inflates much less than the wall clock). Target: random at the default
+  durations >= half the fixed rate. ``--baseline DIR`` runs the same measurement on another checkout (``git
+  worktree add DIR <commit>``) in the same turns: the old path against the new.
 * reset: what a batched reset costs per env for batches of 1 to 256 envs (``TrackingCore.reset_envs``).
 * memory: bytes per env at N = 4096 (state, reference tables), from the arrays' sizes; the process's resident
   memory per env (the slope over N = 1024, 4096, 8192 envs stepped with random references: tables, state,
@@ -203,13 +203,17 @@ def random_reference_rates(n_envs: int, steps: int, repeats: int, baseline: str 
             cpu = [r[key]["cpu_steps_per_s"] for r in rounds]
             table[f"{name}|{key}"] = {**best, "spread": (max(rates) - min(rates)) / max(rates), "rates": rates,
                                       "cpu_steps_per_s": max(cpu), "cpu_spread": (max(cpu) - min(cpu)) / max(cpu)}
-    for name in checkouts:
+    for name, rounds in turns.items():
         for env_id in ur3_gym.ENV_IDS:
             fixed = table[f"{name}|{env_id}|fixed"]
             for config in RESET_CONFIGS:
                 row = table[f"{name}|{env_id}|{config}"]
-                row["x_fixed"] = row["steps_per_s"] / fixed["steps_per_s"]
-                row["cpu_x_fixed"] = row["cpu_steps_per_s"] / fixed["cpu_steps_per_s"]
+                # Against the fixed reference of the same turn (the same load, seconds apart): the median of turns.
+                for clock in ("steps_per_s", "cpu_steps_per_s"):
+                    ratios = [r[f"{env_id}|{config}"][clock] / r[f"{env_id}|fixed"][clock] for r in rounds]
+                    row[f"{clock}_x_fixed_turns"] = ratios
+                row["x_fixed"] = float(np.median(row["steps_per_s_x_fixed_turns"]))
+                row["cpu_x_fixed"] = float(np.median(row["cpu_steps_per_s_x_fixed_turns"]))
                 resets = row["resets_per_step"]
                 row["reset_us"] = row["reset_s_per_step"] / resets * 1e6 if resets else None
                 # What the rest of the step costs beside the fixed reference's (reading every env's own table).
@@ -218,6 +222,7 @@ def random_reference_rates(n_envs: int, steps: int, repeats: int, baseline: str 
 
 
 def print_reset_table(table: dict) -> None:
+    # x fixed: the median over the turns of the ratio to the fixed reference of the same turn.
     print(f"\n{'random references, N = 1024':<38} {'env-steps/s':>11} {'x fixed':>7} {'spread':>6} {'CPU':>11} "
           f"{'x fixed':>7} {'spread':>6} {'resets':>6} {'reset ms':>8} {'us per':>7} {'rest':>5}")
     print(f"{'(checkout | task | reference)':<38} {'(wall)':>11} {'':>7} {'':>6} {'env-steps/s':>11} {'':>7} "
@@ -263,11 +268,13 @@ def memory_per_env(n_envs: int = 4096) -> dict:
 
 def resident_bytes(n_envs: int, steps: int = 200) -> dict:
     """Resident memory of a fresh interpreter stepping ``n_envs`` random-reference envs: after, and at the peak."""
-    code = (f"import os, resource, sys; sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r}); "
+    code = (f"import os, sys; sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r}); "
             f"import bench_vector; v, a = bench_vector._steady_vec(bench_vector.ENV_ID, {n_envs}, True, None); "
             f"exec('for k in range({steps}): v.step(a[k % 16])'); "  # a loop: keep no step's arrays
             "now = int(open('/proc/self/statm').read().split()[1]) * os.sysconf('SC_PAGE_SIZE'); "
-            "print(now, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
+            # VmHWM, this process's own peak: ru_maxrss would keep the parent's, from before the exec.
+            "hwm = [line for line in open('/proc/self/status') if line.startswith('VmHWM')][0]; "
+            "print(now, int(hwm.split()[1]) * 1024)")
     root = str(pathlib.Path(__file__).resolve().parent.parent)
     done = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": root}, cwd=root,
                           capture_output=True, text=True, check=True)
