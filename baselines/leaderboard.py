@@ -10,7 +10,10 @@ Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinem
    test suite (``evaluate.py --suite test``: 100 references a task; ``--size`` / ``--pybullet-size`` K take the
    first K) into ``baselines/results/leaderboard/<sim>/`` (summary.json, episodes.csv,
    results.md and the per-reference plots of ``evaluate``). The agents were trained on the kinematic backend;
-   on PyBullet they run zero-shot.
+   on PyBullet they run zero-shot. The kinematic suites run as one batch of the native vector env, the
+   PyBullet ones in ``--workers`` processes (the records of the per-episode path, which ``--no-batch
+   --workers 1`` gives); with ``--ray`` or ``RAY_ADDRESS`` set, each (task, backend, policy) is a Ray remote
+   function instead (``ray_map``), on a local Ray or the cluster of ``RAY_ADDRESS``, as ``sweep.py`` trains.
 3. Writes ``baselines/results/leaderboard/leaderboard.json``: per task and backend one row per controller, and
    per agent kind a row for the seed chosen on the validation suite and, with several seeds, a row of the seeds
    pooled (each reference's metrics averaged over the seeds, then the suite statistics over the references, so
@@ -21,9 +24,9 @@ Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinem
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
+import os
 import pathlib
 import re
 import shutil
@@ -33,7 +36,9 @@ import numpy as np
 import yaml
 
 import ur3_gym
+from ur3_gym.cliutil import ArgumentParser, positive_int
 from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
 from ur3_gym.evaluation.stats import suite_statistics
 
@@ -48,6 +53,32 @@ CLASSICAL = (
 )
 ANCHOR = "clik-dls:gain=10,damping=0.05"  # goal 1 of the protocol compares the best agent with this one
 EPISODE_KEYS = ("rms_position_error_m", "rms_orientation_error_rad", "max_position_error_m", "success")
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def ray_map(fn, tasks: list) -> list:
+    """``[fn(task) for task in tasks]`` as Ray remote functions of one core each, the results in order.
+
+    On the cluster of ``RAY_ADDRESS`` when it is set (every node needs ur3_gym and the model files at the same
+    paths, e.g. on a shared file system), else on a local Ray instance (started here if none is running).
+
+    Raises:
+        ImportError: Ray is not installed.
+    """
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError('scoring on Ray needs Ray: pip install "ur3-gym[sweep]"') from err
+    if not ray.is_initialized():
+        # One thread for each pool of a task (torch's, BLAS's): a task has one core, as a sweep trial has its own.
+        runtime_env = {"env_vars": {name: "1" for name in _THREAD_VARIABLES}}
+        address = os.environ.get("RAY_ADDRESS")
+        if address:
+            ray.init(address=address, runtime_env=runtime_env)
+        else:
+            ray.init(include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
+    remote = ray.remote(num_cpus=1)(fn)
+    return ray.get([remote.remote(task) for task in tasks])
 
 
 def agent_kind(cfg: dict) -> str:
@@ -179,7 +210,8 @@ def _wins(agent: list[dict], controllers: list[list[dict]]) -> dict:
 
 
 def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pathlib.Path, size: int | None = None,
-          progress: bool = True) -> list[dict]:  # fmt: skip
+          progress: bool = True, batch: bool = True, workers: int | None = None, ray: bool = False
+          ) -> list[dict]:  # fmt: skip
     """Evaluate controllers and agents on the test suite; the leaderboard's rows, per task and backend.
 
     Args:
@@ -189,7 +221,12 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
         out: Folder of the evaluations (``OUT/<sim>/<env id>/``).
         size: Test references with the kinematic backend (default all).
         progress: Print each evaluation's progress.
+        batch: Kinematic suites as one batch of the native vector env (False: episode by episode).
+        workers: Processes for the PyBullet episodes (default the cores).
+        ray: Each (task, backend, policy) as a Ray remote function (``ray_map``), also when ``RAY_ADDRESS``
+            is set.
     """
+    map_tasks = ray_map if ray or os.environ.get("RAY_ADDRESS") else None
     rows = []
     env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(r["env_id"] == env_id for r in runs)]
     for sim in sims:
@@ -202,8 +239,8 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
             k = pybullet_size if sim == "pybullet" else size
             print(f"test suite: {env_id} ({sim}), {len(specs)} controllers and {len(mine)} agents", file=sys.stderr)
             records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=k,
-                               out=folder / env_id, plots=True, progress=progress,
-                               labels=plot_labels(mine))  # fmt: skip
+                               out=folder / env_id, plots=True, progress=progress, labels=plot_labels(mine),
+                               batch=batch, workers=workers, map_tasks=map_tasks)  # fmt: skip
             step = {r["policy"]: r["mean_step_time_s"] for r in records}
             episodes = _episodes(folder / env_id)
             for spec in specs:
@@ -424,7 +461,7 @@ def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
 
 def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
     """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="leaderboard.py", description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", default="runs/leaderboard", help="sweep folder (default runs/leaderboard)")
     parser.add_argument("--sim", nargs="+", default=["kinematic", "pybullet"], choices=["kinematic", "pybullet"])
     parser.add_argument("--pybullet-size", type=int, default=None,
@@ -433,6 +470,13 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     parser.add_argument("--env", nargs="+", default=None, metavar="ID",
                         help="score these tasks only (default every task); stored rows of (task, backend) pairs "
                              "not scored stay")  # fmt: skip
+    parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                        help=f"processes for the PyBullet episodes (default the cores, {default_workers()} here)")
+    parser.add_argument("--no-batch", action="store_true",
+                        help="kinematic suites episode by episode, not as one batch (the same rows, slower)")
+    parser.add_argument("--ray", action="store_true",
+                        help="each (task, backend, policy) as a Ray remote function: on the cluster of RAY_ADDRESS "
+                             "(also without --ray when it is set), else on a local Ray")  # fmt: skip
     parser.add_argument("--replot", action="store_true",
                         help="only draw the plots of the stored evaluations in OUT again, from their files (with "
                              "the agents' short labels); no run is needed")  # fmt: skip
@@ -453,7 +497,8 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     scored = [r for r in runs if args.env is None or r["env_id"] in args.env]
     if not scored:
         raise SystemExit(f"error: no finished runs of {args.env} in {sweep}")
-    rows = score(scored, args.sim, args.pybullet_size, out, args.size)
+    rows = score(scored, args.sim, args.pybullet_size, out, args.size, batch=not args.no_batch, workers=args.workers,
+                 ray=args.ray)  # fmt: skip
     stored = out / "leaderboard.json"
     pybullet_size = args.pybullet_size
     if stored.is_file():  # keep the stored rows of the (task, backend) pairs not scored now, in task order

@@ -1,38 +1,138 @@
 """A suite's references as one batch of the native vector env: every episode of a policy in one rollout.
 
 ``run_batch`` resets N kinematic envs on N user references at once (``options={"reference": [...]}``), asks
-the policy for the (N, 6) actions of the (N, obs) batch in one call (the CLIK laws are batched, SB3 agents take a
-batch in ``predict``) and records each env's time series until its episode ends, in the layout of
-``rollout.run_episode``; ``rollout.episode_metrics`` then scores each one as the per-episode path does.
-Env i is seeded with ``seed + i``, so a realism draw is the same as for a single env seeded so.
+the policy for the (N, 6) actions of the (N, obs) batch in one call (``batch_actions``) and records each env's
+time series until its episode ends, in the layout of ``rollout.run_episode``; ``rollout.episode_metrics`` then
+scores each one as the per-episode path does. Env i is reset with the i-th seed (``seed + i`` for an int), so
+a realism draw is the same as for a single env seeded so.
+
+The batch gives the per-episode path's episodes to rounding: the vector env follows the single env to about
+1e-15 (``ur3_gym.vector``), the batched laws the single-observation ones likewise, and the SB3 networks act on a
+batch row by row exactly as on one observation (``row_exact``), so no float32 rounding of a batched matrix
+product drives the episodes apart (``tests/test_batched_evaluation.py`` compares every record).
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
+import types
 
 import gymnasium as gym
 import numpy as np
 
-from ur3_gym.controllers import Controller, check_robot
+from ur3_gym import kinematics as kin
+from ur3_gym.controllers import AnalyticIK, Controller, check_robot
 from ur3_gym.observation import obs_slice
 
-__all__ = ["batch_actions", "make_batch_env", "run_batch"]
+__all__ = ["batch_actions", "make_batch_env", "row_exact", "run_batch", "run_policies"]
 
-_P_DES = obs_slice("desired_position")
+_Q = obs_slice("q")
+_P_NEXT = obs_slice("desired_position")
+_Q_NEXT = obs_slice("desired_quaternion")
+
+
+def _row_exact_linear(self, x):
+    """``nn.Linear.forward`` as one (1, K) x (K, M) product per row: the single-observation arithmetic."""
+    import torch
+
+    rows = x.reshape(-1, 1, x.shape[-1])
+    n = rows.shape[0]
+    weight = self.weight.T.expand(n, -1, -1)
+    if self.bias is None:
+        y = torch.bmm(rows, weight)
+    else:
+        y = torch.baddbmm(self.bias.expand(n, 1, -1), rows, weight)
+    return y.reshape(*x.shape[:-1], self.out_features)
+
+
+def _torch_modules(policy) -> list:
+    """The torch networks inside a policy: an SB3 model's ``policy``, a residual policy's model's; else none."""
+    found = []
+    for obj in (policy, getattr(policy, "model", None)):
+        net = getattr(obj, "policy", None)
+        if net is not None and hasattr(net, "modules"):
+            found.append(net)
+    return found
+
+
+@contextlib.contextmanager
+def row_exact(policy):
+    """Within the block, every ``torch.nn.Linear`` of the policy's networks multiplies a batch row by row.
+
+    A batched matrix product sums in another order than a one-row product (another BLAS kernel), so a batch
+    of observations would get actions differing from the single-observation ones in the last float32 bits;
+    through the closed loop they grow to 1e-6 of the errors, and a record would no longer equal the
+    per-episode path's. One (1, K) x (K, M) product per row (``torch.baddbmm`` over the batch) is the
+    single-observation arithmetic at a fraction of the cost of N calls of ``predict``. A policy without torch
+    networks is left as it is.
+    """
+    nets = _torch_modules(policy)
+    patched = []
+    try:
+        if nets:
+            from torch.nn import Linear
+
+            for module in (m for net in nets for m in net.modules()):
+                if isinstance(module, Linear) and "forward" not in vars(module):
+                    module.forward = types.MethodType(_row_exact_linear, module)
+                    patched.append(module)
+        yield policy
+    finally:
+        for module in patched:
+            del module.forward  # back to the class's forward
+
+
+def _analytic_ik_actions(ctrl: AnalyticIK, obs: np.ndarray) -> np.ndarray:
+    """``AnalyticIK``'s actions for a batch: one batched ``ik_closest``; an unreachable row holds still.
+
+    The law of ``AnalyticIK.joint_velocities`` row by row. ``ik_closest`` refuses a whole batch when one pose
+    has no solution, so a refused batch is halved until the unreachable rows stand alone (they get zero
+    velocity and count in ``unreachable_steps``, as one observation does).
+    """
+    obs = np.asarray(obs, dtype=float)
+    n = len(obs)
+    q = obs[:, _Q]
+    quat = obs[:, _Q_NEXT]
+    T = np.zeros((n, 4, 4))
+    T[:, 3, 3] = 1.0
+    T[:, :3, :3] = kin.rotation_from_quaternion(quat / np.linalg.norm(quat, axis=1, keepdims=True))
+    T[:, :3, 3] = obs[:, _P_NEXT]
+    qd = np.zeros((n, 6))
+    robot = ctrl.robot
+
+    def solve(idx: np.ndarray) -> None:
+        try:
+            target = kin.ik_closest(T[idx], q[idx], robot.dh, robot.q_min_array, robot.q_max_array)
+        except kin.UnreachablePoseError:
+            if len(idx) == 1:
+                ctrl.unreachable_steps += 1
+                return
+            half = len(idx) // 2
+            solve(idx[:half])
+            solve(idx[half:])
+            return
+        qd[idx] = (target - q[idx]) / ctrl.control_period
+
+    solve(np.arange(n))
+    return np.clip(qd / robot.qd_max_array, -1.0, 1.0).astype(np.float32)
 
 
 def batch_actions(policy, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
     """The policy's actions (N, 6) for a batch of observations (N, obs), in one call where the law allows.
 
     The CLIK laws (pinv, transpose, DLS, adaptive DLS) go through ``residual.base_actions`` (batched
-    Jacobians and solves), stateful controllers and SB3 models through their own batched ``predict``.
+    Jacobians and solves), the analytic IK through one batched ``ik_closest``, stateful controllers and SB3
+    models (pure or residual) through their own batched ``predict``, the networks row by row (``row_exact``).
     """
     from ur3_gym.residual import base_actions
 
     if isinstance(policy, Controller) and type(policy).predict is Controller.predict:
+        if isinstance(policy, AnalyticIK):
+            return _analytic_ik_actions(policy, obs)
         return base_actions(policy, obs)
-    action, _ = policy.predict(obs, state=None, episode_start=episode_start, deterministic=True)
+    with row_exact(policy):
+        action, _ = policy.predict(obs, state=None, episode_start=episode_start, deterministic=True)
     return np.asarray(action, dtype=np.float32).reshape(len(obs), 6)
 
 
@@ -43,81 +143,149 @@ def make_batch_env(env_id: str, num_envs: int, env_kwargs: dict) -> gym.vector.V
     return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
 
 
-def run_batch(venv, policy, poses, seed: int) -> list[dict[str, np.ndarray]]:
+def _step_time(timing_policy, obs: np.ndarray, start: bool) -> float:
+    """Seconds of one single-observation ``predict`` of ``timing_policy`` (its action is not used)."""
+    tic = time.perf_counter()
+    timing_policy.predict(obs, state=None, episode_start=np.array([start]), deterministic=True)
+    return time.perf_counter() - tic
+
+
+def run_batch(venv, policy, poses, seed: int | list[int], timing_policy=None) -> list[dict[str, np.ndarray]]:
     """Run one episode per reference, all at once; the episodes in ``rollout.run_episode``'s layout.
 
     Args:
         venv: A native vector env with one env per reference (``make_batch_env``).
         policy: An object with SB3's ``predict`` (a controller, a residual policy, an SB3 model).
         poses: N reference pose arrays ((n_steps + 1, 4, 4) each).
-        seed: Env i is reset with ``seed + i``.
+        seed: Env i is reset with ``seed + i``, or with ``seed[i]`` for a list of N seeds.
+        timing_policy: A second instance of the policy, or None. Given, each step times its
+            single-observation ``predict`` on one of the batch's observations (one still running) and records
+            that as every running episode's step time: the compute of one control step, what the per-episode
+            path measures. None: the batch's policy time over N (the amortised cost, far below the latency).
 
     Returns:
         N dicts of arrays: ``t``, ``q`` (true joints), ``position_error``, ``orientation_error``,
-        ``desired_position``, ``position``, ``reward``, ``step_time`` (the batch's policy time over N),
-        ``saturated``, ``joint_limit`` and ``terminated``.
+        ``desired_position``, ``position``, ``reward``, ``step_time``, ``saturated``, ``joint_limit`` and
+        ``terminated``.
+
+    Raises:
+        ValueError: ``poses`` or ``seed`` is not one per env, or the policy is built for another robot.
+    """
+    return run_policies(venv, [policy], poses, seed, [timing_policy])[0]
+
+
+def run_policies(venv, policies: list, poses, seed: int | list[int], timing_policies: list | None = None
+                 ) -> list[list[dict[str, np.ndarray]]]:  # fmt: skip
+    """``run_batch`` of P policies on the same N references in one vector env of P * N envs.
+
+    Env ``p * N + i`` is policy p's episode on reference i, reset with the i-th seed (every policy's episode i
+    with the same seed, as the per-episode path gives them). One env step of all P * N envs costs little more
+    than one of N (the step's fixed cost is paid once), which is most of what the batch saves on a suite.
+
+    Args:
+        venv: A native vector env of P * N envs (``make_batch_env``).
+        policies: P objects with SB3's ``predict``; each acts on its N rows of the batch in one call.
+        poses: N reference pose arrays ((n_steps + 1, 4, 4) each).
+        seed: Episode i is reset with ``seed + i``, or with ``seed[i]`` for a list of N seeds.
+        timing_policies: P second instances (or None each) for the step times (``run_batch``), or None.
+
+    Returns:
+        P lists of N episodes (``run_batch``'s dicts).
+
+    Raises:
+        ValueError: The env count is not P * N, ``seed`` is not one per reference, or a policy is built for
+            another robot.
     """
     base = venv.unwrapped
-    n = base.num_envs
-    if len(poses) != n:
-        raise ValueError(f"poses: expected {n} references (one per env), got {len(poses)}")
-    check_robot(policy, venv)
-    obs, info = venv.reset(seed=seed, options={"reference": list(poses)})
+    total, n_pol, n = base.num_envs, len(policies), len(poses)
+    if n_pol * n != total:
+        raise ValueError(f"poses: expected {total} // {n_pol} = {total / n_pol:g} references for {n_pol} "
+                         f"policies on {total} envs, got {n}")  # fmt: skip
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        seeds = [int(seed) + i for i in range(n)]
+    else:
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"seed: expected an int or {n} seeds (one per reference), got {len(seeds)}")
+    timing = list(timing_policies or [None] * n_pol)
+    for policy in policies:
+        check_robot(policy, venv)
+    references = list(poses) * n_pol
+    if total > 1:
+        # The vector env's table bank grows one slot at a time on a first reset (a copy of every table per
+        # env: quadratic in N, seconds at N = 500); resetting the last env alone first sizes it at once. The
+        # full reset below redraws that env from its own seed.
+        last = np.zeros(total, dtype=bool)
+        last[-1] = True
+        venv.reset(options={"reference": references, "reset_mask": last})
+    obs, info = venv.reset(seed=seeds * n_pol, options={"reference": references})
     steps = base.episode_steps
     length = int(steps.max())
+    # Every reference's desired positions padded to the longest episode (what the single env's info holds).
+    desired_p = np.empty((total, length + 1, 3))
+    for i, p in enumerate(references):
+        m = int(steps[i])
+        desired_p[i, : m + 1] = np.asarray(p)[: m + 1, :3, 3]
+        desired_p[i, m + 1 :] = desired_p[i, m]
     rows = {
-        "t": np.zeros((n, length + 1)),
-        "q": np.zeros((n, length + 1, 6)),
-        "position_error": np.zeros((n, length + 1)),
-        "orientation_error": np.zeros((n, length + 1)),
-        "desired_position": np.zeros((n, length + 1, 3)),
-        "position": np.zeros((n, length + 1, 3)),
+        "t": np.zeros((total, length + 1)),
+        "q": np.zeros((total, length + 1, 6)),
+        "position_error": np.zeros((total, length + 1)),
+        "orientation_error": np.zeros((total, length + 1)),
+        "desired_position": desired_p,
+        "position": np.zeros((total, length + 1, 3)),
     }
     per_step = {
-        "reward": np.zeros((n, length)),
-        "step_time": np.zeros((n, length)),
-        "saturated": np.zeros((n, length), dtype=bool),
-        "joint_limit": np.zeros((n, length), dtype=bool),
+        "reward": np.zeros((total, length)),
+        "step_time": np.zeros((total, length)),
+        "saturated": np.zeros((total, length), dtype=bool),
+        "joint_limit": np.zeros((total, length), dtype=bool),
     }
-    T_des0 = np.array([p[0] for p in poses])
 
-    def record(k: int, active: np.ndarray, info: dict, desired: np.ndarray) -> None:
+    def record(k: int, active: np.ndarray, info: dict) -> None:
         rows["t"][active, k] = info["time"][active]
         rows["q"][active, k] = info["q"][active]
         rows["position_error"][active, k] = info["position_error"][active]
         rows["orientation_error"][active, k] = info["orientation_error"][active]
-        rows["desired_position"][active, k] = desired[active]
         rows["position"][active, k] = info["actual_pose"][active, :3, 3]
 
-    record(0, np.ones(n, dtype=bool), info, T_des0[:, :3, 3])
-    ended_at = np.full(n, -1)
-    terminated = np.zeros(n, dtype=bool)
-    active = np.ones(n, dtype=bool)
-    start = np.ones(n, dtype=bool)
+    record(0, np.ones(total, dtype=bool), info)
+    ended_at = np.full(total, -1)
+    terminated = np.zeros(total, dtype=bool)
+    active = np.ones(total, dtype=bool)
+    start = np.ones(total, dtype=bool)
+    actions = np.zeros((total, 6), dtype=np.float32)
     k = 0
     while active.any():
-        tic = time.perf_counter()
-        actions = batch_actions(policy, obs, start)
-        elapsed = (time.perf_counter() - tic) / n
-        per_step["step_time"][active, k] = elapsed
+        for p, policy in enumerate(policies):
+            rows_p = slice(p * n, (p + 1) * n)
+            running = active[rows_p]
+            if not running.any():  # this policy's episodes are over: its rows only autoreset now
+                continue
+            tic = time.perf_counter()
+            actions[rows_p] = batch_actions(policy, obs[rows_p], start[rows_p])
+            elapsed = (time.perf_counter() - tic) / n
+            if timing[p] is not None:
+                j = p * n + int(np.argmax(running))  # the policy's first env still running
+                elapsed = _step_time(timing[p], obs[j], bool(start[j]))
+            per_step["step_time"][rows_p, k][running] = elapsed
         per_step["saturated"][active, k] = np.any(np.abs(actions) >= 1.0 - 1e-6, axis=1)[active]
+        # The envs that ended keep stepping (NEXT_STEP autoreset) in the batch; their rows are not recorded.
         obs, reward, term, trunc, info = venv.step(actions)
         k += 1
         per_step["reward"][active, k - 1] = reward[active]
         per_step["joint_limit"][active, k - 1] = info["joint_limit_violation"][active]
-        idx = np.minimum(k, steps)
-        desired = np.array([poses[i][idx[i], :3, 3] for i in range(n)])
-        record(k, active, info, desired)
+        record(k, active, info)
         done = (term | trunc) & active
         terminated |= term & active
         ended_at[done] = k
         active &= ~done
         start[:] = False
     episodes = []
-    for i in range(n):
+    for i in range(total):
         m = int(ended_at[i])
         ep = {key: value[i, : m + 1] for key, value in rows.items()}
         ep.update({key: value[i, :m] for key, value in per_step.items()})
         ep["terminated"] = np.asarray(bool(terminated[i]))
         episodes.append(ep)
-    return episodes
+    return [episodes[p * n : (p + 1) * n] for p in range(n_pol)]

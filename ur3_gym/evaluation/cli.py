@@ -10,6 +10,7 @@ import numpy as np
 
 import ur3_gym
 from ur3_gym.cliutil import SIMS, ArgumentParser, parse_env_kwargs, positive_int, resolve_sim, run_command
+from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES
 from ur3_gym.evaluation.reports import markdown_table
 from ur3_gym.evaluation.runner import check_reference, evaluate
@@ -65,6 +66,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write into --out even when it is another tool's folder (a train.py run, a sweep, a "
                    "leaderboard), adding the evaluation's files to its own")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                   help=f"worker processes for the PyBullet episodes (default the cores, {default_workers()} "
+                   "here; 1: in this process)")  # fmt: skip
+    p.add_argument("--no-batch", action="store_true",
+                   help="run a kinematic suite episode by episode instead of as one batch of the native vector "
+                   "env (the same records, slower)")  # fmt: skip
     return p
 
 
@@ -140,6 +147,8 @@ def _run(argv: list[str] | None) -> int:
         suites=args.suites or ("fixed",),
         suite_size=args.suite_size,
         overwrite=args.overwrite,
+        batch=not args.no_batch,
+        workers=args.workers,
     )
     print(markdown_table(records))
     print(f"wrote {args.out}/summary.json, episodes.csv, results.md, steps/{'' if args.no_plots else ', plots/'}")

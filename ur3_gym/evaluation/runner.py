@@ -5,6 +5,13 @@ benchmark reference, or random ones with ``randomize=True``), as the first relea
 ``test`` run one episode per held-out reference (reset seed ``seed + i`` for reference i), and their records
 add the suite statistics (``ur3_gym.evaluation.stats``: median, IQM and mean with 95 % bootstrap CIs) over all
 references and over the hard subset, and each episode row its reference's difficulty tags.
+
+How the episodes run (the records are the same either way, to rounding): on the kinematic backend a suite of
+user references (a held-out suite) is one batch of the native vector env, per policy
+(``ur3_gym.evaluation.batched``), reset with the seeds the per-episode path gives its episodes; on PyBullet
+the episodes run in worker processes (``ur3_gym.evaluation.parallel``); ``batch=False`` and ``workers=1``
+give the per-episode path, in this process. ``map_tasks`` hands each (env, backend, policy) task to another
+executor (a Ray cluster: ``baselines/leaderboard.py --ray``).
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ import importlib.metadata
 import pathlib
 import sys
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -20,6 +28,8 @@ import numpy as np
 
 import ur3_gym
 from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
+from ur3_gym.evaluation.batched import make_batch_env, run_policies
+from ur3_gym.evaluation.parallel import collect, default_workers, episode_pool, submit_episodes
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
 from ur3_gym.evaluation.reports import (
     check_out,
@@ -32,9 +42,9 @@ from ur3_gym.evaluation.reports import (
 )
 from ur3_gym.evaluation.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.evaluation.stats import suite_statistics
-from ur3_gym.suites import SUITE_VERSION, check_suite_name, suite_for_env
+from ur3_gym.suites import SUITE_SIZE, SUITE_VERSION, check_suite_name, suite_for_env
 
-__all__ = ["DEFAULT_SIMS", "evaluate", "versions", "check_reference"]
+__all__ = ["DEFAULT_SIMS", "evaluate", "versions", "check_reference", "run_task"]
 
 DEFAULT_SIMS = SIMS
 
@@ -117,9 +127,8 @@ def _suite_record(metrics, plan, seed) -> dict:
     return {"statistics": suite_statistics(metrics, seed), "hard": suite_statistics(hard, seed)}
 
 
-def _run_combination(env, env_id, sim, spec, policy, plan, suite_name):
-    """Episodes, their rows and the record of one policy on one suite."""
-    eps = [run_episode(env, policy, s, opts) for s, opts, _, _ in plan]
+def _run_combination(env, env_id, sim, spec, eps, plan, suite_name):
+    """The episode rows and the record of one policy's episodes on one suite."""
     metrics = [episode_metrics(ep, env) for ep in eps]
     rows = []
     for i, (m, (s, _, ref, tags)) in enumerate(zip(metrics, plan, strict=True)):
@@ -140,33 +149,106 @@ def _run_combination(env, env_id, sim, spec, policy, plan, suite_name):
     record = {"env_id": env_id, "sim": sim, "suite": suite_name, "policy": spec.text, **aggregate(eps, metrics)}
     if suite_name != "fixed":
         record.update(_suite_record(metrics, plan, 0))
-    return eps, rows, record
+    return rows, record
 
 
-def _evaluate_env(env_id, sim, specs, suites, run, progress):
-    """Records, episode rows and {suite: [(spec, first episode, all episodes' metrics)]} on one (env, backend)."""
+def _mode(sim: str, plan: list, run: dict, pool) -> str:
+    """How a plan's episodes run: "batch" (one vector env), "workers" (the pool) or "serial" (here, in turn).
+
+    Batched: the kinematic backend with a user reference for every episode (the held-out suites; ``fixed``
+    with ``reference``), whose desired poses the batch records from the references themselves; the env's
+    own references (drawn, or the fixed one) run one by one.
+    """
+    if sim == "kinematic" and run["batch"] and all(opts and "reference" in opts for _, opts, _, _ in plan):
+        return "batch"
+    if sim == "pybullet" and pool is not None:
+        return "workers"
+    return "serial"
+
+
+def _batch_episodes(env, env_id, kwargs, specs, policies, plan) -> tuple[list[list[dict]], float]:
+    """Every policy's episodes of ``plan`` as one batch (``run_policies``), and the seconds it took a policy."""
+    tic = time.perf_counter()
+    # A second instance of each policy times single observations: the step times stay the per-step compute
+    # (what the per-episode path records), not the batch's cost over N.
+    twins = [make_policy(spec, env) for spec in specs]
+    references = [opts["reference"] for _, opts, _, _ in plan]
+    venv = make_batch_env(env_id, len(specs) * len(plan), kwargs)
+    try:
+        episodes = run_policies(venv, policies, references, [s for s, *_ in plan], twins)
+    finally:
+        venv.close()
+    return episodes, (time.perf_counter() - tic) / len(specs)
+
+
+def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
+    """Records, episode rows, {suite: [(spec, first episode, rows)]} and seconds a record on one (env, backend)."""
     kwargs = {"sim": sim, **run["env_kwargs"]}
     resolved = resolved_env_kwargs(env_id, kwargs)
-    records, rows, per_suite = [], [], {name: [] for name in suites}
+    records, rows, per_suite, seconds = [], [], {name: [] for name in suites}, []
     env = gym.make(env_id, **kwargs)
+    futures = {}
     try:
         plans = {
             name: _episode_plan(env, name, run["episodes"], run["seed"], run["options"], run["suite_size"])
             for name in suites
         }
-        for spec in specs:
-            policy = make_policy(spec, env)
+        modes = {name: _mode(sim, plans[name], run, pool) for name in suites}
+        # Every worker task first, so that the workers run while the results are read in order.
+        for i, spec in enumerate(specs):
+            for name in suites:
+                if modes[name] == "workers":
+                    futures[i, name] = submit_episodes(pool, run["workers"], env_id, kwargs, spec, plans[name])
+        policies: dict[int, object] = {}
+
+        def policy(i):
+            if i not in policies:
+                policies[i] = make_policy(specs[i], env)
+            return policies[i]
+
+        batched = {}  # suite -> (every policy's episodes, seconds a policy)
+        for name in suites:
+            if modes[name] == "batch":
+                mine = [policy(i) for i in range(len(specs))]
+                batched[name] = _batch_episodes(env, env_id, kwargs, specs, mine, plans[name])
+        for i, spec in enumerate(specs):
             for name in suites:
                 tic = time.perf_counter()
-                eps, new_rows, record = _run_combination(env, env_id, sim, spec, policy, plans[name], name)
+                plan = plans[name]
+                if modes[name] == "workers":
+                    eps = collect(futures.pop((i, name)))
+                elif modes[name] == "batch":
+                    eps, tic = batched[name][0][i], tic - batched[name][1]
+                else:
+                    eps = [run_episode(env, policy(i), s, opts) for s, opts, _, _ in plan]
+                new_rows, record = _run_combination(env, env_id, sim, spec, eps, plan, name)
                 record["env_kwargs"] = resolved
                 records.append(record)
                 rows += new_rows
                 per_suite[name].append((spec, eps[0], new_rows))
-                progress.report(env_id, sim, spec, record, time.perf_counter() - tic)
+                seconds.append(time.perf_counter() - tic)
+                if progress is not None:
+                    progress.report(env_id, sim, spec, record, seconds[-1])
     finally:
+        for pending in futures.values():  # a failure: the queued tasks are not run
+            for future in pending:
+                future.cancel()
         env.close()
-    return records, rows, per_suite
+    return records, rows, per_suite, seconds
+
+
+def run_task(task: tuple) -> tuple:
+    """One (env id, backend, policies) task of ``evaluate``: what its ``map_tasks`` runs elsewhere.
+
+    Args:
+        task: ``(env_id, sim, specs, suites, run)`` as ``evaluate`` builds them (``run``: episodes, seed, env
+            kwargs, reset options, suite size, batch; its episodes run here, in this process).
+
+    Returns:
+        ``(records, episode rows, {suite: [(spec, first episode, rows)]}, seconds a record)``.
+    """
+    env_id, sim, specs, suites, run = task
+    return _evaluate_env(env_id, sim, specs, suites, run, None)
 
 
 def _check_suites(suites, suite_size, reference) -> tuple[str, ...]:
@@ -178,6 +260,59 @@ def _check_suites(suites, suite_size, reference) -> tuple[str, ...]:
     if suite_size is not None and suite_size < 1:
         raise ValueError(f"suite_size: expected at least 1, got {suite_size}")
     return suites
+
+
+def _check_workers(workers) -> int:
+    if workers is None:
+        return default_workers()
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers: expected a whole number of processes, at least 1, got {workers!r}")
+    return int(workers)
+
+
+def _pool_size(env_ids, sims, specs, suites, run) -> int:
+    """Worker processes worth starting: one per PyBullet task (a policy's chunk of a plan), at most ``workers``."""
+    if "pybullet" not in sims or run["workers"] < 2:
+        return 0
+    size = run["suite_size"] or SUITE_SIZE
+    chunks = sum(min(run["workers"], run["episodes"] if name == "fixed" else size) for name in suites)
+    tasks = len(env_ids) * len(specs) * chunks
+    return min(run["workers"], tasks) if tasks > 1 else 0
+
+
+def _run_here(env_ids, sims, specs, suites, run, progress) -> list:
+    """[(env id, sim, records, rows, per suite)] of every (env, backend), PyBullet's episodes in the workers."""
+    n = _pool_size(env_ids, sims, specs, suites, run)
+    pool = episode_pool(n) if n else None
+    try:
+        return [(env_id, sim, *_evaluate_env(env_id, sim, specs, suites, run, progress, pool)[:3])
+                for env_id in env_ids for sim in sims]  # fmt: skip
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+
+
+def _run_mapped(map_tasks, env_ids, sims, specs, suites, run, progress) -> list:
+    """``_run_here``'s results from one ``run_task`` per (env, backend, policy), run by ``map_tasks``."""
+    # Model paths made absolute: a task may run in another working folder (a Ray worker's); the spec text,
+    # which the records and files name, stays as given.
+    moved = [PolicySpec(s.text, s.name, s.args, s.path.resolve() if s.path else None) for s in specs]
+    keys = [(env_id, sim, i) for env_id in env_ids for sim in sims for i in range(len(specs))]
+    tasks = [(env_id, sim, (moved[i],), suites, {**run, "workers": 1}) for env_id, sim, i in keys]
+    outputs = list(map_tasks(run_task, tasks))
+    if len(outputs) != len(tasks):
+        raise RuntimeError(f"map_tasks: expected {len(tasks)} results, one per task, got {len(outputs)}")
+    merged = {}
+    for (env_id, sim, i), (recs, rows, per_suite, seconds) in zip(keys, outputs, strict=True):
+        _, _, all_recs, all_rows, all_suites = merged.setdefault(
+            (env_id, sim), (env_id, sim, [], [], {name: [] for name in suites}))  # fmt: skip
+        all_recs += recs
+        all_rows += rows
+        for name, entries in per_suite.items():
+            all_suites[name] += [(specs[i], ep, r) for _, ep, r in entries]
+        for record, sec in zip(recs, seconds, strict=True):
+            progress.report(env_id, sim, specs[i], record, sec)
+    return list(merged.values())
 
 
 def _check_labels(labels, specs) -> dict[str, str]:
@@ -210,6 +345,9 @@ def evaluate(
     suite_size: int | None = None,
     overwrite: bool = False,
     labels: dict[str, str] | None = None,
+    batch: bool = True,
+    workers: int | None = None,
+    map_tasks: Callable[[Callable, list], Iterable] | None = None,
 ) -> list[dict]:
     """Evaluate policies on environments, backends and reference suites; write the result files.
 
@@ -239,14 +377,24 @@ def evaluate(
         labels: How the plots name a policy, by its spec text (e.g. ``{"ppo:runs/x/best_model.zip": "PPO
             pure s0"}``); default the spec text. Recorded in ``summary.json``; the tables and files keep the
             spec text.
+        batch: Run a suite of user references on the kinematic backend (the held-out suites, and ``fixed``
+            with ``reference``) as one batch of the native vector env (``ur3_gym.evaluation.batched``): the
+            per-episode path's records, to rounding, in a fraction of the time. False: one episode after
+            the other (the per-episode path).
+        workers: Worker processes for the PyBullet episodes (``ur3_gym.evaluation.parallel``: one env each,
+            each policy's episodes split by reference); default ``os.cpu_count()``; 1: in this process. The
+            records are a serial run's.
+        map_tasks: A ``map(fn, tasks)`` that runs ``fn`` (``run_task``) on each (env id, backend, policy)
+            task elsewhere and returns the results in order (``baselines/leaderboard.py``'s Ray map); the
+            report is written here. Default: every task here (PyBullet in the ``workers``).
 
     Returns:
         One record per (environment, backend, policy, suite), with the resolved env kwargs; held-out suites'
         records add ``statistics`` and ``hard`` (``ur3_gym.evaluation.stats.suite_statistics``).
 
     Raises:
-        ValueError: Unknown env id, policy, env kwarg, backend or suite, bad ``episodes``, ``suite_size`` or
-            ``reference``, or an ``out`` that cannot take the report.
+        ValueError: Unknown env id, policy, env kwarg, backend or suite, bad ``episodes``, ``suite_size``,
+            ``workers`` or ``reference``, or an ``out`` that cannot take the report.
         OSError: Writing the report failed at the end (the message names ``--out``).
     """
     env_ids = list(env_ids or ur3_gym.ENV_IDS)
@@ -260,6 +408,7 @@ def evaluate(
         raise ValueError(f"episodes: expected at least 1, got {episodes}")
     suites = _check_suites(suites, suite_size, reference)
     labels = _check_labels(labels, specs)
+    workers = _check_workers(workers)
     options = None
     if reference is not None:
         reference = check_reference(reference)
@@ -281,13 +430,17 @@ def evaluate(
         "suite_size": suite_size,
         "suite_versions": {env_id: SUITE_VERSION.get(env_id) for env_id in env_ids},
         "labels": labels,
+        "batch": bool(batch),
+        "workers": workers,
         "versions": versions(),
     }
-    run = {"episodes": episodes, "seed": seed, "env_kwargs": env_kwargs, "options": options, "suite_size": suite_size}
+    run = {"episodes": episodes, "seed": seed, "env_kwargs": env_kwargs, "options": options, "suite_size": suite_size,
+           "batch": bool(batch), "workers": workers}  # fmt: skip
     progress_ = _Progress(len(env_ids) * len(sims) * len(specs) * len(suites), progress)
-    results = [
-        (env_id, sim, *_evaluate_env(env_id, sim, specs, suites, run, progress_)) for env_id in env_ids for sim in sims
-    ]
+    if map_tasks is None:
+        results = _run_here(env_ids, sims, specs, suites, run, progress_)
+    else:
+        results = _run_mapped(map_tasks, env_ids, sims, specs, suites, run, progress_)
     records = [r for _, _, recs, _, _ in results for r in recs]
     if out is not None:
         with staged_report(out) as folder:

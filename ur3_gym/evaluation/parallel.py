@@ -1,0 +1,80 @@
+"""PyBullet episodes in worker processes: one env per worker, a policy's episodes split by reference.
+
+``episode_pool(workers)`` is a ``concurrent.futures.ProcessPoolExecutor`` of the spawn context: PyBullet's
+clients do not survive a fork (the child would share the parent's physics server connection), so each worker
+is a fresh interpreter that makes its own env. ``submit_episodes`` cuts one (policy, suite) plan into
+contiguous chunks of references, one task each; ``collect`` gathers their episodes back in plan order. An
+episode depends only on its reset seed and options (a PyBullet env's reset rebuilds its state), so any split
+gives the serial run's episodes, bit for bit.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+
+from ur3_gym.evaluation.policies import PolicySpec, make_policy
+from ur3_gym.evaluation.rollout import run_episode
+
+__all__ = ["collect", "default_workers", "episode_pool", "submit_episodes"]
+
+# The worker's env and policies: made on its first task, kept while the tasks are of the same env.
+_WORKER: dict = {"key": None, "env": None, "policies": {}}
+
+
+def default_workers() -> int:
+    """The default number of worker processes: the machine's cores (``os.cpu_count()``, at least 1)."""
+    return max(1, os.cpu_count() or 1)
+
+
+def _init_worker() -> None:
+    # One thread per worker for torch's pools (read when an SB3 model first imports torch): the workers
+    # share the cores, and a pool of threads in each would only contend.
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[name] = "1"
+
+
+def episode_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+    """A pool of ``workers`` spawned processes for ``submit_episodes``."""
+    return concurrent.futures.ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
+    )
+
+
+def _worker_episodes(env_id: str, kwargs: dict, spec: PolicySpec, plan: list) -> list[dict]:
+    """The episodes of ``plan`` ([(seed, options, ...)]) of one policy on the worker's env of ``env_id``."""
+    import gymnasium as gym
+
+    key = (env_id, repr(sorted(kwargs.items())))
+    if _WORKER["key"] != key:  # one env per worker: the previous task's env goes first
+        if _WORKER["env"] is not None:
+            _WORKER["env"].close()
+        _WORKER.update(key=None, env=None, policies={})  # a failed make below leaves no stale env
+        _WORKER.update(key=key, env=gym.make(env_id, **kwargs))
+    env, policies = _WORKER["env"], _WORKER["policies"]
+    if spec.text not in policies:
+        policies[spec.text] = make_policy(spec, env)
+    return [run_episode(env, policies[spec.text], seed, options) for seed, options, *_ in plan]
+
+
+def _chunks(plan: list, n: int) -> list[list]:
+    """``plan`` cut into at most ``n`` contiguous chunks of nearly equal length."""
+    n = max(1, min(n, len(plan)))
+    size, extra = divmod(len(plan), n)
+    out, start = [], 0
+    for i in range(n):
+        stop = start + size + (i < extra)
+        out.append(plan[start:stop])
+        start = stop
+    return out
+
+
+def submit_episodes(pool, workers: int, env_id: str, kwargs: dict, spec: PolicySpec, plan: list) -> list:
+    """Futures of one policy's episodes on ``plan``, in ``workers`` chunks of references (``collect`` them)."""
+    return [pool.submit(_worker_episodes, env_id, kwargs, spec, chunk) for chunk in _chunks(plan, workers)]
+
+
+def collect(futures: list) -> list[dict]:
+    """The episodes of ``submit_episodes``' futures, in plan order (a worker's exception is raised here)."""
+    return [ep for future in futures for ep in future.result()]
