@@ -53,9 +53,15 @@ def _worker_episodes(env_id: str, kwargs: dict, spec: PolicySpec, plan: list) ->
         _WORKER.update(key=None, env=None, policies={})  # a failed make below leaves no stale env
         _WORKER.update(key=key, env=gym.make(env_id, **kwargs))
     env, policies = _WORKER["env"], _WORKER["policies"]
-    if spec.text not in policies:
-        policies[spec.text] = make_policy(spec, env)
-    return [run_episode(env, policies[spec.text], seed, options) for seed, options, *_ in plan]
+    try:
+        if spec.text not in policies:
+            policies[spec.text] = make_policy(spec, env)
+        return [run_episode(env, policies[spec.text], seed, options) for seed, options, *_ in plan]
+    except Exception:
+        # An env whose reset or step failed may be half reset: the worker's next task makes a fresh one.
+        env.close()
+        _WORKER.update(key=None, env=None, policies={})
+        raise
 
 
 def _chunks(plan: list, n: int) -> list[list]:
@@ -76,5 +82,17 @@ def submit_episodes(pool, workers: int, env_id: str, kwargs: dict, spec: PolicyS
 
 
 def collect(futures: list) -> list[dict]:
-    """The episodes of ``submit_episodes``' futures, in plan order (a worker's exception is raised here)."""
-    return [ep for future in futures for ep in future.result()]
+    """The episodes of ``submit_episodes``' futures, in plan order (a worker's exception is raised here).
+
+    Raises:
+        RuntimeError: A worker process died; most often a script without the ``if __name__ == "__main__":``
+            guard, which every spawned worker imports again.
+    """
+    try:
+        return [ep for future in futures for ep in future.result()]
+    except concurrent.futures.process.BrokenProcessPool as err:
+        raise RuntimeError(
+            "a PyBullet worker process died before it finished its episodes; a script that calls evaluate() "
+            "must run it under `if __name__ == '__main__':` (the workers are spawned and import the main module "
+            "again), or pass workers=1 (--workers 1) to run the episodes in this process"
+        ) from err

@@ -262,28 +262,34 @@ def _check_suites(suites, suite_size, reference) -> tuple[str, ...]:
     return suites
 
 
-def _check_workers(workers) -> int:
-    if workers is None:
-        return default_workers()
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+# A spawned worker takes about 2 s to start (its imports and env): below this many PyBullet episodes a worker
+# the default runs them here, where a short evaluation (the default one: 24 episodes) is faster.
+MIN_EPISODES_PER_WORKER = 16
+
+
+def _check_workers(workers) -> int | None:
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
+                                or workers < 1):  # fmt: skip
         raise ValueError(f"workers: expected a whole number of processes, at least 1, got {workers!r}")
-    return int(workers)
+    return None if workers is None else int(workers)
 
 
-def _pool_size(env_ids, sims, specs, suites, run) -> int:
-    """Worker processes worth starting: one per PyBullet task (a policy's chunk of a plan), at most ``workers``."""
-    if "pybullet" not in sims or run["workers"] < 2:
+def _pool_size(env_ids, sims, specs, suites, run, workers: int | None) -> int:
+    """Worker processes to start for the PyBullet episodes; 0: run them in this process."""
+    if "pybullet" not in sims:
         return 0
     size = run["suite_size"] or SUITE_SIZE
-    chunks = sum(min(run["workers"], run["episodes"] if name == "fixed" else size) for name in suites)
-    tasks = len(env_ids) * len(specs) * chunks
-    return min(run["workers"], tasks) if tasks > 1 else 0
+    episodes = len(env_ids) * len(specs) * sum(run["episodes"] if name == "fixed" else size for name in suites)
+    if workers is None:  # the default: the cores, where the work pays for starting them
+        n = min(default_workers(), episodes // MIN_EPISODES_PER_WORKER)
+    else:
+        n = min(workers, episodes)
+    return n if n >= 2 else 0
 
 
 def _run_here(env_ids, sims, specs, suites, run, progress) -> list:
     """[(env id, sim, records, rows, per suite)] of every (env, backend), PyBullet's episodes in the workers."""
-    n = _pool_size(env_ids, sims, specs, suites, run)
-    pool = episode_pool(n) if n else None
+    pool = episode_pool(run["workers"]) if run["workers"] > 1 else None
     try:
         return [(env_id, sim, *_evaluate_env(env_id, sim, specs, suites, run, progress, pool)[:3])
                 for env_id in env_ids for sim in sims]  # fmt: skip
@@ -382,8 +388,11 @@ def evaluate(
             per-episode path's records, to rounding, in a fraction of the time. False: one episode after
             the other (the per-episode path).
         workers: Worker processes for the PyBullet episodes (``ur3_gym.evaluation.parallel``: one env each,
-            each policy's episodes split by reference); default ``os.cpu_count()``; 1: in this process. The
-            records are a serial run's.
+            each policy's episodes split by reference); 1: in this process. Default ``os.cpu_count()`` when
+            there are at least ``MIN_EPISODES_PER_WORKER`` PyBullet episodes a worker (fewer run here, where a
+            worker's start would cost more than it saves). The records are a serial run's. The workers are
+            spawned and import the main module again: a script that calls ``evaluate`` with PyBullet
+            workers must do it under ``if __name__ == "__main__":``.
         map_tasks: A ``map(fn, tasks)`` that runs ``fn`` (``run_task``) on each (env id, backend, policy)
             task elsewhere and returns the results in order (``baselines/leaderboard.py``'s Ray map); the
             report is written here. Default: every task here (PyBullet in the ``workers``).
@@ -431,11 +440,13 @@ def evaluate(
         "suite_versions": {env_id: SUITE_VERSION.get(env_id) for env_id in env_ids},
         "labels": labels,
         "batch": bool(batch),
-        "workers": workers,
         "versions": versions(),
     }
     run = {"episodes": episodes, "seed": seed, "env_kwargs": env_kwargs, "options": options, "suite_size": suite_size,
-           "batch": bool(batch), "workers": workers}  # fmt: skip
+           "batch": bool(batch)}  # fmt: skip
+    # Processes for PyBullet's episodes (1: this one); a mapped task runs its own episodes in its process.
+    run["workers"] = 1 if map_tasks is not None else max(1, _pool_size(env_ids, sims, specs, suites, run, workers))
+    suite["workers"] = run["workers"]
     progress_ = _Progress(len(env_ids) * len(sims) * len(specs) * len(suites), progress)
     if map_tasks is None:
         results = _run_here(env_ids, sims, specs, suites, run, progress_)
