@@ -217,21 +217,28 @@ def main() -> None:
     parser.add_argument("--pybullet-size", type=int, default=10,
                         help="references a task of the PyBullet leaderboard check (default 10; 0: skip it)")
     parser.add_argument("--workers", type=int, default=None, help="PyBullet worker processes (default the cores)")
+    parser.add_argument("--skip-kinematic-leaderboard", action="store_true",
+                        help="with --leaderboard, check the PyBullet backend only")
+    parser.add_argument("--skip-speed", action="store_true", help="skip the classical and PPO sections")
     args = parser.parse_args()
     torch.set_num_threads(1)  # as the leaderboard scores: one observation at a time gains nothing from more
     env_ids = list(ur3_gym.ENV_IDS)
     _warm(env_ids, args.size)
     results: dict = {"size": args.size or SUITE_SIZE, "torch_threads": 1, "sections": []}
-    results["sections"].append(speed_section("classical", env_ids, lambda env_id: list(LB.CLASSICAL), args.size, 10))
-    print(_table(results["sections"]), flush=True)
-    if not args.skip_ppo:
+    if not args.skip_speed:
+        results["sections"].append(speed_section("classical", env_ids, lambda env_id: list(LB.CLASSICAL), args.size,
+                                                 10))  # fmt: skip
+        print(_table(results["sections"]), flush=True)
+    if not (args.skip_ppo or args.skip_speed):
         def with_ppo(env_id):
             return [*LB.CLASSICAL, f"ppo:{MODELS / f'{env_id}_ppo_pure.zip'}"]
 
         results["sections"].append(speed_section("classical + PPO", env_ids, with_ppo, args.size, 5))
     print(_table(results["sections"]))
     if args.leaderboard:
-        results["leaderboard"] = [leaderboard_section("kinematic", args.size, args.workers)]
+        results["leaderboard"] = []
+        if not args.skip_kinematic_leaderboard:
+            results["leaderboard"].append(leaderboard_section("kinematic", args.size, args.workers))
         if args.pybullet_size:
             results["leaderboard"].append(leaderboard_section("pybullet", args.pybullet_size, args.workers))
         for lb in results["leaderboard"]:
@@ -243,8 +250,9 @@ def main() -> None:
                 print(f"  {env_id} {key}: {n} mismatches, max rel diff {worst:.1e}")
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
-    (out / "evaluation.json").write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {out / 'evaluation.json'}")
+    name = "evaluation.json" if results["sections"] else "evaluation_leaderboard.json"
+    (out / name).write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {out / name}")
 
 
 if __name__ == "__main__":

@@ -215,3 +215,51 @@ def test_plot_labels_are_algorithm_kind_and_seed():
     # The same kind and seed twice (two sweeps' folders): the run's folder says which.
     twins = [run("ppo pure", 0), {**run("ppo pure", 0), "run": "other", "path": "runs/other"}]
     assert list(lb.plot_labels(twins).values()) == ["PPO pure s0 (ppo_ppo-pure_0)", "PPO pure s0 (other)"]
+
+
+def _flat(rows: list[dict]) -> dict:
+    """The leaderboard rows as {path: value}, without the measured step times."""
+    out = {}
+
+    def walk(x, path):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                if k != "mean_step_time_s":
+                    walk(v, f"{path}.{k}")
+        elif isinstance(x, list):
+            for i, v in enumerate(x):
+                walk(v, f"{path}[{i}]")
+        else:
+            out[path] = x
+
+    walk(rows, "")
+    return out
+
+
+def test_ray_tasks_batched_and_per_episode_scoring_give_the_same_rows(board, tmp_path):
+    """Scoring on Ray (a local instance: one remote task per task, backend and policy), batched (the default)
+    and episode by episode: the same leaderboard rows (Ray and batched exactly, per episode to rounding)."""
+    ray = pytest.importorskip("ray")
+    lb, tmp, _ = board
+    runs = lb.finished_runs(tmp / "sweep")
+    local = lb.score(runs, ["kinematic"], None, tmp_path / "local", size=2, progress=False)
+    serial = lb.score(runs, ["kinematic"], None, tmp_path / "serial", size=2, progress=False, batch=False)
+    try:
+        on_ray = lb.score(runs, ["kinematic"], None, tmp_path / "ray", size=2, progress=False, ray=True)
+    finally:
+        ray.shutdown()
+    assert _flat(on_ray) == _flat(local)
+    flat_serial = _flat(serial)
+    assert flat_serial.keys() == _flat(local).keys() and len(local) == len(lb.CLASSICAL) + 2
+    for key, value in _flat(local).items():
+        if isinstance(value, float):
+            assert value == pytest.approx(flat_serial[key], rel=1e-6, abs=1e-12), key
+        else:
+            assert value == flat_serial[key], key
+    # The Ray run wrote the evaluation's files here, as a local one does (the step times aside).
+    def episodes(folder):
+        with (folder / "kinematic" / ENV / "episodes.csv").open() as f:
+            return [{k: v for k, v in r.items() if "step_time" not in k} for r in csv.DictReader(f)]
+
+    assert episodes(tmp_path / "ray") == episodes(tmp_path / "local")
+    assert len(episodes(tmp_path / "ray")) == 2 * (len(lb.CLASSICAL) + 2)

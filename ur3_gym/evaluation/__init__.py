@@ -20,8 +20,14 @@ Success (documented threshold): an episode succeeds when it reaches the end of t
 termination and its position and orientation errors stay within the environment's
 ``success_position_threshold`` (5 mm) and ``success_orientation_threshold`` (5 deg) at every step.
 
-Modules: ``policies`` (specs and policies), ``rollout`` (episodes and metrics), ``reports`` (Markdown, CSV,
-plots, all-or-nothing writing), ``runner`` (``evaluate``), ``cli`` (``main``).
+How the episodes run: a suite of user references on the kinematic backend (``--suite validation|test``) as one
+batch of the native vector env, every policy of a task in it (``batched``); PyBullet's episodes in worker
+processes (``parallel``); the records are the per-episode path's either way (``evaluate(batch=False,
+workers=1)``, ``--no-batch --workers 1``).
+
+Modules: ``policies`` (specs and policies), ``rollout`` (episodes and metrics), ``batched`` (suites as one
+vector env), ``parallel`` (PyBullet worker processes), ``reports`` (Markdown, CSV, plots, all-or-nothing
+writing), ``runner`` (``evaluate``), ``cli`` (``main``).
 """
 
 from ur3_gym.cliutil import check_env_id, did_you_mean, parse_env_kwargs

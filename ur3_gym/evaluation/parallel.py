@@ -1,8 +1,11 @@
 """PyBullet episodes in worker processes: one env per worker, a policy's episodes split by reference.
 
-``episode_pool(workers)`` is a ``concurrent.futures.ProcessPoolExecutor`` of the spawn context: PyBullet's
-clients do not survive a fork (the child would share the parent's physics server connection), so each worker
-is a fresh interpreter that makes its own env. ``submit_episodes`` cuts one (policy, suite) plan into
+``episode_pool(workers)`` is a ``concurrent.futures.ProcessPoolExecutor`` of the forkserver context (spawn
+where there is none, on Windows): PyBullet's clients do not survive a fork (the child would share the parent's
+physics server connection), so no worker is forked from the caller. The fork server is a fresh interpreter
+that imports this module (numpy, gymnasium, PyBullet's module, ur3_gym) and the main module once, with no
+PyBullet client, and forks each worker from that: a worker starts in milliseconds instead of an
+interpreter's import time, and makes its own env. ``submit_episodes`` cuts one (policy, suite) plan into
 contiguous chunks of references, one task each; ``collect`` gathers their episodes back in plan order. An
 episode depends only on its reset seed and options (a PyBullet env's reset rebuilds its state), so any split
 gives the serial run's episodes, bit for bit.
@@ -13,6 +16,7 @@ from __future__ import annotations
 import concurrent.futures
 import multiprocessing
 import os
+import sys
 
 from ur3_gym.evaluation.policies import PolicySpec, make_policy
 from ur3_gym.evaluation.rollout import run_episode
@@ -29,17 +33,28 @@ def default_workers() -> int:
 
 
 def _init_worker() -> None:
-    # One thread per worker for torch's pools (read when an SB3 model first imports torch): the workers
-    # share the cores, and a pool of threads in each would only contend.
+    # One thread per worker for torch's pools: the workers share the cores, and a pool of threads in each
+    # would only contend (an SB3 agent ran 1.7x slower in two workers of two threads than in this process).
+    # torch reads the variables when it is imported; the main module may have imported it already.
     for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[name] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def _context():
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    # What the server imports once for every worker (read when it starts, the first pool's first worker).
+    context.set_forkserver_preload(["__main__", __name__])
+    return context
 
 
 def episode_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
-    """A pool of ``workers`` spawned processes for ``submit_episodes``."""
-    return concurrent.futures.ProcessPoolExecutor(
-        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
-    )
+    """A pool of ``workers`` processes (forked from a fork server, or spawned) for ``submit_episodes``."""
+    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=_context(),
+                                                  initializer=_init_worker)  # fmt: skip
 
 
 def _worker_episodes(env_id: str, kwargs: dict, spec: PolicySpec, plan: list) -> list[dict]:

@@ -7,7 +7,7 @@ add the suite statistics (``ur3_gym.evaluation.stats``: median, IQM and mean wit
 references and over the hard subset, and each episode row its reference's difficulty tags.
 
 How the episodes run (the records are the same either way, to rounding): on the kinematic backend a suite of
-user references (a held-out suite) is one batch of the native vector env, per policy
+user references (a held-out suite) is one batch of the native vector env holding every policy's episodes
 (``ur3_gym.evaluation.batched``), reset with the seeds the per-episode path gives its episodes; on PyBullet
 the episodes run in worker processes (``ur3_gym.evaluation.parallel``); ``batch=False`` and ``workers=1``
 give the per-episode path, in this process. ``map_tasks`` hands each (env, backend, policy) task to another
