@@ -1,6 +1,7 @@
 """The test-suite leaderboard: classical controllers and the learned agents of a sweep on held-out references.
 
-Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinematic pybullet] [--env ID ...]``
+Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinematic pybullet] [--env ID ...]``;
+``python baselines/leaderboard.py --replot`` only draws the stored evaluations' plots again, from their files.
 
 1. Reads the sweep folder of ``baselines/sweep.py`` (its ``sweep.json`` and run folders): every finished run's
    ``best_model.zip``, chosen on the validation suite during training, is a learned agent; runs are grouped
@@ -9,7 +10,10 @@ Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinem
    test suite (``evaluate.py --suite test``: 100 references a task; ``--size`` / ``--pybullet-size`` K take the
    first K) into ``baselines/results/leaderboard/<sim>/`` (summary.json, episodes.csv,
    results.md and the per-reference plots of ``evaluate``). The agents were trained on the kinematic backend;
-   on PyBullet they run zero-shot.
+   on PyBullet they run zero-shot. The kinematic suites run as one batch of the native vector env, the
+   PyBullet ones in ``--workers`` processes (the records of the per-episode path, which ``--no-batch
+   --workers 1`` gives); with ``--ray`` or ``RAY_ADDRESS`` set, each (task, backend, policy) is a Ray remote
+   function instead (``ray_map``), on a local Ray or the cluster of ``RAY_ADDRESS``, as ``sweep.py`` trains.
 3. Writes ``baselines/results/leaderboard/leaderboard.json``: per task and backend one row per controller, and
    per agent kind a row for the seed chosen on the validation suite and, with several seeds, a row of the seeds
    pooled (each reference's metrics averaged over the seeds, then the suite statistics over the references, so
@@ -20,9 +24,9 @@ Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinem
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
+import os
 import pathlib
 import re
 import shutil
@@ -32,8 +36,10 @@ import numpy as np
 import yaml
 
 import ur3_gym
+from ur3_gym.cliutil import ArgumentParser, positive_int
 from ur3_gym.evaluation import evaluate
-from ur3_gym.evaluation.reports import ci_cell, rate_cell
+from ur3_gym.evaluation.parallel import default_workers
+from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
 from ur3_gym.evaluation.stats import suite_statistics
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -47,6 +53,32 @@ CLASSICAL = (
 )
 ANCHOR = "clik-dls:gain=10,damping=0.05"  # goal 1 of the protocol compares the best agent with this one
 EPISODE_KEYS = ("rms_position_error_m", "rms_orientation_error_rad", "max_position_error_m", "success")
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def ray_map(fn, tasks: list) -> list:
+    """``[fn(task) for task in tasks]`` as Ray remote functions of one core each, the results in order.
+
+    On the cluster of ``RAY_ADDRESS`` when it is set (every node needs ur3_gym and the model files at the same
+    paths, e.g. on a shared file system), else on a local Ray instance (started here if none is running).
+
+    Raises:
+        ImportError: Ray is not installed.
+    """
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError('scoring on Ray needs Ray: pip install "ur3-gym[sweep]"') from err
+    if not ray.is_initialized():
+        # One thread for each pool of a task (torch's, BLAS's): a task has one core, as a sweep trial has its own.
+        runtime_env = {"env_vars": {name: "1" for name in _THREAD_VARIABLES}}
+        address = os.environ.get("RAY_ADDRESS")
+        if address:
+            ray.init(address=address, runtime_env=runtime_env)
+        else:
+            ray.init(include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
+    remote = ray.remote(num_cpus=1)(fn)
+    return ray.get([remote.remote(task) for task in tasks])
 
 
 def agent_kind(cfg: dict) -> str:
@@ -70,6 +102,36 @@ def short_kind(kind: str) -> str:
     head, base = kind.split(" on ", 1)
     spec, _, scale = base.partition(" ")
     return f"{head} on {spec.split(':')[0]} {scale}"
+
+
+def plot_labels(runs: list[dict]) -> dict[str, str]:
+    """How the plots name a task's agents: algorithm, kind and seed (``PPO residual s1``), not the run's path.
+
+    Where two runs would share a name (residual agents on two bases, a PyBullet-trained kind beside a kinematic
+    one), the kind's short form (``short_kind``) tells them apart, and the run's folder if that is not enough.
+
+    Args:
+        runs: ``finished_runs`` of one task.
+
+    Returns:
+        {policy spec of the run's best model: label}.
+    """
+
+    def spec(r):
+        return f"{r['algo']}:{pathlib.Path(r['path']) / 'best_model.zip'}"
+
+    def first(r):
+        word = "residual" if " residual " in f"{r['kind']} " else "pure"
+        return f"{r['algo'].upper()} {word} s{r['seed']}"
+
+    def second(r):
+        return f"{r['algo'].upper()} {short_kind(r['kind']).split(' ', 1)[1]} s{r['seed']}"
+
+    labels = {spec(r): first(r) for r in runs}
+    for fallback in (second, lambda r: f"{second(r)} ({r['run']})"):
+        taken = list(labels.values())
+        labels = {spec(r): fallback(r) if taken.count(labels[spec(r)]) > 1 else labels[spec(r)] for r in runs}
+    return labels
 
 
 def finished_runs(sweep: pathlib.Path) -> list[dict]:
@@ -148,7 +210,8 @@ def _wins(agent: list[dict], controllers: list[list[dict]]) -> dict:
 
 
 def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pathlib.Path, size: int | None = None,
-          progress: bool = True) -> list[dict]:  # fmt: skip
+          progress: bool = True, batch: bool = True, workers: int | None = None, ray: bool = False
+          ) -> list[dict]:  # fmt: skip
     """Evaluate controllers and agents on the test suite; the leaderboard's rows, per task and backend.
 
     Args:
@@ -158,7 +221,12 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
         out: Folder of the evaluations (``OUT/<sim>/<env id>/``).
         size: Test references with the kinematic backend (default all).
         progress: Print each evaluation's progress.
+        batch: Kinematic suites as one batch of the native vector env (False: episode by episode).
+        workers: Processes for the PyBullet episodes (default the cores).
+        ray: Each (task, backend, policy) as a Ray remote function (``ray_map``), also when ``RAY_ADDRESS``
+            is set.
     """
+    map_tasks = ray_map if ray or os.environ.get("RAY_ADDRESS") else None
     rows = []
     env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(r["env_id"] == env_id for r in runs)]
     for sim in sims:
@@ -171,7 +239,8 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
             k = pybullet_size if sim == "pybullet" else size
             print(f"test suite: {env_id} ({sim}), {len(specs)} controllers and {len(mine)} agents", file=sys.stderr)
             records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=k,
-                               out=folder / env_id, plots=True, progress=progress)  # fmt: skip
+                               out=folder / env_id, plots=True, progress=progress, labels=plot_labels(mine),
+                               batch=batch, workers=workers, map_tasks=map_tasks)  # fmt: skip
             step = {r["policy"]: r["mean_step_time_s"] for r in records}
             episodes = _episodes(folder / env_id)
             for spec in specs:
@@ -368,9 +437,31 @@ def copy_models(runs: list[dict], models: pathlib.Path) -> None:
         shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
 
 
+def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
+    """The plots of every stored evaluation under ``out`` drawn again from its files, the agents named short.
+
+    The labels come from ``leaderboard.json``'s runs (their sweep folders need not exist any more).
+    """
+    data = json.loads((out / "leaderboard.json").read_text())
+    written = []
+    for summary in sorted(out.glob("*/*/summary.json")):
+        folder = summary.parent
+        policies = json.loads(summary.read_text())["suite"]["policies"]
+        # The run of each agent spec, by its folder name (the spec's model file is RUN/best_model.zip).
+        by_name = {r["run"]: r for r in data["runs"] if r["env_id"] == folder.name}
+        mine = []
+        for text in policies:
+            algo, _, path = text.partition(":")
+            run = by_name.get(pathlib.Path(path).parent.name) if path else None
+            if run is not None and algo == run["algo"]:
+                mine.append({**run, "path": str(pathlib.Path(path).parent)})
+        written += replot_report(folder, plot_labels(mine))
+    return written
+
+
 def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
     """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="leaderboard.py", description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", default="runs/leaderboard", help="sweep folder (default runs/leaderboard)")
     parser.add_argument("--sim", nargs="+", default=["kinematic", "pybullet"], choices=["kinematic", "pybullet"])
     parser.add_argument("--pybullet-size", type=int, default=None,
@@ -379,7 +470,21 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     parser.add_argument("--env", nargs="+", default=None, metavar="ID",
                         help="score these tasks only (default every task); stored rows of (task, backend) pairs "
                              "not scored stay")  # fmt: skip
+    parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                        help=f"processes for the PyBullet episodes (default the cores, {default_workers()} here)")
+    parser.add_argument("--no-batch", action="store_true",
+                        help="kinematic suites episode by episode, not as one batch (the same rows, slower)")
+    parser.add_argument("--ray", action="store_true",
+                        help="each (task, backend, policy) as a Ray remote function: on the cluster of RAY_ADDRESS "
+                             "(also without --ray when it is set), else on a local Ray")  # fmt: skip
+    parser.add_argument("--replot", action="store_true",
+                        help="only draw the plots of the stored evaluations in OUT again, from their files (with "
+                             "the agents' short labels); no run is needed")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.replot:
+        for path in replot(out):
+            print(f"wrote {path}")
+        return
     import torch
 
     # One thread: the agents act on one observation at a time, where more threads only add contention (and
@@ -392,7 +497,8 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     scored = [r for r in runs if args.env is None or r["env_id"] in args.env]
     if not scored:
         raise SystemExit(f"error: no finished runs of {args.env} in {sweep}")
-    rows = score(scored, args.sim, args.pybullet_size, out, args.size)
+    rows = score(scored, args.sim, args.pybullet_size, out, args.size, batch=not args.no_batch, workers=args.workers,
+                 ray=args.ray)  # fmt: skip
     stored = out / "leaderboard.json"
     pybullet_size = args.pybullet_size
     if stored.is_file():  # keep the stored rows of the (task, backend) pairs not scored now, in task order

@@ -179,3 +179,87 @@ def test_wins_count_references_where_the_agent_beats_every_controller():
     assert lb._wins(rows([1, 4, 0.5]), [rows([2, 4, 3])])["all"] == 2  # a tie is no win
     with pytest.raises(ValueError, match="different references"):
         lb._wins(rows([1, 5, 2]), [rows([2, 4, 3])[::-1]])
+
+
+def test_plots_name_the_agents_short(board):
+    lb, tmp, data = board
+    folder = tmp / "out" / "kinematic" / ENV
+    labels = json.loads((folder / "summary.json").read_text())["suite"]["labels"]
+    runs = {r["run"]: r for r in data["runs"]}
+    assert sorted(labels.values()) == ["PPO pure s0", "PPO pure s1"]
+    for spec, label in labels.items():  # each label is its own run's
+        assert label == f"PPO pure s{runs[pathlib.Path(spec).parent.name]['seed']}"
+    # Drawn again from the stored files alone (the sweep's runs need not exist), with the same labels.
+    before = sorted(p.name for p in (folder / "plots").iterdir())
+    written = lb.replot(tmp / "out")
+    assert sorted(p.name for p in written) == before and all(p.stat().st_size > 0 for p in written)
+
+
+def test_plot_labels_are_algorithm_kind_and_seed():
+    lb = _module()
+    dls = "clik-dls:gain=10,damping=0.05"
+
+    def run(kind, seed, algo="ppo"):
+        return {"algo": algo, "kind": kind, "seed": seed, "run": f"{algo}_{kind}_{seed}".replace(" ", "-"),
+                "path": f"runs/lb/{algo}_{kind}_{seed}".replace(" ", "-")}  # fmt: skip
+
+    runs = [run("ppo pure", 0), run(f"ppo residual on {dls} x0.1", 1), run("sac pure", 0, "sac")]
+    assert list(lb.plot_labels(runs).values()) == ["PPO pure s0", "PPO residual s1", "SAC pure s0"]
+    assert list(lb.plot_labels(runs)) == [f"{r['algo']}:{r['path']}/best_model.zip" for r in runs]
+    # Two residual bases, a PyBullet-trained kind: told apart by the kind's short form, only where needed.
+    runs = [run(f"ppo residual on {dls} x0.1", 1), run("ppo residual on clik-pinv:gain=10 x0.1", 1),
+            run("ppo pure", 2), run("ppo pure (pybullet-trained)", 2), run("ppo pure", 3)]  # fmt: skip
+    assert list(lb.plot_labels(runs).values()) == [
+        "PPO residual on clik-dls x0.1 s1", "PPO residual on clik-pinv x0.1 s1", "PPO pure s2",
+        "PPO pure (pybullet-trained) s2", "PPO pure s3"]  # fmt: skip
+    # The same kind and seed twice (two sweeps' folders): the run's folder says which.
+    twins = [run("ppo pure", 0), {**run("ppo pure", 0), "run": "other", "path": "runs/other"}]
+    assert list(lb.plot_labels(twins).values()) == ["PPO pure s0 (ppo_ppo-pure_0)", "PPO pure s0 (other)"]
+
+
+def _flat(rows: list[dict]) -> dict:
+    """The leaderboard rows as {path: value}, without the measured step times."""
+    out = {}
+
+    def walk(x, path):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                if k != "mean_step_time_s":
+                    walk(v, f"{path}.{k}")
+        elif isinstance(x, list):
+            for i, v in enumerate(x):
+                walk(v, f"{path}[{i}]")
+        else:
+            out[path] = x
+
+    walk(rows, "")
+    return out
+
+
+def test_ray_tasks_batched_and_per_episode_scoring_give_the_same_rows(board, tmp_path):
+    """Scoring on Ray (a local instance: one remote task per task, backend and policy), batched (the default)
+    and episode by episode: the same leaderboard rows (Ray and batched exactly, per episode to rounding)."""
+    ray = pytest.importorskip("ray")
+    lb, tmp, _ = board
+    runs = lb.finished_runs(tmp / "sweep")
+    local = lb.score(runs, ["kinematic"], None, tmp_path / "local", size=2, progress=False)
+    serial = lb.score(runs, ["kinematic"], None, tmp_path / "serial", size=2, progress=False, batch=False)
+    try:
+        on_ray = lb.score(runs, ["kinematic"], None, tmp_path / "ray", size=2, progress=False, ray=True)
+    finally:
+        ray.shutdown()
+    assert _flat(on_ray) == _flat(local)
+    flat_serial = _flat(serial)
+    assert flat_serial.keys() == _flat(local).keys() and len(local) == len(lb.CLASSICAL) + 2
+    for key, value in _flat(local).items():
+        if isinstance(value, float):
+            assert value == pytest.approx(flat_serial[key], rel=1e-6, abs=1e-12), key
+        else:
+            assert value == flat_serial[key], key
+    # The Ray run wrote the evaluation's files here, as a local one does (the step times aside).
+    def episodes(folder):
+        with (folder / "kinematic" / ENV / "episodes.csv").open() as f:
+            return [{k: v for k, v in r.items() if "step_time" not in k} for r in csv.DictReader(f)]
+
+    assert episodes(tmp_path / "ray") == episodes(tmp_path / "local")
+    assert len(episodes(tmp_path / "ray")) == 2 * (len(lb.CLASSICAL) + 2)

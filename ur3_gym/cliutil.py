@@ -5,8 +5,8 @@
   the close matches);
 * ``ArgumentParser`` reports a usage error as one ``error: ...`` line (exit status 2);
 * ``run_command`` runs a command's work, turns an expected failure into one ``error: ...`` line (exit
-  status 2 for bad input, 1 for a failure of the work), Ctrl-C into status 130, and keeps PyBullet's banner
-  (``pybullet build time ...`` on stderr, ``argv[0]=`` on stdout) off the command's output.
+  status 2 for bad input, 1 for a failure of the work), Ctrl-C into status 130, and keeps PyBullet's native
+  output (``pybullet build time ...`` on stderr, its C ``printf`` warnings on stdout) off the command's output.
 
 The checks of names that library code shares (``did_you_mean``, ``check_env_id``, ``check_env_kwargs``,
 ``resolved_env_kwargs``, ``resolve_sim``, ...) live in ``ur3_gym.names`` and PyBullet's quiet import in
@@ -46,6 +46,8 @@ __all__ = [
     "ArgumentParser",
     "check_env_id",
     "check_env_kwargs",
+    "add_realism_argument",
+    "apply_realism",
     "did_you_mean",
     "env_parameters",
     "error_line",
@@ -190,6 +192,34 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
 
 
+def add_realism_argument(parser: argparse.ArgumentParser) -> None:
+    """``--realism SPEC``: the env's ``realism`` (a preset, ``typical,action_delay=0.02`` or fields)."""
+    parser.add_argument(
+        "--realism", default=None, metavar="SPEC",
+        help="the real arm's imperfections (ur3_gym.realism): a preset (ideal, typical), preset,field=value,... "
+        "or field=value,...; the same as --env-kwargs realism=SPEC",
+    )  # fmt: skip
+
+
+def apply_realism(realism: str | None, env_kwargs: dict) -> dict:
+    """``env_kwargs`` with ``--realism``'s value checked and set (one of the two ways to give it, not both).
+
+    Raises:
+        ValueError: Both ``--realism`` and ``--env-kwargs realism=...``, or a bad spec (naming the field).
+    """
+    if realism is None:
+        return env_kwargs
+    if "realism" in env_kwargs:
+        raise ValueError("--realism: given twice (also as --env-kwargs realism=...); give it once")
+    from ur3_gym.realism import parse_realism
+
+    try:
+        parse_realism(realism)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"--realism {realism}: {err}") from None
+    return {**env_kwargs, "realism": realism}
+
+
 def positive_int(text: str) -> int:
     """An argparse type: an integer >= 1."""
     try:
@@ -220,13 +250,15 @@ def _libc_fflush() -> Callable[[], None]:
 
 @contextlib.contextmanager
 def quiet_native_stdout():
-    """Keep PyBullet's banner off the command's output; Python's ``print`` still goes through.
+    """Keep PyBullet's native output off the command's output; Python's ``print`` still goes through.
 
     PyBullet prints ``pybullet build time ...`` to fd 2 at import (``import_pybullet_quietly`` takes care of
-    it, first) and ``argv[0]=`` to fd 1 at every connect, through C's buffered stdio. While this is active,
-    fd 1 points at the null device and ``sys.stdout`` writes to a duplicate of the original fd 1, so the
-    command's own output is intact; subprocesses (SubprocVecEnv workers) inherit the null fd 1. C's buffers
-    are flushed into the null device before fd 1 is restored.
+    it, first), and its C code's messages (``b3Printf`` warnings, e.g. of a URDF) to fd 1 through C's buffered
+    stdio. (The ``argv[0]=`` line that every ``BulletClient`` printed is gone at its source:
+    ``ur3_gym.bullet`` connects without an options string, in every process.) While this is active, fd 1
+    points at the null device and ``sys.stdout`` writes to a duplicate of the original fd 1, so the command's
+    own output is intact; subprocesses (SubprocVecEnv workers) inherit the null fd 1. C's buffers are flushed
+    into the null device before fd 1 is restored.
 
     fd 1 is left alone when ``sys.stdout`` is not the process's own stdout (e.g. under pytest's capture).
     """

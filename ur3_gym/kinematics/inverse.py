@@ -402,7 +402,8 @@ def _any_branch(x6, y6, z6, p, dh: DHTable, q6_des: float) -> np.ndarray:
     d1, a2, a3, d4, d5, d6 = dh.d[0], dh.a[1], dh.a[2], dh.d[3], dh.d[4], dh.d[5]
     p5 = [p[k] - d6 * z6[k] for k in range(3)]  # the wrist centre: o4 adds to it below
     phi = np.arctan2(p5[1], p5[0])
-    shoulder = _array_asin(d4 / np.sqrt(p5[0] * p5[0] + p5[1] * p5[1]))
+    with np.errstate(divide="ignore"):  # a wrist centre on the base axis: d4 / 0 = inf, no shoulder solution
+        shoulder = _array_asin(d4 / np.sqrt(p5[0] * p5[0] + p5[1] * p5[1]))
     exists = np.zeros(len(phi), dtype=bool)
     # Rows: x6 (0-2), y6 (3-5), z6 (6-8), p5 (9-11), phi, shoulder: one gather keeps the unsolved poses' data.
     data = np.stack([*x6, *y6, *z6, *p5, phi, shoulder])
