@@ -476,6 +476,18 @@ def test_preview_and_features_end_to_end_through_train_and_evaluate(tiny_config,
     dls = next(r for r in summary["records"] if r["policy"] == "clik-adaptive-dls")
     median = dls["statistics"]["rms_position_error_m"]["median"]
     assert median == alone[0]["statistics"]["rms_position_error_m"]["median"]
+    # The suite ran batched, each model in the batch of its own options: the per-episode path's records.
+    serial = evaluate([ENV], specs, sims=("kinematic",), env_kwargs={"duration": 2.0}, suites=("validation",),
+                      suite_size=3, out=None, progress=False, batch=False)  # fmt: skip
+    for got, ref in zip(summary["records"], serial, strict=True):
+        assert got["policy"] == ref["policy"]
+        assert got["statistics"].keys() == ref["statistics"].keys()
+        for key, stats in got["statistics"].items():
+            if not isinstance(stats, dict):  # a count
+                assert stats == ref["statistics"][key], key
+                continue
+            for stat in stats.keys() & {"median", "iqm", "mean", "rate"}:
+                assert stats[stat] == pytest.approx(ref["statistics"][key][stat], rel=1e-6), (key, stat)
 
 
 def test_make_policy_refuses_an_env_without_the_model_preview(tiny_config, tmp_path):
