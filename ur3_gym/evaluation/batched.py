@@ -47,12 +47,19 @@ def _row_exact_linear(self, x):
 
 
 def _torch_modules(policy) -> list:
-    """The torch networks inside a policy: an SB3 model's ``policy``, a residual policy's model's; else none."""
+    """The torch networks inside a policy: an SB3 model's ``policy``, down the ``model`` chain; else none.
+
+    The chain: a residual policy holds a model, or a ``TrainedPolicy`` (features, action scale) holding one.
+    """
     found = []
-    for obj in (policy, getattr(policy, "model", None)):
+    obj = policy
+    for _ in range(4):
+        if obj is None:
+            break
         net = getattr(obj, "policy", None)
         if net is not None and hasattr(net, "modules"):
             found.append(net)
+        obj = getattr(obj, "model", None)
     return found
 
 

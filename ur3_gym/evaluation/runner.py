@@ -30,7 +30,13 @@ import ur3_gym
 from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
 from ur3_gym.evaluation.batched import make_batch_env, run_policies
 from ur3_gym.evaluation.parallel import collect, default_workers, episode_pool, submit_episodes
-from ur3_gym.evaluation.policies import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
+from ur3_gym.evaluation.policies import (
+    DEFAULT_POLICIES,
+    PolicySpec,
+    make_policy,
+    parse_policy_spec,
+    policy_env_kwargs,
+)
 from ur3_gym.evaluation.reports import (
     check_out,
     format_number,
@@ -181,48 +187,87 @@ def _batch_episodes(env, env_id, kwargs, specs, policies, plan) -> tuple[list[li
     return episodes, (time.perf_counter() - tic) / len(specs)
 
 
+def _option_groups(env_id, sim, specs, suites, run, pool) -> list[dict]:
+    """Each policy's group: the policies that need the same env options share one env, its plans and modes.
+
+    A group is a dict of ``kwargs`` (``gym.make``'s), ``resolved`` (every option), ``env``, ``plans`` and
+    ``modes`` (per suite) and ``members`` (indices into ``specs``); the list has one entry per policy.
+    """
+    base = {"sim": sim, **run["env_kwargs"]}
+    groups: list[dict] = []
+    member = []
+    try:
+        for i, spec in enumerate(specs):
+            own = {**base, **policy_env_kwargs(spec)}
+            resolved = resolved_env_kwargs(env_id, own)
+            group = next((g for g in groups if g["resolved"] == resolved), None)
+            if group is None:
+                group = {"kwargs": own, "resolved": resolved, "env": gym.make(env_id, **own), "members": []}
+                groups.append(group)
+                group["plans"] = {
+                    name: _episode_plan(
+                        group["env"], name, run["episodes"], run["seed"], run["options"], run["suite_size"]
+                    )
+                    for name in suites
+                }
+                group["modes"] = {name: _mode(sim, group["plans"][name], run, pool) for name in suites}
+            group["members"].append(i)
+            member.append(group)
+    except BaseException:
+        for group in groups:
+            group["env"].close()
+        raise
+    return member
+
+
 def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
-    """Records, episode rows, {suite: [(spec, first episode, rows)]} and seconds a record on one (env, backend)."""
-    kwargs = {"sim": sim, **run["env_kwargs"]}
-    resolved = resolved_env_kwargs(env_id, kwargs)
+    """Records, episode rows, {suite: [(spec, first episode, rows)]} and seconds a record on one (env, backend).
+
+    Each policy acts in an env with the options it needs (``policies.policy_env_kwargs``: a model's
+    ``preview_steps``), over the evaluation's: policies that need the same options share one env (and one
+    batch), and every env runs the same references with the same reset seeds (an option that only adds
+    observation entries changes no episode), so all policies are scored on the same episodes.
+    """
     records, rows, per_suite, seconds = [], [], {name: [] for name in suites}, []
-    env = gym.make(env_id, **kwargs)
+    member = _option_groups(env_id, sim, specs, suites, run, pool)
+    groups = list({id(g): g for g in member}.values())
     futures = {}
     try:
-        plans = {
-            name: _episode_plan(env, name, run["episodes"], run["seed"], run["options"], run["suite_size"])
-            for name in suites
-        }
-        modes = {name: _mode(sim, plans[name], run, pool) for name in suites}
         # Every worker task first, so that the workers run while the results are read in order.
         for i, spec in enumerate(specs):
             for name in suites:
-                if modes[name] == "workers":
-                    futures[i, name] = submit_episodes(pool, run["workers"], env_id, kwargs, spec, plans[name])
+                if member[i]["modes"][name] == "workers":
+                    futures[i, name] = submit_episodes(
+                        pool, run["workers"], env_id, member[i]["kwargs"], spec, member[i]["plans"][name]
+                    )
         policies: dict[int, object] = {}
 
         def policy(i):
             if i not in policies:
-                policies[i] = make_policy(specs[i], env)
+                policies[i] = make_policy(specs[i], member[i]["env"])
             return policies[i]
 
-        batched = {}  # suite -> (every policy's episodes, seconds a policy)
-        for name in suites:
-            if modes[name] == "batch":
-                mine = [policy(i) for i in range(len(specs))]
-                batched[name] = _batch_episodes(env, env_id, kwargs, specs, mine, plans[name])
+        batched = {}  # (policy, suite) -> (its episodes, seconds a policy of its batch)
+        for group, name in [(g, name) for g in groups for name in suites if g["modes"][name] == "batch"]:
+            idx = group["members"]
+            eps, sec = _batch_episodes(
+                group["env"], env_id, group["kwargs"], [specs[i] for i in idx], [policy(i) for i in idx],
+                group["plans"][name],
+            )  # fmt: skip
+            batched.update({(i, name): (eps[j], sec) for j, i in enumerate(idx)})
         for i, spec in enumerate(specs):
+            env, plans, modes = member[i]["env"], member[i]["plans"], member[i]["modes"]
             for name in suites:
                 tic = time.perf_counter()
                 plan = plans[name]
                 if modes[name] == "workers":
                     eps = collect(futures.pop((i, name)))
                 elif modes[name] == "batch":
-                    eps, tic = batched[name][0][i], tic - batched[name][1]
+                    eps, tic = batched[i, name][0], tic - batched[i, name][1]
                 else:
                     eps = [run_episode(env, policy(i), s, opts) for s, opts, _, _ in plan]
                 new_rows, record = _run_combination(env, env_id, sim, spec, eps, plan, name)
-                record["env_kwargs"] = resolved
+                record["env_kwargs"] = member[i]["resolved"]
                 records.append(record)
                 rows += new_rows
                 per_suite[name].append((spec, eps[0], new_rows))
@@ -233,7 +278,8 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
         for pending in futures.values():  # a failure: the queued tasks are not run
             for future in pending:
                 future.cancel()
-        env.close()
+        for group in groups:
+            group["env"].close()
     return records, rows, per_suite, seconds
 
 

@@ -23,6 +23,7 @@ from ur3_gym.cliutil import (
     resolve_sim,
     run_command,
 )
+from ur3_gym.training.config import parse_overrides
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
 from ur3_gym.training.vec import VEC_KINDS
 
@@ -53,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--residual-scale", type=float, default=None, metavar="S",
                    help="factor of the agent's action in a residual agent (default 0.1)")  # fmt: skip
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="hyperparameter YAML keyed by env id")
+    p.add_argument("--variant", default=None, metavar="NAME",
+                   help="a named override set of the config entry (its 'variants', e.g. precision)")  # fmt: skip
+    p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="hyperparameters over the config's, values as YAML, dotted keys nest: "
+                   "learning_rate=lin_6e-4 target_kl=0.05 policy_kwargs.log_std_init=-3 features=[heading,sincos] "
+                   "log_std_max=[-2,-4]")  # fmt: skip
     p.add_argument("--out", default=None,
                    help="run folder, new or empty (default runs/ALGO_ENV_sSEED, or the --resume run)")  # fmt: skip
     p.add_argument("--resume", default=None, metavar="RUN_OR_CHECKPOINT",
@@ -108,9 +115,11 @@ def _resume_arguments(args: argparse.Namespace, given: set[str]) -> dict:
         )
     # CLI option -> train() argument; the ones not given stay None (the run's value).
     names = {"env": "env_id"}
-    options = ("algo", "env", "seed", "n_envs", "vec", "config", "residual", "residual_scale", "out", "timesteps")
+    options = ("algo", "env", "seed", "n_envs", "vec", "config", "residual", "residual_scale", "out", "timesteps",
+               "variant")  # fmt: skip
     out = {names.get(o, o): getattr(args, o) if o in given else None for o in options}
-    return {**out, "env_kwargs": kwargs, "overwrite": args.overwrite}
+    overrides = parse_overrides(args.hp) if "hp" in given else None
+    return {**out, "env_kwargs": kwargs, "overwrite": args.overwrite, "overrides": overrides}
 
 
 def _run(argv: list[str] | None) -> int:
@@ -133,7 +142,8 @@ def _run(argv: list[str] | None) -> int:
         kwargs = {"algo": args.algo, "env_id": args.env, "out": out, "timesteps": args.timesteps, "seed": seed,
                   "n_envs": args.n_envs, "env_kwargs": env_kwargs, "config": args.config, "vec": args.vec,
                   "residual": args.residual, "residual_scale": args.residual_scale,
-                  "overwrite": args.overwrite}  # fmt: skip
+                  "overwrite": args.overwrite, "variant": args.variant,
+                  "overrides": parse_overrides(args.hp)}  # fmt: skip
     try:
         final = train(**kwargs, resume=args.resume, progress_bar=not args.no_progress, command=command)
     except KeyboardInterrupt:
