@@ -14,7 +14,8 @@ Usage: ``python baselines/results.py [--runs runs]``
    Without a ``RUNS`` folder the learned table is rebuilt from the stored ``baselines/results/learned_summary.json``.
 4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays. It
    leads with the test-suite leaderboard of ``baselines/leaderboard.py`` (from its stored
-   ``baselines/results/leaderboard/leaderboard.json``).
+   ``baselines/results/leaderboard/leaderboard.json``), followed by the imitation students' rows of
+   ``baselines/imitation.py`` (from ``baselines/results/imitation/imitation.json``).
 """
 
 import argparse
@@ -30,6 +31,7 @@ import yaml
 from ur3_gym.evaluation import evaluate, markdown_table
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import imitation  # noqa: E402  (baselines/imitation.py: the students' rows)
 import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -246,6 +248,11 @@ def main() -> None:
     sections = leaderboard.render(json.loads(board.read_text())) if board.is_file() else []
     if not sections:
         print(f"no {board}: the leaderboard is left out (python baselines/leaderboard.py)", file=sys.stderr)
+    students = results / "imitation" / "imitation.json"
+    if students.is_file():
+        sections += imitation.render(json.loads(students.read_text()))
+    else:
+        print(f"no {students}: the imitation rows are left out (python baselines/imitation.py)", file=sys.stderr)
     sections += [
         "## Classical controllers (fixed references)\n", markdown_table(classical, suite),
         f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."

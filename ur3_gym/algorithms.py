@@ -2,6 +2,11 @@
 
 stable-baselines3 is an optional dependency (the ``train`` extra), so the table maps each name to the name of
 its class and ``algorithm_class`` imports it on first use; nothing here imports SB3 at module import.
+
+``ALGORITHMS`` are the reinforcement-learning algorithms (``train.py``'s hyperparameter files, sweeps);
+``IMITATION_ALGORITHMS`` the imitation students of ``ur3_gym.imitation`` (``bc``, ``dagger``: SB3 policies in a
+``BaseAlgorithm`` subclass, saved and loaded as SB3 models); ``MODEL_ALGORITHMS`` both, every prefix of a model
+policy spec (``ppo:PATH.zip``, ``bc:PATH.zip``).
 """
 
 from __future__ import annotations
@@ -12,36 +17,61 @@ import zipfile
 
 from ur3_gym.names import did_you_mean
 
-__all__ = ["ALGORITHMS", "algorithm_class", "algorithm_table", "check_algorithm", "saved_algorithm", "saved_residual"]
+__all__ = [
+    "ALGORITHMS",
+    "IMITATION_ALGORITHMS",
+    "MODEL_ALGORITHMS",
+    "algorithm_class",
+    "algorithm_table",
+    "check_algorithm",
+    "saved_algorithm",
+    "saved_residual",
+]
 
 # name -> class name in stable_baselines3. The one place that lists the algorithms.
 _CLASS_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3"}
 ALGORITHMS: tuple[str, ...] = tuple(_CLASS_NAMES)
+# name -> class name in ur3_gym.imitation (the students; their zips name the algorithm in IMITATION_KEY).
+_IMITATION_CLASS_NAMES = {"bc": "BC", "dagger": "DAgger"}
+IMITATION_ALGORITHMS: tuple[str, ...] = tuple(_IMITATION_CLASS_NAMES)
+MODEL_ALGORITHMS: tuple[str, ...] = ALGORITHMS + IMITATION_ALGORITHMS
+# The model attribute a student saves its algorithm, expert and frame stack in (ur3_gym.imitation).
+IMITATION_KEY = "ur3_gym_imitation"
 
 
-def check_algorithm(name: str) -> None:
-    """Raise ValueError, naming the close matches, unless ``name`` is a key of the table."""
-    if name not in _CLASS_NAMES:
-        raise ValueError(f"algo {name!r}: expected one of {list(ALGORITHMS)}.{did_you_mean(name, ALGORITHMS)}")
+def check_algorithm(name: str, imitation: bool = False) -> None:
+    """Raise ValueError, naming the close matches, unless ``name`` is a key of the table.
+
+    Args:
+        name: The algorithm.
+        imitation: Accept the imitation students too (``MODEL_ALGORITHMS``), not only ``ALGORITHMS``.
+    """
+    valid = MODEL_ALGORITHMS if imitation else ALGORITHMS
+    if name not in valid:
+        raise ValueError(f"algo {name!r}: expected one of {list(valid)}.{did_you_mean(name, valid)}")
 
 
 def algorithm_class(name: str) -> type:
-    """The stable-baselines3 class of ``name`` ("ppo" -> ``stable_baselines3.PPO``).
+    """The model class of ``name`` ("ppo" -> ``stable_baselines3.PPO``, "bc" -> ``ur3_gym.imitation.BC``).
 
     Raises:
         ValueError: Unknown name.
         ImportError: stable-baselines3 is not installed (names the install command).
     """
-    check_algorithm(name)
+    check_algorithm(name, imitation=True)
     try:
         import stable_baselines3
     except ImportError as err:  # pragma: no cover - depends on the install
         raise ImportError('stable-baselines3 is needed for trained models: pip install "ur3-gym[train]"') from err
+    if name in _IMITATION_CLASS_NAMES:
+        from ur3_gym import imitation
+
+        return getattr(imitation, _IMITATION_CLASS_NAMES[name])
     return getattr(stable_baselines3, _CLASS_NAMES[name])
 
 
 def algorithm_table() -> dict[str, type]:
-    """``{"ppo": PPO, "sac": SAC, "td3": TD3}`` (imports stable-baselines3)."""
+    """``{"ppo": PPO, "sac": SAC, "td3": TD3}`` (imports stable-baselines3): the reinforcement-learning ones."""
     return {name: algorithm_class(name) for name in ALGORITHMS}
 
 
@@ -60,8 +90,9 @@ def _read_data(path: pathlib.Path) -> dict:
 def saved_algorithm(path: str | pathlib.Path) -> str | None:
     """The algorithm (a key of the table) that saved the model file ``path``, read without loading it.
 
-    The policy class recorded in the file's ``data`` names its module (``stable_baselines3.sac.policies``,
-    ...), which belongs to one algorithm of the table.
+    An imitation student's ``data`` names its algorithm (``IMITATION_KEY``: its policy class is PPO's
+    ``ActorCriticPolicy``); otherwise the policy class recorded in the file's ``data`` names its module
+    (``stable_baselines3.sac.policies``, ...), which belongs to one algorithm of the table.
 
     Args:
         path: A ``.zip`` saved by stable-baselines3.
@@ -73,6 +104,9 @@ def saved_algorithm(path: str | pathlib.Path) -> str | None:
         ValueError: The file is not a zip file or not a stable-baselines3 model.
     """
     data = _read_data(pathlib.Path(path))
+    student = data.get(IMITATION_KEY)
+    if isinstance(student, dict) and student.get("algo") in IMITATION_ALGORITHMS:
+        return student["algo"]
     module = (data.get("policy_class") or {}).get("__module__")
     for name in ALGORITHMS:
         if module in {cls.__module__ for cls in algorithm_class(name).policy_aliases.values()}:

@@ -2,7 +2,8 @@
 
 The built-in controllers and their specs are ``ur3_gym.controllers``' (``BUILTIN_CONTROLLERS``,
 ``parse_controller_spec``, ``make``); this module adds the SB3 models (``ppo|sac|td3:PATH.zip``) and their
-saved residual bases.
+saved residual bases, and the imitation students (``bc|dagger:PATH.zip``, ``ur3_gym.imitation``) with their
+saved frame stack.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 
 from ur3_gym import controllers
-from ur3_gym.algorithms import ALGORITHMS, algorithm_class, saved_algorithm
+from ur3_gym.algorithms import IMITATION_KEY, MODEL_ALGORITHMS, algorithm_class, saved_algorithm
 from ur3_gym.names import did_you_mean
 from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 
@@ -23,7 +24,7 @@ __all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec
 # The built-in controllers' registry (ur3_gym.controllers owns it): name -> (factory(robot, control_period,
 # **args), allowed arguments with defaults).
 BUILTIN_POLICIES = controllers.BUILTIN_CONTROLLERS
-SB3_ALGORITHMS = ALGORITHMS  # the names of ur3_gym.algorithms' table
+SB3_ALGORITHMS = MODEL_ALGORITHMS  # the model prefixes: ur3_gym.algorithms' RL algorithms and imitation students
 DEFAULT_POLICIES = (
     "analytic-ik",
     "clik-pinv:gain=1",
@@ -111,8 +112,9 @@ def make_policy(spec: PolicySpec, env: gym.Env):
         env: The environment the policy will act in.
 
     Returns:
-        A built-in controller, a loaded SB3 model, or for a model trained with ``train.py --residual`` a
-        ``ResidualPolicy`` of the model and its saved base controller and scale.
+        A built-in controller, a loaded SB3 model, for a model trained with ``train.py --residual`` a
+        ``ResidualPolicy`` of the model and its saved base controller and scale, and for a frame-stacked student
+        (``train.py --algo bc|dagger --frame-stack K``) a ``StudentPolicy`` that keeps its last K observations.
 
     Raises:
         ValueError: The model observes another shape than the environment gives, or its saved residual spec
@@ -121,6 +123,16 @@ def make_policy(spec: PolicySpec, env: gym.Env):
     if spec.path is None:
         return controllers.make(controllers.ControllerSpec(spec.text, spec.name, spec.args), env)
     model = algorithm_class(spec.name).load(spec.path, device="cpu")
+    if getattr(model, IMITATION_KEY, None) is not None:  # a student: it may read a stack of observations
+        from ur3_gym.imitation import student_policy
+
+        stacked = (model.frame_stack * env.observation_space.shape[0],)
+        if model.observation_space.shape != stacked:
+            raise ValueError(
+                f"policy {spec.text!r}: student observes shape {model.observation_space.shape}, the environment "
+                f"gives {env.observation_space.shape} (x {model.frame_stack} frames: {stacked})"
+            )
+        return student_policy(model)
     if model.observation_space.shape != env.observation_space.shape:
         raise ValueError(
             f"policy {spec.text!r}: model observes shape {model.observation_space.shape}, "

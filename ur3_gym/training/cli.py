@@ -8,7 +8,7 @@ import shlex
 import sys
 
 import ur3_gym
-from ur3_gym.algorithms import ALGORITHMS, check_algorithm
+from ur3_gym.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
 from ur3_gym.cliutil import (
     SIMS,
     ArgumentParser,
@@ -19,6 +19,7 @@ from ur3_gym.cliutil import (
     resolve_sim,
     run_command,
 )
+from ur3_gym.training.imitation import add_imitation_arguments, run_imitation
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, run_folder_for_resume, train
 from ur3_gym.training.vec import VEC_KINDS
 
@@ -28,7 +29,8 @@ __all__ = ["build_parser", "evaluate_command", "main"]
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface of ``train.py`` and ``ur3-gym-train``."""
     p = ArgumentParser(prog="train.py", description="Train an SB3 agent on a ur3_gym tracking task.")
-    p.add_argument("--algo", default="ppo", help=f"one of {list(ALGORITHMS)} (default ppo)")
+    p.add_argument("--algo", default="ppo", help=f"one of {list(ALGORITHMS + IMITATION_ALGORITHMS)} (default ppo; "
+                   "bc and dagger: imitation students, see the imitation flags)")  # fmt: skip
     p.add_argument("--env", default="UR3LineTracking-v0", help=f"one of {list(ur3_gym.ENV_IDS)}")
     p.add_argument("--sim", choices=SIMS, default=None, help="backend (the same as --env-kwargs sim=NAME)")
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
@@ -51,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", default=None, help="run folder or checkpoint .zip to continue from")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_imitation_arguments(p)
     return p
 
 
@@ -69,7 +72,7 @@ def evaluate_command(algo: str, env_id: str, env_kwargs: dict, model: pathlib.Pa
 
 def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    check_algorithm(args.algo)
+    check_algorithm(args.algo, imitation=True)
     check_env_id(args.env)
     env_kwargs = parse_env_kwargs(args.env_kwargs, args.env)
     sims = resolve_sim([args.sim] if args.sim else None, env_kwargs)
@@ -89,11 +92,14 @@ def _run(argv: list[str] | None) -> int:
         out = pathlib.Path("runs") / f"{args.algo}_{args.env}_s{seed}"
     command = shlex.join([sys.executable, *(sys.argv if argv is None else ["train.py", *argv])])
     try:
-        final = train(algo=args.algo, env_id=args.env, out=out, timesteps=args.timesteps, seed=seed,
-                      n_envs=args.n_envs, env_kwargs=env_kwargs, config=args.config, resume=args.resume,
-                      progress_bar=not args.no_progress, command=command, overwrite=args.overwrite,
-                      vec=args.vec, residual=args.residual,
-                      residual_scale=0.1 if args.residual_scale is None else args.residual_scale)  # fmt: skip
+        if args.algo in IMITATION_ALGORITHMS:  # a student: ur3_gym.training.imitation's run
+            final = run_imitation(args, env_kwargs, seed, out, command)
+        else:
+            final = train(algo=args.algo, env_id=args.env, out=out, timesteps=args.timesteps, seed=seed,
+                          n_envs=args.n_envs, env_kwargs=env_kwargs, config=args.config, resume=args.resume,
+                          progress_bar=not args.no_progress, command=command, overwrite=args.overwrite,
+                          vec=args.vec, residual=args.residual,
+                          residual_scale=0.1 if args.residual_scale is None else args.residual_scale)  # fmt: skip
     except KeyboardInterrupt:
         print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
         return 130

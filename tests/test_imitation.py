@@ -1,0 +1,202 @@
+"""Imitation students (ur3_gym.imitation), experts and the privileged teacher (ur3_gym.teachers), train.py bc/dagger."""
+
+import pathlib
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import ur3_gym  # noqa: F401
+from ur3_gym import controllers, suites
+from ur3_gym.algorithms import saved_algorithm
+from ur3_gym.controllers import DelayCompensatedCLIK
+from ur3_gym.evaluation.policies import make_policy, parse_policy_spec
+from ur3_gym.imitation import (
+    BC,
+    DAgger,
+    DAggerConfig,
+    FitConfig,
+    FrameStack,
+    LabelCollector,
+    StudentPolicy,
+    dagger,
+    fit,
+    make_student,
+    normalisation,
+    training_loss,
+)
+from ur3_gym.observation import obs_slice
+from ur3_gym.teachers import ControllerExpert, PrivilegedTeacher, jacobian_tables, make_expert
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+ENV = "UR3CircleTracking-v0"
+
+
+def _venv(n, **kwargs):
+    return gym.make_vec(ENV, num_envs=n, vectorization_mode="vector_entry_point", sim="kinematic", randomize=True,
+                        autoreset_mode="SameStep", **kwargs)  # fmt: skip
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_bc_fits_a_fixed_batch_of_expert_labels_below_1e6_and_its_zip_predicts_the_same(tmp_path):
+    venv = _venv(16)
+    expert = make_expert("clik-adaptive-dls:gain=10,damping=0.05,eps=0.05", venv)
+    X, Y, _ = LabelCollector(venv, expert, seed=3).collect(16)  # 256 states of the expert's own episodes
+    np.testing.assert_allclose(Y, controllers.make("clik-adaptive-dls", venv).predict(X)[0], atol=1e-6)
+    mean, scale = normalisation(X)
+    model = make_student("bc", mean=mean, scale=scale, seed=0)
+    before = training_loss(model, X, Y)
+    loss = fit(model, X, Y, FitConfig(steps=1500, batch_size=256, learning_rate=3e-3, final_learning_rate=1e-5))
+    assert loss < 1e-6 and loss < before / 1000, (before, loss)
+    path = tmp_path / "bc.zip"
+    model.save(path)
+    assert saved_algorithm(path) == "bc"
+    reloaded = BC.load(path, device="cpu")
+    np.testing.assert_array_equal(reloaded.predict(X, deterministic=True)[0], model.predict(X, deterministic=True)[0])
+    policy = make_policy(parse_policy_spec(f"bc:{path}"), gym.make(ENV, sim="kinematic"))
+    np.testing.assert_array_equal(policy.predict(X, deterministic=True)[0], model.predict(X, deterministic=True)[0])
+    with pytest.raises(ValueError, match="saved by BC"):
+        parse_policy_spec(f"ppo:{path}")
+    with pytest.raises(ValueError, match="saved by BC"):
+        parse_policy_spec(f"dagger:{path}")
+    with pytest.raises(NotImplementedError, match="regression"):
+        model.learn(10)
+
+
+@pytest.mark.parametrize("spec", ["clik-adaptive-dls", "analytic-ik"])
+def test_dagger_aggregates_the_experts_labels_of_the_states_the_student_visits(spec):
+    venv = _venv(8)
+    collector = LabelCollector(venv, make_expert(spec, venv), seed=0)
+    model = make_student("dagger", seed=0)
+    config = DAggerConfig(rounds=3, steps_per_round=40, beta_decay=0.5, fit=FitConfig(steps=20, batch_size=64))
+    X, Y, records = dagger(collector, model, config)
+    assert len(X) == len(Y) == 3 * 40 * 8 and [r["beta"] for r in records] == [1.0, 0.5, 0.25]
+    assert records[0]["expert_fraction"] == 1.0 and records[2]["expert_fraction"] < 0.5
+    # The labels are the controller's own actions on every stored state, the student's states included.
+    reference = controllers.make(spec, venv)
+    labels = np.stack([reference.predict(x)[0] for x in X])
+    np.testing.assert_allclose(Y, labels, atol=2e-6)
+    # The student drove: its rounds visit states the expert's own episodes never reach (larger errors).
+    err = np.linalg.norm(X[:, obs_slice("position_error")], axis=1)
+    assert err[-320:].mean() > 10 * err[:320].mean()
+
+
+def test_stateful_expert_is_called_once_per_step_and_models_the_commands_the_arm_received():
+    delay = 0.012
+    venv = _venv(4, realism={"action_delay": delay})
+    expert = make_expert(f"clik-delay-compensated:delay={delay}", venv)
+    assert isinstance(expert, ControllerExpert) and isinstance(expert.controller, DelayCompensatedCLIK)
+    twin = controllers.make(f"clik-delay-compensated:delay={delay}", venv)
+    obs, _ = venv.reset(seed=0)
+    start = np.ones(4, dtype=bool)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        label = expert.act(obs, start)
+        np.testing.assert_array_equal(label, twin.predict(obs, episode_start=start)[0])
+        sent = np.clip(label + 0.1 * rng.standard_normal(label.shape), -1, 1).astype(np.float32)  # not the label
+        expert.executed(sent)
+        twin._history[:, 0] = sent * twin._qd_max  # the twin told the same by hand
+        np.testing.assert_allclose(expert.controller._history[:, 0], sent * twin._qd_max)
+        obs, _, term, trunc, _ = venv.step(sent)
+        start = term | trunc
+
+
+def test_jacobian_tables_is_the_kinematics_jacobian_for_each_rows_table():
+    rng = np.random.default_rng(1)
+    q = rng.uniform(-3, 3, (5, 6))
+    from ur3_gym import kinematics as kin
+    from ur3_gym.realism import perturbed_table
+
+    tables = [perturbed_table(kin.UR3, rng.normal(0, 1e-2, (6, 4))) for _ in range(5)]
+    d, a, alpha, off = (np.array([getattr(t, c) for t in tables]) for c in ("d", "a", "alpha", "offset"))
+    T, J = jacobian_tables(q, d, a, alpha, off)
+    for i, t in enumerate(tables):
+        np.testing.assert_allclose(T[i], kin.fk(q[i], t), atol=1e-14)
+        np.testing.assert_allclose(J[i], kin.jacobian(q[i], t), atol=1e-14)
+
+
+def _suite_rms(spec, realism, n=12, seed=1_000_000):
+    env = gym.make(ENV, sim="kinematic")
+    refs = suites.suite_for_env(env, "test", n).poses
+    venv = _venv(n, realism=realism)
+    expert = make_expert(spec, venv)
+    obs, _ = venv.reset(seed=seed, options={"reference": list(refs)})
+    start, active = np.ones(n, dtype=bool), np.ones(n, dtype=bool)
+    sq, steps = np.zeros(n), np.zeros(n)
+    while active.any():
+        action = expert.act(obs, start, venv.unwrapped.privileged() if expert.privileged else None)
+        obs, _, term, trunc, info = venv.step(action)
+        expert.executed(action)
+        done = term | trunc
+        err = np.where(done, info["final_info"]["position_error"] if done.any() else 0, info["position_error"])
+        sq[active] += err[active] ** 2
+        steps[active] += 1
+        active &= ~done
+        start = done
+    return np.sqrt(sq / steps)
+
+
+def test_privileged_teacher_reads_the_truth_and_beats_the_controllers_that_cannot():
+    with pytest.raises(ValueError, match="truth"):
+        PrivilegedTeacher(controllers.UR3_SPEC, 0.04).act(np.zeros((1, 39)), np.ones(1, bool))
+    # On the ideal arm, one-step horizon: the dead-beat IK (the analytic IK's tracking).
+    ideal = _suite_rms("privileged-clik:horizon=1", "ideal")
+    assert np.median(ideal) < 1e-7
+    # Under the typical realism it knows the calibration, the true joints and the delay and lag.
+    teacher = _suite_rms("privileged-clik", "typical")
+    best_classical = min(np.median(_suite_rms(s, "typical")) for s in ("clik-pinv:gain=10", "clik-adaptive-dls",
+                                                                          "clik-delay-compensated:delay=0.012"))
+    assert np.median(teacher) < 0.5 * best_classical, (np.median(teacher), best_classical)
+
+
+def test_frame_stack_student_loads_as_a_policy_that_keeps_its_history(tmp_path):
+    model = make_student("dagger", frame_stack=3, seed=0)
+    path = tmp_path / "s.zip"
+    model.save(path)
+    assert saved_algorithm(path) == "dagger"
+    env = gym.make(ENV, sim="kinematic")
+    policy = make_policy(parse_policy_spec(f"dagger:{path}"), env)
+    assert isinstance(policy, StudentPolicy) and isinstance(policy.model, DAgger)
+    obs0, _ = env.reset(seed=0)
+    a0, _ = policy.predict(obs0, episode_start=np.array([True]))
+    np.testing.assert_array_equal(a0, model.predict(np.tile(obs0, 3), deterministic=True)[0])
+    obs1, *_ = env.step(a0)
+    a1, _ = policy.predict(obs1, episode_start=np.array([False]))
+    np.testing.assert_array_equal(a1, model.predict(np.concatenate([obs0, obs0, obs1]), deterministic=True)[0])
+    stack = FrameStack(2)
+    first = stack.push(np.stack([obs0, obs1]))  # row 0 at phase 0 starts afresh by itself
+    np.testing.assert_array_equal(first, np.stack([np.tile(obs0, 2), np.tile(obs1, 2)]))
+
+
+def test_train_py_dagger_run_folder_and_evaluate(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "train.py", "--algo", "dagger", "--env", ENV, "--sim", "kinematic", "--expert",
+           "clik-adaptive-dls", "--n-envs", "8", "--rounds", "2", "--fit-steps", "30", "--batch-size", "64",
+           "--validation-size", "4", "--frame-stack", "2", "--out", str(out)]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    for name in ("config.yaml", "command.txt", "status.json", "rounds.csv", "eval/curve.csv", "best_model.zip",
+                 "final_model.zip"):  # fmt: skip
+        assert (out / name).is_file(), name
+    assert "evaluate with:" in run.stdout and "dagger:" in run.stdout
+    assert saved_algorithm(out / "best_model.zip") == "dagger"
+    ev = subprocess.run([sys.executable, "baselines/evaluate.py", "--env", ENV, "--sim", "kinematic", "--policy",
+                         f"dagger:{out / 'best_model.zip'}", "--suite", "test", "--suite-size", "2", "--no-plots",
+                         "--out", str(tmp_path / "ev")], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert ev.returncode == 0, ev.stderr
+    bad = subprocess.run([*cmd[:-2], "--residual", "clik-dls", "--out", str(tmp_path / "x")], capture_output=True,
+                         text=True, cwd=ROOT)  # fmt: skip
+    assert bad.returncode == 2 and "--residual" in bad.stderr and not (tmp_path / "x").exists()
+    both = subprocess.run([*cmd[:-2], "--dataset", "ur3/none-v0", "--out", str(tmp_path / "y")],
+                          capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert both.returncode == 2 and "exactly one" in both.stderr

@@ -1,0 +1,228 @@
+"""Minari datasets of any policy's episodes on the tracking tasks, and their transitions for imitation.
+
+``collect_dataset`` runs a policy (a controller, a trained agent, a student or a privileged teacher through
+``teachers.ExpertPolicy``) in one env wrapped in ``minari.DataCollector`` and writes a local Minari dataset
+(``create_dataset``: into ``MINARI_DATASETS_PATH``, default ``~/.minari/datasets``; nothing is uploaded) with the
+observations, actions, rewards, terminations, truncations and every step's ``info`` (``record_infos=True``),
+and the record of how it was made in the metadata's ``"ur3_gym"`` entry: the policy spec, the env id and its
+resolved keyword arguments (the realism terms included), the suite and its size or the number of episodes, the
+seeds and the versions. ``transitions`` reads a dataset back as (observation, action) pairs for behaviour cloning.
+
+Infos. Minari stores an info key only when every step of every episode has it, with the same shape
+(``DataCollector`` checks it). Every key of the tracking envs' ``info`` has a fixed shape (``self_collision``
+is a count) except one: in the PyBullet backend ``contact_pairs`` (the list of link pairs in contact) appears
+only on a step with a self-contact, and its length varies. ``FixedShapeInfo`` drops it (the count stays in
+``self_collision``); the recorded keys are ``FixedShapeInfo.KEYS``.
+
+References. With ``suite="validation"`` or ``"test"``, episode i tracks reference i of the held-out suite,
+given as ``reset(options={"suite_reference": i})`` to ``SuiteReferences``, which passes the poses on: Minari
+then stores the index (and the reset seed), not the (n + 1, 4, 4) poses, and a replay finds the reference
+again from ``ur3_gym.suites``. Otherwise the episodes are the env's own references (``randomize=True``: random
+ones) from the reset seeds ``seed + i``.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import warnings
+
+import gymnasium as gym
+import numpy as np
+
+import ur3_gym
+from ur3_gym.controllers import check_robot
+from ur3_gym.names import resolved_env_kwargs
+from ur3_gym.suites import SUITE_VERSION, suite_for_env
+
+__all__ = ["METADATA_KEY", "FixedShapeInfo", "SuiteReferences", "collect_dataset", "dataset_record", "transitions"]
+
+METADATA_KEY = "ur3_gym"  # the dataset metadata entry that records how the dataset was made
+
+
+class FixedShapeInfo(gym.Wrapper):
+    """Keeps the info keys that every step has with one shape (``KEYS``); drops ``contact_pairs``.
+
+    Minari's ``record_infos`` needs the same keys and shapes at every step; PyBullet's ``contact_pairs`` (a
+    list of link pairs, only on a step with a self-contact) has neither. The number of contacts stays in
+    ``self_collision``.
+    """
+
+    KEYS = ("time", "position_error", "orientation_error", "action_clipped", "joint_limit_violation",
+            "self_collision", "on_track", "is_success", "q", "actual_pose", "desired_pose")  # fmt: skip
+
+    def _filter(self, info: dict) -> dict:
+        return {key: info[key] for key in self.KEYS if key in info}
+
+    def reset(self, **kwargs):
+        """Reset; the filtered info."""
+        obs, info = self.env.reset(**kwargs)
+        return obs, self._filter(info)
+
+    def step(self, action):
+        """Step; the filtered info."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, self._filter(info)
+
+
+class SuiteReferences(gym.Wrapper):
+    """``reset(options={"suite_reference": i})`` tracks reference i of a held-out suite (its poses passed on).
+
+    Args:
+        env: The tracking env.
+        suite: "validation" or "test".
+        size: References of the suite to hold (the first ``size``; default all).
+    """
+
+    def __init__(self, env: gym.Env, suite: str, size: int | None = None) -> None:
+        super().__init__(env)
+        self.suite = suite_for_env(env, suite, size)
+
+    def reset(self, *, seed=None, options=None):
+        """Reset on the suite reference ``options["suite_reference"]`` (other options are refused)."""
+        options = dict(options or {})
+        index = options.pop("suite_reference", None)
+        if index is None or options:
+            raise ValueError(f"SuiteReferences.reset: expected options={{'suite_reference': i}}, got {options!r}")
+        return self.env.reset(seed=seed, options={"reference": self.suite.poses[int(index)]})
+
+
+def _versions() -> dict:
+    out = {"ur3_gym": ur3_gym.__version__}
+    for dist in ("minari", "gymnasium", "numpy", "stable-baselines3", "torch"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "as_dict"):  # a Realism
+        return _jsonable(value.as_dict())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def collect_dataset(
+    env_id: str,
+    policy_factory,
+    dataset_id: str,
+    *,
+    policy_spec: str,
+    env_kwargs: dict | None = None,
+    suite: str | None = None,
+    suite_size: int | None = None,
+    episodes: int | None = None,
+    seed: int = 0,
+    progress=None,
+):
+    """Run a policy's episodes in ``minari.DataCollector`` and write them as the local Minari dataset ``dataset_id``.
+
+    Args:
+        env_id: The task.
+        policy_factory: ``policy_factory(env) -> policy`` (SB3's ``predict``), built for the collecting env.
+        dataset_id: Minari's id, ``[namespace/]name-vN`` (e.g. ``ur3/circle-analytic-ik-v0``).
+        policy_spec: The spec the policy was built from (for the metadata).
+        env_kwargs: ``gym.make`` keyword arguments (``sim``, ``realism``, ``randomize``, ...).
+        suite: "validation" or "test": one episode per suite reference (reset seed ``seed + i``).
+        suite_size: Its first K references (default all).
+        episodes: Without a suite: this many episodes of the env's own references (reset seeds ``seed + i``).
+        seed: The first reset seed.
+        progress: Called as ``progress(i, n)`` after each episode.
+
+    Returns:
+        The ``minari.MinariDataset``.
+
+    Raises:
+        ValueError: Neither or both of ``suite`` and ``episodes``, or a bad value.
+    """
+    import minari
+
+    if (suite is None) == (episodes is None):
+        raise ValueError("collect: expected a suite or a number of episodes, not both or neither")
+    env_kwargs = dict(env_kwargs or {})
+    env = FixedShapeInfo(gym.make(env_id, **env_kwargs))
+    if suite is not None:
+        env = SuiteReferences(env, suite, suite_size)
+        n = len(env.suite)
+    else:
+        if int(episodes) < 1:
+            raise ValueError(f"episodes: expected at least 1, got {episodes}")
+        n = int(episodes)
+    collector = minari.DataCollector(env, record_infos=True)
+    try:
+        policy = policy_factory(collector)
+        check_robot(policy, collector)
+        for i in range(n):
+            options = {"suite_reference": i} if suite is not None else None
+            obs, _ = collector.reset(seed=seed + i, options=options)
+            state, start, done = None, True, False
+            while not done:
+                action, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
+                obs, _, terminated, truncated, _ = collector.step(np.asarray(action, dtype=np.float32).reshape(6))
+                start, done = False, terminated or truncated
+            if progress is not None:
+                progress(i + 1, n)
+        record = {
+            "policy": policy_spec,
+            "env_id": env_id,
+            "env_kwargs": _jsonable(env_kwargs),
+            "resolved_env_kwargs": _jsonable(resolved_env_kwargs(env_id, env_kwargs)),
+            "suite": suite,
+            "suite_size": n if suite is not None else None,
+            "suite_version": SUITE_VERSION.get(env_id) if suite is not None else None,
+            "episodes": n,
+            "seeds": [seed, seed + n - 1],
+            "versions": _versions(),
+        }
+        with warnings.catch_warnings():  # author e-mail, permalink: Minari's reminders for published datasets
+            warnings.simplefilter("ignore", UserWarning)
+            dataset = collector.create_dataset(
+                dataset_id,
+                algorithm_name=policy_spec,
+                author="ur3_gym (baselines/collect.py)",
+                description=f"{n} episodes of {policy_spec} on {env_id} ({suite or 'own'} references), "
+                f"env kwargs {record['env_kwargs']}",
+            )
+        dataset.storage.update_metadata({METADATA_KEY: record})
+        return dataset
+    finally:
+        collector.close()
+
+
+def dataset_record(dataset) -> dict:
+    """The ``"ur3_gym"`` metadata entry of a dataset written by ``collect_dataset``.
+
+    Raises:
+        ValueError: The dataset has none (another tool wrote it).
+    """
+    record = dataset.storage.metadata.get(METADATA_KEY)
+    if not isinstance(record, dict):
+        raise ValueError(f"dataset {dataset.spec.dataset_id!r}: no {METADATA_KEY!r} metadata (not ur3_gym's collect)")
+    return record
+
+
+def transitions(dataset, frame_stack: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Every step's observation (stacked with its episode's previous ones) and action, for behaviour cloning.
+
+    Args:
+        dataset: A ``minari.MinariDataset``.
+        frame_stack: Observations per sample (``imitation.FrameStack``: the first repeated at an episode's start).
+
+    Returns:
+        ``(obs (n, frame_stack * 39) float32, actions (n, 6) float32)``, n the dataset's steps.
+    """
+    from ur3_gym.imitation import FrameStack  # torch and SB3: only for the students' inputs
+
+    xs, ys = [], []
+    for episode in dataset.iterate_episodes():
+        stack = FrameStack(frame_stack)
+        obs = np.asarray(episode.observations, dtype=np.float32)[:-1]  # the last has no action
+        xs += [stack.push(o[None], np.array([k == 0]))[0] for k, o in enumerate(obs)]
+        ys.append(np.asarray(episode.actions, dtype=np.float32))
+    return np.asarray(xs, dtype=np.float32), np.concatenate(ys)

@@ -1,0 +1,349 @@
+"""``train.py --algo bc|dagger``: an imitation student trained into a run folder, as ``train`` trains an agent.
+
+The run folder holds what an RL run's does (``ur3_gym.training``): ``config.yaml`` (env, expert or dataset,
+settings, seed, versions), ``command.txt``, ``status.json`` (state, the labels used as ``timesteps``,
+``wall_time_s``), ``eval/curve.csv`` (the validation suite's median RMS after every round), ``rounds.csv``
+(per round: beta, labels, training loss, the visited states' error, seconds), ``best_model.zip`` (the round
+with the lowest validation median, never chosen on the test suite) and ``final_model.zip``.
+
+* ``--algo dagger --expert SPEC``: ``ur3_gym.imitation.dagger`` on the native vector env, ``randomize=True``.
+* ``--algo bc --expert SPEC``: the same rounds, data budget and fits with the expert acting in every round
+  (beta = 1 throughout): behaviour cloning on the expert's own episodes, the controlled comparison to DAgger.
+* ``--algo bc --dataset ID``: behaviour cloning on a Minari dataset of ``baselines/collect.py`` (one fit).
+
+Experts (``ur3_gym.teachers``): a built-in controller spec (the observation only), or ``privileged-clik``, the
+privileged teacher (the truth through ``privileged()``); the student sees the observation (``--frame-stack K``:
+its last K) and nothing else. Torch runs on one thread unless ``UR3_GYM_TORCH_THREADS`` says otherwise (on this
+2-core machine, shared, one thread trained 3 to 10 times faster than two).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import pathlib
+import shlex
+import sys
+import time
+
+import gymnasium as gym
+import stable_baselines3 as sb3
+import torch
+import yaml
+from stable_baselines3.common.logger import configure
+
+import ur3_gym
+from ur3_gym.algorithms import IMITATION_ALGORITHMS
+from ur3_gym.imitation import (
+    ACTIVATIONS,
+    IMITATION_ATTRIBUTE,
+    DAggerConfig,
+    FitConfig,
+    LabelCollector,
+    dagger,
+    fit,
+    make_student,
+    normalisation,
+    student_policy,
+)
+from ur3_gym.names import check_env_id, check_env_kwargs
+from ur3_gym.teachers import check_expert_spec, make_expert
+from ur3_gym.training.callbacks import ValidationSuiteEval
+from ur3_gym.training.run import _prepare_run_dir, _write_status
+
+__all__ = ["ImitationSettings", "add_imitation_arguments", "run_imitation", "settings_from_args", "train_imitation"]
+
+
+@dataclasses.dataclass
+class ImitationSettings:
+    """The settings of an imitation run (``train.py`` flags of the same names).
+
+    Attributes:
+        n_envs: Envs of the native vector env that collects the labels.
+        rounds: Rounds of collection and refit (BC from an expert: rounds of the expert's episodes).
+        steps_per_round: Control steps of every env per round; None: the task's episode length.
+        beta_decay: DAgger's ``beta_i = beta_decay ** i`` (BC: 1).
+        action_noise: Gaussian noise on the executed actions while collecting (not on the labels).
+        fit_steps: Gradient steps after each round.
+        batch_size: Samples per gradient step.
+        learning_rate: Adam's rate at the start of each fit (cosine decay to ``final_learning_rate``).
+        final_learning_rate: The rate at the end of each fit.
+        net_arch: Hidden widths of the policy's MLP.
+        activation: Its activation (``ur3_gym.imitation.ACTIVATIONS``).
+        frame_stack: Observations the student reads at once.
+        validation_size: Validation references of the model selection.
+    """
+
+    n_envs: int = 256
+    rounds: int = 8
+    steps_per_round: int | None = None
+    beta_decay: float = 0.5
+    action_noise: float = 0.0
+    fit_steps: int = 2000
+    batch_size: int = 2048
+    learning_rate: float = 1e-3
+    final_learning_rate: float = 1e-5
+    net_arch: tuple[int, ...] = (256, 256)
+    activation: str = "silu"
+    frame_stack: int = 1
+    validation_size: int = 100
+
+    def check(self) -> None:
+        """Raise ValueError naming the first bad setting."""
+        for name in ("n_envs", "rounds", "fit_steps", "batch_size", "frame_stack", "validation_size"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(self, name)}")
+        if self.steps_per_round is not None and self.steps_per_round < 1:
+            raise ValueError(f"--steps-per-round: expected an integer >= 1, got {self.steps_per_round}")
+        if not 0.0 <= self.beta_decay <= 1.0:
+            raise ValueError(f"--beta-decay: expected a number in [0, 1], got {self.beta_decay}")
+        if self.action_noise < 0:
+            raise ValueError(f"--action-noise: expected a number >= 0, got {self.action_noise}")
+        if not (self.learning_rate > 0 and self.final_learning_rate > 0):
+            raise ValueError("--learning-rate, --final-learning-rate: expected positive numbers")
+        if not self.net_arch or any(int(w) < 1 for w in self.net_arch):
+            raise ValueError(f"--net-arch: expected widths >= 1, got {self.net_arch}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"--activation: expected one of {list(ACTIVATIONS)}, got {self.activation!r}")
+
+
+def add_imitation_arguments(parser) -> None:
+    """The imitation flags of ``train.py`` (used with ``--algo bc`` or ``--algo dagger``)."""
+    g = parser.add_argument_group("imitation (--algo bc, --algo dagger; ur3_gym.imitation)")
+    d = ImitationSettings()
+    g.add_argument("--expert", default=None, metavar="SPEC",
+                   help="the labeller: a built-in controller spec (analytic-ik, clik-adaptive-dls:gain=10, ...) or "
+                   "privileged-clik[:horizon=H] (the privileged teacher: reads the env's truth)")  # fmt: skip
+    g.add_argument("--dataset", default=None, metavar="ID", help="--algo bc: a Minari dataset of baselines/collect.py")
+    g.add_argument("--rounds", type=int, default=d.rounds, help=f"collection and refit rounds (default {d.rounds})")
+    g.add_argument("--steps-per-round", type=int, default=None, help="steps of every env a round (default: an episode)")
+    g.add_argument("--beta-decay", type=float, default=d.beta_decay,
+                   help=f"DAgger: the expert acts with probability beta_decay**i in round i (default {d.beta_decay})")
+    g.add_argument("--action-noise", type=float, default=d.action_noise,
+                   help="std of a noise on the executed actions while collecting, not on the labels (default 0)")
+    g.add_argument("--fit-steps", type=int, default=d.fit_steps, help=f"gradient steps a round (default {d.fit_steps})")
+    g.add_argument("--batch-size", type=int, default=d.batch_size, help=f"default {d.batch_size}")
+    g.add_argument("--learning-rate", type=float, default=d.learning_rate, help=f"default {d.learning_rate:g}")
+    g.add_argument("--final-learning-rate", type=float, default=d.final_learning_rate,
+                   help=f"the cosine decay's end, each round (default {d.final_learning_rate:g})")  # fmt: skip
+    g.add_argument("--net-arch", type=int, nargs="+", default=list(d.net_arch), help="hidden widths (default 256 256)")
+    g.add_argument("--activation", default=d.activation, choices=list(ACTIVATIONS), help=f"default {d.activation}")
+    g.add_argument("--frame-stack", type=int, default=d.frame_stack, help="observations the student reads (default 1)")
+    g.add_argument("--validation-size", type=int, default=d.validation_size, help="validation references (100)")
+
+
+def settings_from_args(args) -> ImitationSettings:
+    """The settings of parsed ``train.py`` arguments (``--n-envs`` included)."""
+    fields = {f.name for f in dataclasses.fields(ImitationSettings)}
+    values = {k: v for k, v in vars(args).items() if k in fields and v is not None}
+    if "net_arch" in values:
+        values["net_arch"] = tuple(values["net_arch"])
+    return ImitationSettings(**values)
+
+
+def run_imitation(args, env_kwargs: dict, seed: int, out: pathlib.Path, command: str) -> pathlib.Path:
+    """``train.py --algo bc|dagger``: the parsed arguments' run (``train_imitation``); the RL-only flags refused.
+
+    Raises:
+        ValueError: An RL-only flag (``--residual``, ``--resume``, ``--timesteps``, ``--vec``), or a bad input.
+    """
+    for flag, value in (("--residual", args.residual), ("--residual-scale", args.residual_scale),
+                        ("--resume", args.resume), ("--timesteps", args.timesteps)):  # fmt: skip
+        if value is not None:
+            raise ValueError(f"{flag}: not an imitation setting (--algo {args.algo}); see the imitation flags")
+    if args.vec not in (None, "native"):
+        raise ValueError(f"--vec {args.vec}: the students collect on the native vector env only")
+    return train_imitation(args.algo, args.env, out, expert=args.expert, dataset=args.dataset, seed=seed,
+                           env_kwargs=env_kwargs, settings=settings_from_args(args), overwrite=args.overwrite,
+                           command=command)  # fmt: skip
+
+
+def _threads() -> int:
+    asked = os.environ.get("UR3_GYM_TORCH_THREADS")
+    if asked:
+        if not asked.isdigit() or int(asked) < 1:
+            raise ValueError(f"UR3_GYM_TORCH_THREADS: expected an integer >= 1, got {asked!r}")
+        return int(asked)
+    return 1
+
+
+def _versions() -> dict:
+    return {"ur3_gym": ur3_gym.__version__, "stable_baselines3": sb3.__version__, "gymnasium": gym.__version__,
+            "torch": str(torch.__version__)}  # fmt: skip
+
+
+def _log(text: str) -> None:
+    print(text, flush=True)
+
+
+class _Rounds:
+    """After each round: ``rounds.csv``, the validation suite (``eval/curve.csv``, ``best_model.zip``), a line."""
+
+    def __init__(self, model, run_dir: pathlib.Path, selection: ValidationSuiteEval, started: float) -> None:
+        self.model, self.run_dir, self.selection, self.started = model, run_dir, selection, started
+        self.path = run_dir / "rounds.csv"
+        self.labels = 0
+        selection.init_callback(model)  # SB3's callback API: its model and logger are the student's
+
+    def __call__(self, i: int, record: dict) -> None:
+        self.labels = self.model.num_timesteps = self.selection.num_timesteps = int(record["samples"])
+        scores = self.selection.evaluate()
+        record = {**record, "validation_median_rms_position_error_m": scores["rms_position_error_m"],
+                  "wall_time_s": time.time() - self.started}  # fmt: skip
+        new = not self.path.exists()
+        with self.path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(record))
+            if new:
+                writer.writeheader()
+            writer.writerow(record)
+        _write_status(self.run_dir, "running", self.started, self.model)
+        _log(f"round {i}: validation median RMS {scores['rms_position_error_m'] * 1e3:.4g} mm "
+             f"(best {self.selection.best * 1e3:.4g} mm), {time.time() - self.started:.0f} s")  # fmt: skip
+
+
+def _selection(env_id: str, env_kwargs: dict, size: int, run_dir: pathlib.Path):
+    """The validation-suite model selection of a student (its frames kept per row), on a native vector env."""
+    eval_env = gym.make(env_id, **{**env_kwargs, "randomize": False})
+    vector_env = gym.make_vec(env_id, num_envs=size, vectorization_mode="vector_entry_point",
+                              **{**env_kwargs, "randomize": True})  # fmt: skip
+    return ValidationSuiteEval(eval_env, run_dir, 1, size, student_policy, vector_env), [eval_env, vector_env]
+
+
+def train_imitation(
+    algo: str,
+    env_id: str,
+    out: str | pathlib.Path,
+    expert: str | None = None,
+    dataset: str | None = None,
+    seed: int = 0,
+    env_kwargs: dict | None = None,
+    settings: ImitationSettings | None = None,
+    overwrite: bool = False,
+    command: str | None = None,
+) -> pathlib.Path:
+    """Train a BC or DAgger student into the run folder ``out``; return the path of ``final_model.zip``.
+
+    Args:
+        algo: "bc" or "dagger".
+        env_id: The task.
+        out: Run folder (new or empty, or an earlier run folder with ``overwrite``).
+        expert: The labeller's spec (``teachers.make_expert``); required for DAgger, or BC without a dataset.
+        dataset: BC only: a Minari dataset id (``ur3_gym.datasets``) instead of an expert.
+        seed: Seed of the network, the minibatches and the envs: env i of the collection is seeded
+            ``seed * n_envs + i``, so that two seeds' runs never share an env stream.
+        env_kwargs: ``gym.make`` arguments; the kinematic backend (the native vector env) and
+            ``randomize=True`` (the task's random references) unless given.
+        settings: The run's settings (default ``ImitationSettings()``; BC from an expert uses ``beta_decay=1``).
+        overwrite: Replace an earlier run in ``out``.
+        command: The command line to record.
+
+    Returns:
+        Path of ``final_model.zip``.
+
+    Raises:
+        ValueError: A bad input (algorithm, env, expert, dataset, settings, folder).
+    """
+    if algo not in IMITATION_ALGORITHMS:
+        raise ValueError(f"algo {algo!r}: expected one of {list(IMITATION_ALGORITHMS)}")
+    check_env_id(env_id)
+    settings = dataclasses.replace(settings or ImitationSettings())
+    if algo == "bc":
+        settings.beta_decay = 1.0  # the expert acts in every round
+    settings.check()
+    if (expert is None) == (dataset is None) or (dataset is not None and algo != "bc"):
+        raise ValueError("--expert SPEC (bc, dagger) or --dataset ID (bc only): expected exactly one")
+    env_kwargs = {"sim": "kinematic", "randomize": True, **dict(env_kwargs or {})}
+    if env_kwargs["sim"] != "kinematic":
+        raise ValueError("--algo bc/dagger: the students train on the native vector env of the kinematic backend "
+                         "(--sim kinematic)")  # fmt: skip
+    record = None
+    if dataset is not None:
+        import minari
+
+        from ur3_gym.datasets import dataset_record
+
+        data = minari.load_dataset(dataset)
+        record = dataset_record(data)
+        if record["env_id"] != env_id:
+            raise ValueError(f"--dataset {dataset}: episodes of {record['env_id']}, not of --env {env_id}")
+    else:
+        check_expert_spec(expert)
+    check_env_kwargs(env_id, env_kwargs)
+    torch.set_num_threads(_threads())
+    run_dir = pathlib.Path(out)
+    _prepare_run_dir(run_dir, None, overwrite)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    started = time.time()
+    _write_status(run_dir, "running", started)
+    resolved = {
+        "algo": algo,
+        "env_id": env_id,
+        "env_kwargs": env_kwargs,
+        "seed": seed,
+        "expert": expert,
+        "dataset": dataset,
+        "dataset_record": record,
+        "imitation": {**dataclasses.asdict(settings), "net_arch": list(settings.net_arch)},
+        "model_selection": "validation",
+        "torch_threads": torch.get_num_threads(),
+        "versions": _versions(),
+    }
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    (run_dir / "command.txt").write_text((command or shlex.join([sys.executable, *sys.argv])) + "\n")
+    built: dict = {}
+    try:
+        _train(algo, env_id, env_kwargs, expert, dataset, seed, settings, run_dir, started, built)
+    except KeyboardInterrupt:
+        _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)")
+        raise
+    except BaseException as err:
+        _write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}")
+        raise
+    _write_status(run_dir, "finished", started, built["model"])
+    return run_dir / "final_model.zip"
+
+
+def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings, run_dir, started, built) -> None:
+    selection, owned = _selection(env_id, env_kwargs, s.validation_size, run_dir)
+    try:
+        fit_config = FitConfig(s.fit_steps, s.batch_size, s.learning_rate, s.final_learning_rate)
+        if dataset is not None:
+            import minari
+
+            from ur3_gym.datasets import transitions
+
+            X, Y = transitions(minari.load_dataset(dataset), s.frame_stack)
+            mean, scale = normalisation(X)
+            model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"dataset": dataset})
+            rounds = _Rounds(model, run_dir, selection, started)
+            _log(f"bc on {dataset}: {len(X):,} labels")
+            loss = fit(model, X, Y, fit_config, seed)
+            rounds(0, {"round": 0, "beta": 1.0, "samples": len(X), "loss": loss})
+        else:
+            venv = gym.make_vec(env_id, num_envs=s.n_envs, vectorization_mode="vector_entry_point",
+                                autoreset_mode="SameStep", **env_kwargs)  # fmt: skip
+            owned.append(venv)
+            steps = s.steps_per_round or int(venv.unwrapped.episode_steps.max())
+            # The scaling from a first look at the expert's own episodes; round 0 then collects them afresh.
+            X0, _, _ = LabelCollector(venv, make_expert(expert, venv), s.frame_stack, seed * s.n_envs).collect(steps)
+            collector = LabelCollector(venv, make_expert(expert, venv), s.frame_stack, seed=seed * s.n_envs)
+            mean, scale = normalisation(X0)
+            model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"expert": expert})
+            config = DAggerConfig(s.rounds, steps, s.beta_decay, s.action_noise, fit_config)
+            _log(f"{algo} of {expert} on {env_id}: {s.rounds} rounds of {steps} steps x {s.n_envs} envs, "
+                 f"{s.fit_steps} gradient steps a round")  # fmt: skip
+            dagger(collector, model, config, seed, _Rounds(model, run_dir, selection, started), _log)
+        model.save(run_dir / "final_model.zip")
+    finally:
+        for env in owned:
+            env.close()
+
+
+def _student(algo, s: ImitationSettings, mean, scale, seed, run_dir, source: dict):
+    model = make_student(algo, s.frame_stack, s.net_arch, s.activation, mean, scale, s.learning_rate, seed)
+    getattr(model, IMITATION_ATTRIBUTE).update(source)
+    model.set_logger(configure(str(run_dir / "tb"), ["csv"]))
+    model.num_timesteps = 0
+    return model
+
