@@ -72,6 +72,7 @@ ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "silu": torch.nn.Si
 _PHASE = obs_slice("phase")
 _Q = obs_slice("q")
 _E = obs_slice("position_error")
+_EO = obs_slice("orientation_error")
 
 
 class StudentFeatures(BaseFeaturesExtractor):
@@ -308,12 +309,16 @@ class FitConfig:
         batch_size: Samples per step (drawn uniformly from the data, without repeats within a pass).
         learning_rate: Adam's rate at the start; it decays on a cosine to ``final_learning_rate``.
         final_learning_rate: The rate at the last step.
+        huber: 0 for the mean squared error; else the Huber loss with this threshold [action units]: quadratic
+            below it, linear above, so that the few states whose labels the student cannot follow (references
+            beyond the speed limits, where the expert itself fails) do not dominate the fit.
     """
 
     steps: int = 2000
     batch_size: int = 4096
     learning_rate: float = 1e-3
     final_learning_rate: float = 1e-5
+    huber: float = 0.0
 
     def as_dict(self) -> dict:
         """The settings as a dict (for config.yaml)."""
@@ -324,6 +329,8 @@ def fit(model: Student, obs: np.ndarray, actions: np.ndarray, config: FitConfig,
         progress: Callable[[int, float], None] | None = None) -> float:  # fmt: skip
     """Fit the student's mean action to the expert's actions by mean squared error (Adam, cosine decay).
 
+    (Or by the Huber loss: ``config.huber``.)
+
     Args:
         model: The student (updated in place, warm: its current weights are the start).
         obs: (n, k * 39) observations.
@@ -333,7 +340,7 @@ def fit(model: Student, obs: np.ndarray, actions: np.ndarray, config: FitConfig,
         progress: Called as ``progress(step, loss)`` every 100 steps.
 
     Returns:
-        The mean squared error over ``obs`` after the fit (the training loss, evaluated on every sample).
+        The mean squared error over ``obs`` after the fit (evaluated on every sample).
     """
     x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
     y = torch.as_tensor(np.asarray(actions, dtype=np.float32))
@@ -356,7 +363,11 @@ def fit(model: Student, obs: np.ndarray, actions: np.ndarray, config: FitConfig,
             order, cursor = torch.randperm(n, generator=gen), 0
         idx = order[cursor : cursor + batch]
         cursor += batch
-        loss = torch.mean((model.mean_actions(x[idx]) - y[idx]) ** 2)
+        residual = model.mean_actions(x[idx]) - y[idx]
+        if config.huber > 0:
+            loss = torch.nn.functional.huber_loss(residual, torch.zeros_like(residual), delta=config.huber)
+        else:
+            loss = torch.mean(residual**2)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -414,10 +425,11 @@ class LabelCollector:
             steps: Control steps of every env.
             student: The student that acts on the rows the expert does not (needed when ``beta < 1``).
             beta: Probability that a row's action at a step is the expert's.
-            noise: Standard deviation of a Gaussian added to every action the envs receive (not to the labels):
-                the visited states then spread around the expert's path, where the student will stray (DART,
-                Laskey et al. 2017); 0 for none.
-            takeover: A position error [m] above which the expert drives the row (its last observed error): the
+            noise: Standard deviation of a Gaussian added to the expert's actions the envs receive (not to the
+                labels, not to the student's actions): the visited states then spread around the expert's path,
+                where the student will stray (DART, Laskey et al. 2017); 0 for none.
+            takeover: A tracking error [m] above which the expert drives the row (its last observed error, weighted
+                as the reward weighs it: ``|e_p| + 0.1 theta``, theta the orientation error in radians): the
                 student's excursions stay within it, where the labels teach it to come back rather than to act
                 far off the path (the gating of HG-DAgger, Kelly et al. 2019); None for none.
 
@@ -435,17 +447,20 @@ class LabelCollector:
             stacked = self.stack.push(self.obs, self.start)
             label = self.expert.act(self.obs, self.start, truth)
             action = label
+            mine = np.ones(n, dtype=bool)
             if beta < 1.0:
                 mine = self.rng.random(n) < beta
-                if takeover is not None:
-                    mine |= np.linalg.norm(self.obs[:, _E], axis=1) > takeover
+                if takeover is not None:  # the reward's error, |e_p| + 0.1 theta (|e_o| is sin(theta / 2))
+                    off = np.linalg.norm(self.obs[:, _E], axis=1) + 0.2 * np.linalg.norm(self.obs[:, _EO], axis=1)
+                    mine |= off > takeover
                 student_action, _ = student.predict(stacked, deterministic=True)
                 action = np.where(mine[:, None], label, student_action).astype(np.float32)
                 taken += int(mine.sum())
             else:
                 taken += n
-            if noise > 0:
-                action = np.clip(action + noise * self.rng.standard_normal(action.shape), -1, 1).astype(np.float32)
+            if noise > 0:  # on the expert's actions (DART perturbs the supervisor), not the student's
+                kick = noise * self.rng.standard_normal(action.shape) * mine[:, None]
+                action = np.clip(action + kick, -1, 1).astype(np.float32)
             xs.append(stacked)
             ys.append(label)
             self.obs, _, terminated, truncated, info = venv.step(action)

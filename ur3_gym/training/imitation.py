@@ -65,25 +65,29 @@ class ImitationSettings:
         steps_per_round: Control steps of every env per round; None: the task's episode length.
         beta_decay: DAgger's ``beta_i = beta_decay ** i`` (BC: 1).
         action_noise: Gaussian noise on the executed actions while collecting (not on the labels).
+        takeover: Position error [m] above which the expert drives a row while collecting (None: never).
         fit_steps: Gradient steps after each round.
         batch_size: Samples per gradient step.
         learning_rate: Adam's rate at the start of each fit (cosine decay to ``final_learning_rate``).
         final_learning_rate: The rate at the end of each fit.
+        huber: The regression's Huber threshold [action units] (0: mean squared error).
         net_arch: Hidden widths of the policy's MLP.
         activation: Its activation (``ur3_gym.imitation.ACTIVATIONS``).
         frame_stack: Observations the student reads at once.
         validation_size: Validation references of the model selection.
     """
 
-    n_envs: int = 256
-    rounds: int = 8
+    n_envs: int = 128
+    rounds: int = 10
     steps_per_round: int | None = None
     beta_decay: float = 0.5
-    action_noise: float = 0.0
-    fit_steps: int = 2000
-    batch_size: int = 2048
-    learning_rate: float = 1e-3
+    action_noise: float = 0.005
+    takeover: float | None = 0.003
+    fit_steps: int = 8000
+    batch_size: int = 256
+    learning_rate: float = 3e-3
     final_learning_rate: float = 1e-5
+    huber: float = 0.01
     net_arch: tuple[int, ...] = (256, 256)
     activation: str = "silu"
     frame_stack: int = 1
@@ -100,6 +104,10 @@ class ImitationSettings:
             raise ValueError(f"--beta-decay: expected a number in [0, 1], got {self.beta_decay}")
         if self.action_noise < 0:
             raise ValueError(f"--action-noise: expected a number >= 0, got {self.action_noise}")
+        if self.takeover is not None and not self.takeover > 0:
+            raise ValueError(f"--takeover: expected a position error > 0 [m], got {self.takeover}")
+        if self.huber < 0:
+            raise ValueError(f"--huber: expected a number >= 0, got {self.huber}")
         if not (self.learning_rate > 0 and self.final_learning_rate > 0):
             raise ValueError("--learning-rate, --final-learning-rate: expected positive numbers")
         if not self.net_arch or any(int(w) < 1 for w in self.net_arch):
@@ -121,10 +129,17 @@ def add_imitation_arguments(parser) -> None:
     g.add_argument("--beta-decay", type=float, default=d.beta_decay,
                    help=f"DAgger: the expert acts with probability beta_decay**i in round i (default {d.beta_decay})")
     g.add_argument("--action-noise", type=float, default=d.action_noise,
-                   help="std of a noise on the executed actions while collecting, not on the labels (default 0)")
+                   help="std of a noise on the expert's executed actions while collecting (DART), not on the labels "
+                   f"(default {d.action_noise:g})")  # fmt: skip
+    g.add_argument("--takeover", type=float, default=d.takeover, metavar="METRES",
+                   help="while collecting, the expert drives every row whose error |e_p| + 0.1 theta exceeds this "
+                   f"(default {d.takeover:g}; 0: never): the student's excursions stay where its labels teach it to "
+                   "come back")  # fmt: skip
     g.add_argument("--fit-steps", type=int, default=d.fit_steps, help=f"gradient steps a round (default {d.fit_steps})")
     g.add_argument("--batch-size", type=int, default=d.batch_size, help=f"default {d.batch_size}")
     g.add_argument("--learning-rate", type=float, default=d.learning_rate, help=f"default {d.learning_rate:g}")
+    g.add_argument("--huber", type=float, default=d.huber,
+                   help=f"Huber threshold of the regression, action units (default {d.huber:g}; 0: squared error)")
     g.add_argument("--final-learning-rate", type=float, default=d.final_learning_rate,
                    help=f"the cosine decay's end, each round (default {d.final_learning_rate:g})")  # fmt: skip
     g.add_argument("--net-arch", type=int, nargs="+", default=list(d.net_arch), help="hidden widths (default 256 256)")
@@ -137,6 +152,8 @@ def settings_from_args(args) -> ImitationSettings:
     """The settings of parsed ``train.py`` arguments (``--n-envs`` included)."""
     fields = {f.name for f in dataclasses.fields(ImitationSettings)}
     values = {k: v for k, v in vars(args).items() if k in fields and v is not None}
+    if values.get("takeover") == 0:
+        values["takeover"] = None
     if "net_arch" in values:
         values["net_arch"] = tuple(values["net_arch"])
     return ImitationSettings(**values)
@@ -307,7 +324,7 @@ def train_imitation(
 def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings, run_dir, started, built) -> None:
     selection, owned = _selection(env_id, env_kwargs, s.validation_size, run_dir)
     try:
-        fit_config = FitConfig(s.fit_steps, s.batch_size, s.learning_rate, s.final_learning_rate)
+        fit_config = FitConfig(s.fit_steps, s.batch_size, s.learning_rate, s.final_learning_rate, s.huber)
         if dataset is not None:
             import minari
 
@@ -330,7 +347,7 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             collector = LabelCollector(venv, make_expert(expert, venv), s.frame_stack, seed=seed * s.n_envs)
             mean, scale = normalisation(X0)
             model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"expert": expert})
-            config = DAggerConfig(s.rounds, steps, s.beta_decay, s.action_noise, fit_config)
+            config = DAggerConfig(s.rounds, steps, s.beta_decay, s.action_noise, s.takeover, fit_config)
             _log(f"{algo} of {expert} on {env_id}: {s.rounds} rounds of {steps} steps x {s.n_envs} envs, "
                  f"{s.fit_steps} gradient steps a round")  # fmt: skip
             dagger(collector, model, config, seed, _Rounds(model, run_dir, selection, started), _log)

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
+# test-suite scoring. Usage: bash baselines/imitation_runs.sh [ideal-dagger|ideal-bc|realistic-dagger|score]...
+# (default: all, in that order). Each run is train.py's default imitation settings (ur3_gym.training.imitation).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-runs/imitation}
+ENVS=(UR3LineTracking-v0 UR3CircleTracking-v0 UR3FigureEightTracking-v0)
+SEEDS=(0 1 2)
+
+run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
+  local name=$1; shift
+  if [[ -f $OUT/$name/status.json ]] && grep -q '"state": "finished"' "$OUT/$name/status.json"; then
+    echo "skip $name (finished)"; return
+  fi
+  echo "== $name ($(date -Is), load $(cut -d' ' -f1-3 /proc/loadavg))"
+  python train.py --sim kinematic --no-progress --overwrite --out "$OUT/$name" "$@" > "$OUT/$name.log" 2>&1 \
+    || { echo "failed: $name (see $OUT/$name.log)"; return 1; }
+  tail -n 2 "$OUT/$name.log"
+}
+
+mkdir -p "$OUT"
+for part in "${@:-ideal-dagger ideal-bc realistic-dagger score}"; do
+  for p in $part; do
+    case $p in
+      ideal-dagger|ideal-bc)
+        algo=${p#ideal-}
+        for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
+          run "${algo}_${env}_ideal_s$s" --algo "$algo" --env "$env" --expert privileged-clik:horizon=1 --seed "$s"
+        done; done ;;
+      realistic-dagger)
+        for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
+          run "dagger_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
+            --expert privileged-clik:horizon=2 --seed "$s"
+        done; done ;;
+      score)
+        python baselines/imitation.py --runs "$OUT" --notes baselines/results/imitation/notes.md \
+          --machine "${MACHINE:-2-core x86-64 CPU, shared}" ;;
+      *) echo "unknown part $p"; exit 2 ;;
+    esac
+  done
+done
