@@ -46,7 +46,10 @@ TYPICAL = PRESETS["typical"]
 TYPICAL_DELAY = TYPICAL.action_delay + 0.5 * TYPICAL.action_delay_jitter
 CLASSICAL = {
     "ideal": leaderboard.CLASSICAL,
-    "realistic": (*leaderboard.CLASSICAL, f"clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay={TYPICAL_DELAY:g}"),
+    "realistic": (
+        *leaderboard.CLASSICAL,
+        f"clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay={TYPICAL_DELAY:g}",
+    ),
 }
 TRACK_KWARGS = {"ideal": {}, "realistic": {"realism": "typical"}}
 # The goals: the DAgger student's median RMS [m] on the ideal track, and its training budget [s].
@@ -150,32 +153,34 @@ def goals(rows: list[dict], track: str, env_id: str) -> list[str]:
     classical = [r for r in rows if r["kind"] == "classical"]
     students = [r for r in rows if r["kind"] == "student"]
     lines = []
+    cell = lambda r: leaderboard._cell(r["all"]["rms_position_error_m"], "median")  # noqa: E731
     if track == "ideal":
         goal = IDEAL_GOAL_M.get(env_id)
         for r in [s for s in students if s["algo"] == "dagger"]:
             med, wall = _median(r), r["wall_time_s"]
-            ok = med <= goal and wall <= TIME_GOAL_S
-            gap = "" if ok else (f" (gap: {med / goal:.3g} x the goal)" if med > goal else "") + (
-                f" (trained in {wall / 60:.1f} min, over the {TIME_GOAL_S // 60} min)" if wall > TIME_GOAL_S else "")
+            gaps = []
+            if med > goal:
+                gaps.append(f"median {med / goal:.3g} x the goal")
+            if wall > TIME_GOAL_S:
+                gaps.append(f"{wall / 60:.1f} min to train, over the {TIME_GOAL_S // 60}")
             lines.append(f"goal (DAgger median RMS <= {goal * 1e3:g} mm, trained in <= {TIME_GOAL_S // 60} min): "
-                         f"{'met' if ok else 'not met'}: {r['policy']}: median {leaderboard._cell(r['all']['rms_position_error_m'], 'median')} mm, "  # noqa: E501
-                         f"trained in {wall / 60:.1f} min{gap}")  # fmt: skip
-        if not lines:
-            lines.append("goal: no DAgger student on this task")
-        return lines
+                         f"{'not met' if gaps else 'met'}: {r['policy']}: median {cell(r)} mm, trained in "
+                         f"{wall / 60:.1f} min" + (f" (gap: {'; '.join(gaps)})" if gaps else ""))  # fmt: skip
+        return lines or ["goal: no DAgger student on this task"]
     teacher = [s for s in students if (s.get("expert") or "").startswith("privileged")]
     if not teacher:
         return ["goal: no student of the privileged teacher on this task"]
     best = min(classical, key=_median)
     for r in teacher:
-        lo, hi = _ci(r)
-        apart = all(hi < _ci(c)[0] for c in classical)
+        apart = all(_ci(r)[1] < _ci(c)[0] for c in classical)
         below = all(_median(r) < _median(c) for c in classical)
-        lines.append(f"goal (student of the privileged teacher below every controller's median, 95 % intervals "
-                     f"apart): {'met' if below and apart else 'not met'}: {r['policy']}: median "
-                     f"{leaderboard._cell(r['all']['rms_position_error_m'], 'median')} mm against the best "
-                     f"controller's ({best['policy']}) {leaderboard._cell(best['all']['rms_position_error_m'], 'median')}"
-                     f" mm{'' if below else f' (gap: {_median(r) / _median(best):.3g} x its median)'}")  # fmt: skip
+        gap = "" if below else f" (gap: {_median(r) / _median(best):.3g} x its median)"
+        if below and not apart:
+            gap = f" (the intervals overlap: student up to {_ci(r)[1] * 1e3:.3g} mm, {best['policy']} from " \
+                  f"{_ci(best)[0] * 1e3:.3g} mm)"
+        lines.append(f"goal (a student of the privileged teacher below every controller's median, 95 % intervals "
+                     f"apart): {'met' if below and apart else 'not met'}: {r['policy']}: median {cell(r)} mm against "
+                     f"the best controller's ({best['policy']}) {cell(best)} mm{gap}")  # fmt: skip
     return lines
 
 
