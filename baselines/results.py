@@ -15,7 +15,8 @@ Usage: ``python baselines/results.py [--runs runs]``
 4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays. It
    leads with the test-suite leaderboard of ``baselines/leaderboard.py`` (from its stored
    ``baselines/results/leaderboard/leaderboard.json``), followed by the imitation students' rows of
-   ``baselines/imitation.py`` (from ``baselines/results/imitation/imitation.json``).
+   ``baselines/imitation.py`` (from ``baselines/results/imitation/imitation.json``), then the robustness study of
+   ``baselines/robustness.py`` (from ``baselines/results/robustness/robustness.json``).
 """
 
 import argparse
@@ -33,6 +34,7 @@ from ur3_gym.evaluation import evaluate, markdown_table
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import imitation  # noqa: E402  (baselines/imitation.py: the students' rows)
 import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
+import robustness  # noqa: E402  (baselines/robustness.py, beside this script)
 
 HERE = pathlib.Path(__file__).resolve().parent
 RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones
@@ -253,6 +255,11 @@ def main() -> None:
         sections += imitation.render(json.loads(students.read_text()))
     else:
         print(f"no {students}: the imitation rows are left out (python baselines/imitation.py)", file=sys.stderr)
+    study = results / "robustness" / "robustness.json"
+    if study.is_file():
+        sections += robustness.render(json.loads(study.read_text()))
+    else:
+        print(f"no {study}: the robustness study is left out (python baselines/robustness.py)", file=sys.stderr)
     sections += [
         "## Classical controllers (fixed references)\n", markdown_table(classical, suite),
         f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."

@@ -12,6 +12,8 @@ import pytest
 import ur3_gym  # noqa: F401
 from ur3_gym import controllers
 from ur3_gym.datasets import METADATA_KEY, FixedShapeInfo, SuiteReferences, collect_dataset, dataset_record, transitions
+from ur3_gym.evaluation import evaluate
+from ur3_gym.realism import resolve_realism
 from ur3_gym.teachers import ExpertPolicy, make_expert
 
 minari = pytest.importorskip("minari")
@@ -45,20 +47,26 @@ def test_suite_dataset_round_trip_replays_its_observations():
                          policy_spec="clik-adaptive-dls", env_kwargs={"sim": "kinematic"}, suite="test",
                          suite_size=3, seed=5)  # fmt: skip
     loaded = minari.load_dataset("ur3/circle-dls-test-v0")
-    assert loaded.total_episodes == 3 and loaded.total_steps == ds.total_steps == 3 * 150
+    # The same episodes as the evaluation of the same policy on the same suite (one ends at a joint limit).
+    scored = evaluate([ENV], ["clik-adaptive-dls"], sims=("kinematic",), suites=("test",), suite_size=3, out=None,
+                      progress=False)[0]  # fmt: skip
+    assert loaded.total_episodes == 3 and loaded.total_steps == ds.total_steps == scored["steps"]
     record = dataset_record(loaded)
     assert record["policy"] == "clik-adaptive-dls" and record["suite"] == "test" and record["suite_size"] == 3
-    assert record["resolved_env_kwargs"]["realism"]["preset"] == "ideal" and record["versions"]["minari"]
+    assert resolve_realism(record["resolved_env_kwargs"]["realism"]).preset == "ideal" and record["versions"]["minari"]
     assert [int(m["seed"]) for m in loaded.storage.get_episode_metadata(loaded.episode_indices)] == [5, 6, 7]
     n = 0
     for episode, seen, terminated, truncated in _replay(loaded, ENV, {"sim": "kinematic"}, "test"):
         np.testing.assert_array_equal(seen, episode.observations)
         assert bool(episode.truncations[-1]) == truncated and bool(episode.terminations[-1]) == terminated
         assert set(episode.infos) == set(FixedShapeInfo.KEYS)
-        assert episode.infos["actual_pose"].shape == (151, 4, 4) and episode.infos["self_collision"].dtype.kind == "i"
-        assert np.all(episode.infos["position_error"][1:] < 1e-3)  # the controller tracks: a real dataset
-        n += 1
-    assert n == 3
+        steps = len(episode.actions)
+        assert episode.infos["actual_pose"].shape == (steps + 1, 4, 4)
+        assert episode.infos["self_collision"].dtype.kind == "i"
+        if truncated:  # the controller tracks: a real dataset
+            assert steps == 150 and np.all(episode.infos["position_error"][1:] < 1e-3)
+        n += int(truncated)
+    assert n == 3 - scored["terminated_episodes"] >= 1
 
 
 def test_realistic_random_dataset_replays_with_its_seeds_and_names_its_realism():
@@ -68,7 +76,7 @@ def test_realistic_random_dataset_replays_with_its_seeds_and_names_its_realism()
     loaded = minari.load_dataset("ur3/circle-teacher-v0")
     record = loaded.storage.metadata[METADATA_KEY]
     assert record["env_kwargs"]["realism"] == "typical" and record["suite"] is None and record["episodes"] == 2
-    assert record["resolved_env_kwargs"]["realism"]["action_delay"] == 0.008
+    assert resolve_realism(record["resolved_env_kwargs"]["realism"]).action_delay == 0.008
     for episode, seen, _, _ in _replay(loaded, ENV, kwargs):
         np.testing.assert_array_equal(seen, episode.observations)  # the same draws from the same seed
     obs, actions = transitions(loaded)

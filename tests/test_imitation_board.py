@@ -85,7 +85,8 @@ def test_goals_and_the_rendered_section(board):
             low = 0.5 * min(mod._ci(c)[0] for c in real if c["kind"] == "classical")
             r["all"] = {**r["all"], "rms_position_error_m": {**r["all"]["rms_position_error_m"], "median": low * 0.9,
                                                               "median_ci": [low * 0.8, low]}}  # fmt: skip
-    assert ": met: " in mod.goals(faked, "realistic", ENV)[0] and best["policy"] in mod.goals(faked, "realistic", ENV)[0]
+    line = mod.goals(faked, "realistic", ENV)[0]
+    assert ": met: " in line and best["policy"] in line
     text = "\n".join(mod.render(data))
     assert "## Imitation" in text and f"### {ENV}, ideal track" in text and f"### {ENV}, realistic track" in text
     assert "Machine: test box." in text and "Second note." in text and "met on 0 of 1 tasks" in text

@@ -13,18 +13,22 @@ its v0 numbers, bit for bit); a batch runs vectorised numpy. The two agree to ro
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym import tracking
 from ur3_gym import trajectories as traj
+from ur3_gym.kinematics.inverse import ik_closest_each
 from ur3_gym.options import EnvConfig
 from ur3_gym.realism import CommandPipeline, EpisodeDraws, draw_episode, measure_joints
 from ur3_gym.tasks import Task
 
 __all__ = ["INFO_KEYS", "TableBank", "TrackingCore", "episode_steps"]
 
-# The per-step info keys, each a fixed shape and dtype: (N,) or (N, 6) / (N, 4, 4) arrays in a batch.
+# The per-step info keys of both envs, every step, each of a fixed shape and dtype: a numpy scalar or 0-d array,
+# (6,) or (4, 4) in the single env; (N,), (N, 6) or (N, 4, 4) arrays, each with its ``_key`` mask, in a batch.
 INFO_KEYS = (
     "time",
     "position_error",
@@ -35,7 +39,13 @@ INFO_KEYS = (
     "on_track",
     "is_success",
     "q",
+    "actual_pose",
+    "desired_pose",
 )
+
+
+# Envs reset in one batch at most (``TrackingCore.reset_envs``).
+_RESET_CHUNK = 256
 
 
 def episode_steps(duration: float, control_freq: float) -> int:
@@ -56,13 +66,32 @@ def episode_steps(duration: float, control_freq: float) -> int:
     return n_steps
 
 
+def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q, flange) -> dict:
+    """The per-step info of ``INFO_KEYS`` but ``desired_pose`` (which the envs add), for one env or a batch."""
+    return {
+        "time": time,
+        "position_error": pos_err,
+        "orientation_error": ori_err,
+        "action_clipped": clipped,
+        "joint_limit_violation": limit,
+        "self_collision": contacts,
+        "on_track": on_track,
+        "is_success": is_success,
+        "q": q,
+        "actual_pose": flange,
+    }
+
+
 class TableBank:
-    """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user)."""
+    """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user).
+
+    Positions, quaternions and twists only (13 float64 an instant, what a step reads); the start pose is read
+    from the table being written, not kept.
+    """
 
     def __init__(self, fixed: tracking.ReferenceTable) -> None:
         self.fixed = fixed
         self.p, self.Q, self.twist = fixed.p[None], fixed.Q[None], fixed.twist[None]
-        self.T0 = fixed.T[None, 0]  # each slot's first desired pose (the start IK's target)
 
     @property
     def length(self) -> int:
@@ -80,16 +109,18 @@ class TableBank:
             grown[:] = np.pad(getattr(self.fixed, name), ((0, new_len - len(self.fixed.p)), (0, 0)), mode="edge")
             grown[:old_slots, :old_len] = getattr(self, name)
             setattr(self, name, grown)
-        T0 = np.repeat(self.fixed.T[None, 0], slots, axis=0)
-        T0[:old_slots] = self.T0
-        self.T0 = T0
 
     def write(self, slot: int, table: tracking.ReferenceTable) -> None:
         """Put ``table`` in ``slot``."""
         n = len(table.p)
         self.ensure(slot + 1, n)
         self.p[slot, :n], self.Q[slot, :n], self.twist[slot, :n] = table.p, table.Q, table.twist
-        self.T0[slot] = table.T[0]
+
+    def write_many(self, slots: np.ndarray, table: tracking.ReferenceTable) -> None:
+        """Put the tables of a batch (``tracking.tabulate_references``: (B, n + 1, ...) arrays) in ``slots`` (B,)."""
+        n = table.p.shape[1]
+        self.ensure(int(slots.max()) + 1, n)
+        self.p[slots, :n], self.Q[slots, :n], self.twist[slots, :n] = table.p, table.Q, table.twist
 
     def pose(self, slot: int, k: int) -> np.ndarray:
         """The desired pose (4, 4) of ``slot`` at instant k."""
@@ -101,7 +132,15 @@ class TableBank:
     @property
     def nbytes(self) -> int:
         """Memory held by the tables [bytes]."""
-        return self.p.nbytes + self.Q.nbytes + self.twist.nbytes + self.T0.nbytes
+        return self.p.nbytes + self.Q.nbytes + self.twist.nbytes
+
+
+class _Drawn(NamedTuple):
+    """The random references of a batch: their positions in it, the references and their (b, n + 1, ...) table."""
+
+    positions: list[int]
+    refs: list[traj.Reference]
+    table: tracking.ReferenceTable
 
 
 class _EpisodeTables:
@@ -192,48 +231,108 @@ class TrackingCore:
 
     # ---------------------------------------------------------------------------------------------- reset
 
-    def reference_table(self, i: int, rng: np.random.Generator, user) -> tracking.ReferenceTable | None:
-        """Env i's table this episode (written into its slot), or None for the fixed reference (slot 0)."""
-        if user is not None:
-            self.references[i] = None
-            table = tracking.user_reference_table(user, self.default_n_steps, self.dt, self.dh)
-        elif self.config.randomize:
-            ref = self.task.random_reference(rng, self.robot, self.duration, self.config.timing)
-            self.references[i] = ref
-            table = tracking.tabulate_reference(ref, self.default_n_steps, self.dt)
-        else:
-            self.references[i] = self.fixed_reference
-            self.slot[i] = 0
-            self.n_steps[i] = self.default_n_steps
-            return None
-        self.bank.write(i + 1, table)
-        if self.n == 1:  # the single env reports the desired pose (4, 4) of every step
-            self.last_table = table
-        self.slot[i] = i + 1
-        self.n_steps[i] = table.n_steps
-        return table
-
     def reset_env(self, i: int, rng: np.random.Generator, user=None) -> None:
-        """Start env i's episode: its reference, start joints and realism draws, in that order from ``rng``."""
-        table = self.reference_table(i, rng, user)
-        init_noise = self.config.init_noise
-        if table is None:
-            if self._q0_fixed is None:  # the start of the fixed reference, computed once
-                self._q0_fixed = tracking.start_joints(self.bank.fixed.T[0], self.robot, None, 0.0)
-            q0 = tracking.perturb_joints(self._q0_fixed, self.robot, rng, init_noise)
-        else:
-            q0 = tracking.start_joints(table.T[0], self.robot, rng, init_noise)
-        if not self.ideal:
-            self._draw(i, rng)
-        self.q[i] = q0
-        self.qd[i] = 0.0
-        self.k[i] = 0
-        self.limit[i] = self.n_steps[i]
-        self.on_track_so_far[i] = True
+        """Start env i's episode: its reference, start joints and realism draws, in that order from ``rng``.
+
+        The batch of one of ``reset_envs``: the single env resets through the same code as a vector env.
+        """
+        self.reset_envs(np.array([i]), [rng], [user])
+
+    def reset_envs(self, idx, rngs: list, users: list | None = None) -> None:
+        """Start the episodes of the distinct envs ``idx`` as one batch: references, start joints, realism draws.
+
+        Env ``idx[j]`` draws from ``rngs[j]`` (its own generator) in the order of a reset alone: its reference
+        (every rejected candidate included), then the start perturbation, then the realism draws. Its
+        episode is therefore the one it gets reset alone, bit for bit, whatever else is in the batch: the
+        random references are drawn and checked against the workspace by ``Task.random_references`` (one IK
+        call per rejection round), tabulated by ``tracking.tabulate_references`` and started by
+        ``tracking.start_joints_each``, each operation elementwise or per env over the batch.
+
+        Args:
+            idx: Env indices (B,), distinct.
+            rngs: Their generators (B).
+            users: Their user references (B; None for the task's), or None for none at all.
+        """
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        users = [None] * len(idx) if users is None else list(users)
+        # Chunks bound the batch's temporaries (poses, quaternion candidates: ~150 kB an env at 400 steps) when
+        # every env resets at once; past a few hundred envs a larger batch is no cheaper per env.
+        for start in range(0, len(idx), _RESET_CHUNK):
+            end = start + _RESET_CHUNK
+            self._reset_chunk(idx[start:end], rngs[start:end], users[start:end])
+
+    def _reset_chunk(self, idx: np.ndarray, rngs: list, users: list) -> None:
+        """``reset_envs`` of at most ``_RESET_CHUNK`` envs."""
+        # References, tables and start joints first, the state after: a bad user reference (ValueError) leaves
+        # every env of the batch as it was.
+        own = np.array([user is not None or self.config.randomize for user in users])  # not the fixed table
+        user_tables = {j: tracking.user_reference_table(user, self.default_n_steps, self.dt, self.dh)
+                       for j, user in enumerate(users) if user is not None}
+        drawn = self._draw_references(rngs, users)
+        q0 = tracking.perturb_joints_each(self._start_joints(own, user_tables, drawn), self.robot, rngs,
+                                          self.config.init_noise)
+        self._write_tables(idx, own, user_tables, drawn)
+        if not self.ideal:  # the realism draws, env by env (an episode's tables each, from its own generator)
+            for j, i in enumerate(idx.tolist()):
+                self._draw(i, rngs[j])
+        self.q[idx] = q0
+        self.qd[idx] = 0.0
+        self.k[idx] = 0
+        self.limit[idx] = self.n_steps[idx]
+        self.on_track_so_far[idx] = True
         if self.pipeline is not None:
-            self.pipeline.reset(i, q0)
+            self.pipeline.reset(idx, q0)
         if self.sim is not None:
-            self.sim.reset(q0)
+            self.sim.reset(q0[0])
+
+    def _draw_references(self, rngs: list, users: list) -> _Drawn | None:
+        """The random references of a batch's envs without a user one: drawn, checked and tabulated as one batch."""
+        if not self.config.randomize:
+            return None
+        positions = [j for j, user in enumerate(users) if user is None]
+        if not positions:
+            return None
+        refs = self.task.random_references([rngs[j] for j in positions], self.robot, self.duration,
+                                           self.config.timing)
+        return _Drawn(positions, refs, tracking.tabulate_references(refs, self.default_n_steps, self.dt))
+
+    def _start_joints(self, own: np.ndarray, user_tables: dict, drawn: _Drawn | None) -> np.ndarray:
+        """The unperturbed start joints (B, 6): the IK of each first pose, the fixed reference's computed once."""
+        q0 = np.empty((len(own), 6))
+        if not own.all():
+            if self._q0_fixed is None:
+                self._q0_fixed = tracking.start_joints(self.bank.fixed.T[0], self.robot, None, 0.0)
+            q0[~own] = self._q0_fixed
+        if own.any():
+            T0 = np.empty((len(own), 4, 4))
+            for j, table in user_tables.items():
+                T0[j] = table.T[0]
+            if drawn is not None:
+                T0[drawn.positions] = drawn.table.T[:, 0]
+            home = np.broadcast_to(self.robot.home_q_array, (int(own.sum()), 6))
+            # Each pose's branch angles on the single-pose path: the start the env gets when reset alone.
+            q0[own] = ik_closest_each(T0[own], home, self.dh, self.q_min, self.q_max)
+        return q0
+
+    def _write_tables(self, idx: np.ndarray, own: np.ndarray, user_tables: dict, drawn: _Drawn | None) -> None:
+        """Put a batch's references and tables in the envs' slots (slot 0: the fixed reference's)."""
+        for j, table in user_tables.items():
+            i = int(idx[j])
+            self.bank.write(i + 1, table)
+            self.references[i], self.n_steps[i] = None, table.n_steps
+        if drawn is not None:
+            envs = idx[drawn.positions]
+            self.bank.write_many(envs + 1, drawn.table)
+            self.n_steps[envs] = self.default_n_steps
+            for i, ref in zip(envs.tolist(), drawn.refs, strict=True):
+                self.references[i] = ref
+        for i in idx[~own].tolist():
+            self.references[i] = self.fixed_reference
+        self.n_steps[idx[~own]] = self.default_n_steps
+        self.slot[idx] = np.where(own, idx + 1, 0)
+        if self.n == 1 and own[0]:  # the single env reports the desired pose (4, 4) of every step
+            self.last_table = user_tables[0] if 0 in user_tables else tracking.ReferenceTable(
+                *(x[0] for x in drawn.table))
 
     def _draw(self, i: int, rng: np.random.Generator) -> None:
         draws = draw_episode(self.realism, rng, int(self.n_steps[i]), self.dh)
@@ -346,26 +445,17 @@ class TrackingCore:
             obs, pos_err, ori_err, T = tracking.observe(self.q, self.qd, now, later, phase, self.dh)
         else:
             obs, pos_err, ori_err, T = self._observe_real(now, later, phase)
+        if c.preview_steps:
+            obs = np.concatenate([obs, self._preview(slot, k, n_steps)], axis=1)
         on_track = tracking.success(pos_err, ori_err, c.success_position_threshold, c.success_orientation_threshold)
         limit = tracking.joint_limit_violation(self.q, self.q_min, self.q_max)
         contacts = np.zeros(self.n, dtype=np.int64)
         is_success = self._episode_success(on_track, limit, contacts > 0, k > 0)
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": self.q.copy(),
-            "actual_pose": T,
-        }
+        info = _info(k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, self.q.copy(), T)
         return obs, info, (pos_err, ori_err)
 
     def observe_one(self, clipped: int):
-        """``observe`` of a core of one env, as the single env reports it: (39,) and Python scalars.
+        """``observe`` of a core of one env, as the single env reports it: (39,), and numpy scalars in ``info``.
 
         The same laws as ``observe`` (the functions of ``ur3_gym.tracking``) on the Python-float path of the
         kinematics, which is several times cheaper than numpy on arrays of one row.
@@ -381,6 +471,8 @@ class TrackingCore:
             rows = lambda x: tuple(v[None] for v in x)  # noqa: E731
             obs, pe, oe, T = self._observe_real(rows(now), rows(later), np.array([k / n]))
             obs, pos_err, ori_err, T = obs[0], float(pe[0]), float(oe[0]), T[0]
+        if c.preview_steps:
+            obs = np.concatenate([obs, self._preview(self.slot, self.k, self.n_steps)[0]])
         on_track = bool(tracking.success(pos_err, ori_err, c.success_position_threshold,
                                          c.success_orientation_threshold))
         q = self.q[0]
@@ -388,19 +480,19 @@ class TrackingCore:
         self.contact_pairs = self.sim.self_contacts() if self.sim is not None and k > 0 else []
         contacts = len(self.contact_pairs)
         is_success = bool(self._episode_success(on_track, limit, contacts > 0, k > 0)[0])
-        info = {
-            "time": k * self.dt,
-            "position_error": pos_err,
-            "orientation_error": ori_err,
-            "action_clipped": clipped,
-            "joint_limit_violation": limit,
-            "self_collision": contacts,
-            "on_track": on_track,
-            "is_success": is_success,
-            "q": q.copy(),
-            "actual_pose": T,
-        }
+        # Every value has a dtype (torchrl's info reader reads ``.dtype``) that Gymnasium's Sync/Async vector
+        # envs batch into a typed (N,) array: numbers as numpy scalars, flags as 0-d arrays (a numpy bool
+        # scalar is not an ``np.number``, so those vector envs would batch it into an object array).
+        info = _info(np.float64(k * self.dt), np.float64(pos_err), np.float64(ori_err), np.int64(clipped),
+                     np.array(limit), np.int64(contacts), np.array(on_track), np.array(is_success), q.copy(), T)
         return obs, info, (pos_err, ori_err)
+
+    def _preview(self, slot, k, n_steps) -> np.ndarray:
+        """The preview row group (N, 7 p): desired poses at k + 2 .. k + 1 + p (the last one past the end)."""
+        p = self.config.preview_steps
+        idx = np.minimum(k[:, None] + 2 + np.arange(p), n_steps[:, None])  # (N, p)
+        poses = np.concatenate([self.bank.p[slot[:, None], idx], self.bank.Q[slot[:, None], idx]], axis=2)
+        return poses.reshape(self.n, -1).astype(np.float32)
 
     def _episode_success(self, on_track, limit, collision, started):
         """The episode's success so far: every step since the reset on track and no termination (N,)."""
@@ -463,7 +555,7 @@ class TrackingCore:
         """Every mutable array of the core (copies), for pickling and deepcopy."""
         state = {k: np.copy(getattr(self, k)) for k in ("q", "qd", "k", "n_steps", "limit", "slot",
                                                         "on_track_so_far", "bias")}
-        state["bank"] = {k: getattr(self.bank, k).copy() for k in ("p", "Q", "twist", "T0")}
+        state["bank"] = {k: getattr(self.bank, k).copy() for k in ("p", "Q", "twist")}
         state["references"] = list(self.references)
         state["true_dh"] = list(self.true_dh)
         state["dh_arrays"] = None if self._dh_arrays is None else tuple(a.copy() for a in self._dh_arrays)

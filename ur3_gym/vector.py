@@ -6,10 +6,11 @@ functions as the single env's, so sub-env i with seed s + i follows the single e
 rounding: a batch goes through vectorised numpy, one env through Python floats).
 
 * Step: one call of the batched kinematics for all N envs; no Python loop over the envs.
-* Reset: the envs that reset in a step are reset one by one (their reference is drawn from their own
-  generator and tabulated; the start joints come from the IK), the others are not stalled by it. With the
-  fixed reference a reset is a copy of the precomputed start; with ``randomize=True`` it costs what drawing,
-  checking and tabulating one reference costs (``benchmarks/bench_vector.py`` measures it).
+* Reset: the envs that reset in a step (or in ``reset()``) are reset as one batch of the core
+  (``TrackingCore.reset_envs``): each draws its reference from its own generator, and the batch's candidates
+  are checked against the workspace in one IK call, tabulated and given their start joints together; the other
+  envs are not stalled by it. With the fixed reference a reset is a copy of the precomputed start;
+  ``benchmarks/bench_vector.py`` measures what a randomised one costs.
 * Autoreset: ``AutoresetMode.NEXT_STEP`` by default (Gymnasium's default), ``SAME_STEP`` on request
   (``autoreset_mode=``), which the SB3 adapter (``ur3_gym.sb3``) uses, or ``DISABLED`` (reset the ended envs
   yourself with ``options["reset_mask"]``: torchrl's way).
@@ -27,16 +28,13 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ur3_gym.core import INFO_KEYS, TrackingCore
+from ur3_gym.core import TrackingCore
 from ur3_gym.envs import check_reset_options
 from ur3_gym.observation import observation_bounds
 from ur3_gym.options import EnvConfig, env_signature
 from ur3_gym.tasks import TASKS, Task
 
 __all__ = ["TrackingVectorEnv", "VECTOR_ENV_CLASSES"]
-
-# Info keys with a value for every env (each with its own ``_key`` mask array).
-_INFO_KEYS = INFO_KEYS
 
 
 class TrackingVectorEnv(VectorEnv):
@@ -75,14 +73,7 @@ class TrackingVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.config = EnvConfig.from_kwargs(kwargs, type(self).metadata["render_modes"], vector=True)
         c = self.config
-        self.robot = c.robot
-        self.render_mode = c.render_mode
-        self.realism = c.realism
-        self.control_mode = c.realism.control
-        for name in ("randomize", "control_freq", "timing", "orientation_weight", "init_noise",
-                     "success_position_threshold", "success_orientation_threshold", "render_size"):
-            setattr(self, name, getattr(c, name))
-        self.dt = c.dt
+        c.expose(self)
         self.core = TrackingCore(c, self.task, self.num_envs)
         self.duration = self.core.duration
         self._default_n_steps = self.core.default_n_steps
@@ -92,7 +83,7 @@ class TrackingVectorEnv(VectorEnv):
             "autoreset_mode": self.autoreset_mode,
         }
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        low, high = observation_bounds(self.robot)
+        low, high = observation_bounds(self.robot, c.preview_steps)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -113,11 +104,14 @@ class TrackingVectorEnv(VectorEnv):
             self._rngs[i] = seeding.np_random(None)[0]
         return self._rngs[i]
 
-    def _reset_env(self, i: int, user=None) -> None:
-        self.core.reset_env(i, self._rng(i), user)
-        self._needs_reset[i] = False
-        self._ended[i] = False
-        if self._paths_drawn:
+    def _reset_envs(self, idx: np.ndarray, users: list | None = None) -> None:
+        """Reset the envs ``idx`` as one batch of the core, each from its own generator."""
+        if len(idx) == 0:
+            return
+        self.core.reset_envs(idx, [self._rng(i) for i in idx.tolist()], users)
+        self._needs_reset[idx] = False
+        self._ended[idx] = False
+        for i in idx.tolist() if self._paths_drawn else ():
             self._paths_drawn[i] = False
 
     def _user_references(self, options: dict) -> list:
@@ -148,7 +142,8 @@ class TrackingVectorEnv(VectorEnv):
                 Other keys are refused.
 
         Returns:
-            ``(observations (N, 39), info)``.
+            ``(observations (N, 39), info)``: info as ``step``'s, every ``_key`` mask True for the envs reset
+            (Gymnasium's vector envs report only those; the others' values here are their current ones).
         """
         options = check_reset_options(options, _RESET_OPTIONS)
         seeds = self._seeds(seed)
@@ -158,14 +153,15 @@ class TrackingVectorEnv(VectorEnv):
             raise ValueError(f"options['reset_mask']: expected ({self.num_envs},) bools, got {mask.dtype} "
                              f"of shape {mask.shape}")
         users = self._user_references(options)
-        for i in np.flatnonzero(mask):
+        idx = np.flatnonzero(mask)
+        for i in idx.tolist():
             if seeds[i] is not None:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
-            self._reset_env(int(i), users[i])
+        self._reset_envs(idx, [users[i] for i in idx.tolist()])
         if options.get("first_episode_steps") is not None:
             self.core.stagger(options["first_episode_steps"], mask)
         self._started = True
-        obs, info, _ = self._observe(np.zeros(self.num_envs, dtype=np.int64))
+        obs, info, _ = self._observe(np.zeros(self.num_envs, dtype=np.int64), mask)
         return obs, info
 
     def _seeds(self, seed) -> list:
@@ -208,16 +204,16 @@ class TrackingVectorEnv(VectorEnv):
         Returns:
             ``(observations (N, 39) float32, rewards (N,), terminated (N,), truncated (N,), info)``; info holds
             (N, ...) arrays ``time``, ``position_error``, ``orientation_error``, ``action_clipped``,
-            ``joint_limit_violation``, ``self_collision``, ``on_track``, ``is_success``, ``q`` and
-            ``actual_pose``, each with its own ``_key`` mask; in SAME_STEP mode also ``final_obs`` and
-            ``final_info`` for the envs that ended.
+            ``joint_limit_violation``, ``self_collision``, ``on_track``, ``is_success``, ``q``, ``actual_pose``
+            and ``desired_pose`` (``ur3_gym.core.INFO_KEYS``: the single env's keys, dtypes and shapes, so
+            the same as in Gymnasium's Sync/Async vector envs of it), each with its own ``_key`` mask array;
+            in SAME_STEP mode also ``final_obs`` and ``final_info`` for the envs that ended.
         """
         a = self._check_actions(actions)
         core = self.core
         resetting = self._needs_reset.copy()  # NEXT_STEP: these envs reset now and ignore their action
         clipped = core.apply(a)
-        for i in np.flatnonzero(resetting):
-            self._reset_env(int(i))
+        self._reset_envs(np.flatnonzero(resetting))
         clipped[resetting] = 0
         obs, info, (pos_err, ori_err) = self._observe(clipped)
         rewards = core.rewards(pos_err, ori_err)
@@ -241,8 +237,7 @@ class TrackingVectorEnv(VectorEnv):
         final_info = {key: value.copy() for key, value in info.items() if not key.startswith("_")}
         for key in list(final_info):
             final_info[f"_{key}"] = done.copy()
-        for i in idx:
-            self._reset_env(int(i))
+        self._reset_envs(idx)
         new_obs, new_info, _ = self._observe(np.zeros(self.num_envs, dtype=np.int64))
         obs[idx] = new_obs[idx]
         for key in new_info:
@@ -251,11 +246,38 @@ class TrackingVectorEnv(VectorEnv):
         info.update(final_obs=final_obs, _final_obs=done, final_info=final_info, _final_info=done.copy())
         return obs, info
 
-    def _observe(self, clipped: np.ndarray):
+    def _observe(self, clipped: np.ndarray, mask: np.ndarray | None = None):
         obs, info, errors = self.core.observe(clipped)
+        info["desired_pose"] = self._desired_poses()
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
         for key in list(info):
-            info[f"_{key}"] = np.ones(self.num_envs, dtype=bool)  # one mask array per key (edits stay local)
+            info[f"_{key}"] = mask.copy()  # one mask array per key (edits stay local), as Gymnasium's _add_info
         return obs, info, errors
+
+    def _desired_poses(self) -> np.ndarray:
+        """The desired pose (N, 4, 4) of every env at its current instant, as the single env's ``desired_pose``.
+
+        The envs of the fixed reference (slot 0) gather its tabulated poses, a copy of 128 bytes an env; the
+        others (random or user references) build theirs from their table's quaternion and position.
+        """
+        core = self.core
+        k, slot, bank = core.k, core.slot, core.bank
+        own = np.flatnonzero(slot)
+
+        def rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
+            # (slot, instant) rows of a (slots, length, d) table: np.take on the flat view is several times
+            # cheaper than fancy indexing with two index arrays.
+            return np.take(table.reshape(-1, table.shape[-1]), slot[index] * table.shape[1] + k[index], axis=0)
+
+        if own.size == self.num_envs:  # randomize=True: every env tracks its own reference
+            return _poses(rows(bank.Q, own), rows(bank.p, own))
+        # A new array, ours to fill; mode="clip" bounds the instants of the longer own references (overwritten
+        # below) and is cheaper than np.minimum and fancy indexing.
+        T = np.take(bank.fixed.T, k, axis=0, mode="clip")
+        if own.size:
+            T[own] = _poses(rows(bank.Q, own), rows(bank.p, own))
+        return T
 
     # ---------------------------------------------------------------------------------------------- misc
 
@@ -307,6 +329,24 @@ class TrackingVectorEnv(VectorEnv):
 
 
 _RESET_OPTIONS = ("reference", "reset_mask", "first_episode_steps")
+
+
+def _poses(Q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Homogeneous poses (M, 4, 4) of unit quaternions (w, x, y, z) (M, 4) and positions (M, 3).
+
+    ``kinematics.rotation_from_quaternion``'s algebra without its input checks and normalisation, which cost
+    half as much again on every step of a random-reference batch: the reference tables' quaternions are unit
+    by construction (``tracking.tabulate_reference``).
+    """
+    w, x, y, z = Q[:, 0], Q[:, 1], Q[:, 2], Q[:, 3]
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    T = np.empty((len(Q), 4, 4))
+    T[:, 0, 0], T[:, 0, 1], T[:, 0, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+    T[:, 1, 0], T[:, 1, 1], T[:, 1, 2] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+    T[:, 2, 0], T[:, 2, 1], T[:, 2, 2] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+    T[:, :3, 3] = p
+    T[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return T
 
 
 def _vector_class(task: Task) -> type[TrackingVectorEnv]:

@@ -289,7 +289,7 @@ def train_imitation(
     check_env_kwargs(env_id, env_kwargs)
     torch.set_num_threads(_threads())
     run_dir = pathlib.Path(out)
-    _prepare_run_dir(run_dir, None, overwrite)
+    _prepare_run_dir(run_dir, overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
     started = time.time()
     _write_status(run_dir, "running", started)
