@@ -3,7 +3,8 @@
 The built-in controllers and their specs are ``ur3_gym.controllers``' (``BUILTIN_CONTROLLERS``,
 ``parse_controller_spec``, ``make``); this module adds the SB3 models (``ppo|sac|td3:PATH.zip``), their
 saved residual bases and their saved ``PolicyIO`` (``ur3_gym.training.transforms``: the features, the action
-scale and the ``preview_steps`` they were trained with). ``policy_env_kwargs`` says which env options a model
+scale and the ``preview_steps`` they were trained with), and the imitation students (``bc|dagger:PATH.zip``,
+``ur3_gym.imitation``) with their saved frame stack. ``policy_env_kwargs`` says which env options a model
 needs (``evaluate`` builds that env for it), ``make_policy`` wraps the model so that it acts on the env's
 observations.
 """
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 
 from ur3_gym import controllers
-from ur3_gym.algorithms import ALGORITHMS, algorithm_class, saved_algorithm, saved_attribute
+from ur3_gym.algorithms import IMITATION_KEY, MODEL_ALGORITHMS, algorithm_class, saved_algorithm, saved_attribute
 from ur3_gym.names import did_you_mean
 from ur3_gym.observation import observation_size, preview_steps_of
 from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
@@ -28,7 +29,7 @@ __all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec
 # The built-in controllers' registry (ur3_gym.controllers owns it): name -> (factory(robot, control_period,
 # **args), allowed arguments with defaults).
 BUILTIN_POLICIES = controllers.BUILTIN_CONTROLLERS
-SB3_ALGORITHMS = ALGORITHMS  # the names of ur3_gym.algorithms' table
+SB3_ALGORITHMS = MODEL_ALGORITHMS  # the model prefixes: ur3_gym.algorithms' RL algorithms and imitation students
 DEFAULT_POLICIES = (
     "analytic-ik",
     "clik-pinv:gain=1",
@@ -151,7 +152,9 @@ def make_policy(spec: PolicySpec, env: gym.Env):
     Returns:
         A built-in controller, a loaded SB3 model, or for a model with features or an action scale a
         ``TrainedPolicy`` around it (``ur3_gym.training.transforms``), and for a model trained with
-        ``train.py --residual`` a ``ResidualPolicy`` of that and its saved base controller, scale and gate.
+        ``train.py --residual`` a ``ResidualPolicy`` of that and its saved base controller, scale and gate; for
+        a student (``train.py --algo bc|dagger``, frame-stacked with ``--frame-stack K``) a ``StudentPolicy``
+        that keeps its last K observations.
 
     Raises:
         ValueError: The model observes another shape than the environment gives, or its saved residual spec
@@ -162,6 +165,16 @@ def make_policy(spec: PolicySpec, env: gym.Env):
     from ur3_gym.training.transforms import IO_ATTRIBUTE, TrainedPolicy
 
     model = algorithm_class(spec.name).load(spec.path, device="cpu")
+    if getattr(model, IMITATION_KEY, None) is not None:  # a student: it may read a stack of observations
+        from ur3_gym.imitation import student_policy
+
+        stacked = (model.frame_stack * env.observation_space.shape[0],)
+        if model.observation_space.shape != stacked:
+            raise ValueError(
+                f"policy {spec.text!r}: student observes shape {model.observation_space.shape}, the environment "
+                f"gives {env.observation_space.shape} (x {model.frame_stack} frames: {stacked})"
+            )
+        return student_policy(model)
     io = _policy_io(spec, getattr(model, IO_ATTRIBUTE, None), model.observation_space.shape)
     if env.observation_space.shape != (io.observation_size,) or model.observation_space.shape != (io.feature_size,):
         raise ValueError(

@@ -10,7 +10,7 @@ import sys
 import threading
 
 import ur3_gym
-from ur3_gym.algorithms import ALGORITHMS, check_algorithm
+from ur3_gym.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
 from ur3_gym.cliutil import (
     SIMS,
     ArgumentParser,
@@ -24,6 +24,7 @@ from ur3_gym.cliutil import (
     run_command,
 )
 from ur3_gym.training.config import parse_overrides
+from ur3_gym.training.imitation import add_imitation_arguments, run_imitation
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
 from ur3_gym.training.vec import VEC_KINDS
 
@@ -33,7 +34,8 @@ __all__ = ["build_parser", "evaluate_command", "main"]
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface of ``train.py`` and ``ur3-gym-train``."""
     p = ArgumentParser(prog="train.py", description="Train an SB3 agent on a ur3_gym tracking task.")
-    p.add_argument("--algo", default="ppo", help=f"one of {list(ALGORITHMS)} (default ppo)")
+    p.add_argument("--algo", default="ppo", help=f"one of {list(ALGORITHMS + IMITATION_ALGORITHMS)} (default ppo; "
+                   "bc and dagger: imitation students, see the imitation flags)")  # fmt: skip
     p.add_argument("--env", default="UR3LineTracking-v0", help=f"one of {list(ur3_gym.ENV_IDS)}")
     p.add_argument("--sim", choices=SIMS, default=None, help="backend (the same as --env-kwargs sim=NAME)")
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
@@ -68,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "the run; only --timesteps N (N more steps) may be added")  # fmt: skip
     p.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_imitation_arguments(p)
     return p
 
 
@@ -126,10 +129,12 @@ def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     command = shlex.join([sys.executable, *(sys.argv if argv is None else ["train.py", *argv])])
     if args.resume:
+        if args.algo in IMITATION_ALGORITHMS:
+            raise ValueError(f"--resume: not an imitation setting (--algo {args.algo}); train the student again")
         kwargs = _resume_arguments(args, _given(argv))
         out = run_folder_for_resume(args.resume)
     else:
-        check_algorithm(args.algo)
+        check_algorithm(args.algo, imitation=True)
         check_env_id(args.env)
         env_kwargs = _env_kwargs(args, args.env)
         if args.residual_scale is not None and not args.residual:
@@ -145,6 +150,11 @@ def _run(argv: list[str] | None) -> int:
                   "overwrite": args.overwrite, "variant": args.variant,
                   "overrides": parse_overrides(args.hp)}  # fmt: skip
     try:
+        if kwargs["algo"] in IMITATION_ALGORITHMS:  # a student: ur3_gym.training.imitation's run
+            final = run_imitation(args, kwargs["env_kwargs"], kwargs["seed"], out, command)
+            print(f"saved {final}; evaluate with: "
+                  f"{evaluate_command(args.algo, args.env, kwargs['env_kwargs'], final, out)}")  # fmt: skip
+            return 0
         final = train(**kwargs, resume=args.resume, progress_bar=not args.no_progress, command=command)
     except KeyboardInterrupt:
         print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
