@@ -166,9 +166,10 @@ def run_imitation(args, env_kwargs: dict, seed: int, out: pathlib.Path, command:
         ValueError: An RL-only flag (``--residual``, ``--resume``, ``--timesteps``, ``--vec``, ``--variant``,
             ``--hp``), or a bad input.
     """
-    for flag, value in (("--residual", args.residual), ("--residual-scale", args.residual_scale),
-                        ("--resume", args.resume), ("--timesteps", args.timesteps),
-                        ("--variant", getattr(args, "variant", None)), ("--hp", getattr(args, "hp", None) or None)):  # fmt: skip
+    rl_only = (("--residual", args.residual), ("--residual-scale", args.residual_scale), ("--resume", args.resume),
+               ("--timesteps", args.timesteps), ("--variant", getattr(args, "variant", None)),
+               ("--hp", getattr(args, "hp", None) or None))  # fmt: skip
+    for flag, value in rl_only:
         if value is not None:
             raise ValueError(f"{flag}: not an imitation setting (--algo {args.algo}); see the imitation flags")
     if args.vec not in (None, "native"):
