@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
-# test-suite scoring. Usage: bash baselines/imitation_runs.sh [ideal-dagger|ideal-bc|realistic-dagger|score]...
-# (default: all, in that order). Each run is train.py's default imitation settings (ur3_gym.training.imitation).
+# test-suite scoring. Usage: bash baselines/imitation_runs.sh [ideal-dagger|realistic-dagger|ideal-bc|realistic-bc|score]...
+# (default: all, in that order). The ideal DAgger runs use train.py's default imitation settings
+# (ur3_gym.training.imitation: 10 rounds of 8000 gradient steps); the others, for the two cores' time, 6 rounds
+# of 4000 (SHORT below), BC with the same data and gradient budget as its DAgger.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/imitation}
 ENVS=(UR3LineTracking-v0 UR3CircleTracking-v0 UR3FigureEightTracking-v0)
 SEEDS=(0 1 2)
+SHORT=(--rounds 6 --fit-steps 4000)
 
 run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
   local name=$1; shift
@@ -15,23 +18,27 @@ run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
   fi
   echo "== $name ($(date -Is), load $(cut -d' ' -f1-3 /proc/loadavg))"
   python train.py --sim kinematic --no-progress --overwrite --out "$OUT/$name" "$@" > "$OUT/$name.log" 2>&1 \
-    || { echo "failed: $name (see $OUT/$name.log)"; return 1; }
+    || { echo "failed: $name (see $OUT/$name.log)"; return 0; }
   tail -n 2 "$OUT/$name.log"
 }
 
 mkdir -p "$OUT"
-for part in "${@:-ideal-dagger ideal-bc realistic-dagger score}"; do
+for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; do
   for p in $part; do
     case $p in
-      ideal-dagger|ideal-bc)
-        algo=${p#ideal-}
+      ideal-dagger)
         for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
-          run "${algo}_${env}_ideal_s$s" --algo "$algo" --env "$env" --expert privileged-clik:horizon=1 --seed "$s"
+          run "dagger_${env}_ideal_s$s" --algo dagger --env "$env" --expert privileged-clik:horizon=1 --seed "$s"
         done; done ;;
-      realistic-dagger)
+      ideal-bc)
         for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
-          run "dagger_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
-            --expert privileged-clik:horizon=2 --seed "$s"
+          run "bc_${env}_ideal_s$s" --algo bc --env "$env" --expert privileged-clik:horizon=1 --seed "$s" "${SHORT[@]}"
+        done; done ;;
+      realistic-dagger|realistic-bc)
+        algo=${p#realistic-}
+        for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
+          run "${algo}_${env}_realistic_s$s" --algo "$algo" --env "$env" --env-kwargs realism=typical \
+            --expert privileged-clik:horizon=2 --seed "$s" "${SHORT[@]}"
         done; done ;;
       score)
         python baselines/imitation.py --runs "$OUT" --notes baselines/results/imitation/notes.md \

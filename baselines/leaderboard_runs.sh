@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The PPO runs of RESULTS.md's leaderboard, both tracks, one after the other (a finished run is skipped).
+# Usage: bash baselines/leaderboard_runs.sh [ideal|realistic]... (default both). Every run: the large-batch PPO of
+# baselines/leaderboard.yaml with issue 18's settings (--variant precision / precision-residual), random
+# references, TIMESTEPS steps (default 1 M: what the two cores allowed beside the students' runs).
+# Ideal track: the arm is the controllers' model. Realistic track: realism=typical (a new calibration draw each
+# episode, delay, lag, noise); the residual base there is the delay-compensated CLIK, with the preset's mean delay.
+# Then: python baselines/leaderboard.py --sweep runs/leaderboard --track ideal (and --track realistic).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-runs/leaderboard}
+TIMESTEPS=${TIMESTEPS:-1000000}
+ENVS=(UR3LineTracking-v0 UR3CircleTracking-v0 UR3FigureEightTracking-v0)
+SEEDS=(0 1 2)
+DLS=clik-adaptive-dls:gain=10,damping=0.05,eps=0.05
+DELAY_COMP=clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay=0.012  # typical: 8 ms + half its 8 ms jitter
+
+run() {  # run FOLDER ARGS...: train.py into FOLDER unless it finished there
+  local dir=$1; shift
+  if [[ -f $dir/status.json ]] && grep -q '"state": "finished"' "$dir/status.json"; then
+    echo "skip $dir (finished)"; return
+  fi
+  mkdir -p "$(dirname "$dir")"
+  echo "== $dir ($(date -Is), load $(cut -d' ' -f1-3 /proc/loadavg))"
+  python train.py --algo ppo --sim kinematic --config baselines/leaderboard.yaml --timesteps "$TIMESTEPS" \
+    --no-progress --overwrite --out "$dir" "$@" > "$dir.log" 2>&1 || { echo "failed: $dir (see $dir.log)"; return 0; }
+  tail -n 1 "$dir.log"
+}
+
+for track in "${@:-ideal realistic}"; do
+  for t in $track; do
+    case $t in
+      ideal) kwargs=(randomize=true); base=$DLS ;;
+      realistic) kwargs=(randomize=true realism=typical); base=$DELAY_COMP ;;
+      *) echo "unknown track $t"; exit 2 ;;
+    esac
+    for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
+      run "$OUT/$t/ppo_${env}_pure_s$s" --env "$env" --env-kwargs "${kwargs[@]}" --variant precision --seed "$s"
+      run "$OUT/$t/ppo_${env}_residual_s$s" --env "$env" --env-kwargs "${kwargs[@]}" --variant precision-residual \
+        --residual "$base" --seed "$s"
+    done; done
+  done
+done
