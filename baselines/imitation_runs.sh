@@ -40,9 +40,9 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
           run "${algo}_${env}_realistic_s$s" --algo "$algo" --env "$env" --env-kwargs realism=typical \
             --expert privileged-clik:horizon=2 --seed "$s" "${SHORT[@]}"
         done; done ;;
-      score)
-        python baselines/imitation.py --runs "$OUT" --notes baselines/results/imitation/notes.md \
-          --machine "${MACHINE:-2-core x86-64 CPU, shared}" ;;
+      score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
+        python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \
+          --sim kinematic ;;
       *) echo "unknown part $p"; exit 2 ;;
     esac
   done

@@ -1,25 +1,31 @@
-"""The test-suite leaderboard: classical controllers and the learned agents of a sweep on held-out references.
+"""The test-suite leaderboard: classical controllers, learned agents and imitation students on held-out references.
 
-Usage: ``python baselines/leaderboard.py [--sweep runs/leaderboard] [--sim kinematic pybullet] [--env ID ...]``;
-``python baselines/leaderboard.py --replot`` only draws the stored evaluations' plots again, from their files.
+Usage: ``python baselines/leaderboard.py [--sweep FOLDER ...] [--track ideal realistic] [--sim kinematic pybullet]
+[--env ID ...]``; ``python baselines/leaderboard.py --replot`` only draws the stored evaluations' plots again.
 
-1. Reads the sweep folder of ``baselines/sweep.py`` (its ``sweep.json`` and run folders): every finished run's
+1. Reads the run folders under each ``--sweep`` folder (``baselines/leaderboard_runs.sh``'s PPO runs,
+   ``baselines/imitation_runs.sh``'s students, a ``baselines/sweep.py`` sweep): every finished run's
    ``best_model.zip``, chosen on the validation suite during training, is a learned agent; runs are grouped
-   into agent kinds (algorithm and residual base).
-2. For every task and backend, evaluates the built-in controllers (``CLASSICAL``) and every learned agent on the
-   test suite (``evaluate.py --suite test``: 100 references a task; ``--size`` / ``--pybullet-size`` K take the
-   first K) into ``baselines/results/leaderboard/<sim>/`` (summary.json, episodes.csv,
-   results.md and the per-reference plots of ``evaluate``). The agents were trained on the kinematic backend;
-   on PyBullet they run zero-shot. The kinematic suites run as one batch of the native vector env, the
-   PyBullet ones in ``--workers`` processes (the records of the per-episode path, which ``--no-batch
+   into agent kinds (algorithm and residual base, or student and expert). A run's track is its realism: the
+   *ideal* track (none) or the *realistic* one (``realism="typical"``).
+2. For every track, task and backend, evaluates the built-in controllers (``CLASSICAL_OF``) and every learned
+   agent on the test suite (``evaluate.py --suite test``: 100 references a task; ``--size`` / ``--pybullet-size``
+   K take the first K) into ``baselines/results/leaderboard/<sim>/`` (the realistic track:
+   ``.../leaderboard/realistic/kinematic/``; summary.json, episodes.csv, results.md and the per-reference plots
+   of ``evaluate``). The agents were trained on the kinematic backend; on PyBullet they run zero-shot. The
+   realistic track's test episodes are reset with seeds ``TEST_SEED["realistic"] + i``: their realism draws are
+   fixed and apart from training's and validation's. The kinematic suites run as one batch of the native vector
+   env, the PyBullet ones in ``--workers`` processes (the records of the per-episode path, which ``--no-batch
    --workers 1`` gives); with ``--ray`` or ``RAY_ADDRESS`` set, each (task, backend, policy) is a Ray remote
    function instead (``ray_map``), on a local Ray or the cluster of ``RAY_ADDRESS``, as ``sweep.py`` trains.
-3. Writes ``baselines/results/leaderboard/leaderboard.json``: per task and backend one row per controller, and
-   per agent kind a row for the seed chosen on the validation suite and, with several seeds, a row of the seeds
-   pooled (each reference's metrics averaged over the seeds, then the suite statistics over the references, so
-   the intervals resample references, the unit the suite draws); the hard subset likewise; and the trials of the
-   sweep with their budgets and wall times. ``baselines/results.py`` renders it at the top of RESULTS.md.
-4. Copies the chosen seed's model of each agent kind and task to ``baselines/models/leaderboard/``.
+3. Writes ``baselines/results/leaderboard/leaderboard.json``: per track, task and backend one row per
+   controller, and per agent kind a row for the seed chosen on the validation suite and, with several seeds, a
+   row of the seeds pooled (each reference's metrics averaged over the seeds, then the suite statistics over the
+   references, so the intervals resample references, the unit the suite draws); the near-singular and
+   infeasible subsets likewise; and the runs with their budgets and wall times. ``baselines/results.py`` renders
+   it at the top of RESULTS.md, with the goals of the protocol and of issues 18 and 21 under each table.
+4. Copies the chosen seed's model of each agent kind and task to ``baselines/models/leaderboard/`` (the
+   realistic track's to ``baselines/models/leaderboard/realistic/``).
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from ur3_gym.evaluation import evaluate
 from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
 from ur3_gym.evaluation.stats import suite_statistics
+from ur3_gym.realism import PRESETS
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "leaderboard"
@@ -53,6 +60,26 @@ CLASSICAL = (
 )
 ANCHOR = "clik-dls:gain=10,damping=0.05"  # goal 1 of the protocol compares the best agent with this one
 EPISODE_KEYS = ("rms_position_error_m", "rms_orientation_error_rad", "max_position_error_m", "success")
+# Tracks: "ideal" (the arm is the controllers' model) and "realistic" (realism="typical": a new calibration draw,
+# delay, jitter, lag and noise each episode). A run's track is its realism (``track_of``). The realistic test
+# episodes are reset with seeds TEST_SEED + i (their realism draws), apart from training's (env i of a run of
+# seed s: s * n_envs + i, below 10^4 here) and validation's (0 .. 99); the realistic track runs on the
+# kinematic backend (the agents were trained there, and its realism terms are the exact ones).
+TRACKS = ("ideal", "realistic")
+TRACK_KWARGS = {"ideal": {}, "realistic": {"realism": "typical"}}
+TEST_SEED = {"ideal": 0, "realistic": 1_000_000}
+TYPICAL_DELAY = PRESETS["typical"].action_delay + 0.5 * PRESETS["typical"].action_delay_jitter  # its mean
+DELAY_COMPENSATED = f"clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay={TYPICAL_DELAY:g}"
+CLASSICAL_OF = {"ideal": CLASSICAL, "realistic": (*CLASSICAL, DELAY_COMPENSATED)}
+SWEEPS = ("runs/leaderboard/ideal", "runs/leaderboard/realistic", "runs/imitation")  # the run scripts' folders
+# Issue 18's goals: the best pure agent's median RMS [m] on the ideal track (and its success at least
+# SUCCESS_SHARE of the best controller's); time to accuracy on the line (first validation median <= 1 mm).
+PURE_GOAL_M = {"UR3LineTracking-v0": 1e-3, "UR3CircleTracking-v0": 1e-3, "UR3FigureEightTracking-v0": 5e-3}
+SUCCESS_SHARE = 0.8
+ACCURACY_M, ACCURACY_GOAL_S = 1e-3, 10 * 60
+# Issue 21's goals: the DAgger student's median RMS [m] on the ideal track, trained within STUDENT_TIME_GOAL_S.
+DAGGER_GOAL_M = {"UR3LineTracking-v0": 1e-4, "UR3CircleTracking-v0": 1e-4, "UR3FigureEightTracking-v0": 1e-3}
+STUDENT_TIME_GOAL_S = 15 * 60
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
@@ -134,32 +161,69 @@ def plot_labels(runs: list[dict]) -> dict[str, str]:
     return labels
 
 
-def finished_runs(sweep: pathlib.Path) -> list[dict]:
-    """The sweep's finished runs with a best model: folder, config, kind, selection score, wall time."""
+def track_of(cfg: dict) -> str:
+    """``ideal`` or ``realistic`` (``realism="typical"``) from a run's ``config.yaml``; other realism: its own name."""
+    realism = cfg["env_kwargs"].get("realism")
+    if realism in (None, "ideal"):
+        return "ideal"
+    return "realistic" if realism == "typical" else str(realism)
+
+
+def student_kind(cfg: dict) -> str:
+    """``dagger of privileged-clik:horizon=1`` (``, 4 frames``): what an imitation run trained."""
+    source = cfg.get("expert") or f"dataset {cfg.get('dataset')}"
+    frames = cfg["imitation"]["frame_stack"]
+    return f"{cfg['algo']} of {source}" + (f", {frames} frames" if frames > 1 else "")
+
+
+def finished_runs(*sweeps: pathlib.Path) -> list[dict]:
+    """The finished runs with a best model in the sweep folders: RL agents and imitation students.
+
+    RL agents come from ``train.py`` / ``sweep.py``, students from ``train.py --algo bc|dagger``; each with its
+    config, kind, track, validation choice and wall time.
+
+    A run's best model is the first evaluation of the lowest selection score (its curve's ``score``: the
+    validation median, or the mean for ``selection: mean``; the median where an older curve has no score).
+    """
     runs = []
-    for status_file in sorted(sweep.glob("*/status.json")):
-        run = status_file.parent
-        status = json.loads(status_file.read_text())
-        if status.get("state") != "finished" or not (run / "best_model.zip").is_file():
-            print(f"skipping {run.name}: {status.get('state')}", file=sys.stderr)
-            continue
-        cfg = yaml.safe_load((run / "config.yaml").read_text())
-        if cfg.get("model_selection") != "validation":  # trained on the fixed reference: not this protocol's agent
-            print(f"skipping {run.name}: model selection {cfg.get('model_selection')!r}, not 'validation'",
-                  file=sys.stderr)  # fmt: skip
-            continue
-        with (run / "eval" / "curve.csv").open() as f:
-            curve = list(csv.DictReader(f))
-        # The first row of the lowest score, as the selection callback kept it (strictly lower replaces).
-        best = min(curve, key=lambda r: float(r["rms_position_error_m"]))
-        runs.append({
-            "run": run.name, "path": str(run), "env_id": cfg["env_id"], "algo": cfg["algo"], "kind": agent_kind(cfg),
-            "seed": cfg["seed"],
-            "timesteps": status["timesteps"], "wall_time_s": status["wall_time_s"],
-            "validation_median_rms_position_error_m": float(best["rms_position_error_m"]),
-            "selected_at_timesteps": int(best["timesteps"]),
-        })  # fmt: skip
+    for sweep in sweeps:
+        for status_file in sorted(pathlib.Path(sweep).glob("*/status.json")):
+            run = _finished_run(status_file)
+            if run is not None:
+                runs.append(run)
     return runs
+
+
+def _finished_run(status_file: pathlib.Path) -> dict | None:
+    run = status_file.parent
+    status = json.loads(status_file.read_text())
+    if status.get("state") != "finished" or not (run / "best_model.zip").is_file():
+        print(f"skipping {run.name}: {status.get('state')}", file=sys.stderr)
+        return None
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    if cfg.get("model_selection") != "validation":  # trained on the fixed reference: not this protocol's agent
+        print(f"skipping {run.name}: model selection {cfg.get('model_selection')!r}, not 'validation'",
+              file=sys.stderr)  # fmt: skip
+        return None
+    with (run / "eval" / "curve.csv").open() as f:
+        curve = list(csv.DictReader(f))
+    key = "score" if "score" in curve[0] else "rms_position_error_m"
+    # The first row of the lowest score, as the selection callback kept it (strictly lower replaces).
+    best = min(curve, key=lambda r: float(r[key]))
+    # Wall-clock from the start to the first validation median <= ACCURACY_M (None: never).
+    reached = next((r for r in curve if float(r["rms_position_error_m"]) <= ACCURACY_M and r.get("wall_s")), None)
+    student = "imitation" in cfg
+    return {
+        "run": run.name, "path": str(run), "env_id": cfg["env_id"], "algo": cfg["algo"],
+        "kind": student_kind(cfg) if student else agent_kind(cfg), "student": student, "track": track_of(cfg),
+        "seed": cfg["seed"], "expert": cfg.get("expert"), "variant": cfg.get("variant"),
+        "timesteps": status["timesteps"], "wall_time_s": status["wall_time_s"],
+        "validation_median_rms_position_error_m": float(best["rms_position_error_m"]),
+        "validation_score": float(best[key]),
+        "selection": (cfg.get("hyperparameters") or {}).get("selection", "median") if key == "score" else "median",
+        "selected_at_timesteps": int(best["timesteps"]),
+        "wall_s_to_1mm": None if reached is None else float(reached["wall_s"]),
+    }  # fmt: skip
 
 
 def _episodes(folder: pathlib.Path) -> dict[tuple[str, str, str], list[dict]]:
@@ -177,22 +241,45 @@ def _metrics(rows: list[dict]) -> list[dict]:
     return [{k: float(r[k] == "True") if k == "success" else float(r[k]) for k in EPISODE_KEYS} for r in rows]
 
 
-def _pooled(per_seed: list[list[dict]]) -> tuple[list[dict], list[bool]]:
-    """Each reference's metrics averaged over the seeds (success: the fraction of seeds), and its hard flag."""
+def _tags(rows: list[dict]) -> list[dict]:
+    """Each reference's difficulty from an evaluation's episode rows: hard, feasible, max speed ratio."""
+    return [{"hard": r["hard"] == "True", "feasible": r["feasible"] == "True",
+             "max_speed_ratio": float(r["max_speed_ratio"])} for r in rows]  # fmt: skip
+
+
+def _pooled(per_seed: list[list[dict]]) -> tuple[list[dict], list[dict]]:
+    """Each reference's metrics averaged over the seeds (success: the fraction of seeds), and its tags."""
     n = len(per_seed[0])
     for rows in per_seed:  # the same references, in the same order, for every seed
         if [r["reference"] for r in rows] != [r["reference"] for r in per_seed[0]]:
             raise ValueError("pooling seeds: their episodes are not on the same references")
     pooled = [{k: float(np.mean([_metrics([s[i]])[0][k] for s in per_seed])) for k in EPISODE_KEYS} for i in range(n)]
-    return pooled, [per_seed[0][i]["hard"] == "True" for i in range(n)]
+    return pooled, _tags(per_seed[0])
 
 
-def _row(label: str, kind: str, metrics: list[dict], hard: list[bool], step_s: float | None, **extra) -> dict:
+def infeasible(tag: dict) -> bool:
+    """A reference no tracker within the limits follows exactly: not reachable, or over the speed limits."""
+    return not tag["feasible"] or tag["max_speed_ratio"] > 1.0
+
+
+def _row(label: str, kind: str, metrics: list[dict], tags: list[dict], step_s: float | None, **extra) -> dict:
+    """A table row: statistics over all references, the hard ones, and their two parts.
+
+    *Near-singular*: hard (close to a wrist or elbow singularity) but feasible, where a better controller can
+    succeed; *infeasible*: over the speed limits or not exactly reachable, where only the degradation (mean
+    RMS, max error) compares.
+    """
+
+    def subset(keep):
+        return suite_statistics([m for m, t in zip(metrics, tags, strict=True) if keep(t)])
+
     return {
         "policy": label,
         "kind": kind,
         "all": suite_statistics(metrics),
-        "hard": suite_statistics([m for m, h in zip(metrics, hard, strict=True) if h]),
+        "hard": subset(lambda t: t["hard"]),
+        "near_singular": subset(lambda t: t["hard"] and not infeasible(t)),
+        "infeasible": subset(infeasible),
         "mean_step_time_s": step_s,
         **extra,
     }
@@ -210,68 +297,77 @@ def _wins(agent: list[dict], controllers: list[list[dict]]) -> dict:
 
 
 def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pathlib.Path, size: int | None = None,
-          progress: bool = True, batch: bool = True, workers: int | None = None, ray: bool = False
-          ) -> list[dict]:  # fmt: skip
+          progress: bool = True, batch: bool = True, workers: int | None = None, ray: bool = False,
+          track: str = "ideal") -> list[dict]:  # fmt: skip
     """Evaluate controllers and agents on the test suite; the leaderboard's rows, per task and backend.
 
     Args:
-        runs: ``finished_runs``.
+        runs: ``finished_runs`` of this track.
         sims: Backends.
         pybullet_size: Test references with PyBullet (the first K; default all).
-        out: Folder of the evaluations (``OUT/<sim>/<env id>/``).
+        out: Folder of the evaluations (``OUT/<sim>/<env id>/``; another track's under ``OUT/<track>/``).
         size: Test references with the kinematic backend (default all).
         progress: Print each evaluation's progress.
         batch: Kinematic suites as one batch of the native vector env (False: episode by episode).
         workers: Processes for the PyBullet episodes (default the cores).
         ray: Each (task, backend, policy) as a Ray remote function (``ray_map``), also when ``RAY_ADDRESS``
             is set.
+        track: ``ideal`` or ``realistic`` (``TRACK_KWARGS``, ``TEST_SEED``, ``CLASSICAL_OF``).
     """
     map_tasks = ray_map if ray or os.environ.get("RAY_ADDRESS") else None
     rows = []
     env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(r["env_id"] == env_id for r in runs)]
+    specs = list(CLASSICAL_OF[track])
     for sim in sims:
-        folder = out / sim
-        specs = list(CLASSICAL)
+        folder = out / sim if track == "ideal" else out / track / sim
         # One evaluation per task: each task has its own agents.
         for env_id in env_ids:
             mine = [r for r in runs if r["env_id"] == env_id]
             agent_specs = [f"{r['algo']}:{pathlib.Path(r['path']) / 'best_model.zip'}" for r in mine]
             k = pybullet_size if sim == "pybullet" else size
-            print(f"test suite: {env_id} ({sim}), {len(specs)} controllers and {len(mine)} agents", file=sys.stderr)
+            print(f"test suite: {env_id} ({track} track, {sim}), {len(specs)} controllers and {len(mine)} agents",
+                  file=sys.stderr)  # fmt: skip
             records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=k,
-                               out=folder / env_id, plots=True, progress=progress, labels=plot_labels(mine),
-                               batch=batch, workers=workers, map_tasks=map_tasks)  # fmt: skip
+                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder / env_id, plots=True,
+                               progress=progress, labels=plot_labels(mine), batch=batch, workers=workers,
+                               map_tasks=map_tasks)  # fmt: skip
             step = {r["policy"]: r["mean_step_time_s"] for r in records}
             episodes = _episodes(folder / env_id)
+            base = {"env_id": env_id, "sim": sim, "track": track}
             for spec in specs:
                 eps = episodes[(env_id, sim, spec)]
-                rows.append({"env_id": env_id, "sim": sim, **_row(spec, "classical", _metrics(eps),
-                                                                  [e["hard"] == "True" for e in eps], step[spec],
-                                                                  suite_size=k)})  # fmt: skip
+                rows.append({**base, **_row(spec, "classical", _metrics(eps), _tags(eps), step[spec], suite_size=k)})
             for kind in dict.fromkeys(r["kind"] for r in mine):
                 group = [(r, s) for r, s in zip(mine, agent_specs, strict=True) if r["kind"] == kind]
-                chosen, chosen_spec = min(group, key=lambda g: g[0]["validation_median_rms_position_error_m"])
-                eps = episodes[(env_id, sim, chosen_spec)]
-                rows.append({"env_id": env_id, "sim": sim, **_row(
-                    f"{short_kind(kind)}, seed {chosen['seed']} (chosen on validation"
-                    f"{', at step 0: the untrained model' if chosen['selected_at_timesteps'] == 0 else ''})",
-                    "learned", _metrics(eps),
-                    [e["hard"] == "True" for e in eps], step[chosen_spec], agent=kind, seeds=[chosen["seed"]],
-                    run=chosen["run"], selected_at_timesteps=chosen["selected_at_timesteps"],
-                    validation_median_rms_position_error_m=chosen["validation_median_rms_position_error_m"],
-                    wins=_wins(eps, [episodes[(env_id, sim, c)] for c in specs]), suite_size=k)})  # fmt: skip
-                if len(group) < 2:  # one seed: the pooled row would repeat the chosen one
-                    continue
-                pooled, hard = _pooled([episodes[(env_id, sim, s)] for _, s in group])
-                at_zero = sum(r["selected_at_timesteps"] == 0 for r, _ in group)
-                if at_zero == len(group):
-                    untrained = ", all at step 0: the untrained model"
-                else:
-                    untrained = f", {at_zero} of them at step 0" if at_zero else ""
-                rows.append({"env_id": env_id, "sim": sim, **_row(
-                    f"{short_kind(kind)}, {len(group)} seeds pooled{untrained}", "learned-pooled", pooled, hard,
-                    float(np.mean([step[s] for _, s in group])), agent=kind,
-                    seeds=sorted(r["seed"] for r, _ in group), suite_size=k)})  # fmt: skip
+                rows += [{**base, **row} for row in _agent_rows(kind, group, episodes, env_id, sim, specs, step, k)]
+    return rows
+
+
+def _agent_rows(kind, group, episodes, env_id, sim, specs, step, k) -> list[dict]:
+    """An agent kind's rows: its seed chosen on validation and, with several seeds, the seeds pooled."""
+    chosen, chosen_spec = min(group, key=lambda g: g[0]["validation_score"])
+    student = chosen.get("student", False)
+    eps = episodes[(env_id, sim, chosen_spec)]
+    at_zero = "" if student or chosen["selected_at_timesteps"] else ", at step 0: the untrained model"
+    info = {"agent": kind, "algo": chosen["algo"], "expert": chosen.get("expert"), "suite_size": k}
+    rows = [_row(
+        f"{short_kind(kind)}, seed {chosen['seed']} (chosen on validation{at_zero})",
+        "student" if student else "learned", _metrics(eps), _tags(eps), step[chosen_spec], **info,
+        seeds=[chosen["seed"]], run=chosen["run"], selected_at_timesteps=chosen["selected_at_timesteps"],
+        validation_median_rms_position_error_m=chosen["validation_median_rms_position_error_m"],
+        wall_time_s=chosen["wall_time_s"], wins=_wins(eps, [episodes[(env_id, sim, c)] for c in specs]))]  # fmt: skip
+    if len(group) < 2:  # one seed: the pooled row would repeat the chosen one
+        return rows
+    pooled, tags = _pooled([episodes[(env_id, sim, s)] for _, s in group])
+    zero = 0 if student else sum(r["selected_at_timesteps"] == 0 for r, _ in group)
+    if zero == len(group):
+        untrained = ", all at step 0: the untrained model"
+    else:
+        untrained = f", {zero} of them at step 0" if zero else ""
+    rows.append(_row(
+        f"{short_kind(kind)}, {len(group)} seeds pooled{untrained}", "student-pooled" if student else "learned-pooled",
+        pooled, tags, float(np.mean([step[s] for _, s in group])), **info, seeds=sorted(r["seed"] for r, _ in group),
+        wall_time_s=max(r["wall_time_s"] for r, _ in group)))  # fmt: skip
     return rows
 
 
@@ -286,26 +382,44 @@ def _cell(entry: dict | None, stat: str) -> str:
 
 def _table(rows: list[dict]) -> str:
     lines = [
-        "| policy | median RMS pos [mm] | IQM RMS pos [mm] | success | hard: n | hard: success "
-        "| hard: mean RMS pos [mm] | step [us] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| policy | median RMS pos [mm] | IQM RMS pos [mm] | success | near-singular: n | near-singular: success "
+        "| near-singular: mean RMS pos [mm] | infeasible: n | infeasible: mean RMS pos [mm] "
+        "| infeasible: median max pos [mm] | step [us] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        a, h = r["all"], r["hard"]
+        a = r["all"]
+        near, inf = r.get("near_singular", r["hard"]), r.get("infeasible")
         step = "-" if r["mean_step_time_s"] is None else f"{r['mean_step_time_s'] * 1e6:.0f}"
+        inf_cells = "- | - | -"
+        if inf is not None:
+            inf_cells = (f"{inf['n']} | {_cell(inf['rms_position_error_m'], 'mean')} | "
+                         f"{_cell(inf['max_position_error_m'], 'median')}")  # fmt: skip
         lines.append(
             f"| {r['policy']} | {_cell(a['rms_position_error_m'], 'median')} "
             f"| {_cell(a['rms_position_error_m'], 'iqm')} "
-            f"| {rate_cell(a['success_rate'])} | {h['n']} | {rate_cell(h['success_rate'])} "
-            f"| {_cell(h['rms_position_error_m'], 'mean')} | {step} |"
+            f"| {rate_cell(a['success_rate'])} | {near['n']} | {rate_cell(near['success_rate'])} "
+            f"| {_cell(near['rms_position_error_m'], 'mean')} | {inf_cells} | {step} |"
         )
     return "\n".join(lines)
+
+
+def _median(row: dict) -> float:
+    return row["all"]["rms_position_error_m"]["median"]
+
+
+def _ci(row: dict) -> list[float]:
+    return row["all"]["rms_position_error_m"]["median_ci"] or [_median(row)] * 2
+
+
+def _mean(row: dict) -> float:
+    return row["all"]["rms_position_error_m"]["mean"]
 
 
 def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
     """The protocol's three goals, checked on one task and backend's rows: a line each, with the numbers."""
     classical = {r["policy"]: r for r in rows if r["kind"] == "classical"}
-    chosen = [r for r in rows if r["kind"] == "learned"]
+    chosen = [r for r in rows if r["kind"] in ("learned", "student")]
     # A model chosen at step 0 is the untrained one: for a residual agent its base controller, exactly (the
     # zeroed head): learning never beat it on validation. It is no learned agent for the goals.
     learned = [r for r in chosen if r.get("selected_at_timesteps", 1) > 0]
@@ -326,21 +440,23 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
         f"success {rate_cell(b['success_rate'])} (the most of any controller: {top['policy']}'s "
         f"{top['all']['success_rate']['value']:.0%})",
     ]
-    hard = [r for r in classical.values() if r["hard"]["n"]]
-    if best["hard"]["n"] and hard:
-        top_rate = max(r["hard"]["success_rate"]["value"] for r in hard)
-        low = min(hard, key=lambda r: r["hard"]["rms_position_error_m"]["mean"])
-        bh = best["hard"]
+    part = "near_singular" if "near_singular" in best else "hard"
+    name = "near-singular" if part == "near_singular" else "hard"
+    hard = [r for r in classical.values() if r[part]["n"]]
+    if best[part]["n"] and hard:
+        top_rate = max(r[part]["success_rate"]["value"] for r in hard)
+        low = min(hard, key=lambda r: r[part]["rms_position_error_m"]["mean"])
+        bh = best[part]
         ok2 = bh["success_rate"]["value"] >= top_rate and (
-            bh["rms_position_error_m"]["mean"] < low["hard"]["rms_position_error_m"]["mean"])  # fmt: skip
+            bh["rms_position_error_m"]["mean"] < low[part]["rms_position_error_m"]["mean"])  # fmt: skip
         lines.append(
-            f"goal 2 (hard references: success >= every controller's, mean RMS < every controller's): "
+            f"goal 2 ({name} references: success >= every controller's, mean RMS < every controller's): "
             f"{'met' if ok2 else 'not met'}: success {rate_cell(bh['success_rate'])} against at best {top_rate:.0%}, "
             f"mean RMS {_cell(bh['rms_position_error_m'], 'mean')} mm against {low['policy']}'s "
-            f"{_cell(low['hard']['rms_position_error_m'], 'mean')} mm"
+            f"{_cell(low[part]['rms_position_error_m'], 'mean')} mm"
         )
     else:
-        lines.append("goal 2: no hard references in this suite")
+        lines.append(f"goal 2: no {name} references in this suite")
     ik_med = ik["rms_position_error_m"]["median"]
     ratio = f"{med / ik_med:.3g} times" if ik_med > 0 else "infinitely many times"
     lines.append(
@@ -348,6 +464,134 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
         f"agent's is {ratio} that"
     )
     return lines
+
+
+def _residual_base(kind: str) -> str | None:
+    """The base controller's spec of a residual kind (``ppo residual on SPEC xSCALE``), else None."""
+    if " residual on " not in kind:
+        return None
+    return kind.split(" residual on ", 1)[1].rsplit(" x", 1)[0]
+
+
+def _apart_below(agent: dict, classical: list[dict]) -> tuple[bool, bool]:
+    """Whether the agent's median is below every controller's, and its 95 % interval below all of theirs."""
+    below = all(_median(agent) < _median(c) for c in classical)
+    return below, below and all(_ci(agent)[1] < _ci(c)[0] for c in classical)
+
+
+def _beats_line(label: str, agent: dict, classical: list[dict]) -> str:
+    below, apart = _apart_below(agent, classical)
+    best = min(classical, key=_median)
+    gap = ""
+    if not below:
+        gap = f" (gap: {_median(agent) / _median(best):.3g} x its median)"
+    elif not apart:
+        gap = (f" (the intervals overlap: the agent's up to {_ci(agent)[1] * 1e3:.3g} mm, {best['policy']}'s from "
+               f"{_ci(best)[0] * 1e3:.3g} mm)")  # fmt: skip
+    return (f"{label}: {'met' if apart else 'not met'}: {agent['policy']}: median "
+            f"{_cell(agent['all']['rms_position_error_m'], 'median')} mm against the best controller's "
+            f"({best['policy']}) {_cell(best['all']['rms_position_error_m'], 'median')} mm{gap}")  # fmt: skip
+
+
+def precision_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
+    """Issue 18's goals on one (track, task) table, a line each.
+
+    The best pure agent's accuracy (ideal track), every residual over its base, and on the realistic track the
+    best learned agent below every controller.
+    """
+    classical = [r for r in rows if r["kind"] == "classical"]
+    by_spec = {r["policy"]: r for r in classical}
+    chosen = [r for r in rows if r["kind"] == "learned"]
+    lines = []
+    pure = [r for r in chosen if " residual " not in f" {r['agent']} " and r["selected_at_timesteps"] > 0]
+    if track == "ideal" and pure and env_id in PURE_GOAL_M:
+        best = min(pure, key=lambda r: r["validation_median_rms_position_error_m"])
+        top = max(r["all"]["success_rate"]["value"] for r in classical)
+        goal, success = PURE_GOAL_M[env_id], best["all"]["success_rate"]["value"]
+        ok = _median(best) <= goal and success >= SUCCESS_SHARE * top
+        gaps = [f"median {_median(best) / goal:.3g} x the goal"] if _median(best) > goal else []
+        if success < SUCCESS_SHARE * top:
+            gaps.append(f"success {success:.0%} < {SUCCESS_SHARE:.0%} of {top:.0%}")
+        lines.append(f"goal (best pure agent: median RMS <= {goal * 1e3:g} mm, success >= {SUCCESS_SHARE:.0%} of the "
+                     f"best controller's): {'met' if ok else 'not met'}: {best['policy']}: median "
+                     f"{_cell(best['all']['rms_position_error_m'], 'median')} mm, success {success:.0%} (best "
+                     f"controller {top:.0%})" + (f" (gap: {'; '.join(gaps)})" if gaps else ""))  # fmt: skip
+    for r in [r for r in chosen if _residual_base(r["agent"])]:
+        base = by_spec.get(_residual_base(r["agent"]))
+        after = r["selected_at_timesteps"] > 0
+        lower = base is not None and _mean(r) < _mean(base)
+        against = "its base is not on this table" if base is None else (
+            f"test mean RMS {_mean(r) * 1e3:.3g} mm against its base's {_mean(base) * 1e3:.3g} mm")
+        lines.append(f"goal (residual chosen after step 0, test mean RMS below its base's): "
+                     f"{'met' if after and lower else 'not met'}: {r['policy']}: chosen at step "
+                     f"{r['selected_at_timesteps']:,}, {against}")  # fmt: skip
+    if track == "realistic":
+        learned = [r for r in rows if r["kind"] in ("learned", "student") and r.get("selected_at_timesteps", 1) > 0]
+        if learned and classical:
+            best = min(learned, key=lambda r: r["validation_median_rms_position_error_m"])
+            lines.append(_beats_line("goal (best learned agent below every controller's median, 95 % intervals "
+                                     "apart)", best, classical))  # fmt: skip
+    return lines
+
+
+def student_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
+    """Issue 21's goals on one (track, task) table, a line each.
+
+    The DAgger student's accuracy and training time (ideal track), a student of the privileged teacher below
+    every controller (realistic track).
+    """
+    classical = [r for r in rows if r["kind"] == "classical"]
+    students = [r for r in rows if r["kind"] == "student"]
+    if track == "ideal":
+        lines = []
+        goal = DAGGER_GOAL_M.get(env_id)
+        for r in [s for s in students if s["algo"] == "dagger" and goal is not None]:
+            med, wall = _median(r), r["wall_time_s"]
+            gaps = [f"median {med / goal:.3g} x the goal"] if med > goal else []
+            if wall > STUDENT_TIME_GOAL_S:
+                gaps.append(f"{wall / 60:.1f} min to train, over the {STUDENT_TIME_GOAL_S // 60}")
+            lines.append(f"goal (DAgger median RMS <= {goal * 1e3:g} mm, trained in <= {STUDENT_TIME_GOAL_S // 60} "
+                         f"min): {'not met' if gaps else 'met'}: {r['policy']}: median "
+                         f"{_cell(r['all']['rms_position_error_m'], 'median')} mm, trained in {wall / 60:.1f} min"
+                         + (f" (gap: {'; '.join(gaps)})" if gaps else ""))  # fmt: skip
+        return lines
+    teacher = [s for s in students if (s.get("expert") or "").startswith("privileged")]
+    if not teacher or not classical:
+        return []
+    return [_beats_line("goal (a student of the privileged teacher below every controller's median, 95 % "
+                        "intervals apart)", r, classical) for r in teacher]  # fmt: skip
+
+
+def tasks_met(rows: list[dict], goal_fn, track: str = "realistic") -> tuple[int, int]:
+    """On how many tasks of a track (kinematic backend) one of ``goal_fn``'s lines is met, of how many scored."""
+    tasks = dict.fromkeys(r["env_id"] for r in rows if r.get("track", "ideal") == track and r["sim"] == "kinematic")
+    met = 0
+    for env_id in tasks:
+        mine = [r for r in rows if (r.get("track", "ideal"), r["env_id"], r["sim"]) == (track, env_id, "kinematic")]
+        lines = [line for line in goal_fn(mine, track, env_id) if "below every controller" in line]
+        met += any(": met: " in line for line in lines)
+    return met, len(tasks)
+
+
+def time_to_accuracy(runs: list[dict]) -> str | None:
+    """The time-to-accuracy goal's line: the fastest ideal-track line run to a validation median <= 1 mm."""
+    line = [r for r in runs if r["env_id"] == "UR3LineTracking-v0" and r.get("track", "ideal") == "ideal"
+            and not r.get("student") and "wall_s_to_1mm" in r]  # fmt: skip
+    if not line:
+        return None
+    reached = [r for r in line if r["wall_s_to_1mm"] is not None]
+    if not reached:
+        best = min(line, key=lambda r: r["validation_median_rms_position_error_m"])
+        return (f"goal (time to accuracy: wall-clock to the first validation median <= {ACCURACY_M * 1e3:g} mm on the "
+                f"line, <= {ACCURACY_GOAL_S // 60} min): not met: no line run got there (best validation median "
+                f"{best['validation_median_rms_position_error_m'] * 1e3:.3g} mm, {best['run']}, after "
+                f"{best['wall_time_s'] / 60:.1f} min of training)")  # fmt: skip
+    fast = min(reached, key=lambda r: r["wall_s_to_1mm"])
+    ok = fast["wall_s_to_1mm"] <= ACCURACY_GOAL_S
+    return (f"goal (time to accuracy: wall-clock to the first validation median <= {ACCURACY_M * 1e3:g} mm on the "
+            f"line, <= {ACCURACY_GOAL_S // 60} min): {'met' if ok else 'not met'}: {fast['run']} "
+            f"({fast.get('variant') or 'no variant'}) in {fast['wall_s_to_1mm'] / 60:.1f} min; "
+            f"{len(reached)} of {len(line)} line runs got there")  # fmt: skip
 
 
 def _wins_lines(rows: list[dict]) -> list[str]:
@@ -364,6 +608,10 @@ def _wins_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
+def _track(r: dict) -> str:
+    return r.get("track", "ideal")  # rows and runs of a leaderboard from before the tracks: the ideal one
+
+
 def render(data: dict) -> list[str]:
     """The leaderboard section of RESULTS.md (Markdown lines) from ``leaderboard.json``."""
     rows = data["rows"]
@@ -371,47 +619,83 @@ def render(data: dict) -> list[str]:
     budgets = []
     for algo in sorted({r["algo"] for r in runs}):
         mine = [r for r in runs if r["algo"] == algo]
+        unit = "labels" if mine[0].get("student") else "steps"
         steps = ", ".join(f"{b:,}" for b in sorted({r["timesteps"] for r in mine}))
-        budgets.append(f"{algo.upper()}: {len(mine)} run{'s' * (len(mine) > 1)} of {steps} steps")
+        budgets.append(f"{algo.upper()}: {len(mine)} run{'s' * (len(mine) > 1)} of {steps} {unit}")
     out = [
         "## Test-suite leaderboard (held-out references)\n",
         "Every controller and every learned agent on the **test suite** (`ur3_gym.suites`: 100 references a task "
         "that training, `randomize=True`, and model selection, the validation suite, never draw; each table scores "
         "its first *n*). Agents: "
         f"{'/'.join(sorted({r['algo'].upper() for r in runs}))}, `randomize=True`, the best model of each run "
-        f"chosen on the validation suite ({'; '.join(budgets)}: `baselines/leaderboard.yaml`). A row *chosen on "
-        "validation* is one trained model (the seed with the lowest validation median); a *pooled* row averages "
-        "each reference's metrics over the seeds. Brackets: 95 % bootstrap intervals over the references (for a "
-        "pooled row with its seeds held fixed: they do not cover the spread between seeds). *Hard*: within 3 deg "
-        "of the wrist or elbow singularity, or a joint path over the speed limits, or not exactly reachable. Step: "
-        "compute per control step, policy only. With PyBullet the agents run zero-shot (trained on the kinematic "
-        "backend). Regenerate: `python baselines/leaderboard.py`, then `python baselines/results.py`.\n",
+        f"chosen on the validation suite ({'; '.join(budgets)}: `baselines/leaderboard.yaml`, "
+        "`baselines/leaderboard_runs.sh`, `baselines/imitation_runs.sh`). A row *chosen on validation* is one "
+        "trained model (the seed with the best validation score: the median, or the mean for the residual agents "
+        "of `selection: mean`); a *pooled* row averages each reference's metrics over the seeds. Brackets: 95 % "
+        "bootstrap intervals over the references (for a pooled row with its seeds held fixed: they do not cover "
+        "the spread between seeds). *Near-singular*: within 3 deg of the wrist or elbow singularity with an exact "
+        "joint path that is feasible (reachable, within the speed limits), where a better controller can succeed; "
+        "*infeasible*: over the speed limits or not exactly reachable, where success is impossible and only the "
+        "degradation (mean RMS, max error) compares. Step: compute per control step, policy only. With PyBullet "
+        "the agents run zero-shot (trained on the kinematic backend). Students (BC, DAgger: `ur3_gym.imitation`) "
+        "count their expert's labels where the RL agents count steps. Regenerate: `python baselines/leaderboard.py`, "
+        "then `python baselines/results.py`.\n",
     ]
-    for sim in ("kinematic", "pybullet"):
-        for env_id in dict.fromkeys(r["env_id"] for r in rows if r["sim"] == sim):
-            mine = [r for r in rows if (r["env_id"], r["sim"]) == (env_id, sim)]
-            plots = f"results/leaderboard/{sim}/{env_id}/plots/{env_id}_{sim}_test"
-            n = mine[0]["all"]["n"]
-            out += [
-                f"### {env_id}, {sim} backend (n = {n} test references)\n",
-                _table(mine),
-                "",
-                *[f"- {line}" for line in goals(mine, data.get("anchor", ANCHOR))],
-                *[f"- {line}" for line in _wins_lines(mine)],
-                "",
-                f"Per-episode errors: [distribution]({plots}_distribution.png), "
-                f"[reference by reference against the best controller]({plots}_per_reference.png).\n",
-            ]
+    for track in TRACKS:
+        mine_track = [r for r in rows if _track(r) == track]
+        if not mine_track:
+            continue
+        if track == "realistic":
+            out.append(
+                "### Realistic track\n\n"
+                "Agents trained under `realism=\"typical\"` (a new calibration draw each episode, the command delay "
+                "and its jitter, the speed loop's lag, joint noise; `ur3_gym.realism`), scored on the test suite "
+                f"with fixed seeded realism draws (test episode i reset with seed {TEST_SEED['realistic']:,} + i) "
+                "that training and validation never see, beside the classical controllers (which know only the "
+                f"nominal model) and the delay-compensated CLIK told the preset's mean delay ({TYPICAL_DELAY:g} s). "
+                "Kinematic backend.\n"
+            )
+        for sim in ("kinematic", "pybullet"):
+            for env_id in dict.fromkeys(r["env_id"] for r in mine_track if r["sim"] == sim):
+                mine = [r for r in mine_track if (r["env_id"], r["sim"]) == (env_id, sim)]
+                root = "results/leaderboard" + ("" if track == "ideal" else f"/{track}")
+                plots = f"{root}/{sim}/{env_id}/plots/{env_id}_{sim}_test"
+                n = mine[0]["all"]["n"]
+                extra = []
+                if sim == "kinematic":
+                    extra = precision_goals(mine, track, env_id) + student_goals(mine, track, env_id)
+                    if track == "ideal" and env_id == "UR3LineTracking-v0":
+                        extra += [line for line in [time_to_accuracy(runs)] if line]
+                out += [
+                    f"### {env_id}, {track} track, {sim} backend (n = {n} test references)\n",
+                    _table(mine),
+                    "",
+                    *[f"- {line}" for line in (goals(mine, data.get("anchor", ANCHOR)) if track == "ideal" else [])],
+                    *[f"- {line}" for line in extra],
+                    *[f"- {line}" for line in _wins_lines(mine)],
+                    "",
+                    f"Per-episode errors: [distribution]({plots}_distribution.png), "
+                    f"[reference by reference against the best controller]({plots}_per_reference.png).\n",
+                ]
+        if track == "realistic":
+            for what, fn in (("the best learned agent", precision_goals), ("a student of the privileged teacher",
+                                                                           student_goals)):  # fmt: skip
+                met, n = tasks_met(rows, fn)
+                out.append(f"Realistic-track goal ({what} below every controller's median with the 95 % intervals "
+                           f"apart, on at least 2 of the 3 tasks): met on {met} of {n} tasks: "
+                           f"**{'met' if met >= 2 else 'not met'}**.\n")  # fmt: skip
     out += [
         "### The runs (what was tried)\n",
-        "| run | task | agent | seed | timesteps | wall [min] | validation median RMS [mm] | chosen at step |",
-        "|---|---|---|---|---|---|---|---|",
+        "| run | task | track | agent | seed | timesteps (labels) | wall [min] | validation median RMS [mm] "
+        "| chosen at step | wall to 1 mm [min] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
+        to_mm = r.get("wall_s_to_1mm")
         out.append(
-            f"| {r['run']} | {r['env_id']} | {r['kind']} | {r['seed']} | {r['timesteps']:,} | "
+            f"| {r['run']} | {r['env_id']} | {_track(r)} | {r['kind']} | {r['seed']} | {r['timesteps']:,} | "
             f"{r['wall_time_s'] / 60:.1f} | {r['validation_median_rms_position_error_m'] * 1e3:.3g} | "
-            f"{r['selected_at_timesteps']:,} |"
+            f"{r['selected_at_timesteps']:,} | {'-' if to_mm is None else f'{to_mm / 60:.1f}'} |"
         )
     out.append("")
     return out
@@ -462,7 +746,12 @@ def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
 def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
     """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
     parser = ArgumentParser(prog="leaderboard.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--sweep", default="runs/leaderboard", help="sweep folder (default runs/leaderboard)")
+    parser.add_argument("--sweep", nargs="+", default=list(SWEEPS), metavar="FOLDER",
+                        help="folders of the runs, RL agents and students alike (default: "
+                             f"{' '.join(SWEEPS)})")  # fmt: skip
+    parser.add_argument("--track", nargs="+", default=list(TRACKS), choices=TRACKS,
+                        help="tracks to score (default both); a run's track is its realism, and a track without "
+                             "runs is left out")  # fmt: skip
     parser.add_argument("--sim", nargs="+", default=["kinematic", "pybullet"], choices=["kinematic", "pybullet"])
     parser.add_argument("--pybullet-size", type=int, default=None,
                         help="test references with PyBullet (default all: about 2 min a task here)")
@@ -490,39 +779,48 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     # One thread: the agents act on one observation at a time, where more threads only add contention (and
     # inflate the step times the leaderboard reports when anything else runs).
     torch.set_num_threads(1)
-    sweep = pathlib.Path(args.sweep)
-    runs = finished_runs(sweep)
+    sweeps = [pathlib.Path(p) for p in args.sweep]
+    runs = [r for r in finished_runs(*sweeps) if args.env is None or r["env_id"] in args.env]
+    runs = [r for r in runs if r["track"] in args.track]
     if not runs:
-        raise SystemExit(f"error: no finished runs in {sweep} (run baselines/sweep.py --out {sweep} first)")
-    scored = [r for r in runs if args.env is None or r["env_id"] in args.env]
-    if not scored:
-        raise SystemExit(f"error: no finished runs of {args.env} in {sweep}")
-    rows = score(scored, args.sim, args.pybullet_size, out, args.size, batch=not args.no_batch, workers=args.workers,
-                 ray=args.ray)  # fmt: skip
+        raise SystemExit(f"error: no finished runs of tracks {args.track}"
+                         + (f" and tasks {args.env}" if args.env else "") + f" in {', '.join(map(str, sweeps))} "
+                         "(bash baselines/leaderboard_runs.sh, bash baselines/imitation_runs.sh)")  # fmt: skip
+    rows = []
+    for track in [t for t in TRACKS if any(r["track"] == t for r in runs)]:
+        sims = args.sim if track == "ideal" else [s for s in args.sim if s == "kinematic"]
+        if not sims:
+            print(f"the {track} track is scored on the kinematic backend only: not scored", file=sys.stderr)
+            continue
+        mine = [r for r in runs if r["track"] == track]
+        rows += score(mine, sims, args.pybullet_size, out, args.size, batch=not args.no_batch, workers=args.workers,
+                      ray=args.ray, track=track)  # fmt: skip
+        copy_models(mine, models / "leaderboard" / ("" if track == "ideal" else track))
     stored = out / "leaderboard.json"
     pybullet_size = args.pybullet_size
-    if stored.is_file():  # keep the stored rows of the (task, backend) pairs not scored now, in task order
+    kept_runs = []
+    if stored.is_file():  # keep the stored rows of the (track, task, backend) triples not scored now, in task order
         old = json.loads(stored.read_text())
-        redone = {(r["env_id"], r["sim"]) for r in rows}
-        kept = [r for r in old["rows"] if (r["env_id"], r["sim"]) not in redone]
+        redone = {(_track(r), r["env_id"], r["sim"]) for r in rows}
+        kept = [r for r in old["rows"] if (_track(r), r["env_id"], r["sim"]) not in redone]
         rows = kept + rows
+        scored = {(r["track"], r["env_id"]) for r in runs}
+        kept_runs = [r for r in old.get("runs", []) if (_track(r), r["env_id"]) not in scored]
         if "pybullet" not in args.sim:
             pybullet_size = old.get("pybullet_size")
         if kept:
-            pairs = sorted({r["env_id"] + " " + r["sim"] for r in kept})
-            print(f"kept the stored rows of {', '.join(pairs)} (not rescored: runs finished since then are not "
+            triples = sorted({f"{r['env_id']} {_track(r)} {r['sim']}" for r in kept})
+            print(f"kept the stored rows of {', '.join(triples)} (not rescored: runs finished since then are not "
                   "in them)", file=sys.stderr)  # fmt: skip
         order = {env_id: i for i, env_id in enumerate(ur3_gym.ENV_IDS)}
         rows.sort(key=lambda r: order.get(r["env_id"], len(order)))
-    copy_models(runs, models / "leaderboard")
-    sweep_json = sweep / "sweep.json"
     data = {
-        "sweep": str(sweep),
+        "sweeps": [str(p) for p in sweeps],
         "size": args.size,
         "pybullet_size": pybullet_size,
         "anchor": ANCHOR,
-        "runs": [{k: v for k, v in r.items() if k != "path"} for r in runs],
-        "sweep_trials": json.loads(sweep_json.read_text())["trials"] if sweep_json.is_file() else None,
+        "test_seed": TEST_SEED,
+        "runs": kept_runs + [{k: v for k, v in r.items() if k != "path"} for r in runs],
         "rows": rows,
     }
     (out / "leaderboard.json").write_text(json.dumps(data, indent=2) + "\n")

@@ -14,8 +14,8 @@ Usage: ``python baselines/results.py [--runs runs]``
    Without a ``RUNS`` folder the learned table is rebuilt from the stored ``baselines/results/learned_summary.json``.
 4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays. It
    leads with the test-suite leaderboard of ``baselines/leaderboard.py`` (from its stored
-   ``baselines/results/leaderboard/leaderboard.json``), followed by the imitation students' rows of
-   ``baselines/imitation.py`` (from ``baselines/results/imitation/imitation.json``), then the robustness study of
+   ``baselines/results/leaderboard/leaderboard.json``: controllers, RL agents and imitation students on both
+   tracks), then the robustness study of
    ``baselines/robustness.py`` (from ``baselines/results/robustness/robustness.json``) and the training-settings
    ablation of ``baselines/ablation.py`` (from ``baselines/results/ablation/ablation_{random,fixed}.json``).
 """
@@ -34,7 +34,6 @@ from ur3_gym.evaluation import evaluate, markdown_table
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import ablation  # noqa: E402  (baselines/ablation.py, beside this script)
-import imitation  # noqa: E402  (baselines/imitation.py: the students' rows)
 import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
 import robustness  # noqa: E402  (baselines/robustness.py, beside this script)
 
@@ -252,11 +251,6 @@ def main() -> None:
     sections = leaderboard.render(json.loads(board.read_text())) if board.is_file() else []
     if not sections:
         print(f"no {board}: the leaderboard is left out (python baselines/leaderboard.py)", file=sys.stderr)
-    students = results / "imitation" / "imitation.json"
-    if students.is_file():
-        sections += imitation.render(json.loads(students.read_text()))
-    else:
-        print(f"no {students}: the imitation rows are left out (python baselines/imitation.py)", file=sys.stderr)
     study = results / "robustness" / "robustness.json"
     if study.is_file():
         sections += robustness.render(json.loads(study.read_text()))

@@ -78,7 +78,7 @@ def test_render_and_goals(board):
     # 256 training steps may leave the untrained model the best on validation; render as if chosen later.
     rows = [{**r, "selected_at_timesteps": 128} if r["kind"] == "learned" else r for r in data["rows"]]
     text = "\n".join(lb.render({**data, "rows": rows}))
-    assert f"### {ENV}, kinematic backend" in text and "goal 1" in text and "goal 3" in text
+    assert f"### {ENV}, ideal track, kinematic backend" in text and "goal 1" in text and "goal 3" in text
     assert "pure_s0" in text and "pure_s1" in text  # the runs table
     ik = next(r for r in rows if r["policy"] == "analytic-ik")["all"]["rms_position_error_m"]["median"]
     learned = next(r for r in rows if r["kind"] == "learned")["all"]["rms_position_error_m"]["median"]
@@ -263,3 +263,128 @@ def test_ray_tasks_batched_and_per_episode_scoring_give_the_same_rows(board, tmp
 
     assert episodes(tmp_path / "ray") == episodes(tmp_path / "local")
     assert len(episodes(tmp_path / "ray")) == 2 * (len(lb.CLASSICAL) + 2)
+
+
+# ------------------------------------------------------------------------------------ tracks and students
+
+
+@pytest.fixture(scope="module")
+def tracks(tmp_path_factory):
+    """Tiny students on both tracks and a tiny realistic PPO run, scored by one leaderboard call."""
+    from ur3_gym.training.imitation import ImitationSettings, train_imitation
+
+    tmp = tmp_path_factory.mktemp("tracks")
+    tiny = ImitationSettings(n_envs=8, rounds=2, fit_steps=20, batch_size=64, validation_size=4)
+    students, rl = tmp / "students", tmp / "rl"
+    for seed in (0, 1):
+        train_imitation("dagger", ENV, students / f"dagger_s{seed}", expert="privileged-clik:horizon=1", seed=seed,
+                        settings=tiny)  # fmt: skip
+    train_imitation("dagger", ENV, students / "real_s0", expert="privileged-clik", seed=0, settings=tiny,
+                    env_kwargs={"realism": "typical"})  # fmt: skip
+    config = tmp / "hp.yaml"
+    config.write_text(yaml.safe_dump(TINY))
+    train("ppo", ENV, rl / "real_pure_s0", timesteps=256, seed=0, config=config, progress_bar=False,
+          env_kwargs={"sim": "kinematic", "randomize": True, "realism": "typical"})  # fmt: skip
+    lb = _module()
+    lb.main(["--sweep", str(students), str(rl), "--sim", "kinematic", "--size", "3"], out=tmp / "out",
+            models=tmp / "models")  # fmt: skip
+    return lb, tmp, json.loads((tmp / "out" / "leaderboard.json").read_text())
+
+
+def test_both_tracks_with_students_beside_the_controllers(tracks):
+    lb, tmp, data = tracks
+    rows = data["rows"]
+    ideal = [r for r in rows if r["track"] == "ideal"]
+    real = [r for r in rows if r["track"] == "realistic"]
+    assert [r["policy"] for r in ideal if r["kind"] == "classical"] == list(lb.CLASSICAL)
+    # The realistic track adds the delay-compensated CLIK told the preset's mean delay (8 ms + 8 ms jitter / 2).
+    assert [r["policy"] for r in real if r["kind"] == "classical"] == [*lb.CLASSICAL, lb.DELAY_COMPENSATED]
+    assert lb.DELAY_COMPENSATED.endswith("delay=0.012")
+    (chosen,) = [r for r in ideal if r["kind"] == "student"]
+    (pooled,) = [r for r in ideal if r["kind"] == "student-pooled"]
+    assert pooled["seeds"] == [0, 1] and chosen["agent"] == "dagger of privileged-clik:horizon=1"
+    runs = {r["run"]: r for r in data["runs"]}
+    best = min((runs["dagger_s0"], runs["dagger_s1"]), key=lambda r: r["validation_median_rms_position_error_m"])
+    assert chosen["seeds"] == [best["seed"]] and chosen["wall_time_s"] == best["wall_time_s"] > 0
+    assert {r["kind"] for r in real} == {"classical", "student", "learned"}
+    # The realistic rows are their models scored independently under the typical realism from the test seeds.
+    for run, algo in (("real_s0", "dagger"), ("real_pure_s0", "ppo")):
+        (row,) = [r for r in real if r.get("run") == run]
+        folder = "students" if algo == "dagger" else "rl"
+        (rec,) = evaluate([ENV], [f"{algo}:{tmp / folder / run / 'best_model.zip'}"], sims=("kinematic",),
+                          suites=("test",), suite_size=3, seed=lb.TEST_SEED["realistic"],
+                          env_kwargs={"realism": "typical"}, out=None, progress=False)  # fmt: skip
+        assert row["all"]["rms_position_error_m"]["median"] == pytest.approx(
+            rec["statistics"]["rms_position_error_m"]["median"], rel=1e-12)  # fmt: skip
+    # Each track's models in its own folder.
+    assert sorted(p.name for p in (tmp / "models" / "leaderboard").glob("*.zip")) == [
+        f"{ENV}_dagger_of_privileged-clik_horizon_1.zip"]  # fmt: skip
+    assert sorted(p.name for p in (tmp / "models" / "leaderboard" / "realistic").glob("*.zip")) == [
+        f"{ENV}_dagger_of_privileged-clik.zip", f"{ENV}_ppo_pure.zip"]  # fmt: skip
+    assert (tmp / "out" / "realistic" / "kinematic" / ENV / "episodes.csv").is_file()
+
+
+def test_hard_references_split_into_near_singular_and_infeasible(tracks):
+    lb, tmp, data = tracks
+    with (tmp / "out" / "kinematic" / ENV / "episodes.csv").open() as f:
+        eps = [r for r in csv.DictReader(f) if r["policy"] == "analytic-ik"]
+    tags = lb._tags(eps)
+    infeasible = [not t["feasible"] or t["max_speed_ratio"] > 1 for t in tags]
+    near = [t["hard"] and not i for t, i in zip(tags, infeasible, strict=True)]
+    for r in data["rows"]:
+        # The two parts cover the hard subset exactly: an infeasible reference is a hard one.
+        assert r["near_singular"]["n"] + r["infeasible"]["n"] == r["hard"]["n"]
+        if r["track"] == "ideal" and r["policy"] == "analytic-ik":
+            assert r["near_singular"]["n"] == sum(near) and r["infeasible"]["n"] == sum(infeasible)
+    assert all(not i or t["hard"] for t, i in zip(tags, infeasible, strict=True))
+
+
+def _track_row(policy, kind, median, ci=None, mean=None, success=1.0, **extra):
+    entry = {"median": median, "median_ci": ci, "iqm": median, "iqm_ci": None, "mean": mean or median,
+             "mean_ci": None}  # fmt: skip
+    stats = {"n": 10, "rms_position_error_m": entry, "success_rate": {"value": success, "ci": None},
+             "max_position_error_m": {"median": median, "median_ci": None, "worst": median}}  # fmt: skip
+    return {"policy": policy, "kind": kind, "all": stats, "hard": stats, "near_singular": stats, "infeasible": stats,
+            "mean_step_time_s": 1e-4, "track": "realistic", "sim": "kinematic", "env_id": ENV, **extra}  # fmt: skip
+
+
+def test_issue_goals_by_hand():
+    lb = _module()
+    dls = "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05"
+    classical = [_track_row(dls, "classical", 1e-3, [0.9e-3, 1.1e-3], mean=2e-3),
+                 _track_row("analytic-ik", "classical", 2e-3, [1.8e-3, 2.2e-3])]  # fmt: skip
+    agent = dict(validation_median_rms_position_error_m=1e-4, selected_at_timesteps=100)
+    pure = _track_row("ppo pure, seed 0", "learned", 0.5e-3, [0.4e-3, 0.6e-3], agent="ppo pure", **agent)
+    residual = _track_row("ppo residual, seed 1", "learned", 0.95e-3, [0.8e-3, 1.0e-3], mean=1.5e-3,
+                          agent=f"ppo residual on {dls} x0.1", **agent)  # fmt: skip
+    rows = [*classical, pure, residual]
+    lines = lb.precision_goals(rows, "realistic", ENV)
+    assert ": met: ppo residual" in lines[0] and "1.5 mm against its base's 2 mm" in lines[0]
+    assert lines[1].startswith("goal (best learned agent below") and ": met: ppo pure" in lines[1]
+    # Intervals that touch are not apart: 0.95 mm < 1 mm in the medians, but 1.0 mm > 0.9 mm in the intervals.
+    assert ": not met: " in lb._beats_line("x", residual, classical) and "intervals overlap" in \
+        lb._beats_line("x", residual, classical)  # fmt: skip
+    assert lb.tasks_met(rows, lb.precision_goals) == (1, 1)
+    # Ideal track: the pure agent's median against 1 mm and its success against 80 % of the best controller's.
+    ideal = [{**r, "track": "ideal"} for r in rows]
+    ideal[2]["all"]["success_rate"] = {"value": 0.7, "ci": None}
+    (line,) = [x for x in lb.precision_goals(ideal, "ideal", ENV) if x.startswith("goal (best pure")]
+    assert ": not met: " in line and "success 70% < 80% of 100%" in line
+    # A residual chosen at step 0 misses its goal whatever its error.
+    at_zero = {**residual, "selected_at_timesteps": 0}
+    assert ": not met: " in lb.precision_goals([*classical, at_zero], "realistic", ENV)[0]
+    # Students: the DAgger goal (ideal) and the privileged teacher's (realistic).
+    dagger = _track_row("dagger, seed 0", "student", 2e-4, algo="dagger", expert="privileged-clik", wall_time_s=60)
+    (line,) = lb.student_goals([*classical, {**dagger, "track": "ideal"}], "ideal", ENV)
+    assert ": not met: " in line and "median 2 x the goal" in line
+    (line,) = lb.student_goals([*classical, {**dagger, "all": pure["all"]}], "realistic", ENV)
+    assert ": met: " in line
+
+
+def test_time_to_accuracy_reads_the_runs():
+    lb = _module()
+    runs = [{"env_id": "UR3LineTracking-v0", "run": f"r{i}", "wall_s_to_1mm": t, "variant": "precision",
+             "validation_median_rms_position_error_m": 5e-4, "wall_time_s": 600} for i, t in enumerate((300, 90))]
+    line = lb.time_to_accuracy(runs)
+    assert ": met: r1 (precision) in 1.5 min; 2 of 2 line runs" in line
+    assert ": not met: no line run" in lb.time_to_accuracy([{**r, "wall_s_to_1mm": None} for r in runs])
