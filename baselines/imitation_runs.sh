@@ -2,14 +2,15 @@
 # The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
 # test-suite scoring. Usage: bash baselines/imitation_runs.sh [ideal-dagger|realistic-dagger|ideal-bc|realistic-bc|score]...
 # (default: all, in that order). The ideal DAgger runs use train.py's default imitation settings
-# (ur3_gym.training.imitation: 10 rounds of 8000 gradient steps); the others, for the two cores' time, 6 rounds
-# of 4000 (SHORT below), BC with the same data and gradient budget as its DAgger.
+# (ur3_gym.training.imitation: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
+# runs 6 rounds of 4000 (SHORT below) and BC 3 rounds of the expert's episodes, 4000 steps each (BC_SHORT).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/imitation}
 ENVS=(UR3LineTracking-v0 UR3CircleTracking-v0 UR3FigureEightTracking-v0)
 SEEDS=(0 1 2)
 SHORT=(--rounds 6 --fit-steps 4000)
+BC_SHORT=(--rounds 3 --fit-steps 4000)
 
 run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
   local name=$1; shift
@@ -32,13 +33,15 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
         done; done ;;
       ideal-bc)
         for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
-          run "bc_${env}_ideal_s$s" --algo bc --env "$env" --expert privileged-clik:horizon=1 --seed "$s" "${SHORT[@]}"
+          run "bc_${env}_ideal_s$s" --algo bc --env "$env" --expert privileged-clik:horizon=1 --seed "$s" \
+            "${BC_SHORT[@]}"
         done; done ;;
       realistic-dagger|realistic-bc)
         algo=${p#realistic-}
+        if [[ $algo == bc ]]; then short=("${BC_SHORT[@]}"); else short=("${SHORT[@]}"); fi
         for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
           run "${algo}_${env}_realistic_s$s" --algo "$algo" --env "$env" --env-kwargs realism=typical \
-            --expert privileged-clik:horizon=2 --seed "$s" "${SHORT[@]}"
+            --expert privileged-clik:horizon=2 --seed "$s" "${short[@]}"
         done; done ;;
       score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
         python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \

@@ -2,7 +2,8 @@
 # The PPO runs of RESULTS.md's leaderboard, both tracks, one after the other (a finished run is skipped).
 # Usage: bash baselines/leaderboard_runs.sh [ideal|realistic]... (default both). Every run: the large-batch PPO of
 # baselines/leaderboard.yaml with issue 18's settings (--variant precision / precision-residual), random
-# references, TIMESTEPS steps (default 1 M: what the two cores allowed beside the students' runs).
+# references, TIMESTEPS steps on the ideal track (default 1 M) and REALISTIC_TIMESTEPS on the realistic one
+# (default 500 k): what the two cores allowed in one session beside the students' runs.
 # Ideal track: the arm is the controllers' model. Realistic track: realism=typical (a new calibration draw each
 # episode, delay, lag, noise); the residual base there is the delay-compensated CLIK, with the preset's mean delay.
 # Then: python baselines/leaderboard.py --sweep runs/leaderboard --track ideal (and --track realistic).
@@ -10,6 +11,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/leaderboard}
 TIMESTEPS=${TIMESTEPS:-1000000}
+REALISTIC_TIMESTEPS=${REALISTIC_TIMESTEPS:-500000}
 ENVS=(UR3LineTracking-v0 UR3CircleTracking-v0 UR3FigureEightTracking-v0)
 SEEDS=(0 1 2)
 DLS=clik-adaptive-dls:gain=10,damping=0.05,eps=0.05
@@ -22,7 +24,7 @@ run() {  # run FOLDER ARGS...: train.py into FOLDER unless it finished there
   fi
   mkdir -p "$(dirname "$dir")"
   echo "== $dir ($(date -Is), load $(cut -d' ' -f1-3 /proc/loadavg))"
-  python train.py --algo ppo --sim kinematic --config baselines/leaderboard.yaml --timesteps "$TIMESTEPS" \
+  python train.py --algo ppo --sim kinematic --config baselines/leaderboard.yaml \
     --no-progress --overwrite --out "$dir" "$@" > "$dir.log" 2>&1 || { echo "failed: $dir (see $dir.log)"; return 0; }
   tail -n 1 "$dir.log"
 }
@@ -30,14 +32,15 @@ run() {  # run FOLDER ARGS...: train.py into FOLDER unless it finished there
 for track in "${@:-ideal realistic}"; do
   for t in $track; do
     case $t in
-      ideal) kwargs=(randomize=true); base=$DLS ;;
-      realistic) kwargs=(randomize=true realism=typical); base=$DELAY_COMP ;;
+      ideal) kwargs=(randomize=true); base=$DLS; steps=$TIMESTEPS ;;
+      realistic) kwargs=(randomize=true realism=typical); base=$DELAY_COMP; steps=$REALISTIC_TIMESTEPS ;;
       *) echo "unknown track $t"; exit 2 ;;
     esac
     for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
-      run "$OUT/$t/ppo_${env}_pure_s$s" --env "$env" --env-kwargs "${kwargs[@]}" --variant precision --seed "$s"
+      run "$OUT/$t/ppo_${env}_pure_s$s" --env "$env" --env-kwargs "${kwargs[@]}" --variant precision --seed "$s" \
+        --timesteps "$steps"
       run "$OUT/$t/ppo_${env}_residual_s$s" --env "$env" --env-kwargs "${kwargs[@]}" --variant precision-residual \
-        --residual "$base" --seed "$s"
+        --residual "$base" --seed "$s" --timesteps "$steps"
     done; done
   done
 done
