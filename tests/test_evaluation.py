@@ -501,3 +501,21 @@ def test_help_warns_that_a_model_zip_is_partly_a_pickle():
     text = " ".join(build_parser().format_help().split())
     assert "a stable-baselines3 zip is partly a pickle" in text and "load only model files you trust" in text
     assert "Reference files (--reference) are read without pickle" in text
+
+
+@pytest.mark.parametrize("n", [2, 5, 100])
+def test_bootstrap_intervals_are_scipys_exactly(n):
+    """One set of resamples serves every statistic: the intervals of scipy.stats.bootstrap, bit for bit."""
+    from scipy import stats as scipy_stats
+
+    from ur3_gym.evaluation import stats
+
+    rng = np.random.default_rng(n)
+    for x in (rng.lognormal(size=n), (np.arange(n) % 2).astype(float)):
+        for name, f in (("median", np.median), ("iqm", stats.iqm), ("mean", np.mean)):
+            ref = scipy_stats.bootstrap((x,), f, confidence_level=0.95, n_resamples=stats.N_RESAMPLES,
+                                        method="percentile", vectorized=True, rng=np.random.default_rng(7))
+            ci = ref.confidence_interval
+            assert stats.bootstrap_ci(x, f, seed=7) == [float(ci.low), float(ci.high)], name  # fmt: skip
+            summary = stats._summary(x, 7)
+            assert summary[f"{name}_ci"] == [float(ci.low), float(ci.high)]

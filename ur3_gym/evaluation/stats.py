@@ -11,6 +11,8 @@ per-episode maxima, with its interval, beside the worst episode.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 __all__ = ["CONFIDENCE", "N_RESAMPLES", "bootstrap_ci", "iqm", "suite_statistics"]
@@ -43,6 +45,36 @@ def _mean(x, axis: int = -1):
 _STATISTICS = {"median": _median, "iqm": iqm, "mean": _mean}
 
 
+@functools.lru_cache(maxsize=16)
+def _resample_indices(n: int, seed: int) -> np.ndarray:
+    """The indices (N_RESAMPLES, n) of ``scipy.stats.bootstrap``'s resamples from ``default_rng(seed)``."""
+    indices = np.random.default_rng(seed).integers(0, n, (N_RESAMPLES, n))
+    indices.flags.writeable = False
+    return indices
+
+
+def _bootstrap_cis(x: np.ndarray, statistics: dict, seed: int) -> dict[str, list[float] | None]:
+    """The 95 % percentile bootstrap interval of each statistic of ``x``, from one set of resamples.
+
+    Exactly ``scipy.stats.bootstrap((x,), f, method="percentile", vectorized=True, n_resamples=N_RESAMPLES,
+    rng=default_rng(seed))`` for each ``f`` (a test compares them): every call there draws the same indices
+    from its fresh generator, so one draw and one gather serve every statistic and every column of a suite,
+    at a tenth of scipy's cost per interval (its input validation and one resample per call).
+    """
+    if x.size < 2:
+        return dict.fromkeys(statistics)
+    if np.ptp(x) == 0:  # every resample gives the same value
+        return {name: [float(f(x))] * 2 for name, f in statistics.items()}
+    resamples = x[_resample_indices(x.size, seed)]
+    alpha = np.asarray((1 - CONFIDENCE) / 2)
+    interval = np.stack((alpha, 1 - alpha), axis=-1)
+    out = {}
+    for name, f in statistics.items():
+        low, high = _scipy_stats().quantile(f(resamples, axis=-1), interval, axis=-1)
+        out[name] = [float(low), float(high)]
+    return out
+
+
 def bootstrap_ci(x, statistic, seed: int = 0) -> list[float] | None:
     """The 95 % percentile bootstrap interval of ``statistic(x)``; None for fewer than two values.
 
@@ -54,30 +86,16 @@ def bootstrap_ci(x, statistic, seed: int = 0) -> list[float] | None:
     Returns:
         ``[low, high]``, or None when ``n < 2``.
     """
-    x = np.asarray(x, dtype=float)
-    if x.size < 2:
-        return None
-    if np.ptp(x) == 0:  # every resample gives the same value
-        v = float(statistic(x))
-        return [v, v]
-    res = _scipy_stats().bootstrap(
-        (x,),
-        statistic,
-        confidence_level=CONFIDENCE,
-        n_resamples=N_RESAMPLES,
-        method="percentile",
-        vectorized=True,
-        rng=np.random.default_rng(seed),
-    )
-    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+    return _bootstrap_cis(np.asarray(x, dtype=float), {"ci": statistic}, seed)["ci"]
 
 
 def _summary(x, seed: int, which=("median", "iqm", "mean")) -> dict:
+    x = np.asarray(x, dtype=float)
+    cis = _bootstrap_cis(x, {name: _STATISTICS[name] for name in which}, seed)
     out = {}
     for name in which:
-        f = _STATISTICS[name]
-        out[name] = float(f(np.asarray(x, dtype=float)))
-        out[f"{name}_ci"] = bootstrap_ci(x, f, seed)
+        out[name] = float(_STATISTICS[name](x))
+        out[f"{name}_ci"] = cis[name]
     return out
 
 
