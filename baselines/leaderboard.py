@@ -574,9 +574,10 @@ def tasks_met(rows: list[dict], goal_fn, track: str = "realistic") -> tuple[int,
 
 
 def time_to_accuracy(runs: list[dict]) -> str | None:
-    """The time-to-accuracy goal's line: the fastest ideal-track line run to a validation median <= 1 mm."""
+    """The time-to-accuracy goal's line: the fastest pure ideal-track line run to a validation median <= 1 mm."""
+    # A residual agent starts at its base's accuracy: the goal is about a pure agent's learning.
     line = [r for r in runs if r["env_id"] == "UR3LineTracking-v0" and r.get("track", "ideal") == "ideal"
-            and not r.get("student") and "wall_s_to_1mm" in r]  # fmt: skip
+            and not r.get("student") and " residual " not in f" {r.get('kind', '')} " and "wall_s_to_1mm" in r]
     if not line:
         return None
     reached = [r for r in line if r["wall_s_to_1mm"] is not None]
