@@ -9,6 +9,9 @@
 # Then: python baselines/leaderboard.py --sweep runs/leaderboard --track ideal (and --track realistic).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# One torch thread a run: this script runs beside imitation_runs.sh (and more) on the machine's cores, where two
+# threads on busy cores spin against each other (README, Training).
+export UR3_GYM_TORCH_THREADS=${UR3_GYM_TORCH_THREADS:-1}
 OUT=${OUT:-runs/leaderboard}
 TIMESTEPS=${TIMESTEPS:-1000000}
 REALISTIC_TIMESTEPS=${REALISTIC_TIMESTEPS:-500000}
