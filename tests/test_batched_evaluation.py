@@ -25,12 +25,13 @@ from ur3_gym.suites import suite_for_env
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODELS = ROOT / "baselines" / "models" / "leaderboard"
 ENV = "UR3CircleTracking-v0"
+SAC_MODEL = ROOT / "baselines" / "models" / f"sac_{ENV}_kinematic.zip"  # the fixed-reference table's (results.py)
 SHORT = {"duration": 2.0}
 CLASSICAL = ["analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10", "clik-dls:gain=10,damping=0.05",
              "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05", "clik-delay-compensated:delay=0.02"]  # fmt: skip
 AGENTS = [f"ppo:{MODELS / f'{ENV}_ppo_pure.zip'}",
           f"ppo:{MODELS / f'{ENV}_ppo_residual_on_clik-adaptive-dls_x0.1.zip'}",
-          f"sac:{MODELS / f'{ENV}_sac_pure.zip'}"]  # fmt: skip
+          f"sac:{SAC_MODEL}"]  # fmt: skip
 TIMING = ("mean_step_time_s", "p95_step_time_s")
 REL, ABS = 1e-6, 1e-12  # rounding: relative, and absolute for errors that are themselves rounding (analytic IK)
 
@@ -143,8 +144,8 @@ def test_sb3_networks_act_on_a_batch_row_by_row_exactly():
     """``row_exact``: a batch's actions are the single-observation ones bit for bit; the patch is undone."""
     rng = np.random.default_rng(0)
     obs = (0.3 * rng.normal(size=(37, 39))).astype(np.float32)
-    for cls, name in ((PPO, f"{ENV}_ppo_pure.zip"), (SAC, f"{ENV}_sac_pure.zip")):
-        model = cls.load(MODELS / name, device="cpu")
+    for cls, path in ((PPO, MODELS / f"{ENV}_ppo_pure.zip"), (SAC, SAC_MODEL)):
+        model = cls.load(path, device="cpu")
         single = np.stack([model.predict(o, deterministic=True)[0] for o in obs])
         plain = model.predict(obs, deterministic=True)[0]
         with row_exact(model):
