@@ -31,6 +31,7 @@ import numpy as np
 
 import ur3_gym
 from ur3_gym.controllers import check_robot
+from ur3_gym.core import INFO_KEYS
 from ur3_gym.names import resolved_env_kwargs
 from ur3_gym.suites import SUITE_VERSION, suite_for_env
 
@@ -40,15 +41,14 @@ METADATA_KEY = "ur3_gym"  # the dataset metadata entry that records how the data
 
 
 class FixedShapeInfo(gym.Wrapper):
-    """Keeps the info keys that every step has with one shape (``KEYS``); drops ``contact_pairs``.
+    """Passes on the env's own info keys (``KEYS``: ``ur3_gym.core.INFO_KEYS``), each of one shape every step.
 
-    Minari's ``record_infos`` needs the same keys and shapes at every step; PyBullet's ``contact_pairs`` (a
-    list of link pairs, only on a step with a self-contact) has neither. The number of contacts stays in
-    ``self_collision``.
+    Minari's ``record_infos`` needs the same keys and shapes at every step. The env's info has them (the
+    contacts' link names are on ``env.unwrapped.core.contact_pairs``, their count in ``self_collision``); a key
+    that an outer wrapper adds, of any shape, is left out of the dataset.
     """
 
-    KEYS = ("time", "position_error", "orientation_error", "action_clipped", "joint_limit_violation",
-            "self_collision", "on_track", "is_success", "q", "actual_pose", "desired_pose")  # fmt: skip
+    KEYS = INFO_KEYS
 
     def _filter(self, info: dict) -> dict:
         return {key: info[key] for key in self.KEYS if key in info}
