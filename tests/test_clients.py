@@ -162,9 +162,10 @@ def test_skrl_next_step_autoreset_would_store_a_dummy_transition():
     env.close()
 
 
-def test_skrl_ppo_trains_on_real_transitions_only():
+def test_skrl_ppo_trains_on_real_transitions_only(tmp_path):
     torch = _require("torch")
     _require("skrl")
+    from skrl.agents.torch import ExperimentCfg
     from skrl.agents.torch.ppo import PPO, PPO_CFG
     from skrl.envs.wrappers.torch import wrap_env
     from skrl.memories.torch import RandomMemory
@@ -197,7 +198,8 @@ def test_skrl_ppo_trains_on_real_transitions_only():
     memory = RandomMemory(memory_size=rollouts, num_envs=env.num_envs, device="cpu")
     spaces = {"observation_space": env.observation_space, "action_space": env.action_space, "device": "cpu"}
     agent = PPO(models={"policy": Policy(**spaces), "value": Value(**spaces)}, memory=memory,
-                cfg=PPO_CFG(rollouts=rollouts, learning_epochs=2, mini_batches=2), **spaces)
+                cfg=PPO_CFG(rollouts=rollouts, learning_epochs=2, mini_batches=2,
+                            experiment=ExperimentCfg(directory=str(tmp_path))), **spaces)  # not ./runs
     before = [p.detach().clone() for p in agent.policy.parameters()]
     # The test closes the env itself: skrl's default closes it again at exit, after pytest closed the log stream.
     cfg = {"timesteps": 4 * rollouts, "headless": True, "disable_progressbar": True, "close_environment_at_exit": False}
