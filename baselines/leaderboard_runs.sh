@@ -5,7 +5,8 @@
 # references, TIMESTEPS steps on the ideal track (default 1 M) and REALISTIC_TIMESTEPS on the realistic one
 # (default 500 k): what the two cores allowed in one session beside the students' runs.
 # Ideal track: the arm is the controllers' model. Realistic track: realism=typical (a new calibration draw each
-# episode, delay, lag, noise); the residual base there is the delay-compensated CLIK, with the preset's mean delay.
+# episode, delay, lag, noise). The residual base is the adaptive DLS on both tracks (the stateful delay-compensated
+# CLIK cannot be a residual's base: ur3_gym.residual.make_base).
 # Then: python baselines/leaderboard.py --sweep runs/leaderboard --track ideal (and --track realistic).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,7 +19,6 @@ REALISTIC_TIMESTEPS=${REALISTIC_TIMESTEPS:-500000}
 ENVS=(UR3LineTracking-v0 UR3CircleTracking-v0 UR3FigureEightTracking-v0)
 SEEDS=(0 1 2)
 DLS=clik-adaptive-dls:gain=10,damping=0.05,eps=0.05
-DELAY_COMP=clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay=0.012  # typical: 8 ms + half its 8 ms jitter
 
 run() {  # run FOLDER ARGS...: train.py into FOLDER unless it finished there
   local dir=$1; shift
@@ -36,7 +36,7 @@ for track in "${@:-ideal realistic}"; do
   for t in $track; do
     case $t in
       ideal) kwargs=(randomize=true); base=$DLS; steps=$TIMESTEPS ;;
-      realistic) kwargs=(randomize=true realism=typical); base=$DELAY_COMP; steps=$REALISTIC_TIMESTEPS ;;
+      realistic) kwargs=(randomize=true realism=typical); base=$DLS; steps=$REALISTIC_TIMESTEPS ;;
       *) echo "unknown track $t"; exit 2 ;;
     esac
     for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do

@@ -223,3 +223,29 @@ def test_residual_run_is_scored_as_its_base_before_learning(tiny_config, tmp_pat
                       suites=("validation",), suite_size=4)  # fmt: skip
     assert float(first["rms_position_error_m"]) == pytest.approx(rec["statistics"]["rms_position_error_m"]["median"],
                                                                  rel=1e-9)  # fmt: skip
+
+
+def test_a_stateful_base_is_refused_not_replaced():
+    """The delay-compensated CLIK predicts from the commands it sent, which a residual changes: as a base it
+    would act as another law (the adaptive DLS it extends), so it is refused, with the stateless choices."""
+    spec = ResidualSpec("clik-delay-compensated:delay=0.012", 0.1)
+    with pytest.raises(ValueError, match="stateful controller.*clik-adaptive-dls"):
+        make_base(spec, "ur3", 0.04)
+    with pytest.raises(ValueError, match="stateful controller"):
+        train("ppo", "UR3LineTracking-v0", "/nonexistent/run", timesteps=64, residual=spec.base,
+              env_kwargs={"sim": "kinematic"}, progress_bar=False)  # fmt: skip
+    # base_actions keeps a subclass's own law: the delay-compensated CLIK's actions are its predict's.
+    from ur3_gym import controllers
+
+    env = gym.make("UR3LineTracking-v0", sim="kinematic", realism={"action_delay": 0.04})
+    try:
+        obs, _ = env.reset(seed=0)
+        ctrl = controllers.make("clik-delay-compensated:delay=0.04", env)
+        twin = controllers.make("clik-delay-compensated:delay=0.04", env)
+        for _ in range(3):
+            a = base_actions(ctrl, obs[None])[0]
+            np.testing.assert_array_equal(a, twin.predict(obs)[0])
+            assert not np.allclose(a, base_actions(controllers.make("clik-adaptive-dls", env), obs[None])[0])
+            obs, *_ = env.step(a)
+    finally:
+        env.close()

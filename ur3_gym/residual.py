@@ -120,9 +120,19 @@ def make_base(
         control_mode: Without ``env``: "velocity" (the default) or "position".
 
     Raises:
-        ValueError: Both ``env`` and ``robot``/``control_period``, or neither.
+        ValueError: Both ``env`` and ``robot``/``control_period``, or neither; or a stateful base.
     """
-    return controllers.make(spec.base, env, robot=robot, control_period=control_period, control_mode=control_mode)
+    base = controllers.make(spec.base, env, robot=robot, control_period=control_period, control_mode=control_mode)
+    if type(base).predict is not Controller.predict:
+        # A controller with a state of its own (the delay-compensated CLIK predicts from the commands it sent)
+        # would need the commands the arm really got, which the residual changes, and a restart per episode:
+        # its law as a residual's base would silently be another controller's.
+        raise ValueError(
+            f"residual base {spec.base!r}: a stateful controller ({type(base).__name__} keeps the commands it "
+            "sent) cannot be a residual's base; use a stateless one: analytic-ik, clik-pinv, clik-transpose, "
+            "clik-dls or clik-adaptive-dls"
+        )
+    return base
 
 
 def base_actions(controller: Controller, obs) -> np.ndarray:
@@ -132,6 +142,8 @@ def base_actions(controller: Controller, obs) -> np.ndarray:
     Jacobians and solves); other controllers go through their ``predict``.
     """
     obs = np.asarray(obs, dtype=float)
+    if type(controller).predict is not Controller.predict:  # its own law (a subclass may keep a state)
+        return np.asarray(controller.predict(obs)[0], dtype=np.float32).reshape(len(obs), 6)
     if isinstance(controller, AdaptiveDLS):
         qd = controller.batch_joint_velocities(obs)
     elif isinstance(controller, CLIK):
