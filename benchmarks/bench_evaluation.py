@@ -115,11 +115,15 @@ def _agents(rows: list[dict], env_id: str, sim: str) -> list[tuple[str, str, dic
     """[(shipped model spec, committed spec, leaderboard row)] of a task's chosen agents."""
     out = []
     for row in rows:
-        if (row["env_id"], row["sim"], row["kind"]) != (env_id, sim, "learned"):
+        if (row["env_id"], row["sim"], row.get("track", "ideal")) != (env_id, sim, "ideal"):
             continue
-        algo = row["agent"].split()[0]
+        if row["kind"] not in ("learned", "student"):
+            continue
+        algo = row.get("algo") or row["agent"].split()[0]
         name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{LB.short_kind(row['agent'])}") + ".zip"
-        out.append((f"{algo}:{MODELS / name}", f"{algo}:runs/leaderboard/{row['run']}/best_model.zip", row))
+        # Where baselines/leaderboard_runs.sh and imitation_runs.sh put the run (the committed spec's path).
+        folder = "runs/imitation" if row["kind"] == "student" else "runs/leaderboard/ideal"
+        out.append((f"{algo}:{MODELS / name}", f"{algo}:{folder}/{row['run']}/best_model.zip", row))
     return out
 
 
