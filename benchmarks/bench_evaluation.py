@@ -9,7 +9,7 @@ Run: ``python benchmarks/bench_evaluation.py [--size K] [--skip-ppo] [--leaderbo
 * ``classical + PPO``: the same with each task's shipped PPO agent added
   (``baselines/models/leaderboard/ENV_ppo_pure.zip``). Target: at least 5x.
 * ``--leaderboard``: the leaderboard's classical controllers and shipped agents (the seed of each agent kind
-  chosen on validation: PPO pure, PPO residual, SAC pure) on the test suite, kinematic (batched against per
+  chosen on validation, students included; the ideal track) on the test suite, kinematic (batched against per
   episode, every reference, or ``--size``) and PyBullet (``--workers`` processes against one, the first
   ``--pybullet-size`` references): each reference's metrics against the committed
   ``baselines/results/leaderboard/<sim>/<task>/episodes.csv``, and with the whole suite each row's statistics
