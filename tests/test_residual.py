@@ -225,15 +225,16 @@ def test_residual_run_is_scored_as_its_base_before_learning(tiny_config, tmp_pat
                                                                  rel=1e-9)  # fmt: skip
 
 
-def test_a_stateful_base_is_refused_not_replaced():
+def test_a_stateful_base_is_refused_not_replaced(tmp_path):
     """The delay-compensated CLIK predicts from the commands it sent, which a residual changes: as a base it
     would act as another law (the adaptive DLS it extends), so it is refused, with the stateless choices."""
     spec = ResidualSpec("clik-delay-compensated:delay=0.012", 0.1)
     with pytest.raises(ValueError, match="stateful controller.*clik-adaptive-dls"):
         make_base(spec, "ur3", 0.04)
     with pytest.raises(ValueError, match="stateful controller"):
-        train("ppo", "UR3LineTracking-v0", "/nonexistent/run", timesteps=64, residual=spec.base,
+        train("ppo", "UR3LineTracking-v0", tmp_path / "run", timesteps=64, residual=spec.base,
               env_kwargs={"sim": "kinematic"}, progress_bar=False)  # fmt: skip
+    assert not (tmp_path / "run").exists()  # refused before the run folder was made
     # base_actions keeps a subclass's own law: the delay-compensated CLIK's actions are its predict's.
     from ur3_gym import controllers
 

@@ -461,6 +461,8 @@ def _fresh_plan(algo, env_id, out, timesteps, seed, n_envs, env_kwargs, config, 
     if residual:
         spec = ResidualSpec(residual, 0.1 if residual_scale is None else residual_scale, hp.get("residual_gate"),
                             hp.get("residual_gate_floor", 0.0))  # fmt: skip
+        # The base is built once here so that a bad or stateful one is refused before the run folder exists.
+        make_base(spec, env_kwargs.get("robot", "ur3"), 1.0 / float(env_kwargs.get("control_freq", 25.0)))
     return {"cfg": None, "run_dir": pathlib.Path(out), "resume_from": None, "start": 0, "budget": budget,
             "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "seed": seed, "n_envs": n_envs,
             "vec": vec or default_vec(env_kwargs, n_envs), "hp": hp, "spec": spec,
