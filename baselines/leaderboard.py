@@ -729,11 +729,12 @@ def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
     """
     data = json.loads((out / "leaderboard.json").read_text())
     written = []
-    for summary in sorted(out.glob("*/*/summary.json")):
+    for summary in sorted(out.glob("*/*/summary.json")) + sorted(out.glob("realistic/*/*/summary.json")):
         folder = summary.parent
         policies = json.loads(summary.read_text())["suite"]["policies"]
         # The run of each agent spec, by its folder name (the spec's model file is RUN/best_model.zip).
-        by_name = {r["run"]: r for r in data["runs"] if r["env_id"] == folder.name}
+        track = "realistic" if folder.parent.parent.name == "realistic" else "ideal"
+        by_name = {r["run"]: r for r in data["runs"] if r["env_id"] == folder.name and _track(r) == track}
         mine = []
         for text in policies:
             algo, _, path = text.partition(":")

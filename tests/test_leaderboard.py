@@ -322,6 +322,9 @@ def test_both_tracks_with_students_beside_the_controllers(tracks):
     assert sorted(p.name for p in (tmp / "models" / "leaderboard" / "realistic").glob("*.zip")) == [
         f"{ENV}_dagger_of_privileged-clik.zip", f"{ENV}_ppo_pure.zip"]  # fmt: skip
     assert (tmp / "out" / "realistic" / "kinematic" / ENV / "episodes.csv").is_file()
+    # --replot draws both tracks' plots again from their files.
+    written = lb.replot(tmp / "out")
+    assert {p.parent.parent.parent.parent.name for p in written} >= {"out", "realistic"}
 
 
 def test_hard_references_split_into_near_singular_and_infeasible(tracks):
