@@ -2,7 +2,8 @@
 # The PPO runs of RESULTS.md's leaderboard, both tracks, one after the other (a finished run is skipped).
 # Usage: bash baselines/leaderboard_runs.sh [ideal|realistic]... (default both). Every run: the large-batch PPO of
 # baselines/leaderboard.yaml with issue 18's settings (--variant precision / precision-residual), random
-# references, TIMESTEPS steps on the ideal track (default 1 M) and REALISTIC_TIMESTEPS on the realistic one
+# references, TIMESTEPS steps on the ideal track (default 1 M; the pure agents of the circle and the figure-eight
+# LONG_TIMESTEPS, default 4 M: at 1 M their curves were still falling) and REALISTIC_TIMESTEPS on the realistic one
 # (default 500 k): what the two cores allowed in one session beside the students' runs.
 # Ideal track: the arm is the controllers' model. Realistic track: realism=typical (a new calibration draw each
 # episode, delay, lag, noise). The residual base is the adaptive DLS on both tracks (the stateful delay-compensated
@@ -16,6 +17,7 @@ export UR3_GYM_TORCH_THREADS=${UR3_GYM_TORCH_THREADS:-1}
 OUT=${OUT:-runs/leaderboard}
 TIMESTEPS=${TIMESTEPS:-1000000}
 REALISTIC_TIMESTEPS=${REALISTIC_TIMESTEPS:-500000}
+LONG_TIMESTEPS=${LONG_TIMESTEPS:-4000000}
 ENVS=(UR3LineTracking-v0 UR3CircleTracking-v0 UR3FigureEightTracking-v0)
 SEEDS=(0 1 2)
 DLS=clik-adaptive-dls:gain=10,damping=0.05,eps=0.05
@@ -40,8 +42,10 @@ for track in "${@:-ideal realistic}"; do
       *) echo "unknown track $t"; exit 2 ;;
     esac
     for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
+      pure_steps=$steps
+      if [[ $t == ideal && $env != UR3LineTracking-v0 ]]; then pure_steps=$LONG_TIMESTEPS; fi
       run "$OUT/$t/ppo_${env}_pure_s$s" --env "$env" --env-kwargs "${kwargs[@]}" --variant precision --seed "$s" \
-        --timesteps "$steps"
+        --timesteps "$pure_steps"
       run "$OUT/$t/ppo_${env}_residual_s$s" --env "$env" --env-kwargs "${kwargs[@]}" --variant precision-residual \
         --residual "$base" --seed "$s" --timesteps "$steps"
     done; done
