@@ -503,7 +503,7 @@ def precision_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
     by_spec = {r["policy"]: r for r in classical}
     chosen = [r for r in rows if r["kind"] == "learned"]
     lines = []
-    pure = [r for r in chosen if " residual " not in f" {r['agent']} " and r["selected_at_timesteps"] > 0]
+    pure = [r for r in chosen if _residual_base(r["agent"]) is None and r["selected_at_timesteps"] > 0]
     if track == "ideal" and pure and env_id in PURE_GOAL_M:
         best = min(pure, key=lambda r: r["validation_median_rms_position_error_m"])
         top = max(r["all"]["success_rate"]["value"] for r in classical)
@@ -577,7 +577,7 @@ def time_to_accuracy(runs: list[dict]) -> str | None:
     """The time-to-accuracy goal's line: the fastest pure ideal-track line run to a validation median <= 1 mm."""
     # A residual agent starts at its base's accuracy: the goal is about a pure agent's learning.
     line = [r for r in runs if r["env_id"] == "UR3LineTracking-v0" and r.get("track", "ideal") == "ideal"
-            and not r.get("student") and " residual " not in f" {r.get('kind', '')} " and "wall_s_to_1mm" in r]
+            and not r.get("student") and _residual_base(r.get("kind", "")) is None and "wall_s_to_1mm" in r]
     if not line:
         return None
     reached = [r for r in line if r["wall_s_to_1mm"] is not None]

@@ -61,6 +61,7 @@ __all__ = [
     "ControllerSpec",
     "adaptive_dls_velocities",
     "check_robot",
+    "is_stateless",
     "make",
     "parse_controller_spec",
 ]
@@ -587,3 +588,12 @@ def check_robot(policy, env) -> None:
         f"policy {policy!r}: built for the robot {which}, but the env simulates the {env_robot.name}; "
         f"build it for the env, e.g. ur3_gym.controllers.make(spec, env)"
     )
+
+
+def is_stateless(controller: Controller) -> bool:
+    """Whether the controller's action is its law of the observation alone (``Controller.predict``'s).
+
+    A subclass that overrides ``predict`` keeps a state of its own (the delay-compensated CLIK remembers the
+    commands it sent): batching its law row by row, or using it as a residual's base, would drop that state.
+    """
+    return type(controller).predict is Controller.predict

@@ -32,7 +32,7 @@ import numpy as np
 
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
-from ur3_gym.controllers import CLIK, AdaptiveDLS, Controller
+from ur3_gym.controllers import CLIK, AdaptiveDLS, Controller, is_stateless
 from ur3_gym.observation import obs_slice, obs_span
 
 __all__ = [
@@ -123,7 +123,7 @@ def make_base(
         ValueError: Both ``env`` and ``robot``/``control_period``, or neither; or a stateful base.
     """
     base = controllers.make(spec.base, env, robot=robot, control_period=control_period, control_mode=control_mode)
-    if type(base).predict is not Controller.predict:
+    if not is_stateless(base):
         # A controller with a state of its own (the delay-compensated CLIK predicts from the commands it sent)
         # would need the commands the arm really got, which the residual changes, and a restart per episode:
         # its law as a residual's base would silently be another controller's.
@@ -142,7 +142,7 @@ def base_actions(controller: Controller, obs) -> np.ndarray:
     Jacobians and solves); other controllers go through their ``predict``.
     """
     obs = np.asarray(obs, dtype=float)
-    if type(controller).predict is not Controller.predict:  # its own law (a subclass may keep a state)
+    if not is_stateless(controller):  # its own law (a subclass may keep a state)
         return np.asarray(controller.predict(obs)[0], dtype=np.float32).reshape(len(obs), 6)
     if isinstance(controller, AdaptiveDLS):
         qd = controller.batch_joint_velocities(obs)

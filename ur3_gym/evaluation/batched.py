@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from ur3_gym import kinematics as kin
-from ur3_gym.controllers import AnalyticIK, Controller, check_robot
+from ur3_gym.controllers import AnalyticIK, Controller, check_robot, is_stateless
 from ur3_gym.observation import obs_slice
 
 __all__ = ["batch_actions", "make_batch_env", "row_exact", "run_batch", "run_policies"]
@@ -134,7 +134,7 @@ def batch_actions(policy, obs: np.ndarray, episode_start: np.ndarray) -> np.ndar
     """
     from ur3_gym.residual import base_actions
 
-    if isinstance(policy, Controller) and type(policy).predict is Controller.predict:
+    if isinstance(policy, Controller) and is_stateless(policy):
         if isinstance(policy, AnalyticIK):
             return _analytic_ik_actions(policy, obs)
         return base_actions(policy, obs)
