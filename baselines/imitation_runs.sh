@@ -18,7 +18,7 @@ run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
     echo "skip $name (finished)"; return
   fi
   echo "== $name ($(date -Is), load $(cut -d' ' -f1-3 /proc/loadavg))"
-  python train.py --sim kinematic --no-progress --overwrite --out "$OUT/$name" "$@" > "$OUT/$name.log" 2>&1 \
+  python train.py --sim kinematic --overwrite --out "$OUT/$name" "$@" > "$OUT/$name.log" 2>&1 \
     || { echo "failed: $name (see $OUT/$name.log)"; return 0; }
   tail -n 2 "$OUT/$name.log"
 }

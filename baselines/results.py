@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 
 from ur3_gym.evaluation import evaluate, markdown_table
+from ur3_gym.training.run import run_budget
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import ablation  # noqa: E402  (baselines/ablation.py, beside this script)
@@ -74,7 +75,7 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
                                env_kwargs={"randomize": True}, out=out / f"{algo}_{env_id}_{sim}_random",
                                plots=False, progress=False)  # fmt: skip
         for (run, cfg), r in zip(group, records, strict=True):
-            r.update(algo=algo, seed=cfg["seed"], run=run.name, timesteps=cfg["timesteps"])
+            r.update(algo=algo, seed=cfg["seed"], run=run.name, timesteps=run_budget(run, cfg))
             per_seed.append(r)
         rms = np.array([r["rms_position_error_m"] for r in records])
         ori = np.array([r["rms_orientation_error_rad"] for r in records])
@@ -84,7 +85,7 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
         shutil.copy(best / "best_model.zip", models / f"{algo}_{env_id}_{sim}.zip")
         aggregated.append({
             "algo": algo, "env_id": env_id, "sim": sim, "seeds": len(group),
-            "timesteps": group[0][1]["timesteps"],
+            "timesteps": run_budget(*group[0]),
             "rms_position_error_mm_mean": float(rms.mean() * 1e3), "rms_position_error_mm_std": float(rms.std() * 1e3),
             "rms_orientation_error_deg_mean": float(np.degrees(ori.mean())),
             "rms_orientation_error_deg_std": float(np.degrees(ori.std())),

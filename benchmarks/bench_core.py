@@ -8,10 +8,10 @@ Run: ``python benchmarks/bench_core.py [--callgrind] [--tree PATH ...]``.
 * ``--callgrind``: CPU instructions per step counted by valgrind's callgrind (a run of n steps minus a run of
   none), which do not depend on what else the machine is doing: the way to compare two versions on a busy
   machine. Needs ``valgrind`` (Debian's package).
-* ``--tree PATH``: also measure another checkout of the project (e.g. ``git worktree add /tmp/old REV``), each
+* ``--tree PATH``: also measure another checkout of the project (e.g. ``git worktree add ../old REV``), each
   in its own subprocess with that tree first on ``PYTHONPATH``, so two versions are compared in one run.
 
-Targets (the tracking-core issue): single env >= 15,000 steps/s, vector env >= 900,000 env-steps/s at N = 1024.
+Targets (the tracking core): single env >= 15,000 steps/s, vector env >= 900,000 env-steps/s at N = 1024.
 Prints a table and writes ``benchmarks/results/core.json``.
 """
 

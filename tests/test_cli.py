@@ -193,3 +193,49 @@ def test_train_realism_flag(tmp_path):
     assert cfg["env_kwargs"]["realism"] == "typical"
     proc = _run("train.py", "--sim", "kinematic", "--realism", "typo", "--out", str(tmp_path / "x"))
     _assert_one_error_line(proc, "--realism", "typical")
+
+
+# ------------------------------------------------------------------ which flags each algorithm takes (train.py)
+
+# A value for every flag of the table (argv after the flag).
+_FLAG_VALUES = {
+    "timesteps": ["64"], "vec": ["dummy"], "residual": ["clik-dls"], "residual_scale": ["0.1"],
+    "config": ["ur3_gym/configs/hyperparams.yaml"], "variant": ["precision"], "hp": ["gamma=0.9"],
+    "resume": ["runs/none"], "no_progress": [], "expert": ["analytic-ik"], "dataset": ["ur3/none-v0"],
+    "rounds": ["2"], "steps_per_round": ["8"], "beta_decay": ["0.5"], "action_noise": ["0.01"], "takeover": ["0.01"],
+    "fit_steps": ["10"], "batch_size": ["8"], "learning_rate": ["0.001"], "huber": ["0"],
+    "final_learning_rate": ["0.0001"], "net_arch": ["8"], "activation": ["relu"], "frame_stack": ["2"],
+    "validation_size": ["4"],
+}  # fmt: skip
+_ALGOS = ("ppo", "sac", "td3", "bc", "dagger")
+
+
+def _table_cells():
+    from ur3_gym.training.cli import FLAG_FAMILIES
+
+    return [(dest, algo) for dest in FLAG_FAMILIES for algo in _ALGOS]
+
+
+def test_the_flag_table_covers_every_algorithm_specific_flag():
+    from ur3_gym.training.cli import FLAG_FAMILIES, build_parser
+
+    assert set(_FLAG_VALUES) == set(FLAG_FAMILIES)
+    dests = {a.dest for a in build_parser()._actions if a.option_strings} - {"help"}
+    common = {"algo", "env", "sim", "env_kwargs", "realism", "seed", "n_envs", "out", "overwrite"}
+    assert dests - common == set(FLAG_FAMILIES)  # every other flag has its row
+
+
+@pytest.mark.parametrize("dest, algo", _table_cells())
+def test_every_cell_of_the_flag_table(dest, algo, capsys, tmp_path):
+    from ur3_gym.training.cli import FLAG_FAMILIES, _given, build_parser, check_flags, main
+
+    flag = next(a.option_strings[0] for a in build_parser()._actions if a.dest == dest)
+    argv = ["--algo", algo, flag, *_FLAG_VALUES[dest]]
+    family = "rl" if algo in ("ppo", "sac", "td3") else algo
+    if family in FLAG_FAMILIES[dest]:
+        check_flags(algo, _given(argv))  # taken: no refusal from the table
+    else:
+        assert main([*argv, "--out", str(tmp_path / "run")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"error: {flag}: not a setting of --algo {algo}"), err
+        assert not (tmp_path / "run").exists()

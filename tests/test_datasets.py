@@ -125,3 +125,33 @@ def test_collect_command_line_writes_a_dataset(tmp_path):
                           "privileged-clik:horizn=2", "--episodes", "1", "--out", "ur3/x-v0"],
                          capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert bad.returncode == 2 and bad.stderr.startswith("error: ") and "horizon" in bad.stderr
+
+
+@pytest.mark.parametrize(
+    "env_kwargs, suite",
+    [({"sim": "kinematic"}, "test"), ({"sim": "kinematic", "randomize": True, "realism": "typical"}, None)],
+    ids=["kinematic-suite", "realistic-random"],
+)
+def test_recovered_environment_steps_like_the_collected_one(env_kwargs, suite):
+    where = {"suite": suite, "suite_size": 2} if suite else {"episodes": 2}
+    collect_dataset(ENV, lambda env: controllers.make("clik-pinv:gain=10", env), "ur3/circle-recover-v0",
+                    policy_spec="clik-pinv:gain=10", env_kwargs=env_kwargs, seed=3, **where)  # fmt: skip
+    loaded = minari.load_dataset("ur3/circle-recover-v0")
+    metas = list(loaded.storage.get_episode_metadata(loaded.episode_indices))
+    for eval_env in (False, True):
+        env = loaded.recover_environment(eval_env=eval_env)
+        try:
+            # The rebuilt env is the collected one: the same id, kwargs and wrappers (suite references included).
+            assert env.spec.id == ENV and env.spec.kwargs["sim"] == "kinematic"
+            wrappers = [w.entry_point.rsplit(":", 1)[1] for w in env.spec.additional_wrappers]
+            assert wrappers == ["FixedShapeInfo", "SuiteReferences"] if suite else ["FixedShapeInfo"]
+            for meta, episode in zip(metas, loaded.iterate_episodes(), strict=True):
+                options = {"suite_reference": int(meta["id"])} if suite else None
+                obs, info = env.reset(seed=int(meta["seed"]), options=options)
+                seen = [obs]
+                for action in episode.actions:
+                    seen.append(env.step(action)[0])
+                np.testing.assert_array_equal(np.array(seen), episode.observations)
+                assert set(info) == set(FixedShapeInfo.KEYS)
+        finally:
+            env.close()

@@ -73,10 +73,10 @@ def test_cli_writes_its_folder(tmp_path, capsys):
     assert (out / "steps" / "UR3CircleTracking-v0_kinematic_analytic-ik.csv").is_file()
 
 
-def test_cli_rejects_bad_input(capsys):
-    assert main(["--env", "UR3LineTrackin-v0", "--out", "/tmp/unused"]) == 2
+def test_cli_rejects_bad_input(capsys, tmp_path):
+    assert main(["--env", "UR3LineTrackin-v0", "--out", str(tmp_path / "unused")]) == 2
     assert "Did you mean UR3LineTracking-v0" in capsys.readouterr().err
-    assert main(["--sim", "pybullet", "--env-kwargs", "sim=kinematic", "--out", "/tmp/unused"]) == 2
+    assert main(["--sim", "pybullet", "--env-kwargs", "sim=kinematic", "--out", str(tmp_path / "unused")]) == 2
     assert "--sim pybullet and --env-kwargs sim=kinematic" in capsys.readouterr().err
 
 

@@ -7,6 +7,7 @@ in tests/test_robots.py.
 import math
 import os
 import pathlib
+import re
 import pickle
 import subprocess
 import sys
@@ -38,10 +39,26 @@ def kinematic():
     sim.close()
 
 
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def _assert_same_urdf(shipped: str, generated: str) -> None:
+    """The same text but for the numbers, which agree to 1e-12 relative (1e-15 absolute).
+
+    The generator writes numbers to 17 digits from sines and products that another numpy build may round in the
+    last bit, so the shipped files are compared to a tolerance, not byte for byte.
+    """
+    hint = "regenerate: python -m ur3_gym.urdf"
+    assert _NUMBER.sub("#", shipped) == _NUMBER.sub("#", generated), hint
+    a = np.array([float(x) for x in _NUMBER.findall(shipped)])
+    b = np.array([float(x) for x in _NUMBER.findall(generated)])
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15, err_msg=hint)
+
+
 def test_packaged_urdfs_are_generated_from_the_models():
     assert UR3_URDF == UR3_SPEC.urdf_path
     for spec in ROBOTS.values():
-        assert pathlib.Path(spec.urdf_path).read_text() == build_urdf(spec), "regenerate: python -m ur3_gym.urdf"
+        _assert_same_urdf(pathlib.Path(spec.urdf_path).read_text(), build_urdf(spec))
     assert sorted(p.name for p in ASSETS_DIR.glob("*.urdf")) == sorted(spec.urdf_name for spec in ROBOTS.values())
 
 

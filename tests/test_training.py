@@ -1,5 +1,6 @@
 """train.py: real SB3 training for a few hundred steps, saving, scoring, SIGINT, resume, config handling."""
 
+import hashlib
 import json
 import math
 import pathlib
@@ -15,7 +16,7 @@ import yaml
 
 from ur3_gym.evaluation import evaluate
 from ur3_gym.training import load_config, main, train
-from ur3_gym.training.run import saved_timesteps
+from ur3_gym.training.run import run_budget, saved_timesteps
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
@@ -102,12 +103,16 @@ def test_library_resume_reads_the_run_and_extends_it(small_config, tmp_path):
     run = tmp_path / "resume"
     train("ppo", "UR3CircleTracking-v0", run, timesteps=256, env_kwargs=KINEMATIC_SHORT, config=small_config,
           progress_bar=False)  # fmt: skip
-    config = yaml.safe_load((run / "config.yaml").read_text())
+    digest = hashlib.sha256((run / "config.yaml").read_bytes()).hexdigest()
     assert json.loads((run / "status.json").read_text())["timesteps"] == 256
     # No env, kwargs, config or seed: they are the run's. timesteps=256 trains 256 more steps.
     train(resume=run, timesteps=256, progress_bar=False)
-    assert json.loads((run / "status.json").read_text())["timesteps"] == saved_timesteps(run / "final_model.zip") == 512
-    assert yaml.safe_load((run / "config.yaml").read_text()) == {**config, "timesteps": 512}
+    status = json.loads((run / "status.json").read_text())
+    assert status["timesteps"] == saved_timesteps(run / "final_model.zip") == 512
+    # config.yaml is the run's start, byte for byte; the extended budget is in status.json.
+    assert hashlib.sha256((run / "config.yaml").read_bytes()).hexdigest() == digest
+    assert status["budget"] == 512 and run_budget(run) == 512
+    assert yaml.safe_load((run / "config.yaml").read_text())["timesteps"] == 256
     with pytest.raises(ValueError, match="--algo sac: the run in .* was trained with algorithm ppo"):
         train("sac", "UR3CircleTracking-v0", resume=run, config=small_config, env_kwargs=KINEMATIC_SHORT)
 
@@ -416,7 +421,8 @@ def test_resume_with_no_other_argument_continues_the_run_as_configured(interrupt
             "--seed", "3", "--n-envs", "2", "--vec", "native", "--out", str(run)]  # fmt: skip
     assert main(["--resume", str(run), "--timesteps", "256", *same, "--no-progress"]) == 0
     assert saved_timesteps(run / "final_model.zip") == end + 256
-    assert yaml.safe_load((run / "config.yaml").read_text()) == {**yaml.safe_load(config), "timesteps": end + 256}
+    assert (run / "config.yaml").read_bytes() == config
+    assert json.loads((run / "status.json").read_text())["budget"] == end + 256
     # An older checkpoint of a run that went on is refused: two continuations would share one folder.
     oldest = min((run / "checkpoints").glob("*_steps.zip"), key=saved_timesteps)
     assert main(["--resume", str(oldest)]) == 2

@@ -40,15 +40,20 @@ __all__ = ["METADATA_KEY", "FixedShapeInfo", "SuiteReferences", "collect_dataset
 METADATA_KEY = "ur3_gym"  # the dataset metadata entry that records how the dataset was made
 
 
-class FixedShapeInfo(gym.Wrapper):
+class FixedShapeInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Passes on the env's own info keys (``KEYS``: ``ur3_gym.core.INFO_KEYS``), each of one shape every step.
 
     Minari's ``record_infos`` needs the same keys and shapes at every step. The env's info has them (the
     contacts' link names are on ``env.unwrapped.core.contact_pairs``, their count in ``self_collision``); a key
-    that an outer wrapper adds, of any shape, is left out of the dataset.
+    that an outer wrapper adds, of any shape, is left out of the dataset. The wrapper records its (empty)
+    constructor arguments in the env's spec, so ``dataset.recover_environment()`` rebuilds it.
     """
 
     KEYS = INFO_KEYS
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
 
     def _filter(self, info: dict) -> dict:
         return {key: info[key] for key in self.KEYS if key in info}
@@ -64,7 +69,7 @@ class FixedShapeInfo(gym.Wrapper):
         return obs, reward, terminated, truncated, self._filter(info)
 
 
-class SuiteReferences(gym.Wrapper):
+class SuiteReferences(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """``reset(options={"suite_reference": i})`` tracks reference i of a held-out suite (its poses passed on).
 
     Args:
@@ -74,7 +79,8 @@ class SuiteReferences(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, suite: str, size: int | None = None) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, suite=suite, size=size)  # recover_environment rebuilds it
+        gym.Wrapper.__init__(self, env)
         self.suite = suite_for_env(env, suite, size)
 
     def reset(self, *, seed=None, options=None):

@@ -28,7 +28,41 @@ from ur3_gym.training.imitation import add_imitation_arguments, run_imitation
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
 from ur3_gym.training.vec import VEC_KINDS
 
-__all__ = ["build_parser", "evaluate_command", "main"]
+__all__ = ["FLAG_FAMILIES", "build_parser", "check_flags", "evaluate_command", "main"]
+
+# Which algorithm families use each flag (argparse's dest -> families: "rl" is ppo, sac and td3; "bc" and "dagger"
+# are the students). A flag missing here is every family's (--algo, --env, --sim, --env-kwargs, --realism, --seed,
+# --n-envs, --out, --overwrite). Given to a family that does not use it, a flag is refused, never ignored.
+_RL, _STUDENTS = frozenset({"rl"}), frozenset({"bc", "dagger"})
+FLAG_FAMILIES: dict[str, frozenset[str]] = {
+    "timesteps": _RL, "vec": _RL, "residual": _RL, "residual_scale": _RL, "config": _RL, "variant": _RL, "hp": _RL,
+    "resume": _RL, "no_progress": _RL,
+    "expert": _STUDENTS, "dataset": frozenset({"bc"}), "rounds": _STUDENTS, "steps_per_round": _STUDENTS,
+    "beta_decay": frozenset({"dagger"}), "action_noise": _STUDENTS, "takeover": _STUDENTS, "fit_steps": _STUDENTS,
+    "batch_size": _STUDENTS, "learning_rate": _STUDENTS, "huber": _STUDENTS, "final_learning_rate": _STUDENTS,
+    "net_arch": _STUDENTS, "activation": _STUDENTS, "frame_stack": _STUDENTS, "validation_size": _STUDENTS,
+}  # fmt: skip
+
+
+def _family(algo: str) -> str:
+    return "rl" if algo in ALGORITHMS else algo
+
+
+def check_flags(algo: str, given: set[str], parser: argparse.ArgumentParser | None = None) -> None:
+    """Refuse the first flag of ``given`` (argparse dests) that ``algo`` does not use (``FLAG_FAMILIES``).
+
+    Raises:
+        ValueError: Naming the flag, the algorithm and the algorithms that take it.
+    """
+    parser = parser or build_parser()
+    options = {a.dest: a.option_strings[0] for a in parser._actions if a.option_strings}
+    family = _family(algo)
+    for dest in sorted(given, key=list(options).index):
+        families = FLAG_FAMILIES.get(dest)
+        if families is not None and family not in families:
+            takers = [a for a in (*ALGORITHMS, *IMITATION_ALGORITHMS) if _family(a) in families]
+            raise ValueError(f"{options[dest]}: not a setting of --algo {algo} (only of --algo {', '.join(takers)})")
+
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -126,12 +160,14 @@ def _resume_arguments(args: argparse.Namespace, given: set[str]) -> dict:
 
 
 def _run(argv: list[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     command = shlex.join([sys.executable, *(sys.argv if argv is None else ["train.py", *argv])])
+    given = _given(argv)
+    if args.algo in (*ALGORITHMS, *IMITATION_ALGORITHMS):  # else check_algorithm below says what is expected
+        check_flags(args.algo, given, parser)
     if args.resume:
-        if args.algo in IMITATION_ALGORITHMS:
-            raise ValueError(f"--resume: not an imitation setting (--algo {args.algo}); train the student again")
-        kwargs = _resume_arguments(args, _given(argv))
+        kwargs = _resume_arguments(args, given)
         out = run_folder_for_resume(args.resume)
     else:
         check_algorithm(args.algo, imitation=True)

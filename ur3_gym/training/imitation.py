@@ -160,20 +160,11 @@ def settings_from_args(args) -> ImitationSettings:
 
 
 def run_imitation(args, env_kwargs: dict, seed: int, out: pathlib.Path, command: str) -> pathlib.Path:
-    """``train.py --algo bc|dagger``: the parsed arguments' run (``train_imitation``); the RL-only flags refused.
+    """``train.py --algo bc|dagger``: the parsed arguments' run (``train_imitation``).
 
-    Raises:
-        ValueError: An RL-only flag (``--residual``, ``--resume``, ``--timesteps``, ``--vec``, ``--variant``,
-            ``--hp``), or a bad input.
+    The flags a student does not use (``--timesteps``, ``--vec``, ``--residual``, ...) are refused before, by
+    ``train.py``'s table of which flags each algorithm takes.
     """
-    rl_only = (("--residual", args.residual), ("--residual-scale", args.residual_scale), ("--resume", args.resume),
-               ("--timesteps", args.timesteps), ("--variant", getattr(args, "variant", None)),
-               ("--hp", getattr(args, "hp", None) or None))  # fmt: skip
-    for flag, value in rl_only:
-        if value is not None:
-            raise ValueError(f"{flag}: not an imitation setting (--algo {args.algo}); see the imitation flags")
-    if args.vec not in (None, "native"):
-        raise ValueError(f"--vec {args.vec}: the students collect on the native vector env only")
     return train_imitation(args.algo, args.env, out, expert=args.expert, dataset=args.dataset, seed=seed,
                            env_kwargs=env_kwargs, settings=settings_from_args(args), overwrite=args.overwrite,
                            command=command)  # fmt: skip

@@ -59,6 +59,7 @@ __all__ = [
     "latest_checkpoint",
     "planned_timesteps",
     "read_run_config",
+    "run_budget",
     "run_folder_for_resume",
     "saved_timesteps",
     "train",
@@ -147,13 +148,16 @@ def _prepare_run_dir(out: pathlib.Path, overwrite: bool) -> None:
 
 
 def _write_status(run_dir: pathlib.Path, state: str, started: float, model=None, error: str | None = None,
-                  resumed_from: dict | None = None) -> None:  # fmt: skip
+                  resumed_from: dict | None = None, budget: int | None = None) -> None:  # fmt: skip
     status = {
         "state": state,  # running, finished, interrupted or failed
         "finished": state == "finished",
         "interrupted": state == "interrupted",
         "error": error,
         "timesteps": int(model.num_timesteps) if model is not None else (resumed_from or {}).get("timesteps", 0),
+        # The run's total budget now: config.yaml's timesteps, plus what each resume's --timesteps added
+        # (config.yaml is the run's start and is never rewritten).
+        "budget": None if budget is None else int(budget),
         "resumed_from": resumed_from,  # this session's start: {"model": path, "timesteps": n}, or None
         "wall_time_s": round(time.time() - started, 1),
         "updated": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
@@ -244,6 +248,21 @@ def planned_timesteps(model: BaseAlgorithm, budget: int) -> tuple[int, str]:
         return budget, ""
     end = start + math.ceil(max(budget - start, 0) / chunk) * chunk
     return end, why if end != budget else ""
+
+
+def run_budget(run_dir: str | pathlib.Path, cfg: dict | None = None) -> int:
+    """The total step budget of the run in ``run_dir``: ``status.json``'s, else its ``config.yaml``'s timesteps.
+
+    A resume with ``--timesteps N`` extends the budget in ``status.json``; ``config.yaml`` keeps the budget the run
+    started with.
+    """
+    try:
+        budget = json.loads((pathlib.Path(run_dir) / "status.json").read_text()).get("budget")
+    except (OSError, ValueError):
+        budget = None
+    if budget is not None:
+        return int(budget)
+    return int((cfg if cfg is not None else read_run_config(run_dir))["timesteps"])
 
 
 def read_run_config(run_dir: str | pathlib.Path) -> dict:
@@ -386,8 +405,9 @@ def _resume_plan(resume, out, overwrite: bool, timesteps: int | None, given: dic
         )
     _check_given(given, cfg, run_dir)
     resume_from, start = _resume_source(resume, cfg, run_dir)
-    # --timesteps N trains N steps in every case: a new run's budget, or N more steps of a resumed one.
-    budget = start + int(timesteps) if timesteps is not None else int(cfg["timesteps"])
+    # --timesteps N trains N steps in every case: a new run's budget, or N more steps of a resumed one. Without
+    # it, the run's budget: status.json's (which earlier resumes may have extended), else config.yaml's.
+    budget = start + int(timesteps) if timesteps is not None else run_budget(run_dir, cfg)
     if budget <= start:
         raise ValueError(
             f"--resume {str(resume)!r}: the run is at its budget ({start} of {budget} steps); pass --timesteps N "
@@ -499,8 +519,9 @@ def train(
     hyperparameters and residual are read from its ``config.yaml``, and every argument given besides
     ``resume`` must agree with them (ValueError naming the flag otherwise; ``out``, if given, must be the run
     folder). Without ``timesteps`` it trains what is left of the run's budget; ``timesteps`` N extends the run
-    by N steps beyond its model's (the new total goes into ``config.yaml``, which is left as it was
-    otherwise). The command line is appended to ``command.txt``.
+    by N steps beyond its model's. ``config.yaml`` is never rewritten once the run has started: the new total budget
+    goes into ``status.json`` (``budget``, read by ``run_budget``) and the command line is appended to
+    ``command.txt``.
 
     Args:
         algo: "ppo", "sac" or "td3" (required for a new run).
@@ -570,7 +591,7 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     started = time.time()
     resumed = {"model": str(resume_from), "timesteps": start} if resume_from is not None else None
-    _write_status(run_dir, "running", started, resumed_from=resumed)
+    _write_status(run_dir, "running", started, resumed_from=resumed, budget=budget)
     if resume_from is not None:
         print(f"resuming {run_dir} from {resume_from} at {start} steps, to {budget}", flush=True)
     built: dict = {}  # the model, once built: its timesteps go into status.json whatever happens
@@ -579,21 +600,19 @@ def train(
         if resume_from is None:
             (run_dir / "config.yaml").write_text(yaml.safe_dump(_resolved(plan), sort_keys=False))
             (run_dir / "command.txt").write_text(command)
-        else:
-            if budget != plan["cfg"]["timesteps"]:  # the one setting a resume may change: the total budget
-                (run_dir / "config.yaml").write_text(yaml.safe_dump({**plan["cfg"], "timesteps": budget},
-                                                                    sort_keys=False))  # fmt: skip
+        else:  # config.yaml stays byte for byte; a new budget is in status.json and this command
             with (run_dir / "command.txt").open("a") as f:  # the run's first command, then each resume
                 f.write(command)
         _learn(algo, env_id, env_kwargs, plan["hp"], seed, budget, plan["n_envs"], vec, run_dir, resume_from,
                progress_bar, built, spec, plan["io"])  # fmt: skip
     except KeyboardInterrupt:
-        _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)", resumed)
+        _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)", resumed,
+                      budget)  # fmt: skip
         raise
     except BaseException as err:
-        _write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}", resumed)
+        _write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}", resumed, budget)
         raise
-    _write_status(run_dir, "finished", started, built["model"], resumed_from=resumed)
+    _write_status(run_dir, "finished", started, built["model"], resumed_from=resumed, budget=budget)
     return run_dir / "final_model.zip"
 
 

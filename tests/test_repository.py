@@ -1,0 +1,55 @@
+"""The tree is portable: nothing tracked points at one machine's folders.
+
+A clone on another machine has none of this machine's folders, so a tracked symlink dangles there and a stored
+absolute path names a folder that does not exist.
+"""
+
+import pathlib
+import re
+import shutil
+import subprocess
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+# An absolute path into a home, work or temporary folder: "/home/x", "/root/x", "/work/x", "/tmp/x", "/Users/x",
+# "/var/folders/x" (macOS's temporary folders), "C:\Users\x". A path such as "ur3_gym/tmp/x" is not absolute: the
+# character before the slash must not belong to a path.
+ABSOLUTE = re.compile(r"(?<![\w.~/-])(/(home|root|work|tmp|Users|var/folders)/[\w.-]+|[A-Za-z]:\\Users\\\w+)")
+
+
+def _tracked() -> list[tuple[str, str]]:
+    """``(mode, path)`` of every file git tracks."""
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    out = subprocess.run(["git", "ls-files", "-s"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    return [(line.split()[0], line.split("\t", 1)[1]) for line in out.splitlines()]
+
+
+def test_no_tracked_symlink():
+    links = [path for mode, path in _tracked() if mode == "120000"]
+    assert not links, f"tracked symlinks (they dangle in another clone): {links}"
+
+
+def test_no_tracked_text_file_holds_an_absolute_path():
+    found = []
+    for mode, path in _tracked():
+        file = ROOT / path
+        if mode == "120000" or not file.is_file():
+            continue
+        data = file.read_bytes()
+        if b"\0" in data[:8192]:  # binary (PNG, zip, npz)
+            continue
+        text = data.decode("utf-8", errors="replace")
+        found += [f"{path}: {m.group(0)}" for m in ABSOLUTE.finditer(text)]
+    assert not found, "absolute paths of one machine in tracked files:\n" + "\n".join(found[:20])
+
+
+@pytest.mark.parametrize(
+    "text, absolute",
+    [("/work/wt/runs/a", True), ("/tmp/x", True), ("see /home/me/run", True), ('"/root/.cache"', True),
+     ("ur3_gym/tmp/x", False), ("runs/ablation/a", False), ("https://x.org/home/page", False), ("~/work/x", False)],
+)  # fmt: skip
+def test_the_absolute_path_pattern(text, absolute):
+    assert bool(ABSOLUTE.search(text)) is absolute
