@@ -30,6 +30,8 @@ import platform
 import sys
 import time
 
+from ur3_gym.cliutil import ListAction
+
 HERE = pathlib.Path(__file__).resolve().parent
 CONFIG = HERE / "leaderboard.yaml"
 OUT = HERE / "results" / "ablation"
@@ -301,11 +303,12 @@ def main(argv=None) -> int:
     parser.add_argument("--ladder", choices=sorted(LADDERS), default="steps",
                         help="steps: the cumulative ladder STEPS (default); single: the SINGLES")  # fmt: skip
     parser.add_argument("--name", default=None, help="suffix of the result files (ablation_REFERENCE_NAME.*)")
-    parser.add_argument("--env", nargs="+", default=list(TASKS))
+    parser.add_argument("--env", action=ListAction, nargs="+", default=list(TASKS))
     parser.add_argument("--timesteps", type=int, default=500_000)
     parser.add_argument("--eval-every", type=int, default=50_000)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--steps", type=int, nargs="+", default=None, help="only these step indices (default all)")
+    parser.add_argument("--seeds", type=int, action=ListAction, nargs="+", default=[0])
+    parser.add_argument("--steps", type=int, action=ListAction, nargs="+", default=None,
+                        help="only these step indices (default all)")
     parser.add_argument("--runs", type=pathlib.Path, default=pathlib.Path("runs/ablation"))
     parser.add_argument("--out", type=pathlib.Path, default=OUT)
     parser.add_argument("--render", action="store_true", help="redraw the PNG and the Markdown from the stored JSON")

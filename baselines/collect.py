@@ -23,6 +23,7 @@ import sys
 import ur3_gym
 from ur3_gym.cliutil import (
     ArgumentParser,
+    ListAction,
     add_realism_argument,
     apply_realism,
     check_env_id,
@@ -45,7 +46,8 @@ def build_parser() -> ArgumentParser:
     which.add_argument("--episodes", type=positive_int, help="episodes of the env's own references")
     p.add_argument("--suite-size", type=positive_int, default=None, metavar="K", help="the first K suite references")
     p.add_argument("--sim", choices=("pybullet", "kinematic"), default=None, help="backend (as --env-kwargs sim=)")
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE", help="gym.make arguments")
+    p.add_argument("--env-kwargs", action=ListAction, nargs="*", default=[], metavar="KEY=VALUE",
+                   help="gym.make arguments")
     add_realism_argument(p)
     p.add_argument("--seed", type=int, default=0, help="reset seed of the first episode (default 0)")
     p.add_argument("--out", required=True, metavar="DATASET_ID", help="Minari dataset id, e.g. ur3/circle-ik-v0")

@@ -42,7 +42,7 @@ import numpy as np
 import yaml
 
 import ur3_gym
-from ur3_gym.cliutil import ArgumentParser, positive_int
+from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, positive_int
 from ur3_gym.evaluation import evaluate
 from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
@@ -745,20 +745,21 @@ def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
     return written
 
 
-def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
-    """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
+def build_parser() -> ArgumentParser:
+    """The command line of ``leaderboard.py``."""
     parser = ArgumentParser(prog="leaderboard.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--sweep", nargs="+", default=list(SWEEPS), metavar="FOLDER",
+    parser.add_argument("--sweep", action=ListAction, nargs="+", default=list(SWEEPS), metavar="FOLDER",
                         help="folders of the runs, RL agents and students alike (default: "
                              f"{' '.join(SWEEPS)})")  # fmt: skip
-    parser.add_argument("--track", nargs="+", default=list(TRACKS), choices=TRACKS,
+    parser.add_argument("--track", action=ListAction, nargs="+", default=list(TRACKS), choices=TRACKS,
                         help="tracks to score (default both); a run's track is its realism, and a track without "
                              "runs is left out")  # fmt: skip
-    parser.add_argument("--sim", nargs="+", default=["kinematic", "pybullet"], choices=["kinematic", "pybullet"])
+    parser.add_argument("--sim", action=ListAction, nargs="+", default=["kinematic", "pybullet"], choices=SIMS,
+                        help="backends of the ideal track (default kinematic pybullet)")
     parser.add_argument("--pybullet-size", type=int, default=None,
                         help="test references with PyBullet (default all: about 2 min a task here)")
     parser.add_argument("--size", type=int, default=None, help="test references, kinematic backend (default all)")
-    parser.add_argument("--env", nargs="+", default=None, metavar="ID",
+    parser.add_argument("--env", action=ListAction, nargs="+", default=None, metavar="ID",
                         help="score these tasks only (default every task); stored rows of (task, backend) pairs "
                              "not scored stay")  # fmt: skip
     parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
@@ -771,7 +772,12 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     parser.add_argument("--replot", action="store_true",
                         help="only draw the plots of the stored evaluations in OUT again, from their files (with "
                              "the agents' short labels); no run is needed")  # fmt: skip
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
+    """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
+    args = build_parser().parse_args(argv)
     if args.replot:
         for path in replot(out):
             print(f"wrote {path}")

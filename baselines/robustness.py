@@ -28,6 +28,7 @@ import numpy as np
 
 import ur3_gym
 from ur3_gym import controllers, suites
+from ur3_gym.cliutil import ListAction
 from ur3_gym.evaluation.batched import make_batch_env, run_batch
 from ur3_gym.evaluation.rollout import episode_metrics
 from ur3_gym.evaluation.stats import bootstrap_ci
@@ -213,7 +214,8 @@ def plot(data: dict, out: pathlib.Path) -> list[pathlib.Path]:
 def main(argv=None) -> int:
     """Run the study and write its files."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--envs", nargs="+", default=list(ur3_gym.ENV_IDS), choices=list(ur3_gym.ENV_IDS))
+    parser.add_argument("--envs", action=ListAction, nargs="+", default=list(ur3_gym.ENV_IDS),
+                        choices=list(ur3_gym.ENV_IDS))
     parser.add_argument("--size", type=int, default=suites.SUITE_SIZE, help="references a task (a prefix of the suite)")
     parser.add_argument("--out", type=pathlib.Path, default=HERE / "results" / "robustness")
     args = parser.parse_args(argv)

@@ -13,7 +13,7 @@ import sys
 
 import ur3_gym
 from ur3_gym.algorithms import ALGORITHMS
-from ur3_gym.cliutil import SIMS, ArgumentParser, parse_env_kwargs, positive_int, run_command
+from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, parse_env_kwargs, positive_int, run_command
 
 
 def build_parser() -> ArgumentParser:
@@ -21,19 +21,21 @@ def build_parser() -> ArgumentParser:
     description = ("Train a grid of ur3_gym agents as Ray Tune trials (one run folder each; finished runs are "
                    "skipped). Local by default, a Ray cluster with RAY_ADDRESS.")  # fmt: skip
     p = ArgumentParser(prog="sweep.py", description=description)
-    p.add_argument("--algo", nargs="+", default=["ppo"], choices=ALGORITHMS, help="algorithms (default ppo)")
-    p.add_argument("--env", nargs="+", default=list(ur3_gym.ENV_IDS), dest="envs", metavar="ID",
+    p.add_argument("--algo", action=ListAction, nargs="+", default=["ppo"], choices=ALGORITHMS,
+                   help="algorithms (default ppo)")
+    p.add_argument("--env", action=ListAction, nargs="+", default=list(ur3_gym.ENV_IDS), dest="envs", metavar="ID",
                    help="env ids (default every task)")  # fmt: skip
-    p.add_argument("--sim", nargs="+", default=["kinematic"], choices=SIMS, help="backends (default kinematic)")
-    p.add_argument("--residual", nargs="+", default=["none"], metavar="SPEC",
+    p.add_argument("--sim", action=ListAction, nargs="+", default=["kinematic"], choices=SIMS,
+                   help="backends (default kinematic)")
+    p.add_argument("--residual", action=ListAction, nargs="+", default=["none"], metavar="SPEC",
                    help="'none' (pure agents) and/or base controller specs of residual agents")  # fmt: skip
     p.add_argument("--residual-scale", type=float, default=0.1, help="residual agents' action factor (default 0.1)")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="seeds (default 0 1 2)")
+    p.add_argument("--seeds", action=ListAction, nargs="+", type=int, default=[0, 1, 2], help="seeds (default 0 1 2)")
     p.add_argument("--timesteps", type=positive_int, default=None, help="budget per run (default: the config's)")
     p.add_argument("--config", default=None, help="hyperparameter YAML (default ur3_gym/configs/hyperparams.yaml)")
     p.add_argument("--variant", default=None, metavar="NAME",
                    help="a named override set of the config's entries for every trial (e.g. precision)")  # fmt: skip
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+    p.add_argument("--env-kwargs", action=ListAction, nargs="*", default=[], metavar="KEY=VALUE",
                    help="gym.make arguments of every run (randomize=true)")  # fmt: skip
     p.add_argument("--out", default="runs/sweep", help="sweep folder (default runs/sweep)")
     p.add_argument("--cpus-per-trial", type=float, default=1.0, help="cores per trial (default 1)")

@@ -26,6 +26,8 @@ import shutil
 import subprocess
 import sys
 
+from ur3_gym.cliutil import ListAction
+
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
 
@@ -92,7 +94,8 @@ def main() -> None:
     """Measure and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--callgrind", action="store_true", help="also count instructions per step (valgrind)")
-    parser.add_argument("--tree", nargs="*", default=[], type=pathlib.Path, help="other checkouts to compare")
+    parser.add_argument("--tree", action=ListAction, nargs="*", default=[], type=pathlib.Path,
+                        help="other checkouts to compare")
     args = parser.parse_args()
     if args.callgrind and shutil.which("valgrind") is None:
         parser.error("--callgrind: valgrind is not installed (apt install valgrind)")

@@ -43,6 +43,7 @@ import gymnasium as gym
 import numpy as np
 
 import ur3_gym
+from ur3_gym.cliutil import ListAction
 
 ENV_ID = "UR3LineTracking-v0"
 KW = {"sim": "kinematic", "randomize": True}
@@ -410,7 +411,7 @@ def main() -> None:
                         help="resets: the random-reference, reset and memory sections only")
     parser.add_argument("--repeats", type=int, default=5, help="turns of the random-reference section")
     parser.add_argument("--baseline", metavar="DIR", help="another checkout to measure in the same turns")
-    parser.add_argument("--native", nargs="*", default=[], metavar="KEY=VALUE",
+    parser.add_argument("--native", action=ListAction, nargs="*", default=[], metavar="KEY=VALUE",
                         help="override the large-batch config, e.g. n_envs=1024 batch_size=4096 n_epochs=5")
     args = parser.parse_args()
     scale = 0.1 if args.quick else 1.0

@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 import ur3_gym  # noqa: F401
+from ur3_gym.cliutil import ListAction
 
 OUT = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "results"
 CONFIG = pathlib.Path(ur3_gym.__file__).parent / "configs" / "hyperparams.yaml"
@@ -137,7 +138,7 @@ def main() -> None:
     parser.add_argument("--task", default="UR3LineTracking-v0")
     parser.add_argument("--timesteps", type=int, default=1_200_000)
     parser.add_argument("--eval-every", type=int, default=100_000)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seeds", type=int, action=ListAction, nargs="+", default=[0, 1, 2])
     parser.add_argument("--out", type=pathlib.Path, default=OUT)
     parser.add_argument("--variants", action="store_true",
                         help="train the large-batch variants of VARIANTS instead (into learning_variants_<task>.csv)")

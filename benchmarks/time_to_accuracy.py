@@ -22,6 +22,8 @@ import pathlib
 import platform
 import tempfile
 
+from ur3_gym.cliutil import ListAction
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3LineTracking-v0"
 ACCURACY_M = 1e-3
@@ -57,8 +59,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     """Command-line entry point; the rows of the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--timesteps", type=int, default=1_000_000, help="budget of each run (default 1 M)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--runs", type=pathlib.Path, nargs="+", default=None,
+    parser.add_argument("--seeds", type=int, action=ListAction, nargs="+", default=[0])
+    parser.add_argument("--runs", type=pathlib.Path, action=ListAction, nargs="+", default=None,
                         help="read the line runs in these folders instead of training")  # fmt: skip
     parser.add_argument("--out", type=pathlib.Path, default=ROOT / "benchmarks" / "results" / "time_to_accuracy.json")
     args = parser.parse_args(argv)

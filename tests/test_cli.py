@@ -239,3 +239,76 @@ def test_every_cell_of_the_flag_table(dest, algo, capsys, tmp_path):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith(f"error: {flag}: not a setting of --algo {algo}"), err
         assert not (tmp_path / "run").exists()
+
+
+# ------------------------------------------------------------------ one convention for lists on every command line
+
+
+def _load_script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "baselines" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(REPO / "baselines"))
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(REPO / "baselines"))
+    return module
+
+
+def _parsers():
+    from ur3_gym.evaluation.cli import build_parser as evaluate_parser
+    from ur3_gym.training.cli import build_parser as train_parser
+
+    yield "evaluate.py", evaluate_parser()
+    yield "train.py", train_parser()
+    for name in ("collect", "sweep", "leaderboard"):
+        yield f"{name}.py", _load_script(name).build_parser()
+
+
+def _two_values(action) -> list[str]:
+    if action.choices:
+        return [str(c) for c in list(action.choices)[:2]] * (2 if len(action.choices) == 1 else 1)
+    if action.type is int:
+        return ["1", "2"]
+    if action.type is float:
+        return ["0.5", "0.25"]
+    return ["a=1", "b=2"] if "KEY" in str(action.metavar) else ["first", "second"]
+
+
+def _list_flags():
+    from ur3_gym.cliutil import ListAction
+
+    cells = []
+    for prog, parser in _parsers():
+        for action in parser._actions:
+            if action.nargs in ("+", "*") or isinstance(action, ListAction):
+                cells.append((prog, action.option_strings[0]))
+    return cells
+
+
+def test_every_command_line_has_list_flags_to_check():
+    progs = {prog for prog, _ in _list_flags()}
+    assert progs == {"evaluate.py", "train.py", "collect.py", "sweep.py", "leaderboard.py"}
+    assert ("evaluate.py", "--env") in _list_flags() and ("leaderboard.py", "--sim") in _list_flags()
+
+
+@pytest.mark.parametrize("prog, flag", _list_flags())
+def test_a_list_flag_takes_its_values_either_way(prog, flag):
+    from ur3_gym.cliutil import ListAction
+
+    parser = dict(_parsers())[prog]
+    action = next(a for a in parser._actions if flag in a.option_strings)
+    assert isinstance(action, ListAction), f"{prog} {flag}: not a ListAction"
+    a, b = _two_values(action)
+    required = [x for r in parser._actions if r.required and r is not action for x in (r.option_strings[0], "x")]
+    for group in parser._mutually_exclusive_groups:  # collect.py: --suite or --episodes
+        if group.required:
+            one = next(r for r in group._group_actions if r.type is not None)
+            required += [one.option_strings[0], "1"]
+    together = getattr(parser.parse_args([*required, flag, a, b]), action.dest)
+    repeated = getattr(parser.parse_args([*required, flag, a, flag, b]), action.dest)
+    converted = [action.type(v) if action.type else v for v in (a, b)]
+    assert together == repeated == converted  # the default is replaced, not extended
+    assert getattr(parser.parse_args(required), action.dest) == action.default

@@ -7,8 +7,8 @@ in tests/test_robots.py.
 import math
 import os
 import pathlib
-import re
 import pickle
+import re
 import subprocess
 import sys
 

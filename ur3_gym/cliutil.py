@@ -42,6 +42,7 @@ from ur3_gym.names import (
 from ur3_gym.quiet import import_pybullet_quietly
 
 __all__ = [
+    "ListAction",
     "SIMS",
     "ArgumentParser",
     "check_env_id",
@@ -190,6 +191,26 @@ class ArgumentParser(argparse.ArgumentParser):
     def error(self, message: str) -> typing.NoReturn:
         """Print ``error: MESSAGE (see --help)`` and exit with status 2."""
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+class ListAction(argparse.Action):
+    """A flag of several values, given either way: ``--env A B`` and ``--env A --env B`` (both give ``[A, B]``).
+
+    Every command line of the project takes its lists so (``nargs="+"`` or ``"*"`` with this action). The first
+    use of the flag replaces its default; later uses extend the list (argparse's own ``extend`` would add to the
+    default, and a plain ``nargs="+"`` keeps only the last use).
+    """
+
+    def __init__(self, option_strings, dest, nargs="+", **kwargs) -> None:
+        if nargs not in ("+", "*"):
+            raise ValueError(f"ListAction {dest!r}: expected nargs '+' or '*', got {nargs!r}")
+        super().__init__(option_strings, dest, nargs=nargs, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        """Extend the values given so far (the default is not one of them)."""
+        current = getattr(namespace, self.dest, None)
+        first = current is None or current is self.default
+        setattr(namespace, self.dest, [*([] if first else current), *values])
 
 
 def add_realism_argument(parser: argparse.ArgumentParser) -> None:

@@ -45,7 +45,7 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym.names import did_you_mean
-from ur3_gym.observation import OBS_SIZE, obs_slice, obs_span, preview_steps_of
+from ur3_gym.observation import OBS_SIZE, episode_starts, obs_slice, obs_span, preview_steps_of
 from ur3_gym.robots import UR3_SPEC, RobotSpec, resolve_robot
 
 __all__ = [
@@ -61,6 +61,7 @@ __all__ = [
     "ControllerSpec",
     "adaptive_dls_velocities",
     "check_robot",
+    "controller_spec_forms",
     "is_stateless",
     "make",
     "parse_controller_spec",
@@ -380,10 +381,9 @@ class DelayCompensatedCLIK(AdaptiveDLS):
         if self._history is None or len(self._history) != n:
             self._history = np.zeros((n, h, 6))
             self._last_twist = u.copy()
-        if episode_start is not None:
-            start = np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,))
-            self._history[start] = 0.0
-            self._last_twist[start] = u[start]
+        start = episode_starts(batch, episode_start)  # told, or a reset's phase-0 observation
+        self._history[start] = 0.0
+        self._last_twist[start] = u[start]
         q = batch[:, _Q]
         e = batch[:, _ERROR].copy()
         if h:
@@ -448,6 +448,15 @@ BUILTIN_CONTROLLERS: dict[str, BuiltinController] = {
         {"gain": 10.0, "damping": 0.05, "eps": 0.05, "delay": 0.0},
     ),
 }
+
+
+def controller_spec_forms() -> list[str]:
+    """Every built-in controller as a spec with its arguments at their defaults (``clik-dls:gain=10,damping=0.05``).
+
+    The help texts of the command lines list these, so a controller added to ``BUILTIN_CONTROLLERS`` is named there.
+    """
+    return [name + (":" + ",".join(f"{k}={v:g}" for k, v in entry.defaults.items()) if entry.defaults else "")
+            for name, entry in BUILTIN_CONTROLLERS.items()]  # fmt: skip
 
 
 @dataclass(frozen=True)

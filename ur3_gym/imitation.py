@@ -3,7 +3,8 @@
 A student is a plain SB3 ``ActorCriticPolicy`` (an MLP from the observation to the action; its Gaussian's mean
 is the action, ``predict(deterministic=True)`` returns it) inside a ``BaseAlgorithm`` subclass, ``BC`` or
 ``DAgger``, so that it saves and loads as every SB3 model does (``BC.load(path)``, ``evaluate.py --policy
-bc:PATH.zip``). It is trained by regression on expert actions (``fit``: mean squared error of the mean action),
+bc:PATH.zip``). It is trained by regression on expert actions (``fit``: the Huber loss of the mean action,
+threshold ``huber`` = 0.01 action units by default in ``train.py``; 0 gives the mean squared error),
 not by ``learn``.
 
 Who sees what (``ur3_gym.teachers`` says it for the experts):
@@ -43,7 +44,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from ur3_gym.algorithms import IMITATION_ALGORITHMS, IMITATION_KEY
-from ur3_gym.observation import OBS_SIZE, obs_slice, training_scale
+from ur3_gym.observation import OBS_SIZE, episode_starts, obs_slice, training_scale
 from ur3_gym.teachers import Expert
 
 __all__ = [
@@ -69,7 +70,6 @@ __all__ = [
 # algorithm, expert, frame stack. ``ur3_gym.algorithms.saved_algorithm`` reads it without loading the model.
 IMITATION_ATTRIBUTE = IMITATION_KEY
 ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "silu": torch.nn.SiLU, "gelu": torch.nn.GELU}
-_PHASE = obs_slice("phase")
 _Q = obs_slice("q")
 _E = obs_slice("position_error")
 _EO = obs_slice("orientation_error")
@@ -255,9 +255,7 @@ class FrameStack:
         if self.k == 1:
             return obs
         n = len(obs)
-        start = obs[:, _PHASE][:, 0] == 0.0  # a reset's observation: the clock at 0
-        if episode_start is not None:
-            start = start | np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,))
+        start = episode_starts(obs, episode_start)
         if self._frames is None or len(self._frames) != n:
             self._frames = np.repeat(obs[:, None], self.k, axis=1)
         else:

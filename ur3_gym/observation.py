@@ -23,6 +23,7 @@ __all__ = [
     "OBS_LAYOUT",
     "OBS_SIZE",
     "PREVIEW_POSE_SIZE",
+    "episode_starts",
     "obs_slice",
     "obs_span",
     "observation_bounds",
@@ -165,6 +166,20 @@ def obs_span(*names: str) -> slice:
         if slices[i - 1].stop != slices[i].start:
             raise ValueError(f"obs_span: field {names[i]!r} does not follow {names[i - 1]!r} in OBS_FIELDS")
     return slice(slices[0].start, slices[-1].stop)
+
+
+def episode_starts(obs: np.ndarray, episode_start=None) -> np.ndarray:
+    """Which rows of a batch of observations (n, 39 + 7 k) begin an episode: (n,) bools.
+
+    A row begins one where ``episode_start`` says so, or where its observation is a reset's (the phase at 0).
+    ``episode_start=None`` means "no row is told to start", as SB3's recurrent policies read it, so a stateful
+    policy called as ``predict(obs)`` in a loop still notices each new episode by its phase-0 observation.
+    """
+    obs = np.asarray(obs)
+    starts = obs.reshape(-1, obs.shape[-1])[:, obs_slice("phase")][:, 0] == 0.0
+    if episode_start is not None:
+        starts = starts | np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), starts.shape)
+    return starts
 
 
 def observation_bounds(robot: RobotSpec, preview_steps: int = 0) -> tuple[np.ndarray, np.ndarray]:

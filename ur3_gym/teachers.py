@@ -30,7 +30,7 @@ import numpy as np
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import AnalyticIK, Controller, DelayCompensatedCLIK, adaptive_dls_velocities
-from ur3_gym.observation import OBS_SIZE, obs_slice
+from ur3_gym.observation import OBS_SIZE, episode_starts, obs_slice
 from ur3_gym.realism import CommandPipeline, Realism
 from ur3_gym.residual import base_actions
 
@@ -334,6 +334,7 @@ class ExpertPolicy:
     def __init__(self, expert: Expert, env) -> None:
         self.expert = expert
         self.env = env
+        self._started = False
 
     @property
     def robot(self):
@@ -341,8 +342,14 @@ class ExpertPolicy:
         return getattr(self.expert, "robot", None)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """The expert's action (6,) for one observation (39,)."""
-        start = np.array([True]) if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(1)
+        """The expert's action (6,) for one observation (39,).
+
+        ``episode_start=None`` is not a start (SB3's convention); a new episode is also seen by its phase-0
+        observation, and the first call always starts one.
+        """
+        start = episode_starts(np.asarray(observation)[None], episode_start)
+        if not self._started:
+            start[:], self._started = True, True
         truth = batch_truth(self.env.unwrapped.privileged()) if self.expert.privileged else None
         action = self.expert.act(np.asarray(observation)[None], start, truth)
         self.expert.executed(action)

@@ -9,9 +9,11 @@ import stat
 import numpy as np
 
 import ur3_gym
+from ur3_gym.algorithms import MODEL_ALGORITHMS
 from ur3_gym.cliutil import (
     SIMS,
     ArgumentParser,
+    ListAction,
     add_realism_argument,
     apply_realism,
     parse_env_kwargs,
@@ -19,6 +21,7 @@ from ur3_gym.cliutil import (
     resolve_sim,
     run_command,
 )
+from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.policies import DEFAULT_POLICIES
 from ur3_gym.evaluation.reports import markdown_table
@@ -40,31 +43,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--env",
-        action="append",
+        action=ListAction, nargs="+",
         dest="envs",
         metavar="ID",
         help=f"task id (repeatable); default all of {list(ur3_gym.ENV_IDS)}",
     )
-    p.add_argument("--policy", action="append", dest="policies", metavar="SPEC",
-                   help="analytic-ik, clik-pinv:gain=10, clik-transpose:gain=1, clik-dls:gain=10,damping=0.05, "
-                   "ppo:PATH.zip, sac:PATH.zip, td3:PATH.zip (repeatable; a model zip is partly a pickle: "
-                   "load only files you trust); default the built-ins")  # fmt: skip
+    p.add_argument("--policy", action=ListAction, nargs="+", dest="policies", metavar="SPEC",
+                   help=f"a built-in controller, arguments optional ({', '.join(controller_spec_forms())}) or "
+                   f"a model saved by train.py ({', '.join(f'{a}:PATH.zip' for a in MODEL_ALGORITHMS)}); repeatable; "
+                   "a model zip is partly a pickle: load only files you trust; default the built-ins")  # fmt: skip
     p.add_argument("--episodes", type=positive_int, default=1, help="episodes per combination (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
     p.add_argument(
         "--sim",
-        action="append",
+        action=ListAction, nargs="+",
         dest="sims",
         choices=SIMS,
         help="backend (repeatable; the same as --env-kwargs sim=NAME); default both",
     )
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+    p.add_argument("--env-kwargs", action=ListAction, nargs="*", default=[], metavar="KEY=VALUE",
                    help="gym.make arguments, typed by the env signature (randomize=true, duration=2)")  # fmt: skip
     add_realism_argument(p)
     p.add_argument("--reference", metavar="FILE.npy", default=None,
                    help="(n_steps + 1, 4, 4) array of desired flange poses (DH base frame, at the control instants) "
                    "given to every reset as options={'reference': poses}; read without pickle")  # fmt: skip
-    p.add_argument("--suite", action="append", dest="suites", choices=SUITES,
+    p.add_argument("--suite", action=ListAction, nargs="+", dest="suites", choices=SUITES,
                    help="reference suite (repeatable): fixed (the env's own references, --episodes of them; the "
                    "default), validation or test (held-out references, ur3_gym.suites, one episode each)")  # fmt: skip
     p.add_argument("--suite-size", type=positive_int, default=None, metavar="K",

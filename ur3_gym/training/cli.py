@@ -14,6 +14,7 @@ from ur3_gym.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
 from ur3_gym.cliutil import (
     SIMS,
     ArgumentParser,
+    ListAction,
     add_realism_argument,
     apply_realism,
     check_env_id,
@@ -23,6 +24,7 @@ from ur3_gym.cliutil import (
     resolve_sim,
     run_command,
 )
+from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.training.config import parse_overrides
 from ur3_gym.training.imitation import add_imitation_arguments, run_imitation
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
@@ -72,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "bc and dagger: imitation students, see the imitation flags)")  # fmt: skip
     p.add_argument("--env", default="UR3LineTracking-v0", help=f"one of {list(ur3_gym.ENV_IDS)}")
     p.add_argument("--sim", choices=SIMS, default=None, help="backend (the same as --env-kwargs sim=NAME)")
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+    p.add_argument("--env-kwargs", action=ListAction, nargs="*", default=[], metavar="KEY=VALUE",
                    help="gym.make arguments, typed by the env signature (sim=kinematic, duration=2)")  # fmt: skip
     add_realism_argument(p)
     p.add_argument("--timesteps", type=positive_int, default=None,
@@ -85,14 +87,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "the kinematic backend, with the config's large-batch 'native' settings), subproc (one process "
                    "each, the default for PyBullet) or dummy (one process)")  # fmt: skip
     p.add_argument("--residual", default=None, metavar="SPEC",
-                   help="train a residual agent on this built-in controller (e.g. clik-dls:gain=10,damping=0.05): the "
-                   "env receives clip(base + scale * action, -1, 1); saved with the model")  # fmt: skip
+                   help="train a residual agent on this built-in controller (one of "
+                   f"{', '.join(controller_spec_forms())}; arguments optional): the env receives "
+                   "clip(base + scale * action, -1, 1); saved with the model")  # fmt: skip
     p.add_argument("--residual-scale", type=float, default=None, metavar="S",
                    help="factor of the agent's action in a residual agent (default 0.1)")  # fmt: skip
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="hyperparameter YAML keyed by env id")
     p.add_argument("--variant", default=None, metavar="NAME",
                    help="a named override set of the config entry (its 'variants', e.g. precision)")  # fmt: skip
-    p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE",
+    p.add_argument("--hp", action=ListAction, nargs="*", default=[], metavar="KEY=VALUE",
                    help="hyperparameters over the config's, values as YAML, dotted keys nest: "
                    "learning_rate=lin_6e-4 target_kl=0.05 policy_kwargs.log_std_init=-3 features=[heading,sincos] "
                    "log_std_max=[-2,-4]")  # fmt: skip

@@ -35,6 +35,8 @@ from stable_baselines3.common.logger import configure
 
 import ur3_gym
 from ur3_gym.algorithms import IMITATION_ALGORITHMS
+from ur3_gym.cliutil import ListAction
+from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.imitation import (
     ACTIVATIONS,
     IMITATION_ATTRIBUTE,
@@ -48,7 +50,7 @@ from ur3_gym.imitation import (
     student_policy,
 )
 from ur3_gym.names import check_env_id, check_env_kwargs
-from ur3_gym.teachers import check_expert_spec, make_expert
+from ur3_gym.teachers import PRIVILEGED_TEACHERS, check_expert_spec, make_expert
 from ur3_gym.training.callbacks import ValidationSuiteEval
 from ur3_gym.training.run import _prepare_run_dir, _write_status
 
@@ -121,8 +123,10 @@ def add_imitation_arguments(parser) -> None:
     g = parser.add_argument_group("imitation (--algo bc, --algo dagger; ur3_gym.imitation)")
     d = ImitationSettings()
     g.add_argument("--expert", default=None, metavar="SPEC",
-                   help="the labeller: a built-in controller spec (analytic-ik, clik-adaptive-dls:gain=10, ...) or "
-                   "privileged-clik[:horizon=H] (the privileged teacher: reads the env's truth)")  # fmt: skip
+                   help=f"the labeller: a built-in controller ({', '.join(controller_spec_forms())}; arguments "
+                   "optional) or a privileged teacher (" + ", ".join(
+                       f"{name}:" + ",".join(f"{k}={v:g}" for k, v in args.items())
+                       for name, args in PRIVILEGED_TEACHERS.items()) + ": reads the env's truth)")  # fmt: skip
     g.add_argument("--dataset", default=None, metavar="ID", help="--algo bc: a Minari dataset of baselines/collect.py")
     g.add_argument("--rounds", type=int, default=d.rounds, help=f"collection and refit rounds (default {d.rounds})")
     g.add_argument("--steps-per-round", type=int, default=None, help="steps of every env a round (default: an episode)")
@@ -142,7 +146,8 @@ def add_imitation_arguments(parser) -> None:
                    help=f"Huber threshold of the regression, action units (default {d.huber:g}; 0: squared error)")
     g.add_argument("--final-learning-rate", type=float, default=d.final_learning_rate,
                    help=f"the cosine decay's end, each round (default {d.final_learning_rate:g})")  # fmt: skip
-    g.add_argument("--net-arch", type=int, nargs="+", default=list(d.net_arch), help="hidden widths (default 256 256)")
+    g.add_argument("--net-arch", type=int, action=ListAction, nargs="+", default=list(d.net_arch),
+                   help="hidden widths (default 256 256)")
     g.add_argument("--activation", default=d.activation, choices=list(ACTIVATIONS), help=f"default {d.activation}")
     g.add_argument("--frame-stack", type=int, default=d.frame_stack, help="observations the student reads (default 1)")
     g.add_argument("--validation-size", type=int, default=d.validation_size, help="validation references (100)")

@@ -40,7 +40,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ur3_gym.observation import OBS_SIZE, PREVIEW_POSE_SIZE, obs_slice, observation_size, training_scale
+from ur3_gym.observation import (
+    OBS_SIZE,
+    PREVIEW_POSE_SIZE,
+    episode_starts,
+    obs_slice,
+    observation_size,
+    training_scale,
+)
 
 __all__ = [
     "FEATURES",
@@ -292,8 +299,7 @@ class TrainedPolicy:
         if integral.value is None or len(integral.value) != len(obs):
             integral.start(obs)
         else:
-            starts = np.zeros(len(obs), dtype=bool) if episode_start is None else np.asarray(episode_start, bool)
-            starts = np.broadcast_to(starts.reshape(-1), (len(obs),))
+            starts = episode_starts(obs, episode_start)  # told, or a reset's phase-0 observation
             integral.advance(obs)
             if starts.any():
                 integral.start(obs, np.flatnonzero(starts))
