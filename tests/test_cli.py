@@ -1,6 +1,7 @@
 """Both command lines, run as a user runs them: one ``error:`` line per failure, no traceback, no PyBullet banner."""
 
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -312,3 +313,35 @@ def test_a_list_flag_takes_its_values_either_way(prog, flag):
     converted = [action.type(v) if action.type else v for v in (a, b)]
     assert together == repeated == converted  # the default is replaced, not extended
     assert getattr(parser.parse_args(required), action.dest) == action.default
+
+
+# ------------------------------------------------------------------ help texts and the README name every policy spec
+
+
+def _registered_specs() -> list[str]:
+    from ur3_gym.algorithms import MODEL_ALGORITHMS
+    from ur3_gym.controllers import BUILTIN_CONTROLLERS
+
+    return [*BUILTIN_CONTROLLERS, *(f"{a}:PATH.zip" for a in MODEL_ALGORITHMS)]
+
+
+@pytest.mark.parametrize("script", [TRAIN, str(REPO / "baselines" / "evaluate.py")], ids=["train", "evaluate"])
+def test_help_names_every_registered_policy_spec(script):
+    from ur3_gym.algorithms import MODEL_ALGORITHMS
+    from ur3_gym.teachers import PRIVILEGED_TEACHERS
+
+    # A wide terminal: argparse would otherwise wrap a spec at its hyphens.
+    proc = subprocess.run([sys.executable, script, "--help"], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "COLUMNS": "100000"})  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    names = _registered_specs() if script.endswith("evaluate.py") else [*_registered_specs()[:-len(MODEL_ALGORITHMS)],
+                                                                        *MODEL_ALGORITHMS, *PRIVILEGED_TEACHERS]
+    missing = [n for n in names if n not in proc.stdout]
+    assert not missing, f"{script} --help does not name {missing}"
+
+
+def test_readme_names_every_registered_policy_spec_and_the_students_loss():
+    readme = (REPO / "README.md").read_text()
+    missing = [n for n in _registered_specs() if f"`{n}" not in readme]
+    assert not missing, f"README.md does not name {missing}"
+    assert "fitted by mean squared error" not in readme and "Huber" in readme

@@ -181,11 +181,6 @@ def _colour(i: int) -> str:
     return f"C{i % 10}"
 
 
-def _dashes(i: int) -> str:
-    # The colour cycle has 10 colours: the policies after the tenth get another line style, told apart.
-    return ("-", "--", ":", "-.")[i // 10 % 4]
-
-
 def _marker(i: int) -> str:
     return ("o", "s", "^", "D")[i // 10 % 4]
 
@@ -238,14 +233,26 @@ def _episode_figure(ep: dict, title: str):
     return fig
 
 
+def _overlap_style(i: int, n: int) -> dict:
+    """Line style of curve ``i`` of ``n`` drawn together: told apart even where two coincide.
+
+    The curves drawn first are wider, so one that lies exactly on a later one still shows around it, and each
+    has its own line style and marker, set at its own offset along the curve.
+    """
+    width = 1.0 + 2.0 * (n - 1 - i) / max(n - 1, 1)
+    return {"color": _colour(i), "linestyle": ("-", "--", "-.", ":")[i % 4], "linewidth": width,
+            "marker": ("o", "s", "^", "D", "v", "P", "X", "*")[i % 8], "markersize": 4,
+            "markevery": (0.1 * i / max(n, 1), 0.1)}  # fmt: skip
+
+
 def _comparison_figure(runs: list[tuple[str, dict]], title: str):
     """Position and orientation errors of several policies on one episode; one legend, right of both."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(13, 4))
     for i, (label, ep) in enumerate(runs):
-        style = {"label": label, "color": _colour(i), "linestyle": _dashes(i)}
-        axes[0].semilogy(ep["t"][1:], np.maximum(ep["position_error"][1:] * 1e3, 1e-9), **style)
-        axes[1].semilogy(ep["t"][1:], np.maximum(np.degrees(ep["orientation_error"][1:]), 1e-9), **style)
+        style = _overlap_style(i, len(runs))
+        axes[0].semilogy(ep["t"][1:], np.maximum(ep["position_error"][1:] * 1e3, 1e-9), label=label, **style)
+        axes[1].semilogy(ep["t"][1:], np.maximum(np.degrees(ep["orientation_error"][1:]), 1e-9), label=label, **style)
     axes[0].set(xlabel="t [s]", ylabel="position error [mm]")
     axes[1].set(xlabel="t [s]", ylabel="orientation error [deg]")
     for ax in axes:

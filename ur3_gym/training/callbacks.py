@@ -181,7 +181,8 @@ class _ModelSelection(BaseCallback):
 
     Each evaluation appends a row to ``RUN/eval/curve.csv`` and logs ``eval/*``; a lower RMS position error
     than every earlier row (of this run, resumed runs included) saves ``RUN/best_model.zip``. A fresh run is
-    scored before its first update too, so a residual agent that learns nothing useful is selected as its base.
+    scored before its first update too, so a residual agent that learns nothing useful is selected as its base,
+    and every run is scored at the end of its budget, so its last model is a candidate as well.
 
     Args:
         run_dir: The run folder.
@@ -197,6 +198,7 @@ class _ModelSelection(BaseCallback):
         self.policy = policy or (lambda model: model)
         self.best = np.inf
         self.next_eval = 0
+        self.last_evaluated: int | None = None  # num_timesteps of the latest evaluation
         self.wall_offset = 0.0
         self.started = time.time()
         self.curve = self.run_dir / "eval" / "curve.csv"
@@ -225,6 +227,12 @@ class _ModelSelection(BaseCallback):
             self.evaluate()
         return True
 
+    def _on_training_end(self) -> None:
+        # The end of the budget is scored too, so the model the run ends with is a candidate: a run shorter than
+        # eval_freq would otherwise keep its untrained model as best_model.zip.
+        if self.last_evaluated != self.num_timesteps:
+            self.evaluate()
+
     def score(self, policy) -> dict:
         """``rms_position_error_m``, ``rms_orientation_error_rad``, ``return``, ``steps`` and ``score`` of ``policy``.
 
@@ -236,6 +244,7 @@ class _ModelSelection(BaseCallback):
     def evaluate(self) -> dict:
         """Run one evaluation now; return its metrics."""
         m = self.score(self.policy(self.model))
+        self.last_evaluated = self.num_timesteps
         rms_p, rms_o, ret, score = m["rms_position_error_m"], m["rms_orientation_error_rad"], m["return"], m["score"]
         wall = self.wall_offset + time.time() - self.started
         self.logger.record("eval/rms_position_error_m", rms_p)
