@@ -199,4 +199,8 @@ def test_train_py_dagger_run_folder_and_evaluate(tmp_path):
     assert bad.returncode == 2 and "--residual" in bad.stderr and not (tmp_path / "x").exists()
     both = subprocess.run([*cmd[:-2], "--dataset", "ur3/none-v0", "--out", str(tmp_path / "y")],
                           capture_output=True, text=True, cwd=ROOT)  # fmt: skip
-    assert both.returncode == 2 and "exactly one" in both.stderr
+    # DAgger takes no dataset (the table of flags refuses it); BC takes an expert or a dataset, not both.
+    assert both.returncode == 2 and "--dataset: not a setting of --algo dagger (only of --algo bc)" in both.stderr
+    bc = [*cmd[:-2], "--dataset", "ur3/none-v0", "--out", str(tmp_path / "z")]
+    both = subprocess.run([bc[0], bc[1], "--algo", "bc", *bc[4:]], capture_output=True, text=True, cwd=ROOT)
+    assert both.returncode == 2 and "exactly one" in both.stderr, both.stderr

@@ -36,7 +36,8 @@ def test_no_tracked_text_file_holds_an_absolute_path():
     found = []
     for mode, path in _tracked():
         file = ROOT / path
-        if mode == "120000" or not file.is_file():
+        # This file holds the pattern's examples (the parametrised cases below), not paths of a machine.
+        if mode == "120000" or not file.is_file() or file == pathlib.Path(__file__).resolve():
             continue
         data = file.read_bytes()
         if b"\0" in data[:8192]:  # binary (PNG, zip, npz)

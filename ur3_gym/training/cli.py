@@ -25,8 +25,10 @@ from ur3_gym.cliutil import (
     run_command,
 )
 from ur3_gym.controllers import controller_spec_forms
+from ur3_gym.imitation import ACTIVATIONS
+from ur3_gym.teachers import PRIVILEGED_TEACHERS
 from ur3_gym.training.config import parse_overrides
-from ur3_gym.training.imitation import add_imitation_arguments, run_imitation
+from ur3_gym.training.imitation import ImitationSettings, run_imitation
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
 from ur3_gym.training.vec import VEC_KINDS
 
@@ -109,6 +111,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_imitation_arguments(p)
     return p
+
+
+def add_imitation_arguments(parser) -> None:
+    """The imitation flags of ``train.py`` (used with ``--algo bc`` or ``--algo dagger``)."""
+    g = parser.add_argument_group("imitation (--algo bc, --algo dagger; ur3_gym.imitation)")
+    d = ImitationSettings()
+    g.add_argument("--expert", default=None, metavar="SPEC",
+                   help=f"the labeller: a built-in controller ({', '.join(controller_spec_forms())}; arguments "
+                   "optional) or a privileged teacher (" + ", ".join(
+                       f"{name}:" + ",".join(f"{k}={v:g}" for k, v in args.items())
+                       for name, args in PRIVILEGED_TEACHERS.items()) + ": reads the env's truth)")  # fmt: skip
+    g.add_argument("--dataset", default=None, metavar="ID", help="--algo bc: a Minari dataset of baselines/collect.py")
+    g.add_argument("--rounds", type=int, default=d.rounds, help=f"collection and refit rounds (default {d.rounds})")
+    g.add_argument("--steps-per-round", type=int, default=None, help="steps of every env a round (default: an episode)")
+    g.add_argument("--beta-decay", type=float, default=d.beta_decay,
+                   help=f"DAgger: the expert acts with probability beta_decay**i in round i (default {d.beta_decay})")
+    g.add_argument("--action-noise", type=float, default=d.action_noise,
+                   help="std of a noise on the expert's executed actions while collecting (DART), not on the labels "
+                   f"(default {d.action_noise:g})")  # fmt: skip
+    g.add_argument("--takeover", type=float, default=d.takeover, metavar="METRES",
+                   help="while collecting, the expert drives every row whose error |e_p| + 0.1 theta exceeds this "
+                   f"(default {d.takeover:g}; 0: never): the student's excursions stay where its labels teach it to "
+                   "come back")  # fmt: skip
+    g.add_argument("--fit-steps", type=int, default=d.fit_steps, help=f"gradient steps a round (default {d.fit_steps})")
+    g.add_argument("--batch-size", type=int, default=d.batch_size, help=f"default {d.batch_size}")
+    g.add_argument("--learning-rate", type=float, default=d.learning_rate, help=f"default {d.learning_rate:g}")
+    g.add_argument("--huber", type=float, default=d.huber,
+                   help=f"Huber threshold of the regression, action units (default {d.huber:g}; 0: squared error)")
+    g.add_argument("--final-learning-rate", type=float, default=d.final_learning_rate,
+                   help=f"the cosine decay's end, each round (default {d.final_learning_rate:g})")  # fmt: skip
+    g.add_argument("--net-arch", type=int, action=ListAction, nargs="+", default=list(d.net_arch),
+                   help="hidden widths (default 256 256)")
+    g.add_argument("--activation", default=d.activation, choices=list(ACTIVATIONS), help=f"default {d.activation}")
+    g.add_argument("--frame-stack", type=int, default=d.frame_stack, help="observations the student reads (default 1)")
+    g.add_argument("--validation-size", type=int, default=d.validation_size, help="validation references (100)")
 
 
 def evaluate_command(algo: str, env_id: str, env_kwargs: dict, model: pathlib.Path, run_dir: pathlib.Path) -> str:

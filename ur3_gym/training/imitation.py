@@ -35,8 +35,6 @@ from stable_baselines3.common.logger import configure
 
 import ur3_gym
 from ur3_gym.algorithms import IMITATION_ALGORITHMS
-from ur3_gym.cliutil import ListAction
-from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.imitation import (
     ACTIVATIONS,
     IMITATION_ATTRIBUTE,
@@ -50,11 +48,11 @@ from ur3_gym.imitation import (
     student_policy,
 )
 from ur3_gym.names import check_env_id, check_env_kwargs
-from ur3_gym.teachers import PRIVILEGED_TEACHERS, check_expert_spec, make_expert
+from ur3_gym.teachers import check_expert_spec, make_expert
 from ur3_gym.training.callbacks import ValidationSuiteEval
 from ur3_gym.training.run import _prepare_run_dir, _write_status
 
-__all__ = ["ImitationSettings", "add_imitation_arguments", "run_imitation", "settings_from_args", "train_imitation"]
+__all__ = ["ImitationSettings", "run_imitation", "settings_from_args", "train_imitation"]
 
 
 @dataclasses.dataclass
@@ -116,41 +114,6 @@ class ImitationSettings:
             raise ValueError(f"--net-arch: expected widths >= 1, got {self.net_arch}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"--activation: expected one of {list(ACTIVATIONS)}, got {self.activation!r}")
-
-
-def add_imitation_arguments(parser) -> None:
-    """The imitation flags of ``train.py`` (used with ``--algo bc`` or ``--algo dagger``)."""
-    g = parser.add_argument_group("imitation (--algo bc, --algo dagger; ur3_gym.imitation)")
-    d = ImitationSettings()
-    g.add_argument("--expert", default=None, metavar="SPEC",
-                   help=f"the labeller: a built-in controller ({', '.join(controller_spec_forms())}; arguments "
-                   "optional) or a privileged teacher (" + ", ".join(
-                       f"{name}:" + ",".join(f"{k}={v:g}" for k, v in args.items())
-                       for name, args in PRIVILEGED_TEACHERS.items()) + ": reads the env's truth)")  # fmt: skip
-    g.add_argument("--dataset", default=None, metavar="ID", help="--algo bc: a Minari dataset of baselines/collect.py")
-    g.add_argument("--rounds", type=int, default=d.rounds, help=f"collection and refit rounds (default {d.rounds})")
-    g.add_argument("--steps-per-round", type=int, default=None, help="steps of every env a round (default: an episode)")
-    g.add_argument("--beta-decay", type=float, default=d.beta_decay,
-                   help=f"DAgger: the expert acts with probability beta_decay**i in round i (default {d.beta_decay})")
-    g.add_argument("--action-noise", type=float, default=d.action_noise,
-                   help="std of a noise on the expert's executed actions while collecting (DART), not on the labels "
-                   f"(default {d.action_noise:g})")  # fmt: skip
-    g.add_argument("--takeover", type=float, default=d.takeover, metavar="METRES",
-                   help="while collecting, the expert drives every row whose error |e_p| + 0.1 theta exceeds this "
-                   f"(default {d.takeover:g}; 0: never): the student's excursions stay where its labels teach it to "
-                   "come back")  # fmt: skip
-    g.add_argument("--fit-steps", type=int, default=d.fit_steps, help=f"gradient steps a round (default {d.fit_steps})")
-    g.add_argument("--batch-size", type=int, default=d.batch_size, help=f"default {d.batch_size}")
-    g.add_argument("--learning-rate", type=float, default=d.learning_rate, help=f"default {d.learning_rate:g}")
-    g.add_argument("--huber", type=float, default=d.huber,
-                   help=f"Huber threshold of the regression, action units (default {d.huber:g}; 0: squared error)")
-    g.add_argument("--final-learning-rate", type=float, default=d.final_learning_rate,
-                   help=f"the cosine decay's end, each round (default {d.final_learning_rate:g})")  # fmt: skip
-    g.add_argument("--net-arch", type=int, action=ListAction, nargs="+", default=list(d.net_arch),
-                   help="hidden widths (default 256 256)")
-    g.add_argument("--activation", default=d.activation, choices=list(ACTIVATIONS), help=f"default {d.activation}")
-    g.add_argument("--frame-stack", type=int, default=d.frame_stack, help="observations the student reads (default 1)")
-    g.add_argument("--validation-size", type=int, default=d.validation_size, help="validation references (100)")
 
 
 def settings_from_args(args) -> ImitationSettings:
