@@ -1,4 +1,4 @@
-r"""Write a Minari dataset of a policy's episodes on a tracking task (``ur3_gym.datasets``); local storage only.
+r"""Write a Minari dataset of a policy's episodes on a tracking task (``ur3_gym.imitation.datasets``), locally.
 
 Usage::
 
@@ -8,8 +8,8 @@ Usage::
         --env-kwargs sim=kinematic randomize=true --realism typical --out ur3/line-teacher-typical-v0
 
 ``--policy`` takes every policy spec of ``evaluate.py`` (built-in controllers, ``ppo|sac|td3|bc|dagger:PATH.zip``)
-and the privileged teacher ``privileged-clik[:horizon=H,...]`` (``ur3_gym.teachers``: it reads the env's truth;
-its dataset's observations are still the env's own). ``--suite validation|test`` gives one episode per held-out
+and the privileged teacher ``privileged-clik[:horizon=H,...]`` (``ur3_gym.imitation.teachers``: it reads the env's
+truth; its dataset's observations are still the env's own). ``--suite validation|test`` gives one episode per held-out
 reference (``--suite-size K``: the first K), ``--episodes N`` N episodes of the env's own references (random ones
 with ``--env-kwargs randomize=true``); episode i is reset with seed ``--seed + i``. The dataset goes to
 ``MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``) as ``--out``, Minari's dataset id
@@ -56,12 +56,12 @@ def build_parser() -> ArgumentParser:
 
 def _policy_factory(spec: str):
     """``env -> policy`` for a spec: the privileged teacher, or evaluate.py's policies."""
-    from ur3_gym.teachers import PRIVILEGED_TEACHERS, ExpertPolicy, check_expert_spec, make_expert
+    from ur3_gym.imitation.teachers import PRIVILEGED_TEACHERS, ExpertPolicy, check_expert_spec, make_expert
 
     if spec.partition(":")[0] in PRIVILEGED_TEACHERS:
         check_expert_spec(spec)  # fails now, before any episode
         return lambda env: ExpertPolicy(make_expert(spec, env), env)
-    from ur3_gym.evaluation.policies import make_policy, parse_policy_spec
+    from ur3_gym.policies.specs import make_policy, parse_policy_spec
 
     parsed = parse_policy_spec(spec)  # fails now, before any episode
     return lambda env: make_policy(parsed, env)
@@ -75,7 +75,7 @@ def _run(argv) -> int:
     if sims:
         env_kwargs = {**env_kwargs, "sim": sims[0]}
     factory = _policy_factory(args.policy)
-    from ur3_gym.datasets import collect_dataset
+    from ur3_gym.imitation.datasets import collect_dataset
 
     def progress(i, n):
         print(f"\r[{i}/{n}] episodes", end="" if i < n else "\n", file=sys.stderr, flush=True)

@@ -2,7 +2,7 @@
 # The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
 # test-suite scoring. Usage: bash baselines/imitation_runs.sh [ideal-dagger|realistic-dagger|ideal-bc|realistic-bc|score]...
 # (default: all, in that order). The ideal DAgger runs use train.py's default imitation settings
-# (ur3_gym.training.imitation: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
+# (ur3_gym.training.students: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
 # runs 6 rounds of 4000 (SHORT below) and BC 3 rounds of the expert's episodes, 4000 steps each (BC_SHORT).
 set -euo pipefail
 cd "$(dirname "$0")/.."

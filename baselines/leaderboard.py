@@ -638,7 +638,8 @@ def render(data: dict) -> list[str]:
         "joint path that is feasible (reachable, within the speed limits), where a better controller can succeed; "
         "*infeasible*: over the speed limits or not exactly reachable, where success is impossible and only the "
         "degradation (mean RMS, max error) compares. Step: compute per control step, policy only. With PyBullet "
-        "the agents run zero-shot (trained on the kinematic backend). Students (BC, DAgger: `ur3_gym.imitation`) "
+        "the agents run zero-shot (trained on the kinematic backend). Students (BC, DAgger: "
+        "`ur3_gym.imitation.learners`) "
         "count their expert's labels where the RL agents count steps. Regenerate: `python baselines/leaderboard.py`, "
         "then `python baselines/results.py`.\n",
     ]

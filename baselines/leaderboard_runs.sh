@@ -7,7 +7,7 @@
 # (default 500 k): what the two cores allowed in one session beside the students' runs.
 # Ideal track: the arm is the controllers' model. Realistic track: realism=typical (a new calibration draw each
 # episode, delay, lag, noise). The residual base is the adaptive DLS on both tracks (the stateful delay-compensated
-# CLIK cannot be a residual's base: ur3_gym.residual.make_base).
+# CLIK cannot be a residual's base: ur3_gym.policies.residual.make_base).
 # Then: python baselines/leaderboard.py --sweep runs/leaderboard --track ideal (and --track realistic).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -30,8 +30,8 @@ import ur3_gym
 from ur3_gym import controllers, suites
 from ur3_gym.cliutil import ListAction
 from ur3_gym.evaluation.batched import make_batch_env, run_batch
-from ur3_gym.evaluation.rollout import episode_metrics
 from ur3_gym.evaluation.stats import bootstrap_ci
+from ur3_gym.policies.rollout import episode_metrics
 from ur3_gym.realism import PRESETS
 
 HERE = pathlib.Path(__file__).resolve().parent

@@ -12,8 +12,8 @@ from __future__ import annotations
 import sys
 
 import ur3_gym
-from ur3_gym.algorithms import ALGORITHMS
 from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, parse_env_kwargs, positive_int, run_command
+from ur3_gym.policies.algorithms import ALGORITHMS
 
 
 def build_parser() -> ArgumentParser:

@@ -21,7 +21,7 @@ import numpy as np
 
 import ur3_gym
 from ur3_gym import controllers
-from ur3_gym.residual import base_actions
+from ur3_gym.policies.residual import base_actions
 
 OUT = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "results" / "action_percentiles.json"
 PERCENTILES = (50, 90, 99, 99.9, 100)

@@ -1,7 +1,7 @@
 """Batched and parallel evaluation: the same records, rows, step files and plots as the per-episode path.
 
 Real envs, controllers and shipped SB3 models (baselines/models/), no mocks. Floats are compared to rounding
-(the vector env follows the single env to about 1e-15, ``ur3_gym.vector``; an analytic IK error of 1e-8 m
+(the vector env follows the single env to about 1e-15, ``ur3_gym.env.vector``; an analytic IK error of 1e-8 m
 carries that as 1e-7 of itself), integers, flags and counts exactly; step times are measured, not compared.
 """
 
@@ -15,11 +15,11 @@ import pytest
 from stable_baselines3 import PPO, SAC
 
 from ur3_gym import controllers
+from ur3_gym.env.observation import obs_slice
 from ur3_gym.evaluation import evaluate, main, make_policy, parse_policy_spec
 from ur3_gym.evaluation.batched import batch_actions, make_batch_env, row_exact, run_batch, run_policies
 from ur3_gym.evaluation.parallel import collect, episode_pool, submit_episodes
-from ur3_gym.evaluation.rollout import run_episode
-from ur3_gym.observation import obs_slice
+from ur3_gym.policies.rollout import run_episode
 from ur3_gym.suites import suite_for_env
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent

@@ -319,16 +319,16 @@ def test_a_list_flag_takes_its_values_either_way(prog, flag):
 
 
 def _registered_specs() -> list[str]:
-    from ur3_gym.algorithms import MODEL_ALGORITHMS
     from ur3_gym.controllers import BUILTIN_CONTROLLERS
+    from ur3_gym.policies.algorithms import MODEL_ALGORITHMS
 
     return [*BUILTIN_CONTROLLERS, *(f"{a}:PATH.zip" for a in MODEL_ALGORITHMS)]
 
 
 @pytest.mark.parametrize("script", [TRAIN, str(REPO / "baselines" / "evaluate.py")], ids=["train", "evaluate"])
 def test_help_names_every_registered_policy_spec(script):
-    from ur3_gym.algorithms import MODEL_ALGORITHMS
-    from ur3_gym.teachers import PRIVILEGED_TEACHERS
+    from ur3_gym.imitation.teachers import PRIVILEGED_TEACHERS
+    from ur3_gym.policies.algorithms import MODEL_ALGORITHMS
 
     # A wide terminal: argparse would otherwise wrap a spec at its hyphens.
     proc = subprocess.run([sys.executable, script, "--help"], capture_output=True, text=True, timeout=120,

@@ -14,8 +14,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import ur3_gym  # noqa: F401
-from ur3_gym.core import INFO_KEYS
-from ur3_gym.observation import obs_slice
+from ur3_gym.env.core import INFO_KEYS
+from ur3_gym.env.observation import obs_slice
 
 ENV_ID = "UR3LineTracking-v0"
 STEPS = 10  # a 0.4 s episode at 25 Hz

@@ -11,9 +11,9 @@ import ur3_gym  # noqa: F401
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import CLIK, AdaptiveDLS, AnalyticIK, adaptive_dls_velocities
+from ur3_gym.env.observation import OBS_SIZE, obs_slice
 from ur3_gym.evaluation import BUILTIN_POLICIES, evaluate, parse_policy_spec, run_episode
-from ur3_gym.observation import OBS_SIZE, obs_slice
-from ur3_gym.residual import ResidualPolicy
+from ur3_gym.policies.residual import ResidualPolicy
 from ur3_gym.robots import ROBOTS, UR3_SPEC, resolve_robot
 
 

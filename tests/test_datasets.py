@@ -1,4 +1,4 @@
-"""Minari datasets (ur3_gym.datasets, baselines/collect.py): written, read back, replayed, described."""
+"""Minari datasets (ur3_gym.imitation.datasets, baselines/collect.py): written, read back, replayed, described."""
 
 import json
 import pathlib
@@ -11,10 +11,17 @@ import pytest
 
 import ur3_gym  # noqa: F401
 from ur3_gym import controllers
-from ur3_gym.datasets import METADATA_KEY, FixedShapeInfo, SuiteReferences, collect_dataset, dataset_record, transitions
 from ur3_gym.evaluation import evaluate
+from ur3_gym.imitation.datasets import (
+    METADATA_KEY,
+    FixedShapeInfo,
+    SuiteReferences,
+    collect_dataset,
+    dataset_record,
+    transitions,
+)
+from ur3_gym.imitation.teachers import ExpertPolicy, make_expert
 from ur3_gym.realism import resolve_realism
-from ur3_gym.teachers import ExpertPolicy, make_expert
 
 minari = pytest.importorskip("minari")
 ROOT = pathlib.Path(__file__).resolve().parent.parent

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import ur3_gym  # noqa: F401
-from ur3_gym.options import ENV_OPTIONS
+from ur3_gym.env.options import ENV_OPTIONS
 
 ID = "UR3CircleTracking-v0"
 

@@ -17,8 +17,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import ur3_gym
 from ur3_gym import kinematics as kin
-from ur3_gym.envs import ENV_CLASSES, OBS_SIZE, obs_slice
-from ur3_gym.observation import OBS_FIELDS, markdown_table
+from ur3_gym.env.observation import OBS_FIELDS, markdown_table
+from ur3_gym.env.single import ENV_CLASSES, OBS_SIZE, obs_slice
 from ur3_gym.robots import ROBOTS
 from ur3_gym.video import record_episode
 
@@ -317,7 +317,7 @@ def test_last_step_is_success_is_the_episode_success_that_sb3_and_the_evaluation
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from ur3_gym import controllers
-    from ur3_gym.evaluation.rollout import episode_metrics, run_episode
+    from ur3_gym.policies.rollout import episode_metrics, run_episode
 
     env_id, kwargs = "UR3CircleTracking-v0", {"sim": "kinematic", "duration": 3.0}
     env = gym.make(env_id, **kwargs)
@@ -357,7 +357,7 @@ def test_on_track_is_per_step_and_is_success_remembers_a_miss():
 
 @pytest.mark.parametrize("k", [1, 3])
 def test_preview_steps_adds_the_next_desired_poses_in_both_envs(k):
-    from ur3_gym.observation import OBS_SIZE, observation_size
+    from ur3_gym.env.observation import OBS_SIZE, observation_size
 
     env = gym.make("UR3CircleTracking-v0", sim="kinematic", randomize=True, preview_steps=k)
     venv = gym.make_vec("UR3CircleTracking-v0", num_envs=2, vectorization_mode="vector_entry_point", sim="kinematic",

@@ -239,8 +239,8 @@ def test_bootstrap_intervals():
 
 
 def test_unique_slugs_tell_models_of_one_file_name_apart(tmp_path):
-    from ur3_gym.evaluation.policies import PolicySpec
     from ur3_gym.evaluation.reports import unique_slugs
+    from ur3_gym.policies.specs import PolicySpec
 
     a, b = tmp_path / "run_a" / "best_model.zip", tmp_path / "run_b" / "best_model.zip"
     specs = [PolicySpec("clik-pinv:gain=10", "clik-pinv", {"gain": 10.0}), PolicySpec(f"ppo:{a}", "ppo", {}, a),
@@ -386,8 +386,8 @@ def line_episodes():
     """[(label, first episode)] of two controllers on the line, one that tracks (mm) and one that drifts."""
     import gymnasium as gym
 
-    from ur3_gym.evaluation.policies import make_policy
-    from ur3_gym.evaluation.rollout import run_episode
+    from ur3_gym.policies.rollout import run_episode
+    from ur3_gym.policies.specs import make_policy
 
     env = gym.make("UR3LineTracking-v0", sim="kinematic", duration=2.0)
     try:

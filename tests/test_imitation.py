@@ -1,4 +1,4 @@
-"""Imitation students (ur3_gym.imitation), experts and the privileged teacher (ur3_gym.teachers), train.py bc/dagger."""
+"""Imitation: students (ur3_gym.imitation.learners), experts and the privileged teacher (teachers), train.py."""
 
 import pathlib
 import subprocess
@@ -11,25 +11,13 @@ import torch
 
 import ur3_gym  # noqa: F401
 from ur3_gym import controllers, suites
-from ur3_gym.algorithms import saved_algorithm
 from ur3_gym.controllers import DelayCompensatedCLIK
-from ur3_gym.evaluation.policies import make_policy, parse_policy_spec
-from ur3_gym.imitation import (
-    BC,
-    DAgger,
-    DAggerConfig,
-    FitConfig,
-    FrameStack,
-    LabelCollector,
-    StudentPolicy,
-    dagger,
-    fit,
-    make_student,
-    normalisation,
-    training_loss,
-)
-from ur3_gym.observation import obs_slice
-from ur3_gym.teachers import ControllerExpert, PrivilegedTeacher, jacobian_tables, make_expert
+from ur3_gym.env.observation import obs_slice
+from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit, training_loss
+from ur3_gym.imitation.teachers import ControllerExpert, PrivilegedTeacher, jacobian_tables, make_expert
+from ur3_gym.policies.algorithms import saved_algorithm
+from ur3_gym.policies.specs import make_policy, parse_policy_spec
+from ur3_gym.policies.students import BC, DAgger, FrameStack, StudentPolicy, make_student, normalisation
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3CircleTracking-v0"

@@ -1,9 +1,9 @@
-"""Import layers: library modules never import the command-line helpers, and residual agents not the evaluation.
+"""Import layers: the package's units stand in layers, with no circle, and no library module imports the CLI.
 
 ``ur3_gym.cliutil`` is the command-line layer (argument parsing, one-line errors, exit statuses); the checks that
-library code shares live in ``ur3_gym.names`` and ``ur3_gym.quiet``. ``ur3_gym.residual`` builds its base from the
-controllers' registry, so that the evaluation (which scores residual agents) and the residual agents do not import
-each other.
+library code shares live in ``ur3_gym.names`` and ``ur3_gym.sim.quiet``. ``ur3_gym.policies.residual`` builds its
+base from the controllers' registry, so that the evaluation (which scores residual agents) and the residual agents
+do not import each other.
 """
 
 import ast
@@ -55,8 +55,8 @@ LIBRARY_MODULES = {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py")) if 
 def test_the_import_parser_sees_every_form():
     # The parser itself, on the CLI modules whose imports are known, so that the test below cannot pass blind.
     assert "ur3_gym.cliutil" in _imports(PACKAGE / "evaluation" / "cli.py")
-    assert "ur3_gym.evaluation.policies" in _imports(PACKAGE / "evaluation" / "cli.py")
-    assert len(LIBRARY_MODULES) > 30 and "ur3_gym.residual" in LIBRARY_MODULES
+    assert "ur3_gym.policies.specs" in _imports(PACKAGE / "evaluation" / "cli.py")
+    assert len(LIBRARY_MODULES) > 30 and "ur3_gym.policies.residual" in LIBRARY_MODULES
 
 
 def test_library_modules_do_not_import_the_command_line_helpers():
@@ -65,9 +65,91 @@ def test_library_modules_do_not_import_the_command_line_helpers():
     assert STILL_IMPORTING_CLIUTIL - importing == set(), "no longer imports cliutil: drop it from the set"
 
 
-def test_residual_does_not_import_the_evaluation():
-    imported = _imports(PACKAGE / "residual.py")
-    assert not {m for m in imported if m == "ur3_gym.evaluation" or m.startswith("ur3_gym.evaluation.")}
+# The layers of the package, from the ground up: a unit (a subpackage, or a module at the root) imports units of
+# lower layers only, and units of one layer do not import each other. The root package (``ur3_gym``, which
+# registers the envs), ``names`` (checks of what a user names) and the command-line layer sit outside.
+LAYERS = [
+    {"ur3_gym.kinematics"},
+    {"ur3_gym.robots"},
+    {"ur3_gym.tasks", "ur3_gym.realism", "ur3_gym.sim"},
+    {"ur3_gym.env"},
+    {"ur3_gym.controllers", "ur3_gym.suites", "ur3_gym.video"},
+    {"ur3_gym.policies"},
+    {"ur3_gym.imitation"},
+    {"ur3_gym.evaluation", "ur3_gym.training"},  # both sit on the policies; neither imports the other
+]
+OUTSIDE_THE_LAYERS = {"ur3_gym", "ur3_gym.names", "ur3_gym.cliutil"}
+
+
+def _unit(module: str) -> str:
+    parts = module.split(".")
+    return ".".join(parts[:2])
+
+
+def _layer(unit: str) -> int:
+    return next(i for i, layer in enumerate(LAYERS) if unit in layer)
+
+
+def test_every_unit_of_the_package_has_a_layer():
+    units = {_unit(m) for m in LIBRARY_MODULES} | {_unit(m) for m in CLI_MODULES}
+    placed = set().union(*LAYERS) | OUTSIDE_THE_LAYERS
+    assert units - placed == set(), "a new subpackage or root module: give it a layer in LAYERS"
+    assert placed - units == set(), "LAYERS names a unit that is gone"
+
+
+def _imported_units(path: pathlib.Path) -> set[str]:
+    # "from ur3_gym import kinematics" names ur3_gym.kinematics; the bare package ur3_gym is outside the layers.
+    return {_unit(m) for m in _imports(path) if m.startswith("ur3_gym.")} - OUTSIDE_THE_LAYERS
+
+
+@pytest.mark.parametrize("module", sorted(m for m in LIBRARY_MODULES if _unit(m) not in OUTSIDE_THE_LAYERS))
+def test_a_module_imports_only_lower_layers(module):
+    unit = _unit(module)
+    wrong = sorted(u for u in _imported_units(LIBRARY_MODULES[module]) - {unit} if _layer(u) >= _layer(unit))
+    assert not wrong, f"{module} (layer {_layer(unit)}) imports {wrong}: the same layer or one above"
+
+
+def test_the_layer_check_can_fail():
+    # The check above reads real imports: evaluation's runner imports the policies (below it), and were the
+    # policies to import the evaluation, the check would name it.
+    assert "ur3_gym.policies" in _imported_units(PACKAGE / "evaluation" / "runner.py")
+    assert _layer("ur3_gym.evaluation") > _layer("ur3_gym.policies")
+
+
+def test_no_import_circle_between_units():
+    graph = {}
+    for module, path in LIBRARY_MODULES.items():
+        graph.setdefault(_unit(module), set()).update(_imported_units(path) - {_unit(module)})
+    seen, stack = set(), []
+
+    def visit(unit):
+        if unit in stack:
+            raise AssertionError(f"import circle: {' -> '.join(stack[stack.index(unit):] + [unit])}")
+        if unit in seen:
+            return
+        stack.append(unit)
+        for other in sorted(graph.get(unit, ())):
+            visit(other)
+        stack.pop()
+        seen.add(unit)
+
+    for unit in sorted(graph):
+        visit(unit)
+
+
+def test_no_module_imports_another_modules_private_name():
+    found = []
+    for module, path in {**LIBRARY_MODULES, **{m: _path(m) for m in CLI_MODULES}}.items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("ur3_gym"):
+                found += [f"{module}: {node.module}.{a.name}" for a in node.names
+                          if a.name.startswith("_") and not a.name.startswith("__")]  # fmt: skip
+    assert found == [], "private names imported from another module (make them public where they are shared)"
+
+
+def _path(module: str) -> pathlib.Path:
+    path = PACKAGE.parent / (module.replace(".", "/") + ".py")
+    return path if path.is_file() else path.with_suffix("") / "__init__.py"
 
 
 # Modules outside the evaluation and training packages (whose __init__ import their command lines): importing
@@ -79,9 +161,9 @@ _STANDALONE = sorted(m for m in LIBRARY_MODULES if not m.startswith(("ur3_gym.ev
 def test_importing_a_library_module_loads_no_command_line_helper(module):
     # The residual spec and base are built too: the import circle went through function-level imports there.
     use = (
-        "from ur3_gym.residual import ResidualSpec, make_base; "
+        "from ur3_gym.policies.residual import ResidualSpec, make_base; "
         "make_base(ResidualSpec('clik-dls:gain=10', 0.1), 'ur3', 0.04); "
-        if module == "ur3_gym.residual"
+        if module == "ur3_gym.policies.residual"
         else ""
     )
     code = (

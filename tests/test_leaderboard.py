@@ -271,7 +271,7 @@ def test_ray_tasks_batched_and_per_episode_scoring_give_the_same_rows(board, tmp
 @pytest.fixture(scope="module")
 def tracks(tmp_path_factory):
     """Tiny students on both tracks and a tiny realistic PPO run, scored by one leaderboard call."""
-    from ur3_gym.training.imitation import ImitationSettings, train_imitation
+    from ur3_gym.training.students import ImitationSettings, train_imitation
 
     tmp = tmp_path_factory.mktemp("tracks")
     tiny = ImitationSettings(n_envs=8, rounds=2, fit_steps=20, batch_size=64, validation_size=4)

@@ -15,18 +15,10 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 import ur3_gym  # noqa: F401
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
-from ur3_gym.algorithms import saved_attribute
+from ur3_gym.env.observation import OBS_SIZE, obs_slice, observation_size, training_scale
 from ur3_gym.evaluation import evaluate, make_policy, parse_policy_spec, run_episode
-from ur3_gym.evaluation.policies import policy_env_kwargs
-from ur3_gym.observation import OBS_SIZE, obs_slice, observation_size, training_scale
-from ur3_gym.residual import ResidualSpec, combine, gate_factors
-from ur3_gym.robots import UR3_SPEC
-from ur3_gym.training import DEFAULT_CONFIG, load_config, main, train
-from ur3_gym.training.callbacks import LogStdCap
-from ur3_gym.training.config import apply_overrides, parse_overrides, read_config
-from ur3_gym.training.features import TrackingFeatures
-from ur3_gym.training.schedules import LinearSchedule, parse_schedule
-from ur3_gym.training.transforms import (
+from ur3_gym.policies.algorithms import saved_attribute
+from ur3_gym.policies.io import (
     INTEGRAL_SCALE,
     INTEGRAL_TIME_CONSTANT,
     IO_ATTRIBUTE,
@@ -41,6 +33,14 @@ from ur3_gym.training.transforms import (
     rotate_quaternions_z,
     rotate_vectors_z,
 )
+from ur3_gym.policies.residual import ResidualSpec, combine, gate_factors
+from ur3_gym.policies.specs import policy_env_kwargs
+from ur3_gym.robots import UR3_SPEC
+from ur3_gym.training import DEFAULT_CONFIG, load_config, main, train
+from ur3_gym.training.callbacks import LogStdCap
+from ur3_gym.training.config import apply_overrides, parse_overrides, read_config
+from ur3_gym.training.features import TrackingFeatures
+from ur3_gym.training.schedules import LinearSchedule, parse_schedule
 from ur3_gym.training.vec import ActionScaleVecEnv, FeatureVecEnv, TrainingRewardVecEnv, make_training_vec_env
 
 ENV = "UR3CircleTracking-v0"

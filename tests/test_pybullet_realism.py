@@ -24,8 +24,8 @@ from ur3_gym import kinematics as kin
 from ur3_gym.controllers import AnalyticIK
 from ur3_gym.realism import Realism, perturbed_table
 from ur3_gym.robots import DH_BASE_IN_BASE_LINK, ROBOTS, UR3_SPEC
-from ur3_gym.sim import BulletSim
-from ur3_gym.urdf import build_urdf
+from ur3_gym.robots.urdf import build_urdf
+from ur3_gym.sim.bullet import BulletSim
 
 G = 9.81  # BulletWorld's gravity [m/s^2]
 HOME = UR3_SPEC.home_q_array  # shoulder lifted, elbow up, tool pointing down (wrist 3's axis vertical)

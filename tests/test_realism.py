@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 import ur3_gym  # noqa: F401
 from ur3_gym import kinematics as kin
-from ur3_gym.observation import obs_slice
+from ur3_gym.env.observation import obs_slice
 from ur3_gym.realism import PRESETS, CommandPipeline, Realism, parse_realism, resolve_realism
 from ur3_gym.robots import get_robot
 

@@ -8,9 +8,16 @@ import pytest
 import yaml
 
 import ur3_gym  # noqa: F401
-from ur3_gym.algorithms import saved_residual
 from ur3_gym.evaluation import evaluate, make_policy, parse_policy_spec
-from ur3_gym.residual import ResidualActionWrapper, ResidualPolicy, ResidualSpec, base_actions, combine, make_base
+from ur3_gym.policies.algorithms import saved_residual
+from ur3_gym.policies.residual import (
+    ResidualActionWrapper,
+    ResidualPolicy,
+    ResidualSpec,
+    base_actions,
+    combine,
+    make_base,
+)
 from ur3_gym.robots import ROBOTS, UR3_SPEC
 from ur3_gym.training import make_training_vec_env, train
 
@@ -198,7 +205,7 @@ def test_randomized_training_selects_on_the_validation_suite(sim, tiny_config, t
 def test_zeroed_action_head_acts_zero(algo):
     from stable_baselines3.common.env_util import make_vec_env
 
-    from ur3_gym.algorithms import algorithm_class
+    from ur3_gym.policies.algorithms import algorithm_class
     from ur3_gym.training.run import zero_action_head
 
     venv = make_vec_env(ENV, n_envs=1, env_kwargs=SHORT)

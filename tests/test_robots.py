@@ -11,8 +11,10 @@ import pybullet
 import pytest
 
 from ur3_gym import kinematics as kin
-from ur3_gym.robots import _ROS_INERTIALS, ROBOTS, UR3_SPEC, RobotSpec, get_robot
-from ur3_gym.sim import BulletSim, KinematicSim
+from ur3_gym.robots import ROBOTS, UR3_SPEC, RobotSpec, get_robot
+from ur3_gym.robots.specs import _ROS_INERTIALS
+from ur3_gym.sim.bullet import BulletSim
+from ur3_gym.sim.kinematic import KinematicSim
 
 DEG = math.pi / 180
 MODELS = ["ur3", "ur3e", "ur5", "ur5e", "ur10", "ur10e", "ur16e"]

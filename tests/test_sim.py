@@ -18,8 +18,10 @@ import pytest
 
 from ur3_gym import kinematics as kin
 from ur3_gym.robots import DH_BASE_IN_BASE_LINK, ROBOTS, UR3_SPEC
-from ur3_gym.sim import UR3_URDF, BulletSim, KinematicSim, make_sim
-from ur3_gym.urdf import ASSETS_DIR, build_urdf
+from ur3_gym.robots.urdf import ASSETS_DIR, build_urdf
+from ur3_gym.sim import UR3_URDF, make_sim
+from ur3_gym.sim.bullet import BulletSim
+from ur3_gym.sim.kinematic import KinematicSim
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 DEG = math.pi / 180
@@ -48,7 +50,7 @@ def _assert_same_urdf(shipped: str, generated: str) -> None:
     The generator writes numbers to 17 digits from sines and products that another numpy build may round in the
     last bit, so the shipped files are compared to a tolerance, not byte for byte.
     """
-    hint = "regenerate: python -m ur3_gym.urdf"
+    hint = "regenerate: python -m ur3_gym.robots.urdf"
     assert _NUMBER.sub("#", shipped) == _NUMBER.sub("#", generated), hint
     a = np.array([float(x) for x in _NUMBER.findall(shipped)])
     b = np.array([float(x) for x in _NUMBER.findall(generated)])
@@ -214,7 +216,7 @@ def test_wheel_carries_the_urdf(tmp_path):
         capture_output=True,
     )
     script = (
-        "import ur3_gym, ur3_gym.sim as s, ur3_gym.kinematics as k, ur3_gym.robots as r, pathlib, sys; "
+        "import ur3_gym, ur3_gym.sim.bullet as s, ur3_gym.kinematics as k, ur3_gym.robots as r, pathlib, sys; "
         "assert pathlib.Path(ur3_gym.__file__).is_relative_to(pathlib.Path(sys.argv[1])), ur3_gym.__file__; "
         "assert pathlib.Path(k.__file__).is_relative_to(pathlib.Path(sys.argv[1])), k.__file__; "
         "sims = [s.BulletSim(spec) for spec in r.ROBOTS.values()]; [sim.reset([0]*6) for sim in sims]; "

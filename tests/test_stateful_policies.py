@@ -12,10 +12,10 @@ import pytest
 
 import ur3_gym  # noqa: F401
 from ur3_gym import controllers
-from ur3_gym.imitation import StudentPolicy, make_student
-from ur3_gym.observation import episode_starts, obs_slice
-from ur3_gym.teachers import ExpertPolicy, make_expert
-from ur3_gym.training.transforms import PolicyIO, TrainedPolicy, feature_vector
+from ur3_gym.env.observation import episode_starts, obs_slice
+from ur3_gym.imitation.teachers import ExpertPolicy, make_expert
+from ur3_gym.policies.io import PolicyIO, TrainedPolicy, feature_vector
+from ur3_gym.policies.students import StudentPolicy, make_student
 
 ENV = "UR3CircleTracking-v0"
 REALISTIC = {"sim": "kinematic", "randomize": True, "realism": "typical", "duration": 1.0}

@@ -7,7 +7,7 @@ import pathlib
 import pytest
 import yaml
 
-from ur3_gym.algorithms import saved_residual
+from ur3_gym.policies.algorithms import saved_residual
 from ur3_gym.training.sweep import grid
 
 REPO = pathlib.Path(__file__).resolve().parent.parent

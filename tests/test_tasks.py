@@ -9,9 +9,9 @@ import pytest
 
 import ur3_gym
 from ur3_gym import kinematics as kin
-from ur3_gym import trajectories as traj
 from ur3_gym.robots import ROBOTS, UR3_SPEC
 from ur3_gym.tasks import TASKS, get_task
+from ur3_gym.tasks import references as traj
 from ur3_gym.tasks.base import reach_scale, speed_scale
 from ur3_gym.tasks.figure_eight import FigureEightReference
 

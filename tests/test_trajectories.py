@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from ur3_gym import kinematics as kin
-from ur3_gym import trajectories as traj
 from ur3_gym.robots import UR3_SPEC
 from ur3_gym.tasks import TASKS
+from ur3_gym.tasks import references as traj
 from ur3_gym.tasks.figure_eight import FigureEightReference
 
 
@@ -194,7 +194,7 @@ def test_poses_of_a_batch_are_each_references_poses_bit_for_bit():
 
 
 def test_tabulated_batch_is_each_references_table_bit_for_bit():
-    from ur3_gym import tracking
+    from ur3_gym.env import laws as tracking
 
     refs = _candidates(15)
     for group in (refs, [r for r in refs if r.holds_orientation]):  # the held-orientation shortcut and not

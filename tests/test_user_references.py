@@ -9,8 +9,8 @@ import pytest
 import ur3_gym  # noqa: F401  (registers the ids)
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import AnalyticIK
-from ur3_gym.observation import obs_slice
-from ur3_gym.trajectories import TOOL_DOWN
+from ur3_gym.env.observation import obs_slice
+from ur3_gym.tasks.references import TOOL_DOWN
 
 
 def helix(t: float) -> np.ndarray:

@@ -6,8 +6,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import ur3_gym
-from ur3_gym.core import INFO_KEYS
-from ur3_gym.observation import obs_slice
+from ur3_gym.env.core import INFO_KEYS
+from ur3_gym.env.observation import obs_slice
 from ur3_gym.robots import ROBOTS
 
 N = 4
@@ -178,7 +178,7 @@ def test_render_gives_a_frame_per_env():
 
 
 def test_sb3_adapter_episode_infos():
-    from ur3_gym.sb3 import make_sb3_vec_env
+    from ur3_gym.env.sb3_vec_env import make_sb3_vec_env
 
     vec = make_sb3_vec_env("UR3LineTracking-v0", 3, seed=1, stagger=False, duration=0.2)
     try:
@@ -226,7 +226,7 @@ def _fixed_reference_rms(model, **env_kwargs) -> float:
 def test_sb3_ppo_learns_on_the_native_vector_env():
     from stable_baselines3 import PPO
 
-    from ur3_gym.sb3 import make_sb3_vec_env
+    from ur3_gym.env.sb3_vec_env import make_sb3_vec_env
 
     # A short but real PPO run (30 k steps, ~3 s) on 64 native envs of the fixed circle, 1 s episodes.
     vec = make_sb3_vec_env("UR3CircleTracking-v0", 64, seed=0, duration=1.0)
@@ -263,7 +263,7 @@ def test_first_episode_steps_staggers_the_envs():
 
 
 def test_sb3_adapter_staggers_first_episodes_reproducibly():
-    from ur3_gym.sb3 import make_sb3_vec_env
+    from ur3_gym.env.sb3_vec_env import make_sb3_vec_env
 
     lengths = []
     for _ in range(2):

@@ -18,8 +18,8 @@ for _task in TASKS.values():
     if _task.env_id not in gym.registry:
         gym.register(
             id=_task.env_id,
-            entry_point=f"ur3_gym.envs:UR3{_task.env_name}TrackingEnv",
-            vector_entry_point=f"ur3_gym.vector:UR3{_task.env_name}TrackingVectorEnv",
+            entry_point=f"ur3_gym.env.single:UR3{_task.env_name}TrackingEnv",
+            vector_entry_point=f"ur3_gym.env.vector:UR3{_task.env_name}TrackingVectorEnv",
         )
 
 ENV_IDS = tuple(task.env_id for task in TASKS.values())

@@ -10,7 +10,7 @@
 
 The checks of names that library code shares (``did_you_mean``, ``check_env_id``, ``check_env_kwargs``,
 ``resolved_env_kwargs``, ``resolve_sim``, ...) live in ``ur3_gym.names`` and PyBullet's quiet import in
-``ur3_gym.quiet``; both are re-exported here.
+``ur3_gym.sim.quiet``; both are re-exported here.
 """
 
 from __future__ import annotations
@@ -26,20 +26,20 @@ import types
 import typing
 from collections.abc import Callable, Sequence
 
-# Re-exported: the names' checks live in ur3_gym.names and PyBullet's quiet import in ur3_gym.quiet, so that
+# Re-exported: the names' checks live in ur3_gym.names and PyBullet's quiet import in ur3_gym.sim.quiet, so that
 # library modules get them without importing this command-line module.
 from ur3_gym.names import (
     SIMS,
-    _parameters_of,
-    _unknown_kwarg,
     check_env_id,
     check_env_kwargs,
     did_you_mean,
     env_parameters,
+    parameters_of,
     resolve_sim,
     resolved_env_kwargs,
+    unknown_kwarg_error,
 )
-from ur3_gym.quiet import import_pybullet_quietly
+from ur3_gym.sim.quiet import import_pybullet_quietly
 
 __all__ = [
     "ListAction",
@@ -152,14 +152,14 @@ def parse_env_kwargs(items: Sequence[str], env_ids: Sequence[str] | str | None =
     Raises:
         ValueError: Not ``key=value``, unknown key (with close matches) or a value not of the expected type.
     """
-    ids, params = _parameters_of(env_ids)
+    ids, params = parameters_of(env_ids)
     kwargs = {}
     for item in items:
         key, eq, text = item.partition("=")
         if not eq or not key.isidentifier():
             raise ValueError(f"--env-kwargs: expected key=value, got {item!r}")
         if key not in params:
-            raise _unknown_kwarg(key, ids, params)
+            raise unknown_kwarg_error(key, ids, params)
         annotation = params[key].annotation
         if annotation is inspect.Parameter.empty and params[key].default not in (None, inspect.Parameter.empty):
             annotation = type(params[key].default)
@@ -276,7 +276,7 @@ def quiet_native_stdout():
     PyBullet prints ``pybullet build time ...`` to fd 2 at import (``import_pybullet_quietly`` takes care of
     it, first), and its C code's messages (``b3Printf`` warnings, e.g. of a URDF) to fd 1 through C's buffered
     stdio. (The ``argv[0]=`` line that every ``BulletClient`` printed is gone at its source:
-    ``ur3_gym.bullet`` connects without an options string, in every process.) While this is active, fd 1
+    ``ur3_gym.sim.bullet`` connects without an options string, in every process.) While this is active, fd 1
     points at the null device and ``sys.stdout`` writes to a duplicate of the original fd 1, so the command's
     own output is intact; subprocesses (SubprocVecEnv workers) inherit the null fd 1. C's buffers are flushed
     into the null device before fd 1 is restored.

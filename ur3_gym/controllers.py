@@ -1,6 +1,6 @@
 """Classical controllers of the UR3 kinematics report, as policies with SB3's ``predict``, and their registry.
 
-They read only the observation (``ur3_gym.observation``) and the robot model, and emit actions in the
+They read only the observation (``ur3_gym.env.observation``) and the robot model, and emit actions in the
 environments' action space: joint velocities normalised by the speed limits and clipped to [-1, 1], so they
 meet the same limits as a learned agent. Code that evaluates an SB3 model evaluates them unchanged.
 
@@ -44,8 +44,8 @@ from typing import NamedTuple
 import numpy as np
 
 from ur3_gym import kinematics as kin
+from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice, obs_span, preview_steps_of
 from ur3_gym.names import did_you_mean
-from ur3_gym.observation import OBS_SIZE, episode_starts, obs_slice, obs_span, preview_steps_of
 from ur3_gym.robots import UR3_SPEC, RobotSpec, resolve_robot
 
 __all__ = [

@@ -71,7 +71,7 @@ def env_parameters(env_id: str) -> dict[str, inspect.Parameter]:
     return params
 
 
-def _parameters_of(env_ids: Sequence[str] | str | None) -> tuple[list[str], dict[str, inspect.Parameter]]:
+def parameters_of(env_ids: Sequence[str] | str | None) -> tuple[list[str], dict[str, inspect.Parameter]]:
     """The ids asked for (default every id of ``ur3_gym.ENV_IDS``) and the union of their parameters."""
     ids = [env_ids] if isinstance(env_ids, str) else list(env_ids or ur3_gym.ENV_IDS)
     params: dict[str, inspect.Parameter] = {}
@@ -80,7 +80,7 @@ def _parameters_of(env_ids: Sequence[str] | str | None) -> tuple[list[str], dict
     return ids, params
 
 
-def _unknown_kwarg(name: str, ids: list[str], params: dict) -> ValueError:
+def unknown_kwarg_error(name: str, ids: list[str], params: dict) -> ValueError:
     """The error for a keyword argument ``name`` that none of the envs ``ids`` takes, with its close matches."""
     where = ids[0] if len(ids) == 1 else ", ".join(ids)
     return ValueError(
@@ -90,10 +90,10 @@ def _unknown_kwarg(name: str, ids: list[str], params: dict) -> ValueError:
 
 def check_env_kwargs(env_ids: Sequence[str] | str, kwargs: dict) -> None:
     """Raise ValueError, with the close matches, for a key of ``kwargs`` that no env in ``env_ids`` takes."""
-    ids, params = _parameters_of(env_ids)
+    ids, params = parameters_of(env_ids)
     for key in kwargs:
         if key not in params:
-            raise _unknown_kwarg(key, ids, params)
+            raise unknown_kwarg_error(key, ids, params)
 
 
 def resolved_env_kwargs(env_id: str, kwargs: dict) -> dict:

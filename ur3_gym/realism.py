@@ -135,7 +135,7 @@ class Realism:
             against each joint's commanded speed, at every physics step, which the velocity motor overcomes
             within its effort (its torque grows by it; at its effort bound the joint gains speed at
             ``effort - friction``). Less than every joint's effort (12 Nm at the UR3's wrists).
-            ``ur3_gym.bullet`` says why this form.
+            ``ur3_gym.sim.bullet`` says why this form.
         joint_damping: Viscous damping of each joint [Nm s/rad]; 0 for none (PyBullet only). PyBullet's joint
             damping: ``-joint_damping * qd`` from the speed at the start of each physics step, which the
             motor overcomes within its effort (a saturated joint then settles at ``effort / joint_damping``).

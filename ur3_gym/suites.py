@@ -42,7 +42,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ur3_gym import kinematics as kin
-from ur3_gym.envs import episode_steps
+from ur3_gym.env.single import episode_steps
 from ur3_gym.robots import RobotSpec, get_robot
 from ur3_gym.tasks import TASKS
 

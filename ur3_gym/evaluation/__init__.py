@@ -32,7 +32,10 @@ writing), ``runner`` (``evaluate``), ``cli`` (``main``).
 
 from ur3_gym.cliutil import check_env_id, did_you_mean, parse_env_kwargs
 from ur3_gym.evaluation.cli import build_parser, load_reference, main
-from ur3_gym.evaluation.policies import (
+from ur3_gym.evaluation.reports import markdown_table
+from ur3_gym.evaluation.runner import DEFAULT_SIMS, check_reference, evaluate, versions
+from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
+from ur3_gym.policies.specs import (
     BUILTIN_POLICIES,
     DEFAULT_POLICIES,
     SB3_ALGORITHMS,
@@ -40,9 +43,6 @@ from ur3_gym.evaluation.policies import (
     make_policy,
     parse_policy_spec,
 )
-from ur3_gym.evaluation.reports import markdown_table
-from ur3_gym.evaluation.rollout import aggregate, episode_metrics, run_episode
-from ur3_gym.evaluation.runner import DEFAULT_SIMS, check_reference, evaluate, versions
 
 __all__ = [
     "BUILTIN_POLICIES",

@@ -7,7 +7,7 @@ scores each one as the per-episode path does. Env i is reset with the i-th seed 
 a realism draw is the same as for a single env seeded so.
 
 The batch gives the per-episode path's episodes to rounding: the vector env follows the single env to about
-1e-15 (``ur3_gym.vector``), the batched laws the single-observation ones likewise, and the SB3 networks act on a
+1e-15 (``ur3_gym.env.vector``), the batched laws the single-observation ones likewise, and the SB3 networks act on a
 batch row by row exactly as on one observation (``row_exact``), so no float32 rounding of a batched matrix
 product drives the episodes apart (``tests/test_batched_evaluation.py`` compares every record).
 """
@@ -23,7 +23,7 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import AnalyticIK, Controller, check_robot, is_stateless
-from ur3_gym.observation import obs_slice
+from ur3_gym.env.observation import obs_slice
 
 __all__ = ["batch_actions", "make_batch_env", "row_exact", "run_batch", "run_policies"]
 
@@ -132,7 +132,7 @@ def batch_actions(policy, obs: np.ndarray, episode_start: np.ndarray) -> np.ndar
     Jacobians and solves), the analytic IK through one batched ``ik_closest``, stateful controllers and SB3
     models (pure or residual) through their own batched ``predict``, the networks row by row (``row_exact``).
     """
-    from ur3_gym.residual import base_actions
+    from ur3_gym.policies.residual import base_actions
 
     if isinstance(policy, Controller) and is_stateless(policy):
         if isinstance(policy, AnalyticIK):

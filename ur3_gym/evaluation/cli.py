@@ -9,7 +9,6 @@ import stat
 import numpy as np
 
 import ur3_gym
-from ur3_gym.algorithms import MODEL_ALGORITHMS
 from ur3_gym.cliutil import (
     SIMS,
     ArgumentParser,
@@ -23,9 +22,10 @@ from ur3_gym.cliutil import (
 )
 from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.evaluation.parallel import default_workers
-from ur3_gym.evaluation.policies import DEFAULT_POLICIES
 from ur3_gym.evaluation.reports import markdown_table
 from ur3_gym.evaluation.runner import check_reference, evaluate
+from ur3_gym.policies.algorithms import MODEL_ALGORITHMS
+from ur3_gym.policies.specs import DEFAULT_POLICIES
 from ur3_gym.suites import SUITE_SIZE, SUITES
 
 __all__ = ["build_parser", "load_reference", "main"]

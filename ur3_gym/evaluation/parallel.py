@@ -18,8 +18,8 @@ import multiprocessing
 import os
 import sys
 
-from ur3_gym.evaluation.policies import PolicySpec, make_policy
-from ur3_gym.evaluation.rollout import run_episode
+from ur3_gym.policies.rollout import run_episode
+from ur3_gym.policies.specs import PolicySpec, make_policy
 
 __all__ = ["collect", "default_workers", "episode_pool", "submit_episodes"]
 

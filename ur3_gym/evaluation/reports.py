@@ -487,7 +487,7 @@ def write_suite_plots(
 
 def _stored_spec(text: str):
     """The spec of a stored report's policy, its model file not needed (nor checked): for names and slugs."""
-    from ur3_gym.evaluation.policies import SB3_ALGORITHMS, PolicySpec
+    from ur3_gym.policies.specs import SB3_ALGORITHMS, PolicySpec
 
     name, _, rest = text.partition(":")
     return PolicySpec(text, name, {}, pathlib.Path(rest)) if name in SB3_ALGORITHMS else PolicySpec(text, name, {})

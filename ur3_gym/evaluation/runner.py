@@ -30,13 +30,6 @@ import ur3_gym
 from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
 from ur3_gym.evaluation.batched import make_batch_env, run_policies
 from ur3_gym.evaluation.parallel import collect, default_workers, episode_pool, submit_episodes
-from ur3_gym.evaluation.policies import (
-    DEFAULT_POLICIES,
-    PolicySpec,
-    make_policy,
-    parse_policy_spec,
-    policy_env_kwargs,
-)
 from ur3_gym.evaluation.reports import (
     check_out,
     format_number,
@@ -46,8 +39,15 @@ from ur3_gym.evaluation.reports import (
     write_report,
     write_suite_plots,
 )
-from ur3_gym.evaluation.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.evaluation.stats import suite_statistics
+from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
+from ur3_gym.policies.specs import (
+    DEFAULT_POLICIES,
+    PolicySpec,
+    make_policy,
+    parse_policy_spec,
+    policy_env_kwargs,
+)
 from ur3_gym.suites import SUITE_SIZE, SUITE_VERSION, check_suite_name, suite_for_env
 
 __all__ = ["DEFAULT_SIMS", "evaluate", "versions", "check_reference", "run_task"]

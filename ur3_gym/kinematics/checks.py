@@ -13,7 +13,7 @@ _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 _SHOWN = 3  # offending batch entries named in a message; the rest are only counted
 
 
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+def cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Cross product over the last axis; np.cross costs ~15 us per call, this ~3 us."""
     return np.stack(
         [
@@ -110,7 +110,7 @@ def _rigid_batch(T: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-entry orthonormality, determinant and last-row deviations of a batch of poses."""
     R = T[..., :3, :3]
     ortho = np.abs(np.swapaxes(R, -1, -2) @ R - _EYE3).max(axis=(-1, -2))
-    det = np.sum(R[..., :, 0] * _cross(R[..., :, 1], R[..., :, 2]), axis=-1)
+    det = np.sum(R[..., :, 0] * cross_rows(R[..., :, 1], R[..., :, 2]), axis=-1)
     bottom = np.abs(T[..., 3, :] - _LAST_ROW).max(axis=-1)
     return ortho, det, bottom
 
@@ -154,7 +154,7 @@ def check_transform(T, name: str = "T", tol: float = 1e-6) -> np.ndarray:
     return T
 
 
-def _check_rotation(R, name: str = "R") -> np.ndarray:
+def check_rotation(R, name: str = "R") -> np.ndarray:
     R = np.asarray(R, dtype=float)
     if R.ndim < 2 or R.shape[-2:] != (3, 3):
         raise ValueError(f"{name}: expected a rotation of shape (3, 3) or (N, 3, 3), got shape {R.shape}")
@@ -166,7 +166,7 @@ def _check_rotation(R, name: str = "R") -> np.ndarray:
     return R
 
 
-def _check_quaternion(Q, name: str = "quaternion") -> np.ndarray:
+def check_quaternion(Q, name: str = "quaternion") -> np.ndarray:
     Q = np.asarray(Q, dtype=float)
     if Q.ndim < 1 or Q.shape[-1] != 4:
         raise ValueError(f"{name}: expected (w, x, y, z) of shape (4,) or (N, 4), got shape {Q.shape}")

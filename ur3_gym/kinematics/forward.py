@@ -12,7 +12,7 @@ import numpy as np
 
 from ur3_gym.kinematics.checks import check_joints
 from ur3_gym.kinematics.dh import UR3, DHTable
-from ur3_gym.kinematics.rotations import _quaternion_from_rows
+from ur3_gym.kinematics.rotations import quaternion_from_rows
 
 __all__ = ["frames", "fk", "fk_tables", "jacobian", "fk_and_jacobian", "manipulability", "fk_with_quaternion"]
 
@@ -191,7 +191,7 @@ def fk_with_quaternion(q, dh: DHTable = UR3) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"q: expected a single configuration of shape (6,), got shape {q.shape}")
     frame = _chain(q, dh)[6]
     X, Y, Z, _ = frame
-    return _matrix(frame, None), np.array(_quaternion_from_rows([[X[r], Y[r], Z[r]] for r in range(3)]))
+    return _matrix(frame, None), np.array(quaternion_from_rows([[X[r], Y[r], Z[r]] for r in range(3)]))
 
 
 def fk_tables(q, d, a, alpha, offset) -> np.ndarray:

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ur3_gym.kinematics.checks import _check_quaternion, _check_rotation, _cross
+from ur3_gym.kinematics.checks import check_quaternion, check_rotation, cross_rows
 
 __all__ = [
     "wrap_angle",
@@ -57,7 +57,7 @@ def rpy_zyx_from_rotation(R) -> np.ndarray:
     Returns:
         ``[phi, theta, psi]`` [rad], (3,) or (N, 3).
     """
-    R = _check_rotation(R)
+    R = check_rotation(R)
     phi = np.arctan2(R[..., 1, 0], R[..., 0, 0])
     theta = np.arctan2(-R[..., 2, 0], np.hypot(R[..., 2, 1], R[..., 2, 2]))
     psi = np.arctan2(R[..., 2, 1], R[..., 2, 2])
@@ -104,9 +104,9 @@ def quaternion_from_rotation(R) -> np.ndarray:
     Returns:
         Quaternion, (4,) or (N, 4).
     """
-    R = _check_rotation(R)
+    R = check_rotation(R)
     if R.ndim == 2:
-        return np.array(_quaternion_from_rows(R.tolist()))
+        return np.array(quaternion_from_rows(R.tolist()))
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     t = np.stack([m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22], axis=-1)
     k = np.argmax(t, axis=-1)
@@ -127,7 +127,7 @@ def quaternion_from_rotation(R) -> np.ndarray:
     return np.where(Q[..., :1] < 0.0, -Q, Q)
 
 
-def _quaternion_from_rows(rows: list[list[float]]) -> tuple[float, float, float, float]:
+def quaternion_from_rows(rows: list[list[float]]) -> tuple[float, float, float, float]:
     """Shepperd's method on Python floats: the single-rotation path, ~10x cheaper than numpy."""
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = (r[:3] for r in rows[:3])
     t = (m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22)
@@ -155,7 +155,7 @@ def rotation_from_quaternion(Q) -> np.ndarray:
     Returns:
         Rotation matrix, (3, 3) or (N, 3, 3).
     """
-    Q = _check_quaternion(Q)
+    Q = check_quaternion(Q)
     Q = Q / np.linalg.norm(Q, axis=-1, keepdims=True)
     w, x, y, z = Q[..., 0], Q[..., 1], Q[..., 2], Q[..., 3]
     R = np.empty((*Q.shape[:-1], 3, 3))
@@ -187,13 +187,13 @@ def quaternion_error(Q_desired, Q_actual) -> np.ndarray:
     Returns:
         The error vector, (3,) or (N, 3).
     """
-    Qd = _check_quaternion(Q_desired, "Q_desired")
-    Qe = _check_quaternion(Q_actual, "Q_actual")
+    Qd = check_quaternion(Q_desired, "Q_desired")
+    Qe = check_quaternion(Q_actual, "Q_actual")
     if Qd.ndim == 1 and Qe.ndim == 1:
         return np.array(_quaternion_error_floats(Qd.tolist(), Qe.tolist()))
     eta_d, eps_d = Qd[..., :1], Qd[..., 1:]
     eta_e, eps_e = Qe[..., :1], Qe[..., 1:]
-    err = eta_e * eps_d - eta_d * eps_e - _cross(eps_d, eps_e)
+    err = eta_e * eps_d - eta_d * eps_e - cross_rows(eps_d, eps_e)
     eta = eta_d * eta_e + np.sum(eps_d * eps_e, axis=-1, keepdims=True)  # scalar part of Q_d * Q_e^-1
     return np.where(eta < 0.0, -err, err)
 
@@ -220,8 +220,8 @@ def orientation_error_angle(R_desired, R_actual) -> np.ndarray | float:
     Returns:
         The angle [rad], a float or (N,).
     """
-    Rd = _check_rotation(R_desired, "R_desired")
-    Ra = _check_rotation(R_actual, "R_actual")
+    Rd = check_rotation(R_desired, "R_desired")
+    Ra = check_rotation(R_actual, "R_actual")
     R = Rd @ np.swapaxes(Ra, -1, -2)
     # atan2 of |axis * sin| and (trace - 1) / 2 is accurate near 0 and pi, unlike arccos.
     s = 0.5 * np.linalg.norm(

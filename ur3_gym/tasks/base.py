@@ -15,8 +15,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from ur3_gym import trajectories as traj
 from ur3_gym.robots import UR3_SPEC, RobotSpec
+from ur3_gym.tasks import references as traj
 
 __all__ = ["Task", "reach_scale", "speed_scale", "scale_point", "random_point", "random_tool_orientation"]
 
@@ -109,7 +109,7 @@ class Task(abc.ABC):
         Args:
             robot: Robot model; positions scale with its reach.
             duration: Length [s].
-            timing: Timing law, a key of ``ur3_gym.trajectories.TIMING_LAWS``.
+            timing: Timing law, a key of ``ur3_gym.tasks.references.TIMING_LAWS``.
 
         Returns:
             The reference (checked against the robot's workspace).
@@ -119,7 +119,7 @@ class Task(abc.ABC):
     def random_candidate(self, rng: np.random.Generator, robot: RobotSpec, duration: float, timing: str):
         """One draw of the training distribution from ``rng``, which may leave ``robot.workspace``.
 
-        Called inside ``ur3_gym.trajectories.deferred_workspace_checks``: the reference's constructor validates
+        Called inside ``ur3_gym.tasks.references.deferred_workspace_checks``: the reference's constructor validates
         its arguments but leaves the workspace check to the caller (``random_reference`` and
         ``random_references`` redraw until it passes). Every draw from ``rng`` must happen here, so that a
         candidate is a function of the generator's state alone.

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from ur3_gym import trajectories as traj
 from ur3_gym.robots import RobotSpec
+from ur3_gym.tasks import references as traj
 from ur3_gym.tasks.base import Task, random_point, random_tool_orientation, reach_scale, scale_point
 
 __all__ = ["CircleTask", "BENCHMARK_CIRCLE"]

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ur3_gym import kinematics as kin
-from ur3_gym import trajectories as traj
 from ur3_gym.robots import UR3_SPEC, RobotSpec
+from ur3_gym.tasks import references as traj
 from ur3_gym.tasks.base import Task, random_point, random_tool_orientation, reach_scale, scale_point
 
 __all__ = ["FigureEightReference", "FigureEightTask", "BENCHMARK_FIGURE_EIGHT"]

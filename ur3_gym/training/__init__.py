@@ -36,7 +36,7 @@ try:
 except ImportError as err:  # pragma: no cover - depends on the install
     raise ImportError('training needs stable-baselines3 and torch: pip install "ur3-gym[train]"') from err
 
-from ur3_gym.algorithms import ALGORITHMS
+from ur3_gym.policies.algorithms import ALGORITHMS
 from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics
 from ur3_gym.training.cli import build_parser, evaluate_command, main
 from ur3_gym.training.config import check_config, load_config, read_config

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
-from ur3_gym.evaluation import episode_metrics, run_episode
+from ur3_gym.policies.rollout import episode_metrics, run_episode
 from ur3_gym.suites import suite_for_env
 
 __all__ = [

@@ -10,7 +10,6 @@ import sys
 import threading
 
 import ur3_gym
-from ur3_gym.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
 from ur3_gym.cliutil import (
     SIMS,
     ArgumentParser,
@@ -25,11 +24,12 @@ from ur3_gym.cliutil import (
     run_command,
 )
 from ur3_gym.controllers import controller_spec_forms
-from ur3_gym.imitation import ACTIVATIONS
-from ur3_gym.teachers import PRIVILEGED_TEACHERS
+from ur3_gym.imitation.teachers import PRIVILEGED_TEACHERS
+from ur3_gym.policies.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
+from ur3_gym.policies.students import ACTIVATIONS
 from ur3_gym.training.config import parse_overrides
-from ur3_gym.training.imitation import ImitationSettings, run_imitation
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
+from ur3_gym.training.students import ImitationSettings, run_imitation
 from ur3_gym.training.vec import VEC_KINDS
 
 __all__ = ["FLAG_FAMILIES", "build_parser", "check_flags", "evaluate_command", "main"]
@@ -85,8 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed; negative draws one and prints it")
     p.add_argument("--n-envs", type=positive_int, default=None, help="parallel environments (default: the config's)")
     p.add_argument("--vec", choices=VEC_KINDS, default=None,
-                   help="how the environments are vectorised: native (ur3_gym.vector's batched env, the default for "
-                   "the kinematic backend, with the config's large-batch 'native' settings), subproc (one process "
+                   help="how the environments are vectorised: native (ur3_gym.env.vector's batched env, the default "
+                   "for the kinematic backend, with the config's large-batch 'native' settings), subproc (one process "
                    "each, the default for PyBullet) or dummy (one process)")  # fmt: skip
     p.add_argument("--residual", default=None, metavar="SPEC",
                    help="train a residual agent on this built-in controller (one of "
@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def add_imitation_arguments(parser) -> None:
     """The imitation flags of ``train.py`` (used with ``--algo bc`` or ``--algo dagger``)."""
-    g = parser.add_argument_group("imitation (--algo bc, --algo dagger; ur3_gym.imitation)")
+    g = parser.add_argument_group("imitation (--algo bc, --algo dagger; ur3_gym.imitation.learners)")
     d = ImitationSettings()
     g.add_argument("--expert", default=None, metavar="SPEC",
                    help=f"the labeller: a built-in controller ({', '.join(controller_spec_forms())}; arguments "
@@ -226,7 +226,7 @@ def _run(argv: list[str] | None) -> int:
                   "overwrite": args.overwrite, "variant": args.variant,
                   "overrides": parse_overrides(args.hp)}  # fmt: skip
     try:
-        if kwargs["algo"] in IMITATION_ALGORITHMS:  # a student: ur3_gym.training.imitation's run
+        if kwargs["algo"] in IMITATION_ALGORITHMS:  # a student: ur3_gym.training.students's run
             final = run_imitation(args, kwargs["env_kwargs"], kwargs["seed"], out, command)
             print(f"saved {final}; evaluate with: "
                   f"{evaluate_command(args.algo, args.env, kwargs['env_kwargs'], final, out)}")  # fmt: skip

@@ -27,10 +27,10 @@ import gymnasium as gym
 import yaml
 
 import ur3_gym
-from ur3_gym.algorithms import ALGORITHMS, algorithm_class
 from ur3_gym.names import did_you_mean
+from ur3_gym.policies.algorithms import ALGORITHMS, algorithm_class
+from ur3_gym.policies.io import PolicyIO, RewardSpec
 from ur3_gym.training.schedules import is_schedule_text, parse_schedule
-from ur3_gym.training.transforms import PolicyIO, RewardSpec
 
 __all__ = ["ACTIVATIONS", "NATIVE_KEY", "RUN_KEYS", "SELECTIONS", "VARIANTS_KEY", "apply_overrides", "check_config",
            "load_config", "parse_overrides", "read_config"]  # fmt: skip
@@ -79,7 +79,7 @@ RUN_KEYS: dict[str, tuple[object, object]] = {
     "checkpoint_freq": (int, "positive"),
     "keep_checkpoints": (int, "positive"),
     "validation_size": (int, "positive"),
-    # Issue 18's training settings, all off by default (the transforms: ur3_gym.training.transforms).
+    # Issue 18's training settings, all off by default (the transforms: ur3_gym.policies.io).
     "action_scale": (float | list[float] | None, _check_with(lambda v: PolicyIO(action_scale=v))),
     "log_std_max": (float | list[float], lambda where, v: _cap_pair(where, v)),
     "training_reward": (dict, _check_with(RewardSpec.from_config)),

@@ -7,13 +7,13 @@ import numpy as np
 import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from ur3_gym.observation import preview_steps_of, training_scale
+from ur3_gym.env.observation import preview_steps_of, training_scale
 
 __all__ = ["TrackingFeatures"]
 
 
 class TrackingFeatures(BaseFeaturesExtractor):
-    """Divides each observation field by its typical magnitude (``ur3_gym.observation.training_scale``).
+    """Divides each observation field by its typical magnitude (``ur3_gym.env.observation.training_scale``).
 
     Fixed scales (not running statistics), so that millimetre errors and radian joints reach the network at
     similar sizes and a saved model is self-contained: the scale is a buffer of the saved state.

@@ -26,17 +26,18 @@ from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 from stable_baselines3.common.vec_env import VecNormalize
 
 import ur3_gym
-from ur3_gym.algorithms import (
-    _read_data,
+from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs
+from ur3_gym.policies.algorithms import (
     algorithm_class,
     check_algorithm,
+    read_model_data,
     saved_algorithm,
     saved_attribute,
     saved_residual,
 )
-from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs
-from ur3_gym.quiet import import_pybullet_quietly
-from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
+from ur3_gym.policies.io import IO_ATTRIBUTE, PolicyIO, RewardSpec, TrainedPolicy
+from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
+from ur3_gym.sim.quiet import import_pybullet_quietly
 from ur3_gym.training.callbacks import (
     FixedReferenceEval,
     LogStdCap,
@@ -49,7 +50,6 @@ from ur3_gym.training.callbacks import (
 from ur3_gym.training.config import RUN_KEYS, apply_overrides, load_config
 from ur3_gym.training.features import TrackingFeatures
 from ur3_gym.training.schedules import parse_schedules
-from ur3_gym.training.transforms import IO_ATTRIBUTE, PolicyIO, RewardSpec, TrainedPolicy
 from ur3_gym.training.vec import check_vec, default_vec, make_training_vec_env
 
 __all__ = [
@@ -96,7 +96,7 @@ def saved_timesteps(path: str | pathlib.Path) -> int:
     Raises:
         ValueError: The file is not a stable-baselines3 model.
     """
-    return int(_read_data(pathlib.Path(path)).get("num_timesteps", 0))
+    return int(read_model_data(pathlib.Path(path)).get("num_timesteps", 0))
 
 
 def latest_checkpoint(path: str | pathlib.Path) -> pathlib.Path:
@@ -131,7 +131,7 @@ def run_folder_for_resume(resume: str | pathlib.Path) -> pathlib.Path:
     return path.parent.parent if path.parent.name == "checkpoints" else path.parent
 
 
-def _prepare_run_dir(out: pathlib.Path, overwrite: bool) -> None:
+def prepare_run_dir(out: pathlib.Path, overwrite: bool) -> None:
     """Refuse to mix two runs in one folder: ``out`` must be new or empty, or an earlier run to replace."""
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {str(out)!r}: exists and is not a folder")
@@ -147,7 +147,7 @@ def _prepare_run_dir(out: pathlib.Path, overwrite: bool) -> None:
     shutil.rmtree(out)
 
 
-def _write_status(run_dir: pathlib.Path, state: str, started: float, model=None, error: str | None = None,
+def write_status(run_dir: pathlib.Path, state: str, started: float, model=None, error: str | None = None,
                   resumed_from: dict | None = None, budget: int | None = None) -> None:  # fmt: skip
     status = {
         "state": state,  # running, finished, interrupted or failed
@@ -545,14 +545,14 @@ def train(
         vec: How the environments are vectorised (``make_training_vec_env``); None: ``default_vec`` (native
             for the kinematic backend, subprocess envs for PyBullet). "native" applies the config's
             ``native`` (large-batch) overrides.
-        residual: Train a residual agent on this built-in controller spec (``ur3_gym.residual``): the env
+        residual: Train a residual agent on this built-in controller spec (``ur3_gym.policies.residual``): the env
             receives ``clip(base + residual_scale * action, -1, 1)``. Saved in the model and config.yaml.
         residual_scale: Factor of the agent's action in a residual agent (> 0, default 0.1).
         variant: A named override set of the config entry (``variants``; ``config.load_config``).
         overrides: Hyperparameters over the config's (``train.py --hp``; ``config.parse_overrides``). On
             resume, ``variant`` and ``overrides`` must be the run's (config.yaml keeps both).
 
-    Training settings (run keys, all off by default; ``ur3_gym.training.transforms``): ``action_scale``,
+    Training settings (run keys, all off by default; ``ur3_gym.policies.io``): ``action_scale``,
     ``log_std_max`` (PPO: a cap on the exploration log-std before every rollout, a number or ``[start, end]``
     moved linearly with the progress), ``training_reward``, ``normalize_reward`` (SB3's
     ``VecNormalize(norm_obs=False, norm_reward=True)``, its statistics saved as ``vecnormalize.pkl`` and with
@@ -586,12 +586,12 @@ def train(
     torch.set_num_threads(torch_threads(vec))
     _check_env_builds(env_id, env_kwargs)
     if resume_from is None:
-        _prepare_run_dir(run_dir, overwrite)
+        prepare_run_dir(run_dir, overwrite)
 
     run_dir.mkdir(parents=True, exist_ok=True)
     started = time.time()
     resumed = {"model": str(resume_from), "timesteps": start} if resume_from is not None else None
-    _write_status(run_dir, "running", started, resumed_from=resumed, budget=budget)
+    write_status(run_dir, "running", started, resumed_from=resumed, budget=budget)
     if resume_from is not None:
         print(f"resuming {run_dir} from {resume_from} at {start} steps, to {budget}", flush=True)
     built: dict = {}  # the model, once built: its timesteps go into status.json whatever happens
@@ -606,13 +606,13 @@ def train(
         _learn(algo, env_id, env_kwargs, plan["hp"], seed, budget, plan["n_envs"], vec, run_dir, resume_from,
                progress_bar, built, spec, plan["io"])  # fmt: skip
     except KeyboardInterrupt:
-        _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)", resumed,
+        write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)", resumed,
                       budget)  # fmt: skip
         raise
     except BaseException as err:
-        _write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}", resumed, budget)
+        write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}", resumed, budget)
         raise
-    _write_status(run_dir, "finished", started, built["model"], resumed_from=resumed, budget=budget)
+    write_status(run_dir, "finished", started, built["model"], resumed_from=resumed, budget=budget)
     return run_dir / "final_model.zip"
 
 

@@ -26,9 +26,9 @@ import signal
 import sys
 from dataclasses import asdict, dataclass
 
-from ur3_gym.algorithms import check_algorithm
 from ur3_gym.names import check_env_id, check_env_kwargs
-from ur3_gym.residual import ResidualSpec
+from ur3_gym.policies.algorithms import check_algorithm
+from ur3_gym.policies.residual import ResidualSpec
 
 __all__ = ["Trial", "grid", "run_trial", "sweep", "trial_summary"]
 

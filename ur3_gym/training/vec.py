@@ -7,13 +7,10 @@ import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
+from ur3_gym.env.observation import obs_slice
+from ur3_gym.env.sb3_vec_env import make_sb3_vec_env
 from ur3_gym.names import resolved_env_kwargs
-from ur3_gym.observation import obs_slice
-from ur3_gym.quiet import import_pybullet_quietly
-from ur3_gym.residual import ResidualSpec, base_actions, combine, gate_factors, make_base
-from ur3_gym.robots import get_robot
-from ur3_gym.sb3 import make_sb3_vec_env
-from ur3_gym.training.transforms import (
+from ur3_gym.policies.io import (
     ErrorIntegral,
     PolicyIO,
     RewardSpec,
@@ -21,6 +18,9 @@ from ur3_gym.training.transforms import (
     feature_vector,
     precision_reward,
 )
+from ur3_gym.policies.residual import ResidualSpec, base_actions, combine, gate_factors, make_base
+from ur3_gym.robots import get_robot
+from ur3_gym.sim.quiet import import_pybullet_quietly
 
 __all__ = [
     "VEC_KINDS",
@@ -74,7 +74,7 @@ class _ScaleVecReward(VecEnvWrapper):
 
 
 class ResidualVecEnv(VecEnvWrapper):
-    """A VecEnv whose actions are residuals on a base controller (``ur3_gym.residual``), for any VecEnv kind.
+    """A VecEnv whose actions are residuals on a base controller (``ur3_gym.policies.residual``), for any VecEnv kind.
 
     The base controller's actions are computed from the last observations of all envs at once
     (``residual.base_actions``: batched Jacobians for the CLIK laws), and the envs receive
@@ -287,7 +287,7 @@ def make_training_vec_env(
         seed: Seed of the first environment.
         env_kwargs: ``gym.make`` keyword arguments.
         vec: "dummy" (``DummyVecEnv``: the environments stepped in turn in this process), "subproc"
-            (``SubprocVecEnv``: one process each), "native" (``ur3_gym.sb3.make_sb3_vec_env``: one batched
+            (``SubprocVecEnv``: one process each), "native" (``ur3_gym.env.sb3_vec_env.make_sb3_vec_env``: one batched
             environment of the kinematic backend, which fills ``info["episode"]`` and the tracking ``info`` keys
             itself), or None: "dummy", today's behaviour (the shipped budgets run two trainings side by side
             on 2 cores, where worker processes only add overhead).

@@ -4,7 +4,7 @@ Every transform here sits between the env and the agent, so the env's reward, sp
 benchmark's (evaluation always reports them):
 
 * **Features** (``PolicyIO.features``, the run key ``features``), computed from the env's observation
-  (``ur3_gym.observation``, 39 + 7 k entries with ``preview_steps`` = k) by ``feature_vector``:
+  (``ur3_gym.env.observation``, 39 + 7 k entries with ``preview_steps`` = k) by ``feature_vector``:
 
   - ``heading``: every Cartesian vector (positions, velocities, errors, the previewed positions) turned by
     Rz(-q1), the rotation about the base z axis by minus the first joint, and every quaternion likewise
@@ -30,7 +30,7 @@ benchmark's (evaluation always reports them):
 
 A model saves its ``PolicyIO`` (``IO_ATTRIBUTE``, in the zip's data as the residual spec is), and
 ``TrainedPolicy`` applies it around the model at evaluation: ``evaluate.py --policy ppo:PATH.zip`` needs no
-flag, and builds an env with the model's ``preview_steps`` (``ur3_gym.evaluation.policies``).
+flag, and builds an env with the model's ``preview_steps`` (``ur3_gym.policies.specs``).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ur3_gym.observation import (
+from ur3_gym.env.observation import (
     OBS_SIZE,
     PREVIEW_POSE_SIZE,
     episode_starts,

@@ -4,8 +4,8 @@
 and implements, for all N at once, what a step does: action mapping and clipping, the realism terms
 (``ur3_gym.realism``), integration (the kinematic backend here, or PyBullet's physics for N = 1),
 termination, observation, reward, success, and what a reset does (reference, start joints, draws). The single
-env (``ur3_gym.envs``) is a core of N = 1 behind Gymnasium's ``Env`` API, the native vector env
-(``ur3_gym.vector``) a core of N behind ``VectorEnv``'s: neither implements any of these behaviours itself.
+env (``ur3_gym.env.single``) is a core of N = 1 behind Gymnasium's ``Env`` API, the native vector env
+(``ur3_gym.env.vector``) a core of N behind ``VectorEnv``'s: neither implements any of these behaviours itself.
 
 For N = 1 the kinematics runs on the Python-float path of ``ur3_gym.kinematics`` (the single env's speed and
 its v0 numbers, bit for bit); a batch runs vectorised numpy. The two agree to rounding (about 1e-16 relative).
@@ -18,12 +18,12 @@ from typing import NamedTuple
 import numpy as np
 
 from ur3_gym import kinematics as kin
-from ur3_gym import tracking
-from ur3_gym import trajectories as traj
+from ur3_gym.env import laws as tracking
+from ur3_gym.env.options import EnvConfig
 from ur3_gym.kinematics.inverse import ik_closest_each
-from ur3_gym.options import EnvConfig
 from ur3_gym.realism import CommandPipeline, EpisodeDraws, draw_episode, measure_joints
 from ur3_gym.tasks import Task
+from ur3_gym.tasks import references as traj
 
 __all__ = ["INFO_KEYS", "TableBank", "TrackingCore", "episode_steps"]
 
@@ -457,7 +457,7 @@ class TrackingCore:
     def observe_one(self, clipped: int):
         """``observe`` of a core of one env, as the single env reports it: (39,), and numpy scalars in ``info``.
 
-        The same laws as ``observe`` (the functions of ``ur3_gym.tracking``) on the Python-float path of the
+        The same laws as ``observe`` (the functions of ``ur3_gym.env.laws``) on the Python-float path of the
         kinematics, which is several times cheaper than numpy on arrays of one row.
         """
         bank, c = self.bank, self.config

@@ -12,7 +12,7 @@ joint_limits}.yaml``; the UR3 centres of mass from the CB3 table, which gives th
 Frames. Every ``RobotSpec`` figure is in the DH frames of ``ur3_gym.kinematics`` (``kin.frames``): the centre of
 mass of link i and its inertia tensor (about that centre) in DH frame i. The ROS description gives its figures
 in its own link frames instead; with our URDF link frame i (DH frame i-1 turned by ``Rz(q_i)``, see
-``ur3_gym.urdf``) they are related by
+``ur3_gym.robots.urdf``) they are related by
 
     ROS link i = URDF link i @ Tz(d_i),        DH frame i = ROS link i @ Tx(a_i) @ Rx(alpha_i),
 

@@ -2,7 +2,7 @@
 
 The environment joins separate parts: the simulator (``ur3_gym.sim``: joints in, joint states out), the task
 (``ur3_gym.tasks``: which references), the robot (``ur3_gym.robots``) and the task logic written once for one
-env and for a batch (``ur3_gym.tracking``: observation, reward, success, termination, start state).
+env and for a batch (``ur3_gym.env.laws``: observation, reward, success, termination, start state).
 Controllers read only the observation.
 
 One env class per registered task is generated here (``UR3LineTrackingEnv``, ...); ``ENV_CLASSES`` maps the
@@ -19,14 +19,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ur3_gym import options as env_options
-from ur3_gym import tracking
-from ur3_gym import trajectories as traj
-from ur3_gym.core import TrackingCore, episode_steps
-from ur3_gym.observation import OBS_LAYOUT, OBS_SIZE, markdown_table, obs_slice, observation_bounds
-from ur3_gym.options import EnvConfig, env_signature
+from ur3_gym.env import laws as tracking
+from ur3_gym.env import options as env_options
+from ur3_gym.env.core import TrackingCore, episode_steps
+from ur3_gym.env.observation import OBS_LAYOUT, OBS_SIZE, markdown_table, obs_slice, observation_bounds
+from ur3_gym.env.options import EnvConfig, env_signature
 from ur3_gym.sim import make_sim
 from ur3_gym.tasks import TASKS, Task
+from ur3_gym.tasks import references as traj
 
 __all__ = ["OBS_LAYOUT", "OBS_SIZE", "UR3TrackingEnv", "ENV_CLASSES", "RESET_OPTIONS", "episode_steps", "obs_slice"]
 
@@ -44,8 +44,8 @@ class UR3TrackingEnv(gym.Env):
     """Track a Cartesian reference with a UR arm's flange by commanding joint velocities (or increments).
 
     Shared implementation of the generated per-task classes (``UR3LineTrackingEnv``, ...); see their
-    docstrings for the spaces, reward and arguments. The arguments are those of ``ur3_gym.options.ENV_OPTIONS``
-    (checked there); every behaviour of a step and a reset is the tracking core's (``ur3_gym.core``), for one
+    docstrings for the spaces, reward and arguments. The arguments are those of ``ur3_gym.env.options.ENV_OPTIONS``
+    (checked there); every behaviour of a step and a reset is the tracking core's (``ur3_gym.env.core``), for one
     env: this class adds Gymnasium's API, the generator, rendering and copies.
     """
 
@@ -263,7 +263,7 @@ _ENV_DOC = """
     ``a * qd_max * dt`` for the period (the UR controller's servoj), within the same speed limits.
 
     ## Observation Space
-    ``Box(({obs_size},), float32)``, defined by the table ``ur3_gym.observation.OBS_FIELDS`` (bounds, training
+    ``Box(({obs_size},), float32)``, defined by the table ``ur3_gym.env.observation.OBS_FIELDS`` (bounds, training
     scales). Frames: the DH base frame of ``ur3_gym.kinematics`` (ROS ``base_link`` turned by Rz(pi));
     quaternions (w, x, y, z).
 
@@ -281,7 +281,7 @@ _ENV_DOC = """
     contact; their link names are ``env.unwrapped.core.contact_pairs``), ``on_track`` (both errors under the
     thresholds at this step) and ``is_success`` (the episode so far: every step on track and no termination;
     on the last step, the episode's success as the evaluation defines it). Every step has these keys, each of
-    a fixed shape and dtype (``ur3_gym.core.INFO_KEYS``): numbers are numpy scalars (float64, int64), flags
+    a fixed shape and dtype (``ur3_gym.env.core.INFO_KEYS``): numbers are numpy scalars (float64, int64), flags
     0-d bool arrays, so that vector envs, replay buffers and dataset writers batch them into typed arrays.
 
     ## Starting State
@@ -291,12 +291,12 @@ _ENV_DOC = """
 
     ## Episode End
     * Truncation: the end of the reference, after ``round(duration * control_freq)`` steps (at most
-      ``ur3_gym.tracking.MAX_EPISODE_STEPS`` = {max_steps}), or n_steps for a user reference of n_steps + 1 poses.
+      ``ur3_gym.env.laws.MAX_EPISODE_STEPS`` = {max_steps}), or n_steps for a user reference of n_steps + 1 poses.
     * Termination: a joint outside its position limits (``info["joint_limit_violation"]``), or, in the
       PyBullet backend, two links of the arm in contact (``info["self_collision"]`` > 0).
 
     ## Arguments
-    Keyword arguments (``ur3_gym.options.ENV_OPTIONS``: each is checked for its type and range; an unknown
+    Keyword arguments (``ur3_gym.env.options.ENV_OPTIONS``: each is checked for its type and range; an unknown
     one is a TypeError with the close matches):
 
 {arg_table}

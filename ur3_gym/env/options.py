@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from ur3_gym import trajectories as traj
 from ur3_gym.realism import Realism, parse_realism, resolve_realism
 from ur3_gym.robots import ROBOTS, RobotSpec, get_robot
+from ur3_gym.tasks import references as traj
 
 __all__ = ["ENV_OPTIONS", "EnvConfig", "EnvOption", "SIMS", "env_signature", "markdown_table"]
 

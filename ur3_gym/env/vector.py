@@ -1,7 +1,7 @@
 """The native batched vector env: N tracking envs of the kinematic backend stepped as one set of array operations.
 
 ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point", sim="kinematic", **kwargs)`` returns a
-``TrackingVectorEnv`` (a ``gymnasium.vector.VectorEnv``). Its task logic is ``ur3_gym.tracking``, the same
+``TrackingVectorEnv`` (a ``gymnasium.vector.VectorEnv``). Its task logic is ``ur3_gym.env.laws``, the same
 functions as the single env's, so sub-env i with seed s + i follows the single env with seed s + i (to
 rounding: a batch goes through vectorised numpy, one env through Python floats).
 
@@ -12,7 +12,7 @@ rounding: a batch goes through vectorised numpy, one env through Python floats).
   envs are not stalled by it. With the fixed reference a reset is a copy of the precomputed start;
   ``benchmarks/bench_vector.py`` measures what a randomised one costs.
 * Autoreset: ``AutoresetMode.NEXT_STEP`` by default (Gymnasium's default), ``SAME_STEP`` on request
-  (``autoreset_mode=``), which the SB3 adapter (``ur3_gym.sb3``) uses, or ``DISABLED`` (reset the ended envs
+  (``autoreset_mode=``), which the SB3 adapter (``ur3_gym.env.sb3_vec_env``) uses, or ``DISABLED`` (reset the ended envs
   yourself with ``options["reset_mask"]``: torchrl's way).
 
 PyBullet envs are not batched: ``gym.make_vec(id, N, vectorization_mode="async", sim="pybullet")`` runs them in
@@ -28,10 +28,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ur3_gym.core import TrackingCore
-from ur3_gym.envs import check_reset_options
-from ur3_gym.observation import observation_bounds
-from ur3_gym.options import EnvConfig, env_signature
+from ur3_gym.env.core import TrackingCore
+from ur3_gym.env.observation import observation_bounds
+from ur3_gym.env.options import EnvConfig, env_signature
+from ur3_gym.env.single import check_reset_options
 from ur3_gym.tasks import TASKS, Task
 
 __all__ = ["TrackingVectorEnv", "VECTOR_ENV_CLASSES"]
@@ -40,7 +40,7 @@ __all__ = ["TrackingVectorEnv", "VECTOR_ENV_CLASSES"]
 class TrackingVectorEnv(VectorEnv):
     """N tracking envs of one task, kinematic backend, stepped together; arguments as the single env's.
 
-    Every behaviour of a step and a reset is the tracking core's (``ur3_gym.core``), the same code as the
+    Every behaviour of a step and a reset is the tracking core's (``ur3_gym.env.core``), the same code as the
     single env's: this class adds ``VectorEnv``'s API, the envs' generators and autoreset.
 
     Args:
@@ -48,7 +48,7 @@ class TrackingVectorEnv(VectorEnv):
         autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default), ``SAME_STEP`` or ``DISABLED`` (or their
             string values). With DISABLED an env that ended must be reset with ``options["reset_mask"]``
             before it steps again.
-        **kwargs: The single env's arguments (``ur3_gym.options.ENV_OPTIONS``); ``sim`` must be "kinematic"
+        **kwargs: The single env's arguments (``ur3_gym.env.options.ENV_OPTIONS``); ``sim`` must be "kinematic"
             (PyBullet envs are not batched: use ``vectorization_mode="async"``), ``render_mode`` None or
             "rgb_array" (a tuple of frames, one per env).
     """
@@ -205,7 +205,7 @@ class TrackingVectorEnv(VectorEnv):
             ``(observations (N, 39) float32, rewards (N,), terminated (N,), truncated (N,), info)``; info holds
             (N, ...) arrays ``time``, ``position_error``, ``orientation_error``, ``action_clipped``,
             ``joint_limit_violation``, ``self_collision``, ``on_track``, ``is_success``, ``q``, ``actual_pose``
-            and ``desired_pose`` (``ur3_gym.core.INFO_KEYS``: the single env's keys, dtypes and shapes, so
+            and ``desired_pose`` (``ur3_gym.env.core.INFO_KEYS``: the single env's keys, dtypes and shapes, so
             the same as in Gymnasium's Sync/Async vector envs of it), each with its own ``_key`` mask array;
             in SAME_STEP mode also ``final_obs`` and ``final_info`` for the envs that ended.
         """

@@ -4,7 +4,7 @@ stable-baselines3 is an optional dependency (the ``train`` extra), so the table 
 its class and ``algorithm_class`` imports it on first use; nothing here imports SB3 at module import.
 
 ``ALGORITHMS`` are the reinforcement-learning algorithms (``train.py``'s hyperparameter files, sweeps);
-``IMITATION_ALGORITHMS`` the imitation students of ``ur3_gym.imitation`` (``bc``, ``dagger``: SB3 policies in a
+``IMITATION_ALGORITHMS`` the imitation students of ``ur3_gym.imitation.learners`` (``bc``, ``dagger``: SB3 policies in a
 ``BaseAlgorithm`` subclass, saved and loaded as SB3 models); ``MODEL_ALGORITHMS`` both, every prefix of a model
 policy spec (``ppo:PATH.zip``, ``bc:PATH.zip``).
 """
@@ -32,11 +32,11 @@ __all__ = [
 # name -> class name in stable_baselines3. The one place that lists the algorithms.
 _CLASS_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3"}
 ALGORITHMS: tuple[str, ...] = tuple(_CLASS_NAMES)
-# name -> class name in ur3_gym.imitation (the students; their zips name the algorithm in IMITATION_KEY).
+# name -> class name in ur3_gym.imitation.learners (the students; their zips name the algorithm in IMITATION_KEY).
 _IMITATION_CLASS_NAMES = {"bc": "BC", "dagger": "DAgger"}
 IMITATION_ALGORITHMS: tuple[str, ...] = tuple(_IMITATION_CLASS_NAMES)
 MODEL_ALGORITHMS: tuple[str, ...] = ALGORITHMS + IMITATION_ALGORITHMS
-# The model attribute a student saves its algorithm, expert and frame stack in (ur3_gym.imitation).
+# The model attribute a student saves its algorithm, expert and frame stack in (ur3_gym.imitation.learners).
 IMITATION_KEY = "ur3_gym_imitation"
 
 
@@ -53,7 +53,7 @@ def check_algorithm(name: str, imitation: bool = False) -> None:
 
 
 def algorithm_class(name: str) -> type:
-    """The model class of ``name`` ("ppo" -> ``stable_baselines3.PPO``, "bc" -> ``ur3_gym.imitation.BC``).
+    """The model class of ``name`` ("ppo" -> ``stable_baselines3.PPO``, "bc" -> ``ur3_gym.imitation.learners.BC``).
 
     Raises:
         ValueError: Unknown name.
@@ -65,9 +65,9 @@ def algorithm_class(name: str) -> type:
     except ImportError as err:  # pragma: no cover - depends on the install
         raise ImportError('stable-baselines3 is needed for trained models: pip install "ur3-gym[train]"') from err
     if name in _IMITATION_CLASS_NAMES:
-        from ur3_gym import imitation
+        from ur3_gym.policies import students
 
-        return getattr(imitation, _IMITATION_CLASS_NAMES[name])
+        return getattr(students, _IMITATION_CLASS_NAMES[name])
     return getattr(stable_baselines3, _CLASS_NAMES[name])
 
 
@@ -76,7 +76,7 @@ def algorithm_table() -> dict[str, type]:
     return {name: algorithm_class(name) for name in ALGORITHMS}
 
 
-def _read_data(path: pathlib.Path) -> dict:
+def read_model_data(path: pathlib.Path) -> dict:
     if not zipfile.is_zipfile(path):
         raise ValueError(f"model file {str(path)!r} is not a zip file (train.py saves models as .zip)")
     try:
@@ -104,7 +104,7 @@ def saved_algorithm(path: str | pathlib.Path) -> str | None:
     Raises:
         ValueError: The file is not a zip file or not a stable-baselines3 model.
     """
-    data = _read_data(pathlib.Path(path))
+    data = read_model_data(pathlib.Path(path))
     student = data.get(IMITATION_KEY)
     if isinstance(student, dict) and student.get("algo") in IMITATION_ALGORITHMS:
         return student["algo"]
@@ -118,7 +118,7 @@ def saved_algorithm(path: str | pathlib.Path) -> str | None:
 def saved_residual(path: str | pathlib.Path) -> dict | None:
     """The residual spec (``{"base": SPEC, "scale": S}``) saved in the model file ``path``, read without loading it.
 
-    ``train.py --residual`` stores it as the model attribute ``ur3_gym.residual.RESIDUAL_ATTRIBUTE``, which SB3
+    ``train.py --residual`` stores it as the model attribute ``ur3_gym.policies.residual.RESIDUAL_ATTRIBUTE``, which SB3
     writes into the zip's ``data`` (and restores on ``load``).
 
     Returns:
@@ -127,7 +127,7 @@ def saved_residual(path: str | pathlib.Path) -> dict | None:
     Raises:
         ValueError: The file is not a zip file or not a stable-baselines3 model.
     """
-    return _read_data(pathlib.Path(path)).get("ur3_gym_residual")
+    return read_model_data(pathlib.Path(path)).get("ur3_gym_residual")
 
 
 def saved_attribute(path: str | pathlib.Path, name: str):
@@ -138,4 +138,4 @@ def saved_attribute(path: str | pathlib.Path, name: str):
     Raises:
         ValueError: The file is not a zip file or not a stable-baselines3 model.
     """
-    return _read_data(pathlib.Path(path)).get(name)
+    return read_model_data(pathlib.Path(path)).get(name)

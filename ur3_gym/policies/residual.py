@@ -33,7 +33,7 @@ import numpy as np
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import CLIK, AdaptiveDLS, Controller, is_stateless
-from ur3_gym.observation import obs_slice, obs_span
+from ur3_gym.env.observation import obs_slice, obs_span
 
 __all__ = [
     "RESIDUAL_ATTRIBUTE",

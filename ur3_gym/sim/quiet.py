@@ -14,7 +14,7 @@ __all__ = ["import_pybullet_quietly"]
 
 
 def import_pybullet_quietly() -> None:
-    """Import PyBullet (through ``ur3_gym.bullet``, its one importer) with fd 2 on the null device.
+    """Import PyBullet (through ``ur3_gym.sim.bullet``, its one importer) with fd 2 on the null device.
 
     PyBullet's C code writes ``pybullet build time ...`` to the process's stderr (fd 2, unbuffered) when it
     is imported; importing it once here, first, keeps that line out of a command's stderr. Later imports are
@@ -28,7 +28,7 @@ def import_pybullet_quietly() -> None:
     os.dup2(devnull, 2)
     os.close(devnull)
     try:
-        importlib.import_module("ur3_gym.bullet")
+        importlib.import_module("ur3_gym.sim.bullet")
     finally:
         os.dup2(saved, 2)
         os.close(saved)

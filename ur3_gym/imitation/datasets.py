@@ -31,7 +31,7 @@ import numpy as np
 
 import ur3_gym
 from ur3_gym.controllers import check_robot
-from ur3_gym.core import INFO_KEYS
+from ur3_gym.env.core import INFO_KEYS
 from ur3_gym.names import resolved_env_kwargs
 from ur3_gym.suites import SUITE_VERSION, suite_for_env
 
@@ -41,7 +41,7 @@ METADATA_KEY = "ur3_gym"  # the dataset metadata entry that records how the data
 
 
 class FixedShapeInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Passes on the env's own info keys (``KEYS``: ``ur3_gym.core.INFO_KEYS``), each of one shape every step.
+    """Passes on the env's own info keys (``KEYS``: ``ur3_gym.env.core.INFO_KEYS``), each of one shape every step.
 
     Minari's ``record_infos`` needs the same keys and shapes at every step. The env's info has them (the
     contacts' link names are on ``env.unwrapped.core.contact_pairs``, their count in ``self_collision``); a key
@@ -223,7 +223,7 @@ def transitions(dataset, frame_stack: int = 1) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         ``(obs (n, frame_stack * 39) float32, actions (n, 6) float32)``, n the dataset's steps.
     """
-    from ur3_gym.imitation import FrameStack  # torch and SB3: only for the students' inputs
+    from ur3_gym.imitation.learners import FrameStack  # torch and SB3: only for the students' inputs
 
     xs, ys = [], []
     for episode in dataset.iterate_episodes():

@@ -2,9 +2,9 @@
 
 The built-in controllers and their specs are ``ur3_gym.controllers``' (``BUILTIN_CONTROLLERS``,
 ``parse_controller_spec``, ``make``); this module adds the SB3 models (``ppo|sac|td3:PATH.zip``), their
-saved residual bases and their saved ``PolicyIO`` (``ur3_gym.training.transforms``: the features, the action
+saved residual bases and their saved ``PolicyIO`` (``ur3_gym.policies.io``: the features, the action
 scale and the ``preview_steps`` they were trained with), and the imitation students (``bc|dagger:PATH.zip``,
-``ur3_gym.imitation``) with their saved frame stack. ``policy_env_kwargs`` says which env options a model
+``ur3_gym.imitation.learners``) with their saved frame stack. ``policy_env_kwargs`` says which env options a model
 needs (``evaluate`` builds that env for it), ``make_policy`` wraps the model so that it acts on the env's
 observations.
 """
@@ -18,10 +18,16 @@ from dataclasses import dataclass
 import gymnasium as gym
 
 from ur3_gym import controllers
-from ur3_gym.algorithms import IMITATION_KEY, MODEL_ALGORITHMS, algorithm_class, saved_algorithm, saved_attribute
+from ur3_gym.env.observation import observation_size, preview_steps_of
 from ur3_gym.names import did_you_mean
-from ur3_gym.observation import observation_size, preview_steps_of
-from ur3_gym.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
+from ur3_gym.policies.algorithms import (
+    IMITATION_KEY,
+    MODEL_ALGORITHMS,
+    algorithm_class,
+    saved_algorithm,
+    saved_attribute,
+)
+from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 
 __all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec", "make_policy", "parse_policy_spec",
            "policy_env_kwargs"]
@@ -29,7 +35,7 @@ __all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec
 # The built-in controllers' registry (ur3_gym.controllers owns it): name -> (factory(robot, control_period,
 # **args), allowed arguments with defaults).
 BUILTIN_POLICIES = controllers.BUILTIN_CONTROLLERS
-SB3_ALGORITHMS = MODEL_ALGORITHMS  # the model prefixes: ur3_gym.algorithms' RL algorithms and imitation students
+SB3_ALGORITHMS = MODEL_ALGORITHMS  # the model prefixes: the RL algorithms and the imitation students
 DEFAULT_POLICIES = (
     "analytic-ik",
     "clik-pinv:gain=1",
@@ -110,12 +116,12 @@ def parse_policy_spec(text: str) -> PolicySpec:
 
 
 def _policy_io(spec: PolicySpec, data, observation_shape=None):
-    """The model's ``PolicyIO`` (``ur3_gym.training.transforms``; needs SB3).
+    """The model's ``PolicyIO`` (``ur3_gym.policies.io``; needs SB3).
 
     The saved one (``data``), or for a model saved before models carried one, the raw observation of its shape
     (``observation_shape``).
     """
-    from ur3_gym.training.transforms import PolicyIO
+    from ur3_gym.policies.io import PolicyIO
 
     if data is None:
         k = preview_steps_of(observation_shape[0]) if observation_shape else 0
@@ -134,7 +140,7 @@ def policy_env_kwargs(spec: PolicySpec) -> dict:
     """
     if spec.path is None:
         return {}
-    from ur3_gym.training.transforms import IO_ATTRIBUTE
+    from ur3_gym.policies.io import IO_ATTRIBUTE
 
     data = saved_attribute(spec.path, IO_ATTRIBUTE)
     k = _policy_io(spec, data).preview_steps if data is not None else 0
@@ -151,7 +157,7 @@ def make_policy(spec: PolicySpec, env: gym.Env):
 
     Returns:
         A built-in controller, a loaded SB3 model, or for a model with features or an action scale a
-        ``TrainedPolicy`` around it (``ur3_gym.training.transforms``), and for a model trained with
+        ``TrainedPolicy`` around it (``ur3_gym.policies.io``), and for a model trained with
         ``train.py --residual`` a ``ResidualPolicy`` of that and its saved base controller, scale and gate; for
         a student (``train.py --algo bc|dagger``, frame-stacked with ``--frame-stack K``) a ``StudentPolicy``
         that keeps its last K observations.
@@ -162,11 +168,11 @@ def make_policy(spec: PolicySpec, env: gym.Env):
     """
     if spec.path is None:
         return controllers.make(controllers.ControllerSpec(spec.text, spec.name, spec.args), env)
-    from ur3_gym.training.transforms import IO_ATTRIBUTE, TrainedPolicy
+    from ur3_gym.policies.io import IO_ATTRIBUTE, TrainedPolicy
 
     model = algorithm_class(spec.name).load(spec.path, device="cpu")
     if getattr(model, IMITATION_KEY, None) is not None:  # a student: it may read a stack of observations
-        from ur3_gym.imitation import student_policy
+        from ur3_gym.policies.students import student_policy
 
         stacked = (model.frame_stack * env.observation_space.shape[0],)
         if model.observation_space.shape != stacked:

@@ -2,7 +2,7 @@
 
 Observation, reward, success, termination, the reference tables and the start state are functions of arrays.
 Every function takes either one env's arrays (``q: (6,)``) or a batch's (``q: (N, 6)``) and returns the same
-algebra; the single env (``ur3_gym.envs``) and the native vector env (``ur3_gym.vector``) both call them.
+algebra; the single env (``ur3_gym.env.single``) and the native vector env (``ur3_gym.env.vector``) both call them.
 A single env goes through the kinematics' Python-float path and a batch through vectorised numpy, as
 ``ur3_gym.kinematics`` does everywhere: the two agree to rounding (about 1e-16 relative), not bit for bit.
 
@@ -17,11 +17,11 @@ from typing import NamedTuple
 import numpy as np
 
 from ur3_gym import kinematics as kin
-from ur3_gym import trajectories as traj
+from ur3_gym.env.observation import OBS_FIELDS
 from ur3_gym.kinematics.inverse import ik_closest_each
 from ur3_gym.kinematics.rotations import rotation_vector_of_quaternion
-from ur3_gym.observation import OBS_FIELDS
 from ur3_gym.robots import RobotSpec
+from ur3_gym.tasks import references as traj
 
 __all__ = [
     "MAX_EPISODE_STEPS",
@@ -272,7 +272,7 @@ def observation(q, qd, p, Q, table_now: tuple, table_next: tuple, phase, errors=
         errors: ``(e_p, e_o)``, the position and quaternion errors of ``p, Q``, if already computed.
 
     Returns:
-        The observation, fields in the order of ``ur3_gym.observation.OBS_FIELDS``.
+        The observation, fields in the order of ``ur3_gym.env.observation.OBS_FIELDS``.
     """
     p_now, Q_now, twist_now = table_now
     p_next, Q_next = table_next
@@ -308,7 +308,7 @@ def observe(q, qd, table_now: tuple, table_next: tuple, phase, dh: kin.DHTable):
 
     Returns:
         ``(obs, position_error, orientation_error, T)``: the float32 observation (fields in the order of
-        ``ur3_gym.observation.OBS_FIELDS``), the position error [m] and the orientation error angle [rad]
+        ``ur3_gym.env.observation.OBS_FIELDS``), the position error [m] and the orientation error angle [rad]
         (floats or (N,)), and the flange pose (4, 4) or (N, 4, 4).
     """
     T, Q = _flange(q, dh)

@@ -2,7 +2,7 @@
 
 Who sees what:
 
-* The **student** (``ur3_gym.imitation``: a BC or DAgger policy) sees the env's observation only (optionally a
+* The **student** (``ur3_gym.imitation.learners``: a BC or DAgger policy) sees the env's observation only (optionally a
   short history of it, ``frame_stack``), as it will on a real arm.
 * A **controller expert** (``ControllerExpert``: any built-in controller spec of ``ur3_gym.controllers``) sees
   the same observation and the nominal robot model, exactly as it does when it is scored as a classical
@@ -30,9 +30,9 @@ import numpy as np
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import AnalyticIK, Controller, DelayCompensatedCLIK, adaptive_dls_velocities
-from ur3_gym.observation import OBS_SIZE, episode_starts, obs_slice
+from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice
+from ur3_gym.policies.residual import base_actions
 from ur3_gym.realism import CommandPipeline, Realism
-from ur3_gym.residual import base_actions
 
 __all__ = [
     "PRIVILEGED_TEACHERS",

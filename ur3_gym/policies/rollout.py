@@ -14,7 +14,7 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import check_robot
-from ur3_gym.observation import obs_slice
+from ur3_gym.env.observation import obs_slice
 
 __all__ = ["run_episode", "episode_metrics", "aggregate"]
 

@@ -6,12 +6,12 @@ settings, seed, versions), ``command.txt``, ``status.json`` (state, the labels u
 (per round: beta, labels, training loss, the visited states' error, seconds), ``best_model.zip`` (the round
 with the lowest validation median, never chosen on the test suite) and ``final_model.zip``.
 
-* ``--algo dagger --expert SPEC``: ``ur3_gym.imitation.dagger`` on the native vector env, ``randomize=True``.
+* ``--algo dagger --expert SPEC``: ``ur3_gym.imitation.learners.dagger`` on the native vector env, ``randomize=True``.
 * ``--algo bc --expert SPEC``: the same rounds, data budget and fits with the expert acting in every round
   (beta = 1 throughout): behaviour cloning on the expert's own episodes, the controlled comparison to DAgger.
 * ``--algo bc --dataset ID``: behaviour cloning on a Minari dataset of ``baselines/collect.py`` (one fit).
 
-Experts (``ur3_gym.teachers``): a built-in controller spec (the observation only), or ``privileged-clik``, the
+Experts (``ur3_gym.imitation.teachers``): a built-in controller spec (the observation only), or ``privileged-clik``, the
 privileged teacher (the truth through ``privileged()``); the student sees the observation (``--frame-stack K``:
 its last K) and nothing else. Torch runs on one thread unless ``UR3_GYM_TORCH_THREADS`` says otherwise (on this
 2-core machine, shared, one thread trained 3 to 10 times faster than two).
@@ -34,23 +34,13 @@ import yaml
 from stable_baselines3.common.logger import configure
 
 import ur3_gym
-from ur3_gym.algorithms import IMITATION_ALGORITHMS
-from ur3_gym.imitation import (
-    ACTIVATIONS,
-    IMITATION_ATTRIBUTE,
-    DAggerConfig,
-    FitConfig,
-    LabelCollector,
-    dagger,
-    fit,
-    make_student,
-    normalisation,
-    student_policy,
-)
+from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit
+from ur3_gym.imitation.teachers import check_expert_spec, make_expert
 from ur3_gym.names import check_env_id, check_env_kwargs
-from ur3_gym.teachers import check_expert_spec, make_expert
+from ur3_gym.policies.algorithms import IMITATION_ALGORITHMS
+from ur3_gym.policies.students import ACTIVATIONS, IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
 from ur3_gym.training.callbacks import ValidationSuiteEval
-from ur3_gym.training.run import _prepare_run_dir, _write_status
+from ur3_gym.training.run import prepare_run_dir, write_status
 
 __all__ = ["ImitationSettings", "run_imitation", "settings_from_args", "train_imitation"]
 
@@ -72,7 +62,7 @@ class ImitationSettings:
         final_learning_rate: The rate at the end of each fit.
         huber: The regression's Huber threshold [action units] (0: mean squared error).
         net_arch: Hidden widths of the policy's MLP.
-        activation: Its activation (``ur3_gym.imitation.ACTIVATIONS``).
+        activation: Its activation (``ur3_gym.imitation.learners.ACTIVATIONS``).
         frame_stack: Observations the student reads at once.
         validation_size: Validation references of the model selection.
     """
@@ -176,7 +166,7 @@ class _Rounds:
             if new:
                 writer.writeheader()
             writer.writerow(record)
-        _write_status(self.run_dir, "running", self.started, self.model)
+        write_status(self.run_dir, "running", self.started, self.model)
         _log(f"round {i}: validation median RMS {scores['rms_position_error_m'] * 1e3:.4g} mm "
              f"(best {self.selection.best * 1e3:.4g} mm), {time.time() - self.started:.0f} s")  # fmt: skip
 
@@ -208,7 +198,7 @@ def train_imitation(
         env_id: The task.
         out: Run folder (new or empty, or an earlier run folder with ``overwrite``).
         expert: The labeller's spec (``teachers.make_expert``); required for DAgger, or BC without a dataset.
-        dataset: BC only: a Minari dataset id (``ur3_gym.datasets``) instead of an expert.
+        dataset: BC only: a Minari dataset id (``ur3_gym.imitation.datasets``) instead of an expert.
         seed: Seed of the network, the minibatches and the envs: env i of the collection is seeded
             ``seed * n_envs + i``, so that two seeds' runs never share an env stream.
         env_kwargs: ``gym.make`` arguments; the kinematic backend (the native vector env) and
@@ -240,7 +230,7 @@ def train_imitation(
     if dataset is not None:
         import minari
 
-        from ur3_gym.datasets import dataset_record
+        from ur3_gym.imitation.datasets import dataset_record
 
         data = minari.load_dataset(dataset)
         record = dataset_record(data)
@@ -251,10 +241,10 @@ def train_imitation(
     check_env_kwargs(env_id, env_kwargs)
     torch.set_num_threads(_threads())
     run_dir = pathlib.Path(out)
-    _prepare_run_dir(run_dir, overwrite)
+    prepare_run_dir(run_dir, overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
     started = time.time()
-    _write_status(run_dir, "running", started)
+    write_status(run_dir, "running", started)
     resolved = {
         "algo": algo,
         "env_id": env_id,
@@ -274,12 +264,12 @@ def train_imitation(
     try:
         _train(algo, env_id, env_kwargs, expert, dataset, seed, settings, run_dir, started, built)
     except KeyboardInterrupt:
-        _write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)")
+        write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)")
         raise
     except BaseException as err:
-        _write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}")
+        write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}")
         raise
-    _write_status(run_dir, "finished", started, built["model"])
+    write_status(run_dir, "finished", started, built["model"])
     return run_dir / "final_model.zip"
 
 
@@ -290,7 +280,7 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
         if dataset is not None:
             import minari
 
-            from ur3_gym.datasets import transitions
+            from ur3_gym.imitation.datasets import transitions
 
             X, Y = transitions(minari.load_dataset(dataset), s.frame_stack)
             mean, scale = normalisation(X)

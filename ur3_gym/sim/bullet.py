@@ -1,8 +1,12 @@
-"""The one module that imports PyBullet.
+"""The PyBullet backend (``BulletSim``), and ``BulletWorld``: the one module that imports PyBullet.
+
+``BulletSim`` is the model's URDF (``spec.urdf_path``) in PyBullet with gravity; velocity motors bounded by the
+published efforts. With ``realism`` terms it carries a payload, joint friction and damping, and its geometry can
+be another DH table (``set_true_table``): the URDF is then generated from the spec (``ur3_gym.robots.urdf``).
 
 ``BulletWorld`` owns one ``BulletClient`` (DIRECT by default, GUI when asked), the floor and the arm, a
-name -> body-id map, and a ``close()`` that is safe to call twice. ``BulletSim`` (in ``ur3_gym.sim``) and the
-renderer of the kinematic backend talk to it, never to pybullet directly.
+name -> body-id map, and a ``close()`` that is safe to call twice. ``BulletSim`` and the renderer of the
+kinematic backend talk to it, never to pybullet directly.
 
 The arm can be replaced by another URDF at any time (``load_robot``: the true DH table of a calibration error,
 a payload); the floor, the markers, the collision filter and the joint set-up (damping, friction) carry over.
@@ -47,9 +51,10 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from ur3_gym.robots import DH_BASE_IN_BASE_LINK
+from ur3_gym.robots import DH_BASE_IN_BASE_LINK, UR3_SPEC, RobotSpec
+from ur3_gym.sim.base import Simulator
 
-__all__ = ["BulletWorld"]
+__all__ = ["BulletSim", "BulletWorld"]
 
 # A per-process serial for the temporary URDF files (unique with the process id, across every world).
 _TEMP_SERIAL = itertools.count()
@@ -354,3 +359,153 @@ class BulletWorld:
         if self._client is not None:
             self._client.disconnect()
             self._client = None
+
+
+class BulletSim(Simulator):
+    """The arm in PyBullet, on a fixed base, with gravity.
+
+    The PyBullet-only terms of ``realism`` (``ur3_gym.realism.Realism``) act here:
+
+    * ``payload_mass`` at ``payload_com`` (flange frame): a point mass rigidly attached at the flange, written as
+      the inertial of the URDF's ``tool0`` link. A link of the multibody is exactly rigid and moves the arm's
+      centre of mass where it should, whereas a separate body held by a fixed constraint is solved softly and
+      iteratively, and ``changeDynamics`` can change the last link's mass but not its centre of mass.
+    * ``joint_friction`` and ``joint_damping`` on every joint: loads the velocity motors work against
+      (``ur3_gym.sim.bullet`` explains both and why).
+
+    A true DH table other than the model's (``set_true_table``) reloads the arm from a URDF generated for it.
+
+    Args:
+        spec: Robot description.
+        urdf_path: URDF of the arm; default (None) the model's packaged URDF, ``spec.urdf_path``. A custom file
+            cannot take a payload or another DH table (those URDFs are generated from ``spec``).
+        time_step: Physics time step [s].
+        substeps: Physics steps per ``step()``.
+        gui: Open the PyBullet GUI (needs a display).
+        realism: The env's ``Realism``; None (or the ideal preset) for none of its terms. Only the PyBullet-only
+            fields are read here; the core applies the others.
+
+    Raises:
+        ValueError: A custom ``urdf_path`` with a payload, or a joint friction that reaches a joint's effort.
+    """
+
+    def __init__(
+        self,
+        spec: RobotSpec = UR3_SPEC,
+        urdf_path: str | None = None,
+        time_step: float = 0.005,
+        substeps: int = 8,
+        gui: bool = False,
+        realism=None,
+    ) -> None:
+        super().__init__(spec, time_step, substeps)
+
+        self.urdf_path = spec.urdf_path if urdf_path is None else str(urdf_path)
+        self._custom_urdf = urdf_path is not None and self.urdf_path != spec.urdf_path
+        self.payload_mass = 0.0 if realism is None else realism.payload_mass
+        self.payload_com = (0.0, 0.0, 0.0) if realism is None else tuple(realism.payload_com)
+        if self._custom_urdf and self.payload_mass > 0:
+            raise ValueError("BulletSim: a payload needs the URDF generated from the spec; got a custom urdf_path "
+                             f"{self.urdf_path!r}")
+        friction = 0.0 if realism is None else realism.joint_friction
+        if friction >= min(spec.effort):
+            raise ValueError(f"realism.joint_friction: expected less than every joint's effort ({spec.name}: "
+                             f"{min(spec.effort):g} Nm at the least), got {friction:g} Nm: that motor could never "
+                             "move its joint")
+        self.true_dh = spec.dh
+        self.world = BulletWorld(
+            None if self.payload_mass > 0 else self.urdf_path,
+            gui=gui,
+            time_step=self.time_step,
+            view_scale=self._view_scale(),
+            urdf_text=self._urdf_text(spec.dh) if self.payload_mass > 0 else None,
+            joint_damping=0.0 if realism is None else realism.joint_damping,
+            joint_friction=friction,
+        )
+        self._effort = np.asarray(spec.effort, dtype=float)
+        self._qd_command = np.zeros(6)
+
+    def _urdf_text(self, dh) -> str:
+        from ur3_gym.robots.urdf import build_urdf
+
+        return build_urdf(self.spec, dh, self.payload_mass, self.payload_com)
+
+    def reset(self, q, qd=None) -> None:  # noqa: D102
+        q = self._joints(q, "q")
+        qd = np.zeros(6) if qd is None else self._joints(qd, "qd")
+        self.world.reset_joints(q, qd)
+        self._command(qd)
+
+    def _command(self, qd: np.ndarray) -> None:
+        self.world.command_velocities(qd, self._effort)
+        self._qd_command = qd.copy()
+
+    def set_joint_velocities(self, qd) -> None:  # noqa: D102
+        self._command(self._joints(qd, "qd"))
+
+    def get_state(self) -> dict[str, np.ndarray]:  # noqa: D102
+        q, qd = self.world.joint_states()
+        return {"q": q, "qd": qd, "qd_command": self._qd_command.copy()}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from ``get_state()``: joints teleported to ``q`` with ``qd``, motors on ``qd_command``.
+
+        PyBullet's solver state (its warm start) is not part of the joint state: a restored copy stepped with
+        the same commands follows the original to round-off, not bit for bit (``tests/test_sim.py`` measures it).
+        """
+        q, qd, qd_command = self._state_arrays(state)
+        self.world.reset_joints(q, qd)
+        self._command(qd_command)
+
+    def step(self, substeps: int | None = None) -> None:
+        """Advance ``substeps`` physics steps (default: ``self.substeps``, one control period)."""
+        self.world.step(self.substeps if substeps is None else substeps)
+
+    def set_true_table(self, dh) -> None:
+        """Make the simulated arm's geometry the DH table ``dh`` (the true table of a calibration error).
+
+        The arm is reloaded from the URDF of ``dh`` (the links' masses and inertias stay the spec's, on the DH
+        frames of ``dh``; the payload, friction and damping stay), keeping its joint positions, velocities and
+        motor commands; a table equal to the current one changes nothing. A reload costs a few milliseconds
+        (PyBullet building the shapes), once per reset at most in the envs.
+
+        Args:
+            dh: A ``ur3_gym.kinematics.DHTable`` (any standard-DH table: lengths, twists, joint offsets).
+
+        Raises:
+            ValueError: A custom ``urdf_path`` (its URDF cannot be regenerated for another table).
+        """
+        from ur3_gym.robots.urdf import same_geometry
+
+        if same_geometry(dh, self.true_dh):
+            return
+        if self._custom_urdf:
+            raise ValueError(f"BulletSim.set_true_table: the arm was loaded from a custom URDF ({self.urdf_path!r}); "
+                             "another DH table needs the URDF generated from the spec")
+        q, qd = self.world.joint_states()
+        if same_geometry(dh, self.spec.dh) and self.payload_mass == 0:
+            self.world.load_robot(urdf_path=self.urdf_path)  # the packaged file: no document to write
+        else:
+            self.world.load_robot(urdf_text=self._urdf_text(dh))
+        self.true_dh = dh
+        self.world.reset_joints(q, qd)
+        self._command(self._qd_command)
+
+    def motor_torques(self) -> np.ndarray:
+        """The torques the joints' velocity motors applied in the last physics step [Nm], (6,)."""
+        return self.world.motor_torques()
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        return self.world.joint_states()
+
+    def self_contacts(self) -> list[tuple[str, str]]:  # noqa: D102
+        return self.world.self_contacts()
+
+    def render(self, width: int = 480, height: int = 360) -> np.ndarray:  # noqa: D102
+        return self.world.render(width, height)
+
+    def _drawing_world(self):
+        return self.world
+
+    def close(self) -> None:  # noqa: D102
+        self.world.close()

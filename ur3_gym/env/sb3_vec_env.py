@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
-from ur3_gym.vector import TrackingVectorEnv
+from ur3_gym.env.vector import TrackingVectorEnv
 
 __all__ = ["SB3VecEnv", "make_sb3_vec_env"]
 

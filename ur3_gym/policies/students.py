@@ -1,0 +1,270 @@
+"""Imitation students as models: behaviour cloning and DAgger students on stable-baselines3's policy classes.
+
+A student is a plain SB3 ``ActorCriticPolicy`` (an MLP from the observation to the action; its Gaussian's mean
+is the action, ``predict(deterministic=True)`` returns it) inside a ``BaseAlgorithm`` subclass, ``BC`` or
+``DAgger``, so that it saves and loads as every SB3 model does (``BC.load(path)``, ``evaluate.py --policy
+bc:PATH.zip``). How one is taught (the regression, the label collection, DAgger's rounds) is
+``ur3_gym.imitation.learners``; this module is what the evaluation and the training load.
+
+The student sees the env's observation only, optionally stacked with the previous ``frame_stack - 1``
+observations of its episode (``FrameStack``: a short history of what a real arm's sensors give). It never sees
+the truth of ``env.unwrapped.privileged()``, at training or at test time.
+
+Observation scaling (``StudentFeatures``): each entry minus the data's mean, over its standard deviation, the
+deviation floored at a tenth of the field's training scale (``ur3_gym.env.observation.training_scale``): the
+errors, a few micrometres in an expert's episodes, are then read in millimetres, not blown up.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice, training_scale
+from ur3_gym.policies.algorithms import IMITATION_KEY
+
+__all__ = [
+    "ACTIVATIONS",
+    "BC",
+    "DAgger",
+    "FrameStack",
+    "IMITATION_ATTRIBUTE",
+    "Student",
+    "StudentFeatures",
+    "StudentPolicy",
+    "make_student",
+    "normalisation",
+    "student_policy",
+]
+
+# The model attribute (saved in the zip's data) that marks a student and records how it was trained: its
+# algorithm, expert, frame stack. ``ur3_gym.policies.algorithms.saved_algorithm`` reads it without loading the model.
+IMITATION_ATTRIBUTE = IMITATION_KEY
+ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "silu": torch.nn.SiLU, "gelu": torch.nn.GELU}
+_Q = obs_slice("q")
+_E = obs_slice("position_error")
+_EO = obs_slice("orientation_error")
+
+
+class StudentFeatures(BaseFeaturesExtractor):
+    """``(obs - mean) / scale`` per entry, and the sines and cosines of every frame's joints.
+
+    The constants are fixed at construction and saved as buffers. The joints enter a second time as
+    ``sin q, cos q``: the kinematics (and so every expert's law) is a polynomial in them, which an MLP fits far
+    more precisely than the same function of the angles.
+
+    Args:
+        observation_space: The student's observation space: (frame_stack * 39,).
+        mean: Per-entry offsets (``normalisation``); default 0.
+        scale: Per-entry scales; default the observation's training scale, tiled over the frames.
+        trig: Append ``sin q, cos q`` of each frame (12 features a frame).
+    """
+
+    def __init__(self, observation_space: gym.spaces.Box, mean=None, scale=None, trig: bool = True) -> None:
+        size = int(np.prod(observation_space.shape))
+        if size % OBS_SIZE:
+            raise ValueError(f"StudentFeatures: expected k * {OBS_SIZE} entries (k frames), got {size}")
+        frames = size // OBS_SIZE
+        super().__init__(observation_space, features_dim=size + (12 * frames if trig else 0))
+        mean = np.zeros(size) if mean is None else np.asarray(mean, dtype=np.float64)
+        scale = np.tile(training_scale(), frames) if scale is None else np.asarray(scale, dtype=np.float64)
+        if mean.shape != (size,) or scale.shape != (size,) or not (scale > 0).all():
+            raise ValueError(f"StudentFeatures: expected mean and positive scale of {size} entries")
+        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
+        self.register_buffer("inv_scale", torch.as_tensor(1.0 / scale, dtype=torch.float32))
+        joints = np.concatenate([np.arange(_Q.start, _Q.stop) + OBS_SIZE * f for f in range(frames)]) if trig else []
+        self.register_buffer("joints", torch.as_tensor(np.asarray(joints, dtype=np.int64)))
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        """Normalised observations, then ``sin q, cos q``."""
+        x = (observations - self.mean) * self.inv_scale
+        if not len(self.joints):
+            return x
+        q = observations[:, self.joints]
+        return torch.cat([x, torch.sin(q), torch.cos(q)], dim=1)
+
+
+def normalisation(obs: np.ndarray, floor: float = 0.1) -> tuple[list[float], list[float]]:
+    """Per-entry mean and scale of (stacked) observations: the deviation, floored at ``floor`` x the field's scale.
+
+    The scale is the standard deviation of the entry over ``obs``, but at least ``floor`` times the training
+    scale of its field (``ur3_gym.env.observation.training_scale``).
+
+    Args:
+        obs: (n, k * 39) observations.
+        floor: Fraction of the training scale below which a deviation is not taken (constant entries, the
+            micrometre errors of an expert).
+
+    Returns:
+        ``(mean, scale)`` as lists (JSON-able: they go into the model's saved ``policy_kwargs``).
+    """
+    obs = np.asarray(obs, dtype=np.float64)
+    base = np.tile(training_scale().astype(np.float64), obs.shape[1] // OBS_SIZE)
+    return obs.mean(axis=0).tolist(), np.maximum(obs.std(axis=0), floor * base).tolist()
+
+
+class Student(BaseAlgorithm):
+    """An imitation student: an SB3 ``ActorCriticPolicy`` trained by regression on expert actions (``fit``).
+
+    ``learn`` is not its training (there is no reward to learn from): ``dagger`` and ``fit`` of this module are.
+    It saves and loads like every SB3 model; ``predict(obs, deterministic=True)`` is the policy's mean action.
+
+    Args:
+        policy: "MlpPolicy" (``ActorCriticPolicy``) or the class.
+        env: Unused (a student is built from spaces); kept for SB3's ``load``.
+        learning_rate: Adam's initial learning rate (``fit`` schedules it).
+        policy_kwargs: ``ActorCriticPolicy`` arguments (net_arch, activation_fn, features extractor).
+        observation_space: The student's observation space.
+        action_space: The env's action space.
+        seed: Seed of the network's initialisation.
+        device: Torch device ("cpu").
+    """
+
+    policy_aliases = {"MlpPolicy": ActorCriticPolicy}
+
+    def __init__(self, policy="MlpPolicy", env=None, learning_rate: float = 1e-3, policy_kwargs: dict | None = None,
+                 observation_space: gym.spaces.Box | None = None, action_space: gym.spaces.Box | None = None,
+                 seed: int | None = None, device: str = "cpu", _init_setup_model: bool = True) -> None:  # fmt: skip
+        super().__init__(policy, env=None, learning_rate=learning_rate, policy_kwargs=policy_kwargs, device=device,
+                         seed=seed, support_multi_env=True)  # fmt: skip
+        if observation_space is not None:
+            self.observation_space, self.action_space = observation_space, action_space
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule,
+                                        **self.policy_kwargs).to(self.device)  # fmt: skip
+
+    def learn(self, *args, **kwargs):
+        """Not how a student trains: use ``ur3_gym.imitation.learners``' ``dagger`` or ``fit`` (or ``train.py``)."""
+        raise NotImplementedError(f"{type(self).__name__} learns by regression: see ur3_gym.imitation.learners")
+
+    def mean_actions(self, obs: torch.Tensor) -> torch.Tensor:
+        """The policy's mean action (before the action space's clipping) of a batch of observations."""
+        policy = self.policy
+        features = policy.extract_features(obs, policy.pi_features_extractor)
+        return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+    @property
+    def frame_stack(self) -> int:
+        """Observations the student reads at once (1: the current one)."""
+        return int(np.prod(self.observation_space.shape)) // OBS_SIZE
+
+
+class BC(Student):
+    """A behaviour-cloning student (``Student``): regression on the expert's own episodes."""
+
+
+class DAgger(Student):
+    """A DAgger student (``Student``): regression on the expert's labels of the states the student visits."""
+
+
+_CLASSES = {"bc": BC, "dagger": DAgger}
+
+
+def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activation: str = "silu",
+                 mean=None, scale=None, learning_rate: float = 1e-3, seed: int = 0) -> Student:  # fmt: skip
+    """A fresh student for the tracking envs' action space.
+
+    Args:
+        algo: "bc" or "dagger".
+        frame_stack: Observations it reads at once (>= 1).
+        net_arch: Hidden layer widths of the policy's MLP (the value head is unused: a single linear layer).
+        activation: A key of ``ACTIVATIONS``.
+        mean: ``StudentFeatures``' offsets (``normalisation`` of the first data); default 0.
+        scale: Its scales; default the training scale.
+        learning_rate: Adam's initial learning rate.
+        seed: Seed of the initialisation.
+
+    Returns:
+        The student (its ``IMITATION_ATTRIBUTE`` holds the algorithm and frame stack; callers add the expert).
+    """
+    if algo not in _CLASSES:
+        raise ValueError(f"algo {algo!r}: expected one of {list(_CLASSES)}")
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation {activation!r}: expected one of {list(ACTIVATIONS)}")
+    if int(frame_stack) != frame_stack or frame_stack < 1:
+        raise ValueError(f"frame_stack: expected an integer >= 1, got {frame_stack}")
+    size = OBS_SIZE * int(frame_stack)
+    obs_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
+    act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+    kwargs = {
+        "net_arch": {"pi": [int(w) for w in net_arch], "vf": []},
+        "activation_fn": ACTIVATIONS[activation],
+        "features_extractor_class": StudentFeatures,
+        "features_extractor_kwargs": {"mean": mean, "scale": scale},
+    }
+    model = _CLASSES[algo]("MlpPolicy", learning_rate=learning_rate, policy_kwargs=kwargs, observation_space=obs_space,
+                           action_space=act_space, seed=seed)  # fmt: skip
+    setattr(model, IMITATION_ATTRIBUTE, {"algo": algo, "frame_stack": int(frame_stack)})
+    return model
+
+
+# ---------------------------------------------------------------------------------------------- frame stack
+
+
+class FrameStack:
+    """The last k observations of each batch row, newest last: (n, k * 39); a new episode repeats its first.
+
+    Args:
+        k: Frames (>= 1).
+    """
+
+    def __init__(self, k: int) -> None:
+        self.k = int(k)
+        self._frames: np.ndarray | None = None
+
+    def push(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
+        """Add the batch's observations (n, 39); the stacked observations (n, k * 39) float32.
+
+        Rows that start an episode (``episode_start``, or an observation at phase 0) forget their past.
+        """
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, OBS_SIZE)
+        if self.k == 1:
+            return obs
+        n = len(obs)
+        start = episode_starts(obs, episode_start)
+        if self._frames is None or len(self._frames) != n:
+            self._frames = np.repeat(obs[:, None], self.k, axis=1)
+        else:
+            self._frames = np.roll(self._frames, -1, axis=1)
+            self._frames[:, -1] = obs
+            self._frames[start] = obs[start, None]
+        return self._frames.reshape(n, -1).copy()
+
+
+class StudentPolicy:
+    """A frame-stacked student as a policy of the env's own observation (SB3's ``predict``).
+
+    It keeps each batch row's last observations (``FrameStack``): call it once per control step, with
+    ``episode_start`` where an episode begins (the phase-0 observation of a reset counts as one too).
+
+    Args:
+        model: The student.
+    """
+
+    def __init__(self, model: Student) -> None:
+        self.model = model
+        self.stack = FrameStack(model.frame_stack)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """The action(s) (6,) or (n, 6) of an observation (39,) or a batch (n, 39)."""
+        obs = np.asarray(observation, dtype=np.float32)
+        stacked = self.stack.push(obs, episode_start)
+        action, _ = self.model.predict(stacked, deterministic=True)
+        return (action[0] if obs.ndim == 1 else action), state
+
+    def __repr__(self) -> str:
+        return f"StudentPolicy({type(self.model).__name__}, frame_stack={self.model.frame_stack})"
+
+
+def student_policy(model: Student):
+    """The policy that acts for a student in an env: the model itself, or a ``StudentPolicy`` with frames."""
+    return model if model.frame_stack == 1 else StudentPolicy(model)

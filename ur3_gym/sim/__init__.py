@@ -1,0 +1,81 @@
+"""The physics backends of the envs, found in one registry: ``BACKENDS`` (name -> ``Backend``).
+
+Owns the ``Simulator`` interface (``base``) and one module per backend: ``kinematic`` (exact integration of
+the commanded speeds, batched by the envs' core) and ``bullet`` (PyBullet dynamics). What a backend can do is
+stated as capabilities on its ``Backend`` entry, and code outside this package asks those, never the backend's
+name. May import ``kinematics`` and ``robots`` only. Adding a backend: its module, and one entry here.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+from ur3_gym.robots import UR3_SPEC
+from ur3_gym.sim.base import Simulator
+
+__all__ = ["BACKENDS", "DEFAULT_BACKEND", "SIMS", "UR3_URDF", "Backend", "Simulator", "backend", "make_sim"]
+
+UR3_URDF = UR3_SPEC.urdf_path
+
+
+@dataclass(frozen=True)
+class Backend:
+    """A physics backend of the envs and what it can do.
+
+    Attributes:
+        name: The ``sim`` option's value.
+        simulator: ``"module:Class"`` of its ``Simulator``, imported on first use (an engine is loaded only
+            when an env asks for it).
+        batched: The envs' core integrates N envs of it as arrays (the native vector env, batched suites,
+            the imitation students' collection); else one simulator steps each env.
+        dynamics: It simulates dynamics (gravity, motors within the published efforts, contacts); else the
+            joints follow the commanded speeds exactly.
+        payload_and_friction: It takes the realism terms of the arm's dynamics (payload mass and centre of
+            mass, joint friction, joint damping).
+        vector_mode: How ``gym.make_vec`` runs several envs of it by default ("native" or "subproc").
+        distribution: The package that provides the engine (named in the error when it is missing), or None.
+        description: One line for the docs and the options table.
+    """
+
+    name: str
+    simulator: str
+    batched: bool
+    dynamics: bool
+    payload_and_friction: bool
+    vector_mode: str
+    distribution: str | None
+    description: str
+
+    def simulator_class(self) -> type[Simulator]:
+        """The backend's ``Simulator`` class (its module imported now)."""
+        module, _, name = self.simulator.partition(":")
+        return getattr(importlib.import_module(module), name)
+
+
+BACKENDS: dict[str, Backend] = {
+    "pybullet": Backend("pybullet", "ur3_gym.sim.bullet:BulletSim", batched=False, dynamics=True,
+                        payload_and_friction=True, vector_mode="subproc", distribution="pybullet",
+                        description="dynamics with gravity, velocity motors within the published efforts"),
+    "kinematic": Backend("kinematic", "ur3_gym.sim.kinematic:KinematicSim", batched=True, dynamics=False,
+                         payload_and_friction=False, vector_mode="native", distribution=None,
+                         description="exact integration of the commanded joint speeds"),
+}  # fmt: skip
+SIMS: tuple[str, ...] = tuple(BACKENDS)
+DEFAULT_BACKEND = "pybullet"  # the envs' default sim (the v0 ids were released with it)
+
+
+def backend(name: str) -> Backend:
+    """The registry entry of backend ``name``.
+
+    Raises:
+        ValueError: Not a registered backend (the message lists them).
+    """
+    if name not in BACKENDS:
+        raise ValueError(f"sim: expected one of {list(BACKENDS)}, got {name!r}")
+    return BACKENDS[name]
+
+
+def make_sim(name: str, **kwargs) -> Simulator:
+    """Create the simulator of backend ``name`` with its constructor's ``kwargs``."""
+    return backend(name).simulator_class()(**kwargs)

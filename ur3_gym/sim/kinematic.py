@@ -1,0 +1,80 @@
+"""The kinematic backend: no dynamics; the joints integrate the commanded velocities exactly.
+
+The report's Simulink setting. Pure numpy; PyBullet is used only to render, created on the first ``render()``
+or ``show_reference()``. The envs' core integrates a batch of kinematic envs as arrays itself (the backend's
+``batched`` capability), so this simulator steps one env and draws it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ur3_gym.robots import UR3_SPEC, RobotSpec
+from ur3_gym.sim.base import Simulator
+
+__all__ = ["KinematicSim"]
+
+
+class KinematicSim(Simulator):
+    """Exact integration of commanded joint velocities: ``q <- q + qd * dt``; no dynamics, no contacts.
+
+    ``self_contacts()`` is always empty: this backend has no geometry (joint limits are still checked by the
+    environments). PyBullet is loaded only to draw (``render()``, ``show_reference()``): the model's URDF,
+    ``spec.urdf_path``, at the current joints.
+
+    Args:
+        spec: Robot description.
+        time_step: Integration step [s].
+        substeps: Steps per ``step()``; the integration is exact, so only ``time_step * substeps`` matters.
+        gui: Show the arm in the PyBullet GUI while rendering.
+    """
+
+    def __init__(self, spec: RobotSpec = UR3_SPEC, time_step: float = 0.04, substeps: int = 1, gui: bool = False):
+        super().__init__(spec, time_step, substeps)
+        self._q = np.zeros(6)
+        self._qd = np.zeros(6)
+        self._gui = gui
+        self._world = None
+
+    def reset(self, q, qd=None) -> None:  # noqa: D102
+        self._q = self._joints(q, "q").copy()
+        self._qd = np.zeros(6) if qd is None else self._joints(qd, "qd").copy()
+
+    def set_joint_velocities(self, qd) -> None:  # noqa: D102
+        self._qd = self._joints(qd, "qd").copy()
+
+    def step(self) -> None:  # noqa: D102
+        self._q = self._q + self._qd * self.dt
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        return self._q.copy(), self._qd.copy()
+
+    def get_state(self) -> dict[str, np.ndarray]:  # noqa: D102
+        return {"q": self._q.copy(), "qd": self._qd.copy(), "qd_command": self._qd.copy()}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from ``get_state()``; the joints move at ``qd_command`` (here, also the velocity)."""
+        q, _, qd_command = self._state_arrays(state)
+        self._q, self._qd = q.copy(), qd_command.copy()
+
+    def self_contacts(self) -> list[tuple[str, str]]:  # noqa: D102
+        return []
+
+    def _drawing_world(self):
+        if self._world is None:
+            from ur3_gym.sim.bullet import BulletWorld
+
+            self._world = BulletWorld(
+                self.spec.urdf_path, gui=self._gui, self_collision=False, view_scale=self._view_scale()
+            )
+        return self._world
+
+    def render(self, width: int = 480, height: int = 360) -> np.ndarray:  # noqa: D102
+        world = self._drawing_world()
+        world.reset_joints(self._q, self._qd)
+        return world.render(width, height)
+
+    def close(self) -> None:  # noqa: D102
+        if self._world is not None:
+            self._world.close()
+            self._world = None
