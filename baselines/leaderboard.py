@@ -48,6 +48,7 @@ from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
 from ur3_gym.evaluation.stats import suite_statistics
 from ur3_gym.realism import PRESETS
+from ur3_gym.sim import BATCHED_BACKEND, backend
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "leaderboard"
@@ -66,6 +67,9 @@ EPISODE_KEYS = ("rms_position_error_m", "rms_orientation_error_rad", "max_positi
 # seed s: s * n_envs + i, below 10^4 here) and validation's (0 .. 99); the realistic track runs on the
 # kinematic backend (the agents were trained there, and its realism terms are the exact ones).
 TRACKS = ("ideal", "realistic")
+# The board's main backend: every track is scored on it and the goals are read there (the batched one: every
+# test reference of every task in minutes); the ideal track adds the others.
+MAIN_SIM = BATCHED_BACKEND
 TRACK_KWARGS = {"ideal": {}, "realistic": {"realism": "typical"}}
 TEST_SEED = {"ideal": 0, "realistic": 1_000_000}
 TYPICAL_DELAY = PRESETS["typical"].action_delay + 0.5 * PRESETS["typical"].action_delay_jitter  # its mean
@@ -119,7 +123,7 @@ def agent_kind(cfg: dict) -> str:
     else:
         kind = f"{cfg['algo']} pure"
     sim = cfg["env_kwargs"].get("sim", "pybullet")
-    return kind if sim == "kinematic" else f"{kind} ({sim}-trained)"
+    return kind if sim == MAIN_SIM else f"{kind} ({sim}-trained)"
 
 
 def short_kind(kind: str) -> str:
@@ -324,7 +328,7 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
         for env_id in env_ids:
             mine = [r for r in runs if r["env_id"] == env_id]
             agent_specs = [f"{r['algo']}:{pathlib.Path(r['path']) / 'best_model.zip'}" for r in mine]
-            k = pybullet_size if sim == "pybullet" else size
+            k = size if backend(sim).batched else pybullet_size  # a subset where each env steps by itself
             print(f"test suite: {env_id} ({track} track, {sim}), {len(specs)} controllers and {len(mine)} agents",
                   file=sys.stderr)  # fmt: skip
             records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=k,
@@ -564,10 +568,10 @@ def student_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
 
 def tasks_met(rows: list[dict], goal_fn, track: str = "realistic") -> tuple[int, int]:
     """On how many tasks of a track (kinematic backend) one of ``goal_fn``'s lines is met, of how many scored."""
-    tasks = dict.fromkeys(r["env_id"] for r in rows if r.get("track", "ideal") == track and r["sim"] == "kinematic")
+    tasks = dict.fromkeys(r["env_id"] for r in rows if r.get("track", "ideal") == track and r["sim"] == MAIN_SIM)
     met = 0
     for env_id in tasks:
-        mine = [r for r in rows if (r.get("track", "ideal"), r["env_id"], r["sim"]) == (track, env_id, "kinematic")]
+        mine = [r for r in rows if (r.get("track", "ideal"), r["env_id"], r["sim"]) == (track, env_id, MAIN_SIM)]
         lines = [line for line in goal_fn(mine, track, env_id) if "below every controller" in line]
         met += any(": met: " in line for line in lines)
     return met, len(tasks)
@@ -664,7 +668,7 @@ def render(data: dict) -> list[str]:
                 plots = f"{root}/{sim}/{env_id}/plots/{env_id}_{sim}_test"
                 n = mine[0]["all"]["n"]
                 extra = []
-                if sim == "kinematic":
+                if sim == MAIN_SIM:
                     extra = precision_goals(mine, track, env_id) + student_goals(mine, track, env_id)
                     if track == "ideal" and env_id == "UR3LineTracking-v0":
                         extra += [line for line in [time_to_accuracy(runs)] if line]
@@ -797,7 +801,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
                          "(bash baselines/leaderboard_runs.sh, bash baselines/imitation_runs.sh)")  # fmt: skip
     rows = []
     for track in [t for t in TRACKS if any(r["track"] == t for r in runs)]:
-        sims = args.sim if track == "ideal" else [s for s in args.sim if s == "kinematic"]
+        sims = args.sim if track == "ideal" else [s for s in args.sim if s == MAIN_SIM]
         if not sims:
             print(f"the {track} track is scored on the kinematic backend only: not scored", file=sys.stderr)
             continue
@@ -815,7 +819,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         rows = kept + rows
         scored = {(r["track"], r["env_id"]) for r in runs}
         kept_runs = [r for r in old.get("runs", []) if (_track(r), r["env_id"]) not in scored]
-        if "pybullet" not in args.sim:
+        if all(backend(s).batched for s in args.sim):  # no per-process backend rescored: keep its subset size
             pybullet_size = old.get("pybullet_size")
         if kept:
             triples = sorted({f"{r['env_id']} {_track(r)} {r['sim']}" for r in kept})

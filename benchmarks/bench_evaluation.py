@@ -38,6 +38,7 @@ import torch
 
 import ur3_gym
 from ur3_gym.evaluation import evaluate
+from ur3_gym.sim import backend
 from ur3_gym.suites import SUITE_SIZE, suite_for_env
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -155,7 +156,7 @@ def _as_numbers(rows: list[dict]) -> list[dict]:
 def leaderboard_section(sim: str, size: int | None, workers: int | None) -> dict:
     """The committed leaderboard's classical and shipped-agent results of one backend, reproduced both ways."""
     data = json.loads((BOARD / "leaderboard.json").read_text())
-    fast = {"batch": True, "workers": workers} if sim == "kinematic" else {"workers": workers}
+    fast = {"batch": True, "workers": workers} if backend(sim).batched else {"workers": workers}
     slow = {"batch": False, "workers": 1}
     out = {"sim": sim, "size": size or SUITE_SIZE, "tasks": [], "fast": fast, "slow": slow}
     t_fast = t_slow = 0.0

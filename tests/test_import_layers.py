@@ -18,9 +18,8 @@ PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "ur3_gym"
 CLI_MODULES = {"ur3_gym.cliutil", "ur3_gym.evaluation.cli", "ur3_gym.training.cli"}
 # Library modules that still import ur3_gym.cliutil, each for a reason that a later change removes; the test
 # below fails when one of them stops, so that this set only shrinks. ur3_gym.evaluation re-exports its
-# command line (main, build_parser) and parse_env_kwargs; runner imports check_env_id & co. from cliutil
-# (ur3_gym.names has them: a one-line change).
-STILL_IMPORTING_CLIUTIL = {"ur3_gym.evaluation", "ur3_gym.evaluation.runner"}
+# command line (main, build_parser) and parse_env_kwargs.
+STILL_IMPORTING_CLIUTIL = {"ur3_gym.evaluation"}
 
 
 def _module_name(path: pathlib.Path) -> str:

@@ -231,3 +231,54 @@ def test_wheel_carries_the_urdf(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     assert str(target) in out.stdout
+
+
+# ------------------------------------------------------------------ backends as plugins: one registry, capabilities
+
+
+def _backend_name_comparisons(path: pathlib.Path) -> list[str]:
+    """Comparisons of a value with a backend's name in ``path`` (``sim == "pybullet"``, ``sim in ("kinematic",)``)."""
+    import ast
+
+    from ur3_gym.sim import BACKENDS
+
+    def names_in(node) -> bool:
+        if isinstance(node, ast.Constant):
+            return node.value in BACKENDS
+        if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+            return any(names_in(e) for e in node.elts)
+        return False
+
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Compare) and any(names_in(n) for n in (node.left, *node.comparators)):
+            found.append(f"{path}:{node.lineno}")
+    return found
+
+
+def test_no_code_outside_the_sim_package_compares_a_backend_name(tmp_path):
+    # Code asks a backend's capabilities (ur3_gym.sim.backend(name).batched, ...), never its name, so that a new
+    # backend is one module and one registry entry.
+    files = [p for folder in ("ur3_gym", "baselines", "benchmarks") for p in sorted((REPO / folder).rglob("*.py"))]
+    files = [p for p in files if not p.is_relative_to(REPO / "ur3_gym" / "sim")]
+    assert len(files) > 60
+    found = [hit for p in files for hit in _backend_name_comparisons(p)]
+    assert found == [], f"backend names compared outside ur3_gym.sim: {found}"
+    # The scan sees such a comparison where one is.
+    probe = tmp_path / "probe.py"
+    probe.write_text('if sim == "kinematic" or sim in ("pybullet",):\n    pass\n')
+    assert len(_backend_name_comparisons(probe)) == 2
+
+
+def test_the_registry_states_each_backends_capabilities():
+    from ur3_gym.sim import BACKENDS, BATCHED_BACKEND, DEFAULT_BACKEND, SIMS, Simulator, backend
+
+    assert SIMS == tuple(BACKENDS) and DEFAULT_BACKEND in BACKENDS and backend(BATCHED_BACKEND).batched
+    for name, entry in BACKENDS.items():
+        assert entry.name == name and issubclass(entry.simulator_class(), Simulator)
+        assert entry.vector_mode in ("native", "subproc") and (entry.vector_mode == "native") == entry.batched
+    # The capabilities say what the two backends are: exact kinematics, batched; PyBullet's dynamics, per process.
+    assert backend("kinematic").batched and not backend("kinematic").dynamics
+    assert backend("pybullet").dynamics and backend("pybullet").payload_and_friction
+    with pytest.raises(ValueError, match=r"sim: expected one of \['pybullet', 'kinematic'\], got 'mujoko'"):
+        backend("mujoko")

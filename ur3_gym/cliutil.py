@@ -1,16 +1,6 @@
 """What the two command-line tools (``evaluate.py``, ``train.py``) share: one language, one line per failure.
 
-* ``parse_env_kwargs`` reads ``--env-kwargs key=value`` by the type of ``key`` in the environment's
-  signature (``randomize=maybe`` is an error naming the kwarg and the expected type; an unknown kwarg gets
-  the close matches);
-* ``ArgumentParser`` reports a usage error as one ``error: ...`` line (exit status 2);
-* ``run_command`` runs a command's work, turns an expected failure into one ``error: ...`` line (exit
-  status 2 for bad input, 1 for a failure of the work), Ctrl-C into status 130, and keeps PyBullet's native
-  output (``pybullet build time ...`` on stderr, its C ``printf`` warnings on stdout) off the command's output.
-
-The checks of names that library code shares (``did_you_mean``, ``check_env_id``, ``check_env_kwargs``,
-``resolved_env_kwargs``, ``resolve_sim``, ...) live in ``ur3_gym.names`` and PyBullet's quiet import in
-``ur3_gym.sim.quiet``; both are re-exported here.
+The design behind it: ``docs/design.md``, section ``ur3_gym.cliutil``.
 """
 
 from __future__ import annotations

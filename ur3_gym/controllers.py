@@ -1,38 +1,6 @@
 """Classical controllers of the UR3 kinematics report, as policies with SB3's ``predict``, and their registry.
 
-They read only the observation (``ur3_gym.env.observation``) and the robot model, and emit actions in the
-environments' action space: joint velocities normalised by the speed limits and clipped to [-1, 1], so they
-meet the same limits as a learned agent. Code that evaluates an SB3 model evaluates them unchanged.
-
-* ``AnalyticIK``: at each control instant, the IK solution of the next desired pose nearest the current
-  joints (``ik_closest``: branch continuity), commanded as the velocity that reaches it in one period.
-* ``CLIK``: closed-loop inverse kinematics (Siciliano et al., sec. 3.7) with the error
-  ``e = [p_d - p; e_o]`` (``e_o`` the quaternion error of Chiaverini & Siciliano):
-
-  - ``"pinv"``: ``q_dot = J^+ (v_d + K e)``,
-  - ``"transpose"``: ``q_dot = J^T K e``,
-  - ``"dls"``: ``q_dot = J^T (J J^T + lambda^2 I)^-1 (v_d + K e)`` (damped least squares).
-
-* ``AdaptiveDLS``: damped least squares whose damping grows only near a singularity, from the smallest
-  singular value of J (Maciejewski & Klein 1988; Chiaverini 1997): ``lambda^2 = lambda_max^2 (1 -
-  (sigma_min / eps)^2)`` when ``sigma_min < eps``, 0 above, so it is the pseudo-inverse away from the
-  singularities and a DLS of damping up to ``lambda_max`` at one.
-* ``DelayCompensatedCLIK``: the adaptive DLS with a Smith predictor of a known command delay.
-
-What they know. Every controller knows the nominal DH table of its robot, the control period and the
-observation (the measured joints, the flange pose that the nominal model or an external tracker gives, the
-reference); never the true table, the true delay or the noise-free joints of ``ur3_gym.realism``.
-
-The registry. ``BUILTIN_CONTROLLERS`` names every built-in controller with its spec arguments and defaults;
-``parse_controller_spec`` reads a spec string (``"clik-dls:gain=10,damping=0.05"``) and ``make`` builds the
-controller for an env (its robot, control period and control mode) or for a robot and period given directly.
-``check_robot`` refuses a controller built for another robot than the env's (``run_episode`` calls it).
-
-Control modes (``CONTROL_MODES``). An env reads the action ``a`` either as joint velocities ``a * qd_max``
-("velocity") or as the joint increment ``a * qd_max * dt`` of one control period ("position", as the UR
-controller's servoj). A controller's law gives joint velocities ``q_dot``, and its action ``q_dot / qd_max``
-is right in both modes (the increment it asks for is ``q_dot * dt``), so the mode is stored on the controller
-(``control_mode``, for the record and for laws that will depend on it) and changes no action.
+The design behind it: ``docs/design.md``, section ``ur3_gym.controllers``.
 """
 
 from __future__ import annotations
@@ -46,6 +14,7 @@ import numpy as np
 from ur3_gym import kinematics as kin
 from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice, obs_span, preview_steps_of
 from ur3_gym.names import did_you_mean
+from ur3_gym.realism import CONTROL_MODES
 from ur3_gym.robots import UR3_SPEC, RobotSpec, resolve_robot
 
 __all__ = [
@@ -68,7 +37,6 @@ __all__ = [
 ]
 
 CLIK_METHODS = ("pinv", "transpose", "dls")
-CONTROL_MODES = ("velocity", "position")
 
 _Q = obs_slice("q")
 _P_NEXT = obs_slice("desired_position")

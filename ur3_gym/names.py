@@ -13,6 +13,7 @@ module imports the command-line layer.
 from __future__ import annotations
 
 import difflib
+import importlib.metadata
 import inspect
 import typing
 from collections.abc import Iterable, Sequence
@@ -31,13 +32,27 @@ __all__ = [
     "resolved_env_kwargs",
 ]
 
-SIMS = ("pybullet", "kinematic")
+from ur3_gym.sim import SIMS  # noqa: E402  (the backends are named by their registry)
 
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """`` Did you mean A, B?`` for the choices closest to ``word``, or an empty string."""
-    close = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.4)
+    close = difflib.get_close_matches(str(word), list(choices), n=3, cutoff=0.4)
     return f" Did you mean {', '.join(close)}?" if close else ""
+
+
+def versions(distributions: Iterable[str] = ()) -> dict[str, str | None]:
+    """The version of ur3_gym and of each installed distribution named (None where it is not installed).
+
+    What every result file records of the software that made it (evaluations, datasets, runs).
+    """
+    out: dict[str, str | None] = {"ur3_gym": ur3_gym.__version__}
+    for dist in distributions:
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
 
 
 def check_env_id(env_id: str) -> None:

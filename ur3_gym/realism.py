@@ -1,53 +1,6 @@
 """The real arm's imperfections: calibration error, sensor noise, command delay, speed-loop lag, position control.
 
-A real UR arm is not its nominal DH table, its commands arrive late, its speed loops lag, its encoders are
-noisy and it may carry a tool. ``Realism`` holds one field per term; every term is off by default (the
-``"ideal"`` preset: the simulated arm is exactly the controllers' model, as in v0). The envs take it as
-``gym.make(id, realism=...)``: a preset name (``"ideal"``, ``"typical"``), a dict of fields (with an optional
-``"preset"`` key whose values the fields override) or a ``Realism``.
-
-Who knows what:
-
-* The simulated arm (the kinematic backend's forward kinematics, PyBullet's geometry) is the *true* table:
-  nominal + ``dh_error`` + a ``dh_error_std`` draw.
-* The observation and every classical controller know only the nominal table and the *measured* joints
-  (noise, bias, quantisation); the flange pose in the observation is the nominal FK of the measured joints,
-  or, with ``pose_sensor_noise``, the true pose measured by an external tracker with that noise.
-* Reward, metrics, success and the ``info`` errors always come from the true flange pose; ``info["q"]`` holds
-  the true joints.
-
-Every random draw comes from the env's own generator (``np_random``), in a fixed order at reset (after the
-reference and the start perturbation): the calibration draw, the joint biases, then the episode's tables of
-joint noise, delay jitter and pose-sensor noise. The single env and sub-env i of the vector env seeded alike
-therefore draw the same numbers. A term that is off draws nothing, so the v0 episodes replay bit for bit.
-
-Units are SI: metres, radians, seconds, kilograms. The figures of the ``"typical"`` preset and their sources:
-
-============================  ===============================  =====================================================
-field                         typical                          source
-============================  ===============================  =====================================================
-``dh_error_std``              (0.5 mm, 0.5 mm, 1 mrad, 1 mrad) UR's ``ur_calibration`` (doc/algorithm.rst): a real
-                                                               arm's calibrated alphas deviate 0.1-7 mrad from
-                                                               nominal; without the calibration "end effector
-                                                               positions might be off in the magnitude of
-                                                               centimeters". The split over a and d is an
-                                                               *assumption*, sized so that the flange error is of
-                                                               the 1.89 mm mean of a nominal DH model
-                                                               (doi:10.1177/16878132221090094).
-``action_delay``              0.008 s                          one CB3 controller cycle (125 Hz real-time loop;
-                                                               RTDE streams at that rate). Treating it as the
-                                                               whole latency is an *assumption* (no citable
-                                                               measurement of RTDE command latency was found).
-``action_delay_jitter``       0.008 s                          the command waits for the next 125 Hz tick: up to
-                                                               one more cycle (*assumption* on the uniform law).
-``velocity_time_constant``    0.03 s                           of the order of servoj's shortest
-                                                               ``lookahead_time`` (0.03-0.2 s, URScript manual),
-                                                               which smooths and adds lag; *assumption* for speedj.
-``joint_noise_std``           2e-5 rad                         *assumption* (no published UR encoder figure).
-``encoder_resolution``        2 pi / 2^18 rad                  *assumption*: an 18-bit absolute encoder.
-``pose_sensor_noise``         (1e-4 m, 1e-3 rad)               *assumption*: an optical tracker's sub-millimetre
-                                                               accuracy.
-============================  ===============================  =====================================================
+The design behind it: ``docs/design.md``, section ``ur3_gym.realism``.
 """
 
 from __future__ import annotations
@@ -60,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ur3_gym import kinematics as kin
+from ur3_gym.names import did_you_mean
 
 __all__ = [
     "CONTROL_MODES",
@@ -75,7 +29,7 @@ __all__ = [
     "measure_joints",
 ]
 
-CONTROL_MODES = ("velocity", "position")
+CONTROL_MODES = ("velocity", "position")  # how the arm reads an action (the servoj/speedj of UR_FACTS.md)
 # Fields that only the PyBullet backend models (the kinematic backend has no masses or joint torques).
 PYBULLET_ONLY = ("payload_mass", "payload_com", "joint_friction", "joint_damping")
 
@@ -251,13 +205,6 @@ PRESETS: dict[str, Realism] = {
 _FIELDS = tuple(f.name for f in dataclasses.fields(Realism) if f.name != "preset")
 
 
-def _close(word: str, choices) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.4)
-    return f" Did you mean {', '.join(close)}?" if close else ""
-
-
 def resolve_realism(value) -> Realism:
     """A ``Realism`` from a preset name, a dict of fields (optionally with ``"preset"``), a Realism or None.
 
@@ -272,7 +219,7 @@ def resolve_realism(value) -> Realism:
     if isinstance(value, str):
         if value not in PRESETS:
             raise ValueError(f"realism: expected a preset {list(PRESETS)} or a dict of fields, got {value!r}."
-                             + _close(value, PRESETS))
+                             + did_you_mean(value, PRESETS))
         return PRESETS[value]
     if isinstance(value, dict):
         fields = dict(value)
@@ -280,7 +227,9 @@ def resolve_realism(value) -> Realism:
         base = resolve_realism(preset if preset != "custom" else "ideal")
         for key in fields:
             if key not in _FIELDS:
-                raise ValueError(f"realism: no field {key!r}; expected one of {list(_FIELDS)}." + _close(key, _FIELDS))
+                raise ValueError(
+                    f"realism: no field {key!r}; expected one of {list(_FIELDS)}." + did_you_mean(key, _FIELDS)
+                )
         if not fields:
             return base
         return base.replace(preset="custom" if preset in ("ideal", "custom") else f"{preset}+", **fields)

@@ -1,36 +1,6 @@
 """Held-out reference suites: ``validation`` (model selection) and ``test`` (the leaderboard), per task.
 
-Protocol (issue 11): an agent trains on the references ``randomize=True`` draws (the *train* distribution),
-is selected on the ``validation`` suite and scored on the ``test`` suite. Both suites hold ``SUITE_SIZE`` (100)
-references per task, drawn from the task's own training distribution (``Task.random_reference``), so they
-measure generalisation within the distribution, not extrapolation. The fixed benchmark reference of each task
-stays as the suite ``fixed``.
-
-Why no training seed can produce a suite reference. Reference i of suite S for the task of suite index k
-(``SUITE_INDEX[env_id]``: fixed for each env id, whatever the order of the task registry) is drawn from
-``np.random.default_rng(SeedSequence(entropy=SUITE_ENTROPY[S], spawn_key=(k, version, i)))`` (``version`` =
-``SUITE_VERSION[env_id]``). An env's ``np_random`` (Gymnasium's ``seeding.np_random(seed)``,
-which every ``reset(seed=s)``, SB3's ``seed + i`` and the native vector env use) is built from
-``SeedSequence(seed)``: the same entropy pool mixing, with an *empty* spawn key. For any seed below 2**128
-the words fed to the mixing differ (at most 4 words of entropy against 4 + 3), and so does the stream: the
-PCG64 stream increment (``inc``, fixed for a generator's whole life) comes from that pool, so a training
-generator, however many references it draws, never runs into a suite generator's stream.
-``tests/test_suites.py`` checks the pools, the increments and the first draws against the training seeds,
-and that validation and test are disjoint. (A crafted integer seed >= 2**128 whose 32-bit words spell
-``SUITE_ENTROPY[S]`` padded to 4 words followed by ``(k, version, i)`` would reproduce a reference; neither
-``train.py`` (seeds < 2**31) nor any documented use comes near that.) Because every reference has its own
-generator, the first K references of a suite are the same whatever its size: ``--suite-size K`` is a
-prefix.
-
-Versioning: a suite is named by its env id and ``SUITE_VERSION[env_id]``; changing what a suite holds (the
-distribution, the entropy, the tags' definition) bumps that version, and the version enters the spawn key.
-
-Each reference carries difficulty tags (``ReferenceTags``) from its exact joint path: the IK of each control
-instant on the branch nearest the previous instant's joints, starting from the IK solution nearest
-``robot.home_q`` (as the env's start state). The hard subset is where the classical controllers break.
-
-Suites are tabulated on demand, for the env's robot, duration, control frequency and timing, into
-(n_steps + 1, 4, 4) pose arrays that ``reset(options={"reference": poses})`` takes, and cached per process.
+The design behind it: ``docs/design.md``, section ``ur3_gym.suites``.
 """
 
 from __future__ import annotations

@@ -10,7 +10,6 @@ Adding an argument is one ``EnvOption`` row (and the code that uses it).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import inspect
 import math
 from collections.abc import Callable
@@ -19,19 +18,15 @@ from typing import Any
 
 import numpy as np
 
+from ur3_gym.names import did_you_mean
 from ur3_gym.realism import Realism, parse_realism, resolve_realism
 from ur3_gym.robots import ROBOTS, RobotSpec, get_robot
+from ur3_gym.sim import BACKENDS, SIMS, backend
 from ur3_gym.tasks import references as traj
 
 __all__ = ["ENV_OPTIONS", "EnvConfig", "EnvOption", "SIMS", "env_signature", "markdown_table"]
 
-SIMS = ("pybullet", "kinematic")
 MAX_RENDER_SIDE = 4096  # pixels: TinyRenderer allocates width x height x 4 bytes up front
-
-
-def _close(word: str, choices) -> str:
-    close = difflib.get_close_matches(str(word), list(choices), n=3, cutoff=0.4)
-    return f" Did you mean {', '.join(close)}?" if close else ""
 
 
 def _is_number(value) -> bool:
@@ -55,7 +50,7 @@ def _choice(name: str, value, choices) -> str:
     if not isinstance(value, str):
         raise TypeError(f"{name}: expected one of {list(choices)}, got {value!r} ({type(value).__name__})")
     if value not in choices:
-        raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}.{_close(value, choices)}")
+        raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}.{did_you_mean(value, choices)}")
     return value
 
 
@@ -85,7 +80,7 @@ def _check_robot(name, value):
         raise TypeError(f"{name}: expected a model name {list(ROBOTS)} or a RobotSpec, got {type(value).__name__}")
     if value.lower() not in ROBOTS:
         raise ValueError(f"{name}: expected one of {list(ROBOTS)} or a RobotSpec, got {value!r}."
-                         + _close(value.lower(), ROBOTS))
+                         + did_you_mean(value.lower(), ROBOTS))
     return get_robot(value.lower())
 
 
@@ -215,7 +210,7 @@ class EnvConfig:
         for key in kwargs:
             if key not in allowed:
                 raise TypeError(f"unexpected keyword argument {key!r}; expected one of {list(allowed)}."
-                                + _close(key, allowed))
+                                + did_you_mean(key, allowed))
         values = {}
         for name, option in allowed.items():
             values[name] = option.check(name, kwargs.get(name, option.default))
@@ -223,10 +218,11 @@ class EnvConfig:
         if mode is not None and mode not in render_modes:
             raise ValueError(f"render_mode: expected None or one of {list(render_modes)}, got {mode!r}")
         realism = values["realism"]
-        if values["sim"] == "kinematic" and realism.pybullet_only_fields():
+        if not backend(values["sim"]).payload_and_friction and realism.pybullet_only_fields():
+            takers = [b.name for b in BACKENDS.values() if b.payload_and_friction]
             raise ValueError(
-                f"realism: {realism.pybullet_only_fields()} act on masses and joint torques, which the kinematic "
-                f"backend does not model; use sim='pybullet' or leave them at 0"
+                f"realism: {realism.pybullet_only_fields()} act on masses and joint torques, which the "
+                f"{values['sim']} backend does not model; use sim={takers[0]!r} or leave them at 0"
             )
         return cls(**values)
 

@@ -17,6 +17,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
 from ur3_gym.env.vector import TrackingVectorEnv
+from ur3_gym.sim import BATCHED_BACKEND
 
 __all__ = ["SB3VecEnv", "make_sb3_vec_env"]
 
@@ -136,7 +137,7 @@ def make_sb3_vec_env(
     Returns:
         The SB3 vector env.
     """
-    env_kwargs = {"sim": "kinematic", **env_kwargs}
+    env_kwargs = {"sim": BATCHED_BACKEND, **env_kwargs}
     venv = gym.make_vec(
         env_id,
         num_envs=n_envs,

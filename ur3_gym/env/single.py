@@ -24,19 +24,12 @@ from ur3_gym.env import options as env_options
 from ur3_gym.env.core import TrackingCore, episode_steps
 from ur3_gym.env.observation import OBS_LAYOUT, OBS_SIZE, markdown_table, obs_slice, observation_bounds
 from ur3_gym.env.options import EnvConfig, env_signature
-from ur3_gym.sim import make_sim
+from ur3_gym.names import did_you_mean
+from ur3_gym.sim import backend, make_sim
 from ur3_gym.tasks import TASKS, Task
 from ur3_gym.tasks import references as traj
 
 __all__ = ["OBS_LAYOUT", "OBS_SIZE", "UR3TrackingEnv", "ENV_CLASSES", "RESET_OPTIONS", "episode_steps", "obs_slice"]
-
-
-def did_you_mean(word: str, choices) -> str:
-    """`` Did you mean A, B?`` for the choices closest to ``word``, or an empty string."""
-    import difflib
-
-    close = difflib.get_close_matches(str(word), list(choices), n=3, cutoff=0.4)
-    return f" Did you mean {', '.join(close)}?" if close else ""
 
 
 
@@ -60,10 +53,12 @@ class UR3TrackingEnv(gym.Env):
         c = self.config
         c.expose(self)
         self.sim_backend = c.sim
+        self._backend = backend(c.sim)
         # Per-instance copy: never mutate the class-level dict.
         self.metadata = {**type(self).metadata, "render_fps": self.control_freq}
         self.sim = self._make_sim(c.physics_time_step)
-        self.core = TrackingCore(c, self.task, 1, self.sim if c.sim == "pybullet" else None)
+        # A batched backend is integrated by the core itself (its simulator only draws); another steps its own.
+        self.core = TrackingCore(c, self.task, 1, None if self._backend.batched else self.sim)
         self.duration = self.core.duration
         self._default_n_steps = self.core.default_n_steps
         self.n_steps = self._default_n_steps
@@ -82,15 +77,15 @@ class UR3TrackingEnv(gym.Env):
             # Headless machines (CI, servers) still run a human-mode env, e.g. under gymnasium's checker.
             gym.logger.warn("render_mode='human' needs a display ($DISPLAY is not set): no window will open")
             gui = False
-        if self.sim_backend == "kinematic":  # draws only: the core integrates the kinematic backend
-            return make_sim("kinematic", spec=self.robot, time_step=self.dt, substeps=1, gui=gui)
+        if self._backend.batched:  # draws only: the core integrates a batched backend
+            return make_sim(self.sim_backend, spec=self.robot, time_step=self.dt, substeps=1, gui=gui)
         substeps = round(self.dt / physics_time_step)
         if substeps < 1 or abs(substeps * physics_time_step - self.dt) > 1e-9:
             raise ValueError(
                 f"physics_time_step: the control period {self.dt} s must be a whole multiple of it, "
                 f"got {physics_time_step} s"
             )
-        return make_sim("pybullet", spec=self.robot, time_step=physics_time_step, substeps=substeps, gui=gui,
+        return make_sim(self.sim_backend, spec=self.robot, time_step=physics_time_step, substeps=substeps, gui=gui,
                         realism=self.realism)
 
     @property
@@ -176,7 +171,7 @@ class UR3TrackingEnv(gym.Env):
         """Constructor arguments and the episode state: a copy builds its own simulator from them."""
         return {
             "init_kwargs": self.config.kwargs(),
-            "sim": self.sim.get_state() if self.sim_backend == "pybullet" else None,
+            "sim": None if self._backend.batched else self.sim.get_state(),
             "core": self.core.get_state(),
             "episode": {"table": self.table, "n_steps": self.n_steps, "_started": self._started},
             "np_random": None if self._np_random is None else self._np_random.bit_generator.state,
@@ -208,12 +203,12 @@ class UR3TrackingEnv(gym.Env):
         self.sim.show_reference(target=self.table.p[min(int(self.core.k[0]), self.n_steps)])
 
     def _sync_drawing(self) -> None:
-        if self.sim_backend == "kinematic":  # the drawing arm shows the core's true joints
+        if self._backend.batched:  # the drawing arm shows the core's true joints
             self.sim.reset(self.core.q[0], self.core.qd[0])
 
     def _render_human(self) -> None:
         self._show_reference()
-        if self.sim_backend == "kinematic":
+        if self._backend.batched:
             self._sync_drawing()
             self.sim.render(*self.render_size)  # moves the arm in the GUI
         time.sleep(self.dt)

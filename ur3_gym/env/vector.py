@@ -1,22 +1,6 @@
 """The native batched vector env: N tracking envs of the kinematic backend stepped as one set of array operations.
 
-``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point", sim="kinematic", **kwargs)`` returns a
-``TrackingVectorEnv`` (a ``gymnasium.vector.VectorEnv``). Its task logic is ``ur3_gym.env.laws``, the same
-functions as the single env's, so sub-env i with seed s + i follows the single env with seed s + i (to
-rounding: a batch goes through vectorised numpy, one env through Python floats).
-
-* Step: one call of the batched kinematics for all N envs; no Python loop over the envs.
-* Reset: the envs that reset in a step (or in ``reset()``) are reset as one batch of the core
-  (``TrackingCore.reset_envs``): each draws its reference from its own generator, and the batch's candidates
-  are checked against the workspace in one IK call, tabulated and given their start joints together; the other
-  envs are not stalled by it. With the fixed reference a reset is a copy of the precomputed start;
-  ``benchmarks/bench_vector.py`` measures what a randomised one costs.
-* Autoreset: ``AutoresetMode.NEXT_STEP`` by default (Gymnasium's default), ``SAME_STEP`` on request
-  (``autoreset_mode=``), which the SB3 adapter (``ur3_gym.env.sb3_vec_env``) uses, or ``DISABLED`` (reset the ended envs
-  yourself with ``options["reset_mask"]``: torchrl's way).
-
-PyBullet envs are not batched: ``gym.make_vec(id, N, vectorization_mode="async", sim="pybullet")`` runs them in
-subprocesses.
+The design behind it: ``docs/design.md``, section ``ur3_gym.env.vector``.
 """
 
 from __future__ import annotations
@@ -32,6 +16,7 @@ from ur3_gym.env.core import TrackingCore
 from ur3_gym.env.observation import observation_bounds
 from ur3_gym.env.options import EnvConfig, env_signature
 from ur3_gym.env.single import check_reset_options
+from ur3_gym.sim import BATCHED_BACKEND, DEFAULT_BACKEND, backend
 from ur3_gym.tasks import TASKS, Task
 
 __all__ = ["TrackingVectorEnv", "VECTOR_ENV_CLASSES"]
@@ -60,8 +45,8 @@ class TrackingVectorEnv(VectorEnv):
                  **kwargs) -> None:
         if self.task is None:
             raise TypeError("TrackingVectorEnv is abstract: use gym.make_vec with a registered id")
-        sim = kwargs.get("sim", "pybullet")
-        if sim != "kinematic":
+        sim = kwargs.get("sim", DEFAULT_BACKEND)
+        if not backend(sim).batched:
             raise ValueError(
                 f"sim: the native vector env (vectorization_mode='vector_entry_point') batches the kinematic "
                 f"backend only, got sim={sim!r}; for PyBullet use subprocess envs: "
@@ -307,7 +292,7 @@ class TrackingVectorEnv(VectorEnv):
 
         core = self.core
         if not self._renderers:
-            self._renderers = [make_sim("kinematic", spec=self.robot, time_step=self.dt, substeps=1)
+            self._renderers = [make_sim(BATCHED_BACKEND, spec=self.robot, time_step=self.dt, substeps=1)
                                for _ in range(self.num_envs)]
             self._paths_drawn = [False] * self.num_envs
         frames = []

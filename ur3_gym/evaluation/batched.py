@@ -1,15 +1,6 @@
 """A suite's references as one batch of the native vector env: every episode of a policy in one rollout.
 
-``run_batch`` resets N kinematic envs on N user references at once (``options={"reference": [...]}``), asks
-the policy for the (N, 6) actions of the (N, obs) batch in one call (``batch_actions``) and records each env's
-time series until its episode ends, in the layout of ``rollout.run_episode``; ``rollout.episode_metrics`` then
-scores each one as the per-episode path does. Env i is reset with the i-th seed (``seed + i`` for an int), so
-a realism draw is the same as for a single env seeded so.
-
-The batch gives the per-episode path's episodes to rounding: the vector env follows the single env to about
-1e-15 (``ur3_gym.env.vector``), the batched laws the single-observation ones likewise, and the SB3 networks act on a
-batch row by row exactly as on one observation (``row_exact``), so no float32 rounding of a batched matrix
-product drives the episodes apart (``tests/test_batched_evaluation.py`` compares every record).
+The design behind it: ``docs/design.md``, section ``ur3_gym.evaluation.batched``.
 """
 
 from __future__ import annotations
@@ -24,6 +15,7 @@ import numpy as np
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import AnalyticIK, Controller, check_robot, is_stateless
 from ur3_gym.env.observation import obs_slice
+from ur3_gym.sim import BATCHED_BACKEND
 
 __all__ = ["batch_actions", "make_batch_env", "row_exact", "run_batch", "run_policies"]
 
@@ -146,7 +138,7 @@ def batch_actions(policy, obs: np.ndarray, episode_start: np.ndarray) -> np.ndar
 def make_batch_env(env_id: str, num_envs: int, env_kwargs: dict) -> gym.vector.VectorEnv:
     """The native vector env of ``env_id`` with the (kinematic) env kwargs of an evaluation."""
     kwargs = {k: v for k, v in env_kwargs.items() if k != "render_mode"}
-    kwargs["sim"] = "kinematic"
+    kwargs["sim"] = BATCHED_BACKEND
     return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
 
 

@@ -1,22 +1,10 @@
 """``evaluate``: every (environment, backend, policy, suite) combination for seeded episodes, and the report.
 
-Suites (``ur3_gym.suites``): ``fixed`` runs ``episodes`` episodes on the env's own references (the fixed
-benchmark reference, or random ones with ``randomize=True``), as the first release did; ``validation`` and
-``test`` run one episode per held-out reference (reset seed ``seed + i`` for reference i), and their records
-add the suite statistics (``ur3_gym.evaluation.stats``: median, IQM and mean with 95 % bootstrap CIs) over all
-references and over the hard subset, and each episode row its reference's difficulty tags.
-
-How the episodes run (the records are the same either way, to rounding): on the kinematic backend a suite of
-user references (a held-out suite) is one batch of the native vector env holding every policy's episodes
-(``ur3_gym.evaluation.batched``), reset with the seeds the per-episode path gives its episodes; on PyBullet
-the episodes run in worker processes (``ur3_gym.evaluation.parallel``); ``batch=False`` and ``workers=1``
-give the per-episode path, in this process. ``map_tasks`` hands each (env, backend, policy) task to another
-executor (a Ray cluster: ``baselines/leaderboard.py --ray``).
+The design behind it: ``docs/design.md``, section ``ur3_gym.evaluation.runner``.
 """
 
 from __future__ import annotations
 
-import importlib.metadata
 import pathlib
 import sys
 import time
@@ -27,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 import ur3_gym
-from ur3_gym.cliutil import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
+from ur3_gym import names
 from ur3_gym.evaluation.batched import make_batch_env, run_policies
 from ur3_gym.evaluation.parallel import collect, default_workers, episode_pool, submit_episodes
 from ur3_gym.evaluation.reports import (
@@ -40,6 +28,7 @@ from ur3_gym.evaluation.reports import (
     write_suite_plots,
 )
 from ur3_gym.evaluation.stats import suite_statistics
+from ur3_gym.names import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
 from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.policies.specs import (
     DEFAULT_POLICIES,
@@ -48,6 +37,7 @@ from ur3_gym.policies.specs import (
     parse_policy_spec,
     policy_env_kwargs,
 )
+from ur3_gym.sim import backend
 from ur3_gym.suites import SUITE_SIZE, SUITE_VERSION, check_suite_name, suite_for_env
 
 __all__ = ["DEFAULT_SIMS", "evaluate", "versions", "check_reference", "run_task"]
@@ -57,13 +47,7 @@ DEFAULT_SIMS = SIMS
 
 def versions() -> dict[str, str | None]:
     """Installed versions of ur3_gym, stable-baselines3, gymnasium and pybullet (None: not installed)."""
-    out: dict[str, str | None] = {"ur3_gym": ur3_gym.__version__}
-    for dist in ("stable-baselines3", "gymnasium", "pybullet"):
-        try:
-            out[dist] = importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
+    return names.versions(("stable-baselines3", "gymnasium", "pybullet"))
 
 
 def check_reference(poses) -> np.ndarray:
@@ -165,9 +149,9 @@ def _mode(sim: str, plan: list, run: dict, pool) -> str:
     with ``reference``), whose desired poses the batch records from the references themselves; the env's
     own references (drawn, or the fixed one) run one by one.
     """
-    if sim == "kinematic" and run["batch"] and all(opts and "reference" in opts for _, opts, _, _ in plan):
+    if backend(sim).batched and run["batch"] and all(opts and "reference" in opts for _, opts, _, _ in plan):
         return "batch"
-    if sim == "pybullet" and pool is not None:
+    if not backend(sim).batched and pool is not None:
         return "workers"
     return "serial"
 
@@ -322,7 +306,7 @@ def _check_workers(workers) -> int | None:
 
 def _pool_size(env_ids, sims, specs, suites, run, workers: int | None) -> int:
     """Worker processes to start for the PyBullet episodes; 0: run them in this process."""
-    if "pybullet" not in sims:
+    if all(backend(sim).batched for sim in sims):  # worker processes serve the backends stepped one env at a time
         return 0
     size = run["suite_size"] or SUITE_SIZE
     episodes = len(env_ids) * len(specs) * sum(run["episodes"] if name == "fixed" else size for name in suites)

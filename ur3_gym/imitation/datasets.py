@@ -1,38 +1,18 @@
 """Minari datasets of any policy's episodes on the tracking tasks, and their transitions for imitation.
 
-``collect_dataset`` runs a policy (a controller, a trained agent, a student or a privileged teacher through
-``teachers.ExpertPolicy``) in one env wrapped in ``minari.DataCollector`` and writes a local Minari dataset
-(``create_dataset``: into ``MINARI_DATASETS_PATH``, default ``~/.minari/datasets``; nothing is uploaded) with the
-observations, actions, rewards, terminations, truncations and every step's ``info`` (``record_infos=True``),
-and the record of how it was made in the metadata's ``"ur3_gym"`` entry: the policy spec, the env id and its
-resolved keyword arguments (the realism terms included), the suite and its size or the number of episodes, the
-seeds and the versions. ``transitions`` reads a dataset back as (observation, action) pairs for behaviour cloning.
-
-Infos. Minari stores an info key only when every step of every episode has it, with the same shape
-(``DataCollector`` checks it). Every key of the tracking envs' ``info`` has a fixed shape (``self_collision``
-is a count) except one: in the PyBullet backend ``contact_pairs`` (the list of link pairs in contact) appears
-only on a step with a self-contact, and its length varies. ``FixedShapeInfo`` drops it (the count stays in
-``self_collision``); the recorded keys are ``FixedShapeInfo.KEYS``.
-
-References. With ``suite="validation"`` or ``"test"``, episode i tracks reference i of the held-out suite,
-given as ``reset(options={"suite_reference": i})`` to ``SuiteReferences``, which passes the poses on: Minari
-then stores the index (and the reset seed), not the (n + 1, 4, 4) poses, and a replay finds the reference
-again from ``ur3_gym.suites``. Otherwise the episodes are the env's own references (``randomize=True``: random
-ones) from the reset seeds ``seed + i``.
+The design behind it: ``docs/design.md``, section ``ur3_gym.imitation.datasets``.
 """
 
 from __future__ import annotations
 
-import importlib.metadata
 import warnings
 
 import gymnasium as gym
 import numpy as np
 
-import ur3_gym
 from ur3_gym.controllers import check_robot
 from ur3_gym.env.core import INFO_KEYS
-from ur3_gym.names import resolved_env_kwargs
+from ur3_gym.names import resolved_env_kwargs, versions
 from ur3_gym.suites import SUITE_VERSION, suite_for_env
 
 __all__ = ["METADATA_KEY", "FixedShapeInfo", "SuiteReferences", "collect_dataset", "dataset_record", "transitions"]
@@ -93,13 +73,7 @@ class SuiteReferences(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 
 def _versions() -> dict:
-    out = {"ur3_gym": ur3_gym.__version__}
-    for dist in ("minari", "gymnasium", "numpy", "stable-baselines3", "torch"):
-        try:
-            out[dist] = importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
+    return versions(("minari", "gymnasium", "numpy", "stable-baselines3", "torch"))
 
 
 def _jsonable(value):

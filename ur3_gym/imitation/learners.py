@@ -1,19 +1,6 @@
 """How imitation students are taught: the regression, the label collection and DAgger, batched.
 
-A student (``ur3_gym.policies.students``) is trained by regression on expert actions (``fit``: the Huber loss
-of the mean action, threshold ``huber`` = 0.01 action units by default in ``train.py``; 0 gives the mean squared
-error), not by ``learn``. Its expert (the labels) is a built-in controller (the observation and the nominal
-model) or a privileged teacher (the truth through ``privileged()``, which only teachers get;
-``ur3_gym.imitation.teachers`` says who sees what).
-
-The learners, on the native vector env (N envs stepped as one batch; the expert labels the batch at once):
-
-* ``LabelCollector.collect``: N envs step ``steps`` control periods; at each step the expert labels the
-  batch's observations, and the envs receive the expert's action on a fraction ``beta`` of the rows (drawn
-  per row and step) and the student's elsewhere (Ross et al. 2011: ``pi_i = beta_i pi* + (1 - beta_i) pi_i^``).
-  ``beta = 1`` is the expert's own episodes (behaviour cloning's data).
-* ``dagger``: round 0 with ``beta = 1``, then ``beta_i = beta_decay ** i``; the labels of every round are
-  aggregated and the student is refitted on all of them after each round (warm-started).
+The design behind it: ``docs/design.md``, section ``ur3_gym.imitation.learners``.
 """
 
 from __future__ import annotations

@@ -1,24 +1,6 @@
 """Experts that label states for imitation: the classical controllers, and a privileged teacher.
 
-Who sees what:
-
-* The **student** (``ur3_gym.imitation.learners``: a BC or DAgger policy) sees the env's observation only (optionally a
-  short history of it, ``frame_stack``), as it will on a real arm.
-* A **controller expert** (``ControllerExpert``: any built-in controller spec of ``ur3_gym.controllers``) sees
-  the same observation and the nominal robot model, exactly as it does when it is scored as a classical
-  baseline; it never reads the truth.
-* The **privileged teacher** (``PrivilegedTeacher``, spec ``privileged-clik``) reads the truth besides the
-  observation's reference: the true (noise-free) joints and speeds, the true DH table of each env's calibration
-  draw, the true flange pose and the realism terms (the command delay and the speed loop's lag), through the
-  explicit channel ``env.unwrapped.privileged()`` (``TrackingCore.privileged``). Only teachers get that
-  channel: it is never in the observation, never given to a classical baseline, never to a student.
-
-Every expert labels a batch at once (``act``: observations (N, 39) and, for a privileged one, the truth of the
-same N envs) and is told after each step what the envs really received (``executed``): in DAgger the student
-(or a mixture) acts, and an expert that models the commands in flight (the Smith predictor of
-``clik-delay-compensated``, the teacher's pipeline model) must model the commands the arm got, not its own
-labels. Call ``act`` once per control step on the whole batch, with ``episode_start`` marking the rows whose
-episode has just begun (their history is cleared).
+The design behind it: ``docs/design.md``, section ``ur3_gym.imitation.teachers``.
 """
 
 from __future__ import annotations

@@ -1,36 +1,6 @@
 """Training-only transforms of what a learned policy sees, outputs and is rewarded with; the env never changes.
 
-Every transform here sits between the env and the agent, so the env's reward, spaces and metrics stay the
-benchmark's (evaluation always reports them):
-
-* **Features** (``PolicyIO.features``, the run key ``features``), computed from the env's observation
-  (``ur3_gym.env.observation``, 39 + 7 k entries with ``preview_steps`` = k) by ``feature_vector``:
-
-  - ``heading``: every Cartesian vector (positions, velocities, errors, the previewed positions) turned by
-    Rz(-q1), the rotation about the base z axis by minus the first joint, and every quaternion likewise
-    (``Q' = Qz(-q1) * Q``, sign chosen so that w >= 0 as the env's): the arm's task looks the same whatever
-    its heading, so what the policy learns at one heading holds at every other;
-  - ``sincos``: sin q and cos q of the six joints beside q (q / pi stays: sin/cos cannot tell q from q + 2 pi,
-    and the joint limits are at +-2 pi);
-  - ``error_integral``: a leaky integral of the position and orientation errors (a state, reset at episode
-    start): ``I_0 = dt e_0``, ``I_t = lam I_(t-1) + dt e_t`` with ``lam = exp(-dt / INTEGRAL_TIME_CONSTANT)``,
-    accumulated in the base frame and turned with the rest under ``heading``: a bias the policy's feedback
-    leaves grows in it, which is what an integral action needs.
-
-  The feature vector is the (turned) observation divided by ``observation.training_scale(k)``, then
-  sin q, cos q and ``I / INTEGRAL_SCALE``: every entry at a typical magnitude of about 1.
-* **Action scale** (``PolicyIO.action_scale``): the env receives ``action_scale * clip(a, -1, 1)`` per
-  joint, so the policy's unit range covers the speeds the task needs (``benchmarks/action_percentiles.py``)
-  and its exploration noise shrinks with it.
-* **Training reward** (``RewardSpec``): beside the env's reward (linear in the error),
-  ``w * sum over sigma of (1 - tanh(|e_p| / sigma))`` (``precision_reward``: each term is steepest at
-  ``|e_p| ~ sigma``, so sigma = 10, 1 and 0.1 mm resolve the error from centimetres to 0.1 mm), minus an
-  action-rate penalty ``c * ||a_t - a_(t-1)||^2`` (``action_rate_penalty``; none on an episode's first step)
-  and, for residual agents, a penalty on the residual's size.
-
-A model saves its ``PolicyIO`` (``IO_ATTRIBUTE``, in the zip's data as the residual spec is), and
-``TrainedPolicy`` applies it around the model at evaluation: ``evaluate.py --policy ppo:PATH.zip`` needs no
-flag, and builds an env with the model's ``preview_steps`` (``ur3_gym.policies.specs``).
+The design behind it: ``docs/design.md``, section ``ur3_gym.policies.io``.
 """
 
 from __future__ import annotations

@@ -1,25 +1,6 @@
 """Residual agents: a learned correction added to a built-in controller's action (residual RL).
 
-The env receives ``clip(base(obs) + scale * agent(obs), -1, 1)``: the base is a built-in controller spec
-(``clik-dls:gain=10,damping=0.05``, ...; ``ur3_gym.controllers.BUILTIN_CONTROLLERS``) configured for the env's
-robot, control period and control mode (``ur3_gym.controllers.make``), ``scale`` the
-size of the agent's authority (its action stays in [-1, 1]). Johannink et al. (2019) and Silver et al. (2018)
-learn on top of a model-based controller this way: the agent starts from the controller's behaviour and
-only has to learn what it misses.
-
-* ``ResidualSpec``: base spec and scale; ``train.py --residual`` stores it in the model (the SB3 attribute
-  ``RESIDUAL_ATTRIBUTE``, saved in the zip's ``data`` with every checkpoint), so that ``evaluate.py --policy
-  ppo:model.zip`` scores the residual agent without extra flags.
-* ``ResidualPolicy``: an agent and its base as one policy with SB3's ``predict``.
-* ``ResidualActionWrapper``: the same composition as a Gymnasium wrapper of a single env (the agent acts on it
-  directly); ``ur3_gym.training.vec.ResidualVecEnv`` does it for a whole SB3 VecEnv at once.
-* ``base_actions``: a controller's actions of a batch of observations, in one set of array operations for the
-  CLIK laws (the controllers' own ``predict`` loops over the rows).
-* ``gate_factors``: the optional singularity gate (``ResidualSpec.gate``): the residual is scaled by
-  ``g = floor + (1 - floor) * max(0, 1 - (sigma_min / eps)^2)``, sigma_min the smallest singular value of the
-  Jacobian at the observed joints. The factor follows the adaptive DLS's damping profile
-  (``lambda^2 = L^2 (1 - (sigma_min / eps)^2)`` below eps): the residual acts where the base damps its
-  solution and so leaves an error, and with ``floor = 0`` the agent is its base exactly elsewhere.
+The design behind it: ``docs/design.md``, section ``ur3_gym.policies.residual``.
 """
 
 from __future__ import annotations

@@ -1,18 +1,6 @@
 """Imitation students as models: behaviour cloning and DAgger students on stable-baselines3's policy classes.
 
-A student is a plain SB3 ``ActorCriticPolicy`` (an MLP from the observation to the action; its Gaussian's mean
-is the action, ``predict(deterministic=True)`` returns it) inside a ``BaseAlgorithm`` subclass, ``BC`` or
-``DAgger``, so that it saves and loads as every SB3 model does (``BC.load(path)``, ``evaluate.py --policy
-bc:PATH.zip``). How one is taught (the regression, the label collection, DAgger's rounds) is
-``ur3_gym.imitation.learners``; this module is what the evaluation and the training load.
-
-The student sees the env's observation only, optionally stacked with the previous ``frame_stack - 1``
-observations of its episode (``FrameStack``: a short history of what a real arm's sensors give). It never sees
-the truth of ``env.unwrapped.privileged()``, at training or at test time.
-
-Observation scaling (``StudentFeatures``): each entry minus the data's mean, over its standard deviation, the
-deviation floored at a tenth of the field's training scale (``ur3_gym.env.observation.training_scale``): the
-errors, a few micrometres in an expert's episodes, are then read in millimetres, not blown up.
+The design behind it: ``docs/design.md``, section ``ur3_gym.policies.students``.
 """
 
 from __future__ import annotations

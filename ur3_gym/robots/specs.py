@@ -1,24 +1,6 @@
 """Robot descriptions: one ``RobotSpec`` per UR model, holding everything the simulator, the URDF and the tasks need.
 
-Pure Python and numpy, like ``ur3_gym.kinematics``. A robot is a parameter everywhere: environments,
-controllers and the URDF generator take a ``RobotSpec``; ``UR3_SPEC`` is the default and ``ROBOTS`` (or
-``get_robot``) holds every model: "ur3", "ur3e", "ur5", "ur5e", "ur10", "ur10e", "ur16e". Wherever a
-``robot`` argument is taken, ``resolve_robot`` reads it: a model name or a ``RobotSpec``.
-
-Sources (UR_FACTS.md): the official DH tables (``ur3_gym.kinematics`` presets); masses, centres of mass,
-inertias, joint limits from Universal_Robots_ROS2_Description ``config/<model>/{physical_parameters,
-joint_limits}.yaml``; the UR3 centres of mass from the CB3 table, which gives them in the DH frames.
-
-Frames. Every ``RobotSpec`` figure is in the DH frames of ``ur3_gym.kinematics`` (``kin.frames``): the centre of
-mass of link i and its inertia tensor (about that centre) in DH frame i. The ROS description gives its figures
-in its own link frames instead; with our URDF link frame i (DH frame i-1 turned by ``Rz(q_i)``, see
-``ur3_gym.robots.urdf``) they are related by
-
-    ROS link i = URDF link i @ Tz(d_i),        DH frame i = ROS link i @ Tx(a_i) @ Rx(alpha_i),
-
-(derived from the description's joint origins, UR_FACTS.md section 4; ``tests/test_robots.py`` checks the
-conversion against those origins composed independently in PyBullet), and the inertia tensor is published in
-a frame at the centre of mass turned by the given roll-pitch-yaw: ``I_ros_link = R_rpy @ I @ R_rpy^T``.
+The design behind it: ``docs/design.md``, section ``ur3_gym.robots.specs``.
 """
 
 from __future__ import annotations

@@ -1,20 +1,6 @@
 """URDF of a UR arm, generated from its ``RobotSpec`` so that its geometry is the DH model exactly.
 
-Frames: ``base_link`` is the root, the DH base sits at ``Rz(pi)`` of it (as in ROS). The frame of link i is DH
-frame i-1 turned by ``Rz(q_i)``; so joint i+1 sits at ``Rz(offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` of link i
-(URDF origin ``xyz = (a_i cos offset_i, a_i sin offset_i, d_i)``, ``rpy = (alpha_i, 0, offset_i)``), and
-``tool0`` at the same offset of link 6 is DH frame 6, the flange: ``T_base_link_tool0(q) = Rz(pi) @ fk(q, dh)``.
-That holds for any standard-DH table, joint offsets and arbitrary twists included: ``build_urdf(spec, dh)``
-writes the arm of another table (the true table of a calibration error, ``ur3_gym.realism``), and a payload
-at the flange (``payload_mass``, ``payload_com``) as the inertial of ``tool0``.
-
-Shapes are cylinders sized from the link dimensions and housing radii (UR light-blue joint housings, grey
-links), authored here. Each link's inertial is its ``RobotSpec`` mass, centre of mass and inertia tensor, turned
-from DH frame i into the link frame (``Rz(offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``).
-
-One file per model of ``ur3_gym.robots.ROBOTS``, named by its ``urdf_name`` (``assets/ur3.urdf``,
-``assets/ur3e.urdf``, ...). Regenerate them all with ``python -m ur3_gym.robots.urdf`` (a test checks every
-file is up to date).
+The design behind it: ``docs/design.md``, section ``ur3_gym.robots.urdf``.
 """
 
 from __future__ import annotations

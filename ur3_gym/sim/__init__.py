@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from ur3_gym.robots import UR3_SPEC
 from ur3_gym.sim.base import Simulator
 
-__all__ = ["BACKENDS", "DEFAULT_BACKEND", "SIMS", "UR3_URDF", "Backend", "Simulator", "backend", "make_sim"]
+__all__ = ["BACKENDS", "BATCHED_BACKEND", "DEFAULT_BACKEND", "SIMS", "UR3_URDF", "Backend", "Simulator", "backend",
+           "backend_of", "make_sim"]
 
 UR3_URDF = UR3_SPEC.urdf_path
 
@@ -63,6 +64,9 @@ BACKENDS: dict[str, Backend] = {
 }  # fmt: skip
 SIMS: tuple[str, ...] = tuple(BACKENDS)
 DEFAULT_BACKEND = "pybullet"  # the envs' default sim (the v0 ids were released with it)
+# The backend of the batched paths (the native vector env, batched suites, the students' collection): the first
+# registered backend that the core integrates as arrays.
+BATCHED_BACKEND = next(name for name, entry in BACKENDS.items() if entry.batched)
 
 
 def backend(name: str) -> Backend:
@@ -74,6 +78,11 @@ def backend(name: str) -> Backend:
     if name not in BACKENDS:
         raise ValueError(f"sim: expected one of {list(BACKENDS)}, got {name!r}")
     return BACKENDS[name]
+
+
+def backend_of(env_kwargs: dict) -> Backend:
+    """The backend that env keyword arguments ``env_kwargs`` ask for (``sim``, default ``DEFAULT_BACKEND``)."""
+    return backend(env_kwargs.get("sim", DEFAULT_BACKEND))
 
 
 def make_sim(name: str, **kwargs) -> Simulator:

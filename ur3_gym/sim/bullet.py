@@ -1,43 +1,6 @@
 """The PyBullet backend (``BulletSim``), and ``BulletWorld``: the one module that imports PyBullet.
 
-``BulletSim`` is the model's URDF (``spec.urdf_path``) in PyBullet with gravity; velocity motors bounded by the
-published efforts. With ``realism`` terms it carries a payload, joint friction and damping, and its geometry can
-be another DH table (``set_true_table``): the URDF is then generated from the spec (``ur3_gym.robots.urdf``).
-
-``BulletWorld`` owns one ``BulletClient`` (DIRECT by default, GUI when asked), the floor and the arm, a
-name -> body-id map, and a ``close()`` that is safe to call twice. ``BulletSim`` and the renderer of the
-kinematic backend talk to it, never to pybullet directly.
-
-The arm can be replaced by another URDF at any time (``load_robot``: the true DH table of a calibration error,
-a payload); the floor, the markers, the collision filter and the joint set-up (damping, friction) carry over.
-
-Joint friction and damping (``ur3_gym.realism``'s ``joint_friction`` and ``joint_damping``) act against the
-velocity motors, which are the actuators (an ideal speed loop bounded by each joint's effort):
-
-* Coulomb friction is a joint torque ``-friction * sign(qd_command)`` against each joint's commanded speed,
-  applied at every physics step (``TORQUE_CONTROL``, which adds a joint torque for the next step and leaves
-  the velocity motors' targets and bounds as they are: ``PhysicsServerCommandProcessor`` only calls
-  ``addJointTorqueMultiDof`` for it). A joint commanded to hold still gets none: its motor holds it, as the
-  motor and static friction would together. Its sign is the command's, not the measured speed's, so that it
-  never chatters about zero speed: a motor within its effort reaches the commanded speed within the step, so
-  the friction opposes the motion that step makes, exactly; a saturated motor then gains on its command at
-  ``effort - friction``. (Were a saturated motor losing ground, moving its joint against the command, the
-  friction would wrongly keep the command's side.) ``BulletSim`` refuses a friction that reaches a joint's
-  effort: such a motor could never move its joint, and this explicit torque would drive it backwards.
-  PyBullet's usual recipe, a velocity motor with target 0 and the friction as its maximum force (Bullet's
-  ``btMultiBodyLink.h``), needs a second motor on the joint; emulated with a ``JOINT_GEAR`` row of the joint
-  with itself it was measured wrong: the motor's and the friction's rows fight in the iterative solver; at
-  PyBullet's 50 iterations the UR3's wrist 3 under 1 Nm of friction stopped instead of turning at 1 rad/s,
-  and even at 200 (2.6 times the step's cost) it stopped under 0.5 Nm at commanded speeds of 0.03 rad/s and
-  below.
-* Viscous damping is PyBullet's own joint damping (``changeDynamics(jointDamping=...)``): a torque
-  ``-damping * qd`` from the velocity at the start of each physics step (``PhysicsServerCommandProcessor``
-  adds it before every step). It is explicit: while a motor is within its effort the motor absorbs it exactly
-  (the joint keeps its commanded speed, the motor's torque grows by ``damping * qd``); at a motor's effort
-  bound it is stable while ``damping * time_step < 2 * I`` (I the inertia about that joint).
-
-In both the velocity motors still deliver the commanded speed whenever their effort allows; friction and damping
-show in the motor torques (``motor_torques``) and in the speeds a saturated motor reaches.
+The design behind it: ``docs/design.md``, section ``ur3_gym.sim.bullet``.
 """
 
 from __future__ import annotations

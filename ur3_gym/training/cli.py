@@ -27,6 +27,7 @@ from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.imitation.teachers import PRIVILEGED_TEACHERS
 from ur3_gym.policies.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
 from ur3_gym.policies.students import ACTIVATIONS
+from ur3_gym.sim import DEFAULT_BACKEND
 from ur3_gym.training.config import parse_overrides
 from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
 from ur3_gym.training.students import ImitationSettings, run_imitation
@@ -154,7 +155,7 @@ def evaluate_command(algo: str, env_id: str, env_kwargs: dict, model: pathlib.Pa
     It writes into ``RUN/evaluation``, a folder of its own, not the main job's ``results/evaluation``.
     """
     kwargs = dict(env_kwargs)
-    sim = kwargs.pop("sim", "pybullet")
+    sim = kwargs.pop("sim", DEFAULT_BACKEND)
     argv = ["python", "baselines/evaluate.py", "--env", env_id, "--sim", sim, "--policy", f"{algo}:{model}"]
     if kwargs:
         argv += ["--env-kwargs", *format_env_kwargs(kwargs)]

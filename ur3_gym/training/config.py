@@ -1,16 +1,6 @@
 """Hyperparameter files: read with ``yaml.safe_load``, checked at every level against SB3's signatures.
 
-A file maps ``default`` and env ids to algorithms, and each algorithm to its keyword arguments: SB3
-constructor arguments plus the run keys of ``RUN_KEYS``. Every name is checked (an unknown env id,
-algorithm, hyperparameter or policy argument is an error with the close matches, wherever it is) and every
-value against the type SB3 annotates (``learning_rate: fast`` is an error). ``activation_fn`` is a name looked
-up in a table, never evaluated. A schedule is a string (``learning_rate: lin_6e-4``, rl-zoo3's form;
-``ur3_gym.training.schedules``) where SB3 takes a callable.
-
-An algorithm entry may hold ``native`` (overrides for the native vector env) and ``variants``: named override
-sets (``variants: {precision: {...}}``) that ``train(variant=NAME)`` / ``train.py --variant NAME`` applies
-last, merged over ``default`` and the env's entry like the rest (a task's variant can add its own action
-scale). ``train(overrides=...)`` / ``train.py --hp KEY=VALUE`` override single keys on top, checked the same way.
+The design behind it: ``docs/design.md``, section ``ur3_gym.training.config``.
 """
 
 from __future__ import annotations

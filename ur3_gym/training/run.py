@@ -37,6 +37,7 @@ from ur3_gym.policies.algorithms import (
 )
 from ur3_gym.policies.io import IO_ATTRIBUTE, PolicyIO, RewardSpec, TrainedPolicy
 from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
+from ur3_gym.sim import backend_of
 from ur3_gym.sim.quiet import import_pybullet_quietly
 from ur3_gym.training.callbacks import (
     FixedReferenceEval,
@@ -463,7 +464,7 @@ def _fresh_plan(algo, env_id, out, timesteps, seed, n_envs, env_kwargs, config, 
         seed = draw_seed()
         print(f"seed: drew {seed}", flush=True)
     check_vec(vec, env_kwargs)
-    if vec is None and env_kwargs.get("sim", "pybullet") == "kinematic":
+    if vec is None and backend_of(env_kwargs).vector_mode == "native":
         vec = "native"
     hp = apply_overrides(load_config(DEFAULT_CONFIG if config is None else config, env_id, algo, vec, variant),
                          overrides, algo)  # fmt: skip
@@ -663,10 +664,10 @@ def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, s
     freq = int(hp.get("eval_freq", 10_000))
     if not env_kwargs.get("randomize"):
         return FixedReferenceEval(eval_env, run_dir, freq, policy), owned
-    kinematic = env_kwargs.get("sim", "pybullet") == "kinematic"
-    size = int(hp.get("validation_size", 100 if kinematic else 20))
+    batched = backend_of(env_kwargs).batched
+    size = int(hp.get("validation_size", 100 if batched else 20))
     vector_env = None
-    if kinematic:  # every validation reference at once, one batched predict per step
+    if batched:  # every validation reference at once, one batched predict per step
         # randomize=True only preallocates a reference slot per env (every reset passes the suite's
         # references): growing the slots one reset at a time fails in vector._TableBank.ensure beyond 2 envs.
         vector_env = gym.make_vec(env_id, num_envs=size, vectorization_mode="vector_entry_point",

@@ -1,20 +1,6 @@
 """``train.py --algo bc|dagger``: an imitation student trained into a run folder, as ``train`` trains an agent.
 
-The run folder holds what an RL run's does (``ur3_gym.training``): ``config.yaml`` (env, expert or dataset,
-settings, seed, versions), ``command.txt``, ``status.json`` (state, the labels used as ``timesteps``,
-``wall_time_s``), ``eval/curve.csv`` (the validation suite's median RMS after every round), ``rounds.csv``
-(per round: beta, labels, training loss, the visited states' error, seconds), ``best_model.zip`` (the round
-with the lowest validation median, never chosen on the test suite) and ``final_model.zip``.
-
-* ``--algo dagger --expert SPEC``: ``ur3_gym.imitation.learners.dagger`` on the native vector env, ``randomize=True``.
-* ``--algo bc --expert SPEC``: the same rounds, data budget and fits with the expert acting in every round
-  (beta = 1 throughout): behaviour cloning on the expert's own episodes, the controlled comparison to DAgger.
-* ``--algo bc --dataset ID``: behaviour cloning on a Minari dataset of ``baselines/collect.py`` (one fit).
-
-Experts (``ur3_gym.imitation.teachers``): a built-in controller spec (the observation only), or ``privileged-clik``, the
-privileged teacher (the truth through ``privileged()``); the student sees the observation (``--frame-stack K``:
-its last K) and nothing else. Torch runs on one thread unless ``UR3_GYM_TORCH_THREADS`` says otherwise (on this
-2-core machine, shared, one thread trained 3 to 10 times faster than two).
+The design behind it: ``docs/design.md``, section ``ur3_gym.training.students``.
 """
 
 from __future__ import annotations
@@ -28,17 +14,16 @@ import sys
 import time
 
 import gymnasium as gym
-import stable_baselines3 as sb3
 import torch
 import yaml
 from stable_baselines3.common.logger import configure
 
-import ur3_gym
 from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit
 from ur3_gym.imitation.teachers import check_expert_spec, make_expert
-from ur3_gym.names import check_env_id, check_env_kwargs
+from ur3_gym.names import check_env_id, check_env_kwargs, versions
 from ur3_gym.policies.algorithms import IMITATION_ALGORITHMS
 from ur3_gym.policies.students import ACTIVATIONS, IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
+from ur3_gym.sim import BATCHED_BACKEND, backend
 from ur3_gym.training.callbacks import ValidationSuiteEval
 from ur3_gym.training.run import prepare_run_dir, write_status
 
@@ -138,8 +123,7 @@ def _threads() -> int:
 
 
 def _versions() -> dict:
-    return {"ur3_gym": ur3_gym.__version__, "stable_baselines3": sb3.__version__, "gymnasium": gym.__version__,
-            "torch": str(torch.__version__)}  # fmt: skip
+    return versions(("stable-baselines3", "gymnasium", "torch"))
 
 
 def _log(text: str) -> None:
@@ -222,10 +206,10 @@ def train_imitation(
     settings.check()
     if (expert is None) == (dataset is None) or (dataset is not None and algo != "bc"):
         raise ValueError("--expert SPEC (bc, dagger) or --dataset ID (bc only): expected exactly one")
-    env_kwargs = {"sim": "kinematic", "randomize": True, **dict(env_kwargs or {})}
-    if env_kwargs["sim"] != "kinematic":
-        raise ValueError("--algo bc/dagger: the students train on the native vector env of the kinematic backend "
-                         "(--sim kinematic)")  # fmt: skip
+    env_kwargs = {"sim": BATCHED_BACKEND, "randomize": True, **dict(env_kwargs or {})}
+    if not backend(env_kwargs["sim"]).batched:
+        raise ValueError(f"--algo bc/dagger: the students train on the native vector env of the {BATCHED_BACKEND} "
+                         f"backend (--sim {BATCHED_BACKEND})")  # fmt: skip
     record = None
     if dataset is not None:
         import minari

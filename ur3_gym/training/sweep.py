@@ -1,16 +1,6 @@
 """Training sweeps as Ray Tune trials: the grid algo x task x backend x residual x seed, one run folder per trial.
 
-``baselines/sweep.py`` is the command line. Each trial is one ``ur3_gym.training.train`` call into
-``OUT/NAME`` (``NAME`` = ``ALGO_ENV_SIM_RESIDUAL_sSEED``, ``RESIDUAL`` = ``pure`` or a slug of the base spec),
-so a sweep's folder holds ordinary run folders that ``evaluate.py`` and ``baselines/results.py`` read as
-they read a single run. A finished run (``status.json`` says so) is skipped; an unfinished one (failed,
-interrupted) is started again from scratch, so rerunning a sweep completes it.
-
-Ray runs the trials: on this machine by default (``ray.init()`` starts a local instance with one trial per
-``cpus_per_trial`` cores), or on a cluster when ``RAY_ADDRESS`` is set (``ray start --head`` on the head node,
-``ray start --address=HEAD:6379`` on each worker; every node needs ur3_gym installed and, to find the run
-folders in one place, ``OUT`` on a shared file system). Ray is an optional dependency
-(``pip install "ur3-gym[sweep]"``); nothing here imports it before a sweep runs.
+The design behind it: ``docs/design.md``, section ``ur3_gym.training.sweep``.
 """
 
 from __future__ import annotations
@@ -29,6 +19,7 @@ from dataclasses import asdict, dataclass
 from ur3_gym.names import check_env_id, check_env_kwargs
 from ur3_gym.policies.algorithms import check_algorithm
 from ur3_gym.policies.residual import ResidualSpec
+from ur3_gym.sim import backend
 
 __all__ = ["Trial", "grid", "run_trial", "sweep", "trial_summary"]
 
@@ -114,8 +105,7 @@ def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=Non
         check_env_id(env_id)
     check_env_kwargs(list(env_ids), env_kwargs)
     for sim in sims:
-        if sim not in ("pybullet", "kinematic"):
-            raise ValueError(f"sim {sim!r}: expected 'pybullet' or 'kinematic'")
+        backend(sim)  # a registered backend, or the error that lists them
     bases = [None if r in (None, "none") else r for r in residuals]
     for base in filter(None, bases):
         ResidualSpec(base, residual_scale)
@@ -123,7 +113,7 @@ def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=Non
     config = str(pathlib.Path(config or DEFAULT_CONFIG).resolve())
     if variant is not None:  # every entry has it, before anything runs
         for algo, env_id, sim in itertools.product(algos, env_ids, sims):
-            load_config(config, env_id, algo, "native" if sim == "kinematic" else None, variant)
+            load_config(config, env_id, algo, "native" if backend(sim).vector_mode == "native" else None, variant)
     tag = "" if variant is None else "_v" + re.sub(r"[^A-Za-z0-9.-]+", "-", variant)
     trials = []
     for algo, env_id, sim, base, seed in itertools.product(algos, env_ids, sims, bases, seeds):

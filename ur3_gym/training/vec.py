@@ -20,6 +20,7 @@ from ur3_gym.policies.io import (
 )
 from ur3_gym.policies.residual import ResidualSpec, base_actions, combine, gate_factors, make_base
 from ur3_gym.robots import get_robot
+from ur3_gym.sim import backend_of
 from ur3_gym.sim.quiet import import_pybullet_quietly
 
 __all__ = [
@@ -248,7 +249,7 @@ def default_vec(env_kwargs: dict, n_envs: int | None = None) -> str:
     The native batched env for the kinematic backend; subprocess envs for PyBullet when ``n_envs > 1``
     (one process each); otherwise the one env in this process.
     """
-    if env_kwargs.get("sim", "pybullet") == "kinematic":
+    if backend_of(env_kwargs).vector_mode == "native":
         return "native"
     return "subproc" if (n_envs or 1) > 1 else "dummy"
 
@@ -257,7 +258,7 @@ def check_vec(vec: str | None, env_kwargs: dict) -> None:
     """Raise ValueError unless ``make_training_vec_env`` can build ``vec`` for ``env_kwargs`` (checked first)."""
     if vec is not None and vec not in VEC_KINDS:
         raise ValueError(f"vec {vec!r}: expected one of {list(VEC_KINDS)}")
-    if vec == "native" and env_kwargs.get("sim", "pybullet") != "kinematic":  # the env's default backend is PyBullet
+    if vec == "native" and not backend_of(env_kwargs).batched:
         raise ValueError(
             "--vec native: the native vector env steps the kinematic backend only (add --sim kinematic); "
             "for PyBullet use --vec subproc"
