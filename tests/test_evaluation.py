@@ -519,3 +519,17 @@ def test_bootstrap_intervals_are_scipys_exactly(n):
             assert stats.bootstrap_ci(x, f, seed=7) == [float(ci.low), float(ci.high)], name  # fmt: skip
             summary = stats._summary(x, 7)
             assert summary[f"{name}_ci"] == [float(ci.low), float(ci.high)]
+
+
+def test_evaluate_takes_a_config_object_with_the_same_records():
+    from ur3_gym.evaluation import EvaluationConfig
+
+    kwargs = {"env_ids": ["UR3CircleTracking-v0"], "policies": ["clik-pinv:gain=10"], "sims": ("kinematic",),
+              "suites": ("test",), "suite_size": 3, "out": None, "progress": False}  # fmt: skip
+    by_keywords = evaluate(**kwargs)
+    by_config = evaluate(EvaluationConfig(**kwargs))
+    assert [r["rms_position_error_m"] for r in by_config] == [r["rms_position_error_m"] for r in by_keywords]
+    with pytest.raises(TypeError, match=r"the config holds every setting; got \['seed'\] beside it"):
+        evaluate(EvaluationConfig(**kwargs), seed=3)
+    with pytest.raises(ValueError, match="suite_size"):
+        EvaluationConfig(**{**kwargs, "suite_size": 0}).checked()  # every field checked before any work

@@ -1,5 +1,6 @@
 """train.py: real SB3 training for a few hundred steps, saving, scoring, SIGINT, resume, config handling."""
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -484,3 +485,17 @@ def test_keep_checkpoints_prunes_and_the_rounded_budget_is_stated(tmp_path, caps
     # Eight checkpoints were written (every 64 steps); the newest two are kept, and the best and final models.
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["ppo_448_steps.zip", "ppo_512_steps.zip"]
     assert (run / "best_model.zip").is_file() and (run / "final_model.zip").is_file()
+
+
+def test_train_takes_a_config_object(small_config, tmp_path):
+    from ur3_gym.training import TrainConfig
+
+    config = TrainConfig("ppo", "UR3CircleTracking-v0", tmp_path / "run", timesteps=256, env_kwargs=KINEMATIC_SHORT,
+                         config=small_config, progress_bar=False)  # fmt: skip
+    final = train(config)
+    assert final == tmp_path / "run" / "final_model.zip" and saved_timesteps(final) == 256
+    with pytest.raises(TypeError, match=r"got \['seed'\] beside it"):
+        train(config, seed=4)
+    with pytest.raises(ValueError, match="algo 'ppx'"):  # checked before any folder, as the keywords are
+        train(dataclasses.replace(config, algo="ppx", out=tmp_path / "other"))
+    assert not (tmp_path / "other").exists()

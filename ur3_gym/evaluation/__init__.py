@@ -6,7 +6,7 @@ The design behind it: ``docs/design.md``, section ``ur3_gym.evaluation``.
 from ur3_gym.cliutil import check_env_id, did_you_mean, parse_env_kwargs
 from ur3_gym.evaluation.cli import build_parser, load_reference, main
 from ur3_gym.evaluation.reports import markdown_table
-from ur3_gym.evaluation.runner import DEFAULT_SIMS, check_reference, evaluate, versions
+from ur3_gym.evaluation.runner import DEFAULT_SIMS, EvaluationConfig, check_reference, evaluate, versions
 from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.policies.specs import (
     BUILTIN_POLICIES,
@@ -21,6 +21,7 @@ __all__ = [
     "BUILTIN_POLICIES",
     "DEFAULT_POLICIES",
     "DEFAULT_SIMS",
+    "EvaluationConfig",
     "SB3_ALGORITHMS",
     "PolicySpec",
     "aggregate",

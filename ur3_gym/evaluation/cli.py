@@ -23,7 +23,7 @@ from ur3_gym.cliutil import (
 from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import markdown_table
-from ur3_gym.evaluation.runner import check_reference, evaluate
+from ur3_gym.evaluation.runner import EvaluationConfig, check_reference, evaluate
 from ur3_gym.policies.algorithms import MODEL_ALGORITHMS
 from ur3_gym.policies.specs import DEFAULT_POLICIES
 from ur3_gym.suites import SUITE_SIZE, SUITES
@@ -146,7 +146,7 @@ def _run(argv: list[str] | None) -> int:
     env_kwargs = apply_realism(args.realism, parse_env_kwargs(args.env_kwargs, env_ids))
     sims = resolve_sim(args.sims, env_kwargs)
     reference = load_reference(args.reference) if args.reference else None
-    records = evaluate(
+    config = EvaluationConfig(
         env_ids=env_ids,
         policies=args.policies or DEFAULT_POLICIES,
         episodes=args.episodes,
@@ -163,6 +163,7 @@ def _run(argv: list[str] | None) -> int:
         batch=not args.no_batch,
         workers=args.workers,
     )
+    records = evaluate(config)
     print(markdown_table(records))
     print(f"wrote {args.out}/summary.json, episodes.csv, results.md, steps/{'' if args.no_plots else ', plots/'}")
     return 0

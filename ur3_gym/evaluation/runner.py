@@ -5,11 +5,13 @@ The design behind it: ``docs/design.md``, section ``ur3_gym.evaluation.runner``.
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -40,7 +42,7 @@ from ur3_gym.policies.specs import (
 from ur3_gym.sim import backend
 from ur3_gym.suites import SUITE_SIZE, SUITE_VERSION, check_suite_name, suite_for_env
 
-__all__ = ["DEFAULT_SIMS", "evaluate", "versions", "check_reference", "run_task"]
+__all__ = ["DEFAULT_SIMS", "EvaluationConfig", "evaluate", "versions", "check_reference", "run_task"]
 
 DEFAULT_SIMS = SIMS
 
@@ -365,6 +367,67 @@ def _check_labels(labels, specs) -> dict[str, str]:
     return labels
 
 
+@dataclass
+class EvaluationConfig:
+    """What an evaluation scores and where it writes: ``evaluate``'s arguments as one object.
+
+    ``checked()`` checks every field in one place and resolves the defaults (every task, the backends, parsed
+    policy specs, the reference as an array); ``evaluate(config)`` runs it. The command line builds one from
+    its flags; the fields are ``evaluate``'s keyword arguments, documented there.
+    """
+
+    env_ids: Sequence[str] | None = None
+    policies: Sequence = DEFAULT_POLICIES
+    episodes: int = 1
+    seed: int = 0
+    sims: Sequence[str] | None = None
+    env_kwargs: dict | None = None
+    out: str | pathlib.Path | None = "results/evaluation"
+    plots: bool = True
+    progress: bool = True
+    reference: Any = None
+    reference_label: str | None = None
+    suites: Sequence[str] = ("fixed",)
+    suite_size: int | None = None
+    overwrite: bool = False
+    labels: dict[str, str] | None = None
+    batch: bool = True
+    workers: int | None = None
+    map_tasks: Callable[[Callable, list], Iterable] | None = None
+
+    def checked(self) -> EvaluationConfig:
+        """A copy with every field checked and resolved; the output folder is checked too (nothing written).
+
+        Raises:
+            ValueError: Unknown env id, policy, env kwarg, backend or suite, bad ``episodes``, ``suite_size``,
+                ``workers`` or ``reference``, or an ``out`` that cannot take the report.
+        """
+        env_ids = list(self.env_ids or ur3_gym.ENV_IDS)
+        for env_id in env_ids:
+            check_env_id(env_id)
+        specs = [p if isinstance(p, PolicySpec) else parse_policy_spec(p) for p in self.policies]
+        env_kwargs = dict(self.env_kwargs or {})
+        check_env_kwargs(env_ids, env_kwargs)
+        sims = tuple(resolve_sim(self.sims, env_kwargs) or DEFAULT_SIMS)
+        if self.episodes < 1:
+            raise ValueError(f"episodes: expected at least 1, got {self.episodes}")
+        suites = _check_suites(self.suites, self.suite_size, self.reference)
+        labels = _check_labels(self.labels, specs)
+        workers = _check_workers(self.workers)
+        reference, reference_label = self.reference, self.reference_label
+        if reference is not None:
+            reference = check_reference(reference)
+            reference_label = reference_label or f"array {reference.shape}"
+        out = self.out
+        if out is not None:
+            out = check_out(out, self.overwrite)  # fail now, not after the runs
+            if self.plots:
+                pyplot()  # likewise when matplotlib is missing
+        return dataclasses.replace(self, env_ids=env_ids, policies=specs, sims=sims, env_kwargs=env_kwargs,
+                                   suites=suites, labels=labels, workers=workers, reference=reference,
+                                   reference_label=reference_label, out=out)  # fmt: skip
+
+
 def evaluate(
     env_ids=None,
     policies=DEFAULT_POLICIES,
@@ -387,8 +450,11 @@ def evaluate(
 ) -> list[dict]:
     """Evaluate policies on environments, backends and reference suites; write the result files.
 
+    ``evaluate(config)`` takes an ``EvaluationConfig`` instead (then no other argument); the keyword form builds
+    one.
+
     Args:
-        env_ids: Environment ids; default every id in ``ur3_gym.ENV_IDS``.
+        env_ids: Environment ids; default every id in ``ur3_gym.ENV_IDS``. Or an ``EvaluationConfig``.
         policies: Policy specs (strings) or parsed ``PolicySpec``.
         episodes: Episodes per combination of the ``fixed`` suite; episode i is reset with seed ``seed + i``.
         seed: Base seed.
@@ -436,27 +502,28 @@ def evaluate(
             ``workers`` or ``reference``, or an ``out`` that cannot take the report.
         OSError: Writing the report failed at the end (the message names ``--out``).
     """
-    env_ids = list(env_ids or ur3_gym.ENV_IDS)
-    for env_id in env_ids:
-        check_env_id(env_id)
-    specs = [p if isinstance(p, PolicySpec) else parse_policy_spec(p) for p in policies]
-    env_kwargs = dict(env_kwargs or {})
-    check_env_kwargs(env_ids, env_kwargs)
-    sims = resolve_sim(sims, env_kwargs) or DEFAULT_SIMS
-    if episodes < 1:
-        raise ValueError(f"episodes: expected at least 1, got {episodes}")
-    suites = _check_suites(suites, suite_size, reference)
-    labels = _check_labels(labels, specs)
-    workers = _check_workers(workers)
-    options = None
-    if reference is not None:
-        reference = check_reference(reference)
-        options = {"reference": reference}
-        reference_label = reference_label or f"array {reference.shape}"
-    if out is not None:
-        out = check_out(out, overwrite)  # fail now, not after the runs
-        if plots:
-            pyplot()  # likewise when matplotlib is missing
+    given = {k: v for k, v in locals().items() if k != "env_ids"}
+    if isinstance(env_ids, EvaluationConfig):
+        defaults = EvaluationConfig()
+        extra = [k for k, v in given.items() if not _is_default(v, getattr(defaults, k))]
+        if extra:
+            raise TypeError(f"evaluate(config): the config holds every setting; got {extra} beside it")
+        config = env_ids
+    else:
+        config = EvaluationConfig(env_ids=env_ids, **given)
+    return _evaluate(config.checked())
+
+
+def _is_default(value, default) -> bool:
+    return value is default or (type(value) is type(default) and not isinstance(value, np.ndarray) and value == default)
+
+
+def _evaluate(c: EvaluationConfig) -> list[dict]:
+    """Run a checked config (``EvaluationConfig.checked``)."""
+    env_ids, specs, sims, episodes, seed, env_kwargs = c.env_ids, c.policies, c.sims, c.episodes, c.seed, c.env_kwargs
+    suites, suite_size, labels, out, plots, map_tasks = c.suites, c.suite_size, c.labels, c.out, c.plots, c.map_tasks
+    reference_label, batch, workers, progress = c.reference_label, c.batch, c.workers, c.progress
+    options = None if c.reference is None else {"reference": c.reference}
     suite = {
         "env_ids": env_ids,
         "sims": list(sims),

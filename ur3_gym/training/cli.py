@@ -29,7 +29,7 @@ from ur3_gym.policies.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_
 from ur3_gym.policies.students import ACTIVATIONS
 from ur3_gym.sim import DEFAULT_BACKEND
 from ur3_gym.training.config import parse_overrides
-from ur3_gym.training.run import DEFAULT_CONFIG, draw_seed, read_run_config, run_folder_for_resume, train
+from ur3_gym.training.run import DEFAULT_CONFIG, TrainConfig, draw_seed, read_run_config, run_folder_for_resume, train
 from ur3_gym.training.students import ImitationSettings, run_imitation
 from ur3_gym.training.vec import VEC_KINDS
 
@@ -232,7 +232,7 @@ def _run(argv: list[str] | None) -> int:
             print(f"saved {final}; evaluate with: "
                   f"{evaluate_command(args.algo, args.env, kwargs['env_kwargs'], final, out)}")  # fmt: skip
             return 0
-        final = train(**kwargs, resume=args.resume, progress_bar=not args.no_progress, command=command)
+        final = train(TrainConfig(**kwargs, resume=args.resume, progress_bar=not args.no_progress, command=command))
     except KeyboardInterrupt:
         print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
         return 130

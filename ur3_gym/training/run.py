@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import math
@@ -11,6 +12,7 @@ import shlex
 import shutil
 import sys
 import time
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
@@ -59,6 +61,7 @@ __all__ = [
     "draw_seed",
     "latest_checkpoint",
     "planned_timesteps",
+    "TrainConfig",
     "read_run_config",
     "run_budget",
     "run_folder_for_resume",
@@ -491,6 +494,34 @@ def _fresh_plan(algo, env_id, out, timesteps, seed, n_envs, env_kwargs, config, 
             "overrides": overrides or None}  # fmt: skip
 
 
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training run's settings as one object: ``train``'s arguments (documented there), built by ``train.py``.
+
+    ``train(config)`` runs it; every field is checked where the run is planned, before any folder is touched
+    (a new run's settings against SB3's signatures, a resumed run's against its ``config.yaml``). ``config`` is
+    the hyperparameter YAML (``--config``).
+    """
+
+    algo: str | None = None
+    env_id: str | None = None
+    out: str | pathlib.Path | None = None
+    timesteps: int | None = None
+    seed: int | None = None
+    n_envs: int | None = None
+    env_kwargs: dict | None = None
+    config: str | pathlib.Path | None = None
+    resume: str | pathlib.Path | None = None
+    progress_bar: bool = True
+    command: str | None = None
+    overwrite: bool = False
+    vec: str | None = None
+    residual: str | None = None
+    residual_scale: float | None = None
+    variant: str | None = None
+    overrides: dict | None = None
+
+
 def train(
     algo: str | None = None,
     env_id: str | None = None,
@@ -511,6 +542,8 @@ def train(
     overrides: dict | None = None,
 ) -> pathlib.Path:
     """Train ``algo`` on ``env_id`` into the run folder ``out``, or continue a run (``resume``); the final model.
+
+    ``train(config)`` takes a ``TrainConfig`` instead (then no other argument); the keyword form is the same run.
 
     Every input is checked before the folder is created or touched, so a bad one leaves no folder and
     changes no run. From then on ``status.json`` says what the folder holds: ``state`` is running, finished,
@@ -574,6 +607,12 @@ def train(
             that would change a resumed run).
         KeyboardInterrupt: Ctrl-C, after the model is saved.
     """
+    if isinstance(algo, TrainConfig):
+        given = {k: v for k, v in locals().items() if k not in ("algo", "given")}
+        extra = sorted(k for k, v in given.items() if v != getattr(TrainConfig(), k))
+        if extra:
+            raise TypeError(f"train(config): the config holds every setting; got {extra} beside it")
+        return train(**{f.name: getattr(algo, f.name) for f in dataclasses.fields(TrainConfig)})
     if resume:
         given = {"algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "seed": seed, "n_envs": n_envs,
                  "vec": vec, "residual": residual, "residual_scale": residual_scale, "config": config,
