@@ -46,7 +46,7 @@ from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, positive_int
 from ur3_gym.evaluation import evaluate
 from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
-from ur3_gym.evaluation.stats import suite_statistics
+from ur3_gym.evaluation.stats import subset_statistics
 from ur3_gym.realism import PRESETS
 from ur3_gym.sim import BATCHED_BACKEND, backend
 
@@ -261,32 +261,9 @@ def _pooled(per_seed: list[list[dict]]) -> tuple[list[dict], list[dict]]:
     return pooled, _tags(per_seed[0])
 
 
-def infeasible(tag: dict) -> bool:
-    """A reference no tracker within the limits follows exactly: not reachable, or over the speed limits."""
-    return not tag["feasible"] or tag["max_speed_ratio"] > 1.0
-
-
 def _row(label: str, kind: str, metrics: list[dict], tags: list[dict], step_s: float | None, **extra) -> dict:
-    """A table row: statistics over all references, the hard ones, and their two parts.
-
-    *Near-singular*: hard (close to a wrist or elbow singularity) but feasible, where a better controller can
-    succeed; *infeasible*: over the speed limits or not exactly reachable, where only the degradation (mean
-    RMS, max error) compares.
-    """
-
-    def subset(keep):
-        return suite_statistics([m for m, t in zip(metrics, tags, strict=True) if keep(t)])
-
-    return {
-        "policy": label,
-        "kind": kind,
-        "all": suite_statistics(metrics),
-        "hard": subset(lambda t: t["hard"]),
-        "near_singular": subset(lambda t: t["hard"] and not infeasible(t)),
-        "infeasible": subset(infeasible),
-        "mean_step_time_s": step_s,
-        **extra,
-    }
+    """A table row: statistics over all references, the hard ones, and their two parts (``subset_statistics``)."""
+    return {"policy": label, "kind": kind, **subset_statistics(metrics, tags), "mean_step_time_s": step_s, **extra}
 
 
 def _wins(agent: list[dict], controllers: list[list[dict]]) -> dict:

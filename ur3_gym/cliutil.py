@@ -29,6 +29,7 @@ from ur3_gym.names import (
     resolved_env_kwargs,
     unknown_kwarg_error,
 )
+from ur3_gym.policies.user import PolicyFailure
 from ur3_gym.sim.quiet import import_pybullet_quietly
 
 __all__ = [
@@ -312,6 +313,9 @@ def run_command(work: Callable[[], int]) -> int:
         except ValueError as err:
             print(f"error: {error_line(err)}", file=sys.stderr)
             return 2
+        except PolicyFailure as err:  # a user's policy raised: its label and where; the work failed
+            print(f"error: {error_line(err)}", file=sys.stderr)
+            return 1
         except (ImportError, OSError) as err:
             print(f"error: {error_line(err)}", file=sys.stderr)
             return 1

@@ -32,6 +32,8 @@ __all__ = [
     "check_robot",
     "controller_spec_forms",
     "is_stateless",
+    "load_plugins",
+    "register",
     "make",
     "parse_controller_spec",
 ]
@@ -418,6 +420,52 @@ BUILTIN_CONTROLLERS: dict[str, BuiltinController] = {
 }
 
 
+PLUGIN_GROUP = "ur3_gym.controllers"  # the entry-point group of installed packages' controllers
+_plugins_loaded = False
+
+
+def register(name: str, factory: Callable, arguments: dict[str, float] | None = None) -> None:
+    """Register a controller under ``name``: a policy spec like the built-in ones (``name:key=value,...``).
+
+    Args:
+        name: The spec's name (``evaluate.py --policy name:horizon=10``); not one already registered.
+        factory: ``factory(robot, control_period, control_mode="velocity", **arguments)`` -> the controller (a
+            ``Controller`` subclass, or any object with SB3's ``predict``; ``robot`` is a ``RobotSpec``).
+        arguments: The spec arguments it takes and their defaults (numbers); no others are accepted.
+
+    Raises:
+        ValueError: The name is taken or not a spec name, or an argument default is not a number.
+    """
+    if not isinstance(name, str) or not name or any(c in name for c in ":,= "):
+        raise ValueError(f"register: expected a name without ':', ',', '=' or spaces, got {name!r}")
+    if name in BUILTIN_CONTROLLERS:
+        raise ValueError(f"register: {name!r} is already a controller; pick another name")
+    if not callable(factory):
+        raise ValueError(f"register {name!r}: expected a callable factory, got {type(factory).__name__}")
+    defaults = dict(arguments or {})
+    for key, value in defaults.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"register {name!r}: argument {key!r} needs a number as its default, got {value!r}")
+    BUILTIN_CONTROLLERS[name] = BuiltinController(factory, {k: float(v) for k, v in defaults.items()})
+
+
+def load_plugins() -> list[str]:
+    """Load the installed packages' controllers (entry-point group ``ur3_gym.controllers``), once; their names.
+
+    Each entry point names a callable, called with no argument, that registers its controllers (``register``).
+    """
+    global _plugins_loaded
+    if _plugins_loaded:
+        return []
+    _plugins_loaded = True
+    from importlib.metadata import entry_points
+
+    before = set(BUILTIN_CONTROLLERS)
+    for entry in entry_points(group=PLUGIN_GROUP):
+        entry.load()()
+    return sorted(set(BUILTIN_CONTROLLERS) - before)
+
+
 def controller_spec_forms() -> list[str]:
     """Every built-in controller as a spec with its arguments at their defaults (``clik-dls:gain=10,damping=0.05``).
 
@@ -456,6 +504,8 @@ def parse_controller_spec(text: str, label: str = "controller") -> ControllerSpe
         ValueError: Unknown name (with the close matches), unknown argument, or a value that is not a number.
     """
     name, _, rest = str(text).partition(":")
+    if name not in BUILTIN_CONTROLLERS:
+        load_plugins()
     if name not in BUILTIN_CONTROLLERS:
         raise ValueError(
             f"{label} {text!r}: unknown controller {name!r}; expected a built-in controller spec, one of "

@@ -55,6 +55,18 @@ def _torch_modules(policy) -> list:
     return found
 
 
+def _exported_networks(policy) -> list:
+    """The exported networks (``policies.exported.Network``) down a policy's ``model`` chain."""
+    from ur3_gym.policies.exported import Network
+
+    found, obj = [], policy
+    for _ in range(4):
+        if isinstance(obj, Network):
+            found.append(obj)
+        obj = getattr(obj, "model", None)
+    return found
+
+
 @contextlib.contextmanager
 def row_exact(policy):
     """Within the block, every ``torch.nn.Linear`` of the policy's networks multiplies a batch row by row.
@@ -68,7 +80,10 @@ def row_exact(policy):
     """
     nets = _torch_modules(policy)
     patched = []
+    networks = _exported_networks(policy)
     try:
+        for network in networks:  # an exported network's graph cannot be patched: it is called row by row
+            network.one_row_at_a_time = True
         if nets:
             from torch.nn import Linear
 
@@ -80,6 +95,8 @@ def row_exact(policy):
     finally:
         for module in patched:
             del module.forward  # back to the class's forward
+        for network in networks:
+            network.one_row_at_a_time = False
 
 
 def _analytic_ik_actions(ctrl: AnalyticIK, obs: np.ndarray) -> np.ndarray:

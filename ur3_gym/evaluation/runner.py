@@ -29,16 +29,18 @@ from ur3_gym.evaluation.reports import (
     write_report,
     write_suite_plots,
 )
-from ur3_gym.evaluation.stats import suite_statistics
+from ur3_gym.evaluation.stats import subset_statistics
 from ur3_gym.names import SIMS, check_env_id, check_env_kwargs, resolve_sim, resolved_env_kwargs
 from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.policies.specs import (
     DEFAULT_POLICIES,
     PolicySpec,
     make_policy,
+    object_spec,
     parse_policy_spec,
     policy_env_kwargs,
 )
+from ur3_gym.policies.user import PolicyActionError, PolicyFailure, is_batchable
 from ur3_gym.sim import backend
 from ur3_gym.suites import SUITE_SIZE, SUITE_VERSION, check_suite_name, suite_for_env
 
@@ -114,9 +116,9 @@ def _episode_plan(env, suite_name, episodes, seed, options, suite_size):
 
 
 def _suite_record(metrics, plan, seed) -> dict:
-    """The suite statistics of a held-out suite's episodes: over all references and over the hard ones."""
-    hard = [m for m, (_, _, _, tags) in zip(metrics, plan, strict=True) if tags["hard"]]
-    return {"statistics": suite_statistics(metrics, seed), "hard": suite_statistics(hard, seed)}
+    """A held-out suite's statistics: all references, the hard, near-singular and infeasible ones."""
+    subsets = subset_statistics(metrics, [tags for _, _, _, tags in plan], seed)
+    return {"statistics": subsets.pop("all"), **subsets}
 
 
 def _run_combination(env, env_id, sim, spec, eps, plan, suite_name):
@@ -206,6 +208,26 @@ def _option_groups(env_id, sim, specs, suites, run, pool) -> list[dict]:
     return member
 
 
+def _run_batches(env_id, specs, suites, groups, policy) -> dict:
+    """``{(policy index, suite): (its episodes, seconds a policy of its batch)}`` of every batched suite.
+
+    A stateful policy that takes one observation at a time (``user.is_batchable``) is left out: it plays its
+    episodes in turn instead.
+    """
+    batched = {}
+    for group, name in [(g, name) for g in groups for name in suites if g["modes"][name] == "batch"]:
+        idx = [i for i in group["members"] if is_batchable(policy(i))]
+        if not idx:
+            continue
+        try:
+            eps, sec = _batch_episodes(group["env"], env_id, group["kwargs"], [specs[i] for i in idx],
+                                       [policy(i) for i in idx], group["plans"][name])  # fmt: skip
+        except (PolicyActionError, PolicyFailure) as err:
+            raise type(err)(f"{err} ({env_id}, suite {name}, batched: row i is reference i)") from err.__cause__
+        batched.update({(i, name): (eps[j], sec) for j, i in enumerate(idx)})
+    return batched
+
+
 def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
     """Records, episode rows, {suite: [(spec, first episode, rows)]} and seconds a record on one (env, backend).
 
@@ -222,7 +244,7 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
         # Every worker task first, so that the workers run while the results are read in order.
         for i, spec in enumerate(specs):
             for name in suites:
-                if member[i]["modes"][name] == "workers":
+                if member[i]["modes"][name] == "workers" and not spec.in_process:  # an object stays here
                     futures[i, name] = submit_episodes(
                         pool, run["workers"], env_id, member[i]["kwargs"], spec, member[i]["plans"][name]
                     )
@@ -233,25 +255,19 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
                 policies[i] = make_policy(specs[i], member[i]["env"])
             return policies[i]
 
-        batched = {}  # (policy, suite) -> (its episodes, seconds a policy of its batch)
-        for group, name in [(g, name) for g in groups for name in suites if g["modes"][name] == "batch"]:
-            idx = group["members"]
-            eps, sec = _batch_episodes(
-                group["env"], env_id, group["kwargs"], [specs[i] for i in idx], [policy(i) for i in idx],
-                group["plans"][name],
-            )  # fmt: skip
-            batched.update({(i, name): (eps[j], sec) for j, i in enumerate(idx)})
+        batched = _run_batches(env_id, specs, suites, groups, policy)
         for i, spec in enumerate(specs):
-            env, plans, modes = member[i]["env"], member[i]["plans"], member[i]["modes"]
+            env, plans = member[i]["env"], member[i]["plans"]
             for name in suites:
                 tic = time.perf_counter()
                 plan = plans[name]
-                if modes[name] == "workers":
+                if (i, name) in futures:
                     eps = collect(futures.pop((i, name)))
-                elif modes[name] == "batch":
+                elif (i, name) in batched:
                     eps, tic = batched[i, name][0], tic - batched[i, name][1]
                 else:
-                    eps = [run_episode(env, policy(i), s, opts) for s, opts, _, _ in plan]
+                    eps = [_user_episode(env, policy(i), s, opts, ref, env_id, name)
+                           for s, opts, ref, _ in plan]  # fmt: skip
                 new_rows, record = _run_combination(env, env_id, sim, spec, eps, plan, name)
                 record["env_kwargs"] = member[i]["resolved"]
                 records.append(record)
@@ -267,6 +283,15 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
         for group in groups:
             group["env"].close()
     return records, rows, per_suite, seconds
+
+
+def _user_episode(env, policy, seed, options, reference, env_id, suite):
+    """``run_episode``, a user policy's failure naming the episode it happened in."""
+    try:
+        return run_episode(env, policy, seed, options)
+    except (PolicyActionError, PolicyFailure) as err:
+        where = f"{env_id}, suite {suite}" + (f", reference {reference}" if reference is not None else "")
+        raise type(err)(f"{err} ({where}, reset seed {seed})") from err.__cause__
 
 
 def run_task(task: tuple) -> tuple:
@@ -405,7 +430,7 @@ class EvaluationConfig:
         env_ids = list(self.env_ids or ur3_gym.ENV_IDS)
         for env_id in env_ids:
             check_env_id(env_id)
-        specs = [p if isinstance(p, PolicySpec) else parse_policy_spec(p) for p in self.policies]
+        specs = _policy_specs(self.policies)
         env_kwargs = dict(self.env_kwargs or {})
         check_env_kwargs(env_ids, env_kwargs)
         sims = tuple(resolve_sim(self.sims, env_kwargs) or DEFAULT_SIMS)
@@ -512,6 +537,39 @@ def evaluate(
     else:
         config = EvaluationConfig(env_ids=env_ids, **given)
     return _evaluate(config.checked())
+
+
+def _policy_specs(policies) -> list[PolicySpec]:
+    """Specs of ``evaluate``'s policies: spec strings, ``PolicySpec``, policy objects or ``(label, object)``.
+
+    An object's label is the pair's, else its ``label`` attribute, else its type's name; labels are unique
+    (a repeated one gets ``#2``, ``#3``).
+    """
+    if isinstance(policies, (str, PolicySpec)) or not isinstance(policies, (list, tuple)):
+        policies = [policies]
+    specs, seen = [], set()
+    for item in policies:
+        if isinstance(item, PolicySpec):
+            spec = item
+        elif isinstance(item, str):
+            spec = parse_policy_spec(item)
+        else:
+            pair = isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str)
+            label, obj = item if pair else (None, item)
+            spec = object_spec(obj, _unique(label or getattr(obj, "label", None) or type(obj).__name__, seen))
+        if spec.text in seen:
+            spec = dataclasses.replace(spec, text=_unique(spec.text, seen))
+        seen.add(spec.text)
+        specs.append(spec)
+    return specs
+
+
+def _unique(label: str, seen: set) -> str:
+    text, k = str(label), 1
+    while text in seen:
+        k += 1
+        text = f"{label}#{k}"
+    return text
 
 
 def _is_default(value, default) -> bool:

@@ -15,7 +15,7 @@ import functools
 
 import numpy as np
 
-__all__ = ["CONFIDENCE", "N_RESAMPLES", "bootstrap_ci", "iqm", "suite_statistics"]
+__all__ = ["CONFIDENCE", "N_RESAMPLES", "bootstrap_ci", "infeasible", "iqm", "subset_statistics", "suite_statistics"]
 
 CONFIDENCE = 0.95
 N_RESAMPLES = 2000
@@ -132,4 +132,37 @@ def suite_statistics(metrics: list[dict], seed: int = 0) -> dict:
         "rms_orientation_error_rad": _summary(col["rms_orientation_error_rad"], seed),
         "max_position_error_m": max_err,
         "success_rate": {"value": float(col["success"].mean()), "ci": bootstrap_ci(col["success"], _mean, seed)},
+    }
+
+
+def infeasible(tag: dict) -> bool:
+    """A reference no tracker within the limits follows exactly: not reachable, or over the speed limits."""
+    return not tag["feasible"] or tag["max_speed_ratio"] > 1.0
+
+
+def subset_statistics(metrics: list[dict], tags: list[dict], seed: int = 0) -> dict:
+    """``suite_statistics`` over all references, the hard ones, and the hard ones' two parts.
+
+    *Near-singular*: hard (close to a wrist or elbow singularity) but feasible, where a better controller can
+    succeed; *infeasible*: over the speed limits or not exactly reachable (``infeasible``), where only the
+    degradation (mean RMS, max error) compares.
+
+    Args:
+        metrics: Per-reference metrics (``episode_metrics``).
+        tags: The references' tags (``suites.ReferenceTags.as_dict``: ``hard``, ``feasible``,
+            ``max_speed_ratio``), in the same order.
+        seed: Seed of the bootstrap.
+
+    Returns:
+        ``{"all", "hard", "near_singular", "infeasible"}``, each a ``suite_statistics`` result.
+    """
+
+    def subset(keep):
+        return suite_statistics([m for m, t in zip(metrics, tags, strict=True) if keep(t)], seed)
+
+    return {
+        "all": suite_statistics(metrics, seed),
+        "hard": subset(lambda t: t["hard"]),
+        "near_singular": subset(lambda t: t["hard"] and not infeasible(t)),
+        "infeasible": subset(infeasible),
     }

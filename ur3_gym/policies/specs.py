@@ -11,9 +11,12 @@ observations.
 
 from __future__ import annotations
 
+import os
 import pathlib
 import re
-from dataclasses import dataclass
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import gymnasium as gym
 
@@ -29,8 +32,8 @@ from ur3_gym.policies.algorithms import (
 )
 from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 
-__all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "SB3_ALGORITHMS", "PolicySpec", "make_policy", "parse_policy_spec",
-           "policy_env_kwargs"]
+__all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "EXTERNAL_PREFIXES", "SB3_ALGORITHMS", "PolicySpec", "make_policy",
+           "object_spec", "parse_policy_spec", "policy_env_kwargs", "python_factory"]
 
 # The built-in controllers' registry (ur3_gym.controllers owns it): name -> (factory(robot, control_period,
 # **args), allowed arguments with defaults).
@@ -48,21 +51,35 @@ DEFAULT_POLICIES = (
 )
 
 
+# Spec prefixes of policies from outside the project: an importable factory (runs that module's code), and
+# exported networks (data: no pickle).
+EXTERNAL_PREFIXES = ("python", "onnx", "torchscript")
+_EXPORTED = {"onnx": (".onnx",), "torchscript": (".pt", ".pth")}
+
+
 @dataclass(frozen=True)
 class PolicySpec:
     """A parsed policy spec.
 
     Attributes:
-        text: The spec as given.
-        name: Built-in name or SB3 algorithm.
-        args: Built-in arguments (empty for SB3).
-        path: Model file for SB3 algorithms, else None.
+        text: The spec as given (a user object's: its label).
+        name: Built-in name, SB3 algorithm, ``python``, ``onnx``, ``torchscript`` or ``object``.
+        args: Built-in arguments, or a ``python:`` factory's keyword arguments (empty for the others).
+        path: Model file for SB3 algorithms and exported networks, else None.
+        factory: For a user's policy object (``object_spec``): ``factory(env)`` gives the policy. Such a spec
+            runs in this process (its object is not sent to worker processes).
     """
 
     text: str
     name: str
     args: dict
     path: pathlib.Path | None = None
+    factory: Callable | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def in_process(self) -> bool:
+        """Whether its policy must act in this process (an object given in memory)."""
+        return self.factory is not None
 
     @property
     def slug(self) -> str:
@@ -106,13 +123,95 @@ def parse_policy_spec(text: str) -> PolicySpec:
     name, _, rest = text.partition(":")
     if name in SB3_ALGORITHMS:
         return _parse_model_spec(text, name, rest)
+    if name not in BUILTIN_POLICIES and name not in EXTERNAL_PREFIXES:
+        controllers.load_plugins()  # an installed package's controller (entry points), registered on first need
+    if name == "python":
+        return _parse_python_spec(text, rest)
+    if name in _EXPORTED:
+        path = pathlib.Path(rest)
+        if not rest or not path.is_file():
+            raise ValueError(f"policy {text!r}: expected {name}:PATH{_EXPORTED[name][0]}, an existing file"
+                             + (f"; {str(path)!r} does not exist" if rest else ""))  # fmt: skip
+        return PolicySpec(text, name, {}, path)
     if name not in BUILTIN_POLICIES:
-        valid = [*BUILTIN_POLICIES, *(f"{a}:PATH.zip" for a in SB3_ALGORITHMS)]
+        valid = [*BUILTIN_POLICIES, *(f"{a}:PATH.zip" for a in SB3_ALGORITHMS), "python:MODULE:ATTRIBUTE",
+                 "onnx:PATH.onnx", "torchscript:PATH.pt"]  # fmt: skip
         raise ValueError(
             f"policy {text!r}: unknown policy {name!r}; expected one of {valid}.{did_you_mean(name, valid)}"
         )
     parsed = controllers.parse_controller_spec(text, label="policy")
     return PolicySpec(text, parsed.name, parsed.args)
+
+
+def _parse_python_spec(text: str, rest: str) -> PolicySpec:
+    """``python:package.module:attribute[:key=value,...]``: the factory's module, attribute and arguments."""
+    module, _, tail = rest.partition(":")
+    attribute, _, arguments = tail.partition(":")
+    if not module or not attribute:
+        raise ValueError(f"policy {text!r}: expected python:package.module:attribute[:key=value,...]")
+    return PolicySpec(text, "python", {"module": module, "attribute": attribute,
+                                       "kwargs": _key_values(arguments, text)})  # fmt: skip
+
+
+def _key_values(text: str, spec: str) -> dict:
+    """``key=value,...`` with each value read as a Python literal (a number, a list, ...), else kept as text."""
+    import ast
+
+    out = {}
+    for item in filter(None, text.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq or not key.isidentifier():
+            raise ValueError(f"policy {spec!r}: expected arguments key=value, got {item!r}")
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key] = value
+    return out
+
+
+def python_factory(spec: PolicySpec) -> Callable:
+    """The factory a ``python:`` spec names, imported (this runs that module's code).
+
+    Raises:
+        ValueError: The module cannot be imported or has no such attribute (with close matches), or the
+            attribute is not callable.
+    """
+    import importlib
+
+    module, attribute = spec.args["module"], spec.args["attribute"]
+    here = os.getcwd()
+    added = here not in sys.path
+    if added:  # a module of the current folder imports as with python -m (a script's folder is not the cwd)
+        sys.path.append(here)
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as err:
+        import pkgutil
+
+        top = sorted({m.name for m in pkgutil.iter_modules()})
+        missing = getattr(err, "name", None) or module
+        hint = did_you_mean(missing.split(".")[0], top) if missing.split(".")[0] == module.split(".")[0] else ""
+        raise ValueError(f"policy {spec.text!r}: cannot import {module!r} ({err}).{hint}") from None
+    finally:
+        if added:
+            sys.path.remove(here)
+    if not hasattr(mod, attribute):
+        names = [n for n in dir(mod) if not n.startswith("_")]
+        raise ValueError(f"policy {spec.text!r}: module {module!r} has no attribute {attribute!r}."
+                         + did_you_mean(attribute, names))  # fmt: skip
+    factory = getattr(mod, attribute)
+    if not callable(factory):
+        raise ValueError(f"policy {spec.text!r}: {module}.{attribute} is a {type(factory).__name__}, expected a "
+                         "factory called as factory(env, **arguments) that returns a policy")  # fmt: skip
+    return factory
+
+
+def object_spec(policy, label: str) -> PolicySpec:
+    """The spec of a user's policy object (``evaluate``'s ``policies`` may hold objects): labelled ``label``."""
+    from ur3_gym.policies.user import user_policy
+
+    wrapped = user_policy(policy, label)
+    return PolicySpec(wrapped.label, "object", {}, None, factory=lambda env: wrapped)
 
 
 def _policy_io(spec: PolicySpec, data, observation_shape=None):
@@ -140,6 +239,11 @@ def policy_env_kwargs(spec: PolicySpec) -> dict:
     """
     if spec.path is None:
         return {}
+    if spec.name in _EXPORTED:
+        from ur3_gym.policies.exported import load_network
+
+        data = load_network(spec.path, spec.name).metadata.get("policy_io")
+        return {"preview_steps": _policy_io(spec, data).preview_steps} if data is not None else {}
     from ur3_gym.policies.io import IO_ATTRIBUTE
 
     data = saved_attribute(spec.path, IO_ATTRIBUTE)
@@ -166,12 +270,39 @@ def make_policy(spec: PolicySpec, env: gym.Env):
         ValueError: The model observes another shape than the environment gives, or its saved residual spec
             or policy io is not one.
     """
+    if spec.factory is not None:
+        return spec.factory(env)
+    if spec.name == "python":
+        from ur3_gym.policies.user import PolicyFailure, user_policy
+
+        factory = python_factory(spec)
+        try:
+            made = factory(env, **spec.args["kwargs"])
+        except TypeError as err:
+            raise ValueError(f"policy {spec.text!r}: the factory is called as factory(env, **arguments): {err}"
+                             ) from None  # fmt: skip
+        except Exception as err:
+            raise PolicyFailure(f"policy {spec.text!r}: its factory raised {type(err).__name__}: {err}") from err
+        return user_policy(made, spec.text)
     if spec.path is None:
-        return controllers.make(controllers.ControllerSpec(spec.text, spec.name, spec.args), env)
+        made = controllers.make(controllers.ControllerSpec(spec.text, spec.name, spec.args), env)
+        if isinstance(made, controllers.Controller):
+            return made
+        from ur3_gym.policies.user import user_policy
+
+        return user_policy(made, spec.text)  # a registered plugin's controller: its actions checked
     from ur3_gym.policies.io import IO_ATTRIBUTE, TrainedPolicy
 
-    model = algorithm_class(spec.name).load(spec.path, device="cpu")
-    if getattr(model, IMITATION_KEY, None) is not None:  # a student: it may read a stack of observations
+    if spec.name in _EXPORTED:  # data, no pickle: the network and what its metadata says
+        from ur3_gym.policies.exported import load_network
+
+        model = load_network(spec.path, spec.name)
+        saved = {IMITATION_KEY: model.metadata.get("frame_stack"), IO_ATTRIBUTE: model.metadata.get("policy_io"),
+                 RESIDUAL_ATTRIBUTE: model.metadata.get("residual")}  # fmt: skip
+    else:
+        model = algorithm_class(spec.name).load(spec.path, device="cpu")
+        saved = {key: getattr(model, key, None) for key in (IMITATION_KEY, IO_ATTRIBUTE, RESIDUAL_ATTRIBUTE)}
+    if saved[IMITATION_KEY] is not None:  # a student: it may read a stack of observations
         from ur3_gym.policies.students import student_policy
 
         stacked = (model.frame_stack * env.observation_space.shape[0],)
@@ -181,7 +312,7 @@ def make_policy(spec: PolicySpec, env: gym.Env):
                 f"gives {env.observation_space.shape} (x {model.frame_stack} frames: {stacked})"
             )
         return student_policy(model)
-    io = _policy_io(spec, getattr(model, IO_ATTRIBUTE, None), model.observation_space.shape)
+    io = _policy_io(spec, saved[IO_ATTRIBUTE], model.observation_space.shape)
     if env.observation_space.shape != (io.observation_size,) or model.observation_space.shape != (io.feature_size,):
         raise ValueError(
             f"policy {spec.text!r}: model observes shape {(io.observation_size,)} (preview_steps="
@@ -190,11 +321,10 @@ def make_policy(spec: PolicySpec, env: gym.Env):
                else "")
         )
     acting = TrainedPolicy(model, io) if io.wraps else model
-    saved = getattr(model, RESIDUAL_ATTRIBUTE, None)
-    if saved is None:
+    if saved[RESIDUAL_ATTRIBUTE] is None:
         return acting
     try:
-        residual = ResidualSpec.from_dict(saved)
+        residual = ResidualSpec.from_dict(saved[RESIDUAL_ATTRIBUTE])
     except ValueError as err:
         raise ValueError(f"policy {spec.text!r}: {err}") from None
     return ResidualPolicy(acting, make_base(residual, env=env), residual.scale, residual)
