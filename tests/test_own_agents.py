@@ -254,7 +254,8 @@ def test_an_exported_model_acts_and_scores_as_its_zip(index, suffix, td3_zip, tm
                 o, *_ = env.step(rng.uniform(-0.3, 0.3, 6).astype(np.float32))
         obs = np.array(obs)
         starts = [np.array([k % 100 == 0]) for k in range(len(obs))]
-        a, b = (np.stack([p.predict(o, episode_start=s, deterministic=True)[0] for o, s in zip(obs, starts, strict=True)])
+        pairs = list(zip(obs, starts, strict=True))
+        a, b = (np.stack([p.predict(o, episode_start=s, deterministic=True)[0] for o, s in pairs])
                 for p in (zipped, exported))
         assert len(obs) == 1000
         np.testing.assert_allclose(b, a, atol=1e-5, rtol=0)
