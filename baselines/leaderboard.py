@@ -727,6 +727,98 @@ def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
     return written
 
 
+# ------------------------------------------------------------------------------------------------ submissions
+
+SUBMISSION_FILE = "submission.json"
+_REPRODUCE_RTOL = 1e-9  # a re-score on the same machine and builds is bit for bit; another build moves the last bits
+
+
+def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None, size: int | None = None,
+           env_ids=None, progress: bool = True) -> dict:  # fmt: skip
+    """Score a policy spec on the test suites with the published rows' protocol; write ``out/submission.json``.
+
+    The protocol is the board's: the test suite of each task on the main backend, episode i reset with
+    ``TEST_SEED[track] + i``, the track's env options (the realistic track's fixed seeded realism draws), the
+    same statistics and subsets. The published results are left as they are.
+
+    Args:
+        spec: Any policy spec of ``evaluate.py`` (``python:``, ``onnx:``, a plugin's, a model zip, ...).
+        name: The submission's name (its rows' label).
+        tracks: The tracks to score (``TRACKS``).
+        out: The submission's folder (default ``submissions/NAME``): ``submission.json`` and each evaluation.
+        size: The first K test references (default all, as the published rows).
+        env_ids: The tasks (default every task).
+        progress: Print each evaluation's progress.
+
+    Returns:
+        The submission: name, spec, tracks, versions, suite versions, seeds, suite size and its rows.
+    """
+    out = pathlib.Path(out) if out is not None else pathlib.Path("submissions") / name
+    rows = []
+    env_ids = list(env_ids or ur3_gym.ENV_IDS)
+    for track in tracks:
+        for env_id in env_ids:
+            folder = out / track / env_id
+            records = evaluate([env_id], [spec], sims=(MAIN_SIM,), suites=("test",), suite_size=size,
+                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder, plots=False,
+                               progress=progress, overwrite=True)  # fmt: skip
+            eps = _episodes(folder)[(env_id, MAIN_SIM, records[0]["policy"])]
+            rows.append({"env_id": env_id, "sim": MAIN_SIM, "track": track,
+                         **_row(name, "submitted", _metrics(eps), _tags(eps), records[0]["mean_step_time_s"],
+                                suite_size=size, spec=spec)})  # fmt: skip
+    from ur3_gym.evaluation import versions
+    from ur3_gym.suites import SUITE_VERSION
+
+    submission = {"name": name, "spec": spec, "tracks": list(tracks), "env_ids": env_ids, "versions": versions(),
+                  "suite_versions": {e: SUITE_VERSION.get(e) for e in env_ids},
+                  "seeds": {t: TEST_SEED[t] for t in tracks}, "suite_size": size, "rows": rows}  # fmt: skip
+    (out / SUBMISSION_FILE).write_text(json.dumps(submission, indent=2) + "\n")
+    return submission
+
+
+def placement(submission: dict, board: pathlib.Path = OUT) -> list[str]:
+    """Markdown tables: each submitted row among the published rows of its track and task, by median RMS."""
+    stored = board / "leaderboard.json"
+    published = json.loads(stored.read_text())["rows"] if stored.is_file() else []
+    lines = []
+    for row in submission["rows"]:
+        where = (row["track"], row["env_id"], row["sim"])
+        peers = [r for r in published if (_track(r), r["env_id"], r["sim"]) == where]
+        ranked = sorted([*peers, row], key=_median)
+        k = row.get("suite_size")
+        refs = f"its first {k} references; the published rows: all" if k else "all references"
+        lines += [f"### {row['env_id']}, {row['track']} track ({row['sim']}, test suite, {refs})", "",
+                  "| rank | policy | kind | median RMS pos [mm] (95 % CI) | success |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        for rank, r in enumerate(ranked, 1):
+            mark = "**" if r is row else ""
+            lines.append(f"| {rank} | {mark}{r['policy']}{mark} | {r['kind']} | {_cell(r['all']['rms_position_error_m'], 'median')} | "
+                         f"{rate_cell(r['all']['success_rate'])} |")  # fmt: skip
+        lines.append("")
+    return lines
+
+
+def check(path: pathlib.Path, out: pathlib.Path, progress: bool = False) -> tuple[bool, float]:
+    """Re-score the submission in ``path`` into ``out``: whether its rows reproduce, and the largest difference."""
+    stored = json.loads(pathlib.Path(path).read_text())
+    again = submit(stored["spec"], stored["name"], stored["tracks"], out, stored["suite_size"], stored["env_ids"],
+                   progress)  # fmt: skip
+    worst = 0.0
+    for a, b in zip(stored["rows"], again["rows"], strict=True):
+        for subset in ("all", "hard", "near_singular", "infeasible"):
+            x, y = a[subset], b[subset]
+            if (x["rms_position_error_m"] is None) != (y["rms_position_error_m"] is None):
+                return False, float("inf")
+            if x["rms_position_error_m"] is None:
+                continue
+            for stat in ("median", "iqm", "mean"):
+                u, v = x["rms_position_error_m"][stat], y["rms_position_error_m"][stat]
+                worst = max(worst, abs(u - v) / max(abs(u), 1e-300))
+            if x["success_rate"]["value"] != y["success_rate"]["value"]:
+                return False, float("inf")
+    return worst <= _REPRODUCE_RTOL, worst
+
+
 def build_parser() -> ArgumentParser:
     """The command line of ``leaderboard.py``."""
     parser = ArgumentParser(prog="leaderboard.py", description=__doc__.splitlines()[0])
@@ -751,15 +843,69 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--ray", action="store_true",
                         help="each (task, backend, policy) as a Ray remote function: on the cluster of RAY_ADDRESS "
                              "(also without --ray when it is set), else on a local Ray")  # fmt: skip
+    parser.add_argument("--submit", metavar="SPEC", default=None,
+                        help="score this policy spec (any of evaluate.py's: python:, onnx:, torchscript:, a "
+                             "plugin's, a model zip) on the test suites with the published rows' protocol; needs "
+                             "--name")  # fmt: skip
+    parser.add_argument("--name", default=None, help="the submission's name (--submit)")
+    parser.add_argument("--out", type=pathlib.Path, default=None,
+                        help="the submission's folder (default submissions/NAME); --check: where to re-score")
+    parser.add_argument("--check", type=pathlib.Path, default=None, metavar="FILE",
+                        help="re-score a submission.json and say whether it reproduces (exit 1 if not)")
+    parser.add_argument("--submissions", type=pathlib.Path, default=None, metavar="FOLDER",
+                        help="report every submission.json under FOLDER placed among the published rows (no scoring)")
     parser.add_argument("--replot", action="store_true",
                         help="only draw the plots of the stored evaluations in OUT again, from their files (with "
                              "the agents' short labels); no run is needed")  # fmt: skip
     return parser
 
 
+def _submission_command(parser, args, board: pathlib.Path) -> int:
+    """``--submit SPEC --name NAME`` or ``--check FILE``: score, write, print the placement; nothing else runs."""
+    if args.submit is not None and args.check is not None:
+        parser.error("--submit and --check: give one")
+    if args.check is not None:
+        if not args.check.is_file():
+            parser.error(f"--check {args.check}: no such file")
+        folder = args.out or args.check.parent / "check"
+        ok, worst = check(args.check, folder)
+        print(f"{args.check}: {'reproduces' if ok else 'does NOT reproduce'} (largest relative difference of the "
+              f"median, IQM and mean RMS errors: {worst:.2g}; re-scored into {folder})")  # fmt: skip
+        return 0 if ok else 1
+    if not args.name:
+        parser.error("--submit: needs --name NAME")
+    if args.env:
+        for env_id in args.env:
+            if env_id not in ur3_gym.ENV_IDS:
+                parser.error(f"--env {env_id}: expected one of {list(ur3_gym.ENV_IDS)}")
+    try:
+        from ur3_gym.policies.specs import parse_policy_spec
+
+        parse_policy_spec(args.submit)  # a bad spec: one line, before anything runs
+    except ValueError as err:
+        parser.error(str(err))
+    out = args.out or pathlib.Path("submissions") / args.name
+    submission = submit(args.submit, args.name, args.track, out, args.size, args.env)
+    print("\n".join(placement(submission, board)))
+    print(f"wrote {out / SUBMISSION_FILE}")
+    return 0
+
+
 def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
     """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.submit is not None or args.check is not None:
+        return _submission_command(parser, args, out)
+    if args.submissions is not None:
+        files = sorted(args.submissions.rglob(SUBMISSION_FILE))
+        if not files:
+            parser.error(f"--submissions {args.submissions}: no {SUBMISSION_FILE} under it")
+        for file in files:
+            submission = json.loads(file.read_text())
+            print(f"## {submission['name']} ({submission['spec']}; {file})\n")
+            print("\n".join(placement(submission, out)))
+        return 0
     if args.replot:
         for path in replot(out):
             print(f"wrote {path}")
@@ -818,4 +964,4 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
