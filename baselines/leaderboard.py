@@ -792,7 +792,8 @@ def placement(submission: dict, board: pathlib.Path = OUT) -> list[str]:
                   "|---|---|---|---|---|"]  # fmt: skip
         for rank, r in enumerate(ranked, 1):
             mark = "**" if r is row else ""
-            lines.append(f"| {rank} | {mark}{r['policy']}{mark} | {r['kind']} | {_cell(r['all']['rms_position_error_m'], 'median')} | "
+            median = _cell(r["all"]["rms_position_error_m"], "median")
+            lines.append(f"| {rank} | {mark}{r['policy']}{mark} | {r['kind']} | {median} | "
                          f"{rate_cell(r['all']['success_rate'])} |")  # fmt: skip
         lines.append("")
     return lines
