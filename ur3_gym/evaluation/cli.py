@@ -50,8 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--policy", action=ListAction, nargs="+", dest="policies", metavar="SPEC",
                    help=f"a built-in controller, arguments optional ({', '.join(controller_spec_forms())}) or "
-                   f"a model saved by train.py ({', '.join(f'{a}:PATH.zip' for a in MODEL_ALGORITHMS)}); repeatable; "
-                   "a model zip is partly a pickle: load only files you trust; default the built-ins")  # fmt: skip
+                   f"a model saved by train.py ({', '.join(f'{a}:PATH.zip' for a in MODEL_ALGORITHMS)}), "
+                   "python:package.module:attribute[:key=value,...] (a factory called with the env: runs that "
+                   "module's code), onnx:PATH.onnx or torchscript:PATH.pt (data: no pickle), or an installed "
+                   "plugin's controller; repeatable; a model zip is partly a pickle: load only files you trust; "
+                   "default the built-ins")  # fmt: skip
     p.add_argument("--episodes", type=positive_int, default=1, help="episodes per combination (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
     p.add_argument(
