@@ -278,7 +278,9 @@ def test_batched_equals_single():
     q = _random_q(25, seed=8)
     F, J, T = kin.frames(q), kin.jacobian(q), kin.fk(q)
     for i in range(len(q)):
-        np.testing.assert_array_equal(kin.frames(q[i]), F[i])
+        # The single pose goes through math.sin, the batch through numpy's: builds whose SIMD sine differs from the
+        # C library's in the last bits (seen: numpy 1.24 with AVX-512, 3 ulp) move the frames by ~1e-16.
+        np.testing.assert_allclose(kin.frames(q[i]), F[i], rtol=0, atol=1e-15)
         np.testing.assert_allclose(kin.jacobian(q[i]), J[i], atol=1e-15)
         np.testing.assert_allclose(kin.fk(q[i]), T[i], atol=1e-15)
     np.testing.assert_allclose(F[:, 6], T, atol=0)

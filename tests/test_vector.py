@@ -200,7 +200,9 @@ def test_sb3_adapter_episode_infos():
             assert "position_error" in info
         # The adapter's reset seeded env i with 1 + i: the same start as a single env seeded so.
         single = gym.make("UR3LineTracking-v0", sim="kinematic", duration=0.2)
-        np.testing.assert_array_max_ulp(single.reset(seed=2)[0], vec.reset()[1], maxulp=1)
+        # float32 entries near 0 carry rounding of their float64 sources (the single env's math.sin, the batch's
+        # numpy sine), where ulps of a value next to 0 mean nothing: a relative float32 rounding, an absolute floor.
+        np.testing.assert_allclose(single.reset(seed=2)[0], vec.reset()[1], rtol=1.2e-7, atol=1e-12)
         single.close()
         assert last.shape == (3, 39)
     finally:

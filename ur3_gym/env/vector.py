@@ -43,6 +43,8 @@ class TrackingVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, *, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **kwargs) -> None:
+        # First, so that close() (which gymnasium before 1.3 calls from __del__) works on an env whose checks failed.
+        self._renderers: list = []
         if self.task is None:
             raise TypeError("TrackingVectorEnv is abstract: use gym.make_vec with a registered id")
         sim = kwargs.get("sim", DEFAULT_BACKEND)
@@ -77,7 +79,6 @@ class TrackingVectorEnv(VectorEnv):
         self._needs_reset = np.zeros(n, dtype=bool)
         self._ended = np.zeros(n, dtype=bool)  # DISABLED mode: ended and not reset yet
         self._started = False
-        self._renderers: list = []
         self._paths_drawn: list[bool] = []
 
     __init__.__signature__ = env_signature(vector=True)

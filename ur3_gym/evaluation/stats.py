@@ -69,8 +69,11 @@ def _bootstrap_cis(x: np.ndarray, statistics: dict, seed: int) -> dict[str, list
     alpha = np.asarray((1 - CONFIDENCE) / 2)
     interval = np.stack((alpha, 1 - alpha), axis=-1)
     out = {}
+    # scipy.stats.quantile (SciPy >= 1.16; its default is the linear method) or, before it, numpy's linear one.
+    quantile = getattr(_scipy_stats(), "quantile", None)
     for name, f in statistics.items():
-        low, high = _scipy_stats().quantile(f(resamples, axis=-1), interval, axis=-1)
+        values = f(resamples, axis=-1)
+        low, high = quantile(values, interval, axis=-1) if quantile is not None else np.quantile(values, interval)
         out[name] = [float(low), float(high)]
     return out
 
