@@ -30,7 +30,7 @@ import platform
 import sys
 import time
 
-from ur3_gym.cliutil import ListAction
+from ur3_gym.cliutil import ListAction, portable_path
 
 HERE = pathlib.Path(__file__).resolve().parent
 CONFIG = HERE / "leaderboard.yaml"
@@ -174,7 +174,7 @@ def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.
                       f"{curve[-1]['median_rms_m'] * 1e3:.2f} mm at {curve[-1]['timesteps']:,} "
                       f"(best {best['median_rms_m'] * 1e3:.2f} mm at {best['timesteps']:,})", flush=True)  # fmt: skip
                 results["runs"].append({"env_id": env_id, "step": index, "name": name, "seed": seed,
-                                        "run": str(run), "overrides": overrides, "curve": curve})  # fmt: skip
+                                        "run": portable_path(run), "overrides": overrides, "curve": curve})  # fmt: skip
     return results
 
 

@@ -42,7 +42,7 @@ import numpy as np
 import yaml
 
 import ur3_gym
-from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, positive_int
+from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, portable_path, positive_int
 from ur3_gym.evaluation import evaluate
 from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
@@ -218,7 +218,7 @@ def _finished_run(status_file: pathlib.Path) -> dict | None:
     reached = next((r for r in curve if float(r["rms_position_error_m"]) <= ACCURACY_M and r.get("wall_s")), None)
     student = "imitation" in cfg
     return {
-        "run": run.name, "path": str(run), "env_id": cfg["env_id"], "algo": cfg["algo"],
+        "run": run.name, "path": portable_path(run), "env_id": cfg["env_id"], "algo": cfg["algo"],
         "kind": student_kind(cfg) if student else agent_kind(cfg), "student": student, "track": track_of(cfg),
         "seed": cfg["seed"], "expert": cfg.get("expert"), "variant": cfg.get("variant"),
         "timesteps": status["timesteps"], "wall_time_s": status["wall_time_s"],

@@ -54,3 +54,13 @@ def test_no_tracked_text_file_holds_an_absolute_path():
 )  # fmt: skip
 def test_the_absolute_path_pattern(text, absolute):
     assert bool(ABSOLUTE.search(text)) is absolute
+
+
+def test_result_writers_store_paths_relative_to_where_they_run(tmp_path, monkeypatch):
+    from ur3_gym.cliutil import portable_path
+
+    monkeypatch.chdir(tmp_path)
+    assert portable_path(tmp_path / "runs" / "a") == "runs/a"  # absolute, under the folder: made relative
+    assert portable_path("runs/a") == "runs/a"
+    outside = tmp_path.parent / "elsewhere"
+    assert portable_path(outside) == str(outside)  # not under it: as given (the test above would then fail)

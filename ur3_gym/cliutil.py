@@ -11,6 +11,7 @@ import contextlib
 import ctypes
 import inspect
 import os
+import pathlib
 import sys
 import types
 import typing
@@ -46,6 +47,7 @@ __all__ = [
     "format_env_kwargs",
     "import_pybullet_quietly",
     "parse_env_kwargs",
+    "portable_path",
     "positive_int",
     "quiet_native_stdout",
     "resolve_sim",
@@ -230,6 +232,20 @@ def apply_realism(realism: str | None, env_kwargs: dict) -> dict:
     except (TypeError, ValueError) as err:
         raise ValueError(f"--realism {realism}: {err}") from None
     return {**env_kwargs, "realism": realism}
+
+
+def portable_path(path: str | pathlib.Path) -> str:
+    """``path`` as a result file stores it: relative to the current folder when it lies under it.
+
+    A file that a repository keeps must not name one machine's folders, so the scripts that write results (the
+    leaderboard, the ablation) store run folders relative to where they ran (the repository root), in POSIX
+    form; a path outside it is kept as given.
+    """
+    path = pathlib.Path(path)
+    try:
+        return path.resolve().relative_to(pathlib.Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def positive_int(text: str) -> int:
