@@ -78,6 +78,11 @@ def save(model: nn.Module, folder: pathlib.Path) -> tuple[pathlib.Path, pathlib.
     return script, onnx_file
 
 
+def load_module(env, path: str = "policies/policy.pt") -> nn.Module:
+    """A ``python:`` factory that hands ur3_gym the torch module itself (``...:load_module:path=FILE``)."""
+    return torch.jit.load(path, map_location="cpu").eval()
+
+
 def main() -> None:  # noqa: D103
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("policies"))

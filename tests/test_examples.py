@@ -40,6 +40,23 @@ def _submit(spec: str, name: str, tmp_path) -> dict:
     return json.loads((out / "submission.json").read_text())
 
 
+def _evaluate_cli(spec: str, tmp_path) -> dict:
+    """evaluate.py on the test suite in a fresh process, from the repository root: the record of ``summary.json``."""
+    out = tmp_path / "evaluations" / spec.partition(":")[0]
+    proc = subprocess.run([sys.executable, "baselines/evaluate.py", "--env", ENV, "--sim", "kinematic", "--suite",
+                           "test", "--suite-size", str(K), "--policy", spec, "--no-plots", "--out", str(out)],
+                          capture_output=True, text=True, cwd=ROOT, timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return json.loads((out / "summary.json").read_text())["records"][0]
+
+
+def _same_record(a: dict, b: dict, rel=1e-12) -> None:
+    for stat in ("median", "iqm", "mean"):
+        assert a["statistics"]["rms_position_error_m"][stat] == pytest.approx(
+            b["statistics"]["rms_position_error_m"][stat], rel=rel)
+    assert a["statistics"]["success_rate"] == b["statistics"]["success_rate"]
+
+
 def _same_as_api(submission: dict, policy, label=None, rel=1e-12):
     record = ur3_gym.evaluate_policy(policy, ENV, suite_size=K, label=label)
     row = submission["rows"][0]
@@ -64,6 +81,7 @@ def test_an_skrl_agent_is_scored_through_python_and_submitted(tmp_path, monkeypa
     policy = skrl_ppo.make_policy(env, str(weights))
     env.close()
     _same_as_api(submission, policy, label="skrl")
+    _same_record(_evaluate_cli(spec, tmp_path), ur3_gym.evaluate_policy(policy, ENV, suite_size=K, label="skrl"))
     monkeypatch.chdir(ROOT)
     assert ur3_gym.evaluate_policy(spec, ENV, suite_size=K)["policy"] == spec
 
@@ -86,6 +104,11 @@ def test_a_plain_torch_policy_is_scored_from_its_files_and_submitted(tmp_path):
     for spec in (f"torchscript:{script}", f"onnx:{onnx_file}"):
         submission = _submit(spec, spec.partition(":")[0], tmp_path)
         _same_as_api(submission, spec)  # the file scored through the Python API: the same records
+        _same_record(_evaluate_cli(spec, tmp_path), ur3_gym.evaluate_policy(spec, ENV, suite_size=K))
+    # The torch module itself, handed over by a python: factory, as the Python API scores the module object.
+    spec = f"python:examples.torch_policy_file:load_module:path={script}"
+    module = torch.jit.load(str(script)).eval()
+    _same_record(_evaluate_cli(spec, tmp_path), ur3_gym.evaluate_policy(module, ENV, suite_size=K, label="module"))
 
 
 def test_a_plugin_controller_is_submitted_as_a_spec(tmp_path):
@@ -100,6 +123,12 @@ def test_a_plugin_controller_is_submitted_as_a_spec(tmp_path):
         del os.environ["PYTHONPATH"]
     importlib.import_module("examples.plugin_controller")
     _same_as_api(submission, "pd-clik:gain=10")
+    os.environ["PYTHONPATH"] = f"{site.parent}{os.pathsep}{ROOT}"
+    try:
+        _same_record(_evaluate_cli("pd-clik:gain=10", tmp_path), ur3_gym.evaluate_policy("pd-clik:gain=10", ENV,
+                                                                                         suite_size=K))  # fmt: skip
+    finally:
+        del os.environ["PYTHONPATH"]
     assert submission["spec"] == "pd-clik:gain=10" and submission["seeds"] == {"ideal": 0}
 
 
