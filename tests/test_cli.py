@@ -9,6 +9,8 @@ import sys
 import pytest
 import yaml
 
+from ur3_gym.sim import SIMS
+
 REPO = pathlib.Path(__file__).resolve().parent.parent
 EVALUATE = str(REPO / "baselines" / "evaluate.py")
 TRAIN = str(REPO / "train.py")
@@ -144,7 +146,7 @@ _RENDER = """
 import gymnasium as gym
 import ur3_gym
 
-for sim in ("kinematic", "pybullet"):
+for sim in ur3_gym.sim.SIMS:
     env = gym.make("UR3CircleTracking-v0", sim=sim, render_mode="rgb_array")
     env.reset(seed=0)
     frame = env.render()
@@ -159,7 +161,7 @@ def test_rgb_array_envs_print_nothing_on_stdout():
     proc = subprocess.run([sys.executable, "-c", _RENDER], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "argv[0]" not in proc.stdout and "argv[0]" not in proc.stderr
-    assert proc.stdout.splitlines() == ["kinematic (360, 480, 3) 1", "pybullet (360, 480, 3) 1"]
+    assert proc.stdout.splitlines() == [f"{sim} (360, 480, 3) 1" for sim in SIMS]
 
 
 def test_evaluate_realism_flag(tmp_path):

@@ -16,10 +16,11 @@ from gymnasium.vector import AutoresetMode
 import ur3_gym  # noqa: F401
 from ur3_gym.env.core import INFO_KEYS
 from ur3_gym.env.observation import obs_slice
+from ur3_gym.sim import BACKENDS, SIMS
 
 ENV_ID = "UR3LineTracking-v0"
 STEPS = 10  # a 0.4 s episode at 25 Hz
-FOLD = np.array([0, 0.3, 1.0, 0, 0, 0], dtype=np.float32)  # drives the forearm onto the base (PyBullet)
+FOLD = np.array([0, 0.3, 1.0, 0, 0, 0], dtype=np.float32)  # drives the forearm onto the base (with dynamics)
 
 
 def _require(module: str):
@@ -67,13 +68,14 @@ def test_vector_record_video_on_the_native_env(tmp_path):
 # ---------------------------------------------------------------------------------------------------- torchrl
 
 
-def test_torchrl_check_env_specs_on_the_single_env_with_its_infos():
+@pytest.mark.parametrize("sim", SIMS)
+def test_torchrl_check_env_specs_on_the_single_env_with_its_infos(sim):
     torch = _require("torch")
     _require("torchrl")
     from torchrl.envs import GymWrapper
     from torchrl.envs.utils import check_env_specs
 
-    env = GymWrapper(gym.make(ENV_ID, sim="kinematic", duration=0.4))
+    env = GymWrapper(gym.make(ENV_ID, sim=sim, duration=0.4))
     env.auto_register_info_dict()  # reads every info key: each needs a dtype and a fixed shape
     check_env_specs(env, seed=0)
     td = env.rollout(STEPS + 5)
@@ -243,11 +245,12 @@ def test_minari_dataset_records_and_loads_the_infos(tmp_path, monkeypatch):
     _require("jax")  # minari[create]: DataCollector's episode buffers
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     rng = np.random.default_rng(0)
-    # Kinematic episodes of random actions, and a PyBullet one that ends in a self-collision: every step's
-    # infos, the terminating contact's included, must have the keys and shapes of the reset's (Minari refuses
-    # any other).
-    runs = [_collect(minari, "kinematic", 2, lambda: rng.uniform(-0.3, 0.3, 6).astype(np.float32)),
-            _collect(minari, "pybullet", 1, lambda: FOLD)]
+    # Kinematic episodes of random actions, and on each backend with dynamics one that ends in a self-collision:
+    # every step's infos, the terminating contact's included, must have the keys and shapes of the reset's (Minari
+    # refuses any other).
+    colliding = [sim for sim in SIMS if BACKENDS[sim].dynamics]
+    runs = [_collect(minari, "kinematic", 2, lambda: rng.uniform(-0.3, 0.3, 6).astype(np.float32))]
+    runs += [_collect(minari, sim, 1, lambda: FOLD) for sim in colliding]
     for dataset, lengths in runs:
         loaded = minari.load_dataset(dataset.spec.dataset_id)
         assert loaded.total_episodes == len(lengths) and loaded.total_steps == sum(lengths)
@@ -258,21 +261,23 @@ def test_minari_dataset_records_and_loads_the_infos(tmp_path, monkeypatch):
             assert infos["q"].shape == (n + 1, 6) and infos["desired_pose"].shape == (n + 1, 4, 4)
             assert infos["is_success"].dtype == bool and infos["self_collision"].dtype == np.int64
             assert np.isfinite(infos["position_error"]).all()
-    contact = next(minari.load_dataset("ur3_gym/line-pybullet-v0").iterate_episodes())
-    assert contact.terminations[-1] and contact.infos["self_collision"][-1] >= 1
+    for sim in colliding:
+        contact = next(minari.load_dataset(f"ur3_gym/line-{sim}-v0").iterate_episodes())
+        assert contact.terminations[-1] and contact.infos["self_collision"][-1] >= 1, sim
 
 
 # --------------------------------------------------------------------------------------------------- tianshou
 
 
-def test_tianshou_buffer_stores_every_info_key():
+@pytest.mark.parametrize("sim", SIMS)
+def test_tianshou_buffer_stores_every_info_key(sim):
     _require("tianshou")
     from tianshou.algorithm.algorithm_base import RandomActionPolicy
     from tianshou.data import Collector, VectorReplayBuffer
     from tianshou.env import DummyVectorEnv
 
     # tianshou steps and resets its own vector envs of single envs, one env id at a time.
-    venv = DummyVectorEnv([lambda: gym.make(ENV_ID, sim="kinematic", duration=0.4) for _ in range(2)])
+    venv = DummyVectorEnv([lambda: gym.make(ENV_ID, sim=sim, duration=0.4) for _ in range(2)])
     buffer = VectorReplayBuffer(100, 2)
     collector = Collector(RandomActionPolicy(venv.action_space[0]), venv, buffer)
     collector.reset()

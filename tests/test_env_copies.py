@@ -11,7 +11,7 @@ import pytest
 
 import ur3_gym  # noqa: F401
 
-BACKENDS = ["kinematic", "pybullet"]
+BACKENDS = list(ur3_gym.sim.SIMS)  # every registered backend
 
 
 def _run(env, actions):

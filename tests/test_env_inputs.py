@@ -110,7 +110,7 @@ def _exercise(make, kwargs, options, actions, vector: bool):
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 
 
-@pytest.mark.parametrize("sim", ["kinematic", "pybullet"])
+@pytest.mark.parametrize("sim", ur3_gym.sim.SIMS)
 @SETTINGS
 @given(kwargs=kwargs_strategy(), options=OPTIONS, actions=st.lists(ACTIONS, max_size=4))
 def test_single_env_inputs_work_or_raise_a_named_error(sim, kwargs, options, actions):

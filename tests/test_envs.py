@@ -22,7 +22,7 @@ from ur3_gym.env.single import ENV_CLASSES, OBS_SIZE, obs_slice
 from ur3_gym.robots import ROBOTS
 from ur3_gym.video import record_episode
 
-BACKENDS = ["kinematic", "pybullet"]
+BACKENDS = list(ur3_gym.sim.SIMS)  # every registered backend
 CASES = [(env_id, sim) for env_id in ur3_gym.ENV_IDS for sim in BACKENDS]
 # Every model with every backend, each on one id in turn, so that every model and every id appear.
 MODEL_CASES = [
@@ -185,8 +185,9 @@ def test_joint_limit_violation_terminates(make):
     assert env.unwrapped.joint_state()[0][2] > math.pi
 
 
-def test_self_collision_terminates_in_pybullet(make):
-    env = make("UR3LineTracking-v0", sim="pybullet")
+@pytest.mark.parametrize("sim", [name for name, b in ur3_gym.sim.BACKENDS.items() if b.dynamics])
+def test_self_collision_terminates_with_dynamics(sim, make):
+    env = make("UR3LineTracking-v0", sim=sim)
     env.reset(seed=0)
     # Lift the shoulder and fold the elbow as fast as allowed: the forearm comes down onto the base long before
     # the elbow reaches its 180 deg limit.
@@ -288,7 +289,7 @@ def test_rgb_render_and_video(sim, make, tmp_path):
 
 
 def test_episode_hash_differs_between_backends():
-    # The PyBullet backend is a different simulator, not the kinematic one in disguise.
+    # Each backend is a different simulator, not another one in disguise.
     digests = []
     for sim in BACKENDS:
         env = gym.make("UR3LineTracking-v0", sim=sim)
@@ -299,7 +300,7 @@ def test_episode_hash_differs_between_backends():
             h.update(obs.tobytes())
         env.close()
         digests.append(h.hexdigest())
-    assert digests[0] != digests[1]
+    assert len(set(digests)) == len(BACKENDS)
 
 
 # ---------------------------------------------------------------------------------------------------- success

@@ -343,7 +343,7 @@ def test_vector_env_follows_the_single_env_under_every_term(term):
             env.close()
 
 
-@pytest.mark.parametrize("sim", ["kinematic", "pybullet"])
+@pytest.mark.parametrize("sim", ur3_gym.sim.SIMS)
 def test_check_env_passes_with_the_typical_preset(sim):
     env = gym.make(ID, sim=sim, realism="typical")
     try:

@@ -19,7 +19,7 @@ import pytest
 from ur3_gym import kinematics as kin
 from ur3_gym.robots import DH_BASE_IN_BASE_LINK, ROBOTS, UR3_SPEC
 from ur3_gym.robots.urdf import ASSETS_DIR, build_urdf
-from ur3_gym.sim import UR3_URDF, make_sim
+from ur3_gym.sim import SIMS, UR3_URDF, make_sim
 from ur3_gym.sim.bullet import BulletSim
 from ur3_gym.sim.kinematic import KinematicSim
 
@@ -128,7 +128,7 @@ def test_closed_simulator_raises_clearly(bullet):
         bullet.joint_state()
 
 
-@pytest.mark.parametrize("backend", ["pybullet", "kinematic"])
+@pytest.mark.parametrize("backend", SIMS)
 def test_rgb_frame_shows_the_arm(backend):
     sim = make_sim(backend)
     try:
@@ -153,12 +153,12 @@ def test_bad_input_raises(bullet, kinematic):
     with pytest.raises(ValueError, match="finite"):
         kinematic.set_joint_velocities([0, 0, np.nan, 0, 0, 0])
     with pytest.raises(ValueError, match="expected one of"):
-        make_sim("mujoco")
+        make_sim("gazebo")
     with pytest.raises(ValueError, match="substeps"):
         KinematicSim(substeps=0)
 
 
-@pytest.mark.parametrize("backend", ["pybullet", "kinematic"])
+@pytest.mark.parametrize("backend", SIMS)
 @pytest.mark.parametrize("model", ["ur3", "ur10e"])
 def test_state_copy_continues_bit_identically(backend, model):
     kwargs = {"spec": ROBOTS[model], "time_step": 0.005, "substeps": 8}

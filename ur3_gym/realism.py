@@ -18,7 +18,7 @@ from ur3_gym.names import did_you_mean
 __all__ = [
     "CONTROL_MODES",
     "PRESETS",
-    "PYBULLET_ONLY",
+    "DYNAMICS_FIELDS",
     "Realism",
     "EpisodeDraws",
     "CommandPipeline",
@@ -30,8 +30,9 @@ __all__ = [
 ]
 
 CONTROL_MODES = ("velocity", "position")  # how the arm reads an action (the servoj/speedj of UR_FACTS.md)
-# Fields that only the PyBullet backend models (the kinematic backend has no masses or joint torques).
-PYBULLET_ONLY = ("payload_mass", "payload_com", "joint_friction", "joint_damping")
+# Fields of the arm's dynamics: only the backends with dynamics model them (``Backend.payload_and_friction``;
+# the kinematic backend has no masses or joint torques).
+DYNAMICS_FIELDS = ("payload_mass", "payload_com", "joint_friction", "joint_damping")
 
 
 def _finite_nonneg(name: str, value) -> float:
@@ -80,19 +81,20 @@ class Realism:
         control: "velocity" (speedj: the action is the joint speed over the speed limits) or "position"
             (servoj: the action is a joint position increment a * qd_max * dt for the period, added to the
             previous target; the servo moves to each target within one period at most the speed limit).
-        payload_mass: Mass of a tool at the flange [kg]; 0 for none (PyBullet only). A point mass rigidly
+        payload_mass: Mass of a tool at the flange [kg]; 0 for none (backends with dynamics). A point mass rigidly
             attached at ``payload_com``, as UR's own payload setting (mass and centre of gravity): the inertial
             of the URDF's ``tool0`` link, so it loads the joints with its weight and its inertia ``m r^2``.
         payload_com: Its centre of mass in the flange frame (DH frame 6, the URDF's ``tool0``) [m]
-            (PyBullet only; read only with a payload).
-        joint_friction: Coulomb friction torque of each joint [Nm]; 0 for none (PyBullet only). A torque
+            (backends with dynamics; read only with a payload).
+        joint_friction: Coulomb friction torque of each joint [Nm]; 0 for none (backends with dynamics). A torque
             against each joint's commanded speed, at every physics step, which the velocity motor overcomes
             within its effort (its torque grows by it; at its effort bound the joint gains speed at
             ``effort - friction``). Less than every joint's effort (12 Nm at the UR3's wrists).
-            ``ur3_gym.sim.bullet`` says why this form.
-        joint_damping: Viscous damping of each joint [Nm s/rad]; 0 for none (PyBullet only). PyBullet's joint
-            damping: ``-joint_damping * qd`` from the speed at the start of each physics step, which the
-            motor overcomes within its effort (a saturated joint then settles at ``effort / joint_damping``).
+            ``ur3_gym.sim.bullet`` says why this form; MuJoCo's ``dof_frictionloss`` (``ur3_gym.sim.mujoco``).
+        joint_damping: Viscous damping of each joint [Nm s/rad]; 0 for none (backends with dynamics). The joint
+            damping (PyBullet's; MuJoCo's ``dof_damping``): ``-joint_damping * qd`` from the speed at the start of
+            each physics step (MuJoCo: implicitly, at its end), which the motor overcomes within its effort (a
+            saturated joint then settles at ``effort / joint_damping``).
     """
 
     dh_error: tuple | None = None
@@ -166,10 +168,10 @@ class Realism:
         """The measured joints differ from the true ones."""
         return self.joint_noise_std > 0 or self.joint_bias_std > 0 or self.encoder_resolution > 0
 
-    def pybullet_only_fields(self) -> list[str]:
-        """The PyBullet-only fields that are set (not at their off value)."""
+    def dynamics_fields(self) -> list[str]:
+        """The fields of the arm's dynamics that are set (not at their off value)."""
         off = Realism()
-        return [name for name in PYBULLET_ONLY if getattr(self, name) != getattr(off, name)]
+        return [name for name in DYNAMICS_FIELDS if getattr(self, name) != getattr(off, name)]
 
     def as_dict(self) -> dict:
         """The fields as a JSON-ready dict (tuples as lists), ``preset`` first; ``resolve_realism`` reads it back."""

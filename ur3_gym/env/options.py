@@ -125,9 +125,11 @@ class EnvOption:
 
 ENV_OPTIONS: tuple[EnvOption, ...] = (
     EnvOption("sim", str, "pybullet", lambda n, v: _choice(n, v, SIMS),
-              '`"pybullet"`: dynamics, motors within the efforts; `"kinematic"`: exact integration'),
+              '`"pybullet"`: dynamics, motors within the efforts; `"mujoco"`: MuJoCo\'s dynamics, servos within the '
+              'efforts; `"kinematic"`: exact integration'),
     EnvOption("render_mode", str | None, None, lambda n, v: v,  # checked against each class's modes
-              '`None`, `"rgb_array"` (headless TinyRenderer frames) or `"human"` (PyBullet GUI)'),
+              '`None`, `"rgb_array"` (headless frames) or `"human"` (the backend\'s window: PyBullet\'s GUI, '
+              "MuJoCo's viewer)"),
     EnvOption("randomize", bool, False, _check_bool,
               "`False`: the fixed benchmark reference; `True`: a random one from `np_random` each reset"),
     EnvOption("control_freq", float, 25.0, lambda n, v: _number(n, v, positive=True, unit="Hz"),
@@ -143,7 +145,7 @@ ENV_OPTIONS: tuple[EnvOption, ...] = (
     EnvOption("robot", str | RobotSpec, "ur3", _check_robot,
               "robot model: a key of `ur3_gym.robots.ROBOTS` or a `RobotSpec`"),
     EnvOption("physics_time_step", float, 0.005, lambda n, v: _number(n, v, positive=True, unit="s"),
-              "PyBullet time step [s]; the control period must be a whole multiple"),
+              "physics time step of the backends with dynamics [s]; the control period must be a whole multiple"),
     EnvOption("success_position_threshold", float, 0.005, lambda n, v: _number(n, v, positive=True, unit="m"),
               "position error [m] under which a step is on track"),
     EnvOption("success_orientation_threshold", float, math.radians(5.0),
@@ -218,10 +220,10 @@ class EnvConfig:
         if mode is not None and mode not in render_modes:
             raise ValueError(f"render_mode: expected None or one of {list(render_modes)}, got {mode!r}")
         realism = values["realism"]
-        if not backend(values["sim"]).payload_and_friction and realism.pybullet_only_fields():
+        if not backend(values["sim"]).payload_and_friction and realism.dynamics_fields():
             takers = [b.name for b in BACKENDS.values() if b.payload_and_friction]
             raise ValueError(
-                f"realism: {realism.pybullet_only_fields()} act on masses and joint torques, which the "
+                f"realism: {realism.dynamics_fields()} act on masses and joint torques, which the "
                 f"{values['sim']} backend does not model; use sim={takers[0]!r} or leave them at 0"
             )
         return cls(**values)

@@ -35,7 +35,9 @@ class Backend:
         payload_and_friction: It takes the realism terms of the arm's dynamics (payload mass and centre of
             mass, joint friction, joint damping).
         vector_mode: How ``gym.make_vec`` runs several envs of it by default ("native" or "subproc").
-        distribution: The package that provides the engine (named in the error when it is missing), or None.
+        distribution: The package that provides the engine, or None.
+        extra: The extra of ur3_gym that installs it (named in the error when it is missing), or None for a
+            required dependency.
         description: One line for the docs and the options table.
     """
 
@@ -46,21 +48,31 @@ class Backend:
     payload_and_friction: bool
     vector_mode: str
     distribution: str | None
+    extra: str | None
     description: str
 
     def simulator_class(self) -> type[Simulator]:
         """The backend's ``Simulator`` class (its module imported now)."""
         module, _, name = self.simulator.partition(":")
-        return getattr(importlib.import_module(module), name)
+        try:
+            return getattr(importlib.import_module(module), name)
+        except ModuleNotFoundError as error:
+            if self.extra is None or error.name != self.distribution:
+                raise
+            raise ImportError(f"sim={self.name!r} needs {self.distribution}, which is not installed: pip install "
+                              f"\"ur3_gym[{self.extra}]\" (the \"all\" extra has it too)") from None
 
 
 BACKENDS: dict[str, Backend] = {
     "pybullet": Backend("pybullet", "ur3_gym.sim.bullet:BulletSim", batched=False, dynamics=True,
-                        payload_and_friction=True, vector_mode="subproc", distribution="pybullet",
+                        payload_and_friction=True, vector_mode="subproc", distribution="pybullet", extra=None,
                         description="dynamics with gravity, velocity motors within the published efforts"),
     "kinematic": Backend("kinematic", "ur3_gym.sim.kinematic:KinematicSim", batched=True, dynamics=False,
-                         payload_and_friction=False, vector_mode="native", distribution=None,
+                         payload_and_friction=False, vector_mode="native", distribution=None, extra=None,
                          description="exact integration of the commanded joint speeds"),
+    "mujoco": Backend("mujoco", "ur3_gym.sim.mujoco:MujocoSim", batched=False, dynamics=True,
+                      payload_and_friction=True, vector_mode="subproc", distribution="mujoco", extra="mujoco",
+                      description="MuJoCo dynamics with gravity, velocity servos within the published efforts"),
 }  # fmt: skip
 SIMS: tuple[str, ...] = tuple(BACKENDS)
 DEFAULT_BACKEND = "pybullet"  # the envs' default sim (the v0 ids were released with it)

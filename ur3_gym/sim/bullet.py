@@ -327,7 +327,7 @@ class BulletWorld:
 class BulletSim(Simulator):
     """The arm in PyBullet, on a fixed base, with gravity.
 
-    The PyBullet-only terms of ``realism`` (``ur3_gym.realism.Realism``) act here:
+    The terms of the arm's dynamics of ``realism`` (``ur3_gym.realism.Realism``) act here:
 
     * ``payload_mass`` at ``payload_com`` (flange frame): a point mass rigidly attached at the flange, written as
       the inertial of the URDF's ``tool0`` link. A link of the multibody is exactly rigid and moves the arm's
@@ -345,8 +345,8 @@ class BulletSim(Simulator):
         time_step: Physics time step [s].
         substeps: Physics steps per ``step()``.
         gui: Open the PyBullet GUI (needs a display).
-        realism: The env's ``Realism``; None (or the ideal preset) for none of its terms. Only the PyBullet-only
-            fields are read here; the core applies the others.
+        realism: The env's ``Realism``; None (or the ideal preset) for none of its terms. Only the fields of the
+            arm's dynamics are read here; the core applies the others.
 
     Raises:
         ValueError: A custom ``urdf_path`` with a payload, or a joint friction that reaches a joint's effort.
