@@ -1,4 +1,4 @@
-"""Ablation of issue 18's training settings: the leaderboard's large-batch PPO with each change added in turn.
+"""Ablation of the precision training settings: the leaderboard's large-batch PPO with each change added in turn.
 
 Run: ``python baselines/ablation.py [--reference random|fixed] [--timesteps 500000] [--seeds 0]
 [--env UR3LineTracking-v0 UR3CircleTracking-v0]`` (``--render`` only redraws the figure and the Markdown from the
@@ -257,7 +257,7 @@ def render(results: dict) -> list[str]:
     how = "Each step adds one change to the one above." if cumulative else "Each row is the baseline plus its changes."
     envs = " ".join(dict.fromkeys(r["env_id"] for r in results["runs"]))
     out = [
-        f"## Ablation ({reference} references): issue 18's training settings, {title}\n",
+        f"## Ablation ({reference} references): the precision training settings, {title}\n",
         f"`python baselines/ablation.py --reference {reference} --ladder {ladder} --timesteps {results['timesteps']} "
         f"--eval-every {results['eval_every']} --seeds {' '.join(map(str, seeds))} --env {envs}`: the "
         f"leaderboard's large-batch PPO (`baselines/leaderboard.yaml`, native vector env), {what}, "

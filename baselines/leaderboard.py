@@ -23,7 +23,8 @@ Usage: ``python baselines/leaderboard.py [--sweep FOLDER ...] [--track ideal rea
    row of the seeds pooled (each reference's metrics averaged over the seeds, then the suite statistics over the
    references, so the intervals resample references, the unit the suite draws); the near-singular and
    infeasible subsets likewise; and the runs with their budgets and wall times. ``baselines/results.py`` renders
-   it at the top of RESULTS.md, with the goals of the protocol and of issues 18 and 21 under each table.
+   it at the top of RESULTS.md, with the goals of the protocol, the precision goal and the student goal under
+   each table.
 4. Copies the chosen seed's model of each agent kind and task to ``baselines/models/leaderboard/`` (the
    realistic track's to ``baselines/models/leaderboard/realistic/``).
 """
@@ -76,12 +77,12 @@ TYPICAL_DELAY = PRESETS["typical"].action_delay + 0.5 * PRESETS["typical"].actio
 DELAY_COMPENSATED = f"clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay={TYPICAL_DELAY:g}"
 CLASSICAL_OF = {"ideal": CLASSICAL, "realistic": (*CLASSICAL, DELAY_COMPENSATED)}
 SWEEPS = ("runs/leaderboard/ideal", "runs/leaderboard/realistic", "runs/imitation")  # the run scripts' folders
-# Issue 18's goals: the best pure agent's median RMS [m] on the ideal track (and its success at least
+# The precision goals: the best pure agent's median RMS [m] on the ideal track (and its success at least
 # SUCCESS_SHARE of the best controller's); time to accuracy on the line (first validation median <= 1 mm).
 PURE_GOAL_M = {"UR3LineTracking-v0": 1e-3, "UR3CircleTracking-v0": 1e-3, "UR3FigureEightTracking-v0": 5e-3}
 SUCCESS_SHARE = 0.8
 ACCURACY_M, ACCURACY_GOAL_S = 1e-3, 10 * 60
-# Issue 21's goals: the DAgger student's median RMS [m] on the ideal track, trained within STUDENT_TIME_GOAL_S.
+# The student goals: the DAgger student's median RMS [m] on the ideal track, trained within STUDENT_TIME_GOAL_S.
 DAGGER_GOAL_M = {"UR3LineTracking-v0": 1e-4, "UR3CircleTracking-v0": 1e-4, "UR3FigureEightTracking-v0": 1e-3}
 STUDENT_TIME_GOAL_S = 15 * 60
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -475,7 +476,7 @@ def _beats_line(label: str, agent: dict, classical: list[dict]) -> str:
 
 
 def precision_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
-    """Issue 18's goals on one (track, task) table, a line each.
+    """The precision goals on one (track, task) table, a line each.
 
     The best pure agent's accuracy (ideal track), every residual over its base, and on the realistic track the
     best learned agent below every controller.
@@ -516,7 +517,7 @@ def precision_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
 
 
 def student_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
-    """Issue 21's goals on one (track, task) table, a line each.
+    """The student goals on one (track, task) table, a line each.
 
     The DAgger student's accuracy and training time (ideal track), a student of the privileged teacher below
     every controller (realistic track).

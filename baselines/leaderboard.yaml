@@ -38,7 +38,7 @@ default:
       learning_rate: 0.0006
       eval_freq: 500000
       checkpoint_freq: 2000000
-    # Issue 18's settings (ur3_gym/configs/hyperparams.yaml documents each key; benchmarks/ablation.py measures
+    # The precision settings (ur3_gym/configs/hyperparams.yaml documents each key; benchmarks/ablation.py measures
     # them one at a time): train with --variant precision (pure) or --variant precision-residual (residual).
     variants:
       # What baselines/ablation.py measured to help (RESULTS.md, "Ablation"; seed 0, random references, 500 k

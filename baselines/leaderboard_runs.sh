@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The PPO runs of RESULTS.md's leaderboard, both tracks, one after the other (a finished run is skipped).
 # Usage: bash baselines/leaderboard_runs.sh [ideal|realistic]... (default both). Every run: the large-batch PPO of
-# baselines/leaderboard.yaml with issue 18's settings (--variant precision / precision-residual), random
+# baselines/leaderboard.yaml with the precision settings (--variant precision / precision-residual), random
 # references, TIMESTEPS steps on the ideal track (default 1 M; the pure agents of the circle and the figure-eight
 # LONG_TIMESTEPS, default 4 M: at 1 M their curves were still falling) and REALISTIC_TIMESTEPS on the realistic one
 # (default 500 k): what the two cores allowed in one session beside the students' runs.

@@ -3,7 +3,7 @@
 Run: ``python benchmarks/bench_controllers.py``. The observations are those of the benchmark circle,
 recorded once with the analytic IK; every controller is timed on the same observations.
 Prints a table and writes ``benchmarks/results/controllers.json``.
-Claim checked (issue #5): clik-transpose is cheaper per step than clik-pinv.
+Claim checked: clik-transpose is cheaper per step than clik-pinv.
 """
 
 import json

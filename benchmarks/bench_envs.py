@@ -1,9 +1,10 @@
-"""Environment steps per second, each backend, beside panda-gym's PandaReach-v3 measured in the same run.
+"""Environment steps per second, every registered backend, beside panda-gym's PandaReach-v3 in the same run.
 
 Run: ``python benchmarks/bench_envs.py [--steps N]``. Random actions, resets included, best of 3 repeats,
 control period 0.04 s (panda-gym's). panda-gym is optional (``pip install panda-gym``); without it its row is skipped.
-Prints a table and writes ``benchmarks/results/envs.json``.
-Targets (issue #4): PyBullet backend >= 3x PandaReach-v3; kinematic backend >= 20,000 steps/s in one env.
+Prints a table (each row also against the PyBullet backend's row of the same task and api) and writes
+``benchmarks/results/envs.json``. Targets: PyBullet backend >= 3x PandaReach-v3; kinematic backend >= 20,000
+steps/s in one env; MuJoCo backend >= 2x the PyBullet backend.
 """
 
 import argparse
@@ -47,19 +48,23 @@ def main() -> None:
     except ImportError:
         print("panda-gym not installed: PandaReach-v3 row skipped (pip install panda-gym)")
     for env_id in ur3_gym.ENV_IDS:
-        for sim in ("pybullet", "kinematic"):
+        for sim in ur3_gym.sim.SIMS:
             env = gym.make(env_id, sim=sim)
             rows.append((env_id, sim, "gym.make", _steps_per_second(env, args.steps)))
             rows.append((env_id, sim, "unwrapped", _steps_per_second(env.unwrapped, args.steps)))
             env.close()
     panda = next((r[3] for r in rows if r[0] == "PandaReach-v3"), None)
-    print(f"{'env':<22} {'backend':<22} {'api':<10} {'steps/s':>10} {'x PandaReach':>13}")
+    bullet = {(e, a): v for e, s, a, v in rows if s == "pybullet"}
+    print(f"{'env':<26} {'backend':<22} {'api':<10} {'steps/s':>10} {'x PandaReach':>13} {'x pybullet':>11}")
+    records = []
     for env_id, sim, api, sps in rows:
         ratio = f"{sps / panda:.2f}" if panda else "-"
-        print(f"{env_id:<22} {sim:<22} {api:<10} {sps:10.0f} {ratio:>13}")
+        base = bullet.get((env_id, api))
+        print(f"{env_id:<26} {sim:<22} {api:<10} {sps:10.0f} {ratio:>13} {sps / base if base else float('nan'):11.2f}")
+        records.append({"env_id": env_id, "backend": sim, "api": api, "steps_per_s": sps,
+                        "x_pybullet": sps / base if base else None})
     out = pathlib.Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)
-    records = [{"env_id": e, "backend": s, "api": a, "steps_per_s": v} for e, s, a, v in rows]
     (out / "envs.json").write_text(json.dumps(records, indent=2))
 
 

@@ -5,7 +5,7 @@ Run: ``python benchmarks/bench_evaluation.py [--size K] [--skip-ppo] [--leaderbo
 * ``classical``: ``evaluate.py --suite test --sim kinematic`` with the leaderboard's five classical controllers
   (``baselines/leaderboard.py``'s ``CLASSICAL``) on the three tasks: one batch of the native vector env per
   task (``evaluate(batch=True)``, the default) against the per-episode path (``batch=False``), measured one
-  after the other in this run. Target (issue 19): at least 10x.
+  after the other in this run. Target: at least 10x.
 * ``classical + PPO``: the same with each task's shipped PPO agent added
   (``baselines/models/leaderboard/ENV_ppo_pure.zip``). Target: at least 5x.
 * ``--leaderboard``: the leaderboard's classical controllers and shipped agents (the seed of each agent kind

@@ -1,7 +1,7 @@
 """Microseconds per call of fk, jacobian and ik, single and batched (N = 10,000).
 
 Run: ``python benchmarks/bench_kinematics.py``. Prints a table and writes ``benchmarks/results/kinematics.json``.
-Targets (issue #2): ik single <= 30 us; batched ik <= 3 us per pose; batched fk + jacobian <= 1.5 us per q.
+Targets: ik single <= 30 us; batched ik <= 3 us per pose; batched fk + jacobian <= 1.5 us per q.
 """
 
 import json

@@ -8,8 +8,8 @@ in [-1, 1], whose joint-limit terminations make every env reset often (the worst
 Prints tables and writes ``benchmarks/results/vector.json``. Sections:
 
 * env steps/s: native vector env at N = 1, 64, 1024, 4096; the single env (``gym.make``); ``SyncVectorEnv`` of
-  N single envs. Targets (issue #10): >= 500,000 env-steps/s at N = 1024 and >= 20x the single env.
-* random references (issue #19): every task at N = 1024 in steady state (staggered first episodes, autoresets),
+  N single envs. Targets: >= 500,000 env-steps/s at N = 1024 and >= 20x the single env.
+* random references: every task at N = 1024 in steady state (staggered first episodes, autoresets),
   the fixed reference, random references at the task's default duration and random references of 2 s (a reset
   every 50 steps), measured in turns (each repeat runs every configuration once, so that the machine's load
   drifts alike over all of them; best of ``--repeats``, the spread of the repeats printed as the noise). Each
@@ -384,7 +384,7 @@ def env_step_rows(scale: float) -> list:
 
 
 def reset_sections(results: dict, args, scale: float) -> None:
-    """The random-reference, reset-cost and memory sections (issue #19)."""
+    """The random-reference, reset-cost and memory sections."""
     table = random_reference_rates(1024, max(20, int(300 * scale)), args.repeats, args.baseline)
     results["random_references"] = table
     print_reset_table(table)

@@ -38,7 +38,7 @@ def load_configs(override: dict | None = None) -> dict[str, dict]:
     return {"default (DummyVecEnv)": ppo, "large-batch (native)": {**ppo, **native}}
 
 
-# Variants of the large-batch config (overrides of its ``native`` block) tried for issue #10's trade-off between
+# Variants of the large-batch config (overrides of its ``native`` block) tried for trade-off between
 # PPO learn steps/s and learning per step: fewer epochs and larger minibatches are faster, smaller networks too.
 VARIANTS = {
     "5 epochs": {"n_epochs": 5},

@@ -7,7 +7,7 @@ precision``: the settings the ablation measured to help) on ``UR3LineTracking-v0
 validation suite every 100 k steps, on this machine, and reads each run's ``eval/curve.csv``: ``wall_s`` of the
 first row whose validation median RMS position error is at most 1 mm (the clock starts with the run: the env's
 construction, the first evaluation and every later one are included). ``--runs`` instead reads the curves of
-runs (e.g. ``runs/leaderboard/ideal``, the leaderboard's own pure line runs) without training. Issue 18's goal:
+runs (e.g. ``runs/leaderboard/ideal``, the leaderboard's own pure line runs) without training. The precision goal:
 10 minutes. Prints a table and writes ``benchmarks/results/time_to_accuracy.json`` (with the load average: on a
 shared machine the wall-clock grows with it).
 """

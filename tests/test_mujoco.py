@@ -29,7 +29,7 @@ from test_robots import (  # noqa: E402  (tests/ is on the path: pytest's rootdi
 from ur3_gym import kinematics as kin  # noqa: E402
 from ur3_gym.realism import Realism, perturbed_table  # noqa: E402
 from ur3_gym.robots import ROBOTS  # noqa: E402
-from ur3_gym.sim.mujoco import ARMATURE_PER_EFFORT, MujocoSim  # noqa: E402
+from ur3_gym.sim.mujoco import ARMATURE_PER_EFFORT, SERVO_GAIN_FRACTION, MujocoSim  # noqa: E402
 
 DEG = math.pi / 180
 
@@ -161,6 +161,41 @@ def test_true_table_moves_the_flange_as_the_kinematics_of_that_table():
         assert np.linalg.norm(sim.flange_pose()[:3, 3] - kin.fk(Q0, spec.dh)[:3, 3]) > 1e-3
     finally:
         sim.close()
+
+
+def _circle_rms(sim: str, realism: dict) -> float:
+    import gymnasium as gym
+
+    from ur3_gym import controllers
+
+    env = gym.make("UR3CircleTracking-v0", sim=sim, realism=realism, duration=4.0)
+    ctrl = controllers.make("clik-adaptive-dls", env)
+    obs, _ = env.reset(seed=0)
+    errors, done = [], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(ctrl.predict(obs)[0])
+        errors.append(info["position_error"])
+        done = terminated or truncated
+    env.close()
+    return math.sqrt(np.mean(np.square(errors)))
+
+
+@pytest.mark.parametrize("pipeline", [{"action_delay": 0.05}, {"velocity_time_constant": 0.03}])
+def test_servo_adds_a_first_order_lag_of_its_time_constant_to_the_command_pipeline(pipeline):
+    """The delay and lag act substep by substep as on the other backends, behind a servo of time constant tau.
+
+    A saturating servo's gain is SERVO_GAIN_FRACTION * 2 * armature / h, so tau = h (armature + link inertia) /
+    (2 SERVO_GAIN_FRACTION armature): h / 1.8 for the rotor alone, at most twice that while the links' inertia at
+    a joint is at most its rotor's. The kinematic backend with that much more lag brackets MuJoCo's error.
+    """
+    h = MujocoSim().time_step
+    tau_rotor = h / (2.0 * SERVO_GAIN_FRACTION)
+    lag = pipeline.get("velocity_time_constant", 0.0)
+    bounds = [_circle_rms("kinematic", {**pipeline, "velocity_time_constant": lag + k * tau_rotor}) for k in (1, 2)]
+    mujoco_rms = _circle_rms("mujoco", pipeline)
+    print(f"{pipeline}: kinematic with tau {tau_rotor * 1e3:.2f} / {2e3 * tau_rotor:.2f} ms more lag "
+          f"{bounds[0] * 1e3:.4f} / {bounds[1] * 1e3:.4f} mm, MuJoCo {mujoco_rms * 1e3:.4f} mm")
+    assert bounds[0] < mujoco_rms < bounds[1]
 
 
 def test_closed_simulator_raises_clearly():

@@ -1,4 +1,4 @@
-"""Issue 18's training settings: each transform against a hand computation, schedules, config keys, the saved
+"""The precision training settings: each transform against a hand computation, schedules, config keys, the saved
 PolicyIO and ``preview_steps`` end to end through train.py and evaluate.py (real SB3, real envs)."""
 
 import json

@@ -473,7 +473,7 @@ def test_reset_mask_sets_the_info_masks_of_the_reset_envs():
 
 
 def test_random_reference_tables_stay_within_41_7_kb_an_env_at_4096_envs():
-    # Issue 19's figure: 4096 envs with random references (the 16 s line, 401 instants) hold 41.7 kB of tables
+    # 4096 envs with random references (the 16 s line, 401 instants) hold 41.7 kB of tables
     # each: 13 float64 an instant (position, quaternion, twist), the fixed reference's slot shared.
     venv = make_vec(n=4096, randomize=True)
     try:

@@ -9,7 +9,7 @@
 # `variants` are named override sets applied last (train.py --variant NAME), merged over default and the env's
 # entry like the rest; train.py --hp KEY=VALUE overrides single keys on top (ur3_gym.training.config).
 # Schedules are strings: learning_rate: lin_6e-4 (linear from 6e-4 to 0 over the run).
-# Issue 18's training settings (run keys, all off unless set; ur3_gym.policies.io; none changes the env's
+# The precision training settings (run keys, all off unless set; ur3_gym.policies.io; none changes the env's
 # own reward, spaces or metrics, which the evaluation reports):
 #   action_scale: per-joint factor of the policy's action (the env gets scale * clip(a, -1, 1)), saved in the model;
 #   log_std_max: a cap on PPO's exploration log-std before every rollout: a number, or [start, end] moved

@@ -47,7 +47,7 @@ class LogStdCap(BaseCallback):
     """Caps PPO's state-independent exploration std: ``log_std <= cap`` before every rollout.
 
     SB3's Gaussian policy learns ``log_std`` freely; on these tasks its std stays above the size of the error
-    the policy has to resolve (issue 18: 0.056-0.088 in normalised joint speed, 3-6 mm of flange motion a
+    the policy has to resolve (0.056-0.088 in normalised joint speed, 3-6 mm of flange motion a
     step). A clamp before each rollout bounds the noise the rollouts see. A cap ``[start, end]`` moves linearly
     with the progress (``start`` at the first rollout, ``end`` at the last): a small std from the start slows
     the first phase, where the errors are centimetres, many times over (measured on the fixed line: 186 mm

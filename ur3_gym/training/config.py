@@ -69,7 +69,7 @@ RUN_KEYS: dict[str, tuple[object, object]] = {
     "checkpoint_freq": (int, "positive"),
     "keep_checkpoints": (int, "positive"),
     "validation_size": (int, "positive"),
-    # Issue 18's training settings, all off by default (the transforms: ur3_gym.policies.io).
+    # The precision training settings, all off by default (the transforms: ur3_gym.policies.io).
     "action_scale": (float | list[float] | None, _check_with(lambda v: PolicyIO(action_scale=v))),
     "log_std_max": (float | list[float], lambda where, v: _cap_pair(where, v)),
     "training_reward": (dict, _check_with(RewardSpec.from_config)),
