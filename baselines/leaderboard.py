@@ -150,7 +150,7 @@ def plot_labels(runs: list[dict]) -> dict[str, str]:
     """
 
     def spec(r):
-        return f"{r['algo']}:{pathlib.Path(r['path']) / 'best_model.zip'}"
+        return f"{r['algo']}:{model_file(r)}"
 
     def first(r):
         word = "residual" if " residual " in f"{r['kind']} " else "pure"
@@ -231,6 +231,32 @@ def _finished_run(status_file: pathlib.Path) -> dict | None:
     }  # fmt: skip
 
 
+def model_file(run: dict) -> pathlib.Path:
+    """The model a run's agent is scored with: its shipped copy (``shipped_runs``) or its run's best model."""
+    return pathlib.Path(run["model"]) if "model" in run else pathlib.Path(run["path"]) / "best_model.zip"
+
+
+def shipped_runs(stored: dict, models: pathlib.Path, tracks, env_ids) -> list[dict]:
+    """The runs whose models ``copy_models`` shipped under ``models``, from a stored ``leaderboard.json``.
+
+    Without the run folders (a fresh clone), these are what can be scored again, zero-shot on another backend:
+    one run of each (track, task, agent kind), the seed ``copy_models`` chose (the lowest validation median),
+    with ``"model"`` its shipped zip.
+    """
+    runs = []
+    groups: dict[tuple, list[dict]] = {}
+    for run in stored.get("runs", []):
+        if run["track"] in tracks and (env_ids is None or run["env_id"] in env_ids):
+            groups.setdefault((run["track"], run["env_id"], run["kind"]), []).append(run)
+    for (track, env_id, kind), group in groups.items():
+        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{short_kind(kind)}") + ".zip"
+        file = models / "leaderboard" / ("" if track == "ideal" else track) / name
+        if file.is_file():
+            chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
+            runs.append({**chosen, "model": portable_path(file)})
+    return runs
+
+
 def _episodes(folder: pathlib.Path) -> dict[tuple[str, str, str], list[dict]]:
     """episodes.csv of an evaluation, grouped by (env id, sim, policy), ordered by reference."""
     groups: dict[tuple[str, str, str], list[dict]] = {}
@@ -305,7 +331,7 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
         # One evaluation per task: each task has its own agents.
         for env_id in env_ids:
             mine = [r for r in runs if r["env_id"] == env_id]
-            agent_specs = [f"{r['algo']}:{pathlib.Path(r['path']) / 'best_model.zip'}" for r in mine]
+            agent_specs = [f"{r['algo']}:{model_file(r)}" for r in mine]
             k = size if backend(sim).batched else pybullet_size  # a subset where each env steps by itself
             print(f"test suite: {env_id} ({track} track, {sim}), {len(specs)} controllers and {len(mine)} agents",
                   file=sys.stderr)  # fmt: skip
@@ -318,7 +344,8 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
             base = {"env_id": env_id, "sim": sim, "track": track}
             for spec in specs:
                 eps = episodes[(env_id, sim, spec)]
-                rows.append({**base, **_row(spec, "classical", _metrics(eps), _tags(eps), step[spec], suite_size=k)})
+                rows.append({**base, **_row(spec, "classical", _metrics(eps), _tags(eps), step[spec], suite_size=k,
+                                             spec=spec)})
             for kind in dict.fromkeys(r["kind"] for r in mine):
                 group = [(r, s) for r, s in zip(mine, agent_specs, strict=True) if r["kind"] == kind]
                 rows += [{**base, **row} for row in _agent_rows(kind, group, episodes, env_id, sim, specs, step, k)]
@@ -335,7 +362,8 @@ def _agent_rows(kind, group, episodes, env_id, sim, specs, step, k) -> list[dict
     rows = [_row(
         f"{short_kind(kind)}, seed {chosen['seed']} (chosen on validation{at_zero})",
         "student" if student else "learned", _metrics(eps), _tags(eps), step[chosen_spec], **info,
-        seeds=[chosen["seed"]], run=chosen["run"], selected_at_timesteps=chosen["selected_at_timesteps"],
+        seeds=[chosen["seed"]], run=chosen["run"], spec=chosen_spec,
+        selected_at_timesteps=chosen["selected_at_timesteps"],
         validation_median_rms_position_error_m=chosen["validation_median_rms_position_error_m"],
         wall_time_s=chosen["wall_time_s"], wins=_wins(eps, [episodes[(env_id, sim, c)] for c in specs]))]  # fmt: skip
     if len(group) < 2:  # one seed: the pooled row would repeat the chosen one
@@ -639,7 +667,7 @@ def render(data: dict) -> list[str]:
                 f"nominal model) and the delay-compensated CLIK told the preset's mean delay ({TYPICAL_DELAY:g} s). "
                 "Kinematic backend.\n"
             )
-        for sim in ("kinematic", "pybullet"):
+        for sim in sorted(SIMS, key=lambda name: name != MAIN_SIM):  # the main backend's tables first
             for env_id in dict.fromkeys(r["env_id"] for r in mine_track if r["sim"] == sim):
                 mine = [r for r in mine_track if (r["env_id"], r["sim"]) == (env_id, sim)]
                 root = "results/leaderboard" + ("" if track == "ideal" else f"/{track}")
@@ -833,7 +861,8 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--sim", action=ListAction, nargs="+", default=["kinematic", "pybullet"], choices=SIMS,
                         help="backends of the ideal track (default kinematic pybullet)")
     parser.add_argument("--pybullet-size", type=int, default=None,
-                        help="test references with PyBullet (default all: about 2 min a task here)")
+                        help="test references on the backends where each env steps by itself, PyBullet and MuJoCo "
+                             "(default all: about 2 min a task here with PyBullet)")
     parser.add_argument("--size", type=int, default=None, help="test references, kinematic backend (default all)")
     parser.add_argument("--env", action=ListAction, nargs="+", default=None, metavar="ID",
                         help="score these tasks only (default every task); stored rows of (task, backend) pairs "
@@ -893,6 +922,105 @@ def _submission_command(parser, args, board: pathlib.Path) -> int:
     return 0
 
 
+ENGINES_BEGIN = "<!-- BEGIN GENERATED ENGINES (python baselines/leaderboard.py) -->"
+ENGINES_END = "<!-- END GENERATED ENGINES -->"
+
+
+def _row_spec(row: dict, policies) -> str:
+    """The policy spec a stored row was scored with (rows stored before ``spec`` was kept: by their run)."""
+    if "spec" in row:
+        return row["spec"]
+    if row["kind"] == "classical":
+        return row["policy"]
+    return next(p for p in policies if f"/{row['run']}/" in p)
+
+
+def engine_comparison(data: dict, out: pathlib.Path = OUT) -> dict:
+    """Each ideal-track row scored on every backend, on the test references all backends share.
+
+    The rows of one trained model (a controller, or an agent kind's chosen seed; pooled rows are left out) on
+    each backend of ``data``, with the statistics recomputed from the evaluations' ``episodes.csv`` over the
+    references every backend scored (the PyBullet and MuJoCo rows score the first ``pybullet_size``), so the
+    columns compare the same episodes.
+
+    Returns:
+        ``{"sims": [...], "tasks": {env id: {"n": references, "rows": [{"policy", "kind", sim: {"median",
+        "median_ci", "success"}}], "ranking": {sim: [controller, ...]}}}}``; ``sims`` empty with one backend.
+    """
+    ideal = [r for r in data["rows"] if _track(r) == "ideal" and not r["kind"].endswith("-pooled")]
+    sims = [s for s in SIMS if any(r["sim"] == s for r in ideal)]
+    if len(sims) < 2:
+        return {"sims": [], "tasks": {}}
+    tasks = {}
+    for env_id in dict.fromkeys(r["env_id"] for r in ideal):
+        episodes = {sim: _episodes(out / sim / env_id) for sim in sims}
+        by_label = {}
+        for r in ideal:
+            if r["env_id"] == env_id:
+                policies = [p for (_, sim, p) in episodes[r["sim"]] if sim == r["sim"]]
+                by_label.setdefault(r["policy"], {})[r["sim"]] = (r["kind"], _row_spec(r, policies))
+        labels = [label for label, per_sim in by_label.items() if all(s in per_sim for s in sims)]
+        groups = {(label, sim): episodes[sim][(env_id, sim, by_label[label][sim][1])] for label in labels
+                  for sim in sims}  # fmt: skip
+        common = set.intersection(*[{e["reference"] for e in eps} for eps in groups.values()])
+        rows = []
+        for label in labels:
+            row = {"policy": label, "kind": by_label[label][sims[0]][0]}
+            for sim in sims:
+                eps = [e for e in groups[(label, sim)] if e["reference"] in common]
+                stats = subset_statistics(_metrics(eps), _tags(eps))["all"]
+                row[sim] = {**{k: stats["rms_position_error_m"][k] for k in ("median", "median_ci")},
+                            "success": stats["success_rate"]}  # fmt: skip
+            rows.append(row)
+        ranking = {sim: [r["policy"] for r in sorted((r for r in rows if r["kind"] == "classical"),
+                                                     key=lambda r: r[sim]["median"])] for sim in sims}  # fmt: skip
+        tasks[env_id] = {"n": len(common), "rows": rows, "ranking": ranking}
+    return {"sims": sims, "tasks": tasks}
+
+
+def render_engines(comparison: dict) -> list[str]:
+    """The cross-engine section of RESULTS.md (Markdown lines) from ``engine_comparison``."""
+    sims = comparison["sims"]
+    if not sims:
+        return []
+    out = [
+        f"## Across engines: the ideal track on the {', '.join(sims)} backends\n",
+        "The same controllers and trained models (the chosen seed of each agent kind, trained on the kinematic "
+        "backend: zero-shot elsewhere) on the test references every backend scored. Median RMS position error "
+        "[mm] with its 95 % bootstrap interval over the references, and success (every step within 5 mm and "
+        "5 deg of the reference, no joint limit, no self-collision; with its interval). Regenerated by "
+        "`python baselines/leaderboard.py` into `baselines/results/leaderboard/engines.json`.\n",
+    ]
+    header = " | ".join(f"{sim}: median RMS pos [mm] | {sim}: success" for sim in sims)
+    for env_id, task in comparison["tasks"].items():
+        out += [f"### {env_id} (n = {task['n']} test references)\n", f"| policy | {header} |",
+                "|---|" + "---|---|" * len(sims)]  # fmt: skip
+        for row in task["rows"]:
+            cells = " | ".join(f"{_cell(row[sim], 'median')} | {rate_cell(row[sim]['success'])}" for sim in sims)
+            out.append(f"| {row['policy']} | {cells} |")
+        out.append("")
+        for sim in sims:
+            out.append(f"- Controllers on {sim}, best first: {', '.join(task['ranking'][sim])}.")
+        out.append("")
+    return out
+
+
+def write_engines(data: dict, out: pathlib.Path = OUT, results_md: pathlib.Path = HERE / "RESULTS.md") -> None:
+    """``engines.json`` beside ``leaderboard.json``, and its section of RESULTS.md between the ENGINES markers."""
+    comparison = engine_comparison(data, out)
+    if not comparison["sims"]:
+        return
+    (out / "engines.json").write_text(json.dumps(comparison, indent=2) + "\n")
+    text = results_md.read_text() if results_md.is_file() else ""
+    block = "\n".join([ENGINES_BEGIN, *render_engines(comparison), ENGINES_END])
+    if ENGINES_BEGIN in text and ENGINES_END in text:
+        text = text[: text.index(ENGINES_BEGIN)] + block + text[text.index(ENGINES_END) + len(ENGINES_END):]
+    else:
+        text += "\n" + block + "\n"
+    results_md.write_text(text)
+    print(f"wrote {out / 'engines.json'} and its section of {results_md}")
+
+
 def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
     """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
     parser = build_parser()
@@ -920,6 +1048,12 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     sweeps = [pathlib.Path(p) for p in args.sweep]
     runs = [r for r in finished_runs(*sweeps) if args.env is None or r["env_id"] in args.env]
     runs = [r for r in runs if r["track"] in args.track]
+    stored = out / "leaderboard.json"
+    shipped = not runs and stored.is_file()
+    if shipped:
+        runs = shipped_runs(json.loads(stored.read_text()), models, args.track, args.env)
+        print(f"no finished runs in {', '.join(map(str, sweeps))}: scoring the {len(runs)} shipped models of "
+              f"{models / 'leaderboard'} (one seed of each agent kind; the pooled rows stored stay)", file=sys.stderr)
     if not runs:
         raise SystemExit(f"error: no finished runs of tracks {args.track}"
                          + (f" and tasks {args.env}" if args.env else "") + f" in {', '.join(map(str, sweeps))} "
@@ -933,16 +1067,18 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         mine = [r for r in runs if r["track"] == track]
         rows += score(mine, sims, args.pybullet_size, out, args.size, batch=not args.no_batch, workers=args.workers,
                       ray=args.ray, track=track)  # fmt: skip
-        copy_models(mine, models / "leaderboard" / ("" if track == "ideal" else track))
-    stored = out / "leaderboard.json"
+        if not shipped:
+            copy_models(mine, models / "leaderboard" / ("" if track == "ideal" else track))
     pybullet_size = args.pybullet_size
     kept_runs = []
     if stored.is_file():  # keep the stored rows of the (track, task, backend) triples not scored now, in task order
         old = json.loads(stored.read_text())
         redone = {(_track(r), r["env_id"], r["sim"]) for r in rows}
-        kept = [r for r in old["rows"] if (_track(r), r["env_id"], r["sim"]) not in redone]
+        # Scoring shipped models rescores one seed of each kind: the stored rows of the seeds pooled stay.
+        kept = [r for r in old["rows"] if (_track(r), r["env_id"], r["sim"]) not in redone
+                or (shipped and r["kind"].endswith("-pooled"))]
         rows = kept + rows
-        scored = {(r["track"], r["env_id"]) for r in runs}
+        scored = set() if shipped else {(r["track"], r["env_id"]) for r in runs}
         kept_runs = [r for r in old.get("runs", []) if (_track(r), r["env_id"]) not in scored]
         if all(backend(s).batched for s in args.sim):  # no per-process backend rescored: keep its subset size
             pybullet_size = old.get("pybullet_size")
@@ -958,11 +1094,12 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         "pybullet_size": pybullet_size,
         "anchor": ANCHOR,
         "test_seed": TEST_SEED,
-        "runs": kept_runs + [{k: v for k, v in r.items() if k != "path"} for r in runs],
+        "runs": kept_runs + ([] if shipped else [{k: v for k, v in r.items() if k != "path"} for r in runs]),
         "rows": rows,
     }
     (out / "leaderboard.json").write_text(json.dumps(data, indent=2) + "\n")
     print(f"wrote {out / 'leaderboard.json'}")
+    write_engines(data, out, HERE / "RESULTS.md" if out == OUT else out / "RESULTS.md")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ import csv
 import importlib.util
 import json
 import pathlib
+import shutil
 
 import numpy as np
 import pytest
@@ -124,6 +125,42 @@ def test_rescoring_one_task_keeps_the_rows(board, tmp_path):
     rows = json.loads((out / "leaderboard.json").read_text())["rows"]
     assert rows[0] == other  # the line comes first (registry order) and is kept as stored
     assert [r["policy"] for r in rows[1:]] == [r["policy"] for r in data["rows"]]
+
+
+def test_shipped_models_score_on_another_backend_without_the_runs(board, tmp_path):
+    # A fresh clone: the stored leaderboard and the shipped models, no run folders.
+    lb, tmp, data = board
+    out = tmp_path / "out"
+    shutil.copytree(tmp / "out" / "kinematic", out / "kinematic")  # the stored evaluations
+    (out / "leaderboard.json").write_text(json.dumps(data))
+    empty = tmp_path / "no_runs"
+    empty.mkdir()
+    lb.main(["--sweep", str(empty), "--sim", "pybullet", "--pybullet-size", "2"], out=out, models=tmp / "models")
+    stored = json.loads((out / "leaderboard.json").read_text())
+    assert stored["runs"] == data["runs"]  # the runs' records stay: only their shipped seed was scored
+    def kinematic_rows(board_data):
+        return [r for r in board_data["rows"] if r["sim"] == "kinematic"]
+
+    assert kinematic_rows(stored) == kinematic_rows(data)
+    chosen = min(data["runs"], key=lambda r: r["validation_median_rms_position_error_m"])
+    agents = [r for r in stored["rows"] if r["sim"] == "pybullet" and r["kind"] != "classical"]
+    assert [r["seeds"] for r in agents] == [[chosen["seed"]]]
+    assert agents[0]["spec"].endswith(".zip") and (tmp / "models" / "leaderboard").name in agents[0]["spec"]
+    # The cross-engine table: the same references on both backends (the first 2), its PyBullet column the rows'.
+    engines = json.loads((out / "engines.json").read_text())
+    task = engines["tasks"][ENV]
+    assert engines["sims"] == [s for s in lb.SIMS if s in ("kinematic", "pybullet")] and task["n"] == 2
+    pybullet = {r["policy"]: r["all"]["rms_position_error_m"]["median"] for r in stored["rows"]
+                if r["sim"] == "pybullet"}
+    assert {r["policy"]: r["pybullet"]["median"] for r in task["rows"]} == pytest.approx(pybullet, rel=1e-12)
+    kinematic = {r["policy"]: r for r in stored["rows"] if r["sim"] == "kinematic"}
+    with (out / "kinematic" / ENV / "episodes.csv").open() as f:
+        episodes = list(csv.DictReader(f))
+    for row in task["rows"]:  # kinematic: the first 2 of its 3 references, by hand from its episodes
+        spec = lb._row_spec(kinematic[row["policy"]], [e["policy"] for e in episodes])
+        first = [float(e["rms_position_error_m"]) for e in episodes if e["policy"] == spec and int(e["reference"]) < 2]
+        assert row["kinematic"]["median"] == pytest.approx(np.median(first), rel=1e-12)
+    assert "## Across engines" in (out / "RESULTS.md").read_text()
 
 
 def test_short_kind_drops_the_base_arguments():
