@@ -41,7 +41,7 @@ from ur3_gym.policies.specs import (
     policy_env_kwargs,
 )
 from ur3_gym.policies.user import PolicyActionError, PolicyFailure, is_batchable
-from ur3_gym.sim import backend
+from ur3_gym.sim import BACKENDS, backend
 from ur3_gym.suites import SUITE_SIZE, SUITE_VERSION, check_suite_name, suite_for_env
 
 __all__ = ["DEFAULT_SIMS", "EvaluationConfig", "evaluate", "versions", "check_reference", "run_task"]
@@ -50,8 +50,9 @@ DEFAULT_SIMS = SIMS
 
 
 def versions() -> dict[str, str | None]:
-    """Installed versions of ur3_gym, stable-baselines3, gymnasium and pybullet (None: not installed)."""
-    return names.versions(("stable-baselines3", "gymnasium", "pybullet"))
+    """Installed versions of ur3_gym, stable-baselines3, gymnasium and every backend's engine (None: not installed)."""
+    engines = [entry.distribution for entry in BACKENDS.values() if entry.distribution]
+    return names.versions(("stable-baselines3", "gymnasium", *engines))
 
 
 def check_reference(poses) -> np.ndarray:
@@ -483,7 +484,7 @@ def evaluate(
         policies: Policy specs (strings) or parsed ``PolicySpec``.
         episodes: Episodes per combination of the ``fixed`` suite; episode i is reset with seed ``seed + i``.
         seed: Base seed.
-        sims: Backends ("pybullet", "kinematic"); default both, or the one named by ``env_kwargs["sim"]``
+        sims: Backends (names of ``ur3_gym.sim.BACKENDS``); default every one, or the one named by ``env_kwargs["sim"]``
             (naming it both ways is allowed when they agree).
         env_kwargs: Extra ``gym.make`` keyword arguments.
         out: Output folder, or None to write nothing. Checked before any episode runs
