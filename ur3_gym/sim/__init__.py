@@ -3,7 +3,8 @@
 Owns the ``Simulator`` interface (``base``) and one module per backend: ``kinematic`` (exact integration of
 the commanded speeds, batched by the envs' core), ``bullet`` (PyBullet dynamics) and ``mujoco`` (MuJoCo
 dynamics). What a backend can do is stated as capabilities on its ``Backend`` entry, and code outside this
-package asks those, never the backend's name. May import ``kinematics`` and ``robots`` only. Adding a backend: its module, and one entry here.
+package asks those, never the backend's name. May import ``kinematics`` and ``robots`` only. Adding a backend: its
+module, and one entry here.
 """
 
 from __future__ import annotations
