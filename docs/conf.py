@@ -1,0 +1,89 @@
+"""Sphinx configuration of the ur3_gym documentation site (furo, MyST Markdown, autodoc with napoleon).
+
+Build: ``python -m sphinx -W -b html docs docs/_build/html``. The pages of the registries (one per env id, the
+robots, the controllers, the realism terms) and the results pages are written into ``docs/_generated/`` by
+``docs/_scripts/gen_pages.py`` before the build reads its sources.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import re
+import sys
+
+DOCS = pathlib.Path(__file__).resolve().parent
+ROOT = DOCS.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(DOCS / "_scripts"))
+os.environ.setdefault("UR3_GYM_TORCH_THREADS", "1")
+
+import gen_pages  # noqa: E402
+
+import ur3_gym  # noqa: E402
+
+gen_pages.generate(DOCS)
+
+project = "ur3_gym"
+author = "The ur3_gym authors"
+copyright = "the ur3_gym authors, MIT licence"  # noqa: A001 (Sphinx's name)
+release = ur3_gym.__version__
+version = release
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",
+]
+
+source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
+root_doc = "index"
+exclude_patterns = ["_build", "_scripts", "_generated", "Thumbs.db", ".DS_Store"]
+
+# MyST: $...$ and $$...$$ maths (MathJax), amsmath environments, definition lists, anchors of the headings.
+myst_enable_extensions = ["dollarmath", "amsmath", "deflist", "colon_fence", "attrs_inline"]
+myst_heading_anchors = 3
+myst_dmath_double_inline = True
+
+# autodoc and napoleon: Google-style docstrings; members in source order; attributes as fields of the class
+# (a dataclass's documented attributes would otherwise be described twice).
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_typehints_format = "short"
+autodoc_default_options = {"members": True, "show-inheritance": True}
+autodoc_mock_imports: list[str] = []
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+napoleon_use_ivar = True
+napoleon_use_rtype = False
+
+html_theme = "furo"
+html_title = f"ur3_gym {release}"
+html_static_path = ["_static"]
+html_css_files = ["custom.css"]
+html_theme_options = {
+    "source_repository": "",
+    "navigation_with_keys": True,
+}
+html_show_sourcelink = False
+
+
+# The docstrings write absolute values and norms as |x| (plain text), which reStructuredText would read as
+# substitution references; they are escaped outside inline literals. Lines that open with "|" (tables) are left.
+_BARS = re.compile(r"(?<![\\\w])\|([^|`\n]+?)\|(?!\w)")
+_LITERAL = re.compile(r"(``.*?``)")
+
+
+def _escape_bars(app, what, name, obj, options, lines):
+    for i, line in enumerate(lines):
+        if "|" not in line or line.lstrip().startswith("|"):
+            continue
+        parts = _LITERAL.split(line)
+        lines[i] = "".join(part if part.startswith("``") else _BARS.sub(r"\\|\1\\|", part) for part in parts)
+
+
+def setup(app):
+    """Sphinx hook: the docstring filter above."""
+    app.connect("autodoc-process-docstring", _escape_bars)
