@@ -489,9 +489,50 @@ RESULT_SECTIONS = {
 def results_pages(results: pathlib.Path, out: pathlib.Path) -> None:
     """``_generated/results.md`` (all of RESULTS.md) and ``_generated/results/<name>.md`` (its sections)."""
     text = results.read_text()
-    write(out / "results.md", relink(text))
+    # Without its title: docs/results.md gives the page its own, and the headline table above it.
+    whole = text.split("\n", 1)[1].lstrip("\n") if text.startswith("# ") else text
+    write(out / "results.md", relink(whole))
     for name, (heading, level) in RESULT_SECTIONS.items():
         write(out / "results" / f"{name}.md", relink(section(text, heading, level)))
+
+
+# The headline of the leaderboard: which rows, on which backend and track.
+HEADLINE = {"sim": "kinematic", "track": "ideal", "kinds": ("classical", "learned", "student")}
+
+
+def headline_table(leaderboard: pathlib.Path) -> str:
+    """The leaderboard's headline table: every policy's median RMS position error and success on each task.
+
+    The ideal track on the kinematic backend (``HEADLINE``): the classical controllers, then each learned agent and
+    imitation student as the seed chosen on validation (not the pooled rows). README.md shows it as it is
+    (``tests/test_docs.py`` compares the two).
+    """
+    import ur3_gym
+
+    rows = [row for row in json.loads(leaderboard.read_text())["rows"]
+            if row["sim"] == HEADLINE["sim"] and row["track"] == HEADLINE["track"]
+            and row["kind"] in HEADLINE["kinds"]]  # fmt: skip
+    env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(row["env_id"] == env_id for row in rows)]
+    labels: dict[str, dict[str, dict]] = {}
+    for row in rows:
+        label = f"`{row['policy']}`" if row["kind"] == "classical" else str(row.get("agent") or row["policy"])
+        labels.setdefault(label, {})[row["env_id"]] = row
+
+    def entry(row):
+        if row is None:
+            return "-"
+        stats = row["all"]
+        return f"{stats['rms_position_error_m']['median'] * 1e3:.3g} ({stats['success_rate']['value']:.0%})"
+
+    from ur3_gym.env.single import ENV_CLASSES
+
+    def name(label, by_env):
+        step0 = all(row.get("selected_at_timesteps") == 0 for row in by_env.values())
+        return label + (" (chosen at step 0: its base)" if step0 and "residual" in label else "")
+
+    names = {env_id: ENV_CLASSES[env_id].task.name.replace("_", "-").capitalize() for env_id in env_ids}
+    return table(["Policy", *(names[e] for e in env_ids)],
+                 [[name(label, by_env), *(entry(by_env.get(e)) for e in env_ids)] for label, by_env in labels.items()])
 
 
 # ------------------------------------------------------------------------------------------------ API
@@ -577,6 +618,9 @@ def generate(docs: pathlib.Path = DOCS, gifs: bool = True, design: pathlib.Path 
                                                        "leaderboard.json"))
     write(gen / "realism.md", realism_fragment(design))
     results_pages(results, gen)
+    leaderboard = ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json"
+    if leaderboard.exists():
+        write(gen / "headline.md", headline_table(leaderboard) + "\n")
     api_pages(docs / "api")
     return pages
 
