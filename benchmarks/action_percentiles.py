@@ -21,7 +21,6 @@ import numpy as np
 
 import ur3_gym
 from ur3_gym import controllers
-from ur3_gym.policies.residual import base_actions
 
 OUT = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "results" / "action_percentiles.json"
 PERCENTILES = (50, 90, 99, 99.9, 100)
@@ -37,7 +36,7 @@ def measure(env_id: str, spec: str, references: int) -> dict:
     obs, _ = venv.reset(seed=SEED)
     actions, active = [], np.ones(references, dtype=bool)
     while active.any():
-        action = base_actions(policy, obs)
+        action = policy.predict(obs)[0]
         actions.append(np.abs(action[active]))
         obs, _, terminated, truncated, _ = venv.step(action)
         active &= ~(terminated | truncated)  # NEXT_STEP autoreset: an ended env's next step is a reset

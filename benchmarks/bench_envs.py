@@ -54,15 +54,17 @@ def main() -> None:
             rows.append((env_id, sim, "unwrapped", _steps_per_second(env.unwrapped, args.steps)))
             env.close()
     panda = next((r[3] for r in rows if r[0] == "PandaReach-v3"), None)
-    bullet = {(e, a): v for e, s, a, v in rows if s == "pybullet"}
-    print(f"{'env':<26} {'backend':<22} {'api':<10} {'steps/s':>10} {'x PandaReach':>13} {'x pybullet':>11}")
+    # Each row against the default backend's (PyBullet's, the engine the v0 ids were released with).
+    reference = ur3_gym.sim.DEFAULT_BACKEND
+    bullet = {(e, a): v for e, s, a, v in rows if s == reference}
+    print(f"{'env':<26} {'backend':<22} {'api':<10} {'steps/s':>10} {'x PandaReach':>13} {'x ' + reference:>11}")
     records = []
     for env_id, sim, api, sps in rows:
         ratio = f"{sps / panda:.2f}" if panda else "-"
         base = bullet.get((env_id, api))
         print(f"{env_id:<26} {sim:<22} {api:<10} {sps:10.0f} {ratio:>13} {sps / base if base else float('nan'):11.2f}")
         records.append({"env_id": env_id, "backend": sim, "api": api, "steps_per_s": sps,
-                        "x_pybullet": sps / base if base else None})
+                        f"x_{reference}": sps / base if base else None})
     out = pathlib.Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)
     (out / "envs.json").write_text(json.dumps(records, indent=2))

@@ -18,7 +18,6 @@ import gymnasium as gym
 import ur3_gym
 from ur3_gym import controllers
 from ur3_gym.evaluation import evaluate
-from ur3_gym.policies.residual import base_actions
 from ur3_gym.policies.user import batched
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -35,7 +34,7 @@ def main() -> None:  # noqa: D103
     env.close()
     policies = {
         "built-in clik-pinv:gain=10": "clik-pinv:gain=10",
-        "user, batched(fn)": ("user-batched", batched(lambda obs: base_actions(ctrl, obs))),
+        "user, batched(fn)": ("user-batched", batched(lambda obs: ctrl.predict(obs)[0])),
         "user, unbatched fn": ("user-rows", lambda obs: ctrl.predict(obs)[0]),
     }
     rows, medians = [], {}

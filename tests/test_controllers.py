@@ -175,7 +175,7 @@ def test_adaptive_dls_batch_and_bad_input():
     rng = np.random.default_rng(5)
     batch = np.stack([_generic_obs(rng) for _ in range(4)])
     ctrl = AdaptiveDLS(gain=3, damping=0.1, eps=0.2)
-    np.testing.assert_allclose(ctrl.batch_joint_velocities(batch), [ctrl.joint_velocities(o) for o in batch],
+    np.testing.assert_allclose(ctrl.velocities(batch), [ctrl.joint_velocities(o) for o in batch],
                                atol=1e-12)  # fmt: skip
     J = kin.jacobian(np.zeros(6))  # a singular configuration (arm stretched, wrist aligned)
     assert np.isfinite(adaptive_dls_velocities(J, np.ones(6), 0.0, 0.05)).all()  # zero damping: pinv's rule

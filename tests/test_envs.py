@@ -218,7 +218,7 @@ def test_actions_clipped_and_bad_actions_raise(make):
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        ({"sim": "mujoco"}, "sim"),
+        ({"sim": "mujoko"}, "sim"),
         ({"render_mode": "ansi"}, "render_mode"),
         ({"control_freq": -1.0}, "control_freq"),
         ({"duration": 0.0}, "duration"),

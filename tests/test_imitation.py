@@ -93,8 +93,8 @@ def test_stateful_expert_is_called_once_per_step_and_models_the_commands_the_arm
         np.testing.assert_array_equal(label, twin.predict(obs, episode_start=start)[0])
         sent = np.clip(label + 0.1 * rng.standard_normal(label.shape), -1, 1).astype(np.float32)  # not the label
         expert.executed(sent)
-        twin._history[:, 0] = sent * twin._qd_max  # the twin told the same by hand
-        np.testing.assert_allclose(expert.controller._history[:, 0], sent * twin._qd_max)
+        twin.executed(sent)  # the twin told the same
+        np.testing.assert_allclose(expert.controller.pending_commands[:, 0], sent * twin.robot.qd_max_array)
         obs, _, term, trunc, _ = venv.step(sent)
         start = term | trunc
 

@@ -14,7 +14,6 @@ from ur3_gym.policies.residual import (
     ResidualActionWrapper,
     ResidualPolicy,
     ResidualSpec,
-    base_actions,
     combine,
     make_base,
 )
@@ -63,12 +62,12 @@ def _observations(n=40):
 @pytest.mark.parametrize(
     "spec", ["clik-pinv:gain=10", "clik-transpose:gain=1", DLS, "clik-adaptive-dls:eps=0.2", "analytic-ik"]
 )
-def test_batched_base_actions_equal_the_controllers_predict(spec):
+def test_a_bases_batched_actions_equal_its_predict_row_by_row(spec):
     obs = _observations()
     ctrl = make_base(ResidualSpec(spec, 1.0), UR3_SPEC, 0.04)
-    batched = base_actions(ctrl, obs)
+    batched = ctrl.actions(obs.astype(float))
     assert batched.shape == (len(obs), 6) and batched.dtype == np.float32
-    np.testing.assert_allclose(batched, ctrl.predict(obs)[0], atol=2e-6)
+    np.testing.assert_allclose(batched, np.stack([ctrl.predict(o)[0] for o in obs]), atol=2e-6)
 
 
 def test_combination_and_spec_checks():
@@ -242,7 +241,7 @@ def test_a_stateful_base_is_refused_not_replaced(tmp_path):
         train("ppo", "UR3LineTracking-v0", tmp_path / "run", timesteps=64, residual=spec.base,
               env_kwargs={"sim": "kinematic"}, progress_bar=False)  # fmt: skip
     assert not (tmp_path / "run").exists()  # refused before the run folder was made
-    # base_actions keeps a subclass's own law: the delay-compensated CLIK's actions are its predict's.
+    # The stateful controller's batched actions are its predict's (its own law, with its history).
     from ur3_gym import controllers
 
     env = gym.make("UR3LineTracking-v0", sim="kinematic", realism={"action_delay": 0.04})
@@ -251,9 +250,9 @@ def test_a_stateful_base_is_refused_not_replaced(tmp_path):
         ctrl = controllers.make("clik-delay-compensated:delay=0.04", env)
         twin = controllers.make("clik-delay-compensated:delay=0.04", env)
         for _ in range(3):
-            a = base_actions(ctrl, obs[None])[0]
+            a = ctrl.actions(obs[None].astype(float))[0]
             np.testing.assert_array_equal(a, twin.predict(obs)[0])
-            assert not np.allclose(a, base_actions(controllers.make("clik-adaptive-dls", env), obs[None])[0])
+            assert not np.allclose(a, controllers.make("clik-adaptive-dls", env).actions(obs[None].astype(float))[0])
             obs, *_ = env.step(a)
     finally:
         env.close()

@@ -277,8 +277,29 @@ def test_the_registry_states_each_backends_capabilities():
     for name, entry in BACKENDS.items():
         assert entry.name == name and issubclass(entry.simulator_class(), Simulator)
         assert entry.vector_mode in ("native", "subproc") and (entry.vector_mode == "native") == entry.batched
+        # A batched backend's core moves its envs through the array motion; another's through its simulator.
+        assert (entry.motion is not None) == entry.batched
     # The capabilities say what the two backends are: exact kinematics, batched; PyBullet's dynamics, per process.
     assert backend("kinematic").batched and not backend("kinematic").dynamics
     assert backend("pybullet").dynamics and backend("pybullet").payload_and_friction
-    with pytest.raises(ValueError, match=r"sim: expected one of \['pybullet', 'kinematic'\], got 'mujoko'"):
+    with pytest.raises(ValueError, match=r"sim: expected one of \['pybullet', 'kinematic', 'mujoco'\], got 'mujoko'"):
         backend("mujoko")
+
+
+def test_the_kinematic_array_motion_moves_each_env_as_its_simulator_does():
+    """The batched motion of N envs equals N kinematic simulators stepped one by one: exact integration."""
+    from ur3_gym.sim import backend
+
+    rng = np.random.default_rng(3)
+    q, qd = rng.uniform(-2, 2, (4, 6)), rng.uniform(-1, 1, (4, 6))
+    motion = backend("kinematic").array_motion()
+    q_next, qd_next = motion.drive(q, qd, 0.04)
+    for i in range(4):
+        sim = KinematicSim(time_step=0.01, substeps=4)
+        sim.reset(q[i])
+        sim.set_joint_velocities(qd[i])
+        sim.step()
+        np.testing.assert_allclose(sim.joint_state()[0], q_next[i], rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(qd_next[i], qd[i])
+    with pytest.raises(ValueError, match="sim='pybullet' is not batched"):
+        backend("pybullet").array_motion()

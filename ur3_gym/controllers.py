@@ -29,6 +29,7 @@ __all__ = [
     "Controller",
     "ControllerSpec",
     "adaptive_dls_velocities",
+    "jacobians",
     "check_robot",
     "controller_spec_forms",
     "is_stateless",
@@ -67,20 +68,43 @@ def _checked_observation(observation) -> np.ndarray:
     return obs
 
 
+def jacobians(q: np.ndarray, dh) -> np.ndarray:
+    """Geometric Jacobians (n, 6, 6) of joints (n, 6); one row on the kinematics' Python-float path.
+
+    One configuration costs 5-10x less through ``kinematics.jacobian``'s single path than as a batch of one,
+    and gives the numbers the single env computes; the result is the same array either way.
+    """
+    return kin.jacobian(q[0], dh)[None] if len(q) == 1 else kin.jacobian(q, dh)
+
+
+def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``M[i] @ v[i]`` for every row: (n, a, b) and (n, b) -> (n, a)."""
+    return np.einsum("nij,nj->ni", M, v)
+
+
 class Controller:
-    """Base class: SB3-style ``predict`` over a single observation or a batch of them.
+    """Base class: a control law on batches of observations, with SB3-style ``predict``.
+
+    A controller's law is written once, in ``velocities``, on (n, observation) arrays: one observation is a
+    batch of one, a suite's N references one batch (the evaluation, the residual agents' bases and the
+    imitation experts all call that law through ``actions``). A subclass that writes only the one-observation
+    ``joint_velocities`` (a plugin's simple law) is called row by row.
 
     Args:
         robot: Robot model: a name of ``ur3_gym.robots.ROBOTS`` ("ur5e") or a ``RobotSpec``.
         control_period: Seconds between two actions (the environment's ``dt``).
         control_mode: How the env reads the action, "velocity" or "position" (``CONTROL_MODES``); the action
-            is the same in both (the module's docstring says why).
+            is the same in both (``docs/design.md`` says why).
 
     Attributes:
         robot: The ``RobotSpec`` the controller was built for; ``check_robot`` refuses an env of another.
         control_period: Seconds between two actions.
         control_mode: "velocity" or "position".
+        stateful: Whether its actions depend on what it did before (the class says so): such a controller is
+            called once per control step on the whole batch, and cannot be a residual's base.
     """
+
+    stateful = False
 
     def __init__(
         self, robot: str | RobotSpec = UR3_SPEC, control_period: float = 0.04, control_mode: str = "velocity"
@@ -94,9 +118,36 @@ class Controller:
         self.control_mode = control_mode
         self._qd_max = self.robot.qd_max_array
 
+    def velocities(self, obs: np.ndarray) -> np.ndarray:
+        """Joint velocities [rad/s] (n, 6) of observations (n, 39 + 7 k) float64: the law, for any n.
+
+        Raises:
+            NotImplementedError: The subclass implements neither this nor ``joint_velocities``.
+        """
+        if type(self).joint_velocities is Controller.joint_velocities:
+            raise NotImplementedError(f"{type(self).__name__}: a controller implements velocities (a batch of "
+                                      "observations) or joint_velocities (one observation)")
+        return np.stack([np.asarray(self.joint_velocities(o), dtype=float) for o in obs])
+
     def joint_velocities(self, obs: np.ndarray) -> np.ndarray:
-        """Joint velocities [rad/s] (6,) for one observation (float64); subclasses implement the law."""
-        raise NotImplementedError
+        """Joint velocities [rad/s] (6,) of one observation (float64): ``velocities`` of a batch of one."""
+        return self.velocities(obs[None])[0]
+
+    def actions(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
+        """Actions (n, 6) float32 in [-1, 1] of observations (n, 39 + 7 k): the law's speeds over the limits.
+
+        Args:
+            obs: Observations, float64 (``predict`` checks them; callers inside the package pass checked ones).
+            episode_start: (n,) bools, rows that begin an episode; read by stateful controllers only.
+        """
+        return np.clip(self.velocities(obs) / self._qd_max, -1.0, 1.0).astype(np.float32)
+
+    def executed(self, actions: np.ndarray) -> None:
+        """The actions (n, 6) the envs received after the last ``actions`` call (another policy's, maybe).
+
+        A stateless controller has nothing to record; a stateful one (the delay-compensated CLIK) takes them as
+        the commands now in flight.
+        """
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """Action(s) for an observation (39,) or a batch (n, 39), as SB3's ``BasePolicy.predict``.
@@ -104,30 +155,43 @@ class Controller:
         Args:
             observation: Observation(s).
             state: Recurrent state; unused, returned as given.
-            episode_start: Episode starts; unused (the controllers are memoryless).
+            episode_start: Episode starts; read by stateful controllers only.
             deterministic: Unused (the controllers are deterministic).
 
         Returns:
             ``(action, state)``: action (6,) or (n, 6) float32 in [-1, 1].
         """
         obs = _checked_observation(observation)
-        if obs.ndim == 2:
-            return np.stack([self._action(o) for o in obs]), state
-        return self._action(obs), state
-
-    def _action(self, obs: np.ndarray) -> np.ndarray:
-        qd = self.joint_velocities(obs)
-        return np.clip(qd / self._qd_max, -1.0, 1.0).astype(np.float32)
+        action = self.actions(obs.reshape(-1, obs.shape[-1]), episode_start)
+        return (action if obs.ndim == 2 else action[0]), state
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
+
+
+def _gain(gain) -> np.ndarray:
+    gain_arr = np.broadcast_to(np.asarray(gain, dtype=float), (6,))
+    if not (np.isfinite(gain_arr).all() and (gain_arr >= 0).all()):
+        raise ValueError(f"gain: expected finite K >= 0 (scalar or 6 values), got {gain}")
+    return gain_arr
+
+
+def _damping(damping, name: str = "lambda") -> float:
+    if not (np.isfinite(damping) and damping >= 0):
+        raise ValueError(f"damping: expected a finite {name} >= 0, got {damping}")
+    return float(damping)
+
+
+def _gain_repr(gain: np.ndarray):
+    return gain[0] if np.all(gain == gain[0]) else gain.tolist()
 
 
 class AnalyticIK(Controller):
     """Exact inverse kinematics of the next desired pose, reached in one control period.
 
     Where the next pose has no solution within the joint limits the arm holds still (zero velocity) and
-    ``unreachable_steps`` counts it.
+    ``unreachable_steps`` counts it: one failure policy for any batch (``kinematics.ik_closest`` refuses a
+    whole batch when one pose has none, so a refused batch is halved until the unreachable rows stand alone).
 
     It knows the nominal DH table and reads the measured joints and the next desired pose; it never reads the
     observed flange pose or error (open loop), so a calibration error or a pose tracker does not reach it.
@@ -144,18 +208,36 @@ class AnalyticIK(Controller):
         super().__init__(robot, control_period, control_mode)
         self.unreachable_steps = 0
 
-    def joint_velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
-        q = obs[_Q]
-        T = np.eye(4)
-        Q = obs[_Q_NEXT]
-        T[:3, :3] = kin.rotation_from_quaternion(Q / np.linalg.norm(Q))  # float32 observation: renormalise
-        T[:3, 3] = obs[_P_NEXT]
-        try:
-            target = kin.ik_closest(T, q, self.robot.dh, self.robot.q_min_array, self.robot.q_max_array)
-        except kin.UnreachablePoseError:
-            self.unreachable_steps += 1
-            return np.zeros(6)
-        return (target - q) / self.control_period
+    def velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
+        n = len(obs)
+        q = obs[:, _Q]
+        quat = obs[:, _Q_NEXT]
+        T = np.zeros((n, 4, 4))
+        T[:, 3, 3] = 1.0
+        # A float32 observation's quaternion: renormalised (one row on the kinematics' single-pose path).
+        unit = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+        T[:, :3, :3] = kin.rotation_from_quaternion(unit[0])[None] if n == 1 else kin.rotation_from_quaternion(unit)
+        T[:, :3, 3] = obs[:, _P_NEXT]
+        qd = np.zeros((n, 6))
+        robot = self.robot
+
+        def solve(rows: np.ndarray) -> None:
+            try:
+                if len(rows) == 1:  # the kinematics' one-pose path (the single env's numbers, 4x cheaper)
+                    target = kin.ik_closest(T[rows[0]], q[rows[0]], robot.dh, robot.q_min_array, robot.q_max_array)
+                else:
+                    target = kin.ik_closest(T[rows], q[rows], robot.dh, robot.q_min_array, robot.q_max_array)
+            except kin.UnreachablePoseError:
+                if len(rows) == 1:
+                    self.unreachable_steps += 1
+                    return
+                solve(rows[: len(rows) // 2])
+                solve(rows[len(rows) // 2 :])
+                return
+            qd[rows] = (target - q[rows]) / self.control_period
+
+        solve(np.arange(n))
+        return qd
 
 
 class CLIK(Controller):
@@ -186,29 +268,25 @@ class CLIK(Controller):
         super().__init__(robot, control_period, control_mode)
         if method not in CLIK_METHODS:
             raise ValueError(f"method: expected one of {CLIK_METHODS}, got {method!r}")
-        gain_arr = np.broadcast_to(np.asarray(gain, dtype=float), (6,))
-        if not (np.isfinite(gain_arr).all() and (gain_arr >= 0).all()):
-            raise ValueError(f"gain: expected finite K >= 0 (scalar or 6 values), got {gain}")
-        if not (np.isfinite(damping) and damping >= 0):
-            raise ValueError(f"damping: expected a finite lambda >= 0, got {damping}")
         self.method = method
-        self.gain = gain_arr
-        self.damping = float(damping)
+        self.gain = _gain(gain)
+        self.damping = _damping(damping)
 
-    def joint_velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
-        J = kin.jacobian(obs[_Q], self.robot.dh)
-        e = obs[_ERROR]
+    def velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
+        J = jacobians(obs[:, _Q], self.robot.dh)
+        e = obs[:, _ERROR]
+        Jt = np.swapaxes(J, -1, -2)
         if self.method == "transpose":
-            return J.T @ (self.gain * e)
-        u = obs[_TWIST] + self.gain * e
+            return _apply(Jt, self.gain * e)
+        u = obs[:, _TWIST] + self.gain * e
         if self.method == "pinv":
-            return np.linalg.pinv(J) @ u
-        return J.T @ np.linalg.solve(J @ J.T + self.damping**2 * np.eye(6), u)
+            return _apply(np.linalg.pinv(J), u)
+        A = J @ Jt + self.damping**2 * np.eye(6)
+        return _apply(Jt, np.linalg.solve(A, u[..., None])[..., 0])
 
     def __repr__(self) -> str:
-        gain = self.gain[0] if np.all(self.gain == self.gain[0]) else self.gain.tolist()
         extra = f", damping={self.damping}" if self.method == "dls" else ""
-        return f"CLIK(method={self.method!r}, gain={gain}{extra})"
+        return f"CLIK(method={self.method!r}, gain={_gain_repr(self.gain)}{extra})"
 
 
 def adaptive_dls_velocities(J: np.ndarray, u: np.ndarray, damping: float, eps: float) -> np.ndarray:
@@ -262,29 +340,18 @@ class AdaptiveDLS(Controller):
         control_mode: str = "velocity",
     ) -> None:
         super().__init__(robot, control_period, control_mode)
-        gain_arr = np.broadcast_to(np.asarray(gain, dtype=float), (6,))
-        if not (np.isfinite(gain_arr).all() and (gain_arr >= 0).all()):
-            raise ValueError(f"gain: expected finite K >= 0 (scalar or 6 values), got {gain}")
-        if not (np.isfinite(damping) and damping >= 0):
-            raise ValueError(f"damping: expected a finite lambda_max >= 0, got {damping}")
+        self.gain = _gain(gain)
+        self.damping = _damping(damping, "lambda_max")
         if not (np.isfinite(eps) and eps > 0):
             raise ValueError(f"eps: expected a finite singular-value threshold > 0, got {eps}")
-        self.gain = gain_arr
-        self.damping = float(damping)
         self.eps = float(eps)
 
-    def joint_velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
-        J = kin.jacobian(obs[_Q], self.robot.dh)
-        return adaptive_dls_velocities(J, obs[_TWIST] + self.gain * obs[_ERROR], self.damping, self.eps)
-
-    def batch_joint_velocities(self, obs: np.ndarray) -> np.ndarray:
-        """Joint velocities (n, 6) of a batch of observations (n, 39) in one set of array operations."""
-        J = kin.jacobian(obs[:, _Q], self.robot.dh)
+    def velocities(self, obs: np.ndarray) -> np.ndarray:  # noqa: D102
+        J = jacobians(obs[:, _Q], self.robot.dh)
         return adaptive_dls_velocities(J, obs[:, _TWIST] + self.gain * obs[:, _ERROR], self.damping, self.eps)
 
     def __repr__(self) -> str:
-        gain = self.gain[0] if np.all(self.gain == self.gain[0]) else self.gain.tolist()
-        return f"AdaptiveDLS(gain={gain}, damping={self.damping}, eps={self.eps})"
+        return f"AdaptiveDLS(gain={_gain_repr(self.gain)}, damping={self.damping}, eps={self.eps})"
 
 
 def _delay_weights(delay: float, dt: float) -> np.ndarray:
@@ -311,7 +378,8 @@ class DelayCompensatedCLIK(AdaptiveDLS):
 
     It knows the nominal model, its own commands and its ``delay`` parameter (a figure of the system, e.g. the
     controller cycle), never the env's true delay or the truth of any other realism term. It keeps the history
-    of each batch row and clears a row at ``episode_start``; call ``predict`` once per control step.
+    of each batch row (``pending_commands``) and clears a row at ``episode_start``; call ``actions`` (or
+    ``predict``) once per control step, and ``executed`` when the arm received another command than its own.
 
     Args:
         gain: K [1/s].
@@ -323,6 +391,8 @@ class DelayCompensatedCLIK(AdaptiveDLS):
         control_mode: "velocity" or "position" (the prediction is the same: a position increment acts over
             the same period as a speed).
     """
+
+    stateful = True
 
     def __init__(
         self,
@@ -342,41 +412,51 @@ class DelayCompensatedCLIK(AdaptiveDLS):
         self._history: np.ndarray | None = None  # (n, len(weights), 6) joint speeds of the last commands
         self._last_twist: np.ndarray | None = None  # (n, 6) the desired twist of the previous step
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """Action(s) for an observation (39,) or a batch (n, 39); rows with ``episode_start`` forget their past."""
-        obs = _checked_observation(observation)
-        batch = obs.reshape(-1, obs.shape[-1])
-        n, h = len(batch), len(self._weights)
-        u = batch[:, _TWIST]
+    @property
+    def pending_commands(self) -> np.ndarray | None:
+        """The joint speeds (n, m, 6) [rad/s] of the last m commands of each row, newest first (None before any)."""
+        return None if self._history is None else self._history.copy()
+
+    def velocities(self, obs: np.ndarray) -> np.ndarray:
+        """The law at the predicted state, without the history: use ``actions``, which keeps it."""
+        raise TypeError("DelayCompensatedCLIK keeps the commands it sent: call actions() or predict() once a step")
+
+    def actions(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
+        """Actions (n, 6) of a batch; rows with ``episode_start`` (or a reset's observation) forget their past."""
+        n, h = len(obs), len(self._weights)
+        u = obs[:, _TWIST]
         if self._history is None or len(self._history) != n:
             self._history = np.zeros((n, h, 6))
             self._last_twist = u.copy()
-        start = episode_starts(batch, episode_start)  # told, or a reset's phase-0 observation
+        start = episode_starts(obs, episode_start)  # told, or a reset's phase-0 observation
         self._history[start] = 0.0
         self._last_twist[start] = u[start]
-        q = batch[:, _Q]
-        e = batch[:, _ERROR].copy()
+        q = obs[:, _Q]
+        e = obs[:, _ERROR].copy()
         if h:
             # The twist of the period the command will act in, extrapolated from the last two steps' twists.
             u_now, u = u, u + (u - self._last_twist) * (self.delay / self.control_period)
             self._last_twist = u_now
             dq = np.einsum("m,nmj->nj", self._weights, self._history)
-            J = kin.jacobian(q, self.robot.dh)
-            moved = np.einsum("nij,nj->ni", J, dq)
+            moved = _apply(jacobians(q, self.robot.dh), dq)
             e[:, :3] += u_now[:, :3] * self.delay - moved[:, :3]
             e[:, 3:] += 0.5 * (u_now[:, 3:] * self.delay - moved[:, 3:])
             q = q + dq
-        J = kin.jacobian(q, self.robot.dh)
-        qd = adaptive_dls_velocities(J, u + self.gain * e, self.damping, self.eps)
+        qd = adaptive_dls_velocities(jacobians(q, self.robot.dh), u + self.gain * e, self.damping, self.eps)
         action = np.clip(qd / self._qd_max, -1.0, 1.0).astype(np.float32)
         if h:  # what the arm will do: the clipped command
             self._history = np.roll(self._history, 1, axis=1)
             self._history[:, 0] = action * self._qd_max
-        return (action if obs.ndim == 2 else action[0]), state
+        return action
+
+    def executed(self, actions: np.ndarray) -> None:
+        """The command in flight is the one the arm received: the newest history entry becomes ``actions``."""
+        if self._history is not None and self._history.shape[1]:
+            self._history[:, 0] = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0) * self._qd_max
 
     def __repr__(self) -> str:
-        gain = self.gain[0] if np.all(self.gain == self.gain[0]) else self.gain.tolist()
-        return f"DelayCompensatedCLIK(gain={gain}, damping={self.damping}, eps={self.eps}, delay={self.delay})"
+        return (f"DelayCompensatedCLIK(gain={_gain_repr(self.gain)}, damping={self.damping}, eps={self.eps}, "
+                f"delay={self.delay})")
 
 
 # ------------------------------------------------------------------------------------------- the registry
@@ -618,9 +698,11 @@ def check_robot(policy, env) -> None:
 
 
 def is_stateless(controller: Controller) -> bool:
-    """Whether the controller's action is its law of the observation alone (``Controller.predict``'s).
+    """Whether the controller's action is its law of the observation alone.
 
-    A subclass that overrides ``predict`` keeps a state of its own (the delay-compensated CLIK remembers the
-    commands it sent): batching its law row by row, or using it as a residual's base, would drop that state.
+    Not so for a ``stateful`` class (the delay-compensated CLIK remembers the commands it sent) nor for a
+    subclass that overrides ``predict`` or ``actions`` (a plugin's, which may keep a state of its own): using it
+    as a residual's base would drop that state.
     """
-    return type(controller).predict is Controller.predict
+    kind = type(controller)
+    return not kind.stateful and kind.predict is Controller.predict and kind.actions is Controller.actions

@@ -2,10 +2,11 @@
 
 ``TrackingCore`` holds N envs' joints, reference tables, episode clocks, realism draws and command pipeline,
 and implements, for all N at once, what a step does: action mapping and clipping, the realism terms
-(``ur3_gym.realism``), integration (the kinematic backend here, or PyBullet's physics for N = 1),
-termination, observation, reward, success, and what a reset does (reference, start joints, draws). The single
-env (``ur3_gym.env.single``) is a core of N = 1 behind Gymnasium's ``Env`` API, the native vector env
-(``ur3_gym.env.vector``) a core of N behind ``VectorEnv``'s: neither implements any of these behaviours itself.
+(``ur3_gym.realism``), the motion (handed to the backend: a batched backend's array motion, or the simulator
+of one env), termination, observation, reward, success, and what a reset does (reference, start joints,
+draws). The single env (``ur3_gym.env.single``) is a core of N = 1 behind Gymnasium's ``Env`` API, the native
+vector env (``ur3_gym.env.vector``) a core of N behind ``VectorEnv``'s: neither implements any of these
+behaviours itself.
 
 For N = 1 the kinematics runs on the Python-float path of ``ur3_gym.kinematics`` (the single env's speed and
 its v0 numbers, bit for bit); a batch runs vectorised numpy. The two agree to rounding (about 1e-16 relative).
@@ -22,6 +23,7 @@ from ur3_gym.env import laws as tracking
 from ur3_gym.env.options import EnvConfig
 from ur3_gym.kinematics.inverse import ik_closest_each
 from ur3_gym.realism import CommandPipeline, EpisodeDraws, draw_episode, measure_joints
+from ur3_gym.sim import backend
 from ur3_gym.tasks import Task
 from ur3_gym.tasks import references as traj
 
@@ -182,17 +184,19 @@ class TrackingCore:
         config: The envs' checked arguments.
         task: The task (which references).
         num_envs: N.
-        sim: The PyBullet simulator for ``config.sim == "pybullet"`` (then N must be 1), else None: the core
-            integrates the kinematic backend itself.
+        sim: The simulator of a backend that is not batched (then N must be 1), which moves the env; None for
+            a batched backend, whose array motion (``Backend.array_motion``) moves the N envs.
     """
 
     def __init__(self, config: EnvConfig, task: Task, num_envs: int, sim=None) -> None:
         if sim is not None and num_envs != 1:
-            raise ValueError(f"num_envs: a PyBullet core holds one env, got {num_envs}")
+            raise ValueError(f"num_envs: a core with its own simulator holds one env, got {num_envs}")
         self.config = config
         self.task = task
         self.n = int(num_envs)
         self.sim = sim
+        # What moves the joints each period: the env's simulator, or a batched backend's motion of all N envs.
+        self.motion = sim if sim is not None else backend(config.sim).array_motion()
         robot = config.robot
         self.robot = robot
         self.dh = robot.dh
@@ -369,42 +373,19 @@ class TrackingCore:
         else:  # the common case: nothing to clip (np.clip and a count cost more than the test)
             clipped, a = np.zeros(self.n, dtype=np.int64), actions
         if self.pipeline is None:
-            qd = a * self.qd_max
-            if self.sim is None:
-                self.q = self.q + qd * self.dt  # exact integration of the commanded speeds (the report's setting)
-                self.qd = qd
-            else:
-                self.sim.set_joint_velocities(qd[0])
-                self.sim.step()
+            self.q, self.qd = self.motion.drive(self.q, a * self.qd_max, self.dt)
         else:
-            self._apply_pipeline(a)
-        if self.sim is not None:
-            q, qd = self.sim.joint_state()
-            self.q[0], self.qd[0] = q, qd
+            pipe = self.pipeline
+            jitter = None
+            if self.draws.delay_jitter is not None:
+                table = self.draws.delay_jitter
+                jitter = table[np.arange(self.n), np.minimum(self.k, table.shape[1] - 1)]
+            pipe.send(a, jitter)
+            pipe.begin_period()
+            self.q, self.qd = self.motion.follow(pipe, self.dt)
+            pipe.end_period()
         self.k += 1
         return clipped
-
-    def _apply_pipeline(self, a: np.ndarray) -> None:
-        pipe = self.pipeline
-        jitter = None
-        if self.draws.delay_jitter is not None:
-            table = self.draws.delay_jitter
-            jitter = table[np.arange(self.n), np.minimum(self.k, table.shape[1] - 1)]
-        pipe.send(a, jitter)
-        pipe.begin_period()
-        if self.sim is None:
-            pipe.advance(self.dt)
-            self.q, self.qd = pipe.q.copy(), pipe.qd.copy()
-        else:
-            # PyBullet: the motors follow the pipeline's motion substep by substep (each substep's mean speed),
-            # so a delayed command takes effect at the substep it arrives in.
-            h = self.sim.time_step
-            for s in range(self.sim.substeps):
-                before = pipe.q[0].copy()
-                pipe.advance(min((s + 1) * h, self.dt))
-                self.sim.set_joint_velocities((pipe.q[0] - before) / h)
-                self.sim.step(1)
-        pipe.end_period()
 
     # ---------------------------------------------------------------------------------------------- observe
 

@@ -12,16 +12,10 @@ import types
 import gymnasium as gym
 import numpy as np
 
-from ur3_gym import kinematics as kin
-from ur3_gym.controllers import AnalyticIK, Controller, check_robot, is_stateless
-from ur3_gym.env.observation import obs_slice
+from ur3_gym.controllers import check_robot
 from ur3_gym.sim import BATCHED_BACKEND
 
 __all__ = ["batch_actions", "make_batch_env", "row_exact", "run_batch", "run_policies"]
-
-_Q = obs_slice("q")
-_P_NEXT = obs_slice("desired_position")
-_Q_NEXT = obs_slice("desired_quaternion")
 
 
 def _row_exact_linear(self, x):
@@ -99,54 +93,13 @@ def row_exact(policy):
             network.one_row_at_a_time = False
 
 
-def _analytic_ik_actions(ctrl: AnalyticIK, obs: np.ndarray) -> np.ndarray:
-    """``AnalyticIK``'s actions for a batch: one batched ``ik_closest``; an unreachable row holds still.
-
-    The law of ``AnalyticIK.joint_velocities`` row by row. ``ik_closest`` refuses a whole batch when one pose
-    has no solution, so a refused batch is halved until the unreachable rows stand alone (they get zero
-    velocity and count in ``unreachable_steps``, as one observation does).
-    """
-    obs = np.asarray(obs, dtype=float)
-    n = len(obs)
-    q = obs[:, _Q]
-    quat = obs[:, _Q_NEXT]
-    T = np.zeros((n, 4, 4))
-    T[:, 3, 3] = 1.0
-    T[:, :3, :3] = kin.rotation_from_quaternion(quat / np.linalg.norm(quat, axis=1, keepdims=True))
-    T[:, :3, 3] = obs[:, _P_NEXT]
-    qd = np.zeros((n, 6))
-    robot = ctrl.robot
-
-    def solve(idx: np.ndarray) -> None:
-        try:
-            target = kin.ik_closest(T[idx], q[idx], robot.dh, robot.q_min_array, robot.q_max_array)
-        except kin.UnreachablePoseError:
-            if len(idx) == 1:
-                ctrl.unreachable_steps += 1
-                return
-            half = len(idx) // 2
-            solve(idx[:half])
-            solve(idx[half:])
-            return
-        qd[idx] = (target - q[idx]) / ctrl.control_period
-
-    solve(np.arange(n))
-    return np.clip(qd / robot.qd_max_array, -1.0, 1.0).astype(np.float32)
-
-
 def batch_actions(policy, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
-    """The policy's actions (N, 6) for a batch of observations (N, obs), in one call where the law allows.
+    """The policy's actions (N, 6) for a batch of observations (N, obs), in one ``predict`` call.
 
-    The CLIK laws (pinv, transpose, DLS, adaptive DLS) go through ``residual.base_actions`` (batched
-    Jacobians and solves), the analytic IK through one batched ``ik_closest``, stateful controllers and SB3
-    models (pure or residual) through their own batched ``predict``, the networks row by row (``row_exact``).
+    The controllers' laws are batched by construction (``Controller.velocities``); SB3 models (pure or
+    residual) and user policies go through their own batched ``predict``, the networks row by row
+    (``row_exact``).
     """
-    from ur3_gym.policies.residual import base_actions
-
-    if isinstance(policy, Controller) and is_stateless(policy):
-        if isinstance(policy, AnalyticIK):
-            return _analytic_ik_actions(policy, obs)
-        return base_actions(policy, obs)
     with row_exact(policy):
         action, _ = policy.predict(obs, state=None, episode_start=episode_start, deterministic=True)
     return np.asarray(action, dtype=np.float32).reshape(len(obs), 6)

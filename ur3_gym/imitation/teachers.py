@@ -11,9 +11,8 @@ import numpy as np
 
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
-from ur3_gym.controllers import AnalyticIK, Controller, DelayCompensatedCLIK, adaptive_dls_velocities
+from ur3_gym.controllers import Controller, adaptive_dls_velocities
 from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice
-from ur3_gym.policies.residual import base_actions
 from ur3_gym.realism import CommandPipeline, Realism
 
 __all__ = [
@@ -72,10 +71,8 @@ class Expert:
 class ControllerExpert(Expert):
     """A built-in controller as an expert: the observation and the nominal model only, as when it is scored.
 
-    The CLIK laws and the adaptive DLS label the batch in one set of array operations
-    (``residual.base_actions``); the analytic IK solves the batch's IK at once (``kinematics.ik_closest`` on
-    (N, 4, 4) poses), one row at a time only for a batch with an unreachable pose (whose rows then hold still, as
-    ``AnalyticIK`` does); ``clik-delay-compensated`` keeps its history per row and is called once per step.
+    The controller labels the whole batch in one call of its law (``Controller.actions``, batched by
+    construction), once per step; a stateful one (``clik-delay-compensated``) keeps its history per row.
 
     Args:
         controller: The controller (``controllers.make(spec, env)``).
@@ -93,39 +90,11 @@ class ControllerExpert(Expert):
 
     def act(self, obs, episode_start, truth=None):  # noqa: D102
         obs = np.asarray(obs, dtype=float).reshape(-1, OBS_SIZE)
-        c = self.controller
-        if isinstance(c, DelayCompensatedCLIK):  # stateful: once per step, the whole batch, with the starts
-            return np.asarray(c.predict(obs, episode_start=np.asarray(episode_start, dtype=bool))[0], np.float32)
-        if isinstance(c, AnalyticIK):
-            return _analytic_ik_batch(c, obs)
-        return base_actions(c, obs)
+        return self.controller.actions(obs, np.asarray(episode_start, dtype=bool))
 
     def executed(self, actions) -> None:
-        """For ``clik-delay-compensated``: the command it predicts as in flight is the one the arm received.
-
-        Its Smith predictor records its own last command (``predict`` writes it into the history); when a
-        student acted instead, the arm got the student's, so the newest entry is replaced by it.
-        """
-        c = self.controller
-        if isinstance(c, DelayCompensatedCLIK) and c._history is not None and c._history.shape[1]:
-            # The controller keeps the history privately; there is no public setter (see the module notes).
-            c._history[:, 0] = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0) * c._qd_max
-
-
-def _analytic_ik_batch(c: AnalyticIK, obs: np.ndarray) -> np.ndarray:
-    """``AnalyticIK``'s actions of a batch: one batched ``ik_closest``, rows one by one only if one fails."""
-    Q = obs[:, _Q_NEXT]
-    T = np.zeros((len(obs), 4, 4))
-    T[:, :3, :3] = kin.rotation_from_quaternion(Q / np.linalg.norm(Q, axis=1, keepdims=True))
-    T[:, :3, 3] = obs[:, _P_NEXT]
-    T[:, 3, 3] = 1.0
-    q = obs[:, _Q]
-    try:
-        target = kin.ik_closest(T, q, c.robot.dh, c.robot.q_min_array, c.robot.q_max_array)
-    except kin.UnreachablePoseError:
-        return np.stack([c._action(o) for o in obs])  # AnalyticIK's own path: unreachable rows hold still
-    qd = (target - q) / c.control_period
-    return np.clip(qd / c.robot.qd_max_array, -1.0, 1.0).astype(np.float32)
+        """The actions the arm received (a student's, where it acted): a stateful controller records them."""
+        self.controller.executed(actions)
 
 
 def jacobian_tables(q: np.ndarray, d, a, alpha, offset) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ import numpy as np
 
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
-from ur3_gym.controllers import CLIK, AdaptiveDLS, Controller, is_stateless
+from ur3_gym.controllers import Controller, is_stateless
 from ur3_gym.env.observation import obs_slice, obs_span
 
 __all__ = [
@@ -21,7 +21,6 @@ __all__ = [
     "ResidualActionWrapper",
     "ResidualPolicy",
     "ResidualSpec",
-    "base_actions",
     "combine",
     "gate_factors",
     "make_base",
@@ -116,35 +115,6 @@ def make_base(
     return base
 
 
-def base_actions(controller: Controller, obs) -> np.ndarray:
-    """The controller's actions (n, 6) float32 of observations (n, 39), as its ``predict`` gives them.
-
-    CLIK (pinv, transpose, dls) and the adaptive DLS are computed for the whole batch at once (batched
-    Jacobians and solves); other controllers go through their ``predict``.
-    """
-    obs = np.asarray(obs, dtype=float)
-    if not is_stateless(controller):  # its own law (a subclass may keep a state)
-        return np.asarray(controller.predict(obs)[0], dtype=np.float32).reshape(len(obs), 6)
-    if isinstance(controller, AdaptiveDLS):
-        qd = controller.batch_joint_velocities(obs)
-    elif isinstance(controller, CLIK):
-        J = kin.jacobian(obs[:, _Q], controller.robot.dh)  # (n, 6, 6)
-        e = obs[:, _ERROR]
-        Jt = np.swapaxes(J, -1, -2)
-        if controller.method == "transpose":
-            qd = np.einsum("nij,nj->ni", Jt, controller.gain * e)
-        else:
-            u = obs[:, _TWIST] + controller.gain * e
-            if controller.method == "pinv":
-                qd = np.einsum("nij,nj->ni", np.linalg.pinv(J), u)
-            else:
-                A = J @ Jt + controller.damping**2 * np.eye(6)
-                qd = np.einsum("nij,nj->ni", Jt, np.linalg.solve(A, u[..., None])[..., 0])
-    else:
-        return np.asarray(controller.predict(obs)[0], dtype=np.float32).reshape(len(obs), 6)
-    return np.clip(qd / controller.robot.qd_max_array, -1.0, 1.0).astype(np.float32)
-
-
 def combine(base: np.ndarray, agent: np.ndarray, scale: float, gate: np.ndarray | None = None) -> np.ndarray:
     """``clip(base + scale * gate * clip(agent, -1, 1), -1, 1)`` as float32: what the env receives.
 
@@ -198,7 +168,8 @@ class ResidualPolicy:
         agent, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
         batch = obs.reshape(-1, obs.shape[-1])
         gate = gate_factors(self.spec, self.base.robot, batch) if self.spec is not None else None
-        action = combine(base_actions(self.base, batch), np.asarray(agent).reshape(len(batch), -1), self.scale, gate)
+        base = self.base.predict(batch)[0]  # the controller's law, on the whole batch
+        action = combine(base, np.asarray(agent).reshape(len(batch), -1), self.scale, gate)
         return (action if obs.ndim == 2 else action[0]), state
 
     def __repr__(self) -> str:
@@ -231,7 +202,7 @@ class ResidualActionWrapper(gym.Wrapper):
             raise RuntimeError("step() called before reset(): call reset() first")
         gate = gate_factors(self.residual, self.base.robot, self._obs[None])
         agent = np.asarray(action, dtype=np.float32).reshape(1, -1)
-        full = combine(base_actions(self.base, self._obs[None]), agent, self.residual.scale, gate)[0]
+        full = combine(self.base.predict(self._obs[None])[0], agent, self.residual.scale, gate)[0]
         obs, reward, terminated, truncated, info = self.env.step(full)
         self._obs = obs
         return obs, reward, terminated, truncated, info

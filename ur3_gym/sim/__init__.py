@@ -29,8 +29,8 @@ class Backend:
         name: The ``sim`` option's value.
         simulator: ``"module:Class"`` of its ``Simulator``, imported on first use (an engine is loaded only
             when an env asks for it).
-        batched: The envs' core integrates N envs of it as arrays (the native vector env, batched suites,
-            the imitation students' collection); else one simulator steps each env.
+        batched: The envs' core moves N envs of it as arrays (the native vector env, batched suites, the
+            imitation students' collection) through ``array_motion``; else one simulator steps each env.
         dynamics: It simulates dynamics (gravity, motors within the published efforts, contacts); else the
             joints follow the commanded speeds exactly.
         payload_and_friction: It takes the realism terms of the arm's dynamics (payload mass and centre of
@@ -40,6 +40,8 @@ class Backend:
         extra: The extra of ur3_gym that installs it (named in the error when it is missing), or None for a
             required dependency.
         description: One line for the docs and the options table.
+        motion: ``"module:Class"`` of a batched backend's array motion (``drive`` and ``follow`` on (N, 6)
+            arrays, as ``Simulator``'s), else None.
     """
 
     name: str
@@ -51,10 +53,24 @@ class Backend:
     distribution: str | None
     extra: str | None
     description: str
+    motion: str | None = None
 
     def simulator_class(self) -> type[Simulator]:
         """The backend's ``Simulator`` class (its module imported now)."""
-        module, _, name = self.simulator.partition(":")
+        return self._load(self.simulator)
+
+    def array_motion(self):
+        """The motion of N envs of a batched backend as arrays (``drive``, ``follow``), for the envs' core.
+
+        Raises:
+            ValueError: The backend is not batched (each env has its own simulator).
+        """
+        if self.motion is None:
+            raise ValueError(f"sim={self.name!r} is not batched: each env steps its own simulator")
+        return self._load(self.motion)()
+
+    def _load(self, target: str):
+        module, _, name = target.partition(":")
         try:
             return getattr(importlib.import_module(module), name)
         except ModuleNotFoundError as error:
@@ -70,7 +86,8 @@ BACKENDS: dict[str, Backend] = {
                         description="dynamics with gravity, velocity motors within the published efforts"),
     "kinematic": Backend("kinematic", "ur3_gym.sim.kinematic:KinematicSim", batched=True, dynamics=False,
                          payload_and_friction=False, vector_mode="native", distribution=None, extra=None,
-                         description="exact integration of the commanded joint speeds"),
+                         description="exact integration of the commanded joint speeds",
+                         motion="ur3_gym.sim.kinematic:ArrayMotion"),
     "mujoco": Backend("mujoco", "ur3_gym.sim.mujoco:MujocoSim", batched=False, dynamics=True,
                       payload_and_friction=True, vector_mode="subproc", distribution="mujoco", extra="mujoco",
                       description="MuJoCo dynamics with gravity, velocity servos within the published efforts"),

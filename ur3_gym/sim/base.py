@@ -60,8 +60,8 @@ class Simulator(abc.ABC):
         """Command joint velocities [rad/s], held until the next command."""
 
     @abc.abstractmethod
-    def step(self) -> None:
-        """Advance ``dt`` seconds."""
+    def step(self, substeps: int | None = None) -> None:
+        """Advance ``substeps`` physics steps (default ``self.substeps``: ``dt`` seconds, one control period)."""
 
     @abc.abstractmethod
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -86,6 +86,45 @@ class Simulator(abc.ABC):
             raise ValueError(f"state: expected the keys {list(_STATE_KEYS)}, missing {missing}")
         q, qd, qd_command = (cls._joints(state[k], f"state[{k!r}]") for k in _STATE_KEYS)
         return q, qd, qd_command
+
+    def drive(self, q: np.ndarray, qd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """One control period of the env at the commanded speeds ``qd`` (1, 6) [rad/s]; its joints after it.
+
+        The envs' core calls this (or ``follow``) every control period; the joint state ``q`` of the core and
+        the period ``dt`` are the simulator's own here (a batched backend's motion uses them).
+
+        Returns:
+            The joint positions and velocities, each (1, 6) [rad, rad/s].
+        """
+        self.set_joint_velocities(qd[0])
+        self.step()
+        return self._joint_rows()
+
+    def follow(self, motion, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """One control period of the env following ``motion``, the realism's command pipeline; its joints after.
+
+        The motors follow the pipeline's motion physics step by physics step (each step's mean speed), so a
+        delayed command takes effect at the step it arrives in.
+
+        Args:
+            motion: Has ``q`` ((1, 6) joint positions of the commanded motion [rad]) and ``advance(t)``
+                (move it to ``t`` seconds into the period), as ``ur3_gym.realism.CommandPipeline``.
+            dt: The control period [s].
+
+        Returns:
+            The joint positions and velocities, each (1, 6) [rad, rad/s].
+        """
+        h = self.time_step
+        for s in range(self.substeps):
+            before = motion.q[0].copy()
+            motion.advance(min((s + 1) * h, dt))
+            self.set_joint_velocities((motion.q[0] - before) / h)
+            self.step(1)
+        return self._joint_rows()
+
+    def _joint_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        q, qd = self.joint_state()
+        return q[None], qd[None]
 
     @abc.abstractmethod
     def self_contacts(self) -> list[tuple[str, str]]:

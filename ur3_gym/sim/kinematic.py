@@ -1,8 +1,8 @@
 """The kinematic backend: no dynamics; the joints integrate the commanded velocities exactly.
 
 The report's Simulink setting. Pure numpy; PyBullet is used only to render, created on the first ``render()``
-or ``show_reference()``. The envs' core integrates a batch of kinematic envs as arrays itself (the backend's
-``batched`` capability), so this simulator steps one env and draws it.
+or ``show_reference()``. The envs' core moves a batch of kinematic envs as arrays through ``ArrayMotion`` (the
+backend's ``batched`` capability); ``KinematicSim`` steps one env by itself and draws it.
 """
 
 from __future__ import annotations
@@ -12,7 +12,26 @@ import numpy as np
 from ur3_gym.robots import UR3_SPEC, RobotSpec
 from ur3_gym.sim.base import Simulator
 
-__all__ = ["KinematicSim"]
+__all__ = ["ArrayMotion", "KinematicSim"]
+
+
+class ArrayMotion:
+    """The kinematic backend's motion of N envs at once, as arrays: what the envs' core calls each period.
+
+    The same two calls as a ``Simulator``'s ``drive`` and ``follow``, on (N, 6) arrays: the joints integrate the
+    commanded speeds exactly (the report's setting), or move as the realism's command pipeline moves them.
+    """
+
+    @staticmethod
+    def drive(q: np.ndarray, qd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Joints ``q`` (N, 6) [rad] after ``dt`` seconds at the commanded speeds ``qd`` (N, 6) [rad/s]."""
+        return q + qd * dt, qd
+
+    @staticmethod
+    def follow(motion, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The joints after one period of the command pipeline ``motion`` (``advance(t)``, ``q``, ``qd``)."""
+        motion.advance(dt)
+        return motion.q.copy(), motion.qd.copy()
 
 
 class KinematicSim(Simulator):
@@ -43,8 +62,9 @@ class KinematicSim(Simulator):
     def set_joint_velocities(self, qd) -> None:  # noqa: D102
         self._qd = self._joints(qd, "qd").copy()
 
-    def step(self) -> None:  # noqa: D102
-        self._q = self._q + self._qd * self.dt
+    def step(self, substeps: int | None = None) -> None:  # noqa: D102
+        steps = self.substeps if substeps is None else substeps
+        self._q = self._q + self._qd * (self.time_step * steps)
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
         return self._q.copy(), self._qd.copy()

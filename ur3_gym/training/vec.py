@@ -18,7 +18,7 @@ from ur3_gym.policies.io import (
     feature_vector,
     precision_reward,
 )
-from ur3_gym.policies.residual import ResidualSpec, base_actions, combine, gate_factors, make_base
+from ur3_gym.policies.residual import ResidualSpec, combine, gate_factors, make_base
 from ur3_gym.robots import get_robot
 from ur3_gym.sim import backend_of
 from ur3_gym.sim.quiet import import_pybullet_quietly
@@ -78,7 +78,7 @@ class ResidualVecEnv(VecEnvWrapper):
     """A VecEnv whose actions are residuals on a base controller (``ur3_gym.policies.residual``), for any VecEnv kind.
 
     The base controller's actions are computed from the last observations of all envs at once
-    (``residual.base_actions``: batched Jacobians for the CLIK laws), and the envs receive
+    (its ``predict`` on the whole batch: the controllers' laws are batched), and the envs receive
     ``clip(base + scale * action, -1, 1)``. After an automatic reset the last observation is the new
     episode's first, so the base acts on the right state.
 
@@ -106,7 +106,7 @@ class ResidualVecEnv(VecEnvWrapper):
         if self._obs is None:
             raise RuntimeError("step_async() called before reset(): call reset() first")
         gate = gate_factors(self.residual, self.robot, self._obs)
-        self.venv.step_async(combine(base_actions(self.base, self._obs), actions, self.residual.scale, gate))
+        self.venv.step_async(combine(self.base.predict(self._obs)[0], actions, self.residual.scale, gate))
 
     def step_wait(self):
         """Step the envs; remember the observations."""
