@@ -35,6 +35,8 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
+    # MathJax 3 from the package (copied into _static/mathjax/), not from a CDN: the equations render offline too.
+    "sphinx-mathjax-offline",
     "sphinx.ext.viewcode",
 ]
 

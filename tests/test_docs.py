@@ -303,6 +303,13 @@ def test_the_readme_is_a_short_front_page():
     assert "MIT" in text and "@software{" in text  # licence and citation
 
 
+def test_the_citation_gives_the_package_version():
+    import ur3_gym
+
+    for path in (README, DOCS / "index.md"):
+        assert re.search(r"version\s*=\s*\{" + re.escape(ur3_gym.__version__) + r"\}", path.read_text()), path.name
+
+
 def test_ci_runs_the_readme_commands_and_the_docs_build():
     ci = (ROOT / ".ci" / "run").read_text()
     install = INSTALL.split("&& ", 2)[2]  # the venv is CI's own

@@ -42,30 +42,32 @@ if str(ROOT) not in sys.path:
 # The GIFs: a classical controller on the task's fixed reference, drawn by PyBullet's TinyRenderer.
 GIF_POLICY = "clik-adaptive-dls"
 GIF_RENDER_SIZE = (480, 360)
-GIF_CROP = (110, 50, 430, 290)  # (left, top, right, bottom) of a 480 x 360 frame: 320 x 240 around the arm
+GIF_SIZE = (320, 240)  # the GIF's frames: the smallest 4:3 box around the arm and its path over the episode
+GIF_BACKGROUND = ((255, 255, 255), (215, 215, 215))  # TinyRenderer's sky and floor
 GIF_FRAMES = 60
 
 # Each controller's law, as LaTeX (MathJax), by registry name. ``e`` is the observed pose error (position,
 # then the quaternion error's vector part), ``v_d`` the desired twist over the next period, ``K`` the gain.
 # A controller registered without its law here fails tests/test_docs.py.
 LAWS: dict[str, str] = {
-    "analytic-ik": r"\dot q_k = \frac{\mathrm{IK}_{\text{nearest}}\big(T_d(t_{k+1});\, q_k\big) - q_k}{\Delta t}"
-                   r"\qquad(\dot q_k = 0 \text{ where } T_d(t_{k+1}) \text{ has no solution within the limits})",
+    "analytic-ik": r"\dot q_k = \frac{\mathrm{IK}_{\text{nearest}}\big(T_d(t_{k+1});\, q_k\big) - q_k}{\Delta t}",
     "clik-pinv": r"\dot q = J^{+}(q)\,\big(v_d + K e\big)",
     "clik-transpose": r"\dot q = J^{T}(q)\,K e",
     "clik-dls": r"\dot q = J^{T}(q)\,\big(J(q) J^{T}(q) + \lambda^{2} I\big)^{-1}\big(v_d + K e\big)",
-    "clik-adaptive-dls": r"\dot q = \sum_{i=1}^{6} \frac{\sigma_i}{\sigma_i^{2} + \lambda^{2}}\, v_i u_i^{T}"
-                         r"\big(v_d + K e\big),\qquad \lambda^{2} = \begin{cases} \lambda_{\max}^{2}\big(1 - "
-                         r"(\sigma_{\min}/\varepsilon)^{2}\big) & \sigma_{\min} < \varepsilon \\ 0 & \text{else}"
-                         r"\end{cases}",
-    "clik-delay-compensated": r"\hat q = q + \sum_{m \ge 1} w_m\, \dot q_{k-m},\quad \hat e = e + \begin{bmatrix}"
-                              r" v_{d,p}\,\tau - (J \Delta q)_p \\ \tfrac12\big(v_{d,o}\,\tau - (J \Delta q)_o"
-                              r"\big)\end{bmatrix},\quad \dot q = J^{\#}(\hat q)\,\big(\hat v_d + K \hat e\big)",
+    "clik-adaptive-dls": r"\begin{aligned} \dot q &= \sum_{i=1}^{6} \frac{\sigma_i}{\sigma_i^{2} + \lambda^{2}}\, "
+                         r"v_i u_i^{T} \big(v_d + K e\big), \\ \lambda^{2} &= \begin{cases} \lambda_{\max}^{2}"
+                         r"\big(1 - (\sigma_{\min}/\varepsilon)^{2}\big) & \sigma_{\min} < \varepsilon \\ 0 & "
+                         r"\text{else} \end{cases} \end{aligned}",
+    "clik-delay-compensated": r"\begin{aligned} \hat q &= q + \sum_{m \ge 1} w_m\, \dot q_{k-m}, \\ \hat e &= e + "
+                              r"\begin{bmatrix} v_{d,p}\,\tau - (J \Delta q)_p \\ \tfrac12\big(v_{d,o}\,\tau - "
+                              r"(J \Delta q)_o\big)\end{bmatrix}, \\ \dot q &= J^{\#}(\hat q)\,\big(\hat v_d + K "
+                              r"\hat e\big) \end{aligned}",
 }
 # What each law's symbols are, beside the common ones.
 LAW_NOTES: dict[str, str] = {
     "analytic-ik": "the nearest of the eight analytic solutions to the measured joints, reached in one control "
-                   "period; open loop (it never reads the observed flange pose or error).",
+                   "period ($\\dot q_k = 0$ where $T_d(t_{k+1})$ has no solution within the limits); open loop (it "
+                   "never reads the observed flange pose or error).",
     "clik-pinv": "$J^{+}$ is the Moore-Penrose pseudo-inverse of the geometric Jacobian (the report's inverse "
                  "Jacobian).",
     "clik-transpose": "no feedforward term: the transpose maps the weighted error only (the report's transpose "
@@ -141,7 +143,7 @@ def cell(text) -> str:
 
 def table(header: list[str], rows: list[list]) -> str:
     """A Markdown pipe table."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
     return "\n".join(lines)
 
@@ -165,11 +167,13 @@ def write(path: pathlib.Path, text: str) -> None:
 def render_gif(env_id: str, path: pathlib.Path, policy: str = GIF_POLICY, frames: int = GIF_FRAMES) -> pathlib.Path:
     """Run ``policy`` on ``env_id``'s fixed reference (kinematic backend) and save about ``frames`` frames.
 
-    The frames are PyBullet's TinyRenderer's (``render_mode="rgb_array"``), cropped around the arm to 320 x 240,
-    written by ``ur3_gym.video.save_gif`` at the rate that plays the episode in real time.
+    The frames are PyBullet's TinyRenderer's (``render_mode="rgb_array"``, 480 x 360), cropped to the smallest 4:3
+    box that holds the arm and the drawn path in every frame (``crop_box``), scaled to 320 x 240 and written by
+    ``ur3_gym.video.save_gif`` at the rate that plays the episode in real time.
     """
     import gymnasium as gym
     import numpy as np
+    from PIL import Image
 
     from ur3_gym import controllers, video
 
@@ -179,18 +183,48 @@ def render_gif(env_id: str, path: pathlib.Path, policy: str = GIF_POLICY, frames
         obs, _ = env.reset(seed=0)
         n_steps = env.unwrapped.n_steps
         every = max(1, math.ceil(n_steps / frames))
-        left, top, right, bottom = GIF_CROP
-        shots = [env.render()[top:bottom, left:right]]
+        shots = [env.render()]
         for k in range(1, n_steps + 1):
             action, _ = controller.predict(obs)
             obs, _, terminated, truncated, _ = env.step(action)
             if k % every == 0 or terminated or truncated:
-                shots.append(np.ascontiguousarray(env.render()[top:bottom, left:right]))
+                shots.append(env.render())
             if terminated or truncated:
                 break
-        return video.save_gif(shots, path, fps=env.unwrapped.control_freq / every)
+        fps = env.unwrapped.control_freq / every
     finally:
         env.close()
+    box = crop_box(shots)
+    frames_out = [np.asarray(Image.fromarray(shot).crop(box).resize(GIF_SIZE, Image.LANCZOS)) for shot in shots]
+    return video.save_gif(frames_out, path, fps=fps)
+
+
+def crop_box(shots, margin: int = 10) -> tuple[int, int, int, int]:
+    """The crop of a GIF's frames: (left, top, right, bottom) of the smallest box around the arm and its path.
+
+    The box has the aspect of ``GIF_SIZE`` (and at least its size), holds every pixel that is not background in any
+    frame with ``margin`` pixels around it, and lies inside the frame.
+    """
+    import numpy as np
+
+    height, width = shots[0].shape[:2]
+    stack = np.asarray(shots, dtype=np.int16)
+    foreground = np.ones(stack.shape[:-1], dtype=bool)
+    for colour in GIF_BACKGROUND:
+        foreground &= np.abs(stack - np.asarray(colour, dtype=np.int16)).max(axis=-1) > 12
+    rows, cols = np.nonzero(foreground.any(axis=0))
+    if rows.size == 0:
+        return 0, 0, width, height
+    top, bottom = max(0, rows.min() - margin), min(height, rows.max() + 1 + margin)
+    left, right = max(0, cols.min() - margin), min(width, cols.max() + 1 + margin)
+    aspect = GIF_SIZE[0] / GIF_SIZE[1]
+    box_w = max(right - left, round((bottom - top) * aspect), GIF_SIZE[0])
+    box_w = min(box_w, width, round(height * aspect))
+    box_h = round(box_w / aspect)
+    cx, cy = (left + right) / 2, (top + bottom) / 2
+    x0 = int(min(max(0, round(cx - box_w / 2)), width - box_w))
+    y0 = int(min(max(0, round(cy - box_h / 2)), height - box_h))
+    return x0, y0, x0 + box_w, y0 + box_h
 
 
 # ------------------------------------------------------------------------------------------------ env pages
@@ -241,7 +275,8 @@ def env_page(env_id: str, gif: str | None) -> str:
         "import gymnasium as gym",
         "import ur3_gym  # registers the ids",
         "",
-        f'env = gym.make("{env_id}", sim="kinematic")  # sim: "pybullet" (default), "mujoco", "kinematic"',
+        '# sim: "pybullet" (the default), "mujoco" or "kinematic"',
+        f'env = gym.make("{env_id}", sim="kinematic")',
         "```",
         "",
     ]
@@ -515,7 +550,7 @@ def headline_table(leaderboard: pathlib.Path) -> str:
     env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(row["env_id"] == env_id for row in rows)]
     labels: dict[str, dict[str, dict]] = {}
     for row in rows:
-        label = f"`{row['policy']}`" if row["kind"] == "classical" else str(row.get("agent") or row["policy"])
+        label = f"`{row['policy']}`" if row["kind"] == "classical" else str(row["policy"]).split(", seed")[0]
         labels.setdefault(label, {})[row["env_id"]] = row
 
     def entry(row):
@@ -528,7 +563,7 @@ def headline_table(leaderboard: pathlib.Path) -> str:
 
     def name(label, by_env):
         step0 = all(row.get("selected_at_timesteps") == 0 for row in by_env.values())
-        return label + (" (chosen at step 0: its base)" if step0 and "residual" in label else "")
+        return label + (" (at step 0: its base)" if step0 and "residual" in label else "")
 
     names = {env_id: ENV_CLASSES[env_id].task.name.replace("_", "-").capitalize() for env_id in env_ids}
     return table(["Policy", *(names[e] for e in env_ids)],
