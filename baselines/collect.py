@@ -21,6 +21,7 @@ from __future__ import annotations
 import sys
 
 import ur3_gym
+from ur3_gym import suites
 from ur3_gym.cliutil import (
     ArgumentParser,
     ListAction,
@@ -42,10 +43,10 @@ def build_parser() -> ArgumentParser:
                    help="a policy spec of evaluate.py (analytic-ik, clik-adaptive-dls:gain=10, ppo:PATH.zip, "
                    "bc:PATH.zip, ...) or privileged-clik[:horizon=H] (reads the env's truth)")  # fmt: skip
     which = p.add_mutually_exclusive_group(required=True)
-    which.add_argument("--suite", choices=("validation", "test"), help="one episode per held-out reference")
+    which.add_argument("--suite", choices=list(suites.SUITE_SIZES), help="one episode per held-out reference")
     which.add_argument("--episodes", type=positive_int, help="episodes of the env's own references")
     p.add_argument("--suite-size", type=positive_int, default=None, metavar="K", help="the first K suite references")
-    p.add_argument("--sim", choices=("pybullet", "kinematic"), default=None, help="backend (as --env-kwargs sim=)")
+    p.add_argument("--sim", choices=ur3_gym.sim.SIMS, default=None, help="backend (as --env-kwargs sim=)")
     p.add_argument("--env-kwargs", action=ListAction, nargs="*", default=[], metavar="KEY=VALUE",
                    help="gym.make arguments")
     add_realism_argument(p)

@@ -30,8 +30,9 @@ def test_seed_sequences_have_a_spawn_key_no_training_seed_has():
     train_incs = {_pcg_inc(np.random.SeedSequence(s)) for s in TRAIN_SEEDS}
     held_out = {}
     for env_id in ur3_gym.ENV_IDS:
-        for name in ("validation", "test"):
-            for i in range(suites.SUITE_SIZE):
+        for name, size in suites.SUITE_SIZES.items():
+            # A near-singular suite draws a few candidates per reference: its streams run past its size.
+            for i in range(size if size == suites.SUITE_SIZE else 20 * size):
                 ss = suites.suite_seed_sequence(env_id, name, i)
                 assert len(ss.spawn_key) == 3 and ss.spawn_key[1] == suites.SUITE_VERSION[env_id]
                 held_out[(env_id, name, i)] = (tuple(ss.pool), _pcg_inc(ss))
@@ -227,3 +228,68 @@ def test_a_task_added_anywhere_in_the_registry_redraws_no_suite(monkeypatch, fre
         suites.suite_seed_sequence(spiral.env_id, "validation", 0)
     with pytest.raises(ValueError, match=r"env 'UR3NoSuchTracking-v0': no suite; expected one of"):
         suites.suite_seed_sequence("UR3NoSuchTracking-v0", "validation", 0)
+
+
+# ------------------------------------------------------------------------------------------- near-singular suites
+
+NEAR = 6  # references a task checked here (each costs a search of a few candidates)
+
+
+def _joint2_axis(q, dh):
+    """Joint 2's axis in the base frame at joints q (6,): z of DH frame 1, from the transforms of frame 0 and 1."""
+    a = dh.alpha[0]
+    c1, s1 = math.cos(q[0] + dh.offset[0]), math.sin(q[0] + dh.offset[0])
+    return np.array([s1 * math.sin(a), -c1 * math.sin(a), math.cos(a)])
+
+
+@pytest.mark.parametrize("env_id", ur3_gym.ENV_IDS)
+def test_near_singular_references_are_feasible_and_pass_the_singularity_in_the_window(env_id):
+    """Checked from the poses: an IK walk of its own, the geometry of the singularity, the speed limits."""
+    task = next(t for t in TASKS.values() if t.env_id == env_id)
+    held = suites.suite(env_id, "near-singular-test", NEAR)
+    assert len(held) == NEAR and held.hard.all()
+    dh, dt = UR3_SPEC.dh, 1.0 / 25.0
+    low, high = suites.NEAR_SINGULAR_DEG
+    for poses in held.poses:
+        q = exact_path_of_poses(poses, UR3_SPEC)  # raises where an instant has no solution
+        np.testing.assert_allclose(kin.fk(q, dh), poses, rtol=0, atol=1e-9)  # the walk is exact
+        assert (np.abs(np.diff(q, axis=0)) / dt <= UR3_SPEC.qd_max_array * (1 + 1e-9)).all()
+        if task.near_singularity == "wrist":
+            # The wrist singularity: the tool axis along the shoulder axes (joint 2's); the angle between them.
+            z = poses[:, :3, 2]
+            axis = np.array([_joint2_axis(qk, dh) for qk in q])
+            angle = np.degrees(np.arcsin(np.clip(np.linalg.norm(np.cross(z, axis), axis=1), 0, 1)))
+        else:
+            # The elbow singularity: the arm stretched; its angle from the shoulder-to-wrist distance (cosine law).
+            frames = kin.frames(q, dh)
+            shoulder, wrist = frames[:, 1, :3, 3], frames[:, 3, :3, 3]
+            along = frames[:, 1, :3, 2]  # the parallel axes of joints 2 to 4
+            gap = wrist - shoulder
+            gap -= np.sum(gap * along, axis=1)[:, None] * along  # in the arm's plane
+            r2 = np.sum(gap**2, axis=1)
+            a2, a3 = dh.a[1], dh.a[2]
+            angle = np.degrees(np.arccos(np.clip((r2 - a2**2 - a3**2) / (2 * a2 * a3), -1, 1)))
+        assert low - 1e-6 <= angle.min() <= high + 1e-6, (env_id, angle.min())
+
+
+def test_near_singular_suites_are_prefixes_of_themselves_and_their_own_draws():
+    env_id = ur3_gym.ENV_IDS[0]
+    short = suites.suite(env_id, "near-singular-validation", 2)
+    longer = suites.suite(env_id, "near-singular-validation", 4)
+    np.testing.assert_array_equal(short.poses, longer.poses[:2])
+    test = suites.suite(env_id, "near-singular-test", 2)
+    assert not np.allclose(test.poses[0, 0], short.poses[0, 0])
+    assert suites.SUITE_SIZES["near-singular-test"] >= 50
+    with pytest.raises(ValueError, match=r"suite size of 'near-singular-test': expected 1\.\.50, got 51"):
+        suites.suite(env_id, "near-singular-test", 51)
+
+
+def test_the_evaluation_scores_a_near_singular_suite():
+    from ur3_gym.evaluation import evaluate
+
+    records = evaluate(["UR3LineTracking-v0"], ["analytic-ik"], sims=("kinematic",), suites=("near-singular-test",),
+                       suite_size=2, plots=False)  # fmt: skip
+    (record,) = records
+    assert record["suite"] == "near-singular-test" and record["episodes"] == 2
+    # The analytic IK follows a feasible path exactly on the ideal arm, near the singularity too.
+    assert record["statistics"]["rms_position_error_m"]["mean"] < 1e-6

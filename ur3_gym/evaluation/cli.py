@@ -26,7 +26,7 @@ from ur3_gym.evaluation.reports import markdown_table
 from ur3_gym.evaluation.runner import EvaluationConfig, check_reference, evaluate
 from ur3_gym.policies.algorithms import MODEL_ALGORITHMS
 from ur3_gym.policies.specs import DEFAULT_POLICIES
-from ur3_gym.suites import SUITE_SIZE, SUITES
+from ur3_gym.suites import SUITE_SIZES, SUITES
 
 __all__ = ["build_parser", "load_reference", "main"]
 
@@ -72,9 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "given to every reset as options={'reference': poses}; read without pickle")  # fmt: skip
     p.add_argument("--suite", action=ListAction, nargs="+", dest="suites", choices=SUITES,
                    help="reference suite (repeatable): fixed (the env's own references, --episodes of them; the "
-                   "default), validation or test (held-out references, ur3_gym.suites, one episode each)")  # fmt: skip
+                   "default), validation, test, near-singular-validation or near-singular-test (held-out "
+                   "references, ur3_gym.suites, one episode each)")  # fmt: skip
     p.add_argument("--suite-size", type=positive_int, default=None, metavar="K",
-                   help=f"the first K references of each held-out suite (default all {SUITE_SIZE})")  # fmt: skip
+                   help="the first K references of each held-out suite (default all: "
+                   f"{', '.join(f'{n} {k}' for n, k in SUITE_SIZES.items())})")  # fmt: skip
     p.add_argument("--out", default="results/evaluation",
                    help="output folder (default results/evaluation), checked before any work; an earlier "
                    "evaluation's files there are replaced, other files stay")  # fmt: skip

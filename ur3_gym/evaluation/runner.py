@@ -42,7 +42,7 @@ from ur3_gym.policies.specs import (
 )
 from ur3_gym.policies.user import PolicyActionError, PolicyFailure, is_batchable
 from ur3_gym.sim import BACKENDS, backend
-from ur3_gym.suites import SUITE_SIZE, SUITE_VERSION, check_suite_name, suite_for_env
+from ur3_gym.suites import SUITE_SIZES, SUITE_VERSION, check_suite_name, suite_for_env
 
 __all__ = ["DEFAULT_SIMS", "EvaluationConfig", "evaluate", "versions", "check_reference", "run_task"]
 
@@ -336,8 +336,9 @@ def _pool_size(env_ids, sims, specs, suites, run, workers: int | None) -> int:
     """Worker processes to start for the PyBullet episodes; 0: run them in this process."""
     if all(backend(sim).batched for sim in sims):  # worker processes serve the backends stepped one env at a time
         return 0
-    size = run["suite_size"] or SUITE_SIZE
-    episodes = len(env_ids) * len(specs) * sum(run["episodes"] if name == "fixed" else size for name in suites)
+    episodes = len(env_ids) * len(specs) * sum(
+        run["episodes"] if name == "fixed" else run["suite_size"] or SUITE_SIZES[name] for name in suites
+    )
     if workers is None:  # the default: the cores, where the work pays for starting them
         n = min(default_workers(), episodes // MIN_EPISODES_PER_WORKER)
     else:
@@ -497,9 +498,10 @@ def evaluate(
             to every reset as ``options={"reference": poses}``; None for the environments' own.
         reference_label: How the report names ``reference`` (e.g. its file); default its shape.
         suites: Reference suites (``ur3_gym.suites.SUITES``): "fixed" (the env's own references, ``episodes``
-            of them), "validation", "test" (one episode per held-out reference).
+            of them), "validation", "test", "near-singular-validation", "near-singular-test" (one episode per
+            held-out reference).
         suite_size: Number of held-out references (the first K of each suite); default all
-            (``ur3_gym.suites.SUITE_SIZE``).
+            (``ur3_gym.suites.SUITE_SIZES``).
         overwrite: Write into ``out`` even when it is another tool's folder (a ``train.py`` run, a sweep, a
             leaderboard); its own files stay.
         labels: How the plots name a policy, by its spec text (e.g. ``{"ppo:runs/x/best_model.zip": "PPO

@@ -84,6 +84,8 @@ class Task(abc.ABC):
         default_duration: Length of the fixed reference on the UR3 [s] (scaled by ``speed_scale``).
         summary: One sentence: what the flange must follow (the env docstring's Description).
         benchmark_text: What the fixed instance is and where it is hard for the classical controllers.
+        near_singularity: The singularity the task's near-singular suites approach: "wrist" (sin q5 = 0) or
+            "elbow" (q3 = 0, the arm stretched).
     """
 
     name: ClassVar[str]
@@ -92,6 +94,7 @@ class Task(abc.ABC):
     default_duration: ClassVar[float]
     summary: ClassVar[str]
     benchmark_text: ClassVar[str]
+    near_singularity: ClassVar[str] = "wrist"
 
     @property
     def env_id(self) -> str:

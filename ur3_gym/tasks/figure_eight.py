@@ -146,6 +146,7 @@ class FigureEightTask(Task):
     env_name = "FigureEight"
     default_duration = BENCHMARK_FIGURE_EIGHT["duration"]
     summary = "a figure-eight (lemniscate of Gerono) in a plane"
+    near_singularity = "elbow"  # its far lobe stretches the arm
     benchmark_text = (
         "the fixed benchmark figure-eight (``ur3_gym.tasks.figure_eight.BENCHMARK_FIGURE_EIGHT``): on the UR3 "
         "0.20 m long, horizontal, tool down, in 10 s, its far lobe stretching the arm to 13 degrees of the "
