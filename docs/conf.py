@@ -86,6 +86,40 @@ def _escape_bars(app, what, name, obj, options, lines):
         lines[i] = "".join(part if part.startswith("``") else _BARS.sub(r"\\|\1\\|", part) for part in parts)
 
 
+# A default that is a robot's spec or DH table shows as its name (UR3_SPEC, kinematics.UR3), not as its repr: a
+# RobotSpec's repr is 1,500 characters. (autodoc_preserve_defaults would do it, but it cannot read the signatures
+# that the env classes build from their options table.)
+_NAMED = re.compile(r"\b(RobotSpec|DHTable)\(")
+
+
+def _name_defaults(app, what, name, obj, options, signature, return_annotation):
+    if not signature or "(" not in signature[1:]:
+        return None
+    out, i = [], 0
+    for match in _NAMED.finditer(signature):
+        if match.start() < i:
+            continue
+        depth, j = 0, match.end() - 1
+        while j < len(signature):
+            depth += {"(": 1, ")": -1}.get(signature[j], 0)
+            if depth == 0:
+                break
+            j += 1
+        body = signature[match.start():j + 1]
+        model = re.search(r"name='([^']*)'", body)
+        if not model:
+            continue
+        key = model.group(1).upper().replace(" ", "")
+        label = f"{key}_SPEC" if match.group(1) == "RobotSpec" and key == "UR3" else (
+            f"ROBOTS['{key.lower()}']" if match.group(1) == "RobotSpec" else f"kinematics.{key}")
+        out += [signature[i:match.start()], label]
+        i = j + 1
+    if not out:
+        return None
+    return "".join(out) + signature[i:], return_annotation
+
+
 def setup(app):
-    """Sphinx hook: the docstring filter above."""
+    """Sphinx hooks: the docstring filter and the signatures' named defaults above."""
     app.connect("autodoc-process-docstring", _escape_bars)
+    app.connect("autodoc-process-signature", _name_defaults)
