@@ -229,7 +229,7 @@ def plot(results: dict, path: pathlib.Path) -> None:
             row[0].plot([c["timesteps"] for c in r["curve"]], median, label=label, **style)
             row[1].plot([c["wall_s"] for c in r["curve"]], median, **style)
         for ax, xlabel in zip(row, ("training steps", "wall-clock [s]"), strict=True):
-            ax.axhline(1.0, color="grey", linewidth=0.8, linestyle="-.")  # the goal: 1 mm
+            ax.axhline(1.0, color="grey", linewidth=0.8, linestyle="-.")  # the goal: 1 mm
             ax.set(xlabel=xlabel, ylabel=_error_label(results), yscale="log", title=env_id)
             ax.grid(True, alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()

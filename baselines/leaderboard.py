@@ -50,6 +50,7 @@ from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
 from ur3_gym.evaluation.stats import subset_statistics
 from ur3_gym.realism import PRESETS
 from ur3_gym.sim import BATCHED_BACKEND, backend
+from ur3_gym.suites import NEAR_SINGULAR_DEG
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "leaderboard"
@@ -885,6 +886,10 @@ def build_parser() -> ArgumentParser:
                         help="re-score a submission.json and say whether it reproduces (exit 1 if not)")
     parser.add_argument("--submissions", type=pathlib.Path, default=None, metavar="FOLDER",
                         help="report every submission.json under FOLDER placed among the published rows (no scoring)")
+    parser.add_argument("--near-singular", action="store_true",
+                        help=f"score the controllers and the shipped models on the {NEAR_SUITE} suite (both tracks, "
+                             "kinematic backend) into near_singular.json and its RESULTS.md section; --size: its "
+                             "first K references")  # fmt: skip
     parser.add_argument("--replot", action="store_true",
                         help="only draw the plots of the stored evaluations in OUT again, from their files (with "
                              "the agents' short labels); no run is needed")  # fmt: skip
@@ -1021,6 +1026,127 @@ def write_engines(data: dict, out: pathlib.Path = OUT, results_md: pathlib.Path 
     print(f"wrote {out / 'engines.json'} and its section of {results_md}")
 
 
+NEAR_SUITE = "near-singular-test"
+NEAR_BEGIN = "<!-- BEGIN GENERATED NEAR-SINGULAR (python baselines/leaderboard.py --near-singular) -->"
+NEAR_END = "<!-- END GENERATED NEAR-SINGULAR -->"
+
+
+def near_singular(runs: list[dict], out: pathlib.Path = OUT, size: int | None = None, progress: bool = True) -> dict:
+    """The controllers and the agents of ``runs`` on the near-singular test suite, on both tracks.
+
+    Each track's controllers (``CLASSICAL_OF``) and each run's model on ``NEAR_SUITE`` with the kinematic
+    backend, the realistic track's episodes reset with its test seeds as on the test suite; evaluations under
+    ``out/near_singular/<track>/<task>/``.
+
+    Returns:
+        ``{"suite", "sim", "size", "rows": [{"track", "env_id", "policy", "kind", "spec", "n", "median",
+        "median_ci", "mean", "mean_ci", "success"}]}``, the RMS position errors in metres.
+    """
+    rows = []
+    for track in TRACKS:
+        mine = [r for r in runs if r["track"] == track]
+        for env_id in [e for e in ur3_gym.ENV_IDS if any(r["env_id"] == e for r in mine)]:
+            agents = [r for r in mine if r["env_id"] == env_id]
+            specs = list(CLASSICAL_OF[track])
+            agent_specs = [f"{r['algo']}:{model_file(r)}" for r in agents]
+            folder = out / "near_singular" / track / env_id
+            print(f"{NEAR_SUITE}: {env_id} ({track} track), {len(specs)} controllers and {len(agents)} agents",
+                  file=sys.stderr)  # fmt: skip
+            evaluate([env_id], specs + agent_specs, sims=(MAIN_SIM,), suites=(NEAR_SUITE,), suite_size=size,
+                     seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder, plots=False,
+                     progress=progress, labels=plot_labels(agents))  # fmt: skip
+            episodes = _episodes(folder)
+            entries = [(spec, "classical", spec) for spec in specs] + [
+                (spec, r["kind"], f"{short_kind(r['kind'])}, seed {r['seed']}")
+                for r, spec in zip(agents, agent_specs, strict=True)
+            ]
+            for spec, kind, label in entries:
+                eps = episodes[(env_id, MAIN_SIM, spec)]
+                stats = subset_statistics(_metrics(eps), _tags(eps))["all"]
+                rms = stats["rms_position_error_m"]
+                rows.append({"track": track, "env_id": env_id, "policy": label, "kind": kind, "spec": spec,
+                             "n": stats["n"], **{k: rms[k] for k in ("median", "median_ci", "mean", "mean_ci")},
+                             "success": stats["success_rate"]})  # fmt: skip
+    return {"suite": NEAR_SUITE, "sim": MAIN_SIM, "size": size, "rows": rows}
+
+
+def near_singular_goal(rows: list[dict]) -> str:
+    """The goal line of one (track, task): a learner with success at least the best controller's, lower mean."""
+    classical = [r for r in rows if r["kind"] == "classical"]
+    learners = [r for r in rows if r["kind"] != "classical"]
+    if not classical or not learners:
+        return "no learner scored"
+    top = max(classical, key=lambda r: (r["success"]["value"], -r["mean"]))
+    best = max(learners, key=lambda r: (r["success"]["value"], -r["mean"]))
+    met = best["success"]["value"] >= top["success"]["value"] and best["mean"] < top["mean"]
+    return (f"{'met' if met else 'missed'}: best learner {best['policy']} success {best['success']['value']:.0%}, "
+            f"mean {_mm(best['mean'] * 1e3)} mm; best controller {top['policy']} success "
+            f"{top['success']['value']:.0%}, mean {_mm(top['mean'] * 1e3)} mm"
+            + ("" if met else f" (mean ratio {best['mean'] / top['mean']:.2g}x)"))  # fmt: skip
+
+
+def render_near_singular(result: dict) -> list[str]:
+    """The near-singular section of RESULTS.md (Markdown lines) from ``near_singular``."""
+    lo, hi = NEAR_SINGULAR_DEG
+    out = [
+        f"## The near-singular test suite ({result['sim']} backend)\n",
+        f"Feasible references within the speed limits whose exact path passes {lo} to {hi} degrees from the wrist "
+        "singularity (line, circle) or the elbow singularity (figure-eight): `ur3_gym.suites`, `--suite "
+        f"{result['suite']}`. The leaderboard's controllers and shipped models (one seed of each agent kind, "
+        "selected on the validation suite, never on this one). RMS position error [mm], median and mean with "
+        "their 95 % bootstrap intervals, and success. Goal: a learner with success at least the best "
+        "controller's and a lower mean RMS. Regenerated by `python baselines/leaderboard.py --near-singular` into "
+        "`baselines/results/leaderboard/near_singular.json`.\n",
+    ]
+    for track in TRACKS:
+        for env_id in ur3_gym.ENV_IDS:
+            rows = [r for r in result["rows"] if r["track"] == track and r["env_id"] == env_id]
+            if not rows:
+                continue
+            out += [f"### {env_id}, {track} track (n = {rows[0]['n']})\n",
+                    "| policy | median RMS pos [mm] | mean RMS pos [mm] | success |", "|---|---|---|---|"]
+            for r in rows:
+                out.append(f"| {r['policy']} | {_cell(r, 'median')} | {_cell(r, 'mean')} | {rate_cell(r['success'])} |")
+            out += ["", f"- Goal {near_singular_goal(rows)}.", ""]
+    return out
+
+
+def write_near_singular(result: dict, out: pathlib.Path = OUT, results_md: pathlib.Path = HERE / "RESULTS.md") -> None:
+    """``near_singular.json`` beside ``leaderboard.json``, and its section of RESULTS.md between its markers."""
+    (out / "near_singular.json").write_text(json.dumps(result, indent=2) + "\n")
+    text = results_md.read_text() if results_md.is_file() else ""
+    block = "\n".join([NEAR_BEGIN, *render_near_singular(result), NEAR_END])
+    if NEAR_BEGIN in text and NEAR_END in text:
+        text = text[: text.index(NEAR_BEGIN)] + block + text[text.index(NEAR_END) + len(NEAR_END):]
+    else:
+        text += "\n" + block + "\n"
+    results_md.write_text(text)
+    print(f"wrote {out / 'near_singular.json'} and its section of {results_md}")
+
+
+def _submissions_command(parser, folder: pathlib.Path, board: pathlib.Path) -> int:
+    """``--submissions FOLDER``: every submission.json under it placed among the published rows."""
+    files = sorted(folder.rglob(SUBMISSION_FILE))
+    if not files:
+        parser.error(f"--submissions {folder}: no {SUBMISSION_FILE} under it")
+    for file in files:
+        submission = json.loads(file.read_text())
+        print(f"## {submission['name']} ({submission['spec']}; {file})\n")
+        print("\n".join(placement(submission, board)))
+    return 0
+
+
+def _near_singular_command(args, out: pathlib.Path, models: pathlib.Path) -> int:
+    """``--near-singular``: the shipped models of the stored leaderboard and the controllers on ``NEAR_SUITE``."""
+    stored = out / "leaderboard.json"
+    if not stored.is_file():
+        raise SystemExit(f"error: --near-singular scores the models of a stored leaderboard; {stored} is missing")
+    runs = shipped_runs(json.loads(stored.read_text()), models, args.track, args.env)
+    result = near_singular(runs, out, args.size)
+    write_near_singular(result, out, HERE / "RESULTS.md" if out == OUT else out / "RESULTS.md")
+    return 0
+
+
 def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models") -> None:
     """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
     parser = build_parser()
@@ -1028,14 +1154,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     if args.submit is not None or args.check is not None:
         return _submission_command(parser, args, out)
     if args.submissions is not None:
-        files = sorted(args.submissions.rglob(SUBMISSION_FILE))
-        if not files:
-            parser.error(f"--submissions {args.submissions}: no {SUBMISSION_FILE} under it")
-        for file in files:
-            submission = json.loads(file.read_text())
-            print(f"## {submission['name']} ({submission['spec']}; {file})\n")
-            print("\n".join(placement(submission, out)))
-        return 0
+        return _submissions_command(parser, args.submissions, out)
     if args.replot:
         for path in replot(out):
             print(f"wrote {path}")
@@ -1046,6 +1165,8 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     # inflate the step times the leaderboard reports when anything else runs).
     torch.set_num_threads(1)
     sweeps = [pathlib.Path(p) for p in args.sweep]
+    if args.near_singular:
+        return _near_singular_command(args, out, models)
     runs = [r for r in finished_runs(*sweeps) if args.env is None or r["env_id"] in args.env]
     runs = [r for r in runs if r["track"] in args.track]
     stored = out / "leaderboard.json"

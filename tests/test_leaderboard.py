@@ -388,7 +388,7 @@ def _track_row(policy, kind, median, ci=None, mean=None, success=1.0, **extra):
             "mean_step_time_s": 1e-4, "track": "realistic", "sim": "kinematic", "env_id": ENV, **extra}  # fmt: skip
 
 
-def test_issue_goals_by_hand():
+def test_goals_by_hand():
     lb = _module()
     dls = "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05"
     classical = [_track_row(dls, "classical", 1e-3, [0.9e-3, 1.1e-3], mean=2e-3),
@@ -428,3 +428,32 @@ def test_time_to_accuracy_reads_the_runs():
     line = lb.time_to_accuracy(runs)
     assert ": met: r1 (precision) in 1.5 min; 2 of 2 line runs" in line
     assert ": not met: no line run" in lb.time_to_accuracy([{**r, "wall_s_to_1mm": None} for r in runs])
+
+
+def test_the_near_singular_suite_scores_the_shipped_models_beside_the_controllers(tmp_path):
+    lb = _module()
+    stored = json.loads((ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_text())
+    runs = lb.shipped_runs(stored, ROOT / "baselines" / "models", ["ideal"], ["UR3LineTracking-v0"])
+    assert runs, "the ideal line's shipped models"
+    result = lb.near_singular(runs, tmp_path, size=2, progress=False)
+    rows = result["rows"]
+    assert {r["kind"] for r in rows} >= {"classical"} and len(rows) == len(lb.CLASSICAL_OF["ideal"]) + len(runs)
+    assert all(r["n"] == 2 and r["track"] == "ideal" for r in rows)
+    # The analytic IK follows a feasible path exactly on the ideal arm, singularity or not.
+    ik = next(r for r in rows if r["spec"] == "analytic-ik")
+    assert ik["median"] < 1e-6 and ik["success"]["value"] == 1.0
+    lb.write_near_singular(result, tmp_path, tmp_path / "RESULTS.md")
+    text = (tmp_path / "RESULTS.md").read_text()
+    assert text.count(lb.NEAR_BEGIN) == 1 and "UR3LineTracking-v0, ideal track (n = 2)" in text and "- Goal " in text
+    lb.write_near_singular(result, tmp_path, tmp_path / "RESULTS.md")  # rewrites its section in place
+    assert (tmp_path / "RESULTS.md").read_text() == text
+
+
+def test_near_singular_goal_by_hand():
+    lb = _module()
+    row = lambda policy, kind, success, mean: {"policy": policy, "kind": kind, "mean": mean,  # noqa: E731
+                                               "success": {"value": success}}  # fmt: skip
+    controllers = [row("a", "classical", 0.6, 2e-3), row("b", "classical", 0.6, 1e-3)]
+    assert lb.near_singular_goal([*controllers, row("x", "learned", 0.6, 0.9e-3)]).startswith("met")
+    missed = lb.near_singular_goal([*controllers, row("x", "learned", 0.4, 0.5e-3)])
+    assert missed.startswith("missed") and "best controller b success 60%" in missed and "0.5x" in missed

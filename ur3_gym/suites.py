@@ -218,6 +218,10 @@ def difficulty_tags(T: np.ndarray, robot: RobotSpec, dt: float) -> list[Referenc
     hard_sin = math.sin(math.radians(HARD_SINGULARITY_DEG))
     for j in range(len(T)):
         v = valid[j]
+        if not v.any():  # not even the first instant has a solution: nothing to measure
+            nan = float("nan")
+            out.append(ReferenceTags(nan, nan, nan, nan, feasible=False, hard=True))
+            continue
         wrist = float(np.abs(np.sin(q[j, v, 4])).min())
         elbow = float(np.abs(np.sin(q[j, v, 2])).min())
         ratio = float(speed[j, step_valid[j]].max()) if step_valid[j].any() else 0.0
