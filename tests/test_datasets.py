@@ -93,6 +93,12 @@ def test_realistic_random_dataset_replays_with_its_seeds_and_names_its_realism()
     np.testing.assert_array_equal(stacked[0, :39], obs[0])  # an episode's start repeats its first observation
     np.testing.assert_array_equal(stacked[5, :39], obs[3])
     np.testing.assert_array_equal(stacked[150, :39], obs[150])  # the second episode starts afresh
+    remembered, _ = transitions(loaded, frame_stack=1, command_history=2)
+    assert remembered.shape == (300, 39 + 12)
+    np.testing.assert_array_equal(remembered[:, :39], obs)
+    np.testing.assert_array_equal(remembered[[0, 150], 39:], 0.0)  # no command before an episode's first step
+    np.testing.assert_array_equal(remembered[151, 39:], np.concatenate([np.zeros(6), actions[150]]))
+    np.testing.assert_array_equal(remembered[10, 39:], np.concatenate([actions[8], actions[9]]))  # oldest first
 
 
 def test_fixed_shape_info_drops_the_variable_contact_list_and_keeps_the_count():

@@ -17,7 +17,7 @@ from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, 
 from ur3_gym.imitation.teachers import ControllerExpert, PrivilegedTeacher, jacobian_tables, make_expert
 from ur3_gym.policies.algorithms import saved_algorithm
 from ur3_gym.policies.specs import make_policy, parse_policy_spec
-from ur3_gym.policies.students import BC, DAgger, FrameStack, StudentPolicy, make_student, normalisation
+from ur3_gym.policies.students import BC, DAgger, History, StudentPolicy, make_student, normalisation
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3CircleTracking-v0"
@@ -161,16 +161,56 @@ def test_frame_stack_student_loads_as_a_policy_that_keeps_its_history(tmp_path):
     obs1, *_ = env.step(a0)
     a1, _ = policy.predict(obs1, episode_start=np.array([False]))
     np.testing.assert_array_equal(a1, model.predict(np.concatenate([obs0, obs0, obs1]), deterministic=True)[0])
-    stack = FrameStack(2)
+    stack = History(2)
     first = stack.push(np.stack([obs0, obs1]))  # row 0 at phase 0 starts afresh by itself
     np.testing.assert_array_equal(first, np.stack([np.tile(obs0, 2), np.tile(obs1, 2)]))
+
+
+def test_a_student_with_command_history_remembers_the_actions_it_took(tmp_path):
+    model = make_student("dagger", frame_stack=2, seed=0, command_history=2)
+    assert model.observation_space.shape == (2 * 39 + 2 * 6,) and model.frame_stack == 2
+    assert model.command_history == 2
+    path = tmp_path / "s.zip"
+    model.save(path)
+    env = gym.make(ENV, sim="kinematic")
+    policy = make_policy(parse_policy_spec(f"dagger:{path}"), env)
+    assert isinstance(policy, StudentPolicy) and policy.model.command_history == 2  # saved with the model
+    obs0, _ = env.reset(seed=0)
+    a0, _ = policy.predict(obs0, episode_start=np.array([True]))
+    no_command = np.zeros(12, np.float32)
+    np.testing.assert_array_equal(a0, model.predict(np.concatenate([obs0, obs0, no_command]), deterministic=True)[0])
+    obs1, *_ = env.step(a0)
+    a1, _ = policy.predict(obs1, episode_start=np.array([False]))
+    first = np.concatenate([np.zeros(6, np.float32), np.clip(a0, -1, 1)])  # oldest first, newest last
+    np.testing.assert_array_equal(a1, model.predict(np.concatenate([obs0, obs1, first]), deterministic=True)[0])
+    obs2, *_ = env.step(a1)
+    a2, _ = policy.predict(obs2, episode_start=np.array([False]))
+    both = np.concatenate([np.clip(a0, -1, 1), np.clip(a1, -1, 1)])
+    np.testing.assert_array_equal(a2, model.predict(np.concatenate([obs1, obs2, both]), deterministic=True)[0])
+    # A new episode forgets the commands of the last one.
+    obs, _ = env.reset(seed=1)
+    again, _ = policy.predict(obs, episode_start=np.array([True]))
+    np.testing.assert_array_equal(again, model.predict(np.concatenate([obs, obs, no_command]), deterministic=True)[0])
+    with pytest.raises(ValueError, match="command_history: expected an integer >= 0, got -1"):
+        make_student("dagger", command_history=-1)
+
+
+def test_the_label_collector_gives_the_student_the_actions_the_envs_executed():
+    venv = gym.make_vec(ENV, num_envs=3, vectorization_mode="vector_entry_point", autoreset_mode="SameStep",
+                        sim="kinematic")  # fmt: skip
+    collector = LabelCollector(venv, make_expert("clik-adaptive-dls", venv), frame_stack=1, command_history=1)
+    X, Y, _ = collector.collect(4)  # the expert acts everywhere, with the default noise-free labels
+    X, Y = X.reshape(4, 3, -1), Y.reshape(4, 3, 6)
+    np.testing.assert_array_equal(X[0, :, -6:], 0.0)  # nothing executed before an episode's first step
+    np.testing.assert_array_equal(X[1:, :, -6:], np.clip(Y[:-1], -1, 1))  # the step before's executed action
+    venv.close()
 
 
 def test_train_py_dagger_run_folder_and_evaluate(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "train.py", "--algo", "dagger", "--env", ENV, "--sim", "kinematic", "--expert",
            "clik-adaptive-dls", "--n-envs", "8", "--rounds", "2", "--fit-steps", "30", "--batch-size", "64",
-           "--validation-size", "4", "--frame-stack", "2", "--out", str(out)]  # fmt: skip
+           "--validation-size", "4", "--frame-stack", "2", "--command-history", "2", "--out", str(out)]  # fmt: skip
     run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     assert run.returncode == 0, run.stderr
     for name in ("config.yaml", "command.txt", "status.json", "rounds.csv", "eval/curve.csv", "best_model.zip",

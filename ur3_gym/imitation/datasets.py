@@ -187,22 +187,27 @@ def dataset_record(dataset) -> dict:
     return record
 
 
-def transitions(dataset, frame_stack: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Every step's observation (stacked with its episode's previous ones) and action, for behaviour cloning.
+def transitions(dataset, frame_stack: int = 1, command_history: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Every step's observation (with its episode's previous ones and actions) and action, for behaviour cloning.
 
     Args:
         dataset: A ``minari.MinariDataset``.
-        frame_stack: Observations per sample (``imitation.FrameStack``: the first repeated at an episode's start).
+        frame_stack: Observations per sample (``policies.students.History``: the first repeated at an episode's
+            start).
+        command_history: The episode's previous actions per sample (zeros before its first).
 
     Returns:
-        ``(obs (n, frame_stack * 39) float32, actions (n, 6) float32)``, n the dataset's steps.
+        ``(obs (n, frame_stack * 39 + command_history * 6) float32, actions (n, 6) float32)``, n the dataset's steps.
     """
-    from ur3_gym.imitation.learners import FrameStack  # torch and SB3: only for the students' inputs
+    from ur3_gym.policies.students import History  # torch and SB3: only for the students' inputs
 
     xs, ys = [], []
     for episode in dataset.iterate_episodes():
-        stack = FrameStack(frame_stack)
+        history = History(frame_stack, command_history)
         obs = np.asarray(episode.observations, dtype=np.float32)[:-1]  # the last has no action
-        xs += [stack.push(o[None], np.array([k == 0]))[0] for k, o in enumerate(obs)]
-        ys.append(np.asarray(episode.actions, dtype=np.float32))
+        actions = np.asarray(episode.actions, dtype=np.float32)
+        for k, o in enumerate(obs):
+            xs.append(history.push(o[None], np.array([k == 0]))[0])
+            history.record(actions[k : k + 1])
+        ys.append(actions)
     return np.asarray(xs, dtype=np.float32), np.concatenate(ys)

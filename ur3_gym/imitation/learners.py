@@ -16,7 +16,7 @@ import torch
 
 from ur3_gym.env.observation import obs_slice
 from ur3_gym.imitation.teachers import Expert
-from ur3_gym.policies.students import FrameStack, Student
+from ur3_gym.policies.students import History, Student
 
 _E = obs_slice("position_error")
 _EO = obs_slice("orientation_error")
@@ -136,14 +136,15 @@ class LabelCollector:
         expert: The labeller (``ur3_gym.imitation.teachers``); a privileged one reads ``venv.unwrapped.privileged()``.
         frame_stack: Observations per student input.
         seed: Seed of the envs (env i: ``seed + i``) and of the expert/student mixing.
+        command_history: Past executed actions per student input (``History``).
     """
 
-    def __init__(self, venv, expert: Expert, frame_stack: int = 1, seed: int = 0) -> None:
+    def __init__(self, venv, expert: Expert, frame_stack: int = 1, seed: int = 0, command_history: int = 0) -> None:
         if getattr(venv.unwrapped, "autoreset_mode", None) != gym.vector.AutoresetMode.SAME_STEP:
             raise ValueError("LabelCollector: expected a native vector env with autoreset_mode='SameStep'")
         self.venv = venv
         self.expert = expert
-        self.stack = FrameStack(frame_stack)
+        self.history = History(frame_stack, command_history)
         self.rng = np.random.default_rng(seed)
         self.obs, _ = venv.reset(seed=seed)
         self.start = np.ones(venv.num_envs, dtype=bool)
@@ -166,9 +167,9 @@ class LabelCollector:
                 far off the path (the gating of HG-DAgger, Kelly et al. 2019); None for none.
 
         Returns:
-            ``(obs (steps * N, k * 39) float32, labels (steps * N, 6) float32, stats)``; ``stats`` holds
-            ``expert_fraction`` (the share of the actions that were the expert's), ``episodes_ended`` and
-            ``mean_position_error_m`` (over the steps: the quality of the visited states).
+            ``(obs (steps * N, k * 39 + m * 6) float32 (``History``), labels (steps * N, 6) float32, stats)``;
+            ``stats`` holds ``expert_fraction`` (the share of the actions that were the expert's),
+            ``episodes_ended`` and ``mean_position_error_m`` (over the steps: the quality of the visited states).
         """
         if beta < 1.0 and student is None:
             raise ValueError("collect: beta < 1 needs a student")
@@ -176,7 +177,7 @@ class LabelCollector:
         xs, ys, taken, err, ended = [], [], 0, 0.0, 0
         for _ in range(int(steps)):
             truth = venv.unwrapped.privileged() if self.expert.privileged else None
-            stacked = self.stack.push(self.obs, self.start)
+            stacked = self.history.push(self.obs, self.start)
             label = self.expert.act(self.obs, self.start, truth)
             action = label
             mine = np.ones(n, dtype=bool)
@@ -197,6 +198,7 @@ class LabelCollector:
             ys.append(label)
             self.obs, _, terminated, truncated, info = venv.step(action)
             self.expert.executed(action)
+            self.history.record(action)
             self.start = terminated | truncated
             pe = np.asarray(info["position_error"], dtype=float)
             if self.start.any():  # SameStep: info of an ended row is the new episode's; the step's is final_info

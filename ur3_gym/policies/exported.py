@@ -70,6 +70,7 @@ def _metadata(model, path: pathlib.Path) -> dict:
         "policy_io": getattr(model, IO_ATTRIBUTE, None),
         "residual": getattr(model, RESIDUAL_ATTRIBUTE, None),
         "frame_stack": int(model.frame_stack) if student is not None else None,
+        "command_history": int(student.get("command_history", 0)) if student is not None else None,
     }
 
 
@@ -134,6 +135,7 @@ class Network:
         metadata: Its ``ur3_gym`` metadata (``export_model``), or {} for a file exported elsewhere.
         observation_space: A Box of the network's input size (for the shape checks).
         frame_stack: A student's frame stack (``policies.students.student_policy`` reads it), else 1.
+        command_history: A student's past actions (read likewise), else 0.
     """
 
     def __init__(self, path: pathlib.Path, run, input_size: int, metadata: dict) -> None:
@@ -142,6 +144,7 @@ class Network:
         self.path, self._run, self.metadata = path, run, metadata
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (input_size,), np.float32)
         self.frame_stack = int(metadata.get("frame_stack") or 1)
+        self.command_history = int(metadata.get("command_history") or 0)
         # The batched evaluation sets this (``batched.row_exact``): a batch is then run one row at a time, the
         # single observation's arithmetic, so that its records are the per-episode path's.
         self.one_row_at_a_time = False

@@ -302,14 +302,15 @@ def make_policy(spec: PolicySpec, env: gym.Env):
     else:
         model = algorithm_class(spec.name).load(spec.path, device="cpu")
         saved = {key: getattr(model, key, None) for key in (IMITATION_KEY, IO_ATTRIBUTE, RESIDUAL_ATTRIBUTE)}
-    if saved[IMITATION_KEY] is not None:  # a student: it may read a stack of observations
-        from ur3_gym.policies.students import student_policy
+    if saved[IMITATION_KEY] is not None:  # a student: it may read a stack of observations and past actions
+        from ur3_gym.policies.students import command_history_of, student_policy
 
-        stacked = (model.frame_stack * env.observation_space.shape[0],)
+        commands = command_history_of(model)
+        stacked = (model.frame_stack * env.observation_space.shape[0] + 6 * commands,)
         if model.observation_space.shape != stacked:
             raise ValueError(
                 f"policy {spec.text!r}: student observes shape {model.observation_space.shape}, the environment "
-                f"gives {env.observation_space.shape} (x {model.frame_stack} frames: {stacked})"
+                f"gives {env.observation_space.shape} (x {model.frame_stack} frames + {commands} commands: {stacked})"
             )
         return student_policy(model)
     io = _policy_io(spec, saved[IO_ATTRIBUTE], model.observation_space.shape)

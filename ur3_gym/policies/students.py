@@ -19,18 +19,21 @@ __all__ = [
     "ACTIVATIONS",
     "BC",
     "DAgger",
-    "FrameStack",
     "IMITATION_ATTRIBUTE",
+    "History",
     "Student",
     "StudentFeatures",
     "StudentPolicy",
+    "command_history_of",
+    "input_scale",
     "make_student",
     "normalisation",
     "student_policy",
 ]
 
 # The model attribute (saved in the zip's data) that marks a student and records how it was trained: its
-# algorithm, expert, frame stack. ``ur3_gym.policies.algorithms.saved_algorithm`` reads it without loading the model.
+# algorithm, expert, frame stack, command history. ``ur3_gym.policies.algorithms.saved_algorithm`` reads it
+# without loading the model.
 IMITATION_ATTRIBUTE = IMITATION_KEY
 ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "silu": torch.nn.SiLU, "gelu": torch.nn.GELU}
 _Q = obs_slice("q")
@@ -46,20 +49,24 @@ class StudentFeatures(BaseFeaturesExtractor):
     more precisely than the same function of the angles.
 
     Args:
-        observation_space: The student's observation space: (frame_stack * 39,).
+        observation_space: The student's observation space: (frame_stack * 39 + commands * 6,).
         mean: Per-entry offsets (``normalisation``); default 0.
-        scale: Per-entry scales; default the observation's training scale, tiled over the frames.
+        scale: Per-entry scales; default the observation's training scale, tiled over the frames (1 for the
+            commands, already in [-1, 1]).
         trig: Append ``sin q, cos q`` of each frame (12 features a frame).
+        commands: Past actions at the end of the input (``History``).
     """
 
-    def __init__(self, observation_space: gym.spaces.Box, mean=None, scale=None, trig: bool = True) -> None:
+    def __init__(self, observation_space: gym.spaces.Box, mean=None, scale=None, trig: bool = True,
+                 commands: int = 0) -> None:  # fmt: skip
         size = int(np.prod(observation_space.shape))
-        if size % OBS_SIZE:
-            raise ValueError(f"StudentFeatures: expected k * {OBS_SIZE} entries (k frames), got {size}")
-        frames = size // OBS_SIZE
+        if commands < 0 or (size - 6 * commands) % OBS_SIZE or size - 6 * commands < OBS_SIZE:
+            raise ValueError(f"StudentFeatures: expected k * {OBS_SIZE} + {commands} * 6 entries (k >= 1 frames, "
+                             f"{commands} commands), got {size}")  # fmt: skip
+        frames = (size - 6 * commands) // OBS_SIZE
         super().__init__(observation_space, features_dim=size + (12 * frames if trig else 0))
         mean = np.zeros(size) if mean is None else np.asarray(mean, dtype=np.float64)
-        scale = np.tile(training_scale(), frames) if scale is None else np.asarray(scale, dtype=np.float64)
+        scale = input_scale(frames, commands) if scale is None else np.asarray(scale, dtype=np.float64)
         if mean.shape != (size,) or scale.shape != (size,) or not (scale > 0).all():
             raise ValueError(f"StudentFeatures: expected mean and positive scale of {size} entries")
         self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
@@ -76,22 +83,28 @@ class StudentFeatures(BaseFeaturesExtractor):
         return torch.cat([x, torch.sin(q), torch.cos(q)], dim=1)
 
 
-def normalisation(obs: np.ndarray, floor: float = 0.1) -> tuple[list[float], list[float]]:
+def input_scale(frames: int, commands: int = 0) -> np.ndarray:
+    """The training scale of a student's input: each frame's fields (``training_scale``), then 1 per command."""
+    return np.concatenate([np.tile(training_scale().astype(np.float64), frames), np.ones(6 * commands)])
+
+
+def normalisation(obs: np.ndarray, floor: float = 0.1, commands: int = 0) -> tuple[list[float], list[float]]:
     """Per-entry mean and scale of (stacked) observations: the deviation, floored at ``floor`` x the field's scale.
 
     The scale is the standard deviation of the entry over ``obs``, but at least ``floor`` times the training
     scale of its field (``ur3_gym.env.observation.training_scale``).
 
     Args:
-        obs: (n, k * 39) observations.
+        obs: (n, k * 39 + commands * 6) inputs (``History``).
         floor: Fraction of the training scale below which a deviation is not taken (constant entries, the
             micrometre errors of an expert).
+        commands: Past actions at the end of each input.
 
     Returns:
         ``(mean, scale)`` as lists (JSON-able: they go into the model's saved ``policy_kwargs``).
     """
     obs = np.asarray(obs, dtype=np.float64)
-    base = np.tile(training_scale().astype(np.float64), obs.shape[1] // OBS_SIZE)
+    base = input_scale((obs.shape[1] - 6 * commands) // OBS_SIZE, commands)
     return obs.mean(axis=0).tolist(), np.maximum(obs.std(axis=0), floor * base).tolist()
 
 
@@ -143,7 +156,12 @@ class Student(BaseAlgorithm):
     @property
     def frame_stack(self) -> int:
         """Observations the student reads at once (1: the current one)."""
-        return int(np.prod(self.observation_space.shape)) // OBS_SIZE
+        return (int(np.prod(self.observation_space.shape)) - 6 * command_history_of(self)) // OBS_SIZE
+
+    @property
+    def command_history(self) -> int:
+        """Past actions the student reads beside its observations (0: none)."""
+        return command_history_of(self)
 
 
 class BC(Student):
@@ -158,7 +176,8 @@ _CLASSES = {"bc": BC, "dagger": DAgger}
 
 
 def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activation: str = "silu",
-                 mean=None, scale=None, learning_rate: float = 1e-3, seed: int = 0) -> Student:  # fmt: skip
+                 mean=None, scale=None, learning_rate: float = 1e-3, seed: int = 0,
+                 command_history: int = 0) -> Student:  # fmt: skip
     """A fresh student for the tracking envs' action space.
 
     Args:
@@ -170,9 +189,11 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
         scale: Its scales; default the training scale.
         learning_rate: Adam's initial learning rate.
         seed: Seed of the initialisation.
+        command_history: Past actions it reads beside the observations (>= 0; ``History``).
 
     Returns:
-        The student (its ``IMITATION_ATTRIBUTE`` holds the algorithm and frame stack; callers add the expert).
+        The student (its ``IMITATION_ATTRIBUTE`` holds the algorithm, frame stack and command history; callers
+        add the expert).
     """
     if algo not in _CLASSES:
         raise ValueError(f"algo {algo!r}: expected one of {list(_CLASSES)}")
@@ -180,59 +201,84 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
         raise ValueError(f"activation {activation!r}: expected one of {list(ACTIVATIONS)}")
     if int(frame_stack) != frame_stack or frame_stack < 1:
         raise ValueError(f"frame_stack: expected an integer >= 1, got {frame_stack}")
-    size = OBS_SIZE * int(frame_stack)
+    if int(command_history) != command_history or command_history < 0:
+        raise ValueError(f"command_history: expected an integer >= 0, got {command_history}")
+    size = OBS_SIZE * int(frame_stack) + 6 * int(command_history)
     obs_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
     act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
     kwargs = {
         "net_arch": {"pi": [int(w) for w in net_arch], "vf": []},
         "activation_fn": ACTIVATIONS[activation],
         "features_extractor_class": StudentFeatures,
-        "features_extractor_kwargs": {"mean": mean, "scale": scale},
+        "features_extractor_kwargs": {"mean": mean, "scale": scale, "commands": int(command_history)},
     }
     model = _CLASSES[algo]("MlpPolicy", learning_rate=learning_rate, policy_kwargs=kwargs, observation_space=obs_space,
                            action_space=act_space, seed=seed)  # fmt: skip
-    setattr(model, IMITATION_ATTRIBUTE, {"algo": algo, "frame_stack": int(frame_stack)})
+    setattr(model, IMITATION_ATTRIBUTE, {"algo": algo, "frame_stack": int(frame_stack),
+                                         "command_history": int(command_history)})  # fmt: skip
     return model
 
 
 # ---------------------------------------------------------------------------------------------- frame stack
 
 
-class FrameStack:
-    """The last k observations of each batch row, newest last: (n, k * 39); a new episode repeats its first.
+class History:
+    """Each batch row's memory: its last ``frames`` observations and its last ``commands`` actions, newest last.
+
+    The input of a student with memory: (n, frames * 39 + commands * 6), the observations first. A row that
+    starts an episode forgets its past: its first observation repeated, no command (zeros). ``record`` the
+    actions the envs executed after each step, so that the next ``push`` holds them.
 
     Args:
-        k: Frames (>= 1).
+        frames: Observations (>= 1).
+        commands: Past actions (>= 0).
     """
 
-    def __init__(self, k: int) -> None:
-        self.k = int(k)
+    def __init__(self, frames: int, commands: int = 0) -> None:
+        self.frames, self.commands = int(frames), int(commands)
         self._frames: np.ndarray | None = None
+        self._commands: np.ndarray | None = None
+
+    @property
+    def size(self) -> int:
+        """Entries of one row of ``push``'s output."""
+        return self.frames * OBS_SIZE + self.commands * 6
 
     def push(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
-        """Add the batch's observations (n, 39); the stacked observations (n, k * 39) float32.
+        """Add the batch's observations (n, 39); the rows' memories (n, ``size``) float32.
 
         Rows that start an episode (``episode_start``, or an observation at phase 0) forget their past.
         """
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, OBS_SIZE)
-        if self.k == 1:
+        if self.frames == 1 and self.commands == 0:
             return obs
         n = len(obs)
         start = episode_starts(obs, episode_start)
         if self._frames is None or len(self._frames) != n:
-            self._frames = np.repeat(obs[:, None], self.k, axis=1)
+            self._frames = np.repeat(obs[:, None], self.frames, axis=1)
+            self._commands = np.zeros((n, self.commands, 6), dtype=np.float32)
         else:
             self._frames = np.roll(self._frames, -1, axis=1)
             self._frames[:, -1] = obs
             self._frames[start] = obs[start, None]
-        return self._frames.reshape(n, -1).copy()
+            self._commands[start] = 0.0
+        return np.concatenate([self._frames.reshape(n, -1), self._commands.reshape(n, -1)], axis=1)
+
+    def record(self, actions: np.ndarray) -> None:
+        """The actions (n, 6) the envs executed this step (clipped to [-1, 1]): the newest command of each row."""
+        if self.commands == 0 or self._commands is None:
+            return
+        actions = np.clip(np.asarray(actions, dtype=np.float32).reshape(len(self._commands), 6), -1.0, 1.0)
+        self._commands = np.roll(self._commands, -1, axis=1)
+        self._commands[:, -1] = actions
 
 
 class StudentPolicy:
-    """A frame-stacked student as a policy of the env's own observation (SB3's ``predict``).
+    """A student with memory as a policy of the env's own observation (SB3's ``predict``).
 
-    It keeps each batch row's last observations (``FrameStack``): call it once per control step, with
-    ``episode_start`` where an episode begins (the phase-0 observation of a reset counts as one too).
+    It keeps each batch row's last observations and actions (``History``): call it once per control step,
+    with ``episode_start`` where an episode begins (the phase-0 observation of a reset counts as one too); the
+    actions it returns are the commands it remembers (the env executes them, clipped).
 
     Args:
         model: The student.
@@ -240,19 +286,29 @@ class StudentPolicy:
 
     def __init__(self, model: Student) -> None:
         self.model = model
-        self.stack = FrameStack(model.frame_stack)
+        self.history = History(model.frame_stack, command_history_of(model))
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The action(s) (6,) or (n, 6) of an observation (39,) or a batch (n, 39)."""
         obs = np.asarray(observation, dtype=np.float32)
-        stacked = self.stack.push(obs, episode_start)
-        action, _ = self.model.predict(stacked, deterministic=True)
+        memory = self.history.push(obs, episode_start)
+        action, _ = self.model.predict(memory, deterministic=True)
+        self.history.record(action)
         return (action[0] if obs.ndim == 1 else action), state
 
     def __repr__(self) -> str:
-        return f"StudentPolicy({type(self.model).__name__}, frame_stack={self.model.frame_stack})"
+        return (f"StudentPolicy({type(self.model).__name__}, frame_stack={self.model.frame_stack}, "
+                f"command_history={self.history.commands})")  # fmt: skip
+
+
+def command_history_of(model) -> int:
+    """The past actions a student (or an exported student's network) reads: 0 unless it was trained with them."""
+    saved = getattr(model, "metadata", None)
+    if isinstance(saved, dict) and "command_history" in saved:  # an exported network
+        return int(saved.get("command_history") or 0)
+    return int((getattr(model, IMITATION_ATTRIBUTE, None) or {}).get("command_history", 0))
 
 
 def student_policy(model: Student):
-    """The policy that acts for a student in an env: the model itself, or a ``StudentPolicy`` with frames."""
-    return model if model.frame_stack == 1 else StudentPolicy(model)
+    """The policy that acts for a student in an env: the model itself, or a ``StudentPolicy`` with memory."""
+    return model if model.frame_stack == 1 and command_history_of(model) == 0 else StudentPolicy(model)

@@ -45,7 +45,8 @@ FLAG_FAMILIES: dict[str, frozenset[str]] = {
     "expert": _STUDENTS, "dataset": frozenset({"bc"}), "rounds": _STUDENTS, "steps_per_round": _STUDENTS,
     "beta_decay": frozenset({"dagger"}), "action_noise": _STUDENTS, "takeover": _STUDENTS, "fit_steps": _STUDENTS,
     "batch_size": _STUDENTS, "learning_rate": _STUDENTS, "huber": _STUDENTS, "final_learning_rate": _STUDENTS,
-    "net_arch": _STUDENTS, "activation": _STUDENTS, "frame_stack": _STUDENTS, "validation_size": _STUDENTS,
+    "net_arch": _STUDENTS, "activation": _STUDENTS, "frame_stack": _STUDENTS, "command_history": _STUDENTS,
+    "validation_size": _STUDENTS,
 }  # fmt: skip
 
 
@@ -146,6 +147,9 @@ def add_imitation_arguments(parser) -> None:
                    help="hidden widths (default 256 256)")
     g.add_argument("--activation", default=d.activation, choices=list(ACTIVATIONS), help=f"default {d.activation}")
     g.add_argument("--frame-stack", type=int, default=d.frame_stack, help="observations the student reads (default 1)")
+    g.add_argument("--command-history", type=int, default=d.command_history, metavar="M",
+                   help="the student's last M executed actions beside its observations: its memory of the commands "
+                   "in flight (default 0)")  # fmt: skip
     g.add_argument("--validation-size", type=int, default=d.validation_size, help="validation references (100)")
 
 

@@ -49,6 +49,8 @@ class ImitationSettings:
         net_arch: Hidden widths of the policy's MLP.
         activation: Its activation (``ur3_gym.imitation.learners.ACTIVATIONS``).
         frame_stack: Observations the student reads at once.
+        command_history: Past executed actions the student reads beside them (its memory of the commands still
+            in flight: ``ur3_gym.policies.students.History``).
         validation_size: Validation references of the model selection.
     """
 
@@ -66,6 +68,7 @@ class ImitationSettings:
     net_arch: tuple[int, ...] = (256, 256)
     activation: str = "silu"
     frame_stack: int = 1
+    command_history: int = 0
     validation_size: int = 100
 
     def check(self) -> None:
@@ -73,6 +76,8 @@ class ImitationSettings:
         for name in ("n_envs", "rounds", "fit_steps", "batch_size", "frame_stack", "validation_size"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(self, name)}")
+        if int(self.command_history) != self.command_history or self.command_history < 0:
+            raise ValueError(f"--command-history: expected an integer >= 0, got {self.command_history}")
         if self.steps_per_round is not None and self.steps_per_round < 1:
             raise ValueError(f"--steps-per-round: expected an integer >= 1, got {self.steps_per_round}")
         if not 0.0 <= self.beta_decay <= 1.0:
@@ -266,8 +271,8 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
 
             from ur3_gym.imitation.datasets import transitions
 
-            X, Y = transitions(minari.load_dataset(dataset), s.frame_stack)
-            mean, scale = normalisation(X)
+            X, Y = transitions(minari.load_dataset(dataset), s.frame_stack, s.command_history)
+            mean, scale = normalisation(X, commands=s.command_history)
             model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"dataset": dataset})
             rounds = _Rounds(model, run_dir, selection, started)
             _log(f"bc on {dataset}: {len(X):,} labels")
@@ -279,9 +284,10 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             owned.append(venv)
             steps = s.steps_per_round or int(venv.unwrapped.episode_steps.max())
             # The scaling from a first look at the expert's own episodes; round 0 then collects them afresh.
-            X0, _, _ = LabelCollector(venv, make_expert(expert, venv), s.frame_stack, seed * s.n_envs).collect(steps)
-            collector = LabelCollector(venv, make_expert(expert, venv), s.frame_stack, seed=seed * s.n_envs)
-            mean, scale = normalisation(X0)
+            memory = {"frame_stack": s.frame_stack, "command_history": s.command_history}
+            X0, _, _ = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory).collect(steps)
+            collector = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory)
+            mean, scale = normalisation(X0, commands=s.command_history)
             model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"expert": expert})
             config = DAggerConfig(s.rounds, steps, s.beta_decay, s.action_noise, s.takeover, fit_config)
             _log(f"{algo} of {expert} on {env_id}: {s.rounds} rounds of {steps} steps x {s.n_envs} envs, "
@@ -294,7 +300,8 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
 
 
 def _student(algo, s: ImitationSettings, mean, scale, seed, run_dir, source: dict):
-    model = make_student(algo, s.frame_stack, s.net_arch, s.activation, mean, scale, s.learning_rate, seed)
+    model = make_student(algo, s.frame_stack, s.net_arch, s.activation, mean, scale, s.learning_rate, seed,
+                         command_history=s.command_history)  # fmt: skip
     getattr(model, IMITATION_ATTRIBUTE).update(source)
     model.set_logger(configure(str(run_dir / "tb"), ["csv"]))
     model.num_timesteps = 0
