@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
-# test-suite scoring. Usage: bash baselines/imitation_runs.sh [ideal-dagger|realistic-dagger|ideal-bc|realistic-bc|score]...
-# (default: all, in that order). The ideal DAgger runs use train.py's default imitation settings
+# test-suite scoring. Usage: bash baselines/imitation_runs.sh [PART]..., PART one of ideal-dagger, realistic-dagger,
+# ideal-bc, realistic-bc, realistic-dagger-memory, score (default: all but realistic-dagger-memory, the students with
+# memory of the memory ablation, in that order). The ideal DAgger runs use train.py's default imitation settings
 # (ur3_gym.training.students: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
 # runs 6 rounds of 4000 (SHORT below) and BC 3 rounds of the expert's episodes, 4000 steps each (BC_SHORT).
 set -euo pipefail
@@ -11,6 +12,9 @@ ENVS=(UR3LineTracking-v0 UR3CircleTracking-v0 UR3FigureEightTracking-v0)
 SEEDS=(0 1 2)
 SHORT=(--rounds 6 --fit-steps 4000)
 BC_SHORT=(--rounds 3 --fit-steps 4000)
+# The memory ablation's students: the last 2 observations and the last 2 executed commands (RESULTS.md, "Memory").
+MEMORY=(--frame-stack 2 --command-history 2)
+MEMORY_ENVS=(UR3LineTracking-v0 UR3FigureEightTracking-v0)
 
 run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
   local name=$1; shift
@@ -42,6 +46,11 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
         for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
           run "${algo}_${env}_realistic_s$s" --algo "$algo" --env "$env" --env-kwargs realism=typical \
             --expert privileged-clik:horizon=2 --seed "$s" "${short[@]}"
+        done; done ;;
+      realistic-dagger-memory)
+        for env in "${MEMORY_ENVS[@]}"; do for s in "${SEEDS[@]}"; do
+          run "dagger_memory_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
+            --expert privileged-clik:horizon=2 --seed "$s" "${SHORT[@]}" "${MEMORY[@]}"
         done; done ;;
       score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
         python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \

@@ -176,10 +176,12 @@ def track_of(cfg: dict) -> str:
 
 
 def student_kind(cfg: dict) -> str:
-    """``dagger of privileged-clik:horizon=1`` (``, 4 frames``): what an imitation run trained."""
+    """``dagger of privileged-clik:horizon=1`` (``, 4 frames``, ``, 2 commands``): what an imitation run trained."""
     source = cfg.get("expert") or f"dataset {cfg.get('dataset')}"
     frames = cfg["imitation"]["frame_stack"]
-    return f"{cfg['algo']} of {source}" + (f", {frames} frames" if frames > 1 else "")
+    commands = cfg["imitation"].get("command_history", 0)
+    return (f"{cfg['algo']} of {source}" + (f", {frames} frames" if frames > 1 else "")
+            + (f", {commands} commands" if commands else ""))  # fmt: skip
 
 
 def finished_runs(*sweeps: pathlib.Path) -> list[dict]:
