@@ -677,13 +677,16 @@ def render(data: dict) -> list[str]:
                 plots = f"{root}/{sim}/{env_id}/plots/{env_id}_{sim}_test"
                 n = mine[0]["all"]["n"]
                 extra = []
+                ceiling = [c for c in data.get("ceiling", []) if (c["env_id"], c["sim"], c["track"]) ==
+                           (env_id, sim, track)]  # fmt: skip
                 if sim == MAIN_SIM:
                     extra = precision_goals(mine, track, env_id) + student_goals(mine, track, env_id)
+                    extra += [ceiling_line(mine, c) for c in ceiling]
                     if track == "ideal" and env_id == "UR3LineTracking-v0":
                         extra += [line for line in [time_to_accuracy(runs)] if line]
                 out += [
                     f"### {env_id}, {track} track, {sim} backend (n = {n} test references)\n",
-                    _table(mine),
+                    _table(mine + ceiling),
                     "",
                     *[f"- {line}" for line in (goals(mine, data.get("anchor", ANCHOR)) if track == "ideal" else [])],
                     *[f"- {line}" for line in extra],
@@ -888,6 +891,9 @@ def build_parser() -> ArgumentParser:
                         help="re-score a submission.json and say whether it reproduces (exit 1 if not)")
     parser.add_argument("--submissions", type=pathlib.Path, default=None, metavar="FOLDER",
                         help="report every submission.json under FOLDER placed among the published rows (no scoring)")
+    parser.add_argument("--ceiling", action="store_true",
+                        help="score the ceiling rows (the privileged teacher, reading the truth) of the tracks that "
+                             "have one into the stored leaderboard.json; nothing else is rescored")  # fmt: skip
     parser.add_argument("--near-singular", action="store_true",
                         help=f"score the controllers and the shipped models on the {NEAR_SUITE} suite (both tracks, "
                              "kinematic backend) into near_singular.json and its RESULTS.md section; --size: its "
@@ -1028,6 +1034,48 @@ def write_engines(data: dict, out: pathlib.Path = OUT, results_md: pathlib.Path 
     print(f"wrote {out / 'engines.json'} and its section of {results_md}")
 
 
+# The reachable ceiling of a track: the privileged teacher reads the truth (true joints, true DH table, the
+# commands in flight), so it is a bound on what a policy of the observation can reach, not an entry.
+CEILING = {"realistic": "python:ur3_gym.imitation.teachers:privileged_policy:horizon=2"}
+CEILING_LABEL = "privileged teacher, horizon 2 (reads the truth: the ceiling, not an entry)"
+
+
+def score_ceiling(out: pathlib.Path = OUT, size: int | None = None, progress: bool = True) -> list[dict]:
+    """The ceiling rows (``CEILING``) of each track that has one: the teacher on the test suite, kinematic.
+
+    Scored episode by episode (the teacher reads its own env's truth), with the track's test seeds; the
+    evaluations under ``out/<track>/ceiling/<task>/``.
+    """
+    rows = []
+    for track, spec in CEILING.items():
+        for env_id in ur3_gym.ENV_IDS:
+            folder = out / track / "ceiling" / env_id
+            print(f"ceiling: {env_id} ({track} track), {spec}", file=sys.stderr)
+            records = evaluate([env_id], [spec], sims=(MAIN_SIM,), suites=("test",), suite_size=size,
+                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder, plots=False,
+                               progress=progress, batch=False)  # fmt: skip
+            eps = _episodes(folder)[(env_id, MAIN_SIM, spec)]
+            rows.append({"env_id": env_id, "sim": MAIN_SIM, "track": track,
+                         **_row(CEILING_LABEL, "ceiling", _metrics(eps), _tags(eps), records[0]["mean_step_time_s"],
+                                suite_size=size, spec=spec)})  # fmt: skip
+    return rows
+
+
+def ceiling_line(rows: list[dict], ceiling: dict) -> str:
+    """How far the best learner of a task's rows is from the ceiling, and the best controller."""
+    learners = [r for r in rows if r["kind"] in ("learned", "student")]
+    classical = [r for r in rows if r["kind"] == "classical"]
+    top = _median(ceiling)
+    parts = [f"Ceiling (the privileged teacher, reading the truth): median {_mm(top * 1e3)} mm"]
+    if classical:
+        best = min(classical, key=_median)
+        parts.append(f"best controller {best['policy']} {_mm(_median(best) * 1e3)} mm ({_median(best) / top:.2g}x)")
+    if learners:
+        best = min(learners, key=_median)
+        parts.append(f"best learner {best['policy']} {_mm(_median(best) * 1e3)} mm ({_median(best) / top:.2g}x)")
+    return "; ".join(parts) + "."
+
+
 NEAR_SUITE = "near-singular-test"
 NEAR_BEGIN = "<!-- BEGIN GENERATED NEAR-SINGULAR (python baselines/leaderboard.py --near-singular) -->"
 NEAR_END = "<!-- END GENERATED NEAR-SINGULAR -->"
@@ -1138,6 +1186,18 @@ def _submissions_command(parser, folder: pathlib.Path, board: pathlib.Path) -> i
     return 0
 
 
+def _ceiling_command(args, out: pathlib.Path) -> int:
+    """``--ceiling``: the ceiling rows scored into the stored leaderboard.json (its other rows stay)."""
+    stored = out / "leaderboard.json"
+    if not stored.is_file():
+        raise SystemExit(f"error: --ceiling adds rows to a stored leaderboard; {stored} is missing")
+    data = json.loads(stored.read_text())
+    data["ceiling"] = score_ceiling(out, args.size)
+    stored.write_text(json.dumps(data, indent=2) + "\n")
+    print(f"wrote the ceiling rows into {stored} (python baselines/results.py renders them)")
+    return 0
+
+
 def _near_singular_command(args, out: pathlib.Path, models: pathlib.Path) -> int:
     """``--near-singular``: the shipped models of the stored leaderboard and the controllers on ``NEAR_SUITE``."""
     stored = out / "leaderboard.json"
@@ -1169,6 +1229,8 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     sweeps = [pathlib.Path(p) for p in args.sweep]
     if args.near_singular:
         return _near_singular_command(args, out, models)
+    if args.ceiling:
+        return _ceiling_command(args, out)
     runs = [r for r in finished_runs(*sweeps) if args.env is None or r["env_id"] in args.env]
     runs = [r for r in runs if r["track"] in args.track]
     stored = out / "leaderboard.json"
@@ -1194,6 +1256,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
             copy_models(mine, models / "leaderboard" / ("" if track == "ideal" else track))
     pybullet_size = args.pybullet_size
     kept_runs = []
+    ceiling = json.loads(stored.read_text()).get("ceiling", []) if stored.is_file() else []  # kept: --ceiling's
     if stored.is_file():  # keep the stored rows of the (track, task, backend) triples not scored now, in task order
         old = json.loads(stored.read_text())
         redone = {(_track(r), r["env_id"], r["sim"]) for r in rows}
@@ -1219,6 +1282,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         "test_seed": TEST_SEED,
         "runs": kept_runs + ([] if shipped else [{k: v for k, v in r.items() if k != "path"} for r in runs]),
         "rows": rows,
+        "ceiling": ceiling,
     }
     (out / "leaderboard.json").write_text(json.dumps(data, indent=2) + "\n")
     print(f"wrote {out / 'leaderboard.json'}")

@@ -25,6 +25,7 @@ __all__ = [
     "check_expert_spec",
     "jacobian_tables",
     "make_expert",
+    "privileged_policy",
 ]
 
 _Q = obs_slice("q")
@@ -308,6 +309,20 @@ class ExpertPolicy:
 
     def __repr__(self) -> str:
         return f"ExpertPolicy({self.expert.spec!r})"
+
+
+def privileged_policy(env, **arguments) -> ExpertPolicy:
+    """The privileged teacher as a policy of one env, for ``python:`` specs: the reachable ceiling of a track.
+
+    ``python:ur3_gym.imitation.teachers:privileged_policy:horizon=2`` scores it like any policy (episode by
+    episode: it reads its own env's truth, so no batched path can share it).
+
+    Args:
+        env: The env it acts in.
+        **arguments: The teacher's arguments (``horizon``, ``damping``, ``eps``: ``make_expert``).
+    """
+    spec = "privileged-clik" + (":" + ",".join(f"{k}={v}" for k, v in arguments.items()) if arguments else "")
+    return ExpertPolicy(make_expert(spec, env), env)
 
 
 def _parse_args(text: str, name: str, allowed: dict[str, float]) -> dict[str, float]:

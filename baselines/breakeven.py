@@ -1,0 +1,241 @@
+"""The break-even map: where a learner overtakes the best classical controller as the arm gets less ideal.
+
+Run: ``python baselines/breakeven.py [--size K] [--env ID ...]``.
+
+For each task, the best classical controller and the best learner of the leaderboard's realistic track (the
+lowest test median of ``baselines/results/leaderboard/leaderboard.json``, the learner's shipped model) are
+scored on the test suite of the kinematic backend (the realistic track's test seeds) while one term of the
+``typical`` preset moves and the rest stays:
+
+* the calibration error's scale: ``dh_error_std`` times 0, 0.5, 1, 2, 4;
+* the command latency: ``action_delay`` of 0, 8, 16, 35 ms (the jitter stays the preset's 8 ms; 35 ms is the
+  command-to-motion lag measured with servoj on a UR10e and a CB3 UR5, ``docs/design.md``'s realism table).
+
+Each point once with the preset's external pose sensor and once without it (``pose_sensor_noise=None``:
+encoders only, as most UR cells run; the calibration error is then unobservable to every policy). The
+delay-compensated controller is told each point's mean latency (``delay = action_delay + jitter / 2``), as an
+engineer would set it; the learner is the model trained on the preset. Writes
+``baselines/results/breakeven/breakeven.json``, ``breakeven.csv`` and ``breakeven.png``, and the section of
+``baselines/RESULTS.md`` between the BREAKEVEN markers.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import pathlib
+import re
+import sys
+
+import ur3_gym
+from ur3_gym.cliutil import ArgumentParser, ListAction, positive_int
+from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation.reports import ci_cell
+from ur3_gym.realism import PRESETS
+
+HERE = pathlib.Path(__file__).resolve().parent
+OUT = HERE / "results" / "breakeven"
+BOARD = HERE / "results" / "leaderboard" / "leaderboard.json"
+MODELS = HERE / "models"
+BEGIN = "<!-- BEGIN GENERATED BREAKEVEN (python baselines/breakeven.py) -->"
+END = "<!-- END GENERATED BREAKEVEN -->"
+CALIBRATION_SCALES = (0.0, 0.5, 1.0, 2.0, 4.0)
+LATENCIES_S = (0.0, 0.008, 0.016, 0.035)
+SENSORS = ("pose sensor", "encoders only")
+TYPICAL = PRESETS["typical"]
+
+
+def _leaderboard():
+    spec = importlib.util.spec_from_file_location("leaderboard", HERE / "leaderboard.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def conditions() -> list[dict]:
+    """Every point of the map: ``{"axis", "value", "sensor", "realism"}`` (the realism a dict of fields)."""
+    out = []
+    for sensor in SENSORS:
+        pose = {} if sensor == "pose sensor" else {"pose_sensor_noise": None}
+        for scale in CALIBRATION_SCALES:
+            realism = {"preset": "typical", "dh_error_std": [scale * s for s in TYPICAL.dh_error_std], **pose}
+            out.append({"axis": "calibration", "value": scale, "sensor": sensor, "realism": realism})
+        for delay in LATENCIES_S:
+            out.append({"axis": "latency", "value": delay, "sensor": sensor,
+                        "realism": {"preset": "typical", "action_delay": delay, **pose}})  # fmt: skip
+    return out
+
+
+def contenders(stored: dict, env_id: str) -> tuple[dict, dict]:
+    """The best controller's row and the best learner's row (with its shipped ``model``) of a task's realistic track."""
+    lb = _leaderboard()
+    rows = [r for r in stored["rows"] if r["env_id"] == env_id and lb._track(r) == "realistic"
+            and r["sim"] == lb.MAIN_SIM and not r["kind"].endswith("-pooled")]  # fmt: skip
+    median = lambda r: r["all"]["rms_position_error_m"]["median"]  # noqa: E731
+    controller = min((r for r in rows if r["kind"] == "classical"), key=median)
+    learners = {r["kind"]: r for r in lb.shipped_runs(stored, MODELS, ["realistic"], [env_id])}
+    # A learner that was chosen at step 0 is its untrained model (a residual agent then is its base): not a learner.
+    scored = [r for r in rows if r["kind"] in ("learned", "student") and r.get("agent") in learners
+              and r.get("selected_at_timesteps") != 0]  # fmt: skip
+    learner = min(scored, key=median)
+    run = learners[learner["agent"]]
+    label = learner["policy"].split(" (chosen", 1)[0]
+    return controller, {**learner, "policy": label, "spec": f"{run['algo']}:{run['model']}"}
+
+
+def _controller_spec(spec: str, realism: dict) -> str:
+    """The delay-compensated controller told the point's mean latency; any other controller as it is."""
+    if not spec.startswith("clik-delay-compensated"):
+        return spec
+    delay = realism.get("action_delay", TYPICAL.action_delay) + TYPICAL.action_delay_jitter / 2
+    return re.sub(r"delay=[0-9.e-]+", f"delay={delay:g}", spec)
+
+
+def breakeven(env_ids, size: int | None = None, progress: bool = True) -> dict:
+    """Score the map; ``{"size", "tasks": {env id: {"controller", "learner", "points": [...]}}}``."""
+    stored = json.loads(BOARD.read_text())
+    tasks = {}
+    lb = _leaderboard()
+    for env_id in env_ids:
+        controller, learner = contenders(stored, env_id)
+        points = []
+        for i, point in enumerate(conditions()):
+            spec = _controller_spec(controller["policy"], point["realism"])
+            if progress:
+                print(f"[{env_id} {i + 1}/{len(conditions())}] {point['axis']} {point['value']:g}, {point['sensor']}",
+                      file=sys.stderr, flush=True)  # fmt: skip
+            records = evaluate([env_id], [spec, learner["spec"]], sims=(lb.MAIN_SIM,), suites=("test",),
+                               suite_size=size, seed=lb.TEST_SEED["realistic"],
+                               env_kwargs={"realism": point["realism"]}, progress=False)  # fmt: skip
+            by_policy = {r["policy"]: r["statistics"] for r in records}
+            entry = {k: v for k, v in point.items() if k != "realism"}
+            for who, key in (("controller", spec), ("learner", learner["spec"])):
+                stats = by_policy[key]
+                rms = stats["rms_position_error_m"]
+                entry[who] = {"median": rms["median"], "median_ci": rms["median_ci"],
+                              "success": stats["success_rate"]["value"]}  # fmt: skip
+            points.append(entry)
+        tasks[env_id] = {"controller": controller["policy"], "learner": learner["policy"],
+                         "learner_spec": learner["spec"], "points": points}  # fmt: skip
+    return {"size": size, "tasks": tasks}
+
+
+def verdict(point: dict) -> str:
+    """``learner`` / ``controller`` where its median is lower with the intervals apart, else ``tie``."""
+    c, lrn = point["controller"], point["learner"]
+    if lrn["median_ci"][1] < c["median_ci"][0]:
+        return "learner"
+    if c["median_ci"][1] < lrn["median_ci"][0]:
+        return "controller"
+    return "tie"
+
+
+def _mm(entry: dict) -> str:
+    return ci_cell(entry, "median", 1e3, lambda x: f"{x:.3g}")
+
+
+def render(result: dict) -> list[str]:
+    """The RESULTS.md section (Markdown lines)."""
+    out = [
+        "## Where learning pays: the break-even map\n",
+        "The best controller and the best learner of each task's realistic track (lowest test median) on the "
+        "test suite while one term of the `typical` preset moves: the calibration error's scale (`dh_error_std` "
+        "x 0 to 4) and the command latency (`action_delay` 0 to 35 ms; 35 ms is the servoj lag measured on a "
+        "UR10e and a CB3 UR5), each with the preset's external pose sensor and without it (encoders only: the "
+        "calibration error is then unobservable). Median RMS position error [mm] with its 95 % interval; the "
+        "winner where the intervals are apart. The delay-compensated controller is told each point's mean "
+        "latency; the learner is the model trained on the preset. Regenerated by `python baselines/breakeven.py` "
+        "(`baselines/results/breakeven/`).\n",
+        "![break-even map](results/breakeven/breakeven.png)\n",
+    ]
+    for env_id, task in result["tasks"].items():
+        out += [f"### {env_id}: {task['controller']} against {task['learner']}\n",
+                "| axis | value | sensor | controller [mm] | learner [mm] | lower, intervals apart |",
+                "|---|---|---|---|---|---|"]  # fmt: skip
+        for p in task["points"]:
+            value = f"x{p['value']:g}" if p["axis"] == "calibration" else f"{p['value'] * 1e3:g} ms"
+            out.append(f"| {p['axis']} | {value} | {p['sensor']} | {_mm(p['controller'])} | {_mm(p['learner'])} "
+                       f"| {verdict(p)} |")  # fmt: skip
+        wins = [p for p in task["points"] if verdict(p) == "learner"]
+        where = ", ".join(f"{p['axis']} {p['value']:g} ({p['sensor']})" for p in wins) or "nowhere on this map"
+        out += ["", f"- The learner is below the controller with the intervals apart: {where}.", ""]
+    return out
+
+
+def plot(result: dict, path: pathlib.Path) -> None:
+    """One row per task: the median against the calibration scale and against the latency, both sensors."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = result["tasks"]
+    fig, axes = plt.subplots(len(tasks), 2, figsize=(10, 3.2 * len(tasks)), squeeze=False)
+    for row, (env_id, task) in enumerate(tasks.items()):
+        for col, axis in enumerate(("calibration", "latency")):
+            ax = axes[row][col]
+            for who, color in (("controller", "tab:blue"), ("learner", "tab:red")):
+                for sensor, style in zip(SENSORS, ("-", "--"), strict=True):
+                    pts = [p for p in task["points"] if p["axis"] == axis and p["sensor"] == sensor]
+                    x = [p["value"] * (1 if axis == "calibration" else 1e3) for p in pts]
+                    y = [p[who]["median"] * 1e3 for p in pts]
+                    lo = [p[who]["median_ci"][0] * 1e3 for p in pts]
+                    hi = [p[who]["median_ci"][1] * 1e3 for p in pts]
+                    ax.plot(x, y, style, marker="o", color=color, label=f"{task[who]} ({sensor})"[:70])
+                    ax.fill_between(x, lo, hi, color=color, alpha=0.12)
+            ax.set_yscale("log")
+            ax.set_xlabel("calibration error scale (x typical)" if axis == "calibration" else "command latency [ms]")
+            ax.set_ylabel("median RMS position error [mm]")
+            ax.set_title(env_id, fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            if row == 0 and col == 0:
+                ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write(result: dict, out: pathlib.Path = OUT, results_md: pathlib.Path = HERE / "RESULTS.md") -> None:
+    """The JSON, the CSV, the plot and the RESULTS.md section."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "breakeven.json").write_text(json.dumps(result, indent=2) + "\n")
+    with open(out / "breakeven.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["env_id", "axis", "value", "sensor", "policy", "median_rms_position_error_m", "ci_low", "ci_high",
+                    "success_rate"])  # fmt: skip
+        for env_id, task in result["tasks"].items():
+            for p in task["points"]:
+                for who in ("controller", "learner"):
+                    e = p[who]
+                    w.writerow([env_id, p["axis"], p["value"], p["sensor"], task[who], e["median"], *e["median_ci"],
+                                e["success"]])  # fmt: skip
+    plot(result, out / "breakeven.png")
+    text = results_md.read_text() if results_md.is_file() else ""
+    block = "\n".join([BEGIN, *render(result), END])
+    if BEGIN in text and END in text:
+        text = text[: text.index(BEGIN)] + block + text[text.index(END) + len(END):]
+    else:
+        text += "\n" + block + "\n"
+    results_md.write_text(text)
+    print(f"wrote {out / 'breakeven.json'}, breakeven.csv, breakeven.png and the section of {results_md}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    parser = ArgumentParser(prog="breakeven.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--env", action=ListAction, nargs="+", default=list(ur3_gym.ENV_IDS), metavar="ID",
+                        choices=ur3_gym.ENV_IDS, help="tasks (default all)")  # fmt: skip
+    parser.add_argument("--size", type=positive_int, default=None, help="test references a point (default all 100)")
+    parser.add_argument("--out", type=pathlib.Path, default=OUT, help=f"results folder (default {OUT})")
+    args = parser.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    result = breakeven(args.env, args.size)
+    write(result, args.out, HERE / "RESULTS.md" if args.out == OUT else args.out / "RESULTS.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
