@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
+import ur3_gym
 from ur3_gym.evaluation import evaluate
 from ur3_gym.training import train
 
@@ -457,3 +458,19 @@ def test_near_singular_goal_by_hand():
     assert lb.near_singular_goal([*controllers, row("x", "learned", 0.6, 0.9e-3)]).startswith("met")
     missed = lb.near_singular_goal([*controllers, row("x", "learned", 0.4, 0.5e-3)])
     assert missed.startswith("missed") and "best controller b success 60%" in missed and "0.5x" in missed
+
+
+def test_the_ceiling_rows_read_the_truth_and_sit_beside_each_realistic_table(tmp_path):
+    lb = _module()
+    rows = lb.score_ceiling(tmp_path, size=1, progress=False)
+    assert [r["env_id"] for r in rows] == list(ur3_gym.ENV_IDS)
+    assert all(r["kind"] == "ceiling" and r["track"] == "realistic" and "reads the truth" in r["policy"] for r in rows)
+    stored = json.loads((ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_text())
+    text = "\n".join(lb.render({**stored, "ceiling": rows}))
+    assert text.count(lb.CEILING_LABEL) == len(ur3_gym.ENV_IDS)  # one table row a task, the realistic track's
+    assert text.count("Ceiling (the privileged teacher, reading the truth): median") == len(ur3_gym.ENV_IDS)
+    line = lb.ceiling_line([{"kind": "classical", "policy": "c", "all": {"rms_position_error_m": {"median": 4e-4}}},
+                            {"kind": "student", "policy": "s", "all": {"rms_position_error_m": {"median": 2e-4}}}],
+                           {"all": {"rms_position_error_m": {"median": 1e-4}}})  # fmt: skip
+    assert line == ("Ceiling (the privileged teacher, reading the truth): median 0.1 mm; best controller c 0.4 mm "
+                    "(4x); best learner s 0.2 mm (2x).")

@@ -1,0 +1,69 @@
+"""The break-even map's grid, its contenders and its verdicts (baselines/breakeven.py)."""
+
+import importlib.util
+import pathlib
+
+import pytest
+
+from ur3_gym.realism import PRESETS, resolve_realism
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("breakeven", ROOT / "baselines" / "breakeven.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_grid_moves_one_term_of_the_typical_preset_at_a_time():
+    be = _module()
+    points = be.conditions()
+    assert len(points) == 2 * (5 + 4)
+    typical = PRESETS["typical"]
+    for p in points:
+        realism = resolve_realism(p["realism"])
+        expected = typical.replace(
+            dh_error_std=tuple(p["value"] * s for s in typical.dh_error_std) if p["axis"] == "calibration"
+            else typical.dh_error_std,
+            action_delay=p["value"] if p["axis"] == "latency" else typical.action_delay,
+            pose_sensor_noise=typical.pose_sensor_noise if p["sensor"] == "pose sensor" else None,
+        )  # fmt: skip
+        assert realism == expected, p
+    latencies = sorted(p["value"] for p in points if p["axis"] == "latency" and p["sensor"] == "pose sensor")
+    assert latencies == [0.0, 0.008, 0.016, 0.035]  # 35 ms: servoj's measured lag on a UR10e and a CB3 UR5
+
+
+def test_the_delay_compensated_controller_is_told_each_points_mean_latency():
+    be = _module()
+    spec = "clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay=0.012"
+    assert be._controller_spec(spec, {"action_delay": 0.035}) == spec.replace("delay=0.012", "delay=0.039")
+    assert be._controller_spec(spec, {}) == spec  # the preset's 8 ms + half its 8 ms jitter
+    assert be._controller_spec("clik-pinv:gain=10", {"action_delay": 0.035}) == "clik-pinv:gain=10"
+
+
+def test_the_contenders_are_the_best_controller_and_a_trained_learner():
+    import json
+
+    be = _module()
+    stored = json.loads(be.BOARD.read_text())
+    for env_id in ("UR3LineTracking-v0", "UR3FigureEightTracking-v0"):
+        controller, learner = be.contenders(stored, env_id)
+        rows = [r for r in stored["rows"] if r["env_id"] == env_id and r.get("track") == "realistic"
+                and r["sim"] == "kinematic" and r["kind"] == "classical"]  # fmt: skip
+        best = min(r["all"]["rms_position_error_m"]["median"] for r in rows)
+        assert controller["all"]["rms_position_error_m"]["median"] == best
+        assert learner["selected_at_timesteps"] != 0  # never an untrained model (a residual at step 0 is its base)
+        assert (ROOT / learner["spec"].split(":", 1)[1]).is_file()
+
+
+@pytest.mark.parametrize("c, lrn, expected", [
+    ((1.0, 0.9, 1.1), (0.5, 0.4, 0.6), "learner"),
+    ((0.5, 0.4, 0.6), (1.0, 0.9, 1.1), "controller"),
+    ((1.0, 0.8, 1.2), (0.9, 0.7, 1.1), "tie"),
+])  # fmt: skip
+def test_a_verdict_needs_the_intervals_apart(c, lrn, expected):
+    be = _module()
+    entry = lambda m, lo, hi: {"median": m, "median_ci": [lo, hi], "success": 1.0}  # noqa: E731
+    assert be.verdict({"controller": entry(*c), "learner": entry(*lrn)}) == expected
