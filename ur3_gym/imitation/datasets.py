@@ -13,6 +13,7 @@ import numpy as np
 from ur3_gym.controllers import check_robot
 from ur3_gym.env.core import INFO_KEYS
 from ur3_gym.names import resolved_env_kwargs, versions
+from ur3_gym.policies.io import History
 from ur3_gym.suites import SUITE_VERSION, suite_for_env
 
 __all__ = ["METADATA_KEY", "FixedShapeInfo", "SuiteReferences", "collect_dataset", "dataset_record", "transitions"]
@@ -192,15 +193,13 @@ def transitions(dataset, frame_stack: int = 1, command_history: int = 0) -> tupl
 
     Args:
         dataset: A ``minari.MinariDataset``.
-        frame_stack: Observations per sample (``policies.students.History``: the first repeated at an episode's
+        frame_stack: Observations per sample (``policies.io.History``: the first repeated at an episode's
             start).
         command_history: The episode's previous actions per sample (zeros before its first).
 
     Returns:
         ``(obs (n, frame_stack * 39 + command_history * 6) float32, actions (n, 6) float32)``, n the dataset's steps.
     """
-    from ur3_gym.policies.students import History  # torch and SB3: only for the students' inputs
-
     xs, ys = [], []
     for episode in dataset.iterate_episodes():
         history = History(frame_stack, command_history)

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ur3_gym.env.observation import obs_slice
+from ur3_gym.env.observation import episode_starts, obs_slice
 from ur3_gym.imitation.teachers import Expert
 from ur3_gym.policies.students import History, Student
 
@@ -177,7 +177,7 @@ class LabelCollector:
         xs, ys, taken, err, ended = [], [], 0, 0.0, 0
         for _ in range(int(steps)):
             truth = venv.unwrapped.privileged() if self.expert.privileged else None
-            stacked = self.history.push(self.obs, self.start)
+            stacked = self.history.push(self.obs, episode_starts(self.obs, self.start))
             label = self.expert.act(self.obs, self.start, truth)
             action = label
             mine = np.ones(n, dtype=bool)

@@ -20,11 +20,13 @@ from ur3_gym.env.observation import (
 )
 
 __all__ = [
+    "COMMAND_SIZE",
     "FEATURES",
     "INTEGRAL_SCALE",
     "INTEGRAL_TIME_CONSTANT",
     "IO_ATTRIBUTE",
     "ErrorIntegral",
+    "History",
     "PolicyIO",
     "RewardSpec",
     "TrainedPolicy",
@@ -36,6 +38,7 @@ __all__ = [
     "rotate_vectors_z",
 ]
 
+COMMAND_SIZE = 6  # one action, one command of the arm's six joints
 # The SB3 model attribute that holds a model's PolicyIO (a JSON dict: SB3 saves it in the zip's data).
 IO_ATTRIBUTE = "ur3_gym_io"
 FEATURES = ("heading", "sincos", "error_integral")
@@ -79,12 +82,18 @@ class PolicyIO:
         features: Feature transforms (a subset of ``FEATURES``, in that order); empty: the raw observation.
         action_scale: Per-joint factor of the model's action (the env gets ``scale * clip(a, -1, 1)``), or None.
         control_period: The env's control period [s] (the error integral's dt).
+        history: Steps of inputs the network reads: the current one and the ``history - 1`` before it (memory;
+            1: the current one alone).
+        command_history: The model's own last actions it reads beside them (its memory of the commands in
+            flight; in its own units, before the action scale), newest last.
     """
 
     preview_steps: int = 0
     features: tuple[str, ...] = ()
     action_scale: tuple[float, ...] | None = None
     control_period: float = 0.04
+    history: int = 1
+    command_history: int = 0
 
     def __post_init__(self) -> None:
         """Check every field; keep the features in ``FEATURES`` order."""
@@ -101,6 +110,23 @@ class PolicyIO:
         if not (math.isfinite(self.control_period) and self.control_period > 0):
             raise ValueError(f"control_period: expected a number > 0, got {self.control_period!r}")
         object.__setattr__(self, "control_period", float(self.control_period))
+        for name, low in (("history", 1), ("command_history", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
+            object.__setattr__(self, name, int(value))
+
+    @property
+    def memory(self) -> bool:
+        """Whether the network reads past inputs or past actions (``history``, ``command_history``)."""
+        return self.history > 1 or self.command_history > 0
+
+    @property
+    def step_size(self) -> int:
+        """Length of one step's input: the features of one observation (or the scaled observation)."""
+        if not self.features:
+            return self.observation_size
+        return self.observation_size + 12 * ("sincos" in self.features) + 6 * ("error_integral" in self.features)
 
     @property
     def observation_size(self) -> int:
@@ -110,34 +136,44 @@ class PolicyIO:
     @property
     def feature_size(self) -> int:
         """Length of what the model's network receives."""
-        if not self.features:
-            return self.observation_size
-        return self.observation_size + 12 * ("sincos" in self.features) + 6 * ("error_integral" in self.features)
+        return self.history * self.step_size + COMMAND_SIZE * self.command_history
 
     @property
-    def stateful(self) -> bool:
-        """Whether the features keep a state across steps (the error integral)."""
+    def transforms(self) -> bool:
+        """Whether the network reads something else than the env's raw observation (features or memory)."""
+        return bool(self.features) or self.memory
+
+    @property
+    def integrates(self) -> bool:
+        """Whether the features hold the leaky error integral (``ErrorIntegral``)."""
         return "error_integral" in self.features
 
     @property
+    def stateful(self) -> bool:
+        """Whether the inputs keep a state across steps (the error integral, the memory)."""
+        return "error_integral" in self.features or self.memory
+
+    @property
     def wraps(self) -> bool:
-        """Whether the model needs ``TrainedPolicy`` around it (features or an action scale)."""
-        return bool(self.features) or self.action_scale is not None
+        """Whether the model needs ``TrainedPolicy`` around it (features, memory or an action scale)."""
+        return self.transforms or self.action_scale is not None
 
     def as_dict(self) -> dict:
         """The JSON dict saved with the model."""
         return {"preview_steps": self.preview_steps, "features": list(self.features),
                 "action_scale": None if self.action_scale is None else list(self.action_scale),
-                "control_period": self.control_period}  # fmt: skip
+                "control_period": self.control_period, "history": self.history,
+                "command_history": self.command_history}  # fmt: skip
 
     @classmethod
     def from_dict(cls, data) -> PolicyIO:
-        """The PolicyIO saved with a model; ValueError when it is not one."""
-        keys = {"preview_steps", "features", "action_scale", "control_period"}
+        """The PolicyIO saved with a model (one saved before memory existed reads none); ValueError otherwise."""
+        keys = {"preview_steps", "features", "action_scale", "control_period", "history", "command_history"}
         if not isinstance(data, dict) or not set(data) <= keys:
             raise ValueError(f"policy io: expected a dict with keys among {sorted(keys)}, got {data!r}")
         return cls(int(data.get("preview_steps", 0)), tuple(data.get("features") or ()), data.get("action_scale"),
-                   float(data.get("control_period", 0.04)))  # fmt: skip
+                   float(data.get("control_period", 0.04)), int(data.get("history", 1)),
+                   int(data.get("command_history", 0)))  # fmt: skip
 
 
 def rotate_vectors_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -209,7 +245,10 @@ class ErrorIntegral:
 
 
 def feature_vector(obs: np.ndarray, io: PolicyIO, integral: np.ndarray | None = None) -> np.ndarray:
-    """The network input (n, ``io.feature_size``) float32 of env observations (n, 39 + 7 k) (module docstring).
+    """One step's network input (n, ``io.step_size``) float32 of env observations (n, 39 + 7 k).
+
+    The raw observation without features; with memory and no features, the observation over its training
+    scale (the steps ``History`` stacks reach the network at similar sizes). ``History`` adds the past.
 
     Args:
         obs: The env's observations.
@@ -225,7 +264,7 @@ def feature_vector(obs: np.ndarray, io: PolicyIO, integral: np.ndarray | None = 
             f"observation: expected (n, {io.observation_size}) (preview_steps={io.preview_steps}), got {obs.shape}"
         )
     if not io.features:
-        return obs.astype(np.float32)
+        return (obs / training_scale(io.preview_steps) if io.memory else obs).astype(np.float32)
     x = heading_frame(obs) if "heading" in io.features else obs
     parts = [x / training_scale(io.preview_steps).astype(np.float64)]
     if "sincos" in io.features:
@@ -241,6 +280,71 @@ def feature_vector(obs: np.ndarray, io: PolicyIO, integral: np.ndarray | None = 
                                        rotate_vectors_z(integral[:, 3:], angle)], axis=1)  # fmt: skip
         parts.append(integral / INTEGRAL_SCALE)
     return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+class History:
+    """Each batch row's memory: its last ``frames`` inputs and its last ``commands`` actions, newest last.
+
+    A row of ``push``'s output is (frames * width + commands * 6,), the inputs first. A row that starts an
+    episode forgets its past: its first input repeated, no command (zeros). ``record`` the actions after each
+    step, so that the next ``push`` holds them.
+
+    Args:
+        frames: Inputs (>= 1).
+        commands: Past actions (>= 0).
+        width: Entries of one input (an env observation's 39, or a policy's step features).
+    """
+
+    def __init__(self, frames: int, commands: int = 0, width: int = OBS_SIZE) -> None:
+        self.frames, self.commands, self.width = int(frames), int(commands), int(width)
+        self._frames: np.ndarray | None = None
+        self._commands: np.ndarray | None = None
+
+    @property
+    def size(self) -> int:
+        """Entries of one row of ``push``'s output."""
+        return self.frames * self.width + self.commands * COMMAND_SIZE
+
+    def push(self, rows: np.ndarray, starts=None) -> np.ndarray:
+        """Add the batch's inputs (n, width); the rows' memories (n, ``size``) float32.
+
+        Rows where ``starts`` (n,) is true begin an episode; every row does on the first call or when the
+        batch size changes.
+        """
+        rows = np.asarray(rows, dtype=np.float32).reshape(-1, self.width)
+        if self.frames == 1 and self.commands == 0:
+            return rows
+        n = len(rows)
+        if self._frames is None or len(self._frames) != n:
+            self._frames = np.repeat(rows[:, None], self.frames, axis=1)
+            self._commands = np.zeros((n, self.commands, COMMAND_SIZE), dtype=np.float32)
+        else:
+            start = np.zeros(n, dtype=bool) if starts is None else np.asarray(starts, dtype=bool).reshape(n)
+            self._frames = np.roll(self._frames, -1, axis=1)
+            self._frames[:, -1] = rows
+            self._frames[start] = rows[start, None]
+            self._commands[start] = 0.0
+        return self.memory()
+
+    def memory(self) -> np.ndarray:
+        """The rows' memories (n, ``size``) as the last ``push`` left them (with the actions recorded since)."""
+        n = len(self._frames)
+        return np.concatenate([self._frames.reshape(n, -1), self._commands.reshape(n, -1)], axis=1)
+
+    def peek(self, i: int, row: np.ndarray) -> np.ndarray:
+        """Row i's memory (``size``,) were ``row`` (width,) pushed into it, without pushing it (a terminal input)."""
+        if self.frames == 1 and self.commands == 0:
+            return np.asarray(row, dtype=np.float32).reshape(self.width)
+        frames = np.concatenate([self._frames[i, 1:], np.asarray(row, dtype=np.float32).reshape(1, self.width)])
+        return np.concatenate([frames.reshape(-1), self._commands[i].reshape(-1)])
+
+    def record(self, actions: np.ndarray) -> None:
+        """The actions (n, 6) of this step (clipped to [-1, 1]): the newest command of each row."""
+        if self.commands == 0 or self._commands is None:
+            return
+        actions = np.clip(np.asarray(actions, dtype=np.float32).reshape(len(self._commands), COMMAND_SIZE), -1, 1)
+        self._commands = np.roll(self._commands, -1, axis=1)
+        self._commands[:, -1] = actions
 
 
 class TrainedPolicy:
@@ -259,21 +363,27 @@ class TrainedPolicy:
     def __init__(self, model, io: PolicyIO) -> None:
         self.model = model
         self.io = io
-        self._integral = ErrorIntegral(io.control_period) if io.stateful else None
+        self._integral = ErrorIntegral(io.control_period) if io.integrates else None
+        self._history = History(io.history, io.command_history, io.step_size) if io.memory else None
+        self._batch: int | None = None
 
     def features(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
-        """The features (n, d) of a batch of observations (n, 39 + 7 k), advancing the integral one step."""
-        if self._integral is None:
-            return feature_vector(obs, self.io)
-        integral = self._integral
-        if integral.value is None or len(integral.value) != len(obs):
-            integral.start(obs)
-        else:
-            starts = episode_starts(obs, episode_start)  # told, or a reset's phase-0 observation
-            integral.advance(obs)
-            if starts.any():
-                integral.start(obs, np.flatnonzero(starts))
-        return feature_vector(obs, self.io, integral.value)
+        """The inputs (n, d) of a batch of observations (n, 39 + 7 k), advancing the integral and memory one step."""
+        first = self._batch != len(obs)  # the first call, or another batch size: every row starts
+        self._batch = len(obs)
+        starts = np.ones(len(obs), dtype=bool) if first else episode_starts(obs, episode_start)
+        value = None
+        if self._integral is not None:
+            integral = self._integral
+            if first or integral.value is None or len(integral.value) != len(obs):
+                integral.start(obs)
+            else:
+                integral.advance(obs)
+                if starts.any():
+                    integral.start(obs, np.flatnonzero(starts))
+            value = integral.value
+        step = feature_vector(obs, self.io, value)
+        return step if self._history is None else self._history.push(step, starts)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The action(s) for an observation (39 + 7 k,) or a batch (n, 39 + 7 k); ``(action, state)``."""
@@ -283,6 +393,8 @@ class TrainedPolicy:
         action, state = self.model.predict(feats, state=state, episode_start=episode_start,
                                            deterministic=deterministic)  # fmt: skip
         action = np.asarray(action, dtype=np.float32).reshape(len(batch), -1)
+        if self._history is not None:
+            self._history.record(action)  # the model's own action, before the scale: what it remembers
         if self.io.action_scale is not None:
             action = (np.asarray(self.io.action_scale, dtype=np.float32) * np.clip(action, -1.0, 1.0))
         return (action if obs.ndim == 2 else action[0]), state

@@ -14,6 +14,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice, training_scale
 from ur3_gym.policies.algorithms import IMITATION_KEY
+from ur3_gym.policies.io import History
 
 __all__ = [
     "ACTIVATIONS",
@@ -219,58 +220,7 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
     return model
 
 
-# ---------------------------------------------------------------------------------------------- frame stack
-
-
-class History:
-    """Each batch row's memory: its last ``frames`` observations and its last ``commands`` actions, newest last.
-
-    The input of a student with memory: (n, frames * 39 + commands * 6), the observations first. A row that
-    starts an episode forgets its past: its first observation repeated, no command (zeros). ``record`` the
-    actions the envs executed after each step, so that the next ``push`` holds them.
-
-    Args:
-        frames: Observations (>= 1).
-        commands: Past actions (>= 0).
-    """
-
-    def __init__(self, frames: int, commands: int = 0) -> None:
-        self.frames, self.commands = int(frames), int(commands)
-        self._frames: np.ndarray | None = None
-        self._commands: np.ndarray | None = None
-
-    @property
-    def size(self) -> int:
-        """Entries of one row of ``push``'s output."""
-        return self.frames * OBS_SIZE + self.commands * 6
-
-    def push(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
-        """Add the batch's observations (n, 39); the rows' memories (n, ``size``) float32.
-
-        Rows that start an episode (``episode_start``, or an observation at phase 0) forget their past.
-        """
-        obs = np.asarray(obs, dtype=np.float32).reshape(-1, OBS_SIZE)
-        if self.frames == 1 and self.commands == 0:
-            return obs
-        n = len(obs)
-        start = episode_starts(obs, episode_start)
-        if self._frames is None or len(self._frames) != n:
-            self._frames = np.repeat(obs[:, None], self.frames, axis=1)
-            self._commands = np.zeros((n, self.commands, 6), dtype=np.float32)
-        else:
-            self._frames = np.roll(self._frames, -1, axis=1)
-            self._frames[:, -1] = obs
-            self._frames[start] = obs[start, None]
-            self._commands[start] = 0.0
-        return np.concatenate([self._frames.reshape(n, -1), self._commands.reshape(n, -1)], axis=1)
-
-    def record(self, actions: np.ndarray) -> None:
-        """The actions (n, 6) the envs executed this step (clipped to [-1, 1]): the newest command of each row."""
-        if self.commands == 0 or self._commands is None:
-            return
-        actions = np.clip(np.asarray(actions, dtype=np.float32).reshape(len(self._commands), 6), -1.0, 1.0)
-        self._commands = np.roll(self._commands, -1, axis=1)
-        self._commands[:, -1] = actions
+# ---------------------------------------------------------------------------------------------- memory
 
 
 class StudentPolicy:
@@ -291,7 +241,7 @@ class StudentPolicy:
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The action(s) (6,) or (n, 6) of an observation (39,) or a batch (n, 39)."""
         obs = np.asarray(observation, dtype=np.float32)
-        memory = self.history.push(obs, episode_start)
+        memory = self.history.push(obs, episode_starts(obs.reshape(-1, OBS_SIZE), episode_start))
         action, _ = self.model.predict(memory, deterministic=True)
         self.history.record(action)
         return (action[0] if obs.ndim == 1 else action), state

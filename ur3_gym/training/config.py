@@ -75,6 +75,9 @@ RUN_KEYS: dict[str, tuple[object, object]] = {
     "training_reward": (dict, _check_with(RewardSpec.from_config)),
     "normalize_reward": (bool, ""),
     "features": (list[str], _check_with(lambda v: PolicyIO(features=tuple(v)))),
+    # Memory: the last `history` steps of inputs and the agent's last `command_history` actions (policies.io.History).
+    "history": (int, "positive"),
+    "command_history": (int, "non-negative"),
     "preview_steps": (int, "non-negative"),
     "selection": (str, _one_of(SELECTIONS)),
     "residual_log_std_init": (float, ""),

@@ -89,7 +89,7 @@ def _policy_kwargs(raw: dict | None, io: PolicyIO | None = None) -> dict:
     kwargs = dict(raw or {})
     if "activation_fn" in kwargs:
         kwargs["activation_fn"] = _ACTIVATIONS[kwargs["activation_fn"]]  # names checked by load_config
-    if io is None or not io.features:  # the features are scaled already (transforms.feature_vector): SB3's flatten
+    if io is None or not io.transforms:  # features and memory are scaled already (io.feature_vector): SB3's flatten
         kwargs.setdefault("features_extractor_class", TrackingFeatures)
     return kwargs
 
@@ -443,13 +443,14 @@ def _resolve_io(env_id: str, env_kwargs: dict, hp: dict, resume_from: pathlib.Pa
     """What the model observes and outputs (``PolicyIO``); on resume it must be what the model was trained with."""
     resolved = resolved_env_kwargs(env_id, env_kwargs)
     io = PolicyIO(int(resolved.get("preview_steps", 0)), tuple(hp.get("features") or ()), hp.get("action_scale"),
-                  1.0 / float(resolved["control_freq"]))  # fmt: skip
+                  1.0 / float(resolved["control_freq"]), int(hp.get("history", 1)),
+                  int(hp.get("command_history", 0)))  # fmt: skip
     if resume_from is not None:
         data = saved_attribute(resume_from, IO_ATTRIBUTE)
         saved = PolicyIO.from_dict(data) if data is not None else PolicyIO(control_period=io.control_period)
         if saved != io:
             raise ValueError(f"--resume: {resume_from} was trained with {saved.as_dict()}, its run's config gives "
-                             f"{io.as_dict()} (features, action_scale, preview_steps)")  # fmt: skip
+                             f"{io.as_dict()} (what the model observes and outputs)")  # fmt: skip
     return io
 
 

@@ -50,7 +50,7 @@ class ImitationSettings:
         activation: Its activation (``ur3_gym.imitation.learners.ACTIVATIONS``).
         frame_stack: Observations the student reads at once.
         command_history: Past executed actions the student reads beside them (its memory of the commands still
-            in flight: ``ur3_gym.policies.students.History``).
+            in flight: ``ur3_gym.policies.io.History``).
         validation_size: Validation references of the model selection.
     """
 

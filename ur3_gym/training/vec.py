@@ -12,6 +12,7 @@ from ur3_gym.env.sb3_vec_env import make_sb3_vec_env
 from ur3_gym.names import resolved_env_kwargs
 from ur3_gym.policies.io import (
     ErrorIntegral,
+    History,
     PolicyIO,
     RewardSpec,
     action_rate_penalty,
@@ -190,14 +191,15 @@ class TrainingRewardVecEnv(VecEnvWrapper):
 
 
 class FeatureVecEnv(VecEnvWrapper):
-    """The agent observes ``transforms.feature_vector`` of the envs' observations (and of terminal ones).
+    """The agent observes its inputs (``PolicyIO``): the features of the envs' observations and its memory.
 
-    Keeps the error integral of each env (``transforms.ErrorIntegral``): started at every reset, carried
-    through each step, the terminal observation's features computed with the ended episode's integral.
+    Keeps each env's error integral (``ErrorIntegral``) and memory (``History``: past inputs and the agent's
+    own past actions): started at every reset, carried through each step; a terminal observation's inputs are
+    computed with the ended episode's integral and memory.
 
     Args:
         venv: The VecEnv of raw observations (39 + 7 k).
-        io: The features (``io.features`` not empty).
+        io: The inputs (``io.transforms``: features or memory).
     """
 
     def __init__(self, venv: VecEnv, io: PolicyIO) -> None:
@@ -207,21 +209,30 @@ class FeatureVecEnv(VecEnvWrapper):
             raise ValueError(f"FeatureVecEnv: expected observations of shape ({io.observation_size},) "
                              f"(preview_steps={io.preview_steps}), got {venv.observation_space.shape}")  # fmt: skip
         self.io = io
-        self.integral = ErrorIntegral(io.control_period) if io.stateful else None
+        self.integral = ErrorIntegral(io.control_period) if io.integrates else None
+        self.history = History(io.history, io.command_history, io.step_size) if io.memory else None
 
     def _features(self, obs, integral=None):
         return feature_vector(obs, self.io, integral)
 
     def reset(self):
-        """Reset every env; start every integral."""
+        """Reset every env; start every integral and memory."""
         obs = self.venv.reset()
-        if self.integral is None:
-            return self._features(obs)
-        self.integral.start(obs)
-        return self._features(obs, self.integral.value)
+        value = None
+        if self.integral is not None:
+            self.integral.start(obs)
+            value = self.integral.value
+        step = self._features(obs, value)
+        return step if self.history is None else self.history.push(step, np.ones(self.num_envs, dtype=bool))
+
+    def step_async(self, actions) -> None:
+        """Remember the agent's actions (its memory's commands) and send them unchanged."""
+        if self.history is not None:
+            self.history.record(actions)
+        self.venv.step_async(actions)
 
     def step_wait(self):
-        """Step the envs; their features, and the terminal observations' features in the infos."""
+        """Step the envs; their inputs, and the terminal observations' inputs in the infos."""
         obs, rewards, dones, infos = self.venv.step_wait()
         ended = np.flatnonzero(dones)
         previous = None
@@ -236,12 +247,18 @@ class FeatureVecEnv(VecEnvWrapper):
             last = None
             if previous is not None:  # the ended episode's integral, one more step: on its terminal observation
                 last = self.integral.decay * previous[i : i + 1] + self.integral.dt * terminal[:, _ERRORS]
-            infos[i]["terminal_observation"] = self._features(terminal, last)[0]
-        if self.integral is None:
-            return self._features(obs), rewards, dones, infos
-        if len(ended):
-            self.integral.start(obs, ended)
-        return self._features(obs, self.integral.value), rewards, dones, infos
+            step = self._features(terminal, last)[0]
+            infos[i]["terminal_observation"] = step if self.history is None else self.history.peek(i, step)
+        value = None
+        if self.integral is not None:
+            if len(ended):
+                self.integral.start(obs, ended)
+            value = self.integral.value
+        step = self._features(obs, value)
+        if self.history is not None:
+            step = self.history.push(step, np.asarray(dones, dtype=bool))
+        return step, rewards, dones, infos
+
 
 def default_vec(env_kwargs: dict, n_envs: int | None = None) -> str:
     """The vectorisation when none is asked for.
@@ -313,7 +330,7 @@ def make_training_vec_env(
         venv = TrainingRewardVecEnv(venv, reward, reward_scale, residual.scale if residual is not None else 1.0)
     if io is not None and io.action_scale is not None:
         venv = ActionScaleVecEnv(venv, io.action_scale)
-    if io is not None and io.features:
+    if io is not None and io.transforms:
         venv = FeatureVecEnv(venv, io)
     return venv
 
