@@ -1063,7 +1063,8 @@ def score_ceiling(out: pathlib.Path = OUT, size: int | None = None, progress: bo
 
 def ceiling_line(rows: list[dict], ceiling: dict) -> str:
     """How far the best learner of a task's rows is from the ceiling, and the best controller."""
-    learners = [r for r in rows if r["kind"] in ("learned", "student")]
+    # A model chosen at step 0 is untrained (a residual agent then is its base): not a learner's result.
+    learners = [r for r in rows if r["kind"] in ("learned", "student") and r.get("selected_at_timesteps") != 0]
     classical = [r for r in rows if r["kind"] == "classical"]
     top = _median(ceiling)
     parts = [f"Ceiling (the privileged teacher, reading the truth): median {_mm(top * 1e3)} mm"]
