@@ -311,8 +311,8 @@ _ENV_DOC = """
 
 _DESCRIPTION = (
     "A UR arm (the UR3 by default; any model of ``ur3_gym.robots.ROBOTS`` with ``robot=``), simulated with "
-    "PyBullet dynamics or exact kinematics, must make its flange (DH frame 6) follow {summary} in position and "
-    "orientation: by default {benchmark_text}; with ``randomize=True`` a random one each reset; with "
+    "PyBullet or MuJoCo dynamics or exact kinematics, must make its flange (DH frame 6) follow {summary} in "
+    "position and orientation: by default {benchmark_text}; with ``randomize=True`` a random one each reset; with "
     '``reset(options={{"reference": poses}})`` the user\'s. The reference is timed: at each control instant it '
     "gives the desired pose and the desired twist. Classical controllers (``ur3_gym.controllers``) and learned "
     "agents act on the same observation and are scored by the same errors. On other robots the fixed reference "
