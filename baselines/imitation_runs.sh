@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
 # test-suite scoring. Usage: bash baselines/imitation_runs.sh [PART]..., PART one of ideal-dagger, realistic-dagger,
-# ideal-bc, realistic-bc, realistic-dagger-memory, score (default: all but realistic-dagger-memory, the students with
-# memory of the memory ablation, in that order). The ideal DAgger runs use train.py's default imitation settings
-# (ur3_gym.training.students: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
+# ideal-bc, realistic-bc, realistic-dagger-memory, realistic-dagger-memory-long, score (default: all but the two
+# memory parts, the students with memory of the memory ablation, in that order). The ideal DAgger runs use
+# train.py's default imitation settings (ur3_gym.training.students: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
 # runs 6 rounds of 4000 (SHORT below) and BC 3 rounds of the expert's episodes, 4000 steps each (BC_SHORT).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -51,6 +51,11 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
         for env in "${MEMORY_ENVS[@]}"; do for s in "${SEEDS[@]}"; do
           run "dagger_memory_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
             --expert privileged-clik:horizon=2 --seed "$s" "${SHORT[@]}" "${MEMORY[@]}"
+        done; done ;;
+      realistic-dagger-memory-long)  # train.py's default budget: 10 rounds of 8000 gradient steps
+        for env in "${MEMORY_ENVS[@]}"; do for s in "${SEEDS[@]}"; do
+          run "dagger_memory_long_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
+            --expert privileged-clik:horizon=2 --seed "$s" "${MEMORY[@]}"
         done; done ;;
       score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
         python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \
