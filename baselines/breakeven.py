@@ -1,6 +1,6 @@
 """The break-even map: where a learner overtakes the best classical controller as the arm gets less ideal.
 
-Run: ``python baselines/breakeven.py [--size K] [--env ID ...]``.
+Run: ``python baselines/breakeven.py [--size K] [--env ID ...]`` (``--replot``: the plot and the section again).
 
 For each task, the best classical controller and the best learner of the leaderboard's realistic track (the
 lowest test median of ``baselines/results/leaderboard/leaderboard.json``, the learner's shipped model) are
@@ -189,7 +189,7 @@ def plot(result: dict, path: pathlib.Path) -> None:
             ax.set_ylabel("median RMS position error [mm]")
             ax.set_title(env_id, fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
-            if row == 0 and col == 0:
+            if col == 0:  # each task its own contenders
                 ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -228,12 +228,17 @@ def main(argv: list[str] | None = None) -> int:
                         choices=ur3_gym.ENV_IDS, help="tasks (default all)")  # fmt: skip
     parser.add_argument("--size", type=positive_int, default=None, help="test references a point (default all 100)")
     parser.add_argument("--out", type=pathlib.Path, default=OUT, help=f"results folder (default {OUT})")
+    parser.add_argument("--replot", action="store_true",
+                        help="only draw the plot and write the RESULTS.md section again, from breakeven.json")
     args = parser.parse_args(argv)
+    results_md = HERE / "RESULTS.md" if args.out == OUT else args.out / "RESULTS.md"
+    if args.replot:
+        write(json.loads((args.out / "breakeven.json").read_text()), args.out, results_md)
+        return 0
     import torch
 
     torch.set_num_threads(1)
-    result = breakeven(args.env, args.size)
-    write(result, args.out, HERE / "RESULTS.md" if args.out == OUT else args.out / "RESULTS.md")
+    write(breakeven(args.env, args.size), args.out, results_md)
     return 0
 
 
