@@ -31,7 +31,7 @@ import sys
 import ur3_gym
 from ur3_gym.cliutil import ArgumentParser, ListAction, positive_int
 from ur3_gym.evaluation import evaluate
-from ur3_gym.evaluation.reports import ci_cell
+from ur3_gym.evaluation.reports import ci_cell, write_generated_section
 from ur3_gym.realism import PRESETS
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -72,13 +72,9 @@ def contenders(stored: dict, env_id: str) -> tuple[dict, dict]:
     lb = _leaderboard()
     rows = [r for r in stored["rows"] if r["env_id"] == env_id and lb._track(r) == "realistic"
             and r["sim"] == lb.MAIN_SIM and not r["kind"].endswith("-pooled")]  # fmt: skip
-    median = lambda r: r["all"]["rms_position_error_m"]["median"]  # noqa: E731
-    controller = min((r for r in rows if r["kind"] == "classical"), key=median)
+    controller = min((r for r in rows if r["kind"] == "classical"), key=lb._median)
     learners = {r["kind"]: r for r in lb.shipped_runs(stored, MODELS, ["realistic"], [env_id])}
-    # A learner that was chosen at step 0 is its untrained model (a residual agent then is its base): not a learner.
-    scored = [r for r in rows if r["kind"] in ("learned", "student") and r.get("agent") in learners
-              and r.get("selected_at_timesteps") != 0]  # fmt: skip
-    learner = min(scored, key=median)
+    learner = min((r for r in lb.trained_learners(rows) if r.get("agent") in learners), key=lb._median)
     run = learners[learner["agent"]]
     label = learner["policy"].split(" (chosen", 1)[0]
     return controller, {**learner, "policy": label, "spec": f"{run['algo']}:{run['model']}"}
@@ -211,13 +207,7 @@ def write(result: dict, out: pathlib.Path = OUT, results_md: pathlib.Path = HERE
                     w.writerow([env_id, p["axis"], p["value"], p["sensor"], task[who], e["median"], *e["median_ci"],
                                 e["success"]])  # fmt: skip
     plot(result, out / "breakeven.png")
-    text = results_md.read_text() if results_md.is_file() else ""
-    block = "\n".join([BEGIN, *render(result), END])
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + block + text[text.index(END) + len(END):]
-    else:
-        text += "\n" + block + "\n"
-    results_md.write_text(text)
+    write_generated_section(results_md, BEGIN, END, render(result))
     print(f"wrote {out / 'breakeven.json'}, breakeven.csv, breakeven.png and the section of {results_md}")
 
 

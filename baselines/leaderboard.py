@@ -46,7 +46,7 @@ import ur3_gym
 from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, portable_path, positive_int
 from ur3_gym.evaluation import evaluate
 from ur3_gym.evaluation.parallel import default_workers
-from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report
+from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report, write_generated_section
 from ur3_gym.evaluation.stats import subset_statistics
 from ur3_gym.realism import PRESETS
 from ur3_gym.sim import BATCHED_BACKEND, backend
@@ -1024,13 +1024,7 @@ def write_engines(data: dict, out: pathlib.Path = OUT, results_md: pathlib.Path 
     if not comparison["sims"]:
         return
     (out / "engines.json").write_text(json.dumps(comparison, indent=2) + "\n")
-    text = results_md.read_text() if results_md.is_file() else ""
-    block = "\n".join([ENGINES_BEGIN, *render_engines(comparison), ENGINES_END])
-    if ENGINES_BEGIN in text and ENGINES_END in text:
-        text = text[: text.index(ENGINES_BEGIN)] + block + text[text.index(ENGINES_END) + len(ENGINES_END):]
-    else:
-        text += "\n" + block + "\n"
-    results_md.write_text(text)
+    write_generated_section(results_md, ENGINES_BEGIN, ENGINES_END, render_engines(comparison))
     print(f"wrote {out / 'engines.json'} and its section of {results_md}")
 
 
@@ -1061,10 +1055,14 @@ def score_ceiling(out: pathlib.Path = OUT, size: int | None = None, progress: bo
     return rows
 
 
+def trained_learners(rows: list[dict]) -> list[dict]:
+    """The rows of learners' chosen seeds, but those chosen at step 0: untrained (a residual agent is then its base)."""
+    return [r for r in rows if r["kind"] in ("learned", "student") and r.get("selected_at_timesteps") != 0]
+
+
 def ceiling_line(rows: list[dict], ceiling: dict) -> str:
     """How far the best learner of a task's rows is from the ceiling, and the best controller."""
-    # A model chosen at step 0 is untrained (a residual agent then is its base): not a learner's result.
-    learners = [r for r in rows if r["kind"] in ("learned", "student") and r.get("selected_at_timesteps") != 0]
+    learners = trained_learners(rows)
     classical = [r for r in rows if r["kind"] == "classical"]
     top = _median(ceiling)
     parts = [f"Ceiling (the privileged teacher, reading the truth): median {_mm(top * 1e3)} mm"]
@@ -1165,13 +1163,7 @@ def render_near_singular(result: dict) -> list[str]:
 def write_near_singular(result: dict, out: pathlib.Path = OUT, results_md: pathlib.Path = HERE / "RESULTS.md") -> None:
     """``near_singular.json`` beside ``leaderboard.json``, and its section of RESULTS.md between its markers."""
     (out / "near_singular.json").write_text(json.dumps(result, indent=2) + "\n")
-    text = results_md.read_text() if results_md.is_file() else ""
-    block = "\n".join([NEAR_BEGIN, *render_near_singular(result), NEAR_END])
-    if NEAR_BEGIN in text and NEAR_END in text:
-        text = text[: text.index(NEAR_BEGIN)] + block + text[text.index(NEAR_END) + len(NEAR_END):]
-    else:
-        text += "\n" + block + "\n"
-    results_md.write_text(text)
+    write_generated_section(results_md, NEAR_BEGIN, NEAR_END, render_near_singular(result))
     print(f"wrote {out / 'near_singular.json'} and its section of {results_md}")
 
 

@@ -23,6 +23,7 @@ import sys
 import yaml
 
 from ur3_gym.cliutil import ArgumentParser, ListAction
+from ur3_gym.evaluation.reports import write_generated_section
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "ablation" / "memory"
@@ -103,13 +104,7 @@ def write(result: dict, out: pathlib.Path = OUT, results_md: pathlib.Path = HERE
     """``memory.json`` and the RESULTS.md section."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "memory.json").write_text(json.dumps(result, indent=2) + "\n")
-    text = results_md.read_text() if results_md.is_file() else ""
-    block = "\n".join([BEGIN, *render(result), END])
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + block + text[text.index(END) + len(END):]
-    else:
-        text += "\n" + block + "\n"
-    results_md.write_text(text)
+    write_generated_section(results_md, BEGIN, END, render(result))
     print(f"wrote {out / 'memory.json'} and the section of {results_md}", file=sys.stderr)
 
 

@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 
 from ur3_gym.evaluation import evaluate, markdown_table
+from ur3_gym.evaluation.reports import write_generated_section
 from ur3_gym.training.run import run_budget
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
@@ -283,14 +284,8 @@ def main() -> None:
     if aggregated:
         sections += ["## Learned agents (best model of each seed, fixed references)\n", _learned_table(aggregated)]
     sections += _batch_learning(results)
-    generated = "\n".join([BEGIN, *sections, END])
     path = HERE / "RESULTS.md"
-    text = path.read_text() if path.exists() else f"# Results\n\n{BEGIN}\n{END}\n"
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + generated + text[text.index(END) + len(END) :]
-    else:
-        text += "\n" + generated + "\n"
-    path.write_text(text)
+    write_generated_section(path, BEGIN, END, sections, missing=f"# Results\n\n{BEGIN}\n{END}\n")
     print(f"wrote {path}")
 
 

@@ -34,6 +34,7 @@ __all__ = [
     "staged_report",
     "suite_table",
     "write_combination",
+    "write_generated_section",
     "write_report",
     "write_suite_plots",
 ]
@@ -661,3 +662,18 @@ def staged_report(out: pathlib.Path) -> Iterator[pathlib.Path]:
         raise OSError(f"--out {str(out)!r}: writing the report failed ({_os_reason(err)})") from err
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def write_generated_section(path: pathlib.Path, begin: str, end: str, lines: list[str], missing: str = "") -> None:
+    """Put ``lines`` between the markers ``begin`` and ``end`` of the Markdown file ``path``; the rest stays.
+
+    A file without the markers gets the section at its end; a file that does not exist starts as ``missing``.
+    """
+    path = pathlib.Path(path)
+    text = path.read_text() if path.is_file() else missing
+    block = "\n".join([begin, *lines, end])
+    if begin in text and end in text:
+        text = text[: text.index(begin)] + block + text[text.index(end) + len(end) :]
+    else:
+        text += "\n" + block + "\n"
+    path.write_text(text)

@@ -375,7 +375,7 @@ class TrainedPolicy:
         value = None
         if self._integral is not None:
             integral = self._integral
-            if first or integral.value is None or len(integral.value) != len(obs):
+            if first:
                 integral.start(obs)
             else:
                 integral.advance(obs)
