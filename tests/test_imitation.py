@@ -16,8 +16,9 @@ from ur3_gym.env.observation import obs_slice
 from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit, training_loss
 from ur3_gym.imitation.teachers import ControllerExpert, PrivilegedTeacher, jacobian_tables, make_expert
 from ur3_gym.policies.algorithms import saved_algorithm
+from ur3_gym.policies.io import History
 from ur3_gym.policies.specs import make_policy, parse_policy_spec
-from ur3_gym.policies.students import BC, DAgger, History, StudentPolicy, make_student, normalisation
+from ur3_gym.policies.students import BC, DAgger, StudentPolicy, make_student, normalisation
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3CircleTracking-v0"

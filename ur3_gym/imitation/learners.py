@@ -16,7 +16,8 @@ import torch
 
 from ur3_gym.env.observation import episode_starts, obs_slice
 from ur3_gym.imitation.teachers import Expert
-from ur3_gym.policies.students import History, Student
+from ur3_gym.policies.io import History
+from ur3_gym.policies.students import Student
 
 _E = obs_slice("position_error")
 _EO = obs_slice("orientation_error")

@@ -21,7 +21,6 @@ __all__ = [
     "BC",
     "DAgger",
     "IMITATION_ATTRIBUTE",
-    "History",
     "Student",
     "StudentFeatures",
     "StudentPolicy",

@@ -29,8 +29,8 @@ class Backend:
         name: The ``sim`` option's value.
         simulator: ``"module:Class"`` of its ``Simulator``, imported on first use (an engine is loaded only
             when an env asks for it).
-        batched: The envs' core moves N envs of it as arrays (the native vector env, batched suites, the
-            imitation students' collection) through ``array_motion``; else one simulator steps each env.
+        motion: ``"module:Class"`` of its array motion (``drive`` and ``follow`` on (N, 6) arrays, as
+            ``Simulator``'s) when the envs' core moves N envs of it as arrays (``batched``), else None.
         dynamics: It simulates dynamics (gravity, motors within the published efforts, contacts); else the
             joints follow the commanded speeds exactly.
         payload_and_friction: It takes the realism terms of the arm's dynamics (payload mass and centre of
@@ -40,20 +40,25 @@ class Backend:
         extra: The extra of ur3_gym that installs it (named in the error when it is missing), or None for a
             required dependency.
         description: One line for the docs and the options table.
-        motion: ``"module:Class"`` of a batched backend's array motion (``drive`` and ``follow`` on (N, 6)
-            arrays, as ``Simulator``'s), else None.
     """
 
     name: str
     simulator: str
-    batched: bool
+    motion: str | None
     dynamics: bool
     payload_and_friction: bool
     vector_mode: str
     distribution: str | None
     extra: str | None
     description: str
-    motion: str | None = None
+
+    @property
+    def batched(self) -> bool:
+        """Whether the envs' core moves N envs of it as arrays through ``array_motion`` (else each has a simulator).
+
+        The native vector env, batched suites and the imitation students' collection run on such a backend.
+        """
+        return self.motion is not None
 
     def simulator_class(self) -> type[Simulator]:
         """The backend's ``Simulator`` class (its module imported now)."""
@@ -65,7 +70,7 @@ class Backend:
         Raises:
             ValueError: The backend is not batched (each env has its own simulator).
         """
-        if self.motion is None:
+        if not self.batched:
             raise ValueError(f"sim={self.name!r} is not batched: each env steps its own simulator")
         return self._load(self.motion)()
 
@@ -81,14 +86,14 @@ class Backend:
 
 
 BACKENDS: dict[str, Backend] = {
-    "pybullet": Backend("pybullet", "ur3_gym.sim.bullet:BulletSim", batched=False, dynamics=True,
+    "pybullet": Backend("pybullet", "ur3_gym.sim.bullet:BulletSim", motion=None, dynamics=True,
                         payload_and_friction=True, vector_mode="subproc", distribution="pybullet", extra=None,
                         description="dynamics with gravity, velocity motors within the published efforts"),
-    "kinematic": Backend("kinematic", "ur3_gym.sim.kinematic:KinematicSim", batched=True, dynamics=False,
+    "kinematic": Backend("kinematic", "ur3_gym.sim.kinematic:KinematicSim",
+                         motion="ur3_gym.sim.kinematic:ArrayMotion", dynamics=False,
                          payload_and_friction=False, vector_mode="native", distribution=None, extra=None,
-                         description="exact integration of the commanded joint speeds",
-                         motion="ur3_gym.sim.kinematic:ArrayMotion"),
-    "mujoco": Backend("mujoco", "ur3_gym.sim.mujoco:MujocoSim", batched=False, dynamics=True,
+                         description="exact integration of the commanded joint speeds"),
+    "mujoco": Backend("mujoco", "ur3_gym.sim.mujoco:MujocoSim", motion=None, dynamics=True,
                       payload_and_friction=True, vector_mode="subproc", distribution="mujoco", extra="mujoco",
                       description="MuJoCo dynamics with gravity, velocity servos within the published efforts"),
 }  # fmt: skip
