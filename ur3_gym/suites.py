@@ -276,7 +276,7 @@ def _near_singular(env_id, name, size, task, robot, duration, timing, t, chunk: 
             raise RuntimeError(f"{name} of {env_id}: {len(poses)} references in {c} candidates, expected {size}")
         rngs = [np.random.default_rng(suite_seed_sequence(env_id, name, c + j)) for j in range(chunk)]
         c += chunk
-        bases = np.stack([task.random_reference(rng, robot, duration, timing).poses(t) for rng in rngs])
+        bases = np.stack([ref.poses(t) for ref in task.random_references(rngs, robot, duration, timing)])
         q, valid = exact_joint_paths(bases, robot)
         variants = np.concatenate([_approach(bases[j], q[j], valid[j], task.near_singularity, robot, rngs[j])
                                    for j in range(chunk)])  # fmt: skip
