@@ -303,9 +303,9 @@ def make_policy(spec: PolicySpec, env: gym.Env):
         model = algorithm_class(spec.name).load(spec.path, device="cpu")
         saved = {key: getattr(model, key, None) for key in (IMITATION_KEY, IO_ATTRIBUTE, RESIDUAL_ATTRIBUTE)}
     if saved[IMITATION_KEY] is not None:  # a student: it may read a stack of observations and past actions
-        from ur3_gym.policies.students import command_history_of, student_policy
+        from ur3_gym.policies.students import student_policy
 
-        commands = command_history_of(model)
+        commands = model.command_history  # a student's, or an exported student network's (its metadata)
         stacked = (model.frame_stack * env.observation_space.shape[0] + 6 * commands,)
         if model.observation_space.shape != stacked:
             raise ValueError(

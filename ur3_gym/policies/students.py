@@ -24,7 +24,6 @@ __all__ = [
     "Student",
     "StudentFeatures",
     "StudentPolicy",
-    "command_history_of",
     "input_scale",
     "make_student",
     "normalisation",
@@ -156,12 +155,12 @@ class Student(BaseAlgorithm):
     @property
     def frame_stack(self) -> int:
         """Observations the student reads at once (1: the current one)."""
-        return (int(np.prod(self.observation_space.shape)) - 6 * command_history_of(self)) // OBS_SIZE
+        return (int(np.prod(self.observation_space.shape)) - 6 * self.command_history) // OBS_SIZE
 
     @property
     def command_history(self) -> int:
         """Past actions the student reads beside its observations (0: none)."""
-        return command_history_of(self)
+        return int((getattr(self, IMITATION_ATTRIBUTE, None) or {}).get("command_history", 0))
 
 
 class BC(Student):
@@ -235,7 +234,7 @@ class StudentPolicy:
 
     def __init__(self, model: Student) -> None:
         self.model = model
-        self.history = History(model.frame_stack, command_history_of(model))
+        self.history = History(model.frame_stack, model.command_history)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The action(s) (6,) or (n, 6) of an observation (39,) or a batch (n, 39)."""
@@ -250,14 +249,6 @@ class StudentPolicy:
                 f"command_history={self.history.commands})")  # fmt: skip
 
 
-def command_history_of(model) -> int:
-    """The past actions a student (or an exported student's network) reads: 0 unless it was trained with them."""
-    saved = getattr(model, "metadata", None)
-    if isinstance(saved, dict) and "command_history" in saved:  # an exported network
-        return int(saved.get("command_history") or 0)
-    return int((getattr(model, IMITATION_ATTRIBUTE, None) or {}).get("command_history", 0))
-
-
 def student_policy(model: Student):
     """The policy that acts for a student in an env: the model itself, or a ``StudentPolicy`` with memory."""
-    return model if model.frame_stack == 1 and command_history_of(model) == 0 else StudentPolicy(model)
+    return model if model.frame_stack == 1 and model.command_history == 0 else StudentPolicy(model)
