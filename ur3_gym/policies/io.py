@@ -28,6 +28,7 @@ __all__ = [
     "ErrorIntegral",
     "History",
     "PolicyIO",
+    "PolicyInputs",
     "RewardSpec",
     "TrainedPolicy",
     "action_rate_penalty",
@@ -347,6 +348,56 @@ class History:
         self._commands[:, -1] = actions
 
 
+class PolicyInputs:
+    """What a model of ``io`` reads, for a batch of episodes, step by step: features, error integral and memory.
+
+    One state for training (``training.vec.FeatureVecEnv``) and for scoring (``TrainedPolicy``), so the two build
+    the same inputs: ``start`` at every row's first observation, ``advance`` once per step (rows that begin a
+    new episode there start afresh), ``terminal`` for an ended episode's last observation (before ``advance``),
+    ``record`` the model's actions after each step.
+
+    Args:
+        io: The model's PolicyIO.
+    """
+
+    def __init__(self, io: PolicyIO) -> None:
+        self.io = io
+        self.integral = ErrorIntegral(io.control_period) if io.integrates else None
+        self.history = History(io.history, io.command_history, io.step_size) if io.memory else None
+
+    def _inputs(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        step = feature_vector(obs, self.io, None if self.integral is None else self.integral.value)
+        return step if self.history is None else self.history.push(step, starts)
+
+    def start(self, obs: np.ndarray) -> np.ndarray:
+        """Every row begins an episode at ``obs`` (n, 39 + 7 k); the inputs (n, ``io.feature_size``)."""
+        if self.integral is not None:
+            self.integral.start(obs)
+        return self._inputs(obs, np.ones(len(obs), dtype=bool))
+
+    def advance(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """One step of every row to ``obs``; rows where ``starts`` (n,) begin a new episode there. The inputs."""
+        if self.integral is not None:
+            self.integral.advance(obs)
+            if starts.any():
+                self.integral.start(obs, np.flatnonzero(starts))
+        return self._inputs(obs, starts)
+
+    def terminal(self, i: int, obs: np.ndarray) -> np.ndarray:
+        """Row i's inputs (``io.feature_size``,) at its ended episode's last observation ``obs`` (39 + 7 k,)."""
+        obs = np.asarray(obs, dtype=np.float64)[None]
+        last = None
+        if self.integral is not None:  # the ended episode's integral, one more step: on its last observation
+            last = self.integral.decay * self.integral.value[i : i + 1] + self.integral.dt * obs[:, _ERRORS]
+        step = feature_vector(obs, self.io, last)[0]
+        return step if self.history is None else self.history.peek(i, step)
+
+    def record(self, actions: np.ndarray) -> None:
+        """The model's actions (n, 6) of this step, in its own units: its memory's newest commands."""
+        if self.history is not None:
+            self.history.record(actions)
+
+
 class TrainedPolicy:
     """A model and its ``PolicyIO`` as one policy on the env's observations, with SB3's ``predict``.
 
@@ -363,27 +414,15 @@ class TrainedPolicy:
     def __init__(self, model, io: PolicyIO) -> None:
         self.model = model
         self.io = io
-        self._integral = ErrorIntegral(io.control_period) if io.integrates else None
-        self._history = History(io.history, io.command_history, io.step_size) if io.memory else None
+        self._inputs = PolicyInputs(io)
         self._batch: int | None = None
 
     def features(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
         """The inputs (n, d) of a batch of observations (n, 39 + 7 k), advancing the integral and memory one step."""
-        first = self._batch != len(obs)  # the first call, or another batch size: every row starts
-        self._batch = len(obs)
-        starts = np.ones(len(obs), dtype=bool) if first else episode_starts(obs, episode_start)
-        value = None
-        if self._integral is not None:
-            integral = self._integral
-            if first:
-                integral.start(obs)
-            else:
-                integral.advance(obs)
-                if starts.any():
-                    integral.start(obs, np.flatnonzero(starts))
-            value = integral.value
-        step = feature_vector(obs, self.io, value)
-        return step if self._history is None else self._history.push(step, starts)
+        if self._batch != len(obs):  # the first call, or another batch size: every row starts
+            self._batch = len(obs)
+            return self._inputs.start(obs)
+        return self._inputs.advance(obs, episode_starts(obs, episode_start))
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The action(s) for an observation (39 + 7 k,) or a batch (n, 39 + 7 k); ``(action, state)``."""
@@ -393,8 +432,7 @@ class TrainedPolicy:
         action, state = self.model.predict(feats, state=state, episode_start=episode_start,
                                            deterministic=deterministic)  # fmt: skip
         action = np.asarray(action, dtype=np.float32).reshape(len(batch), -1)
-        if self._history is not None:
-            self._history.record(action)  # the model's own action, before the scale: what it remembers
+        self._inputs.record(action)  # the model's own action, before the scale: what it remembers
         if self.io.action_scale is not None:
             action = (np.asarray(self.io.action_scale, dtype=np.float32) * np.clip(action, -1.0, 1.0))
         return (action if obs.ndim == 2 else action[0]), state

@@ -7,16 +7,13 @@ import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
-from ur3_gym.env.observation import obs_slice
 from ur3_gym.env.sb3_vec_env import make_sb3_vec_env
 from ur3_gym.names import resolved_env_kwargs
 from ur3_gym.policies.io import (
-    ErrorIntegral,
-    History,
+    PolicyInputs,
     PolicyIO,
     RewardSpec,
     action_rate_penalty,
-    feature_vector,
     precision_reward,
 )
 from ur3_gym.policies.residual import ResidualSpec, combine, gate_factors, make_base
@@ -35,7 +32,6 @@ __all__ = [
     "make_training_vec_env",
 ]
 
-_ERRORS = slice(obs_slice("position_error").start, obs_slice("orientation_error").stop)
 
 VEC_KINDS = ("native", "subproc", "dummy")
 
@@ -193,9 +189,9 @@ class TrainingRewardVecEnv(VecEnvWrapper):
 class FeatureVecEnv(VecEnvWrapper):
     """The agent observes its inputs (``PolicyIO``): the features of the envs' observations and its memory.
 
-    Keeps each env's error integral (``ErrorIntegral``) and memory (``History``: past inputs and the agent's
-    own past actions): started at every reset, carried through each step; a terminal observation's inputs are
-    computed with the ended episode's integral and memory.
+    The inputs are ``PolicyInputs``', as when the agent is scored (``TrainedPolicy``): each env's error
+    integral and memory (past inputs and the agent's own past actions) start at every reset and are carried
+    through each step; a terminal observation's inputs are computed with the ended episode's integral and memory.
 
     Args:
         venv: The VecEnv of raw observations (39 + 7 k).
@@ -209,55 +205,25 @@ class FeatureVecEnv(VecEnvWrapper):
             raise ValueError(f"FeatureVecEnv: expected observations of shape ({io.observation_size},) "
                              f"(preview_steps={io.preview_steps}), got {venv.observation_space.shape}")  # fmt: skip
         self.io = io
-        self.integral = ErrorIntegral(io.control_period) if io.integrates else None
-        self.history = History(io.history, io.command_history, io.step_size) if io.memory else None
-
-    def _features(self, obs, integral=None):
-        return feature_vector(obs, self.io, integral)
+        self.inputs = PolicyInputs(io)
 
     def reset(self):
         """Reset every env; start every integral and memory."""
-        obs = self.venv.reset()
-        value = None
-        if self.integral is not None:
-            self.integral.start(obs)
-            value = self.integral.value
-        step = self._features(obs, value)
-        return step if self.history is None else self.history.push(step, np.ones(self.num_envs, dtype=bool))
+        return self.inputs.start(self.venv.reset())
 
     def step_async(self, actions) -> None:
         """Remember the agent's actions (its memory's commands) and send them unchanged."""
-        if self.history is not None:
-            self.history.record(actions)
+        self.inputs.record(actions)
         self.venv.step_async(actions)
 
     def step_wait(self):
         """Step the envs; their inputs, and the terminal observations' inputs in the infos."""
         obs, rewards, dones, infos = self.venv.step_wait()
-        ended = np.flatnonzero(dones)
-        previous = None
-        if self.integral is not None:
-            previous = self.integral.value.copy()
-            self.integral.advance(obs)  # the rows that ended start again below, on their new episode's first obs
-        for i in ended:
+        for i in np.flatnonzero(dones):
             terminal = infos[i].get("terminal_observation")
-            if terminal is None:
-                continue
-            terminal = np.asarray(terminal, dtype=np.float64)[None]
-            last = None
-            if previous is not None:  # the ended episode's integral, one more step: on its terminal observation
-                last = self.integral.decay * previous[i : i + 1] + self.integral.dt * terminal[:, _ERRORS]
-            step = self._features(terminal, last)[0]
-            infos[i]["terminal_observation"] = step if self.history is None else self.history.peek(i, step)
-        value = None
-        if self.integral is not None:
-            if len(ended):
-                self.integral.start(obs, ended)
-            value = self.integral.value
-        step = self._features(obs, value)
-        if self.history is not None:
-            step = self.history.push(step, np.asarray(dones, dtype=bool))
-        return step, rewards, dones, infos
+            if terminal is not None:
+                infos[i]["terminal_observation"] = self.inputs.terminal(i, terminal)
+        return self.inputs.advance(obs, np.asarray(dones, dtype=bool)), rewards, dones, infos
 
 
 def default_vec(env_kwargs: dict, n_envs: int | None = None) -> str:
