@@ -286,7 +286,7 @@ def test_feature_vec_env_restarts_the_integral_and_matches_the_evaluation_policy
     k, i = next((k, i) for k, d in enumerate(dones_seen) for i in np.flatnonzero(d))
     obs = raw.obs[k + 1][i]
     e0 = np.concatenate([obs[obs_slice("position_error")], obs[obs_slice("orientation_error")]])
-    assert venv.integral is not None
+    assert venv.inputs.integral is not None
     q1 = obs[obs_slice("q")][0]
     turned = np.concatenate([rotate_vectors_z(e0[None, :3], np.array([-q1]))[0],
                              rotate_vectors_z(e0[None, 3:], np.array([-q1]))[0]])  # fmt: skip
