@@ -221,27 +221,49 @@ def test_missing_engine_is_a_one_line_error_naming_the_extra():
     assert 'pip install "ur3_gym[mujoco]"' in out and "sim='mujoco'" in out
 
 
-def _rss_kib():
+# Run in a fresh interpreter: inside the test session the heap has grown to over a GiB of other tests' arrays, and
+# its fragmentation moved RSS by tens of MiB between two readings with no leak at all.
+_CYCLES_SCRIPT = """
+import ctypes, gc, json, pathlib
+import gymnasium as gym, ur3_gym
+
+def rss_mib():
+    # Freed memory handed back first (glibc's malloc_trim), so a reading counts what is still held.
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
     for line in pathlib.Path("/proc/self/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
-            return int(line.split()[1])
+            return int(line.split()[1]) / 1024
     raise RuntimeError("no VmRSS in /proc/self/status")
+
+readings = {}
+for i in range(701):
+    env = gym.make("UR3LineTracking-v0", sim="mujoco", render_mode="rgb_array", render_size=(64, 48))
+    env.reset(seed=i)
+    env.step(env.action_space.sample())
+    if i % 50 == 0:
+        env.render()
+    env.close()
+    if i in (200, 250, 300, 600, 650, 700):
+        readings[i] = rss_mib()
+print(json.dumps(readings))
+"""
 
 
 @pytest.mark.slow
 def test_create_close_cycles_do_not_grow():
-    import gymnasium as gym
+    # A model, data and renderer kept per cycle would hold well over 32 KiB each: 16 MiB over the 400 cycles between
+    # the two windows.  Each window's median, because one reading can jitter by a render buffer (about 13 MiB here).
+    import json
+    import statistics
 
-    rss = []
-    for i in range(500):
-        env = gym.make("UR3LineTracking-v0", sim="mujoco", render_mode="rgb_array", render_size=(64, 48))
-        env.reset(seed=i)
-        env.step(env.action_space.sample())
-        if i % 50 == 0:
-            env.render()
-        env.close()
-        if i in (100, 499):
-            rss.append(_rss_kib())
-    growth_mib = (rss[1] - rss[0]) / 1024
-    print(f"RSS growth over cycles 100..499: {growth_mib:.2f} MiB (RSS {rss[0] / 1024:.1f} -> {rss[1] / 1024:.1f} MiB)")
+    out = subprocess.run([sys.executable, "-c", _CYCLES_SCRIPT], capture_output=True, text=True, check=True).stdout
+    readings = {int(k): v for k, v in json.loads(out.strip().splitlines()[-1]).items()}
+    early = statistics.median(readings[i] for i in (200, 250, 300))
+    late = statistics.median(readings[i] for i in (600, 650, 700))
+    growth_mib = late - early
+    print(f"RSS growth over cycles 200..700: {growth_mib:.2f} MiB (median RSS {early:.1f} -> {late:.1f} MiB)")
     assert growth_mib < 16
