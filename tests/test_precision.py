@@ -367,6 +367,27 @@ def test_config_takes_schedules_and_the_new_run_keys(tiny_config):
         parse_overrides(["learning_rate"])
 
 
+def test_selection_reads_the_named_validation_suite_and_never_a_test_suite(tiny_config, tmp_path):
+    # validation_suite=near-singular-validation: every reference model selection scores passes within the
+    # near-singular band of the wrist singularity (the circle's), which the plain validation suite's rarely do.
+    from ur3_gym.suites import NEAR_SINGULAR_DEG
+    from ur3_gym.training.callbacks import ValidationSuiteEval
+
+    env = gym.make(ENV, **SHORT)
+    near = ValidationSuiteEval(env, tmp_path, 10, 4, suite_name="near-singular-validation")
+    assert len(near.suite) == 4
+    assert all(NEAR_SINGULAR_DEG[0] <= t.wrist_deg <= NEAR_SINGULAR_DEG[1] and t.feasible for t in near.suite.tags)
+    with pytest.raises(ValueError, match="near-singular-validation"):
+        ValidationSuiteEval(env, tmp_path, 10, 4, suite_name="near-singular-test")
+    env.close()
+    hp = load_config(tiny_config, ENV, "ppo")
+    assert apply_overrides(hp, parse_overrides(["validation_suite=near-singular-validation"]), "ppo")[
+        "validation_suite"] == "near-singular-validation"  # fmt: skip
+    for bad in ("test", "near-singular-test"):
+        with pytest.raises(ValueError, match="near-singular-validation"):
+            apply_overrides(hp, parse_overrides([f"validation_suite={bad}"]), "ppo")
+
+
 @pytest.mark.parametrize("path", [DEFAULT_CONFIG, "baselines/leaderboard.yaml"])
 def test_shipped_configs_have_the_precision_variants(path):
     read_config(path)

@@ -27,6 +27,7 @@ __all__ = [
     "SUITE_SIZE",
     "SUITE_SIZES",
     "SUITE_VERSION",
+    "VALIDATION_SUITES",
     "ReferenceTags",
     "Suite",
     "check_suite_name",
@@ -38,6 +39,8 @@ __all__ = [
 ]
 
 SUITES = ("fixed", "validation", "test", "near-singular-validation", "near-singular-test")
+# The suites model selection may read during training; the test suites only ever score.
+VALIDATION_SUITES = ("validation", "near-singular-validation")
 SUITE_SIZE = 100  # references of the validation and test suites
 # References of each held-out suite. A near-singular reference costs a search (about 2-5 candidate draws each).
 SUITE_SIZES = {"validation": SUITE_SIZE, "test": SUITE_SIZE, "near-singular-validation": 50, "near-singular-test": 50}

@@ -24,7 +24,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
 from ur3_gym.policies.rollout import episode_metrics, run_episode
-from ur3_gym.suites import suite_for_env
+from ur3_gym.suites import VALIDATION_SUITES, suite_for_env
 
 __all__ = [
     "CURVE_HEADER",
@@ -302,16 +302,20 @@ class ValidationSuiteEval(_ModelSelection):
         policy: Turns the model into the acting policy; default the model.
         vector_env: Native vector env with ``size`` envs, or None.
         selection: "median", "mean" or "hard_mean".
+        suite_name: The held-out suite: "validation" or "near-singular-validation" (never a test suite).
     """
 
-    def __init__(self, eval_env, run_dir, eval_freq, size, policy=None, vector_env=None, selection="median") -> None:
+    def __init__(self, eval_env, run_dir, eval_freq, size, policy=None, vector_env=None, selection="median",
+                 suite_name="validation") -> None:  # fmt: skip
         super().__init__(run_dir, eval_freq, policy)
         if selection not in ("median", "mean", "hard_mean"):
             raise ValueError(f"selection: expected 'median', 'mean' or 'hard_mean', got {selection!r}")
         self.selection = selection
         self.eval_env = eval_env
         self.vector_env = vector_env
-        self.suite = suite_for_env(eval_env, "validation", size)
+        if suite_name not in VALIDATION_SUITES:
+            raise ValueError(f"suite_name: expected one of {list(VALIDATION_SUITES)}, got {suite_name!r}")
+        self.suite = suite_for_env(eval_env, suite_name, size)
         self.hard = np.array([tags.hard for tags in self.suite.tags], dtype=bool)
         if vector_env is not None and vector_env.num_envs != len(self.suite):
             raise ValueError(f"vector_env: expected {len(self.suite)} envs, got {vector_env.num_envs}")

@@ -20,6 +20,7 @@ import ur3_gym
 from ur3_gym.names import did_you_mean
 from ur3_gym.policies.algorithms import ALGORITHMS, algorithm_class
 from ur3_gym.policies.io import PolicyIO, RewardSpec
+from ur3_gym.suites import VALIDATION_SUITES
 from ur3_gym.training.schedules import is_schedule_text, parse_schedule
 
 __all__ = ["ACTIVATIONS", "NATIVE_KEY", "RUN_KEYS", "SELECTIONS", "VARIANTS_KEY", "apply_overrides", "check_config",
@@ -69,6 +70,8 @@ RUN_KEYS: dict[str, tuple[object, object]] = {
     "checkpoint_freq": (int, "positive"),
     "keep_checkpoints": (int, "positive"),
     "validation_size": (int, "positive"),
+    # The held-out suite model selection reads (a residual meant for the singularities: near-singular-validation).
+    "validation_suite": (str, _one_of(VALIDATION_SUITES)),
     # The precision training settings, all off by default (the transforms: ur3_gym.policies.io).
     "action_scale": (float | list[float] | None, _check_with(lambda v: PolicyIO(action_scale=v))),
     "log_std_max": (float | list[float], lambda where, v: _cap_pair(where, v)),

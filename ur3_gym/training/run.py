@@ -41,6 +41,7 @@ from ur3_gym.policies.io import IO_ATTRIBUTE, PolicyIO, RewardSpec, TrainedPolic
 from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 from ur3_gym.sim import backend_of
 from ur3_gym.sim.quiet import import_pybullet_quietly
+from ur3_gym.suites import SUITE_SIZES
 from ur3_gym.training.callbacks import (
     FixedReferenceEval,
     LogStdCap,
@@ -598,7 +599,8 @@ def train(
 
     Model selection: with ``randomize=True`` the best model is chosen on the validation suite
     (``ValidationSuiteEval``: the first ``validation_size`` references, a run key, default 100 for the
-    kinematic backend and 20 for PyBullet), never on the test suite; otherwise on the fixed reference.
+    kinematic backend and 20 for PyBullet, of the suite ``validation_suite``, a run key: ``validation``, the
+    default, or ``near-singular-validation``), never on a test suite; otherwise on the fixed reference.
 
     Returns:
         Path of ``final_model.zip``.
@@ -705,7 +707,8 @@ def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, s
     if not env_kwargs.get("randomize"):
         return FixedReferenceEval(eval_env, run_dir, freq, policy), owned
     batched = backend_of(env_kwargs).batched
-    size = int(hp.get("validation_size", 100 if batched else 20))
+    name = hp.get("validation_suite", "validation")
+    size = int(hp.get("validation_size", min(SUITE_SIZES[name], 100 if batched else 20)))
     vector_env = None
     if batched:  # every validation reference at once, one batched predict per step
         # randomize=True only preallocates a reference slot per env (every reset passes the suite's
@@ -714,7 +717,7 @@ def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, s
                                   **{**env_kwargs, "randomize": True})  # fmt: skip
         owned.append(vector_env)
     selection = hp.get("selection", "median")
-    return ValidationSuiteEval(eval_env, run_dir, freq, size, policy, vector_env, selection), owned
+    return ValidationSuiteEval(eval_env, run_dir, freq, size, policy, vector_env, selection, name), owned
 
 
 def _vecnormalize_file(resume_from: pathlib.Path) -> pathlib.Path:
