@@ -179,6 +179,30 @@ def test_ik_closest_picks_nearest_branch_and_wrap():
         np.testing.assert_allclose(batched[i], kin.ik_closest(kin.fk(qs[i]), qs[i] + 0.01), atol=1e-12)
 
 
+def test_ik_path_is_ik_closest_instant_after_instant_and_ends_where_the_path_leaves_the_workspace():
+    # The reference: ik_closest per instant from the previous joints, one call each, a path ending at its first
+    # unreachable instant; ik_path solves all instants at once and must choose the same branches and wraps.
+    rng = np.random.default_rng(5)
+    start = _random_q(3, seed=4)
+    drift = np.cumsum(rng.normal(0.0, 0.02, size=(3, 40, 6)), axis=1)
+    T = kin.fk((start[:, None, :] + drift).reshape(-1, 6)).reshape(3, 40, 4, 4)
+    T[1, 25:, :3, 3] *= 10.0  # path 1 leaves the workspace at instant 25
+    q, valid = kin.ik_path(T, start + 0.01)
+    for j in range(3):
+        prev = start[j] + 0.01
+        for k in range(40):
+            try:
+                prev = kin.ik_closest(T[j, k], prev)
+            except kin.UnreachablePoseError:
+                assert j == 1 and k == 25 and not valid[j, k:].any() and valid[j, :k].all()
+                np.testing.assert_array_equal(q[j, k:], np.broadcast_to(q[j, k - 1], (40 - k, 6)))
+                break
+            np.testing.assert_allclose(q[j, k], prev, rtol=0, atol=1e-12)
+    assert valid[0].all() and valid[2].all()
+    with pytest.raises(ValueError, match=r"expected T \(K, N, 4, 4\) with q_start \(K, 6\)"):
+        kin.ik_path(T[0], start[0])
+
+
 def test_ik_closest_respects_limits():
     q = np.array([0.4, -1.1, 1.3, -0.9, 1.2, 0.5])
     T = kin.fk(q)

@@ -248,13 +248,18 @@ def test_near_singular_references_are_feasible_and_pass_the_singularity_in_the_w
     task = next(t for t in TASKS.values() if t.env_id == env_id)
     held = suites.suite(env_id, "near-singular-test", NEAR)
     assert len(held) == NEAR and held.hard.all()
+    _assert_near_singular(held.poses, task.near_singularity)
+
+
+def _assert_near_singular(references, singularity: str) -> None:
+    """Each reference's poses (n, 4, 4) feasible, within the speed limits, passing the singularity in the window."""
     dh, dt = UR3_SPEC.dh, 1.0 / 25.0
     low, high = suites.NEAR_SINGULAR_DEG
-    for poses in held.poses:
+    for poses in references:
         q = exact_path_of_poses(poses, UR3_SPEC)  # raises where an instant has no solution
         np.testing.assert_allclose(kin.fk(q, dh), poses, rtol=0, atol=1e-9)  # the walk is exact
         assert (np.abs(np.diff(q, axis=0)) / dt <= UR3_SPEC.qd_max_array * (1 + 1e-9)).all()
-        if task.near_singularity == "wrist":
+        if singularity == "wrist":
             # The wrist singularity: the tool axis along the shoulder axes (joint 2's); the angle between them.
             z = poses[:, :3, 2]
             axis = np.array([_joint2_axis(qk, dh) for qk in q])
@@ -269,7 +274,53 @@ def test_near_singular_references_are_feasible_and_pass_the_singularity_in_the_w
             r2 = np.sum(gap**2, axis=1)
             a2, a3 = dh.a[1], dh.a[2]
             angle = np.degrees(np.arccos(np.clip((r2 - a2**2 - a3**2) / (2 * a2 * a3), -1, 1)))
-        assert low - 1e-6 <= angle.min() <= high + 1e-6, (env_id, angle.min())
+        assert low - 1e-6 <= angle.min() <= high + 1e-6, (singularity, angle.min())
+
+
+def _desired_poses(env, seed: int) -> np.ndarray:
+    """The desired flange pose of every instant of an episode (the analytic IK drives; the reference is the env's)."""
+    from ur3_gym import controllers
+
+    policy = controllers.make("analytic-ik", env)
+    obs, info = env.reset(seed=seed)
+    poses, done = [info["desired_pose"]], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.predict(obs)[0])
+        poses.append(info["desired_pose"])
+        done = terminated or truncated
+    return np.array(poses)
+
+
+@pytest.mark.parametrize("env_id", ur3_gym.ENV_IDS)
+def test_the_near_singular_reference_distribution_trains_where_the_near_singular_suites_test(env_id):
+    """reference_distribution="near-singular": the env's own draws pass the singularity in the suites' window."""
+    task = next(t for t in TASKS.values() if t.env_id == env_id)
+    env = gym.make(env_id, sim="kinematic", randomize=True, reference_distribution="near-singular")
+    drawn = [_desired_poses(env, seed) for seed in (3, 4)]
+    _assert_near_singular(drawn, task.near_singularity)
+    assert not np.allclose(drawn[0][0], drawn[1][0])
+    np.testing.assert_array_equal(_desired_poses(env, 3), drawn[0])  # same seed, same reference
+    # A vector env's row i is the single env reset with seed + i: its observations bit for bit.
+    venv = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", sim="kinematic",
+                        randomize=True, reference_distribution="near-singular")  # fmt: skip
+    rows, _ = venv.reset(seed=3)
+    obs, _ = env.reset(seed=4)
+    action = np.full(6, 0.1, dtype=np.float32)
+    for _ in range(5):
+        np.testing.assert_array_equal(rows[1], obs)
+        rows, *_ = venv.step(np.stack([action, action]))
+        obs, *_ = env.step(action)
+    env.close()
+    venv.close()
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"reference_distribution": "near-singular"}, "needs randomize=True, got randomize=False"),
+    ({"randomize": True, "reference_distribution": "singular"}, r"expected one of \['task', 'near-singular'\]"),
+])  # fmt: skip
+def test_bad_reference_distribution_is_named(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("UR3LineTracking-v0", sim="kinematic", **kwargs)
 
 
 def test_near_singular_suites_are_prefixes_of_themselves_and_their_own_draws():

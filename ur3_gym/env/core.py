@@ -26,6 +26,7 @@ from ur3_gym.realism import CommandPipeline, EpisodeDraws, draw_episode, measure
 from ur3_gym.sim import backend
 from ur3_gym.tasks import Task
 from ur3_gym.tasks import references as traj
+from ur3_gym.tasks.difficulty import draw_near_singular
 
 __all__ = ["INFO_KEYS", "TableBank", "TrackingCore", "episode_steps"]
 
@@ -269,6 +270,8 @@ class TrackingCore:
         """``reset_envs`` of at most ``_RESET_CHUNK`` envs."""
         # References, tables and start joints first, the state after: a bad user reference (ValueError) leaves
         # every env of the batch as it was.
+        if self.config.reference_distribution == "near-singular":  # drawn here, then tabulated as given ones
+            users = self._near_singular_users(rngs, users)
         own = np.array([user is not None or self.config.randomize for user in users])  # not the fixed table
         user_tables = {j: tracking.user_reference_table(user, self.default_n_steps, self.dt, self.dh)
                        for j, user in enumerate(users) if user is not None}
@@ -288,6 +291,19 @@ class TrackingCore:
             self.pipeline.reset(idx, q0)
         if self.sim is not None:
             self.sim.reset(q0[0])
+
+    def _near_singular_users(self, rngs: list, users: list) -> list:
+        """``users`` with a near-singular reference (poses at the control instants) for each env without one."""
+        positions = [j for j, user in enumerate(users) if user is None]
+        if not positions:
+            return users
+        t = np.arange(self.default_n_steps + 1) * self.dt
+        poses = draw_near_singular(self.task, [rngs[j] for j in positions], self.robot, self.duration,
+                                   self.config.timing, t)  # fmt: skip
+        users = list(users)
+        for j, pose in zip(positions, poses, strict=True):
+            users[j] = pose
+        return users
 
     def _draw_references(self, rngs: list, users: list) -> _Drawn | None:
         """The random references of a batch's envs without a user one: drawn, checked and tabulated as one batch."""

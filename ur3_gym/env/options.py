@@ -123,6 +123,8 @@ class EnvOption:
     vector: bool = True
 
 
+# What ``randomize=True`` draws references from (``reference_distribution``).
+REFERENCE_DISTRIBUTIONS = ("task", "near-singular")
 ENV_OPTIONS: tuple[EnvOption, ...] = (
     EnvOption("sim", str, "pybullet", lambda n, v: _choice(n, v, SIMS),
               '`"pybullet"`: dynamics, motors within the efforts; `"mujoco"`: MuJoCo\'s dynamics, servos within the '
@@ -159,6 +161,10 @@ ENV_OPTIONS: tuple[EnvOption, ...] = (
     EnvOption("realism", str | dict | Realism, "ideal", _check_realism,
               'the real arm\'s imperfections (`ur3_gym.realism`): `"ideal"` (all off), `"typical"`, a dict of '
               "fields (with an optional `\"preset\"`) or a `Realism`"),
+    EnvOption("reference_distribution", str, "task", lambda n, v: _choice(n, v, REFERENCE_DISTRIBUTIONS),
+              'what `randomize=True` draws: `"task"`, the task\'s random references; `"near-singular"`, references '
+              "brought 0.5-3 deg from the task's singularity (wrist: line, circle; elbow: figure-eight) as the "
+              "near-singular suites' are, from `np_random` (training where the singularities are)"),
 )
 OPTIONS_BY_NAME = {option.name: option for option in ENV_OPTIONS}
 
@@ -199,6 +205,7 @@ class EnvConfig:
     render_size: tuple[int, int] = (480, 360)
     preview_steps: int = 0
     realism: Realism = dataclasses.field(default_factory=lambda: resolve_realism("ideal"))
+    reference_distribution: str = "task"
 
     @classmethod
     def from_kwargs(cls, kwargs: dict, render_modes=("rgb_array", "human"), vector: bool = False) -> EnvConfig:
@@ -219,6 +226,9 @@ class EnvConfig:
         mode = values["render_mode"]
         if mode is not None and mode not in render_modes:
             raise ValueError(f"render_mode: expected None or one of {list(render_modes)}, got {mode!r}")
+        if values["reference_distribution"] != "task" and not values["randomize"]:
+            raise ValueError(f"reference_distribution={values['reference_distribution']!r} is what the random "
+                             "references are drawn from: it needs randomize=True, got randomize=False")  # fmt: skip
         realism = values["realism"]
         if not backend(values["sim"]).payload_and_friction and realism.dynamics_fields():
             takers = [b.name for b in BACKENDS.values() if b.payload_and_friction]

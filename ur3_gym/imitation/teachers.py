@@ -293,6 +293,15 @@ class ExpertPolicy:
         """The robot the expert was built for (``controllers.check_robot``)."""
         return getattr(self.expert, "robot", None)
 
+    def reset(self) -> None:
+        """Start a new episode at the next call. Having it makes the policy stateful for the evaluation.
+
+        A stateful policy of one observation at a time plays its episodes in turn in its own env
+        (``policies.user.is_batchable``): on the batched path this env would never step, and a privileged
+        expert would read the truth of an arm standing still.
+        """
+        self._started = False
+
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The expert's action (6,) for one observation (39,).
 

@@ -28,7 +28,7 @@ from ur3_gym.kinematics.forward import (
     jacobian,
     manipulability,
 )
-from ur3_gym.kinematics.inverse import UnreachablePoseError, ik, ik_closest
+from ur3_gym.kinematics.inverse import UnreachablePoseError, ik, ik_closest, ik_path
 from ur3_gym.kinematics.rotations import (
     axis_angle,
     orientation_error_angle,
@@ -63,6 +63,7 @@ __all__ = [
     "jacobian",
     "ik",
     "ik_closest",
+    "ik_path",
     "report_to_ur",
     "ur_to_report",
     "manipulability",

@@ -15,7 +15,7 @@ from ur3_gym.kinematics.checks import check_joints, check_transform
 from ur3_gym.kinematics.dh import UR3, DHTable
 from ur3_gym.kinematics.rotations import wrap_angle
 
-__all__ = ["UnreachablePoseError", "ik", "ik_closest", "ik_closest_each", "ik_exists"]
+__all__ = ["UnreachablePoseError", "ik", "ik_closest", "ik_closest_each", "ik_exists", "ik_path"]
 
 _PI = math.pi
 _HALF_PI = 0.5 * math.pi
@@ -247,6 +247,57 @@ def ik_closest(T, q_ref, dh: DHTable = UR3, q_min=-2.0 * _PI, q_max=2.0 * _PI) -
             )
         _raise_unreachable(bad, q_min, q_max)
     return out[0] if single else out
+
+
+def ik_path(T, q_start, dh: DHTable = UR3, q_min=-2.0 * _PI, q_max=2.0 * _PI) -> tuple[np.ndarray, np.ndarray]:
+    """The joint paths of K pose sequences: at each instant the solution nearest the previous joints.
+
+    Instant 0 takes the solution nearest ``q_start``; each later one ``ik_closest`` of the previous joints
+    (their 2*pi wraps within the limits, q6 at a wrist singularity the previous q6). A path ends at its first
+    instant without a solution within the limits: from there its joints repeat the last solved ones. Every
+    instant's branches are solved in one batched call, so a path costs one IK of its poses and a selection
+    per instant, where ``ik_closest`` per instant costs an IK call per instant.
+
+    Args:
+        T: Base-to-flange poses (K, N, 4, 4).
+        q_start: Joints (K, 6) [rad] the first instant's solution is nearest to.
+        dh: DH table of the robot.
+        q_min: Lower joint limits [rad], scalar or (6,).
+        q_max: Upper joint limits [rad], scalar or (6,).
+
+    Returns:
+        ``(q, valid)``: joints (K, N, 6) and (K, N) bools, False from the first instant without a solution on.
+    """
+    T = check_transform(np.asarray(T, dtype=float).reshape(-1, 4, 4)).reshape(np.shape(T))
+    q_start = check_joints(q_start, "q_start")
+    if T.ndim != 4 or q_start.shape != (T.shape[0], 6):
+        raise ValueError(f"ik_path: expected T (K, N, 4, 4) with q_start (K, 6), got T {T.shape} and q_start "
+                         f"{q_start.shape}")  # fmt: skip
+    K, N = T.shape[:2]
+    q_min, q_max = _limits(q_min, q_max)
+    # q6_des only enters at a wrist singularity (sin q5 = 0), which the selection below re-solves with the
+    # previous q6 as ik_closest does.
+    sol = _ik_unchecked(T.reshape(-1, 4, 4), dh, 0.0).reshape(K, N, 8, 6)
+    q5_offset = float(dh.ik_frame[2][4]) if dh.ik_frame[1] is not None else 0.0
+    q = np.empty((K, N, 6))
+    valid = np.ones((K, N), dtype=bool)
+    prev = q_start.copy()
+    alive = np.ones(K, dtype=bool)
+    for k in range(N):
+        idx = np.flatnonzero(alive)
+        if idx.size:
+            branches = sol[idx, k]
+            # A superset of the solver's singular test (|sin q5| < 1e-12 before the table's offset), re-solved.
+            singular = np.flatnonzero(np.any(np.abs(np.sin(branches[..., 4] - q5_offset)) < 1e-6, axis=1))
+            if singular.size:
+                branches = branches.copy()
+                branches[singular] = _ik_unchecked(T[idx[singular], k], dh, wrap_angle(prev[idx[singular], 5]))
+            out, bad = _closest(branches, prev[idx][:, None, :], q_min, q_max)
+            prev[idx[~bad]] = out[~bad]
+            alive[idx[bad]] = False
+        valid[~alive, k] = False
+        q[:, k] = prev
+    return q, valid
 
 
 def _limits(q_min, q_max) -> tuple[np.ndarray, np.ndarray]:
