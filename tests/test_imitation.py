@@ -233,3 +233,22 @@ def test_train_py_dagger_run_folder_and_evaluate(tmp_path):
     bc = [*cmd[:-2], "--dataset", "ur3/none-v0", "--out", str(tmp_path / "z")]
     both = subprocess.run([bc[0], bc[1], "--algo", "bc", *bc[4:]], capture_output=True, text=True, cwd=ROOT)
     assert both.returncode == 2 and "exactly one" in both.stderr, both.stderr
+
+
+def test_the_privileged_teacher_scores_through_evaluate_as_in_its_own_episodes():
+    # A privileged policy reads its env's truth: the evaluation must play it in that env, episode by episode (on
+    # the batched path its env would never step and it would steer by an arm standing still).
+    from ur3_gym.evaluation import evaluate
+    from ur3_gym.imitation.teachers import privileged_policy
+    from ur3_gym.policies.rollout import episode_metrics, run_episode
+
+    env_id, kwargs = "UR3CircleTracking-v0", {"sim": "kinematic", "realism": "typical"}
+    spec = "python:ur3_gym.imitation.teachers:privileged_policy:horizon=2"
+    (record,) = evaluate([env_id], [spec], sims=("kinematic",), suites=("test",), suite_size=2, seed=7,
+                         env_kwargs={"realism": "typical"}, plots=False)  # fmt: skip
+    env = gym.make(env_id, **kwargs)
+    held = suites.suite_for_env(env, "test", 2)
+    alone = [episode_metrics(run_episode(env, privileged_policy(env, horizon=2), 7 + i, {"reference": poses}), env)
+             ["rms_position_error_m"] for i, poses in enumerate(held.poses)]  # fmt: skip
+    assert record["statistics"]["rms_position_error_m"]["mean"] == pytest.approx(np.mean(alone), rel=1e-9)
+    assert np.mean(alone) < 1e-3  # the reachable ceiling: well under a millimetre on the realistic arm
