@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
 # test-suite scoring. Usage: bash baselines/imitation_runs.sh [PART]..., PART one of ideal-dagger, realistic-dagger,
-# ideal-bc, realistic-bc, realistic-dagger-memory, realistic-dagger-memory-long, score (default: all but the two
-# memory parts, the students with memory of the memory ablation, in that order). The ideal DAgger runs use
+# ideal-bc, realistic-bc, realistic-dagger-memory, realistic-dagger-memory-long, realistic-dagger-near-singular, score
+# (default: all but the two memory parts, the students with memory of the memory ablation, and the near-singular
+# students, trained on reference_distribution=near-singular and chosen on near-singular-validation, in that order). The ideal DAgger runs use
 # train.py's default imitation settings (ur3_gym.training.students: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
 # runs 6 rounds of 4000 (SHORT below) and BC 3 rounds of the expert's episodes, 4000 steps each (BC_SHORT).
 set -euo pipefail
@@ -15,6 +16,10 @@ BC_SHORT=(--rounds 3 --fit-steps 4000)
 # The memory ablation's students: the last 2 observations and the last 2 executed commands (RESULTS.md, "Memory").
 MEMORY=(--frame-stack 2 --command-history 2)
 MEMORY_ENVS=(UR3LineTracking-v0 UR3FigureEightTracking-v0)
+# The teacher of the near-singular students: the privileged teacher with a tenth of the default damping and
+# threshold (its adaptive DLS damps the wrist singularity's joint speeds away): on the first 25 realistic
+# near-singular test references of the line it succeeds on 100 % (0.26 mm mean), the default on 28 % (4.5 mm).
+NEAR_SINGULAR_TEACHER=privileged-clik:horizon=2,eps=0.01,damping=0.01
 
 run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
   local name=$1; shift
@@ -57,6 +62,12 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
           run "dagger_memory_long_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
             --expert privileged-clik:horizon=2 --seed "$s" "${MEMORY[@]}"
         done; done ;;
+      realistic-dagger-near-singular)  # students of the singularities: trained and chosen near them
+        for env in "${ENVS[@]}"; do
+          run "dagger_near_singular_${env}_realistic_s0" --algo dagger --env "$env" \
+            --env-kwargs realism=typical reference_distribution=near-singular --expert "$NEAR_SINGULAR_TEACHER" \
+            --seed 0 --validation-suite near-singular-validation "${SHORT[@]}" "${MEMORY[@]}"
+        done ;;
       score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
         python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \
           --sim kinematic ;;

@@ -122,6 +122,8 @@ def agent_kind(cfg: dict) -> str:
     residual = cfg.get("residual")
     if residual:
         kind = f"{cfg['algo']} residual on {residual['base']} x{residual['scale']:g}"
+        if residual.get("gate") is not None:  # the singularity gate (policies.residual.gate_factors)
+            kind += f", gate {residual['gate']:g}"
     else:
         kind = f"{cfg['algo']} pure"
     sim = cfg["env_kwargs"].get("sim", "pybullet")
@@ -230,6 +232,7 @@ def _finished_run(status_file: pathlib.Path) -> dict | None:
         "validation_score": float(best[key]),
         "selection": (cfg.get("hyperparameters") or {}).get("selection", "median") if key == "score" else "median",
         "selected_at_timesteps": int(best["timesteps"]),
+        "validation_suite": (cfg.get("hyperparameters") or {}).get("validation_suite", "validation"),
         "wall_s_to_1mm": None if reached is None else float(reached["wall_s"]),
     }  # fmt: skip
 
@@ -483,7 +486,7 @@ def _residual_base(kind: str) -> str | None:
     """The base controller's spec of a residual kind (``ppo residual on SPEC xSCALE``), else None."""
     if " residual on " not in kind:
         return None
-    return kind.split(" residual on ", 1)[1].rsplit(" x", 1)[0]
+    return kind.split(" residual on ", 1)[1].split(", gate ", 1)[0].rsplit(" x", 1)[0]
 
 
 def _apart_below(agent: dict, classical: list[dict]) -> tuple[bool, bool]:
@@ -1076,6 +1079,39 @@ def ceiling_line(rows: list[dict], ceiling: dict) -> str:
 
 
 NEAR_SUITE = "near-singular-test"
+# The suite the gated residual agents are chosen on; their shipped models and gated.json under models/GATED_FOLDER.
+NEAR_SELECTION = "near-singular-validation"
+GATED_FOLDER = "near_singular"
+
+
+def ship_gated(runs: list[dict], models: pathlib.Path) -> None:
+    """Of each (track, task, kind) of ``runs``, the seed of the lowest near-singular validation score, shipped.
+
+    Its best model goes to ``models/near_singular/<track>/`` and its run record (with ``"model"``, the copy) into
+    ``models/near_singular/gated.json``, which replaces the earlier choice of the same (track, task, kind).
+    """
+    folder = models / GATED_FOLDER
+    index = folder / "gated.json"
+    kept = json.loads(index.read_text()) if index.is_file() else []
+    groups: dict[tuple, list[dict]] = {}
+    for run in runs:
+        groups.setdefault((run["track"], run["env_id"], run["kind"]), []).append(run)
+    for key, group in groups.items():
+        chosen = min(group, key=lambda r: r["validation_score"])
+        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{key[1]}_{short_kind(key[2])}") + ".zip"
+        (folder / key[0]).mkdir(parents=True, exist_ok=True)
+        shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", folder / key[0] / name)
+        kept = [r for r in kept if (r["track"], r["env_id"], r["kind"]) != key]
+        kept.append({**chosen, "model": portable_path(folder / key[0] / name)})
+        print(f"shipped {name} ({key[0]} track): {chosen['run']}, validation mean "
+              f"{chosen['validation_score'] * 1e3:.3g} mm at step {chosen['selected_at_timesteps']}", file=sys.stderr)
+    index.write_text(json.dumps(sorted(kept, key=lambda r: (r["track"], r["env_id"], r["kind"])), indent=2) + "\n")
+
+
+def shipped_gated(models: pathlib.Path) -> list[dict]:
+    """The gated residual agents ``ship_gated`` shipped (none before it ran)."""
+    index = models / GATED_FOLDER / "gated.json"
+    return json.loads(index.read_text()) if index.is_file() else []
 NEAR_BEGIN = "<!-- BEGIN GENERATED NEAR-SINGULAR (python baselines/leaderboard.py --near-singular) -->"
 NEAR_END = "<!-- END GENERATED NEAR-SINGULAR -->"
 
@@ -1109,13 +1145,17 @@ def near_singular(runs: list[dict], out: pathlib.Path = OUT, size: int | None = 
                 (spec, r["kind"], f"{short_kind(r['kind'])}, seed {r['seed']}")
                 for r, spec in zip(agents, agent_specs, strict=True)
             ]
-            for spec, kind, label in entries:
+            chosen = [None] * len(specs) + agents
+            for (spec, kind, label), run in zip(entries, chosen, strict=True):
                 eps = episodes[(env_id, MAIN_SIM, spec)]
                 stats = subset_statistics(_metrics(eps), _tags(eps))["all"]
                 rms = stats["rms_position_error_m"]
                 rows.append({"track": track, "env_id": env_id, "policy": label, "kind": kind, "spec": spec,
                              "n": stats["n"], **{k: rms[k] for k in ("median", "median_ci", "mean", "mean_ci")},
                              "success": stats["success_rate"]})  # fmt: skip
+                if run is not None and run.get("validation_suite", "validation") != "validation":
+                    rows[-1].update(validation_suite=run["validation_suite"],
+                                    selected_at_timesteps=run["selected_at_timesteps"])  # fmt: skip
     return {"suite": NEAR_SUITE, "sim": MAIN_SIM, "size": size, "rows": rows}
 
 
@@ -1134,6 +1174,25 @@ def near_singular_goal(rows: list[dict]) -> str:
             + ("" if met else f" (mean ratio {best['mean'] / top['mean']:.2g}x)"))  # fmt: skip
 
 
+def gated_residual_goal(rows: list[dict]) -> list[str]:
+    """The residual goal of one (track, task), a line per residual chosen on the near-singular validation suite.
+
+    Met when it was chosen after step 0 (the untrained model is its base) and its test mean RMS is below its
+    base controller's on the same references.
+    """
+    lines = []
+    for r in rows:
+        if "selected_at_timesteps" not in r:
+            continue
+        base = next(c for c in rows if c["kind"] == "classical" and c["spec"] == _residual_base(r["kind"]))
+        met = r["selected_at_timesteps"] > 0 and r["mean"] < base["mean"]
+        lines.append(f"Residual goal (chosen after step 0 on {r['validation_suite']}, test mean below its base's) "
+                     f"{'met' if met else 'missed'}: {r['policy']}, chosen at step {r['selected_at_timesteps']}, "
+                     f"mean {_mm(r['mean'] * 1e3)} mm against {base['policy']}'s {_mm(base['mean'] * 1e3)} mm "
+                     f"({r['mean'] / base['mean']:.2g}x)")  # fmt: skip
+    return lines
+
+
 def render_near_singular(result: dict) -> list[str]:
     """The near-singular section of RESULTS.md (Markdown lines) from ``near_singular``."""
     lo, hi = NEAR_SINGULAR_DEG
@@ -1142,9 +1201,12 @@ def render_near_singular(result: dict) -> list[str]:
         f"Feasible references within the speed limits whose exact path passes {lo} to {hi} degrees from the wrist "
         "singularity (line, circle) or the elbow singularity (figure-eight): `ur3_gym.suites`, `--suite "
         f"{result['suite']}`. The leaderboard's controllers and shipped models (one seed of each agent kind, "
-        "selected on the validation suite, never on this one). RMS position error [mm], median and mean with "
-        "their 95 % bootstrap intervals, and success. Goal: a learner with success at least the best "
-        "controller's and a lower mean RMS. Regenerated by `python baselines/leaderboard.py --near-singular` into "
+        "selected on the validation suite, never on this one), and the gated residual agents (`residual_gate`: "
+        "the correction acts only near a singularity; `bash baselines/leaderboard_runs.sh near-singular`), each "
+        "the seed of the lowest mean on the near-singular validation suite. RMS position error [mm], median and "
+        "mean with their 95 % bootstrap intervals, and success. Goals: a learner with success at least the best "
+        "controller's and a lower mean RMS; each residual chosen after step 0 with a test mean below its base's. "
+        "Regenerated by `python baselines/leaderboard.py --near-singular` into "
         "`baselines/results/leaderboard/near_singular.json`.\n",
     ]
     for track in TRACKS:
@@ -1156,7 +1218,8 @@ def render_near_singular(result: dict) -> list[str]:
                     "| policy | median RMS pos [mm] | mean RMS pos [mm] | success |", "|---|---|---|---|"]
             for r in rows:
                 out.append(f"| {r['policy']} | {_cell(r, 'median')} | {_cell(r, 'mean')} | {rate_cell(r['success'])} |")
-            out += ["", f"- Goal {near_singular_goal(rows)}.", ""]
+            out += ["", f"- Goal {near_singular_goal(rows)}."]
+            out += [f"- {line}." for line in gated_residual_goal(rows)] + [""]
     return out
 
 
@@ -1197,6 +1260,12 @@ def _near_singular_command(args, out: pathlib.Path, models: pathlib.Path) -> int
     if not stored.is_file():
         raise SystemExit(f"error: --near-singular scores the models of a stored leaderboard; {stored} is missing")
     runs = shipped_runs(json.loads(stored.read_text()), models, args.track, args.env)
+    gated = [r for r in finished_runs(*map(pathlib.Path, args.sweep))
+             if r["validation_suite"] == NEAR_SELECTION and r["track"] in args.track]  # fmt: skip
+    if gated:
+        ship_gated(gated, models)
+    runs += [r for r in shipped_gated(models)
+             if r["track"] in args.track and (args.env is None or r["env_id"] in args.env)]  # fmt: skip
     result = near_singular(runs, out, args.size)
     write_near_singular(result, out, HERE / "RESULTS.md" if out == OUT else out / "RESULTS.md")
     return 0

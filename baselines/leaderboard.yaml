@@ -71,6 +71,20 @@ default:
           tanh_weight: 0.1
           action_rate: 0.01
           residual_size: 0.1
+      # Residual agents for the singularities (baselines/leaderboard_runs.sh near-singular, with --residual-scale
+      # 0.5): the correction gated to act only where the Jacobian's sigma_min is under 0.1 (gate floor 0: the base
+      # alone elsewhere), a wider start std than precision-residual's and no penalty on its size, so that it
+      # explores where the gate opens, and selection on the near-singular validation suite's mean. Trained on the
+      # task's random references, which rarely open the gate, 18 runs of 500 k steps (3 tasks, 2 tracks, 3 seeds)
+      # improved on their base only on the line (validation mean 7.6 -> 6.5 mm at best) and drifted after 250 k:
+      # hence reference_distribution=near-singular, the short budget and the frequent evaluation.
+      near-singular-residual:
+        <<: *precision
+        residual_log_std_init: -1.0
+        residual_gate: 0.1
+        validation_suite: near-singular-validation
+        selection: mean
+        eval_freq: 50000
   # SAC at the budget the CPU allows beside the PPO sweep: 500 k steps, 64 native envs, 4 gradient steps per
   # batch step (one update per 16 transitions): 727 steps/s measured on a 40 k-step probe while two PPO runs
   # shared the 2 cores; the runs took 22 to 75 min beside the sweep.

@@ -208,7 +208,7 @@ _FLAG_VALUES = {
     "rounds": ["2"], "steps_per_round": ["8"], "beta_decay": ["0.5"], "action_noise": ["0.01"], "takeover": ["0.01"],
     "fit_steps": ["10"], "batch_size": ["8"], "learning_rate": ["0.001"], "huber": ["0"],
     "final_learning_rate": ["0.0001"], "net_arch": ["8"], "activation": ["relu"], "frame_stack": ["2"],
-    "command_history": ["2"], "validation_size": ["4"],
+    "command_history": ["2"], "validation_size": ["4"], "validation_suite": ["near-singular-validation"],
 }  # fmt: skip
 _ALGOS = ("ppo", "sac", "td3", "bc", "dagger")
 

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+import yaml
 
 import ur3_gym  # noqa: F401
 from ur3_gym import controllers, suites
@@ -233,6 +234,32 @@ def test_train_py_dagger_run_folder_and_evaluate(tmp_path):
     bc = [*cmd[:-2], "--dataset", "ur3/none-v0", "--out", str(tmp_path / "z")]
     both = subprocess.run([bc[0], bc[1], "--algo", "bc", *bc[4:]], capture_output=True, text=True, cwd=ROOT)
     assert both.returncode == 2 and "exactly one" in both.stderr, both.stderr
+
+
+def test_a_student_of_the_singularities_trains_near_them_and_is_chosen_on_near_singular_validation(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "train.py", "--algo", "dagger", "--env", "UR3LineTracking-v0", "--sim", "kinematic",
+           "--env-kwargs", "reference_distribution=near-singular", "--expert", "clik-pinv", "--n-envs", "2",
+           "--rounds", "1", "--fit-steps", "10", "--batch-size", "16", "--validation-suite",
+           "near-singular-validation", "--validation-size", "2", "--out", str(out)]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    assert config["env_kwargs"]["reference_distribution"] == "near-singular"
+    assert config["imitation"]["validation_suite"] == "near-singular-validation"
+    # The curve scores the near-singular validation references: the first round's median against evaluate()'s.
+    from ur3_gym.evaluation import evaluate
+
+    (record,) = evaluate(["UR3LineTracking-v0"], [f"dagger:{out / 'best_model.zip'}"], sims=("kinematic",),
+                         suites=("near-singular-validation",), suite_size=2, plots=False)  # fmt: skip
+    curve = (out / "eval" / "curve.csv").read_text().splitlines()
+    median = float(curve[1].split(",")[curve[0].split(",").index("rms_position_error_m")])
+    assert median == pytest.approx(record["statistics"]["rms_position_error_m"]["median"], rel=1e-6)
+    hint = run.stdout.split("evaluate with: ")[1]
+    assert "--suite near-singular-test" in hint and "reference_distribution" not in hint
+    bad = subprocess.run([*cmd[:-4], "--validation-size", "51", "--out", str(tmp_path / "x")], capture_output=True,
+                         text=True, cwd=ROOT)  # fmt: skip
+    assert bad.returncode == 2 and "--validation-size: expected 1..50" in bad.stderr
 
 
 def test_the_privileged_teacher_scores_through_evaluate_as_in_its_own_episodes():

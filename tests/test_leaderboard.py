@@ -436,8 +436,14 @@ def test_the_near_singular_suite_scores_the_shipped_models_beside_the_controller
     stored = json.loads((ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_text())
     runs = lb.shipped_runs(stored, ROOT / "baselines" / "models", ["ideal"], ["UR3LineTracking-v0"])
     assert runs, "the ideal line's shipped models"
+    gated = [r for r in lb.shipped_gated(ROOT / "baselines" / "models")
+             if r["track"] == "ideal" and r["env_id"] == "UR3LineTracking-v0"]  # fmt: skip
+    assert len(gated) == 1 and gated[0]["validation_suite"] == lb.NEAR_SELECTION and ", gate " in gated[0]["kind"]
+    runs += gated
     result = lb.near_singular(runs, tmp_path, size=2, progress=False)
     rows = result["rows"]
+    (row,) = [r for r in rows if "selected_at_timesteps" in r]
+    assert row["selected_at_timesteps"] == gated[0]["selected_at_timesteps"] and row["kind"] == gated[0]["kind"]
     assert {r["kind"] for r in rows} >= {"classical"} and len(rows) == len(lb.CLASSICAL_OF["ideal"]) + len(runs)
     assert all(r["n"] == 2 and r["track"] == "ideal" for r in rows)
     # The analytic IK follows a feasible path exactly on the ideal arm, singularity or not.
@@ -446,6 +452,7 @@ def test_the_near_singular_suite_scores_the_shipped_models_beside_the_controller
     lb.write_near_singular(result, tmp_path, tmp_path / "RESULTS.md")
     text = (tmp_path / "RESULTS.md").read_text()
     assert text.count(lb.NEAR_BEGIN) == 1 and "UR3LineTracking-v0, ideal track (n = 2)" in text and "- Goal " in text
+    assert text.count("- Residual goal (chosen after step 0 on near-singular-validation") == 1
     lb.write_near_singular(result, tmp_path, tmp_path / "RESULTS.md")  # rewrites its section in place
     assert (tmp_path / "RESULTS.md").read_text() == text
 
@@ -458,6 +465,23 @@ def test_near_singular_goal_by_hand():
     assert lb.near_singular_goal([*controllers, row("x", "learned", 0.6, 0.9e-3)]).startswith("met")
     missed = lb.near_singular_goal([*controllers, row("x", "learned", 0.4, 0.5e-3)])
     assert missed.startswith("missed") and "best controller b success 60%" in missed and "0.5x" in missed
+
+
+def test_gated_residual_goal_by_hand():
+    lb = _module()
+    dls = "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05"
+    kind = lb.agent_kind({"algo": "ppo", "env_kwargs": {"sim": "kinematic"},
+                          "residual": {"base": dls, "scale": 0.5, "gate": 0.1, "gate_floor": 0.0}})  # fmt: skip
+    assert kind == f"ppo residual on {dls} x0.5, gate 0.1" and lb._residual_base(kind) == dls
+    assert lb.short_kind(kind) == "ppo residual on clik-adaptive-dls x0.5, gate 0.1"
+    base = {"policy": dls, "kind": "classical", "spec": dls, "mean": 2e-3}
+    agent = {"policy": "r", "kind": kind, "mean": 1.5e-3, "validation_suite": lb.NEAR_SELECTION,
+             "selected_at_timesteps": 200_000}  # fmt: skip
+    (line,) = lb.gated_residual_goal([base, agent])
+    assert line.startswith("Residual goal") and " met: r, chosen at step 200000" in line and "(0.75x)" in line
+    assert " missed: " in lb.gated_residual_goal([base, {**agent, "selected_at_timesteps": 0}])[0]  # the base itself
+    assert " missed: " in lb.gated_residual_goal([base, {**agent, "mean": 2.5e-3}])[0]
+    assert lb.gated_residual_goal([base]) == []  # no residual chosen on the near-singular suite
 
 
 def test_the_ceiling_rows_read_the_truth_and_sit_beside_each_realistic_table(tmp_path):

@@ -28,6 +28,7 @@ from ur3_gym.imitation.teachers import PRIVILEGED_TEACHERS
 from ur3_gym.policies.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
 from ur3_gym.policies.students import ACTIVATIONS
 from ur3_gym.sim import DEFAULT_BACKEND
+from ur3_gym.suites import VALIDATION_SUITES
 from ur3_gym.training.config import parse_overrides
 from ur3_gym.training.run import DEFAULT_CONFIG, TrainConfig, draw_seed, read_run_config, run_folder_for_resume, train
 from ur3_gym.training.students import ImitationSettings, run_imitation
@@ -46,7 +47,7 @@ FLAG_FAMILIES: dict[str, frozenset[str]] = {
     "beta_decay": frozenset({"dagger"}), "action_noise": _STUDENTS, "takeover": _STUDENTS, "fit_steps": _STUDENTS,
     "batch_size": _STUDENTS, "learning_rate": _STUDENTS, "huber": _STUDENTS, "final_learning_rate": _STUDENTS,
     "net_arch": _STUDENTS, "activation": _STUDENTS, "frame_stack": _STUDENTS, "command_history": _STUDENTS,
-    "validation_size": _STUDENTS,
+    "validation_size": _STUDENTS, "validation_suite": _STUDENTS,
 }  # fmt: skip
 
 
@@ -150,17 +151,24 @@ def add_imitation_arguments(parser) -> None:
     g.add_argument("--command-history", type=int, default=d.command_history, metavar="M",
                    help="the student's last M executed actions beside its observations: its memory of the commands "
                    "in flight (default 0)")  # fmt: skip
-    g.add_argument("--validation-size", type=int, default=d.validation_size, help="validation references (100)")
+    g.add_argument("--validation-size", type=int, default=d.validation_size,
+                   help="validation references (default 100, or all of a smaller suite)")
+    g.add_argument("--validation-suite", default=d.validation_suite, choices=list(VALIDATION_SUITES),
+                   help="the held-out suite the best round is chosen on (default validation; near-singular-validation "
+                        "for a student of the singularities)")  # fmt: skip
 
 
 def evaluate_command(algo: str, env_id: str, env_kwargs: dict, model: pathlib.Path, run_dir: pathlib.Path) -> str:
     """The ``evaluate.py`` command that scores ``model`` on the task and backend it was trained on.
 
-    It writes into ``RUN/evaluation``, a folder of its own, not the main job's ``results/evaluation``.
+    It writes into ``RUN/evaluation``, a folder of its own, not the main job's ``results/evaluation``; a model
+    trained on near-singular references is scored on the near-singular test suite.
     """
     kwargs = dict(env_kwargs)
     sim = kwargs.pop("sim", DEFAULT_BACKEND)
     argv = ["python", "baselines/evaluate.py", "--env", env_id, "--sim", sim, "--policy", f"{algo}:{model}"]
+    if kwargs.pop("reference_distribution", "task") == "near-singular":  # trained there: scored there
+        argv += ["--suite", "near-singular-test"]
     if kwargs:
         argv += ["--env-kwargs", *format_env_kwargs(kwargs)]
     return shlex.join([*argv, "--out", str(run_dir / "evaluation")])

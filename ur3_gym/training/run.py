@@ -699,6 +699,8 @@ def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, s
                io: PolicyIO | None = None):  # fmt: skip
     """The model-selection callback and the envs it owns: the validation suite with randomize=True, else fixed."""
     io = io or PolicyIO()
+    # The suite's references are passed at every reset: the training distribution is not the selection's.
+    env_kwargs = {**env_kwargs, "reference_distribution": "task"}
     eval_env = gym.make(env_id, **{**env_kwargs, "randomize": False})
     owned = [eval_env]
     base = make_base(spec, eval_env.unwrapped.robot, eval_env.unwrapped.dt) if spec is not None else None

@@ -24,6 +24,7 @@ from ur3_gym.names import check_env_id, check_env_kwargs, versions
 from ur3_gym.policies.algorithms import IMITATION_ALGORITHMS
 from ur3_gym.policies.students import ACTIVATIONS, IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
 from ur3_gym.sim import BATCHED_BACKEND, backend
+from ur3_gym.suites import SUITE_SIZES, VALIDATION_SUITES
 from ur3_gym.training.callbacks import ValidationSuiteEval
 from ur3_gym.training.run import prepare_run_dir, write_status
 
@@ -51,7 +52,8 @@ class ImitationSettings:
         frame_stack: Observations the student reads at once.
         command_history: Past executed actions the student reads beside them (its memory of the commands still
             in flight: ``ur3_gym.policies.io.History``).
-        validation_size: Validation references of the model selection.
+        validation_size: Validation references of the model selection (None: 100, or all of a smaller suite).
+        validation_suite: The held-out suite of the model selection: "validation" or "near-singular-validation".
     """
 
     n_envs: int = 128
@@ -69,11 +71,19 @@ class ImitationSettings:
     activation: str = "silu"
     frame_stack: int = 1
     command_history: int = 0
-    validation_size: int = 100
+    validation_size: int | None = None
+    validation_suite: str = "validation"
 
     def check(self) -> None:
         """Raise ValueError naming the first bad setting."""
-        for name in ("n_envs", "rounds", "fit_steps", "batch_size", "frame_stack", "validation_size"):
+        if self.validation_suite not in VALIDATION_SUITES:
+            raise ValueError(f"--validation-suite: expected one of {list(VALIDATION_SUITES)}, got "
+                             f"{self.validation_suite!r}")  # fmt: skip
+        limit = SUITE_SIZES[self.validation_suite]
+        if self.validation_size is not None and not 1 <= self.validation_size <= limit:
+            raise ValueError(f"--validation-size: expected 1..{limit} (the references of {self.validation_suite}), "
+                             f"got {self.validation_size}")  # fmt: skip
+        for name in ("n_envs", "rounds", "fit_steps", "batch_size", "frame_stack"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(self, name)}")
         if int(self.command_history) != self.command_history or self.command_history < 0:
@@ -160,12 +170,17 @@ class _Rounds:
              f"(best {self.selection.best * 1e3:.4g} mm), {time.time() - self.started:.0f} s")  # fmt: skip
 
 
-def _selection(env_id: str, env_kwargs: dict, size: int, run_dir: pathlib.Path):
-    """The validation-suite model selection of a student (its frames kept per row), on a native vector env."""
-    eval_env = gym.make(env_id, **{**env_kwargs, "randomize": False})
+def _selection(env_id: str, env_kwargs: dict, s: ImitationSettings, run_dir: pathlib.Path):
+    """The held-out model selection of a student (its frames kept per row), on a native vector env."""
+    size = s.validation_size or min(100, SUITE_SIZES[s.validation_suite])
+    # The suite's references are passed at every reset: the training distribution is not the selection's.
+    kwargs = {**env_kwargs, "reference_distribution": "task"}
+    eval_env = gym.make(env_id, **{**kwargs, "randomize": False})
     vector_env = gym.make_vec(env_id, num_envs=size, vectorization_mode="vector_entry_point",
-                              **{**env_kwargs, "randomize": True})  # fmt: skip
-    return ValidationSuiteEval(eval_env, run_dir, 1, size, student_policy, vector_env), [eval_env, vector_env]
+                              **{**kwargs, "randomize": True})  # fmt: skip
+    selection = ValidationSuiteEval(eval_env, run_dir, 1, size, student_policy, vector_env,
+                                    suite_name=s.validation_suite)  # fmt: skip
+    return selection, [eval_env, vector_env]
 
 
 def train_imitation(
@@ -263,7 +278,7 @@ def train_imitation(
 
 
 def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings, run_dir, started, built) -> None:
-    selection, owned = _selection(env_id, env_kwargs, s.validation_size, run_dir)
+    selection, owned = _selection(env_id, env_kwargs, s, run_dir)
     try:
         fit_config = FitConfig(s.fit_steps, s.batch_size, s.learning_rate, s.final_learning_rate, s.huber)
         if dataset is not None:
