@@ -232,7 +232,8 @@ def _finished_run(status_file: pathlib.Path) -> dict | None:
         "validation_score": float(best[key]),
         "selection": (cfg.get("hyperparameters") or {}).get("selection", "median") if key == "score" else "median",
         "selected_at_timesteps": int(best["timesteps"]),
-        "validation_suite": (cfg.get("hyperparameters") or {}).get("validation_suite", "validation"),
+        "validation_suite": (cfg.get("imitation") or cfg.get("hyperparameters") or {}).get("validation_suite",
+                                                                                            "validation"),
         "wall_s_to_1mm": None if reached is None else float(reached["wall_s"]),
     }  # fmt: skip
 
@@ -1079,19 +1080,21 @@ def ceiling_line(rows: list[dict], ceiling: dict) -> str:
 
 
 NEAR_SUITE = "near-singular-test"
-# The suite the gated residual agents are chosen on; their shipped models and gated.json under models/GATED_FOLDER.
+# The suite the near-singular agents (gated residuals, students of the singularities) are chosen on; their shipped
+# models and their index under models/NEAR_FOLDER.
 NEAR_SELECTION = "near-singular-validation"
-GATED_FOLDER = "near_singular"
+NEAR_FOLDER = "near_singular"
+NEAR_INDEX = "agents.json"
 
 
-def ship_gated(runs: list[dict], models: pathlib.Path) -> None:
+def ship_near_singular_agents(runs: list[dict], models: pathlib.Path) -> None:
     """Of each (track, task, kind) of ``runs``, the seed of the lowest near-singular validation score, shipped.
 
     Its best model goes to ``models/near_singular/<track>/`` and its run record (with ``"model"``, the copy) into
-    ``models/near_singular/gated.json``, which replaces the earlier choice of the same (track, task, kind).
+    ``models/near_singular/agents.json``, which replaces the earlier choice of the same (track, task, kind).
     """
-    folder = models / GATED_FOLDER
-    index = folder / "gated.json"
+    folder = models / NEAR_FOLDER
+    index = folder / NEAR_INDEX
     kept = json.loads(index.read_text()) if index.is_file() else []
     groups: dict[tuple, list[dict]] = {}
     for run in runs:
@@ -1108,9 +1111,9 @@ def ship_gated(runs: list[dict], models: pathlib.Path) -> None:
     index.write_text(json.dumps(sorted(kept, key=lambda r: (r["track"], r["env_id"], r["kind"])), indent=2) + "\n")
 
 
-def shipped_gated(models: pathlib.Path) -> list[dict]:
-    """The gated residual agents ``ship_gated`` shipped (none before it ran)."""
-    index = models / GATED_FOLDER / "gated.json"
+def near_singular_agents(models: pathlib.Path) -> list[dict]:
+    """The agents chosen on the near-singular validation suite that ``ship_near_singular_agents`` shipped."""
+    index = models / NEAR_FOLDER / NEAR_INDEX
     return json.loads(index.read_text()) if index.is_file() else []
 NEAR_BEGIN = "<!-- BEGIN GENERATED NEAR-SINGULAR (python baselines/leaderboard.py --near-singular) -->"
 NEAR_END = "<!-- END GENERATED NEAR-SINGULAR -->"
@@ -1142,7 +1145,8 @@ def near_singular(runs: list[dict], out: pathlib.Path = OUT, size: int | None = 
                      progress=progress, labels=plot_labels(agents))  # fmt: skip
             episodes = _episodes(folder)
             entries = [(spec, "classical", spec) for spec in specs] + [
-                (spec, r["kind"], f"{short_kind(r['kind'])}, seed {r['seed']}")
+                (spec, r["kind"], f"{short_kind(r['kind'])}, seed {r['seed']}"
+                 + (" (trained and chosen near singularities)" if r.get("validation_suite") == NEAR_SELECTION else ""))
                 for r, spec in zip(agents, agent_specs, strict=True)
             ]
             chosen = [None] * len(specs) + agents
@@ -1174,7 +1178,7 @@ def near_singular_goal(rows: list[dict]) -> str:
             + ("" if met else f" (mean ratio {best['mean'] / top['mean']:.2g}x)"))  # fmt: skip
 
 
-def gated_residual_goal(rows: list[dict]) -> list[str]:
+def near_singular_residual_goal(rows: list[dict]) -> list[str]:
     """The residual goal of one (track, task), a line per residual chosen on the near-singular validation suite.
 
     Met when it was chosen after step 0 (the untrained model is its base) and its test mean RMS is below its
@@ -1182,7 +1186,7 @@ def gated_residual_goal(rows: list[dict]) -> list[str]:
     """
     lines = []
     for r in rows:
-        if "selected_at_timesteps" not in r:
+        if "selected_at_timesteps" not in r or _residual_base(r["kind"]) is None:
             continue
         base = next(c for c in rows if c["kind"] == "classical" and c["spec"] == _residual_base(r["kind"]))
         met = r["selected_at_timesteps"] > 0 and r["mean"] < base["mean"]
@@ -1201,12 +1205,14 @@ def render_near_singular(result: dict) -> list[str]:
         f"Feasible references within the speed limits whose exact path passes {lo} to {hi} degrees from the wrist "
         "singularity (line, circle) or the elbow singularity (figure-eight): `ur3_gym.suites`, `--suite "
         f"{result['suite']}`. The leaderboard's controllers and shipped models (one seed of each agent kind, "
-        "selected on the validation suite, never on this one), and the gated residual agents (`residual_gate`: "
-        "the correction acts only near a singularity; `bash baselines/leaderboard_runs.sh near-singular`), each "
-        "the seed of the lowest mean on the near-singular validation suite. RMS position error [mm], median and "
-        "mean with their 95 % bootstrap intervals, and success. Goals: a learner with success at least the best "
-        "controller's and a lower mean RMS; each residual chosen after step 0 with a test mean below its base's. "
-        "Regenerated by `python baselines/leaderboard.py --near-singular` into "
+        "selected on the validation suite, never on this one), and the agents trained on near-singular references "
+        "(`reference_distribution=\"near-singular\"`) and chosen on the near-singular validation suite: the gated "
+        "residuals (`residual_gate`: the correction acts only near a singularity; `bash baselines/leaderboard_runs.sh "
+        "near-singular`) and the students of the singularities (`bash baselines/imitation_runs.sh "
+        "realistic-dagger-near-singular`), each the seed of the lowest validation score. RMS position error "
+        "[mm], median and mean with their 95 % bootstrap intervals, and success. Goals: a learner with success at "
+        "least the best controller's and a lower mean RMS; each residual chosen after step 0 with a test mean "
+        "below its base's. Regenerated by `python baselines/leaderboard.py --near-singular` into "
         "`baselines/results/leaderboard/near_singular.json`.\n",
     ]
     for track in TRACKS:
@@ -1219,7 +1225,7 @@ def render_near_singular(result: dict) -> list[str]:
             for r in rows:
                 out.append(f"| {r['policy']} | {_cell(r, 'median')} | {_cell(r, 'mean')} | {rate_cell(r['success'])} |")
             out += ["", f"- Goal {near_singular_goal(rows)}."]
-            out += [f"- {line}." for line in gated_residual_goal(rows)] + [""]
+            out += [f"- {line}." for line in near_singular_residual_goal(rows)] + [""]
     return out
 
 
@@ -1260,11 +1266,11 @@ def _near_singular_command(args, out: pathlib.Path, models: pathlib.Path) -> int
     if not stored.is_file():
         raise SystemExit(f"error: --near-singular scores the models of a stored leaderboard; {stored} is missing")
     runs = shipped_runs(json.loads(stored.read_text()), models, args.track, args.env)
-    gated = [r for r in finished_runs(*map(pathlib.Path, args.sweep))
-             if r["validation_suite"] == NEAR_SELECTION and r["track"] in args.track]  # fmt: skip
-    if gated:
-        ship_gated(gated, models)
-    runs += [r for r in shipped_gated(models)
+    chosen_near = [r for r in finished_runs(*map(pathlib.Path, args.sweep))
+                   if r["validation_suite"] == NEAR_SELECTION and r["track"] in args.track]  # fmt: skip
+    if chosen_near:
+        ship_near_singular_agents(chosen_near, models)
+    runs += [r for r in near_singular_agents(models)
              if r["track"] in args.track and (args.env is None or r["env_id"] in args.env)]  # fmt: skip
     result = near_singular(runs, out, args.size)
     write_near_singular(result, out, HERE / "RESULTS.md" if out == OUT else out / "RESULTS.md")

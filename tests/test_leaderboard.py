@@ -436,9 +436,9 @@ def test_the_near_singular_suite_scores_the_shipped_models_beside_the_controller
     stored = json.loads((ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_text())
     runs = lb.shipped_runs(stored, ROOT / "baselines" / "models", ["ideal"], ["UR3LineTracking-v0"])
     assert runs, "the ideal line's shipped models"
-    gated = [r for r in lb.shipped_gated(ROOT / "baselines" / "models")
-             if r["track"] == "ideal" and r["env_id"] == "UR3LineTracking-v0"]  # fmt: skip
-    assert len(gated) == 1 and gated[0]["validation_suite"] == lb.NEAR_SELECTION and ", gate " in gated[0]["kind"]
+    gated = [r for r in lb.near_singular_agents(ROOT / "baselines" / "models")
+             if r["track"] == "ideal" and r["env_id"] == "UR3LineTracking-v0" and ", gate " in r["kind"]]  # fmt: skip
+    assert len(gated) == 1 and gated[0]["validation_suite"] == lb.NEAR_SELECTION
     runs += gated
     result = lb.near_singular(runs, tmp_path, size=2, progress=False)
     rows = result["rows"]
@@ -467,7 +467,7 @@ def test_near_singular_goal_by_hand():
     assert missed.startswith("missed") and "best controller b success 60%" in missed and "0.5x" in missed
 
 
-def test_gated_residual_goal_by_hand():
+def test_near_singular_residual_goal_by_hand():
     lb = _module()
     dls = "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05"
     kind = lb.agent_kind({"algo": "ppo", "env_kwargs": {"sim": "kinematic"},
@@ -477,11 +477,12 @@ def test_gated_residual_goal_by_hand():
     base = {"policy": dls, "kind": "classical", "spec": dls, "mean": 2e-3}
     agent = {"policy": "r", "kind": kind, "mean": 1.5e-3, "validation_suite": lb.NEAR_SELECTION,
              "selected_at_timesteps": 200_000}  # fmt: skip
-    (line,) = lb.gated_residual_goal([base, agent])
+    (line,) = lb.near_singular_residual_goal([base, agent])
     assert line.startswith("Residual goal") and " met: r, chosen at step 200000" in line and "(0.75x)" in line
-    assert " missed: " in lb.gated_residual_goal([base, {**agent, "selected_at_timesteps": 0}])[0]  # the base itself
-    assert " missed: " in lb.gated_residual_goal([base, {**agent, "mean": 2.5e-3}])[0]
-    assert lb.gated_residual_goal([base]) == []  # no residual chosen on the near-singular suite
+    at_zero = {**agent, "selected_at_timesteps": 0}  # the untrained model: the base itself
+    assert " missed: " in lb.near_singular_residual_goal([base, at_zero])[0]
+    assert " missed: " in lb.near_singular_residual_goal([base, {**agent, "mean": 2.5e-3}])[0]
+    assert lb.near_singular_residual_goal([base]) == []  # no residual chosen on the near-singular suite
 
 
 def test_the_ceiling_rows_read_the_truth_and_sit_beside_each_realistic_table(tmp_path):
