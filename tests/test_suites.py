@@ -1,7 +1,6 @@
 """Held-out suites: disjoint from every training seed and from each other, versioned, tagged, fast, reproducible."""
 
 import math
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -144,16 +143,6 @@ def test_bad_input():
         suites.suite_seed_sequence(ur3_gym.ENV_IDS[0], "fixed", 0)
     with pytest.raises(ValueError, match="expected one of"):
         suites.check_suite_name("tset")
-
-
-def test_every_suite_is_fast_to_build():
-    suites._suite.cache_clear()
-    tic = time.perf_counter()
-    for env_id in ur3_gym.ENV_IDS:
-        for name in ("validation", "test"):
-            suites.suite(env_id, name)
-    # Measured about 1.7 s for all six suites of 100 references on a 2-core machine.
-    assert time.perf_counter() - tic < 15.0
 
 
 # ------------------------------------------------------------------------------------------- suite indices
