@@ -582,7 +582,7 @@ def test_every_public_name_is_exported():
     expected = {
         "DHTable", "UR3", "UR3E", "UR5", "UR5E", "UR10", "UR10E", "UR16E", "UR3_REPORT", "PRESETS",
         "REPORT_JOINT_OFFSET", "UnreachablePoseError", "fk", "fk_and_jacobian", "frames", "jacobian", "ik",
-        "ik_closest", "report_to_ur", "ur_to_report", "manipulability", "rpy_zyx_from_rotation",
+        "ik_closest", "ik_path", "report_to_ur", "ur_to_report", "manipulability", "rpy_zyx_from_rotation",
         "rotation_from_rpy_zyx", "quaternion_from_rotation", "rotation_from_quaternion", "quaternion_error",
         "fk_with_quaternion", "orientation_error_angle", "wrap_angle", "check_joints", "check_transform",
         "rotation_vector", "axis_angle", "fk_tables", "rotation_from_rotation_vector",
