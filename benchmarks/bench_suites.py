@@ -4,12 +4,15 @@ Run: ``python benchmarks/bench_suites.py [--draws 16]``. Per task: the seconds t
 cache (``ur3_gym.suites.suite``: validation and test of 100 references, the near-singular ones of 50) and the
 seconds a near-singular training reference costs (``reference_distribution="near-singular"``: ``--draws``
 references drawn as one batch by ``ur3_gym.tasks.difficulty.draw_near_singular``, env i from seed i). Prints a
-Markdown table. The suites are cached per process, so a run of the evaluation or of a training pays each once.
+Markdown table and writes ``benchmarks/results/suites.json``. The suites are cached per process, so a run of the
+evaluation or of a training pays each once; a near-singular training reference is paid at every reset.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import pathlib
 import time
 
 import numpy as np
@@ -21,6 +24,8 @@ from ur3_gym.robots import UR3_SPEC
 from ur3_gym.tasks import TASKS
 from ur3_gym.tasks.difficulty import draw_near_singular
 
+OUT = pathlib.Path(__file__).resolve().parent / "results" / "suites.json"
+
 
 def main(argv: list[str] | None = None) -> None:
     """Print the build time of every suite and of a near-singular training reference, per task."""
@@ -30,6 +35,7 @@ def main(argv: list[str] | None = None) -> None:
     names = [n for n in suites.SUITES if n != "fixed"]
     print("| task | " + " | ".join(f"{n} [s]" for n in names) + " | near-singular training reference [s] |")
     print("|---|" + "---|" * (len(names) + 1))
+    result = {}
     for env_id in ur3_gym.ENV_IDS:
         cells = []
         for name in names:
@@ -45,6 +51,11 @@ def main(argv: list[str] | None = None) -> None:
         draw_near_singular(task, rngs, UR3_SPEC, duration, "quintic", t)
         cells.append(f"{(time.perf_counter() - tic) / args.draws:.3f}")
         print(f"| {env_id} | " + " | ".join(cells) + " |", flush=True)
+        result[env_id] = {"suite_build_s": dict(zip(names, map(float, cells[:-1]), strict=True)),
+                          "near_singular_training_reference_s": float(cells[-1])}  # fmt: skip
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps({"draws": args.draws, "tasks": result}, indent=2) + "\n")
+    print(f"wrote {OUT}")
 
 
 if __name__ == "__main__":
