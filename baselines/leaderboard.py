@@ -1105,8 +1105,10 @@ def ship_near_singular_agents(runs: list[dict], models: pathlib.Path) -> None:
         (folder / key[0]).mkdir(parents=True, exist_ok=True)
         shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", folder / key[0] / name)
         kept = [r for r in kept if (r["track"], r["env_id"], r["kind"]) != key]
-        kept.append({**chosen, "model": portable_path(folder / key[0] / name)})
-        print(f"shipped {name} ({key[0]} track): {chosen['run']}, validation mean "
+        # Without its run folder (no clone has it), as leaderboard.json keeps its runs.
+        record = {k: v for k, v in chosen.items() if k != "path"}
+        kept.append({**record, "model": portable_path(folder / key[0] / name)})
+        print(f"shipped {name} ({key[0]} track): {chosen['run']}, validation {chosen['selection']} "
               f"{chosen['validation_score'] * 1e3:.3g} mm at step {chosen['selected_at_timesteps']}", file=sys.stderr)
     index.write_text(json.dumps(sorted(kept, key=lambda r: (r["track"], r["env_id"], r["kind"])), indent=2) + "\n")
 
