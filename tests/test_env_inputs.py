@@ -36,6 +36,7 @@ VALUES = {
                                 {"bogus": 1}, 3, "joint_noise_std=1e-3", "control=position"]),
     "physics_time_step": st.sampled_from([0.005, 0.01, 0.003, -0.005, "dt"]),
     "preview_steps": st.sampled_from([0, 2, -1, 100, 1.5, True, "3"]),
+    "reference_distribution": st.sampled_from(["task", "near-singular", "singular", 3, None]),
     "bogus_argument": st.sampled_from([1]),
 }
 OPTION_NAMES = [o.name for o in ENV_OPTIONS if o.name != "sim"] + ["bogus_argument"]
