@@ -13,9 +13,9 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
-# An absolute path into a home, work or temporary folder: "/home/x", "/root/x", "/work/x", "/tmp/x", "/Users/x",
-# "/var/folders/x" (macOS's temporary folders), "C:\Users\x". A path such as "ur3_gym/tmp/x" is not absolute: the
-# character before the slash must not belong to a path.
+# An absolute path into a home, work or temporary folder: one of the root's folders home, root, work, tmp, Users or
+# var/folders (macOS's temporary folders), or a Windows C:\Users. A path such as "ur3_gym/tmp/x" is not absolute:
+# the character before the slash must not belong to a path.
 ABSOLUTE = re.compile(r"(?<![\w.~/-])(/(home|root|work|tmp|Users|var/folders)/[\w.-]+|[A-Za-z]:\\Users\\\w+)")
 
 
@@ -36,8 +36,7 @@ def test_no_tracked_text_file_holds_an_absolute_path():
     found = []
     for mode, path in _tracked():
         file = ROOT / path
-        # This file holds the pattern's examples (the parametrised cases below), not paths of a machine.
-        if mode == "120000" or not file.is_file() or file == pathlib.Path(__file__).resolve():
+        if mode == "120000" or not file.is_file():
             continue
         data = file.read_bytes()
         if b"\0" in data[:8192]:  # binary (PNG, zip, npz)
@@ -47,10 +46,16 @@ def test_no_tracked_text_file_holds_an_absolute_path():
     assert not found, "absolute paths of one machine in tracked files:\n" + "\n".join(found[:20])
 
 
+def _root(*parts: str) -> str:
+    """``/parts[0]/parts[1]/...``: the examples are joined here, so that this file holds no machine path itself."""
+    return "/" + "/".join(parts)
+
+
 @pytest.mark.parametrize(
     "text, absolute",
-    [("/work/wt/runs/a", True), ("/tmp/x", True), ("see /home/me/run", True), ('"/root/.cache"', True),
-     ("ur3_gym/tmp/x", False), ("runs/ablation/a", False), ("https://x.org/home/page", False), ("~/work/x", False)],
+    [(_root("work", "wt", "runs", "a"), True), (_root("tmp", "x"), True), (f"see {_root('home', 'me', 'run')}", True),
+     (f'"{_root("root", ".cache")}"', True), ("ur3_gym/tmp/x", False), ("runs/ablation/a", False),
+     ("https://x.org/home/page", False), ("~/work/x", False)],
 )  # fmt: skip
 def test_the_absolute_path_pattern(text, absolute):
     assert bool(ABSOLUTE.search(text)) is absolute
