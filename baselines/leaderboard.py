@@ -238,6 +238,11 @@ def _finished_run(status_file: pathlib.Path) -> dict | None:
     }  # fmt: skip
 
 
+def model_name(env_id: str, kind: str) -> str:
+    """The file name a (task, agent kind)'s shipped model takes (``short_kind``, made safe for a path)."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{short_kind(kind)}") + ".zip"
+
+
 def model_file(run: dict) -> pathlib.Path:
     """The model a run's agent is scored with: its shipped copy (``shipped_runs``) or its run's best model."""
     return pathlib.Path(run["model"]) if "model" in run else pathlib.Path(run["path"]) / "best_model.zip"
@@ -256,7 +261,7 @@ def shipped_runs(stored: dict, models: pathlib.Path, tracks, env_ids) -> list[di
         if run["track"] in tracks and (env_ids is None or run["env_id"] in env_ids):
             groups.setdefault((run["track"], run["env_id"], run["kind"]), []).append(run)
     for (track, env_id, kind), group in groups.items():
-        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{short_kind(kind)}") + ".zip"
+        name = model_name(env_id, kind)
         file = models / "leaderboard" / ("" if track == "ideal" else track) / name
         if file.is_file():
             chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
@@ -731,7 +736,7 @@ def copy_models(runs: list[dict], models: pathlib.Path) -> None:
     """
     names = {}  # file name -> (task, agent kind)
     for key in dict.fromkeys((r["env_id"], r["kind"]) for r in runs):
-        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{key[0]}_{short_kind(key[1])}") + ".zip"
+        name = model_name(*key)
         if names.setdefault(name, key) != key:
             raise ValueError(f"agent kinds {names[name][1]!r} and {key[1]!r} would both be saved as {name}")
     models.mkdir(parents=True, exist_ok=True)
@@ -1101,7 +1106,7 @@ def ship_near_singular_agents(runs: list[dict], models: pathlib.Path) -> None:
         groups.setdefault((run["track"], run["env_id"], run["kind"]), []).append(run)
     for key, group in groups.items():
         chosen = min(group, key=lambda r: r["validation_score"])
-        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{key[1]}_{short_kind(key[2])}") + ".zip"
+        name = model_name(key[1], key[2])
         (folder / key[0]).mkdir(parents=True, exist_ok=True)
         shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", folder / key[0] / name)
         kept = [r for r in kept if (r["track"], r["env_id"], r["kind"]) != key]
@@ -1146,22 +1151,21 @@ def near_singular(runs: list[dict], out: pathlib.Path = OUT, size: int | None = 
                      seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder, plots=False,
                      progress=progress, labels=plot_labels(agents))  # fmt: skip
             episodes = _episodes(folder)
-            entries = [(spec, "classical", spec) for spec in specs] + [
-                (spec, r["kind"], f"{short_kind(r['kind'])}, seed {r['seed']}"
-                 + (" (trained and chosen near singularities)" if r.get("validation_suite") == NEAR_SELECTION else ""))
+            entries = [(spec, "classical", spec, None) for spec in specs] + [
+                (spec, r["kind"], f"{short_kind(r['kind'])}, seed {r['seed']}", r)
                 for r, spec in zip(agents, agent_specs, strict=True)
             ]
-            chosen = [None] * len(specs) + agents
-            for (spec, kind, label), run in zip(entries, chosen, strict=True):
+            for spec, kind, label, run in entries:
                 eps = episodes[(env_id, MAIN_SIM, spec)]
                 stats = subset_statistics(_metrics(eps), _tags(eps))["all"]
                 rms = stats["rms_position_error_m"]
-                rows.append({"track": track, "env_id": env_id, "policy": label, "kind": kind, "spec": spec,
-                             "n": stats["n"], **{k: rms[k] for k in ("median", "median_ci", "mean", "mean_ci")},
-                             "success": stats["success_rate"]})  # fmt: skip
-                if run is not None and run.get("validation_suite", "validation") != "validation":
-                    rows[-1].update(validation_suite=run["validation_suite"],
-                                    selected_at_timesteps=run["selected_at_timesteps"])  # fmt: skip
+                row = {"track": track, "env_id": env_id, "policy": label, "kind": kind, "spec": spec,
+                       "n": stats["n"], **{k: rms[k] for k in ("median", "median_ci", "mean", "mean_ci")},
+                       "success": stats["success_rate"]}  # fmt: skip
+                if run is not None and run.get("validation_suite") == NEAR_SELECTION:
+                    row.update(policy=f"{label} (trained and chosen near singularities)",
+                               validation_suite=NEAR_SELECTION, selected_at_timesteps=run["selected_at_timesteps"])
+                rows.append(row)
     return {"suite": NEAR_SUITE, "sim": MAIN_SIM, "size": size, "rows": rows}
 
 
@@ -1188,9 +1192,10 @@ def near_singular_residual_goal(rows: list[dict]) -> list[str]:
     """
     lines = []
     for r in rows:
-        if "selected_at_timesteps" not in r or _residual_base(r["kind"]) is None:
+        spec = _residual_base(r["kind"])
+        if "selected_at_timesteps" not in r or spec is None:
             continue
-        base = next(c for c in rows if c["kind"] == "classical" and c["spec"] == _residual_base(r["kind"]))
+        base = next(c for c in rows if c["kind"] == "classical" and c["spec"] == spec)
         met = r["selected_at_timesteps"] > 0 and r["mean"] < base["mean"]
         lines.append(f"Residual goal (chosen after step 0 on {r['validation_suite']}, test mean below its base's) "
                      f"{'met' if met else 'missed'}: {r['policy']}, chosen at step {r['selected_at_timesteps']}, "

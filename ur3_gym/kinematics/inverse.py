@@ -268,11 +268,11 @@ def ik_path(T, q_start, dh: DHTable = UR3, q_min=-2.0 * _PI, q_max=2.0 * _PI) ->
     Returns:
         ``(q, valid)``: joints (K, N, 6) and (K, N) bools, False from the first instant without a solution on.
     """
-    T = check_transform(np.asarray(T, dtype=float).reshape(-1, 4, 4)).reshape(np.shape(T))
-    q_start = check_joints(q_start, "q_start")
-    if T.ndim != 4 or q_start.shape != (T.shape[0], 6):
+    T, q_start = np.asarray(T, dtype=float), check_joints(q_start, "q_start")
+    if T.ndim != 4 or T.shape[2:] != (4, 4) or q_start.shape != (T.shape[0], 6):
         raise ValueError(f"ik_path: expected T (K, N, 4, 4) with q_start (K, 6), got T {T.shape} and q_start "
                          f"{q_start.shape}")  # fmt: skip
+    T = check_transform(T.reshape(-1, 4, 4)).reshape(T.shape)
     K, N = T.shape[:2]
     q_min, q_max = _limits(q_min, q_max)
     # q6_des only enters at a wrist singularity (sin q5 = 0), which the selection below re-solves with the

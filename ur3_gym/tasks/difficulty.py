@@ -233,12 +233,12 @@ def draw_near_singular(task, rngs: list, robot: RobotSpec, duration: float, timi
     pending = list(range(len(rngs)))
     for _ in range(max_candidates):
         if not pending:
-            return out
+            break
         found = near_singular_variants(task, [rngs[j] for j in pending], robot, duration, timing, t)
-        for j, hit in zip(list(pending), found, strict=True):
+        for j, hit in zip(pending, found, strict=True):
             if hit is not None:
                 out[j] = hit[0]
-                pending.remove(j)
+        pending = [j for j, hit in zip(pending, found, strict=True) if hit is None]
     if pending:
         raise RuntimeError(f"{task.env_id}: no near-singular reference in {max_candidates} candidates for "
                            f"{len(pending)} of {len(rngs)} envs")  # fmt: skip
