@@ -774,11 +774,36 @@ def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
 # ------------------------------------------------------------------------------------------------ submissions
 
 SUBMISSION_FILE = "submission.json"
+CHECKS = pathlib.Path("checks")  # where ``--check`` re-scores by default: beside ``submissions/``, never inside it
 _REPRODUCE_RTOL = 1e-9  # a re-score on the same machine and builds is bit for bit; another build moves the last bits
 
 
+def _clear_submission_folder(out: pathlib.Path, overwrite: bool) -> None:
+    """Make ``out`` ready for a submission: refuse one already there unless ``overwrite``, which removes it whole.
+
+    Only a folder a submission wrote is removed (its ``submission.json``, or nothing but track folders: an
+    interrupted submission); any other non-empty folder is refused, ``overwrite`` or not, so that a mistyped
+    ``--out`` never deletes unrelated files.
+
+    Raises:
+        FileExistsError: ``out`` holds a submission and ``overwrite`` is false, or holds files no submission wrote.
+    """
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    entries = {p.name for p in out.iterdir()}
+    if not (SUBMISSION_FILE in entries or entries <= set(TRACKS)):
+        names = ", ".join(sorted(entries)[:3]) + (", ..." if len(entries) > 3 else "")
+        raise FileExistsError(f"{out} holds files no submission wrote ({names}); expected a new folder or a "
+                              "submission's: give another --out")  # fmt: skip
+    if not overwrite:
+        raise FileExistsError(f"{out} already holds a submission; expected a new name or --overwrite (which "
+                              "replaces the whole folder)")  # fmt: skip
+    shutil.rmtree(out)
+
+
 def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None, size: int | None = None,
-           env_ids=None, progress: bool = True) -> dict:  # fmt: skip
+           env_ids=None, progress: bool = True, overwrite: bool = False,
+           check_of: str | None = None) -> dict:  # fmt: skip
     """Score a policy spec on the test suites with the published rows' protocol; write ``out/submission.json``.
 
     The protocol is the board's: the test suite of each task on the main backend, episode i reset with
@@ -793,11 +818,20 @@ def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None,
         size: The first K test references (default all, as the published rows).
         env_ids: The tasks (default every task).
         progress: Print each evaluation's progress.
+        overwrite: Replace a submission already in ``out`` (the whole folder, so nothing stale stays); without
+            it one there is refused.
+        check_of: The submission file this one re-scores (``check``): recorded as ``check_of``, and
+            ``--submissions`` leaves such a re-score out of its report.
 
     Returns:
         The submission: name, spec, tracks, versions, suite versions, seeds, suite size and its rows.
+
+    Raises:
+        FileExistsError: ``out`` already holds a submission and ``overwrite`` is false (see
+            ``_clear_submission_folder``).
     """
     out = pathlib.Path(out) if out is not None else pathlib.Path("submissions") / name
+    _clear_submission_folder(out, overwrite)
     rows = []
     env_ids = list(env_ids or ur3_gym.ENV_IDS)
     for track in tracks:
@@ -816,6 +850,8 @@ def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None,
     submission = {"name": name, "spec": spec, "tracks": list(tracks), "env_ids": env_ids, "versions": versions(),
                   "suite_versions": {e: SUITE_VERSION.get(e) for e in env_ids},
                   "seeds": {t: TEST_SEED[t] for t in tracks}, "suite_size": size, "rows": rows}  # fmt: skip
+    if check_of is not None:
+        submission["check_of"] = check_of
     (out / SUBMISSION_FILE).write_text(json.dumps(submission, indent=2) + "\n")
     return submission
 
@@ -843,11 +879,34 @@ def placement(submission: dict, board: pathlib.Path = OUT) -> list[str]:
     return lines
 
 
-def check(path: pathlib.Path, out: pathlib.Path, progress: bool = False) -> tuple[bool, float]:
-    """Re-score the submission in ``path`` into ``out``: whether its rows reproduce, and the largest difference."""
-    stored = json.loads(pathlib.Path(path).read_text())
+def check(path: pathlib.Path, out: pathlib.Path | None = None, progress: bool = False) -> tuple[bool, float]:
+    """Re-score the submission in ``path`` into ``out``: whether its rows reproduce, and the largest difference.
+
+    The re-score is a submission of its own, marked ``check_of`` (``--submissions`` leaves it out), in a folder
+    outside the submission's, so that a report of ``submissions/`` ranks each submission once; a re-score already
+    in ``out`` is replaced.
+
+    Args:
+        path: The ``submission.json`` to re-score.
+        out: Where the re-score goes (default ``checks/NAME``, NAME the submission's name); not inside the
+            submission's folder.
+        progress: Print each evaluation's progress.
+
+    Returns:
+        Whether the rows reproduce, and the largest relative difference of their median, IQM and mean RMS errors.
+
+    Raises:
+        ValueError: ``out`` is the submission's folder or inside it.
+    """
+    path = pathlib.Path(path)
+    stored = json.loads(path.read_text())
+    out = pathlib.Path(out) if out is not None else CHECKS / stored["name"]
+    home = path.parent.resolve()
+    if out.resolve() == home or home in out.resolve().parents:
+        raise ValueError(f"--check {path}: the re-score would go into the submission's folder ({out}); expected "
+                         f"a folder outside {path.parent} (default {CHECKS / stored['name']})")  # fmt: skip
     again = submit(stored["spec"], stored["name"], stored["tracks"], out, stored["suite_size"], stored["env_ids"],
-                   progress)  # fmt: skip
+                   progress, overwrite=True, check_of=str(path))  # fmt: skip
     worst = 0.0
     for a, b in zip(stored["rows"], again["rows"], strict=True):
         for subset in ("all", "hard", "near_singular", "infeasible"):
@@ -895,7 +954,11 @@ def build_parser() -> ArgumentParser:
                              "--name")  # fmt: skip
     parser.add_argument("--name", default=None, help="the submission's name (--submit)")
     parser.add_argument("--out", type=pathlib.Path, default=None,
-                        help="the submission's folder (default submissions/NAME); --check: where to re-score")
+                        help="the submission's folder (default submissions/NAME); --check: where to re-score "
+                             f"(default {CHECKS}/NAME, outside the submission's folder)")  # fmt: skip
+    parser.add_argument("--overwrite", action="store_true",
+                        help="--submit: replace a submission already in its folder (the whole folder); without it "
+                             "a second --submit of a name is refused")  # fmt: skip
     parser.add_argument("--check", type=pathlib.Path, default=None, metavar="FILE",
                         help="re-score a submission.json and say whether it reproduces (exit 1 if not)")
     parser.add_argument("--submissions", type=pathlib.Path, default=None, metavar="FOLDER",
@@ -920,8 +983,11 @@ def _submission_command(parser, args, board: pathlib.Path) -> int:
     if args.check is not None:
         if not args.check.is_file():
             parser.error(f"--check {args.check}: no such file")
-        folder = args.out or args.check.parent / "check"
-        ok, worst = check(args.check, folder)
+        folder = args.out or CHECKS / json.loads(args.check.read_text())["name"]
+        try:
+            ok, worst = check(args.check, folder)
+        except (ValueError, FileExistsError) as err:
+            parser.error(str(err))
         print(f"{args.check}: {'reproduces' if ok else 'does NOT reproduce'} (largest relative difference of the "
               f"median, IQM and mean RMS errors: {worst:.2g}; re-scored into {folder})")  # fmt: skip
         return 0 if ok else 1
@@ -938,6 +1004,10 @@ def _submission_command(parser, args, board: pathlib.Path) -> int:
     except ValueError as err:
         parser.error(str(err))
     out = args.out or pathlib.Path("submissions") / args.name
+    try:
+        _clear_submission_folder(out, args.overwrite)  # refused before anything is scored
+    except FileExistsError as err:
+        parser.error(f"--submit --name {args.name}: {err}")
     submission = submit(args.submit, args.name, args.track, out, args.size, args.env)
     print("\n".join(placement(submission, board)))
     print(f"wrote {out / SUBMISSION_FILE}")
@@ -1243,11 +1313,30 @@ def write_near_singular(result: dict, out: pathlib.Path = OUT, results_md: pathl
     print(f"wrote {out / 'near_singular.json'} and its section of {results_md}")
 
 
+def find_submissions(folder: pathlib.Path) -> tuple[list[pathlib.Path], list[pathlib.Path]]:
+    """The submission files under ``folder``, and those left out: re-scores of ``--check`` and nested files.
+
+    A file marked ``check_of`` is a re-score, and a ``submission.json`` inside another submission's folder (the
+    ``check/`` folder older versions of ``--check`` wrote there) is one too: counting either would rank a
+    submission twice.
+    """
+    files = sorted(pathlib.Path(folder).rglob(SUBMISSION_FILE))
+    homes = {f.parent for f in files}
+    kept, skipped = [], []
+    for file in files:
+        nested = any(parent in homes for parent in file.parent.parents)
+        (skipped if nested or "check_of" in json.loads(file.read_text()) else kept).append(file)
+    return kept, skipped
+
+
 def _submissions_command(parser, folder: pathlib.Path, board: pathlib.Path) -> int:
-    """``--submissions FOLDER``: every submission.json under it placed among the published rows."""
-    files = sorted(folder.rglob(SUBMISSION_FILE))
+    """``--submissions FOLDER``: every submission.json under it placed among the published rows (re-scores not)."""
+    files, skipped = find_submissions(folder)
     if not files:
-        parser.error(f"--submissions {folder}: no {SUBMISSION_FILE} under it")
+        parser.error(f"--submissions {folder}: no {SUBMISSION_FILE} under it"
+                     + (f" other than {len(skipped)} re-score(s) of --check" if skipped else ""))  # fmt: skip
+    if skipped:
+        print(f"left out {len(skipped)} re-score(s) of --check: {', '.join(map(str, skipped))}\n")
     for file in files:
         submission = json.loads(file.read_text())
         print(f"## {submission['name']} ({submission['spec']}; {file})\n")

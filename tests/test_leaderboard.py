@@ -499,3 +499,89 @@ def test_the_ceiling_rows_read_the_truth_and_sit_beside_each_realistic_table(tmp
                            {"all": {"rms_position_error_m": {"median": 1e-4}}})  # fmt: skip
     assert line == ("Ceiling (the privileged teacher, reading the truth): median 0.1 mm; best controller c 0.4 mm "
                     "(4x); best learner s 0.2 mm (2x).")
+
+
+# ------------------------------------------------------------------------------------------------ submissions
+
+SUBMIT = ["--track", "ideal", "--env", ENV, "--size", "2"]  # one task, two test references: quick
+
+
+def _submit(lb, name, spec="clik-pinv:gain=10", *extra):
+    """``leaderboard.py --submit`` from the current folder (its default ``submissions/NAME``)."""
+    lb.main(["--submit", spec, "--name", name, *SUBMIT, *extra])
+
+
+def _ranked(text: str, name: str) -> int:
+    """How many table rows place the submission ``name`` (bold in its tables)."""
+    return sum(1 for line in text.splitlines() if line.startswith("| ") and f"**{name}**" in line)
+
+
+def test_a_second_submit_of_a_name_is_refused_and_overwrite_replaces_the_whole_folder(tmp_path, monkeypatch, capsys):
+    lb = _module()
+    monkeypatch.chdir(tmp_path)
+    _submit(lb, "mine")
+    folder = tmp_path / "submissions" / "mine"
+    first = (folder / "submission.json").read_text()
+    (folder / "stale.txt").write_text("left by an earlier run")
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as err:
+        _submit(lb, "mine", "clik-dls:gain=10,damping=0.05")
+    assert err.value.code == 2
+    message = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(message) == 1 and "mine" in message[0] and "--overwrite" in message[0]
+    assert (folder / "submission.json").read_text() == first and (folder / "stale.txt").is_file()  # untouched
+
+    _submit(lb, "mine", "clik-dls:gain=10,damping=0.05", "--overwrite")
+    assert json.loads((folder / "submission.json").read_text())["spec"] == "clik-dls:gain=10,damping=0.05"
+    assert not (folder / "stale.txt").exists()  # the whole folder was replaced, not only submission.json
+
+
+def test_overwrite_never_removes_a_folder_no_submission_wrote(tmp_path, capsys):
+    lb = _module()
+    folder = tmp_path / "notes"
+    folder.mkdir()
+    (folder / "mine.txt").write_text("keep me")
+    with pytest.raises(SystemExit):
+        lb.main(["--submit", "clik-pinv:gain=10", "--name", "x", *SUBMIT, "--out", str(folder), "--overwrite"])
+    assert "no submission wrote" in capsys.readouterr().err
+    assert (folder / "mine.txt").read_text() == "keep me" and not (folder / "submission.json").exists()
+
+
+def test_check_rescores_outside_the_submission_and_the_report_ranks_it_once(tmp_path, monkeypatch, capsys):
+    lb = _module()
+    monkeypatch.chdir(tmp_path)
+    _submit(lb, "mine")
+    folder = tmp_path / "submissions" / "mine"
+    before = sorted(p.relative_to(folder) for p in folder.rglob("*"))
+    capsys.readouterr()
+    lb.main(["--check", "submissions/mine/submission.json"])
+    assert "reproduces" in capsys.readouterr().out
+    assert sorted(p.relative_to(folder) for p in folder.rglob("*")) == before  # nothing written inside it
+    rescore = json.loads((tmp_path / "checks" / "mine" / "submission.json").read_text())
+    assert rescore["name"] == "mine" and rescore["check_of"] == "submissions/mine/submission.json"
+    lb.main(["--check", "submissions/mine/submission.json"])  # a second check replaces the first re-score
+    assert "reproduces" in capsys.readouterr().out
+
+    for where in ("submissions", "."):  # "." holds the re-score in checks/ too
+        lb.main(["--submissions", where])
+        assert _ranked(capsys.readouterr().out, "mine") == 1
+
+    # The layout older versions wrote (the re-score in submissions/NAME/check/, unmarked) is still ranked once.
+    (folder / "check").mkdir()
+    (folder / "check" / "submission.json").write_text(json.dumps({k: v for k, v in rescore.items()
+                                                                    if k != "check_of"}))  # fmt: skip
+    lb.main(["--submissions", "submissions"])
+    out = capsys.readouterr().out
+    assert _ranked(out, "mine") == 1 and "left out 1" in out
+
+
+def test_check_refuses_to_rescore_into_the_submission_folder(tmp_path, capsys):
+    lb = _module()
+    folder = tmp_path / "s"
+    lb.main(["--submit", "clik-pinv:gain=10", "--name", "mine", *SUBMIT, "--out", str(folder)])
+    first = (folder / "submission.json").read_text()
+    for out in (folder, folder / "check"):
+        with pytest.raises(SystemExit):
+            lb.main(["--check", str(folder / "submission.json"), "--out", str(out)])
+        assert "expected a folder outside" in capsys.readouterr().err
+    assert (folder / "submission.json").read_text() == first and not (folder / "check").exists()
