@@ -33,6 +33,7 @@ from ur3_gym.cliutil import ArgumentParser, ListAction, positive_int
 from ur3_gym.evaluation import evaluate
 from ur3_gym.evaluation.reports import ci_cell, write_generated_section
 from ur3_gym.realism import PRESETS
+from ur3_gym.threads import set_torch_threads
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "breakeven"
@@ -225,9 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.replot:
         write(json.loads((args.out / "breakeven.json").read_text()), args.out, results_md)
         return 0
-    import torch
-
-    torch.set_num_threads(1)
+    set_torch_threads()
     write(breakeven(args.env, args.size), args.out, results_md)
     return 0
 

@@ -33,6 +33,7 @@ from ur3_gym.cliutil import (
     resolve_sim,
     run_command,
 )
+from ur3_gym.threads import set_torch_threads
 
 
 def build_parser() -> ArgumentParser:
@@ -76,6 +77,7 @@ def _run(argv) -> int:
     if sims:
         env_kwargs = {**env_kwargs, "sim": sims[0]}
     factory = _policy_factory(args.policy)
+    set_torch_threads()
     from ur3_gym.imitation.datasets import collect_dataset
 
     def progress(i, n):

@@ -24,6 +24,7 @@ import yaml
 
 from ur3_gym.cliutil import ArgumentParser, ListAction
 from ur3_gym.evaluation.reports import write_generated_section
+from ur3_gym.threads import set_torch_threads
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "ablation" / "memory"
@@ -114,9 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweep", action=ListAction, nargs="+", default=["runs/imitation"], metavar="FOLDER",
                         help="folders of the runs (default runs/imitation)")
     args = parser.parse_args(argv)
-    import torch
-
-    torch.set_num_threads(1)
+    set_torch_threads()
     write(ablation([pathlib.Path(s) for s in args.sweep]))
     return 0
 

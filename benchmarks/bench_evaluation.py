@@ -34,12 +34,12 @@ import tempfile
 import time
 
 import gymnasium as gym
-import torch
 
 import ur3_gym
 from ur3_gym.evaluation import evaluate
 from ur3_gym.sim import backend
 from ur3_gym.suites import SUITE_SIZE, suite_for_env
+from ur3_gym.threads import set_torch_threads
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODELS = ROOT / "baselines" / "models" / "leaderboard"
@@ -226,10 +226,10 @@ def main() -> None:
                         help="with --leaderboard, check the PyBullet backend only")
     parser.add_argument("--skip-speed", action="store_true", help="skip the classical and PPO sections")
     args = parser.parse_args()
-    torch.set_num_threads(1)  # as the leaderboard scores: one observation at a time gains nothing from more
+    threads = set_torch_threads()  # as the leaderboard scores (ur3_gym.threads: one, unless the variable says)
     env_ids = list(ur3_gym.ENV_IDS)
     _warm(env_ids, args.size)
-    results: dict = {"size": args.size or SUITE_SIZE, "torch_threads": 1, "sections": []}
+    results: dict = {"size": args.size or SUITE_SIZE, "torch_threads": threads, "sections": []}
     if not args.skip_speed:
         results["sections"].append(speed_section("classical", env_ids, lambda env_id: list(LB.CLASSICAL), args.size,
                                                  10))  # fmt: skip

@@ -23,6 +23,7 @@ import yaml
 
 import ur3_gym  # noqa: F401
 from ur3_gym.cliutil import ListAction
+from ur3_gym.threads import set_torch_threads
 
 OUT = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "results"
 CONFIG = pathlib.Path(ur3_gym.__file__).parent / "configs" / "hyperparams.yaml"
@@ -65,13 +66,12 @@ def rms_on_fixed_reference(model, env_id: str) -> tuple[float, bool]:
 def train_one(name: str, hyper: dict, env_id: str, seed: int, timesteps: int, eval_every: int) -> list[dict]:
     import tempfile
 
-    import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
     from ur3_gym.training.run import _make_model
     from ur3_gym.training.vec import make_training_vec_env
 
-    torch.set_num_threads(1)
+    set_torch_threads()
     vec = "native" if "native" in name else "dummy"
     env = make_training_vec_env(env_id, hyper["n_envs"], seed, {"sim": "kinematic"}, vec=vec,
                                 reward_scale=float(hyper.get("reward_scale", 1.0)))  # fmt: skip

@@ -63,7 +63,8 @@ def test_cli_writes_its_folder(tmp_path, capsys):
     suite = summary["suite"]
     assert suite["seeds"] == [0, 1] and suite["sims"] == ["kinematic"] and suite["episodes"] == 2
     engines = {entry.distribution for entry in ur3_gym.sim.BACKENDS.values() if entry.distribution}
-    assert set(suite["versions"]) == {"ur3_gym", "stable-baselines3", "gymnasium", *engines} >= {"pybullet", "mujoco"}
+    recorded = {"ur3_gym", "stable-baselines3", "gymnasium", "torch_threads", *engines}
+    assert set(suite["versions"]) == recorded >= {"pybullet", "mujoco"}
     assert suite["versions"]["ur3_gym"] == ur3_gym.__version__
     assert len((out / "episodes.csv").read_text().strip().splitlines()) == 1 + 4
     md = (out / "results.md").read_text()

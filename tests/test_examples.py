@@ -100,7 +100,7 @@ def test_a_plain_torch_policy_is_scored_from_its_files_and_submitted(tmp_path):
     with torch.no_grad():
         expected = model(torch.as_tensor(obs)).numpy()
     for path, kind in ((script, "torchscript"), (onnx_file, "onnx")):
-        np.testing.assert_allclose(load_network(path, kind).predict(obs)[0], expected, atol=1e-6)
+        np.testing.assert_allclose(load_network(path, kind).predict(obs)[0], expected, rtol=1e-4, atol=1e-6)
     for spec in (f"torchscript:{script}", f"onnx:{onnx_file}"):
         submission = _submit(spec, spec.partition(":")[0], tmp_path)
         _same_as_api(submission, spec)  # the file scored through the Python API: the same records

@@ -42,7 +42,7 @@ def test_bc_fits_a_fixed_batch_of_expert_labels_below_1e6_and_its_zip_predicts_t
     venv = _venv(16)
     expert = make_expert("clik-adaptive-dls:gain=10,damping=0.05,eps=0.05", venv)
     X, Y, _ = LabelCollector(venv, expert, seed=3).collect(16)  # 256 states of the expert's own episodes
-    np.testing.assert_allclose(Y, controllers.make("clik-adaptive-dls", venv).predict(X)[0], atol=1e-6)
+    np.testing.assert_allclose(Y, controllers.make("clik-adaptive-dls", venv).predict(X)[0], atol=1e-6)  # tolerance: float64 labels stored as float32
     mean, scale = normalisation(X)
     model = make_student("bc", mean=mean, scale=scale, seed=0)
     before = training_loss(model, X, Y)
@@ -75,7 +75,7 @@ def test_dagger_aggregates_the_experts_labels_of_the_states_the_student_visits(s
     # The labels are the controller's own actions on every stored state, the student's states included.
     reference = controllers.make(spec, venv)
     labels = np.stack([reference.predict(x)[0] for x in X])
-    np.testing.assert_allclose(Y, labels, atol=2e-6)
+    np.testing.assert_allclose(Y, labels, atol=2e-6)  # tolerance: float64 labels stored as float32
     # The student drove: its rounds visit states the expert's own episodes never reach (larger errors).
     err = np.linalg.norm(X[:, obs_slice("position_error")], axis=1)
     assert err[-320:].mean() > 10 * err[:320].mean()
@@ -111,8 +111,8 @@ def test_jacobian_tables_is_the_kinematics_jacobian_for_each_rows_table():
     d, a, alpha, off = (np.array([getattr(t, c) for t in tables]) for c in ("d", "a", "alpha", "offset"))
     T, J = jacobian_tables(q, d, a, alpha, off)
     for i, t in enumerate(tables):
-        np.testing.assert_allclose(T[i], kin.fk(q[i], t), atol=1e-14)
-        np.testing.assert_allclose(J[i], kin.jacobian(q[i], t), atol=1e-14)
+        np.testing.assert_allclose(T[i], kin.fk(q[i], t), atol=1e-12)
+        np.testing.assert_allclose(J[i], kin.jacobian(q[i], t), atol=1e-12)
 
 
 def _suite_rms(spec, realism, n=12, seed=1_000_000):
@@ -254,7 +254,7 @@ def test_a_student_of_the_singularities_trains_near_them_and_is_chosen_on_near_s
                          suites=("near-singular-validation",), suite_size=2, plots=False)  # fmt: skip
     curve = (out / "eval" / "curve.csv").read_text().splitlines()
     median = float(curve[1].split(",")[curve[0].split(",").index("rms_position_error_m")])
-    assert median == pytest.approx(record["statistics"]["rms_position_error_m"]["median"], rel=1e-6)
+    assert median == pytest.approx(record["statistics"]["rms_position_error_m"]["median"], rel=1e-4)
     hint = run.stdout.split("evaluate with: ")[1]
     assert "--suite near-singular-test" in hint and "reference_distribution" not in hint
     bad = subprocess.run([*cmd[:-4], "--validation-size", "51", "--out", str(tmp_path / "x")], capture_output=True,

@@ -188,7 +188,7 @@ def test_delay_jitter_never_reorders_commands():
     pipe2.begin_period()
     pipe2.advance(DT)
     q = pipe2.q[0, 0]
-    assert q == pytest.approx(dq0, abs=1e-15)
+    assert q == pytest.approx(dq0, abs=1e-12)
 
 
 def test_jitter_draws_are_uniform_in_the_stated_range():

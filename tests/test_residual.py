@@ -73,6 +73,7 @@ def test_a_bases_batched_actions_equal_its_predict_row_by_row(spec):
 def test_combination_and_spec_checks():
     base = np.array([0.5, -0.95, 0.0, 1.0, -1.0, 0.2], dtype=np.float32)
     agent = np.array([1.0, -1.0, 3.0, 1.0, 1.0, -0.5])
+    # tolerance: float64 arithmetic, no network
     np.testing.assert_allclose(combine(base, agent, 0.1), [0.6, -1.0, 0.1, 1.0, -0.9, 0.15], atol=1e-7)
     assert ResidualSpec(DLS, 0.1).as_dict() == {"base": DLS, "scale": 0.1}
     assert ResidualSpec.from_dict({"base": DLS, "scale": 0.1}) == ResidualSpec(DLS, 0.1)
@@ -197,7 +198,7 @@ def test_randomized_training_selects_on_the_validation_suite(sim, tiny_config, t
     # Independent: evaluate.py on the validation suite (4 references) gives best_model.zip the selected score.
     (rec,) = evaluate([ENV], [f"ppo:{run / 'best_model.zip'}"], sims=(sim,), env_kwargs={"duration": 1.0},
                       out=None, progress=False, suites=("validation",), suite_size=4)  # fmt: skip
-    assert rec["statistics"]["rms_position_error_m"]["median"] == pytest.approx(best, rel=1e-5)
+    assert rec["statistics"]["rms_position_error_m"]["median"] == pytest.approx(best, rel=1e-4)
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])

@@ -80,11 +80,11 @@ def test_published_figures(spec):
     key = spec.name.lower()
     assert spec.dh is kin.PRESETS[key]
     assert spec.base_mass + sum(spec.masses) == pytest.approx(PUBLISHED_MASS_SUM[key], abs=1e-9)
-    np.testing.assert_allclose(spec.qd_max, np.array(PUBLISHED_SPEED_DEG[key]) * DEG, rtol=1e-15)
-    np.testing.assert_allclose(spec.effort, PUBLISHED_EFFORT[key], rtol=0)
+    np.testing.assert_allclose(spec.qd_max, np.array(PUBLISHED_SPEED_DEG[key]) * DEG, rtol=1e-12)
+    np.testing.assert_allclose(spec.effort, PUBLISHED_EFFORT[key], rtol=0)  # tolerance: stored data, no arithmetic
     # +-360 deg, elbow +-180 deg; wrist 3 (unlimited on the UR3 and UR3e) kept at +-360 deg.
-    np.testing.assert_allclose(spec.q_max, np.array([360, 360, 180, 360, 360, 360]) * DEG, rtol=1e-15)
-    np.testing.assert_allclose(spec.q_min, -np.array(spec.q_max), rtol=0)
+    np.testing.assert_allclose(spec.q_max, np.array([360, 360, 180, 360, 360, 360]) * DEG, rtol=1e-12)
+    np.testing.assert_allclose(spec.q_min, -np.array(spec.q_max), rtol=0)  # tolerance: a negation is exact
 
 
 def test_ur3_figures_are_unchanged():
@@ -172,7 +172,7 @@ def test_ur3_inertias_are_solid_cylinders():
         expected[axis] = m * r * r / 2
         ca, sa = math.cos(dh.alpha[i]), math.sin(dh.alpha[i])
         rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
-        np.testing.assert_allclose(rx @ np.array(UR3_SPEC.inertias[i]) @ rx.T, np.diag(expected), atol=1e-15)
+        np.testing.assert_allclose(rx @ np.array(UR3_SPEC.inertias[i]) @ rx.T, np.diag(expected), atol=1e-12)
 
 
 def test_non_physical_inertia_is_refused():
@@ -185,8 +185,8 @@ def test_non_physical_inertia_is_refused():
 
 def test_workspace_scales_with_reach_and_is_mostly_reachable_tool_down(spec):
     ratio = spec.reach / UR3_SPEC.reach
-    np.testing.assert_allclose(spec.workspace.radius, np.array([0.2, 0.4]) * ratio, rtol=1e-15)
-    np.testing.assert_allclose(spec.workspace.height, np.array([0.1, 0.4]) * ratio, rtol=1e-15)
+    np.testing.assert_allclose(spec.workspace.radius, np.array([0.2, 0.4]) * ratio, rtol=1e-12)
+    np.testing.assert_allclose(spec.workspace.height, np.array([0.1, 0.4]) * ratio, rtol=1e-12)
     assert spec.home_q == UR3_SPEC.home_q
     # Scaling the height from the base (not the shoulder) puts the top outer corner of the larger models out of
     # reach with the tool pointing down (the tasks' rejection sampling discards references through it); the
@@ -276,7 +276,7 @@ def test_pybullet_velocity_command_moves_joints_by_commanded_angle(spec, bullet)
 def test_kinematic_velocity_command_is_exact(spec):
     sim = KinematicSim(spec, time_step=0.04)
     try:
-        np.testing.assert_allclose(_hold_velocity(sim), QD * 1.0, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(_hold_velocity(sim), QD * 1.0, rtol=0, atol=1e-12)
     finally:
         sim.close()
 

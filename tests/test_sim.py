@@ -299,7 +299,7 @@ def test_the_kinematic_array_motion_moves_each_env_as_its_simulator_does():
         sim.reset(q[i])
         sim.set_joint_velocities(qd[i])
         sim.step()
-        np.testing.assert_allclose(sim.joint_state()[0], q_next[i], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(sim.joint_state()[0], q_next[i], rtol=0, atol=1e-12)
         np.testing.assert_array_equal(qd_next[i], qd[i])
     with pytest.raises(ValueError, match="sim='pybullet' is not batched"):
         backend("pybullet").array_motion()

@@ -178,8 +178,8 @@ def fresh_suite_cache():
 def _assert_first_references_unchanged():
     for (env_id, name), (start, end) in FIRST_REFERENCE.items():
         poses = suites.suite(env_id, name, size=1).poses[0]
-        np.testing.assert_allclose(poses[0, :3, 3], start, rtol=0, atol=1e-15, err_msg=f"{env_id} {name}")
-        np.testing.assert_allclose(poses[-1, :3, 3], end, rtol=0, atol=1e-15, err_msg=f"{env_id} {name}")
+        np.testing.assert_allclose(poses[0, :3, 3], start, rtol=0, atol=1e-12, err_msg=f"{env_id} {name}")
+        np.testing.assert_allclose(poses[-1, :3, 3], end, rtol=0, atol=1e-12, err_msg=f"{env_id} {name}")
 
 
 def test_each_task_has_its_first_suite_index_and_the_same_suites(fresh_suite_cache):

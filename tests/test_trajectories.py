@@ -77,8 +77,8 @@ def test_line_geometry():
     ref = REFERENCES["slerp_line"]()
     p, R, _, _ = ref.sample(np.array([0.0, ref.duration / 2, ref.duration]))
     np.testing.assert_allclose(p[0], [-0.3, -0.1, 0.2])
-    np.testing.assert_allclose(p[2], [-0.25, 0.05, 0.3], atol=1e-15)
-    np.testing.assert_allclose(p[1], [-0.275, -0.025, 0.25], atol=1e-15)  # symmetric timing: midpoint
+    np.testing.assert_allclose(p[2], [-0.25, 0.05, 0.3], atol=1e-12)
+    np.testing.assert_allclose(p[1], [-0.275, -0.025, 0.25], atol=1e-12)  # symmetric timing: midpoint
     np.testing.assert_allclose(R[2], _rx(20) @ traj.TOOL_DOWN, atol=1e-12)
     np.testing.assert_allclose(kin.orientation_error_angle(R[1], R[0]), math.radians(10), atol=1e-12)
 

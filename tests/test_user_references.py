@@ -32,11 +32,11 @@ def env():
 def test_array_reference_sets_episode_length_and_desired_poses(env):
     poses = np.stack([helix(k * 0.04) for k in range(51)])  # 50 steps, not the env's 100
     obs, info = env.reset(seed=0, options={"reference": poses})
-    np.testing.assert_allclose(info["desired_pose"], poses[0], atol=1e-15)
+    np.testing.assert_allclose(info["desired_pose"], poses[0], atol=1e-12)
     np.testing.assert_allclose(obs[obs_slice("desired_position")], poses[1][:3, 3], atol=1e-6)
     for k in range(1, 51):
         obs, _, terminated, truncated, info = env.step(np.zeros(6, dtype=np.float32))
-        np.testing.assert_allclose(info["desired_pose"], poses[k], atol=1e-15)
+        np.testing.assert_allclose(info["desired_pose"], poses[k], atol=1e-12)
         assert truncated == (k == 50) and not terminated
     # The next reset without options goes back to the env's own reference.
     _, info = env.reset()

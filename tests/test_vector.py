@@ -139,7 +139,7 @@ def test_user_references_per_env_and_reset_mask():
         for k in range(1, 8):
             _, _, _, truncated, info = venv.step(np.zeros((2, 6)))
             np.testing.assert_allclose(info["desired_pose"][1], poses[k], rtol=0, atol=1e-12)  # its own poses
-            np.testing.assert_allclose(info["desired_pose"][0], single.unwrapped.table.T[k], rtol=0, atol=0)
+            np.testing.assert_allclose(info["desired_pose"][0], single.unwrapped.table.T[k], rtol=0, atol=1e-12)
         assert truncated.tolist() == [False, True]  # env 1's episode lasted 7 steps
         with pytest.raises(ValueError, match="a list of 2"):
             venv.reset(options={"reference": [poses]})

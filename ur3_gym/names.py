@@ -33,6 +33,7 @@ __all__ = [
 ]
 
 from ur3_gym.sim import SIMS  # noqa: E402  (the backends are named by their registry)
+from ur3_gym.threads import torch_threads  # noqa: E402
 
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
@@ -41,17 +42,20 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
     return f" Did you mean {', '.join(close)}?" if close else ""
 
 
-def versions(distributions: Iterable[str] = ()) -> dict[str, str | None]:
+def versions(distributions: Iterable[str] = ()) -> dict[str, str | int | None]:
     """The version of ur3_gym and of each installed distribution named (None where it is not installed).
 
-    What every result file records of the software that made it (evaluations, datasets, runs).
+    What every result file records of the software that made it (evaluations, datasets, runs), with the torch
+    thread count the process asks for (``torch_threads``, ``ur3_gym.threads``): it changes a training run's floats
+    and an agent's step time.
     """
-    out: dict[str, str | None] = {"ur3_gym": ur3_gym.__version__}
+    out: dict[str, str | int | None] = {"ur3_gym": ur3_gym.__version__}
     for dist in distributions:
         try:
             out[dist] = importlib.metadata.version(dist)
         except importlib.metadata.PackageNotFoundError:
             out[dist] = None
+    out["torch_threads"] = torch_threads()
     return out
 
 

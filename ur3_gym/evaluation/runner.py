@@ -43,6 +43,7 @@ from ur3_gym.policies.specs import (
 from ur3_gym.policies.user import PolicyActionError, PolicyFailure, is_batchable
 from ur3_gym.sim import BACKENDS, backend
 from ur3_gym.suites import SUITE_SIZES, SUITE_VERSION, check_suite_name, suite_for_env
+from ur3_gym.threads import torch_threads_set
 
 __all__ = ["DEFAULT_SIMS", "EvaluationConfig", "evaluate", "versions", "check_reference", "run_task"]
 
@@ -539,7 +540,9 @@ def evaluate(
         config = env_ids
     else:
         config = EvaluationConfig(env_ids=env_ids, **given)
-    return _evaluate(config.checked())
+    checked = config.checked()
+    with torch_threads_set():  # the agents' step times measure the policy, not torch's pool of threads
+        return _evaluate(checked)
 
 
 def _policy_specs(policies) -> list[PolicySpec]:

@@ -6,7 +6,6 @@ import dataclasses
 import datetime
 import json
 import math
-import os
 import pathlib
 import shlex
 import shutil
@@ -42,6 +41,7 @@ from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, Residu
 from ur3_gym.sim import backend_of
 from ur3_gym.sim.quiet import import_pybullet_quietly
 from ur3_gym.suites import SUITE_SIZES
+from ur3_gym.threads import set_torch_threads
 from ur3_gym.training.callbacks import (
     FixedReferenceEval,
     LogStdCap,
@@ -177,23 +177,6 @@ def _check_env_builds(env_id: str, env_kwargs: dict) -> None:
     """
     import_pybullet_quietly()
     gym.make(env_id, **env_kwargs).close()
-
-
-def torch_threads(vec: str) -> int:
-    """Torch threads of a run: ``UR3_GYM_TORCH_THREADS`` if set, else every core with the native vector env, else 1.
-
-    The native env steps all envs in this process between two updates, so the update (3/4 of the time of PPO's
-    large-batch config) may use every core; subprocess envs need the cores for themselves, and parallel runs
-    (a sweep sets the variable to its cores per trial) slow each other down badly when each spins up all cores.
-    """
-    asked = os.environ.get("UR3_GYM_TORCH_THREADS")
-    if asked:
-        if not asked.isdigit() or int(asked) < 1:
-            raise ValueError(f"UR3_GYM_TORCH_THREADS: expected an integer >= 1, got {asked!r}")
-        return int(asked)
-    if vec != "native":
-        return 1
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def zero_action_head(model) -> None:
@@ -626,7 +609,7 @@ def train(
                            residual_scale, variant, overrides)  # fmt: skip
     algo, env_id, env_kwargs, seed, vec = plan["algo"], plan["env_id"], plan["env_kwargs"], plan["seed"], plan["vec"]
     run_dir, resume_from, start, budget, spec = (plan[k] for k in ("run_dir", "resume_from", "start", "budget", "spec"))
-    torch.set_num_threads(torch_threads(vec))
+    set_torch_threads()
     _check_env_builds(env_id, env_kwargs)
     if resume_from is None:
         prepare_run_dir(run_dir, overwrite)
@@ -681,6 +664,7 @@ def _resolved(plan: dict) -> dict:
             "stable_baselines3": sb3.__version__,
             "gymnasium": gym.__version__,
             "torch": str(torch.__version__),
+            "torch_threads": torch.get_num_threads(),
         },
     }
 

@@ -20,11 +20,12 @@ from ur3_gym.names import check_env_id, check_env_kwargs
 from ur3_gym.policies.algorithms import check_algorithm
 from ur3_gym.policies.residual import ResidualSpec
 from ur3_gym.sim import backend
+from ur3_gym.threads import TORCH_THREADS_VARIABLE
 
 __all__ = ["Trial", "grid", "run_trial", "sweep", "trial_summary"]
 
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
-_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "UR3_GYM_TORCH_THREADS")
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", TORCH_THREADS_VARIABLE)
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,7 @@ def run_trial(config: dict) -> None:
 
     trial = Trial(**config["trial"])
     # Torch threads = the cores Ray reserved for the trial (not every core of the node).
-    os.environ["UR3_GYM_TORCH_THREADS"] = str(config.get("threads", 1))
+    os.environ[TORCH_THREADS_VARIABLE] = str(config.get("threads", 1))
     if not _finished(pathlib.Path(trial.out)):
         child = multiprocessing.get_context("spawn").Process(target=_train_trial, args=(asdict(trial), os.getpid()))
         child.start()
