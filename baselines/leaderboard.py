@@ -51,6 +51,7 @@ from ur3_gym.evaluation.stats import subset_statistics
 from ur3_gym.realism import PRESETS
 from ur3_gym.sim import BATCHED_BACKEND, backend
 from ur3_gym.suites import NEAR_SINGULAR_DEG
+from ur3_gym.threads import set_torch_threads
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "leaderboard"
@@ -1377,6 +1378,9 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     """Command-line entry point (``out``, ``models``: where the results and model copies go)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    # One thread unless UR3_GYM_TORCH_THREADS says otherwise: the agents act on one observation at a time, where
+    # more threads only add contention (and inflate the step times the leaderboard reports).
+    set_torch_threads()
     if args.submit is not None or args.check is not None:
         return _submission_command(parser, args, out)
     if args.submissions is not None:
@@ -1385,11 +1389,6 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         for path in replot(out):
             print(f"wrote {path}")
         return
-    import torch
-
-    # One thread: the agents act on one observation at a time, where more threads only add contention (and
-    # inflate the step times the leaderboard reports when anything else runs).
-    torch.set_num_threads(1)
     sweeps = [pathlib.Path(p) for p in args.sweep]
     if args.near_singular:
         return _near_singular_command(args, out, models)

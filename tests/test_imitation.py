@@ -42,7 +42,8 @@ def test_bc_fits_a_fixed_batch_of_expert_labels_below_1e6_and_its_zip_predicts_t
     venv = _venv(16)
     expert = make_expert("clik-adaptive-dls:gain=10,damping=0.05,eps=0.05", venv)
     X, Y, _ = LabelCollector(venv, expert, seed=3).collect(16)  # 256 states of the expert's own episodes
-    np.testing.assert_allclose(Y, controllers.make("clik-adaptive-dls", venv).predict(X)[0], atol=1e-6)  # tolerance: float64 labels stored as float32
+    # tolerance: float64 labels stored as float32
+    np.testing.assert_allclose(Y, controllers.make("clik-adaptive-dls", venv).predict(X)[0], atol=1e-6)
     mean, scale = normalisation(X)
     model = make_student("bc", mean=mean, scale=scale, seed=0)
     before = training_loss(model, X, Y)

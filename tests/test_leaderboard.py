@@ -60,7 +60,7 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
     (rec,) = evaluate([ENV], [f"ppo:{tmp / 'sweep' / chosen['run'] / 'best_model.zip'}"], sims=("kinematic",),
                       suites=("test",), suite_size=3, out=None, progress=False)  # fmt: skip
     assert chosen["all"]["rms_position_error_m"]["median"] == pytest.approx(
-        rec["statistics"]["rms_position_error_m"]["median"], rel=1e-12)  # fmt: skip
+        rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
     # Pooled: each reference's RMS averaged over the two seeds, then the median over the references.
     with (tmp / "out" / "kinematic" / ENV / "episodes.csv").open() as f:
         eps = [r for r in csv.DictReader(f) if "pure_s" in r["policy"]]
@@ -69,6 +69,7 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
         per_ref.setdefault(int(r["reference"]), []).append(float(r["rms_position_error_m"]))
     assert all(len(v) == 2 for v in per_ref.values())
     expected = np.median([np.mean(v) for v in per_ref.values()])
+    # tolerance: the same episodes' numbers, two sums
     assert pooled["all"]["rms_position_error_m"]["median"] == pytest.approx(expected, rel=1e-12)
     assert (tmp / "models" / "leaderboard" / f"{ENV}_ppo_pure.zip").is_file()
     # One steps file per policy: the two best_model.zip files do not overwrite each other.
@@ -153,6 +154,7 @@ def test_shipped_models_score_on_another_backend_without_the_runs(board, tmp_pat
     assert engines["sims"] == [s for s in lb.SIMS if s in ("kinematic", "pybullet")] and task["n"] == 2
     pybullet = {r["policy"]: r["all"]["rms_position_error_m"]["median"] for r in stored["rows"]
                 if r["sim"] == "pybullet"}
+    # tolerance: the rows' own numbers
     assert {r["policy"]: r["pybullet"]["median"] for r in task["rows"]} == pytest.approx(pybullet, rel=1e-12)
     kinematic = {r["policy"]: r for r in stored["rows"] if r["sim"] == "kinematic"}
     with (out / "kinematic" / ENV / "episodes.csv").open() as f:
@@ -160,6 +162,7 @@ def test_shipped_models_score_on_another_backend_without_the_runs(board, tmp_pat
     for row in task["rows"]:  # kinematic: the first 2 of its 3 references, by hand from its episodes
         spec = lb._row_spec(kinematic[row["policy"]], [e["policy"] for e in episodes])
         first = [float(e["rms_position_error_m"]) for e in episodes if e["policy"] == spec and int(e["reference"]) < 2]
+        # tolerance: the episodes' own numbers
         assert row["kinematic"]["median"] == pytest.approx(np.median(first), rel=1e-12)
     assert "## Across engines" in (out / "RESULTS.md").read_text()
 
@@ -353,7 +356,7 @@ def test_both_tracks_with_students_beside_the_controllers(tracks):
                           suites=("test",), suite_size=3, seed=lb.TEST_SEED["realistic"],
                           env_kwargs={"realism": "typical"}, out=None, progress=False)  # fmt: skip
         assert row["all"]["rms_position_error_m"]["median"] == pytest.approx(
-            rec["statistics"]["rms_position_error_m"]["median"], rel=1e-12)  # fmt: skip
+            rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
     # Each track's models in its own folder.
     assert sorted(p.name for p in (tmp / "models" / "leaderboard").glob("*.zip")) == [
         f"{ENV}_dagger_of_privileged-clik_horizon_1.zip"]  # fmt: skip

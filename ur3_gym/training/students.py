@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import os
 import pathlib
 import shlex
 import sys
@@ -25,6 +24,7 @@ from ur3_gym.policies.algorithms import IMITATION_ALGORITHMS
 from ur3_gym.policies.students import ACTIVATIONS, IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
 from ur3_gym.sim import BATCHED_BACKEND, backend
 from ur3_gym.suites import SUITE_SIZES, VALIDATION_SUITES
+from ur3_gym.threads import set_torch_threads
 from ur3_gym.training.callbacks import ValidationSuiteEval
 from ur3_gym.training.run import prepare_run_dir, write_status
 
@@ -126,15 +126,6 @@ def run_imitation(args, env_kwargs: dict, seed: int, out: pathlib.Path, command:
     return train_imitation(args.algo, args.env, out, expert=args.expert, dataset=args.dataset, seed=seed,
                            env_kwargs=env_kwargs, settings=settings_from_args(args), overwrite=args.overwrite,
                            command=command)  # fmt: skip
-
-
-def _threads() -> int:
-    asked = os.environ.get("UR3_GYM_TORCH_THREADS")
-    if asked:
-        if not asked.isdigit() or int(asked) < 1:
-            raise ValueError(f"UR3_GYM_TORCH_THREADS: expected an integer >= 1, got {asked!r}")
-        return int(asked)
-    return 1
 
 
 def _versions() -> dict:
@@ -243,7 +234,7 @@ def train_imitation(
     else:
         check_expert_spec(expert)
     check_env_kwargs(env_id, env_kwargs)
-    torch.set_num_threads(_threads())
+    set_torch_threads()
     run_dir = pathlib.Path(out)
     prepare_run_dir(run_dir, overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
