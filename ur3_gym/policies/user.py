@@ -15,17 +15,26 @@ What a policy may be:
   calls it once per step with every reference's observation; an unbatched one is called row by row;
 * optionally with ``reset()``, called at each episode start: such a stateful policy, unless batched, plays its
   episodes one after the other (one state cannot serve a batch of episodes at once).
+
+An action is a numpy array, a tensor (anything with ``__array__``) or a (nested) list or tuple of numbers, of
+shape (6,), or (N, 6) from a batched policy. Anything else (a dict, a string, ``None``, a list of arrays) is
+refused with one line naming the policy, what it returned and what is expected. A callable or module that returns
+``(action, state)``, the shape of SB3's ``predict``, is refused too rather than guessed at: a tuple of two arrays
+can as well be a batch of two actions. Only ``predict`` returns ``(action, state)``; a policy that keeps a state
+between calls does so in an object with ``predict`` (or ``reset()``).
 """
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable
 
 import numpy as np
 
 from ur3_gym.env.observation import episode_starts
 
-__all__ = ["PolicyActionError", "PolicyFailure", "UserPolicy", "batched", "is_batchable", "user_policy"]
+__all__ = ["PolicyActionError", "PolicyFailure", "UserPolicy", "batched", "describe_value", "is_batchable",
+           "user_policy"]
 
 
 class PolicyActionError(ValueError):
@@ -97,6 +106,12 @@ class UserPolicy:
         self._reset = reset if callable(reset) and self.kind != "module" else None
         self.robot = getattr(policy, "robot", None)  # controllers.check_robot reads it
         self._steps = 0
+        # How errors name it: the label, and the function behind it where the label alone may not say which
+        # (``evaluate_policy(fn)`` labels a function by its type's name).
+        target = getattr(policy, "fn", policy) if isinstance(policy, _Batched) else policy
+        where = f"{getattr(target, '__module__', '')}.{getattr(target, '__qualname__', '')}".strip(".")
+        named = self.kind == "callable" and hasattr(target, "__qualname__") and where != self.label
+        self._name = f"{self.label!r}" + (f" ({where})" if named else "")
 
     @property
     def stateful(self) -> bool:
@@ -139,8 +154,8 @@ class UserPolicy:
             with torch.no_grad():
                 out = self._call(self.policy, torch.as_tensor(obs if n is not None else obs[None]))
             action = out.detach().cpu().numpy() if hasattr(out, "detach") else out
-            if n is None:
-                action = np.asarray(action)[0] if np.ndim(action) == 2 else action
+            if n is None and isinstance(action, np.ndarray) and action.ndim == 2:
+                action = action[0]  # the one row of the batch of one it was called on
         elif self.kind == "predict":
             result = self._call(self.policy.predict, obs, state=state, episode_start=episode_start,
                                 deterministic=deterministic)  # fmt: skip
@@ -150,26 +165,79 @@ class UserPolicy:
         return self.check(action, (n, 6) if n is not None else (6,)), state
 
     def check(self, action, expected: tuple) -> np.ndarray:
-        """``action`` as float32 of shape ``expected``, or ``PolicyActionError`` naming the policy and the step."""
+        """``action`` as float32 of shape ``expected``, or ``PolicyActionError`` naming the policy and the step.
+
+        Raises:
+            PolicyActionError: ``action`` is no array of real numbers (a dict, a string, a list of arrays, an
+                ``(action, state)`` tuple from a callable, ...), or of another shape, or not finite.
+        """
+        if not _array_like(action):
+            raise PolicyActionError(f"policy {self._name}: returned {describe_value(action)}, expected an action "
+                                    f"array of shape {expected}{self._hint(action)}")  # fmt: skip
         a = np.asarray(action)
         if a.dtype.kind not in "fiu":
-            raise PolicyActionError(f"policy {self.label!r}: action of dtype {a.dtype}, expected a real number "
-                                    f"array of shape {expected}")  # fmt: skip
+            raise PolicyActionError(f"policy {self._name}: returned {describe_value(action)}, expected an action "
+                                    f"array of real numbers of shape {expected}")  # fmt: skip
         if expected == (6,) and a.shape in ((1, 6),):
             a = a.reshape(6)
         if a.shape != expected:
-            raise PolicyActionError(f"policy {self.label!r}: action of shape {a.shape}, expected {expected}"
+            raise PolicyActionError(f"policy {self._name}: action of shape {a.shape}, expected {expected}"
                                     + ("" if self.batched or expected == (6,) else " (one row per observation)"))
         if not np.all(np.isfinite(a)):
             rows = np.flatnonzero(~np.isfinite(a.reshape(-1, 6)).all(axis=1))
             raise PolicyActionError(
-                f"policy {self.label!r}: non-finite action at step {self._steps} of its episode"
+                f"policy {self._name}: non-finite action at step {self._steps} of its episode"
                 + (f" (rows {rows.tolist()} of the batch)" if a.ndim == 2 else "") + f": {a.reshape(-1, 6)[rows[0]]}"
             )
         return a.astype(np.float32, copy=False)
 
+    def _hint(self, action) -> str:
+        """What to do instead, for the mistake an ``(action, state)`` pair from a callable or module is."""
+        if isinstance(action, tuple) and len(action) == 2 and self.kind != "predict":
+            return (" (an (action, state) pair is what SB3's predict returns: a callable or module returns the "
+                    "action alone; give an object with predict(observation, state, ...) to keep a state)")  # fmt: skip
+        return ""
+
     def __repr__(self) -> str:
         return f"UserPolicy({self.label!r}, {self.kind}, batched={self.batched})"
+
+
+def _number(value) -> bool:
+    """Whether ``value`` is one real number: a Python or numpy scalar, or a 0-d array or tensor."""
+    if isinstance(value, numbers.Real):
+        return True
+    return hasattr(value, "__array__") and tuple(getattr(value, "shape", (None,))) == ()
+
+
+def _array_like(value) -> bool:
+    """Whether ``value`` reads as a numeric array: an array or tensor, or (nested) lists and tuples of numbers.
+
+    A list or tuple holding arrays is not: it is a policy's mistake more often than an action (a pair of
+    ``(action, state)``, one array per joint), and numpy would refuse it with a message about sequences.
+    """
+    if isinstance(value, (str, bytes, dict)):
+        return False
+    if isinstance(value, (list, tuple)):
+        return all(_number(v) or (isinstance(v, (list, tuple)) and _array_like(v)) for v in value)
+    return hasattr(value, "__array__") or isinstance(value, numbers.Real)
+
+
+def describe_value(value) -> str:
+    """What a policy returned, for an error: its type, and its shape and dtype, length or keys where it has them."""
+    name = type(value).__name__
+    kind = f"{'an' if name[:1].lower() in 'aeiou' or name == 'ndarray' else 'a'} {name}"  # "an ndarray" is said
+    if hasattr(value, "shape") and hasattr(value, "dtype"):
+        return f"{kind} of shape {tuple(value.shape)} and dtype {value.dtype}"
+    if isinstance(value, (list, tuple)):
+        items = ", ".join(describe_value(v) if not _number(v) else type(v).__name__ for v in value[:3])
+        more = ", ..." if len(value) > 3 else ""
+        return f"{kind} of {len(value)} item{'s' if len(value) != 1 else ''} ({items}{more})"
+    if isinstance(value, dict):
+        return f"a dict with keys {list(value)[:6]}"
+    if isinstance(value, (str, bytes)):
+        text = repr(value)
+        return f"{kind} ({text[:40]}{'...' if len(text) > 40 else ''})"
+    return kind if value is not None else "None"
 
 
 def _is_sb3(policy) -> bool:
