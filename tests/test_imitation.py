@@ -280,3 +280,52 @@ def test_the_privileged_teacher_scores_through_evaluate_as_in_its_own_episodes()
              ["rms_position_error_m"] for i, poses in enumerate(held.poses)]  # fmt: skip
     assert record["statistics"]["rms_position_error_m"]["mean"] == pytest.approx(np.mean(alone), rel=1e-9)
     assert np.mean(alone) < 1e-3  # the reachable ceiling: well under a millimetre on the realistic arm
+
+
+# ------------------------------------------------------------------------------------ datasets of held-out suites
+
+
+def _require(module: str):
+    """``module``, or a skip without the clients extra (under CI, which installs it, a missing one fails)."""
+    import importlib
+    import os
+
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        return importlib.import_module(module)
+    return pytest.importorskip(module, reason='the clients extra: pip install -e ".[clients]"')
+
+
+@pytest.mark.parametrize("where, warned", [({"suite": "test", "suite_size": 2}, "test"),
+                                           ({"suite": "validation", "suite_size": 2}, "validation"),
+                                           ({"episodes": 2}, None)])  # fmt: skip
+def test_bc_on_a_dataset_of_a_held_out_suite_warns_and_its_run_records_it(where, warned, tmp_path, monkeypatch):
+    import warnings
+
+    _require("minari")
+    _require("jax")  # minari[create]: DataCollector's episode buffers
+    from ur3_gym.imitation.datasets import HeldOutDataWarning, collect_dataset
+    from ur3_gym.training.students import ImitationSettings, train_imitation
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    dataset = "ur3/circle-pinv-held-out-v0"
+    collect_dataset(ENV, lambda env: controllers.make("clik-pinv:gain=10", env), dataset,
+                    policy_spec="clik-pinv:gain=10", env_kwargs={"sim": "kinematic"}, **where)  # fmt: skip
+    tiny = ImitationSettings(fit_steps=2, batch_size=16, net_arch=(8,), validation_size=2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        train_imitation("bc", ENV, tmp_path / "run", dataset=dataset, settings=tiny)
+    lines = [str(w.message) for w in caught if issubclass(w.category, HeldOutDataWarning)]
+    config = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
+    if warned is None:
+        assert lines == [] and config["dataset_held_out"] is None
+        return
+    assert len(lines) == 1 and "\n" not in lines[0], lines
+    assert f"the {warned} suite" in lines[0] and dataset in lines[0] and "--episodes" in lines[0]
+    assert config["dataset_held_out"] == lines[0] and config["dataset_record"]["suite"] == warned
+    # Chosen on another validation suite, a validation dataset leaks nothing: no line.
+    if warned == "validation":
+        other = ImitationSettings(**{**vars(tiny), "validation_suite": "near-singular-validation"})
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            train_imitation("bc", ENV, tmp_path / "run2", dataset=dataset, settings=other)
+        assert not [w for w in caught if issubclass(w.category, HeldOutDataWarning)]

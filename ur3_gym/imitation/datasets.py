@@ -14,11 +14,16 @@ from ur3_gym.controllers import check_robot
 from ur3_gym.env.core import INFO_KEYS
 from ur3_gym.names import resolved_env_kwargs, versions
 from ur3_gym.policies.io import History
-from ur3_gym.suites import SUITE_VERSION, suite_for_env
+from ur3_gym.suites import SUITE_VERSION, VALIDATION_SUITES, suite_for_env
 
-__all__ = ["METADATA_KEY", "FixedShapeInfo", "SuiteReferences", "collect_dataset", "dataset_record", "transitions"]
+__all__ = ["METADATA_KEY", "FixedShapeInfo", "HeldOutDataWarning", "SuiteReferences", "collect_dataset",
+           "dataset_record", "held_out_note", "transitions"]  # fmt: skip
 
 METADATA_KEY = "ur3_gym"  # the dataset metadata entry that records how the dataset was made
+
+
+class HeldOutDataWarning(UserWarning):
+    """A student trains on episodes of a held-out suite: its scores there, or its choice, are no longer held out."""
 
 
 class FixedShapeInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -186,6 +191,30 @@ def dataset_record(dataset) -> dict:
     if not isinstance(record, dict):
         raise ValueError(f"dataset {dataset.spec.dataset_id!r}: no {METADATA_KEY!r} metadata (not ur3_gym's collect)")
     return record
+
+
+def held_out_note(dataset_id: str, record: dict, validation_suite: str = "validation") -> str | None:
+    """The one line a run training on this dataset warns with, or None: whether it holds a held-out suite's episodes.
+
+    ``collect_dataset`` records the suite its episodes track (``record["suite"]``, None for the env's own
+    references). A test suite's references are the ones a model is scored on, so a model trained on them has
+    seen its test; the validation suite the run chooses its model on (``validation_suite``) would choose on the
+    training data. Another validation suite than the run's is no leak and gets no line.
+
+    Args:
+        dataset_id: The dataset's id, for the line.
+        record: Its ``dataset_record``.
+        validation_suite: The suite the training run chooses its model on.
+    """
+    suite = record.get("suite")
+    if suite is None or (suite in VALIDATION_SUITES and suite != validation_suite):
+        return None
+    if suite in VALIDATION_SUITES:
+        return (f"dataset {dataset_id!r} holds episodes of the {suite} suite, the one this run chooses its model on: "
+                "the choice is not held out (collect the training data with --episodes N instead of --suite)")
+    return (f"dataset {dataset_id!r} holds episodes of the {suite} suite: a model trained on it has seen the "
+            f"references it is scored on, so its {suite} scores are not held out (collect the training data with "
+            "--episodes N instead of --suite)")  # fmt: skip
 
 
 def transitions(dataset, frame_stack: int = 1, command_history: int = 0) -> tuple[np.ndarray, np.ndarray]:

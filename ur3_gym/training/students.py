@@ -11,6 +11,7 @@ import pathlib
 import shlex
 import sys
 import time
+import warnings
 
 import gymnasium as gym
 import torch
@@ -221,16 +222,20 @@ def train_imitation(
     if not backend(env_kwargs["sim"]).batched:
         raise ValueError(f"--algo bc/dagger: the students train on the native vector env of the {BATCHED_BACKEND} "
                          f"backend (--sim {BATCHED_BACKEND})")  # fmt: skip
-    record = None
+    record = held_out = None
     if dataset is not None:
         import minari
 
-        from ur3_gym.imitation.datasets import dataset_record
+        from ur3_gym.imitation.datasets import HeldOutDataWarning, dataset_record, held_out_note
 
         data = minari.load_dataset(dataset)
         record = dataset_record(data)
         if record["env_id"] != env_id:
             raise ValueError(f"--dataset {dataset}: episodes of {record['env_id']}, not of --env {env_id}")
+        # Allowed (a study may want it), but never silent: the run's config.yaml keeps the line too.
+        held_out = held_out_note(dataset, record, settings.validation_suite)
+        if held_out is not None:
+            warnings.warn(held_out, HeldOutDataWarning, stacklevel=2)
     else:
         check_expert_spec(expert)
     check_env_kwargs(env_id, env_kwargs)
@@ -248,6 +253,7 @@ def train_imitation(
         "expert": expert,
         "dataset": dataset,
         "dataset_record": record,
+        "dataset_held_out": held_out,  # None, or the warning: the dataset holds a held-out suite's episodes
         "imitation": {**dataclasses.asdict(settings), "net_arch": list(settings.net_arch)},
         "model_selection": "validation",
         "torch_threads": torch.get_num_threads(),
