@@ -11,8 +11,10 @@ exactly as it wraps the zip's model, so the exported policy acts as the zip does
 
 from __future__ import annotations
 
+import contextlib
 import json
 import pathlib
+import warnings
 
 import numpy as np
 
@@ -21,6 +23,18 @@ __all__ = ["FORMATS", "METADATA_KEY", "Network", "export_model", "load_network"]
 METADATA_KEY = "ur3_gym"
 FORMATS = {".onnx": "onnx", ".pt": "torchscript"}
 _VERSION = 1
+
+
+@contextlib.contextmanager
+def _torchscript_api():
+    """Torch's own notices that its TorchScript functions are deprecated (torch 2.13) silenced, no other warning.
+
+    TorchScript is the file format of ``.pt`` exports (loaded without pickle, as the docs promise): the notices
+    say nothing about the model, and a warning from the trace itself (a ``TracerWarning``) still shows.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", r"`torch\.jit\.\w+` is deprecated", DeprecationWarning)
+        yield
 
 
 def _deterministic_module(model):
@@ -106,16 +120,14 @@ def export_model(model_path: str | pathlib.Path, out: str | pathlib.Path) -> pat
     meta = json.dumps(_metadata(model, model_path))
     out.parent.mkdir(parents=True, exist_ok=True)
     if FORMATS[out.suffix] == "torchscript":
-        with torch.no_grad():
+        with torch.no_grad(), _torchscript_api():
             traced = torch.jit.trace(module, example)
-        torch.jit.save(traced, str(out), _extra_files={METADATA_KEY: meta})
+            torch.jit.save(traced, str(out), _extra_files={METADATA_KEY: meta})
         return out
     try:
         import onnx
     except ImportError as err:
         raise ImportError('export to ONNX needs onnx: pip install "ur3-gym[onnx]"') from err
-    import warnings
-
     with warnings.catch_warnings():  # the TorchScript-based exporter: no onnxscript needed, one fixed graph
         warnings.simplefilter("ignore")
         torch.onnx.export(module, (example,), str(out), input_names=["observation"], output_names=["action"],
@@ -199,7 +211,8 @@ def load_network(path: str | pathlib.Path, kind: str) -> Network:
 
         extra = {METADATA_KEY: ""}
         try:
-            module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+            with _torchscript_api():
+                module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
         except (RuntimeError, ValueError) as err:
             raise ValueError(f"policy torchscript:{path}: not a TorchScript file ({err})") from None
         module.eval()

@@ -72,11 +72,14 @@ class StudentFeatures(BaseFeaturesExtractor):
         self.register_buffer("inv_scale", torch.as_tensor(1.0 / scale, dtype=torch.float32))
         joints = np.concatenate([np.arange(_Q.start, _Q.stop) + OBS_SIZE * f for f in range(frames)]) if trig else []
         self.register_buffer("joints", torch.as_tensor(np.asarray(joints, dtype=np.int64)))
+        # A Python bool fixed here, not the buffer's length read in forward: a branch on a tensor's shape is what
+        # torch.jit.trace warns about (the export traces this module), and this one never changes after __init__.
+        self.trig = bool(len(joints))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         """Normalised observations, then ``sin q, cos q``."""
         x = (observations - self.mean) * self.inv_scale
-        if not len(self.joints):
+        if not self.trig:
             return x
         q = observations[:, self.joints]
         return torch.cat([x, torch.sin(q), torch.cos(q)], dim=1)
