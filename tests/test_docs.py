@@ -25,6 +25,7 @@ import os
 import pathlib
 import re
 import shlex
+import subprocess
 import sys
 
 import pytest
@@ -34,6 +35,7 @@ DOCS = ROOT / "docs"
 README = ROOT / "README.md"
 CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 SKIP_MARK = "<!-- skip-test -->"
+SKIP_PREFIX = "<!-- skip-test"  # a shell block's mark says why: <!-- skip-test: the install; .ci/run runs it -->
 # Libraries of the extras that `all` leaves out (clients, datasets, video): a block importing one is skipped without
 # it, outside CI.
 OPTIONAL = {"skrl", "torchrl", "tianshou", "minari", "moviepy", "onnxruntime", "onnx", "ray", "rl_zoo3"}
@@ -139,7 +141,7 @@ def _blocks(path: pathlib.Path) -> list[tuple[int, str, str, bool]]:
     for match in _FENCE.finditer(text):
         line = text.count("\n", 0, match.start()) + 1
         before = text[:match.start()].rstrip("\n").rsplit("\n", 1)[-1].strip()
-        out.append((line, match.group("info").strip(), match.group("body"), before == SKIP_MARK))
+        out.append((line, match.group("info").strip(), match.group("body"), before.startswith(SKIP_PREFIX)))
     return out
 
 
@@ -289,6 +291,132 @@ def test_every_command_line_names_a_script_and_its_flags():
         if missing:
             wrong.append(f"{where}: {script} has no {missing}")
     assert not wrong, "\n".join(wrong)
+
+
+# ------------------------------------------------------------------------------------------ the shell blocks run
+
+SHELL = ("bash", "sh", "shell", "console")
+# What a command of the docs gets here so that it runs in seconds: a training run the documented one, shorter (a
+# flag it gives is replaced, one it does not is added), and evaluate.py without its plots (drawn by other tests).
+# Everything else runs as written.
+RL_BUDGET = {"--timesteps": "2048"}
+STUDENT_BUDGET = {"--rounds": "1", "--fit-steps": "20", "--validation-size": "2"}
+BUDGET = {
+    "examples/skrl_ppo.py": {"--timesteps": "512"},
+    "rl_zoo3.train": {"-n": "256", "--eval-freq": "-1"},
+    "baselines/evaluate.py": {"--no-plots": None},
+}
+# The repository as a user's checkout has it: the blocks run in a scratch folder holding links to these.
+# What a command needs beyond `all` (an extra's library): outside CI, the page is skipped without it.
+NEEDS = {"skrl_ppo": "skrl", "rl_zoo3": "rl_zoo3", "collect.py": "minari"}
+CHECKOUT = ("baselines", "benchmarks", "docs", "examples", "train.py", "ur3_gym", "assets", "pyproject.toml")
+
+
+def _budget_for(words: list[str]) -> dict[str, str | None]:
+    """The flags a command (its words after ``python``) gets here, by script; none for an unknown script."""
+    if words[:1] == ["train.py"]:
+        algo = words[words.index("--algo") + 1] if "--algo" in words else None
+        return STUDENT_BUDGET if algo in ("bc", "dagger") else RL_BUDGET
+    if words[:2] == ["-m", "rl_zoo3.train"]:
+        return BUDGET["rl_zoo3.train"]
+    return BUDGET.get(words[0], {}) if words else {}
+
+
+def _with_budget(words: list[str]) -> list[str]:
+    """``words`` (a ``python ...`` command) with the small budget of its script."""
+    args = list(words)
+    for flag, value in _budget_for(args[1:]).items():
+        if flag in args:
+            if value is not None:
+                args[args.index(flag) + 1] = value
+        else:
+            args += [flag] if value is None else [flag, value]
+    return args
+
+
+def _shell_script(code: str) -> str:
+    """A shell block as the bash script that runs here: each ``python`` command with its small budget."""
+    lines = []
+    for line in code.replace("\\\n", " ").splitlines():
+        if not line.strip():
+            continue
+        parts = []
+        for part in re.split(r"(&&|;)", line):
+            words = shlex.split(part, comments=True) if part not in ("&&", ";") else None
+            if words is None:
+                parts.append(part)
+            elif words and words[0] == "python":
+                parts.append(shlex.join(_with_budget(words)))
+            else:
+                parts.append(shlex.join(words))
+        lines.append(" ".join(p for p in parts if p.strip()))
+    return "set -euo pipefail\n" + "\n".join(lines) + "\n"
+
+
+def _shell_pages():
+    cases = []
+    for path in [README, *_sources()]:
+        blocks = [(line, code, skip) for line, info, code, skip in _blocks(path) if info in SHELL]
+        if blocks and not all(skip for _, _, skip in blocks):
+            cases.append(pytest.param(path, blocks, id=str(path.relative_to(ROOT))))
+    return cases
+
+
+def test_the_budget_shortens_training_and_keeps_the_rest():
+    assert _with_budget(shlex.split("python train.py --algo ppo --timesteps 300000 --out x")) == shlex.split(
+        "python train.py --algo ppo --timesteps 2048 --out x")  # fmt: skip
+    student = _with_budget(shlex.split("python train.py --algo dagger --rounds 6 --out y"))
+    assert student[student.index("--rounds") + 1] == "1" and "--timesteps" not in student
+    assert _with_budget(["python", "baselines/collect.py", "--suite", "test"]) == [
+        "python", "baselines/collect.py", "--suite", "test"]  # fmt: skip
+    script = _shell_script("ur3-gym-export a.zip b.onnx\npython baselines/evaluate.py --env X \\\n    --out r  # c\n")
+    assert script.splitlines()[1:] == ["ur3-gym-export a.zip b.onnx", "python baselines/evaluate.py --env X --out r "
+                                       "--no-plots"]  # fmt: skip
+
+
+@pytest.mark.parametrize("path, blocks", _shell_pages())
+def test_the_shell_blocks_of_a_page_run_in_order(path, blocks, tmp_path):
+    """Every shell block of the page not marked skip-test, in page order, in one scratch checkout, as a user would."""
+    work = tmp_path / "checkout"
+    work.mkdir()
+    for name in CHECKOUT:
+        (work / name).symlink_to(ROOT / name)
+    bin_dir = str(pathlib.Path(sys.executable).parent)  # python, ur3-gym-export: the test's environment's
+    env = {**os.environ, "PATH": bin_dir + os.pathsep + os.environ.get("PATH", ""), "UR3_GYM_TORCH_THREADS": "1",
+           "MINARI_DATASETS_PATH": str(tmp_path / "minari"), "MPLBACKEND": "Agg", "PYTHONPATH": str(work)}
+    for word, module in NEEDS.items():
+        if any(word in code for _, code, skip in blocks if not skip) and importlib.util.find_spec(module) is None:
+            if CI:
+                pytest.fail(f"{module} is not installed (CI installs every extra)")
+            pytest.skip(f"{module} is not installed (its extra: pip install -e '.[clients]')")
+    ran = 0
+    for line, code, skip in blocks:
+        if skip:
+            continue
+        script = _shell_script(code)
+        run = subprocess.run(["bash", "-c", script], cwd=work, env=env, capture_output=True, text=True, timeout=900)
+        assert run.returncode == 0, (f"{path.relative_to(ROOT)}:{line} failed (status {run.returncode}):\n{script}\n"
+                                     f"--- stdout\n{run.stdout[-3000:]}\n--- stderr\n{run.stderr[-3000:]}")
+        ran += 1
+    assert ran
+    # What the commands wrote into the checkout, .gitignore keeps out of a commit.
+    written = sorted(p.name + "/" * p.is_dir() for p in work.iterdir() if p.name not in CHECKOUT)
+    tracked = [name for name in written if subprocess.run(["git", "check-ignore", "-q", "--no-index", name],
+                                                          cwd=ROOT).returncode != 0]  # fmt: skip
+    assert not tracked, f"{path.relative_to(ROOT)}'s commands write {tracked}, which .gitignore does not cover"
+
+
+def test_every_skipped_shell_block_says_why():
+    unexplained = []
+    for path in [README, *_sources()]:
+        text = path.read_text()
+        for match in _FENCE.finditer(text):
+            if match.group("info").strip() not in SHELL:
+                continue
+            before = text[:match.start()].rstrip("\n").rsplit("\n", 1)[-1].strip()
+            if before.startswith(SKIP_PREFIX) and not re.match(r"<!-- skip-test: \S.* -->$", before):
+                unexplained.append(f"{path.relative_to(ROOT)}: {before}")
+    assert not unexplained, "a skipped shell block needs a reason (<!-- skip-test: why -->):\n" + "\n".join(unexplained)
 
 
 # ------------------------------------------------------------------------------------------ the README

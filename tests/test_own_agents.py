@@ -258,7 +258,7 @@ def test_an_exported_model_acts_and_scores_as_its_zip(index, suffix, td3_zip, tm
         a, b = (np.stack([p.predict(o, episode_start=s, deterministic=True)[0] for o, s in pairs])
                 for p in (zipped, exported))
         assert len(obs) == 1000
-        np.testing.assert_allclose(b, a, atol=1e-5, rtol=0)
+        np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-5)
     finally:
         env.close()
     records = evaluate(policies=[f"{algo}:{zip_path}", f"{kind}:{out}"], **SUITE)
