@@ -68,7 +68,7 @@ def test_library_modules_do_not_import_the_command_line_helpers():
 # lower layers only, and units of one layer do not import each other. The root package (``ur3_gym``, which
 # registers the envs), ``names`` (checks of what a user names) and the command-line layer sit outside.
 LAYERS = [
-    {"ur3_gym.kinematics"},
+    {"ur3_gym.kinematics", "ur3_gym.threads"},  # threads: torch's thread count, no import of the package
     {"ur3_gym.robots"},
     {"ur3_gym.tasks", "ur3_gym.realism", "ur3_gym.sim"},
     {"ur3_gym.env"},
