@@ -90,6 +90,23 @@ def test_every_registered_env_id_has_its_page(generated):
     assert sorted(p.stem for p in pages) == env_ids
 
 
+def test_the_committed_observation_table_is_obs_fields():
+    """docs/environments.md holds the observation's table as OBS_FIELDS gives it (it reads on GitHub too)."""
+    from ur3_gym.env.observation import OBS_FIELDS, OBS_LAYOUT
+
+    gen_pages = _gen_pages()
+    text = (DOCS / "environments.md").read_text()
+    section = text[text.index(gen_pages.OBSERVATION_BEGIN) + len(gen_pages.OBSERVATION_BEGIN):
+                   text.index(gen_pages.OBSERVATION_END)].strip()  # fmt: skip
+    assert section == gen_pages.observation_table().strip(), "run python docs/_scripts/gen_pages.py"
+    # And the table says what the layout is, independently of the generator: each field's indices and name.
+    rows = [line.split("|")[1:3] for line in section.splitlines()[2:]]
+    for field, (index, name) in zip(OBS_FIELDS, rows, strict=False):
+        start, stop = OBS_LAYOUT[field.name]
+        assert name.strip() == f"`{field.name}`" and index.strip().split("-")[0] == str(start), (field.name, index)
+    assert len(rows) == len(OBS_FIELDS) + 1  # and the preview
+
+
 def test_every_robot_has_its_section(generated):
     from ur3_gym.robots import ROBOTS
 

@@ -234,14 +234,44 @@ def _space(space) -> str:
     return f"Box({space.shape}, {space.dtype})"
 
 
+OBSERVATION_BEGIN = "<!-- BEGIN GENERATED (python docs/_scripts/gen_pages.py): the observation, OBS_FIELDS -->"
+OBSERVATION_END = "<!-- END GENERATED -->"
+
+
+def observation_table() -> str:
+    """The observation's layout as a Markdown table: one row per field of ``OBS_FIELDS``, then the preview."""
+    from ur3_gym.env.observation import OBS_FIELDS, OBS_LAYOUT, OBS_SIZE, PREVIEW_POSE_SIZE
+    from ur3_gym.robots import UR3_SPEC
+
+    rows = []
+    for field in OBS_FIELDS:
+        start, stop = OBS_LAYOUT[field.name]
+        index = str(start) if stop - start == 1 else f"{start}-{stop - 1}"
+        bound = field.bound_for(UR3_SPEC)
+        bound_text = fmt(float(bound[0]), 4) if (bound == bound[0]).all() else \
+            "(" + ", ".join(fmt(b, 4) for b in bound) + ")"
+        bounds = f"[0, {bound_text}]" if field.non_negative else f"±{bound_text}"
+        rows.append([index, f"`{field.name}`", field.description, field.unit, bounds,
+                     fmt(field.scale, 4)])
+    rows.append([f"{OBS_SIZE}-{OBS_SIZE}+{PREVIEW_POSE_SIZE}k-1", "preview",
+                 "with `preview_steps` = k > 0 only: the k desired poses after the next control instant "
+                 "(position, then quaternion, each)", "m, -", "", ""])
+    return table(["Index", "Field", "Observation", "Unit", "Bounds (UR3)", "Training scale"], rows)
+
+
+def write_observation_table(page: pathlib.Path = DOCS / "environments.md") -> None:
+    """Write ``observation_table`` into the committed page between its markers, so that it reads on GitHub too."""
+    from ur3_gym.evaluation.reports import write_generated_section
+
+    write_generated_section(page, OBSERVATION_BEGIN, OBSERVATION_END, [observation_table()])
+
+
 def env_page(env_id: str, gif: str | None) -> str:
     """The page of one registered env id."""
     import gymnasium as gym
 
     from ur3_gym.env import options as env_options
-    from ur3_gym.env.observation import OBS_FIELDS, OBS_LAYOUT, OBS_SIZE, PREVIEW_POSE_SIZE
     from ur3_gym.env.single import ENV_CLASSES
-    from ur3_gym.robots import UR3_SPEC
 
     cls = ENV_CLASSES[env_id]
     task = cls.task
@@ -287,21 +317,7 @@ def env_page(env_id: str, gif: str | None) -> str:
     prose = "\n".join(line for line in sections.get("Observation Space", "").splitlines()
                       if not line.lstrip().startswith("|"))
     prose = re.sub(r"\n{3,}", "\n\n", prose).strip()
-    rows = []
-    for field in OBS_FIELDS:
-        start, stop = OBS_LAYOUT[field.name]
-        index = str(start) if stop - start == 1 else f"{start}-{stop - 1}"
-        bound = field.bound_for(UR3_SPEC)
-        bound_text = fmt(float(bound[0]), 4) if (bound == bound[0]).all() else \
-            "(" + ", ".join(fmt(b, 4) for b in bound) + ")"
-        bounds = f"[0, {bound_text}]" if field.non_negative else f"±{bound_text}"
-        rows.append([index, f"`{field.name}`", field.description, field.unit, bounds,
-                     fmt(field.scale, 4)])
-    rows.append([f"{OBS_SIZE}-{OBS_SIZE}+{PREVIEW_POSE_SIZE}k-1", "preview",
-                 "with `preview_steps` = k > 0 only: the k desired poses after the next control instant "
-                 "(position, then quaternion, each)", "m, -", "", ""])
-    out += ["## Observation Space", "", prose, "",
-            table(["Index", "Field", "Observation", "Unit", "Bounds (UR3)", "Training scale"], rows), ""]
+    out += ["## Observation Space", "", prose, "", observation_table(), ""]
     for heading in ("Rewards", "Starting State", "Episode End"):
         if heading in sections:
             out += [f"## {heading}", "", sections[heading], ""]
@@ -676,6 +692,8 @@ def main(argv=None) -> int:
             gif.unlink()
     for page in generate(args.docs, gifs=not args.no_gifs):
         print(page)
+    write_observation_table(args.docs / "environments.md")
+    print(args.docs / "environments.md")
     return 0
 
 
