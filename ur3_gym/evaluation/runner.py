@@ -9,6 +9,7 @@ import dataclasses
 import pathlib
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -34,11 +35,15 @@ from ur3_gym.names import SIMS, check_env_id, check_env_kwargs, resolve_sim, res
 from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.policies.specs import (
     DEFAULT_POLICIES,
+    EnvMismatchWarning,
     PolicySpec,
+    env_conditions,
     make_policy,
+    mismatch_line,
     object_spec,
     parse_policy_spec,
     policy_env_kwargs,
+    trained_on,
 )
 from ur3_gym.policies.user import PolicyActionError, PolicyFailure, is_batchable
 from ur3_gym.sim import BACKENDS, backend
@@ -258,6 +263,7 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
             return policies[i]
 
         batched = _run_batches(env_id, specs, suites, groups, policy)
+        trained = [trained_on(spec) for spec in specs]  # each model's training conditions, read once
         for i, spec in enumerate(specs):
             env, plans = member[i]["env"], member[i]["plans"]
             for name in suites:
@@ -272,6 +278,7 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
                            for s, opts, ref, _ in plan]  # fmt: skip
                 new_rows, record = _run_combination(env, env_id, sim, spec, eps, plan, name)
                 record["env_kwargs"] = member[i]["resolved"]
+                record.update(_conditions(trained[i], member[i]["resolved"]))
                 records.append(record)
                 rows += new_rows
                 per_suite[name].append((spec, eps[0], new_rows))
@@ -285,6 +292,11 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
         for group in groups:
             group["env"].close()
     return records, rows, per_suite, seconds
+
+
+def _conditions(trained: dict | None, resolved: dict) -> dict:
+    """A record's ``trained_on`` and ``scored_on`` (robot, backend, realism) for a model that says; else nothing."""
+    return {} if trained is None else {"trained_on": trained, "scored_on": env_conditions(resolved)}
 
 
 def _user_episode(env, policy, seed, options, reference, env_id, suite):
@@ -582,6 +594,22 @@ def _is_default(value, default) -> bool:
     return value is default or (type(value) is type(default) and not isinstance(value, np.ndarray) and value == default)
 
 
+def _warn_mismatches(records: list[dict]) -> None:
+    """One ``EnvMismatchWarning`` line per model and (task, backend) scored off its training conditions.
+
+    Here, in the process that called ``evaluate``, from the records: a task mapped elsewhere (Ray, a worker)
+    would print its warning where nobody reads it.
+    """
+    said = set()
+    for record in records:
+        if "trained_on" not in record or (record["policy"], record["env_id"], record["sim"]) in said:
+            continue
+        said.add((record["policy"], record["env_id"], record["sim"]))
+        line = mismatch_line(record["policy"], record["env_id"], record["trained_on"], record["scored_on"])
+        if line is not None:
+            warnings.warn(line, EnvMismatchWarning, stacklevel=4)  # evaluate's caller: _evaluate, evaluate above
+
+
 def _evaluate(c: EvaluationConfig) -> list[dict]:
     """Run a checked config (``EvaluationConfig.checked``)."""
     env_ids, specs, sims, episodes, seed, env_kwargs = c.env_ids, c.policies, c.sims, c.episodes, c.seed, c.env_kwargs
@@ -614,6 +642,7 @@ def _evaluate(c: EvaluationConfig) -> list[dict]:
     else:
         results = _run_mapped(map_tasks, env_ids, sims, specs, suites, run, progress_)
     records = [r for _, _, recs, _, _ in results for r in recs]
+    _warn_mismatches(records)
     if out is not None:
         with staged_report(out) as folder:
             for env_id, sim, _, _, per_suite in results:

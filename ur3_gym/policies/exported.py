@@ -5,8 +5,9 @@ the model's deterministic network (what it observes -> its action in [-1, 1], as
 deterministic=True)`` gives it) to an ONNX file (``.onnx``, run by onnxruntime) or a TorchScript file (``.pt``,
 run by ``torch.jit.load``), with what the network does not hold as JSON metadata (key ``ur3_gym``): the policy
 io (preview steps, features, action scale), a residual agent's base controller and scale, a student's frame
-stack. ``load_network`` reads such a file back: a ``Network`` with ``predict``, which ``policies.specs`` wraps
-exactly as it wraps the zip's model, so the exported policy acts as the zip does (to float32 rounding).
+stack, and the robot, backend and realism of the run it was trained in (``trained_on``, where it is in one).
+``load_network`` reads such a file back: a ``Network`` with ``predict``, which ``policies.specs`` wraps exactly as
+it wraps the zip's model, so the exported policy acts as the zip does (to float32 rounding).
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ def _metadata(model, path: pathlib.Path) -> dict:
     from ur3_gym.policies.algorithms import IMITATION_KEY, saved_algorithm
     from ur3_gym.policies.io import IO_ATTRIBUTE
     from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE
+    from ur3_gym.policies.specs import run_trained_on
 
     student = getattr(model, IMITATION_KEY, None)
     return {
@@ -85,6 +87,9 @@ def _metadata(model, path: pathlib.Path) -> dict:
         "residual": getattr(model, RESIDUAL_ATTRIBUTE, None),
         "frame_stack": int(model.frame_stack) if student is not None else None,
         "command_history": int(student.get("command_history", 0)) if student is not None else None,
+        # The robot, backend and realism of the zip's train.py run (None outside one): the file leaves the run's
+        # config.yaml behind, and the evaluation still says when it is scored under others.
+        "trained_on": run_trained_on(path),
     }
 
 

@@ -32,8 +32,10 @@ from ur3_gym.policies.algorithms import (
 )
 from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 
-__all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "EXTERNAL_PREFIXES", "SB3_ALGORITHMS", "PolicySpec", "make_policy",
-           "object_spec", "parse_policy_spec", "policy_env_kwargs", "python_factory"]
+__all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "EXTERNAL_PREFIXES", "SB3_ALGORITHMS", "TRAINED_ON",
+           "EnvMismatchWarning", "PolicySpec", "env_conditions", "env_mismatch", "make_policy", "mismatch_line",
+           "object_spec", "parse_policy_spec", "policy_env_kwargs", "python_factory", "run_trained_on",
+           "trained_on"]  # fmt: skip
 
 # The built-in controllers' registry (ur3_gym.controllers owns it): name -> (factory(robot, control_period,
 # **args), allowed arguments with defaults).
@@ -249,6 +251,93 @@ def policy_env_kwargs(spec: PolicySpec) -> dict:
     data = saved_attribute(spec.path, IO_ATTRIBUTE)
     k = _policy_io(spec, data).preview_steps if data is not None else 0
     return {"preview_steps": k}
+
+
+# The env options a model is tied to: the arm it learned (its kinematics), the backend's dynamics and the
+# realism it saw. A model scored under others runs zero-shot, which a record should say rather than hide.
+TRAINED_ON = ("robot", "sim", "realism")
+
+
+class EnvMismatchWarning(UserWarning):
+    """A model scored on another robot, backend or realism than it was trained on (``TRAINED_ON``)."""
+
+
+def _realism_name(value):
+    """A realism as records name it: its preset's name where it is one unchanged, else its fields."""
+    from ur3_gym.realism import PRESETS, resolve_realism
+
+    realism = resolve_realism(value)
+    return realism.preset if PRESETS.get(realism.preset) == realism else realism.as_dict()
+
+
+def env_conditions(resolved: dict) -> dict:
+    """The ``TRAINED_ON`` options of an env's resolved keyword arguments (``names.resolved_env_kwargs``)."""
+    return {k: _realism_name(resolved.get(k)) if k == "realism" else resolved.get(k) for k in TRAINED_ON}
+
+
+def run_trained_on(model_path: str | pathlib.Path) -> dict | None:
+    """The ``TRAINED_ON`` options of the ``train.py`` run a model zip is in, from its ``config.yaml``; else None.
+
+    The run folder is the zip's (``RUN/best_model.zip``, ``RUN/final_model.zip``) or, for a checkpoint, the one
+    above ``checkpoints/``. A zip elsewhere (a copy, such as the shipped models) or beside a file that is no
+    run's config gives None: nothing is known, so nothing is said.
+    """
+    import yaml
+
+    from ur3_gym.names import resolved_env_kwargs
+
+    path = pathlib.Path(model_path)
+    config = (path.parent.parent if path.parent.name == "checkpoints" else path.parent) / "config.yaml"
+    try:
+        cfg = yaml.safe_load(config.read_text()) if config.is_file() else None
+    except (OSError, yaml.YAMLError):
+        return None
+    if not (isinstance(cfg, dict) and isinstance(cfg.get("env_kwargs"), dict) and cfg.get("env_id") in gym.registry):
+        return None
+    try:
+        return env_conditions(resolved_env_kwargs(cfg["env_id"], cfg["env_kwargs"]))
+    except (TypeError, ValueError):  # a config edited by hand into something no env takes
+        return None
+
+
+def trained_on(spec: PolicySpec) -> dict | None:
+    """The robot, backend and realism a model spec was trained on, or None where the model does not say.
+
+    A model zip: its run's ``config.yaml`` (``run_trained_on``); an exported file: its metadata's
+    ``trained_on`` (``export_model`` copies it from the run); a controller or a user's policy: None.
+    """
+    if spec.path is None or spec.factory is not None:
+        return None
+    if spec.name in _EXPORTED:
+        from ur3_gym.policies.exported import load_network
+
+        saved = load_network(spec.path, spec.name).metadata.get("trained_on")
+        return dict(saved) if isinstance(saved, dict) else None
+    return run_trained_on(spec.path)
+
+
+def env_mismatch(trained: dict, scored: dict) -> list[str]:
+    """The ``TRAINED_ON`` options that differ between a model's training and its scoring (realisms by value)."""
+    from ur3_gym.realism import resolve_realism
+
+    differ = []
+    for key in TRAINED_ON:
+        a, b = trained.get(key), scored.get(key)
+        same = resolve_realism(a) == resolve_realism(b) if key == "realism" else a == b
+        if not same:
+            differ.append(key)
+    return differ
+
+
+def mismatch_line(policy: str, env_id: str, trained: dict, scored: dict) -> str | None:
+    """The one line of a model scored off its training conditions, or None where they are the same."""
+    differ = env_mismatch(trained, scored)
+    if not differ:
+        return None
+    was = ", ".join(f"{k}={trained.get(k)}" for k in differ)
+    now = ", ".join(f"{k}={scored.get(k)}" for k in differ)
+    return (f"policy {policy!r} was trained with {was} and is scored on {env_id} with {now}: its scores are of a "
+            "model out of its training conditions (the record keeps both, trained_on and scored_on)")  # fmt: skip
 
 
 def make_policy(spec: PolicySpec, env: gym.Env):
