@@ -542,6 +542,10 @@ def evaluate(
         ValueError: Unknown env id, policy, env kwarg, backend or suite, bad ``episodes``, ``suite_size``,
             ``workers`` or ``reference``, or an ``out`` that cannot take the report.
         OSError: Writing the report failed at the end (the message names ``--out``).
+
+    Warns:
+        EnvMismatchWarning: A model scored under another robot, backend or realism than it was trained on (what
+            ``policies.specs.trained_on`` reads); its records keep ``trained_on`` beside ``scored_on``.
     """
     given = {k: v for k, v in locals().items() if k != "env_ids"}
     if isinstance(env_ids, EvaluationConfig):

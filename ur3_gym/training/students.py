@@ -208,6 +208,10 @@ def train_imitation(
 
     Raises:
         ValueError: A bad input (algorithm, env, expert, dataset, settings, folder).
+
+    Warns:
+        HeldOutDataWarning: The dataset holds episodes of a test suite, or of the validation suite the run chooses
+            its model on (``imitation.datasets.held_out_note``); config.yaml keeps the line as ``dataset_held_out``.
     """
     if algo not in IMITATION_ALGORITHMS:
         raise ValueError(f"algo {algo!r}: expected one of {list(IMITATION_ALGORITHMS)}")
