@@ -349,6 +349,7 @@ def test_sequences_of_numbers_are_actions(reference_controller):
 
     kinds = [("array", law), ("list", lambda obs: law(obs).tolist()), ("tuple", lambda obs: tuple(law(obs))),
              ("0-d tensors", lambda obs: list(torch.as_tensor(law(obs)))),
+             ("a tensor that needs grad", lambda obs: torch.as_tensor(law(obs)).requires_grad_()),
              ("nested lists", batched(lambda obs: [list(law(o)) for o in obs]))]  # fmt: skip
     records = evaluate(policies=kinds, **SUITE)
     for record in records[1:]:

@@ -171,6 +171,8 @@ class UserPolicy:
             PolicyActionError: ``action`` is no array of real numbers (a dict, a string, a list of arrays, an
                 ``(action, state)`` tuple from a callable, ...), or of another shape, or not finite.
         """
+        if hasattr(action, "detach") and hasattr(action, "cpu"):  # a tensor: numpy refuses one that needs grad
+            action = action.detach().cpu().numpy()
         if not _array_like(action):
             raise PolicyActionError(f"policy {self._name}: returned {describe_value(action)}, expected an action "
                                     f"array of shape {expected}{self._hint(action)}")  # fmt: skip
