@@ -18,6 +18,7 @@ from ur3_gym import kinematics as kin
 from ur3_gym.env.observation import OBS_SIZE, obs_slice, observation_size, training_scale
 from ur3_gym.evaluation import evaluate, make_policy, parse_policy_spec, run_episode
 from ur3_gym.policies.algorithms import saved_attribute
+from ur3_gym.policies.inference import DeterministicActor
 from ur3_gym.policies.io import (
     INTEGRAL_SCALE,
     INTEGRAL_TIME_CONSTANT,
@@ -520,7 +521,7 @@ def test_make_policy_refuses_an_env_without_the_model_preview(tiny_config, tmp_p
         make_policy(spec, gym.make(ENV, sim="kinematic"))
     env = gym.make(ENV, sim="kinematic", preview_steps=1)
     policy = make_policy(spec, env)
-    assert isinstance(policy, PPO)  # no features, no action scale: the model itself
+    assert isinstance(policy, DeterministicActor) and isinstance(policy.model, PPO)  # no features, no action scale
     assert run_episode(env, policy, seed=0)["position_error"].size > 1
 
 

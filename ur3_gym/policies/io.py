@@ -18,6 +18,7 @@ from ur3_gym.env.observation import (
     observation_size,
     training_scale,
 )
+from ur3_gym.policies.inference import deterministic_actor
 
 __all__ = [
     "COMMAND_SIZE",
@@ -414,6 +415,7 @@ class TrainedPolicy:
     def __init__(self, model, io: PolicyIO) -> None:
         self.model = model
         self.io = io
+        self._actor = deterministic_actor(model)  # predict's actions without its per-call upkeep
         self._inputs = PolicyInputs(io)
         self._batch: int | None = None
 
@@ -429,8 +431,8 @@ class TrainedPolicy:
         obs = np.asarray(observation, dtype=np.float64)
         batch = obs.reshape(-1, obs.shape[-1])
         feats = self.features(batch, episode_start)
-        action, state = self.model.predict(feats, state=state, episode_start=episode_start,
-                                           deterministic=deterministic)  # fmt: skip
+        action, state = self._actor.predict(feats, state=state, episode_start=episode_start,
+                                            deterministic=deterministic)  # fmt: skip
         action = np.asarray(action, dtype=np.float32).reshape(len(batch), -1)
         self._inputs.record(action)  # the model's own action, before the scale: what it remembers
         if self.io.action_scale is not None:

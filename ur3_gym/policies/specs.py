@@ -380,6 +380,7 @@ def make_policy(spec: PolicySpec, env: gym.Env):
         from ur3_gym.policies.user import user_policy
 
         return user_policy(made, spec.text)  # a registered plugin's controller: its actions checked
+    from ur3_gym.policies.inference import deterministic_actor
     from ur3_gym.policies.io import IO_ATTRIBUTE, TrainedPolicy
 
     if spec.name in _EXPORTED:  # data, no pickle: the network and what its metadata says
@@ -410,7 +411,7 @@ def make_policy(spec: PolicySpec, env: gym.Env):
             + (f"; build the env with preview_steps={io.preview_steps}" if io.observation_size != observation_size()
                else "")
         )
-    acting = TrainedPolicy(model, io) if io.wraps else model
+    acting = TrainedPolicy(model, io) if io.wraps else deterministic_actor(model)  # SB3's actions, without upkeep
     if saved[RESIDUAL_ATTRIBUTE] is None:
         return acting
     try:

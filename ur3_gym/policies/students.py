@@ -14,6 +14,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice, training_scale
 from ur3_gym.policies.algorithms import IMITATION_KEY
+from ur3_gym.policies.inference import deterministic_actor
 from ur3_gym.policies.io import History
 
 __all__ = [
@@ -238,12 +239,13 @@ class StudentPolicy:
     def __init__(self, model: Student) -> None:
         self.model = model
         self.history = History(model.frame_stack, model.command_history)
+        self._actor = deterministic_actor(model)  # predict's actions without its per-call upkeep
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The action(s) (6,) or (n, 6) of an observation (39,) or a batch (n, 39)."""
         obs = np.asarray(observation, dtype=np.float32)
         memory = self.history.push(obs, episode_starts(obs.reshape(-1, OBS_SIZE), episode_start))
-        action, _ = self.model.predict(memory, deterministic=True)
+        action, _ = self._actor.predict(memory, deterministic=True)
         self.history.record(action)
         return (action[0] if obs.ndim == 1 else action), state
 
@@ -253,5 +255,7 @@ class StudentPolicy:
 
 
 def student_policy(model: Student):
-    """The policy that acts for a student in an env: the model itself, or a ``StudentPolicy`` with memory."""
-    return model if model.frame_stack == 1 and model.command_history == 0 else StudentPolicy(model)
+    """The policy that acts for a student in an env: the model (``deterministic_actor``), or a ``StudentPolicy``."""
+    if model.frame_stack == 1 and model.command_history == 0:
+        return deterministic_actor(model)
+    return StudentPolicy(model)
