@@ -14,15 +14,23 @@ its v0 numbers, bit for bit); a batch runs vectorised numpy. The two agree to ro
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym.env import laws as tracking
+from ur3_gym.env.observation import OBS_FIELDS
 from ur3_gym.env.options import EnvConfig
+from ur3_gym.kinematics.forward import _matrix
 from ur3_gym.kinematics.inverse import ik_closest_each
-from ur3_gym.realism import CommandPipeline, EpisodeDraws, draw_episode, measure_joints
+from ur3_gym.kinematics.rotations import (
+    quaternion_error_unchecked,
+    quaternion_from_rotation_unchecked,
+    quaternion_from_rows,
+)
+from ur3_gym.realism import CommandPipeline, EpisodeDraws, OneEnvPipeline, draw_episode, measure_joints
 from ur3_gym.sim import backend
 from ur3_gym.tasks import Task
 from ur3_gym.tasks import references as traj
@@ -67,6 +75,50 @@ def episode_steps(duration: float, control_freq: float) -> int:
             f"({n_steps} steps)"
         )
     return n_steps
+
+
+def _rows_at(table: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Row k[i] of env i's table (N, length, d), (N, d): a take on the flat view, cheaper than two index arrays."""
+    n, length = table.shape[:2]
+    return np.take(table.reshape(n * length, -1), np.arange(n) * length + k, axis=0)
+
+
+def _fk_each(q: np.ndarray, offset: np.ndarray, rows: tuple[np.ndarray, ...]) -> np.ndarray:
+    """``kin.fk_tables`` of joints (N, 6) whose envs each have their own table, from the tables' (6, N) rows.
+
+    The same chain and operations as ``kin.fk_tables``; ``rows`` holds each table's a, d and the cosines and
+    sines of its twists, computed once a draw (``TrackingCore._draw``) instead of at every step.
+    """
+    a_rows, d_rows, cos_alpha, sin_alpha = rows
+    theta = (q + offset).T
+    cos_q, sin_q = np.cos(theta), np.sin(theta)
+    X, Y, Z, P = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]
+    for i in range(6):
+        c, s, ca, sa, ai, di = cos_q[i], sin_q[i], cos_alpha[i], sin_alpha[i], a_rows[i], d_rows[i]
+        u = [c * X[r] + s * Y[r] for r in range(3)]
+        w = [s * X[r] - c * Y[r] for r in range(3)]
+        P = [P[r] + ai * u[r] + di * Z[r] for r in range(3)]
+        X, Y, Z = u, [sa * Z[r] - ca * w[r] for r in range(3)], [sa * w[r] + ca * Z[r] for r in range(3)]
+    return _matrix((X, Y, Z, P), len(q))
+
+
+def _quaternion_error_rows(qd: list, qe: list) -> list:
+    """``quaternion_error`` of one pair of quaternions on Python floats, as a batch computes it.
+
+    The scalar part that picks the sign is summed as the batch sums it, ``wd we + ((xd xe + yd ye) + zd ze)``
+    (``np.sum`` over the vector part), not left to right as the library's single-pair path does.
+    """
+    wd, xd, yd, zd = qd
+    we, xe, ye, ze = qe
+    ex = we * xd - wd * xe - (yd * ze - zd * ye)
+    ey = we * yd - wd * ye - (zd * xe - xd * ze)
+    ez = we * zd - wd * ze - (xd * ye - yd * xe)
+    if wd * we + ((xd * xe + yd * ye) + zd * ze) < 0.0:
+        return [-ex, -ey, -ez]
+    return [ex, ey, ez]
+
+
+_OBS_NAMES = tuple(f.name for f in OBS_FIELDS)
 
 
 def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q, flange) -> dict:
@@ -228,11 +280,16 @@ class TrackingCore:
         # Realism: the true tables, the measured joints' bias and the per-step draws of each env.
         self.true_dh: list[kin.DHTable] = [self.dh] * n
         self._dh_arrays: tuple[np.ndarray, ...] | None = None  # (N, 6) d, a, alpha, offset when tables differ
+        self._fk_rows: tuple[np.ndarray, ...] | None = None  # their (6, N) a, d, cos alpha, sin alpha (_fk_each)
+        # One env: the rotations (n_steps + 1, 3, 3) of its tracker's noise this episode, made once at the draw
+        # (the same function on the whole table gives each row's numbers, at a fraction of a call per step).
+        self._pose_rotation: np.ndarray | None = None
+        self._rows = np.arange(n)
         self.bias = np.zeros((n, 6))
         self.draws = _EpisodeTables(n)
-        self.pipeline = (
-            CommandPipeline(self.realism, n, self.dt, self.qd_max) if self.realism.shapes_commands else None
-        )
+        # One env's pipeline runs on Python floats (the same numbers; numpy's calls cost more on rows of six).
+        pipeline = OneEnvPipeline if n == 1 else CommandPipeline
+        self.pipeline = pipeline(self.realism, n, self.dt, self.qd_max) if self.realism.shapes_commands else None
 
     # ---------------------------------------------------------------------------------------------- reset
 
@@ -361,12 +418,24 @@ class TrackingCore:
             if self._dh_arrays is None:
                 self._dh_arrays = tuple(np.tile(np.asarray(getattr(self.dh, c)), (self.n, 1))
                                         for c in ("d", "a", "alpha", "offset"))
+                self._fk_rows = self._rows_of_tables(self._dh_arrays)
             for arr, column in zip(self._dh_arrays, ("d", "a", "alpha", "offset"), strict=True):
                 arr[i] = getattr(draws.dh, column)
+            d, a, alpha = (self._dh_arrays[j][i] for j in range(3))
+            for row, values in zip(self._fk_rows, (a, d, np.cos(alpha), np.sin(alpha)), strict=True):
+                row[:, i] = values
             if self.sim is not None:
                 self.sim.set_true_table(draws.dh)
         self.bias[i] = draws.bias
         self.draws.write(i, draws)
+        if self.n == 1 and draws.pose_noise is not None:
+            self._pose_rotation = kin.rotation_from_rotation_vector(draws.pose_noise[:, 3:])
+
+    @staticmethod
+    def _rows_of_tables(dh_arrays: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        """The (6, N) rows of ``_fk_each`` of the (N, 6) columns d, a, alpha, offset."""
+        d, a, alpha, _ = dh_arrays
+        return tuple(np.ascontiguousarray(x) for x in (a.T, d.T, np.cos(alpha.T), np.sin(alpha.T)))
 
     def stagger(self, steps, mask: np.ndarray) -> None:
         """Truncate the coming episode of the envs of ``mask`` after ``steps`` (N,) steps (at most its length)."""
@@ -395,7 +464,10 @@ class TrackingCore:
             jitter = None
             if self.draws.delay_jitter is not None:
                 table = self.draws.delay_jitter
-                jitter = table[np.arange(self.n), np.minimum(self.k, table.shape[1] - 1)]
+                if self.n == 1:
+                    jitter = table[:, min(int(self.k[0]), table.shape[1] - 1)]
+                else:
+                    jitter = table[self._rows, np.minimum(self.k, table.shape[1] - 1)]
             pipe.send(a, jitter)
             pipe.begin_period()
             self.q, self.qd = self.motion.follow(pipe, self.dt)
@@ -413,8 +485,8 @@ class TrackingCore:
         if self._dh_arrays is None:
             T = kin.fk(self.q, self.dh)
         else:
-            T = kin.fk_tables(self.q, *self._dh_arrays)
-        return T, kin.quaternion_from_rotation(T[:, :3, :3])
+            T = _fk_each(self.q, self._dh_arrays[3], self._fk_rows)
+        return T, quaternion_from_rotation_unchecked(T[:, :3, :3])
 
     def measured_joints(self) -> np.ndarray:
         """The encoders' reading of every env's joints (N, 6): the true joints when no sensor term is on."""
@@ -423,7 +495,7 @@ class TrackingCore:
             return self.q
         noise = None
         if self.draws.joint_noise is not None:
-            noise = self.draws.joint_noise[np.arange(self.n), self.k]
+            noise = _rows_at(self.draws.joint_noise, self.k)
         return measure_joints(self.q, self.bias, noise, r.encoder_resolution)
 
     def observe(self, clipped: np.ndarray):
@@ -465,9 +537,7 @@ class TrackingCore:
         if self.ideal:
             obs, pos_err, ori_err, T = tracking.observe(self.q[0], self.qd[0], now, later, k / n, self.dh)
         else:
-            rows = lambda x: tuple(v[None] for v in x)  # noqa: E731
-            obs, pe, oe, T = self._observe_real(rows(now), rows(later), np.array([k / n]))
-            obs, pos_err, ori_err, T = obs[0], float(pe[0]), float(oe[0]), T[0]
+            obs, pos_err, ori_err, T = self._observe_real_one(s, k, nx, n)
         if c.preview_steps:
             obs = np.concatenate([obs, self._preview(self.slot, self.k, self.n_steps)[0]])
         on_track = bool(tracking.success(pos_err, ori_err, c.success_position_threshold,
@@ -510,21 +580,80 @@ class TrackingCore:
         return tracking.observe(q, qd, now, later, phase, dh)
 
     def _observe_real(self, now, later, phase):
+        """The observation (N, 39), true errors (N,) and true flange poses (N, 4, 4) of envs with realism.
+
+        The quaternions are the core's own (tables, FK): their errors skip the library's input checks.
+        """
         r = self.realism
         T_true, Q_true = self._true_pose()
         p_true = T_true[:, :3, 3]
         pos_err = np.linalg.norm(now[0] - p_true, axis=1)
-        ori_err = tracking.orientation_angle(now[1], Q_true)
+        ori_err = tracking.orientation_angle(now[1], Q_true, quaternion_error_unchecked(now[1], Q_true))
         q_meas = self.measured_joints()
         if r.pose_sensor_noise is None:
             obs, _, _, _ = self._observe_rows(q_meas, self.qd, now, later, phase, self.dh)
         else:
-            noise = self.draws.pose_noise[np.arange(self.n), self.k]
+            noise = _rows_at(self.draws.pose_noise, self.k)
             p_seen = p_true + noise[:, :3]
             R_seen = kin.rotation_from_rotation_vector(noise[:, 3:]) @ T_true[:, :3, :3]
-            Q_seen = kin.quaternion_from_rotation(R_seen)
-            obs = tracking.observation(q_meas, self.qd, p_seen, Q_seen, now, later, phase)
+            Q_seen = quaternion_from_rotation_unchecked(R_seen)
+            errors = (now[0] - p_seen, quaternion_error_unchecked(now[1], Q_seen))
+            obs = tracking.observation(q_meas, self.qd, p_seen, Q_seen, now, later, phase, errors)
         return obs, pos_err, ori_err, T_true
+
+    def _observe_real_one(self, s: int, k: int, nx: int, n: int):
+        """``_observe_real`` of a core of one env (table slot s, instant k, next nx of n) on Python floats.
+
+        The same operations in the same order as a batch of one, so the same numbers: the norms sum their
+        squares first to last as ``np.linalg.norm`` does, the orientation angle's norm is ``np.einsum``'s (as
+        ``tracking.orientation_angle``'s) and its arcsine numpy's, the tracker's noise rotation is the episode's
+        table row (``_pose_rotation``) and its product with the flange's ``np.matmul``'s.
+
+        Returns:
+            ``(obs (39,) float32, position_error, orientation_error, T (4, 4))``.
+        """
+        r, bank = self.realism, self.bank
+        T, Q_true = kin.fk_with_quaternion(self.q[0], self.true_dh[0])
+        pose = T.tolist()
+        p_true = [pose[0][3], pose[1][3], pose[2][3]]
+        p_now, Q_now = bank.p[s, k].tolist(), bank.Q[s, k].tolist()
+        d0, d1, d2 = (a - b for a, b in zip(p_now, p_true, strict=True))
+        pos_err = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        e = np.array([_quaternion_error_rows(Q_now, Q_true.tolist())])
+        ori_err = float(2.0 * np.arcsin(min(1.0, math.sqrt(np.einsum("ni,ni->n", e, e)[0]))))
+        q_meas = self.q[0].tolist()
+        if self._corrupts_joints:  # measure_joints, joint by joint
+            q_meas = [x + b for x, b in zip(q_meas, self.bias[0].tolist(), strict=True)]
+            if self.draws.joint_noise is not None:
+                q_meas = [x + v for x, v in zip(q_meas, self.draws.joint_noise[0, k].tolist(), strict=True)]
+            res = r.encoder_resolution
+            if res > 0:
+                # np.round's: half to even, and a zero keeps the sign of x (Python's round gives the int 0).
+                q_meas = [(round(x / res) or math.copysign(0.0, x)) * res for x in q_meas]
+        if r.pose_sensor_noise is None:
+            now = (bank.p[s, k], bank.Q[s, k], bank.twist[s, k])
+            later = (bank.p[s, nx], bank.Q[s, nx])
+            obs, _, _, _ = tracking.observe(np.array(q_meas), self.qd[0], now, later, k / n, self.dh)
+            return obs, pos_err, ori_err, T
+        noise = self.draws.pose_noise[0, k].tolist()
+        p_seen = [a + b for a, b in zip(p_true, noise[:3], strict=True)]
+        Q_seen = list(quaternion_from_rows((self._pose_rotation[k] @ T[:3, :3]).tolist()))
+        twist = bank.twist[s, k].tolist()
+        fields = {
+            "q": q_meas,
+            "qd": self.qd[0].tolist(),
+            "position": p_seen,
+            "quaternion": Q_seen,
+            "desired_position": bank.p[s, nx].tolist(),
+            "desired_quaternion": bank.Q[s, nx].tolist(),
+            "desired_linear_velocity": twist[:3],
+            "desired_angular_velocity": twist[3:],
+            "position_error": [a - b for a, b in zip(p_now, p_seen, strict=True)],
+            "orientation_error": _quaternion_error_rows(Q_now, Q_seen),
+            "phase": [k / n],
+        }
+        obs = np.array([v for name in _OBS_NAMES for v in fields[name]], dtype=np.float32)
+        return obs, pos_err, ori_err, T
 
     def privileged(self) -> dict:
         """The truth of N envs, for teachers only (never the observation, never the classical baselines).
@@ -569,7 +698,10 @@ class TrackingCore:
         self.references = list(state["references"])
         self.true_dh = list(state["true_dh"])
         self._dh_arrays = None if state["dh_arrays"] is None else tuple(a.copy() for a in state["dh_arrays"])
+        self._fk_rows = None if self._dh_arrays is None else self._rows_of_tables(self._dh_arrays)
         self.draws.set_state(state["draws"])
+        if self.n == 1 and self.draws.pose_noise is not None:
+            self._pose_rotation = kin.rotation_from_rotation_vector(self.draws.pose_noise[0, :, 3:])
         if self.pipeline is not None:
             self.pipeline.set_state(state["pipeline"])
 

@@ -107,24 +107,48 @@ def quaternion_from_rotation(R) -> np.ndarray:
     R = check_rotation(R)
     if R.ndim == 2:
         return np.array(quaternion_from_rows(R.tolist()))
+    return quaternion_from_rotation_unchecked(R)
+
+
+def quaternion_from_rotation_unchecked(R: np.ndarray) -> np.ndarray:
+    """``quaternion_from_rotation`` of a float array of rotations (..., 3, 3) (unchecked): for the caller's own.
+
+    A batch's numbers, for any shape. When every rotation takes the same one of Shepperd's four candidates (a
+    batch of nearby orientations, the usual case) only that candidate is computed: the same operations on the
+    same numbers, without the other three and the selection.
+    """
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    t = np.stack([m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22], axis=-1)
-    k = np.argmax(t, axis=-1)
-    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
-    s10, s02, s21 = R[..., 1, 0] + R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] + R[..., 1, 2]
-    # The four candidate quaternions, each scaled by 4 * (its largest component).
-    cand = np.stack(
-        [
-            np.stack([1 + t[..., 0], d21, d02, d10], -1),
-            np.stack([d21, 1 + t[..., 1], s10, s02], -1),
-            np.stack([d02, s10, 1 + t[..., 2], s21], -1),
-            np.stack([d10, s02, s21, 1 + t[..., 3]], -1),
-        ],
-        axis=-2,
-    )
-    Q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
+    t = (m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22)
+    k = np.argmax(np.stack(t, axis=-1), axis=-1)
+    if k.size and (k == k.flat[0]).all():
+        Q = np.stack(_shepperd_candidate(R, t, int(k.flat[0])), -1)
+    else:
+        d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+        s10, s02, s21 = R[..., 1, 0] + R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] + R[..., 1, 2]
+        # The four candidate quaternions, each scaled by 4 * (its largest component).
+        cand = np.stack(
+            [
+                np.stack([1 + t[0], d21, d02, d10], -1),
+                np.stack([d21, 1 + t[1], s10, s02], -1),
+                np.stack([d02, s10, 1 + t[2], s21], -1),
+                np.stack([d10, s02, s21, 1 + t[3]], -1),
+            ],
+            axis=-2,
+        )
+        Q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
     Q = Q / np.linalg.norm(Q, axis=-1, keepdims=True)
     return np.where(Q[..., :1] < 0.0, -Q, Q)
+
+
+def _shepperd_candidate(R: np.ndarray, t: tuple, j: int) -> tuple:
+    """Shepperd's candidate j of rotations R (..., 3, 3): four arrays, the quaternion scaled by 4 * component j."""
+    if j == 0:
+        return 1 + t[0], R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    if j == 1:
+        return R[..., 2, 1] - R[..., 1, 2], 1 + t[1], R[..., 1, 0] + R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0]
+    if j == 2:
+        return R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] + R[..., 0, 1], 1 + t[2], R[..., 2, 1] + R[..., 1, 2]
+    return R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] + R[..., 1, 2], 1 + t[3]
 
 
 def quaternion_from_rows(rows: list[list[float]]) -> tuple[float, float, float, float]:
@@ -191,8 +215,17 @@ def quaternion_error(Q_desired, Q_actual) -> np.ndarray:
     Qe = check_quaternion(Q_actual, "Q_actual")
     if Qd.ndim == 1 and Qe.ndim == 1:
         return np.array(_quaternion_error_floats(Qd.tolist(), Qe.tolist()))
-    eta_d, eps_d = Qd[..., :1], Qd[..., 1:]
-    eta_e, eps_e = Qe[..., :1], Qe[..., 1:]
+    return quaternion_error_unchecked(Qd, Qe)
+
+
+def quaternion_error_unchecked(Q_desired: np.ndarray, Q_actual: np.ndarray) -> np.ndarray:
+    """``quaternion_error`` of float arrays (..., 4) (unchecked): for quaternions the caller computed itself.
+
+    A batch's numbers, for any shape (one pair as (1, 4) gives what a batch gives it, which the Python-float
+    path of a single pair matches to rounding only).
+    """
+    eta_d, eps_d = Q_desired[..., :1], Q_desired[..., 1:]
+    eta_e, eps_e = Q_actual[..., :1], Q_actual[..., 1:]
     err = eta_e * eps_d - eta_d * eps_e - cross_rows(eps_d, eps_e)
     eta = eta_d * eta_e + np.sum(eps_d * eps_e, axis=-1, keepdims=True)  # scalar part of Q_d * Q_e^-1
     return np.where(eta < 0.0, -err, err)
