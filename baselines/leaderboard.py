@@ -44,14 +44,14 @@ import yaml
 
 import ur3_gym
 from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, portable_path, positive_int
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import evaluate, versions
 from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report, write_generated_section
 from ur3_gym.evaluation.stats import subset_statistics
 from ur3_gym.realism import PRESETS
 from ur3_gym.sim import BATCHED_BACKEND, backend
 from ur3_gym.suites import NEAR_SINGULAR_DEG
-from ur3_gym.threads import set_torch_threads
+from ur3_gym.threads import set_torch_threads, torch_threads
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "leaderboard"
@@ -660,7 +660,7 @@ def render(data: dict) -> list[str]:
         "the spread between seeds). *Near-singular*: within 3 deg of the wrist or elbow singularity with an exact "
         "joint path that is feasible (reachable, within the speed limits), where a better controller can succeed; "
         "*infeasible*: over the speed limits or not exactly reachable, where success is impossible and only the "
-        "degradation (mean RMS, max error) compares. Step: compute per control step, policy only. With PyBullet "
+        "degradation (mean RMS, max error) compares. " + _step_note(data.get("step_time")) + " With PyBullet "
         "the agents run zero-shot (trained on the kinematic backend). Students (BC, DAgger: "
         "`ur3_gym.imitation.learners`) "
         "count their expert's labels where the RL agents count steps. Regenerate: `python baselines/leaderboard.py`, "
@@ -845,7 +845,6 @@ def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None,
             rows.append({"env_id": env_id, "sim": MAIN_SIM, "track": track,
                          **_row(name, "submitted", _metrics(eps), _tags(eps), records[0]["mean_step_time_s"],
                                 suite_size=size, spec=spec)})  # fmt: skip
-    from ur3_gym.evaluation import versions
     from ur3_gym.suites import SUITE_VERSION
 
     submission = {"name": name, "spec": spec, "tracks": list(tracks), "env_ids": env_ids, "versions": versions(),
@@ -974,6 +973,10 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--replot", action="store_true",
                         help="only draw the plots of the stored evaluations in OUT again, from their files (with "
                              "the agents' short labels); no run is needed")  # fmt: skip
+    parser.add_argument("--retime", action="store_true",
+                        help="measure the step time of every stored row again (its controller or shipped model on "
+                             f"its task, track and backend, the first --size test references, default "
+                             f"{RETIME_SIZE}); nothing else of a row changes")  # fmt: skip
     return parser
 
 
@@ -1133,6 +1136,89 @@ def score_ceiling(out: pathlib.Path = OUT, size: int | None = None, progress: bo
                          **_row(CEILING_LABEL, "ceiling", _metrics(eps), _tags(eps), records[0]["mean_step_time_s"],
                                 suite_size=size, spec=spec)})  # fmt: skip
     return rows
+
+
+# The step-time column: how every row's time is measured (``retime``, and ``score`` for new rows).
+RETIME_SIZE = 10
+
+
+def _timed_spec(row: dict, models: pathlib.Path) -> str | None:
+    """The spec a row's step time is measured with: its controller, or its agent kind's shipped model (None: none).
+
+    A pooled row is timed with its kind's shipped model, the chosen seed's: the seeds' networks are the same
+    size, so their compute is the same.
+    """
+    if row["kind"] in ("classical", "ceiling"):
+        return row.get("spec", row["policy"])
+    track = _track(row)
+    file = models / "leaderboard" / ("" if track == "ideal" else track) / model_name(row["env_id"], row["agent"])
+    return f"{row['algo']}:{portable_path(file)}" if file.is_file() else None
+
+
+def retime(data: dict, models: pathlib.Path = HERE / "models", size: int = RETIME_SIZE) -> list[str]:
+    """Measure every stored row's step time again, in place; the rows' other numbers stay. Returns the rows kept.
+
+    Each (task, track, backend) is one evaluation of its rows' policies on the first ``size`` test references,
+    the track's seeds and options, in this process (one observation at a time per policy, torch on the threads of
+    ``ur3_gym.threads``), so the column compares policies measured alike. A row whose model is not shipped keeps
+    its time and is named in the list returned.
+    """
+    kept = []
+    groups: dict[tuple[str, str, str], list[tuple[dict, str]]] = {}
+    for row in [*data["rows"], *data.get("ceiling", [])]:
+        spec = _timed_spec(row, models)
+        if spec is None:
+            kept.append(row["policy"])
+            continue
+        groups.setdefault((row["env_id"], _track(row), row["sim"]), []).append((row, spec))
+    for (env_id, track, sim), group in groups.items():
+        specs = list(dict.fromkeys(spec for _, spec in group))
+        print(f"step times: {env_id} ({track} track, {sim}), {len(specs)} policies", file=sys.stderr)
+        # The ceiling's teacher reads its own env's truth: it plays episode by episode (score_ceiling).
+        batched = [s for s in specs if s != CEILING.get(track)]
+        times = {}
+        for chunk, batch in ((batched, True), ([s for s in specs if s not in batched], False)):
+            if chunk:
+                records = evaluate([env_id], chunk, sims=(sim,), suites=("test",), suite_size=size,
+                                   seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None, plots=False,
+                                   progress=False, batch=batch, workers=1)  # fmt: skip
+                times.update({r["policy"]: r["mean_step_time_s"] for r in records})
+        for row, spec in group:
+            row["mean_step_time_s"] = times[spec]
+    data["step_time"] = {"references": size, "batch_size": 1, "torch_threads": torch_threads(),
+                         "versions": versions()}  # fmt: skip
+    return kept
+
+
+def _stored_command(args, out: pathlib.Path, models: pathlib.Path) -> None:
+    """``--replot`` or ``--retime``: the stored evaluations' plots drawn again, or the stored rows' step times."""
+    if args.replot:
+        for path in replot(out):
+            print(f"wrote {path}")
+        return
+    size = args.size or RETIME_SIZE
+    stored = out / "leaderboard.json"
+    if not stored.is_file():
+        raise SystemExit(f"error: --retime: no stored leaderboard at {stored} (run leaderboard.py first)")
+    data = json.loads(stored.read_text())
+    kept = retime(data, models, size)
+    if kept:
+        print(f"kept the stored step times of {len(kept)} rows without a shipped model: {kept[:4]}", file=sys.stderr)
+    stored.write_text(json.dumps(data, indent=2) + "\n")
+    print(f"wrote {stored}; python baselines/results.py renders RESULTS.md")
+
+
+def _step_note(step_time: dict | None) -> str:
+    """What the step column of the tables measures (``retime``'s record), for RESULTS.md."""
+    if not step_time:
+        return "Step: the policy's compute per control step, one observation at a time."
+    threads = step_time["torch_threads"]
+    return (f"Step [us]: the policy's compute per control step, one observation at a time (batch size 1), torch on "
+            f"{threads} thread{'s' * (threads > 1)} (`UR3_GYM_TORCH_THREADS`), the mean over the steps of the first "
+            f"{step_time['references']} test references of the row's task, track and backend, every row measured "
+            "in one process (`python baselines/leaderboard.py --retime`); SB3 models act through "
+            "`ur3_gym.policies.inference.DeterministicActor` (their `predict`'s actions without its per-call "
+            "upkeep), and a pooled row is timed with its chosen seed's model (the same network).")
 
 
 def trained_learners(rows: list[dict]) -> list[dict]:
@@ -1385,10 +1471,8 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         return _submission_command(parser, args, out)
     if args.submissions is not None:
         return _submissions_command(parser, args.submissions, out)
-    if args.replot:
-        for path in replot(out):
-            print(f"wrote {path}")
-        return
+    if args.replot or args.retime:  # from the stored files alone
+        return _stored_command(args, out, models)
     sweeps = [pathlib.Path(p) for p in args.sweep]
     if args.near_singular:
         return _near_singular_command(args, out, models)

@@ -588,3 +588,27 @@ def test_check_refuses_to_rescore_into_the_submission_folder(tmp_path, capsys):
             lb.main(["--check", str(folder / "submission.json"), "--out", str(out)])
         assert "expected a folder outside" in capsys.readouterr().err
     assert (folder / "submission.json").read_text() == first and not (folder / "check").exists()
+
+
+def test_retime_measures_every_rows_step_time_again_and_changes_nothing_else():
+    lb = _module()
+    stored = json.loads((ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_text())
+    group = [r for r in stored["rows"] if (r["env_id"], r["sim"], r.get("track", "ideal")) == (
+        "UR3CircleTracking-v0", "kinematic", "ideal") and r["kind"] in ("classical", "learned", "learned-pooled")]
+    orphan = {**group[-1], "agent": "ppo without a shipped model", "policy": "orphan"}
+    data = {"rows": [dict(r) for r in group] + [orphan], "ceiling": []}
+    for row in data["rows"]:
+        row["mean_step_time_s"] = -1.0  # what retime must replace
+    kept = lb.retime(data, ROOT / "baselines" / "models", size=2)
+    assert kept == ["orphan"] and data["rows"][-1]["mean_step_time_s"] == -1.0
+    for before, after in zip(group, data["rows"], strict=False):
+        assert after["mean_step_time_s"] > 0
+        assert {k: v for k, v in after.items() if k != "mean_step_time_s"} == {
+            k: v for k, v in before.items() if k != "mean_step_time_s"}  # fmt: skip
+    # A pooled row is timed with its kind's shipped model: the chosen seed's row, the same measurement.
+    (chosen,) = [r for r in data["rows"] if r["kind"] == "learned" and r["agent"] == "ppo pure"]
+    (pooled,) = [r for r in data["rows"] if r["kind"] == "learned-pooled" and r["agent"] == "ppo pure"]
+    assert pooled["mean_step_time_s"] == chosen["mean_step_time_s"]
+    assert data["step_time"]["references"] == 2 and data["step_time"]["batch_size"] == 1
+    assert data["step_time"]["torch_threads"] == data["step_time"]["versions"]["torch_threads"] >= 1
+    assert "torch on 1 thread" in lb._step_note({**data["step_time"], "torch_threads": 1})
