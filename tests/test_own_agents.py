@@ -353,4 +353,5 @@ def test_sequences_of_numbers_are_actions(reference_controller):
              ("nested lists", batched(lambda obs: [list(law(o)) for o in obs]))]  # fmt: skip
     records = evaluate(policies=kinds, **SUITE)
     for record in records[1:]:
+        # tolerance: one float64 controller's actions in other containers, the same floats through torch
         assert _rms(record) == pytest.approx(_rms(records[0]), rel=1e-12), record["policy"]

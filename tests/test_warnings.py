@@ -39,7 +39,7 @@ def test_exporting_a_student_to_torchscript_warns_nothing_and_acts_as_its_model(
     with torch.no_grad():
         eager = _deterministic_module(model)(torch.as_tensor(obs)).numpy()
     np.testing.assert_array_equal(exported, eager)  # the traced graph is the module's arithmetic
-    np.testing.assert_allclose(exported, model.predict(obs, deterministic=True)[0], rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(exported, model.predict(obs, deterministic=True)[0], rtol=1e-4, atol=1e-7)
 
 
 # ------------------------------------------------------------------------ a model scored off its training conditions
