@@ -127,6 +127,9 @@ def test_markdown_header_names_the_kwargs_and_suite():
     md = markdown_table(records, suite)
     assert md.startswith("Suite: 1 episode(s)") and "pybullet not installed" in md
     assert "env kwargs: sim=kinematic" in md and "duration=2.0" in md
+    assert "torch on" not in md.splitlines()[0]  # a suite of old, without the thread count, says nothing of it
+    suite["versions"]["torch_threads"] = 2
+    assert "one observation at a time (batch size 1), torch on 2 threads." in markdown_table(records, suite)
 
 
 def test_user_reference_is_tracked(tmp_path):

@@ -82,7 +82,9 @@ def format_number(x: float) -> str:
 
 
 def _suite_line(suite: dict) -> str:
-    versions = ", ".join(f"{name} {version or 'not installed'}" for name, version in suite["versions"].items())
+    versions = ", ".join(f"{name} {version or 'not installed'}" for name, version in suite["versions"].items()
+                         if name != "torch_threads")  # fmt: skip
+    threads = suite["versions"].get("torch_threads")
     first, last = suite["seeds"]
     reference = suite.get("reference") or "the env's (env kwargs)"
     held_out = [name for name in suite.get("suites", ["fixed"]) if name != "fixed"]
@@ -96,7 +98,10 @@ def _suite_line(suite: dict) -> str:
         )
     return (
         f"Suite: {suite['episodes']} episode(s) per combination, reset seeds {first}..{last}, "
-        f"reference {reference}{extra}; {versions}.\n"
+        f"reference {reference}{extra}; {versions}."
+        + (f" Step times: the policy's compute per control step, one observation at a time (batch size 1), torch on "
+           f"{threads} thread{'s' * (threads > 1)}." if threads else "")
+        + "\n"
     )
 
 
