@@ -1,5 +1,6 @@
 """Warnings a user needs, and none that says nothing: exports that trace cleanly, models scored off their training."""
 
+import pathlib
 import warnings
 
 import gymnasium as gym
@@ -45,6 +46,7 @@ def test_exporting_a_student_to_torchscript_warns_nothing_and_acts_as_its_model(
 # ------------------------------------------------------------------------ a model scored off its training conditions
 
 ENV = "UR3LineTracking-v0"
+ROOT = pathlib.Path(__file__).resolve().parent.parent
 TINY = {"default": {"ppo": {"n_steps": 64, "batch_size": 64, "n_epochs": 1, "n_envs": 2, "eval_freq": 128,
                             "checkpoint_freq": 1024, "validation_size": 2,
                             "policy_kwargs": {"net_arch": [8]}}}}  # fmt: skip
@@ -91,7 +93,7 @@ def test_a_model_scored_on_another_robot_backend_or_realism_says_so_and_the_reco
     assert record["trained_on"] == TRAINED and record["scored_on"] == {**TRAINED, key: value}
 
 
-def test_a_model_scored_as_it_was_trained_says_nothing_once_per_task_and_a_copy_knows_nothing(ur3_run, tmp_path):
+def test_a_model_scored_as_it_was_trained_says_nothing_once_per_task_and_a_copy_still_knows(ur3_run, tmp_path):
     import shutil
 
     spec = f"ppo:{ur3_run / 'best_model.zip'}"
@@ -99,8 +101,12 @@ def test_a_model_scored_as_it_was_trained_says_nothing_once_per_task_and_a_copy_
     assert lines == [] and records[0]["trained_on"] == records[0]["scored_on"] == TRAINED
     records, lines = _scored(spec, suites=("test", "validation"), env_kwargs={"robot": "ur10"})
     assert len(records) == 2 and len(lines) == 1  # one line for the model on the task, not one a suite
-    shutil.copy(ur3_run / "best_model.zip", tmp_path / "copy.zip")  # out of its run folder: nothing is known
+    shutil.copy(ur3_run / "best_model.zip", tmp_path / "copy.zip")  # out of its run folder: the zip says
     (record,), lines = _scored(f"ppo:{tmp_path / 'copy.zip'}", env_kwargs={"robot": "ur10"})
+    assert len(lines) == 1 and "robot=ur10" in lines[0] and record["trained_on"] == TRAINED
+    # A zip saved before models carried it (the shipped ones), out of any run: nothing is known, nothing said.
+    shipped = ROOT / "baselines" / "models" / "leaderboard" / f"{ENV}_ppo_pure.zip"
+    (record,), lines = _scored(f"ppo:{shipped}", env_kwargs={"robot": "ur10"})
     assert lines == [] and "trained_on" not in record
 
 

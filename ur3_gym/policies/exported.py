@@ -75,7 +75,7 @@ def _metadata(model, path: pathlib.Path) -> dict:
     from ur3_gym.policies.algorithms import IMITATION_KEY, saved_algorithm
     from ur3_gym.policies.io import IO_ATTRIBUTE
     from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE
-    from ur3_gym.policies.specs import run_trained_on
+    from ur3_gym.policies.specs import model_trained_on
 
     student = getattr(model, IMITATION_KEY, None)
     return {
@@ -89,7 +89,7 @@ def _metadata(model, path: pathlib.Path) -> dict:
         "command_history": int(student.get("command_history", 0)) if student is not None else None,
         # The robot, backend and realism of the zip's train.py run (None outside one): the file leaves the run's
         # config.yaml behind, and the evaluation still says when it is scored under others.
-        "trained_on": run_trained_on(path),
+        "trained_on": model_trained_on(path),
     }
 
 

@@ -34,8 +34,8 @@ from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, Residu
 
 __all__ = ["BUILTIN_POLICIES", "DEFAULT_POLICIES", "EXTERNAL_PREFIXES", "SB3_ALGORITHMS", "TRAINED_ON",
            "EnvMismatchWarning", "PolicySpec", "env_conditions", "env_mismatch", "make_policy", "mismatch_line",
-           "object_spec", "parse_policy_spec", "policy_env_kwargs", "python_factory", "run_trained_on",
-           "trained_on"]  # fmt: skip
+           "model_trained_on", "object_spec", "parse_policy_spec", "policy_env_kwargs", "python_factory",
+           "run_trained_on", "TRAINED_ON_ATTRIBUTE", "trained_on"]  # fmt: skip
 
 # The built-in controllers' registry (ur3_gym.controllers owns it): name -> (factory(robot, control_period,
 # **args), allowed arguments with defaults).
@@ -256,6 +256,8 @@ def policy_env_kwargs(spec: PolicySpec) -> dict:
 # The env options a model is tied to: the arm it learned (its kinematics), the backend's dynamics and the
 # realism it saw. A model scored under others runs zero-shot, which a record should say rather than hide.
 TRAINED_ON = ("robot", "sim", "realism")
+# The model attribute train.py saves them in (``env_conditions`` of the run's env), so a copied zip still says.
+TRAINED_ON_ATTRIBUTE = "ur3_gym_trained_on"
 
 
 class EnvMismatchWarning(UserWarning):
@@ -303,8 +305,9 @@ def run_trained_on(model_path: str | pathlib.Path) -> dict | None:
 def trained_on(spec: PolicySpec) -> dict | None:
     """The robot, backend and realism a model spec was trained on, or None where the model does not say.
 
-    A model zip: its run's ``config.yaml`` (``run_trained_on``); an exported file: its metadata's
-    ``trained_on`` (``export_model`` copies it from the run); a controller or a user's policy: None.
+    A model zip: what it saved (``TRAINED_ON_ATTRIBUTE``, every zip ``train.py`` writes), else its run's
+    ``config.yaml`` (``run_trained_on``); an exported file: its metadata's ``trained_on`` (``export_model``
+    copies it from the run); a controller or a user's policy: None.
     """
     if spec.path is None or spec.factory is not None:
         return None
@@ -313,7 +316,18 @@ def trained_on(spec: PolicySpec) -> dict | None:
 
         saved = load_network(spec.path, spec.name).metadata.get("trained_on")
         return dict(saved) if isinstance(saved, dict) else None
-    return run_trained_on(spec.path)
+    return model_trained_on(spec.path)
+
+
+def model_trained_on(model_path: str | pathlib.Path) -> dict | None:
+    """The ``TRAINED_ON`` options a model zip saved (``TRAINED_ON_ATTRIBUTE``), else its run's; None if neither says."""
+    from ur3_gym.policies.algorithms import saved_attribute
+
+    try:
+        saved = saved_attribute(model_path, TRAINED_ON_ATTRIBUTE)
+    except ValueError:  # not a model zip: loading it says so, in its own words
+        saved = None
+    return dict(saved) if isinstance(saved, dict) else run_trained_on(model_path)
 
 
 def env_mismatch(trained: dict, scored: dict) -> list[str]:

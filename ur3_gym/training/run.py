@@ -38,6 +38,7 @@ from ur3_gym.policies.algorithms import (
 )
 from ur3_gym.policies.io import IO_ATTRIBUTE, PolicyIO, RewardSpec, TrainedPolicy
 from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
+from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
 from ur3_gym.sim import backend_of
 from ur3_gym.sim.quiet import import_pybullet_quietly
 from ur3_gym.suites import SUITE_SIZES
@@ -742,6 +743,8 @@ def _learn(algo, env_id, env_kwargs, hp, seed, budget, n_envs, vec, run_dir, res
         owned += eval_envs
         model = built["model"] = _make_model(algo, hp, vec_env, seed, run_dir, resume_from, io, spec)
         setattr(model, IO_ATTRIBUTE, io.as_dict())  # saved with every model: evaluate.py builds what it observes
+        # And what it was trained on, so that a copy scored elsewhere (another robot, backend, realism) says so.
+        setattr(model, TRAINED_ON_ATTRIBUTE, env_conditions(resolved_env_kwargs(env_id, env_kwargs)))
         if spec is not None:  # saved with every checkpoint and model: evaluate.py finds the base there
             setattr(model, RESIDUAL_ATTRIBUTE, spec.as_dict())
             if resume_from is None:

@@ -20,8 +20,9 @@ from stable_baselines3.common.logger import configure
 
 from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit
 from ur3_gym.imitation.teachers import check_expert_spec, make_expert
-from ur3_gym.names import check_env_id, check_env_kwargs, versions
+from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs, versions
 from ur3_gym.policies.algorithms import IMITATION_ALGORITHMS
+from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
 from ur3_gym.policies.students import ACTIVATIONS, IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
 from ur3_gym.sim import BATCHED_BACKEND, backend
 from ur3_gym.suites import SUITE_SIZES, VALIDATION_SUITES
@@ -280,6 +281,7 @@ def train_imitation(
 
 def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings, run_dir, started, built) -> None:
     selection, owned = _selection(env_id, env_kwargs, s, run_dir)
+    trained = env_conditions(resolved_env_kwargs(env_id, env_kwargs))  # saved in the model: a copy still says
     try:
         fit_config = FitConfig(s.fit_steps, s.batch_size, s.learning_rate, s.final_learning_rate, s.huber)
         if dataset is not None:
@@ -289,7 +291,7 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
 
             X, Y = transitions(minari.load_dataset(dataset), s.frame_stack, s.command_history)
             mean, scale = normalisation(X, commands=s.command_history)
-            model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"dataset": dataset})
+            model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"dataset": dataset}, trained)
             rounds = _Rounds(model, run_dir, selection, started)
             _log(f"bc on {dataset}: {len(X):,} labels")
             loss = fit(model, X, Y, fit_config, seed)
@@ -304,7 +306,7 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             X0, _, _ = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory).collect(steps)
             collector = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory)
             mean, scale = normalisation(X0, commands=s.command_history)
-            model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"expert": expert})
+            model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"expert": expert}, trained)
             config = DAggerConfig(s.rounds, steps, s.beta_decay, s.action_noise, s.takeover, fit_config)
             _log(f"{algo} of {expert} on {env_id}: {s.rounds} rounds of {steps} steps x {s.n_envs} envs, "
                  f"{s.fit_steps} gradient steps a round")  # fmt: skip
@@ -315,10 +317,11 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             env.close()
 
 
-def _student(algo, s: ImitationSettings, mean, scale, seed, run_dir, source: dict):
+def _student(algo, s: ImitationSettings, mean, scale, seed, run_dir, source: dict, trained: dict):
     model = make_student(algo, s.frame_stack, s.net_arch, s.activation, mean, scale, s.learning_rate, seed,
                          command_history=s.command_history)  # fmt: skip
     getattr(model, IMITATION_ATTRIBUTE).update(source)
+    setattr(model, TRAINED_ON_ATTRIBUTE, trained)
     model.set_logger(configure(str(run_dir / "tb"), ["csv"]))
     model.num_timesteps = 0
     return model
