@@ -9,6 +9,7 @@ import ast
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -21,11 +22,13 @@ __all__ = [
     "DYNAMICS_FIELDS",
     "Realism",
     "EpisodeDraws",
+    "EpisodeArrays",
     "CommandPipeline",
     "OneEnvPipeline",
     "resolve_realism",
     "parse_realism",
     "draw_episode",
+    "draw_episode_arrays",
     "perturbed_table",
     "measure_joints",
 ]
@@ -309,6 +312,22 @@ class EpisodeDraws:
     pose_noise: np.ndarray | None
 
 
+class EpisodeArrays(NamedTuple):
+    """``EpisodeDraws`` with the calibration error as its deviation from the nominal table, not a table.
+
+    Attributes:
+        deviation: (6, 4) deviations [a, d, alpha, offset] of the true table (``perturbed_table``), or None
+            (the nominal table: no calibration error).
+        bias, joint_noise, delay_jitter, pose_noise: As ``EpisodeDraws``'s.
+    """
+
+    deviation: np.ndarray | None
+    bias: np.ndarray
+    joint_noise: np.ndarray | None
+    delay_jitter: np.ndarray | None
+    pose_noise: np.ndarray | None
+
+
 def perturbed_table(dh: kin.DHTable, deviation: np.ndarray) -> kin.DHTable:
     """``dh`` with (6, 4) deviations [a, d, alpha, offset] added (a table the IK no longer solves; FK does)."""
     dev = np.asarray(deviation, dtype=float)
@@ -333,20 +352,29 @@ def draw_episode(realism: Realism, rng: np.random.Generator, n_steps: int, dh: k
     Returns:
         The draws.
     """
-    true_dh = dh
+    draws = draw_episode_arrays(realism, rng, n_steps)
+    true_dh = dh if draws.deviation is None else perturbed_table(dh, draws.deviation)
+    return EpisodeDraws(true_dh, *draws[1:])
+
+
+def draw_episode_arrays(realism: Realism, rng: np.random.Generator, n_steps: int) -> EpisodeArrays:
+    """``draw_episode``'s draws (the same numbers from ``rng``), the true table as its deviation.
+
+    For a batch of envs that holds its true tables as arrays: a ``DHTable`` checks its columns when made.
+    """
+    deviation = None
     if realism.draws_calibration:
         deviation = np.zeros((6, 4)) if realism.dh_error is None else np.array(realism.dh_error)
         std = np.asarray(realism.dh_error_std)
         if (std > 0).any():
             deviation = deviation + rng.standard_normal((6, 4)) * std
-        true_dh = perturbed_table(dh, deviation)
     bias = rng.standard_normal(6) * realism.joint_bias_std if realism.joint_bias_std > 0 else np.zeros(6)
     noise = rng.standard_normal((n_steps + 1, 6)) * realism.joint_noise_std if realism.joint_noise_std > 0 else None
     jitter = rng.uniform(0.0, realism.action_delay_jitter, n_steps) if realism.action_delay_jitter > 0 else None
     pose = None
     if realism.pose_sensor_noise is not None:
         pose = rng.standard_normal((n_steps + 1, 6)) * np.repeat(realism.pose_sensor_noise, 3)
-    return EpisodeDraws(true_dh, bias, noise, jitter, pose)
+    return EpisodeArrays(deviation, bias, noise, jitter, pose)
 
 
 def measure_joints(q_true: np.ndarray, bias: np.ndarray, noise, resolution: float) -> np.ndarray:
@@ -401,7 +429,12 @@ def _lag_only_piece(qd, u, h, tau: float):
     """
     decay = np.exp(-h / tau)
     e = u - qd
-    return u * h - e * tau * (1.0 - decay), u - e * decay
+    # u * h - e * tau * (1 - decay) and u - e * decay, in place where a temporary can be reused.
+    dq = e * tau
+    dq *= 1.0 - decay
+    np.subtract(u * h, dq, out=dq)
+    e *= decay
+    return dq, np.subtract(u, e, out=e)
 
 
 def _lag_piece_floats(qd: list, u: list, h: float, tau: float, acc) -> tuple[list, list]:
@@ -504,6 +537,10 @@ class CommandPipeline:
         delay = self.realism.action_delay + (0.0 if jitter is None else jitter)
         arrival = np.maximum(delay, self.last_arrival)
         self.last_arrival = np.broadcast_to(arrival, (self.n,)).copy()
+        if np.isinf(self.arrival[:, 0]).all():  # every FIFO empty (the usual case): slot 0, without the gathers
+            self.pending[:, 0] = command
+            self.arrival[:, 0] = arrival
+            return
         free = np.argmax(np.isinf(self.arrival), axis=1)  # the FIFO's first empty slot
         self.pending[self._rows, free] = command
         self.arrival[self._rows, free] = arrival
@@ -545,18 +582,19 @@ class CommandPipeline:
         Call it with increasing ``t_end`` up to ``dt`` (PyBullet: once a substep; kinematic: once), then
         ``end_period()``.
         """
-        t_end_arr = np.full(self.n, t_end)
+        t_end = float(t_end)
         t = self._t
         for m in range(self.slots):
             column = self.arrival[:, m]
-            at = np.maximum(np.minimum(column, t_end_arr), t)
-            hit = column <= t_end_arr
+            at = np.maximum(np.minimum(column, t_end), t)
+            hit = column <= t_end
             self._move(t, at)
             arrived = hit & np.isfinite(column)
             if arrived.any():  # else _arrive changes nothing
                 self._arrive(arrived, self.pending[:, m], at)
             self.arrival[:, m] = np.where(hit, -np.inf, column)  # consumed
             t = at
+        t_end_arr = np.full(self.n, t_end)
         self._move(t, t_end_arr)
         self._t = t_end_arr
 
@@ -567,17 +605,27 @@ class CommandPipeline:
     def end_period(self) -> None:
         """Drop the consumed commands and shift every time by one period."""
         consumed = self.arrival == -np.inf
-        # The order that puts the in-flight commands first, in FIFO order: commands arrive in the order they
-        # were queued, so the consumed ones are each row's first c; then the order is the rotation by c (what
-        # a stable argsort gives), a gather cheaper than the sort. A row that breaks the rule (a command queued
-        # into a consumed slot before the period ended) takes the sort.
-        if (consumed[:, 1:] <= consumed[:, :-1]).all():
-            order = (np.arange(self.slots) + consumed.sum(axis=1)[:, None]) % self.slots
+        # The order that puts the in-flight commands first, in FIFO order, as a stable argsort of ``consumed``
+        # gives it. Commands arrive in the order they were queued, so the consumed ones are each row's first c
+        # and the order is the rotation by c: slices when every row has the same c (the usual case: one command
+        # a period), else a gather. A row that breaks the rule (a command queued into a consumed slot before
+        # the period ended) takes the sort.
+        first = consumed[0].tolist()
+        c = first.count(True)
+        if first == [True] * c + [False] * (self.slots - c) and (consumed == consumed[0]).all():
+            arrival = self.arrival
+            if c:
+                arrival = np.concatenate([arrival[:, c:], np.full((self.n, c), np.inf)], axis=1)
+                self.pending = np.concatenate([self.pending[:, c:], self.pending[:, :c]], axis=1)
+            self.arrival = arrival - self.dt
         else:
-            order = np.argsort(consumed, axis=1, kind="stable")
-        flat = (self._rows * self.slots)[:, None] + order
-        self.arrival = np.where(consumed, np.inf, self.arrival).reshape(-1)[flat] - self.dt
-        self.pending = self.pending.reshape(-1, 6)[flat]
+            if (consumed[:, 1:] <= consumed[:, :-1]).all():
+                order = (np.arange(self.slots) + consumed.sum(axis=1)[:, None]) % self.slots
+            else:
+                order = np.argsort(consumed, axis=1, kind="stable")
+            flat = (self._rows * self.slots)[:, None] + order
+            self.arrival = np.where(consumed, np.inf, self.arrival).reshape(-1)[flat] - self.dt
+            self.pending = self.pending.reshape(-1, 6)[flat]
         self.last_arrival = self.last_arrival - self.dt
         self.until = self.until - self.dt
 

@@ -23,14 +23,20 @@ from ur3_gym import kinematics as kin
 from ur3_gym.env import laws as tracking
 from ur3_gym.env.observation import OBS_FIELDS
 from ur3_gym.env.options import EnvConfig
-from ur3_gym.kinematics.forward import _matrix
 from ur3_gym.kinematics.inverse import ik_closest_each
 from ur3_gym.kinematics.rotations import (
     quaternion_error_unchecked,
     quaternion_from_rotation_unchecked,
     quaternion_from_rows,
 )
-from ur3_gym.realism import CommandPipeline, EpisodeDraws, OneEnvPipeline, draw_episode, measure_joints
+from ur3_gym.realism import (
+    CommandPipeline,
+    EpisodeArrays,
+    OneEnvPipeline,
+    draw_episode_arrays,
+    measure_joints,
+    perturbed_table,
+)
 from ur3_gym.sim import backend
 from ur3_gym.tasks import Task
 from ur3_gym.tasks import references as traj
@@ -86,20 +92,26 @@ def _rows_at(table: np.ndarray, k: np.ndarray) -> np.ndarray:
 def _fk_each(q: np.ndarray, offset: np.ndarray, rows: tuple[np.ndarray, ...]) -> np.ndarray:
     """``kin.fk_tables`` of joints (N, 6) whose envs each have their own table, from the tables' (6, N) rows.
 
-    The same chain and operations as ``kin.fk_tables``; ``rows`` holds each table's a, d and the cosines and
-    sines of its twists, computed once a draw (``TrackingCore._draw``) instead of at every step.
+    The same chain, with the same operations on each component, as ``kin.fk_tables``, but on the three
+    components of each frame column at once, as (3, N) blocks (a third of numpy's calls); ``rows`` holds each
+    table's a, d and the cosines and sines of its twists, computed once a draw (``TrackingCore._draw``).
     """
     a_rows, d_rows, cos_alpha, sin_alpha = rows
     theta = (q + offset).T
     cos_q, sin_q = np.cos(theta), np.sin(theta)
-    X, Y, Z, P = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]
+    n = len(q)
+    X, Y, Z, P = (np.zeros((3, n)) for _ in range(4))
+    X[0], Y[1], Z[2] = 1.0, 1.0, 1.0
     for i in range(6):
         c, s, ca, sa, ai, di = cos_q[i], sin_q[i], cos_alpha[i], sin_alpha[i], a_rows[i], d_rows[i]
-        u = [c * X[r] + s * Y[r] for r in range(3)]
-        w = [s * X[r] - c * Y[r] for r in range(3)]
-        P = [P[r] + ai * u[r] + di * Z[r] for r in range(3)]
-        X, Y, Z = u, [sa * Z[r] - ca * w[r] for r in range(3)], [sa * w[r] + ca * Z[r] for r in range(3)]
-    return _matrix((X, Y, Z, P), len(q))
+        u = c * X + s * Y
+        w = s * X - c * Y
+        P = P + ai * u + di * Z
+        X, Y, Z = u, sa * Z - ca * w, sa * w + ca * Z
+    T = np.zeros((n, 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3] = X.T, Y.T, Z.T, P.T
+    T[:, 3, 3] = 1.0
+    return T
 
 
 def _quaternion_error_rows(qd: list, qe: list) -> list:
@@ -207,7 +219,7 @@ class _EpisodeTables:
         self.delay_jitter: np.ndarray | None = None
         self.pose_noise: np.ndarray | None = None
 
-    def write(self, i: int, draws: EpisodeDraws) -> None:
+    def write(self, i: int, draws: EpisodeArrays) -> None:
         for name in ("joint_noise", "delay_jitter", "pose_noise"):
             table = getattr(draws, name)
             if table is None:
@@ -278,7 +290,9 @@ class TrackingCore:
         self.last_table: tracking.ReferenceTable | None = None
         self.contact_pairs: list = []
         # Realism: the true tables, the measured joints' bias and the per-step draws of each env.
-        self.true_dh: list[kin.DHTable] = [self.dh] * n
+        # Each env's true table; a batch's drawn ones are made when first read (true_dh) from their deviations.
+        self._true_dh: list[kin.DHTable | None] = [self.dh] * n
+        self._deviation: dict[int, np.ndarray] = {}  # the envs whose DHTable is still to be made
         self._dh_arrays: tuple[np.ndarray, ...] | None = None  # (N, 6) d, a, alpha, offset when tables differ
         self._fk_rows: tuple[np.ndarray, ...] | None = None  # their (6, N) a, d, cos alpha, sin alpha (_fk_each)
         # One env: the rotations (n_steps + 1, 3, 3) of its tracker's noise this episode, made once at the draw
@@ -412,24 +426,39 @@ class TrackingCore:
                 *(x[0] for x in drawn.table))
 
     def _draw(self, i: int, rng: np.random.Generator) -> None:
-        draws = draw_episode(self.realism, rng, int(self.n_steps[i]), self.dh)
-        self.true_dh[i] = draws.dh
-        if draws.dh is not self.dh:
+        draws = draw_episode_arrays(self.realism, rng, int(self.n_steps[i]))
+        self._deviation.pop(i, None)
+        if draws.deviation is None:
+            self._true_dh[i] = self.dh
+        else:
             if self._dh_arrays is None:
                 self._dh_arrays = tuple(np.tile(np.asarray(getattr(self.dh, c)), (self.n, 1))
                                         for c in ("d", "a", "alpha", "offset"))
                 self._fk_rows = self._rows_of_tables(self._dh_arrays)
-            for arr, column in zip(self._dh_arrays, ("d", "a", "alpha", "offset"), strict=True):
-                arr[i] = getattr(draws.dh, column)
+            # The columns of perturbed_table(self.dh, deviation), which a DHTable would hold.
+            for arr, column, j in zip(self._dh_arrays, ("d", "a", "alpha", "offset"), (1, 0, 2, 3), strict=True):
+                arr[i] = np.add(getattr(self.dh, column), draws.deviation[:, j])
             d, a, alpha = (self._dh_arrays[j][i] for j in range(3))
             for row, values in zip(self._fk_rows, (a, d, np.cos(alpha), np.sin(alpha)), strict=True):
                 row[:, i] = values
-            if self.sim is not None:
-                self.sim.set_true_table(draws.dh)
+            if self.n == 1:  # one env reads its table every step (FK on Python floats; a simulator's arm)
+                self._true_dh[i] = perturbed_table(self.dh, draws.deviation)
+                if self.sim is not None:
+                    self.sim.set_true_table(self._true_dh[i])
+            else:  # a batch computes from the arrays: the table is made if read (true_dh)
+                self._true_dh[i], self._deviation[i] = None, draws.deviation
         self.bias[i] = draws.bias
         self.draws.write(i, draws)
         if self.n == 1 and draws.pose_noise is not None:
             self._pose_rotation = kin.rotation_from_rotation_vector(draws.pose_noise[:, 3:])
+
+    @property
+    def true_dh(self) -> list[kin.DHTable]:
+        """The true DH table of each env this episode (the nominal one without calibration error), a new list."""
+        for i, deviation in self._deviation.items():
+            self._true_dh[i] = perturbed_table(self.dh, deviation)
+        self._deviation.clear()
+        return list(self._true_dh)
 
     @staticmethod
     def _rows_of_tables(dh_arrays: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
@@ -467,7 +496,7 @@ class TrackingCore:
                 if self.n == 1:
                     jitter = table[:, min(int(self.k[0]), table.shape[1] - 1)]
                 else:
-                    jitter = table[self._rows, np.minimum(self.k, table.shape[1] - 1)]
+                    jitter = _rows_at(table[:, :, None], np.minimum(self.k, table.shape[1] - 1))[:, 0]
             pipe.send(a, jitter)
             pipe.begin_period()
             self.q, self.qd = self.motion.follow(pipe, self.dt)
@@ -480,7 +509,7 @@ class TrackingCore:
     def _true_pose(self):
         """The true flange poses (T, Q) of every env: (N, 4, 4) and (N, 4)."""
         if self.n == 1:
-            T, Q = kin.fk_with_quaternion(self.q[0], self.true_dh[0])
+            T, Q = kin.fk_with_quaternion(self.q[0], self._true_dh[0])
             return T[None], Q[None]
         if self._dh_arrays is None:
             T = kin.fk(self.q, self.dh)
@@ -587,7 +616,9 @@ class TrackingCore:
         r = self.realism
         T_true, Q_true = self._true_pose()
         p_true = T_true[:, :3, 3]
-        pos_err = np.linalg.norm(now[0] - p_true, axis=1)
+        d = now[0] - p_true
+        # np.linalg.norm(d, axis=1): its sum of the three squares, first to last, without the short reduction.
+        pos_err = np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2])
         ori_err = tracking.orientation_angle(now[1], Q_true, quaternion_error_unchecked(now[1], Q_true))
         q_meas = self.measured_joints()
         if r.pose_sensor_noise is None:
@@ -613,7 +644,7 @@ class TrackingCore:
             ``(obs (39,) float32, position_error, orientation_error, T (4, 4))``.
         """
         r, bank = self.realism, self.bank
-        T, Q_true = kin.fk_with_quaternion(self.q[0], self.true_dh[0])
+        T, Q_true = kin.fk_with_quaternion(self.q[0], self._true_dh[0])
         pose = T.tolist()
         p_true = [pose[0][3], pose[1][3], pose[2][3]]
         p_now, Q_now = bank.p[s, k].tolist(), bank.Q[s, k].tolist()
@@ -696,7 +727,7 @@ class TrackingCore:
         for key, value in state["bank"].items():
             setattr(self.bank, key, value.copy())
         self.references = list(state["references"])
-        self.true_dh = list(state["true_dh"])
+        self._true_dh, self._deviation = list(state["true_dh"]), {}
         self._dh_arrays = None if state["dh_arrays"] is None else tuple(a.copy() for a in state["dh_arrays"])
         self._fk_rows = None if self._dh_arrays is None else self._rows_of_tables(self._dh_arrays)
         self.draws.set_state(state["draws"])

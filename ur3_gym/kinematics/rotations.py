@@ -107,48 +107,55 @@ def quaternion_from_rotation(R) -> np.ndarray:
     R = check_rotation(R)
     if R.ndim == 2:
         return np.array(quaternion_from_rows(R.tolist()))
-    return quaternion_from_rotation_unchecked(R)
+    return _shepperd_batch(R)
 
 
-def quaternion_from_rotation_unchecked(R: np.ndarray) -> np.ndarray:
-    """``quaternion_from_rotation`` of a float array of rotations (..., 3, 3) (unchecked): for the caller's own.
-
-    A batch's numbers, for any shape. When every rotation takes the same one of Shepperd's four candidates (a
-    batch of nearby orientations, the usual case) only that candidate is computed: the same operations on the
-    same numbers, without the other three and the selection.
-    """
+def _shepperd_batch(R: np.ndarray) -> np.ndarray:
+    """Shepperd's method on a batch (..., 3, 3): every candidate, then each rotation's own."""
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    t = (m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22)
-    k = np.argmax(np.stack(t, axis=-1), axis=-1)
-    if k.size and (k == k.flat[0]).all():
-        Q = np.stack(_shepperd_candidate(R, t, int(k.flat[0])), -1)
-    else:
-        d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
-        s10, s02, s21 = R[..., 1, 0] + R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] + R[..., 1, 2]
-        # The four candidate quaternions, each scaled by 4 * (its largest component).
-        cand = np.stack(
-            [
-                np.stack([1 + t[0], d21, d02, d10], -1),
-                np.stack([d21, 1 + t[1], s10, s02], -1),
-                np.stack([d02, s10, 1 + t[2], s21], -1),
-                np.stack([d10, s02, s21, 1 + t[3]], -1),
-            ],
-            axis=-2,
-        )
-        Q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
+    t = np.stack([m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22], axis=-1)
+    k = np.argmax(t, axis=-1)
+    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    s10, s02, s21 = R[..., 1, 0] + R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] + R[..., 1, 2]
+    # The four candidate quaternions, each scaled by 4 * (its largest component).
+    cand = np.stack(
+        [
+            np.stack([1 + t[..., 0], d21, d02, d10], -1),
+            np.stack([d21, 1 + t[..., 1], s10, s02], -1),
+            np.stack([d02, s10, 1 + t[..., 2], s21], -1),
+            np.stack([d10, s02, s21, 1 + t[..., 3]], -1),
+        ],
+        axis=-2,
+    )
+    Q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
     Q = Q / np.linalg.norm(Q, axis=-1, keepdims=True)
     return np.where(Q[..., :1] < 0.0, -Q, Q)
 
 
-def _shepperd_candidate(R: np.ndarray, t: tuple, j: int) -> tuple:
-    """Shepperd's candidate j of rotations R (..., 3, 3): four arrays, the quaternion scaled by 4 * component j."""
-    if j == 0:
-        return 1 + t[0], R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
-    if j == 1:
-        return R[..., 2, 1] - R[..., 1, 2], 1 + t[1], R[..., 1, 0] + R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0]
-    if j == 2:
-        return R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] + R[..., 0, 1], 1 + t[2], R[..., 2, 1] + R[..., 1, 2]
-    return R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] + R[..., 1, 2], 1 + t[3]
+def quaternion_from_rotation_unchecked(R: np.ndarray) -> np.ndarray:
+    """``quaternion_from_rotation`` of a float array of finite rotations (..., 3, 3) (unchecked): the caller's own.
+
+    A batch's numbers, for any shape, component by component: the same candidates, the one ``argmax`` picks
+    (the first of equal maxima) chosen by comparisons, the norm's squares summed first to last (as
+    ``np.linalg.norm`` sums four) and the sign turned by dividing by -norm (which negates the quotient), without
+    the stacks and numpy's reductions over short axes, which cost most of the batch's time.
+    """
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    t = (m00 + m11 + m22, m00 - m11 - m22, -m00 + m11 - m22, -m00 - m11 + m22)
+    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    s10, s02, s21 = R[..., 1, 0] + R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] + R[..., 1, 2]
+    # The four candidate quaternions, each scaled by 4 * (its largest component).
+    candidates = ((d21, 1 + t[1], s10, s02), (d02, s10, 1 + t[2], s21), (d10, s02, s21, 1 + t[3]))
+    best, q = t[0], (1 + t[0], d21, d02, d10)
+    for j, candidate in enumerate(candidates, start=1):
+        better = t[j] > best
+        if better.any():
+            q = tuple(np.where(better, a, b) for a, b in zip(candidate, q, strict=True))
+            best = np.where(better, t[j], best)
+    w, x, y, z = q
+    norm = np.sqrt(((w * w + x * x) + y * y) + z * z)
+    norm = np.where(w / norm < 0.0, -norm, norm)  # w >= 0
+    return np.stack([w / norm, x / norm, y / norm, z / norm], axis=-1)
 
 
 def quaternion_from_rows(rows: list[list[float]]) -> tuple[float, float, float, float]:
@@ -215,20 +222,28 @@ def quaternion_error(Q_desired, Q_actual) -> np.ndarray:
     Qe = check_quaternion(Q_actual, "Q_actual")
     if Qd.ndim == 1 and Qe.ndim == 1:
         return np.array(_quaternion_error_floats(Qd.tolist(), Qe.tolist()))
-    return quaternion_error_unchecked(Qd, Qe)
+    eta_d, eps_d = Qd[..., :1], Qd[..., 1:]
+    eta_e, eps_e = Qe[..., :1], Qe[..., 1:]
+    err = eta_e * eps_d - eta_d * eps_e - cross_rows(eps_d, eps_e)
+    eta = eta_d * eta_e + np.sum(eps_d * eps_e, axis=-1, keepdims=True)  # scalar part of Q_d * Q_e^-1
+    return np.where(eta < 0.0, -err, err)
 
 
 def quaternion_error_unchecked(Q_desired: np.ndarray, Q_actual: np.ndarray) -> np.ndarray:
     """``quaternion_error`` of float arrays (..., 4) (unchecked): for quaternions the caller computed itself.
 
-    A batch's numbers, for any shape (one pair as (1, 4) gives what a batch gives it, which the Python-float
-    path of a single pair matches to rounding only).
+    A batch's numbers for any shape (for one pair too, which the single-pair path matches to rounding only),
+    component by component: the same products and differences, the scalar part's products summed as
+    ``np.sum`` sums three, and the sign turned by multiplying by -1 (negating), without numpy's reductions
+    over short axes.
     """
-    eta_d, eps_d = Q_desired[..., :1], Q_desired[..., 1:]
-    eta_e, eps_e = Q_actual[..., :1], Q_actual[..., 1:]
-    err = eta_e * eps_d - eta_d * eps_e - cross_rows(eps_d, eps_e)
-    eta = eta_d * eta_e + np.sum(eps_d * eps_e, axis=-1, keepdims=True)  # scalar part of Q_d * Q_e^-1
-    return np.where(eta < 0.0, -err, err)
+    wd, xd, yd, zd = (Q_desired[..., i] for i in range(4))
+    we, xe, ye, ze = (Q_actual[..., i] for i in range(4))
+    eta = wd * we + ((xd * xe + yd * ye) + zd * ze)  # scalar part of Q_d * Q_e^-1
+    sign = np.where(eta < 0.0, -1.0, 1.0)
+    return np.stack([(we * xd - wd * xe - (yd * ze - zd * ye)) * sign,
+                     (we * yd - wd * ye - (zd * xe - xd * ze)) * sign,
+                     (we * zd - wd * ze - (xd * ye - yd * xe)) * sign], axis=-1)
 
 
 def _quaternion_error_floats(qd: list[float], qe: list[float]) -> tuple[float, float, float]:
@@ -330,7 +345,8 @@ def rotation_from_rotation_vector(v) -> np.ndarray:
         Rotation matrices, (3, 3) or (..., 3, 3).
     """
     v = np.asarray(v, dtype=float)
-    angle = np.linalg.norm(v, axis=-1)
+    # np.linalg.norm's sum of three squares (first to last), without its reduction over a short axis.
+    angle = np.sqrt((v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1]) + v[..., 2] * v[..., 2])
     small = angle < _SMALL_ANGLE
     k = v / np.where(small, 1.0, angle)[..., None]
     K = np.zeros((*v.shape[:-1], 3, 3))
