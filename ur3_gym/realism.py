@@ -535,8 +535,8 @@ class CommandPipeline:
         else:
             command = actions * self.qd_max
         delay = self.realism.action_delay + (0.0 if jitter is None else jitter)
-        arrival = np.maximum(delay, self.last_arrival)
-        self.last_arrival = np.broadcast_to(arrival, (self.n,)).copy()
+        arrival = np.maximum(delay, self.last_arrival)  # a new (N,) array
+        self.last_arrival = arrival
         if np.isinf(self.arrival[:, 0]).all():  # every FIFO empty (the usual case): slot 0, without the gathers
             self.pending[:, 0] = command
             self.arrival[:, 0] = arrival
@@ -546,12 +546,13 @@ class CommandPipeline:
         self.arrival[self._rows, free] = arrival
 
     def _arrive(self, hit: np.ndarray, command: np.ndarray, at: np.ndarray) -> None:
+        every = hit.all()  # the usual case: the same values as the wheres, without them
         if self.position:
             speed = np.clip((command - self.q) / self.dt, -self.qd_max, self.qd_max)
-            self.active = np.where(hit[:, None], speed, self.active)
-            self.until = np.where(hit, at + self.dt, self.until)
+            self.active = speed if every else np.where(hit[:, None], speed, self.active)
+            self.until = at + self.dt if every else np.where(hit, at + self.dt, self.until)
         else:
-            self.active = np.where(hit[:, None], command, self.active)
+            self.active = command.copy() if every else np.where(hit[:, None], command, self.active)
 
     def _piece(self, t0: np.ndarray, t1: np.ndarray) -> None:
         """Integrate from t0 to t1 (N,) under the active command."""
@@ -589,10 +590,11 @@ class CommandPipeline:
             at = np.maximum(np.minimum(column, t_end), t)
             hit = column <= t_end
             self._move(t, at)
-            arrived = hit & np.isfinite(column)
-            if arrived.any():  # else _arrive changes nothing
-                self._arrive(arrived, self.pending[:, m], at)
-            self.arrival[:, m] = np.where(hit, -np.inf, column)  # consumed
+            if hit.any():  # else nothing arrives and nothing is consumed
+                arrived = hit & np.isfinite(column)
+                if arrived.any():
+                    self._arrive(arrived, self.pending[:, m], at)
+                self.arrival[:, m] = np.where(hit, -np.inf, column)  # consumed
             t = at
         t_end_arr = np.full(self.n, t_end)
         self._move(t, t_end_arr)
@@ -693,7 +695,8 @@ class OneEnvPipeline(CommandPipeline):
             return
         q0 = np.asarray(q0, dtype=float).reshape(6).tolist()
         m = self.slots
-        self._one_pending, self._one_arrival, self._one_last = [[0.0] * 6 for _ in range(m)], [math.inf] * m, -math.inf
+        self._one_pending, self._one_arrival = [[0.0] * 6 for _ in range(m)], [math.inf] * m
+        self._one_last_arrival = -math.inf
         self._one_q, self._one_qd, self._one_active = list(q0), [0.0] * 6, [0.0] * 6
         self._one_until, self._one_target = math.inf, list(q0)
 
@@ -706,8 +709,8 @@ class OneEnvPipeline(CommandPipeline):
         else:
             command = [x * m for x, m in zip(a, self._qd_max_list, strict=True)]
         delay = self.realism.action_delay + (0.0 if jitter is None else float(jitter[0]))
-        arrival = max(delay, self._one_last)
-        self._one_last = arrival
+        arrival = max(delay, self._one_last_arrival)
+        self._one_last_arrival = arrival
         times = self._one_arrival
         free = next((m for m, at in enumerate(times) if math.isinf(at)), 0)  # np.argmax's first, or 0
         self._one_pending[free] = command
@@ -765,5 +768,5 @@ class OneEnvPipeline(CommandPipeline):
         dt = self.dt
         self._one_arrival = [(math.inf if times[m] == -math.inf else times[m]) - dt for m in order]
         self._one_pending = [self._one_pending[m] for m in order]
-        self._one_last -= dt
+        self._one_last_arrival -= dt
         self._one_until -= dt

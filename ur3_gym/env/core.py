@@ -94,12 +94,15 @@ def _fk_each(q: np.ndarray, offset: np.ndarray, rows: tuple[np.ndarray, ...]) ->
 
     The same chain, with the same operations on each component, as ``kin.fk_tables``, but on the three
     components of each frame column at once, as (3, N) blocks (a third of numpy's calls); ``rows`` holds each
-    table's a, d and the cosines and sines of its twists, computed once a draw (``TrackingCore._draw``).
+    table's a, d and the cosines and sines of its twists as (6, 3, N), each joint's (N,) values repeated for
+    the three components (numpy broadcasts an (N,) operand over a block at twice the cost), made once a draw
+    (``TrackingCore._draw``).
     """
     a_rows, d_rows, cos_alpha, sin_alpha = rows
     theta = (q + offset).T
-    cos_q, sin_q = np.cos(theta), np.sin(theta)
     n = len(q)
+    cos_q, sin_q = np.empty((6, 3, n)), np.empty((6, 3, n))
+    cos_q[:], sin_q[:] = np.cos(theta)[:, None], np.sin(theta)[:, None]
     X, Y, Z, P = (np.zeros((3, n)) for _ in range(4))
     X[0], Y[1], Z[2] = 1.0, 1.0, 1.0
     for i in range(6):
@@ -294,7 +297,8 @@ class TrackingCore:
         self._true_dh: list[kin.DHTable | None] = [self.dh] * n
         self._deviation: dict[int, np.ndarray] = {}  # the envs whose DHTable is still to be made
         self._dh_arrays: tuple[np.ndarray, ...] | None = None  # (N, 6) d, a, alpha, offset when tables differ
-        self._fk_rows: tuple[np.ndarray, ...] | None = None  # their (6, N) a, d, cos alpha, sin alpha (_fk_each)
+        self._nominal_columns = np.array([self.dh.d, self.dh.a, self.dh.alpha, self.dh.offset])
+        self._fk_rows: tuple[np.ndarray, ...] | None = None  # their a, d, cos alpha, sin alpha for _fk_each
         # One env: the rotations (n_steps + 1, 3, 3) of its tracker's noise this episode, made once at the draw
         # (the same function on the whole table gives each row's numbers, at a fraction of a call per step).
         self._pose_rotation: np.ndarray | None = None
@@ -435,12 +439,13 @@ class TrackingCore:
                 self._dh_arrays = tuple(np.tile(np.asarray(getattr(self.dh, c)), (self.n, 1))
                                         for c in ("d", "a", "alpha", "offset"))
                 self._fk_rows = self._rows_of_tables(self._dh_arrays)
-            # The columns of perturbed_table(self.dh, deviation), which a DHTable would hold.
-            for arr, column, j in zip(self._dh_arrays, ("d", "a", "alpha", "offset"), (1, 0, 2, 3), strict=True):
-                arr[i] = np.add(getattr(self.dh, column), draws.deviation[:, j])
-            d, a, alpha = (self._dh_arrays[j][i] for j in range(3))
+            # The columns d, a, alpha, offset of perturbed_table(self.dh, deviation), which a DHTable would hold.
+            columns = self._nominal_columns + draws.deviation[:, (1, 0, 2, 3)].T
+            for arr, values in zip(self._dh_arrays, columns, strict=True):
+                arr[i] = values
+            d, a, alpha = columns[:3]
             for row, values in zip(self._fk_rows, (a, d, np.cos(alpha), np.sin(alpha)), strict=True):
-                row[:, i] = values
+                row[:, :, i] = values[:, None]
             if self.n == 1:  # one env reads its table every step (FK on Python floats; a simulator's arm)
                 self._true_dh[i] = perturbed_table(self.dh, draws.deviation)
                 if self.sim is not None:
@@ -462,9 +467,9 @@ class TrackingCore:
 
     @staticmethod
     def _rows_of_tables(dh_arrays: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-        """The (6, N) rows of ``_fk_each`` of the (N, 6) columns d, a, alpha, offset."""
+        """The (6, 3, N) rows of ``_fk_each`` of the (N, 6) columns d, a, alpha, offset."""
         d, a, alpha, _ = dh_arrays
-        return tuple(np.ascontiguousarray(x) for x in (a.T, d.T, np.cos(alpha.T), np.sin(alpha.T)))
+        return tuple(np.repeat(x[:, None], 3, axis=1) for x in (a.T, d.T, np.cos(alpha.T), np.sin(alpha.T)))
 
     def stagger(self, steps, mask: np.ndarray) -> None:
         """Truncate the coming episode of the envs of ``mask`` after ``steps`` (N,) steps (at most its length)."""
