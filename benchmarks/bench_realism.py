@@ -90,7 +90,7 @@ def measure(row, steps: int, repeats: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a tenth of the steps (a smoke run)")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5, help="turns of every row (the ratio: their median)")
     args = parser.parse_args()
     scale = 0.1 if args.quick else 1.0
     plan = (("single", 8000), (16, 3000), (1024, 400))  # 0.2 to 2 s a run on a 2-core machine

@@ -12,7 +12,8 @@ import pytest
 
 import ur3_gym  # noqa: F401
 from ur3_gym import kinematics as kin
-from ur3_gym.env.core import _fk_each
+from ur3_gym.env.core import _OBS_ORDER, _fk_each
+from ur3_gym.env.observation import OBS_FIELDS
 from ur3_gym.kinematics import rotations as rot
 from ur3_gym.realism import CommandPipeline, OneEnvPipeline, Realism, _lag_piece
 from ur3_gym.robots import get_robot
@@ -180,6 +181,10 @@ def test_blocked_fk_of_per_env_tables_is_fk_tables():
     d, a, alpha, offset = (np.tile(col, (n, 1)) + rng.normal(0, 1e-3, (n, 6)) for col in nominal)
     rows = tuple(np.repeat(x[:, None], 3, axis=1) for x in (a.T, d.T, np.cos(alpha.T), np.sin(alpha.T)))
     np.testing.assert_allclose(_fk_each(q, offset, rows), kin.fk_tables(q, d, a, alpha, offset), **TOL)
+
+
+def test_the_one_env_observation_lists_the_fields_in_the_table_order():
+    assert tuple(f.name for f in OBS_FIELDS) == _OBS_ORDER
 
 
 REALISMS = {

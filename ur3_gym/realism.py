@@ -365,15 +365,15 @@ def draw_episode_arrays(realism: Realism, rng: np.random.Generator, n_steps: int
     deviation = None
     if realism.draws_calibration:
         deviation = np.zeros((6, 4)) if realism.dh_error is None else np.array(realism.dh_error)
-        std = np.asarray(realism.dh_error_std)
-        if (std > 0).any():
-            deviation = deviation + rng.standard_normal((6, 4)) * std
+        if any(s > 0 for s in realism.dh_error_std):
+            deviation = deviation + rng.standard_normal((6, 4)) * np.asarray(realism.dh_error_std)
     bias = rng.standard_normal(6) * realism.joint_bias_std if realism.joint_bias_std > 0 else np.zeros(6)
     noise = rng.standard_normal((n_steps + 1, 6)) * realism.joint_noise_std if realism.joint_noise_std > 0 else None
     jitter = rng.uniform(0.0, realism.action_delay_jitter, n_steps) if realism.action_delay_jitter > 0 else None
     pose = None
     if realism.pose_sensor_noise is not None:
-        pose = rng.standard_normal((n_steps + 1, 6)) * np.repeat(realism.pose_sensor_noise, 3)
+        position, rotation = realism.pose_sensor_noise
+        pose = rng.standard_normal((n_steps + 1, 6)) * np.array([position] * 3 + [rotation] * 3)
     return EpisodeArrays(deviation, bias, noise, jitter, pose)
 
 

@@ -10,6 +10,8 @@ behaviours itself.
 
 For N = 1 the kinematics runs on the Python-float path of ``ur3_gym.kinematics`` (the single env's speed and
 its v0 numbers, bit for bit); a batch runs vectorised numpy. The two agree to rounding (about 1e-16 relative).
+With realism, one env's observation and command pipeline run on Python floats too (``_observe_real_one``,
+``realism.OneEnvPipeline``), with a batch's operations in a batch's order: the numbers of a batch of one.
 """
 
 from __future__ import annotations
@@ -21,7 +23,6 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym.env import laws as tracking
-from ur3_gym.env.observation import OBS_FIELDS
 from ur3_gym.env.options import EnvConfig
 from ur3_gym.kinematics.inverse import ik_closest_each
 from ur3_gym.kinematics.rotations import (
@@ -89,12 +90,12 @@ def _rows_at(table: np.ndarray, k: np.ndarray) -> np.ndarray:
     return np.take(table.reshape(n * length, -1), np.arange(n) * length + k, axis=0)
 
 
-def _fk_each(q: np.ndarray, offset: np.ndarray, rows: tuple[np.ndarray, ...]) -> np.ndarray:
-    """``kin.fk_tables`` of joints (N, 6) whose envs each have their own table, from the tables' (6, N) rows.
+def _fk_each(q: np.ndarray, offset: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``kin.fk_tables`` of joints (N, 6) whose envs each have their own table (joint offsets (N, 6), ``rows``).
 
     The same chain, with the same operations on each component, as ``kin.fk_tables``, but on the three
     components of each frame column at once, as (3, N) blocks (a third of numpy's calls); ``rows`` holds each
-    table's a, d and the cosines and sines of its twists as (6, 3, N), each joint's (N,) values repeated for
+    table's a, d and the cosines and sines of its twists, (4, 6, 3, N): each joint's (N,) values repeated for
     the three components (numpy broadcasts an (N,) operand over a block at twice the cost), made once a draw
     (``TrackingCore._draw``).
     """
@@ -133,7 +134,9 @@ def _quaternion_error_rows(qd: list, qe: list) -> list:
     return [ex, ey, ez]
 
 
-_OBS_NAMES = tuple(f.name for f in OBS_FIELDS)
+# The observation's fields in the order _observe_real_one lists them: OBS_FIELDS' (a test compares the two).
+_OBS_ORDER = ("q", "qd", "position", "quaternion", "desired_position", "desired_quaternion", "desired_linear_velocity",
+             "desired_angular_velocity", "position_error", "orientation_error", "phase")
 
 
 def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q, flange) -> dict:
@@ -296,13 +299,12 @@ class TrackingCore:
         # Each env's true table; a batch's drawn ones are made when first read (true_dh) from their deviations.
         self._true_dh: list[kin.DHTable | None] = [self.dh] * n
         self._deviation: dict[int, np.ndarray] = {}  # the envs whose DHTable is still to be made
-        self._dh_arrays: tuple[np.ndarray, ...] | None = None  # (N, 6) d, a, alpha, offset when tables differ
+        self._dh_arrays: np.ndarray | None = None  # (4, N, 6) d, a, alpha, offset when the tables differ
         self._nominal_columns = np.array([self.dh.d, self.dh.a, self.dh.alpha, self.dh.offset])
-        self._fk_rows: tuple[np.ndarray, ...] | None = None  # their a, d, cos alpha, sin alpha for _fk_each
+        self._fk_rows: np.ndarray | None = None  # (4, 6, 3, N) their a, d, cos alpha, sin alpha for _fk_each
         # One env: the rotations (n_steps + 1, 3, 3) of its tracker's noise this episode, made once at the draw
         # (the same function on the whole table gives each row's numbers, at a fraction of a call per step).
         self._pose_rotation: np.ndarray | None = None
-        self._rows = np.arange(n)
         self.bias = np.zeros((n, 6))
         self.draws = _EpisodeTables(n)
         # One env's pipeline runs on Python floats (the same numbers; numpy's calls cost more on rows of six).
@@ -436,16 +438,13 @@ class TrackingCore:
             self._true_dh[i] = self.dh
         else:
             if self._dh_arrays is None:
-                self._dh_arrays = tuple(np.tile(np.asarray(getattr(self.dh, c)), (self.n, 1))
-                                        for c in ("d", "a", "alpha", "offset"))
+                self._dh_arrays = np.tile(self._nominal_columns[:, None], (1, self.n, 1))
                 self._fk_rows = self._rows_of_tables(self._dh_arrays)
             # The columns d, a, alpha, offset of perturbed_table(self.dh, deviation), which a DHTable would hold.
             columns = self._nominal_columns + draws.deviation[:, (1, 0, 2, 3)].T
-            for arr, values in zip(self._dh_arrays, columns, strict=True):
-                arr[i] = values
+            self._dh_arrays[:, i] = columns
             d, a, alpha = columns[:3]
-            for row, values in zip(self._fk_rows, (a, d, np.cos(alpha), np.sin(alpha)), strict=True):
-                row[:, :, i] = values[:, None]
+            self._fk_rows[..., i] = np.array([a, d, np.cos(alpha), np.sin(alpha)])[:, :, None]
             if self.n == 1:  # one env reads its table every step (FK on Python floats; a simulator's arm)
                 self._true_dh[i] = perturbed_table(self.dh, draws.deviation)
                 if self.sim is not None:
@@ -466,10 +465,10 @@ class TrackingCore:
         return list(self._true_dh)
 
     @staticmethod
-    def _rows_of_tables(dh_arrays: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-        """The (6, 3, N) rows of ``_fk_each`` of the (N, 6) columns d, a, alpha, offset."""
+    def _rows_of_tables(dh_arrays: np.ndarray) -> np.ndarray:
+        """The rows (4, 6, 3, N) of ``_fk_each`` of the columns d, a, alpha, offset (4, N, 6)."""
         d, a, alpha, _ = dh_arrays
-        return tuple(np.repeat(x[:, None], 3, axis=1) for x in (a.T, d.T, np.cos(alpha.T), np.sin(alpha.T)))
+        return np.repeat(np.array([a.T, d.T, np.cos(alpha.T), np.sin(alpha.T)])[:, :, None], 3, axis=2)
 
     def stagger(self, steps, mask: np.ndarray) -> None:
         """Truncate the coming episode of the envs of ``mask`` after ``steps`` (N,) steps (at most its length)."""
@@ -650,18 +649,20 @@ class TrackingCore:
         """
         r, bank = self.realism, self.bank
         T, Q_true = kin.fk_with_quaternion(self.q[0], self._true_dh[0])
-        pose = T.tolist()
-        p_true = [pose[0][3], pose[1][3], pose[2][3]]
+        p_true = T[:3, 3].tolist()
         p_now, Q_now = bank.p[s, k].tolist(), bank.Q[s, k].tolist()
         d0, d1, d2 = (a - b for a, b in zip(p_now, p_true, strict=True))
         pos_err = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         e = np.array([_quaternion_error_rows(Q_now, Q_true.tolist())])
         ori_err = float(2.0 * np.arcsin(min(1.0, math.sqrt(np.einsum("ni,ni->n", e, e)[0]))))
         q_meas = self.q[0].tolist()
-        if self._corrupts_joints:  # measure_joints, joint by joint
-            q_meas = [x + b for x, b in zip(q_meas, self.bias[0].tolist(), strict=True)]
-            if self.draws.joint_noise is not None:
-                q_meas = [x + v for x, v in zip(q_meas, self.draws.joint_noise[0, k].tolist(), strict=True)]
+        if self._corrupts_joints:  # measure_joints, joint by joint: (q + bias) + noise, then the encoder's step
+            bias = self.bias[0].tolist()
+            if self.draws.joint_noise is None:
+                q_meas = [x + b for x, b in zip(q_meas, bias, strict=True)]
+            else:
+                noise = self.draws.joint_noise[0, k].tolist()
+                q_meas = [x + b + v for x, b, v in zip(q_meas, bias, noise, strict=True)]
             res = r.encoder_resolution
             if res > 0:
                 # np.round's: half to even, and a zero keeps the sign of x (Python's round gives the int 0).
@@ -674,22 +675,11 @@ class TrackingCore:
         noise = self.draws.pose_noise[0, k].tolist()
         p_seen = [a + b for a, b in zip(p_true, noise[:3], strict=True)]
         Q_seen = list(quaternion_from_rows((self._pose_rotation[k] @ T[:3, :3]).tolist()))
-        twist = bank.twist[s, k].tolist()
-        fields = {
-            "q": q_meas,
-            "qd": self.qd[0].tolist(),
-            "position": p_seen,
-            "quaternion": Q_seen,
-            "desired_position": bank.p[s, nx].tolist(),
-            "desired_quaternion": bank.Q[s, nx].tolist(),
-            "desired_linear_velocity": twist[:3],
-            "desired_angular_velocity": twist[3:],
-            "position_error": [a - b for a, b in zip(p_now, p_seen, strict=True)],
-            "orientation_error": _quaternion_error_rows(Q_now, Q_seen),
-            "phase": [k / n],
-        }
-        obs = np.array([v for name in _OBS_NAMES for v in fields[name]], dtype=np.float32)
-        return obs, pos_err, ori_err, T
+        e_p = [a - b for a, b in zip(p_now, p_seen, strict=True)]
+        # The fields in _OBS_ORDER; the twist is the linear then the angular velocity.
+        values = (q_meas + self.qd[0].tolist() + p_seen + Q_seen + bank.p[s, nx].tolist() + bank.Q[s, nx].tolist()
+                  + bank.twist[s, k].tolist() + e_p + _quaternion_error_rows(Q_now, Q_seen) + [k / n])
+        return np.array(values, dtype=np.float32), pos_err, ori_err, T
 
     def privileged(self) -> dict:
         """The truth of N envs, for teachers only (never the observation, never the classical baselines).
@@ -720,7 +710,7 @@ class TrackingCore:
         state["bank"] = {k: getattr(self.bank, k).copy() for k in ("p", "Q", "twist")}
         state["references"] = list(self.references)
         state["true_dh"] = list(self.true_dh)
-        state["dh_arrays"] = None if self._dh_arrays is None else tuple(a.copy() for a in self._dh_arrays)
+        state["dh_arrays"] = None if self._dh_arrays is None else self._dh_arrays.copy()
         state["draws"] = self.draws.get_state()
         state["pipeline"] = None if self.pipeline is None else self.pipeline.get_state()
         return state
@@ -733,7 +723,7 @@ class TrackingCore:
             setattr(self.bank, key, value.copy())
         self.references = list(state["references"])
         self._true_dh, self._deviation = list(state["true_dh"]), {}
-        self._dh_arrays = None if state["dh_arrays"] is None else tuple(a.copy() for a in state["dh_arrays"])
+        self._dh_arrays = None if state["dh_arrays"] is None else np.array(state["dh_arrays"], dtype=float)
         self._fk_rows = None if self._dh_arrays is None else self._rows_of_tables(self._dh_arrays)
         self.draws.set_state(state["draws"])
         if self.n == 1 and self.draws.pose_noise is not None:
