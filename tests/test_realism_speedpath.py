@@ -105,7 +105,7 @@ def _run(pipes, realism, n, periods=60, substeps=1, seed=0):
     for k in range(periods):
         actions = rng.uniform(-1, 1, (n, 6))
         if k % 9 == 3:
-            actions[:, :2] = 0.0  # commands repeated and zero speeds
+            actions[:, :2] = 0.0  # two joints commanded to stop
         jitter = rng.uniform(0, realism.action_delay_jitter, n) if realism.action_delay_jitter else None
         if k == 20:  # some envs start over mid-run (the vector env's autoreset)
             for pipe in pipes:
@@ -130,6 +130,29 @@ def test_pipeline_follows_its_first_form_for_a_batch_and_for_one_env(term, subst
          substeps=substeps)
     _run([ReferencePipeline(realism, 1, DT, QD_MAX), CommandPipeline(realism, 1, DT, QD_MAX),
           OneEnvPipeline(realism, 1, DT, QD_MAX)], realism, 1, substeps=substeps, seed=1)
+
+
+def test_a_command_queued_into_a_consumed_slot_is_sorted_as_before():
+    """Out of the env's order (send after advance, before end_period): the FIFO's general sort still applies."""
+    realism = TERMS["delay of 1.5 periods, jitter"]
+    pipes = [ReferencePipeline(realism, 3, DT, QD_MAX), CommandPipeline(realism, 3, DT, QD_MAX),
+             OneEnvPipeline(realism, 1, DT, QD_MAX)]
+    rng = np.random.default_rng(5)
+    for pipe in pipes:
+        pipe.reset(np.arange(pipe.n), np.zeros((pipe.n, 6)))
+    for k in range(6):
+        actions, jitter = rng.uniform(-1, 1, (3, 6)), rng.uniform(0, 0.03, 3)
+        for pipe in pipes:
+            n = pipe.n
+            pipe.send(actions[:n], jitter[:n])
+            pipe.begin_period()
+            pipe.advance(DT)
+            if k % 2:
+                pipe.send(actions[:n] * 0.5, jitter[:n])  # into the first consumed slot
+            pipe.end_period()
+        for key in STATE:
+            np.testing.assert_allclose(pipes[1].get_state()[key], pipes[0].get_state()[key], **TOL)
+            np.testing.assert_allclose(pipes[2].get_state()[key], pipes[0].get_state()[key][:1], **TOL)
 
 
 def test_one_env_pipeline_state_round_trips_and_reads_as_arrays():
