@@ -17,8 +17,8 @@ import types
 import typing
 from collections.abc import Callable, Sequence
 
-# Re-exported: the names' checks live in ur3_gym.names and PyBullet's quiet import in ur3_gym.sim.quiet, so that
-# library modules get them without importing this command-line module.
+# Re-exported: the names' checks live in ur3_gym.names, so that library modules get them without importing this
+# command-line module.
 from ur3_gym.names import (
     SIMS,
     check_env_id,
@@ -31,7 +31,7 @@ from ur3_gym.names import (
     unknown_kwarg_error,
 )
 from ur3_gym.policies.user import PolicyFailure
-from ur3_gym.sim.quiet import import_pybullet_quietly
+from ur3_gym.sim import prepare as prepare_backends
 
 __all__ = [
     "ListAction",
@@ -45,7 +45,6 @@ __all__ = [
     "env_parameters",
     "error_line",
     "format_env_kwargs",
-    "import_pybullet_quietly",
     "parse_env_kwargs",
     "portable_path",
     "positive_int",
@@ -280,17 +279,17 @@ def _libc_fflush() -> Callable[[], None]:
 def quiet_native_stdout():
     """Keep PyBullet's native output off the command's output; Python's ``print`` still goes through.
 
-    PyBullet prints ``pybullet build time ...`` to fd 2 at import (``import_pybullet_quietly`` takes care of
-    it, first), and its C code's messages (``b3Printf`` warnings, e.g. of a URDF) to fd 1 through C's buffered
-    stdio. (The ``argv[0]=`` line that every ``BulletClient`` printed is gone at its source:
-    ``ur3_gym.sim.bullet`` connects without an options string, in every process.) While this is active, fd 1
-    points at the null device and ``sys.stdout`` writes to a duplicate of the original fd 1, so the command's
-    own output is intact; subprocesses (SubprocVecEnv workers) inherit the null fd 1. C's buffers are flushed
-    into the null device before fd 1 is restored.
+    The backends' per-process preparation runs first (``ur3_gym.sim.prepare``: what an engine prints when it
+    is imported stays off the command's stderr); PyBullet's C code prints its messages (``b3Printf`` warnings,
+    e.g. of a URDF) to fd 1 through C's buffered stdio. (The ``argv[0]=`` line that every ``BulletClient``
+    printed is gone at its source: ``ur3_gym.sim.bullet`` connects without an options string, in every
+    process.) While this is active, fd 1 points at the null device and ``sys.stdout`` writes to a duplicate of
+    the original fd 1, so the command's own output is intact; subprocesses (SubprocVecEnv workers) inherit the
+    null fd 1. C's buffers are flushed into the null device before fd 1 is restored.
 
     fd 1 is left alone when ``sys.stdout`` is not the process's own stdout (e.g. under pytest's capture).
     """
-    import_pybullet_quietly()
+    prepare_backends()
     try:
         own = sys.stdout is sys.__stdout__ and sys.stdout.fileno() == 1
     except (AttributeError, OSError, ValueError):

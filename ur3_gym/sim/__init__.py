@@ -3,8 +3,10 @@
 Owns the ``Simulator`` interface (``base``) and one module per backend: ``kinematic`` (exact integration of
 the commanded speeds, batched by the envs' core), ``bullet`` (PyBullet dynamics) and ``mujoco`` (MuJoCo
 dynamics). What a backend can do is stated as capabilities on its ``Backend`` entry, and code outside this
-package asks those, never the backend's name. May import ``kinematics`` and ``robots`` only. Adding a backend: its
-module, and one entry here.
+package asks those, never the backend's name. An entry also names its per-process preparation
+(``Backend.prepare``: what a process does once before the backend's first simulator, such as importing PyBullet
+without its banner): ``simulator_class`` runs it, and a process's entry point runs it first (``prepare()``, every
+backend). May import ``kinematics`` and ``robots`` only. Adding a backend: its module, and one entry here.
 """
 
 from __future__ import annotations
@@ -13,10 +15,10 @@ import importlib
 from dataclasses import dataclass
 
 from ur3_gym.robots import UR3_SPEC
-from ur3_gym.sim.base import Simulator
+from ur3_gym.sim.base import Renderer, Simulator
 
-__all__ = ["BACKENDS", "BATCHED_BACKEND", "DEFAULT_BACKEND", "SIMS", "UR3_URDF", "Backend", "Simulator", "backend",
-           "backend_of", "make_sim"]
+__all__ = ["BACKENDS", "BATCHED_BACKEND", "DEFAULT_BACKEND", "SIMS", "UR3_URDF", "Backend", "Renderer", "Simulator",
+           "backend", "backend_of", "make_sim", "prepare"]
 
 UR3_URDF = UR3_SPEC.urdf_path
 
@@ -40,6 +42,9 @@ class Backend:
         extra: The extra of ur3_gym that installs it (named in the error when it is missing), or None for a
             required dependency.
         description: One line for the docs and the options table.
+        preparation: ``"module:function"`` of its per-process preparation (``prepare``), or None for none. The
+            function must be cheap to call again (it runs before every simulator is made), and must not import
+            an optional engine (the entry points prepare every backend).
     """
 
     name: str
@@ -51,6 +56,7 @@ class Backend:
     distribution: str | None
     extra: str | None
     description: str
+    preparation: str | None = None
 
     @property
     def batched(self) -> bool:
@@ -60,8 +66,21 @@ class Backend:
         """
         return self.motion is not None
 
+    def prepare(self) -> None:
+        """Prepare this process for the backend's envs: its per-process set-up, done once (later calls are free).
+
+        PyBullet's imports the engine with the process's stderr on the null device, which keeps the banner its C
+        code prints at import (``pybullet build time ...``) off a command's output. ``simulator_class`` runs it,
+        so that every process that makes a simulator (a command, a training's or an evaluation's worker) is
+        prepared; an entry point runs it first, before its threads, since while it lasts (once, at the import) the
+        stderr of every thread goes to the null device.
+        """
+        if self.preparation is not None:
+            self._load(self.preparation)()
+
     def simulator_class(self) -> type[Simulator]:
-        """The backend's ``Simulator`` class (its module imported now)."""
+        """The backend's ``Simulator`` class (the process prepared, and its module imported, now)."""
+        self.prepare()
         return self._load(self.simulator)
 
     def array_motion(self):
@@ -88,7 +107,8 @@ class Backend:
 BACKENDS: dict[str, Backend] = {
     "pybullet": Backend("pybullet", "ur3_gym.sim.bullet:BulletSim", motion=None, dynamics=True,
                         payload_and_friction=True, vector_mode="subproc", distribution="pybullet", extra=None,
-                        description="dynamics with gravity, velocity motors within the published efforts"),
+                        description="dynamics with gravity, velocity motors within the published efforts",
+                        preparation="ur3_gym.sim.quiet:import_pybullet_quietly"),
     "kinematic": Backend("kinematic", "ur3_gym.sim.kinematic:KinematicSim",
                          motion="ur3_gym.sim.kinematic:ArrayMotion", dynamics=False,
                          payload_and_friction=False, vector_mode="native", distribution=None, extra=None,
@@ -123,3 +143,17 @@ def backend_of(env_kwargs: dict) -> Backend:
 def make_sim(name: str, **kwargs) -> Simulator:
     """Create the simulator of backend ``name`` with its constructor's ``kwargs``."""
     return backend(name).simulator_class()(**kwargs)
+
+
+def prepare(names=None) -> None:
+    """Prepare this process for the envs of the backends ``names`` (a name or names; default: every backend).
+
+    Each entry's ``Backend.prepare``, in the order given: what a process's entry point (a command, a worker's
+    env factory) runs first.
+
+    Raises:
+        ValueError: A name that is not a registered backend.
+    """
+    names = SIMS if names is None else (names,) if isinstance(names, str) else names
+    for name in names:
+        backend(name).prepare()

@@ -1,4 +1,4 @@
-"""The PyBullet backend (``BulletSim``), and ``BulletWorld``: the one module that imports PyBullet.
+"""The PyBullet backend (``BulletSim``), ``BulletWorld`` and ``BulletRenderer``: the one module that imports PyBullet.
 
 The design behind it: ``docs/design.md``, section ``ur3_gym.sim.bullet``.
 """
@@ -15,9 +15,10 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from ur3_gym.robots import DH_BASE_IN_BASE_LINK, UR3_SPEC, RobotSpec
-from ur3_gym.sim.base import Simulator
+from ur3_gym.robots.urdf import same_geometry
+from ur3_gym.sim.base import Renderer, Simulator
 
-__all__ = ["BulletSim", "BulletWorld"]
+__all__ = ["BulletRenderer", "BulletSim", "BulletWorld"]
 
 # A per-process serial for the temporary URDF files (unique with the process id, across every world).
 _TEMP_SERIAL = itertools.count()
@@ -51,8 +52,6 @@ class BulletWorld:
         time_step: Physics time step [s].
         gravity: Gravity along -z [m/s^2].
         self_collision: Load the arm with self-collision between non-adjacent links enabled.
-        view_scale: Camera distance and target height of ``render()`` relative to the UR3's framing (the arm's
-            reach over the UR3's).
         urdf_text: The arm's URDF document instead of a file (see ``load_robot``).
         joint_damping: Viscous damping of every joint [Nm s/rad] (module docstring).
         joint_friction: Coulomb friction of every joint [Nm] (module docstring).
@@ -65,7 +64,6 @@ class BulletWorld:
         time_step: float = 1.0 / 240.0,
         gravity: float = 9.81,
         self_collision: bool = True,
-        view_scale: float = 1.0,
         urdf_text: str | None = None,
         joint_damping: float = 0.0,
         joint_friction: float = 0.0,
@@ -79,7 +77,6 @@ class BulletWorld:
                 raise ValueError(f"BulletWorld: {name}: expected a finite number >= 0, got {value}")
         self._client: BulletClient | None = _QuietClient(pybullet.GUI if gui else pybullet.DIRECT)
         self.gui = gui
-        self.view_scale = float(view_scale)
         self.time_step = float(time_step)
         self.joint_damping = float(joint_damping)
         self.joint_friction = float(joint_friction)
@@ -259,21 +256,51 @@ class BulletWorld:
         """Number of bodies in this client's world."""
         return self.client.getNumBodies()
 
-    # ---------------------------------------------------------------------------------------------- drawing
+    def close(self) -> None:
+        """Disconnect; safe to call twice."""
+        if self._client is not None:
+            self._client.disconnect()
+            self._client = None
+
+
+class BulletRenderer(Renderer):
+    """Draws a ``BulletWorld``: TinyRenderer frames (headless) from a camera that frames the arm and its workspace.
+
+    The reference markers are bodies of the world (``bodies["path"]``, ``bodies["target"]``: no collision shape,
+    so the physics never meets them), which the GUI shows too; the world's owner closes the world, and the
+    markers with it.
+
+    Args:
+        world: The world to draw.
+        view_scale: Camera distance and target height relative to the UR3's framing (the arm's reach over the
+            UR3's).
+    """
+
+    def __init__(self, world: BulletWorld, view_scale: float = 1.0) -> None:
+        self.world = world
+        self.view_scale = float(view_scale)
+
+    def show_reference(self, path: np.ndarray | None = None, target: np.ndarray | None = None) -> None:
+        """Draw a reference path ((n, 3) points) and/or the current target position ((3,)), DH base frame."""
+        if path is not None:
+            self.add_path_beads(np.asarray(path, dtype=float))
+        if target is not None:
+            self.set_target_marker(target)
 
     def set_target_marker(self, position_dh: np.ndarray, radius: float = 0.012) -> None:
         """Place (or move) a green sphere at the current target, given in the DH base frame."""
-        c = self.client
+        world = self.world
+        c = world.client
         p = (DH_BASE_IN_BASE_LINK[:3, :3] @ np.asarray(position_dh)).tolist()
-        if "target" not in self.bodies:
+        if "target" not in world.bodies:
             visual = c.createVisualShape(c.GEOM_SPHERE, radius=radius, rgbaColor=[0.1, 0.8, 0.2, 0.8])
-            self.bodies["target"] = c.createMultiBody(0, -1, visual, basePosition=p)
+            world.bodies["target"] = c.createMultiBody(0, -1, visual, basePosition=p)
         else:
-            c.resetBasePositionAndOrientation(self.bodies["target"], p, [0, 0, 0, 1])
+            c.resetBasePositionAndOrientation(world.bodies["target"], p, [0, 0, 0, 1])
 
     def render(self, width: int = 480, height: int = 360) -> np.ndarray:
         """An RGB frame (TinyRenderer, headless) from a camera that frames the arm and its workspace."""
-        c = self.client
+        c = self.world.client
         view = c.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=[0.0, 0.0, 0.25 * self.view_scale],
             distance=1.05 * self.view_scale,
@@ -293,7 +320,8 @@ class BulletWorld:
 
         Beads rather than debug lines: TinyRenderer (the headless ``rgb_array`` renderer) does not draw lines.
         """
-        c = self.client
+        world = self.world
+        c = world.client
         visual = c.createVisualShape(c.GEOM_SPHERE, radius=radius, rgbaColor=list(colour))
         positions = (points_dh @ DH_BASE_IN_BASE_LINK[:3, :3].T).tolist()
         # One multibody carrying every bead as a fixed link: a single body instead of hundreds.
@@ -312,16 +340,13 @@ class BulletWorld:
             linkJointTypes=[c.JOINT_FIXED] * n,
             linkJointAxis=[[0, 0, 1]] * n,
         )
-        old = self.bodies.pop("path", None)
+        old = world.bodies.pop("path", None)
         if old is not None:
             c.removeBody(old)
-        self.bodies["path"] = body
+        world.bodies["path"] = body
 
     def close(self) -> None:
-        """Disconnect; safe to call twice."""
-        if self._client is not None:
-            self._client.disconnect()
-            self._client = None
+        """Nothing to release: the markers are the world's bodies, closed with it by the world's owner."""
 
 
 class BulletSim(Simulator):
@@ -361,37 +386,17 @@ class BulletSim(Simulator):
         gui: bool = False,
         realism=None,
     ) -> None:
-        super().__init__(spec, time_step, substeps)
-
-        self.urdf_path = spec.urdf_path if urdf_path is None else str(urdf_path)
-        self._custom_urdf = urdf_path is not None and self.urdf_path != spec.urdf_path
-        self.payload_mass = 0.0 if realism is None else realism.payload_mass
-        self.payload_com = (0.0, 0.0, 0.0) if realism is None else tuple(realism.payload_com)
-        if self._custom_urdf and self.payload_mass > 0:
-            raise ValueError("BulletSim: a payload needs the URDF generated from the spec; got a custom urdf_path "
-                             f"{self.urdf_path!r}")
-        friction = 0.0 if realism is None else realism.joint_friction
-        if friction >= min(spec.effort):
-            raise ValueError(f"realism.joint_friction: expected less than every joint's effort ({spec.name}: "
-                             f"{min(spec.effort):g} Nm at the least), got {friction:g} Nm: that motor could never "
-                             "move its joint")
-        self.true_dh = spec.dh
+        super().__init__(spec, time_step, substeps, urdf_path, realism)
         self.world = BulletWorld(
             None if self.payload_mass > 0 else self.urdf_path,
             gui=gui,
             time_step=self.time_step,
-            view_scale=self._view_scale(),
             urdf_text=self._urdf_text(spec.dh) if self.payload_mass > 0 else None,
-            joint_damping=0.0 if realism is None else realism.joint_damping,
-            joint_friction=friction,
+            joint_damping=self.joint_damping,
+            joint_friction=self.joint_friction,
         )
         self._effort = np.asarray(spec.effort, dtype=float)
         self._qd_command = np.zeros(6)
-
-    def _urdf_text(self, dh) -> str:
-        from ur3_gym.robots.urdf import build_urdf
-
-        return build_urdf(self.spec, dh, self.payload_mass, self.payload_com)
 
     def reset(self, q, qd=None) -> None:  # noqa: D102
         q = self._joints(q, "q")
@@ -424,33 +429,18 @@ class BulletSim(Simulator):
         """Advance ``substeps`` physics steps (default: ``self.substeps``, one control period)."""
         self.world.step(self.substeps if substeps is None else substeps)
 
-    def set_true_table(self, dh) -> None:
-        """Make the simulated arm's geometry the DH table ``dh`` (the true table of a calibration error).
+    def _load_true_table(self, dh) -> None:
+        """Reload the arm from the URDF of ``dh``, keeping its joint positions, velocities and motor commands.
 
-        The arm is reloaded from the URDF of ``dh`` (the links' masses and inertias stay the spec's, on the DH
-        frames of ``dh``; the payload, friction and damping stay), keeping its joint positions, velocities and
-        motor commands; a table equal to the current one changes nothing. A reload costs a few milliseconds
-        (PyBullet building the shapes), once per reset at most in the envs.
-
-        Args:
-            dh: A ``ur3_gym.kinematics.DHTable`` (any standard-DH table: lengths, twists, joint offsets).
-
-        Raises:
-            ValueError: A custom ``urdf_path`` (its URDF cannot be regenerated for another table).
+        The links' masses and inertias stay the spec's, on the DH frames of ``dh``; the payload, friction and
+        damping stay. A reload costs a few milliseconds (PyBullet building the shapes), once per reset at most
+        in the envs.
         """
-        from ur3_gym.robots.urdf import same_geometry
-
-        if same_geometry(dh, self.true_dh):
-            return
-        if self._custom_urdf:
-            raise ValueError(f"BulletSim.set_true_table: the arm was loaded from a custom URDF ({self.urdf_path!r}); "
-                             "another DH table needs the URDF generated from the spec")
         q, qd = self.world.joint_states()
         if same_geometry(dh, self.spec.dh) and self.payload_mass == 0:
             self.world.load_robot(urdf_path=self.urdf_path)  # the packaged file: no document to write
         else:
             self.world.load_robot(urdf_text=self._urdf_text(dh))
-        self.true_dh = dh
         self.world.reset_joints(q, qd)
         self._command(self._qd_command)
 
@@ -464,11 +454,13 @@ class BulletSim(Simulator):
     def self_contacts(self) -> list[tuple[str, str]]:  # noqa: D102
         return self.world.self_contacts()
 
-    def render(self, width: int = 480, height: int = 360) -> np.ndarray:  # noqa: D102
-        return self.world.render(width, height)
+    def flange_pose(self) -> np.ndarray:
+        """The flange pose (``tool0``) in the DH base frame, 4x4, from PyBullet's own kinematics."""
+        return DH_BASE_IN_BASE_LINK @ self.world.link_pose("tool0")
 
-    def _drawing_world(self):
-        return self.world
+    def _make_renderer(self) -> BulletRenderer:
+        return BulletRenderer(self.world, self._view_scale())
 
     def close(self) -> None:  # noqa: D102
+        self._close_renderer()
         self.world.close()

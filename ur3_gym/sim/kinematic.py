@@ -1,8 +1,9 @@
 """The kinematic backend: no dynamics; the joints integrate the commanded velocities exactly.
 
-The report's Simulink setting. Pure numpy; PyBullet is used only to render, created on the first ``render()``
-or ``show_reference()``. The envs' core moves a batch of kinematic envs as arrays through ``ArrayMotion`` (the
-backend's ``batched`` capability); ``KinematicSim`` steps one env by itself and draws it.
+The report's Simulink setting. Pure numpy; PyBullet is used only to render (a ``BulletRenderer`` of a world
+with the arm alone), created on the first ``render()`` or ``show_reference()``. The envs' core moves a batch of
+kinematic envs as arrays through ``ArrayMotion`` (the backend's ``batched`` capability); ``KinematicSim`` steps
+one env by itself and draws it.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import numpy as np
 
 from ur3_gym.robots import UR3_SPEC, RobotSpec
 from ur3_gym.sim.base import Simulator
+from ur3_gym.sim.quiet import import_pybullet_quietly
 
 __all__ = ["ArrayMotion", "KinematicSim"]
 
@@ -38,8 +40,9 @@ class KinematicSim(Simulator):
     """Exact integration of commanded joint velocities: ``q <- q + qd * dt``; no dynamics, no contacts.
 
     ``self_contacts()`` is always empty: this backend has no geometry (joint limits are still checked by the
-    environments). PyBullet is loaded only to draw (``render()``, ``show_reference()``): the model's URDF,
-    ``spec.urdf_path``, at the current joints.
+    environments), and its arm keeps the model's DH table (``set_true_table`` takes no other: the envs' core
+    computes a calibration error's true kinematics of a batched backend itself). PyBullet is loaded only to draw
+    (``render()``, ``show_reference()``): the model's URDF, ``spec.urdf_path``, at the current joints.
 
     Args:
         spec: Robot description.
@@ -81,20 +84,29 @@ class KinematicSim(Simulator):
         return []
 
     def _drawing_world(self):
+        """The PyBullet world that shows the arm (no physics is stepped in it), made on first use."""
         if self._world is None:
+            # The renderer needs PyBullet, which the backend's preparation does not import: quietly here.
+            import_pybullet_quietly()
             from ur3_gym.sim.bullet import BulletWorld
 
-            self._world = BulletWorld(
-                self.spec.urdf_path, gui=self._gui, self_collision=False, view_scale=self._view_scale()
-            )
+            self._world = BulletWorld(self.spec.urdf_path, gui=self._gui, self_collision=False)
         return self._world
 
-    def render(self, width: int = 480, height: int = 360) -> np.ndarray:  # noqa: D102
-        world = self._drawing_world()
-        world.reset_joints(self._q, self._qd)
-        return world.render(width, height)
+    def _make_renderer(self):
+        world = self._drawing_world()  # first: it imports PyBullet quietly
+        from ur3_gym.sim.bullet import BulletRenderer
+
+        return BulletRenderer(world, self._view_scale())
+
+    def render(self, width: int = 480, height: int = 360) -> np.ndarray:
+        """An RGB frame of the arm at the current joints, (height, width, 3) uint8."""
+        renderer = self.renderer
+        renderer.world.reset_joints(self._q, self._qd)
+        return renderer.render(width, height)
 
     def close(self) -> None:  # noqa: D102
+        self._close_renderer()
         if self._world is not None:
             self._world.close()
             self._world = None

@@ -1,4 +1,4 @@
-"""The MuJoCo backend (``MujocoSim``): the one module that imports MuJoCo.
+"""The MuJoCo backend (``MujocoSim``) and its renderer (``MujocoRenderer``): the one module that imports MuJoCo.
 
 The arm is the URDF that ``ur3_gym.robots.urdf`` generates (the packaged file, or the document of a payload or
 of another DH table), loaded by MuJoCo's own URDF parser and completed with ``mujoco.MjSpec``: the floor, one
@@ -26,9 +26,10 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 import mujoco  # noqa: E402  (after MUJOCO_GL: MuJoCo reads it at import)
 
 from ur3_gym.robots import DH_BASE_IN_BASE_LINK, UR3_SPEC, RobotSpec  # noqa: E402
-from ur3_gym.sim.base import Simulator  # noqa: E402
+from ur3_gym.robots.urdf import same_geometry  # noqa: E402
+from ur3_gym.sim.base import Renderer, Simulator  # noqa: E402
 
-__all__ = ["ARMATURE_PER_EFFORT", "SERVO_GAIN_FRACTION", "MujocoSim", "build_model"]
+__all__ = ["ARMATURE_PER_EFFORT", "SERVO_GAIN_FRACTION", "MujocoRenderer", "MujocoSim", "build_model"]
 
 # The motors' rotor inertia reflected at each joint (MuJoCo's armature) [kg m^2], per newton metre of the joint's
 # published effort: an assumption (a motor's rotor grows with its torque; behind a harmonic drive of ratio ~100 a
@@ -113,6 +114,122 @@ def build_model(spec: RobotSpec, urdf_text: str, time_step: float, gravity: floa
     return model
 
 
+class MujocoRenderer(Renderer):
+    """Draws a MuJoCo arm: offscreen frames from a camera that frames it, and MuJoCo's passive viewer with ``gui``.
+
+    It reads the simulator's model and data and never steps them (a frame runs ``mj_forward``, MuJoCo's positions
+    of the current state); the reference path and the target are spheres added to each frame's scene. The
+    OpenGL context is made on the first frame and again for a frame of another size; ``load`` follows a model
+    that the simulator rebuilt (``set_true_table``), keeping the markers.
+
+    Args:
+        model: The simulator's ``mujoco.MjModel``.
+        data: Its ``mujoco.MjData``.
+        gui: Show the arm in MuJoCo's passive viewer at each frame (needs a display).
+        view_scale: Camera distance and look-at height relative to the UR3's framing (the arm's reach over the
+            UR3's).
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, gui: bool = False, view_scale: float = 1.0):
+        self.model, self.data = model, data
+        self.gui = bool(gui)
+        self.view_scale = float(view_scale)
+        self._offscreen_renderer: mujoco.Renderer | None = None
+        self._viewer = None
+        self._path = np.zeros((0, 3))
+        self._target: np.ndarray | None = None
+
+    def load(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Draw a new model and data from now on (the contexts of the old one released, the markers kept)."""
+        self.close()
+        self.model, self.data = model, data
+
+    def show_reference(self, path: np.ndarray | None = None, target: np.ndarray | None = None) -> None:
+        """Draw a reference path ((n, 3) points) and/or the current target ((3,)), DH base frame, in render()."""
+        R = DH_BASE_IN_BASE_LINK[:3, :3]
+        if path is not None:
+            self._path = np.asarray(path, dtype=float).reshape(-1, 3) @ R.T
+        if target is not None:
+            self._target = R @ np.asarray(target, dtype=float).reshape(3)
+
+    def _camera(self) -> mujoco.MjvCamera:
+        scale = self.view_scale
+        camera = mujoco.MjvCamera()
+        camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+        camera.lookat[:] = [0.0, 0.0, 0.25 * scale]
+        camera.distance = 1.05 * scale
+        camera.azimuth = -135.0
+        camera.elevation = -25.0
+        return camera
+
+    @staticmethod
+    def _add_spheres(scene, points: np.ndarray, radius: float, rgba) -> None:
+        eye = np.eye(3).reshape(-1)
+        size = np.array([radius, 0.0, 0.0])
+        rgba = np.asarray(rgba, dtype=np.float32)
+        for p in points[: max(0, scene.maxgeom - scene.ngeom)]:
+            mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, size, p, eye, rgba)
+            scene.ngeom += 1
+
+    def render(self, width: int = 480, height: int = 360) -> np.ndarray:
+        """An RGB frame (offscreen OpenGL: EGL or OSMesa headless) from a camera that frames the arm.
+
+        Raises:
+            RuntimeError: No OpenGL context could be made (the message names ``MUJOCO_GL=egl`` and ``osmesa``).
+            ValueError: A frame larger than the offscreen buffer (1920 x 1080).
+        """
+        if not (0 < width <= _MAX_FRAME[0] and 0 < height <= _MAX_FRAME[1]):
+            raise ValueError(f"render: expected a frame of at most {_MAX_FRAME[0]} x {_MAX_FRAME[1]} pixels, got "
+                             f"{width} x {height}")
+        if self.gui:
+            self._sync_viewer()
+        renderer = self._offscreen(width, height)
+        mujoco.mj_forward(self.model, self.data)
+        renderer.update_scene(self.data, camera=self._camera())
+        scene = renderer.scene
+        self._add_spheres(scene, self._path, 0.004, (0.9, 0.2, 0.2, 1.0))
+        if self._target is not None:
+            self._add_spheres(scene, self._target[None], 0.012, (0.1, 0.8, 0.2, 0.8))
+        return renderer.render().copy()
+
+    def _offscreen(self, width: int, height: int) -> mujoco.Renderer:
+        current = self._offscreen_renderer
+        if current is not None and (current.width, current.height) == (width, height):
+            return current
+        self._close_offscreen()
+        try:
+            self._offscreen_renderer = mujoco.Renderer(self.model, height, width)
+        except Exception as error:  # MuJoCo raises several kinds here (ImportError, RuntimeError, GL errors)
+            raise RuntimeError(
+                f"MujocoSim.render: MuJoCo could not open an offscreen OpenGL context (MUJOCO_GL="
+                f"{os.environ.get('MUJOCO_GL', '(unset)')!r}): {error}. Headless, it needs MUJOCO_GL=egl with EGL "
+                "installed (Debian: libegl1) or MUJOCO_GL=osmesa with OSMesa (libosmesa6), set before MuJoCo is "
+                "first imported in the process (ur3_gym sets it when it imports MuJoCo first)"
+            ) from error
+        return self._offscreen_renderer
+
+    def _sync_viewer(self) -> None:
+        if self._viewer is None:
+            if not os.environ.get("DISPLAY"):
+                raise RuntimeError("MujocoSim: gui=True needs a display ($DISPLAY is not set); use gui=False")
+            import mujoco.viewer
+
+            self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+        self._viewer.sync()
+
+    def _close_offscreen(self) -> None:
+        if self._offscreen_renderer is not None:
+            self._offscreen_renderer.close()
+            self._offscreen_renderer = None
+
+    def close(self) -> None:
+        """Release the offscreen context and the viewer; safe to call twice."""
+        self._close_offscreen()
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+
 class MujocoSim(Simulator):
     """The arm in MuJoCo, on a fixed base, with gravity and a velocity servo on every joint.
 
@@ -148,26 +265,8 @@ class MujocoSim(Simulator):
         gui: bool = False,
         realism=None,
     ) -> None:
-        super().__init__(spec, time_step, substeps)
-        self.urdf_path = spec.urdf_path if urdf_path is None else str(urdf_path)
-        self._custom_urdf = urdf_path is not None and self.urdf_path != spec.urdf_path
-        self.payload_mass = 0.0 if realism is None else realism.payload_mass
-        self.payload_com = (0.0, 0.0, 0.0) if realism is None else tuple(realism.payload_com)
-        if self._custom_urdf and self.payload_mass > 0:
-            raise ValueError("MujocoSim: a payload needs the URDF generated from the spec; got a custom urdf_path "
-                             f"{self.urdf_path!r}")
-        self.joint_friction = 0.0 if realism is None else realism.joint_friction
-        self.joint_damping = 0.0 if realism is None else realism.joint_damping
-        if self.joint_friction >= min(spec.effort):
-            raise ValueError(f"realism.joint_friction: expected less than every joint's effort ({spec.name}: "
-                             f"{min(spec.effort):g} Nm at the least), got {self.joint_friction:g} Nm: that motor "
-                             "could never move its joint")
+        super().__init__(spec, time_step, substeps, urdf_path, realism)
         self.gui = bool(gui)
-        self.true_dh = spec.dh
-        self._renderer = None
-        self._viewer = None
-        self._path = np.zeros((0, 3))
-        self._target: np.ndarray | None = None
         self._closed = False
         self._load(self._urdf_text(spec.dh) if self.payload_mass > 0 else self._file_text())
 
@@ -177,13 +276,8 @@ class MujocoSim(Simulator):
         with open(self.urdf_path) as f:
             return f.read()
 
-    def _urdf_text(self, dh) -> str:
-        from ur3_gym.robots.urdf import build_urdf
-
-        return build_urdf(self.spec, dh, self.payload_mass, self.payload_com)
-
     def _load(self, urdf_text: str) -> None:
-        """Build the model and data of a URDF document (the renderer follows the new model)."""
+        """Build the model and data of a URDF document (the renderer, if made, follows the new model)."""
         self.model = build_model(self.spec, urdf_text, self.time_step, joint_damping=self.joint_damping,
                                  joint_friction=self.joint_friction)
         self.data = mujoco.MjData(self.model)
@@ -191,7 +285,8 @@ class MujocoSim(Simulator):
         self._qvel = self.model.jnt_dofadr[: len(_JOINTS)].copy()
         self._flange = self.model.body("tool0").id
         self._body_names = [self.model.body(b).name for b in range(self.model.nbody)]
-        self._close_renderer()
+        if self._renderer is not None:
+            self._renderer.load(self.model, self.data)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -241,28 +336,16 @@ class MujocoSim(Simulator):
         self._teleport(q, qd)
         self.data.ctrl[:] = qd_command
 
-    def set_true_table(self, dh) -> None:
-        """Make the simulated arm's geometry the DH table ``dh`` (the true table of a calibration error).
+    def _load_true_table(self, dh) -> None:
+        """Rebuild the model from the URDF of ``dh``, keeping the joint positions, velocities and servo commands.
 
-        The model is rebuilt from the URDF of ``dh`` (the links' masses and inertias stay the spec's, on the DH
-        frames of ``dh``; the payload, friction and damping stay), keeping the joint positions, velocities and
-        servo commands; a table equal to the current one changes nothing.
-
-        Raises:
-            ValueError: A custom ``urdf_path`` (its URDF cannot be regenerated for another table).
+        The links' masses and inertias stay the spec's, on the DH frames of ``dh``; the payload, friction and
+        damping stay.
         """
-        from ur3_gym.robots.urdf import same_geometry
-
-        if same_geometry(dh, self.true_dh):
-            return
-        if self._custom_urdf:
-            raise ValueError(f"MujocoSim.set_true_table: the arm was loaded from a custom URDF ({self.urdf_path!r}); "
-                             "another DH table needs the URDF generated from the spec")
         q, qd = self.joint_state()
         command = self.data.ctrl.copy()
         same = same_geometry(dh, self.spec.dh) and self.payload_mass == 0
         self._load(self._file_text() if same else self._urdf_text(dh))
-        self.true_dh = dh
         self._teleport(q, qd)
         self.data.ctrl[:] = command
 
@@ -296,88 +379,20 @@ class MujocoSim(Simulator):
 
     # ---------------------------------------------------------------------------------------------- drawing
 
-    def show_reference(self, path: np.ndarray | None = None, target: np.ndarray | None = None) -> None:
-        """Draw a reference path ((n, 3) points) and/or the current target ((3,)), DH base frame, in render()."""
-        R = DH_BASE_IN_BASE_LINK[:3, :3]
-        if path is not None:
-            self._path = np.asarray(path, dtype=float).reshape(-1, 3) @ R.T
-        if target is not None:
-            self._target = R @ np.asarray(target, dtype=float).reshape(3)
-
-    def _drawing_world(self):
-        return self
-
-    def _camera(self) -> mujoco.MjvCamera:
-        scale = self._view_scale()
-        camera = mujoco.MjvCamera()
-        camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-        camera.lookat[:] = [0.0, 0.0, 0.25 * scale]
-        camera.distance = 1.05 * scale
-        camera.azimuth = -135.0
-        camera.elevation = -25.0
-        return camera
-
-    def _add_spheres(self, scene, points: np.ndarray, radius: float, rgba) -> None:
-        eye = np.eye(3).reshape(-1)
-        size = np.array([radius, 0.0, 0.0])
-        rgba = np.asarray(rgba, dtype=np.float32)
-        for p in points[: max(0, scene.maxgeom - scene.ngeom)]:
-            mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, size, p, eye, rgba)
-            scene.ngeom += 1
+    def _make_renderer(self) -> MujocoRenderer:
+        self._check_open()
+        return MujocoRenderer(self.model, self.data, self.gui, self._view_scale())
 
     def render(self, width: int = 480, height: int = 360) -> np.ndarray:
         """An RGB frame (offscreen OpenGL: EGL or OSMesa headless) from a camera that frames the arm.
 
         Raises:
-            RuntimeError: No OpenGL context could be made (the message names ``MUJOCO_GL=egl`` and ``osmesa``).
+            RuntimeError: No OpenGL context could be made (the message names ``MUJOCO_GL=egl`` and ``osmesa``),
+                or the simulator is closed.
             ValueError: A frame larger than the offscreen buffer (1920 x 1080).
         """
         self._check_open()
-        if not (0 < width <= _MAX_FRAME[0] and 0 < height <= _MAX_FRAME[1]):
-            raise ValueError(f"render: expected a frame of at most {_MAX_FRAME[0]} x {_MAX_FRAME[1]} pixels, got "
-                             f"{width} x {height}")
-        if self.gui:
-            self._sync_viewer()
-        renderer = self._offscreen(width, height)
-        mujoco.mj_forward(self.model, self.data)
-        renderer.update_scene(self.data, camera=self._camera())
-        scene = renderer.scene
-        self._add_spheres(scene, self._path, 0.004, (0.9, 0.2, 0.2, 1.0))
-        if self._target is not None:
-            self._add_spheres(scene, self._target[None], 0.012, (0.1, 0.8, 0.2, 0.8))
-        return renderer.render().copy()
-
-    def _offscreen(self, width: int, height: int):
-        if self._renderer is not None and (self._renderer.width, self._renderer.height) == (width, height):
-            return self._renderer
-        self._close_renderer()
-        try:
-            self._renderer = mujoco.Renderer(self.model, height, width)
-        except Exception as error:  # MuJoCo raises several kinds here (ImportError, RuntimeError, GL errors)
-            raise RuntimeError(
-                f"MujocoSim.render: MuJoCo could not open an offscreen OpenGL context (MUJOCO_GL="
-                f"{os.environ.get('MUJOCO_GL', '(unset)')!r}): {error}. Headless, it needs MUJOCO_GL=egl with EGL "
-                "installed (Debian: libegl1) or MUJOCO_GL=osmesa with OSMesa (libosmesa6), set before MuJoCo is "
-                "first imported in the process (ur3_gym sets it when it imports MuJoCo first)"
-            ) from error
-        return self._renderer
-
-    def _sync_viewer(self) -> None:
-        if self._viewer is None:
-            if not os.environ.get("DISPLAY"):
-                raise RuntimeError("MujocoSim: gui=True needs a display ($DISPLAY is not set); use gui=False")
-            import mujoco.viewer
-
-            self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
-        self._viewer.sync()
-
-    def _close_renderer(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        if self._viewer is not None:
-            self._viewer.close()
-            self._viewer = None
+        return super().render(width, height)
 
     def close(self) -> None:
         """Release the renderer and viewer; safe to call twice."""

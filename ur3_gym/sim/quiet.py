@@ -1,7 +1,8 @@
 """Importing PyBullet without its ``pybullet build time ...`` banner on the process's stderr.
 
-A library module: the training VecEnv's subprocess workers call it as well as the command-line tools
-(``ur3_gym.cliutil`` re-exports it and builds ``quiet_native_stdout`` on it).
+The PyBullet backend's per-process preparation (its registry entry's ``preparation``: ``ur3_gym.sim.prepare``),
+and what the kinematic backend's renderer runs before it first imports PyBullet. No module outside
+``ur3_gym.sim`` calls it: they prepare the backends through the registry.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ def import_pybullet_quietly() -> None:
 
     PyBullet's C code writes ``pybullet build time ...`` to the process's stderr (fd 2, unbuffered) when it
     is imported; importing it once here, first, keeps that line out of a command's stderr. Later imports are
-    free and print nothing. Call it in every process that builds PyBullet envs (SubprocVecEnv workers too).
+    free and print nothing; a call once PyBullet is imported returns at once.
     """
     if "pybullet" in sys.modules:
         return

@@ -40,7 +40,6 @@ from ur3_gym.policies.io import IO_ATTRIBUTE, PolicyIO, RewardSpec, TrainedPolic
 from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
 from ur3_gym.sim import backend_of
-from ur3_gym.sim.quiet import import_pybullet_quietly
 from ur3_gym.suites import SUITE_SIZES
 from ur3_gym.threads import set_torch_threads
 from ur3_gym.training.callbacks import (
@@ -176,7 +175,7 @@ def _check_env_builds(env_id: str, env_kwargs: dict) -> None:
 
     In SubprocVecEnv workers the same ValueError would surface as a broken pipe, after the run folder exists.
     """
-    import_pybullet_quietly()
+    backend_of(env_kwargs).prepare()  # this process's first env: its backend prepared before anything else runs
     gym.make(env_id, **env_kwargs).close()
 
 

@@ -19,7 +19,6 @@ from ur3_gym.policies.io import (
 from ur3_gym.policies.residual import ResidualSpec, combine, gate_factors, make_base
 from ur3_gym.robots import get_robot
 from ur3_gym.sim import backend_of
-from ur3_gym.sim.quiet import import_pybullet_quietly
 
 __all__ = [
     "VEC_KINDS",
@@ -48,13 +47,13 @@ class _ScaleReward:
 
 
 class _MakeEnv:
-    """Env factory for ``make_vec_env`` that imports PyBullet quietly first (in SubprocVecEnv workers too)."""
+    """Env factory for ``make_vec_env`` that prepares the process for its backend first (SubprocVecEnv workers too)."""
 
     def __init__(self, env_id: str) -> None:
         self.env_id = env_id
 
     def __call__(self, **kwargs) -> gym.Env:
-        import_pybullet_quietly()
+        backend_of(kwargs).prepare()
         return gym.make(self.env_id, **kwargs)
 
 
