@@ -72,6 +72,8 @@ LAYERS = [
     {"ur3_gym.robots"},
     {"ur3_gym.tasks", "ur3_gym.realism", "ur3_gym.sim"},
     {"ur3_gym.env"},
+    {"ur3_gym.estimation"},  # the command pipeline's model and the Kalman filter: the MPC's and the controllers'
+    {"ur3_gym.mpc"},  # the MPC's QP, which the controllers' MPC solves
     {"ur3_gym.controllers", "ur3_gym.suites", "ur3_gym.video"},
     {"ur3_gym.policies"},
     {"ur3_gym.imitation"},

@@ -12,9 +12,18 @@ from typing import NamedTuple
 import numpy as np
 
 from ur3_gym import kinematics as kin
-from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice, obs_span, preview_steps_of
+from ur3_gym.env.observation import (
+    OBS_SIZE,
+    PREVIEW_POSE_SIZE,
+    episode_starts,
+    obs_slice,
+    obs_span,
+    preview_steps_of,
+)
+from ur3_gym.env.options import MAX_PREVIEW_STEPS
+from ur3_gym.estimation import KalmanEstimator, PipelineModel, observed_pose, pose_error
 from ur3_gym.names import did_you_mean
-from ur3_gym.realism import CONTROL_MODES
+from ur3_gym.realism import CONTROL_MODES, PRESETS
 from ur3_gym.robots import UR3_SPEC, RobotSpec, resolve_robot
 
 __all__ = [
@@ -25,9 +34,13 @@ __all__ = [
     "AdaptiveDLS",
     "AnalyticIK",
     "BuiltinController",
+    "Choice",
     "DelayCompensatedCLIK",
     "Controller",
     "ControllerSpec",
+    "ESTIMATORS",
+    "MPC",
+    "WithEstimator",
     "adaptive_dls_velocities",
     "jacobians",
     "check_robot",
@@ -37,11 +50,13 @@ __all__ = [
     "register",
     "make",
     "parse_controller_spec",
+    "required_env_options",
 ]
 
 CLIK_METHODS = ("pinv", "transpose", "dls")
 
 _Q = obs_slice("q")
+_QD = obs_slice("qd")
 _P_NEXT = obs_slice("desired_position")
 _Q_NEXT = obs_slice("desired_quaternion")
 _TWIST = obs_span("desired_linear_velocity", "desired_angular_velocity")  # raises if the table splits them
@@ -459,7 +474,287 @@ class DelayCompensatedCLIK(AdaptiveDLS):
                 f"delay={self.delay})")
 
 
+# ------------------------------------------------------------------------------------------- estimation and MPC
+
+ESTIMATORS = ("none", "kalman")  # the spec argument ``estimator``: the observation as measured, or filtered
+# The command pipeline the controllers assume by default: the typical arm's (its mean delay, its speed loop).
+_TYPICAL = PRESETS["typical"]
+TYPICAL_DELAY = _TYPICAL.action_delay + 0.5 * _TYPICAL.action_delay_jitter
+TYPICAL_LAG = _TYPICAL.velocity_time_constant
+
+
+def _estimator_choice(estimator) -> str:
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"estimator: expected one of {list(ESTIMATORS)}, got {estimator!r}")
+    return str(estimator)
+
+
+def _nonneg(name: str, value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name}: expected {what}, got {value}")
+    return float(value)
+
+
+class WithEstimator(Controller):
+    """A controller fed a Kalman filter's estimates instead of the measurements (``estimator=kalman``).
+
+    Each step the filter (``estimation.KalmanEstimator``) takes the observation and the commands sent, and the
+    controller acts on ``KalmanEstimator.filtered_observation``: the estimated joints and speeds, the flange pose
+    of the estimated joints on the nominal table corrected by the estimated calibration, and the errors to it.
+    The filter's model is the command pipeline of a delay ``delay`` and the typical speed loop's lag; its noise
+    figures are the typical arm's. Stateful: call ``actions`` (or ``predict``) once a step, ``executed`` when the
+    arm received another command.
+
+    Args:
+        controller: The controller it feeds.
+        delay: The command delay of the filter's model [s] (the controller's own where it has one).
+        lag: The speed loop's time constant of the model [s].
+    """
+
+    stateful = True
+
+    def __init__(self, controller: Controller, delay: float = TYPICAL_DELAY, lag: float = TYPICAL_LAG) -> None:
+        super().__init__(controller.robot, controller.control_period, controller.control_mode)
+        self.controller = controller
+        self.estimator = KalmanEstimator(self.robot, PipelineModel(self.control_period, delay, lag))
+
+    def velocities(self, obs: np.ndarray) -> np.ndarray:
+        """The filtered law keeps the filter's state: use ``actions``."""
+        raise TypeError(f"{self!r} keeps a filter's state: call actions() or predict() once a step")
+
+    def actions(self, obs: np.ndarray, episode_start=None) -> np.ndarray:  # noqa: D102
+        starts = episode_starts(obs, episode_start)
+        self.estimator.observe(obs, starts)
+        action = self.controller.actions(self.estimator.filtered_observation(obs), starts)
+        self.estimator.sent(action.astype(float) * self._qd_max)
+        return action
+
+    def executed(self, actions: np.ndarray) -> None:  # noqa: D102
+        self.controller.executed(actions)
+        self.estimator.executed(actions)
+
+    def __repr__(self) -> str:
+        return f"WithEstimator({self.controller!r}, estimator='kalman')"
+
+
+def _with_estimator(controller: Controller, estimator: str, delay: float = TYPICAL_DELAY) -> Controller:
+    """``controller`` as it is (``estimator="none"``) or fed a Kalman filter (``"kalman"``)."""
+    if _estimator_choice(estimator) == "none":
+        return controller
+    return WithEstimator(controller, delay=delay)
+
+
+class MPC(Controller):
+    """Linear time-varying model-predictive control of the flange pose over the previewed reference.
+
+    Each control step it plans the commands of the next H periods (``mpc.TrackingQP``): the joints predicted
+    through a model of the command pipeline (a delay ``delay``, a first-order speed loop of time constant ``lag``,
+    the commands in flight), the nominal kinematics linearised along the previous plan's path, a cost on the pose
+    error to the desired poses at ``t_{k+1} .. t_{k+H}`` (position and orientation, weighted as the reward) and on
+    the command rate, hard bounds on the joint speeds, accelerations and positions, solved by OSQP; it sends the
+    plan's first command. It needs the env's preview of the reference (``preview_steps >= horizon``; ``make``
+    refuses an env with less, and ``required_env_options`` says what to build).
+
+    What it knows: the nominal model, its own commands, its model's figures (``delay``, ``lag``). What it reads:
+    the measured joints and speeds, the observed flange pose, the next desired pose and the previewed ones. It
+    closes the loop on the observed pose through the pose offset ``observed - nominal FK of the measured joints``,
+    low-pass filtered with ``feedback`` (the share of a step's new measurement), which an external tracker makes
+    the calibration error; with ``estimator="kalman"`` a Kalman filter (``estimation.KalmanEstimator``) gives the
+    joints, speeds and calibration instead.
+
+    Where OSQP does not solve a step (infeasible under the bounds, out of iterations) it sends the previous
+    plan's next command; ``fallbacks`` counts those steps over every batch row. Stateful: it keeps each row's
+    plan, commands in flight and solver, and starts a row afresh at ``episode_start``.
+
+    Args:
+        horizon: H, the periods planned (an integer >= 1).
+        delay: The command delay of the model [s] (>= 0, shorter than the horizon).
+        lag: The speed loop's time constant of the model [s] (>= 0).
+        rate: Weight of the command rate ``|u_j - u_{j-1}|^2`` in the cost [m^2 / (rad/s)^2] (>= 0).
+        orientation_weight: Weight w of the orientation error, ``|e_p|^2 + w^2 |e_phi|^2`` [m/rad] (the reward's).
+        acceleration: Bound on each joint's mean acceleration over a period [rad/s^2] (> 0; inf for none).
+        feedback: Share of the newly measured pose offset taken each step (0 < feedback <= 1; the Kalman filter
+            replaces it).
+        estimator: "none" (the measurements) or "kalman" (``estimation.KalmanEstimator``).
+        robot: Robot model or its name.
+        control_period: Seconds between two actions.
+        control_mode: "velocity" or "position" (the model is the speed loop's in both: a position increment acts
+            over the same period).
+        bounds: False drops every constraint (speeds, accelerations, positions), for checks of the law.
+        settings: OSQP settings over ``mpc.OSQP_SETTINGS``.
+    """
+
+    stateful = True
+
+    def __init__(
+        self,
+        horizon: int = 10,
+        delay: float = TYPICAL_DELAY,
+        lag: float = TYPICAL_LAG,
+        rate: float = 0.01,
+        smoothing: float = 0.1,
+        orientation_weight: float = 0.1,
+        acceleration: float = 40.0,
+        feedback: float = 0.3,
+        estimator: str = "none",
+        robot: str | RobotSpec = UR3_SPEC,
+        control_period: float = 0.04,
+        control_mode: str = "velocity",
+        bounds: bool = True,
+        settings: dict | None = None,
+    ) -> None:
+        from ur3_gym.mpc import TrackingQP
+
+        super().__init__(robot, control_period, control_mode)
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, float, np.integer, np.floating)) or not (
+            np.isfinite(horizon) and horizon == int(horizon) and 1 <= horizon <= MAX_PREVIEW_STEPS
+        ):
+            raise ValueError(f"horizon: expected an integer number of periods in 1..{MAX_PREVIEW_STEPS} (the env "
+                             f"previews at most {MAX_PREVIEW_STEPS} poses), got {horizon}")  # fmt: skip
+        self.horizon = int(horizon)
+        self.delay = _nonneg("delay", delay, "a finite number of seconds >= 0")
+        if self.delay >= self.horizon * self.control_period:
+            raise ValueError(f"delay: expected less than horizon x control_period = {self.horizon} x "
+                             f"{self.control_period:g} s (a plan must act within its horizon), got {self.delay:g} s")
+        self.lag = _nonneg("lag", lag, "a finite time constant [s] >= 0")
+        self.rate = _nonneg("rate", rate, "a finite weight >= 0")
+        self.smoothing = _nonneg("smoothing", smoothing, "a finite weight >= 0")
+        self.orientation_weight = _nonneg("orientation_weight", orientation_weight, "a finite weight >= 0 [m/rad]")
+        if isinstance(acceleration, bool) or not isinstance(acceleration, (int, float, np.integer, np.floating)) \
+                or np.isnan(acceleration) or acceleration <= 0:
+            raise ValueError(f"acceleration: expected a bound > 0 [rad/s^2] (inf for none), got {acceleration!r}")
+        self.acceleration = float(acceleration)
+        if isinstance(feedback, bool) or not isinstance(feedback, (int, float, np.integer, np.floating)) \
+                or not 0 < feedback <= 1:
+            raise ValueError(f"feedback: expected a share in (0, 1], got {feedback!r}")
+        self.feedback = float(feedback)
+        self.estimator_name = _estimator_choice(estimator)
+        self.model = PipelineModel(self.control_period, self.delay, self.lag)
+        self.qp = TrackingQP(self.robot, self.model, self.horizon, self.rate, self.orientation_weight,
+                             None if np.isinf(self.acceleration) else self.acceleration, bounds, settings,
+                             smoothing=self.smoothing)  # fmt: skip
+        self.estimator = KalmanEstimator(self.robot, self.model) if self.estimator_name == "kalman" else None
+        self._n = 0
+        self._depth = max(self.model.pending, 2)  # the commands in flight, and the two the smoothing term reads
+        self._history = np.zeros((0, self._depth, 6))  # commands sent [rad/s], newest first
+        self._offset = np.zeros((0, 6))  # the filtered pose offset (base-frame twist) of each row
+
+    @property
+    def fallbacks(self) -> int:
+        """Steps (over every batch row) where OSQP did not solve and the previous plan's next command was sent."""
+        return self.qp.fallbacks
+
+    @property
+    def required_env_options(self) -> dict:
+        """The env options it needs: the preview of its horizon (``{"preview_steps": horizon}``)."""
+        return {"preview_steps": self.horizon}
+
+    @property
+    def plan(self) -> np.ndarray:
+        """Each row's last plan (n, H, 6): the actions of the next H periods."""
+        return self.qp.plan.copy()
+
+    def velocities(self, obs: np.ndarray) -> np.ndarray:
+        """The MPC keeps its plans: use ``actions``."""
+        raise TypeError("MPC keeps its plans and the commands it sent: call actions() or predict() once a step")
+
+    def _resize(self, n: int) -> None:
+        if n != self._n:
+            self._n = n
+            self._history = np.zeros((n, self._depth, 6))
+            self._offset = np.zeros((n, 6))
+            self.qp.reset(n)
+
+    def commands(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
+        """The plan's first joint speeds (n, 6) [rad/s], unclipped, for observations (n, 39 + 7 k); keeps the plans.
+
+        ``actions`` is these over the speed limits, clipped (the bounds keep them inside already).
+        """
+        n, H = len(obs), self.horizon
+        k = preview_steps_of(obs.shape[1])
+        if k < H - 1:
+            raise ValueError(f"observation: mpc with horizon={H} reads {H - 1} previewed poses, the observation has "
+                             f"{k}; build the env with preview_steps={H}")  # fmt: skip
+        self._resize(n)
+        starts = episode_starts(obs, episode_start)
+        self._history[starts] = 0.0
+        calibration = offset = None
+        if self.estimator is not None:
+            self.estimator.observe(obs, starts)
+            q0, v0, calibration = self.estimator.q, self.estimator.v, self.estimator.calibration
+        else:
+            q0, v0 = obs[:, _Q], obs[:, _QD]
+            p_seen, R_seen = observed_pose(obs)
+            T = kin.fk(q0[0], self.robot.dh)[None] if n == 1 else kin.fk(q0, self.robot.dh)
+            measured = pose_error(p_seen, R_seen, T[:, :3, 3], T[:, :3, :3])  # observed minus nominal
+            self._offset += self.feedback * (measured - self._offset)
+            self._offset[starts] = measured[starts]
+            offset = self._offset
+        preview = obs[:, OBS_SIZE:OBS_SIZE + PREVIEW_POSE_SIZE * (H - 1)].reshape(n, H - 1, PREVIEW_POSE_SIZE)
+        p_d = np.concatenate([obs[:, None, _P_NEXT], preview[:, :, :3]], axis=1)
+        quat = np.concatenate([obs[:, None, _Q_NEXT], preview[:, :, 3:]], axis=1)
+        quat = quat / np.linalg.norm(quat, axis=2, keepdims=True)
+        R_d = kin.rotation_from_quaternion(quat.reshape(-1, 4)).reshape(n, H, 3, 3)
+        z_bar, y_bar = self.qp.shifted(starts)
+        qp = self.qp.build(q0, v0, self._history[:, : max(self.model.pending, 2)], p_d, R_d, z_bar, offset=offset,
+                           calibration=calibration, starts=starts)
+        plan = self.qp.solve(qp, z_bar, y_bar)
+        return plan[:, 0] * self._qd_max
+
+    def actions(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
+        """Actions (n, 6) of a batch: each row's plan's first command; rows of ``episode_start`` start afresh."""
+        action = np.clip(self.commands(obs, episode_start) / self._qd_max, -1.0, 1.0).astype(np.float32)
+        sent = action.astype(float) * self._qd_max  # what the arm gets: the float32 action's command
+        self._history = np.roll(self._history, 1, axis=1)
+        self._history[:, 0] = sent
+        if self.estimator is not None:
+            self.estimator.sent(sent)
+        return action
+
+    def executed(self, actions: np.ndarray) -> None:
+        """The command in flight is the one the arm received: the newest entry of the history becomes ``actions``."""
+        if self._n:
+            self._history[:, 0] = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0) * self._qd_max
+        if self.estimator is not None:
+            self.estimator.executed(actions)
+
+    def __repr__(self) -> str:
+        return (f"MPC(horizon={self.horizon}, delay={self.delay:g}, lag={self.lag:g}, rate={self.rate:g}, "
+                f"orientation_weight={self.orientation_weight:g}, acceleration={self.acceleration:g}, "
+                f"feedback={self.feedback:g}, estimator={self.estimator_name!r})")
+
+
 # ------------------------------------------------------------------------------------------- the registry
+
+
+class Choice(str):
+    """A spec argument that takes one word of a few (``estimator=kalman``): the word, knowing its choices.
+
+    It formats as its word under any format spec, so the tables and help texts that write a number argument as
+    ``f"{value:g}"`` write it too.
+
+    Args:
+        value: The word.
+        choices: The words allowed.
+    """
+
+    choices: tuple[str, ...]
+
+    def __new__(cls, value: str, choices) -> Choice:  # noqa: D102
+        choices = tuple(choices)
+        if value not in choices:
+            raise ValueError(f"expected one of {list(choices)}, got {value!r}")
+        made = super().__new__(cls, value)
+        made.choices = choices
+        return made
+
+    def __getnewargs__(self) -> tuple:
+        return str(self), self.choices
+
+    def __format__(self, spec: str) -> str:
+        return str(self)
 
 
 class BuiltinController(NamedTuple):
@@ -467,35 +762,55 @@ class BuiltinController(NamedTuple):
 
     Attributes:
         factory: ``factory(robot, control_period, control_mode=..., **args)`` -> the controller.
-        defaults: The spec's arguments (``name:key=value,...``) and their default values; no others are taken.
+        defaults: The spec's arguments (``name:key=value,...``) and their default values (numbers, or a
+            ``Choice`` word); no others are taken.
+        env_options: ``env_options(args) -> dict``: the env options the controller needs for its arguments
+            (``{"preview_steps": H}`` for the MPC; ``required_env_options``), or None for none.
     """
 
     factory: Callable[..., Controller]
-    defaults: dict[str, float]
+    defaults: dict[str, float | Choice]
+    env_options: Callable[[dict], dict] | None = None
+
+
+_NO_ESTIMATOR = Choice("none", ESTIMATORS)
+
+
+def _clik(method: str):
+    def factory(robot, dt, estimator="none", **kw):
+        return _with_estimator(CLIK(method, robot=robot, control_period=dt, **kw), estimator)
+
+    return factory
+
+
+def _delay_compensated(robot, dt, estimator="none", **kw):
+    controller = DelayCompensatedCLIK(robot=robot, control_period=dt, **kw)
+    return _with_estimator(controller, estimator, controller.delay if controller.delay > 0 else TYPICAL_DELAY)
 
 
 # name -> how to build it and which spec arguments it takes. The names are the policy names of evaluate.py and
 # the bases of train.py --residual; never rename one (stored results and model zips name them).
 BUILTIN_CONTROLLERS: dict[str, BuiltinController] = {
     "analytic-ik": BuiltinController(lambda robot, dt, **kw: AnalyticIK(robot, dt, **kw), {}),
-    "clik-pinv": BuiltinController(
-        lambda robot, dt, **kw: CLIK("pinv", robot=robot, control_period=dt, **kw), {"gain": 10.0}
-    ),
-    "clik-transpose": BuiltinController(
-        lambda robot, dt, **kw: CLIK("transpose", robot=robot, control_period=dt, **kw), {"gain": 10.0}
-    ),
-    "clik-dls": BuiltinController(
-        lambda robot, dt, **kw: CLIK("dls", robot=robot, control_period=dt, **kw), {"gain": 10.0, "damping": 0.05}
-    ),
+    "clik-pinv": BuiltinController(_clik("pinv"), {"gain": 10.0, "estimator": _NO_ESTIMATOR}),
+    "clik-transpose": BuiltinController(_clik("transpose"), {"gain": 10.0, "estimator": _NO_ESTIMATOR}),
+    "clik-dls": BuiltinController(_clik("dls"), {"gain": 10.0, "damping": 0.05, "estimator": _NO_ESTIMATOR}),
     # DLS damped only near a singularity (sigma_min < eps): the pseudo-inverse elsewhere.
     "clik-adaptive-dls": BuiltinController(
-        lambda robot, dt, **kw: AdaptiveDLS(robot=robot, control_period=dt, **kw),
-        {"gain": 10.0, "damping": 0.05, "eps": 0.05},
+        lambda robot, dt, estimator="none", **kw: _with_estimator(
+            AdaptiveDLS(robot=robot, control_period=dt, **kw), estimator),
+        {"gain": 10.0, "damping": 0.05, "eps": 0.05, "estimator": _NO_ESTIMATOR},
     ),
     # The adaptive DLS with a Smith predictor of a command delay of `delay` seconds.
     "clik-delay-compensated": BuiltinController(
-        lambda robot, dt, **kw: DelayCompensatedCLIK(robot=robot, control_period=dt, **kw),
-        {"gain": 10.0, "damping": 0.05, "eps": 0.05, "delay": 0.0},
+        _delay_compensated, {"gain": 10.0, "damping": 0.05, "eps": 0.05, "delay": 0.0, "estimator": _NO_ESTIMATOR}
+    ),
+    # Model-predictive control over the previewed reference; the env must preview `horizon` poses.
+    "mpc": BuiltinController(
+        lambda robot, dt, **kw: MPC(robot=robot, control_period=dt, **kw),
+        {"horizon": 10.0, "delay": TYPICAL_DELAY, "lag": TYPICAL_LAG, "rate": 0.01, "smoothing": 0.1,
+         "orientation_weight": 0.1, "acceleration": 40.0, "feedback": 0.3, "estimator": _NO_ESTIMATOR},
+        lambda args: {"preview_steps": int(args["horizon"])},
     ),
 }
 
@@ -552,7 +867,7 @@ def controller_spec_forms() -> list[str]:
     The help texts of the command lines list these, so a controller added to ``BUILTIN_CONTROLLERS`` is named there.
     """
     return [name + (":" + ",".join(f"{k}={v:g}" for k, v in entry.defaults.items()) if entry.defaults else "")
-            for name, entry in BUILTIN_CONTROLLERS.items()]  # fmt: skip
+            for name, entry in BUILTIN_CONTROLLERS.items()]  # fmt: skip (a Choice formats as its word)
 
 
 @dataclass(frozen=True)
@@ -581,7 +896,8 @@ def parse_controller_spec(text: str, label: str = "controller") -> ControllerSpe
         The parsed spec, every argument filled in (the defaults of ``BUILTIN_CONTROLLERS``).
 
     Raises:
-        ValueError: Unknown name (with the close matches), unknown argument, or a value that is not a number.
+        ValueError: Unknown name (with the close matches), unknown argument, or a value that is not a number
+            (or not one of a ``Choice`` argument's words).
     """
     name, _, rest = str(text).partition(":")
     if name not in BUILTIN_CONTROLLERS:
@@ -596,9 +912,19 @@ def parse_controller_spec(text: str, label: str = "controller") -> ControllerSpe
     for item in filter(None, rest.split(",")):
         key, eq, value = item.partition("=")
         if not eq or key not in allowed:
+            words = "".join(f"{k}={'|'.join(v.choices)} or " for k, v in sorted(allowed.items())
+                            if isinstance(v, Choice))  # fmt: skip
+            numbers = sorted(k for k, v in allowed.items() if not isinstance(v, Choice))
             raise ValueError(
-                f"{label} {text!r}: expected arguments key=value with key in {sorted(allowed) or 'none'}, got {item!r}"
+                f"{label} {text!r}: expected arguments {words}key=value with key in {numbers or 'none'}, got {item!r}"
             )
+        if isinstance(allowed[key], Choice):
+            choices = allowed[key].choices
+            if value not in choices:
+                raise ValueError(f"{label} {text!r}: expected {key} one of {list(choices)}, got {value!r}."
+                                 + did_you_mean(value, choices))  # fmt: skip
+            args[key] = Choice(value, choices)
+            continue
         try:
             args[key] = float(value)
         except ValueError:
@@ -647,11 +973,12 @@ def make(
 
     Raises:
         ValueError: A bad spec or value; both ``env`` and ``robot``/``control_period``/``control_mode``, or
-            neither.
+            neither; an env without an option the controller needs (``required_env_options``: the MPC's preview).
         TypeError: ``env`` is not a tracking env.
     """
     parsed = spec if isinstance(spec, ControllerSpec) else parse_controller_spec(spec)
     if env is not None:
+        _check_env_options(parsed, env)
         if robot is not None or control_period is not None or control_mode is not None:
             raise ValueError(
                 "make: expected an env or robot, control_period (and control_mode), not both: the env gives its "
@@ -667,6 +994,38 @@ def make(
         control_mode = "velocity"
     factory = BUILTIN_CONTROLLERS[parsed.name].factory
     return factory(robot, control_period, control_mode=control_mode, **parsed.args)
+
+
+def required_env_options(spec: str | ControllerSpec) -> dict:
+    """The env options a controller spec needs (``{}`` for most; the MPC's ``{"preview_steps": horizon}``).
+
+    The evaluation builds the env of a controller with these over its own options, as it does a model's recorded
+    ones (``policies.specs.policy_env_kwargs``); ``make`` refuses an env without them.
+    """
+    parsed = spec if isinstance(spec, ControllerSpec) else parse_controller_spec(spec)
+    need = BUILTIN_CONTROLLERS[parsed.name].env_options
+    return {} if need is None else dict(need(parsed.args))
+
+
+def _env_preview_steps(env) -> int:
+    """The ``preview_steps`` of an env (single, wrapped or vector): its config's, else its observation's size."""
+    base = getattr(env, "unwrapped", env)
+    config = getattr(base, "config", None)
+    if config is not None and hasattr(config, "preview_steps"):
+        return int(config.preview_steps)
+    space = getattr(base, "single_observation_space", None) or getattr(base, "observation_space", None)
+    return preview_steps_of(space.shape[-1]) if space is not None else 0
+
+
+def _check_env_options(parsed: ControllerSpec, env) -> None:
+    """Refuse an env without an option the spec needs: one line naming it (the preview only, so far)."""
+    need = required_env_options(parsed)
+    if "preview_steps" in need:
+        have = _env_preview_steps(env)
+        if have < need["preview_steps"]:
+            raise ValueError(f"env: {parsed.text!r} needs preview_steps >= {need['preview_steps']} (the desired "
+                             f"poses it plans over), the env has preview_steps={have}; build it with "
+                             f"preview_steps={need['preview_steps']}")  # fmt: skip
 
 
 def check_robot(policy, env) -> None:

@@ -62,6 +62,14 @@ LAWS: dict[str, str] = {
                               r"\begin{bmatrix} v_{d,p}\,\tau - (J \Delta q)_p \\ \tfrac12\big(v_{d,o}\,\tau - "
                               r"(J \Delta q)_o\big)\end{bmatrix}, \\ \dot q &= J^{\#}(\hat q)\,\big(\hat v_d + K "
                               r"\hat e\big) \end{aligned}",
+    "mpc": r"\begin{aligned} \min_{u_0, \dots, u_{H-1}} \; & \sum_{j=1}^{H} \big\| c_j - J_j\,(q_j - \bar q_j)"
+           r"\big\|_{W}^{2} + \ell^{2} \sum_{j=0}^{H-1} \Big(\rho\,\|u_j - u_{j-1}\|^{2} + \sigma\,\|u_j - 2 u_{j-1}"
+           r" + u_{j-2}\|^{2}\Big) \\ \text{s.t.} \; & \begin{bmatrix} q_{j+1} \\ v_{j+1} \end{bmatrix} = \Phi "
+           r"\begin{bmatrix} q_j \\ v_j \end{bmatrix} + G_{\text{old}}\, u_{j-m-1} + G_{\text{new}}\, u_{j-m}, \\ "
+           r"& |u_j| \le \dot q_{\max}, \quad |v_{j+1} - v_j| \le a_{\max} \Delta t, \quad q_{\min} \le q_j \le "
+           r"q_{\max}, \\ c_j &= \begin{bmatrix} p_d(t_{k+j}) - \hat p(\bar q_j) \\ \log\big(R_d(t_{k+j})\, "
+           r"\hat R(\bar q_j)^{T}\big) \end{bmatrix}, \quad W = \mathrm{diag}(1, 1, 1, w^{2}, w^{2}, w^{2}), \quad "
+           r"\dot q_k = u_0^{*} \end{aligned}",
 }
 # What each law's symbols are, beside the common ones.
 LAW_NOTES: dict[str, str] = {

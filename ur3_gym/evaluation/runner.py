@@ -239,9 +239,10 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
     """Records, episode rows, {suite: [(spec, first episode, rows)]} and seconds a record on one (env, backend).
 
     Each policy acts in an env with the options it needs (``policies.policy_env_kwargs``: a model's
-    ``preview_steps``), over the evaluation's: policies that need the same options share one env (and one
-    batch), and every env runs the same references with the same reset seeds (an option that only adds
-    observation entries changes no episode), so all policies are scored on the same episodes.
+    ``preview_steps``, a controller's declared ones such as the MPC's preview), over the evaluation's: policies
+    that need the same options share one env (and one batch), and every env runs the same references with the
+    same reset seeds (an option that only adds observation entries changes no episode), so all policies are
+    scored on the same episodes.
     """
     records, rows, per_suite, seconds = [], [], {name: [] for name in suites}, []
     member = _option_groups(env_id, sim, specs, suites, run, pool)

@@ -234,12 +234,16 @@ def _policy_io(spec: PolicySpec, data, observation_shape=None):
 
 
 def policy_env_kwargs(spec: PolicySpec) -> dict:
-    """The env options the policy needs beyond the evaluation's (``{}`` for a controller).
+    """The env options the policy needs beyond the evaluation's.
 
     ``{"preview_steps": k}`` for a model trained with k previewed poses (0 included), read from the model file
     without loading it; ``{}`` for a model saved before models carried a ``PolicyIO`` (it observes 39 entries).
+    For a built-in controller, the options its spec declares (``controllers.required_env_options``: the MPC's
+    preview of its horizon; ``{}`` for the others).
     """
     if spec.path is None:
+        if spec.factory is None and spec.name in controllers.BUILTIN_CONTROLLERS:
+            return controllers.required_env_options(controllers.ControllerSpec(spec.text, spec.name, spec.args))
         return {}
     if spec.name in _EXPORTED:
         from ur3_gym.policies.exported import load_network
