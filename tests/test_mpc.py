@@ -213,8 +213,8 @@ def test_bounds_hold_over_whole_episodes(osqp, env_id):
         assert np.abs(rows["plan"]).max() <= 1 + 1e-9 and np.abs(rows["action"]).max() <= 1
         assert np.abs(np.diff(rows["qd"], axis=0)).max() <= acceleration * DT * (1 + 1e-5)
         assert (rows["q"] >= robot.q_min_array).all() and (rows["q"] <= robot.q_max_array).all()
-        assert np.isclose(rows["q"], robot.q_max_array, atol=2e-3).any() or np.isclose(rows["q"], robot.q_min_array,
-                                                                                       atol=2e-3).any()
+        assert np.isclose(rows["q"], robot.q_max_array, atol=0.012).any() or np.isclose(rows["q"], robot.q_min_array,
+                                                                                       atol=0.012).any()
         # A joint that runs into its limit faster than the acceleration bound can stop it makes a QP infeasible
         # now and then (no terminal constraint): those steps send the previous plan's next command, counted.
         assert mpc.fallbacks < 0.02 * len(rows["action"])
@@ -238,12 +238,14 @@ def test_a_failed_solve_sends_the_previous_plans_next_command(osqp):
     for _ in range(3):
         obs, *_ = env.step(mpc.predict(obs)[0])
     plan = mpc.plan[0]
-    # Joint limits 0.1 rad behind the joints, out of one step's reach: no plan meets them.
+    # Upper joint limits 0.1 rad behind the joints, out of one step's reach: no plan meets them. The previous plan's
+    # next command is sent, but for the joints it would drive further past their (upper) limits.
     q = obs[obs_slice("q")].astype(float)
     mpc.qp.robot = dataclasses.replace(UR3_SPEC, q_min=tuple(q - 1.0), q_max=tuple(q - 0.1))
     action, _ = mpc.predict(obs)
     assert mpc.fallbacks == 1
-    assert np.array_equal(action, np.clip(plan[1], -1, 1).astype(np.float32))
+    assert (plan[1] > 0).any() and (plan[1] < 0).any()
+    assert np.array_equal(action, np.where(plan[1] > 0, 0.0, plan[1]).astype(np.float32))
     for _ in range(mpc.horizon):  # no command left in the plan: the arm is stopped
         action, _ = mpc.predict(obs)
     assert mpc.fallbacks == 1 + mpc.horizon and not action.any()

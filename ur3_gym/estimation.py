@@ -61,9 +61,9 @@ class PipelineModel:
     ``delay = m dt + s`` (``0 <= s < dt``; a delay of whole periods is ``s = dt``: a command arriving at a period's
     end acts from there, as the pipeline applies it) period j of a plan is a stretch ``s`` under command
     ``u_{j-m-1}`` and one ``dt - s`` under ``u_{j-m}``, so one period is
-    ``x' = Phi x + G_old u_{j-m-1} + G_new u_{j-m}`` for ``x = (q, v)`` of any joint (every joint alike). It is the pipeline exactly in velocity control without an
-    acceleration bound and without jitter; a jittered arrival moves the switch ``s``, which ``switch_sensitivity``
-    says in first order.
+    ``x' = Phi x + G_old u_{j-m-1} + G_new u_{j-m}`` for ``x = (q, v)`` of any joint (every joint alike). It is
+    the pipeline exactly in velocity control without an acceleration bound and without jitter; a jittered arrival
+    moves the switch ``s``, which ``switch_sensitivity`` says in first order.
 
     Args:
         dt: The control period [s].
@@ -160,19 +160,29 @@ def calibration_jacobian(q: np.ndarray, dh: kin.DHTable) -> tuple[np.ndarray, np
     """
     frames = kin.frames(q, dh)  # (n, 7, 4, 4): base, frames 1..6
     origin, x_axis, z_axis = frames[..., :3, 3], frames[..., :3, 0], frames[..., :3, 2]
-    p = origin[:, 6]
+    p = origin[:, 6:7]
     n = len(q)
+    # Joint i (0-based) turns about z of frame i through its origin; its a and alpha act along and about x of frame
+    # i + 1 (after its own rotation), alpha through that frame's origin.
+    z, x = z_axis[:, :6], x_axis[:, 1:]
+    turn_z, turn_x = _cross(z, p - origin[:, :6]), _cross(x, p - origin[:, 1:])
     J = np.empty((n, 6, 6))
-    G = np.zeros((n, 6, CALIBRATION_SIZE))
-    for i in range(6):
-        z, o_prev, x, o = z_axis[:, i], origin[:, i], x_axis[:, i + 1], origin[:, i + 1]
-        turn_z = np.cross(z, p - o_prev)
-        J[:, :3, i], J[:, 3:, i] = turn_z, z
-        G[:, :3, 4 * i] = x  # a_i
-        G[:, :3, 4 * i + 1] = z  # d_i
-        G[:, :3, 4 * i + 2], G[:, 3:, 4 * i + 2] = np.cross(x, p - o), x  # alpha_i
-        G[:, :3, 4 * i + 3], G[:, 3:, 4 * i + 3] = turn_z, z  # offset_i
-    return frames[:, 6], J, G
+    J[:, :3], J[:, 3:] = np.swapaxes(turn_z, 1, 2), np.swapaxes(z, 1, 2)
+    G = np.zeros((n, 6, 6, 4))  # (pose, joint, parameter)
+    G[:, :3, :, 0] = np.swapaxes(x, 1, 2)  # a_i
+    G[:, :3, :, 1] = np.swapaxes(z, 1, 2)  # d_i
+    G[:, :3, :, 2], G[:, 3:, :, 2] = np.swapaxes(turn_x, 1, 2), np.swapaxes(x, 1, 2)  # alpha_i
+    G[:, :, :, 3] = J  # offset_i: the joint's own column
+    return frames[:, 6], J, G.reshape(n, 6, CALIBRATION_SIZE)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of (..., 3) arrays, without ``np.cross``'s per-call axis handling (a hot path here)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0], out[..., 1], out[..., 2] = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+    return out
 
 
 def pose_error(p_desired: np.ndarray, R_desired: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:

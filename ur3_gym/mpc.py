@@ -32,7 +32,7 @@ __all__ = ["OSQP_SETTINGS", "POSITION_MARGIN", "TrackingQP", "exact_active_set",
 # the active set below does that job), the tolerances where the warm-started solves converge in tens of iterations.
 OSQP_SETTINGS = {"verbose": False, "polishing": False, "warm_starting": True, "eps_abs": 1e-6, "eps_rel": 1e-6,
                  "max_iter": 4000, "adaptive_rho": True}  # fmt: skip
-POSITION_MARGIN = 1e-3  # [rad]: the joints' bounds in the plan, inside the limits
+POSITION_MARGIN = 0.01  # [rad]: the joints' bounds in the plan, inside the limits (what a mismatch may overshoot)
 
 
 def import_osqp():
@@ -111,6 +111,7 @@ class TrackingQP:
         self._duals = np.zeros((0, len(self.A)))
         self._scale = np.ones(0)
         self._stale = np.zeros(0, dtype=np.int64)  # steps since each arm's last plan that checked as optimal
+        self._q0 = np.zeros((0, 6))  # the joints of the QPs built last
         self.fallbacks = 0
         self.rescued = 0
         self.solves = 0
@@ -213,6 +214,7 @@ class TrackingQP:
                 q[starts] -= 2.0 * self.smoothing * (c2[starts] @ self._D2_first)
         # One cost scale per arm (P's mean diagonal to 1): OSQP's tolerances are absolute and the pose terms tiny.
         scale = 1.0 / np.maximum(np.einsum("nii->n", P) / self.nz, 1e-300)
+        self._q0 = q0
         lower, upper = self._limits(q_free, v_free, q0, v0)
         return {"P": P * scale[:, None, None], "q": q * scale[:, None], "l": lower, "u": upper, "q_bar": q_bar,
                 "scale": scale}  # fmt: skip
@@ -257,8 +259,9 @@ class TrackingQP:
         Each arm's answer is OSQP's, its active set then solved exactly (``exact_active_set``). Where OSQP does not
         report the problem solved (infeasible, out of iterations) and that exact solve does not check as the
         optimum either, the arm keeps ``z_bar``, the previous plan moved on by a period, whose first command is the
-        previous plan's next one, and ``fallbacks`` counts the step; once a plan has no command left (H such steps
-        in a row) the arm is told to stop (zero speeds) rather than to hold its last command.
+        previous plan's next one, and ``fallbacks`` counts the step; a joint at its position bound is not driven
+        further out by it, and once a plan has no command left (H such steps in a row) the arm is told to stop
+        (zero speeds) rather than to hold its last command.
         """
         osqp = import_osqp()
         n = len(z_bar)
@@ -276,6 +279,11 @@ class TrackingQP:
                 self.fallbacks += 1
                 self._stale[i] += 1
                 self.plan[i] = z_bar[i] if self._stale[i] < self.H else 0.0
+                if self.bounds:  # no joint past its bound is driven further out by the old plan
+                    q0, robot = self._q0[i], self.robot
+                    out = ((q0 >= robot.q_max_array - POSITION_MARGIN) & (self.plan[i] > 0)) | (
+                        (q0 <= robot.q_min_array + POSITION_MARGIN) & (self.plan[i] < 0))
+                    self.plan[i][out] = 0.0
                 self._duals[i] = y_bar[i] * ratio
                 continue
             if result.info.status_val != solved:
