@@ -36,6 +36,7 @@ MODULES = {
     "datasets": ["minari", "minari.data_collector", "h5py", "jax", "stable_baselines3"],  # guides/imitation.md
     "clients": ["skrl", "torchrl", "tianshou", "minari", "h5py", "moviepy"],  # guides/vector.md, test_clients.py
     "mujoco": ["mujoco"],  # sim="mujoco"
+    "mpc": ["osqp", "scipy.sparse"],  # the mpc controller (docs/controllers.md)
     "docs": ["sphinx", "furo", "myst_parser", "sphinx-mathjax-offline"],  # README, "Documentation" (conf.py spelling)
 }
 
