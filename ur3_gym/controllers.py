@@ -266,6 +266,8 @@ class CLIK(Controller):
         method: "pinv", "transpose" or "dls".
         gain: K, scalar or (6,) [1/s]; the report used 1 and 10.
         damping: lambda of "dls" [m]; ignored otherwise.
+        estimator: A spec argument, not the constructor's: ``"kalman"`` (``clik-dls:estimator=kalman``) makes ``make``
+            feed the controller a Kalman filter's estimates instead of the measurements (``WithEstimator``).
         robot: Robot model or its name.
         control_period: Seconds between two actions.
         control_mode: "velocity" or "position" (``CONTROL_MODES``).
@@ -340,6 +342,8 @@ class AdaptiveDLS(Controller):
         gain: K, scalar or (6,) [1/s].
         damping: lambda_max, the damping at an exact singularity (>= 0).
         eps: sigma_min below which the damping is switched on (> 0).
+        estimator: A spec argument, not the constructor's: ``"kalman"`` (``clik-dls:estimator=kalman``) makes ``make``
+            feed the controller a Kalman filter's estimates instead of the measurements (``WithEstimator``).
         robot: Robot model or its name.
         control_period: Seconds between two actions.
         control_mode: "velocity" or "position" (``CONTROL_MODES``).
@@ -401,6 +405,9 @@ class DelayCompensatedCLIK(AdaptiveDLS):
         damping: lambda_max of the adaptive DLS.
         eps: Its singular-value threshold.
         delay: The command delay it compensates [s] (>= 0).
+        estimator: A spec argument, not the constructor's: ``"kalman"`` (``...:delay=0.012,estimator=kalman``)
+            makes ``make`` feed the controller a Kalman filter's estimates instead of the measurements
+            (``WithEstimator``, whose model has this ``delay``).
         robot: Robot model or its name.
         control_period: Seconds between two actions.
         control_mode: "velocity" or "position" (the prediction is the same: a position increment acts over
@@ -553,9 +560,10 @@ class MPC(Controller):
     through a model of the command pipeline (a delay ``delay``, a first-order speed loop of time constant ``lag``,
     the commands in flight), the nominal kinematics linearised along the previous plan's path, a cost on the pose
     error to the desired poses at ``t_{k+1} .. t_{k+H}`` (position and orientation, weighted as the reward) and on
-    the command rate, hard bounds on the joint speeds, accelerations and positions, solved by OSQP; it sends the
-    plan's first command. It needs the env's preview of the reference (``preview_steps >= horizon``; ``make``
-    refuses an env with less, and ``required_env_options`` says what to build).
+    the commands' changes, hard bounds on the joint speeds, accelerations and positions, solved by OSQP; it sends
+    the plan's first command. It needs the env's preview of the reference (``preview_steps >= horizon``: it reads
+    the next desired pose and H - 1 previewed ones; ``make`` refuses an env with less, and
+    ``required_env_options`` says what to build). ``docs/controllers.md`` says why its defaults are what they are.
 
     What it knows: the nominal model, its own commands, its model's figures (``delay``, ``lag``). What it reads:
     the measured joints and speeds, the observed flange pose, the next desired pose and the previewed ones. It
@@ -564,15 +572,19 @@ class MPC(Controller):
     the calibration error; with ``estimator="kalman"`` a Kalman filter (``estimation.KalmanEstimator``) gives the
     joints, speeds and calibration instead.
 
-    Where OSQP does not solve a step (infeasible under the bounds, out of iterations) it sends the previous
-    plan's next command; ``fallbacks`` counts those steps over every batch row. Stateful: it keeps each row's
-    plan, commands in flight and solver, and starts a row afresh at ``episode_start``.
+    Where no plan checks as the QP's optimum (OSQP finds it infeasible or runs out of iterations, and the exact
+    solve of its active set fails too) it sends the previous plan's next command (``mpc.TrackingQP.solve``);
+    ``fallbacks`` counts those steps over every batch row. Stateful: it keeps each row's plan, commands in flight
+    and solver, and starts a row afresh at ``episode_start``.
 
     Args:
         horizon: H, the periods planned (an integer >= 1).
         delay: The command delay of the model [s] (>= 0, shorter than the horizon).
         lag: The speed loop's time constant of the model [s] (>= 0).
-        rate: Weight of the command rate ``|u_j - u_{j-1}|^2`` in the cost [m^2 / (rad/s)^2] (>= 0).
+        rate: Weight of the commands' changes ``|u_j - u_{j-1}|^2`` (>= 0), relative to the flange's motion they
+            make over a period at the arm's reach (the term is ``rate (reach dt)^2 |u_j - u_{j-1}|^2``).
+        smoothing: Weight of their second differences ``|u_j - 2 u_{j-1} + u_{j-2}|^2``, relative as ``rate``
+            (>= 0): what keeps the loop stable on an arm faster than the model.
         orientation_weight: Weight w of the orientation error, ``|e_p|^2 + w^2 |e_phi|^2`` [m/rad] (the reward's).
         acceleration: Bound on each joint's mean acceleration over a period [rad/s^2] (> 0; inf for none).
         feedback: Share of the newly measured pose offset taken each step (0 < feedback <= 1; the Kalman filter
@@ -584,6 +596,12 @@ class MPC(Controller):
             over the same period).
         bounds: False drops every constraint (speeds, accelerations, positions), for checks of the law.
         settings: OSQP settings over ``mpc.OSQP_SETTINGS``.
+
+    Attributes:
+        fallbacks: Steps (over every batch row) sent from the previous plan.
+        plan: Each row's last plan, the actions of the next H periods (n, H, 6).
+        estimator: The Kalman filter (``estimator="kalman"``), or None.
+        qp: The QP (``mpc.TrackingQP``): its ``solves`` and ``rescued`` counts.
     """
 
     stateful = True
@@ -643,7 +661,7 @@ class MPC(Controller):
 
     @property
     def fallbacks(self) -> int:
-        """Steps (over every batch row) where OSQP did not solve and the previous plan's next command was sent."""
+        """Steps (over every batch row) without a plan that checks as the optimum: the previous plan's next command."""
         return self.qp.fallbacks
 
     @property
@@ -877,7 +895,8 @@ class ControllerSpec:
     Attributes:
         text: The spec as given, e.g. ``"clik-dls:gain=10,damping=0.05"``.
         name: A key of ``BUILTIN_CONTROLLERS``.
-        args: Every argument of that controller: the spec's values over the defaults.
+        args: Every number argument of that controller, the spec's values over the defaults, and the word
+            arguments (``Choice``: ``estimator``) the spec gives.
     """
 
     text: str
@@ -893,7 +912,7 @@ def parse_controller_spec(text: str, label: str = "controller") -> ControllerSpe
         label: What the spec is, for the error messages (e.g. "policy", "--residual").
 
     Returns:
-        The parsed spec, every argument filled in (the defaults of ``BUILTIN_CONTROLLERS``).
+        The parsed spec, every number argument filled in (the defaults of ``BUILTIN_CONTROLLERS``).
 
     Raises:
         ValueError: Unknown name (with the close matches), unknown argument, or a value that is not a number
@@ -908,7 +927,9 @@ def parse_controller_spec(text: str, label: str = "controller") -> ControllerSpe
             f"{list(BUILTIN_CONTROLLERS)}.{did_you_mean(name, BUILTIN_CONTROLLERS)}"
         )
     allowed = BUILTIN_CONTROLLERS[name].defaults
-    args = dict(allowed)
+    # The numbers at their defaults; a word (a Choice) only where the spec gives it, so that the arguments of a
+    # spec written before the word existed stay what they were (its default is the factory's).
+    args = {k: v for k, v in allowed.items() if not isinstance(v, Choice)}
     for item in filter(None, rest.split(",")):
         key, eq, value = item.partition("=")
         if not eq or key not in allowed:
