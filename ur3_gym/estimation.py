@@ -215,7 +215,8 @@ class KalmanEstimator:
     * update with the measured joints (noise ``joint_noise`` with the encoder's quantisation), the observed
       speeds (``speed_noise``) and the observed flange pose, a measurement of the true pose
       ``fk_nominal(q) + G(q) dh`` (``pose_noise``; without a tracker the observation's pose is the nominal FK of
-      the measured joints, which then tells the calibration nothing, as it should).
+      the measured joints: it tells the calibration nothing, and the filter, which reads it as a tracker's, moves
+      its estimate by the joints' noise only).
 
     An episode's first observation starts its row afresh: joints and speeds as measured, the calibration at its
     prior (zero, ``calibration_std``). Rows are independent; every method works on all N at once.

@@ -8,12 +8,13 @@ step, for each of N arms:
    previous plan (shifted by one period) gives: the point of the linearisation.
 2. The nominal kinematics along that path (flange poses, Jacobians), corrected by the pose offset or calibration
    the controller knows, and the pose errors ``c_j`` to the desired poses ``t_{k+1} .. t_{k+H}``.
-3. The QP ``min sum_j |c_j - J_j (q_j - q_bar_j)|^2_W + rate sum_j |u_j - u_{j-1}|^2`` subject to
-   ``|u_j| <= qd_max``, ``|v_{j+1} - v_j| <= a_max dt`` and ``q_min <= q_j <= q_max``, in the variables
-   ``z = u / qd_max`` (the actions), solved by OSQP warm-started from the shifted plan, with the active set of
-   OSQP's answer solved exactly afterwards (a dense KKT system; kept where it checks as the optimum).
-4. The first command of the plan; where OSQP does not solve (infeasible, out of iterations), the previous plan's
-   next one, counted in ``fallbacks``.
+3. The QP ``min sum_j |c_j - J_j (q_j - q_bar_j)|^2_W + l^2 sum_j (rate |u_j - u_{j-1}|^2 + smoothing
+   |u_j - 2 u_{j-1} + u_{j-2}|^2)`` (``l = reach dt``) subject to ``|u_j| <= qd_max``,
+   ``|v_{j+1} - v_j| <= a_max dt`` and ``q_min <= q_j <= q_max``, in the variables ``z = u / qd_max`` (the
+   actions), solved by OSQP warm-started from the shifted plan, with the active set of OSQP's answer then solved
+   exactly (a dense KKT system and a few active-set moves; kept where it checks as the optimum).
+4. The first command of the plan; where no plan checks as the optimum (infeasible, out of iterations), the
+   previous plan's next one, counted in ``fallbacks``.
 
 The QP keeps its sparsity: each arm's OSQP problem is set up once (P's upper triangle dense, A's pattern fixed:
 the constraints are the same linear functions of the plan every step) and updated in its numbers only.
@@ -60,7 +61,8 @@ class TrackingQP:
         acceleration: Bound on each joint's mean acceleration over a period [rad/s^2], or None for none.
         bounds: False: no constraint at all (speeds, accelerations, positions unbounded), for checks of the law.
         settings: OSQP settings over ``OSQP_SETTINGS``.
-        smoothing: Weight of the second differences ``|u_j - 2 u_{j-1} + u_{j-2}|^2`` (>= 0), relative as ``rate``.
+        smoothing: Weight of the second differences ``|u_j - 2 u_{j-1} + u_{j-2}|^2`` (>= 0), relative as ``rate``;
+            a row's first plan drops its two terms that tie it to the commands before the episode.
 
     Attributes:
         fallbacks: Steps (over every arm) without a plan that checks as the optimum, where the previous plan's
@@ -87,9 +89,9 @@ class TrackingQP:
         self.F, self.E, self.S = model.condensed(H)
         nz = 6 * H
         self.nz = nz
-        # Rate term |D z - d0|^2 with (D z)_j = qd_max (z_j - z_{j-1}), z_{-1} the last command (in d0).
-        # The command terms in metres: a command change times the period and the reach is the flange's motion,
-        # so that one weight means the same on every arm and at every control rate.
+        # Rate term |D z - d0|^2 with (D z)_j = l qd_max (z_j - z_{j-1}), z_{-1} the last command (in d0). The
+        # command terms are in metres (l = reach dt: a command change times the period and the reach is the
+        # flange's motion), so that one weight means the same on every arm and at every control rate.
         length = robot.reach * model.dt
         D = np.eye(nz) - np.eye(nz, k=-6)
         D *= np.tile(self._qd_max, H)[:, None] * length
@@ -100,7 +102,6 @@ class TrackingQP:
         D2 *= np.tile(self._qd_max, H)[:, None] * length
         self._D2tD2 = D2.T @ D2
         self._D2_first = D2[:12]  # the rows that the past commands enter
-        self.history_needed = 2
         self.A, self._kinds = self._constraints()
         # P's upper triangle, dense, in CSC order (column by column, rows 0..c): the pattern OSQP keeps.
         self._triu_rows = np.concatenate([np.arange(c + 1) for c in range(nz)])
@@ -228,13 +229,18 @@ class TrackingQP:
         self._duals = np.zeros((n, len(self.A)))
         self._scale = np.ones(n)
         self._stale = np.zeros(n, dtype=np.int64)
+        self._q0 = np.zeros((n, 6))
 
     def shifted(self, rows_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The plans (n, H, 6) and duals (n, m) moved on by one period (the last one held); zeros where starting."""
+        """The plans (n, H, 6) and duals (n, m) moved on by one period (the last one held); zeros where starting.
+
+        Call it once a step, before ``build``: the rows of ``rows_start`` also forget their stale plans.
+        """
         z = np.concatenate([self.plan[:, 1:], self.plan[:, -1:]], axis=1)
         blocks = self._duals.reshape(len(self._duals), len(self._kinds), self.H, 6)
         y = np.concatenate([blocks[:, :, 1:], blocks[:, :, -1:]], axis=2).reshape(len(self._duals), -1)
         z[rows_start], y[rows_start] = 0.0, 0.0
+        self._stale[rows_start] = 0
         return z, y
 
     def _solver(self, i: int, P, q, lower, upper):
