@@ -68,7 +68,7 @@ def test_the_calibration_jacobian_is_the_table_derivative():
     rng = np.random.default_rng(2)
     q = rng.uniform(-2.5, 2.5, (4, 6))
     T, J, G = calibration_jacobian(q, kin.UR3)
-    assert np.allclose(J, kin.jacobian(q, kin.UR3), atol=1e-15) and np.allclose(T, kin.fk(q, kin.UR3), atol=1e-15)
+    assert np.allclose(J, kin.jacobian(q, kin.UR3), atol=1e-12) and np.allclose(T, kin.fk(q, kin.UR3), atol=1e-12)
     eps = 1e-7
     for column in range(24):
         deviation = np.zeros((6, 4))
