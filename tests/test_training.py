@@ -499,3 +499,28 @@ def test_train_takes_a_config_object(small_config, tmp_path):
     with pytest.raises(ValueError, match="algo 'ppx'"):  # checked before any folder, as the keywords are
         train(dataclasses.replace(config, algo="ppx", out=tmp_path / "other"))
     assert not (tmp_path / "other").exists()
+
+
+def test_one_activation_table_for_the_agents_and_the_students(tmp_path):
+    import torch
+
+    from ur3_gym.policies.algorithms import ACTIVATIONS, activation_class
+    from ur3_gym.policies.students import make_student
+
+    # Every name of the table is a torch module, for a PPO config and a student alike (they disagreed before).
+    for name in ACTIVATIONS:
+        assert issubclass(activation_class(name), torch.nn.Module) and activation_class(name).__name__.lower() == name
+    with pytest.raises(ValueError, match=r"activation 'swish': expected one of \['tanh', 'relu', 'elu', 'silu'"):
+        activation_class("swish")
+    config = tmp_path / "hp.yaml"
+    ppo = {"n_steps": 64, "batch_size": 64, "n_epochs": 1, "n_envs": 2,
+           "policy_kwargs": {"net_arch": [8], "activation_fn": "silu"}}  # fmt: skip
+    config.write_text(yaml.safe_dump({"default": {"ppo": ppo}}))
+    run = tmp_path / "run"
+    train("ppo", "UR3LineTracking-v0", run, timesteps=128, config=config, progress_bar=False,
+          env_kwargs={"sim": "kinematic", "duration": 1.0})  # fmt: skip
+    from stable_baselines3 import PPO
+
+    assert PPO.load(run / "final_model.zip").policy.activation_fn is torch.nn.SiLU
+    student = make_student("bc", net_arch=(8,), activation="elu")
+    assert any(isinstance(m, torch.nn.ELU) for m in student.policy.modules())

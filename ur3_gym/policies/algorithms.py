@@ -3,6 +3,9 @@
 stable-baselines3 is an optional dependency (the ``train`` extra), so the table maps each name to the name of
 its class and ``algorithm_class`` imports it on first use; nothing here imports SB3 at module import.
 
+``ACTIVATIONS`` are the activation functions a network of either may use (``activation_fn`` of a training config,
+a student's ``--activation``), ``activation_class`` the torch module of one.
+
 ``ALGORITHMS`` are the reinforcement-learning algorithms (``train.py``'s hyperparameter files, sweeps);
 ``IMITATION_ALGORITHMS`` the imitation students of ``ur3_gym.imitation.learners`` (``bc``, ``dagger``: SB3 policies in a
 ``BaseAlgorithm`` subclass, saved and loaded as SB3 models); ``MODEL_ALGORITHMS`` both, every prefix of a model
@@ -18,9 +21,11 @@ import zipfile
 from ur3_gym.names import did_you_mean
 
 __all__ = [
+    "ACTIVATIONS",
     "ALGORITHMS",
     "IMITATION_ALGORITHMS",
     "MODEL_ALGORITHMS",
+    "activation_class",
     "algorithm_class",
     "algorithm_table",
     "check_algorithm",
@@ -36,6 +41,8 @@ ALGORITHMS: tuple[str, ...] = tuple(_CLASS_NAMES)
 _IMITATION_CLASS_NAMES = {"bc": "BC", "dagger": "DAgger"}
 IMITATION_ALGORITHMS: tuple[str, ...] = tuple(_IMITATION_CLASS_NAMES)
 MODEL_ALGORITHMS: tuple[str, ...] = ALGORITHMS + IMITATION_ALGORITHMS
+# name -> class name in torch.nn: the one table of the networks' activations, RL agents' and students' alike.
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "silu": "SiLU", "gelu": "GELU"}
 # The model attribute a student saves its algorithm, expert and frame stack in (ur3_gym.imitation.learners).
 IMITATION_KEY = "ur3_gym_imitation"
 
@@ -69,6 +76,19 @@ def algorithm_class(name: str) -> type:
 
         return getattr(students, _IMITATION_CLASS_NAMES[name])
     return getattr(stable_baselines3, _CLASS_NAMES[name])
+
+
+def activation_class(name: str) -> type:
+    """The torch module of an activation of ``ACTIVATIONS`` ("silu" -> ``torch.nn.SiLU``; imports torch).
+
+    Raises:
+        ValueError: A name not in ``ACTIVATIONS``, with the close matches.
+    """
+    if name not in ACTIVATIONS:
+        raise ValueError(f"activation {name!r}: expected one of {list(ACTIVATIONS)}.{did_you_mean(name, ACTIVATIONS)}")
+    import torch
+
+    return getattr(torch.nn, ACTIVATIONS[name])
 
 
 def algorithm_table() -> dict[str, type]:

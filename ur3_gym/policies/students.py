@@ -13,7 +13,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice, training_scale
-from ur3_gym.policies.algorithms import IMITATION_KEY
+from ur3_gym.policies.algorithms import ACTIVATIONS, IMITATION_KEY, activation_class
 from ur3_gym.policies.inference import deterministic_actor
 from ur3_gym.policies.io import History
 
@@ -35,7 +35,6 @@ __all__ = [
 # algorithm, expert, frame stack, command history. ``ur3_gym.policies.algorithms.saved_algorithm`` reads it
 # without loading the model.
 IMITATION_ATTRIBUTE = IMITATION_KEY
-ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "silu": torch.nn.SiLU, "gelu": torch.nn.GELU}
 _Q = obs_slice("q")
 _E = obs_slice("position_error")
 _EO = obs_slice("orientation_error")
@@ -211,7 +210,7 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
     act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
     kwargs = {
         "net_arch": {"pi": [int(w) for w in net_arch], "vf": []},
-        "activation_fn": ACTIVATIONS[activation],
+        "activation_fn": activation_class(activation),
         "features_extractor_class": StudentFeatures,
         "features_extractor_kwargs": {"mean": mean, "scale": scale, "commands": int(command_history)},
     }

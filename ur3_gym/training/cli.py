@@ -25,8 +25,7 @@ from ur3_gym.cliutil import (
 )
 from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.imitation.teachers import PRIVILEGED_TEACHERS
-from ur3_gym.policies.algorithms import ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
-from ur3_gym.policies.students import ACTIVATIONS
+from ur3_gym.policies.algorithms import ACTIVATIONS, ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
 from ur3_gym.sim import DEFAULT_BACKEND
 from ur3_gym.suites import VALIDATION_SUITES
 from ur3_gym.training.config import parse_overrides

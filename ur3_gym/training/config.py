@@ -18,7 +18,7 @@ import yaml
 
 import ur3_gym
 from ur3_gym.names import did_you_mean
-from ur3_gym.policies.algorithms import ALGORITHMS, algorithm_class
+from ur3_gym.policies.algorithms import ACTIVATIONS, ALGORITHMS, algorithm_class
 from ur3_gym.policies.io import PolicyIO, RewardSpec
 from ur3_gym.suites import VALIDATION_SUITES
 from ur3_gym.training.schedules import is_schedule_text, parse_schedule
@@ -94,7 +94,6 @@ VARIANTS_KEY = "variants"
 # Policy arguments that train() sets itself or that need objects YAML cannot hold.
 _POLICY_SET_BY_TRAIN = ("observation_space", "action_space", "lr_schedule", "features_extractor_class",
                         "optimizer_class")  # fmt: skip
-ACTIVATIONS = ("tanh", "relu", "elu", "gelu")
 # An algorithm entry's overrides for training on the native vector env (``--vec native``): its large-batch
 # settings (many envs, short rollouts, large minibatches) replace the entry's when the envs are batched.
 NATIVE_KEY = "native"

@@ -29,6 +29,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 import ur3_gym
 from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs
 from ur3_gym.policies.algorithms import (
+    activation_class,
     algorithm_class,
     check_algorithm,
     read_model_data,
@@ -71,7 +72,6 @@ __all__ = [
 ]
 
 DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent.parent / "configs" / "hyperparams.yaml"
-_ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU, "gelu": torch.nn.GELU}
 # What marks a folder as a run folder (safe to replace with overwrite=True).
 _RUN_MARKERS = ("config.yaml", "status.json")
 # Checkpoints kept when the config has no keep_checkpoints: enough to step back a few saves, not the 61 files
@@ -89,7 +89,7 @@ def draw_seed() -> int:
 def _policy_kwargs(raw: dict | None, io: PolicyIO | None = None) -> dict:
     kwargs = dict(raw or {})
     if "activation_fn" in kwargs:
-        kwargs["activation_fn"] = _ACTIVATIONS[kwargs["activation_fn"]]  # names checked by load_config
+        kwargs["activation_fn"] = activation_class(kwargs["activation_fn"])  # names checked by load_config
     if io is None or not io.transforms:  # features and memory are scaled already (io.feature_vector): SB3's flatten
         kwargs.setdefault("features_extractor_class", TrackingFeatures)
     return kwargs

@@ -21,9 +21,9 @@ from stable_baselines3.common.logger import configure
 from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit
 from ur3_gym.imitation.teachers import check_expert_spec, make_expert
 from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs, versions
-from ur3_gym.policies.algorithms import IMITATION_ALGORITHMS
+from ur3_gym.policies.algorithms import ACTIVATIONS, IMITATION_ALGORITHMS
 from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
-from ur3_gym.policies.students import ACTIVATIONS, IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
+from ur3_gym.policies.students import IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
 from ur3_gym.sim import BATCHED_BACKEND, backend
 from ur3_gym.suites import SUITE_SIZES, VALIDATION_SUITES
 from ur3_gym.threads import set_torch_threads
@@ -50,7 +50,7 @@ class ImitationSettings:
         final_learning_rate: The rate at the end of each fit.
         huber: The regression's Huber threshold [action units] (0: mean squared error).
         net_arch: Hidden widths of the policy's MLP.
-        activation: Its activation (``ur3_gym.imitation.learners.ACTIVATIONS``).
+        activation: Its activation (``ur3_gym.policies.algorithms.ACTIVATIONS``).
         frame_stack: Observations the student reads at once.
         command_history: Past executed actions the student reads beside them (its memory of the commands still
             in flight: ``ur3_gym.policies.io.History``).
