@@ -577,7 +577,7 @@ def train(
     ``VecNormalize(norm_obs=False, norm_reward=True)``, its statistics saved as ``vecnormalize.pkl`` and with
     the checkpoints), ``features``, ``preview_steps`` (the env option, into ``env_kwargs``), ``selection``,
     ``residual_log_std_init``, ``residual_gate`` and ``residual_gate_floor``. What changes what the model
-    observes or outputs is saved in the model (``transforms.IO_ATTRIBUTE``), so ``evaluate.py`` scores it with
+    observes or outputs is saved in the model (``policies.io.IO_ATTRIBUTE``), so ``evaluate.py`` scores it with
     no flag; the env's own reward and spaces never change.
 
     Model selection: with ``randomize=True`` the best model is chosen on the validation suite
@@ -698,7 +698,7 @@ def _selection(env_id: str, env_kwargs: dict, hp: dict, run_dir: pathlib.Path, s
     vector_env = None
     if batched:  # every validation reference at once, one batched predict per step
         # randomize=True only preallocates a reference slot per env (every reset passes the suite's
-        # references): growing the slots one reset at a time fails in vector._TableBank.ensure beyond 2 envs.
+        # references): growing the slots one reset at a time fails in env.core.TableBank.ensure beyond 2 envs.
         vector_env = gym.make_vec(env_id, num_envs=size, vectorization_mode="vector_entry_point",
                                   **{**env_kwargs, "randomize": True})  # fmt: skip
         owned.append(vector_env)

@@ -276,8 +276,8 @@ def make_training_vec_env(
             on 2 cores, where worker processes only add overhead).
         reward_scale: Factor of the training reward (the Monitor statistics keep the env's own reward).
         residual: Make the agent's actions residuals on this base controller (``ResidualVecEnv``).
-        io: The agent's features and action scale (``transforms.PolicyIO``); None: the raw observation.
-        reward: The training reward's terms (``transforms.RewardSpec``); None: the env's reward alone.
+        io: The agent's features and action scale (``policies.io.PolicyIO``); None: the raw observation.
+        reward: The training reward's terms (``policies.io.RewardSpec``); None: the env's reward alone.
 
     Returns:
         An SB3 ``VecEnv`` (with per-env Monitor statistics for "dummy" and "subproc").
