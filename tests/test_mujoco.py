@@ -16,7 +16,7 @@ import pytest
 # The backend's module first: it picks the headless OpenGL (MUJOCO_GL) before MuJoCo is imported.
 pytest.importorskip("ur3_gym.sim.mujoco")
 
-from test_robots import (  # noqa: E402  (tests/ is on the path: pytest's rootdir-relative import)
+from conftest import (  # noqa: E402  (tests/ is on the path: pytest's rootdir-relative import)
     FOLDED,
     MODELS,
     PUBLISHED_EFFORT,

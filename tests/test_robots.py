@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pybullet
 import pytest
+from conftest import DEG, FOLDED, MODELS, PUBLISHED_EFFORT, PUBLISHED_MASS_SUM, PUBLISHED_SPEED_DEG, Q0, QD
 
 from ur3_gym import kinematics as kin
 from ur3_gym.robots import ROBOTS, UR3_SPEC, RobotSpec, get_robot
@@ -16,40 +17,10 @@ from ur3_gym.robots.specs import _ROS_INERTIALS
 from ur3_gym.sim.bullet import BulletSim
 from ur3_gym.sim.kinematic import KinematicSim
 
-DEG = math.pi / 180
-MODELS = ["ur3", "ur3e", "ur5", "ur5e", "ur10", "ur10e", "ur16e"]
-
-# UR_FACTS.md section 1: the sum of all seven masses [kg]; sections 2-3: speed [deg/s] and effort [Nm] limits.
-PUBLISHED_MASS_SUM = {
-    "ur3": 10.63, "ur3e": 10.7985, "ur5": 21.0489, "ur5e": 21.7, "ur10": 32.435, "ur10e": 33.104, "ur16e": 31.26,
-}  # fmt: skip
-PUBLISHED_SPEED_DEG = {
-    "ur3": [180, 180, 180, 360, 360, 360],
-    "ur3e": [180, 180, 180, 360, 360, 360],
-    "ur5": [180] * 6,
-    "ur5e": [180] * 6,
-    "ur10": [120, 120, 180, 180, 180, 180],
-    "ur10e": [120, 120, 180, 180, 180, 180],
-    "ur16e": [120, 120, 180, 180, 180, 180],
-}
-PUBLISHED_EFFORT = {
-    "ur3": [56, 56, 28, 12, 12, 12],
-    "ur3e": [54, 54, 28, 9, 9, 9],
-    "ur5": [150, 150, 150, 28, 28, 28],
-    "ur5e": [150, 150, 150, 28, 28, 28],
-    "ur10": [330, 330, 150, 56, 56, 56],
-    "ur10e": [330, 330, 150, 54, 54, 54],
-    "ur16e": [330, 330, 150, 54, 54, 54],
-}
 # The ROS description's UR3 centres of mass, in its link frames (section 6): the CB3 table the spec uses gives
 # them in the DH frames instead, so the two must agree once converted.
 ROS_UR3_COMS = [(0.0, 0.0, -0.02), (-0.11365, 0.0, 0.1157), (-0.16325, 0.0, 0.0238), (0.0, -0.01, 0.0),
                 (0.0, 0.01, 0.0), (0.0, 0.0, -0.02)]  # fmt: skip
-
-Q0 = np.array([0.3, -1.2, 1.0, -1.4, -1.5, 0.2])
-QD = np.array([0.5, -0.4, 0.6, -0.8, 0.9, 1.0])
-FOLDED = np.array([0.0, -math.pi / 2, 175 * DEG, 0.0, 0.0, 0.0])  # upper arm up, forearm folded back down
-
 
 @pytest.fixture(params=MODELS)
 def spec(request):

@@ -5,8 +5,8 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import exact_path_of_poses  # the reference IK walk, one call per instant
 from gymnasium.utils import seeding
-from test_tasks import exact_path_of_poses  # the reference IK walk, one call per instant
 
 import ur3_gym
 from ur3_gym import kinematics as kin

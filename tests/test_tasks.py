@@ -6,6 +6,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import exact_path_of_poses
 
 import ur3_gym
 from ur3_gym import kinematics as kin
@@ -21,16 +22,6 @@ PACKAGE = pathlib.Path(ur3_gym.__file__).parent
 def exact_joint_path(ref, robot, dt=0.04):
     """The joints that track ``ref`` exactly: IK at each control instant on the branch nearest the last."""
     return exact_path_of_poses(ref.poses(np.arange(round(ref.duration / dt) + 1) * dt), robot)
-
-
-def exact_path_of_poses(T, robot):
-    """``exact_joint_path`` of tabulated poses (n, 4, 4): one IK call per instant, from the home pose."""
-    q = kin.ik_closest(T[0], robot.home_q_array, robot.dh, robot.q_min_array, robot.q_max_array)
-    path = [q]
-    for pose in T[1:]:
-        q = kin.ik_closest(pose, q, robot.dh, robot.q_min_array, robot.q_max_array)
-        path.append(q)
-    return np.array(path)
 
 
 def test_registry_generates_ids_and_no_module_branches_on_a_task_name():
