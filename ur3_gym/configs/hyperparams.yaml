@@ -3,7 +3,8 @@
 # reward_scale (training reward multiplier; evaluation always reports the env's own reward),
 # action_noise_std (SAC/TD3 Gaussian exploration noise), eval_freq and checkpoint_freq (timesteps), and
 # keep_checkpoints (how many of the newest checkpoints stay; best_model.zip and final_model.zip always do).
-# activation_fn is a name (tanh, relu, elu, silu, gelu: ur3_gym.policies.algorithms.ACTIVATIONS), looked up in a table, never evaluated.
+# activation_fn is a name (tanh, relu, elu, silu, gelu: ur3_gym.policies.algorithms.ACTIVATIONS), looked up in a
+# table, never evaluated.
 # An algorithm's `native` block overrides its entry when training on the native batched vector env (the
 # default for the kinematic backend): many envs, short rollouts, large minibatches, as the GPU-parallel peers.
 # `variants` are named override sets applied last (train.py --variant NAME), merged over default and the env's
