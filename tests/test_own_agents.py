@@ -350,7 +350,9 @@ def test_sequences_of_numbers_are_actions(reference_controller):
     kinds = [("array", law), ("list", lambda obs: law(obs).tolist()), ("tuple", lambda obs: tuple(law(obs))),
              ("0-d tensors", lambda obs: list(torch.as_tensor(law(obs)))),
              ("a tensor that needs grad", lambda obs: torch.as_tensor(law(obs)).requires_grad_()),
-             ("nested lists", batched(lambda obs: [list(law(o)) for o in obs]))]  # fmt: skip
+             ("nested lists", batched(lambda obs: [list(law(o)) for o in obs])),
+             ("a list of row arrays", batched(lambda obs: [law(o) for o in obs])),
+             ("a tuple of row tensors", batched(lambda obs: tuple(torch.as_tensor(law(o)) for o in obs)))]  # fmt: skip
     records = evaluate(policies=kinds, **SUITE)
     for record in records[1:]:
         # tolerance: one float64 controller's actions in other containers, the same floats through torch

@@ -127,3 +127,10 @@ def test_realisms_are_compared_by_value():
     changed = {**typical, "joint_noise_std": 0.0}
     assert env_mismatch({**TRAINED, "realism": "typical"}, {**TRAINED, "realism": changed}) == ["realism"]
     assert mismatch_line("m", ENV, TRAINED, TRAINED) is None
+    # A modified preset records itself as "typical+" with every field (env_conditions): compared by its fields.
+    from ur3_gym.policies.specs import env_conditions
+    from ur3_gym.realism import resolve_realism
+
+    slow = env_conditions({**TRAINED, "realism": resolve_realism({"preset": "typical", "action_delay": 0.02})})
+    assert slow["realism"]["preset"] == "typical+"
+    assert env_mismatch(slow, slow) == [] and env_mismatch({**TRAINED, "realism": "typical"}, slow) == ["realism"]

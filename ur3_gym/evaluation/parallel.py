@@ -20,6 +20,7 @@ import sys
 
 from ur3_gym.policies.rollout import run_episode
 from ur3_gym.policies.specs import PolicySpec, make_policy
+from ur3_gym.threads import torch_threads
 
 __all__ = ["collect", "default_workers", "episode_pool", "submit_episodes"]
 
@@ -32,14 +33,15 @@ def default_workers() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-def _init_worker() -> None:
-    # One thread per worker for torch's pools: the workers share the cores, and a pool of threads in each
-    # would only contend (an SB3 agent ran 1.7x slower in two workers of two threads than in this process).
-    # torch reads the variables when it is imported; the main module may have imported it already.
+def _init_worker(threads: int) -> None:
+    # The process's torch thread count (ur3_gym.threads: one unless UR3_GYM_TORCH_THREADS says), which the
+    # records' versions block states: the workers share the cores, and a pool of threads in each would only
+    # contend (an SB3 agent ran 1.7x slower in two workers of two threads than in this process). torch reads
+    # the variables when it is imported; the main module may have imported it already.
     for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[name] = "1"
+        os.environ[name] = str(threads)
     if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
+        sys.modules["torch"].set_num_threads(threads)
 
 
 def _context():
@@ -54,7 +56,7 @@ def _context():
 def episode_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
     """A pool of ``workers`` processes (forked from a fork server, or spawned) for ``submit_episodes``."""
     return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=_context(),
-                                                  initializer=_init_worker)  # fmt: skip
+                                                  initializer=_init_worker, initargs=(torch_threads(),))  # fmt: skip
 
 
 def _worker_episodes(env_id: str, kwargs: dict, spec: PolicySpec, plan: list) -> list[dict]:

@@ -5,6 +5,7 @@ The design behind it: ``docs/design.md``, section ``ur3_gym.evaluation.runner``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import pathlib
 import sys
@@ -558,8 +559,17 @@ def evaluate(
     else:
         config = EvaluationConfig(env_ids=env_ids, **given)
     checked = config.checked()
-    with torch_threads_set():  # the agents' step times measure the policy, not torch's pool of threads
+    # The agents' step times measure the policy, not torch's pool of threads; controllers alone need no torch.
+    with torch_threads_set() if _may_use_torch(checked.policies) else contextlib.nullcontext():
         return _evaluate(checked)
+
+
+def _may_use_torch(specs: list[PolicySpec]) -> bool:
+    """Whether any policy may run torch: every one but the built-in controllers (models, files, user code)."""
+    from ur3_gym import controllers
+
+    return any(spec.path is not None or spec.factory is not None or spec.name not in controllers.BUILTIN_CONTROLLERS
+               for spec in specs)
 
 
 def _policy_specs(policies) -> list[PolicySpec]:

@@ -334,14 +334,21 @@ def model_trained_on(model_path: str | pathlib.Path) -> dict | None:
     return dict(saved) if isinstance(saved, dict) else run_trained_on(model_path)
 
 
-def env_mismatch(trained: dict, scored: dict) -> list[str]:
-    """The ``TRAINED_ON`` options that differ between a model's training and its scoring (realisms by value)."""
+def _realism_fields(value) -> dict:
+    """A recorded realism's fields, whatever its preset label: a modified preset records itself as ``NAME+``."""
     from ur3_gym.realism import resolve_realism
 
+    if isinstance(value, dict):  # Realism.as_dict holds every field: the label adds nothing, and NAME+ resolves to none
+        value = {k: v for k, v in value.items() if k != "preset"}
+    return {k: v for k, v in resolve_realism(value).as_dict().items() if k != "preset"}
+
+
+def env_mismatch(trained: dict, scored: dict) -> list[str]:
+    """The ``TRAINED_ON`` options that differ between a model's training and its scoring (realisms by value)."""
     differ = []
     for key in TRAINED_ON:
         a, b = trained.get(key), scored.get(key)
-        same = resolve_realism(a) == resolve_realism(b) if key == "realism" else a == b
+        same = _realism_fields(a) == _realism_fields(b) if key == "realism" else a == b
         if not same:
             differ.append(key)
     return differ

@@ -173,6 +173,8 @@ class UserPolicy:
         """
         if hasattr(action, "detach") and hasattr(action, "cpu"):  # a tensor: numpy refuses one that needs grad
             action = action.detach().cpu().numpy()
+        if len(expected) == 2 and _rows(action, expected[1]):  # a batched policy's list of one action a row
+            action = np.stack([np.asarray(row.detach().cpu() if hasattr(row, "detach") else row) for row in action])
         if not _array_like(action):
             raise PolicyActionError(f"policy {self._name}: returned {describe_value(action)}, expected an action "
                                     f"array of shape {expected}{self._hint(action)}")  # fmt: skip
@@ -222,6 +224,12 @@ def _array_like(value) -> bool:
     if isinstance(value, (list, tuple)):
         return all(_number(v) or (isinstance(v, (list, tuple)) and _array_like(v)) for v in value)
     return hasattr(value, "__array__") or isinstance(value, numbers.Real)
+
+
+def _rows(value, width: int) -> bool:
+    """Whether ``value`` is a list or tuple of actions (arrays or tensors of shape (width,)): a batch's rows."""
+    return (isinstance(value, (list, tuple)) and len(value) > 0
+            and all(hasattr(v, "__array__") and tuple(getattr(v, "shape", ())) == (width,) for v in value))
 
 
 def describe_value(value) -> str:
