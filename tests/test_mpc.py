@@ -304,6 +304,15 @@ def test_bad_arguments_are_one_line_errors_naming_them(spec, name):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("horizon", ["0", "2.5", "51"])
+def test_the_evaluation_names_a_bad_horizon_before_it_makes_an_env(horizon):
+    from ur3_gym.controllers import required_env_options
+
+    with pytest.raises(ValueError, match=rf"mpc: horizon: expected an integer 1\.\.50 .*got {horizon}$"):
+        required_env_options(f"mpc:horizon={horizon}")
+    assert required_env_options("mpc:horizon=50") == {"preview_steps": 50}
+
+
 def test_an_env_without_the_preview_is_refused():
     env = gym.make("UR3LineTracking-v0", sim="kinematic", preview_steps=5)
     with pytest.raises(ValueError, match=r"preview_steps >= 10.*preview_steps=5") as err:

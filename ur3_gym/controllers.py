@@ -828,9 +828,17 @@ BUILTIN_CONTROLLERS: dict[str, BuiltinController] = {
         lambda robot, dt, **kw: MPC(robot=robot, control_period=dt, **kw),
         {"horizon": 10.0, "delay": TYPICAL_DELAY, "lag": TYPICAL_LAG, "rate": 0.01, "smoothing": 0.1,
          "orientation_weight": 0.1, "acceleration": 40.0, "feedback": 0.3, "estimator": _NO_ESTIMATOR},
-        lambda args: {"preview_steps": int(args["horizon"])},
+        lambda args: {"preview_steps": _mpc_preview(args["horizon"])},
     ),
 }
+
+
+def _mpc_preview(horizon: float) -> int:
+    """The preview an MPC of ``horizon`` steps needs, or a ValueError naming the argument before any env is made."""
+    if not (float(horizon) == int(horizon) and 1 <= horizon <= MAX_PREVIEW_STEPS):
+        raise ValueError(f"mpc: horizon: expected an integer 1..{MAX_PREVIEW_STEPS} (the env previews at most "
+                         f"{MAX_PREVIEW_STEPS} poses), got {horizon:g}")
+    return int(horizon)
 
 
 PLUGIN_GROUP = "ur3_gym.controllers"  # the entry-point group of installed packages' controllers
