@@ -8,14 +8,18 @@ floats of a training run (a sum split over two threads rounds differently), so i
 records (``ur3_gym.names.versions``).
 
 ``train.py``, ``evaluate.py``, ``leaderboard.py``, ``collect.py``, ``sweep.py``, the benchmarks and
-``ur3_gym.evaluate_policy`` all take the count from ``torch_threads``; the command-line tools set it for their
-process with ``set_torch_threads``, the library functions for their own duration with ``torch_threads_set``.
+``ur3_gym.evaluate_policy`` all take the count from ``torch_threads``: training, ``leaderboard.py``, ``collect.py``
+and the scripts set it for their process with ``set_torch_threads``; the scoring functions (``evaluate``, which
+``evaluate.py`` and ``evaluate_policy`` call) for their own duration with ``torch_threads_set``, and only where a
+policy may use torch; a sweep passes it to its trials through the variable; the evaluation's worker processes
+take the count of the process that starts them.
 """
 
 from __future__ import annotations
 
 import contextlib
 import importlib.util
+import numbers
 import os
 import sys
 from collections.abc import Iterator
@@ -63,10 +67,14 @@ def set_torch_threads(threads: int | None = None) -> int | None:
 
     Returns:
         The count set, or None where torch is not installed.
+
+    Raises:
+        ValueError: ``threads`` (or the variable) is not an integer >= 1.
     """
     count = torch_threads() if threads is None else threads
-    if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+    if not isinstance(count, numbers.Integral) or isinstance(count, bool) or count < 1:
         raise ValueError(f"torch threads: expected an integer >= 1, got {count!r}")
+    count = int(count)
     torch = _torch()
     if torch is None:
         return None
