@@ -46,7 +46,7 @@ import ur3_gym
 from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, portable_path, positive_int
 from ur3_gym.evaluation import evaluate, versions
 from ur3_gym.evaluation.parallel import default_workers
-from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report, write_generated_section
+from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report, step_cell, write_generated_section
 from ur3_gym.evaluation.stats import subset_statistics
 from ur3_gym.realism import PRESETS
 from ur3_gym.sim import BATCHED_BACKEND, backend
@@ -55,13 +55,18 @@ from ur3_gym.threads import set_torch_threads, torch_threads
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "leaderboard"
-CLASSICAL = (
+# The controllers of the nominal model, scored on both tracks.
+NOMINAL = (
     "analytic-ik",
     "clik-pinv:gain=10",
     "clik-transpose:gain=10",
     "clik-dls:gain=10,damping=0.05",
     "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05",
 )
+# The MPC of the ideal arm: its defaults model the typical arm's command delay and speed-loop lag, which the ideal
+# arm has not (with them it trails clik-pinv there), so the ideal track scores it told there are none.
+IDEAL_MPC = "mpc:delay=0,lag=0"
+CLASSICAL = (*NOMINAL, IDEAL_MPC)  # the ideal track's controllers
 ANCHOR = "clik-dls:gain=10,damping=0.05"  # goal 1 of the protocol compares the best agent with this one
 EPISODE_KEYS = ("rms_position_error_m", "rms_orientation_error_rad", "max_position_error_m", "success")
 # Tracks: "ideal" (the arm is the controllers' model) and "realistic" (realism="typical": a new calibration draw,
@@ -77,7 +82,17 @@ TRACK_KWARGS = {"ideal": {}, "realistic": {"realism": "typical"}}
 TEST_SEED = {"ideal": 0, "realistic": 1_000_000}
 TYPICAL_DELAY = PRESETS["typical"].action_delay + 0.5 * PRESETS["typical"].action_delay_jitter  # its mean
 DELAY_COMPENSATED = f"clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay={TYPICAL_DELAY:g}"
-CLASSICAL_OF = {"ideal": CLASSICAL, "realistic": (*CLASSICAL, DELAY_COMPENSATED)}
+# The realistic track's model-based controllers, each with and without the Kalman filter of the measurements, so
+# that the gain of the filter and that of the MPC's look-ahead show apart: the delay-compensated CLIK (the delay,
+# no preview), then the MPC with its defaults (the preset's delay and lag, the preview of its horizon).
+DELAY_COMPENSATED_KALMAN = f"{DELAY_COMPENSATED},estimator=kalman"
+REALISTIC_MPC = ("mpc", "mpc:estimator=kalman")
+CLASSICAL_OF = {"ideal": CLASSICAL,
+                "realistic": (*NOMINAL, DELAY_COMPENSATED, DELAY_COMPENSATED_KALMAN, *REALISTIC_MPC)}  # fmt: skip
+# A row's step times [s] (``rollout.STEP_TIME_KEYS`` less p95): the mean, which older boards hold, p50 and p99.
+STEP_KEYS = ("mean_step_time_s", "p50_step_time_s", "p99_step_time_s")
+# A UR's RTDE control period, which the MPC's step is read against: 125 Hz on the CB3 series, 500 Hz on e-Series.
+RTDE_PERIOD_S = {"CB3": 8e-3, "e-Series": 2e-3}
 SWEEPS = ("runs/leaderboard/ideal", "runs/leaderboard/realistic", "runs/imitation")  # the run scripts' folders
 # The precision goals: the best pure agent's median RMS [m] on the ideal track (and its success at least
 # SUCCESS_SHARE of the best controller's); time to accuracy on the line (first validation median <= 1 mm).
@@ -301,9 +316,24 @@ def _pooled(per_seed: list[list[dict]]) -> tuple[list[dict], list[dict]]:
     return pooled, _tags(per_seed[0])
 
 
-def _row(label: str, kind: str, metrics: list[dict], tags: list[dict], step_s: float | None, **extra) -> dict:
-    """A table row: statistics over all references, the hard ones, and their two parts (``subset_statistics``)."""
-    return {"policy": label, "kind": kind, **subset_statistics(metrics, tags), "mean_step_time_s": step_s, **extra}
+def _step_times(record: dict) -> dict:
+    """A row's step times (``STEP_KEYS``) from an evaluation record: its mean, p50 and p99 over the steps."""
+    return {k: record[k] for k in STEP_KEYS}
+
+
+def _row(label: str, kind: str, metrics: list[dict], tags: list[dict], step: dict | None, **extra) -> dict:
+    """A table row: statistics over all references, the hard ones, their two parts, and the step times.
+
+    Args:
+        label: The row's policy label.
+        kind: ``classical``, ``learned``, ``student`` (``-pooled``), ``ceiling`` or ``submitted``.
+        metrics: Each reference's episode metrics (``EPISODE_KEYS``).
+        tags: Each reference's difficulty (``_tags``), for ``subset_statistics``.
+        step: The step times (``_step_times``), or None where none was measured.
+        **extra: More fields of the row.
+    """
+    times = dict.fromkeys(STEP_KEYS) if step is None else step
+    return {"policy": label, "kind": kind, **subset_statistics(metrics, tags), **times, **extra}
 
 
 def _wins(agent: list[dict], controllers: list[list[dict]]) -> dict:
@@ -352,7 +382,7 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
                                seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder / env_id, plots=True,
                                progress=progress, labels=plot_labels(mine), batch=batch, workers=workers,
                                map_tasks=map_tasks)  # fmt: skip
-            step = {r["policy"]: r["mean_step_time_s"] for r in records}
+            step = {r["policy"]: _step_times(r) for r in records}
             episodes = _episodes(folder / env_id)
             base = {"env_id": env_id, "sim": sim, "track": track}
             for spec in specs:
@@ -363,6 +393,24 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
                 group = [(r, s) for r, s in zip(mine, agent_specs, strict=True) if r["kind"] == kind]
                 rows += [{**base, **row} for row in _agent_rows(kind, group, episodes, env_id, sim, specs, step, k)]
     return rows
+
+
+def _place_pooled(rows: list[dict]) -> list[dict]:
+    """The rows with each pooled row right after its kind's chosen row of the same table, where there is one.
+
+    A rescore of the shipped models keeps the stored pooled rows, which would otherwise stand before the new rows.
+    """
+    def table(r):
+        return _track(r), r["env_id"], r["sim"], r.get("agent")
+
+    placed = [r for r in rows if not r["kind"].endswith("-pooled")]
+    for row in [r for r in rows if r["kind"].endswith("-pooled")]:
+        chosen = row["kind"].removesuffix("-pooled")
+        at = next((i for i, r in enumerate(placed) if r["kind"] == chosen and table(r) == table(row)), None)
+        if at is None:  # no chosen row of its kind: after the last row of its table, or at the end
+            at = max((i for i, r in enumerate(placed) if table(r)[:3] == table(row)[:3]), default=len(placed) - 1)
+        placed.insert(at + 1, row)
+    return placed
 
 
 def _agent_rows(kind, group, episodes, env_id, sim, specs, step, k) -> list[dict]:
@@ -389,7 +437,8 @@ def _agent_rows(kind, group, episodes, env_id, sim, specs, step, k) -> list[dict
         untrained = f", {zero} of them at step 0" if zero else ""
     rows.append(_row(
         f"{short_kind(kind)}, {len(group)} seeds pooled{untrained}", "student-pooled" if student else "learned-pooled",
-        pooled, tags, float(np.mean([step[s] for _, s in group])), **info, seeds=sorted(r["seed"] for r, _ in group),
+        pooled, tags, {k: float(np.mean([step[s][k] for _, s in group])) for k in STEP_KEYS}, **info,
+        seeds=sorted(r["seed"] for r, _ in group),
         wall_time_s=max(r["wall_time_s"] for r, _ in group)))  # fmt: skip
     return rows
 
@@ -407,13 +456,13 @@ def _table(rows: list[dict]) -> str:
     lines = [
         "| policy | median RMS pos [mm] | IQM RMS pos [mm] | success | near-singular: n | near-singular: success "
         "| near-singular: mean RMS pos [mm] | infeasible: n | infeasible: mean RMS pos [mm] "
-        "| infeasible: median max pos [mm] | step [us] |",
+        "| infeasible: median max pos [mm] | step p50 / p99 [us] |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         a = r["all"]
         near, inf = r.get("near_singular", r["hard"]), r.get("infeasible")
-        step = "-" if r["mean_step_time_s"] is None else f"{r['mean_step_time_s'] * 1e6:.0f}"
+        step = step_cell(r)
         inf_cells = "- | - | -"
         if inf is not None:
             inf_cells = (f"{inf['n']} | {_cell(inf['rms_position_error_m'], 'mean')} | "
@@ -487,6 +536,28 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
         f"agent's is {ratio} that"
     )
     return lines
+
+
+def _possessive(name: str) -> str:
+    return f"{name}'" if name.endswith("s") else f"{name}'s"
+
+
+def rtde_line(rows: list[dict]) -> str | None:
+    """The MPC rows' one-step p99 against a UR's RTDE control periods (``RTDE_PERIOD_S``), or None without one."""
+    mpc = [r for r in rows if r["kind"] == "classical" and r.get("spec", r["policy"]).split(":")[0] == "mpc"
+           and r.get("p99_step_time_s") is not None]  # fmt: skip
+    if not mpc:
+        return None
+    parts = []
+    for r in mpc:
+        p99 = r["p99_step_time_s"]
+        within = [name for name, period in RTDE_PERIOD_S.items() if p99 <= period]
+        verdict = ("within both" if len(within) == len(RTDE_PERIOD_S)
+                   else f"within {_possessive(within[0])} only" if within else "over both")  # fmt: skip
+        shares = ", ".join(f"{p99 / period:.0%} of {_possessive(name)}" for name, period in RTDE_PERIOD_S.items())
+        parts.append(f"`{r['policy']}` p99 {p99 * 1e3:.2g} ms ({verdict}: {shares})")
+    periods = ", ".join(f"{period * 1e3:g} ms on {name}" for name, period in RTDE_PERIOD_S.items())
+    return f"One MPC step for one env against a UR's RTDE control period ({periods}): " + "; ".join(parts)
 
 
 def _residual_base(kind: str) -> str | None:
@@ -677,8 +748,10 @@ def render(data: dict) -> list[str]:
                 "and its jitter, the speed loop's lag, joint noise; `ur3_gym.realism`), scored on the test suite "
                 f"with fixed seeded realism draws (test episode i reset with seed {TEST_SEED['realistic']:,} + i) "
                 "that training and validation never see, beside the classical controllers (which know only the "
-                f"nominal model) and the delay-compensated CLIK told the preset's mean delay ({TYPICAL_DELAY:g} s). "
-                "Kinematic backend.\n"
+                f"nominal model), the delay-compensated CLIK told the preset's mean delay ({TYPICAL_DELAY:g} s) and "
+                "the MPC over the previewed reference (`mpc`: its defaults model the preset's delay and speed-loop "
+                "lag), each also with the Kalman filter of the joint and pose measurements (`estimator=kalman`), so "
+                "that the filter's gain and the look-ahead's show apart. Kinematic backend.\n"
             )
         for sim in sorted(SIMS, key=lambda name: name != MAIN_SIM):  # the main backend's tables first
             for env_id in dict.fromkeys(r["env_id"] for r in mine_track if r["sim"] == sim):
@@ -692,6 +765,8 @@ def render(data: dict) -> list[str]:
                 if sim == MAIN_SIM:
                     extra = precision_goals(mine, track, env_id) + student_goals(mine, track, env_id)
                     extra += [ceiling_line(mine, c) for c in ceiling]
+                    if track == "realistic":
+                        extra += [line for line in [rtde_line(mine)] if line]
                     if track == "ideal" and env_id == "UR3LineTracking-v0":
                         extra += [line for line in [time_to_accuracy(runs)] if line]
                 out += [
@@ -843,7 +918,7 @@ def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None,
                                progress=progress, overwrite=True)  # fmt: skip
             eps = _episodes(folder)[(env_id, MAIN_SIM, records[0]["policy"])]
             rows.append({"env_id": env_id, "sim": MAIN_SIM, "track": track,
-                         **_row(name, "submitted", _metrics(eps), _tags(eps), records[0]["mean_step_time_s"],
+                         **_row(name, "submitted", _metrics(eps), _tags(eps), _step_times(records[0]),
                                 suite_size=size, spec=spec)})  # fmt: skip
     from ur3_gym.suites import SUITE_VERSION
 
@@ -1133,7 +1208,7 @@ def score_ceiling(out: pathlib.Path = OUT, size: int | None = None, progress: bo
                                progress=progress, batch=False)  # fmt: skip
             eps = _episodes(folder)[(env_id, MAIN_SIM, spec)]
             rows.append({"env_id": env_id, "sim": MAIN_SIM, "track": track,
-                         **_row(CEILING_LABEL, "ceiling", _metrics(eps), _tags(eps), records[0]["mean_step_time_s"],
+                         **_row(CEILING_LABEL, "ceiling", _metrics(eps), _tags(eps), _step_times(records[0]),
                                 suite_size=size, spec=spec)})  # fmt: skip
     return rows
 
@@ -1156,12 +1231,13 @@ def _timed_spec(row: dict, models: pathlib.Path) -> str | None:
 
 
 def retime(data: dict, models: pathlib.Path = HERE / "models", size: int = RETIME_SIZE) -> list[str]:
-    """Measure every stored row's step time again, in place; the rows' other numbers stay. Returns the rows kept.
+    """Measure every stored row's step times again, in place; the rows' other numbers stay. Returns the rows kept.
 
     Each (task, track, backend) is one evaluation of its rows' policies on the first ``size`` test references,
     the track's seeds and options, in this process (one observation at a time per policy, torch on the threads of
-    ``ur3_gym.threads``), so the column compares policies measured alike. A row whose model is not shipped keeps
-    its time and is named in the list returned.
+    ``ur3_gym.threads``), so the column compares policies measured alike; a row gets the mean, p50 and p99 of its
+    policy's steps (``STEP_KEYS``). A row whose model is not shipped keeps its times and is named in the list
+    returned.
     """
     kept = []
     groups: dict[tuple[str, str, str], list[tuple[dict, str]]] = {}
@@ -1182,9 +1258,9 @@ def retime(data: dict, models: pathlib.Path = HERE / "models", size: int = RETIM
                 records = evaluate([env_id], chunk, sims=(sim,), suites=("test",), suite_size=size,
                                    seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None, plots=False,
                                    progress=False, batch=batch, workers=1)  # fmt: skip
-                times.update({r["policy"]: r["mean_step_time_s"] for r in records})
+                times.update({r["policy"]: _step_times(r) for r in records})
         for row, spec in group:
-            row["mean_step_time_s"] = times[spec]
+            row.update(times[spec])
     data["step_time"] = {"references": size, "batch_size": 1, "torch_threads": torch_threads(),
                          "versions": versions()}  # fmt: skip
     return kept
@@ -1211,12 +1287,14 @@ def _stored_command(args, out: pathlib.Path, models: pathlib.Path) -> None:
 def _step_note(step_time: dict | None) -> str:
     """What the step column of the tables measures (``retime``'s record), for RESULTS.md."""
     if not step_time:
-        return "Step: the policy's compute per control step, one observation at a time."
+        return ("Step p50 / p99 [us]: the median and the 99th percentile of the policy's compute per control step, "
+                "one observation at a time.")  # fmt: skip
     threads = step_time["torch_threads"]
-    return (f"Step [us]: the policy's compute per control step, one observation at a time (batch size 1), torch on "
-            f"{threads} thread{'s' * (threads > 1)} (`UR3_GYM_TORCH_THREADS`), the mean over the steps of the first "
-            f"{step_time['references']} test references of the row's task, track and backend, every row measured "
-            "in one process (`python baselines/leaderboard.py --retime`); SB3 models act through "
+    return (f"Step p50 / p99 [us]: the median and the 99th percentile of the policy's compute per control step, one "
+            f"observation at a time (batch size 1), torch on {threads} thread{'s' * (threads > 1)} "
+            f"(`UR3_GYM_TORCH_THREADS`), over the steps of the first {step_time['references']} test references of "
+            "the row's task, track and backend, every row measured in one process (`python baselines/leaderboard.py "
+            "--retime`; leaderboard.json keeps the mean too); SB3 models act through "
             "`ur3_gym.policies.inference.DeterministicActor` (their `predict`'s actions without its per-call "
             "upkeep), and a pooled row is timed with its chosen seed's model (the same network).")
 
@@ -1520,7 +1598,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
             print(f"kept the stored rows of {', '.join(triples)} (not rescored: runs finished since then are not "
                   "in them)", file=sys.stderr)  # fmt: skip
         order = {env_id: i for i, env_id in enumerate(ur3_gym.ENV_IDS)}
-        rows.sort(key=lambda r: order.get(r["env_id"], len(order)))
+        rows = _place_pooled(sorted(rows, key=lambda r: order.get(r["env_id"], len(order))))
     data = {
         "sweeps": [str(p) for p in sweeps],
         "size": args.size,

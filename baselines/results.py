@@ -4,8 +4,10 @@ Usage: ``python baselines/results.py [--runs runs]``
 
 1. Evaluates every built-in controller on both tasks and both backends (fixed references) into
    ``baselines/results/classical/``.
-2. Evaluates analytic IK, CLIK pinv, DLS and transpose (K = 10) on every UR model, every task and both backends
-   (fixed references, scaled to each robot) into ``baselines/results/models/<robot>/``: a table per model.
+2. Evaluates analytic IK, CLIK pinv, DLS and transpose (K = 10) and the MPC (the ideal track's, without a delay or
+   lag to model) on every UR model, every task and every backend (fixed references, scaled to each robot) into
+   ``baselines/results/models/<robot>/``: a table per model. The evaluation builds each env with the preview the
+   MPC declares (``controllers.required_env_options``).
 3. Scores the learned agents trained into ``RUNS`` by ``train.py`` or ``baselines/sweep.py`` (every
    ``RUNS/*/best_model.zip``) on the same fixed references into ``baselines/results/learned/``, aggregates
    them over seeds (mean and standard deviation) and draws their learning curves (``eval/curve.csv``) into
@@ -42,7 +44,9 @@ import robustness  # noqa: E402  (baselines/robustness.py, beside this script)
 HERE = pathlib.Path(__file__).resolve().parent
 RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones
 RANDOM_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10", "clik-dls:gain=10,damping=0.05")
-MODEL_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-dls:gain=10,damping=0.05", "clik-transpose:gain=10")
+# The ideal arm has no command delay or speed-loop lag: the MPC is scored as on the leaderboard's ideal track.
+MODEL_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-dls:gain=10,damping=0.05", "clik-transpose:gain=10",
+                  leaderboard.IDEAL_MPC)  # fmt: skip
 BEGIN, END = "<!-- BEGIN GENERATED (python baselines/results.py) -->", "<!-- END GENERATED -->"
 
 

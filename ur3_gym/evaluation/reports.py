@@ -32,6 +32,7 @@ __all__ = [
     "rate_cell",
     "replot_report",
     "staged_report",
+    "step_cell",
     "suite_table",
     "write_combination",
     "write_generated_section",
@@ -57,7 +58,7 @@ _TABLE_COLUMNS = (
     ("RMS ori [deg]", "rms_orientation_error_rad", "deg"),
     ("max ori [deg]", "max_orientation_error_rad", "deg"),
     ("step mean [us]", "mean_step_time_s", "us"),
-    ("step p95 [us]", "p95_step_time_s", "us"),
+    ("step p50 / p99 [us]", "p50_step_time_s", "p50/p99"),
     ("min manip.", "min_manipulability", "{:.2e}"),
     ("saturated steps", "saturation_steps", "{}"),
     ("limit hits", "joint_limit_hits", "{}"),
@@ -74,6 +75,17 @@ def _cell(value, fmt: str) -> str:
     if fmt == "us":
         return f"{value * 1e6:.0f}"
     return fmt.format(value)
+
+
+def step_cell(record: dict) -> str:
+    """``p50 / p99`` of a record's (or a leaderboard row's) step times in microseconds, or ``-`` without them.
+
+    Records written before the percentiles were kept have only the mean (and p95): their cell is ``-``.
+    """
+    p50, p99 = record.get("p50_step_time_s"), record.get("p99_step_time_s")
+    if p50 is None or p99 is None:
+        return "-"
+    return f"{p50 * 1e6:.0f} / {p99 * 1e6:.0f}"
 
 
 def format_number(x: float) -> str:
@@ -131,7 +143,8 @@ def markdown_table(records: list[dict], suite: dict | None = None) -> str:
         out.append("| " + " | ".join(c[0] for c in _TABLE_COLUMNS) + " |")
         out.append("|" + "---|" * len(_TABLE_COLUMNS))
         for r in rows:
-            out.append("| " + " | ".join(_cell(r[key], fmt) for _, key, fmt in _TABLE_COLUMNS) + " |")
+            out.append("| " + " | ".join(step_cell(r) if fmt == "p50/p99" else _cell(r[key], fmt)
+                                         for _, key, fmt in _TABLE_COLUMNS) + " |")  # fmt: skip
         out.append("")
     return "\n".join(out)
 
@@ -357,11 +370,11 @@ _SUITE_HEADER = (
     "success",
     "median max pos [mm]",
     "worst max pos [mm]",
-    "step mean [us]",
+    "step p50 / p99 [us]",
 )
 
 
-def _suite_row(label: str, stats: dict, step_time: float | None) -> str:
+def _suite_row(label: str, stats: dict, step: str) -> str:
     pos, ori, mx = stats["rms_position_error_m"], stats["rms_orientation_error_rad"], stats["max_position_error_m"]
     cells = [
         label,
@@ -374,7 +387,7 @@ def _suite_row(label: str, stats: dict, step_time: float | None) -> str:
         rate_cell(stats["success_rate"]),
         ci_cell(mx, "median", 1e3),
         "-" if mx is None else format_number(mx["worst"] * 1e3),
-        "-" if step_time is None else f"{step_time * 1e6:.0f}",
+        step,
     ]
     return "| " + " | ".join(cells) + " |"
 
@@ -407,9 +420,9 @@ def suite_table(records: list[dict]) -> str:
     out += _env_kwargs_lines(records)
     head = "| " + " | ".join(_SUITE_HEADER) + " |\n|" + "---|" * len(_SUITE_HEADER)
     out += ["All references (95 % bootstrap CIs in brackets):\n", head]
-    out += [_suite_row(r["policy"], r["statistics"], r["mean_step_time_s"]) for r in records]
+    out += [_suite_row(r["policy"], r["statistics"], step_cell(r)) for r in records]
     out += ["", "Hard references (near the wrist or elbow singularity, or over the joint speed limits):\n", head]
-    out += [_suite_row(r["policy"], r["hard"], None) for r in records]
+    out += [_suite_row(r["policy"], r["hard"], "-") for r in records]
     out.append("")
     return "\n".join(out)
 

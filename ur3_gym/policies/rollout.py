@@ -16,7 +16,11 @@ from ur3_gym import kinematics as kin
 from ur3_gym.controllers import check_robot
 from ur3_gym.env.observation import obs_slice
 
-__all__ = ["run_episode", "episode_metrics", "aggregate"]
+__all__ = ["run_episode", "episode_metrics", "aggregate", "step_time_statistics", "STEP_TIME_KEYS"]
+
+# The step-time statistics of a record, in seconds: the mean (what older result files hold), p50 and p99 (what a
+# controller's deadline is read against: one step's latency, its tail included) and p95.
+STEP_TIME_KEYS = ("mean_step_time_s", "p50_step_time_s", "p95_step_time_s", "p99_step_time_s")
 
 
 def run_episode(env: gym.Env, policy, seed: int, options: dict | None = None) -> dict[str, np.ndarray]:
@@ -69,6 +73,17 @@ def run_episode(env: gym.Env, policy, seed: int, options: dict | None = None) ->
     return out
 
 
+def step_time_statistics(step_times) -> dict[str, float]:
+    """The mean and the 50th, 95th and 99th percentiles of per-step compute times [s], keyed as ``STEP_TIME_KEYS``.
+
+    The percentiles are numpy's linear interpolation between the closest ranks, over the steps given (an
+    episode's, or every step of a combination's episodes).
+    """
+    st = np.asarray(step_times, dtype=float)
+    p50, p95, p99 = np.percentile(st, (50, 95, 99))
+    return dict(zip(STEP_TIME_KEYS, (float(st.mean()), float(p50), float(p95), float(p99)), strict=True))
+
+
 def episode_metrics(ep: dict, env: gym.Env) -> dict:
     """Errors, compute time, manipulability, saturation, return and success of one ``run_episode`` result."""
     base = env.unwrapped
@@ -81,8 +96,7 @@ def episode_metrics(ep: dict, env: gym.Env) -> dict:
         "rms_orientation_error_rad": float(np.sqrt(np.mean(oe**2))),
         "max_orientation_error_rad": float(oe.max()),
         "final_orientation_error_rad": float(oe[-1]),
-        "mean_step_time_s": float(ep["step_time"].mean()),
-        "p95_step_time_s": float(np.percentile(ep["step_time"], 95)),
+        **step_time_statistics(ep["step_time"]),
         "min_manipulability": float(kin.manipulability(ep["q"], base.robot.dh).min()),
         "saturation_steps": int(ep["saturated"].sum()),
         "joint_limit_hits": int(ep["joint_limit"].sum()),
@@ -113,8 +127,7 @@ def aggregate(episodes: list[dict], metrics: list[dict]) -> dict:
         "rms_orientation_error_rad": float(np.sqrt(np.mean(oe**2))),
         "max_orientation_error_rad": float(oe.max()),
         "final_orientation_error_rad": float(np.mean([m["final_orientation_error_rad"] for m in metrics])),
-        "mean_step_time_s": float(st.mean()),
-        "p95_step_time_s": float(np.percentile(st, 95)),
+        **step_time_statistics(st),
         "min_manipulability": float(min(m["min_manipulability"] for m in metrics)),
         "saturation_steps": int(sum(m["saturation_steps"] for m in metrics)),
         "joint_limit_hits": int(sum(m["joint_limit_hits"] for m in metrics)),
