@@ -558,7 +558,7 @@ def test_axis_angle():
         np.testing.assert_array_equal(a, expected[0])
         assert th == expected[1]
         np.testing.assert_allclose(a, ai, atol=1e-12)
-        assert abs(th - thi) < 1e-15
+        assert abs(th - thi) < 1e-12
 
 
 def test_kinematics_imports_numpy_only():

@@ -10,7 +10,9 @@ such a value with a stored one or with another runtime's:
 
 Bit-for-bit checks (``==``, ``assert_array_equal``) stay where the project promises them: the same seed twice on
 one machine, in two processes. The scan reads every ``rel=`` / ``abs=`` / ``atol=`` / ``rtol=`` of the tests'
-comparisons (``pytest.approx``, ``np.testing.assert_allclose``, ``np.allclose``, ``np.isclose``, ``math.isclose``):
+comparisons (``pytest.approx``, ``np.testing.assert_allclose``, ``np.allclose``, ``np.isclose``, ``math.isclose``;
+a comparison with the library's default tolerance is not read) and the differences bounded by hand (``abs(a - b) <
+1e-15``, held to the float64 floor):
 a comparison in a test that touches a float32 runtime must allow at least 1e-4 (its largest tolerance), any other
 at least 1e-12. A comparison that may be tighter (the same kernels on the same inputs in one process, or a value
 the runtime only stores, never computes) says why in a comment that starts ``# tolerance:``, on the line above
@@ -73,6 +75,31 @@ def violations(source: str, name: str = "<test>") -> list[str]:
                 continue
             found.append(f"{name}:{call.lineno} {fn.name}: largest tolerance {max(tolerances):g} < {floor:g}: "
                          f"{lines[call.lineno - 1].strip()}")  # fmt: skip
+        found += _bare_bounds(fn, lines, name)
+    return found
+
+
+def _bare_bounds(fn, lines: list[str], name: str) -> list[str]:
+    """``abs(a - b) < 1e-15`` and its kin: a difference bounded by a literal below the float64 floor, unnoted.
+
+    A bound of a difference is a tolerance written by hand; one below 1e-12 holds on one machine only (a single
+    path and a vectorised one differ in the last bits on other instructions). Bounds of physical errors above the
+    floor are the tests' own thresholds, not tolerances, and pass.
+    """
+    found = []
+    for node in ast.walk(fn):
+        if not (isinstance(node, ast.Compare) and len(node.ops) == 1 and isinstance(node.ops[0], (ast.Lt, ast.LtE))):
+            continue
+        try:
+            bound = float(ast.literal_eval(node.comparators[0]))
+        except (ValueError, TypeError, SyntaxError):
+            continue
+        left = ast.unparse(node.left)
+        if "abs(" in left and "-" in left and 0 < bound < FLOAT64_FLOOR:
+            span = lines[max(node.lineno - 2, 0) : node.end_lineno or node.lineno]
+            if not any(NOTE in line for line in span):
+                found.append(f"{name}:{node.lineno} {fn.name}: a difference bounded by {bound:g} < "
+                             f"{FLOAT64_FLOOR:g}: {lines[node.lineno - 1].strip()}")  # fmt: skip
     return found
 
 
@@ -96,3 +123,6 @@ def test_the_scan_catches_a_tight_float32_comparison_and_accepts_a_noted_one():
     plain = ("def test_y():\n    np.testing.assert_allclose(a, b, rtol=1e-13)\n"
              "    np.testing.assert_allclose(a, b, rtol=0, atol=1e-3)\n")
     assert [v.split(" ")[0] for v in violations(plain)] == ["<test>:2"]
+    # A hand-written bound of a difference below the float64 floor; a bound of an error above it is a threshold.
+    bare = "def test_z():\n    assert abs(a - b) < 1e-15\n    assert np.abs(err).max() < 1e-15\n    assert x < 1e-3\n"
+    assert [v.split(" ")[0] for v in violations(bare)] == ["<test>:2"]
