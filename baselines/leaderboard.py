@@ -954,6 +954,30 @@ def placement(submission: dict, board: pathlib.Path = OUT) -> list[str]:
     return lines
 
 
+def _json_or_none(path: pathlib.Path) -> dict:
+    """A JSON file's object, or an empty dict where it is no JSON object."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def read_submission(path: pathlib.Path) -> dict:
+    """A ``submission.json`` (name, spec, tracks, env ids, suite size, rows); else a one-line ValueError saying why."""
+    try:
+        data = json.loads(pathlib.Path(path).read_text())
+    except ValueError as err:
+        raise ValueError(f"--check {path}: expected a submission.json of leaderboard.py --submit, got no JSON "
+                         f"({err})") from None
+    need = ("name", "spec", "tracks", "env_ids", "suite_size", "rows")
+    missing = [key for key in need if not isinstance(data, dict) or key not in data]
+    if missing:
+        raise ValueError(f"--check {path}: expected a submission.json of leaderboard.py --submit with {list(need)}, "
+                         f"got one without {missing}")  # fmt: skip
+    return data
+
+
 def check(path: pathlib.Path, out: pathlib.Path | None = None, progress: bool = False) -> tuple[bool, float]:
     """Re-score the submission in ``path`` into ``out``: whether its rows reproduce, and the largest difference.
 
@@ -971,15 +995,20 @@ def check(path: pathlib.Path, out: pathlib.Path | None = None, progress: bool = 
         Whether the rows reproduce, and the largest relative difference of their median, IQM and mean RMS errors.
 
     Raises:
-        ValueError: ``out`` is the submission's folder or inside it.
+        ValueError: ``path`` is no submission.json; ``out`` is the submission's folder or inside it, or holds
+            another submission (only this submission's earlier re-score is replaced).
     """
     path = pathlib.Path(path)
-    stored = json.loads(path.read_text())
+    stored = read_submission(path)
     out = pathlib.Path(out) if out is not None else CHECKS / stored["name"]
     home = path.parent.resolve()
     if out.resolve() == home or home in out.resolve().parents:
         raise ValueError(f"--check {path}: the re-score would go into the submission's folder ({out}); expected "
                          f"a folder outside {path.parent} (default {CHECKS / stored['name']})")  # fmt: skip
+    there = out / "submission.json"
+    if there.is_file() and _json_or_none(there).get("check_of") != str(path):  # another submission, or its check
+        raise ValueError(f"--check {path}: {out} holds another submission ({there}), which a re-score would "
+                         "replace; expected a new folder or this submission's earlier re-score")  # fmt: skip
     again = submit(stored["spec"], stored["name"], stored["tracks"], out, stored["suite_size"], stored["env_ids"],
                    progress, overwrite=True, check_of=str(path))  # fmt: skip
     worst = 0.0
@@ -1062,8 +1091,8 @@ def _submission_command(parser, args, board: pathlib.Path) -> int:
     if args.check is not None:
         if not args.check.is_file():
             parser.error(f"--check {args.check}: no such file")
-        folder = args.out or CHECKS / json.loads(args.check.read_text())["name"]
         try:
+            folder = args.out or CHECKS / read_submission(args.check)["name"]
             ok, worst = check(args.check, folder)
         except (ValueError, FileExistsError) as err:
             parser.error(str(err))
