@@ -265,7 +265,7 @@ def _flat(rows: list[dict]) -> dict:
     def walk(x, path):
         if isinstance(x, dict):
             for k, v in x.items():
-                if k != "mean_step_time_s":
+                if "step_time" not in k:
                     walk(v, f"{path}.{k}")
         elif isinstance(x, list):
             for i, v in enumerate(x):
@@ -338,8 +338,9 @@ def test_both_tracks_with_students_beside_the_controllers(tracks):
     ideal = [r for r in rows if r["track"] == "ideal"]
     real = [r for r in rows if r["track"] == "realistic"]
     assert [r["policy"] for r in ideal if r["kind"] == "classical"] == list(lb.CLASSICAL)
-    # The realistic track adds the delay-compensated CLIK told the preset's mean delay (8 ms + 8 ms jitter / 2).
-    assert [r["policy"] for r in real if r["kind"] == "classical"] == [*lb.CLASSICAL, lb.DELAY_COMPENSATED]
+    # The realistic track adds the delay-compensated CLIK told the preset's mean delay (8 ms + 8 ms jitter / 2) and
+    # the MPC, each also with the Kalman filter; the ideal track's MPC models no delay.
+    assert [r["policy"] for r in real if r["kind"] == "classical"] == list(lb.CLASSICAL_OF["realistic"])
     assert lb.DELAY_COMPENSATED.endswith("delay=0.012")
     (chosen,) = [r for r in ideal if r["kind"] == "student"]
     (pooled,) = [r for r in ideal if r["kind"] == "student-pooled"]
@@ -602,13 +603,145 @@ def test_retime_measures_every_rows_step_time_again_and_changes_nothing_else():
     kept = lb.retime(data, ROOT / "baselines" / "models", size=2)
     assert kept == ["orphan"] and data["rows"][-1]["mean_step_time_s"] == -1.0
     for before, after in zip(group, data["rows"], strict=False):
-        assert after["mean_step_time_s"] > 0
-        assert {k: v for k, v in after.items() if k != "mean_step_time_s"} == {
-            k: v for k, v in before.items() if k != "mean_step_time_s"}  # fmt: skip
+        assert after["mean_step_time_s"] > 0 and 0 < after["p50_step_time_s"] <= after["p99_step_time_s"]
+        assert {k: v for k, v in after.items() if k not in lb.STEP_KEYS} == {
+            k: v for k, v in before.items() if k not in lb.STEP_KEYS}  # fmt: skip
     # A pooled row is timed with its kind's shipped model: the chosen seed's row, the same measurement.
     (chosen,) = [r for r in data["rows"] if r["kind"] == "learned" and r["agent"] == "ppo pure"]
     (pooled,) = [r for r in data["rows"] if r["kind"] == "learned-pooled" and r["agent"] == "ppo pure"]
-    assert pooled["mean_step_time_s"] == chosen["mean_step_time_s"]
+    assert all(pooled[k] == chosen[k] for k in lb.STEP_KEYS)
     assert data["step_time"]["references"] == 2 and data["step_time"]["batch_size"] == 1
     assert data["step_time"]["torch_threads"] == data["step_time"]["versions"]["torch_threads"] >= 1
     assert "torch on 1 thread" in lb._step_note({**data["step_time"], "torch_threads": 1})
+
+
+# ------------------------------------------------------------------------------------ the MPC and the step times
+
+BOARD = ROOT / "baselines" / "results" / "leaderboard"
+
+
+def test_the_mpc_rows_are_scored_on_both_tracks_with_their_specs():
+    """The ideal track's MPC told there is no delay or lag; the realistic track's with and without the filter."""
+    lb = _module()
+    assert lb.IDEAL_MPC == "mpc:delay=0,lag=0" and lb.IDEAL_MPC in lb.CLASSICAL_OF["ideal"]
+    assert lb.DELAY_COMPENSATED_KALMAN == f"{lb.DELAY_COMPENSATED},estimator=kalman"
+    realistic = lb.CLASSICAL_OF["realistic"]
+    assert {"mpc", "mpc:estimator=kalman", lb.DELAY_COMPENSATED, lb.DELAY_COMPENSATED_KALMAN} <= set(realistic)
+    assert lb.IDEAL_MPC not in realistic and not {"mpc", "mpc:estimator=kalman"} & set(lb.CLASSICAL_OF["ideal"])
+    data = json.loads((BOARD / "leaderboard.json").read_text())
+    for track, sims in (("ideal", ("kinematic", "pybullet", "mujoco")), ("realistic", ("kinematic",))):
+        for env_id in ur3_gym.ENV_IDS:
+            for sim in sims:
+                rows = [r for r in data["rows"] if (r["track"], r["env_id"], r["sim"], r["kind"]) == (
+                    track, env_id, sim, "classical")]  # fmt: skip
+                assert [r["policy"] for r in rows] == list(lb.CLASSICAL_OF[track]), (track, env_id, sim)
+                assert all(r["spec"] == r["policy"] for r in rows)
+    near = json.loads((BOARD / "near_singular.json").read_text())["rows"]
+    for track in lb.TRACKS:
+        for env_id in ur3_gym.ENV_IDS:
+            specs = [r["spec"] for r in near if (r["track"], r["env_id"], r["kind"]) == (track, env_id, "classical")]
+            assert specs == list(lb.CLASSICAL_OF[track]), (track, env_id)
+    engines = json.loads((BOARD / "engines.json").read_text())
+    assert all(lb.IDEAL_MPC in [r["policy"] for r in task["rows"]] for task in engines["tasks"].values())
+
+
+def test_every_stored_row_has_its_step_percentiles_and_the_tables_show_them():
+    lb = _module()
+    data = json.loads((BOARD / "leaderboard.json").read_text())
+    for row in [*data["rows"], *data["ceiling"]]:
+        assert 0 < row["p50_step_time_s"] <= row["p99_step_time_s"], row["policy"]
+        assert row["mean_step_time_s"] > 0
+    text = "\n".join(lb.render(data))
+    assert text.count("| step p50 / p99 [us] |") == len({(r["track"], r["env_id"], r["sim"]) for r in data["rows"]})
+    # One line a realistic table reads the MPC's p99 against the RTDE periods; the goals compare with the MPC too.
+    assert text.count("- One MPC step for one env against a UR's RTDE control period (8 ms on CB3, 2 ms on "
+                      "e-Series): `mpc` p99 ") == len(ur3_gym.ENV_IDS)  # fmt: skip
+    mpc = next(r for r in data["rows"] if r["track"] == "realistic" and r["policy"] == "mpc")
+    cell = f"{mpc['p50_step_time_s'] * 1e6:.0f} / {mpc['p99_step_time_s'] * 1e6:.0f} |"
+    assert any(line.startswith("| mpc | ") and line.endswith(cell) for line in text.splitlines())
+
+
+def test_rtde_line_by_hand():
+    lb = _module()
+
+    def row(policy, p99, kind="classical"):
+        return {"policy": policy, "spec": policy, "kind": kind, "p99_step_time_s": p99}
+
+    line = lb.rtde_line([row("clik-pinv:gain=10", 1e-4), row("mpc", 1.2e-3), row("mpc:estimator=kalman", 3e-3),
+                         row("mpc:horizon=40", 9e-3), row("ppo pure", 1e-2, "learned")])  # fmt: skip
+    assert line.startswith("One MPC step for one env against a UR's RTDE control period (8 ms on CB3, 2 ms on "
+                           "e-Series): ")  # fmt: skip
+    assert "`mpc` p99 1.2 ms (within both: 15% of CB3's, 60% of e-Series')" in line
+    assert "`mpc:estimator=kalman` p99 3 ms (within CB3's only: 38% of CB3's, 150% of e-Series')" in line
+    assert "`mpc:horizon=40` p99 9 ms (over both" in line and "clik" not in line and "ppo" not in line
+    assert lb.rtde_line([row("clik-pinv:gain=10", 1e-4)]) is None
+
+
+def test_step_percentiles_are_those_of_the_episodes_own_step_times():
+    """An episode keeps its per-step times: its metrics' p50 and p99 are their percentiles, and a record's those of
+    every step of its episodes."""
+    import gymnasium as gym
+
+    from ur3_gym import controllers
+    from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
+
+    env = gym.make(ENV, sim="kinematic", duration=2.0)
+    policy = controllers.make("clik-dls:gain=10,damping=0.05", env)
+    eps = [run_episode(env, policy, seed) for seed in (0, 1)]
+    metrics = [episode_metrics(ep, env) for ep in eps]
+    for ep, m in zip(eps, metrics, strict=True):
+        assert ep["step_time"].shape == (m["steps"],)
+        assert m["p50_step_time_s"] == np.percentile(ep["step_time"], 50)
+        assert m["p99_step_time_s"] == np.percentile(ep["step_time"], 99)
+        assert 0 < m["p50_step_time_s"] <= m["p95_step_time_s"] <= m["p99_step_time_s"] <= ep["step_time"].max()
+    record = aggregate(eps, metrics)
+    every = np.concatenate([ep["step_time"] for ep in eps])
+    assert record["p50_step_time_s"] == np.percentile(every, 50)
+    assert record["p99_step_time_s"] == np.percentile(every, 99)
+    assert record["mean_step_time_s"] == every.mean()
+
+
+class _Sleeper:
+    """A policy whose every ``predict`` sleeps 2 ms: its step times are known from below."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        import time
+
+        time.sleep(0.002)
+        return np.zeros((*np.shape(obs)[:-1], 6), dtype=np.float32), state
+
+
+@pytest.mark.parametrize("batch", [True, False], ids=["batched", "per-episode"])
+def test_a_policy_that_sleeps_2_ms_a_step_records_its_p50_and_p99(batch):
+    """Both paths (the batch of a suite, timed on single observations, and episode by episode): p50 within
+    [2 ms, 20 ms] (a sleep lasts at least its time; the upper bound leaves a loaded machine room), p50 <= p99."""
+    from ur3_gym.evaluation.reports import step_cell
+
+    lb = _module()
+    (rec,) = evaluate([ENV], [("sleeper", _Sleeper())], sims=("kinematic",), suites=("test",), suite_size=2,
+                      env_kwargs={"duration": 2.0}, out=None, progress=False, batch=batch)  # fmt: skip
+    assert 2e-3 <= rec["p50_step_time_s"] <= 20e-3
+    assert rec["p50_step_time_s"] <= rec["p99_step_time_s"] and rec["mean_step_time_s"] >= 2e-3
+    step = lb._step_times(rec)
+    assert step == {k: rec[k] for k in ("mean_step_time_s", "p50_step_time_s", "p99_step_time_s")}
+    assert step_cell(step) == f"{rec['p50_step_time_s'] * 1e6:.0f} / {rec['p99_step_time_s'] * 1e6:.0f}"
+
+
+def test_check_leaves_another_submission_alone_and_names_a_file_that_is_none(tmp_path, capsys):
+    lb = _module()
+    mine, other = tmp_path / "a", tmp_path / "b"
+    lb.main(["--submit", "clik-pinv:gain=10", "--name", "a", *SUBMIT, "--out", str(mine)])
+    lb.main(["--submit", "clik-dls", "--name", "b", *SUBMIT, "--out", str(other)])
+    (other / "NOTES.txt").write_text("mine")
+    kept = (other / "submission.json").read_text()
+    with pytest.raises(SystemExit):
+        lb.main(["--check", str(mine / "submission.json"), "--out", str(other)])
+    assert "holds another submission" in capsys.readouterr().err
+    assert (other / "submission.json").read_text() == kept and (other / "NOTES.txt").read_text() == "mine"
+    for text, words in (("{", "got no JSON"), ('{"name": "x"}', "got one without ['spec'")):
+        bad = tmp_path / "bad.json"
+        bad.write_text(text)
+        with pytest.raises(SystemExit):
+            lb.main(["--check", str(bad)])
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err and err.count("\n") <= 2, err
