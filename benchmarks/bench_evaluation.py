@@ -44,7 +44,7 @@ from ur3_gym.threads import set_torch_threads
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODELS = ROOT / "baselines" / "models" / "leaderboard"
 BOARD = ROOT / "baselines" / "results" / "leaderboard"
-TIMING = ("mean_step_time_s", "p95_step_time_s")
+TIMING = ("mean_step_time_s", "p50_step_time_s", "p95_step_time_s", "p99_step_time_s")
 REL, ABS = 1e-6, 1e-12  # the records' rounding tolerance (tests/test_batched_evaluation.py)
 
 

@@ -33,7 +33,7 @@ AGENTS = [f"ppo:{MODELS / f'{ENV}_ppo_pure.zip'}",
           f"ppo:{MODELS / f'{ENV}_ppo_residual_on_clik-adaptive-dls_x0.1.zip'}",
           f"sac:{SAC_MODEL}",
           f"dagger:{MODELS / f'{ENV}_dagger_of_privileged-clik_horizon_1.zip'}"]  # fmt: skip
-TIMING = ("mean_step_time_s", "p95_step_time_s")
+TIMING = ("mean_step_time_s", "p50_step_time_s", "p95_step_time_s", "p99_step_time_s")
 REL, ABS = 1e-6, 1e-12  # rounding: relative, and absolute for errors that are themselves rounding (analytic IK)
 
 
