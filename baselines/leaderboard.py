@@ -1545,8 +1545,11 @@ def _ceiling_command(args, out: pathlib.Path) -> int:
         raise SystemExit(f"error: --ceiling adds rows to a stored leaderboard; {stored} is missing")
     data = json.loads(stored.read_text())
     data["ceiling"] = score_ceiling(out, args.size)
+    # Its step times are not --retime's any more: the step note says what they are only after another --retime.
+    dropped = data.pop("step_time", None) is not None
     stored.write_text(json.dumps(data, indent=2) + "\n")
-    print(f"wrote the ceiling rows into {stored} (python baselines/results.py renders them)")
+    print(f"wrote the ceiling rows into {stored} (python baselines/results.py renders them"
+          + ("; leaderboard.py --retime measures every row's step time alike again)" if dropped else ")"))
     return 0
 
 
