@@ -254,6 +254,11 @@ def _finished_run(status_file: pathlib.Path) -> dict | None:
     }  # fmt: skip
 
 
+def models_folder(models: pathlib.Path, track: str) -> pathlib.Path:
+    """Where a track's shipped models live under ``models``: ``leaderboard/`` for the ideal one, else its subfolder."""
+    return models / "leaderboard" / ("" if track == "ideal" else track)
+
+
 def model_name(env_id: str, kind: str) -> str:
     """The file name a (task, agent kind)'s shipped model takes (``short_kind``, made safe for a path)."""
     return re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{short_kind(kind)}") + ".zip"
@@ -278,7 +283,7 @@ def shipped_runs(stored: dict, models: pathlib.Path, tracks, env_ids) -> list[di
             groups.setdefault((run["track"], run["env_id"], run["kind"]), []).append(run)
     for (track, env_id, kind), group in groups.items():
         name = model_name(env_id, kind)
-        file = models / "leaderboard" / ("" if track == "ideal" else track) / name
+        file = models_folder(models, track) / name
         if file.is_file():
             chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
             runs.append({**chosen, "model": portable_path(file)})
@@ -1254,8 +1259,7 @@ def _timed_spec(row: dict, models: pathlib.Path) -> str | None:
     """
     if row["kind"] in ("classical", "ceiling"):
         return row.get("spec", row["policy"])
-    track = _track(row)
-    file = models / "leaderboard" / ("" if track == "ideal" else track) / model_name(row["env_id"], row["agent"])
+    file = models_folder(models, _track(row)) / model_name(row["env_id"], row["agent"])
     return f"{row['algo']}:{portable_path(file)}" if file.is_file() else None
 
 
@@ -1610,7 +1614,7 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         rows += score(mine, sims, args.pybullet_size, out, args.size, batch=not args.no_batch, workers=args.workers,
                       ray=args.ray, track=track)  # fmt: skip
         if not shipped:
-            copy_models(mine, models / "leaderboard" / ("" if track == "ideal" else track))
+            copy_models(mine, models_folder(models, track))
     pybullet_size = args.pybullet_size
     kept_runs = []
     ceiling = json.loads(stored.read_text()).get("ceiling", []) if stored.is_file() else []  # kept: --ceiling's
