@@ -1,4 +1,5 @@
-"""What several test modules share: the published figures of the UR models, test joint states, the reference IK walk.
+"""What several test modules share: the published figures of the UR models, test joint states, the reference IK walk,
+and a fixture that runs torch on one thread.
 
 Written here once, independently of ``ur3_gym`` (the figures from UR_FACTS.md, the walk from the kinematics'
 ``ik_closest`` alone), so that a transcription slip in the package fails the tests that compare with them.
@@ -8,8 +9,10 @@ Imported as ``from conftest import ...`` (``tests/`` is on the path: pytest's ro
 import math
 
 import numpy as np
+import pytest
 
 from ur3_gym import kinematics as kin
+from ur3_gym.threads import torch_threads_set
 
 DEG = math.pi / 180
 MODELS = ["ur3", "ur3e", "ur5", "ur5e", "ur10", "ur10e", "ur16e"]
@@ -49,3 +52,10 @@ def exact_path_of_poses(T, robot):
         q = kin.ik_closest(pose, q, robot.dh, robot.q_min_array, robot.q_max_array)
         path.append(q)
     return np.array(path)
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Torch on one thread within the test, the caller's count after it (``pytest.mark.usefixtures``)."""
+    with torch_threads_set(1):
+        yield

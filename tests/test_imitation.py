@@ -7,7 +7,6 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 import yaml
 
 import ur3_gym  # noqa: F401
@@ -30,12 +29,7 @@ def _venv(n, **kwargs):
                         autoreset_mode="SameStep", **kwargs)  # fmt: skip
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_bc_fits_a_fixed_batch_of_expert_labels_below_1e6_and_its_zip_predicts_the_same(tmp_path):

@@ -19,12 +19,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODELS = sorted((ROOT / "baselines" / "models" / "leaderboard").rglob("*.zip"))
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.mark.parametrize("path", MODELS, ids=[str(p.relative_to(ROOT / "baselines" / "models")) for p in MODELS])
