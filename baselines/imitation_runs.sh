@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
 # test-suite scoring. Usage: bash baselines/imitation_runs.sh [PART]..., PART one of ideal-dagger, realistic-dagger,
-# ideal-bc, realistic-bc, realistic-dagger-memory, realistic-dagger-memory-long, realistic-dagger-near-singular, score
-# (default: all but the two memory parts, the students with memory of the memory ablation, and the near-singular
-# students, trained on reference_distribution=near-singular and chosen on near-singular-validation, in that order). The ideal DAgger runs use
+# ideal-bc, realistic-bc, realistic-dagger-memory, realistic-dagger-memory-long, realistic-dagger-near-singular,
+# realistic-dagger-mpc, score
+# (default: all but the two memory parts, the students with memory of the memory ablation, the near-singular
+# students, trained on reference_distribution=near-singular and chosen on near-singular-validation, and the MPC's
+# students, in that order). The ideal DAgger runs use
 # train.py's default imitation settings (ur3_gym.training.students: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
 # runs 6 rounds of 4000 (SHORT below) and BC 3 rounds of the expert's episodes, 4000 steps each (BC_SHORT).
 set -euo pipefail
@@ -20,6 +22,10 @@ MEMORY_ENVS=(UR3LineTracking-v0 UR3FigureEightTracking-v0)
 # threshold (its adaptive DLS damps the wrist singularity's joint speeds away): on the first 25 realistic
 # near-singular test references of the line it succeeds on 100 % (0.26 mm mean), the default on 28 % (4.5 mm).
 NEAR_SINGULAR_TEACHER=privileged-clik:horizon=2,eps=0.01,damping=0.01
+# The MPC's students (the realistic track's MPC, which reads the observation only): they read what it reads, the
+# 10 previewed poses (train.py builds the env with the preview the expert declares), and its memory, the commands
+# still in flight and the last observation.
+MPC_SEEDS=(${MPC_SEEDS:-0 1 2})
 
 run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
   local name=$1; shift
@@ -68,6 +74,11 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
             --env-kwargs realism=typical reference_distribution=near-singular --expert "$NEAR_SINGULAR_TEACHER" \
             --seed 0 --validation-suite near-singular-validation "${SHORT[@]}" "${MEMORY[@]}"
         done ;;
+      realistic-dagger-mpc)
+        for s in "${MPC_SEEDS[@]}"; do for env in "${ENVS[@]}"; do
+          run "dagger_mpc_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
+            --expert mpc --seed "$s" "${SHORT[@]}" "${MEMORY[@]}"
+        done; done ;;
       score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
         python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \
           --sim kinematic ;;

@@ -655,10 +655,33 @@ def student_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
                          + (f" (gap: {'; '.join(gaps)})" if gaps else ""))  # fmt: skip
         return lines
     teacher = [s for s in students if (s.get("expert") or "").startswith("privileged")]
-    if not teacher or not classical:
-        return []
-    return [_beats_line("goal (a student of the privileged teacher below every controller's median, 95 % "
-                        "intervals apart)", r, classical) for r in teacher]  # fmt: skip
+    lines = [] if not classical else [
+        _beats_line("goal (a student of the privileged teacher below every controller's median, 95 % intervals "
+                    "apart)", r, classical) for r in teacher]  # fmt: skip
+    by_spec = {r.get("spec", r["policy"]): r for r in classical}
+    for r in [s for s in students if s.get("expert") in by_spec]:  # a controller's student: the deployable copy
+        lines.append(copy_goal(r, by_spec[r["expert"]]))
+    return lines
+
+
+COPY_ACCURACY = 1.3  # a controller's student: its median at most this times its teacher's ...
+COPY_SPEED = 0.1  # ... at this fraction of the teacher's step time (p50) or less
+
+
+def copy_goal(student: dict, teacher: dict) -> str:
+    """The goal line of a controller's student (the MPC's): as accurate within a factor, at a fraction of its step."""
+    ratio = _median(student) / _median(teacher)
+    fast = None
+    if student.get("p50_step_time_s") and teacher.get("p50_step_time_s"):
+        fast = student["p50_step_time_s"] / teacher["p50_step_time_s"]
+    ok = ratio <= COPY_ACCURACY and fast is not None and fast <= COPY_SPEED
+    step = ("no step times" if fast is None else
+            f"step p50 {student['p50_step_time_s'] * 1e6:.0f} us against {teacher['p50_step_time_s'] * 1e6:.0f} us "
+            f"({fast:.2g}x)")  # fmt: skip
+    return (f"goal (a student of {teacher['policy']}: median <= {COPY_ACCURACY:g}x its teacher's at <= "
+            f"{COPY_SPEED:g}x its step time): {'met' if ok else 'not met'}: {student['policy']}: median "
+            f"{_cell(student['all']['rms_position_error_m'], 'median')} mm against "
+            f"{_cell(teacher['all']['rms_position_error_m'], 'median')} mm ({ratio:.3g}x), {step}")
 
 
 def tasks_met(rows: list[dict], goal_fn, track: str = "realistic") -> tuple[int, int]:
@@ -809,8 +832,14 @@ def render(data: dict) -> list[str]:
     return out
 
 
-def copy_models(runs: list[dict], models: pathlib.Path) -> None:
+def copy_models(runs: list[dict], models: pathlib.Path, only: bool = False) -> None:
     """The validation-chosen seed's best model of each (task, agent kind) into ``models`` (replacing its zips).
+
+    Args:
+        runs: The runs of one track.
+        models: The track's models folder (``models_folder``).
+        only: Replace these kinds' files only, and leave every other zip of ``models`` (``add_agents``); by
+            default the folder's zips are replaced by the runs' (a full scoring of the track).
 
     Raises:
         ValueError: Two agent kinds of a task with the same file name (``short_kind`` drops the base's arguments).
@@ -821,12 +850,88 @@ def copy_models(runs: list[dict], models: pathlib.Path) -> None:
         if names.setdefault(name, key) != key:
             raise ValueError(f"agent kinds {names[name][1]!r} and {key[1]!r} would both be saved as {name}")
     models.mkdir(parents=True, exist_ok=True)
-    for stale in models.glob("*.zip"):
+    for stale in [] if only else models.glob("*.zip"):
         stale.unlink()
     for name, key in names.items():
         group = [r for r in runs if (r["env_id"], r["kind"]) == key]
         chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
         shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
+
+
+ENTRIES = "entries"  # a task's folder of added agents' evaluations, one subfolder an agent kind (add_agents)
+
+
+def _table_key(row: dict) -> tuple[str, str, str]:
+    return _track(row), row["env_id"], row["sim"]
+
+
+def add_agents(runs: list[dict], out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models",
+               progress: bool = True) -> dict:  # fmt: skip
+    """Score the agent kinds of ``runs`` into the stored board: their rows added or replaced, every other row kept.
+
+    Each kind is evaluated alone, on its table's test suite (its stored controllers' size, seeds and options,
+    the main backend), into ``<task folder>/entries/<kind>/``; its reference-by-reference wins are counted
+    against the controllers' stored episodes. The rows of the same kind on that table are replaced, the others
+    (controllers, other agents, pooled rows of other kinds, the ceiling) stay as stored, byte for byte; its
+    chosen seed's model is shipped as its own file only (``copy_models(only=True)``), its runs replace the
+    stored runs of its kind, and its step times are measured as ``retime`` measures every row.
+
+    Args:
+        runs: ``finished_runs`` to add (any tracks and tasks that the stored board has tables for).
+        out: The board's folder (``leaderboard.json``).
+        models: The shipped models' folder.
+        progress: Print each evaluation's progress.
+
+    Returns:
+        The updated board (also written to ``out / "leaderboard.json"``).
+
+    Raises:
+        SystemExit: No stored board, or no stored table of the main backend for a run's track and task.
+    """
+    stored = out / "leaderboard.json"
+    if not stored.is_file():
+        raise SystemExit(f"error: --add: no stored leaderboard at {stored} (run leaderboard.py first)")
+    data = json.loads(stored.read_text())
+    rows, new_rows = data["rows"], []
+    for track, env_id in dict.fromkeys((r["track"], r["env_id"]) for r in runs):
+        key = (track, env_id, MAIN_SIM)
+        classical = [r for r in rows if _table_key(r) == key and r["kind"] == "classical"]
+        if not classical:
+            raise SystemExit(f"error: --add: the stored board has no {track}-track table of {env_id} on {MAIN_SIM} "
+                             "to add to (score the track first: python baselines/leaderboard.py)")  # fmt: skip
+        folder = (out / MAIN_SIM if track == "ideal" else out / track / MAIN_SIM) / env_id
+        controllers = _episodes(folder)
+        specs = [r.get("spec", r["policy"]) for r in classical]
+        k = classical[0].get("suite_size")
+        mine = [r for r in runs if (r["track"], r["env_id"]) == (track, env_id)]
+        for kind in dict.fromkeys(r["kind"] for r in mine):
+            group = [r for r in mine if r["kind"] == kind]
+            agent_specs = [f"{r['algo']}:{model_file(r)}" for r in group]
+            entry = folder / ENTRIES / model_name(env_id, kind).removesuffix(".zip")
+            print(f"adding {kind} to the {track}-track table of {env_id} ({len(group)} runs)", file=sys.stderr)
+            records = evaluate([env_id], agent_specs, sims=(MAIN_SIM,), suites=("test",), suite_size=k,
+                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=entry, plots=True,
+                               progress=progress, labels=plot_labels(group))  # fmt: skip
+            step = {r["policy"]: _step_times(r) for r in records}  # until retime below measures them as the others
+            episodes = {**controllers, **_episodes(entry)}
+            base = {"env_id": env_id, "sim": MAIN_SIM, "track": track}
+            added = [{**base, **row} for row in _agent_rows(kind, list(zip(group, agent_specs, strict=True)), episodes,
+                                                            env_id, MAIN_SIM, specs, step, k)]  # fmt: skip
+            copy_models(group, models_folder(models, track), only=True)
+            rows = [r for r in rows if not (_table_key(r) == key and r.get("agent") == kind)]
+            at = max(i for i, r in enumerate(rows) if _table_key(r) == key)
+            rows[at + 1:at + 1] = added
+            new_rows += added
+            data["runs"] = [r for r in data.get("runs", []) if (_track(r), r["env_id"], r["kind"]) != (track, env_id,
+                                                                                                   kind)]  # fmt: skip
+            data["runs"] += [{field: v for field, v in r.items() if field != "path"} for r in group]
+    # The new rows' step times as --retime measures every row (its size, one process, one observation at a time).
+    size = (data.get("step_time") or {}).get("references", RETIME_SIZE)
+    retime({"rows": new_rows}, models, size)
+    data["rows"] = rows
+    stored.write_text(json.dumps(data, indent=2) + "\n")
+    print(f"wrote {stored} ({len(new_rows)} rows added or replaced); python baselines/results.py renders RESULTS.md")
+    return data
 
 
 def replot(out: pathlib.Path = OUT) -> list[pathlib.Path]:
@@ -1072,6 +1177,10 @@ def build_parser() -> ArgumentParser:
                         help="re-score a submission.json and say whether it reproduces (exit 1 if not)")
     parser.add_argument("--submissions", type=pathlib.Path, default=None, metavar="FOLDER",
                         help="report every submission.json under FOLDER placed among the published rows (no scoring)")
+    parser.add_argument("--add", action="store_true",
+                        help="score the agent kinds of the runs in --sweep into the stored leaderboard.json: their "
+                             "rows added or replaced, every other row kept as stored, their models shipped as their "
+                             "own files (kinematic backend; --track, --env filter the runs)")  # fmt: skip
     parser.add_argument("--ceiling", action="store_true",
                         help="score the ceiling rows (the privileged teacher, reading the truth) of the tracks that "
                              "have one into the stored leaderboard.json; nothing else is rescored")  # fmt: skip
@@ -1542,6 +1651,14 @@ def _submissions_command(parser, folder: pathlib.Path, board: pathlib.Path) -> i
     return 0
 
 
+def _add_command(args, runs: list[dict], out: pathlib.Path, models: pathlib.Path) -> int:
+    """``--add``: the runs' agent kinds scored into the stored board (``add_agents``)."""
+    if not runs:
+        raise SystemExit(f"error: --add: no finished runs of tracks {args.track} in {', '.join(args.sweep)}")
+    add_agents(runs, out, models)
+    return 0
+
+
 def _ceiling_command(args, out: pathlib.Path) -> int:
     """``--ceiling``: the ceiling rows scored into the stored leaderboard.json (its other rows stay)."""
     stored = out / "leaderboard.json"
@@ -1594,6 +1711,8 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
         return _ceiling_command(args, out)
     runs = [r for r in finished_runs(*sweeps) if args.env is None or r["env_id"] in args.env]
     runs = [r for r in runs if r["track"] in args.track]
+    if args.add:
+        return _add_command(args, runs, out, models)
     stored = out / "leaderboard.json"
     shipped = not runs and stored.is_file()
     if shipped:

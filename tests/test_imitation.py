@@ -7,6 +7,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 import yaml
 
 import ur3_gym  # noqa: F401
@@ -17,7 +18,7 @@ from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, 
 from ur3_gym.imitation.teachers import ControllerExpert, PrivilegedTeacher, jacobian_tables, make_expert
 from ur3_gym.policies.algorithms import saved_algorithm
 from ur3_gym.policies.io import History
-from ur3_gym.policies.specs import make_policy, parse_policy_spec
+from ur3_gym.policies.specs import make_policy, parse_policy_spec, policy_env_kwargs
 from ur3_gym.policies.students import BC, DAgger, StudentPolicy, make_student, normalisation
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -190,6 +191,56 @@ def test_a_student_with_command_history_remembers_the_actions_it_took(tmp_path):
     np.testing.assert_array_equal(again, model.predict(np.concatenate([obs, obs, no_command]), deterministic=True)[0])
     with pytest.raises(ValueError, match="command_history: expected an integer >= 0, got -1"):
         make_student("dagger", command_history=-1)
+
+
+def test_a_student_of_the_preview_reads_every_frames_previewed_poses(tmp_path):
+    from ur3_gym.env.observation import observation_size, training_scale
+
+    k = 3
+    model = make_student("dagger", frame_stack=2, seed=0, command_history=1, preview_steps=k)
+    width = observation_size(k)
+    assert width == 39 + 7 * k and model.observation_space.shape == (2 * width + 6,)
+    assert (model.frame_stack, model.command_history, model.preview_steps) == (2, 1, k)
+    # The features: every entry scaled by its field's training scale (the previewed poses' included), then the
+    # sines and cosines of each frame's joints, read at their own offsets (not 39 apart).
+    features = model.policy.features_extractor
+    obs = np.random.default_rng(0).normal(size=(4, 2 * width + 6)).astype(np.float32)
+    out = features(torch.as_tensor(obs)).numpy()
+    scale = np.concatenate([np.tile(training_scale(k), 2), np.ones(6)])
+    np.testing.assert_allclose(out[:, :2 * width + 6], obs / scale, rtol=1e-6)
+    q = np.concatenate([obs[:, obs_slice("q")], obs[:, width + obs_slice("q").start:width + obs_slice("q").stop]], 1)
+    np.testing.assert_allclose(out[:, 2 * width + 6:], np.concatenate([np.sin(q), np.cos(q)], 1), rtol=1e-5,
+                               atol=1e-6)  # fmt: skip
+    # Saved, it asks the evaluation for its preview and acts on the env's whole observation.
+    path = tmp_path / "s.zip"
+    model.save(path)
+    spec = parse_policy_spec(f"dagger:{path}")
+    assert policy_env_kwargs(spec) == {"preview_steps": k}
+    env = gym.make(ENV, sim="kinematic", preview_steps=k)
+    policy = make_policy(spec, env)
+    obs0, _ = env.reset(seed=0)
+    a0, _ = policy.predict(obs0, episode_start=np.array([True]))
+    expected = model.predict(np.concatenate([obs0, obs0, np.zeros(6, np.float32)]), deterministic=True)[0]
+    np.testing.assert_array_equal(a0, expected)
+    with pytest.raises(ValueError, match=r"student observes shape \(\d+,\), the environment gives \(39,\)"):
+        make_policy(spec, gym.make(ENV, sim="kinematic"))
+    with pytest.raises(ValueError, match="preview_steps: expected an integer >= 0, got -1"):
+        make_student("dagger", preview_steps=-1)
+
+
+def test_a_dagger_run_of_the_mpc_builds_its_envs_with_the_preview_the_mpc_reads(tmp_path):
+    from ur3_gym.training.students import ImitationSettings, train_imitation
+
+    tiny = ImitationSettings(n_envs=4, rounds=1, steps_per_round=20, fit_steps=5, batch_size=32, validation_size=2)
+    path = train_imitation("dagger", ENV, tmp_path / "run", expert="mpc:horizon=4", settings=tiny)
+    cfg = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
+    assert cfg["env_kwargs"]["preview_steps"] == 4  # the expert's declared option, recorded with the run
+    assert policy_env_kwargs(parse_policy_spec(f"dagger:{path}")) == {"preview_steps": 4}
+    # A preview shorter than the MPC's horizon is refused, naming the option, before anything trains.
+    with pytest.raises(ValueError, match="preview_steps=2: expert 'mpc:horizon=4' reads 4 previewed poses"):
+        train_imitation("dagger", ENV, tmp_path / "short", expert="mpc:horizon=4", settings=tiny,
+                        env_kwargs={"preview_steps": 2})  # fmt: skip
+    assert not (tmp_path / "short").exists()
 
 
 def test_the_label_collector_gives_the_student_the_actions_the_envs_executed():

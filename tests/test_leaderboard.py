@@ -369,6 +369,70 @@ def test_both_tracks_with_students_beside_the_controllers(tracks):
     assert {p.parent.parent.parent.parent.name for p in written} >= {"out", "realistic"}
 
 
+def test_adding_an_agent_kind_changes_no_other_entry(tracks, tmp_path):
+    from ur3_gym.training.students import ImitationSettings, train_imitation
+
+    lb, tmp, data = tracks
+    out, models = tmp_path / "out", tmp_path / "models"
+    shutil.copytree(tmp / "out", out)
+    shutil.copytree(tmp / "models", models)
+    shipped = {p.name: p.read_bytes() for p in models.rglob("*.zip")}
+    tiny = ImitationSettings(n_envs=4, rounds=1, steps_per_round=20, fit_steps=5, batch_size=32, validation_size=2,
+                             command_history=1)  # fmt: skip
+    train_imitation("dagger", ENV, tmp_path / "new" / "mpc_s0", expert="mpc", settings=tiny,
+                    env_kwargs={"realism": "typical"})  # fmt: skip
+    runs = lb.finished_runs(tmp_path / "new")
+    added = lb.add_agents(runs, out, models, progress=False)
+    kind = "dagger of mpc, 1 commands"
+    mine = [r for r in added["rows"] if r.get("agent") == kind]
+    others = [r for r in added["rows"] if r.get("agent") != kind]
+    # Every stored row stays as it was, in its order; the new kind's row joins its own table only.
+    assert [json.dumps(r, sort_keys=True) for r in others] == [json.dumps(r, sort_keys=True) for r in data["rows"]]
+    (row,) = mine
+    assert (row["track"], row["env_id"], row["sim"], row["kind"]) == ("realistic", ENV, "kinematic", "student")
+    table = [r for r in added["rows"] if (r["track"], r["env_id"], r["sim"]) == ("realistic", ENV, "kinematic")]
+    assert table[-1] is row
+    assert json.loads((out / "leaderboard.json").read_text())["rows"] == added["rows"]
+    # Its statistics are those of an independent evaluation of its model under the table's protocol, with the
+    # preview its teacher reads (the model asks for it).
+    (rec,) = evaluate([ENV], [f"dagger:{tmp_path / 'new' / 'mpc_s0' / 'best_model.zip'}"], sims=("kinematic",),
+                      suites=("test",), suite_size=3, seed=lb.TEST_SEED["realistic"],
+                      env_kwargs={"realism": "typical"}, out=None, progress=False)  # fmt: skip
+    assert rec["env_kwargs"]["preview_steps"] == 10
+    assert row["all"]["rms_position_error_m"]["median"] == pytest.approx(
+        rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
+    assert row["wins"]["n"] == 3 and row["p50_step_time_s"] > 0
+    # Its model is shipped as its own file; every other shipped file is untouched.
+    after = {p.name: p.read_bytes() for p in models.rglob("*.zip")}
+    assert set(after) - set(shipped) == {f"{ENV}_dagger_of_mpc_1_commands.zip"}
+    assert all(after[name] == content for name, content in shipped.items())
+    assert [r["run"] for r in added["runs"]] == [r["run"] for r in data["runs"]] + ["mpc_s0"]
+    # Its goal line compares it with its teacher, the realistic track's MPC row.
+    (line,) = [g for g in lb.student_goals(table, "realistic", ENV) if "a student of mpc" in g]
+    teacher = next(r for r in table if r["policy"] == "mpc")
+    ratio = row["all"]["rms_position_error_m"]["median"] / teacher["all"]["rms_position_error_m"]["median"]
+    assert f"({ratio:.3g}x)" in line
+    # Adding it again replaces its own rows, and leaves the rest.
+    again = lb.add_agents(runs, out, models, progress=False)
+    assert [json.dumps(r, sort_keys=True) for r in again["rows"] if r.get("agent") != kind] == [
+        json.dumps(r, sort_keys=True) for r in data["rows"]]  # fmt: skip
+    assert len([r for r in again["rows"] if r.get("agent") == kind]) == 1
+
+
+def test_copy_goal_by_hand():
+    lb = _module()
+
+    def row(median, p50):
+        stats = {"median": median, "median_ci": [median, median]}
+        return {"policy": "x", "all": {"rms_position_error_m": stats}, "p50_step_time_s": p50}
+
+    teacher = {**row(1e-4, 1e-3), "policy": "mpc"}
+    assert ": met: " in lb.copy_goal(row(1.29e-4, 1e-4), teacher)
+    assert ": not met: " in lb.copy_goal(row(1.31e-4, 1e-4), teacher)  # 1.31x its teacher's median
+    assert ": not met: " in lb.copy_goal(row(1.0e-4, 1.1e-4), teacher)  # 0.11x its step time
+    assert ": not met: " in lb.copy_goal(row(1.0e-4, None), teacher)  # no step time: not shown to be met
+
+
 def test_hard_references_split_into_near_singular_and_infeasible(tracks):
     lb, tmp, data = tracks
     with (tmp / "out" / "kinematic" / ENV / "episodes.csv").open() as f:

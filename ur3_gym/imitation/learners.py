@@ -145,7 +145,8 @@ class LabelCollector:
             raise ValueError("LabelCollector: expected a native vector env with autoreset_mode='SameStep'")
         self.venv = venv
         self.expert = expert
-        self.history = History(frame_stack, command_history)
+        # A frame is the env's whole observation: with the env option preview_steps, the reference ahead too.
+        self.history = History(frame_stack, command_history, int(venv.single_observation_space.shape[0]))
         self.rng = np.random.default_rng(seed)
         self.obs, _ = venv.reset(seed=seed)
         self.start = np.ones(venv.num_envs, dtype=bool)
@@ -168,7 +169,8 @@ class LabelCollector:
                 far off the path (the gating of HG-DAgger, Kelly et al. 2019); None for none.
 
         Returns:
-            ``(obs (steps * N, k * 39 + m * 6) float32 (``History``), labels (steps * N, 6) float32, stats)``;
+            ``(obs (steps * N, k * (39 + 7 p) + m * 6) float32 (``History``; p previewed poses), labels
+            (steps * N, 6) float32, stats)``;
             ``stats`` holds ``expert_fraction`` (the share of the actions that were the expert's),
             ``episodes_ended`` and ``mean_position_error_m`` (over the steps: the quality of the visited states).
         """

@@ -12,7 +12,7 @@ import numpy as np
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import Controller, adaptive_dls_velocities
-from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice
+from ur3_gym.env.observation import episode_starts, obs_slice
 from ur3_gym.realism import CommandPipeline, Realism
 
 __all__ = [
@@ -23,6 +23,7 @@ __all__ = [
     "PrivilegedTeacher",
     "batch_truth",
     "check_expert_spec",
+    "expert_env_options",
     "jacobian_tables",
     "make_expert",
     "privileged_policy",
@@ -90,7 +91,8 @@ class ControllerExpert(Expert):
         return self.controller.robot
 
     def act(self, obs, episode_start, truth=None):  # noqa: D102
-        obs = np.asarray(obs, dtype=float).reshape(-1, OBS_SIZE)
+        obs = np.asarray(obs, dtype=float)  # (N, 39 + 7 k): the MPC reads the previewed poses
+        obs = obs.reshape(-1, obs.shape[-1])
         return self.controller.actions(obs, np.asarray(episode_start, dtype=bool))
 
     def executed(self, actions) -> None:
@@ -228,7 +230,8 @@ class PrivilegedTeacher(Expert):
     def act(self, obs, episode_start, truth=None):  # noqa: D102
         if truth is None:
             raise ValueError("privileged-clik: a privileged teacher needs the truth (env.unwrapped.privileged())")
-        obs = np.asarray(obs, dtype=float).reshape(-1, OBS_SIZE)
+        obs = np.asarray(obs, dtype=float)
+        obs = obs.reshape(-1, obs.shape[-1])  # (N, 39 + 7 k): the previewed poses, if any, are not read
         n = len(obs)
         q, qd = np.asarray(truth["q"], dtype=float), np.asarray(truth["qd"], dtype=float)
         self._model(truth["realism"], n)
@@ -365,6 +368,20 @@ def check_expert_spec(spec: str) -> str:
         raise ValueError(f"expert {spec!r}: unknown expert {name!r}; expected a built-in controller spec or a "
                          f"privileged teacher, one of {valid}")  # fmt: skip
     return spec
+
+
+def expert_env_options(spec: str) -> dict:
+    """The env options an expert spec needs (the MPC's preview of its horizon; ``{}`` for the others).
+
+    The students' envs are built with them, so that the student reads what its teacher reads.
+
+    Raises:
+        ValueError: An unknown spec or argument (``check_expert_spec``).
+    """
+    check_expert_spec(spec)
+    if str(spec).partition(":")[0] in PRIVILEGED_TEACHERS:
+        return {}
+    return controllers.required_env_options(spec)
 
 
 def make_expert(spec: str, env) -> Expert:

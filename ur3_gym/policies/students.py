@@ -12,10 +12,10 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from ur3_gym.env.observation import OBS_SIZE, episode_starts, obs_slice, training_scale
+from ur3_gym.env.observation import episode_starts, obs_slice, observation_size, training_scale
 from ur3_gym.policies.algorithms import ACTIVATIONS, IMITATION_KEY, activation_class
 from ur3_gym.policies.inference import deterministic_actor
-from ur3_gym.policies.io import History
+from ur3_gym.policies.io import IO_ATTRIBUTE, History, PolicyIO
 
 __all__ = [
     "ACTIVATIONS",
@@ -48,29 +48,33 @@ class StudentFeatures(BaseFeaturesExtractor):
     more precisely than the same function of the angles.
 
     Args:
-        observation_space: The student's observation space: (frame_stack * 39 + commands * 6,).
+        observation_space: The student's observation space: (frame_stack * (39 + 7 k) + commands * 6,), k the
+            previewed poses of each frame.
         mean: Per-entry offsets (``normalisation``); default 0.
         scale: Per-entry scales; default the observation's training scale, tiled over the frames (1 for the
             commands, already in [-1, 1]).
         trig: Append ``sin q, cos q`` of each frame (12 features a frame).
         commands: Past actions at the end of the input (``History``).
+        preview_steps: The env option ``preview_steps`` = k of the observations it reads (a student of the MPC
+            reads the reference ahead as its teacher does).
     """
 
     def __init__(self, observation_space: gym.spaces.Box, mean=None, scale=None, trig: bool = True,
-                 commands: int = 0) -> None:  # fmt: skip
+                 commands: int = 0, preview_steps: int = 0) -> None:  # fmt: skip
         size = int(np.prod(observation_space.shape))
-        if commands < 0 or (size - 6 * commands) % OBS_SIZE or size - 6 * commands < OBS_SIZE:
-            raise ValueError(f"StudentFeatures: expected k * {OBS_SIZE} + {commands} * 6 entries (k >= 1 frames, "
-                             f"{commands} commands), got {size}")  # fmt: skip
-        frames = (size - 6 * commands) // OBS_SIZE
+        width = observation_size(preview_steps)
+        if commands < 0 or (size - 6 * commands) % width or size - 6 * commands < width:
+            raise ValueError(f"StudentFeatures: expected k * {width} + {commands} * 6 entries (k >= 1 frames of "
+                             f"preview_steps={preview_steps}, {commands} commands), got {size}")  # fmt: skip
+        frames = (size - 6 * commands) // width
         super().__init__(observation_space, features_dim=size + (12 * frames if trig else 0))
         mean = np.zeros(size) if mean is None else np.asarray(mean, dtype=np.float64)
-        scale = input_scale(frames, commands) if scale is None else np.asarray(scale, dtype=np.float64)
+        scale = input_scale(frames, commands, preview_steps) if scale is None else np.asarray(scale, dtype=np.float64)
         if mean.shape != (size,) or scale.shape != (size,) or not (scale > 0).all():
             raise ValueError(f"StudentFeatures: expected mean and positive scale of {size} entries")
         self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
         self.register_buffer("inv_scale", torch.as_tensor(1.0 / scale, dtype=torch.float32))
-        joints = np.concatenate([np.arange(_Q.start, _Q.stop) + OBS_SIZE * f for f in range(frames)]) if trig else []
+        joints = np.concatenate([np.arange(_Q.start, _Q.stop) + width * f for f in range(frames)]) if trig else []
         self.register_buffer("joints", torch.as_tensor(np.asarray(joints, dtype=np.int64)))
         # A Python bool fixed here, not the buffer's length read in forward: a branch on a tensor's shape is what
         # torch.jit.trace warns about (the export traces this module), and this one never changes after __init__.
@@ -85,28 +89,31 @@ class StudentFeatures(BaseFeaturesExtractor):
         return torch.cat([x, torch.sin(q), torch.cos(q)], dim=1)
 
 
-def input_scale(frames: int, commands: int = 0) -> np.ndarray:
+def input_scale(frames: int, commands: int = 0, preview_steps: int = 0) -> np.ndarray:
     """The training scale of a student's input: each frame's fields (``training_scale``), then 1 per command."""
-    return np.concatenate([np.tile(training_scale().astype(np.float64), frames), np.ones(6 * commands)])
+    frame = training_scale(preview_steps).astype(np.float64)
+    return np.concatenate([np.tile(frame, frames), np.ones(6 * commands)])
 
 
-def normalisation(obs: np.ndarray, floor: float = 0.1, commands: int = 0) -> tuple[list[float], list[float]]:
+def normalisation(obs: np.ndarray, floor: float = 0.1, commands: int = 0,
+                  preview_steps: int = 0) -> tuple[list[float], list[float]]:  # fmt: skip
     """Per-entry mean and scale of (stacked) observations: the deviation, floored at ``floor`` x the field's scale.
 
     The scale is the standard deviation of the entry over ``obs``, but at least ``floor`` times the training
     scale of its field (``ur3_gym.env.observation.training_scale``).
 
     Args:
-        obs: (n, k * 39 + commands * 6) inputs (``History``).
+        obs: (n, k * (39 + 7 p) + commands * 6) inputs (``History``), p = ``preview_steps``.
         floor: Fraction of the training scale below which a deviation is not taken (constant entries, the
             micrometre errors of an expert).
         commands: Past actions at the end of each input.
+        preview_steps: The previewed poses of each frame.
 
     Returns:
         ``(mean, scale)`` as lists (JSON-able: they go into the model's saved ``policy_kwargs``).
     """
     obs = np.asarray(obs, dtype=np.float64)
-    base = input_scale((obs.shape[1] - 6 * commands) // OBS_SIZE, commands)
+    base = input_scale((obs.shape[1] - 6 * commands) // observation_size(preview_steps), commands, preview_steps)
     return obs.mean(axis=0).tolist(), np.maximum(obs.std(axis=0), floor * base).tolist()
 
 
@@ -158,7 +165,13 @@ class Student(BaseAlgorithm):
     @property
     def frame_stack(self) -> int:
         """Observations the student reads at once (1: the current one)."""
-        return (int(np.prod(self.observation_space.shape)) - 6 * self.command_history) // OBS_SIZE
+        width = observation_size(self.preview_steps)
+        return (int(np.prod(self.observation_space.shape)) - 6 * self.command_history) // width
+
+    @property
+    def preview_steps(self) -> int:
+        """The previewed poses of each observation it reads (the env option it needs; 0: none)."""
+        return PolicyIO.from_dict(getattr(self, IO_ATTRIBUTE, None) or {}).preview_steps
 
     @property
     def command_history(self) -> int:
@@ -179,7 +192,7 @@ _CLASSES = {"bc": BC, "dagger": DAgger}
 
 def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activation: str = "silu",
                  mean=None, scale=None, learning_rate: float = 1e-3, seed: int = 0,
-                 command_history: int = 0) -> Student:  # fmt: skip
+                 command_history: int = 0, preview_steps: int = 0) -> Student:  # fmt: skip
     """A fresh student for the tracking envs' action space.
 
     Args:
@@ -192,6 +205,9 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
         learning_rate: Adam's initial learning rate.
         seed: Seed of the initialisation.
         command_history: Past actions it reads beside the observations (>= 0; ``History``).
+        preview_steps: The env option of the observations it reads (>= 0): a student of the MPC reads the
+            reference ahead, as its teacher. The model's ``IO_ATTRIBUTE`` records it (as every model's), so that
+            the evaluation builds its env with that preview.
 
     Returns:
         The student (its ``IMITATION_ATTRIBUTE`` holds the algorithm, frame stack and command history; callers
@@ -205,7 +221,8 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
         raise ValueError(f"frame_stack: expected an integer >= 1, got {frame_stack}")
     if int(command_history) != command_history or command_history < 0:
         raise ValueError(f"command_history: expected an integer >= 0, got {command_history}")
-    size = OBS_SIZE * int(frame_stack) + 6 * int(command_history)
+    io = PolicyIO(preview_steps=preview_steps)  # checks it: an integer >= 0
+    size = observation_size(io.preview_steps) * int(frame_stack) + 6 * int(command_history)
     obs_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
     act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
     kwargs = {
@@ -214,10 +231,14 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
         "features_extractor_class": StudentFeatures,
         "features_extractor_kwargs": {"mean": mean, "scale": scale, "commands": int(command_history)},
     }
+    if io.preview_steps:  # absent otherwise: the saved policy_kwargs of a student without preview stay as they were
+        kwargs["features_extractor_kwargs"]["preview_steps"] = io.preview_steps
     model = _CLASSES[algo]("MlpPolicy", learning_rate=learning_rate, policy_kwargs=kwargs, observation_space=obs_space,
                            action_space=act_space, seed=seed)  # fmt: skip
     setattr(model, IMITATION_ATTRIBUTE, {"algo": algo, "frame_stack": int(frame_stack),
                                          "command_history": int(command_history)})  # fmt: skip
+    if io.preview_steps:
+        setattr(model, IO_ATTRIBUTE, io.as_dict())
     return model
 
 
@@ -237,13 +258,16 @@ class StudentPolicy:
 
     def __init__(self, model: Student) -> None:
         self.model = model
-        self.history = History(model.frame_stack, model.command_history)
+        commands = model.command_history
+        # One frame's width from the input's size: a student's, or an exported student network's (its metadata).
+        width = (int(np.prod(model.observation_space.shape)) - 6 * commands) // model.frame_stack
+        self.history = History(model.frame_stack, commands, width)
         self._actor = deterministic_actor(model)  # predict's actions without its per-call upkeep
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """The action(s) (6,) or (n, 6) of an observation (39,) or a batch (n, 39)."""
+        """The action(s) (6,) or (n, 6) of an observation (39 + 7 k,) or a batch (n, 39 + 7 k)."""
         obs = np.asarray(observation, dtype=np.float32)
-        memory = self.history.push(obs, episode_starts(obs.reshape(-1, OBS_SIZE), episode_start))
+        memory = self.history.push(obs, episode_starts(obs, episode_start))
         action, _ = self._actor.predict(memory, deterministic=True)
         self.history.record(action)
         return (action[0] if obs.ndim == 1 else action), state

@@ -19,7 +19,7 @@ import yaml
 from stable_baselines3.common.logger import configure
 
 from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit
-from ur3_gym.imitation.teachers import check_expert_spec, make_expert
+from ur3_gym.imitation.teachers import expert_env_options, make_expert
 from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs, versions
 from ur3_gym.policies.algorithms import ACTIVATIONS, IMITATION_ALGORITHMS
 from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
@@ -242,7 +242,13 @@ def train_imitation(
         if held_out is not None:
             warnings.warn(held_out, HeldOutDataWarning, stacklevel=2)
     else:
-        check_expert_spec(expert)
+        # The env the expert needs (the MPC's preview), unless given: the student then reads what its teacher reads.
+        needed = expert_env_options(expert)
+        given, wanted = int(env_kwargs.get("preview_steps", 0)), int(needed.get("preview_steps", 0))
+        if "preview_steps" in env_kwargs and given < wanted:
+            raise ValueError(f"--env-kwargs preview_steps={given}: expert {expert!r} reads {wanted} previewed poses; "
+                             f"give preview_steps >= {wanted} or leave it out")  # fmt: skip
+        env_kwargs = {**needed, **env_kwargs}
     check_env_kwargs(env_id, env_kwargs)
     set_torch_threads()
     run_dir = pathlib.Path(out)
@@ -282,6 +288,7 @@ def train_imitation(
 def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings, run_dir, started, built) -> None:
     selection, owned = _selection(env_id, env_kwargs, s, run_dir)
     trained = env_conditions(resolved_env_kwargs(env_id, env_kwargs))  # saved in the model: a copy still says
+    preview = int(env_kwargs.get("preview_steps", 0))  # each frame the student reads holds the previewed poses
     try:
         fit_config = FitConfig(s.fit_steps, s.batch_size, s.learning_rate, s.final_learning_rate, s.huber)
         if dataset is not None:
@@ -290,8 +297,9 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             from ur3_gym.imitation.datasets import transitions
 
             X, Y = transitions(minari.load_dataset(dataset), s.frame_stack, s.command_history)
-            mean, scale = normalisation(X, commands=s.command_history)
-            model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"dataset": dataset}, trained)
+            mean, scale = normalisation(X, commands=s.command_history, preview_steps=preview)
+            model = built["model"] = _student(algo, s, (mean, scale), seed, run_dir, {"dataset": dataset}, trained,
+                                              preview)
             rounds = _Rounds(model, run_dir, selection, started)
             _log(f"bc on {dataset}: {len(X):,} labels")
             loss = fit(model, X, Y, fit_config, seed)
@@ -305,8 +313,9 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             memory = {"frame_stack": s.frame_stack, "command_history": s.command_history}
             X0, _, _ = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory).collect(steps)
             collector = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory)
-            mean, scale = normalisation(X0, commands=s.command_history)
-            model = built["model"] = _student(algo, s, mean, scale, seed, run_dir, {"expert": expert}, trained)
+            mean, scale = normalisation(X0, commands=s.command_history, preview_steps=preview)
+            model = built["model"] = _student(algo, s, (mean, scale), seed, run_dir, {"expert": expert}, trained,
+                                              preview)
             config = DAggerConfig(s.rounds, steps, s.beta_decay, s.action_noise, s.takeover, fit_config)
             _log(f"{algo} of {expert} on {env_id}: {s.rounds} rounds of {steps} steps x {s.n_envs} envs, "
                  f"{s.fit_steps} gradient steps a round")  # fmt: skip
@@ -317,9 +326,10 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             env.close()
 
 
-def _student(algo, s: ImitationSettings, mean, scale, seed, run_dir, source: dict, trained: dict):
+def _student(algo, s: ImitationSettings, normal: tuple, seed, run_dir, source: dict, trained: dict, preview: int):
+    mean, scale = normal  # normalisation's
     model = make_student(algo, s.frame_stack, s.net_arch, s.activation, mean, scale, s.learning_rate, seed,
-                         command_history=s.command_history)  # fmt: skip
+                         command_history=s.command_history, preview_steps=preview)  # fmt: skip
     getattr(model, IMITATION_ATTRIBUTE).update(source)
     setattr(model, TRAINED_ON_ATTRIBUTE, trained)
     model.set_logger(configure(str(run_dir / "tb"), ["csv"]))
