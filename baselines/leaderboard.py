@@ -1329,10 +1329,12 @@ def write_engines(data: dict, out: pathlib.Path = OUT, results_md: pathlib.Path 
     print(f"wrote {out / 'engines.json'} and its section of {results_md}")
 
 
-# The reachable ceiling of a track: the privileged teacher reads the truth (true joints, true DH table, the
-# commands in flight), so it is a bound on what a policy of the observation can reach, not an entry.
+# The "ceiling" row of a track: the privileged teacher reads the truth (true joints, true DH table, the commands
+# in flight), what the students imitate, so it is a reference and not an entry. It is no bound: it looks 2 steps
+# ahead, and the MPC, which plans over 10 previewed poses from the observation alone, is below it on the circle
+# and the figure-eight.
 CEILING = {"realistic": "python:ur3_gym.imitation.teachers:privileged_policy:horizon=2"}
-CEILING_LABEL = "privileged teacher, horizon 2 (reads the truth: the ceiling, not an entry)"
+CEILING_LABEL = "privileged teacher, horizon 2 (reads the truth: the students' teacher, not an entry)"
 
 
 def score_ceiling(out: pathlib.Path = OUT, size: int | None = None, progress: bool = True) -> list[dict]:
@@ -1447,11 +1449,11 @@ def trained_learners(rows: list[dict]) -> list[dict]:
 
 
 def ceiling_line(rows: list[dict], ceiling: dict) -> str:
-    """How far the best learner of a task's rows is from the ceiling, and the best controller."""
+    """How far the best learner of a task's rows and its best controller are from the privileged teacher's median."""
     learners = trained_learners(rows)
     classical = [r for r in rows if r["kind"] == "classical"]
     top = _median(ceiling)
-    parts = [f"Ceiling (the privileged teacher, reading the truth): median {_mm(top * 1e3)} mm"]
+    parts = [f"The privileged teacher (reading the truth, 2 steps ahead): median {_mm(top * 1e3)} mm"]
     if classical:
         best = min(classical, key=_median)
         parts.append(f"best controller {best['policy']} {_mm(_median(best) * 1e3)} mm ({_median(best) / top:.2g}x)")

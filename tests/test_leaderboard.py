@@ -561,12 +561,12 @@ def test_the_ceiling_rows_read_the_truth_and_sit_beside_each_realistic_table(tmp
     stored = json.loads((ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_text())
     text = "\n".join(lb.render({**stored, "ceiling": rows}))
     assert text.count(lb.CEILING_LABEL) == len(ur3_gym.ENV_IDS)  # one table row a task, the realistic track's
-    assert text.count("Ceiling (the privileged teacher, reading the truth): median") == len(ur3_gym.ENV_IDS)
+    assert text.count("The privileged teacher (reading the truth, 2 steps ahead): median") == len(ur3_gym.ENV_IDS)
     line = lb.ceiling_line([{"kind": "classical", "policy": "c", "all": {"rms_position_error_m": {"median": 4e-4}}},
                             {"kind": "student", "policy": "s", "all": {"rms_position_error_m": {"median": 2e-4}}}],
                            {"all": {"rms_position_error_m": {"median": 1e-4}}})  # fmt: skip
-    assert line == ("Ceiling (the privileged teacher, reading the truth): median 0.1 mm; best controller c 0.4 mm "
-                    "(4x); best learner s 0.2 mm (2x).")
+    assert line == ("The privileged teacher (reading the truth, 2 steps ahead): median 0.1 mm; best controller c "
+                    "0.4 mm (4x); best learner s 0.2 mm (2x).")
 
 
 # ------------------------------------------------------------------------------------------------ submissions
