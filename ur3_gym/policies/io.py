@@ -322,10 +322,12 @@ class History:
             self._commands = np.zeros((n, self.commands, COMMAND_SIZE), dtype=np.float32)
         else:
             start = np.zeros(n, dtype=bool) if starts is None else np.asarray(starts, dtype=bool).reshape(n)
-            self._frames = np.roll(self._frames, -1, axis=1)
+            # Shifted in place (numpy copies overlapping slices safely): np.roll would allocate a new array a step.
+            self._frames[:, :-1] = self._frames[:, 1:]
             self._frames[:, -1] = rows
-            self._frames[start] = rows[start, None]
-            self._commands[start] = 0.0
+            if start.any():
+                self._frames[start] = rows[start, None]
+                self._commands[start] = 0.0
         return self.memory()
 
     def memory(self) -> np.ndarray:
@@ -345,7 +347,7 @@ class History:
         if self.commands == 0 or self._commands is None:
             return
         actions = np.clip(np.asarray(actions, dtype=np.float32).reshape(len(self._commands), COMMAND_SIZE), -1, 1)
-        self._commands = np.roll(self._commands, -1, axis=1)
+        self._commands[:, :-1] = self._commands[:, 1:]
         self._commands[:, -1] = actions
 
 
