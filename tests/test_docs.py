@@ -317,7 +317,8 @@ SHELL = ("bash", "sh", "shell", "console")
 # flag it gives is replaced, one it does not is added), and evaluate.py without its plots (drawn by other tests).
 # Everything else runs as written.
 RL_BUDGET = {"--timesteps": "2048"}
-STUDENT_BUDGET = {"--rounds": "1", "--fit-steps": "20", "--validation-size": "2"}
+STUDENT_BUDGET = {"--rounds": "1", "--fit-steps": "20", "--validation-size": "2", "--n-envs": "8",
+                  "--steps-per-round": "20"}  # fmt: skip
 BUDGET = {
     "examples/skrl_ppo.py": {"--timesteps": "512"},
     "rl_zoo3.train": {"-n": "256", "--eval-freq": "-1"},
