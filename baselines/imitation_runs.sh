@@ -24,7 +24,8 @@ MEMORY_ENVS=(UR3LineTracking-v0 UR3FigureEightTracking-v0)
 NEAR_SINGULAR_TEACHER=privileged-clik:horizon=2,eps=0.01,damping=0.01
 # The MPC's students (the realistic track's MPC, which reads the observation only): they read what it reads, the
 # 10 previewed poses (train.py builds the env with the preview the expert declares), and its memory, the commands
-# still in flight and the last observation.
+# still in flight and the last observation; train.py's default budget (10 rounds of 8000 gradient steps), which took
+# the line's validation median from 0.24 mm (SHORT) to 0.18 mm.
 MPC_SEEDS=(${MPC_SEEDS:-0 1 2})
 
 run() {  # run NAME ARGS...: train.py into $OUT/NAME unless it finished there
@@ -77,7 +78,7 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
       realistic-dagger-mpc)
         for s in "${MPC_SEEDS[@]}"; do for env in "${ENVS[@]}"; do
           run "dagger_mpc_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
-            --expert mpc --seed "$s" "${SHORT[@]}" "${MEMORY[@]}"
+            --expert mpc --seed "$s" "${MEMORY[@]}"
         done; done ;;
       score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
         python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \

@@ -273,8 +273,8 @@ def shipped_runs(stored: dict, models: pathlib.Path, tracks, env_ids) -> list[di
     """The runs whose models ``copy_models`` shipped under ``models``, from a stored ``leaderboard.json``.
 
     Without the run folders (a fresh clone), these are what can be scored again, zero-shot on another backend:
-    one run of each (track, task, agent kind), the seed ``copy_models`` chose (the lowest validation median),
-    with ``"model"`` its shipped zip.
+    one run of each (track, task, agent kind), the seed ``copy_models`` chose (``_selection_score``), with
+    ``"model"`` its shipped zip.
     """
     runs = []
     groups: dict[tuple, list[dict]] = {}
@@ -285,9 +285,22 @@ def shipped_runs(stored: dict, models: pathlib.Path, tracks, env_ids) -> list[di
         name = model_name(env_id, kind)
         file = models_folder(models, track) / name
         if file.is_file():
-            chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
+            shipped = [r for r in group if r.get("shipped")]
+            # A board written before runs were marked "shipped": copy_models chose on the validation median then.
+            legacy = not any("shipped" in r for r in stored.get("runs", []))
+            chosen = shipped[0] if shipped else min(group, key=lambda r: r["validation_median_rms_position_error_m"]
+                                                    if legacy else _selection_score(r))  # fmt: skip
             runs.append({**chosen, "model": portable_path(file)})
     return runs
+
+
+def _selection_score(run: dict) -> float:
+    """The score a kind's seeds are chosen on: the validation score of its selection (the median, or the mean).
+
+    One rule for the chosen row (``_agent_rows``), the shipped file (``copy_models``) and what it is read back as
+    (``shipped_runs``); a run stored before the score was recorded is chosen on its validation median.
+    """
+    return run.get("validation_score", run["validation_median_rms_position_error_m"])
 
 
 def _episodes(folder: pathlib.Path) -> dict[tuple[str, str, str], list[dict]]:
@@ -420,7 +433,7 @@ def _place_pooled(rows: list[dict]) -> list[dict]:
 
 def _agent_rows(kind, group, episodes, env_id, sim, specs, step, k) -> list[dict]:
     """An agent kind's rows: its seed chosen on validation and, with several seeds, the seeds pooled."""
-    chosen, chosen_spec = min(group, key=lambda g: g[0]["validation_score"])
+    chosen, chosen_spec = min(group, key=lambda g: _selection_score(g[0]))
     student = chosen.get("student", False)
     eps = episodes[(env_id, sim, chosen_spec)]
     at_zero = "" if student or chosen["selected_at_timesteps"] else ", at step 0: the untrained model"
@@ -841,6 +854,8 @@ def copy_models(runs: list[dict], models: pathlib.Path, only: bool = False) -> N
         only: Replace these kinds' files only, and leave every other zip of ``models`` (``add_agents``); by
             default the folder's zips are replaced by the runs' (a full scoring of the track).
 
+    Each run of ``runs`` gets ``"shipped"``: whether its model is the file (``shipped_runs`` reads it back).
+
     Raises:
         ValueError: Two agent kinds of a task with the same file name (``short_kind`` drops the base's arguments).
     """
@@ -854,8 +869,10 @@ def copy_models(runs: list[dict], models: pathlib.Path, only: bool = False) -> N
         stale.unlink()
     for name, key in names.items():
         group = [r for r in runs if (r["env_id"], r["kind"]) == key]
-        chosen = min(group, key=lambda r: r["validation_median_rms_position_error_m"])
+        chosen = min(group, key=_selection_score)  # the seed of the kind's chosen row (_agent_rows)
         shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
+        for r in group:  # which run's model the file is, for shipped_runs to read back
+            r["shipped"] = r is chosen
 
 
 ENTRIES = "entries"  # a task's folder of added agents' evaluations, one subfolder an agent kind (add_agents)
@@ -964,12 +981,12 @@ CHECKS = pathlib.Path("checks")  # where ``--check`` re-scores by default: besid
 _REPRODUCE_RTOL = 1e-9  # a re-score on the same machine and builds is bit for bit; another build moves the last bits
 
 
-def _clear_submission_folder(out: pathlib.Path, overwrite: bool) -> None:
-    """Make ``out`` ready for a submission: refuse one already there unless ``overwrite``, which removes it whole.
+def _check_submission_folder(out: pathlib.Path, overwrite: bool) -> None:
+    """Check that ``out`` may take a submission: refuse one already there unless ``overwrite``.
 
-    Only a folder a submission wrote is removed (its ``submission.json``, or nothing but track folders: an
-    interrupted submission); any other non-empty folder is refused, ``overwrite`` or not, so that a mistyped
-    ``--out`` never deletes unrelated files.
+    Only a folder a submission wrote may be replaced (its ``submission.json``, or nothing but track folders: an
+    interrupted submission), and only once the new one is scored (``submit``); any other non-empty folder is
+    refused, ``overwrite`` or not, so that a mistyped ``--out`` never deletes unrelated files.
 
     Raises:
         FileExistsError: ``out`` holds a submission and ``overwrite`` is false, or holds files no submission wrote.
@@ -984,7 +1001,6 @@ def _clear_submission_folder(out: pathlib.Path, overwrite: bool) -> None:
     if not overwrite:
         raise FileExistsError(f"{out} already holds a submission; expected a new name or --overwrite (which "
                               "replaces the whole folder)")  # fmt: skip
-    shutil.rmtree(out)
 
 
 def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None, size: int | None = None,
@@ -1014,10 +1030,30 @@ def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None,
 
     Raises:
         FileExistsError: ``out`` already holds a submission and ``overwrite`` is false (see
-            ``_clear_submission_folder``).
+            ``_check_submission_folder``).
     """
     out = pathlib.Path(out) if out is not None else pathlib.Path("submissions") / name
-    _clear_submission_folder(out, overwrite)
+    _check_submission_folder(out, overwrite)
+    # Scored beside ``out`` and moved in place at the end: a re-score that fails leaves the old submission whole.
+    staging = out.parent / f".{out.name}.scoring"
+    shutil.rmtree(staging, ignore_errors=True)
+    try:
+        submission = _score_submission(spec, name, tracks, staging, size, env_ids, progress)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if check_of is not None:
+        submission["check_of"] = check_of
+    (staging / SUBMISSION_FILE).write_text(json.dumps(submission, indent=2) + "\n")
+    if out.exists():
+        shutil.rmtree(out)
+    staging.rename(out)
+    return submission
+
+
+def _score_submission(spec: str, name: str, tracks, out: pathlib.Path, size: int | None, env_ids,
+                      progress: bool) -> dict:  # fmt: skip
+    """``submit``'s scoring into ``out``: the submission's dict (its rows), the files of each evaluation."""
     rows = []
     env_ids = list(env_ids or ur3_gym.ENV_IDS)
     for track in tracks:
@@ -1035,9 +1071,6 @@ def submit(spec: str, name: str, tracks=TRACKS, out: pathlib.Path | None = None,
     submission = {"name": name, "spec": spec, "tracks": list(tracks), "env_ids": env_ids, "versions": versions(),
                   "suite_versions": {e: SUITE_VERSION.get(e) for e in env_ids},
                   "seeds": {t: TEST_SEED[t] for t in tracks}, "suite_size": size, "rows": rows}  # fmt: skip
-    if check_of is not None:
-        submission["check_of"] = check_of
-    (out / SUBMISSION_FILE).write_text(json.dumps(submission, indent=2) + "\n")
     return submission
 
 
@@ -1227,10 +1260,10 @@ def _submission_command(parser, args, board: pathlib.Path) -> int:
         parser.error(str(err))
     out = args.out or pathlib.Path("submissions") / args.name
     try:
-        _clear_submission_folder(out, args.overwrite)  # refused before anything is scored
+        _check_submission_folder(out, args.overwrite)  # refused before anything is scored
     except FileExistsError as err:
         parser.error(f"--submit --name {args.name}: {err}")
-    submission = submit(args.submit, args.name, args.track, out, args.size, args.env)
+    submission = submit(args.submit, args.name, args.track, out, args.size, args.env, overwrite=args.overwrite)
     print("\n".join(placement(submission, board)))
     print(f"wrote {out / SUBMISSION_FILE}")
     return 0

@@ -32,7 +32,7 @@ import sys
 import numpy as np
 import yaml
 
-from ur3_gym.evaluation import evaluate, markdown_table
+from ur3_gym.evaluation import DEFAULT_POLICIES, evaluate, markdown_table
 from ur3_gym.evaluation.reports import write_generated_section
 from ur3_gym.training.run import run_budget
 
@@ -43,8 +43,11 @@ import robustness  # noqa: E402  (baselines/robustness.py, beside this script)
 
 HERE = pathlib.Path(__file__).resolve().parent
 RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones
-RANDOM_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10", "clik-dls:gain=10,damping=0.05")
-# The ideal arm has no command delay or speed-loop lag: the MPC is scored as on the leaderboard's ideal track.
+# The ideal arm has no command delay or speed-loop lag: the MPC is scored as on the leaderboard's ideal track, beside
+# the evaluation's default controllers (the report's and their successors; evaluate.py's main job leaves it out).
+FIXED_POLICIES = (*DEFAULT_POLICIES, leaderboard.IDEAL_MPC)
+RANDOM_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10", "clik-dls:gain=10,damping=0.05",
+                   leaderboard.IDEAL_MPC)  # fmt: skip
 MODEL_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-dls:gain=10,damping=0.05", "clik-transpose:gain=10",
                   leaderboard.IDEAL_MPC)  # fmt: skip
 BEGIN, END = "<!-- BEGIN GENERATED (python baselines/results.py) -->", "<!-- END GENERATED -->"
@@ -249,7 +252,7 @@ def main() -> None:
     parser.add_argument("--runs", default="runs", help="folder of train.py run folders (default runs)")
     args = parser.parse_args()
     results = HERE / "results"
-    classical = evaluate(out=results / "classical", plots=True)
+    classical = evaluate(policies=FIXED_POLICIES, out=results / "classical", plots=True)
     random_refs = evaluate(policies=RANDOM_POLICIES, episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
                            env_kwargs={"randomize": True}, out=results / "classical_random", plots=False)  # fmt: skip
     suite = json.loads((results / "classical" / "summary.json").read_text())["suite"]

@@ -589,3 +589,20 @@ def test_every_public_name_is_exported():
     }  # fmt: skip
     assert set(kin.__all__) == expected
     assert all(hasattr(kin, name) for name in expected)
+
+
+def test_the_twist_cache_stays_bounded_under_calibration_draws_and_exact_for_the_nominal_twists():
+    from ur3_gym.kinematics import forward
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-np.pi, np.pi, 6)
+    for _ in range(2 * forward._TwistCosSin.LIMIT):  # a new perturbed table each time, as every realistic reset draws
+        alpha = np.asarray(kin.UR3.alpha) + rng.normal(0.0, 1e-3, 6)
+        table = kin.DHTable(d=kin.UR3.d, a=kin.UR3.a, alpha=alpha.tolist())
+        np.testing.assert_allclose(kin.fk(q, table), kin.fk_tables(q[None], np.asarray(table.d)[None],
+                                                                   np.asarray(table.a)[None], alpha[None],
+                                                                   np.asarray(table.offset)[None])[0],
+                                   rtol=1e-12, atol=1e-12)  # fmt: skip
+    assert len(forward._TWIST_COS_SIN) <= forward._TwistCosSin.LIMIT
+    # The nominal twists (multiples of pi/2) keep their exact cosines and sines, cached or not.
+    assert forward._TWIST_COS_SIN[math.pi / 2] == (0.0, 1.0) and forward._TWIST_COS_SIN[-math.pi / 2] == (0.0, -1.0)

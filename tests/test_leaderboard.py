@@ -207,6 +207,29 @@ def test_copy_models_replaces_old_copies_and_refuses_clashing_names(tmp_path):
         lb.copy_models(twins, models)
 
 
+def test_the_shipped_model_is_the_chosen_rows_seed_and_reads_back_as_it(tmp_path):
+    lb = _module()
+    runs = []
+    # Selection on the validation mean: seed 0 has the lower median, seed 1 the lower mean (its chosen row's seed).
+    for seed, median, score in ((0, 1e-3, 5e-3), (1, 2e-3, 3e-3)):
+        run = tmp_path / f"s{seed}"
+        run.mkdir()
+        (run / "best_model.zip").write_bytes(f"seed {seed}".encode())
+        runs.append({"env_id": "UR3LineTracking-v0", "kind": "ppo pure", "path": str(run), "seed": seed,
+                     "track": "ideal", "validation_median_rms_position_error_m": median,
+                     "validation_score": score})  # fmt: skip
+    models = tmp_path / "models"
+    lb.copy_models(runs, lb.models_folder(models, "ideal"))
+    assert (lb.models_folder(models, "ideal") / "UR3LineTracking-v0_ppo_pure.zip").read_bytes() == b"seed 1"
+    assert [r["shipped"] for r in runs] == [False, True]
+    (back,) = lb.shipped_runs({"runs": runs}, models, ["ideal"], None)
+    assert back["seed"] == 1
+    # A board stored before the mark: its files were chosen on the validation median, and read back so.
+    legacy = [{k: v for k, v in r.items() if k != "shipped"} for r in runs]
+    (back,) = lb.shipped_runs({"runs": legacy}, models, ["ideal"], None)
+    assert back["seed"] == 0
+
+
 def test_wins_count_references_where_the_agent_beats_every_controller():
     lb = _module()
 
@@ -602,6 +625,21 @@ def test_a_second_submit_of_a_name_is_refused_and_overwrite_replaces_the_whole_f
     _submit(lb, "mine", "clik-dls:gain=10,damping=0.05", "--overwrite")
     assert json.loads((folder / "submission.json").read_text())["spec"] == "clik-dls:gain=10,damping=0.05"
     assert not (folder / "stale.txt").exists()  # the whole folder was replaced, not only submission.json
+
+
+def test_a_failed_rescore_with_overwrite_leaves_the_old_submission_whole(tmp_path, monkeypatch):
+    lb = _module()
+    monkeypatch.chdir(tmp_path)
+    _submit(lb, "mine")
+    folder = tmp_path / "submissions" / "mine"
+    before = {p.relative_to(folder): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    (tmp_path / "broken.py").write_text("def policy(env):\n    raise RuntimeError('broken on purpose')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(Exception, match="broken on purpose"):  # the policy's failure, named
+        _submit(lb, "mine", "python:broken:policy", "--overwrite")
+    after = {p.relative_to(folder): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    assert after == before  # every file of the old submission, byte for byte
+    assert [p.name for p in (tmp_path / "submissions").iterdir()] == ["mine"]  # no scoring folder left behind
 
 
 def test_overwrite_never_removes_a_folder_no_submission_wrote(tmp_path, capsys):

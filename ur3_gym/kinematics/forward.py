@@ -50,13 +50,20 @@ def _chain(q: np.ndarray, dh: DHTable) -> list[tuple[list, list, list, list]]:
 
 
 class _TwistCosSin(dict):
-    """alpha -> (cos alpha, sin alpha), with the exact values for multiples of pi/2 (cos(pi/2) is 6e-17)."""
+    """alpha -> (cos alpha, sin alpha), with the exact values for multiples of pi/2 (cos(pi/2) is 6e-17).
+
+    It keeps at most ``LIMIT`` twists: the nominal tables' few. A calibration draw perturbs every twist, a new
+    key at each reset, which an unbounded cache would keep for the life of the process.
+    """
+
+    LIMIT = 256
 
     def __missing__(self, alpha: float) -> tuple[float, float]:
         ca, sa = math.cos(alpha), math.sin(alpha)
         value = (round(ca) if abs(ca - round(ca)) < 1e-15 else ca, round(sa) if abs(sa - round(sa)) < 1e-15 else sa)
         value = (float(value[0]), float(value[1]))
-        self[alpha] = value
+        if len(self) < self.LIMIT:
+            self[alpha] = value
         return value
 
 
