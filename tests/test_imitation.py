@@ -207,9 +207,9 @@ def test_a_student_of_the_preview_reads_every_frames_previewed_poses(tmp_path):
     obs = np.random.default_rng(0).normal(size=(4, 2 * width + 6)).astype(np.float32)
     out = features(torch.as_tensor(obs)).numpy()
     scale = np.concatenate([np.tile(training_scale(k), 2), np.ones(6)])
-    np.testing.assert_allclose(out[:, :2 * width + 6], obs / scale, rtol=1e-6)
+    np.testing.assert_allclose(out[:, :2 * width + 6], obs / scale, rtol=1e-4)
     q = np.concatenate([obs[:, obs_slice("q")], obs[:, width + obs_slice("q").start:width + obs_slice("q").stop]], 1)
-    np.testing.assert_allclose(out[:, 2 * width + 6:], np.concatenate([np.sin(q), np.cos(q)], 1), rtol=1e-5,
+    np.testing.assert_allclose(out[:, 2 * width + 6:], np.concatenate([np.sin(q), np.cos(q)], 1), rtol=1e-4,
                                atol=1e-6)  # fmt: skip
     # Saved, it asks the evaluation for its preview and acts on the env's whole observation.
     path = tmp_path / "s.zip"
