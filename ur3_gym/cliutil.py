@@ -17,6 +17,8 @@ import types
 import typing
 from collections.abc import Callable, Sequence
 
+from ur3_gym.errors import PolicyFailure
+
 # Re-exported: the names' checks live in ur3_gym.names, so that library modules get them without importing this
 # command-line module.
 from ur3_gym.names import (
@@ -30,7 +32,6 @@ from ur3_gym.names import (
     resolved_env_kwargs,
     unknown_kwarg_error,
 )
-from ur3_gym.policies.user import PolicyFailure
 from ur3_gym.sim import prepare as prepare_backends
 
 __all__ = [

@@ -32,6 +32,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ur3_gym.env.observation import episode_starts
+from ur3_gym.errors import PolicyFailure  # raised here, reported by the command lines (which sit below)
 
 __all__ = ["PolicyActionError", "PolicyFailure", "UserPolicy", "batched", "describe_value", "is_batchable",
            "user_policy"]
@@ -39,10 +40,6 @@ __all__ = ["PolicyActionError", "PolicyFailure", "UserPolicy", "batched", "descr
 
 class PolicyActionError(ValueError):
     """An action of the wrong shape or dtype, or not finite: the policy's label, what it gave, what was expected."""
-
-
-class PolicyFailure(RuntimeError):
-    """A user policy raised: its label and where (the exception it raised is the cause)."""
 
 
 class _Batched:
