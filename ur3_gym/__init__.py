@@ -25,34 +25,26 @@ for _task in TASKS.values():
 ENV_IDS = tuple(task.env_id for task in TASKS.values())
 
 
-def evaluate_policy(policy, env_id: str, suite: str = "test", sim: str = "kinematic", suite_size: int | None = None,
-                    *, label: str | None = None, env_kwargs: dict | None = None, out=None) -> dict:  # fmt: skip
-    """Score one policy on a held-out suite with the protocol's statistics: its record, as a dict.
+# What the root exports from the layers above it, by name -> module: the evaluation's one-line entry point. Every
+# module of the package runs this file first, so the root imports nothing above the envs it registers at import
+# time; these are imported when first read (PEP 562), by then from a package that is whole.
+_LAZY_EXPORTS = {"evaluate_policy": "ur3_gym.evaluation.quick"}
 
-    The one line for the common case, as SB3's ``evaluate_policy`` is. ``policy`` is a policy spec
-    (``"clik-dls"``, ``"onnx:policy.onnx"``) or an object: anything with SB3's ``predict``, a callable
-    ``observation -> action``, a ``torch.nn.Module``, or one of these declared batched
-    (``ur3_gym.policies.user.batched``). Nothing is written unless ``out`` names a folder.
 
-    Args:
-        policy: The policy (spec or object).
-        env_id: The task.
-        suite: "test" or "validation" (``ur3_gym.suites.SUITES``; "fixed": the env's own reference).
-        sim: The backend.
-        suite_size: The first K references of the suite; default all.
-        label: How the record names an object (default its ``label`` attribute or its type's name).
-        env_kwargs: More ``gym.make`` arguments (``realism="typical"``, ...).
-        out: A folder for the evaluation's files, or None.
+def __getattr__(name: str):
+    """A lazy export (``ur3_gym.evaluate_policy``), imported from its module when it is first read."""
+    if name not in _LAZY_EXPORTS:
+        raise AttributeError(f"module 'ur3_gym' has no attribute {name!r}")
+    import importlib
 
-    Returns:
-        The record: ``statistics`` (median, IQM and mean RMS errors with 95 % intervals, success rate), the
-        ``hard``, ``near_singular`` and ``infeasible`` subsets, and the pooled metrics.
-    """
-    from ur3_gym.evaluation import evaluate
+    value = getattr(importlib.import_module(_LAZY_EXPORTS[name]), name)
+    globals()[name] = value  # read once: later reads find it as a plain attribute
+    return value
 
-    item = policy if isinstance(policy, str) or label is None else (label, policy)
-    return evaluate([env_id], [item], sims=(sim,), suites=(suite,), suite_size=suite_size, env_kwargs=env_kwargs,
-                    out=out, progress=False, plots=out is not None)[0]  # fmt: skip
+
+def __dir__() -> list[str]:
+    """The module's names and its lazy exports (``dir(ur3_gym)`` lists ``evaluate_policy`` too)."""
+    return sorted({*globals(), *_LAZY_EXPORTS})
 
 
 __all__ = ["ENV_IDS", "UR3_URDF", "__version__", "evaluate_policy"]
