@@ -1,7 +1,8 @@
 """The one table of stable-baselines3 algorithms, shared by training and evaluation.
 
-stable-baselines3 is an optional dependency (the ``train`` extra), so the table maps each name to the name of
-its class and ``algorithm_class`` imports it on first use; nothing here imports SB3 at module import.
+stable-baselines3 is an optional dependency (the ``train`` extra), so the table maps each name to where its
+class lives (``module:class``) and ``algorithm_class`` imports it on first use; nothing here imports SB3 (or the
+students' module) at module import. What a model zip says beyond its algorithm is ``ur3_gym.policies.metadata``'s.
 
 ``ACTIVATIONS`` are the activation functions a network of either may use (``activation_fn`` of a training config,
 a student's ``--activation``), ``activation_class`` the torch module of one.
@@ -14,37 +15,41 @@ policy spec (``ppo:PATH.zip``, ``bc:PATH.zip``).
 
 from __future__ import annotations
 
-import json
+import importlib
 import pathlib
-import zipfile
 
 from ur3_gym.names import did_you_mean
+from ur3_gym.policies.metadata import IMITATION_KEY, RESIDUAL_ATTRIBUTE, read_model_data
 
+# IMITATION_KEY and read_model_data: the metadata module's, re-exported for the modules that import them here.
 __all__ = [
     "ACTIVATIONS",
     "ALGORITHMS",
     "IMITATION_ALGORITHMS",
+    "IMITATION_KEY",
     "MODEL_ALGORITHMS",
     "activation_class",
     "algorithm_class",
+    "algorithm_of",
     "algorithm_table",
     "check_algorithm",
+    "read_model_data",
     "saved_algorithm",
     "saved_attribute",
     "saved_residual",
 ]
 
-# name -> class name in stable_baselines3. The one place that lists the algorithms.
-_CLASS_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3"}
-ALGORITHMS: tuple[str, ...] = tuple(_CLASS_NAMES)
-# name -> class name in ur3_gym.imitation.learners (the students; their zips name the algorithm in IMITATION_KEY).
-_IMITATION_CLASS_NAMES = {"bc": "BC", "dagger": "DAgger"}
-IMITATION_ALGORITHMS: tuple[str, ...] = tuple(_IMITATION_CLASS_NAMES)
+# name -> "module:class" of its model class, imported on first use. The one place that lists the algorithms.
+_CLASSES = {"ppo": "stable_baselines3:PPO", "sac": "stable_baselines3:SAC", "td3": "stable_baselines3:TD3"}
+ALGORITHMS: tuple[str, ...] = tuple(_CLASSES)
+# The students, likewise (their zips name the algorithm in IMITATION_KEY). Named by entry, not imported: the
+# students' module sits above this table (it builds its networks with ACTIVATIONS), as a backend's module sits
+# above the backends' registry.
+_IMITATION_CLASSES = {"bc": "ur3_gym.policies.students:BC", "dagger": "ur3_gym.policies.students:DAgger"}
+IMITATION_ALGORITHMS: tuple[str, ...] = tuple(_IMITATION_CLASSES)
 MODEL_ALGORITHMS: tuple[str, ...] = ALGORITHMS + IMITATION_ALGORITHMS
 # name -> class name in torch.nn: the one table of the networks' activations, RL agents' and students' alike.
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "silu": "SiLU", "gelu": "GELU"}
-# The model attribute a student saves its algorithm, expert and frame stack in (ur3_gym.imitation.learners).
-IMITATION_KEY = "ur3_gym_imitation"
 
 
 def check_algorithm(name: str, imitation: bool = False) -> None:
@@ -68,14 +73,11 @@ def algorithm_class(name: str) -> type:
     """
     check_algorithm(name, imitation=True)
     try:
-        import stable_baselines3
+        import stable_baselines3  # noqa: F401  (every model class is one of its, the students' included)
     except ImportError as err:  # pragma: no cover - depends on the install
         raise ImportError('stable-baselines3 is needed for trained models: pip install "ur3-gym[train]"') from err
-    if name in _IMITATION_CLASS_NAMES:
-        from ur3_gym.policies import students
-
-        return getattr(students, _IMITATION_CLASS_NAMES[name])
-    return getattr(stable_baselines3, _CLASS_NAMES[name])
+    module, _, attribute = {**_CLASSES, **_IMITATION_CLASSES}[name].partition(":")
+    return getattr(importlib.import_module(module), attribute)
 
 
 def activation_class(name: str) -> type:
@@ -96,18 +98,6 @@ def algorithm_table() -> dict[str, type]:
     return {name: algorithm_class(name) for name in ALGORITHMS}
 
 
-def read_model_data(path: pathlib.Path) -> dict:
-    if not zipfile.is_zipfile(path):
-        raise ValueError(f"model file {str(path)!r} is not a zip file (train.py saves models as .zip)")
-    try:
-        with zipfile.ZipFile(path) as archive:
-            return json.loads(archive.read("data"))
-    except KeyError:
-        raise ValueError(f"model file {str(path)!r} is a zip file but not a stable-baselines3 model") from None
-    except (zipfile.BadZipFile, json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"model file {str(path)!r} is damaged: {err}") from None
-
-
 def saved_algorithm(path: str | pathlib.Path) -> str | None:
     """The algorithm (a key of the table) that saved the model file ``path``, read without loading it.
 
@@ -124,7 +114,15 @@ def saved_algorithm(path: str | pathlib.Path) -> str | None:
     Raises:
         ValueError: The file is not a zip file or not a stable-baselines3 model.
     """
-    data = read_model_data(pathlib.Path(path))
+    return algorithm_of(read_model_data(pathlib.Path(path)))
+
+
+def algorithm_of(data: dict) -> str | None:
+    """The algorithm that saved a model zip, from its ``data`` entry (``read_model_data``): ``saved_algorithm``.
+
+    Returns:
+        The algorithm's name, or None when the file's policy class is none of the table's (a custom policy).
+    """
     student = data.get(IMITATION_KEY)
     if isinstance(student, dict) and student.get("algo") in IMITATION_ALGORITHMS:
         return student["algo"]
@@ -138,8 +136,8 @@ def saved_algorithm(path: str | pathlib.Path) -> str | None:
 def saved_residual(path: str | pathlib.Path) -> dict | None:
     """The residual spec (``{"base": SPEC, "scale": S}``) saved in the model file ``path``, read without loading it.
 
-    ``train.py --residual`` stores it as the model attribute ``ur3_gym.policies.residual.RESIDUAL_ATTRIBUTE``, which SB3
-    writes into the zip's ``data`` (and restores on ``load``).
+    ``train.py --residual`` stores it as the model attribute ``ur3_gym.policies.metadata.RESIDUAL_ATTRIBUTE``, which
+    SB3 writes into the zip's ``data`` (and restores on ``load``).
 
     Returns:
         The dict, or None for a model trained without ``--residual``.
@@ -147,7 +145,7 @@ def saved_residual(path: str | pathlib.Path) -> dict | None:
     Raises:
         ValueError: The file is not a zip file or not a stable-baselines3 model.
     """
-    return read_model_data(pathlib.Path(path)).get("ur3_gym_residual")
+    return read_model_data(pathlib.Path(path)).get(RESIDUAL_ATTRIBUTE)
 
 
 def saved_attribute(path: str | pathlib.Path, name: str):

@@ -72,10 +72,8 @@ def _deterministic_module(model):
 
 
 def _metadata(model, path: pathlib.Path) -> dict:
-    from ur3_gym.policies.algorithms import IMITATION_KEY, saved_algorithm
-    from ur3_gym.policies.io import IO_ATTRIBUTE
-    from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE
-    from ur3_gym.policies.specs import model_trained_on
+    from ur3_gym.policies.algorithms import saved_algorithm
+    from ur3_gym.policies.metadata import IMITATION_KEY, IO_ATTRIBUTE, RESIDUAL_ATTRIBUTE, model_trained_on
 
     student = getattr(model, IMITATION_KEY, None)
     return {

@@ -19,6 +19,7 @@ from ur3_gym.env.observation import (
     training_scale,
 )
 from ur3_gym.policies.inference import deterministic_actor
+from ur3_gym.policies.metadata import IO_ATTRIBUTE  # the attribute a model saves its PolicyIO in; re-exported
 
 __all__ = [
     "COMMAND_SIZE",
@@ -41,8 +42,6 @@ __all__ = [
 ]
 
 COMMAND_SIZE = 6  # one action, one command of the arm's six joints
-# The SB3 model attribute that holds a model's PolicyIO (a JSON dict: SB3 saves it in the zip's data).
-IO_ATTRIBUTE = "ur3_gym_io"
 FEATURES = ("heading", "sincos", "error_integral")
 # Leaky integral: 1 s forgets a transient within an episode (line 16 s, circle 6 s) yet holds a bias long
 # enough to integrate it; the leak also bounds the state (|I| <= tau max|e|), where a plain sum would wind up.

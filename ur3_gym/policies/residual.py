@@ -15,6 +15,7 @@ from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import Controller, is_stateless
 from ur3_gym.env.observation import obs_slice, obs_span
+from ur3_gym.policies.metadata import RESIDUAL_ATTRIBUTE  # the attribute a model saves its spec in; re-exported
 
 __all__ = [
     "RESIDUAL_ATTRIBUTE",
@@ -25,9 +26,6 @@ __all__ = [
     "gate_factors",
     "make_base",
 ]
-
-# The SB3 model attribute that holds the residual spec (a JSON dict: SB3 saves it in the zip's data).
-RESIDUAL_ATTRIBUTE = "ur3_gym_residual"
 
 _Q = obs_slice("q")
 _TWIST = obs_span("desired_linear_velocity", "desired_angular_velocity")
