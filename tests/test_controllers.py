@@ -12,7 +12,7 @@ from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import CLIK, AdaptiveDLS, AnalyticIK, adaptive_dls_velocities
 from ur3_gym.env.observation import OBS_SIZE, obs_slice
-from ur3_gym.evaluation import BUILTIN_POLICIES, evaluate, parse_policy_spec, run_episode
+from ur3_gym.evaluation import evaluate, parse_policy_spec, run_episode
 from ur3_gym.policies.residual import ResidualPolicy
 from ur3_gym.robots import ROBOTS, UR3_SPEC, resolve_robot
 
@@ -276,8 +276,11 @@ def test_make_and_parse_controller_spec_refuse_bad_input():
         controllers.make("analytic-ik", robot="ur3")
     with pytest.raises(TypeError, match="expected a ur3_gym tracking env"):
         controllers.make("analytic-ik", gym.make("CartPole-v1"))
-    # The evaluation's names are the registry's.
-    assert BUILTIN_POLICIES is controllers.BUILTIN_CONTROLLERS
+    # The evaluation's controllers are the registry's: each of its names parses as a spec of the controllers' kind.
+    from ur3_gym.policies.specs import POLICY_KINDS, policy_kind
+
+    kinds = {name: policy_kind(parse_policy_spec(name)) for name in controllers.BUILTIN_CONTROLLERS}
+    assert set(kinds.values()) == {POLICY_KINDS["controller"]} and "mpc" in kinds
     assert parse_policy_spec("clik-dls:gain=3").args == controllers.parse_controller_spec("clik-dls:gain=3").args
 
 

@@ -8,21 +8,12 @@ from ur3_gym.evaluation.cli import build_parser, load_reference, main
 from ur3_gym.evaluation.reports import markdown_table
 from ur3_gym.evaluation.runner import DEFAULT_SIMS, EvaluationConfig, check_reference, evaluate, versions
 from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
-from ur3_gym.policies.specs import (
-    BUILTIN_POLICIES,
-    DEFAULT_POLICIES,
-    SB3_ALGORITHMS,
-    PolicySpec,
-    make_policy,
-    parse_policy_spec,
-)
+from ur3_gym.policies.specs import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
 
 __all__ = [
-    "BUILTIN_POLICIES",
     "DEFAULT_POLICIES",
     "DEFAULT_SIMS",
     "EvaluationConfig",
-    "SB3_ALGORITHMS",
     "PolicySpec",
     "aggregate",
     "build_parser",

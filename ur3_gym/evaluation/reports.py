@@ -504,14 +504,6 @@ def write_suite_plots(
         _save(fig, folder / "plots" / f"{env_id}_{sim}_{name}_{kind}.png")
 
 
-def _stored_spec(text: str):
-    """The spec of a stored report's policy, its model file not needed (nor checked): for names and slugs."""
-    from ur3_gym.policies.specs import SB3_ALGORITHMS, PolicySpec
-
-    name, _, rest = text.partition(":")
-    return PolicySpec(text, name, {}, pathlib.Path(rest)) if name in SB3_ALGORITHMS else PolicySpec(text, name, {})
-
-
 def _read_steps(path: pathlib.Path) -> dict:
     """An episode's time series as ``run_episode`` gives them, from its ``steps/*.csv``."""
     with path.open() as f:
@@ -545,6 +537,8 @@ def replot_report(folder: str | pathlib.Path, labels: dict[str, str] | None = No
     Returns:
         The PNG files written.
     """
+    from ur3_gym.policies.specs import stored_spec
+
     folder = pathlib.Path(folder)
     summary = json.loads((folder / "summary.json").read_text())
     labels = labels if labels is not None else summary["suite"].get("labels") or {}
@@ -552,7 +546,7 @@ def replot_report(folder: str | pathlib.Path, labels: dict[str, str] | None = No
         episodes = list(csv.DictReader(f))
     combos: dict[tuple[str, str, str], list] = {}
     for r in summary["records"]:
-        combos.setdefault((r["env_id"], r["sim"], r.get("suite", "fixed")), []).append(_stored_spec(r["policy"]))
+        combos.setdefault((r["env_id"], r["sim"], r.get("suite", "fixed")), []).append(stored_spec(r["policy"]))
     staging = pathlib.Path(tempfile.mkdtemp(prefix=".replot-", dir=folder))
     try:
         for (env_id, sim, name), specs in combos.items():

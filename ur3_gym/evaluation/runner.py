@@ -43,7 +43,9 @@ from ur3_gym.policies.specs import (
     mismatch_line,
     object_spec,
     parse_policy_spec,
+    policy_copy,
     policy_env_kwargs,
+    policy_kind,
     trained_on,
 )
 from ur3_gym.policies.user import PolicyActionError, PolicyFailure, is_batchable
@@ -173,7 +175,7 @@ def _batch_episodes(env, env_id, kwargs, specs, policies, plan) -> tuple[list[li
     tic = time.perf_counter()
     # A second instance of each policy times single observations: the step times stay the per-step compute
     # (what the per-episode path records), not the batch's cost over N.
-    twins = [make_policy(spec, env) for spec in specs]
+    twins = [policy_copy(spec, policy, env) for spec, policy in zip(specs, policies, strict=True)]
     references = [opts["reference"] for _, opts, _, _ in plan]
     venv = make_batch_env(env_id, len(specs) * len(plan), kwargs)
     try:
@@ -376,7 +378,8 @@ def _run_mapped(map_tasks, env_ids, sims, specs, suites, run, progress) -> list:
     """``_run_here``'s results from one ``run_task`` per (env, backend, policy), run by ``map_tasks``."""
     # Model paths made absolute: a task may run in another working folder (a Ray worker's); the spec text,
     # which the records and files name, stays as given.
-    moved = [PolicySpec(s.text, s.name, s.args, s.path.resolve() if s.path else None) for s in specs]
+    moved = [PolicySpec(s.text, s.name, s.args, s.path.resolve() if s.path else None, metadata=s.metadata)
+             for s in specs]  # fmt: skip
     keys = [(env_id, sim, i) for env_id in env_ids for sim in sims for i in range(len(specs))]
     tasks = [(env_id, sim, (moved[i],), suites, {**run, "workers": 1}) for env_id, sim, i in keys]
     outputs = list(map_tasks(run_task, tasks))
@@ -566,10 +569,7 @@ def evaluate(
 
 def _may_use_torch(specs: list[PolicySpec]) -> bool:
     """Whether any policy may run torch: every one but the built-in controllers (models, files, user code)."""
-    from ur3_gym import controllers
-
-    return any(spec.path is not None or spec.factory is not None or spec.name not in controllers.BUILTIN_CONTROLLERS
-               for spec in specs)
+    return any(policy_kind(spec).runs_torch for spec in specs)
 
 
 def _policy_specs(policies) -> list[PolicySpec]:
