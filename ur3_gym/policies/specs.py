@@ -10,7 +10,7 @@ import os
 import pathlib
 import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -101,7 +101,8 @@ class PolicyKind:
         name: The kind's name, its key in ``POLICY_KINDS``.
         prefixes: The spec prefixes that are this kind's. The controllers' kind has none: a prefix that no kind
             claims is a controller's name (``ur3_gym.controllers``' registry, the installed plugins included).
-        forms: How the error for an unknown spec lists the kind (``ppo:PATH.zip``); default ``PREFIX:...``.
+        forms: How the error for an unknown spec lists the kind (``ppo:PATH.zip``), or a function that gives them
+            then (the controllers': their registry's names); default ``PREFIX:...`` of each prefix.
         parse: ``parse(text, prefix, rest)`` -> its ``PolicySpec`` (``rest``: the text after the first ``:``);
             ValueError, one line starting ``policy 'TEXT':``, for bad input. None: not written as text (a policy
             object, ``object_spec``).
@@ -119,7 +120,7 @@ class PolicyKind:
     prefixes: tuple[str, ...]
     parse: Callable[[str, str, str], PolicySpec] | None
     make: Callable
-    forms: tuple[str, ...] = ()
+    forms: tuple[str, ...] | Callable[[], Iterable[str]] = ()
     env_options: Callable[[PolicySpec], dict] = _no_env_options
     copy: Callable | None = None
     read_metadata: Callable[[pathlib.Path, str], ModelMetadata] | None = None
@@ -127,7 +128,8 @@ class PolicyKind:
 
     def expected(self) -> list[str]:
         """The forms an error lists for the kind: its ``forms``, or ``PREFIX:...`` of each prefix."""
-        return list(self.forms or (f"{prefix}:..." for prefix in self.prefixes))
+        forms = self.forms() if callable(self.forms) else self.forms
+        return list(forms or (f"{prefix}:..." for prefix in self.prefixes))
 
 
 # Every kind of spec by name, in the order an error lists them (the controllers first). ``register_policy_kind``
@@ -527,8 +529,8 @@ def _make_python_policy(spec: PolicySpec, env: gym.Env):
 # ----------------------------------------------------------------------------------------- the built-in kinds
 
 for _kind in (
-    PolicyKind(_CONTROLLER, (), _parse_controller, _make_controller,
-               env_options=lambda spec: controllers.required_env_options(_controller_spec(spec)), runs_torch=False),
+    PolicyKind(_CONTROLLER, (), _parse_controller, _make_controller, lambda: controllers.BUILTIN_CONTROLLERS,
+               lambda spec: controllers.required_env_options(_controller_spec(spec)), runs_torch=False),
     PolicyKind("sb3", ALGORITHMS, _parse_model_spec, _make_zip_policy, tuple(f"{a}:PATH.zip" for a in ALGORITHMS),
                _zip_env_options, _copy_model_policy, _zip_metadata),
     PolicyKind("student", IMITATION_ALGORITHMS, _parse_model_spec, _make_zip_policy,
