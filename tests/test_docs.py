@@ -186,16 +186,19 @@ def _imported_roots(code: str) -> set[str]:
 def isolated(tmp_path, monkeypatch):
     """A temporary working folder, the repository importable, and the registries and environment as they were."""
     from ur3_gym import controllers
+    from ur3_gym.policies.specs import POLICY_KINDS
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(ROOT))
     monkeypatch.setenv("UR3_GYM_TORCH_THREADS", "1")
     environ = dict(os.environ)
-    registered = dict(controllers.BUILTIN_CONTROLLERS)
+    registered, kinds = dict(controllers.BUILTIN_CONTROLLERS), dict(POLICY_KINDS)
     modules = set(sys.modules)
     yield tmp_path
     controllers.BUILTIN_CONTROLLERS.clear()
     controllers.BUILTIN_CONTROLLERS.update(registered)
+    POLICY_KINDS.clear()
+    POLICY_KINDS.update(kinds)
     # The repository's example modules a block imported go too: imported again later (the plugin example), they
     # register again. Library modules stay (torch's, for one, cannot be imported twice).
     for name in set(sys.modules) - modules:
