@@ -32,7 +32,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ur3_gym.env.observation import episode_starts
-from ur3_gym.errors import PolicyFailure  # raised here, reported by the command lines (which sit below)
+from ur3_gym.errors import PolicyFailure  # raised here; below the command lines' helpers, which report it
 
 __all__ = ["PolicyActionError", "PolicyFailure", "UserPolicy", "batched", "describe_value", "is_batchable",
            "user_policy"]
