@@ -13,9 +13,10 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from ur3_gym.env.observation import episode_starts, obs_slice, observation_size, training_scale
-from ur3_gym.policies.algorithms import ACTIVATIONS, IMITATION_KEY, activation_class
+from ur3_gym.policies.algorithms import ACTIVATIONS, activation_class
 from ur3_gym.policies.inference import deterministic_actor
-from ur3_gym.policies.io import IO_ATTRIBUTE, History, PolicyIO
+from ur3_gym.policies.io import History, PolicyIO
+from ur3_gym.policies.metadata import IMITATION_KEY, IO_ATTRIBUTE
 
 __all__ = [
     "ACTIVATIONS",
