@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import collections.abc
 import copy
+import dataclasses
 import inspect
 import pathlib
 import re
 import types
 import typing
+from dataclasses import dataclass
 
 import gymnasium as gym
 import yaml
@@ -23,8 +25,9 @@ from ur3_gym.policies.io import PolicyIO, RewardSpec
 from ur3_gym.suites import VALIDATION_SUITES
 from ur3_gym.training.schedules import is_schedule_text, parse_schedule
 
-__all__ = ["ACTIVATIONS", "NATIVE_KEY", "RUN_KEYS", "SELECTIONS", "VARIANTS_KEY", "apply_overrides", "check_config",
-           "load_config", "parse_overrides", "read_config"]  # fmt: skip
+__all__ = ["ACTIVATIONS", "DEFAULT_KEEP_CHECKPOINTS", "NATIVE_KEY", "RUN_KEYS", "SELECTIONS", "VARIANTS_KEY",
+           "RunSettings", "apply_overrides", "check_config", "load_config", "parse_overrides",
+           "read_config"]  # fmt: skip
 
 # Model-selection scores of the validation suite (``callbacks.ValidationSuiteEval``).
 SELECTIONS = ("median", "mean", "hard_mean")
@@ -58,35 +61,88 @@ def _one_of(choices):
     return check
 
 
-# Keys of an algorithm entry that are not SB3 constructor arguments, with their types and checks (a rule
-# name, or a function (where, value) that raises ValueError).
-RUN_KEYS: dict[str, tuple[object, object]] = {
-    "n_timesteps": (int, "positive"),
-    "n_envs": (int, "positive"),
-    "policy": (str, ""),
-    "reward_scale": (float, "positive"),
-    "action_noise_std": (float, "non-negative"),
-    "eval_freq": (int, "positive"),
-    "checkpoint_freq": (int, "positive"),
-    "keep_checkpoints": (int, "positive"),
-    "validation_size": (int, "positive"),
+# Checkpoints kept when the config has no keep_checkpoints: enough to step back a few saves, not the 61 files
+# of a 3 M-step run (best_model.zip and final_model.zip live beside checkpoints/ and are never pruned).
+DEFAULT_KEEP_CHECKPOINTS = 5
+
+
+def _run_key(default, check="", yaml=None):
+    """A ``RunSettings`` field: its default, its check and, where a file may not write the default, its file type.
+
+    Args:
+        default: The value when the entry does not set the key.
+        check: A rule name ("positive", "non-negative"; "": the type only) or a function ``(where, value)`` that
+            raises ValueError.
+        yaml: The type a file's value must have, where it is not the field's (a None default means "not set",
+            which a file cannot write as null); None: the field's annotation.
+    """
+    return dataclasses.field(default=default, metadata={"check": check, "yaml": yaml})
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """The run keys of an algorithm entry (the keys that are not SB3 constructor arguments), typed.
+
+    The one table of them: each field's annotation, default and check (``_run_key``). ``check_config`` checks a
+    file's run keys against it, and ``train`` reads a run's hyperparameters into it once
+    (``from_hyperparameters``); the hyperparameters themselves stay a dict, as ``config.yaml`` stores them.
+    """
+
+    n_timesteps: int = _run_key(100_000, "positive")
+    n_envs: int = _run_key(1, "positive")
+    policy: str = _run_key("MlpPolicy")
+    reward_scale: float = _run_key(1.0, "positive")
+    # SAC and TD3: the std of a Gaussian noise on the actions while collecting; 0: none.
+    action_noise_std: float = _run_key(0.0, "non-negative")
+    eval_freq: int = _run_key(10_000, "positive")
+    checkpoint_freq: int = _run_key(50_000, "positive")
+    keep_checkpoints: int = _run_key(DEFAULT_KEEP_CHECKPOINTS, "positive")
+    # None: the suite's first 100 references with a batched backend, 20 with one stepped env at a time.
+    validation_size: int | None = _run_key(None, "positive", yaml=int)
     # The held-out suite model selection reads (a residual meant for the singularities: near-singular-validation).
-    "validation_suite": (str, _one_of(VALIDATION_SUITES)),
+    validation_suite: str = _run_key("validation", _one_of(VALIDATION_SUITES))
     # The precision training settings, all off by default (the transforms: ur3_gym.policies.io).
-    "action_scale": (float | list[float] | None, _check_with(lambda v: PolicyIO(action_scale=v))),
-    "log_std_max": (float | list[float], lambda where, v: _cap_pair(where, v)),
-    "training_reward": (dict, _check_with(RewardSpec.from_config)),
-    "normalize_reward": (bool, ""),
-    "features": (list[str], _check_with(lambda v: PolicyIO(features=tuple(v)))),
+    action_scale: float | list[float] | None = _run_key(None, _check_with(lambda v: PolicyIO(action_scale=v)))
+    log_std_max: float | list[float] | None = _run_key(None, _cap_pair, yaml=float | list[float])
+    training_reward: dict | None = _run_key(None, _check_with(RewardSpec.from_config), yaml=dict)
+    normalize_reward: bool = _run_key(False)
+    features: tuple[str, ...] = _run_key((), _check_with(lambda v: PolicyIO(features=tuple(v))), yaml=list[str])
     # Memory: the last `history` steps of inputs and the agent's last `command_history` actions (policies.io.History).
-    "history": (int, "positive"),
-    "command_history": (int, "non-negative"),
-    "preview_steps": (int, "non-negative"),
-    "selection": (str, _one_of(SELECTIONS)),
-    "residual_log_std_init": (float, ""),
-    "residual_gate": (float | None, "positive"),
-    "residual_gate_floor": (float, _unit_interval),
-}
+    history: int = _run_key(1, "positive")
+    command_history: int = _run_key(0, "non-negative")
+    # None: the env's own preview_steps (the config does not set it).
+    preview_steps: int | None = _run_key(None, "non-negative", yaml=int)
+    selection: str = _run_key("median", _one_of(SELECTIONS))
+    residual_log_std_init: float | None = _run_key(None, yaml=float)
+    residual_gate: float | None = _run_key(None, "positive")
+    residual_gate_floor: float = _run_key(0.0, _unit_interval)
+
+    @classmethod
+    def from_hyperparameters(cls, hp: dict, where: str = "hyperparameters") -> RunSettings:
+        """The run keys of the hyperparameters ``hp`` (SB3's arguments are left out), each checked.
+
+        Raises:
+            ValueError: A run key of the wrong type or out of its range, naming it.
+        """
+        values = {}
+        for key in RUN_KEYS.keys() & hp.keys():
+            value = hp[key]
+            _check_run_key(f"{where}.{key}", key, value)
+            kind = RUN_KEYS[key][0]
+            if value is not None and kind in (int, float, float | None):  # YAML's 3 for a float key is 3.0
+                value = int(value) if kind is int else float(value)
+            values[key] = tuple(value) if key == "features" else value
+        return cls(**values)
+
+
+def _file_types() -> dict[str, tuple[object, object]]:
+    hints = typing.get_type_hints(RunSettings)
+    return {f.name: (f.metadata["yaml"] or hints[f.name], f.metadata["check"]) for f in dataclasses.fields(RunSettings)}
+
+
+# Each run key's file type and check (a rule name, or a function (where, value) that raises ValueError), from
+# ``RunSettings``.
+RUN_KEYS: dict[str, tuple[object, object]] = _file_types()
 # SB3 constructor arguments that train() sets itself.
 _SET_BY_TRAIN = ("env", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model", "action_noise")
 # An algorithm entry's named override sets (``train(variant=NAME)``).
@@ -214,7 +270,7 @@ def _check_algorithm_entry(where: str, algo: str, entry, nested: bool = False) -
             )
         elif key != "policy_kwargs":
             _check_value(here, value, params[key].annotation)
-    policy = entry.get("policy", "MlpPolicy")
+    policy = entry.get("policy", RunSettings.policy)
     if policy not in cls.policy_aliases:
         raise ValueError(f"{where}.policy: expected one of {list(cls.policy_aliases)}, got {policy!r}")
     if entry.get("policy_kwargs") is not None:
