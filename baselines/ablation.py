@@ -136,7 +136,7 @@ def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.
     env_kwargs = REFERENCES[reference]
     rows, cumulative = LADDERS[ladder]
     steps = range(len(rows)) if steps is None else sorted(set(steps))
-    from ur3_gym.training import train
+    from ur3_gym.training import TrainConfig, train
 
     results = {"timesteps": timesteps, "eval_every": eval_every, "seeds": list(seeds), "config": str(CONFIG.name),
                "reference": reference, "ladder": ladder, "cumulative": cumulative, "env_kwargs": env_kwargs,
@@ -162,9 +162,9 @@ def run_ablation(env_ids, seeds, timesteps: int, eval_every: int, runs: pathlib.
                     print(f"[{done}/{total}] {env_id} {name} seed {seed}: training {timesteps:,} steps "
                           f"(load {load}) ...", flush=True)  # fmt: skip
                     tic = time.time()
-                    train("ppo", env_id, run, timesteps=timesteps, seed=seed, env_kwargs=env_kwargs, config=CONFIG,
-                          progress_bar=False, overwrite=True, overrides=overrides,
-                          command=f"baselines/ablation.py {ladder} {index} ({name})")  # fmt: skip
+                    train(TrainConfig("ppo", env_id, run, timesteps=timesteps, seed=seed, env_kwargs=env_kwargs,
+                                      config=CONFIG, progress_bar=False, overwrite=True, overrides=overrides,
+                                      command=f"baselines/ablation.py {ladder} {index} ({name})"))  # fmt: skip
                     results["load_average"][run.name] = [load, os.getloadavg()[0] if load is not None else None]
                     print(f"    {time.time() - tic:.0f} s ({time.time() - started:.0f} s total)", flush=True)
                 curve = read_curve(run)

@@ -46,12 +46,12 @@ def first_reach(curve_csv: pathlib.Path, accuracy_m: float = ACCURACY_M) -> dict
 
 
 def _train(seed: int, timesteps: int, out: pathlib.Path) -> pathlib.Path:
-    from ur3_gym.training import train
+    from ur3_gym.training import TrainConfig, train
 
     run = out / f"ppo_line_precision_s{seed}"
-    train("ppo", ENV, run, timesteps=timesteps, seed=seed, config=ROOT / "baselines" / "leaderboard.yaml",
-          env_kwargs={"sim": "kinematic", "randomize": True}, variant="precision", progress_bar=False,
-          overwrite=True)  # fmt: skip
+    train(TrainConfig("ppo", ENV, run, timesteps=timesteps, seed=seed, config=ROOT / "baselines" / "leaderboard.yaml",
+                      env_kwargs={"sim": "kinematic", "randomize": True}, variant="precision", progress_bar=False,
+                      overwrite=True))  # fmt: skip
     return run
 
 

@@ -12,7 +12,7 @@ import yaml
 
 import ur3_gym
 from ur3_gym.evaluation import evaluate
-from ur3_gym.training import train
+from ur3_gym.training import TrainConfig, train
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3CircleTracking-v0"
@@ -35,8 +35,8 @@ def board(tmp_path_factory):
     config.write_text(yaml.safe_dump(TINY))
     sweep = tmp / "sweep"
     for seed in (0, 1):
-        train("ppo", ENV, sweep / f"pure_s{seed}", timesteps=256, seed=seed, config=config, progress_bar=False,
-              env_kwargs={"sim": "kinematic", "randomize": True})  # fmt: skip
+        train(TrainConfig("ppo", ENV, sweep / f"pure_s{seed}", timesteps=256, seed=seed, config=config,
+                          progress_bar=False, env_kwargs={"sim": "kinematic", "randomize": True}))  # fmt: skip
     lb = _module()
     lb.main(["--sweep", str(sweep), "--sim", "kinematic", "--size", "3"], out=tmp / "out", models=tmp / "models")
     return lb, tmp, json.loads((tmp / "out" / "leaderboard.json").read_text())
@@ -347,8 +347,8 @@ def tracks(tmp_path_factory):
                     env_kwargs={"realism": "typical"})  # fmt: skip
     config = tmp / "hp.yaml"
     config.write_text(yaml.safe_dump(TINY))
-    train("ppo", ENV, rl / "real_pure_s0", timesteps=256, seed=0, config=config, progress_bar=False,
-          env_kwargs={"sim": "kinematic", "randomize": True, "realism": "typical"})  # fmt: skip
+    train(TrainConfig("ppo", ENV, rl / "real_pure_s0", timesteps=256, seed=0, config=config, progress_bar=False,
+                      env_kwargs={"sim": "kinematic", "randomize": True, "realism": "typical"}))  # fmt: skip
     lb = _module()
     lb.main(["--sweep", str(students), str(rl), "--sim", "kinematic", "--size", "3"], out=tmp / "out",
             models=tmp / "models")  # fmt: skip

@@ -9,7 +9,7 @@ from stable_baselines3 import PPO
 
 from ur3_gym.env.observation import training_scale
 from ur3_gym.policies.io import History, PolicyIO, TrainedPolicy
-from ur3_gym.training import make_training_vec_env, train
+from ur3_gym.training import TrainConfig, make_training_vec_env, train
 
 ENV = "UR3LineTracking-v0"
 SHORT = {"sim": "kinematic", "duration": 0.2}  # 5 control steps: episodes end within the test
@@ -104,8 +104,9 @@ def test_train_saves_the_memory_with_the_model_and_the_evaluation_reads_it(tmp_p
     config.write_text(yaml.safe_dump({"default": {"ppo": {
         "n_steps": 64, "batch_size": 64, "n_epochs": 1, "n_envs": 1, "eval_freq": 64, "checkpoint_freq": 64,
         "policy_kwargs": {"net_arch": [16]}, "history": 2, "command_history": 1}}}))  # fmt: skip
-    final = train("ppo", ENV, tmp_path / "run", timesteps=64, env_kwargs={"sim": "kinematic", "duration": 2.0},
-                  config=config, progress_bar=False)  # fmt: skip
+    final = train(TrainConfig("ppo", ENV, tmp_path / "run", timesteps=64,
+                              env_kwargs={"sim": "kinematic", "duration": 2.0}, config=config,
+                              progress_bar=False))  # fmt: skip
     model = PPO.load(final, device="cpu")
     assert PolicyIO.from_dict(getattr(model, IO_ATTRIBUTE)) == PolicyIO(history=2, command_history=1)
     assert model.observation_space.shape == (2 * 39 + 6,)

@@ -220,14 +220,14 @@ EXPORTED = [
 
 @pytest.fixture(scope="module")
 def td3_zip(tmp_path_factory):
-    from ur3_gym.training import train
+    from ur3_gym.training import TrainConfig, train
 
     out = tmp_path_factory.mktemp("td3") / "run"
     config = out.parent / "hp.yaml"
     config.write_text("default:\n  td3:\n    learning_starts: 64\n    batch_size: 32\n    buffer_size: 2000\n"
                       "    eval_freq: 128\n    checkpoint_freq: 128\n    policy_kwargs: {net_arch: [16]}\n")
-    train("td3", ENV, out, timesteps=128, env_kwargs={"sim": "kinematic", "duration": 1.0}, config=config,
-          progress_bar=False)  # fmt: skip
+    train(TrainConfig("td3", ENV, out, timesteps=128, env_kwargs={"sim": "kinematic", "duration": 1.0}, config=config,
+                      progress_bar=False))  # fmt: skip
     return out / "final_model.zip"
 
 

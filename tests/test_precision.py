@@ -37,7 +37,7 @@ from ur3_gym.policies.io import (
 from ur3_gym.policies.residual import ResidualSpec, combine, gate_factors
 from ur3_gym.policies.specs import policy_env_kwargs
 from ur3_gym.robots import UR3_SPEC
-from ur3_gym.training import DEFAULT_CONFIG, load_config, main, train
+from ur3_gym.training import DEFAULT_CONFIG, TrainConfig, load_config, main, train
 from ur3_gym.training.callbacks import LogStdCap
 from ur3_gym.training.config import apply_overrides, parse_overrides, read_config
 from ur3_gym.training.features import TrackingFeatures
@@ -477,8 +477,8 @@ def test_preview_and_features_end_to_end_through_train_and_evaluate(tiny_config,
                for r in rows)  # fmt: skip
     # A plain model (no preview) beside it and a controller, one evaluation, the same references.
     plain = tmp_path / "plain"
-    train("ppo", ENV, plain, timesteps=128, env_kwargs={**SHORT, "randomize": True}, config=tiny_config,
-          progress_bar=False)  # fmt: skip
+    train(TrainConfig("ppo", ENV, plain, timesteps=128, env_kwargs={**SHORT, "randomize": True}, config=tiny_config,
+                      progress_bar=False))  # fmt: skip
     assert policy_env_kwargs(parse_policy_spec(f"ppo:{run / 'best_model.zip'}")) == {"preview_steps": 2}
     assert policy_env_kwargs(parse_policy_spec(f"ppo:{plain / 'best_model.zip'}")) == {"preview_steps": 0}
     out = tmp_path / "eval"
@@ -514,8 +514,8 @@ def test_preview_and_features_end_to_end_through_train_and_evaluate(tiny_config,
 
 def test_make_policy_refuses_an_env_without_the_model_preview(tiny_config, tmp_path):
     run = tmp_path / "run"
-    train("ppo", ENV, run, timesteps=128, env_kwargs=SHORT, config=tiny_config, progress_bar=False,
-          overrides={"preview_steps": 1})  # fmt: skip
+    train(TrainConfig("ppo", ENV, run, timesteps=128, env_kwargs=SHORT, config=tiny_config, progress_bar=False,
+                      overrides={"preview_steps": 1}))  # fmt: skip
     spec = parse_policy_spec(f"ppo:{run / 'final_model.zip'}")
     with pytest.raises(ValueError, match="preview_steps=1"):
         make_policy(spec, gym.make(ENV, sim="kinematic"))
@@ -527,8 +527,8 @@ def test_make_policy_refuses_an_env_without_the_model_preview(tiny_config, tmp_p
 
 def test_trained_policy_applies_the_action_scale_to_the_model(tiny_config, tmp_path):
     run = tmp_path / "run"
-    train("ppo", ENV, run, timesteps=128, env_kwargs=SHORT, config=tiny_config, progress_bar=False,
-          overrides={"action_scale": [0.5, 0.1, 1.0, 0.2, 0.02, 0.3], "features": ["sincos"]})  # fmt: skip
+    train(TrainConfig("ppo", ENV, run, timesteps=128, env_kwargs=SHORT, config=tiny_config, progress_bar=False,
+                      overrides={"action_scale": [0.5, 0.1, 1.0, 0.2, 0.02, 0.3], "features": ["sincos"]}))  # fmt: skip
     env = gym.make(ENV, sim="kinematic")
     policy = make_policy(parse_policy_spec(f"ppo:{run / 'final_model.zip'}"), env)
     assert isinstance(policy, TrainedPolicy)
@@ -543,23 +543,24 @@ def test_trained_policy_applies_the_action_scale_to_the_model(tiny_config, tmp_p
 def test_resume_refuses_other_features_and_keeps_the_return_statistics(tiny_config, tmp_path):
     run = tmp_path / "run"
     kwargs = {"env_kwargs": SHORT, "config": tiny_config, "progress_bar": False}
-    train("ppo", ENV, run, timesteps=128, overrides={"features": ["sincos"], "normalize_reward": True}, **kwargs)
+    train(TrainConfig("ppo", ENV, run, timesteps=128, overrides={"features": ["sincos"], "normalize_reward": True},
+                      **kwargs))  # fmt: skip
     with pytest.raises(ValueError, match="features"):
-        train("ppo", ENV, run, timesteps=128, resume=run, overrides={"normalize_reward": True}, **kwargs)
-    train("ppo", ENV, run, timesteps=128, resume=run, overrides={"features": ["sincos"], "normalize_reward": True},
-          **kwargs)  # fmt: skip
+        train(TrainConfig("ppo", ENV, run, timesteps=128, resume=run, overrides={"normalize_reward": True}, **kwargs))
+    train(TrainConfig("ppo", ENV, run, timesteps=128, resume=run,
+                      overrides={"features": ["sincos"], "normalize_reward": True}, **kwargs))  # fmt: skip
     assert json.loads((run / "status.json").read_text())["timesteps"] >= 256
     assert list((run / "checkpoints").glob("ppo_vecnormalize_*_steps.pkl"))
 
 
 def test_preview_steps_given_twice_must_agree(tiny_config, tmp_path):
     with pytest.raises(ValueError, match="preview_steps: the config says 2"):
-        train("ppo", ENV, tmp_path / "r", timesteps=64, env_kwargs={**SHORT, "preview_steps": 1},
-              config=tiny_config, progress_bar=False, overrides={"preview_steps": 2})  # fmt: skip
+        train(TrainConfig("ppo", ENV, tmp_path / "r", timesteps=64, env_kwargs={**SHORT, "preview_steps": 1},
+                          config=tiny_config, progress_bar=False, overrides={"preview_steps": 2}))  # fmt: skip
     assert not (tmp_path / "r").exists()
     with pytest.raises(ValueError, match="log_std_max"):
-        train("sac", ENV, tmp_path / "s", timesteps=64, env_kwargs=SHORT, progress_bar=False,
-              overrides={"log_std_max": -3.0})  # fmt: skip
+        train(TrainConfig("sac", ENV, tmp_path / "s", timesteps=64, env_kwargs=SHORT, progress_bar=False,
+                          overrides={"log_std_max": -3.0}))  # fmt: skip
 
 
 def test_sweep_grid_takes_a_variant(tmp_path):

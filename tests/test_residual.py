@@ -18,7 +18,7 @@ from ur3_gym.policies.residual import (
     make_base,
 )
 from ur3_gym.robots import ROBOTS, UR3_SPEC
-from ur3_gym.training import make_training_vec_env, train
+from ur3_gym.training import TrainConfig, make_training_vec_env, train
 
 ENV = "UR3CircleTracking-v0"
 SHORT = {"sim": "kinematic", "duration": 2.0}
@@ -164,8 +164,8 @@ def test_residual_wrapper_and_policy_agree():
 
 def test_residual_training_saves_the_spec_and_evaluate_scores_it(tiny_config, tmp_path):
     run = tmp_path / "res"
-    final = train("ppo", ENV, run, timesteps=256, seed=0, env_kwargs=SHORT, config=tiny_config, progress_bar=False,
-                  residual=DLS, residual_scale=1e-6)  # fmt: skip
+    final = train(TrainConfig("ppo", ENV, run, timesteps=256, seed=0, env_kwargs=SHORT, config=tiny_config,
+                              progress_bar=False, residual=DLS, residual_scale=1e-6))  # fmt: skip
     for model in (final, run / "best_model.zip", *sorted((run / "checkpoints").glob("*.zip"))):
         assert saved_residual(model) == {"base": DLS, "scale": 1e-6}, model
     resolved = yaml.safe_load((run / "config.yaml").read_text())
@@ -179,9 +179,10 @@ def test_residual_training_saves_the_spec_and_evaluate_scores_it(tiny_config, tm
     assert recs[0]["rms_position_error_m"] == pytest.approx(recs[1]["rms_position_error_m"], rel=1e-3)
     # Resuming keeps the saved residual; asking for another one is refused.
     with pytest.raises(ValueError, match="was trained with"):
-        train("ppo", ENV, run, timesteps=64, env_kwargs=SHORT, config=tiny_config, progress_bar=False,
-              resume=run, residual=DLS, residual_scale=0.5)  # fmt: skip
-    train("ppo", ENV, run, timesteps=64, env_kwargs=SHORT, config=tiny_config, progress_bar=False, resume=run)
+        train(TrainConfig("ppo", ENV, run, timesteps=64, env_kwargs=SHORT, config=tiny_config, progress_bar=False,
+                          resume=run, residual=DLS, residual_scale=0.5))  # fmt: skip
+    train(TrainConfig("ppo", ENV, run, timesteps=64, env_kwargs=SHORT, config=tiny_config, progress_bar=False,
+                      resume=run))  # fmt: skip
     assert saved_residual(run / "final_model.zip") == {"base": DLS, "scale": 1e-6}
 
 
@@ -189,8 +190,8 @@ def test_residual_training_saves_the_spec_and_evaluate_scores_it(tiny_config, tm
 def test_randomized_training_selects_on_the_validation_suite(sim, tiny_config, tmp_path):
     run = tmp_path / sim
     kwargs = {"sim": sim, "duration": 1.0, "randomize": True}
-    train("ppo", ENV, run, timesteps=256, seed=0, env_kwargs=kwargs, config=tiny_config, progress_bar=False,
-          vec="dummy" if sim == "pybullet" else None, residual=DLS, residual_scale=0.1)  # fmt: skip
+    train(TrainConfig("ppo", ENV, run, timesteps=256, seed=0, env_kwargs=kwargs, config=tiny_config, progress_bar=False,
+                      vec="dummy" if sim == "pybullet" else None, residual=DLS, residual_scale=0.1))  # fmt: skip
     assert yaml.safe_load((run / "config.yaml").read_text())["model_selection"] == "validation"
     rows = list(csv.DictReader((run / "eval" / "curve.csv").open()))
     assert len(rows) >= 2
@@ -222,8 +223,8 @@ def test_residual_run_is_scored_as_its_base_before_learning(tiny_config, tmp_pat
     """The first curve row (timestep 0) of a residual run is the base controller's own validation score."""
     run = tmp_path / "res"
     kwargs = {"sim": "kinematic", "duration": 1.0, "randomize": True}
-    train("ppo", ENV, run, timesteps=128, seed=0, env_kwargs=kwargs, config=tiny_config, progress_bar=False,
-          residual=DLS, residual_scale=0.5)  # fmt: skip
+    train(TrainConfig("ppo", ENV, run, timesteps=128, seed=0, env_kwargs=kwargs, config=tiny_config, progress_bar=False,
+                      residual=DLS, residual_scale=0.5))  # fmt: skip
     first = next(csv.DictReader((run / "eval" / "curve.csv").open()))
     assert int(first["timesteps"]) == 0
     (rec,) = evaluate([ENV], [DLS], sims=("kinematic",), env_kwargs={"duration": 1.0}, out=None, progress=False,
@@ -239,8 +240,8 @@ def test_a_stateful_base_is_refused_not_replaced(tmp_path):
     with pytest.raises(ValueError, match="stateful controller.*clik-adaptive-dls"):
         make_base(spec, "ur3", 0.04)
     with pytest.raises(ValueError, match="stateful controller"):
-        train("ppo", "UR3LineTracking-v0", tmp_path / "run", timesteps=64, residual=spec.base,
-              env_kwargs={"sim": "kinematic"}, progress_bar=False)  # fmt: skip
+        train(TrainConfig("ppo", "UR3LineTracking-v0", tmp_path / "run", timesteps=64, residual=spec.base,
+                          env_kwargs={"sim": "kinematic"}, progress_bar=False))  # fmt: skip
     assert not (tmp_path / "run").exists()  # refused before the run folder was made
     # The stateful controller's batched actions are its predict's (its own law, with its history).
     from ur3_gym import controllers

@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 from ur3_gym.evaluation import evaluate
-from ur3_gym.training import load_config, main, train
+from ur3_gym.training import TrainConfig, load_config, main, train
 from ur3_gym.training.run import run_budget, saved_timesteps
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
@@ -65,8 +65,8 @@ def small_config(tmp_path):
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
 def test_smoke_train_save_and_score(algo, small_config, tmp_path):
     run = tmp_path / algo
-    final = train(algo, "UR3CircleTracking-v0", run, timesteps=300, seed=1, env_kwargs=KINEMATIC_SHORT,
-                  config=small_config, progress_bar=False, command=f"train.py --algo {algo}")  # fmt: skip
+    final = train(TrainConfig(algo, "UR3CircleTracking-v0", run, timesteps=300, seed=1, env_kwargs=KINEMATIC_SHORT,
+                              config=small_config, progress_bar=False, command=f"train.py --algo {algo}"))  # fmt: skip
     assert final.is_file() and (run / "best_model.zip").is_file()
     resolved = yaml.safe_load((run / "config.yaml").read_text())
     assert resolved["algo"] == algo and resolved["seed"] == 1 and resolved["env_kwargs"] == KINEMATIC_SHORT
@@ -91,8 +91,8 @@ def test_tensorboard_has_tracking_metrics(small_config, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     run = tmp_path / "tb"
-    train("ppo", "UR3LineTracking-v0", run, timesteps=512, env_kwargs=KINEMATIC_SHORT, config=small_config,
-          progress_bar=False)  # fmt: skip
+    train(TrainConfig("ppo", "UR3LineTracking-v0", run, timesteps=512, env_kwargs=KINEMATIC_SHORT, config=small_config,
+                      progress_bar=False))  # fmt: skip
     acc = EventAccumulator(str(next((run / "tb").rglob("events.out.tfevents.*"))))
     acc.Reload()
     tags = set(acc.Tags()["scalars"])
@@ -102,12 +102,12 @@ def test_tensorboard_has_tracking_metrics(small_config, tmp_path):
 
 def test_library_resume_reads_the_run_and_extends_it(small_config, tmp_path):
     run = tmp_path / "resume"
-    train("ppo", "UR3CircleTracking-v0", run, timesteps=256, env_kwargs=KINEMATIC_SHORT, config=small_config,
-          progress_bar=False)  # fmt: skip
+    train(TrainConfig("ppo", "UR3CircleTracking-v0", run, timesteps=256, env_kwargs=KINEMATIC_SHORT,
+                      config=small_config, progress_bar=False))  # fmt: skip
     digest = hashlib.sha256((run / "config.yaml").read_bytes()).hexdigest()
     assert json.loads((run / "status.json").read_text())["timesteps"] == 256
     # No env, kwargs, config or seed: they are the run's. timesteps=256 trains 256 more steps.
-    train(resume=run, timesteps=256, progress_bar=False)
+    train(TrainConfig(resume=run, timesteps=256, progress_bar=False))
     status = json.loads((run / "status.json").read_text())
     assert status["timesteps"] == saved_timesteps(run / "final_model.zip") == 512
     # config.yaml is the run's start, byte for byte; the extended budget is in status.json.
@@ -115,7 +115,7 @@ def test_library_resume_reads_the_run_and_extends_it(small_config, tmp_path):
     assert status["budget"] == 512 and run_budget(run) == 512
     assert yaml.safe_load((run / "config.yaml").read_text())["timesteps"] == 256
     with pytest.raises(ValueError, match="--algo sac: the run in .* was trained with algorithm ppo"):
-        train("sac", "UR3CircleTracking-v0", resume=run, config=small_config, env_kwargs=KINEMATIC_SHORT)
+        train(TrainConfig("sac", "UR3CircleTracking-v0", resume=run, config=small_config, env_kwargs=KINEMATIC_SHORT))
 
 
 @pytest.mark.slow
@@ -167,8 +167,8 @@ def test_native_block_applies_to_the_native_vector_env_only(tmp_path):
 
 
 def test_default_vectorisation_follows_the_backend(small_config, tmp_path):
-    train("ppo", "UR3LineTracking-v0", tmp_path / "k", timesteps=64, config=small_config, env_kwargs=KINEMATIC_SHORT,
-          n_envs=2, progress_bar=False)  # fmt: skip
+    train(TrainConfig("ppo", "UR3LineTracking-v0", tmp_path / "k", timesteps=64, config=small_config,
+                      env_kwargs=KINEMATIC_SHORT, n_envs=2, progress_bar=False))  # fmt: skip
     assert yaml.safe_load((tmp_path / "k" / "config.yaml").read_text())["vec"] == "native"
     from ur3_gym.training.vec import default_vec
 
@@ -188,7 +188,8 @@ def test_config_errors(tmp_path):
     act = tmp_path / "act.yaml"
     act.write_text(yaml.safe_dump({"default": {"ppo": {"policy_kwargs": {"activation_fn": "__import__('os')"}}}}))
     with pytest.raises(ValueError, match="activation_fn"):
-        train("ppo", "UR3LineTracking-v0", tmp_path / "x", timesteps=10, config=act, env_kwargs=KINEMATIC_SHORT)
+        train(TrainConfig("ppo", "UR3LineTracking-v0", tmp_path / "x", timesteps=10, config=act,
+                          env_kwargs=KINEMATIC_SHORT))  # fmt: skip
 
 
 def test_cli_messages(capsys, tmp_path):
@@ -217,8 +218,8 @@ def test_default_command_is_the_process_command_line(small_config, tmp_path):
     import shlex
 
     run = tmp_path / "cmd"
-    train("ppo", "UR3LineTracking-v0", run, timesteps=64, env_kwargs=KINEMATIC_SHORT, config=small_config,
-          progress_bar=False)  # fmt: skip
+    train(TrainConfig("ppo", "UR3LineTracking-v0", run, timesteps=64, env_kwargs=KINEMATIC_SHORT, config=small_config,
+                      progress_bar=False))  # fmt: skip
     assert (run / "command.txt").read_text() == shlex.join([sys.executable, *sys.argv]) + "\n"
 
 
@@ -276,12 +277,12 @@ def test_failed_run_says_so(tmp_path):
     bad.write_text(yaml.safe_dump({"default": {"ppo": {"n_steps": 1, "batch_size": 64, "n_envs": 1}}}))
     run = tmp_path / "failed"
     with pytest.raises(Exception):  # noqa: B017 - whatever SB3 raises, the folder must say so
-        train("ppo", "UR3LineTracking-v0", run, timesteps=64, config=bad, env_kwargs=KINEMATIC_SHORT)
+        train(TrainConfig("ppo", "UR3LineTracking-v0", run, timesteps=64, config=bad, env_kwargs=KINEMATIC_SHORT))
     status = json.loads((run / "status.json").read_text())
     assert status["state"] == "failed" and status["finished"] is False and status["error"]
     # A bad input is refused before any folder exists.
     with pytest.raises(ValueError, match="Did you mean duration"):
-        train("ppo", "UR3LineTracking-v0", tmp_path / "never", config=bad, env_kwargs={"duratio": 2.0})
+        train(TrainConfig("ppo", "UR3LineTracking-v0", tmp_path / "never", config=bad, env_kwargs={"duratio": 2.0}))
     assert not (tmp_path / "never").exists()
 
 
@@ -487,16 +488,16 @@ def test_keep_checkpoints_prunes_and_the_rounded_budget_is_stated(tmp_path, caps
     assert (run / "best_model.zip").is_file() and (run / "final_model.zip").is_file()
 
 
-def test_train_takes_a_config_object(small_config, tmp_path):
-    from ur3_gym.training import TrainConfig
-
+def test_train_takes_its_config_object_and_nothing_else(small_config, tmp_path):
     config = TrainConfig("ppo", "UR3CircleTracking-v0", tmp_path / "run", timesteps=256, env_kwargs=KINEMATIC_SHORT,
                          config=small_config, progress_bar=False)  # fmt: skip
     final = train(config)
     assert final == tmp_path / "run" / "final_model.zip" and saved_timesteps(final) == 256
-    with pytest.raises(TypeError, match=r"got \['seed'\] beside it"):
+    with pytest.raises(TypeError, match="train: expected a TrainConfig .*, got str"):
+        train("ppo")
+    with pytest.raises(TypeError):  # the config is the signature: no keyword beside it
         train(config, seed=4)
-    with pytest.raises(ValueError, match="algo 'ppx'"):  # checked before any folder, as the keywords are
+    with pytest.raises(ValueError, match="algo 'ppx'"):  # checked before any folder
         train(dataclasses.replace(config, algo="ppx", out=tmp_path / "other"))
     assert not (tmp_path / "other").exists()
 
@@ -517,8 +518,8 @@ def test_one_activation_table_for_the_agents_and_the_students(tmp_path):
            "policy_kwargs": {"net_arch": [8], "activation_fn": "silu"}}  # fmt: skip
     config.write_text(yaml.safe_dump({"default": {"ppo": ppo}}))
     run = tmp_path / "run"
-    train("ppo", "UR3LineTracking-v0", run, timesteps=128, config=config, progress_bar=False,
-          env_kwargs={"sim": "kinematic", "duration": 1.0})  # fmt: skip
+    train(TrainConfig("ppo", "UR3LineTracking-v0", run, timesteps=128, config=config, progress_bar=False,
+                      env_kwargs={"sim": "kinematic", "duration": 1.0}))  # fmt: skip
     from stable_baselines3 import PPO
 
     assert PPO.load(run / "final_model.zip").policy.activation_fn is torch.nn.SiLU

@@ -57,12 +57,12 @@ def ur3_run(tmp_path_factory):
     """A tiny PPO run folder trained on the UR3, kinematic backend, no realism: its config.yaml says so."""
     import yaml
 
-    from ur3_gym.training import train
+    from ur3_gym.training import TrainConfig, train
 
     tmp = tmp_path_factory.mktemp("run")
     (tmp / "hp.yaml").write_text(yaml.safe_dump(TINY))
-    train("ppo", ENV, tmp / "run", timesteps=128, seed=0, config=tmp / "hp.yaml", progress_bar=False,
-          env_kwargs={"sim": "kinematic"})  # fmt: skip
+    train(TrainConfig("ppo", ENV, tmp / "run", timesteps=128, seed=0, config=tmp / "hp.yaml", progress_bar=False,
+                      env_kwargs={"sim": "kinematic"}))  # fmt: skip
     return tmp / "run"
 
 

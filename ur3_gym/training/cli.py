@@ -29,7 +29,16 @@ from ur3_gym.policies.algorithms import ACTIVATIONS, ALGORITHMS, IMITATION_ALGOR
 from ur3_gym.sim import DEFAULT_BACKEND
 from ur3_gym.suites import VALIDATION_SUITES
 from ur3_gym.training.config import parse_overrides
-from ur3_gym.training.run import DEFAULT_CONFIG, TrainConfig, draw_seed, read_run_config, run_folder_for_resume, train
+from ur3_gym.training.plan import (
+    DEFAULT_CONFIG,
+    DEFAULT_RESIDUAL_SCALE,
+    DEFAULT_SEED,
+    TrainConfig,
+    draw_seed,
+    read_run_config,
+    run_folder_for_resume,
+)
+from ur3_gym.training.run import train
 from ur3_gym.training.students import ImitationSettings, run_imitation
 from ur3_gym.training.vec import VEC_KINDS
 
@@ -84,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=positive_int, default=None,
                    help="steps to train (default: the config's budget; with --resume: what is left of the run's "
                    "budget, and N trains N more steps)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="seed; negative draws one and prints it")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                   help=f"seed (default {DEFAULT_SEED}); negative draws one and prints it")  # fmt: skip
     p.add_argument("--n-envs", type=positive_int, default=None, help="parallel environments (default: the config's)")
     p.add_argument("--vec", choices=VEC_KINDS, default=None,
                    help="how the environments are vectorised: native (ur3_gym.env.vector's batched env, the default "
@@ -95,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
                    f"{', '.join(controller_spec_forms())}; arguments optional): the env receives "
                    "clip(base + scale * action, -1, 1); saved with the model")  # fmt: skip
     p.add_argument("--residual-scale", type=float, default=None, metavar="S",
-                   help="factor of the agent's action in a residual agent (default 0.1)")  # fmt: skip
+                   help=f"factor of the agent's action in a residual agent (default {DEFAULT_RESIDUAL_SCALE})")
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="hyperparameter YAML keyed by env id")
     p.add_argument("--variant", default=None, metavar="NAME",
                    help="a named override set of the config entry (its 'variants', e.g. precision)")  # fmt: skip
@@ -189,7 +199,7 @@ def _env_kwargs(args: argparse.Namespace, env_id: str) -> dict:
 
 
 def _resume_arguments(args: argparse.Namespace, given: set[str]) -> dict:
-    """``train`` arguments of ``--resume``: the options given (checked there against the run), None for the rest."""
+    """``TrainConfig`` fields of ``--resume``: the options given (checked there against the run), None for the rest."""
     if not pathlib.Path(args.resume).exists():
         raise ValueError(f"--resume {args.resume!r}: no such run folder or checkpoint")
     cfg = read_run_config(run_folder_for_resume(args.resume))
@@ -202,7 +212,7 @@ def _resume_arguments(args: argparse.Namespace, given: set[str]) -> dict:
             f"--seed {args.seed}: the run in {run_folder_for_resume(args.resume)} has its seed ({cfg['seed']}); "
             "--resume continues a run as it was configured, so leave --seed out"
         )
-    # CLI option -> train() argument; the ones not given stay None (the run's value).
+    # CLI option -> TrainConfig field; the ones not given stay None (the run's value).
     names = {"env": "env_id"}
     options = ("algo", "env", "seed", "n_envs", "vec", "config", "residual", "residual_scale", "out", "timesteps",
                "variant")  # fmt: skip
@@ -237,13 +247,14 @@ def _run(argv: list[str] | None) -> int:
                   "residual": args.residual, "residual_scale": args.residual_scale,
                   "overwrite": args.overwrite, "variant": args.variant,
                   "overrides": parse_overrides(args.hp)}  # fmt: skip
+    config = TrainConfig(**kwargs, resume=args.resume, progress_bar=not args.no_progress, command=command)
     try:
-        if kwargs["algo"] in IMITATION_ALGORITHMS:  # a student: ur3_gym.training.students's run
-            final = run_imitation(args, kwargs["env_kwargs"], kwargs["seed"], out, command)
+        if config.algo in IMITATION_ALGORITHMS:  # a student: ur3_gym.training.students's run
+            final = run_imitation(args, config.env_kwargs, config.seed, out, command)
             print(f"saved {final}; evaluate with: "
-                  f"{evaluate_command(args.algo, args.env, kwargs['env_kwargs'], final, out)}")  # fmt: skip
+                  f"{evaluate_command(args.algo, args.env, config.env_kwargs, final, out)}")  # fmt: skip
             return 0
-        final = train(TrainConfig(**kwargs, resume=args.resume, progress_bar=not args.no_progress, command=command))
+        final = train(config)
     except KeyboardInterrupt:
         print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
         return 130

@@ -178,14 +178,14 @@ def _die_with_parent(parent: int) -> None:
 def _train_trial(trial: dict, parent: int) -> None:
     """One trial's training run (in a child process of the Ray worker ``parent``: see ``run_trial``)."""
     _die_with_parent(parent)
-    from ur3_gym.training.run import train
+    from ur3_gym.training.run import TrainConfig, train
 
     trial = Trial(**trial)
     run = pathlib.Path(trial.out)
-    train(trial.algo, trial.env_id, run, timesteps=trial.timesteps, seed=trial.seed,
-          env_kwargs={"sim": trial.sim, **trial.env_kwargs}, config=trial.config, progress_bar=False,
-          overwrite=run.exists(), residual=trial.residual, residual_scale=trial.residual_scale,
-          variant=trial.variant, command=f"sweep trial {trial.name}")  # fmt: skip
+    train(TrainConfig(trial.algo, trial.env_id, run, timesteps=trial.timesteps, seed=trial.seed,
+                      env_kwargs={"sim": trial.sim, **trial.env_kwargs}, config=trial.config, progress_bar=False,
+                      overwrite=run.exists(), residual=trial.residual, residual_scale=trial.residual_scale,
+                      variant=trial.variant, command=f"sweep trial {trial.name}"))  # fmt: skip
 
 
 def run_trial(config: dict) -> None:
