@@ -30,7 +30,7 @@ import sys
 
 import ur3_gym
 from ur3_gym.cliutil import ArgumentParser, ListAction, positive_int
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.evaluation.reports import ci_cell, write_generated_section
 from ur3_gym.realism import PRESETS
 from ur3_gym.threads import set_torch_threads
@@ -102,9 +102,9 @@ def breakeven(env_ids, size: int | None = None, progress: bool = True) -> dict:
             if progress:
                 print(f"[{env_id} {i + 1}/{len(conditions())}] {point['axis']} {point['value']:g}, {point['sensor']}",
                       file=sys.stderr, flush=True)  # fmt: skip
-            records = evaluate([env_id], [spec, learner["spec"]], sims=(lb.MAIN_SIM,), suites=("test",),
-                               suite_size=size, seed=lb.TEST_SEED["realistic"],
-                               env_kwargs={"realism": point["realism"]}, progress=False)  # fmt: skip
+            records = evaluate(EvaluationConfig([env_id], [spec, learner["spec"]], sims=(lb.MAIN_SIM,),
+                                                suites=("test",), suite_size=size, seed=lb.TEST_SEED["realistic"],
+                                                env_kwargs={"realism": point["realism"]}, progress=False))  # fmt: skip
             by_policy = {r["policy"]: r["statistics"] for r in records}
             entry = {k: v for k, v in point.items() if k != "realism"}
             for who, key in (("controller", spec), ("learner", learner["spec"])):

@@ -19,7 +19,7 @@ import sys
 import tempfile
 
 import ur3_gym
-from ur3_gym.evaluation import evaluate, versions
+from ur3_gym.evaluation import EvaluationConfig, evaluate, versions
 from ur3_gym.policies.algorithms import saved_algorithm
 from ur3_gym.policies.exported import export_model
 
@@ -52,8 +52,9 @@ def main() -> None:  # noqa: D103
             env_id, algo = _task(path), saved_algorithm(path)
             files = [export_model(path, pathlib.Path(tmp) / f"{i}{suffix}") for suffix in (".pt", ".onnx")]
             specs = [f"{algo}:{path}", f"torchscript:{files[0]}", f"onnx:{files[1]}"]
-            records = evaluate([env_id], specs, sims=("kinematic",), suites=("test",), suite_size=args.size,
-                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None, progress=False)
+            records = evaluate(EvaluationConfig([env_id], specs, sims=("kinematic",), suites=("test",),
+                                                suite_size=args.size, seed=TEST_SEED[track],
+                                                env_kwargs=TRACK_KWARGS[track], out=None, progress=False))  # fmt: skip
             row = {"model": path.relative_to(HERE).as_posix(), "env_id": env_id, "track": track, "algo": algo,
                    "median_rms_m": records[0]["statistics"]["rms_position_error_m"]["median"],
                    "torchscript": _largest(records[0], records[1]), "onnx": _largest(records[0], records[2])}

@@ -44,7 +44,7 @@ import yaml
 
 import ur3_gym
 from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, portable_path, positive_int
-from ur3_gym.evaluation import evaluate, versions
+from ur3_gym.evaluation import EvaluationConfig, evaluate, versions
 from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import ci_cell, rate_cell, replot_report, step_cell, write_generated_section
 from ur3_gym.evaluation.stats import subset_statistics
@@ -396,10 +396,11 @@ def score(runs: list[dict], sims: list[str], pybullet_size: int | None, out: pat
             k = size if backend(sim).batched else pybullet_size  # a subset where each env steps by itself
             print(f"test suite: {env_id} ({track} track, {sim}), {len(specs)} controllers and {len(mine)} agents",
                   file=sys.stderr)  # fmt: skip
-            records = evaluate([env_id], specs + agent_specs, sims=(sim,), suites=("test",), suite_size=k,
-                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder / env_id, plots=True,
-                               progress=progress, labels=plot_labels(mine), batch=batch, workers=workers,
-                               map_tasks=map_tasks)  # fmt: skip
+            records = evaluate(EvaluationConfig([env_id], specs + agent_specs, sims=(sim,), suites=("test",),
+                                                suite_size=k, seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track],
+                                                out=folder / env_id, plots=True, progress=progress,
+                                                labels=plot_labels(mine), batch=batch, workers=workers,
+                                                map_tasks=map_tasks))  # fmt: skip
             step = {r["policy"]: _step_times(r) for r in records}
             episodes = _episodes(folder / env_id)
             base = {"env_id": env_id, "sim": sim, "track": track}
@@ -1059,9 +1060,9 @@ def _score_submission(spec: str, name: str, tracks, out: pathlib.Path, size: int
     for track in tracks:
         for env_id in env_ids:
             folder = out / track / env_id
-            records = evaluate([env_id], [spec], sims=(MAIN_SIM,), suites=("test",), suite_size=size,
-                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder, plots=False,
-                               progress=progress, overwrite=True)  # fmt: skip
+            records = evaluate(EvaluationConfig([env_id], [spec], sims=(MAIN_SIM,), suites=("test",), suite_size=size,
+                                                seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder,
+                                                plots=False, progress=progress, overwrite=True))  # fmt: skip
             eps = _episodes(folder)[(env_id, MAIN_SIM, records[0]["policy"])]
             rows.append({"env_id": env_id, "sim": MAIN_SIM, "track": track,
                          **_row(name, "submitted", _metrics(eps), _tags(eps), _step_times(records[0]),
@@ -1381,9 +1382,9 @@ def score_ceiling(out: pathlib.Path = OUT, size: int | None = None, progress: bo
         for env_id in ur3_gym.ENV_IDS:
             folder = out / track / "ceiling" / env_id
             print(f"ceiling: {env_id} ({track} track), {spec}", file=sys.stderr)
-            records = evaluate([env_id], [spec], sims=(MAIN_SIM,), suites=("test",), suite_size=size,
-                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder, plots=False,
-                               progress=progress, batch=False)  # fmt: skip
+            records = evaluate(EvaluationConfig([env_id], [spec], sims=(MAIN_SIM,), suites=("test",), suite_size=size,
+                                                seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder,
+                                                plots=False, progress=progress, batch=False))  # fmt: skip
             eps = _episodes(folder)[(env_id, MAIN_SIM, spec)]
             rows.append({"env_id": env_id, "sim": MAIN_SIM, "track": track,
                          **_row(CEILING_LABEL, "ceiling", _metrics(eps), _tags(eps), _step_times(records[0]),
@@ -1432,9 +1433,9 @@ def retime(data: dict, models: pathlib.Path = HERE / "models", size: int = RETIM
         times = {}
         for chunk, batch in ((batched, True), ([s for s in specs if s not in batched], False)):
             if chunk:
-                records = evaluate([env_id], chunk, sims=(sim,), suites=("test",), suite_size=size,
-                                   seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None, plots=False,
-                                   progress=False, batch=batch, workers=1)  # fmt: skip
+                records = evaluate(EvaluationConfig([env_id], chunk, sims=(sim,), suites=("test",), suite_size=size,
+                                                    seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None,
+                                                    plots=False, progress=False, batch=batch, workers=1))  # fmt: skip
                 times.update({r["policy"]: _step_times(r) for r in records})
         for row, spec in group:
             row.update(times[spec])
@@ -1559,9 +1560,10 @@ def near_singular(runs: list[dict], out: pathlib.Path = OUT, size: int | None = 
             folder = out / "near_singular" / track / env_id
             print(f"{NEAR_SUITE}: {env_id} ({track} track), {len(specs)} controllers and {len(agents)} agents",
                   file=sys.stderr)  # fmt: skip
-            evaluate([env_id], specs + agent_specs, sims=(MAIN_SIM,), suites=(NEAR_SUITE,), suite_size=size,
-                     seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=folder, plots=False,
-                     progress=progress, labels=plot_labels(agents))  # fmt: skip
+            evaluate(EvaluationConfig([env_id], specs + agent_specs, sims=(MAIN_SIM,), suites=(NEAR_SUITE,),
+                                      suite_size=size, seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track],
+                                      out=folder, plots=False, progress=progress,
+                                      labels=plot_labels(agents)))  # fmt: skip
             episodes = _episodes(folder)
             entries = [(spec, "classical", spec, None) for spec in specs] + [
                 (spec, r["kind"], f"{short_kind(r['kind'])}, seed {r['seed']}", r)

@@ -32,7 +32,7 @@ import sys
 import numpy as np
 import yaml
 
-from ur3_gym.evaluation import DEFAULT_POLICIES, evaluate, markdown_table
+from ur3_gym.evaluation import DEFAULT_POLICIES, EvaluationConfig, evaluate, markdown_table
 from ur3_gym.evaluation.reports import write_generated_section
 from ur3_gym.training.run import run_budget
 
@@ -77,11 +77,12 @@ def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[di
     for i, ((algo, env_id, sim), group) in enumerate(sorted(groups.items())):
         print(f"[{i + 1}/{len(groups)}] scoring {algo} on {env_id} ({sim}), {len(group)} seed(s)", file=sys.stderr)
         specs = [f"{algo}:{run / 'best_model.zip'}" for run, _ in group]
-        records = evaluate([env_id], specs, sims=(sim,), out=out / f"{algo}_{env_id}_{sim}", plots=True,
-                           progress=False)  # fmt: skip
-        random_refs = evaluate([env_id], specs, sims=(sim,), episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
-                               env_kwargs={"randomize": True}, out=out / f"{algo}_{env_id}_{sim}_random",
-                               plots=False, progress=False)  # fmt: skip
+        records = evaluate(EvaluationConfig([env_id], specs, sims=(sim,), out=out / f"{algo}_{env_id}_{sim}",
+                                            plots=True, progress=False))  # fmt: skip
+        random_refs = evaluate(EvaluationConfig([env_id], specs, sims=(sim,), episodes=RANDOM_EPISODES,
+                                                seed=RANDOM_SEED, env_kwargs={"randomize": True},
+                                                out=out / f"{algo}_{env_id}_{sim}_random", plots=False,
+                                                progress=False))  # fmt: skip
         for (run, cfg), r in zip(group, records, strict=True):
             r.update(algo=algo, seed=cfg["seed"], run=run.name, timesteps=run_budget(run, cfg))
             per_seed.append(r)
@@ -156,8 +157,8 @@ def _models(out: pathlib.Path) -> list[str]:
     ]
     for i, (name, spec) in enumerate(ROBOTS.items()):
         print(f"[{i + 1}/{len(ROBOTS)}] every task on the {spec.name}", file=sys.stderr)
-        records = evaluate(policies=MODEL_POLICIES, env_kwargs={"robot": name}, out=out / name, plots=False,
-                           progress=False)  # fmt: skip
+        records = evaluate(EvaluationConfig(policies=MODEL_POLICIES, env_kwargs={"robot": name}, out=out / name,
+                                            plots=False, progress=False))  # fmt: skip
         shutil.rmtree(out / name / "steps", ignore_errors=True)  # 15 MB of per-step series: regenerable, not kept
         sections += [f"### {spec.name} (`robot=\"{name}\"`, reach {spec.reach:.4f} m)\n", _model_table(records), ""]
     return sections
@@ -252,9 +253,10 @@ def main() -> None:
     parser.add_argument("--runs", default="runs", help="folder of train.py run folders (default runs)")
     args = parser.parse_args()
     results = HERE / "results"
-    classical = evaluate(policies=FIXED_POLICIES, out=results / "classical", plots=True)
-    random_refs = evaluate(policies=RANDOM_POLICIES, episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
-                           env_kwargs={"randomize": True}, out=results / "classical_random", plots=False)  # fmt: skip
+    classical = evaluate(EvaluationConfig(policies=FIXED_POLICIES, out=results / "classical", plots=True))
+    random_refs = evaluate(EvaluationConfig(policies=RANDOM_POLICIES, episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
+                                            env_kwargs={"randomize": True}, out=results / "classical_random",
+                                            plots=False))  # fmt: skip
     suite = json.loads((results / "classical" / "summary.json").read_text())["suite"]
     board = results / "leaderboard" / "leaderboard.json"
     sections = leaderboard.render(json.loads(board.read_text())) if board.is_file() else []

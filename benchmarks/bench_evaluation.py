@@ -4,7 +4,7 @@ Run: ``python benchmarks/bench_evaluation.py [--size K] [--skip-ppo] [--leaderbo
 
 * ``classical``: ``evaluate.py --suite test --sim kinematic`` with the leaderboard's five classical controllers
   (``baselines/leaderboard.py``'s ``CLASSICAL``) on the three tasks: one batch of the native vector env per
-  task (``evaluate(batch=True)``, the default) against the per-episode path (``batch=False``), measured one
+  task (``EvaluationConfig(batch=True)``, the default) against the per-episode path (``batch=False``), measured one
   after the other in this run. Target: at least 10x.
 * ``classical + PPO``: the same with each task's shipped PPO agent added
   (``baselines/models/leaderboard/ENV_ppo_pure.zip``). Target: at least 5x.
@@ -36,7 +36,7 @@ import time
 import gymnasium as gym
 
 import ur3_gym
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.sim import backend
 from ur3_gym.suites import SUITE_SIZE, suite_for_env
 from ur3_gym.threads import set_torch_threads
@@ -62,13 +62,14 @@ def _warm(env_ids, size: int | None) -> None:
     """Tabulate the suites (cached for both paths) and import what an evaluation imports."""
     for env_id in env_ids:
         suite_for_env(gym.make(env_id, sim="kinematic"), "test", size)
-    evaluate(env_ids[:1], ["clik-dls"], sims=("kinematic",), suites=("test",), suite_size=1, out=None, progress=False)
+    evaluate(EvaluationConfig(env_ids[:1], ["clik-dls"], sims=("kinematic",), suites=("test",), suite_size=1, out=None,
+                              progress=False))  # fmt: skip
 
 
 def _timed_evaluate(*args, **kwargs) -> tuple[list[dict], float]:
     """``evaluate``'s records and its seconds."""
     tic = time.perf_counter()
-    records = evaluate(*args, **kwargs)
+    records = evaluate(EvaluationConfig(*args, **kwargs))
     return records, time.perf_counter() - tic
 
 

@@ -16,7 +16,7 @@ import pathlib
 import tempfile
 
 import ur3_gym  # noqa: F401
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.policies.algorithms import saved_algorithm
 from ur3_gym.policies.exported import export_model
 from ur3_gym.threads import set_torch_threads
@@ -40,9 +40,10 @@ def main() -> None:
             onnx = export_model(path, pathlib.Path(scratch) / f"{track}_{path.stem}.onnx")
             algo = saved_algorithm(path)
             zip_spec, onnx_spec = f"{algo}:{path}", f"onnx:{onnx}"
-            records = evaluate([env_id], [zip_spec, onnx_spec], sims=("kinematic",), suites=("test",),
-                               suite_size=args.size, seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None,
-                               plots=False, progress=False)  # fmt: skip
+            records = evaluate(EvaluationConfig([env_id], [zip_spec, onnx_spec], sims=("kinematic",), suites=("test",),
+                                                suite_size=args.size, seed=TEST_SEED[track],
+                                                env_kwargs=TRACK_KWARGS[track], out=None, plots=False,
+                                                progress=False))  # fmt: skip
             step = {r["policy"]: r["mean_step_time_s"] * 1e6 for r in records}
             row = {"model": str(path.relative_to(ROOT)), "track": track, "algo": algo, "zip_us": step[zip_spec],
                    "onnx_us": step[onnx_spec], "ratio": step[zip_spec] / step[onnx_spec]}  # fmt: skip

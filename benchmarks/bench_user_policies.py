@@ -17,7 +17,7 @@ import gymnasium as gym
 
 import ur3_gym
 from ur3_gym import controllers
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.policies.user import batched
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -42,8 +42,8 @@ def main() -> None:  # noqa: D103
         times = []
         for _ in range(args.repeats):
             tic = time.perf_counter()
-            record = evaluate([args.env], [policy], sims=("kinematic",), suites=("test",), suite_size=args.size,
-                              out=None, progress=False)[0]  # fmt: skip
+            record = evaluate(EvaluationConfig([args.env], [policy], sims=("kinematic",), suites=("test",),
+                                               suite_size=args.size, out=None, progress=False))[0]  # fmt: skip
             times.append(time.perf_counter() - tic)
         medians[name] = record["statistics"]["rms_position_error_m"]["median"]
         rows.append({"policy": name, "best_s": min(times), "median_rms_m": medians[name]})

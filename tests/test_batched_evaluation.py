@@ -16,7 +16,7 @@ from stable_baselines3 import PPO, SAC
 
 from ur3_gym import controllers
 from ur3_gym.env.observation import obs_slice
-from ur3_gym.evaluation import evaluate, main, make_policy, parse_policy_spec
+from ur3_gym.evaluation import EvaluationConfig, evaluate, main, make_policy, parse_policy_spec
 from ur3_gym.evaluation.batched import batch_actions, make_batch_env, row_exact, run_batch, run_policies
 from ur3_gym.evaluation.parallel import collect, episode_pool, submit_episodes
 from ur3_gym.policies.rollout import run_episode
@@ -84,8 +84,8 @@ def test_batched_suite_gives_the_per_episode_records_files_and_plots(env_kwargs,
     """``--suite test`` on the kinematic backend: every record, row, step file and plot as episode by episode."""
     common = dict(sims=("kinematic",), suites=("test",), suite_size=4, seed=3, env_kwargs=env_kwargs,
                   progress=False)  # fmt: skip
-    batched = evaluate([ENV], specs, out=tmp_path / "batch", **common)
-    serial = evaluate([ENV], specs, out=tmp_path / "serial", batch=False, **common)
+    batched = evaluate(EvaluationConfig([ENV], specs, out=tmp_path / "batch", **common))
+    serial = evaluate(EvaluationConfig([ENV], specs, out=tmp_path / "serial", batch=False, **common))
     _same(batched, serial)
     # The suite's seeds are the per-episode path's (seed + i for reference i), and the records are not trivial.
     rows = _csv(tmp_path / "batch" / "episodes.csv")
@@ -111,8 +111,8 @@ def test_pybullet_workers_give_the_serial_records(tmp_path):
     common = dict(sims=("pybullet",), suites=("test", "fixed"), suite_size=3, episodes=2, env_kwargs=SHORT,
                   progress=False)  # fmt: skip
     specs = ["clik-dls:gain=10,damping=0.05", AGENTS[1]]
-    parallel = evaluate([ENV], specs, out=tmp_path / "parallel", workers=2, **common)
-    serial = evaluate([ENV], specs, out=tmp_path / "serial", workers=1, **common)
+    parallel = evaluate(EvaluationConfig([ENV], specs, out=tmp_path / "parallel", workers=2, **common))
+    serial = evaluate(EvaluationConfig([ENV], specs, out=tmp_path / "serial", workers=1, **common))
     strip = [{k: v for k, v in r.items() if k not in TIMING} for r in parallel]
     assert strip == [{k: v for k, v in r.items() if k not in TIMING} for r in serial]
     assert [r["episodes"] for r in parallel] == [3, 2, 3, 2]
@@ -204,7 +204,7 @@ def test_run_batch_input_errors():
 
 def test_workers_and_no_batch_options(tmp_path, capsys):
     with pytest.raises(ValueError, match="workers: expected a whole number"):
-        evaluate([ENV], ["clik-dls"], sims=("pybullet",), workers=0, out=None)
+        evaluate(EvaluationConfig([ENV], ["clik-dls"], sims=("pybullet",), workers=0, out=None))
     with pytest.raises(SystemExit) as exit_:
         main(["--workers", "0", "--out", str(tmp_path / "x")])
     assert exit_.value.code == 2

@@ -12,7 +12,7 @@ from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import CLIK, AdaptiveDLS, AnalyticIK, adaptive_dls_velocities
 from ur3_gym.env.observation import OBS_SIZE, obs_slice
-from ur3_gym.evaluation import BUILTIN_POLICIES, evaluate, parse_policy_spec, run_episode
+from ur3_gym.evaluation import BUILTIN_POLICIES, EvaluationConfig, evaluate, parse_policy_spec, run_episode
 from ur3_gym.policies.residual import ResidualPolicy
 from ur3_gym.robots import ROBOTS, UR3_SPEC, resolve_robot
 
@@ -22,11 +22,14 @@ def kinematic_records():
     return {
         (r["env_id"], r["policy"]): r
         for r in evaluate(
-            policies=["analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10", "clik-dls:gain=10,damping=0.05"],
-            sims=("kinematic",),
-            out=None,
-            progress=False,
-        )
+            EvaluationConfig(
+                policies=["analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10",
+                          "clik-dls:gain=10,damping=0.05"],
+                sims=("kinematic",),
+                out=None,
+                progress=False,
+            )
+        )  # fmt: skip
     }
 
 
@@ -189,11 +192,13 @@ def test_adaptive_dls_on_the_benchmark():
     recs = {
         (r["env_id"], r["policy"]): r
         for r in evaluate(
-            env_ids=ur3_gym.ENV_IDS[1:],
-            policies=["clik-pinv:gain=10", "clik-dls:gain=10,damping=0.05", "clik-adaptive-dls"],
-            sims=("kinematic",),
-            out=None,
-            progress=False,
+            EvaluationConfig(
+                env_ids=ur3_gym.ENV_IDS[1:],
+                policies=["clik-pinv:gain=10", "clik-dls:gain=10,damping=0.05", "clik-adaptive-dls"],
+                sims=("kinematic",),
+                out=None,
+                progress=False,
+            )
         )
     }
     circle, eight = ur3_gym.ENV_IDS[1:]

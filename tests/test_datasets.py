@@ -11,7 +11,7 @@ import pytest
 
 import ur3_gym  # noqa: F401
 from ur3_gym import controllers
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.imitation.datasets import (
     METADATA_KEY,
     FixedShapeInfo,
@@ -55,8 +55,8 @@ def test_suite_dataset_round_trip_replays_its_observations():
                          suite_size=3, seed=5)  # fmt: skip
     loaded = minari.load_dataset("ur3/circle-dls-test-v0")
     # The same episodes as the evaluation of the same policy on the same suite (one ends at a joint limit).
-    scored = evaluate([ENV], ["clik-adaptive-dls"], sims=("kinematic",), suites=("test",), suite_size=3, out=None,
-                      progress=False)[0]  # fmt: skip
+    scored = evaluate(EvaluationConfig([ENV], ["clik-adaptive-dls"], sims=("kinematic",), suites=("test",),
+                                       suite_size=3, out=None, progress=False))[0]  # fmt: skip
     assert loaded.total_episodes == 3 and loaded.total_steps == ds.total_steps == scored["steps"]
     record = dataset_record(loaded)
     assert record["policy"] == "clik-adaptive-dls" and record["suite"] == "test" and record["suite_size"] == 3

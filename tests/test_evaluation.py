@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import ur3_gym
-from ur3_gym.evaluation import evaluate, main, markdown_table, parse_policy_spec
+from ur3_gym.evaluation import EvaluationConfig, evaluate, main, markdown_table, parse_policy_spec
 
 SHORT = {"duration": 2.0}
 PPO_MODEL = pathlib.Path(__file__).resolve().parent.parent / "baselines/models/ppo_UR3CircleTracking-v0_kinematic.zip"
@@ -84,24 +84,24 @@ def test_cli_rejects_bad_input(capsys, tmp_path):
 
 def test_backend_named_either_way_means_the_same(tmp_path):
     common = dict(env_ids=["UR3CircleTracking-v0"], policies=["clik-pinv:gain=10"], out=None, progress=False)
-    by_sims = evaluate(sims=("kinematic",), env_kwargs=SHORT, **common)
-    by_kwargs = evaluate(env_kwargs={**SHORT, "sim": "kinematic"}, **common)
+    by_sims = evaluate(EvaluationConfig(sims=("kinematic",), env_kwargs=SHORT, **common))
+    by_kwargs = evaluate(EvaluationConfig(env_kwargs={**SHORT, "sim": "kinematic"}, **common))
     assert [r["sim"] for r in by_kwargs] == ["kinematic"]
     assert by_sims[0]["rms_position_error_m"] == by_kwargs[0]["rms_position_error_m"]
     with pytest.raises(ValueError, match="no argument 'bogus'"):
-        evaluate(env_kwargs={"bogus": 1}, **common)
+        evaluate(EvaluationConfig(env_kwargs={"bogus": 1}, **common))
 
 
 def test_rerun_replaces_the_earlier_report_and_a_failure_leaves_it(tmp_path):
     out = tmp_path / "eval"
     (tmp_path / "keep.txt").write_text("not the evaluation's")
-    evaluate(["UR3CircleTracking-v0"], ["analytic-ik", "clik-pinv:gain=10"], sims=("kinematic",), env_kwargs=SHORT,
-             out=out, plots=True, progress=False)  # fmt: skip
+    evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["analytic-ik", "clik-pinv:gain=10"], sims=("kinematic",),
+                              env_kwargs=SHORT, out=out, plots=True, progress=False))  # fmt: skip
     assert len(list((out / "plots").glob("*.png"))) == 3 and len(list((out / "steps").glob("*.csv"))) == 2
     (out / "notes.txt").write_text("mine")
     # Re-run with one policy and no plots: nothing of the earlier run stays.
-    evaluate(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs=SHORT, out=out, plots=False,
-             progress=False)  # fmt: skip
+    evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs=SHORT, out=out,
+                              plots=False, progress=False))  # fmt: skip
     assert not (out / "plots").exists() and [p.name for p in (out / "steps").iterdir()] == [
         "UR3CircleTracking-v0_kinematic_analytic-ik.csv"
     ]
@@ -109,20 +109,20 @@ def test_rerun_replaces_the_earlier_report_and_a_failure_leaves_it(tmp_path):
     before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     # A failure in the middle (a bad kwarg value reaches the env) leaves the folder as it was, and no litter.
     with pytest.raises(ValueError, match="timing"):
-        evaluate(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs={"timing": "cubic"},
-                 out=out, progress=False)  # fmt: skip
+        evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",),
+                                  env_kwargs={"timing": "cubic"}, out=out, progress=False))  # fmt: skip
     assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["eval", "keep.txt"]
     # A failed first evaluation leaves no folder at all (no empty plots/ or steps/).
     with pytest.raises(ValueError):
-        evaluate(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs={"timing": "cubic"},
-                 out=tmp_path / "fresh", progress=False)  # fmt: skip
+        evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["analytic-ik"], sims=("kinematic",),
+                                  env_kwargs={"timing": "cubic"}, out=tmp_path / "fresh", progress=False))  # fmt: skip
     assert not (tmp_path / "fresh").exists()
 
 
 def test_markdown_header_names_the_kwargs_and_suite():
-    records = evaluate(["UR3LineTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs=SHORT, out=None,
-                       progress=False)  # fmt: skip
+    records = evaluate(EvaluationConfig(["UR3LineTracking-v0"], ["analytic-ik"], sims=("kinematic",), env_kwargs=SHORT,
+                                        out=None, progress=False))  # fmt: skip
     suite = {"episodes": 1, "seeds": [0, 0], "reference": None, "versions": {"ur3_gym": "9", "pybullet": None}}
     md = markdown_table(records, suite)
     assert md.startswith("Suite: 1 episode(s)") and "pybullet not installed" in md
@@ -198,8 +198,8 @@ def test_held_out_suites_statistics_tags_and_plots(tmp_path):
         assert (out / "plots" / f"{env_id}_kinematic_{name}_per_reference.png").is_file()
         assert (out / "steps" / f"{env_id}_kinematic_{name}_clik-pinv.csv").is_file()
     # Same seed, same result: a second run gives the same statistics, intervals included.
-    again = evaluate([env_id], ["clik-pinv"], sims=("kinematic",), out=None, progress=False, suites=("test",),
-                     suite_size=8)  # fmt: skip
+    again = evaluate(EvaluationConfig([env_id], ["clik-pinv"], sims=("kinematic",), out=None, progress=False,
+                                      suites=("test",), suite_size=8))  # fmt: skip
     assert again[0]["statistics"] == records[("clik-pinv", "test")]["statistics"]
 
 
@@ -207,8 +207,8 @@ def test_suite_episodes_track_the_suite_references():
     from ur3_gym import suites
 
     env_id = "UR3LineTracking-v0"
-    (rec,) = evaluate([env_id], ["analytic-ik"], sims=("kinematic",), out=None, progress=False,
-                      suites=("validation",), suite_size=3)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([env_id], ["analytic-ik"], sims=("kinematic",), out=None, progress=False,
+                                       suites=("validation",), suite_size=3))  # fmt: skip
     # The analytic IK tracks any feasible reference exactly: the episodes ran on the suite's own poses.
     feasible = [not t.hard for t in suites.suite(env_id, "validation", 3).tags]
     assert all(feasible) and rec["statistics"]["rms_position_error_m"]["median"] < 1e-6
@@ -216,13 +216,15 @@ def test_suite_episodes_track_the_suite_references():
 
 
 def test_default_suite_is_the_fixed_one_and_suite_errors(capsys, tmp_path):
-    (rec,) = evaluate(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None, progress=False)
+    (rec,) = evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None,
+                                       progress=False))  # fmt: skip
     assert rec["suite"] == "fixed" and "statistics" not in rec
     with pytest.raises(ValueError, match="with --suite fixed only"):
-        evaluate(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None, suites=("test",),
-                 reference=np.tile(np.eye(4), (3, 1, 1)))  # fmt: skip
+        evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None,
+                                  suites=("test",), reference=np.tile(np.eye(4), (3, 1, 1))))  # fmt: skip
     with pytest.raises(ValueError, match="suite 'train'"):
-        evaluate(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None, suites=("train",))
+        evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["clik-pinv"], sims=("kinematic",), out=None,
+                                  suites=("train",)))  # fmt: skip
     with pytest.raises(SystemExit) as exc:
         main(["--suite", "tset", "--out", str(tmp_path / "x")])
     assert exc.value.code == 2 and "invalid choice: 'tset'" in capsys.readouterr().err
@@ -260,8 +262,8 @@ def test_progress_line_prints_the_tables_statistic(capsys):
     import re
 
     env_id = "UR3CircleTracking-v0"
-    fixed, held_out = evaluate([env_id], ["clik-dls"], sims=("kinematic",), out=None, suites=("fixed", "test"),
-                               suite_size=5)  # fmt: skip
+    fixed, held_out = evaluate(EvaluationConfig([env_id], ["clik-dls"], sims=("kinematic",), out=None,
+                                                suites=("fixed", "test"), suite_size=5))  # fmt: skip
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 2 and "suite=fixed" in lines[0] and "suite=test" in lines[1]
     # The held-out suite's table leads with the median over the references, and so does its progress line.
@@ -472,12 +474,14 @@ def test_comparison_and_suite_figures_legends_outside_and_labels(line_episodes):
 
 def test_labels_are_recorded_and_checked(tmp_path):
     common = dict(env_ids=["UR3CircleTracking-v0"], sims=("kinematic",), env_kwargs=SHORT, progress=False)
-    evaluate(policies=["analytic-ik", "clik-dls"], labels={"clik-dls": "DLS"}, out=tmp_path / "e", **common)
+    evaluate(EvaluationConfig(policies=["analytic-ik", "clik-dls"], labels={"clik-dls": "DLS"}, out=tmp_path / "e",
+                              **common))  # fmt: skip
     assert json.loads((tmp_path / "e" / "summary.json").read_text())["suite"]["labels"] == {"clik-dls": "DLS"}
     with pytest.raises(ValueError, match="'clik-pinv' is none of the policies"):
-        evaluate(policies=["clik-dls"], labels={"clik-pinv": "x"}, out=None, **common)
+        evaluate(EvaluationConfig(policies=["clik-dls"], labels={"clik-pinv": "x"}, out=None, **common))
     with pytest.raises(ValueError, match="both be shown as 'analytic-ik'"):
-        evaluate(policies=["analytic-ik", "clik-dls"], labels={"clik-dls": "analytic-ik"}, out=None, **common)
+        evaluate(EvaluationConfig(policies=["analytic-ik", "clik-dls"], labels={"clik-dls": "analytic-ik"}, out=None,
+                                  **common))  # fmt: skip
 
 
 def test_replot_draws_the_stored_report_again(tmp_path):
@@ -485,8 +489,9 @@ def test_replot_draws_the_stored_report_again(tmp_path):
 
     out = tmp_path / "e"
     # Written without plots: the replot draws them from summary.json, steps/ and episodes.csv alone.
-    evaluate(["UR3CircleTracking-v0"], ["analytic-ik", "clik-dls"], sims=("kinematic",), suites=("fixed", "test"),
-             suite_size=2, env_kwargs=SHORT, out=out, plots=False, progress=False)  # fmt: skip
+    evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["analytic-ik", "clik-dls"], sims=("kinematic",),
+                              suites=("fixed", "test"), suite_size=2, env_kwargs=SHORT, out=out, plots=False,
+                              progress=False))  # fmt: skip
     steps = {p.name: p.read_bytes() for p in (out / "steps").iterdir()}
     (out / "plots").mkdir()
     (out / "plots" / "stale.png").write_bytes(b"")  # plots/ is replaced as a whole
@@ -526,15 +531,22 @@ def test_bootstrap_intervals_are_scipys_exactly(n):
             assert summary[f"{name}_ci"] == [float(ci.low), float(ci.high)]
 
 
-def test_evaluate_takes_a_config_object_with_the_same_records():
-    from ur3_gym.evaluation import EvaluationConfig
+def test_evaluate_takes_its_config_object_and_nothing_else():
+    import inspect
 
     kwargs = {"env_ids": ["UR3CircleTracking-v0"], "policies": ["clik-pinv:gain=10"], "sims": ("kinematic",),
               "suites": ("test",), "suite_size": 3, "out": None, "progress": False}  # fmt: skip
-    by_keywords = evaluate(**kwargs)
-    by_config = evaluate(EvaluationConfig(**kwargs))
-    assert [r["rms_position_error_m"] for r in by_config] == [r["rms_position_error_m"] for r in by_keywords]
-    with pytest.raises(TypeError, match=r"the config holds every setting; got \['seed'\] beside it"):
+    assert list(inspect.signature(evaluate).parameters) == ["config"]  # the config is the signature
+    by_keywords = evaluate(EvaluationConfig(**kwargs))
+    # The fields in evaluate's old order, positionally; and a config checked already runs the same.
+    by_position = evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["clik-pinv:gain=10"], 1, 0, ("kinematic",),
+                                            None, None, True, False, suites=("test",), suite_size=3))  # fmt: skip
+    checked = evaluate(EvaluationConfig(**kwargs).checked())
+    errors = [r["rms_position_error_m"] for r in by_keywords]
+    assert errors == [r["rms_position_error_m"] for r in by_position] == [r["rms_position_error_m"] for r in checked]
+    with pytest.raises(TypeError, match=r"evaluate: expected an EvaluationConfig .*, got list"):
+        evaluate(["UR3CircleTracking-v0"])
+    with pytest.raises(TypeError):  # no keyword beside the config
         evaluate(EvaluationConfig(**kwargs), seed=3)
     with pytest.raises(ValueError, match="suite_size"):
         EvaluationConfig(**{**kwargs, "suite_size": 0}).checked()  # every field checked before any work

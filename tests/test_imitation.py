@@ -294,10 +294,11 @@ def test_a_student_of_the_singularities_trains_near_them_and_is_chosen_on_near_s
     assert config["env_kwargs"]["reference_distribution"] == "near-singular"
     assert config["imitation"]["validation_suite"] == "near-singular-validation"
     # The curve scores the near-singular validation references: the first round's median against evaluate()'s.
-    from ur3_gym.evaluation import evaluate
+    from ur3_gym.evaluation import EvaluationConfig, evaluate
 
-    (record,) = evaluate(["UR3LineTracking-v0"], [f"dagger:{out / 'best_model.zip'}"], sims=("kinematic",),
-                         suites=("near-singular-validation",), suite_size=2, plots=False)  # fmt: skip
+    (record,) = evaluate(EvaluationConfig(["UR3LineTracking-v0"], [f"dagger:{out / 'best_model.zip'}"],
+                                          sims=("kinematic",), suites=("near-singular-validation",), suite_size=2,
+                                          plots=False))  # fmt: skip
     curve = (out / "eval" / "curve.csv").read_text().splitlines()
     median = float(curve[1].split(",")[curve[0].split(",").index("rms_position_error_m")])
     assert median == pytest.approx(record["statistics"]["rms_position_error_m"]["median"], rel=1e-4)
@@ -311,14 +312,14 @@ def test_a_student_of_the_singularities_trains_near_them_and_is_chosen_on_near_s
 def test_the_privileged_teacher_scores_through_evaluate_as_in_its_own_episodes():
     # A privileged policy reads its env's truth: the evaluation must play it in that env, episode by episode (on
     # the batched path its env would never step and it would steer by an arm standing still).
-    from ur3_gym.evaluation import evaluate
+    from ur3_gym.evaluation import EvaluationConfig, evaluate
     from ur3_gym.imitation.teachers import privileged_policy
     from ur3_gym.policies.rollout import episode_metrics, run_episode
 
     env_id, kwargs = "UR3CircleTracking-v0", {"sim": "kinematic", "realism": "typical"}
     spec = "python:ur3_gym.imitation.teachers:privileged_policy:horizon=2"
-    (record,) = evaluate([env_id], [spec], sims=("kinematic",), suites=("test",), suite_size=2, seed=7,
-                         env_kwargs={"realism": "typical"}, plots=False)  # fmt: skip
+    (record,) = evaluate(EvaluationConfig([env_id], [spec], sims=("kinematic",), suites=("test",), suite_size=2, seed=7,
+                                          env_kwargs={"realism": "typical"}, plots=False))  # fmt: skip
     env = gym.make(env_id, **kwargs)
     held = suites.suite_for_env(env, "test", 2)
     alone = [episode_metrics(run_episode(env, privileged_policy(env, horizon=2), 7 + i, {"reference": poses}), env)

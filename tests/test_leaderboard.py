@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 import ur3_gym
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.training import TrainConfig, train
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -57,8 +57,9 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
             best[seed] = min(float(r["rms_position_error_m"]) for r in csv.DictReader(f))
     assert chosen["seeds"] == [min(best, key=best.get)]
     # Its statistics are those of an independent evaluation of its model on the same 3 test references.
-    (rec,) = evaluate([ENV], [f"ppo:{tmp / 'sweep' / chosen['run'] / 'best_model.zip'}"], sims=("kinematic",),
-                      suites=("test",), suite_size=3, out=None, progress=False)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([ENV], [f"ppo:{tmp / 'sweep' / chosen['run'] / 'best_model.zip'}"],
+                                       sims=("kinematic",), suites=("test",), suite_size=3, out=None,
+                                       progress=False))  # fmt: skip
     assert chosen["all"]["rms_position_error_m"]["median"] == pytest.approx(
         rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
     # Pooled: each reference's RMS averaged over the two seeds, then the median over the references.
@@ -376,9 +377,10 @@ def test_both_tracks_with_students_beside_the_controllers(tracks):
     for run, algo in (("real_s0", "dagger"), ("real_pure_s0", "ppo")):
         (row,) = [r for r in real if r.get("run") == run]
         folder = "students" if algo == "dagger" else "rl"
-        (rec,) = evaluate([ENV], [f"{algo}:{tmp / folder / run / 'best_model.zip'}"], sims=("kinematic",),
-                          suites=("test",), suite_size=3, seed=lb.TEST_SEED["realistic"],
-                          env_kwargs={"realism": "typical"}, out=None, progress=False)  # fmt: skip
+        (rec,) = evaluate(EvaluationConfig([ENV], [f"{algo}:{tmp / folder / run / 'best_model.zip'}"],
+                                           sims=("kinematic",), suites=("test",), suite_size=3,
+                                           seed=lb.TEST_SEED["realistic"], env_kwargs={"realism": "typical"}, out=None,
+                                           progress=False))  # fmt: skip
         assert row["all"]["rms_position_error_m"]["median"] == pytest.approx(
             rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
     # Each track's models in its own folder.
@@ -820,8 +822,9 @@ def test_a_policy_that_sleeps_2_ms_a_step_records_its_p50_and_p99(batch):
     from ur3_gym.evaluation.reports import step_cell
 
     lb = _module()
-    (rec,) = evaluate([ENV], [("sleeper", _Sleeper())], sims=("kinematic",), suites=("test",), suite_size=2,
-                      env_kwargs={"duration": 2.0}, out=None, progress=False, batch=batch)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([ENV], [("sleeper", _Sleeper())], sims=("kinematic",), suites=("test",),
+                                       suite_size=2, env_kwargs={"duration": 2.0}, out=None, progress=False,
+                                       batch=batch))  # fmt: skip
     assert 2e-3 <= rec["p50_step_time_s"] <= 20e-3
     assert rec["p50_step_time_s"] <= rec["p99_step_time_s"] and rec["mean_step_time_s"] >= 2e-3
     step = lb._step_times(rec)

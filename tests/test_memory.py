@@ -97,7 +97,7 @@ def test_a_scored_agent_sees_what_it_trained_on(tmp_path):
 
 
 def test_train_saves_the_memory_with_the_model_and_the_evaluation_reads_it(tmp_path):
-    from ur3_gym.evaluation import evaluate
+    from ur3_gym.evaluation import EvaluationConfig, evaluate
     from ur3_gym.policies.io import IO_ATTRIBUTE
 
     config = tmp_path / "hp.yaml"
@@ -110,6 +110,6 @@ def test_train_saves_the_memory_with_the_model_and_the_evaluation_reads_it(tmp_p
     model = PPO.load(final, device="cpu")
     assert PolicyIO.from_dict(getattr(model, IO_ATTRIBUTE)) == PolicyIO(history=2, command_history=1)
     assert model.observation_space.shape == (2 * 39 + 6,)
-    (record,) = evaluate([ENV], [f"ppo:{final}"], sims=("kinematic",), suites=("test",), suite_size=2,
-                         env_kwargs={"duration": 2.0}, plots=False)  # fmt: skip
+    (record,) = evaluate(EvaluationConfig([ENV], [f"ppo:{final}"], sims=("kinematic",), suites=("test",), suite_size=2,
+                                          env_kwargs={"duration": 2.0}, plots=False))  # fmt: skip
     assert record["episodes"] == 2

@@ -279,11 +279,12 @@ def test_the_spec_its_arguments_and_the_evaluations_env(osqp):
 
 
 def test_the_evaluation_builds_the_mpcs_env(osqp):
-    from ur3_gym.evaluation import evaluate
+    from ur3_gym.evaluation import EvaluationConfig, evaluate
 
     # No preview in the evaluation's options: the MPC's own (horizon 3) is added for it alone.
-    records = evaluate(["UR3CircleTracking-v0"], ["mpc:horizon=3,delay=0,lag=0", "clik-pinv"], sims=("kinematic",),
-                       suites=("test",), suite_size=2, out=None, plots=False, progress=False)  # fmt: skip
+    records = evaluate(EvaluationConfig(["UR3CircleTracking-v0"], ["mpc:horizon=3,delay=0,lag=0", "clik-pinv"],
+                                        sims=("kinematic",), suites=("test",), suite_size=2, out=None, plots=False,
+                                        progress=False))  # fmt: skip
     by_policy = {r["policy"]: r for r in records}
     assert by_policy["mpc:horizon=3,delay=0,lag=0"]["env_kwargs"]["preview_steps"] == 3
     assert by_policy["clik-pinv"]["env_kwargs"]["preview_steps"] == 0

@@ -16,7 +16,7 @@ import torch
 
 import ur3_gym
 from ur3_gym import controllers
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.evaluation.cli import main as evaluate_main
 from ur3_gym.policies.exported import export_model, load_network
 from ur3_gym.policies.user import PolicyActionError, PolicyFailure, UserPolicy, batched
@@ -58,8 +58,8 @@ def test_every_kind_of_object_scores_as_the_law_it_wraps(reference_controller):
     def plain(observation):
         return ctrl.predict(observation)[0]
 
-    records = evaluate(policies=["clik-pinv:gain=10", SB3Like(), ("plain", plain), ("batched", batched(plain))],
-                       **SUITE)  # fmt: skip
+    policies = ["clik-pinv:gain=10", SB3Like(), ("plain", plain), ("batched", batched(plain))]
+    records = evaluate(EvaluationConfig(policies=policies, **SUITE))
     assert [r["policy"] for r in records] == ["clik-pinv:gain=10", "sb3-like", "plain", "batched"]
     for r in records[1:]:
         assert _rms(r) == pytest.approx(_rms(records[0]), rel=1e-12)
@@ -144,7 +144,7 @@ def test_python_spec_imports_a_factory_and_scores_as_the_same_policy(tmp_path, m
         "    return lambda obs: ctrl.predict(obs)[0]\n"
     )
     monkeypatch.chdir(tmp_path)  # importable from the current folder, as with python -m
-    records = evaluate(policies=["python:my_agents:make:gain=10", "clik-pinv:gain=10"], **SUITE)
+    records = evaluate(EvaluationConfig(policies=["python:my_agents:make:gain=10", "clik-pinv:gain=10"], **SUITE))
     assert _rms(records[0]) == pytest.approx(_rms(records[1]), rel=1e-12)
 
 
@@ -183,12 +183,12 @@ def test_a_registered_controller_is_a_spec_like_the_built_in_ones():
 
     assert "pd-clik" in controllers.BUILTIN_CONTROLLERS
     # pd-clik with a full feed-forward is the pseudo-inverse CLIK: the same law, the same records.
-    records = evaluate(policies=["pd-clik:gain=10,feedforward=1", "clik-pinv:gain=10"], **SUITE)
+    records = evaluate(EvaluationConfig(policies=["pd-clik:gain=10,feedforward=1", "clik-pinv:gain=10"], **SUITE))
     assert _rms(records[0]) == pytest.approx(_rms(records[1]), rel=1e-9)
     with pytest.raises(ValueError, match="already a controller"):
         controllers.register("pd-clik", plugin_controller.PDClik)
     with pytest.raises(ValueError, match="expected arguments key=value with key in"):
-        evaluate(policies=["pd-clik:horizon=3"], **SUITE)
+        evaluate(EvaluationConfig(policies=["pd-clik:horizon=3"], **SUITE))
 
 
 def test_an_installed_packages_entry_point_makes_its_controller_a_spec(tmp_path):
@@ -261,7 +261,7 @@ def test_an_exported_model_acts_and_scores_as_its_zip(index, suffix, td3_zip, tm
         np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-5)
     finally:
         env.close()
-    records = evaluate(policies=[f"{algo}:{zip_path}", f"{kind}:{out}"], **SUITE)
+    records = evaluate(EvaluationConfig(policies=[f"{algo}:{zip_path}", f"{kind}:{out}"], **SUITE))
     # TorchScript runs torch's own float32 kernels (the same records); onnxruntime's sum in another order (actions
     # ~1e-7 apart), which the closed loop carries into the errors at 1e-6 to 1e-5 (measured: at most 1.7e-5 here).
     assert _rms(records[1]) == pytest.approx(_rms(records[0]), rel=1e-6 if kind == "torchscript" else 1e-4)
@@ -291,7 +291,7 @@ def test_an_onnx_file_from_elsewhere_needs_no_metadata(tmp_path):
     onnx.save(graph, str(out))
     network = load_network(out, "onnx")
     assert network.metadata == {} and network.observation_space.shape == (39,)
-    records = evaluate(policies=[f"onnx:{out}", f"{algo}:{zip_path}"], **SUITE)
+    records = evaluate(EvaluationConfig(policies=[f"onnx:{out}", f"{algo}:{zip_path}"], **SUITE))
     assert _rms(records[0]) == pytest.approx(_rms(records[1]), rel=1e-4)  # onnxruntime's kernels, as above
     json.dumps(records[0]["statistics"])  # a plain record
 
@@ -339,7 +339,7 @@ def test_an_action_state_pair_is_refused_from_a_callable_and_read_from_predict(r
         def predict(self, observation, state=None, episode_start=None, deterministic=True):
             return law(observation), np.full(6, 1e3)
 
-    records = evaluate(policies=[("predicts", Predicts()), ("law", law)], **SUITE)
+    records = evaluate(EvaluationConfig(policies=[("predicts", Predicts()), ("law", law)], **SUITE))
     assert _rms(records[0]) == pytest.approx(_rms(records[1]), rel=1e-12)
 
 
@@ -353,7 +353,7 @@ def test_sequences_of_numbers_are_actions(reference_controller):
              ("nested lists", batched(lambda obs: [list(law(o)) for o in obs])),
              ("a list of row arrays", batched(lambda obs: [law(o) for o in obs])),
              ("a tuple of row tensors", batched(lambda obs: tuple(torch.as_tensor(law(o)) for o in obs)))]  # fmt: skip
-    records = evaluate(policies=kinds, **SUITE)
+    records = evaluate(EvaluationConfig(policies=kinds, **SUITE))
     for record in records[1:]:
         # tolerance: one float64 controller's actions in other containers, the same floats through torch
         assert _rms(record) == pytest.approx(_rms(records[0]), rel=1e-12), record["policy"]

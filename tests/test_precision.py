@@ -16,7 +16,7 @@ import ur3_gym  # noqa: F401
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.env.observation import OBS_SIZE, obs_slice, observation_size, training_scale
-from ur3_gym.evaluation import evaluate, make_policy, parse_policy_spec, run_episode
+from ur3_gym.evaluation import EvaluationConfig, evaluate, make_policy, parse_policy_spec, run_episode
 from ur3_gym.policies.algorithms import saved_attribute
 from ur3_gym.policies.inference import DeterministicActor
 from ur3_gym.policies.io import (
@@ -493,14 +493,15 @@ def test_preview_and_features_end_to_end_through_train_and_evaluate(tiny_config,
     assert kwargs == {specs[0]: 2, specs[1]: 0, specs[2]: 0}
     assert "runs with preview_steps=2" in (out / "results.md").read_text()
     # The controller's episodes are those of an evaluation of it alone: the same references and seeds.
-    alone = evaluate([ENV], ["clik-adaptive-dls"], sims=("kinematic",), env_kwargs={"duration": 2.0},
-                     suites=("validation",), suite_size=3, out=None, progress=False)  # fmt: skip
+    alone = evaluate(EvaluationConfig([ENV], ["clik-adaptive-dls"], sims=("kinematic",), env_kwargs={"duration": 2.0},
+                                      suites=("validation",), suite_size=3, out=None, progress=False))  # fmt: skip
     dls = next(r for r in summary["records"] if r["policy"] == "clik-adaptive-dls")
     median = dls["statistics"]["rms_position_error_m"]["median"]
     assert median == alone[0]["statistics"]["rms_position_error_m"]["median"]
     # The suite ran batched, each model in the batch of its own options: the per-episode path's records.
-    serial = evaluate([ENV], specs, sims=("kinematic",), env_kwargs={"duration": 2.0}, suites=("validation",),
-                      suite_size=3, out=None, progress=False, batch=False)  # fmt: skip
+    serial = evaluate(EvaluationConfig([ENV], specs, sims=("kinematic",), env_kwargs={"duration": 2.0},
+                                       suites=("validation",), suite_size=3, out=None, progress=False,
+                                       batch=False))  # fmt: skip
     for got, ref in zip(summary["records"], serial, strict=True):
         assert got["policy"] == ref["policy"]
         assert got["statistics"].keys() == ref["statistics"].keys()

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 import ur3_gym  # noqa: F401
-from ur3_gym.evaluation import evaluate, make_policy, parse_policy_spec
+from ur3_gym.evaluation import EvaluationConfig, evaluate, make_policy, parse_policy_spec
 from ur3_gym.policies.algorithms import saved_residual
 from ur3_gym.policies.residual import (
     ResidualActionWrapper,
@@ -174,8 +174,8 @@ def test_residual_training_saves_the_spec_and_evaluate_scores_it(tiny_config, tm
     assert isinstance(make_policy(parse_policy_spec(f"ppo:{final}"), env), ResidualPolicy)
     env.close()
     # With a negligible scale the residual agent is its base: evaluate.py scores it as the DLS, no extra flags.
-    recs = evaluate([ENV], [f"ppo:{final}", DLS], sims=("kinematic",), env_kwargs={"duration": 2.0}, out=None,
-                    progress=False)  # fmt: skip
+    recs = evaluate(EvaluationConfig([ENV], [f"ppo:{final}", DLS], sims=("kinematic",), env_kwargs={"duration": 2.0},
+                                     out=None, progress=False))  # fmt: skip
     assert recs[0]["rms_position_error_m"] == pytest.approx(recs[1]["rms_position_error_m"], rel=1e-3)
     # Resuming keeps the saved residual; asking for another one is refused.
     with pytest.raises(ValueError, match="was trained with"):
@@ -197,8 +197,9 @@ def test_randomized_training_selects_on_the_validation_suite(sim, tiny_config, t
     assert len(rows) >= 2
     best = min(float(r["rms_position_error_m"]) for r in rows)
     # Independent: evaluate.py on the validation suite (4 references) gives best_model.zip the selected score.
-    (rec,) = evaluate([ENV], [f"ppo:{run / 'best_model.zip'}"], sims=(sim,), env_kwargs={"duration": 1.0},
-                      out=None, progress=False, suites=("validation",), suite_size=4)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([ENV], [f"ppo:{run / 'best_model.zip'}"], sims=(sim,),
+                                       env_kwargs={"duration": 1.0}, out=None, progress=False, suites=("validation",),
+                                       suite_size=4))  # fmt: skip
     assert rec["statistics"]["rms_position_error_m"]["median"] == pytest.approx(best, rel=1e-4)
 
 
@@ -227,8 +228,8 @@ def test_residual_run_is_scored_as_its_base_before_learning(tiny_config, tmp_pat
                       residual=DLS, residual_scale=0.5))  # fmt: skip
     first = next(csv.DictReader((run / "eval" / "curve.csv").open()))
     assert int(first["timesteps"]) == 0
-    (rec,) = evaluate([ENV], [DLS], sims=("kinematic",), env_kwargs={"duration": 1.0}, out=None, progress=False,
-                      suites=("validation",), suite_size=4)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([ENV], [DLS], sims=("kinematic",), env_kwargs={"duration": 1.0}, out=None,
+                                       progress=False, suites=("validation",), suite_size=4))  # fmt: skip
     assert float(first["rms_position_error_m"]) == pytest.approx(rec["statistics"]["rms_position_error_m"]["median"],
                                                                  rel=1e-9)  # fmt: skip
 

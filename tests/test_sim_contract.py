@@ -160,15 +160,15 @@ def test_the_preparation_is_the_registrys():
 _NO_BANNER = """
 import gymnasium as gym
 import ur3_gym
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 
 env = gym.make("UR3LineTracking-v0", sim="kinematic", render_mode="rgb_array", render_size=(32, 24))
 env.reset(seed=0)
 env.render()  # the kinematic backend draws with PyBullet
 env.close()
 for workers in (2, 1):  # its worker processes, then this process
-    evaluate(["UR3LineTracking-v0"], ["analytic-ik"], episodes=2, sims=("pybullet",), env_kwargs={"duration": 0.4},
-             out=None, plots=False, progress=False, workers=workers)
+    evaluate(EvaluationConfig(["UR3LineTracking-v0"], ["analytic-ik"], episodes=2, sims=("pybullet",),
+                              env_kwargs={"duration": 0.4}, out=None, plots=False, progress=False, workers=workers))
 print("done")
 """
 

@@ -325,10 +325,10 @@ def test_near_singular_suites_are_prefixes_of_themselves_and_their_own_draws():
 
 
 def test_the_evaluation_scores_a_near_singular_suite():
-    from ur3_gym.evaluation import evaluate
+    from ur3_gym.evaluation import EvaluationConfig, evaluate
 
-    records = evaluate(["UR3LineTracking-v0"], ["analytic-ik"], sims=("kinematic",), suites=("near-singular-test",),
-                       suite_size=2, plots=False)  # fmt: skip
+    records = evaluate(EvaluationConfig(["UR3LineTracking-v0"], ["analytic-ik"], sims=("kinematic",),
+                                        suites=("near-singular-test",), suite_size=2, plots=False))  # fmt: skip
     (record,) = records
     assert record["suite"] == "near-singular-test" and record["episodes"] == 2
     # The analytic IK follows a feasible path exactly on the ideal arm, near the singularity too.

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from ur3_gym.evaluation import evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.training import TrainConfig, load_config, main, train
 from ur3_gym.training.run import run_budget, saved_timesteps
 
@@ -79,8 +79,9 @@ def test_smoke_train_save_and_score(algo, small_config, tmp_path):
     assert curve[0].startswith("timesteps,rms_position_error_m") and len(curve) >= 3
     # The saved model is scored by the evaluation beside a built-in controller, in one summary.
     out = tmp_path / f"eval_{algo}"
-    records = evaluate(["UR3CircleTracking-v0"], [f"{algo}:{final}", "clik-pinv:gain=10"], sims=("kinematic",),
-                       env_kwargs={"duration": 2.0}, out=out, plots=False, progress=False)  # fmt: skip
+    records = evaluate(EvaluationConfig(["UR3CircleTracking-v0"], [f"{algo}:{final}", "clik-pinv:gain=10"],
+                                        sims=("kinematic",), env_kwargs={"duration": 2.0}, out=out, plots=False,
+                                        progress=False))  # fmt: skip
     summary = json.loads((out / "summary.json").read_text())["records"]
     assert [r["policy"] for r in summary] == [f"{algo}:{final}", "clik-pinv:gain=10"]
     # An untrained agent may end early on a joint limit; it is scored all the same.
@@ -190,6 +191,32 @@ def test_config_errors(tmp_path):
     with pytest.raises(ValueError, match="activation_fn"):
         train(TrainConfig("ppo", "UR3LineTracking-v0", tmp_path / "x", timesteps=10, config=act,
                           env_kwargs=KINEMATIC_SHORT))  # fmt: skip
+
+
+def test_run_settings_are_the_one_table_of_the_run_keys(small_config):
+    import dataclasses
+
+    from ur3_gym.training.config import RUN_KEYS, RunSettings
+
+    # The file's run keys are the dataclass's fields, in its order, with its defaults.
+    assert list(RUN_KEYS) == [f.name for f in dataclasses.fields(RunSettings)]
+    defaults = RunSettings()
+    assert (defaults.eval_freq, defaults.checkpoint_freq, defaults.keep_checkpoints) == (10_000, 50_000, 5)
+    assert (defaults.n_timesteps, defaults.n_envs, defaults.policy, defaults.selection) == (100_000, 1, "MlpPolicy",
+                                                                                            "median")  # fmt: skip
+    # Read once from a run's hyperparameters: SB3's arguments left out, YAML's whole numbers made floats where the
+    # key is a float, a list of features a tuple.
+    hp = load_config(small_config, "UR3LineTracking-v0", "ppo")
+    settings = RunSettings.from_hyperparameters({**hp, "reward_scale": 2, "features": ["sincos"], "eval_freq": 64})
+    assert settings.reward_scale == 2.0 and isinstance(settings.reward_scale, float)
+    assert settings.features == ("sincos",) and settings.eval_freq == 64 and settings.history == 1
+    # Each check is the file's: the message names the key, what was expected and what came.
+    with pytest.raises(ValueError, match=r"hyperparameters\.eval_freq: expected a positive int, got 0"):
+        RunSettings.from_hyperparameters({"eval_freq": 0})
+    with pytest.raises(ValueError, match=r"hyperparameters\.selection: expected one of \['median', 'mean'"):
+        RunSettings.from_hyperparameters({"selection": "best"})
+    with pytest.raises(ValueError, match=r"\.validation_size: expected int, got None"):  # None is "not set" only
+        RunSettings.from_hyperparameters({"validation_size": None})
 
 
 def test_cli_messages(capsys, tmp_path):

@@ -68,13 +68,13 @@ def ur3_run(tmp_path_factory):
 
 def _scored(spec, **kwargs):
     """``evaluate`` on one test reference: the records and the ``EnvMismatchWarning`` lines it gave."""
-    from ur3_gym.evaluation import evaluate
+    from ur3_gym.evaluation import EvaluationConfig, evaluate
     from ur3_gym.policies.specs import EnvMismatchWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        records = evaluate([ENV], [spec], suite_size=1, plots=False, **{"sims": ("kinematic",), "suites": ("test",),
-                                                                        **kwargs})  # fmt: skip
+        records = evaluate(EvaluationConfig([ENV], [spec], suite_size=1, plots=False,
+                                            **{"sims": ("kinematic",), "suites": ("test",), **kwargs}))  # fmt: skip
     return records, [str(w.message) for w in caught if issubclass(w.category, EnvMismatchWarning)]
 
 

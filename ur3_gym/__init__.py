@@ -48,11 +48,12 @@ def evaluate_policy(policy, env_id: str, suite: str = "test", sim: str = "kinema
         The record: ``statistics`` (median, IQM and mean RMS errors with 95 % intervals, success rate), the
         ``hard``, ``near_singular`` and ``infeasible`` subsets, and the pooled metrics.
     """
-    from ur3_gym.evaluation import evaluate
+    from ur3_gym.evaluation import EvaluationConfig, evaluate
 
     item = policy if isinstance(policy, str) or label is None else (label, policy)
-    return evaluate([env_id], [item], sims=(sim,), suites=(suite,), suite_size=suite_size, env_kwargs=env_kwargs,
-                    out=out, progress=False, plots=out is not None)[0]  # fmt: skip
+    return evaluate(EvaluationConfig([env_id], [item], sims=(sim,), suites=(suite,), suite_size=suite_size,
+                                     env_kwargs=env_kwargs, out=out, progress=False,
+                                     plots=out is not None))[0]  # fmt: skip
 
 
 __all__ = ["ENV_IDS", "UR3_URDF", "__version__", "evaluate_policy"]

@@ -25,7 +25,6 @@ from ur3_gym.evaluation.parallel import default_workers
 from ur3_gym.evaluation.reports import markdown_table
 from ur3_gym.evaluation.runner import EvaluationConfig, check_reference, evaluate
 from ur3_gym.policies.algorithms import MODEL_ALGORITHMS
-from ur3_gym.policies.specs import DEFAULT_POLICIES
 from ur3_gym.suites import SUITE_SIZES, SUITES
 
 __all__ = ["build_parser", "load_reference", "main"]
@@ -33,6 +32,7 @@ __all__ = ["build_parser", "load_reference", "main"]
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface of ``baselines/evaluate.py`` and ``ur3-gym-evaluate``."""
+    d = EvaluationConfig()  # the defaults, written once there
     p = ArgumentParser(
         prog="evaluate.py",
         description="Evaluate classical controllers and trained agents on the ur3_gym tracking tasks. "
@@ -55,8 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "module's code), onnx:PATH.onnx or torchscript:PATH.pt (data: no pickle), or an installed "
                    "plugin's controller; repeatable; a model zip is partly a pickle: load only files you trust; "
                    "default the built-ins")  # fmt: skip
-    p.add_argument("--episodes", type=positive_int, default=1, help="episodes per combination (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    p.add_argument("--episodes", type=positive_int, default=d.episodes,
+                   help=f"episodes per combination (default {d.episodes})")  # fmt: skip
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the first episode (default {d.seed})")
     p.add_argument(
         "--sim",
         action=ListAction, nargs="+",
@@ -77,8 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite-size", type=positive_int, default=None, metavar="K",
                    help="the first K references of each held-out suite (default all: "
                    f"{', '.join(f'{n} {k}' for n, k in SUITE_SIZES.items())})")  # fmt: skip
-    p.add_argument("--out", default="results/evaluation",
-                   help="output folder (default results/evaluation), checked before any work; an earlier "
+    p.add_argument("--out", default=d.out,
+                   help=f"output folder (default {d.out}), checked before any work; an earlier "
                    "evaluation's files there are replaced, other files stay")  # fmt: skip
     p.add_argument("--overwrite", action="store_true",
                    help="write into --out even when it is another tool's folder (a train.py run, a sweep, a "
@@ -151,9 +152,10 @@ def _run(argv: list[str] | None) -> int:
     env_kwargs = apply_realism(args.realism, parse_env_kwargs(args.env_kwargs, env_ids))
     sims = resolve_sim(args.sims, env_kwargs)
     reference = load_reference(args.reference) if args.reference else None
+    d = EvaluationConfig()
     config = EvaluationConfig(
         env_ids=env_ids,
-        policies=args.policies or DEFAULT_POLICIES,
+        policies=args.policies or d.policies,
         episodes=args.episodes,
         seed=args.seed,
         sims=sims,
@@ -162,7 +164,7 @@ def _run(argv: list[str] | None) -> int:
         plots=not args.no_plots,
         reference=reference,
         reference_label=args.reference,
-        suites=args.suites or ("fixed",),
+        suites=args.suites or d.suites,
         suite_size=args.suite_size,
         overwrite=args.overwrite,
         batch=not args.no_batch,

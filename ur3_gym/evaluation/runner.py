@@ -411,11 +411,51 @@ def _check_labels(labels, specs) -> dict[str, str]:
 
 @dataclass
 class EvaluationConfig:
-    """What an evaluation scores and where it writes: ``evaluate``'s arguments as one object.
+    """What an evaluation scores and where it writes: what ``evaluate(config)`` runs.
 
     ``checked()`` checks every field in one place and resolves the defaults (every task, the backends, parsed
-    policy specs, the reference as an array); ``evaluate(config)`` runs it. The command line builds one from
-    its flags; the fields are ``evaluate``'s keyword arguments, documented there.
+    policy specs, the reference as an array). The command line builds one from its flags.
+
+    Attributes:
+        env_ids: Environment ids; default every id in ``ur3_gym.ENV_IDS``.
+        policies: Policy specs (strings), parsed ``PolicySpec``, policy objects or ``(label, object)`` pairs.
+        episodes: Episodes per combination of the ``fixed`` suite; episode i is reset with seed ``seed + i``.
+        seed: Base seed.
+        sims: Backends (names of ``ur3_gym.sim.BACKENDS``); default every one, or the one named by
+            ``env_kwargs["sim"]`` (naming it both ways is allowed when they agree).
+        env_kwargs: Extra ``gym.make`` keyword arguments.
+        out: Output folder, or None to write nothing. Checked before any episode runs
+            (``reports.check_out``: a folder or not there yet, writable, not another tool's folder). The files
+            are written into a temporary folder and moved into ``out`` at the end: a failure leaves ``out`` as
+            it was, and an earlier evaluation's files there are replaced, never mixed with the new ones.
+        plots: Write PNG plots (needs matplotlib).
+        progress: Print progress to stderr.
+        reference: (n_steps + 1, 4, 4) desired flange poses (DH base frame, at the control instants) given
+            to every reset as ``options={"reference": poses}``; None for the environments' own.
+        reference_label: How the report names ``reference`` (e.g. its file); default its shape.
+        suites: Reference suites (``ur3_gym.suites.SUITES``): "fixed" (the env's own references, ``episodes``
+            of them), "validation", "test", "near-singular-validation", "near-singular-test" (one episode per
+            held-out reference).
+        suite_size: Number of held-out references (the first K of each suite); default all
+            (``ur3_gym.suites.SUITE_SIZES``).
+        overwrite: Write into ``out`` even when it is another tool's folder (a ``train.py`` run, a sweep, a
+            leaderboard); its own files stay.
+        labels: How the plots name a policy, by its spec text (e.g. ``{"ppo:runs/x/best_model.zip": "PPO
+            pure s0"}``); default the spec text. Recorded in ``summary.json``; the tables and files keep the
+            spec text.
+        batch: Run a suite of user references on the kinematic backend (the held-out suites, and ``fixed``
+            with ``reference``) as one batch of the native vector env (``ur3_gym.evaluation.batched``): the
+            per-episode path's records, to rounding, in a fraction of the time. False: one episode after
+            the other (the per-episode path).
+        workers: Worker processes for the PyBullet episodes (``ur3_gym.evaluation.parallel``: one env each,
+            each policy's episodes split by reference); 1: in this process. Default ``os.cpu_count()`` when
+            there are at least ``MIN_EPISODES_PER_WORKER`` PyBullet episodes a worker (fewer run here, where a
+            worker's start would cost more than it saves). The records are a serial run's. The workers are
+            spawned and import the main module again: a script that calls ``evaluate`` with PyBullet
+            workers must do it under ``if __name__ == "__main__":``.
+        map_tasks: A ``map(fn, tasks)`` that runs ``fn`` (``run_task``) on each (env id, backend, policy)
+            task elsewhere and returns the results in order (``baselines/leaderboard.py``'s Ray map); the
+            report is written here. Default: every task here (PyBullet in the ``workers``).
     """
 
     env_ids: Sequence[str] | None = None
@@ -470,77 +510,20 @@ class EvaluationConfig:
                                    reference_label=reference_label, out=out)  # fmt: skip
 
 
-def evaluate(
-    env_ids=None,
-    policies=DEFAULT_POLICIES,
-    episodes: int = 1,
-    seed: int = 0,
-    sims=None,
-    env_kwargs: dict | None = None,
-    out: str | pathlib.Path | None = "results/evaluation",
-    plots: bool = True,
-    progress: bool = True,
-    reference=None,
-    reference_label: str | None = None,
-    suites=("fixed",),
-    suite_size: int | None = None,
-    overwrite: bool = False,
-    labels: dict[str, str] | None = None,
-    batch: bool = True,
-    workers: int | None = None,
-    map_tasks: Callable[[Callable, list], Iterable] | None = None,
-) -> list[dict]:
-    """Evaluate policies on environments, backends and reference suites; write the result files.
+def evaluate(config: EvaluationConfig) -> list[dict]:
+    """Run ``config``: policies on environments, backends and reference suites; write the result files.
 
-    ``evaluate(config)`` takes an ``EvaluationConfig`` instead (then no other argument); the keyword form builds
-    one.
+    Every field is checked (``EvaluationConfig.checked``) before any episode runs.
 
     Args:
-        env_ids: Environment ids; default every id in ``ur3_gym.ENV_IDS``. Or an ``EvaluationConfig``.
-        policies: Policy specs (strings) or parsed ``PolicySpec``.
-        episodes: Episodes per combination of the ``fixed`` suite; episode i is reset with seed ``seed + i``.
-        seed: Base seed.
-        sims: Backends (names of ``ur3_gym.sim.BACKENDS``); default every one, or the one named by ``env_kwargs["sim"]``
-            (naming it both ways is allowed when they agree).
-        env_kwargs: Extra ``gym.make`` keyword arguments.
-        out: Output folder, or None to write nothing. Checked before any episode runs
-            (``reports.check_out``: a folder or not there yet, writable, not another tool's folder). The files
-            are written into a temporary folder and moved into ``out`` at the end: a failure leaves ``out`` as
-            it was, and an earlier evaluation's files there are replaced, never mixed with the new ones.
-        plots: Write PNG plots (needs matplotlib).
-        progress: Print progress to stderr.
-        reference: (n_steps + 1, 4, 4) desired flange poses (DH base frame, at the control instants) given
-            to every reset as ``options={"reference": poses}``; None for the environments' own.
-        reference_label: How the report names ``reference`` (e.g. its file); default its shape.
-        suites: Reference suites (``ur3_gym.suites.SUITES``): "fixed" (the env's own references, ``episodes``
-            of them), "validation", "test", "near-singular-validation", "near-singular-test" (one episode per
-            held-out reference).
-        suite_size: Number of held-out references (the first K of each suite); default all
-            (``ur3_gym.suites.SUITE_SIZES``).
-        overwrite: Write into ``out`` even when it is another tool's folder (a ``train.py`` run, a sweep, a
-            leaderboard); its own files stay.
-        labels: How the plots name a policy, by its spec text (e.g. ``{"ppo:runs/x/best_model.zip": "PPO
-            pure s0"}``); default the spec text. Recorded in ``summary.json``; the tables and files keep the
-            spec text.
-        batch: Run a suite of user references on the kinematic backend (the held-out suites, and ``fixed``
-            with ``reference``) as one batch of the native vector env (``ur3_gym.evaluation.batched``): the
-            per-episode path's records, to rounding, in a fraction of the time. False: one episode after
-            the other (the per-episode path).
-        workers: Worker processes for the PyBullet episodes (``ur3_gym.evaluation.parallel``: one env each,
-            each policy's episodes split by reference); 1: in this process. Default ``os.cpu_count()`` when
-            there are at least ``MIN_EPISODES_PER_WORKER`` PyBullet episodes a worker (fewer run here, where a
-            worker's start would cost more than it saves). The records are a serial run's. The workers are
-            spawned and import the main module again: a script that calls ``evaluate`` with PyBullet
-            workers must do it under ``if __name__ == "__main__":``.
-        map_tasks: A ``map(fn, tasks)`` that runs ``fn`` (``run_task``) on each (env id, backend, policy)
-            task elsewhere and returns the results in order (``baselines/leaderboard.py``'s Ray map); the
-            report is written here. Default: every task here (PyBullet in the ``workers``).
+        config: What to score and where to write it.
 
     Returns:
         One record per (environment, backend, policy, suite), with the resolved env kwargs; held-out suites'
         records add ``statistics`` and ``hard`` (``ur3_gym.evaluation.stats.suite_statistics``).
 
     Raises:
+        TypeError: ``config`` is not an ``EvaluationConfig``.
         ValueError: Unknown env id, policy, env kwarg, backend or suite, bad ``episodes``, ``suite_size``,
             ``workers`` or ``reference``, or an ``out`` that cannot take the report.
         OSError: Writing the report failed at the end (the message names ``--out``).
@@ -549,15 +532,9 @@ def evaluate(
         EnvMismatchWarning: A model scored under another robot, backend or realism than it was trained on (what
             ``policies.specs.trained_on`` reads); its records keep ``trained_on`` beside ``scored_on``.
     """
-    given = {k: v for k, v in locals().items() if k != "env_ids"}
-    if isinstance(env_ids, EvaluationConfig):
-        defaults = EvaluationConfig()
-        extra = [k for k, v in given.items() if not _is_default(v, getattr(defaults, k))]
-        if extra:
-            raise TypeError(f"evaluate(config): the config holds every setting; got {extra} beside it")
-        config = env_ids
-    else:
-        config = EvaluationConfig(env_ids=env_ids, **given)
+    if not isinstance(config, EvaluationConfig):
+        raise TypeError(f"evaluate: expected an EvaluationConfig (evaluate(EvaluationConfig(env_ids, policies, "
+                        f"...))), got {type(config).__name__}")  # fmt: skip
     checked = config.checked()
     # The agents' step times measure the policy, not torch's pool of threads; controllers alone need no torch.
     with torch_threads_set() if _may_use_torch(checked.policies) else contextlib.nullcontext():
@@ -603,10 +580,6 @@ def _unique(label: str, seen: set) -> str:
         k += 1
         text = f"{label}#{k}"
     return text
-
-
-def _is_default(value, default) -> bool:
-    return value is default or (type(value) is type(default) and not isinstance(value, np.ndarray) and value == default)
 
 
 def _warn_mismatches(records: list[dict]) -> None:
