@@ -153,3 +153,32 @@ def test_unknown_reset_options_are_refused_with_close_matches():
     with pytest.raises(ValueError, match="reset_mask"):
         venv.reset(options={"reset_msk": np.ones(2, dtype=bool)})
     venv.close()
+
+
+def test_env_config_is_generated_from_the_option_table():
+    import dataclasses
+
+    from ur3_gym.env.options import EnvConfig
+    from ur3_gym.robots import RobotSpec
+
+    fields = dataclasses.fields(EnvConfig)
+    assert [f.name for f in fields] == [o.name for o in ENV_OPTIONS]  # one row, one field, in the table's order
+    defaults = EnvConfig()
+    for option in ENV_OPTIONS:  # each field's default is its row's, checked
+        assert getattr(defaults, option.name) == option.check(option.name, option.default), option.name
+    assert isinstance(defaults.robot, RobotSpec) and dict(zip([f.name for f in fields], [f.type for f in fields],
+                                                              strict=True))["robot"] is RobotSpec  # fmt: skip
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        defaults.sim = "kinematic"
+    # The attributes an env shows are the rows marked so: sim, duration, physics_time_step and
+    # reference_distribution stay in env.config only.
+    env = gym.make(ID, sim="kinematic").unwrapped
+    try:
+        hidden = {o.name for o in ENV_OPTIONS if not o.attribute}
+        assert hidden == {"sim", "duration", "physics_time_step", "reference_distribution"}
+        for option in ENV_OPTIONS:
+            if option.attribute:
+                assert getattr(env, option.name) == getattr(env.config, option.name), option.name
+        assert env.config.sim == "kinematic" and env.dt == 1.0 / env.config.control_freq
+    finally:
+        env.close()

@@ -113,6 +113,9 @@ class EnvOption:
             naming the argument, with what was expected and what came.
         doc: The docstring table's description (with the unit).
         vector: The native vector env takes it too.
+        held: The type of the checked value, ``EnvConfig``'s field (None: ``annotation``; a robot name is held
+            as its ``RobotSpec``).
+        attribute: The env shows it as an attribute (``env.NAME``: ``EnvConfig.expose``).
     """
 
     name: str
@@ -121,6 +124,8 @@ class EnvOption:
     check: Callable[[str, Any], Any]
     doc: str
     vector: bool = True
+    held: Any = None
+    attribute: bool = True
 
 
 # What ``randomize=True`` draws references from (``reference_distribution``).
@@ -128,7 +133,7 @@ REFERENCE_DISTRIBUTIONS = ("task", "near-singular")
 ENV_OPTIONS: tuple[EnvOption, ...] = (
     EnvOption("sim", str, "pybullet", lambda n, v: _choice(n, v, SIMS),
               '`"pybullet"`: dynamics, motors within the efforts; `"mujoco"`: MuJoCo\'s dynamics, servos within the '
-              'efforts; `"kinematic"`: exact integration'),
+              'efforts; `"kinematic"`: exact integration', attribute=False),
     EnvOption("render_mode", str | None, None, lambda n, v: v,  # checked against each class's modes
               '`None`, `"rgb_array"` (headless frames) or `"human"` (the backend\'s window: PyBullet\'s GUI, '
               "MuJoCo's viewer)"),
@@ -137,7 +142,7 @@ ENV_OPTIONS: tuple[EnvOption, ...] = (
     EnvOption("control_freq", float, 25.0, lambda n, v: _number(n, v, positive=True, unit="Hz"),
               "control frequency [Hz] (0.04 s per step, as panda-gym)"),
     EnvOption("duration", float | None, None, lambda n, v: _number(n, v, positive=True, allow_none=True, unit="s"),
-              "length of the reference [s]; `None`: the task's default on the UR3 (x speed ratio)"),
+              "length of the reference [s]; `None`: the task's default on the UR3 (x speed ratio)", attribute=False),
     EnvOption("timing", str, "quintic", lambda n, v: _choice(n, v, sorted(traj.TIMING_LAWS)),
               'timing law: `"quintic"`, `"trapezoidal"` or `"linear"`'),
     EnvOption("orientation_weight", float, 0.1, lambda n, v: _number(n, v, positive=False, unit="m/rad"),
@@ -145,9 +150,10 @@ ENV_OPTIONS: tuple[EnvOption, ...] = (
     EnvOption("init_noise", float, 0.0, lambda n, v: _number(n, v, positive=False, unit="rad"),
               "half-width of the uniform initial joint perturbation [rad]"),
     EnvOption("robot", str | RobotSpec, "ur3", _check_robot,
-              "robot model: a key of `ur3_gym.robots.ROBOTS` or a `RobotSpec`"),
+              "robot model: a key of `ur3_gym.robots.ROBOTS` or a `RobotSpec`", held=RobotSpec),
     EnvOption("physics_time_step", float, 0.005, lambda n, v: _number(n, v, positive=True, unit="s"),
-              "physics time step of the backends with dynamics [s]; the control period must be a whole multiple"),
+              "physics time step of the backends with dynamics [s]; the control period must be a whole multiple",
+              attribute=False),
     EnvOption("success_position_threshold", float, 0.005, lambda n, v: _number(n, v, positive=True, unit="m"),
               "position error [m] under which a step is on track"),
     EnvOption("success_orientation_threshold", float, math.radians(5.0),
@@ -160,11 +166,11 @@ ENV_OPTIONS: tuple[EnvOption, ...] = (
               "of the observation table); 0: none, the v0 observation"),
     EnvOption("realism", str | dict | Realism, "ideal", _check_realism,
               'the real arm\'s imperfections (`ur3_gym.realism`): `"ideal"` (all off), `"typical"`, a dict of '
-              "fields (with an optional `\"preset\"`) or a `Realism`"),
+              "fields (with an optional `\"preset\"`) or a `Realism`", held=Realism),
     EnvOption("reference_distribution", str, "task", lambda n, v: _choice(n, v, REFERENCE_DISTRIBUTIONS),
               'what `randomize=True` draws: `"task"`, the task\'s random references; `"near-singular"`, references '
               "brought 0.5-3 deg from the task's singularity (wrist: line, circle; elbow: figure-eight) as the "
-              "near-singular suites' are, from `np_random` (training where the singularities are)"),
+              "near-singular suites' are, from `np_random` (training where the singularities are)", attribute=False),
 )
 OPTIONS_BY_NAME = {option.name: option for option in ENV_OPTIONS}
 
@@ -183,29 +189,16 @@ def env_signature(vector: bool = False) -> inspect.Signature:
     return inspect.Signature(params)
 
 
-@dataclass(frozen=True)
-class EnvConfig:
-    """Every argument of a tracking env, checked and normalised (see ``ENV_OPTIONS`` for each one).
+def _field(option: EnvOption):
+    """``EnvConfig``'s field of ``option``: its checked default (a fresh one each time where it is an object)."""
+    default = option.check(option.name, option.default)
+    if default is None or isinstance(default, (str, bool, int, float, tuple)):
+        return dataclasses.field(default=default)
+    return dataclasses.field(default_factory=lambda: option.check(option.name, option.default))
 
-    ``kwargs()`` gives them back as keyword arguments that rebuild the same env (pickling, run configs).
-    """
 
-    sim: str = "pybullet"
-    render_mode: str | None = None
-    randomize: bool = False
-    control_freq: float = 25.0
-    duration: float | None = None
-    timing: str = "quintic"
-    orientation_weight: float = 0.1
-    init_noise: float = 0.0
-    robot: RobotSpec = dataclasses.field(default_factory=lambda: get_robot("ur3"))
-    physics_time_step: float = 0.005
-    success_position_threshold: float = 0.005
-    success_orientation_threshold: float = math.radians(5.0)
-    render_size: tuple[int, int] = (480, 360)
-    preview_steps: int = 0
-    realism: Realism = dataclasses.field(default_factory=lambda: resolve_realism("ideal"))
-    reference_distribution: str = "task"
+class _EnvConfigMethods:
+    """What ``EnvConfig`` does with its fields (which ``ENV_OPTIONS`` declares)."""
 
     @classmethod
     def from_kwargs(cls, kwargs: dict, render_modes=("rgb_array", "human"), vector: bool = False) -> EnvConfig:
@@ -253,12 +246,24 @@ class EnvConfig:
 
     def expose(self, env) -> None:
         """Set the settings an env shows as attributes (``env.robot``, ``env.dt``, ``env.control_mode``, ...)."""
-        for name in ("robot", "render_mode", "realism", "randomize", "control_freq", "timing", "orientation_weight",
-                     "init_noise", "success_position_threshold", "success_orientation_threshold", "render_size",
-                     "preview_steps"):
-            setattr(env, name, getattr(self, name))
+        for option in ENV_OPTIONS:
+            if option.attribute:
+                setattr(env, option.name, getattr(self, option.name))
         env.control_mode = self.realism.control
         env.dt = self.dt
+
+
+# One field per option, in ENV_OPTIONS's order: an option is added, renamed or given another default in its row only.
+EnvConfig = dataclasses.make_dataclass(
+    "EnvConfig", [(o.name, o.held or o.annotation, _field(o)) for o in ENV_OPTIONS], bases=(_EnvConfigMethods,),
+    frozen=True,
+)  # fmt: skip
+EnvConfig.__module__ = __name__  # make_dataclass's class would say "types": pickle finds it here
+EnvConfig.__doc__ = """Every argument of a tracking env, checked and normalised: one field per ``ENV_OPTIONS`` row.
+
+``from_kwargs`` checks keyword arguments into one; ``kwargs()`` gives them back as keyword arguments that rebuild
+the same env (pickling, run configs).
+"""
 
 
 def markdown_table(vector: bool = False) -> str:
