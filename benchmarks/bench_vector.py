@@ -303,11 +303,13 @@ def ppo_steps_per_s(vec: str, n_envs: int, hp: dict, iterations: int, threads: i
 
     import torch
 
+    from ur3_gym.training.config import RunSettings
     from ur3_gym.training.run import _make_model
     from ur3_gym.training.vec import make_training_vec_env
 
     torch.set_num_threads(threads)
-    env = make_training_vec_env(ENV_ID, n_envs, 0, KW, vec=vec, reward_scale=float(hp.get("reward_scale", 1.0)))
+    reward_scale = RunSettings.from_hyperparameters(hp).reward_scale
+    env = make_training_vec_env(ENV_ID, n_envs, 0, KW, vec=vec, reward_scale=reward_scale)
     with tempfile.TemporaryDirectory() as tmp:
         model = _make_model("ppo", hp, env, 0, pathlib.Path(tmp), None)
         batch = n_envs * hp["n_steps"]

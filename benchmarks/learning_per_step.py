@@ -68,13 +68,14 @@ def train_one(name: str, hyper: dict, env_id: str, seed: int, timesteps: int, ev
 
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from ur3_gym.training.config import RunSettings
     from ur3_gym.training.run import _make_model
     from ur3_gym.training.vec import make_training_vec_env
 
     set_torch_threads()
     vec = "native" if "native" in name else "dummy"
     env = make_training_vec_env(env_id, hyper["n_envs"], seed, {"sim": "kinematic"}, vec=vec,
-                                reward_scale=float(hyper.get("reward_scale", 1.0)))  # fmt: skip
+                                reward_scale=RunSettings.from_hyperparameters(hyper).reward_scale)  # fmt: skip
     tmp = tempfile.TemporaryDirectory()  # the model's TensorBoard folder, not kept
     model = _make_model("ppo", hyper, env, seed, pathlib.Path(tmp.name), None)  # as train.py builds it
     rows: list[dict] = []

@@ -12,15 +12,17 @@ except ImportError as err:  # pragma: no cover - depends on the install
 from ur3_gym.policies.algorithms import ALGORITHMS
 from ur3_gym.training.callbacks import FixedReferenceEval, TrackingMetrics
 from ur3_gym.training.cli import build_parser, evaluate_command, main
-from ur3_gym.training.config import check_config, load_config, read_config
+from ur3_gym.training.config import RunSettings, check_config, load_config, read_config
 from ur3_gym.training.features import TrackingFeatures
-from ur3_gym.training.run import DEFAULT_CONFIG, TrainConfig, latest_checkpoint, train
+from ur3_gym.training.plan import DEFAULT_CONFIG, TrainConfig, latest_checkpoint
+from ur3_gym.training.run import train
 from ur3_gym.training.vec import make_training_vec_env
 
 __all__ = [
     "ALGORITHMS",
     "DEFAULT_CONFIG",
     "FixedReferenceEval",
+    "RunSettings",
     "TrainConfig",
     "TrackingFeatures",
     "TrackingMetrics",

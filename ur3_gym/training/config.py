@@ -145,7 +145,7 @@ def _file_types() -> dict[str, tuple[object, object]]:
 RUN_KEYS: dict[str, tuple[object, object]] = _file_types()
 # SB3 constructor arguments that train() sets itself.
 _SET_BY_TRAIN = ("env", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model", "action_noise")
-# An algorithm entry's named override sets (``train(variant=NAME)``).
+# An algorithm entry's named override sets (``TrainConfig(variant=NAME)``).
 VARIANTS_KEY = "variants"
 # Policy arguments that train() sets itself or that need objects YAML cannot hold.
 _POLICY_SET_BY_TRAIN = ("observation_space", "action_space", "lr_schedule", "features_extractor_class",

@@ -462,7 +462,8 @@ def fresh_plan(c: TrainConfig) -> RunPlan:
         scale = DEFAULT_RESIDUAL_SCALE if c.residual_scale is None else c.residual_scale
         spec = ResidualSpec(c.residual, scale, s.residual_gate, s.residual_gate_floor)
         # The base is built once here so that a bad or stateful one is refused before the run folder exists.
-        make_base(spec, env_kwargs.get("robot", "ur3"), 1.0 / float(env_kwargs.get("control_freq", 25.0)))
+        resolved = resolved_env_kwargs(env_id, env_kwargs)  # the env's defaults where the config sets none
+        make_base(spec, resolved["robot"], 1.0 / float(resolved["control_freq"]))
     return RunPlan(algo, env_id, env_kwargs, seed, n_envs, vec or default_vec(env_kwargs, n_envs), hp, s, spec,
                    _resolve_io(env_id, env_kwargs, s, None), pathlib.Path(c.out), budget, variant=c.variant,
                    overrides=c.overrides or None)  # fmt: skip

@@ -321,7 +321,8 @@ def _normalized(vec_env, hp: dict, resume_from: pathlib.Path | None):
     if resume_from is not None:
         print(f"resume: no {_vecnormalize_file(resume_from).name} beside {resume_from}: the return statistics "
               "start again", file=sys.stderr, flush=True)  # fmt: skip
-    return VecNormalize(vec_env, norm_obs=False, norm_reward=True, gamma=float(hp.get("gamma", 0.99)))
+    gamma = float(hp.get("gamma", 0.99))  # an SB3 argument, not a run key: 0.99 is SB3's PPO, SAC and TD3 default
+    return VecNormalize(vec_env, norm_obs=False, norm_reward=True, gamma=gamma)
 
 
 def _learn(plan: RunPlan, progress_bar: bool, built: dict) -> None:

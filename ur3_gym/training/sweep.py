@@ -43,7 +43,7 @@ class Trial:
         timesteps: Budget, or None for the config's.
         config: Hyperparameter YAML (absolute).
         env_kwargs: Further ``gym.make`` arguments (e.g. ``randomize=True``).
-        variant: A named override set of the config (``train(variant=...)``), or None.
+        variant: A named override set of the config (``TrainConfig(variant=...)``), or None.
     """
 
     algo: str
