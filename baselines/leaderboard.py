@@ -927,9 +927,9 @@ def add_agents(runs: list[dict], out: pathlib.Path = OUT, models: pathlib.Path =
             agent_specs = [f"{r['algo']}:{model_file(r)}" for r in group]
             entry = folder / ENTRIES / model_name(env_id, kind).removesuffix(".zip")
             print(f"adding {kind} to the {track}-track table of {env_id} ({len(group)} runs)", file=sys.stderr)
-            records = evaluate([env_id], agent_specs, sims=(MAIN_SIM,), suites=("test",), suite_size=k,
-                               seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=entry, plots=True,
-                               progress=progress, labels=plot_labels(group))  # fmt: skip
+            records = evaluate(EvaluationConfig([env_id], agent_specs, sims=(MAIN_SIM,), suites=("test",), suite_size=k,
+                                                seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=entry,
+                                                plots=True, progress=progress, labels=plot_labels(group)))  # fmt: skip
             step = {r["policy"]: _step_times(r) for r in records}  # until retime below measures them as the others
             episodes = {**controllers, **_episodes(entry)}
             base = {"env_id": env_id, "sim": MAIN_SIM, "track": track}

@@ -420,9 +420,10 @@ def test_adding_an_agent_kind_changes_no_other_entry(tracks, tmp_path):
     assert json.loads((out / "leaderboard.json").read_text())["rows"] == added["rows"]
     # Its statistics are those of an independent evaluation of its model under the table's protocol, with the
     # preview its teacher reads (the model asks for it).
-    (rec,) = evaluate([ENV], [f"dagger:{tmp_path / 'new' / 'mpc_s0' / 'best_model.zip'}"], sims=("kinematic",),
-                      suites=("test",), suite_size=3, seed=lb.TEST_SEED["realistic"],
-                      env_kwargs={"realism": "typical"}, out=None, progress=False)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([ENV], [f"dagger:{tmp_path / 'new' / 'mpc_s0' / 'best_model.zip'}"],
+                                       sims=("kinematic",), suites=("test",), suite_size=3,
+                                       seed=lb.TEST_SEED["realistic"], env_kwargs={"realism": "typical"}, out=None,
+                                       progress=False))  # fmt: skip
     assert rec["env_kwargs"]["preview_steps"] == 10
     assert row["all"]["rms_position_error_m"]["median"] == pytest.approx(
         rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
