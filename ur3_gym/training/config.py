@@ -66,17 +66,17 @@ def _one_of(choices):
 DEFAULT_KEEP_CHECKPOINTS = 5
 
 
-def _run_key(default, check="", yaml=None):
+def _run_key(default, check="", file_type=None):
     """A ``RunSettings`` field: its default, its check and, where a file may not write the default, its file type.
 
     Args:
         default: The value when the entry does not set the key.
         check: A rule name ("positive", "non-negative"; "": the type only) or a function ``(where, value)`` that
             raises ValueError.
-        yaml: The type a file's value must have, where it is not the field's (a None default means "not set",
+        file_type: The type a file's value must have, where it is not the field's (a None default means "not set",
             which a file cannot write as null); None: the field's annotation.
     """
-    return dataclasses.field(default=default, metadata={"check": check, "yaml": yaml})
+    return dataclasses.field(default=default, metadata={"check": check, "file_type": file_type})
 
 
 @dataclass(frozen=True)
@@ -98,22 +98,22 @@ class RunSettings:
     checkpoint_freq: int = _run_key(50_000, "positive")
     keep_checkpoints: int = _run_key(DEFAULT_KEEP_CHECKPOINTS, "positive")
     # None: the suite's first 100 references with a batched backend, 20 with one stepped env at a time.
-    validation_size: int | None = _run_key(None, "positive", yaml=int)
+    validation_size: int | None = _run_key(None, "positive", file_type=int)
     # The held-out suite model selection reads (a residual meant for the singularities: near-singular-validation).
     validation_suite: str = _run_key("validation", _one_of(VALIDATION_SUITES))
     # The precision training settings, all off by default (the transforms: ur3_gym.policies.io).
     action_scale: float | list[float] | None = _run_key(None, _check_with(lambda v: PolicyIO(action_scale=v)))
-    log_std_max: float | list[float] | None = _run_key(None, _cap_pair, yaml=float | list[float])
-    training_reward: dict | None = _run_key(None, _check_with(RewardSpec.from_config), yaml=dict)
+    log_std_max: float | list[float] | None = _run_key(None, _cap_pair, file_type=float | list[float])
+    training_reward: dict | None = _run_key(None, _check_with(RewardSpec.from_config), file_type=dict)
     normalize_reward: bool = _run_key(False)
-    features: tuple[str, ...] = _run_key((), _check_with(lambda v: PolicyIO(features=tuple(v))), yaml=list[str])
+    features: tuple[str, ...] = _run_key((), _check_with(lambda v: PolicyIO(features=tuple(v))), file_type=list[str])
     # Memory: the last `history` steps of inputs and the agent's last `command_history` actions (policies.io.History).
     history: int = _run_key(1, "positive")
     command_history: int = _run_key(0, "non-negative")
     # None: the env's own preview_steps (the config does not set it).
-    preview_steps: int | None = _run_key(None, "non-negative", yaml=int)
+    preview_steps: int | None = _run_key(None, "non-negative", file_type=int)
     selection: str = _run_key("median", _one_of(SELECTIONS))
-    residual_log_std_init: float | None = _run_key(None, yaml=float)
+    residual_log_std_init: float | None = _run_key(None, file_type=float)
     residual_gate: float | None = _run_key(None, "positive")
     residual_gate_floor: float = _run_key(0.0, _unit_interval)
 
@@ -125,7 +125,7 @@ class RunSettings:
             ValueError: A run key of the wrong type or out of its range, naming it.
         """
         values = {}
-        for key in RUN_KEYS.keys() & hp.keys():
+        for key in [k for k in RUN_KEYS if k in hp]:  # in the table's order: the first bad key is the same each run
             value = hp[key]
             _check_run_key(f"{where}.{key}", key, value)
             kind = RUN_KEYS[key][0]
@@ -137,12 +137,14 @@ class RunSettings:
 
 def _file_types() -> dict[str, tuple[object, object]]:
     hints = typing.get_type_hints(RunSettings)
-    return {f.name: (f.metadata["yaml"] or hints[f.name], f.metadata["check"]) for f in dataclasses.fields(RunSettings)}
+    fields = dataclasses.fields(RunSettings)
+    return {f.name: (f.metadata["file_type"] or hints[f.name], f.metadata["check"]) for f in fields}
 
 
 # Each run key's file type and check (a rule name, or a function (where, value) that raises ValueError), from
 # ``RunSettings``.
 RUN_KEYS: dict[str, tuple[object, object]] = _file_types()
+
 # SB3 constructor arguments that train() sets itself.
 _SET_BY_TRAIN = ("env", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model", "action_noise")
 # An algorithm entry's named override sets (``TrainConfig(variant=NAME)``).
