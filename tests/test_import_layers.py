@@ -54,7 +54,7 @@ LIBRARY_MODULES = {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py")) if 
 def test_the_import_parser_sees_every_form():
     # The parser itself, on the CLI modules whose imports are known, so that the test below cannot pass blind.
     assert "ur3_gym.cliutil" in _imports(PACKAGE / "evaluation" / "cli.py")
-    assert "ur3_gym.policies.specs" in _imports(PACKAGE / "evaluation" / "cli.py")
+    assert "ur3_gym.policies.algorithms" in _imports(PACKAGE / "evaluation" / "cli.py")
     assert len(LIBRARY_MODULES) > 30 and "ur3_gym.policies.residual" in LIBRARY_MODULES
 
 
