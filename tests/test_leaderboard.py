@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 import ur3_gym
-from ur3_gym.evaluation import evaluate
-from ur3_gym.training import train
+from ur3_gym.evaluation import EvaluationConfig, evaluate
+from ur3_gym.training import TrainConfig, train
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3CircleTracking-v0"
@@ -35,8 +35,8 @@ def board(tmp_path_factory):
     config.write_text(yaml.safe_dump(TINY))
     sweep = tmp / "sweep"
     for seed in (0, 1):
-        train("ppo", ENV, sweep / f"pure_s{seed}", timesteps=256, seed=seed, config=config, progress_bar=False,
-              env_kwargs={"sim": "kinematic", "randomize": True})  # fmt: skip
+        train(TrainConfig("ppo", ENV, sweep / f"pure_s{seed}", timesteps=256, seed=seed, config=config,
+                          progress_bar=False, env_kwargs={"sim": "kinematic", "randomize": True}))  # fmt: skip
     lb = _module()
     lb.main(["--sweep", str(sweep), "--sim", "kinematic", "--size", "3"], out=tmp / "out", models=tmp / "models")
     return lb, tmp, json.loads((tmp / "out" / "leaderboard.json").read_text())
@@ -57,8 +57,9 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
             best[seed] = min(float(r["rms_position_error_m"]) for r in csv.DictReader(f))
     assert chosen["seeds"] == [min(best, key=best.get)]
     # Its statistics are those of an independent evaluation of its model on the same 3 test references.
-    (rec,) = evaluate([ENV], [f"ppo:{tmp / 'sweep' / chosen['run'] / 'best_model.zip'}"], sims=("kinematic",),
-                      suites=("test",), suite_size=3, out=None, progress=False)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([ENV], [f"ppo:{tmp / 'sweep' / chosen['run'] / 'best_model.zip'}"],
+                                       sims=("kinematic",), suites=("test",), suite_size=3, out=None,
+                                       progress=False))  # fmt: skip
     assert chosen["all"]["rms_position_error_m"]["median"] == pytest.approx(
         rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
     # Pooled: each reference's RMS averaged over the two seeds, then the median over the references.
@@ -347,8 +348,8 @@ def tracks(tmp_path_factory):
                     env_kwargs={"realism": "typical"})  # fmt: skip
     config = tmp / "hp.yaml"
     config.write_text(yaml.safe_dump(TINY))
-    train("ppo", ENV, rl / "real_pure_s0", timesteps=256, seed=0, config=config, progress_bar=False,
-          env_kwargs={"sim": "kinematic", "randomize": True, "realism": "typical"})  # fmt: skip
+    train(TrainConfig("ppo", ENV, rl / "real_pure_s0", timesteps=256, seed=0, config=config, progress_bar=False,
+                      env_kwargs={"sim": "kinematic", "randomize": True, "realism": "typical"}))  # fmt: skip
     lb = _module()
     lb.main(["--sweep", str(students), str(rl), "--sim", "kinematic", "--size", "3"], out=tmp / "out",
             models=tmp / "models")  # fmt: skip
@@ -376,9 +377,10 @@ def test_both_tracks_with_students_beside_the_controllers(tracks):
     for run, algo in (("real_s0", "dagger"), ("real_pure_s0", "ppo")):
         (row,) = [r for r in real if r.get("run") == run]
         folder = "students" if algo == "dagger" else "rl"
-        (rec,) = evaluate([ENV], [f"{algo}:{tmp / folder / run / 'best_model.zip'}"], sims=("kinematic",),
-                          suites=("test",), suite_size=3, seed=lb.TEST_SEED["realistic"],
-                          env_kwargs={"realism": "typical"}, out=None, progress=False)  # fmt: skip
+        (rec,) = evaluate(EvaluationConfig([ENV], [f"{algo}:{tmp / folder / run / 'best_model.zip'}"],
+                                           sims=("kinematic",), suites=("test",), suite_size=3,
+                                           seed=lb.TEST_SEED["realistic"], env_kwargs={"realism": "typical"}, out=None,
+                                           progress=False))  # fmt: skip
         assert row["all"]["rms_position_error_m"]["median"] == pytest.approx(
             rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
     # Each track's models in its own folder.
@@ -418,9 +420,10 @@ def test_adding_an_agent_kind_changes_no_other_entry(tracks, tmp_path):
     assert json.loads((out / "leaderboard.json").read_text())["rows"] == added["rows"]
     # Its statistics are those of an independent evaluation of its model under the table's protocol, with the
     # preview its teacher reads (the model asks for it).
-    (rec,) = evaluate([ENV], [f"dagger:{tmp_path / 'new' / 'mpc_s0' / 'best_model.zip'}"], sims=("kinematic",),
-                      suites=("test",), suite_size=3, seed=lb.TEST_SEED["realistic"],
-                      env_kwargs={"realism": "typical"}, out=None, progress=False)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([ENV], [f"dagger:{tmp_path / 'new' / 'mpc_s0' / 'best_model.zip'}"],
+                                       sims=("kinematic",), suites=("test",), suite_size=3,
+                                       seed=lb.TEST_SEED["realistic"], env_kwargs={"realism": "typical"}, out=None,
+                                       progress=False))  # fmt: skip
     assert rec["env_kwargs"]["preview_steps"] == 10
     assert row["all"]["rms_position_error_m"]["median"] == pytest.approx(
         rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
@@ -820,8 +823,9 @@ def test_a_policy_that_sleeps_2_ms_a_step_records_its_p50_and_p99(batch):
     from ur3_gym.evaluation.reports import step_cell
 
     lb = _module()
-    (rec,) = evaluate([ENV], [("sleeper", _Sleeper())], sims=("kinematic",), suites=("test",), suite_size=2,
-                      env_kwargs={"duration": 2.0}, out=None, progress=False, batch=batch)  # fmt: skip
+    (rec,) = evaluate(EvaluationConfig([ENV], [("sleeper", _Sleeper())], sims=("kinematic",), suites=("test",),
+                                       suite_size=2, env_kwargs={"duration": 2.0}, out=None, progress=False,
+                                       batch=batch))  # fmt: skip
     assert 2e-3 <= rec["p50_step_time_s"] <= 20e-3
     assert rec["p50_step_time_s"] <= rec["p99_step_time_s"] and rec["mean_step_time_s"] >= 2e-3
     step = lb._step_times(rec)

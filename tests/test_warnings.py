@@ -57,24 +57,24 @@ def ur3_run(tmp_path_factory):
     """A tiny PPO run folder trained on the UR3, kinematic backend, no realism: its config.yaml says so."""
     import yaml
 
-    from ur3_gym.training import train
+    from ur3_gym.training import TrainConfig, train
 
     tmp = tmp_path_factory.mktemp("run")
     (tmp / "hp.yaml").write_text(yaml.safe_dump(TINY))
-    train("ppo", ENV, tmp / "run", timesteps=128, seed=0, config=tmp / "hp.yaml", progress_bar=False,
-          env_kwargs={"sim": "kinematic"})  # fmt: skip
+    train(TrainConfig("ppo", ENV, tmp / "run", timesteps=128, seed=0, config=tmp / "hp.yaml", progress_bar=False,
+                      env_kwargs={"sim": "kinematic"}))  # fmt: skip
     return tmp / "run"
 
 
 def _scored(spec, **kwargs):
     """``evaluate`` on one test reference: the records and the ``EnvMismatchWarning`` lines it gave."""
-    from ur3_gym.evaluation import evaluate
+    from ur3_gym.evaluation import EvaluationConfig, evaluate
     from ur3_gym.policies.specs import EnvMismatchWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        records = evaluate([ENV], [spec], suite_size=1, plots=False, **{"sims": ("kinematic",), "suites": ("test",),
-                                                                        **kwargs})  # fmt: skip
+        records = evaluate(EvaluationConfig([ENV], [spec], suite_size=1, plots=False,
+                                            **{"sims": ("kinematic",), "suites": ("test",), **kwargs}))  # fmt: skip
     return records, [str(w.message) for w in caught if issubclass(w.category, EnvMismatchWarning)]
 
 

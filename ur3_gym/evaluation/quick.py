@@ -6,7 +6,7 @@ does not import the evaluation.
 
 from __future__ import annotations
 
-from ur3_gym.evaluation.runner import evaluate
+from ur3_gym.evaluation.runner import EvaluationConfig, evaluate
 
 __all__ = ["evaluate_policy"]
 
@@ -35,5 +35,6 @@ def evaluate_policy(policy, env_id: str, suite: str = "test", sim: str = "kinema
         ``hard``, ``near_singular`` and ``infeasible`` subsets, and the pooled metrics.
     """
     item = policy if isinstance(policy, str) or label is None else (label, policy)
-    return evaluate([env_id], [item], sims=(sim,), suites=(suite,), suite_size=suite_size, env_kwargs=env_kwargs,
-                    out=out, progress=False, plots=out is not None)[0]  # fmt: skip
+    return evaluate(EvaluationConfig([env_id], [item], sims=(sim,), suites=(suite,), suite_size=suite_size,
+                                     env_kwargs=env_kwargs, out=out, progress=False,
+                                     plots=out is not None))[0]  # fmt: skip
