@@ -63,12 +63,31 @@ napoleon_use_rtype = False
 
 html_theme = "furo"
 html_title = f"ur3_gym {release}"
-html_static_path = ["_static"]
+# _generated/static: the interactive leaderboard's data (board-data.js), written by gen_pages.py at each build.
+html_static_path = ["_static", "_generated/static"]
 html_css_files = ["custom.css"]
+
+
+def _repository() -> str:
+    """The repository's address: pyproject.toml's ``project.urls`` (Repository, Source or Homepage), else ""."""
+    import tomllib
+
+    urls = tomllib.loads((ROOT / "pyproject.toml").read_text()).get("project", {}).get("urls", {})
+    return next((urls[k] for k in ("Repository", "Source", "Source Code", "Homepage") if urls.get(k)), "")
+
+
+REPOSITORY = _repository()
 html_theme_options = {
-    "source_repository": "",
     "navigation_with_keys": True,
 }
+if REPOSITORY:
+    # furo's "edit this page" and footer icon; without an address the site links nowhere outside itself.
+    html_theme_options.update({
+        "source_repository": REPOSITORY.rstrip("/") + "/",
+        "source_branch": "main",
+        "source_directory": "docs/",
+        "footer_icons": [{"name": "Repository", "url": REPOSITORY, "html": "Source code", "class": ""}],
+    })
 html_show_sourcelink = False
 
 
@@ -119,7 +138,33 @@ def _name_defaults(app, what, name, obj, options, signature, return_annotation):
     return "".join(out) + signature[i:], return_annotation
 
 
+def _breakable_literals(app, doctree, docname):
+    """A table's long inline literal gets break points (``<wbr>``), so that its cell wraps it there.
+
+    Sphinx writes a literal's words as unbreakable spans: a cell holding ``ur3_gym.env.sb3_vec_env.make_sb3_vec_env``
+    would widen its table past the text column. The break points are ``results_pages.breakable_literal``'s.
+    """
+    from docutils import nodes
+
+    if app.builder.format != "html":
+        return
+    breakable = gen_pages._results_module().breakable_literal
+    for literal in list(doctree.findall(nodes.literal)):
+        if not any(isinstance(parent, nodes.entry) for parent in _ancestors(literal)):
+            continue
+        html = breakable(literal.astext())
+        if html:
+            literal.replace_self(nodes.raw("", html, format="html"))
+
+
+def _ancestors(node):
+    while node.parent is not None:
+        node = node.parent
+        yield node
+
+
 def setup(app):
-    """Sphinx hooks: the docstring filter and the signatures' named defaults above."""
+    """Sphinx hooks: the docstring filter, the signatures' named defaults and the tables' long literals above."""
     app.connect("autodoc-process-docstring", _escape_bars)
     app.connect("autodoc-process-signature", _name_defaults)
+    app.connect("doctree-resolved", _breakable_literals)

@@ -17,14 +17,16 @@ What it writes, each from one source of truth:
 * ``_generated/realism.md``: every field of ``ur3_gym.realism.Realism`` with its unit, default, typical
   figure and the source of that figure (the table of ``docs/design.md``).
 * ``api/``: one autodoc page per unit of the package (every module without a leading underscore).
-* ``_generated/results.md`` and ``_generated/results/*.md``: ``baselines/RESULTS.md`` and sections of it, its
-  links made relative to ``docs/`` and its linked plots shown as images.
+* ``results/*.md``: ``baselines/RESULTS.md`` as one page per view, each table fitted to the text column with its
+  CSV beside it, each plot a figure; ``results/leaderboard.md`` and ``_generated/static/board-data.js``, the
+  interactive table of the stored boards (``docs/_scripts/results_pages.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import inspect
 import json
 import math
@@ -149,10 +151,15 @@ def cell(text) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 
 
-def table(header: list[str], rows: list[list]) -> str:
-    """A Markdown pipe table."""
-    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+def table(header: list[str], rows: list[list], breakable: bool = False) -> str:
+    """A Markdown pipe table; ``breakable``: its long tokens get break points (``results_pages.breakable``).
+
+    The site's tables are breakable, so that they wrap within the text column; the tables that README.md and the
+    committed pages hold as text are not (they read on GitHub as they are).
+    """
+    wrap = _results_module().breakable if breakable else (lambda text: text)
+    lines = ["| " + " | ".join(wrap(cell(h)) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(wrap(cell(v)) for v in row) + " |" for row in rows]
     return "\n".join(lines)
 
 
@@ -274,12 +281,93 @@ def write_observation_table(page: pathlib.Path = DOCS / "environments.md") -> No
     write_generated_section(page, OBSERVATION_BEGIN, OBSERVATION_END, [observation_table()])
 
 
+# The env pages' maths (MathJax), beside the docstring's prose: the reward of ``ur3_gym.env.laws.reward``, the
+# start of ``TrackingCore.reset`` and the on-track test of ``laws.success``. A test checks each against the code.
+REWARD_MATH = (r"r_k = -\big(\lVert e_p(t_k) \rVert + w\, e_o(t_k)\big), \qquad e_p = p_d - p, \qquad "
+               r"e_o = \angle\big(R_d\, R^{T}\big)")
+START_MATH = (r"q_0 = \mathrm{IK}_{\text{nearest}}\big(T_d(0);\; q_{\text{home}}\big) + \delta, \qquad "
+              r"\delta_i \sim \mathcal{U}(-\eta, \eta), \qquad \dot q_0 = 0")
+SUCCESS_MATH = (r"\text{on track}_k \iff \lVert e_p(t_k) \rVert \le \varepsilon_p \;\wedge\; e_o(t_k) \le "
+                r"\varepsilon_o, \qquad \text{success} \iff \text{on track}_k \;\; \forall k \le n \;\wedge\; "
+                r"\text{not terminated}")
+TERMINATION_MATH = r"\exists i:\; q_i \notin [q_{\min,i},\, q_{\max,i}]"
+# The joints, as the UR manuals name them (the URDF's JOINT_NAMES without "_joint").
+JOINT_LABELS = ("base (shoulder pan)", "shoulder (lift)", "elbow", "wrist 1", "wrist 2", "wrist 3")
+
+
+def short_type(annotation) -> str:
+    """A type as a reader writes it: ``str | RobotSpec``, ``tuple[int, int]`` (no module paths)."""
+    text = getattr(annotation, "__name__", None) if isinstance(annotation, type) else None
+    text = text or str(annotation).replace("typing.", "")
+    return re.sub(r"\b(?:[a-z_][\w]*\.)+([A-Z]\w*)", r"\1", text).replace("NoneType", "None")
+
+
+def reader_default(value) -> str:
+    """A default as a reader writes it: ``5 deg`` for ``0.0872664...``, ``0.005`` for 0.005, ``"ur3"``."""
+    if isinstance(value, str):
+        return f'`"{value}"`'
+    if isinstance(value, float) and value:
+        degrees = math.degrees(value)
+        # An angle a reader set in degrees: a whole number of them, whose radians need more than 6 digits.
+        if abs(degrees - round(degrees)) < 1e-9 and float(f"{value:.6g}") != value:
+            return f"{round(degrees)} deg"
+        return f"`{fmt(value, 6)}`"
+    return f"`{value!r}`"
+
+
+def _bullets(text: str) -> dict[str, str]:
+    """A docstring section's ``* Name: text`` bullets: {name: text} (the continuation lines joined)."""
+    out: dict[str, str] = {}
+    key = None
+    for line in text.splitlines():
+        match = re.match(r"^\* (\w[\w ]*?): (.*)$", line)
+        if match:
+            key = match.group(1)
+            out[key] = match.group(2).strip()
+        elif key and line.strip():
+            out[key] += " " + line.strip()
+    return out
+
+
+def _sentence(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+def action_table(spec) -> str:
+    """The action space as Gymnasium's pages give it: one row per joint, its range and what it commands."""
+    from ur3_gym.robots.urdf import JOINT_NAMES
+
+    rows = [[i, JOINT_LABELS[i], f"`{JOINT_NAMES[i]}`", "[-1, 1]", f"±{fmt(spec.qd_max[i], 4)} rad/s",
+             f"[{fmt(math.degrees(spec.q_min[i]), 4)}, {fmt(math.degrees(spec.q_max[i]), 4)}] deg"]
+            for i in range(6)]
+    return table(["Index", "Joint", "URDF joint", "Action range", "Velocity at ±1 (UR3)", "Position limits (UR3)"],
+                 rows, breakable=True)
+
+
+def arguments_table() -> str:
+    """Every argument of ``ENV_OPTIONS``: name, short type, the default as a reader writes it, description."""
+    from ur3_gym.env import options as env_options
+
+    rows = [[f"`{option.name}`", f"`{short_type(option.annotation)}`", reader_default(option.default), option.doc]
+            for option in env_options.ENV_OPTIONS]
+    scalar = [f"`{option.name}`" for option in env_options.ENV_OPTIONS if not option.vector]
+    note = ("Every argument applies to the vector env too." if not scalar else
+            f"Every argument but {', '.join(scalar)} applies to the vector env too.")
+    return table(["Argument", "Type", "Default", "Description"], rows, breakable=True) + "\n\n" + note
+
+
 def env_page(env_id: str, gif: str | None) -> str:
-    """The page of one registered env id."""
+    """The page of one registered env id, in the order of Gymnasium's env pages.
+
+    The docstring gives the prose; the spaces, the per-joint action table, the maths of the reward, the start, the
+    episode's end and success, and the arguments come from the code (``ENV_OPTIONS``, ``OBS_FIELDS``, the
+    robot's spec), so that the page cannot drift from the env.
+    """
     import gymnasium as gym
 
     from ur3_gym.env import options as env_options
     from ur3_gym.env.single import ENV_CLASSES
+    from ur3_gym.robots import UR3_SPEC
 
     cls = ENV_CLASSES[env_id]
     task = cls.task
@@ -291,6 +379,7 @@ def env_page(env_id: str, gif: str | None) -> str:
     finally:
         env.close()
     spec = gym.spec(env_id)
+    defaults = {option.name: option.default for option in env_options.ENV_OPTIONS}
     out = [f"# {env_id}", "", f"{summary}", ""]
     if gif:
         out += [f"```{{figure}} {gif}", ":alt: " + f"{GIF_POLICY} tracking the fixed reference of {env_id}",
@@ -318,44 +407,75 @@ def env_page(env_id: str, gif: str | None) -> str:
         "```",
         "",
     ]
-    for heading in ("Description", "Action Space"):
-        if heading in sections:
-            out += [f"## {heading}", "", sections[heading], ""]
+    if "Description" in sections:
+        out += ["## Description", "", sections["Description"], ""]
+    out += ["## Action Space", "", sections.get("Action Space", ""), "",
+            "Action $a_i$ commands joint $i$'s velocity $\\dot q_i = a_i\\, \\dot q_{\\max,i}$ (the robot's "
+            "`RobotSpec.qd_max`); the UR3's:", "", action_table(UR3_SPEC), ""]
     # The observation: the docstring's prose without its table, then the full table of OBS_FIELDS.
     prose = "\n".join(line for line in sections.get("Observation Space", "").splitlines()
                       if not line.lstrip().startswith("|"))
     prose = re.sub(r"\n{3,}", "\n\n", prose).strip()
     out += ["## Observation Space", "", prose, "", observation_table(), ""]
-    for heading in ("Rewards", "Starting State", "Episode End"):
-        if heading in sections:
-            out += [f"## {heading}", "", sections[heading], ""]
-    arg_rows = []
-    for option in env_options.ENV_OPTIONS:
-        default = option.default
-        text = f'"{default}"' if isinstance(default, str) else repr(default)
-        kind = getattr(option.annotation, "__name__", None) or str(option.annotation).replace("typing.", "")
-        arg_rows.append([f"`{option.name}`", f"`{kind}`", f"`{text}`", option.doc,
-                         "yes" if option.vector else "no"])
+    w = defaults["orientation_weight"]
+    out += ["## Rewards", "", "$$", REWARD_MATH, "$$", "",
+            f"after each step $k$, with $p_d, R_d$ the desired position and orientation at $t_k$, $p, R$ the "
+            f"flange's (the true pose, whatever the observation sees), $\\angle$ the angle of a rotation [rad] and "
+            f"$w$ = `orientation_weight` (default {fmt(w)} m/rad).", ""]
+    rewards = sections.get("Rewards", "")
+    info = rewards.find("``info`` carries")
+    if info >= 0:
+        out += [rewards[info:], ""]
+    eta = defaults["init_noise"]
+    out += ["## Starting State", "", "$$", START_MATH, "$$", "",
+            f"with $\\eta$ = `init_noise` (default {fmt(eta)} rad).", "", sections.get("Starting State", ""), ""]
+    ends = _bullets(sections.get("Episode End", ""))
+    out += ["## Episode End", "", "### Termination", "", "$$", TERMINATION_MATH, "$$", "",
+            _sentence(ends.get("Termination", sections.get("Episode End", ""))), "", "### Truncation", "",
+            _sentence(ends.get("Truncation", "")), "",
+            "### Success", "", "$$", SUCCESS_MATH, "$$", "",
+            f"with $\\varepsilon_p$ = `success_position_threshold` (default "
+            f"{fmt(defaults['success_position_threshold'] * 1e3)} mm) and $\\varepsilon_o$ = "
+            f"`success_orientation_threshold` (default {reader_default(defaults['success_orientation_threshold'])}); "
+            "`info[\"is_success\"]` on the last step.", ""]
     out += ["## Arguments", "",
             "Keyword arguments of `gym.make` (one row each of `ur3_gym.env.options.ENV_OPTIONS`; each is checked "
             "for its type and range, and an unknown one is a TypeError naming its close matches):", "",
-            table(["Argument", "Type", "Default", "Description", "Vector env"], arg_rows), ""]
+            arguments_table(), ""]
     for heading, text in sections.items():
         if heading not in ("Description", "Action Space", "Observation Space", "Rewards", "Starting State",
                            "Episode End", "Arguments", "Version History"):
             out += [f"## {heading}", "", text, ""]
-    out += ["## Version History", "", sections.get("Version History", f"* v{task.version}"), ""]
+    out += ["## Version History", "", sections.get("Version History", f"* v{task.version}"), "",
+            f"An id's version is `Task.version` (here v{task.version}): a change of the observation, the action or "
+            "the reward semantics bumps it, and the old id keeps the old semantics "
+            "([Environments](../environments.md), \"Env versions\").", ""]
     return "\n".join(out)
 
 
-def env_index(env_ids) -> str:
-    """The table and the toctree of the env pages (included by ``docs/environments.md``)."""
+def env_index(env_ids, gifs: dict[str, bool] | None = None) -> str:
+    """The gallery, the table and the toctree of the env pages (included by ``docs/environments.md``).
+
+    Args:
+        env_ids: The registered ids.
+        gifs: Which ids have their GIF (``environments/<id>.gif``); the gallery shows those.
+    """
     from ur3_gym.env.single import ENV_CLASSES
 
+    out = []
+    shown = [env_id for env_id in env_ids if (gifs or {}).get(env_id)]
+    if shown:
+        # The gallery: each GIF a figure that links to its env's page (a flex row of figures, custom.css).
+        out += [":::{container} env-gallery", ""]
+        for env_id in shown:
+            out += [f"```{{figure}} environments/{env_id}.gif", f":alt: {GIF_POLICY} tracking {env_id}",
+                    ":width: 224px", f":target: environments/{env_id}.html", "",
+                    f"[{env_id}](environments/{env_id}.md)", "```", ""]
+        out += [":::", ""]
     rows = [[f"[{env_id}](environments/{env_id}.md)", doc_sections(ENV_CLASSES[env_id].__doc__)[0]]
             for env_id in env_ids]
     toctree = ["```{toctree}", ":hidden:", ""] + [f"environments/{env_id}" for env_id in env_ids] + ["```"]
-    return "\n".join([table(["Id", "Task"], rows), "", *toctree, ""])
+    return "\n".join([*out, table(["Id", "Task"], rows), "", *toctree, ""])
 
 
 # ------------------------------------------------------------------------------------------------ robots
@@ -367,7 +487,7 @@ def robots_fragment() -> str:
 
     out = [table(["Model", "`robot=`", "Reach |a2| + |a3| [m]", "Payload-free mass [kg]", "URDF"],
                  [[spec.name, f'`"{key}"`', fmt(spec.reach), fmt(sum(spec.masses) + spec.base_mass, 4),
-                   f"`assets/{spec.urdf_name}`"] for key, spec in ROBOTS.items()]), ""]
+                   f"`assets/{spec.urdf_name}`"] for key, spec in ROBOTS.items()], breakable=True), ""]
     for key, spec in ROBOTS.items():
         dh = spec.dh
         rows = []
@@ -382,7 +502,7 @@ def robots_fragment() -> str:
                 f"references drawn in the cylinder shell of radius {fmt(ws.radius[0], 3)}-{fmt(ws.radius[1], 3)} m "
                 f"and height {fmt(ws.height[0], 3)}-{fmt(ws.height[1], 3)} m; URDF `assets/{spec.urdf_name}`.", "",
                 table(["Joint", "d [m]", "a [m]", "alpha [rad]", "offset [rad]", "limits [deg]", "speed [rad/s]",
-                       "effort [Nm]", "link mass [kg]", "home [deg]"], rows), ""]
+                       "effort [Nm]", "link mass [kg]", "home [deg]"], rows, breakable=True), ""]
     return "\n".join(out)
 
 
@@ -414,7 +534,7 @@ def controllers_fragment(leaderboard: pathlib.Path) -> str:
     out = [table(["Spec", "Class", "Arguments (defaults)"],
                    [[f"[`{name}`](#{name})", f"`{classes[name].__name__}`",
                      ", ".join(f"`{k}={v:g}`" for k, v in entry.defaults.items()) or "none"]
-                    for name, entry in controllers.BUILTIN_CONTROLLERS.items()]), ""]
+                    for name, entry in controllers.BUILTIN_CONTROLLERS.items()], breakable=True), ""]
     for name, entry in controllers.BUILTIN_CONTROLLERS.items():
         cls = classes[name]
         doc = inspect.getdoc(cls) or ""
@@ -429,8 +549,8 @@ def controllers_fragment(leaderboard: pathlib.Path) -> str:
             out += [body, ""]
         arg_rows = [[f"`{k}`", f"`{v:g}`", args.get(k, "")] for k, v in entry.defaults.items()]
         if arg_rows:
-            out += ["Spec arguments (`--policy " + spec + "`):", "", table(["Argument", "Default", "Meaning"],
-                                                                           arg_rows), ""]
+            out += ["Spec arguments (`--policy " + spec + "`):", "",
+                    table(["Argument", "Default", "Meaning"], arg_rows, breakable=True), ""]
         else:
             out += [f"Spec: `--policy {name}` (no arguments).", ""]
         rows = sorted(costs.get(name, []), key=lambda r: (r[2], r[1], r[0]))
@@ -438,7 +558,7 @@ def controllers_fragment(leaderboard: pathlib.Path) -> str:
             out += ["Compute per control step, policy only, on the leaderboard's test suites "
                     "(`baselines/results/leaderboard/leaderboard.json`, the mean over the suite's steps):", "",
                     table(["Task", "Backend", "Track", "Spec", "Step [us]"],
-                          [[r[0], r[1], r[2], f"`{r[4]}`", f"{r[3] * 1e6:.0f}"] for r in rows]), ""]
+                          [[r[0], r[1], r[2], f"`{r[4]}`", f"{r[3] * 1e6:.0f}"] for r in rows], breakable=True), ""]
         else:
             out += ["(No leaderboard row scores it yet: `python benchmarks/bench_controllers.py` measures its "
                     "compute per step.)", ""]
@@ -493,73 +613,35 @@ def realism_fragment(design: pathlib.Path) -> str:
                      (figure or f"`{value!r}`") if value != default else "off",
                      source or ("-" if value == default else ""), text])
     return table(["Field", "Unit", "Default (off)", "`typical`", "Source of the typical figure", "What it is"],
-                 rows) + "\n"
+                 rows, breakable=True) + "\n"
 
 
 # ------------------------------------------------------------------------------------------------ results
 
 
-_LINK = re.compile(r"(!?)\[([^\]]*)\]\((?!https?:|#)([^)\s]+)\)")
+def results_pages(results: pathlib.Path, docs: pathlib.Path) -> list[pathlib.Path]:
+    """The results pages (``results/*.md``, their CSVs, the interactive board): ``results_pages.write_pages``."""
+    return _results_module().write_pages(results, docs, write)
 
 
-def relink(markdown: str, prefix: str = "../baselines/") -> str:
-    """RESULTS.md's relative links re-rooted at ``prefix``; a link to a PNG becomes the image itself."""
+@functools.cache
+def _results_module():
+    # Loaded beside this file whether it runs as a script, from conf.py or from a test's importlib.
+    import importlib.util
 
-    def repl(match):
-        bang, text, target = match.groups()
-        if target.endswith(".png"):
-            return f"![{text}]({prefix}{target})"
-        return f"{bang}[{text}]({prefix}{target})"
-
-    return _LINK.sub(repl, markdown)
-
-
-def section(markdown: str, heading_prefix: str, level: int = 2) -> str:
-    """The body of the first section whose heading starts with ``heading_prefix`` (without the heading).
-
-    Its subheadings are moved up so that its first level is ``level`` + 1 of the page it goes into.
-    """
-    lines = markdown.splitlines()
-    start = next((i for i, line in enumerate(lines) if re.match(r"^#+ ", line)
-                  and line.lstrip("#").strip().startswith(heading_prefix)), None)
-    if start is None:
-        raise KeyError(f"RESULTS.md has no section {heading_prefix!r}")
-    depth = len(lines[start]) - len(lines[start].lstrip("#"))
-    body = []
-    for line in lines[start + 1:]:
-        match = re.match(r"^(#+) ", line)
-        if match and len(match.group(1)) <= depth:
-            break
-        if match:
-            line = "#" * (len(match.group(1)) - depth + level) + line[len(match.group(1)):]
-        body.append(line)
-    return "\n".join(body).strip() + "\n"
-
-
-# Sections of RESULTS.md that other pages show: (file, heading's start, level of the including page's heading).
-RESULT_SECTIONS = {
-    "robustness": ("Robustness", 2),
-    "conclusions": ("What the numbers say about the report's conclusions", 2),
-    "engines": ("Across engines", 2),
-    "ablation_random": ("Ablation (random references)", 2),
-}
-
-
-def results_pages(results: pathlib.Path, out: pathlib.Path) -> None:
-    """``_generated/results.md`` (all of RESULTS.md) and ``_generated/results/<name>.md`` (its sections)."""
-    text = results.read_text()
-    # Without its title: docs/results.md gives the page its own, and the headline table above it.
-    whole = text.split("\n", 1)[1].lstrip("\n") if text.startswith("# ") else text
-    write(out / "results.md", relink(whole))
-    for name, (heading, level) in RESULT_SECTIONS.items():
-        write(out / "results" / f"{name}.md", relink(section(text, heading, level)))
+    spec = importlib.util.spec_from_file_location("ur3_gym_docs_results_pages",
+                                                  pathlib.Path(__file__).with_name("results_pages.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve their module by name
+    spec.loader.exec_module(module)
+    return module
 
 
 # The headline of the leaderboard: which rows, on which backend and track.
 HEADLINE = {"sim": "kinematic", "track": "ideal", "kinds": ("classical", "learned", "student")}
 
 
-def headline_table(leaderboard: pathlib.Path) -> str:
+def headline_table(leaderboard: pathlib.Path, breakable: bool = False) -> str:
     """The leaderboard's headline table: every policy's median RMS position error and success on each task.
 
     The ideal track on the kinematic backend (``HEADLINE``): the classical controllers, then each learned agent and
@@ -591,7 +673,8 @@ def headline_table(leaderboard: pathlib.Path) -> str:
 
     names = {env_id: ENV_CLASSES[env_id].task.name.replace("_", "-").capitalize() for env_id in env_ids}
     return table(["Policy", *(names[e] for e in env_ids)],
-                 [[name(label, by_env), *(entry(by_env.get(e)) for e in env_ids)] for label, by_env in labels.items()])
+                 [[name(label, by_env), *(entry(by_env.get(e)) for e in env_ids)] for label, by_env in labels.items()],
+                 breakable=breakable)
 
 
 # ------------------------------------------------------------------------------------------------ API
@@ -671,15 +754,16 @@ def generate(docs: pathlib.Path = DOCS, gifs: bool = True, design: pathlib.Path 
         page = env_dir / f"{env_id}.md"
         write(page, env_page(env_id, gif.name if gif.exists() else None))
         pages.append(page)
-    write(gen / "environments.md", env_index(ur3_gym.ENV_IDS))
+    write(gen / "environments.md", env_index(ur3_gym.ENV_IDS, {env_id: (env_dir / f"{env_id}.gif").exists()
+                                                               for env_id in ur3_gym.ENV_IDS}))
     write(gen / "robots.md", robots_fragment())
     write(gen / "controllers.md", controllers_fragment(ROOT / "baselines" / "results" / "leaderboard" /
                                                        "leaderboard.json"))
     write(gen / "realism.md", realism_fragment(design))
-    results_pages(results, gen)
+    results_pages(results, docs)
     leaderboard = ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json"
     if leaderboard.exists():
-        write(gen / "headline.md", headline_table(leaderboard) + "\n")
+        write(gen / "headline.md", headline_table(leaderboard, breakable=True) + "\n")
     api_pages(docs / "api")
     return pages
 
