@@ -282,7 +282,8 @@ def write_observation_table(page: pathlib.Path = DOCS / "environments.md") -> No
 
 
 # The env pages' maths (MathJax), beside the docstring's prose: the reward of ``ur3_gym.env.laws.reward``, the
-# start of ``TrackingCore.reset`` and the on-track test of ``laws.success``. A test checks each against the code.
+# start of ``TrackingCore.reset``, the termination of ``laws.joint_limit_violation`` and the on-track test of
+# ``laws.success`` (<= both thresholds), written from them: a change of one of those laws changes these lines too.
 REWARD_MATH = (r"r_k = -\big(\lVert e_p(t_k) \rVert + w\, e_o(t_k)\big), \qquad e_p = p_d - p, \qquad "
                r"e_o = \angle\big(R_d\, R^{T}\big)")
 START_MATH = (r"q_0 = \mathrm{IK}_{\text{nearest}}\big(T_d(0);\; q_{\text{home}}\big) + \delta, \qquad "
