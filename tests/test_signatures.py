@@ -16,7 +16,7 @@ PACKAGE = pathlib.Path(ur3_gym.__file__).parent
 
 # "path/in/package.py:Qualified.name" -> why it still takes more than MAX_PARAMETERS.
 ALLOWED = {
-    "controllers.py:MPC.__init__": "the MPC's tuning knobs are its spec string's keys, parsed by name",
+    "controllers/predictive.py:MPC.__init__": "the MPC's tuning knobs are its spec string's keys, parsed by name",
     "env/core.py:_info": "one info dict's entries, called once a step; a record of the step would replace it",
     "estimation.py:KalmanEstimator.__init__": "the filter's noise and model settings, one keyword each",
     "imitation/datasets.py:collect_dataset": "imitation/ is being reworked in parallel",
