@@ -12,10 +12,12 @@ import pytest
 
 import ur3_gym  # noqa: F401
 from ur3_gym import kinematics as kin
-from ur3_gym.env.core import _OBS_ORDER, _fk_each
+from ur3_gym.env.core import _OBS_ORDER
+from ur3_gym.env.core_kinematics import fk_each as _fk_each
 from ur3_gym.env.observation import OBS_FIELDS
 from ur3_gym.kinematics import rotations as rot
-from ur3_gym.realism import CommandPipeline, OneEnvPipeline, Realism, _lag_piece
+from ur3_gym.realism import CommandPipeline, OneEnvPipeline, Realism
+from ur3_gym.realism.pipeline import _lag_piece
 from ur3_gym.robots import get_robot
 
 QD_MAX = get_robot("ur3").qd_max_array
