@@ -23,7 +23,9 @@ import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym.env import laws as tracking
+from ur3_gym.env.core_kinematics import fk_each, fk_rows, quaternion_error_rows
 from ur3_gym.env.options import EnvConfig
+from ur3_gym.env.tables import EpisodeTables, TableBank, rows_at
 from ur3_gym.kinematics.inverse import ik_closest_each
 from ur3_gym.kinematics.rotations import (
     quaternion_error_unchecked,
@@ -32,7 +34,6 @@ from ur3_gym.kinematics.rotations import (
 )
 from ur3_gym.realism import (
     CommandPipeline,
-    EpisodeArrays,
     OneEnvPipeline,
     draw_episode_arrays,
     measure_joints,
@@ -84,57 +85,6 @@ def episode_steps(duration: float, control_freq: float) -> int:
     return n_steps
 
 
-def _rows_at(table: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Row k[i] of env i's table (N, length, d), (N, d): a take on the flat view, cheaper than two index arrays."""
-    n, length = table.shape[:2]
-    return np.take(table.reshape(n * length, -1), np.arange(n) * length + k, axis=0)
-
-
-def _fk_each(q: np.ndarray, offset: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """``kin.fk_tables`` of joints (N, 6) whose envs each have their own table (joint offsets (N, 6), ``rows``).
-
-    The same chain, with the same operations on each component, as ``kin.fk_tables``, but on the three
-    components of each frame column at once, as (3, N) blocks (a third of numpy's calls); ``rows`` holds each
-    table's a, d and the cosines and sines of its twists, (4, 6, 3, N): each joint's (N,) values repeated for
-    the three components (numpy broadcasts an (N,) operand over a block at twice the cost), made once a draw
-    (``TrackingCore._draw``).
-    """
-    a_rows, d_rows, cos_alpha, sin_alpha = rows
-    theta = (q + offset).T
-    n = len(q)
-    cos_q, sin_q = np.empty((6, 3, n)), np.empty((6, 3, n))
-    cos_q[:], sin_q[:] = np.cos(theta)[:, None], np.sin(theta)[:, None]
-    X, Y, Z, P = (np.zeros((3, n)) for _ in range(4))
-    X[0], Y[1], Z[2] = 1.0, 1.0, 1.0
-    for i in range(6):
-        c, s, ca, sa, ai, di = cos_q[i], sin_q[i], cos_alpha[i], sin_alpha[i], a_rows[i], d_rows[i]
-        u = c * X + s * Y
-        w = s * X - c * Y
-        P = P + ai * u + di * Z
-        X, Y, Z = u, sa * Z - ca * w, sa * w + ca * Z
-    T = np.zeros((n, 4, 4))
-    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3] = X.T, Y.T, Z.T, P.T
-    T[:, 3, 3] = 1.0
-    return T
-
-
-def _quaternion_error_rows(qd: list, qe: list) -> list:
-    """``quaternion_error`` of one pair of quaternions on Python floats, as a batch computes it.
-
-    The scalar part that picks the sign is summed as the batch sums it, ``wd we + ((xd xe + yd ye) + zd ze)``
-    (``np.sum`` over the vector part), not left to right as the library's single-pair path does.
-    """
-    wd, xd, yd, zd = qd
-    we, xe, ye, ze = qe
-    ex = we * xd - wd * xe - (yd * ze - zd * ye)
-    ey = we * yd - wd * ye - (zd * xe - xd * ze)
-    ez = we * zd - wd * ze - (xd * ye - yd * xe)
-    if wd * we + ((xd * xe + yd * ye) + zd * ze) < 0.0:
-        return [-ex, -ey, -ez]
-    return [ex, ey, ez]
-
-
-# The observation's fields in the order _observe_real_one lists them: OBS_FIELDS' (a test compares the two).
 _OBS_ORDER = ("q", "qd", "position", "quaternion", "desired_position", "desired_quaternion", "desired_linear_velocity",
              "desired_angular_velocity", "position_error", "orientation_error", "phase")
 
@@ -155,97 +105,12 @@ def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success
     }
 
 
-class TableBank:
-    """Reference tables of a batch: slot 0 holds the fixed reference, slot i + 1 env i's own (random or user).
-
-    Positions, quaternions and twists only (13 float64 an instant, what a step reads); the start pose is read
-    from the table being written, not kept.
-    """
-
-    def __init__(self, fixed: tracking.ReferenceTable) -> None:
-        self.fixed = fixed
-        self.p, self.Q, self.twist = fixed.p[None], fixed.Q[None], fixed.twist[None]
-
-    @property
-    def length(self) -> int:
-        """Instants per slot."""
-        return self.p.shape[1]
-
-    def ensure(self, n_slots: int, length: int) -> None:
-        """Grow to ``n_slots`` slots of ``length`` instants each (new room filled with the fixed table)."""
-        if self.p.shape[0] >= n_slots and self.length >= length:
-            return
-        old_slots, old_len = self.p.shape[:2]  # read before the loop replaces p
-        slots, new_len = max(n_slots, old_slots), max(length, old_len)
-        for name, width in (("p", 3), ("Q", 4), ("twist", 6)):
-            grown = np.zeros((slots, new_len, width))
-            grown[:] = np.pad(getattr(self.fixed, name), ((0, new_len - len(self.fixed.p)), (0, 0)), mode="edge")
-            grown[:old_slots, :old_len] = getattr(self, name)
-            setattr(self, name, grown)
-
-    def write(self, slot: int, table: tracking.ReferenceTable) -> None:
-        """Put ``table`` in ``slot``."""
-        n = len(table.p)
-        self.ensure(slot + 1, n)
-        self.p[slot, :n], self.Q[slot, :n], self.twist[slot, :n] = table.p, table.Q, table.twist
-
-    def write_many(self, slots: np.ndarray, table: tracking.ReferenceTable) -> None:
-        """Put the tables of a batch (``tracking.tabulate_references``: (B, n + 1, ...) arrays) in ``slots`` (B,)."""
-        n = table.p.shape[1]
-        self.ensure(int(slots.max()) + 1, n)
-        self.p[slots, :n], self.Q[slots, :n], self.twist[slots, :n] = table.p, table.Q, table.twist
-
-    def pose(self, slot: int, k: int) -> np.ndarray:
-        """The desired pose (4, 4) of ``slot`` at instant k."""
-        T = np.eye(4)
-        T[:3, :3] = kin.rotation_from_quaternion(self.Q[slot, k])
-        T[:3, 3] = self.p[slot, k]
-        return T
-
-    @property
-    def nbytes(self) -> int:
-        """Memory held by the tables [bytes]."""
-        return self.p.nbytes + self.Q.nbytes + self.twist.nbytes
-
-
 class _Drawn(NamedTuple):
     """The random references of a batch: their positions in it, the references and their (b, n + 1, ...) table."""
 
     positions: list[int]
     refs: list[traj.Reference]
     table: tracking.ReferenceTable
-
-
-class _EpisodeTables:
-    """The per-step realism draws of N envs, (N, length, ...) arrays grown to the longest episode."""
-
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self.joint_noise: np.ndarray | None = None
-        self.delay_jitter: np.ndarray | None = None
-        self.pose_noise: np.ndarray | None = None
-
-    def write(self, i: int, draws: EpisodeArrays) -> None:
-        for name in ("joint_noise", "delay_jitter", "pose_noise"):
-            table = getattr(draws, name)
-            if table is None:
-                continue
-            held = getattr(self, name)
-            if held is None or held.shape[1] < len(table):
-                grown = np.zeros((self.n, len(table), *table.shape[1:]))
-                if held is not None:
-                    grown[:, : held.shape[1]] = held
-                setattr(self, name, grown)
-                held = grown
-            held[i, : len(table)] = table
-
-    def get_state(self) -> dict:
-        return {k: None if getattr(self, k) is None else getattr(self, k).copy()
-                for k in ("joint_noise", "delay_jitter", "pose_noise")}
-
-    def set_state(self, state: dict) -> None:
-        for key, value in state.items():
-            setattr(self, key, None if value is None else value.copy())
 
 
 class TrackingCore:
@@ -301,12 +166,12 @@ class TrackingCore:
         self._deviation: dict[int, np.ndarray] = {}  # the envs whose DHTable is still to be made
         self._dh_arrays: np.ndarray | None = None  # (4, N, 6) d, a, alpha, offset when the tables differ
         self._nominal_columns = np.array([self.dh.d, self.dh.a, self.dh.alpha, self.dh.offset])
-        self._fk_rows: np.ndarray | None = None  # (4, 6, 3, N) their a, d, cos alpha, sin alpha for _fk_each
+        self._fk_rows: np.ndarray | None = None  # (4, 6, 3, N) their a, d, cos alpha, sin alpha for fk_each
         # One env: the rotations (n_steps + 1, 3, 3) of its tracker's noise this episode, made once at the draw
         # (the same function on the whole table gives each row's numbers, at a fraction of a call per step).
         self._pose_rotation: np.ndarray | None = None
         self.bias = np.zeros((n, 6))
-        self.draws = _EpisodeTables(n)
+        self.draws = EpisodeTables(n)
         # One env's pipeline runs on Python floats (the same numbers; numpy's calls cost more on rows of six).
         pipeline = OneEnvPipeline if n == 1 else CommandPipeline
         self.pipeline = pipeline(self.realism, n, self.dt, self.qd_max) if self.realism.shapes_commands else None
@@ -439,7 +304,7 @@ class TrackingCore:
         else:
             if self._dh_arrays is None:
                 self._dh_arrays = np.tile(self._nominal_columns[:, None], (1, self.n, 1))
-                self._fk_rows = self._rows_of_tables(self._dh_arrays)
+                self._fk_rows = fk_rows(self._dh_arrays)
             # The columns d, a, alpha, offset of perturbed_table(self.dh, deviation), which a DHTable would hold.
             columns = self._nominal_columns + draws.deviation[:, (1, 0, 2, 3)].T
             self._dh_arrays[:, i] = columns
@@ -463,12 +328,6 @@ class TrackingCore:
             self._true_dh[i] = perturbed_table(self.dh, deviation)
         self._deviation.clear()
         return list(self._true_dh)
-
-    @staticmethod
-    def _rows_of_tables(dh_arrays: np.ndarray) -> np.ndarray:
-        """The rows (4, 6, 3, N) of ``_fk_each`` of the columns d, a, alpha, offset (4, N, 6)."""
-        d, a, alpha, _ = dh_arrays
-        return np.repeat(np.array([a.T, d.T, np.cos(alpha.T), np.sin(alpha.T)])[:, :, None], 3, axis=2)
 
     def stagger(self, steps, mask: np.ndarray) -> None:
         """Truncate the coming episode of the envs of ``mask`` after ``steps`` (N,) steps (at most its length)."""
@@ -500,7 +359,7 @@ class TrackingCore:
                 if self.n == 1:
                     jitter = table[:, min(int(self.k[0]), table.shape[1] - 1)]
                 else:
-                    jitter = _rows_at(table[:, :, None], np.minimum(self.k, table.shape[1] - 1))[:, 0]
+                    jitter = rows_at(table[:, :, None], np.minimum(self.k, table.shape[1] - 1))[:, 0]
             pipe.send(a, jitter)
             pipe.begin_period()
             self.q, self.qd = self.motion.follow(pipe, self.dt)
@@ -518,7 +377,7 @@ class TrackingCore:
         if self._dh_arrays is None:
             T = kin.fk(self.q, self.dh)
         else:
-            T = _fk_each(self.q, self._dh_arrays[3], self._fk_rows)
+            T = fk_each(self.q, self._dh_arrays[3], self._fk_rows)
         return T, quaternion_from_rotation_unchecked(T[:, :3, :3])
 
     def measured_joints(self) -> np.ndarray:
@@ -528,7 +387,7 @@ class TrackingCore:
             return self.q
         noise = None
         if self.draws.joint_noise is not None:
-            noise = _rows_at(self.draws.joint_noise, self.k)
+            noise = rows_at(self.draws.joint_noise, self.k)
         return measure_joints(self.q, self.bias, noise, r.encoder_resolution)
 
     def observe(self, clipped: np.ndarray):
@@ -628,7 +487,7 @@ class TrackingCore:
         if r.pose_sensor_noise is None:
             obs, _, _, _ = self._observe_rows(q_meas, self.qd, now, later, phase, self.dh)
         else:
-            noise = _rows_at(self.draws.pose_noise, self.k)
+            noise = rows_at(self.draws.pose_noise, self.k)
             p_seen = p_true + noise[:, :3]
             R_seen = kin.rotation_from_rotation_vector(noise[:, 3:]) @ T_true[:, :3, :3]
             Q_seen = quaternion_from_rotation_unchecked(R_seen)
@@ -653,7 +512,7 @@ class TrackingCore:
         p_now, Q_now = bank.p[s, k].tolist(), bank.Q[s, k].tolist()
         d0, d1, d2 = (a - b for a, b in zip(p_now, p_true, strict=True))
         pos_err = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        e = np.array([_quaternion_error_rows(Q_now, Q_true.tolist())])
+        e = np.array([quaternion_error_rows(Q_now, Q_true.tolist())])
         ori_err = float(2.0 * np.arcsin(min(1.0, math.sqrt(np.einsum("ni,ni->n", e, e)[0]))))
         q_meas = self.q[0].tolist()
         if self._corrupts_joints:  # measure_joints, joint by joint: (q + bias) + noise, then the encoder's step
@@ -678,7 +537,7 @@ class TrackingCore:
         e_p = [a - b for a, b in zip(p_now, p_seen, strict=True)]
         # The fields in _OBS_ORDER; the twist is the linear then the angular velocity.
         values = (q_meas + self.qd[0].tolist() + p_seen + Q_seen + bank.p[s, nx].tolist() + bank.Q[s, nx].tolist()
-                  + bank.twist[s, k].tolist() + e_p + _quaternion_error_rows(Q_now, Q_seen) + [k / n])
+                  + bank.twist[s, k].tolist() + e_p + quaternion_error_rows(Q_now, Q_seen) + [k / n])
         return np.array(values, dtype=np.float32), pos_err, ori_err, T
 
     def privileged(self) -> dict:
@@ -724,7 +583,7 @@ class TrackingCore:
         self.references = list(state["references"])
         self._true_dh, self._deviation = list(state["true_dh"]), {}
         self._dh_arrays = None if state["dh_arrays"] is None else np.array(state["dh_arrays"], dtype=float)
-        self._fk_rows = None if self._dh_arrays is None else self._rows_of_tables(self._dh_arrays)
+        self._fk_rows = None if self._dh_arrays is None else fk_rows(self._dh_arrays)
         self.draws.set_state(state["draws"])
         if self.n == 1 and self.draws.pose_noise is not None:
             self._pose_rotation = kin.rotation_from_rotation_vector(self.draws.pose_noise[0, :, 3:])
