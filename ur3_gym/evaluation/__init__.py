@@ -5,8 +5,9 @@ The design behind it: ``docs/design.md``, section ``ur3_gym.evaluation``.
 
 from ur3_gym.cliutil import check_env_id, did_you_mean, parse_env_kwargs
 from ur3_gym.evaluation.cli import build_parser, load_reference, main
-from ur3_gym.evaluation.reports import markdown_table
-from ur3_gym.evaluation.runner import DEFAULT_SIMS, EvaluationConfig, check_reference, evaluate, versions
+from ur3_gym.evaluation.config import DEFAULT_SIMS, EvaluationConfig, check_reference
+from ur3_gym.evaluation.runner import evaluate, versions
+from ur3_gym.evaluation.tables import markdown_table
 from ur3_gym.policies.rollout import aggregate, episode_metrics, run_episode
 from ur3_gym.policies.specs import DEFAULT_POLICIES, PolicySpec, make_policy, parse_policy_spec
 

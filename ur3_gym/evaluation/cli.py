@@ -21,9 +21,10 @@ from ur3_gym.cliutil import (
     run_command,
 )
 from ur3_gym.controllers import controller_spec_forms
+from ur3_gym.evaluation.config import EvaluationConfig, check_reference
 from ur3_gym.evaluation.parallel import default_workers
-from ur3_gym.evaluation.reports import markdown_table
-from ur3_gym.evaluation.runner import EvaluationConfig, check_reference, evaluate
+from ur3_gym.evaluation.runner import evaluate
+from ur3_gym.evaluation.tables import markdown_table
 from ur3_gym.policies.algorithms import MODEL_ALGORITHMS
 from ur3_gym.suites import SUITE_SIZES, SUITES
 
