@@ -4,6 +4,9 @@ The package's source is walked with ``ast``: every ``def`` counts its parameters
 ``*args`` and ``**kwargs``; a method's ``self`` or ``cls`` aside). A dataclass's ``__init__`` is generated, not
 written, so its fields never count. The functions that still take more are listed below with the reason; the
 list only shrinks: an entry whose function now takes 8 or fewer (or is gone) fails the test until it is removed.
+
+The same holds for modules: none is longer than 600 lines, past which a module holds more than one concept (a
+longer one becomes a package, or gives a concept a module beside it).
 """
 
 import ast
@@ -12,6 +15,7 @@ import pathlib
 import ur3_gym
 
 MAX_PARAMETERS = 8
+MAX_MODULE_LINES = 600
 PACKAGE = pathlib.Path(ur3_gym.__file__).parent
 
 # "path/in/package.py:Qualified.name" -> why it still takes more than MAX_PARAMETERS.
@@ -94,3 +98,24 @@ class K:
     # The configs are dataclasses: their fields are no function's parameters.
     assert "training/plan.py:TrainConfig.__init__" not in _long_signatures()
     assert "evaluation/runner.py:evaluate" not in _long_signatures()
+
+
+def _long_modules(package: pathlib.Path = PACKAGE) -> dict[str, int]:
+    found = {}
+    for path in sorted(package.rglob("*.py")):
+        lines = len(path.read_text().splitlines())
+        if lines > MAX_MODULE_LINES:
+            found[path.relative_to(package).as_posix()] = lines
+    return found
+
+
+def test_no_module_is_longer_than_600_lines():
+    long = _long_modules()
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them along their concepts): {long}"
+
+
+def test_the_module_length_check_can_fail(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "short.py").write_text("x = 1\n" * MAX_MODULE_LINES)
+    (tmp_path / "sub" / "long.py").write_text("x = 1\n" * (MAX_MODULE_LINES + 1))
+    assert _long_modules(tmp_path) == {"sub/long.py": MAX_MODULE_LINES + 1}

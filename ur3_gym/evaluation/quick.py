@@ -6,7 +6,8 @@ does not import the evaluation.
 
 from __future__ import annotations
 
-from ur3_gym.evaluation.runner import EvaluationConfig, evaluate
+from ur3_gym.evaluation.config import EvaluationConfig
+from ur3_gym.evaluation.runner import evaluate
 
 __all__ = ["evaluate_policy"]
 
