@@ -20,6 +20,7 @@ from ur3_gym.policies.algorithms import saved_algorithm
 from ur3_gym.policies.io import History
 from ur3_gym.policies.specs import make_policy, parse_policy_spec, policy_env_kwargs
 from ur3_gym.policies.students import BC, DAgger, StudentPolicy, make_student, normalisation
+from ur3_gym.robots import UR3_SPEC
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3CircleTracking-v0"
@@ -134,7 +135,7 @@ def _suite_rms(spec, realism, n=12, seed=1_000_000):
 
 def test_privileged_teacher_reads_the_truth_and_beats_the_controllers_that_cannot():
     with pytest.raises(ValueError, match="truth"):
-        PrivilegedTeacher(controllers.UR3_SPEC, 0.04).act(np.zeros((1, 39)), np.ones(1, bool))
+        PrivilegedTeacher(UR3_SPEC, 0.04).act(np.zeros((1, 39)), np.ones(1, bool))
     # On the ideal arm, one-step horizon: the dead-beat IK (the analytic IK's tracking).
     ideal = _suite_rms("privileged-clik:horizon=1", "ideal")
     assert np.median(ideal) < 1e-7
