@@ -12,9 +12,11 @@ scored on the test suite of the kinematic backend (the realistic track's test se
   command-to-motion lag measured with servoj on a UR10e and a CB3 UR5, ``docs/design.md``'s realism table).
 
 Each point once with the preset's external pose sensor and once without it (``pose_sensor_noise=None``:
-encoders only, as most UR cells run; the calibration error is then unobservable to every policy). The
-delay-compensated controller is told each point's mean latency (``delay = action_delay + jitter / 2``), as an
-engineer would set it; the learner is the model trained on the preset. Writes
+encoders only, as most UR cells run; the calibration error is then unobservable to every policy). A
+controller that models the command delay (the delay-compensated CLIK, the MPC) is told each point's mean
+latency (``delay = action_delay + jitter / 2``), as an engineer would set it; the MPC keeps its speed-loop lag
+(the preset's, which no point moves) and gets the env's preview of its horizon (``evaluate`` builds each
+policy's env with the options it declares). The learner is the model trained on the preset. Writes
 ``baselines/results/breakeven/breakeven.json``, ``breakeven.csv`` and ``breakeven.png``, and the section of
 ``baselines/RESULTS.md`` between the BREAKEVEN markers.
 """
@@ -44,6 +46,8 @@ END = "<!-- END GENERATED BREAKEVEN -->"
 CALIBRATION_SCALES = (0.0, 0.5, 1.0, 2.0, 4.0)
 LATENCIES_S = (0.0, 0.008, 0.016, 0.035)
 SENSORS = ("pose sensor", "encoders only")
+# The controllers with a command-delay model (a ``delay=`` argument), told each point's mean latency.
+DELAY_MODELS = ("clik-delay-compensated", "mpc")
 TYPICAL = PRESETS["typical"]
 
 
@@ -82,37 +86,59 @@ def contenders(stored: dict, env_id: str) -> tuple[dict, dict]:
 
 
 def _controller_spec(spec: str, realism: dict) -> str:
-    """The delay-compensated controller told the point's mean latency; any other controller as it is."""
-    if not spec.startswith("clik-delay-compensated"):
+    """A controller that models the delay told the point's mean latency; any other controller as it is.
+
+    The delay-compensated CLIK's ``delay=`` is replaced; the MPC's too, or added where its spec leaves the
+    default (the typical delay) to stand, its other arguments (the lag, the estimator) kept.
+    """
+    name = spec.partition(":")[0]
+    if name not in DELAY_MODELS:
         return spec
     delay = realism.get("action_delay", TYPICAL.action_delay) + TYPICAL.action_delay_jitter / 2
-    return re.sub(r"delay=[0-9.e-]+", f"delay={delay:g}", spec)
+    if re.search(r"(?<=[:,])delay=", spec):
+        return re.sub(r"(?<=[:,])delay=[^,]*", f"delay={delay:g}", spec)
+    return f"{spec}{',' if ':' in spec else ':'}delay={delay:g}"
+
+
+def score_point(env_id: str, controller: str, learner: str, point: dict, size: int | None = None) -> dict:
+    """One point of the map: the controller (told the point's latency) and the learner on the test suite.
+
+    ``evaluate`` builds each policy's env over the point's realism with the options the policy declares (the
+    MPC's preview of its horizon, a model's recorded preview), so the two are scored on the same episodes.
+
+    Returns:
+        The point (``axis``, ``value``, ``sensor``) with a ``controller`` and a ``learner`` entry each: the
+        ``median`` RMS position error [m], its ``median_ci``, the ``success`` rate, the ``spec`` scored and the
+        env's ``preview_steps``.
+    """
+    lb = _leaderboard()
+    spec = _controller_spec(controller, point["realism"])
+    records = evaluate(EvaluationConfig([env_id], [spec, learner], sims=(lb.MAIN_SIM,), suites=("test",),
+                                        suite_size=size, seed=lb.TEST_SEED["realistic"],
+                                        env_kwargs={"realism": point["realism"]}, progress=False))  # fmt: skip
+    by_policy = {r["policy"]: r for r in records}
+    entry = {k: v for k, v in point.items() if k != "realism"}
+    for who, key in (("controller", spec), ("learner", learner)):
+        stats = by_policy[key]["statistics"]
+        rms = stats["rms_position_error_m"]
+        entry[who] = {"median": rms["median"], "median_ci": rms["median_ci"],
+                      "success": stats["success_rate"]["value"], "spec": key,
+                      "preview_steps": by_policy[key]["env_kwargs"]["preview_steps"]}  # fmt: skip
+    return entry
 
 
 def breakeven(env_ids, size: int | None = None, progress: bool = True) -> dict:
     """Score the map; ``{"size", "tasks": {env id: {"controller", "learner", "points": [...]}}}``."""
     stored = json.loads(BOARD.read_text())
     tasks = {}
-    lb = _leaderboard()
     for env_id in env_ids:
         controller, learner = contenders(stored, env_id)
         points = []
         for i, point in enumerate(conditions()):
-            spec = _controller_spec(controller["policy"], point["realism"])
             if progress:
                 print(f"[{env_id} {i + 1}/{len(conditions())}] {point['axis']} {point['value']:g}, {point['sensor']}",
                       file=sys.stderr, flush=True)  # fmt: skip
-            records = evaluate(EvaluationConfig([env_id], [spec, learner["spec"]], sims=(lb.MAIN_SIM,),
-                                                suites=("test",), suite_size=size, seed=lb.TEST_SEED["realistic"],
-                                                env_kwargs={"realism": point["realism"]}, progress=False))  # fmt: skip
-            by_policy = {r["policy"]: r["statistics"] for r in records}
-            entry = {k: v for k, v in point.items() if k != "realism"}
-            for who, key in (("controller", spec), ("learner", learner["spec"])):
-                stats = by_policy[key]
-                rms = stats["rms_position_error_m"]
-                entry[who] = {"median": rms["median"], "median_ci": rms["median_ci"],
-                              "success": stats["success_rate"]["value"]}  # fmt: skip
-            points.append(entry)
+            points.append(score_point(env_id, controller["policy"], learner["spec"], point, size))
         tasks[env_id] = {"controller": controller["policy"], "learner": learner["policy"],
                          "learner_spec": learner["spec"], "points": points}  # fmt: skip
     return {"size": size, "tasks": tasks}
@@ -128,12 +154,20 @@ def verdict(point: dict) -> str:
     return "tie"
 
 
+def _value(point: dict) -> str:
+    """A point's value as the table shows it: ``x2`` (calibration scale) or ``16 ms`` (latency)."""
+    return f"x{point['value']:g}" if point["axis"] == "calibration" else f"{point['value'] * 1e3:g} ms"
+
+
 def _mm(entry: dict) -> str:
     return ci_cell(entry, "median", 1e3, lambda x: f"{x:.3g}")
 
 
 def render(result: dict) -> list[str]:
     """The RESULTS.md section (Markdown lines)."""
+    size = result.get("size")
+    size_flag = "" if size is None else f" --size {size}"
+    size_note = "" if size is None else f", on the first {size} of the 100 test references (the time it allowed)"
     out = [
         "## Where learning pays: the break-even map\n",
         "The best controller and the best learner of each task's realistic track (lowest test median) on the "
@@ -141,9 +175,10 @@ def render(result: dict) -> list[str]:
         "x 0 to 4) and the command latency (`action_delay` 0 to 35 ms; 35 ms is the servoj lag measured on a "
         "UR10e and a CB3 UR5), each with the preset's external pose sensor and without it (encoders only: the "
         "calibration error is then unobservable). Median RMS position error [mm] with its 95 % interval; the "
-        "winner where the intervals are apart. The delay-compensated controller is told each point's mean "
-        "latency; the learner is the model trained on the preset. Regenerated by `python baselines/breakeven.py` "
-        "(`baselines/results/breakeven/`).\n",
+        "winner where the intervals are apart. A controller with a delay model (the delay-compensated CLIK, the "
+        "MPC) is told each point's mean latency (the MPC keeps the preset's speed-loop lag and reads the env's "
+        "preview of its horizon); the learner is the model trained on the preset. Regenerated by "
+        f"`python baselines/breakeven.py{size_flag}` (`baselines/results/breakeven/`){size_note}.\n",
         "![break-even map](results/breakeven/breakeven.png)\n",
     ]
     for env_id, task in result["tasks"].items():
@@ -151,11 +186,10 @@ def render(result: dict) -> list[str]:
                 "| axis | value | sensor | controller [mm] | learner [mm] | lower, intervals apart |",
                 "|---|---|---|---|---|---|"]  # fmt: skip
         for p in task["points"]:
-            value = f"x{p['value']:g}" if p["axis"] == "calibration" else f"{p['value'] * 1e3:g} ms"
-            out.append(f"| {p['axis']} | {value} | {p['sensor']} | {_mm(p['controller'])} | {_mm(p['learner'])} "
+            out.append(f"| {p['axis']} | {_value(p)} | {p['sensor']} | {_mm(p['controller'])} | {_mm(p['learner'])} "
                        f"| {verdict(p)} |")  # fmt: skip
         wins = [p for p in task["points"] if verdict(p) == "learner"]
-        where = ", ".join(f"{p['axis']} {p['value']:g} ({p['sensor']})" for p in wins) or "nowhere on this map"
+        where = ", ".join(f"{p['axis']} {_value(p)} ({p['sensor']})" for p in wins) or "nowhere on this map"
         out += ["", f"- The learner is below the controller with the intervals apart: {where}.", ""]
     return out
 

@@ -1,13 +1,19 @@
 """How the classical controllers degrade under each imperfection of a real arm (``ur3_gym.realism``).
 
 Usage: ``python baselines/robustness.py [--envs ID ...] [--size 100] [--out baselines/results/robustness]``
+(``--add SPEC ...``: score only those controllers and merge them into the stored ``robustness.json``;
+``--replot``: the CSV, the plots and the RESULTS.md section again from it).
 
-Every controller of the leaderboard, and the delay-compensated CLIK, on the test suite of each task
-(kinematic backend, one batch of the native vector env per condition): each term of the ``"typical"``
-preset alone at 0, 0.5, 1 and 2 times its typical value, and the whole preset. The realism draws are seeded
-(env i of a condition with ``SEED + i``), so every controller meets the same calibration errors, noise and
-jitter. The controllers know the nominal model only; the delay-compensated CLIK is told the typical delay
-(``action_delay + action_delay_jitter / 2``, a figure of the system) in every condition, never the true one.
+Every controller of the leaderboard, the delay-compensated CLIK and the realistic track's MPC (with and without
+its Kalman filter) on the test suite of each task (kinematic backend, one batch of the native vector env per
+condition and env options): each term of the ``"typical"`` preset alone at 0, 0.5, 1 and 2 times its typical
+value, and the whole preset. The realism draws are seeded (env i of a condition with ``SEED + i``), so every
+controller meets the same calibration errors, noise and jitter. The controllers know the nominal model only;
+the delay-compensated CLIK is told the typical delay (``action_delay + action_delay_jitter / 2``, a figure of
+the system) in every condition, never the true one, and the MPC likewise the typical delay and speed-loop lag
+(its defaults). Each controller's env carries the options it declares (``controllers.required_env_options``:
+the MPC's preview of its horizon); the others ignore the previewed entries, and the preview changes no
+episode.
 
 Writes ``robustness.json`` (per reference RMS position errors, and the median with its 95 % bootstrap
 interval per controller and condition), ``robustness.csv`` and ``robustness_<task>.png`` (median RMS error
@@ -55,6 +61,9 @@ CONTROLLERS = (
     "clik-dls:gain=10,damping=0.05",
     "clik-adaptive-dls:gain=10,damping=0.05,eps=0.05",
     f"clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay={TYPICAL_DELAY:g}",
+    # The leaderboard's realistic-track MPC: its defaults are the typical delay and lag, as the CLIK's above.
+    "mpc",
+    "mpc:estimator=kalman",
 )
 SEED = 7_000_000  # env i of every condition is seeded SEED + i: the same draws for every controller
 SHORT = {
@@ -64,6 +73,8 @@ SHORT = {
     "clik-dls": "DLS",
     "clik-adaptive-dls": "adaptive DLS",
     "clik-delay-compensated": "delay-comp. CLIK",
+    "mpc": "MPC",
+    "mpc:estimator=kalman": "MPC + Kalman",
 }
 
 
@@ -85,30 +96,55 @@ def conditions() -> list[tuple[str, float, dict | str]]:
 
 
 def label(spec: str) -> str:
-    """A short name of a controller spec for tables and legends."""
-    return SHORT.get(spec.partition(":")[0], spec)
+    """A short name of a controller spec for tables and legends (the whole spec's, else its name's)."""
+    return SHORT.get(spec, SHORT.get(spec.partition(":")[0], spec))
 
 
 def _median(x, axis=-1):
     return np.median(x, axis=axis)
 
 
+def _option_groups(specs) -> list[tuple[dict, list[str]]]:
+    """The specs grouped by the env options they declare (``controllers.required_env_options``), in order."""
+    groups: list[tuple[dict, list[str]]] = []
+    for spec in specs:
+        options = controllers.required_env_options(spec)
+        group = next((g for g in groups if g[0] == options), None)
+        if group is None:
+            groups.append((options, [spec]))
+        else:
+            group[1].append(spec)
+    return groups
+
+
 def run(env_ids, size: int, todo=None, specs=CONTROLLERS) -> dict:
-    """Score every controller of ``specs`` in every condition of ``todo`` (default all); JSON-ready results."""
+    """Score every controller of ``specs`` in every condition of ``todo`` (default all); JSON-ready results.
+
+    The controllers that declare the same env options (none, or the MPC's preview) share one batch env per
+    condition; the rows come in the order of the conditions, then of ``specs``.
+    """
     results = {"suite": "test", "size": size, "controllers": list(specs), "seed": SEED,
                "typical": TYPICAL.as_dict(), "magnitudes": list(MAGNITUDES), "envs": {},
                "versions": {"ur3_gym": ur3_gym.__version__}}
     todo = conditions() if todo is None else todo
+    groups = _option_groups(specs)
     for env_id in env_ids:
         suite = suites.suite(env_id, "test", size)
         rows = []
         start = time.perf_counter()
         for n, (term, magnitude, realism) in enumerate(todo):
-            venv = make_batch_env(env_id, size, {"realism": realism})
+            scored = {}
+            for options, members in groups:
+                venv = make_batch_env(env_id, size, {"realism": realism, **options})
+                try:
+                    for spec in members:
+                        policy = controllers.make(spec, venv)
+                        episodes = run_batch(venv, policy, suite.poses, SEED)
+                        scored[spec] = [episode_metrics(ep, venv) for ep in episodes]
+                finally:
+                    venv.close()
             for spec in specs:
-                policy = controllers.make(spec, venv)
-                episodes = run_batch(venv, policy, suite.poses, SEED)
-                metrics = [episode_metrics(ep, venv) for ep in episodes]
+                metrics = scored[spec]
                 rms = np.array([m["rms_position_error_m"] for m in metrics])
                 rows.append({
                     "term": term, "magnitude": magnitude, "controller": spec,
@@ -117,11 +153,37 @@ def run(env_ids, size: int, todo=None, specs=CONTROLLERS) -> dict:
                     "success_rate": float(np.mean([m["success"] for m in metrics])),
                     "rms_mm": (rms * 1e3).tolist(),
                 })  # fmt: skip
-            venv.close()
             print(f"{env_id}: {n + 1}/{len(todo)} conditions ({term} x{magnitude:g}), "
                   f"{time.perf_counter() - start:.0f} s", flush=True)
         results["envs"][env_id] = rows
     return results
+
+
+def merge(stored: dict, new: dict) -> dict:
+    """``stored`` with the controllers of ``new`` (a ``run`` of the same size and seed) added or replaced.
+
+    The controllers keep ``CONTROLLERS``' order (any other after them); each task's rows come in the order of
+    the conditions, then of the controllers, as a whole ``run`` writes them.
+
+    Raises:
+        ValueError: ``new`` is of another size or seed, or lacks a task of ``stored``: its rows would not compare.
+    """
+    for key in ("size", "seed", "suite"):
+        if new[key] != stored[key]:
+            raise ValueError(f"--add: {key} {new[key]} against the stored study's {stored[key]}: the rows would not "
+                             "compare")  # fmt: skip
+    if set(stored["envs"]) - set(new["envs"]):
+        raise ValueError(f"--add: no rows for {sorted(set(stored['envs']) - set(new['envs']))} of the stored study")
+    specs = list(dict.fromkeys([*stored["controllers"], *new["controllers"]]))
+    specs.sort(key=lambda s: CONTROLLERS.index(s) if s in CONTROLLERS else len(CONTROLLERS))
+    order = {(term, magnitude): i for i, (term, magnitude, _) in enumerate(conditions())}
+    envs = {}
+    for env_id, rows in new["envs"].items():
+        kept = [r for r in stored["envs"].get(env_id, []) if r["controller"] not in new["controllers"]]
+        envs[env_id] = sorted([*kept, *rows], key=lambda r: (order.get((r["term"], r["magnitude"]), len(order)),
+                                                             specs.index(r["controller"])))  # fmt: skip
+    return {**stored, "controllers": specs, "envs": envs,
+            "versions": {**stored.get("versions", {}), **new["versions"]}}  # fmt: skip
 
 
 def _row(rows, term, magnitude, spec):
@@ -147,7 +209,9 @@ def render(data: dict) -> list[str]:
         "term of the `\"typical\"` realism preset alone at its typical value (1x; the JSON and the plots also hold "
         "0.5x and 2x), and the whole preset. Median RMS position error [mm] with 95 % bootstrap intervals; the "
         "realism draws are the same for every controller. The delay-compensated CLIK is told the typical delay "
-        f"({TYPICAL_DELAY * 1e3:g} ms), never the true one.\n",
+        f"({TYPICAL_DELAY * 1e3:g} ms), never the true one; the MPC (`mpc`, and `mpc:estimator=kalman` with its "
+        f"Kalman filter) likewise the typical delay and speed-loop lag ({TYPICAL.velocity_time_constant * 1e3:g} ms, "
+        "its defaults), and reads the env's preview of its horizon.\n",
     ]
     for env_id, rows in data["envs"].items():
         lines = [f"### {env_id}\n", "| condition | " + " | ".join(label(s) for s in specs) + " |",
@@ -211,23 +275,78 @@ def plot(data: dict, out: pathlib.Path) -> list[pathlib.Path]:
     return paths
 
 
+def write_section(path: pathlib.Path, lines: list[str]) -> None:
+    """Put the study's section (``render``'s ``lines``) in place of the one in the Markdown file ``path``.
+
+    The section lies inside the block that ``baselines/results.py`` generates (it renders the same lines), from
+    its heading to the next ``## `` heading or marker; rewriting it alone spares the rest of that script's
+    evaluations. A file without the section gets it at its end.
+    """
+    path = pathlib.Path(path)
+    text = path.read_text().splitlines() if path.is_file() else []
+    block = "\n".join(lines).splitlines()
+    heading = block[0]
+    if heading in text:
+        start = text.index(heading)
+        end = next((i for i in range(start + 1, len(text)) if text[i].startswith(("## ", "<!-- "))), len(text))
+        text[start:end] = block
+    else:
+        text += ["", *block]
+    path.write_text("\n".join(text) + "\n")
+
+
+def write(data: dict, out: pathlib.Path, results_md: pathlib.Path, json_too: bool = True) -> None:
+    """The study's files in ``out`` (the JSON unless ``json_too`` is False, the CSV, the plots) and its section."""
+    out.mkdir(parents=True, exist_ok=True)
+    if json_too:
+        (out / "robustness.json").write_text(json.dumps(data, indent=1) + "\n")
+    write_csv(data, out / "robustness.csv")
+    for path in plot(data, out):
+        print(f"wrote {path}")
+    write_section(results_md, render(data))
+    print(f"wrote {out / 'robustness.csv'} and the section of {results_md}")
+
+
 def main(argv=None) -> int:
-    """Run the study and write its files."""
+    """Run the study (or add controllers to it, or draw it again) and write its files."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--envs", action=ListAction, nargs="+", default=list(ur3_gym.ENV_IDS),
                         choices=list(ur3_gym.ENV_IDS))
     parser.add_argument("--size", type=int, default=suites.SUITE_SIZE, help="references a task (a prefix of the suite)")
     parser.add_argument("--out", type=pathlib.Path, default=HERE / "results" / "robustness")
+    parser.add_argument("--add", nargs="+", metavar="SPEC",
+                        help="score only these controllers and merge them into the stored robustness.json "
+                             "(same size and seed; a controller already there is scored again)")  # fmt: skip
+    parser.add_argument("--replot", action="store_true",
+                        help="only write the CSV, the plots and the RESULTS.md section again, from robustness.json")
     args = parser.parse_args(argv)
     if not 2 <= args.size <= suites.SUITE_SIZE:
         parser.error(f"--size: expected 2..{suites.SUITE_SIZE}, got {args.size}")
-    args.out.mkdir(parents=True, exist_ok=True)
-    data = run(args.envs, args.size)
-    (args.out / "robustness.json").write_text(json.dumps(data, indent=1) + "\n")
-    write_csv(data, args.out / "robustness.csv")
-    for path in plot(data, args.out):
-        print(f"wrote {path}")
-    print("\n".join(render(data)))
+    if args.add and args.replot:
+        parser.error("--add and --replot: choose one")
+    default_out = args.out == HERE / "results" / "robustness"
+    results_md = HERE / "RESULTS.md" if default_out else args.out / "RESULTS.md"
+    stored_path = args.out / "robustness.json"
+    if (args.add or args.replot) and not stored_path.is_file():
+        parser.error(f"--{'add' if args.add else 'replot'}: no {stored_path} (run the whole study first)")
+    if args.replot:
+        write(json.loads(stored_path.read_text()), args.out, results_md, json_too=False)
+        return 0
+    if args.add:
+        for spec in args.add:
+            try:
+                controllers.parse_controller_spec(spec)
+            except ValueError as err:
+                parser.error(f"--add: {err}")
+        stored = json.loads(stored_path.read_text())
+        if stored["size"] != args.size or set(stored["envs"]) - set(args.envs):  # before the run, not after
+            parser.error(f"--add: the stored study has --size {stored['size']} and --envs {' '.join(stored['envs'])}")
+        start = time.perf_counter()
+        data = merge(stored, run(args.envs, args.size, specs=args.add))
+        print(f"scored {', '.join(args.add)} in {time.perf_counter() - start:.0f} s", flush=True)
+    else:
+        data = run(args.envs, args.size)
+    write(data, args.out, results_md)
     return 0
 
 

@@ -43,6 +43,46 @@ def test_the_delay_compensated_controller_is_told_each_points_mean_latency():
     assert be._controller_spec("clik-pinv:gain=10", {"action_delay": 0.035}) == "clik-pinv:gain=10"
 
 
+@pytest.mark.parametrize("spec, told", [
+    ("mpc", "mpc:delay=0.039"),
+    ("mpc:estimator=kalman", "mpc:estimator=kalman,delay=0.039"),
+    ("mpc:delay=0.012,lag=0.05", "mpc:delay=0.039,lag=0.05"),
+    ("mpc:horizon=12,delay=0", "mpc:horizon=12,delay=0.039"),
+])  # fmt: skip
+def test_the_mpc_is_told_each_points_mean_latency_and_keeps_its_other_arguments(spec, told):
+    from ur3_gym import controllers
+
+    be = _module()
+    assert be._controller_spec(spec, {"action_delay": 0.035}) == told
+    args = controllers.parse_controller_spec(told).args
+    assert args["delay"] == pytest.approx(0.039)
+    assert args["lag"] == controllers.parse_controller_spec(spec).args["lag"]  # no point moves the speed loop
+    assert be._controller_spec("mpc", {"action_delay": 0.0}) == "mpc:delay=0.004"  # the jitter's half stays
+
+
+def test_a_point_scores_the_mpc_in_an_env_with_its_preview():
+    be = _module()
+    point = next(p for p in be.conditions() if p["axis"] == "latency" and p["value"] == 0.035)
+    # A plain CLIK stands in for the learner: what matters is that each policy gets its own env options.
+    entry = be.score_point("UR3LineTracking-v0", "mpc:estimator=kalman", "clik-pinv:gain=10", point, size=2)
+    assert entry["controller"]["spec"] == "mpc:estimator=kalman,delay=0.039"
+    assert entry["controller"]["preview_steps"] == 10  # the MPC's horizon, which it refuses to run without
+    assert entry["learner"]["spec"] == "clik-pinv:gain=10" and entry["learner"]["preview_steps"] == 0
+    assert {k: entry[k] for k in ("axis", "value", "sensor")} == {k: point[k] for k in ("axis", "value", "sensor")}
+    for who in ("controller", "learner"):
+        lo, hi = entry[who]["median_ci"]
+        assert 0 < lo <= entry[who]["median"] <= hi < 0.01  # metres: a working controller on two references
+
+
+def test_the_section_says_when_the_map_ran_on_fewer_references():
+    be = _module()
+    entry = {"median": 1e-3, "median_ci": [9e-4, 1.1e-3], "success": 1.0}
+    point = {"axis": "latency", "value": 0.008, "sensor": "pose sensor", "controller": entry, "learner": entry}
+    task = {"controller": "mpc", "learner": "a learner", "points": [point]}
+    assert "--size 40" in "\n".join(be.render({"size": 40, "tasks": {"UR3LineTracking-v0": task}}))
+    assert "--size" not in "\n".join(be.render({"size": None, "tasks": {"UR3LineTracking-v0": task}}))
+
+
 def test_the_contenders_are_the_best_controller_and_a_trained_learner():
     import json
 
