@@ -163,21 +163,21 @@ def merge(stored: dict, new: dict) -> dict:
     """``stored`` with the controllers of ``new`` (a ``run`` of the same size and seed) added or replaced.
 
     The controllers keep ``CONTROLLERS``' order (any other after them); each task's rows come in the order of
-    the conditions, then of the controllers, as a whole ``run`` writes them.
+    the conditions, then of the controllers, as a whole ``run`` writes them. A task that ``new`` leaves out keeps
+    its rows (its cells of the new controllers stay empty until a run for it is merged too): the tasks can be
+    added by runs of their own, one after the other or side by side.
 
     Raises:
-        ValueError: ``new`` is of another size or seed, or lacks a task of ``stored``: its rows would not compare.
+        ValueError: ``new`` is of another size, seed or suite: its rows would not compare.
     """
     for key in ("size", "seed", "suite"):
         if new[key] != stored[key]:
             raise ValueError(f"--add: {key} {new[key]} against the stored study's {stored[key]}: the rows would not "
                              "compare")  # fmt: skip
-    if set(stored["envs"]) - set(new["envs"]):
-        raise ValueError(f"--add: no rows for {sorted(set(stored['envs']) - set(new['envs']))} of the stored study")
     specs = list(dict.fromkeys([*stored["controllers"], *new["controllers"]]))
     specs.sort(key=lambda s: CONTROLLERS.index(s) if s in CONTROLLERS else len(CONTROLLERS))
     order = {(term, magnitude): i for i, (term, magnitude, _) in enumerate(conditions())}
-    envs = {}
+    envs = dict(stored["envs"])
     for env_id, rows in new["envs"].items():
         kept = [r for r in stored["envs"].get(env_id, []) if r["controller"] not in new["controllers"]]
         envs[env_id] = sorted([*kept, *rows], key=lambda r: (order.get((r["term"], r["magnitude"]), len(order)),
@@ -220,7 +220,8 @@ def render(data: dict) -> list[str]:
             name = "ideal arm" if term == "ideal" else ("whole `typical` preset" if term == "typical" else f"`{term}`")
             lines.append(f"| {name} | " + " | ".join(_cell(_row(rows, term, magnitude, s)) for s in specs) + " |")
         out += ["\n".join(lines), ""]
-        best = min(specs, key=lambda s: _row(rows, "typical", 1.0, s)["median_rms_mm"])
+        scored = [s for s in specs if _row(rows, "typical", 1.0, s) is not None]  # a study being added to
+        best = min(scored, key=lambda s: _row(rows, "typical", 1.0, s)["median_rms_mm"])
         out.append(f"Under the whole preset the best is {label(best)} "
                    f"({_row(rows, 'typical', 1.0, best)['median_rms_mm']:.3g} mm median). "
                    f"![robustness](results/robustness/robustness_{env_id}.png)\n")
@@ -339,10 +340,12 @@ def main(argv=None) -> int:
             except ValueError as err:
                 parser.error(f"--add: {err}")
         stored = json.loads(stored_path.read_text())
-        if stored["size"] != args.size or set(stored["envs"]) - set(args.envs):  # before the run, not after
-            parser.error(f"--add: the stored study has --size {stored['size']} and --envs {' '.join(stored['envs'])}")
+        if stored["size"] != args.size:  # before the run, not after
+            parser.error(f"--add: the stored study has --size {stored['size']}, got {args.size}")
         start = time.perf_counter()
-        data = merge(stored, run(args.envs, args.size, specs=args.add))
+        new = run(args.envs, args.size, specs=args.add)
+        # Read again: a run for another task, side by side with this one, may have merged its rows meanwhile.
+        data = merge(json.loads(stored_path.read_text()), new)
         print(f"scored {', '.join(args.add)} in {time.perf_counter() - start:.0f} s", flush=True)
     else:
         data = run(args.envs, args.size)

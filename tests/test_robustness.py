@@ -93,8 +93,10 @@ def test_added_controllers_merge_into_the_stored_study(study):
     assert len(again["envs"][ID]) == len(merged["envs"][ID])
     with pytest.raises(ValueError, match="size"):
         robustness.merge(stored, {**added, "size": 5})
-    with pytest.raises(ValueError, match="no rows"):
-        robustness.merge({**stored, "envs": {**stored["envs"], "UR3LineTracking-v0": []}}, added)
+    other = "UR3LineTracking-v0"  # a task the run left out keeps its rows, and its cells stay empty
+    partial = robustness.merge({**stored, "envs": {**stored["envs"], other: stored["envs"][ID]}}, added)
+    assert partial["envs"][other] == stored["envs"][ID] and partial["envs"][ID] == merged["envs"][ID]
+    assert f"### {other}" in "\n".join(robustness.render(partial))
 
 
 def test_the_section_is_rewritten_in_place(study, tmp_path):
