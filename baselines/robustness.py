@@ -256,7 +256,14 @@ def plot(data: dict, out: pathlib.Path) -> list[pathlib.Path]:
                 points = [(m, _row(rows, "ideal", 0.0, spec) if m == 0 else _row(rows, term, m, spec))
                           for m in data["magnitudes"]]
                 points = [(m, r["median_rms_mm"]) for m, r in points if r is not None]  # a partial study
-                ax.plot(*zip(*points, strict=True), marker="o", label=label(spec))
+                # The MPCs dashed, apart from the CLIK family at a glance; hollow squares around small diamonds,
+                # since with and without the filter they often coincide.
+                style = {"marker": "o"}
+                if spec.startswith("mpc"):
+                    kalman = "estimator=kalman" in spec
+                    style = {"linestyle": ":" if kalman else "--", "marker": "D" if kalman else "s",
+                             "markersize": 4 if kalman else 9, "fillstyle": "full" if kalman else "none"}  # fmt: skip
+                ax.plot(*zip(*points, strict=True), **style, label=label(spec))
             ax.set_title(term, fontsize=10)
             ax.set_xlabel("x typical value")
             ax.set_yscale("log")
