@@ -292,7 +292,7 @@ def write_section(path: pathlib.Path, lines: list[str]) -> None:
     """
     path = pathlib.Path(path)
     text = path.read_text().splitlines() if path.is_file() else []
-    block = "\n".join(lines).splitlines()
+    block = "\n".join(lines).split("\n")  # split, not splitlines: the blank line that ends the section stays
     heading = block[0]
     if heading in text:
         start = text.index(heading)

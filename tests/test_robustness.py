@@ -108,6 +108,7 @@ def test_the_section_is_rewritten_in_place(study, tmp_path):
     text = path.read_text()
     assert text.count("## Robustness") == 1 and "(4 references a task)" in text and "(3 references" not in text
     assert text.index("## Before") < text.index("## Robustness") < text.index("## After") < text.index("<!-- END")
+    assert "\n\n## After\n" in text  # the blank line before the next section stays
     assert "| condition | analytic IK | adaptive DLS | delay-comp. CLIK | MPC |" in text
     assert "kept\n" in text and "kept too\n" in text
     robustness.write_section(tmp_path / "new.md", robustness.render(study))  # no section yet: it is added
