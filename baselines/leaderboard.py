@@ -1411,11 +1411,13 @@ def _timed_spec(row: dict, models: pathlib.Path) -> str | None:
 def retime(data: dict, models: pathlib.Path = HERE / "models", size: int = RETIME_SIZE) -> list[str]:
     """Measure every stored row's step times again, in place; the rows' other numbers stay. Returns the rows kept.
 
-    Each (task, track, backend) is one evaluation of its rows' policies on the first ``size`` test references,
-    the track's seeds and options, in this process (one observation at a time per policy, torch on the threads of
-    ``ur3_gym.threads``), so the column compares policies measured alike; a row gets the mean, p50 and p99 of its
-    policy's steps (``STEP_KEYS``). A row whose model is not shipped keeps its times and is named in the list
-    returned.
+    Each policy of a (task, track, backend) is evaluated alone on the first ``size`` test references, the track's
+    seeds and options, in this process (one observation at a time, torch on the threads of ``ur3_gym.threads``),
+    so the column compares policies measured alike; a row gets the mean, p50 and p99 of its policy's steps
+    (``STEP_KEYS``). Alone, because a batch of several policies steps them in turn: another's compute between two
+    of a policy's steps (the MPC's QPs) evicts its weights from the caches, which doubled a student's step beside
+    the realistic table's 14 other policies. A row whose model is not shipped keeps its times and is named in the
+    list returned.
     """
     kept = []
     groups: dict[tuple[str, str, str], list[tuple[dict, str]]] = {}
@@ -1431,12 +1433,12 @@ def retime(data: dict, models: pathlib.Path = HERE / "models", size: int = RETIM
         # The ceiling's teacher reads its own env's truth: it plays episode by episode (score_ceiling).
         batched = [s for s in specs if s != CEILING.get(track)]
         times = {}
-        for chunk, batch in ((batched, True), ([s for s in specs if s not in batched], False)):
-            if chunk:
-                records = evaluate(EvaluationConfig([env_id], chunk, sims=(sim,), suites=("test",), suite_size=size,
-                                                    seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None,
-                                                    plots=False, progress=False, batch=batch, workers=1))  # fmt: skip
-                times.update({r["policy"]: _step_times(r) for r in records})
+        for spec in specs:
+            (record,) = evaluate(EvaluationConfig([env_id], [spec], sims=(sim,), suites=("test",), suite_size=size,
+                                                  seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None,
+                                                  plots=False, progress=False, batch=spec in batched,
+                                                  workers=1))  # fmt: skip
+            times[spec] = _step_times(record)
         for row, spec in group:
             row.update(times[spec])
     data["step_time"] = {"references": size, "batch_size": 1, "torch_threads": torch_threads(),
@@ -1471,8 +1473,8 @@ def _step_note(step_time: dict | None) -> str:
     return (f"Step p50 / p99 [us]: the median and the 99th percentile of the policy's compute per control step, one "
             f"observation at a time (batch size 1), torch on {threads} thread{'s' * (threads > 1)} "
             f"(`UR3_GYM_TORCH_THREADS`), over the steps of the first {step_time['references']} test references of "
-            "the row's task, track and backend, every row measured in one process (`python baselines/leaderboard.py "
-            "--retime`; leaderboard.json keeps the mean too); SB3 models act through "
+            "the row's task, track and backend, every row measured in one process, each policy alone "
+            "(`python baselines/leaderboard.py --retime`; leaderboard.json keeps the mean too); SB3 models act through "
             "`ur3_gym.policies.inference.DeterministicActor` (their `predict`'s actions without its per-call "
             "upkeep), and a pooled row is timed with its chosen seed's model (the same network).")
 
