@@ -281,15 +281,18 @@ def shipped_runs(stored: dict, models: pathlib.Path, tracks, env_ids) -> list[di
     for run in stored.get("runs", []):
         if run["track"] in tracks and (env_ids is None or run["env_id"] in env_ids):
             groups.setdefault((run["track"], run["env_id"], run["kind"]), []).append(run)
+    # A board written before runs were marked "shipped": copy_models chose on the validation median then.
+    legacy = not any("shipped" in r for r in stored.get("runs", []))
+
+    def choice(r):
+        return r["validation_median_rms_position_error_m"] if legacy else _selection_score(r)
+
     for (track, env_id, kind), group in groups.items():
         name = model_name(env_id, kind)
         file = models_folder(models, track) / name
         if file.is_file():
             shipped = [r for r in group if r.get("shipped")]
-            # A board written before runs were marked "shipped": copy_models chose on the validation median then.
-            legacy = not any("shipped" in r for r in stored.get("runs", []))
-            chosen = shipped[0] if shipped else min(group, key=lambda r: r["validation_median_rms_position_error_m"]
-                                                    if legacy else _selection_score(r))  # fmt: skip
+            chosen = shipped[0] if shipped else min(group, key=choice)
             runs.append({**chosen, "model": portable_path(file)})
     return runs
 
@@ -420,7 +423,7 @@ def _place_pooled(rows: list[dict]) -> list[dict]:
     A rescore of the shipped models keeps the stored pooled rows, which would otherwise stand before the new rows.
     """
     def table(r):
-        return _track(r), r["env_id"], r["sim"], r.get("agent")
+        return *_table_key(r), r.get("agent")
 
     placed = [r for r in rows if not r["kind"].endswith("-pooled")]
     for row in [r for r in rows if r["kind"].endswith("-pooled")]:
@@ -749,6 +752,11 @@ def _track(r: dict) -> str:
     return r.get("track", "ideal")  # rows and runs of a leaderboard from before the tracks: the ideal one
 
 
+def _table_key(row: dict) -> tuple[str, str, str]:
+    """The (track, task, backend) table a row stands in."""
+    return _track(row), row["env_id"], row["sim"]
+
+
 def render(data: dict) -> list[str]:
     """The leaderboard section of RESULTS.md (Markdown lines) from ``leaderboard.json``."""
     rows = data["rows"]
@@ -877,10 +885,6 @@ def copy_models(runs: list[dict], models: pathlib.Path, only: bool = False) -> N
 
 
 ENTRIES = "entries"  # a task's folder of added agents' evaluations, one subfolder an agent kind (add_agents)
-
-
-def _table_key(row: dict) -> tuple[str, str, str]:
-    return _track(row), row["env_id"], row["sim"]
 
 
 def add_agents(runs: list[dict], out: pathlib.Path = OUT, models: pathlib.Path = HERE / "models",
@@ -1081,8 +1085,8 @@ def placement(submission: dict, board: pathlib.Path = OUT) -> list[str]:
     published = json.loads(stored.read_text())["rows"] if stored.is_file() else []
     lines = []
     for row in submission["rows"]:
-        where = (row["track"], row["env_id"], row["sim"])
-        peers = [r for r in published if (_track(r), r["env_id"], r["sim"]) == where]
+        where = _table_key(row)
+        peers = [r for r in published if _table_key(r) == where]
         ranked = sorted([*peers, row], key=_median)
         k = row.get("suite_size")
         refs = f"its first {k} references; the published rows: all" if k else "all references"
@@ -1431,12 +1435,11 @@ def retime(data: dict, models: pathlib.Path = HERE / "models", size: int = RETIM
         specs = list(dict.fromkeys(spec for _, spec in group))
         print(f"step times: {env_id} ({track} track, {sim}), {len(specs)} policies", file=sys.stderr)
         # The ceiling's teacher reads its own env's truth: it plays episode by episode (score_ceiling).
-        batched = [s for s in specs if s != CEILING.get(track)]
         times = {}
         for spec in specs:
             (record,) = evaluate(EvaluationConfig([env_id], [spec], sims=(sim,), suites=("test",), suite_size=size,
                                                   seed=TEST_SEED[track], env_kwargs=TRACK_KWARGS[track], out=None,
-                                                  plots=False, progress=False, batch=spec in batched,
+                                                  plots=False, progress=False, batch=spec != CEILING.get(track),
                                                   workers=1))  # fmt: skip
             times[spec] = _step_times(record)
         for row, spec in group:
@@ -1778,9 +1781,9 @@ def main(argv: list[str] | None = None, out: pathlib.Path = OUT, models: pathlib
     ceiling = json.loads(stored.read_text()).get("ceiling", []) if stored.is_file() else []  # kept: --ceiling's
     if stored.is_file():  # keep the stored rows of the (track, task, backend) triples not scored now, in task order
         old = json.loads(stored.read_text())
-        redone = {(_track(r), r["env_id"], r["sim"]) for r in rows}
+        redone = {_table_key(r) for r in rows}
         # Scoring shipped models rescores one seed of each kind: the stored rows of the seeds pooled stay.
-        kept = [r for r in old["rows"] if (_track(r), r["env_id"], r["sim"]) not in redone
+        kept = [r for r in old["rows"] if _table_key(r) not in redone
                 or (shipped and r["kind"].endswith("-pooled"))]
         rows = kept + rows
         scored = set() if shipped else {(r["track"], r["env_id"]) for r in runs}
