@@ -41,6 +41,12 @@ PRIVILEGED_TEACHERS: dict[str, dict[str, float]] = {
 }
 
 
+def _batch(obs) -> np.ndarray:
+    """Observations as an (N, 39 + 7 k) float64 batch (a single one as N = 1), whatever the preview."""
+    obs = np.asarray(obs, dtype=float)
+    return obs.reshape(-1, obs.shape[-1])
+
+
 class Expert:
     """An expert that labels a batch of states; subclasses implement ``act``.
 
@@ -91,8 +97,7 @@ class ControllerExpert(Expert):
         return self.controller.robot
 
     def act(self, obs, episode_start, truth=None):  # noqa: D102
-        obs = np.asarray(obs, dtype=float)  # (N, 39 + 7 k): the MPC reads the previewed poses
-        obs = obs.reshape(-1, obs.shape[-1])
+        obs = _batch(obs)  # (N, 39 + 7 k): the MPC reads the previewed poses
         return self.controller.actions(obs, np.asarray(episode_start, dtype=bool))
 
     def executed(self, actions) -> None:
@@ -230,8 +235,7 @@ class PrivilegedTeacher(Expert):
     def act(self, obs, episode_start, truth=None):  # noqa: D102
         if truth is None:
             raise ValueError("privileged-clik: a privileged teacher needs the truth (env.unwrapped.privileged())")
-        obs = np.asarray(obs, dtype=float)
-        obs = obs.reshape(-1, obs.shape[-1])  # (N, 39 + 7 k): the previewed poses, if any, are not read
+        obs = _batch(obs)  # (N, 39 + 7 k): the previewed poses, if any, are not read
         n = len(obs)
         q, qd = np.asarray(truth["q"], dtype=float), np.asarray(truth["qd"], dtype=float)
         self._model(truth["realism"], n)
