@@ -2,10 +2,10 @@
 # The student runs of RESULTS.md's "Imitation" section, one after the other (a finished run is skipped), then the
 # test-suite scoring. Usage: bash baselines/imitation_runs.sh [PART]..., PART one of ideal-dagger, realistic-dagger,
 # ideal-bc, realistic-bc, realistic-dagger-memory, realistic-dagger-memory-long, realistic-dagger-near-singular,
-# realistic-dagger-mpc, score
+# realistic-dagger-mpc, realistic-dagger-mpc-near-singular, score
 # (default: all but the two memory parts, the students with memory of the memory ablation, the near-singular
 # students, trained on reference_distribution=near-singular and chosen on near-singular-validation, and the MPC's
-# students, in that order). The ideal DAgger runs use
+# students, on the test references' distribution and near the singularities, in that order). The ideal DAgger runs use
 # train.py's default imitation settings (ur3_gym.training.students: 10 rounds of 8000 gradient steps); for the two cores' time, the realistic DAgger
 # runs 6 rounds of 4000 (SHORT below) and BC 3 rounds of the expert's episodes, 4000 steps each (BC_SHORT).
 set -euo pipefail
@@ -79,6 +79,12 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
         for s in "${MPC_SEEDS[@]}"; do for env in "${ENVS[@]}"; do
           run "dagger_mpc_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
             --expert mpc --seed "$s" "${MEMORY[@]}"
+        done; done ;;
+      realistic-dagger-mpc-near-singular)  # the MPC's students of the singularities: trained and chosen near them
+        for s in "${MPC_SEEDS[@]}"; do for env in "${ENVS[@]}"; do
+          run "dagger_mpc_near_singular_${env}_realistic_s$s" --algo dagger --env "$env" \
+            --env-kwargs realism=typical reference_distribution=near-singular --expert mpc --seed "$s" \
+            --validation-suite near-singular-validation "${MEMORY[@]}"
         done; done ;;
       score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
         python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \

@@ -45,12 +45,13 @@ def build_parser() -> ArgumentParser:
 
 
 def _run(argv: list[str] | None) -> int:
-    from ur3_gym.training.sweep import grid, sweep
+    from ur3_gym.training.sweep import SweepGrid, grid, sweep
 
     args = build_parser().parse_args(argv)
     env_kwargs = parse_env_kwargs(args.env_kwargs, args.envs)
-    trials = grid(args.algo, args.envs, args.sim, args.residual, args.seeds, args.out, args.timesteps, args.config,
-                  env_kwargs, args.residual_scale, args.variant)  # fmt: skip
+    axes = SweepGrid(args.algo, args.envs, args.sim, args.residual, args.seeds, args.timesteps, args.config,
+                     env_kwargs, args.residual_scale, args.variant)  # fmt: skip
+    trials = grid(axes, args.out)
     if args.dry_run:
         print("\n".join(t.out for t in trials))
         return 0

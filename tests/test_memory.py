@@ -9,7 +9,7 @@ from stable_baselines3 import PPO
 
 from ur3_gym.env.observation import training_scale
 from ur3_gym.policies.io import History, PolicyIO, TrainedPolicy
-from ur3_gym.training import TrainConfig, make_training_vec_env, train
+from ur3_gym.training import TrainConfig, TrainingWrappers, make_training_vec_env, train
 
 ENV = "UR3LineTracking-v0"
 SHORT = {"sim": "kinematic", "duration": 0.2}  # 5 control steps: episodes end within the test
@@ -43,7 +43,7 @@ def test_history_stacks_rows_forgets_at_a_start_and_peeks_without_pushing():
 def test_training_envs_give_the_agent_its_past_inputs_and_actions():
     io = PolicyIO(history=2, command_history=1)
     raw = make_training_vec_env(ENV, 2, 5, SHORT, vec="dummy")
-    mem = make_training_vec_env(ENV, 2, 5, SHORT, vec="dummy", io=io)
+    mem = make_training_vec_env(ENV, 2, 5, SHORT, vec="dummy", wrappers=TrainingWrappers(io=io))
     assert mem.observation_space.shape == (2 * 39 + 6,)
     scale = training_scale(0).astype(np.float64)
     x_raw, x_mem = raw.reset(), mem.reset()
@@ -76,7 +76,7 @@ def test_training_envs_give_the_agent_its_past_inputs_and_actions():
 def test_a_scored_agent_sees_what_it_trained_on(tmp_path):
     """``TrainedPolicy`` builds the inputs of training: a real PPO model's actions on inputs stacked by hand."""
     io = PolicyIO(history=2, command_history=2)
-    venv = make_training_vec_env(ENV, 1, 0, SHORT, vec="dummy", io=io)
+    venv = make_training_vec_env(ENV, 1, 0, SHORT, vec="dummy", wrappers=TrainingWrappers(io=io))
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16, seed=0, device="cpu")
     policy = TrainedPolicy(model, io)
     import gymnasium as gym

@@ -18,7 +18,7 @@ import ur3_gym  # noqa: F401 (registers the envs)
 from ur3_gym import controllers
 from ur3_gym import kinematics as kin
 from ur3_gym.env.observation import obs_slice
-from ur3_gym.estimation import KalmanEstimator, PipelineModel, calibration_jacobian
+from ur3_gym.estimation import FilterNoise, KalmanEstimator, PipelineModel, calibration_jacobian
 from ur3_gym.realism import CommandPipeline, Realism, perturbed_table
 from ur3_gym.robots import UR3_SPEC
 from ur3_gym.suites import suite_for_env
@@ -84,11 +84,11 @@ def test_the_calibration_jacobian_is_the_table_derivative():
 
 def _instance(rng, n, H, acceleration, bounds, reach_cm):
     """A TrackingQP and one built QP of n random arms: joints, speeds, commands in flight, desired poses nearby."""
-    from ur3_gym.mpc import TrackingQP
+    from ur3_gym.mpc import ArmState, QPWeights, TrackingQP
 
     model = PipelineModel(DT, 0.012, 0.03)
-    qp = TrackingQP(UR3_SPEC, model, H, rate=0.01, orientation_weight=0.1, acceleration=acceleration, bounds=bounds,
-                    smoothing=0.1)
+    weights = QPWeights(H, rate=0.01, orientation_weight=0.1, acceleration=acceleration, smoothing=0.1, bounds=bounds)
+    qp = TrackingQP(UR3_SPEC, model, weights)
     q0 = np.array([0.3, -1.2, 1.4, -1.6, -1.5, 0.2]) + rng.uniform(-0.3, 0.3, (n, 6))
     v0 = rng.uniform(-0.2, 0.2, (n, 6))
     past = rng.uniform(-0.2, 0.2, (n, 2, 6))
@@ -97,7 +97,7 @@ def _instance(rng, n, H, acceleration, bounds, reach_cm):
     R_d = kin.rotation_from_rotation_vector(rng.normal(0, 0.02, (n, H, 3))) @ T[:, None, :3, :3]
     z_bar = rng.uniform(-0.05, 0.05, (n, H, 6))
     qp.reset(n)
-    built = qp.build(q0, v0, past, p_d, R_d, z_bar)
+    built = qp.build(ArmState(q0, v0, past), p_d, R_d, z_bar)
     return qp, built, z_bar
 
 
@@ -168,7 +168,8 @@ def _observations(rng, n, preview=0):
 @pytest.mark.parametrize("n", [1, 5])
 def test_horizon_one_is_the_one_step_least_squares_command(osqp, n):
     rng = np.random.default_rng(6 + n)
-    mpc = controllers.MPC(horizon=1, delay=0.0, lag=0.0, rate=0.0, smoothing=0.0, bounds=False)
+    settings = controllers.MPCSettings(horizon=1, delay=0.0, lag=0.0, rate=0.0, smoothing=0.0, bounds=False)
+    mpc = controllers.MPC(settings)
     obs, q, T, p_next, R_next = _observations(rng, n)
     got = mpc.commands(obs, episode_start=np.ones(n, dtype=bool))
     e = np.concatenate([p_next - T[:, :3, 3], kin.rotation_vector(R_next @ np.swapaxes(T[:, :3, :3], 1, 2))], axis=1)
@@ -330,7 +331,7 @@ def test_the_filters_steady_state_is_the_riccati_solution():
     scipy_linalg = pytest.importorskip("scipy.linalg")
     model = PipelineModel(DT, 0.012, 0.03)
     # A negligible calibration prior: the filter of the joints and speeds alone, an arm at rest (constant H).
-    kf = KalmanEstimator(UR3_SPEC, model, calibration_std=(0.0, 0.0, 0.0, 0.0))
+    kf = KalmanEstimator(UR3_SPEC, model, FilterNoise(calibration_std=(0.0, 0.0, 0.0, 0.0)))
     rng = np.random.default_rng(8)
     obs, q, *_ = _observations(rng, 1)
     for k in range(400):

@@ -1,6 +1,7 @@
 """The precision training settings: each transform against a hand computation, schedules, config keys, the saved
 PolicyIO and ``preview_steps`` end to end through train.py and evaluate.py (real SB3, real envs)."""
 
+import dataclasses
 import json
 import math
 
@@ -42,7 +43,13 @@ from ur3_gym.training.callbacks import LogStdCap
 from ur3_gym.training.config import apply_overrides, parse_overrides, read_config
 from ur3_gym.training.features import TrackingFeatures
 from ur3_gym.training.schedules import LinearSchedule, parse_schedule
-from ur3_gym.training.vec import ActionScaleVecEnv, FeatureVecEnv, TrainingRewardVecEnv, make_training_vec_env
+from ur3_gym.training.vec import (
+    ActionScaleVecEnv,
+    FeatureVecEnv,
+    TrainingRewardVecEnv,
+    TrainingWrappers,
+    make_training_vec_env,
+)
 
 ENV = "UR3CircleTracking-v0"
 SHORT = {"sim": "kinematic", "duration": 2.0}  # 50 steps an episode
@@ -132,9 +139,10 @@ def test_action_rate_penalty_by_hand():
 def test_training_reward_wrapper_adds_the_terms_to_the_env_reward():
     spec = RewardSpec(SIGMAS, tanh_weight=0.5, action_rate=2.0)
     # As make_training_vec_env builds it: the env's reward scaled inside, the terms added at the same scale.
-    scaled = TrainingRewardVecEnv(make_training_vec_env(ENV, 3, 7, SHORT, vec="native", reward_scale=10.0), spec,
+    ten = TrainingWrappers(reward_scale=10.0)
+    scaled = TrainingRewardVecEnv(make_training_vec_env(ENV, 3, 7, SHORT, vec="native", wrappers=ten), spec,
                                   reward_scale=10.0)  # fmt: skip
-    venv = make_training_vec_env(ENV, 3, 7, SHORT, vec="native", reward_scale=10.0)  # the same envs, plain
+    venv = make_training_vec_env(ENV, 3, 7, SHORT, vec="native", wrappers=ten)  # the same envs, plain
     reference = TrainingRewardVecEnv(venv, RewardSpec(), reward_scale=10.0)  # no term: only the scaled env reward
     scaled.reset(), reference.reset()
     rng = np.random.default_rng(0)
@@ -565,13 +573,14 @@ def test_preview_steps_given_twice_must_agree(tiny_config, tmp_path):
 
 
 def test_sweep_grid_takes_a_variant(tmp_path):
-    from ur3_gym.training.sweep import grid
+    from ur3_gym.training.sweep import SweepGrid, grid
 
-    trials = grid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0], tmp_path, variant="precision")
+    axes = SweepGrid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0])
+    trials = grid(dataclasses.replace(axes, variant="precision"), tmp_path)
     assert trials[0].variant == "precision" and trials[0].name == "ppo_UR3LineTracking-v0_kinematic_pure_vprecision_s0"
-    assert grid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0], tmp_path)[0].name.endswith("_pure_s0")
+    assert grid(axes, tmp_path)[0].name.endswith("_pure_s0")
     with pytest.raises(ValueError, match="no variant 'fast'"):
-        grid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0], tmp_path, variant="fast")
+        grid(dataclasses.replace(axes, variant="fast"), tmp_path)
 
 
 def test_ablation_steps_add_one_change_each():

@@ -20,20 +20,11 @@ PACKAGE = pathlib.Path(ur3_gym.__file__).parent
 
 # "path/in/package.py:Qualified.name" -> why it still takes more than MAX_PARAMETERS.
 ALLOWED = {
-    "controllers/predictive.py:MPC.__init__": "the MPC's tuning knobs are its spec string's keys, parsed by name",
-    "env/core.py:_info": "one info dict's entries, called once a step; a record of the step would replace it",
-    "estimation.py:KalmanEstimator.__init__": "the filter's noise and model settings, one keyword each",
     "imitation/datasets.py:collect_dataset": "imitation/ is being reworked in parallel",
-    "mpc.py:TrackingQP.__init__": "the QP's model and weights, the MPC's knobs passed on",
-    "mpc.py:TrackingQP.build": "the QP's state and targets of one step; a step record would replace them",
-    "mpc.py:exact_active_set": "a solver's arrays (P, q, A, bounds, warm start) and tolerances",
     "policies/students.py:Student.__init__": "SB3's BaseAlgorithm constructor form; being reworked with the students",
     "policies/students.py:make_student": "being reworked with the students",
-    "suites.py:_near_singular": "a suite's construction settings, private to suites.py",
     "training/students.py:train_imitation": "being reworked with the students (ImitationSettings holds the rest)",
     "training/students.py:_train": "being reworked with the students",
-    "training/sweep.py:grid": "a sweep's axes and shared settings; a SweepConfig would hold them",
-    "training/vec.py:make_training_vec_env": "the training env's wrappers, one keyword each (RunPlan could build it)",
 }
 
 

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from ur3_gym.policies.algorithms import saved_residual
-from ur3_gym.training.sweep import grid
+from ur3_gym.training.sweep import SweepGrid, grid
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 DLS = "clik-dls:gain=10,damping=0.05"
@@ -25,7 +25,7 @@ def _cli():
 
 
 def test_grid_names_every_trial_and_checks_it(tmp_path):
-    trials = grid(["ppo", "sac"], ["UR3LineTracking-v0"], ["kinematic", "pybullet"], ["none", DLS], [0, 1],
+    trials = grid(SweepGrid(["ppo", "sac"], ["UR3LineTracking-v0"], ["kinematic", "pybullet"], ["none", DLS], [0, 1]),
                   tmp_path)  # fmt: skip
     assert len(trials) == 16 and len({t.out for t in trials}) == 16
     assert trials[0].name == "ppo_UR3LineTracking-v0_kinematic_pure_s0"
@@ -33,12 +33,12 @@ def test_grid_names_every_trial_and_checks_it(tmp_path):
     assert all(pathlib.Path(t.out).is_absolute() and pathlib.Path(t.config).is_absolute() for t in trials)
     for args, match in ((["a2c"], "algo"), (["ppo"], "not registered")):
         with pytest.raises(ValueError, match=match):
-            grid(args, ["UR3LineTracking-v0" if match == "algo" else "UR3Lin-v0"], ["kinematic"], ["none"], [0],
-                 tmp_path)  # fmt: skip
+            grid(SweepGrid(args, ["UR3LineTracking-v0" if match == "algo" else "UR3Lin-v0"], ["kinematic"],
+                           ["none"], [0]), tmp_path)  # fmt: skip
     with pytest.raises(ValueError, match="Did you mean clik-dls"):
-        grid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["clik-dsl"], [0], tmp_path)
+        grid(SweepGrid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["clik-dsl"], [0]), tmp_path)
     with pytest.raises(ValueError, match="repeats"):
-        grid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0, 0], tmp_path)
+        grid(SweepGrid(["ppo"], ["UR3LineTracking-v0"], ["kinematic"], ["none"], [0, 0]), tmp_path)
     assert _cli().main(["--algo", "ppo", "--seeds", "0", "--dry-run", "--out", str(tmp_path)]) == 0
 
 

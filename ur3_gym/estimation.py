@@ -14,6 +14,7 @@ what a data sheet would give; it never reads an env's draws.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -25,6 +26,7 @@ from ur3_gym.realism import PRESETS
 
 __all__ = [
     "CALIBRATION_SIZE",
+    "FilterNoise",
     "KalmanEstimator",
     "PipelineModel",
     "calibration_jacobian",
@@ -203,6 +205,29 @@ def observed_pose(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return obs[:, _P], kin.rotation_from_quaternion(quat)
 
 
+@dataclasses.dataclass(frozen=True)
+class FilterNoise:
+    """What ``KalmanEstimator`` assumes of the sensors, the prior and the model's misses (the ``typical`` preset's).
+
+    Args:
+        joint_noise: Std of the measured joints [rad] (the encoder's resolution is added as ``res^2 / 12``).
+        resolution: The encoder's resolution [rad].
+        speed_noise: Std of the observed joint speeds [rad/s].
+        pose_noise: Stds (position [m], orientation [rad]) of the pose tracker.
+        calibration_std: Stds (a [m], d [m], alpha [rad], offset [rad]) of the table's deviations (the prior).
+        jitter: Std of the command's arrival time around the model's delay [s].
+        acceleration_noise: Std of a white joint acceleration the model misses [rad/s^2 / sqrt(Hz)].
+    """
+
+    joint_noise: float = _TYPICAL.joint_noise_std
+    resolution: float = _TYPICAL.encoder_resolution
+    speed_noise: float = 1e-5
+    pose_noise: tuple[float, float] = _TYPICAL.pose_sensor_noise
+    calibration_std: tuple[float, ...] = _TYPICAL.dh_error_std
+    jitter: float = _TYPICAL.action_delay_jitter / math.sqrt(12.0)
+    acceleration_noise: float = 0.05
+
+
 class KalmanEstimator:
     """A Kalman filter of N arms' joints, joint speeds and calibration error, on the command pipeline's model.
 
@@ -224,29 +249,17 @@ class KalmanEstimator:
     Args:
         robot: The robot model (nominal table).
         model: The pipeline's model (delay, lag, period).
-        joint_noise: Std of the measured joints [rad] (the encoder's resolution is added as ``res^2 / 12``).
-        resolution: The encoder's resolution [rad].
-        speed_noise: Std of the observed joint speeds [rad/s].
-        pose_noise: Stds (position [m], orientation [rad]) of the pose tracker.
-        calibration_std: Stds (a [m], d [m], alpha [rad], offset [rad]) of the table's deviations (the prior).
-        jitter: Std of the command's arrival time around ``model.delay`` [s].
-        acceleration_noise: Std of a white joint acceleration the model misses [rad/s^2 / sqrt(Hz)].
+        noise: The filter's figures of the sensors, the prior and the model's misses (``FilterNoise``; the
+            ``typical`` realism preset's by default).
     """
 
-    def __init__(
-        self,
-        robot,
-        model: PipelineModel,
-        joint_noise: float = _TYPICAL.joint_noise_std,
-        resolution: float = _TYPICAL.encoder_resolution,
-        speed_noise: float = 1e-5,
-        pose_noise: tuple[float, float] = _TYPICAL.pose_sensor_noise,
-        calibration_std: tuple[float, ...] = _TYPICAL.dh_error_std,
-        jitter: float = _TYPICAL.action_delay_jitter / math.sqrt(12.0),
-        acceleration_noise: float = 0.05,
-    ) -> None:
+    def __init__(self, robot, model: PipelineModel, noise: FilterNoise | None = None) -> None:
         self.robot = robot
         self.model = model
+        noise = FilterNoise() if noise is None else noise
+        joint_noise, resolution, speed_noise = noise.joint_noise, noise.resolution, noise.speed_noise
+        pose_noise, calibration_std = noise.pose_noise, noise.calibration_std
+        jitter, acceleration_noise = noise.jitter, noise.acceleration_noise
         joint_var = _finite("joint_noise", joint_noise) ** 2 + _finite("resolution", resolution) ** 2 / 12.0
         speed_var = _finite("speed_noise", speed_noise) ** 2
         pose_std = np.broadcast_to(np.asarray(pose_noise, dtype=float), (2,))

@@ -22,18 +22,24 @@ the constraints are the same linear functions of the plan every step) and update
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ur3_gym import kinematics as kin
 from ur3_gym.estimation import PipelineModel, calibration_jacobian, corrected_pose, pose_error
 
-__all__ = ["OSQP_SETTINGS", "POSITION_MARGIN", "TrackingQP", "exact_active_set", "import_osqp"]
+__all__ = ["OSQP_SETTINGS", "POSITION_MARGIN", "ArmState", "QPWeights", "TrackingQP", "exact_active_set",
+           "import_osqp"]
 
 # OSQP's settings: its own polishing is off (it prints to stdout when it finds no active set; the exact solve of
 # the active set below does that job), the tolerances where the warm-started solves converge in tens of iterations.
 OSQP_SETTINGS = {"verbose": False, "polishing": False, "warm_starting": True, "eps_abs": 1e-6, "eps_rel": 1e-6,
                  "max_iter": 4000, "adaptive_rho": True}  # fmt: skip
 POSITION_MARGIN = 0.01  # [rad]: the joints' bounds in the plan, inside the limits (what a mismatch may overshoot)
+# The exact active-set solve: a bound met to this share of its size, and at most this many active-set moves.
+ACTIVE_SET_TOL = 1e-9
+ACTIVE_SET_STEPS = 8
 
 
 def import_osqp():
@@ -48,21 +54,59 @@ def import_osqp():
     return osqp
 
 
+@dataclasses.dataclass(frozen=True)
+class QPWeights:
+    """The shape and weights of the MPC's QP: what ``TrackingQP`` is built from besides the robot and its model.
+
+    Args:
+        horizon: H, the periods planned (>= 1).
+        rate: Weight of the command-rate term ``|u_j - u_{j-1}|^2`` (>= 0), relative to the flange motion such a
+            change makes over a period at the arm's reach: the term is ``rate (reach dt)^2 |u_j - u_{j-1}|^2``.
+        orientation_weight: w of the pose error ``[e_p; w e_phi]`` [m/rad] (the reward's is 0.1).
+        acceleration: Bound on each joint's mean acceleration over a period [rad/s^2], or None for none.
+        smoothing: Weight of the second differences ``|u_j - 2 u_{j-1} + u_{j-2}|^2`` (>= 0), relative as ``rate``;
+            a row's first plan drops its two terms that tie it to the commands before the episode.
+        bounds: False: no constraint at all (speeds, accelerations, positions unbounded), for checks of the law.
+        osqp: OSQP settings over ``OSQP_SETTINGS``.
+    """
+
+    horizon: int
+    rate: float
+    orientation_weight: float
+    acceleration: float | None
+    smoothing: float = 0.0
+    bounds: bool = True
+    osqp: dict | None = None
+
+
+@dataclasses.dataclass
+class ArmState:
+    """Where a step's QPs start, for n arms: joints, speeds, the commands sent, and the pose model's correction.
+
+    Args:
+        q: Joints now (n, 6) [rad].
+        v: Joint speeds now (n, 6) [rad/s].
+        past: The commands sent before now (n, >= max(pending, 2), 6) [rad/s], newest first.
+        offset: A constant pose correction (n, 6) (base-frame twist) of the nominal FK, or None.
+        calibration: Or an estimated DH deviation (n, 24) whose correction is taken at each point of the path.
+        starts: (n,) bools: rows whose episode begins now (their first plan is not tied to earlier commands).
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    past: np.ndarray
+    offset: np.ndarray | None = None
+    calibration: np.ndarray | None = None
+    starts: np.ndarray | None = None
+
+
 class TrackingQP:
     """The MPC's QP for N arms: built from the model and the kinematics each step, solved by one OSQP per arm.
 
     Args:
         robot: The robot model: nominal table, speed and position limits.
         model: The command pipeline's model.
-        horizon: H, the periods planned (>= 1).
-        rate: Weight of the command-rate term ``|u_j - u_{j-1}|^2`` (>= 0), relative to the flange motion such a
-            change makes over a period at the arm's reach: the term is ``rate (reach dt)^2 |u_j - u_{j-1}|^2``.
-        orientation_weight: w of the pose error ``[e_p; w e_phi]`` [m/rad] (the reward's is 0.1).
-        acceleration: Bound on each joint's mean acceleration over a period [rad/s^2], or None for none.
-        bounds: False: no constraint at all (speeds, accelerations, positions unbounded), for checks of the law.
-        settings: OSQP settings over ``OSQP_SETTINGS``.
-        smoothing: Weight of the second differences ``|u_j - 2 u_{j-1} + u_{j-2}|^2`` (>= 0), relative as ``rate``;
-            a row's first plan drops its two terms that tie it to the commands before the episode.
+        weights: The QP's horizon, weights and bounds.
 
     Attributes:
         fallbacks: Steps (over every arm) without a plan that checks as the optimum, where the previous plan's
@@ -73,18 +117,16 @@ class TrackingQP:
         plan: (N, H, 6) the last plan of each arm, as actions (commands over the speed limits).
     """
 
-    def __init__(self, robot, model: PipelineModel, horizon: int, rate: float, orientation_weight: float,
-                 acceleration: float | None, bounds: bool = True, settings: dict | None = None,
-                 smoothing: float = 0.0) -> None:  # fmt: skip
+    def __init__(self, robot, model: PipelineModel, weights: QPWeights) -> None:
         self.robot = robot
         self.model = model
-        self.H = H = int(horizon)
-        self.rate = float(rate)
-        self.smoothing = float(smoothing)
-        self.acceleration = None if acceleration is None else float(acceleration)
-        self.bounds = bool(bounds)
-        self.settings = {**OSQP_SETTINGS, **(settings or {})}
-        self._weight = np.array([1.0, 1.0, 1.0] + [float(orientation_weight) ** 2] * 3)
+        self.H = H = int(weights.horizon)
+        self.rate = float(weights.rate)
+        self.smoothing = float(weights.smoothing)
+        self.acceleration = None if weights.acceleration is None else float(weights.acceleration)
+        self.bounds = bool(weights.bounds)
+        self.settings = {**OSQP_SETTINGS, **(weights.osqp or {})}
+        self._weight = np.array([1.0, 1.0, 1.0] + [float(weights.orientation_weight) ** 2] * 3)
         self._qd_max = robot.qd_max_array
         self.F, self.E, self.S = model.condensed(H)
         nz = 6 * H
@@ -165,24 +207,21 @@ class TrackingQP:
         v = np.swapaxes(v, 0, 1) + np.einsum("jp,npa->nja", E[:, 1], past)
         return q, v
 
-    def build(self, q0, v0, past, p_desired, R_desired, z_bar, offset=None, calibration=None, starts=None) -> dict:
+    def build(self, state: ArmState, p_desired, R_desired, z_bar) -> dict:
         """The QPs of n arms, linearised along the path of plans ``z_bar`` (n, H, 6).
 
         Args:
-            q0: Joints now (n, 6) [rad].
-            v0: Joint speeds now (n, 6) [rad/s].
-            past: The commands sent before now (n, >= max(pending, 2), 6) [rad/s], newest first.
+            state: Where the arms are: joints, speeds, the commands sent, the pose model's correction.
             p_desired: Desired positions at t_{k+1} .. t_{k+H} (n, H, 3) [m].
             R_desired: Desired orientations there (n, H, 3, 3).
             z_bar: The plans to linearise about (n, H, 6), as actions.
-            offset: A constant pose correction (n, 6) (base-frame twist) of the nominal FK, or None.
-            calibration: Or an estimated DH deviation (n, 24) whose correction is taken at each point of the path.
-            starts: (n,) bools: rows whose episode begins now (their first plan is not tied to earlier commands).
 
         Returns:
             ``P`` (n, 6H, 6H), ``q`` (n, 6H), ``l``, ``u`` (n, m), the path ``q_bar`` (n, H, 6) and ``scale`` (n,):
             the QP is ``min 1/2 z^T P z + q^T z`` s.t. ``l <= A z <= u``, its cost scaled by ``scale``.
         """
+        q0, v0, past, offset, calibration, starts = (state.q, state.v, state.past, state.offset, state.calibration,
+                                                     state.starts)  # fmt: skip
         n, H = len(q0), self.H
         q_free, v_free = self.free_response(q0, v0, past)
         Sq = self.S[:, 0, :]
@@ -300,27 +339,27 @@ class TrackingQP:
         return self.plan.copy()
 
 
-def exact_active_set(P, q, A, lower, upper, x, y, tol: float = 1e-9, steps: int = 8
-                     ) -> tuple[np.ndarray, np.ndarray, bool]:  # fmt: skip
+def exact_active_set(P, q, A, lower, upper, x, y) -> tuple[np.ndarray, np.ndarray, bool]:
     """The optimum of ``min 1/2 x^T P x + q^T x, lower <= A x <= upper`` from an approximate solution's active set.
 
     The first active set is OSQP's polishing rule (``A x - l < -y``: at the lower bound; ``u - A x < y``: at the
     upper); the KKT system of those constraints as equalities is solved densely. An active constraint whose
     multiplier has the wrong sign then leaves the set, else the most violated constraint joins it (at most
-    ``steps`` such moves: a primal-dual active-set method from a nearly right start). Kept once the result checks
-    as the optimum (every constraint met to ``tol`` of its bound's size, every active multiplier of the right sign,
-    the KKT stationarity); else the approximate ``(x, y)`` is returned as given.
+    ``ACTIVE_SET_STEPS`` such moves: a primal-dual active-set method from a nearly right start). Kept once the
+    result checks as the optimum (every constraint met to ``ACTIVE_SET_TOL`` of its bound's size, every active
+    multiplier of the right sign, the KKT stationarity); else the approximate ``(x, y)`` is returned as given.
 
     Returns:
         ``(x, y, optimal)``: the solution, its multipliers, and whether they check as the optimum.
     """
     l, u = lower, upper  # noqa: E741 (the QP's names)
+    tol = ACTIVE_SET_TOL
     n = len(x)
     Ax = A @ x
     side = np.where(Ax - l < -y, -1, np.where(u - Ax < y, 1, 0))  # -1: at the lower bound, +1: the upper, 0: free
     slack = tol * (1.0 + np.abs(np.where(np.isfinite(l), l, 0.0)) + np.abs(np.where(np.isfinite(u), u, 0.0)))
     scale = 1e-9 * (1.0 + np.abs(q).max())
-    for _ in range(steps + 1):
+    for _ in range(ACTIVE_SET_STEPS + 1):
         active = np.flatnonzero(side)
         k = len(active)
         K = np.zeros((n + k, n + k))

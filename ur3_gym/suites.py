@@ -151,7 +151,11 @@ def _suite(env_id, name, size, robot_name, duration, control_freq, timing) -> Su
     return Suite(env_id, name, SUITE_VERSION[env_id], poses, tuple(tags))
 
 
-def _near_singular(env_id, name, size, task, robot, duration, timing, t, chunk: int = 8):
+# Near-singular candidates are drawn this many at a time (``near_singular_variants`` works on a batch).
+_CANDIDATE_CHUNK = 8
+
+
+def _near_singular(env_id, name, size, task, robot, duration, timing, t):
     """The first ``size`` references of a near-singular suite: poses (size, n, 4, 4) and their tags.
 
     Candidate c (c = 0, 1, ...) is drawn from its own stream (``suite_seed_sequence(env_id, name, c)``) by
@@ -164,8 +168,8 @@ def _near_singular(env_id, name, size, task, robot, duration, timing, t, chunk: 
     while len(poses) < size:
         if c > 200 * size:
             raise RuntimeError(f"{name} of {env_id}: {len(poses)} references in {c} candidates, expected {size}")
-        rngs = [np.random.default_rng(suite_seed_sequence(env_id, name, c + j)) for j in range(chunk)]
-        c += chunk
+        rngs = [np.random.default_rng(suite_seed_sequence(env_id, name, c + j)) for j in range(_CANDIDATE_CHUNK)]
+        c += _CANDIDATE_CHUNK
         for hit in near_singular_variants(task, rngs, robot, duration, timing, t):
             if hit is not None and len(poses) < size:
                 poses.append(hit[0])

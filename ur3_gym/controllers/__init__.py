@@ -24,7 +24,7 @@ from ur3_gym.controllers.clik import (
     jacobians,
 )
 from ur3_gym.controllers.estimator import ESTIMATORS, TYPICAL_DELAY, TYPICAL_LAG, WithEstimator
-from ur3_gym.controllers.predictive import MPC
+from ur3_gym.controllers.predictive import MPC, MPCSettings
 from ur3_gym.controllers.registry import (
     BUILTIN_CONTROLLERS,
     PLUGIN_GROUP,
@@ -50,6 +50,7 @@ __all__ = [
     "ControllerSpec",
     "ESTIMATORS",
     "MPC",
+    "MPCSettings",
     "PLUGIN_GROUP",
     "TYPICAL_DELAY",
     "TYPICAL_LAG",

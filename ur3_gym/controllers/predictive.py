@@ -6,6 +6,8 @@ pipeline model, the pose feedback or the Kalman filter, and the commands in flig
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ur3_gym import kinematics as kin
@@ -14,9 +16,10 @@ from ur3_gym.controllers.estimator import TYPICAL_DELAY, TYPICAL_LAG, check_esti
 from ur3_gym.env.observation import OBS_SIZE, PREVIEW_POSE_SIZE, episode_starts, obs_slice, preview_steps_of
 from ur3_gym.env.options import MAX_PREVIEW_STEPS
 from ur3_gym.estimation import KalmanEstimator, PipelineModel, observed_pose, pose_error
+from ur3_gym.mpc import ArmState, QPWeights, TrackingQP
 from ur3_gym.robots import UR3_SPEC, RobotSpec
 
-__all__ = ["MPC"]
+__all__ = ["MPC", "MPCSettings"]
 
 _Q = obs_slice("q")
 _QD = obs_slice("qd")
@@ -30,6 +33,71 @@ def _nonneg(name: str, value, what: str) -> float:
     if not (np.isfinite(value) and value >= 0):
         raise ValueError(f"{name}: expected {what}, got {value}")
     return float(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class MPCSettings:
+    """The MPC's horizon, model figures, weights and bounds: the keys of its spec (``mpc:horizon=10,...``).
+
+    Each value is checked when the settings are made (a ValueError naming the key); the delay is checked against
+    the horizon by ``MPC``, which knows the control period.
+
+    Args:
+        horizon: H, the periods planned (an integer >= 1).
+        delay: The command delay of the model [s] (>= 0, shorter than the horizon).
+        lag: The speed loop's time constant of the model [s] (>= 0).
+        rate: Weight of the commands' changes ``|u_j - u_{j-1}|^2`` (>= 0), relative to the flange's motion they
+            make over a period at the arm's reach (the term is ``rate (reach dt)^2 |u_j - u_{j-1}|^2``).
+        smoothing: Weight of their second differences ``|u_j - 2 u_{j-1} + u_{j-2}|^2``, relative as ``rate``
+            (>= 0): what keeps the loop stable on an arm faster than the model.
+        orientation_weight: Weight w of the orientation error, ``|e_p|^2 + w^2 |e_phi|^2`` [m/rad] (the reward's).
+        acceleration: Bound on each joint's mean acceleration over a period [rad/s^2] (> 0; inf for none).
+        feedback: Share of the newly measured pose offset taken each step (0 < feedback <= 1; the Kalman filter
+            replaces it).
+        estimator: "none" (the measurements) or "kalman" (``estimation.KalmanEstimator``).
+        bounds: False drops every constraint (speeds, accelerations, positions), for checks of the law.
+        osqp: OSQP settings over ``mpc.OSQP_SETTINGS``.
+
+    """
+
+    horizon: int = 10
+    delay: float = TYPICAL_DELAY
+    lag: float = TYPICAL_LAG
+    rate: float = 0.01
+    smoothing: float = 0.1
+    orientation_weight: float = 0.1
+    acceleration: float = 40.0
+    feedback: float = 0.3
+    estimator: str = "none"
+    bounds: bool = True
+    osqp: dict | None = None
+
+    def __post_init__(self) -> None:
+        horizon = self.horizon
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, float, np.integer, np.floating)) or not (
+            np.isfinite(horizon) and horizon == int(horizon) and 1 <= horizon <= MAX_PREVIEW_STEPS
+        ):
+            raise ValueError(f"horizon: expected an integer number of periods in 1..{MAX_PREVIEW_STEPS} (the env "
+                             f"previews at most {MAX_PREVIEW_STEPS} poses), got {horizon}")  # fmt: skip
+        checked = {"horizon": int(horizon),
+                   "delay": _nonneg("delay", self.delay, "a finite number of seconds >= 0"),
+                   "lag": _nonneg("lag", self.lag, "a finite time constant [s] >= 0"),
+                   "rate": _nonneg("rate", self.rate, "a finite weight >= 0"),
+                   "smoothing": _nonneg("smoothing", self.smoothing, "a finite weight >= 0"),
+                   "orientation_weight": _nonneg("orientation_weight", self.orientation_weight,
+                                                 "a finite weight >= 0 [m/rad]")}  # fmt: skip
+        acceleration = self.acceleration
+        if isinstance(acceleration, bool) or not isinstance(acceleration, (int, float, np.integer, np.floating)) \
+                or np.isnan(acceleration) or acceleration <= 0:
+            raise ValueError(f"acceleration: expected a bound > 0 [rad/s^2] (inf for none), got {acceleration!r}")
+        feedback = self.feedback
+        if isinstance(feedback, bool) or not isinstance(feedback, (int, float, np.integer, np.floating)) \
+                or not 0 < feedback <= 1:
+            raise ValueError(f"feedback: expected a share in (0, 1], got {feedback!r}")
+        checked.update(acceleration=float(acceleration), feedback=float(feedback),
+                       estimator=check_estimator(self.estimator), bounds=bool(self.bounds))
+        for name, value in checked.items():  # the checked values, as numbers of one type (a spec gives floats)
+            object.__setattr__(self, name, value)
 
 
 class MPC(Controller):
@@ -57,24 +125,11 @@ class MPC(Controller):
     and solver, and starts a row afresh at ``episode_start``.
 
     Args:
-        horizon: H, the periods planned (an integer >= 1).
-        delay: The command delay of the model [s] (>= 0, shorter than the horizon).
-        lag: The speed loop's time constant of the model [s] (>= 0).
-        rate: Weight of the commands' changes ``|u_j - u_{j-1}|^2`` (>= 0), relative to the flange's motion they
-            make over a period at the arm's reach (the term is ``rate (reach dt)^2 |u_j - u_{j-1}|^2``).
-        smoothing: Weight of their second differences ``|u_j - 2 u_{j-1} + u_{j-2}|^2``, relative as ``rate``
-            (>= 0): what keeps the loop stable on an arm faster than the model.
-        orientation_weight: Weight w of the orientation error, ``|e_p|^2 + w^2 |e_phi|^2`` [m/rad] (the reward's).
-        acceleration: Bound on each joint's mean acceleration over a period [rad/s^2] (> 0; inf for none).
-        feedback: Share of the newly measured pose offset taken each step (0 < feedback <= 1; the Kalman filter
-            replaces it).
-        estimator: "none" (the measurements) or "kalman" (``estimation.KalmanEstimator``).
+        settings: Its horizon, model figures, weights, bounds and estimator (``MPCSettings``; the spec's keys).
         robot: Robot model or its name.
         control_period: Seconds between two actions.
         control_mode: "velocity" or "position" (the model is the speed loop's in both: a position increment acts
             over the same period).
-        bounds: False drops every constraint (speeds, accelerations, positions), for checks of the law.
-        settings: OSQP settings over ``mpc.OSQP_SETTINGS``.
 
     Attributes:
         fallbacks: Steps (over every batch row) sent from the previous plan.
@@ -85,53 +140,26 @@ class MPC(Controller):
 
     stateful = True
 
-    def __init__(
-        self,
-        horizon: int = 10,
-        delay: float = TYPICAL_DELAY,
-        lag: float = TYPICAL_LAG,
-        rate: float = 0.01,
-        smoothing: float = 0.1,
-        orientation_weight: float = 0.1,
-        acceleration: float = 40.0,
-        feedback: float = 0.3,
-        estimator: str = "none",
-        robot: str | RobotSpec = UR3_SPEC,
-        control_period: float = 0.04,
-        control_mode: str = "velocity",
-        bounds: bool = True,
-        settings: dict | None = None,
-    ) -> None:
-        from ur3_gym.mpc import TrackingQP
-
+    def __init__(self, settings: MPCSettings | None = None, robot: str | RobotSpec = UR3_SPEC,
+                 control_period: float = 0.04, control_mode: str = "velocity") -> None:  # fmt: skip
         super().__init__(robot, control_period, control_mode)
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, float, np.integer, np.floating)) or not (
-            np.isfinite(horizon) and horizon == int(horizon) and 1 <= horizon <= MAX_PREVIEW_STEPS
-        ):
-            raise ValueError(f"horizon: expected an integer number of periods in 1..{MAX_PREVIEW_STEPS} (the env "
-                             f"previews at most {MAX_PREVIEW_STEPS} poses), got {horizon}")  # fmt: skip
-        self.horizon = int(horizon)
-        self.delay = _nonneg("delay", delay, "a finite number of seconds >= 0")
+        settings = MPCSettings() if settings is None else settings
+        if not isinstance(settings, MPCSettings):
+            raise TypeError(f"settings: expected an MPCSettings, got {type(settings).__name__}")
+        self.settings = settings
+        self.horizon, self.delay, self.lag = settings.horizon, settings.delay, settings.lag
+        self.rate, self.smoothing = settings.rate, settings.smoothing
+        self.orientation_weight = settings.orientation_weight
+        self.acceleration, self.feedback = settings.acceleration, settings.feedback
         if self.delay >= self.horizon * self.control_period:
             raise ValueError(f"delay: expected less than horizon x control_period = {self.horizon} x "
                              f"{self.control_period:g} s (a plan must act within its horizon), got {self.delay:g} s")
-        self.lag = _nonneg("lag", lag, "a finite time constant [s] >= 0")
-        self.rate = _nonneg("rate", rate, "a finite weight >= 0")
-        self.smoothing = _nonneg("smoothing", smoothing, "a finite weight >= 0")
-        self.orientation_weight = _nonneg("orientation_weight", orientation_weight, "a finite weight >= 0 [m/rad]")
-        if isinstance(acceleration, bool) or not isinstance(acceleration, (int, float, np.integer, np.floating)) \
-                or np.isnan(acceleration) or acceleration <= 0:
-            raise ValueError(f"acceleration: expected a bound > 0 [rad/s^2] (inf for none), got {acceleration!r}")
-        self.acceleration = float(acceleration)
-        if isinstance(feedback, bool) or not isinstance(feedback, (int, float, np.integer, np.floating)) \
-                or not 0 < feedback <= 1:
-            raise ValueError(f"feedback: expected a share in (0, 1], got {feedback!r}")
-        self.feedback = float(feedback)
-        self.estimator_name = check_estimator(estimator)
+        self.estimator_name = settings.estimator
         self.model = PipelineModel(self.control_period, self.delay, self.lag)
-        self.qp = TrackingQP(self.robot, self.model, self.horizon, self.rate, self.orientation_weight,
-                             None if np.isinf(self.acceleration) else self.acceleration, bounds, settings,
-                             smoothing=self.smoothing)  # fmt: skip
+        weights = QPWeights(self.horizon, self.rate, self.orientation_weight,
+                            None if np.isinf(self.acceleration) else self.acceleration, self.smoothing,
+                            settings.bounds, settings.osqp)  # fmt: skip
+        self.qp = TrackingQP(self.robot, self.model, weights)
         self.estimator = KalmanEstimator(self.robot, self.model) if self.estimator_name == "kalman" else None
         self._n = 0
         self._depth = max(self.model.pending, 2)  # the commands in flight, and the two the smoothing term reads
@@ -195,8 +223,8 @@ class MPC(Controller):
         quat = quat / np.linalg.norm(quat, axis=2, keepdims=True)
         R_d = kin.rotation_from_quaternion(quat.reshape(-1, 4)).reshape(n, H, 3, 3)
         z_bar, y_bar = self.qp.shifted(starts)
-        qp = self.qp.build(q0, v0, self._history[:, : max(self.model.pending, 2)], p_d, R_d, z_bar, offset=offset,
-                           calibration=calibration, starts=starts)
+        state = ArmState(q0, v0, self._history[:, : max(self.model.pending, 2)], offset, calibration, starts)
+        qp = self.qp.build(state, p_d, R_d, z_bar)
         plan = self.qp.solve(qp, z_bar, y_bar)
         return plan[:, 0] * self._qd_max
 

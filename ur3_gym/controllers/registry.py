@@ -13,7 +13,7 @@ from typing import NamedTuple
 from ur3_gym.controllers.base import Controller
 from ur3_gym.controllers.clik import CLIK, AdaptiveDLS, AnalyticIK, DelayCompensatedCLIK
 from ur3_gym.controllers.estimator import ESTIMATORS, TYPICAL_DELAY, TYPICAL_LAG, with_estimator
-from ur3_gym.controllers.predictive import MPC
+from ur3_gym.controllers.predictive import MPC, MPCSettings
 from ur3_gym.env.options import MAX_PREVIEW_STEPS
 
 __all__ = [
@@ -105,7 +105,7 @@ BUILTIN_CONTROLLERS: dict[str, BuiltinController] = {
     ),
     # Model-predictive control over the previewed reference; the env must preview `horizon` poses.
     "mpc": BuiltinController(
-        lambda robot, dt, **kw: MPC(robot=robot, control_period=dt, **kw),
+        lambda robot, dt, control_mode="velocity", **kw: MPC(MPCSettings(**kw), robot, dt, control_mode),
         {"horizon": 10.0, "delay": TYPICAL_DELAY, "lag": TYPICAL_LAG, "rate": 0.01, "smoothing": 0.1,
          "orientation_weight": 0.1, "acceleration": 40.0, "feedback": 0.3, "estimator": _NO_ESTIMATOR},
         lambda args: {"preview_steps": _mpc_preview(args["horizon"])},

@@ -89,20 +89,13 @@ _OBS_ORDER = ("q", "qd", "position", "quaternion", "desired_position", "desired_
              "desired_angular_velocity", "position_error", "orientation_error", "phase")
 
 
-def _info(time, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, q, flange) -> dict:
-    """The per-step info of ``INFO_KEYS`` but ``desired_pose`` (which the envs add), for one env or a batch."""
-    return {
-        "time": time,
-        "position_error": pos_err,
-        "orientation_error": ori_err,
-        "action_clipped": clipped,
-        "joint_limit_violation": limit,
-        "self_collision": contacts,
-        "on_track": on_track,
-        "is_success": is_success,
-        "q": q,
-        "actual_pose": flange,
-    }
+# What ``observe`` reports of a step: INFO_KEYS but desired_pose (which the envs add), in that order.
+_STEP_INFO_KEYS = INFO_KEYS[:-1]
+
+
+def _info(values: tuple) -> dict:
+    """The per-step info of ``_STEP_INFO_KEYS`` from its values in that order, for one env or a batch."""
+    return dict(zip(_STEP_INFO_KEYS, values, strict=True))
 
 
 class _Drawn(NamedTuple):
@@ -412,7 +405,7 @@ class TrackingCore:
         limit = tracking.joint_limit_violation(self.q, self.q_min, self.q_max)
         contacts = np.zeros(self.n, dtype=np.int64)
         is_success = self._episode_success(on_track, limit, contacts > 0, k > 0)
-        info = _info(k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, self.q.copy(), T)
+        info = _info((k * self.dt, pos_err, ori_err, clipped, limit, contacts, on_track, is_success, self.q.copy(), T))
         return obs, info, (pos_err, ori_err)
 
     def observe_one(self, clipped: int):
@@ -442,8 +435,8 @@ class TrackingCore:
         # Every value has a dtype (torchrl's info reader reads ``.dtype``) that Gymnasium's Sync/Async vector
         # envs batch into a typed (N,) array: numbers as numpy scalars, flags as 0-d arrays (a numpy bool
         # scalar is not an ``np.number``, so those vector envs would batch it into an object array).
-        info = _info(np.float64(k * self.dt), np.float64(pos_err), np.float64(ori_err), np.int64(clipped),
-                     np.array(limit), np.int64(contacts), np.array(on_track), np.array(is_success), q.copy(), T)
+        info = _info((np.float64(k * self.dt), np.float64(pos_err), np.float64(ori_err), np.int64(clipped),
+                      np.array(limit), np.int64(contacts), np.array(on_track), np.array(is_success), q.copy(), T))
         return obs, info, (pos_err, ori_err)
 
     def _preview(self, slot, k, n_steps) -> np.ndarray:

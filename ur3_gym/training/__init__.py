@@ -16,7 +16,7 @@ from ur3_gym.training.config import RunSettings, check_config, load_config, read
 from ur3_gym.training.features import TrackingFeatures
 from ur3_gym.training.plan import DEFAULT_CONFIG, TrainConfig, latest_checkpoint
 from ur3_gym.training.run import train
-from ur3_gym.training.vec import make_training_vec_env
+from ur3_gym.training.vec import TrainingWrappers, make_training_vec_env
 
 __all__ = [
     "ALGORITHMS",
@@ -26,6 +26,7 @@ __all__ = [
     "TrainConfig",
     "TrackingFeatures",
     "TrackingMetrics",
+    "TrainingWrappers",
     "build_parser",
     "check_config",
     "evaluate_command",

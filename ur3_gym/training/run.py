@@ -60,7 +60,7 @@ from ur3_gym.training.plan import (
     saved_timesteps,
 )
 from ur3_gym.training.schedules import parse_schedules
-from ur3_gym.training.vec import make_training_vec_env
+from ur3_gym.training.vec import TrainingWrappers, make_training_vec_env
 
 __all__ = [
     "DEFAULT_CONFIG",
@@ -330,8 +330,8 @@ def _learn(plan: RunPlan, progress_bar: bool, built: dict) -> None:
     algo, env_id, env_kwargs, s, spec, io = plan.algo, plan.env_id, plan.env_kwargs, plan.settings, plan.spec, plan.io
     run_dir, resume_from, n_envs = plan.run_dir, plan.resume_from, plan.n_envs
     reward = RewardSpec.from_config(s.training_reward) if s.training_reward else None
-    vec_env = make_training_vec_env(env_id, n_envs, plan.seed, env_kwargs, vec=plan.vec, reward_scale=s.reward_scale,
-                                    residual=spec, io=io, reward=reward)  # fmt: skip
+    wrappers = TrainingWrappers(s.reward_scale, spec, io, reward)
+    vec_env = make_training_vec_env(env_id, n_envs, plan.seed, env_kwargs, plan.vec, wrappers)
     owned = [vec_env]
     if s.normalize_reward:
         vec_env = owned[0] = _normalized(vec_env, plan.hp, resume_from)

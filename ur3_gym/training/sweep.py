@@ -14,6 +14,7 @@ import pathlib
 import re
 import signal
 import sys
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 from ur3_gym.names import check_env_id, check_env_kwargs
@@ -22,7 +23,7 @@ from ur3_gym.policies.residual import ResidualSpec
 from ur3_gym.sim import backend
 from ur3_gym.threads import TORCH_THREADS_VARIABLE
 
-__all__ = ["Trial", "grid", "run_trial", "sweep", "trial_summary"]
+__all__ = ["SweepGrid", "Trial", "grid", "run_trial", "sweep", "trial_summary"]
 
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", TORCH_THREADS_VARIABLE)
@@ -70,23 +71,42 @@ def _residual_slug(residual: str | None, scale: float) -> str:
     return "res-" + re.sub(r"[^A-Za-z0-9.]+", "-", residual).strip("-") + f"-x{scale:g}"
 
 
-def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=None, env_kwargs=None,
-         residual_scale: float = 0.1, variant: str | None = None) -> list[Trial]:  # fmt: skip
-    """Every combination of the grid, checked before anything runs.
+@dataclass(frozen=True)
+class SweepGrid:
+    """A sweep's axes (algorithm x task x backend x residual x seed) and the settings every trial shares.
 
-    Args:
+    Attributes:
         algos: Algorithms.
         env_ids: Env ids.
         sims: Backends.
         residuals: Base specs; None (or "none") for pure agents.
         seeds: Seeds.
-        out: Sweep folder; trial runs go to ``OUT/NAME``.
         timesteps: Budget per run; None for the config's.
         config: Hyperparameter YAML; None for the default.
         env_kwargs: Further ``gym.make`` arguments of every run.
         residual_scale: Factor of the residual agents' action.
         variant: A named override set of the config's entries (``variants``) for every trial; its name is part
             of the run folders' names (``..._vNAME_sSEED``).
+    """
+
+    algos: Sequence[str]
+    env_ids: Sequence[str]
+    sims: Sequence[str]
+    residuals: Sequence[str | None] = (None,)
+    seeds: Sequence[int] = (0,)
+    timesteps: int | None = None
+    config: str | None = None
+    env_kwargs: dict | None = None
+    residual_scale: float = 0.1
+    variant: str | None = None
+
+
+def grid(axes: SweepGrid, out) -> list[Trial]:
+    """Every combination of the grid, checked before anything runs.
+
+    Args:
+        axes: The grid's axes and shared settings.
+        out: Sweep folder; trial runs go to ``OUT/NAME``.
 
     Returns:
         The trials, in grid order.
@@ -97,7 +117,9 @@ def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=Non
     from ur3_gym.training.config import load_config
     from ur3_gym.training.run import DEFAULT_CONFIG
 
-    env_kwargs = dict(env_kwargs or {})
+    algos, env_ids, sims, seeds, variant = axes.algos, axes.env_ids, axes.sims, axes.seeds, axes.variant
+    residual_scale, timesteps = axes.residual_scale, axes.timesteps
+    env_kwargs = dict(axes.env_kwargs or {})
     if "sim" in env_kwargs:
         raise ValueError("--env-kwargs sim=...: give the backends with --sim")
     for algo in algos:
@@ -107,11 +129,11 @@ def grid(algos, env_ids, sims, residuals, seeds, out, timesteps=None, config=Non
     check_env_kwargs(list(env_ids), env_kwargs)
     for sim in sims:
         backend(sim)  # a registered backend, or the error that lists them
-    bases = [None if r in (None, "none") else r for r in residuals]
+    bases = [None if r in (None, "none") else r for r in axes.residuals]
     for base in filter(None, bases):
         ResidualSpec(base, residual_scale)
     root = pathlib.Path(out).resolve()
-    config = str(pathlib.Path(config or DEFAULT_CONFIG).resolve())
+    config = str(pathlib.Path(axes.config or DEFAULT_CONFIG).resolve())
     if variant is not None:  # every entry has it, before anything runs
         for algo, env_id, sim in itertools.product(algos, env_ids, sims):
             load_config(config, env_id, algo, "native" if backend(sim).vector_mode == "native" else None, variant)

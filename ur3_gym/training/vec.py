@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
@@ -28,6 +30,7 @@ __all__ = [
     "TrainingRewardVecEnv",
     "check_vec",
     "default_vec",
+    "TrainingWrappers",
     "make_training_vec_env",
 ]
 
@@ -247,17 +250,25 @@ def check_vec(vec: str | None, env_kwargs: dict) -> None:
         )
 
 
-def make_training_vec_env(
-    env_id: str,
-    n_envs: int,
-    seed: int,
-    env_kwargs: dict | None = None,
-    vec: str | None = None,
-    reward_scale: float = 1.0,
-    residual: ResidualSpec | None = None,
-    io: PolicyIO | None = None,
-    reward: RewardSpec | None = None,
-) -> VecEnv:
+@dataclasses.dataclass(frozen=True)
+class TrainingWrappers:
+    """What ``make_training_vec_env`` wraps the envs in: the residual's base, the reward's terms, the features.
+
+    Attributes:
+        reward_scale: Factor of the training reward (the Monitor statistics keep the env's own reward).
+        residual: Make the agent's actions residuals on this base controller (``ResidualVecEnv``).
+        io: The agent's features and action scale (``policies.io.PolicyIO``); None: the raw observation.
+        reward: The training reward's terms (``policies.io.RewardSpec``); None: the env's reward alone.
+    """
+
+    reward_scale: float = 1.0
+    residual: ResidualSpec | None = None
+    io: PolicyIO | None = None
+    reward: RewardSpec | None = None
+
+
+def make_training_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict | None = None,
+                          vec: str | None = None, wrappers: TrainingWrappers | None = None) -> VecEnv:  # fmt: skip
     """The VecEnv that training steps: ``n_envs`` copies of ``env_id``, sub-env i seeded ``seed + i``.
 
     The wrappers, from the envs outwards: the residual's base (``ResidualVecEnv``, on the raw observations),
@@ -274,10 +285,7 @@ def make_training_vec_env(
             environment of the kinematic backend, which fills ``info["episode"]`` and the tracking ``info`` keys
             itself), or None: "dummy", today's behaviour (the shipped budgets run two trainings side by side
             on 2 cores, where worker processes only add overhead).
-        reward_scale: Factor of the training reward (the Monitor statistics keep the env's own reward).
-        residual: Make the agent's actions residuals on this base controller (``ResidualVecEnv``).
-        io: The agent's features and action scale (``policies.io.PolicyIO``); None: the raw observation.
-        reward: The training reward's terms (``policies.io.RewardSpec``); None: the env's reward alone.
+        wrappers: The residual, reward and feature wrappers (``TrainingWrappers``); None: the plain envs.
 
     Returns:
         An SB3 ``VecEnv`` (with per-env Monitor statistics for "dummy" and "subproc").
@@ -286,6 +294,8 @@ def make_training_vec_env(
         ValueError: Unknown ``vec``, or "native" for the PyBullet backend.
     """
     env_kwargs = dict(env_kwargs or {})
+    w = TrainingWrappers() if wrappers is None else wrappers
+    reward_scale, residual, io, reward = w.reward_scale, w.residual, w.io, w.reward
     check_vec(vec, env_kwargs)
     venv = _make_vec(env_id, n_envs, seed, env_kwargs, vec or "dummy", reward_scale)
     if residual is not None:
