@@ -102,6 +102,7 @@ LAYERS = [
     {"ur3_gym.policies"},
     {"ur3_gym.imitation"},
     {"ur3_gym.evaluation", "ur3_gym.training"},  # both sit on the policies; neither imports the other
+    {"ur3_gym.leaderboard"},  # the leaderboard and its studies score with the evaluation and train with the training
 ]
 ALL_MODULES = {**LIBRARY_MODULES, **{m: _path(m) for m in CLI_MODULES}}
 
@@ -243,9 +244,11 @@ def test_no_module_imports_another_modules_private_name():
     assert found == [], "private names imported from another module (make them public where they are shared)"
 
 
-# Modules outside the evaluation and training packages (whose __init__ import their command lines): importing
-# and using each pulls in neither the command-line layer nor, for the residual agents, the evaluation.
-_STANDALONE = sorted(m for m in LIBRARY_MODULES if not m.startswith(("ur3_gym.evaluation", "ur3_gym.training")))
+# Modules outside the evaluation and training packages (whose __init__ import their command lines) and the
+# leaderboard above them: importing and using each pulls in neither the command-line layer nor, for the residual
+# agents, the evaluation.
+_STANDALONE = sorted(m for m in LIBRARY_MODULES
+                     if not m.startswith(("ur3_gym.evaluation", "ur3_gym.training", "ur3_gym.leaderboard")))
 
 
 @pytest.mark.parametrize("module", _STANDALONE)
