@@ -34,12 +34,12 @@ import yaml
 
 from ur3_gym.evaluation import DEFAULT_POLICIES, EvaluationConfig, evaluate, markdown_table
 from ur3_gym.evaluation.reports import write_generated_section
+from ur3_gym.leaderboard import robustness
 from ur3_gym.training.run import run_budget
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import ablation  # noqa: E402  (baselines/ablation.py, beside this script)
 import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
-import robustness  # noqa: E402  (baselines/robustness.py, beside this script)
 
 HERE = pathlib.Path(__file__).resolve().parent
 RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones

@@ -1,14 +1,11 @@
-"""The robustness study (baselines/robustness.py) on a tiny suite: its numbers, files and table."""
+"""The robustness study (ur3_gym.leaderboard.robustness) on a tiny suite: its numbers, files and table."""
 
 import json
-import pathlib
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "baselines"))
-import robustness  # noqa: E402
+from ur3_gym.leaderboard import robustness
 
 ID = "UR3CircleTracking-v0"
 
@@ -113,3 +110,28 @@ def test_the_section_is_rewritten_in_place(study, tmp_path):
     assert "kept\n" in text and "kept too\n" in text
     robustness.write_section(tmp_path / "new.md", robustness.render(study))  # no section yet: it is added
     assert (tmp_path / "new.md").read_text().count("## Robustness") == 1
+
+
+def _script():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "robustness.py"
+    spec = importlib.util.spec_from_file_location("robustness_cli", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_command_line_draws_a_stored_study_again(study, tmp_path, capsys):
+    cli = _script()
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--replot", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2 and "no " in capsys.readouterr().err  # no robustness.json yet
+    with pytest.raises(SystemExit):
+        cli.main(["--replot", "--add", "mpc", "--out", str(tmp_path)])
+    assert "choose one" in capsys.readouterr().err
+    (tmp_path / "robustness.json").write_text(json.dumps(study))
+    assert cli.main(["--replot", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / f"robustness_{ID}.png").is_file() and (tmp_path / "robustness.csv").is_file()
+    assert "## Robustness" in (tmp_path / "RESULTS.md").read_text()  # not the repository's: the folder's
