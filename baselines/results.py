@@ -34,11 +34,10 @@ import yaml
 
 from ur3_gym.evaluation import DEFAULT_POLICIES, EvaluationConfig, evaluate, markdown_table
 from ur3_gym.evaluation.reports import write_generated_section
-from ur3_gym.leaderboard import robustness
+from ur3_gym.leaderboard import ablation, robustness
 from ur3_gym.training.run import run_budget
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import ablation  # noqa: E402  (baselines/ablation.py, beside this script)
 import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
 
 HERE = pathlib.Path(__file__).resolve().parent

@@ -575,13 +575,8 @@ def test_sweep_grid_takes_a_variant(tmp_path):
 
 
 def test_ablation_steps_add_one_change_each():
-    import importlib.util
-    import pathlib
+    from ur3_gym.leaderboard import ablation
 
-    path = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "ablation.py"
-    spec = importlib.util.spec_from_file_location("ablation", path)
-    ablation = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ablation)
     line = [ablation.step_overrides(i, "UR3LineTracking-v0", 50_000) for i in range(len(ablation.STEPS))]
     for before, after in zip(line, line[1:], strict=False):
         assert set(before) <= set(after)  # nothing is taken away
@@ -602,3 +597,32 @@ def test_ablation_steps_add_one_change_each():
                    {"timesteps": 50, "wall_s": 9.0, "median_rms_m": 0.0008, "mean_rms_m": 0.002}]}]}  # fmt: skip
     text = "\n".join(ablation.render(results))
     assert "| baseline | 0.80 | 50 | 0.80 | 2.00 | 9 | 9 |" in text
+    with pytest.raises(ValueError, match=r"steps: 10 is no step index \(0..9\)"):
+        ablation.AblationConfig("leaderboard.yaml", "runs", steps=(10,))
+    with pytest.raises(ValueError, match="ladder: 'cumulative'"):
+        ablation.AblationConfig("leaderboard.yaml", "runs", ladder="cumulative")
+
+
+def test_the_ablation_command_line_renders_a_stored_result(tmp_path, capsys):
+    import importlib.util
+    import pathlib
+
+    spec = importlib.util.spec_from_file_location(
+        "ablation_cli", pathlib.Path(__file__).resolve().parent.parent / "baselines" / "ablation.py"
+    )
+    cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cli)
+    with pytest.raises(SystemExit) as exit_info:  # checked before any training
+        cli.main(["--steps", "0", "12", "--runs", str(tmp_path / "runs")])
+    assert exit_info.value.code == 2 and "--steps: 12 is no step index (0..9)" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
+    curve = [{"timesteps": 0, "wall_s": 1.0, "median_rms_m": 0.1, "mean_rms_m": 0.2}]
+    results = {"timesteps": 100, "eval_every": 50, "seeds": [0], "steps": [{"name": "baseline", "adds": "-"}],
+               "reference": "fixed", "runs": [{"env_id": "UR3LineTracking-v0", "step": 0, "name": "baseline",
+                                               "seed": 0, "curve": curve}]}  # fmt: skip
+    (tmp_path / "ablation_fixed_x.json").write_text(json.dumps(results))
+    assert cli.main(["--render", "--reference", "fixed", "--name", "x", "--out", str(tmp_path)]) == 0
+    stored = json.loads((tmp_path / "ablation_fixed_x.json").read_text())
+    assert stored["stem"] == "ablation_fixed_x" and stored["summary"][0]["best_median_mm"] == [100.0]
+    assert (tmp_path / "ablation_fixed_x.png").is_file()
+    assert "![ablation](results/ablation/ablation_fixed_x.png)" in (tmp_path / "ablation_fixed_x.md").read_text()
