@@ -89,6 +89,9 @@ if REPOSITORY:
         "footer_icons": [{"name": "Repository", "url": REPOSITORY, "html": "Source code", "class": ""}],
     })
 html_show_sourcelink = False
+# The folders of the pages that gen_pages.py writes at each build (git ignores them): their source is no file of the
+# repository, so they get no "view" or "edit this page" link (_no_source_links), which would lead nowhere.
+GENERATED_PAGES = ("environments/", "api/", "results/")
 
 
 # The docstrings write absolute values and norms as |x| (plain text), which reStructuredText would read as
@@ -163,8 +166,15 @@ def _ancestors(node):
         yield node
 
 
+def _no_source_links(app, pagename, templatename, context, doctree):
+    """A generated page has no source file in the repository: furo's view and edit buttons are left out."""
+    if pagename.startswith(GENERATED_PAGES):
+        context["page_source_suffix"] = ""  # furo's (sphinx-basic-ng's) buttons need it
+
+
 def setup(app):
-    """Sphinx hooks: the docstring filter, the signatures' named defaults and the tables' long literals above."""
+    """Sphinx hooks: the docstring filter, the signatures' named defaults, the tables' long literals, the links."""
     app.connect("autodoc-process-docstring", _escape_bars)
     app.connect("autodoc-process-signature", _name_defaults)
     app.connect("doctree-resolved", _breakable_literals)
+    app.connect("html-page-context", _no_source_links)
