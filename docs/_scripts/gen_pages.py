@@ -18,15 +18,15 @@ What it writes, each from one source of truth:
   figure and the source of that figure (the table of ``docs/design.md``).
 * ``api/``: one autodoc page per unit of the package (every module without a leading underscore).
 * ``results/*.md``: ``baselines/RESULTS.md`` as one page per view, each table fitted to the text column with its
-  CSV beside it, each plot a figure; ``results/leaderboard.md`` and ``_generated/static/board-data.js``, the
-  interactive table of the stored boards (``docs/_scripts/results_pages.py``).
+  CSV beside it, each plot a figure (``docs/_scripts/results_pages.py``); ``results/leaderboard.md`` and
+  ``_generated/static/board-data.js``, the interactive table of the stored boards (``board_pages.py``);
+  ``results/agents.md`` and ``results/agents/*``, a card per agent of the board (``card_pages.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import inspect
 import json
 import math
@@ -621,21 +621,30 @@ def realism_fragment(design: pathlib.Path) -> str:
 
 
 def results_pages(results: pathlib.Path, docs: pathlib.Path) -> list[pathlib.Path]:
-    """The results pages (``results/*.md``, their CSVs, the interactive board): ``results_pages.write_pages``."""
-    return _results_module().write_pages(results, docs, write)
+    """The results pages (``results/*.md``, their CSVs), the interactive board and the agents' cards; the pages.
+
+    ``results_pages.write_pages``, ``board_pages.write_board`` and ``card_pages.write_cards``: the tables' agents
+    and the board's rows link to the cards.
+    """
+    cards = _script("card_pages")
+    stored = cards.ac.collect()
+    pages = _results_module().write_pages(results, docs, write, cards.table_link(stored))
+    pages += _script("board_pages").write_board(docs, write)
+    return pages + cards.write_cards(docs, write, stored)
 
 
-@functools.cache
+def _script(name: str):
+    """A module of ``docs/_scripts``, imported from beside this file (run as a script, from conf.py or a test)."""
+    import importlib
+
+    here = str(pathlib.Path(__file__).resolve().parent)
+    if here not in sys.path:
+        sys.path.insert(0, here)
+    return importlib.import_module(name)
+
+
 def _results_module():
-    # Loaded beside this file whether it runs as a script, from conf.py or from a test's importlib.
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("ur3_gym_docs_results_pages",
-                                                  pathlib.Path(__file__).with_name("results_pages.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve their module by name
-    spec.loader.exec_module(module)
-    return module
+    return _script("results_pages")
 
 
 # The headline of the leaderboard: which rows, on which backend and track.

@@ -10,9 +10,8 @@
   of the page (the latter said once under the table), and beside the page a CSV of the whole table, the intervals
   as columns of their own, linked under it.
 * Each plot is a captioned figure at the column's width (at most its own), linked to the full image.
-* ``results/leaderboard.md`` and ``_generated/static/board-data.js``: the interactive table of every row of
-  ``baselines/results/leaderboard/leaderboard.json`` and ``near_singular.json`` (``board_data``), which
-  ``docs/_static/board.js`` filters and sorts in the browser.
+* A table's first cell that names an agent of the board links to its card (``write_pages``'s ``link``: the
+  cards are ``agent_cards.py``'s, the interactive board ``board_pages.py``'s).
 """
 
 from __future__ import annotations
@@ -20,7 +19,6 @@ from __future__ import annotations
 import csv
 import html
 import io
-import json
 import pathlib
 import re
 import struct
@@ -131,8 +129,12 @@ SHORT_HEADERS = {
 }
 _NUMBER = r"[-+]?(?:\d[\d,]*\.?\d*(?:e[-+]?\d+)?%?|-)"
 _INTERVAL = re.compile(rf"^(?P<value>{_NUMBER}) \[(?P<low>{_NUMBER}), (?P<high>{_NUMBER})\]$")
-_LINK = re.compile(r"(!?)\[([^\]]*)\]\((?!https?:|#)([^)\s]+)\)")
+# RESULTS.md's relative links (re-rooted by ``relink``); a site-root path (``/results/agents/...``: an agent's
+# card, which ``write_pages``'s ``link`` adds) is the site's own.
+_LINK = re.compile(r"(!?)\[([^\]]*)\]\((?!https?:|#|/)([^)\s]+)\)")
 _HEADING = re.compile(r"^(#+) (.*)$")
+TASK_NAMES = {"UR3LineTracking-v0": "Line", "UR3CircleTracking-v0": "Circle",
+              "UR3FigureEightTracking-v0": "Figure-eight"}
 _BOARD_HEADING = re.compile(r"^(?P<env>UR3\w+-v\d+), (?P<track>ideal|realistic) track(?:, (?P<sim>\w+) backend)?")
 
 
@@ -289,8 +291,11 @@ class Fitted:
     note: str
 
 
-def fit_table(lines: list[str]) -> Fitted:
-    """A RESULTS.md table fitted to the column (``DETAIL_COLUMNS``, constant columns, intervals) and its CSV."""
+def fit_table(lines: list[str], link=None) -> Fitted:
+    """A RESULTS.md table fitted to the column (``DETAIL_COLUMNS``, constant columns, intervals) and its CSV.
+
+    ``link(header, row)``, where given, is the target of a row's first cell (its agent's card) or None.
+    """
     header = split_cells(lines[0])
     rows = [split_cells(line) for line in lines[2:]]
     rows = [row + [""] * (len(header) - len(row)) for row in rows]
@@ -341,7 +346,12 @@ def fit_table(lines: list[str]) -> Fitted:
 
     text = ["| " + " | ".join(breakable(_cell(SHORT_HEADERS.get(header[j], header[j]))) for j in keep) + " |",
             "|" + "---|" * len(keep)]
-    text += ["| " + " | ".join(show(row[j], header[j]) for j in keep) + " |" for row in rows]
+    def first(row: list[str]) -> str:
+        target = link(header, row) if link else None
+        return f"[{show(row[0], header[0])}]({target})" if target else show(row[0], header[0])
+
+    text += ["| " + " | ".join(first(row) if j == 0 else show(row[j], header[j]) for j in keep) + " |"
+             for row in rows]
     note = ("Every row: " + "; ".join(constant) + ".") if constant else ""
     return Fitted("\n".join(text), buffer.getvalue(), note)
 
@@ -384,10 +394,11 @@ def figures_of(paragraph: str, heading: str, prefix: str) -> list[str] | None:
 
 
 def fit_block(lines: list[str], heading: str, prefix: str, csv_dir: pathlib.Path, csv_link: str,
-              files: dict[pathlib.Path, str], parent: str = "") -> list[str]:
+              files: dict[pathlib.Path, str], parent: str = "", link=None) -> list[str]:
     """One section's text, its tables fitted and its plots made figures.
 
-    Each table's CSV goes into ``files``, named for ``parent`` (the level-2 heading above) and ``heading``.
+    Each table's CSV goes into ``files``, named for ``parent`` (the level-2 heading above) and ``heading``;
+    ``link`` goes to ``fit_table``.
     """
     out: list[str] = []
     paragraph: list[str] = []
@@ -415,7 +426,7 @@ def fit_block(lines: list[str], heading: str, prefix: str, csv_dir: pathlib.Path
             while csv_dir / f"{name}.csv" in files:
                 again += 1
                 name = f"{base}-{again}"
-            fitted = fit_table(block)
+            fitted = fit_table(block, link)
             files[csv_dir / f"{name}.csv"] = fitted.csv
             out += [relink(fitted.markdown, prefix), ""]
             under = f"[The whole table (CSV)]({csv_link}{name}.csv)"
@@ -440,8 +451,11 @@ def board_label(heading: str, page: str) -> str | None:
     return board_anchor(suite, match.group("track"), match.group("sim") or "kinematic", match.group("env"))
 
 
-def render_page(page: Page, sections: list[Section]) -> tuple[str, dict[pathlib.Path, str]]:
-    """One results page's Markdown and its CSV files (paths relative to ``docs/results/``)."""
+def render_page(page: Page, sections: list[Section], link=None) -> tuple[str, dict[pathlib.Path, str]]:
+    """One results page's Markdown and its CSV files (paths relative to ``docs/results/``).
+
+    ``link(page, parent, heading)``, where given, is a section's ``fit_table`` link (or None).
+    """
     files: dict[pathlib.Path, str] = {}
     out = [f"# {page.title}", "", page.lead, "",
            "From `baselines/RESULTS.md` (`python baselines/results.py`); every table's full statistics are in the "
@@ -458,8 +472,9 @@ def render_page(page: Page, sections: list[Section]) -> tuple[str, dict[pathlib.
             if label:
                 out += [f"({label})=", ""]
             out += [f"{'#' * level} {heading}", ""]
+        above = parent if level > 2 else ""
         out += fit_block(lines, heading or page.title, "../../baselines/", pathlib.Path(page.name),
-                         f"{page.name}/", files, parent if level > 2 else "")
+                         f"{page.name}/", files, above, link(page.name, above, heading or "") if link else None)
         if level == 2 and heading:
             parent = heading.split(":")[0]
     text = "\n".join(out)
@@ -485,102 +500,6 @@ def include_fragment(markdown: str, heading: str, name: str, level: int = 2) -> 
     return re.sub(r"\n{3,}", "\n\n", "\n".join(out)).strip() + "\n", files
 
 
-# ------------------------------------------------------------------------------------------------ the board
-
-
-BOARD_SUITES = {"test": "leaderboard.json", "near-singular-test": "near_singular.json"}
-TASK_NAMES = {"UR3LineTracking-v0": "Line", "UR3CircleTracking-v0": "Circle",
-              "UR3FigureEightTracking-v0": "Figure-eight"}
-
-
-def _interval(stats: dict | None, key: str = "median", scale: float = 1e3):
-    if not stats or stats.get(key) is None:
-        return None
-    low, high = stats.get(f"{key}_ci") or (None, None)
-    return [stats[key] * scale, None if low is None else low * scale, None if high is None else high * scale]
-
-
-def board_rows(leaderboard: pathlib.Path = LEADERBOARD) -> list[dict]:
-    """Every row of the stored boards, flattened for the interactive table.
-
-    Each row: agent, kind, task, track, backend, suite, the median and mean RMS position error [mm] and the
-    success rate with their 95 % intervals ([value, low, high]), the step's p50 [us], the references (n) and the
-    page and anchor of its table. The ceiling rows (the privileged teacher, which reads the truth) are no entry.
-    """
-    out = []
-    main = leaderboard / BOARD_SUITES["test"]
-    if main.exists():
-        for row in json.loads(main.read_text()).get("rows", []):
-            stats = row.get("all") or {}
-            success = stats.get("success_rate") or {}
-            out.append({
-                "agent": str(row["policy"]), "kind": row.get("kind", ""), "task": row["env_id"],
-                "track": row["track"], "backend": row["sim"], "suite": "test", "n": stats.get("n"),
-                "median": _interval(stats.get("rms_position_error_m")),
-                "mean": _interval(stats.get("rms_position_error_m"), "mean"),
-                "success": [success.get("value"), *(success.get("ci") or (None, None))] if success else None,
-                "step_us": None if row.get("p50_step_time_s") is None else row["p50_step_time_s"] * 1e6,
-                "page": "ideal" if row["track"] == "ideal" else "realistic",
-                "anchor": board_anchor("test", row["track"], row["sim"], row["env_id"])})
-    near = leaderboard / BOARD_SUITES["near-singular-test"]
-    if near.exists():
-        stored = json.loads(near.read_text())
-        for row in stored.get("rows", []):
-            sim = row.get("sim", stored.get("sim", "kinematic"))
-            success = row.get("success") or {}
-            out.append({
-                "agent": str(row["policy"]), "kind": row.get("kind", ""), "task": row["env_id"],
-                "track": row["track"], "backend": sim, "suite": "near-singular-test", "n": row.get("n"),
-                "median": _interval(row), "mean": _interval(row, "mean"),
-                "success": [success.get("value"), *(success.get("ci") or (None, None))] if success else None,
-                "step_us": None, "page": "near_singular",
-                "anchor": board_anchor("near-singular-test", row["track"], sim, row["env_id"])})
-    return out
-
-
-BOARD_COLUMNS = [
-    # key, header, kind (text, task, interval, percent, number), sortable
-    {"key": "agent", "label": "Agent", "type": "text"},
-    {"key": "task", "label": "Task", "type": "task"},
-    {"key": "track", "label": "Track", "type": "text"},
-    {"key": "backend", "label": "Backend", "type": "text"},
-    {"key": "suite", "label": "Suite", "type": "text"},
-    {"key": "median", "label": "Median RMS [mm]", "type": "interval"},
-    {"key": "mean", "label": "Mean RMS [mm]", "type": "interval"},
-    {"key": "success", "label": "Success", "type": "percent"},
-    {"key": "step_us", "label": "Step p50 [us]", "type": "number"},
-]
-BOARD_FILTERS = ["track", "task", "backend", "suite", "kind"]
-
-
-def board_script(rows: list[dict]) -> str:
-    """``board-data.js``: the rows, columns and filters as one global (a JSON file cannot be read from file://)."""
-    data = {"rows": rows, "columns": BOARD_COLUMNS, "filters": BOARD_FILTERS, "tasks": TASK_NAMES}
-    return "// Generated by docs/_scripts/gen_pages.py from baselines/results/leaderboard/*.json.\n" \
-           f"window.UR3_BOARD = {json.dumps(data, separators=(',', ':'))};\n"
-
-
-def board_page(rows: list[dict]) -> str:
-    """``results/leaderboard.md``: the interactive table's page."""
-    suites = sorted({row["suite"] for row in rows})
-    return "\n".join([
-        # Without the page's table of contents (its only entry is the title), the table gets the room.
-        "---", "hide-toc: true", "---", "",
-        "# Interactive leaderboard", "",
-        f"Every row of the stored boards ({len(rows)} rows: the test suites of "
-        "`baselines/results/leaderboard/leaderboard.json` and the near-singular suite of `near_singular.json`; "
-        f"suites {', '.join(f'`{s}`' for s in suites)}). Choose a track, task, backend, suite or kind to filter; "
-        "select a column's header to sort by it (again to reverse). Errors: RMS position error over an episode, "
-        "median and mean over the suite's references, with their 95 % bootstrap intervals in small type; each "
-        "agent links to its table on its results page. The table works offline: its data ship with the site.", "",
-        "```{raw} html",
-        '<div id="ur3-board" class="ur3-board" data-rows-label="rows"><noscript>The interactive table needs '
-        "JavaScript; the same rows are on the track pages.</noscript></div>",
-        '<script src="../_static/board-data.js"></script>',
-        '<script src="../_static/board.js"></script>',
-        "```", ""])
-
-
 # ------------------------------------------------------------------------------------------------ all
 
 
@@ -593,13 +512,14 @@ def index_fragment(sections: list[Section]) -> str:
     return "\n".join(out)
 
 
-def write_pages(results: pathlib.Path, docs: pathlib.Path, write) -> list[pathlib.Path]:
-    """Write the results pages, their CSVs, the board's page and data, and the index's fragment; the pages.
+def write_pages(results: pathlib.Path, docs: pathlib.Path, write, link=None) -> list[pathlib.Path]:
+    """Write the results pages, their CSVs and the index's fragment; the pages.
 
     Args:
         results: ``baselines/RESULTS.md``.
         docs: The documentation's source folder.
         write: ``write(path, text)``, which writes only what changed.
+        link: ``render_page``'s link of each section's tables to the agents' cards (None: no links).
     """
     text = results.read_text()
     sections = parse(text)
@@ -607,18 +527,15 @@ def write_pages(results: pathlib.Path, docs: pathlib.Path, write) -> list[pathli
     out_dir = docs / "results"
     pages = []
     for page in PAGES:
-        markdown, files = render_page(page, sections)
+        markdown, files = render_page(page, sections, link)
         for path, content in files.items():
             write(out_dir / path, content)
         write(out_dir / f"{page.name}.md", markdown)
         pages.append(out_dir / f"{page.name}.md")
-    rows = board_rows()
-    write(out_dir / "leaderboard.md", board_page(rows))
-    write(docs / "_generated" / "static" / "board-data.js", board_script(rows))
     write(docs / "_generated" / "results_index.md", index_fragment(sections))
     for heading, name in ELSEWHERE.items():
         fragment, files = include_fragment(text, heading, name)
         for path, content in files.items():
             write(docs / "_generated" / "results" / path, content)
         write(docs / "_generated" / "results" / f"{name}.md", fragment)
-    return pages + [out_dir / "leaderboard.md"]
+    return pages

@@ -2,7 +2,8 @@
  *
  * window.UR3_BOARD = {rows, columns, filters, tasks} is written by docs/_scripts/results_pages.py from the stored
  * boards. Plain script, no library and no network: the page works from file:// too. An interval is
- * [value, low, high]; a sort puts the rows without a value last either way.
+ * [value, low, high]; a sort puts the rows without a value last either way. A row's agent links to its card
+ * (row.card, docs/_scripts/card_pages.py), "table" to its table on its results page (row.page, row.anchor).
  */
 (function () {
   "use strict";
@@ -62,10 +63,15 @@
     var td = element("td");
     var value = row[column.key];
     if (column.key === "agent") {
-      var link = breakable(element("a"), row.agent);
-      link.href = row.page + ".html#" + row.anchor;
+      // The agent's name opens its card; "table", under it beside its kind, its table on its results page.
+      var link = breakable(element("a", "board-card"), row.agent);
+      link.href = row.card || (row.page + ".html#" + row.anchor);
       td.appendChild(link);
-      td.appendChild(element("span", "kind", row.kind));
+      var kind = element("span", "kind", row.kind + " \u00b7 ");
+      var table = element("a", "board-table-link", "table");
+      table.href = row.page + ".html#" + row.anchor;
+      kind.appendChild(table);
+      td.appendChild(kind);
     } else if (column.type === "task") {
       td.textContent = data.tasks[value] || value;
       td.title = value;
