@@ -285,7 +285,7 @@ def test_the_cards_train_commands_are_train_pys_and_their_run_scripts_give_the_f
 
 
 def test_a_stored_curve_and_a_submission_get_their_cards_parts(tmp_path):
-    """A board of one agent with a stored validation curve, and one submission: the parts today's board lacks."""
+    """A board of one agent with a stored validation curve and command, and a submission: what today's lacks."""
     ac, card_pages = _script("agent_cards"), _script("card_pages")
     board, models = tmp_path / "board", tmp_path / "models"
     stats = {"n": 2, "rms_position_error_m": {"median": 1e-3, "median_ci": [5e-4, 2e-3], "mean": 1e-3,
@@ -294,7 +294,8 @@ def test_a_stored_curve_and_a_submission_get_their_cards_parts(tmp_path):
     run = {"run": "dagger_UR3LineTracking-v0_ideal_s0", "env_id": "UR3LineTracking-v0", "algo": "dagger",
            "kind": "dagger of clik-dls", "student": True, "track": "ideal", "seed": 0, "expert": "clik-dls",
            "variant": None, "timesteps": 1000, "wall_time_s": 60.0, "validation_median_rms_position_error_m": 1e-3,
-           "validation_score": 1e-3, "selection": "median", "selected_at_timesteps": 1000, "wall_s_to_1mm": None}
+           "validation_score": 1e-3, "selection": "median", "selected_at_timesteps": 1000, "wall_s_to_1mm": None,
+           "command": "/venv/bin/python train.py --algo dagger --env UR3LineTracking-v0 --expert clik-dls --seed 0"}
     board.mkdir()
     (board / "leaderboard.json").write_text(json.dumps({"runs": [run], "rows": [
         {**row, "policy": "dagger of clik-dls, seed 0 (chosen on validation)", "kind": "student",
@@ -310,6 +311,8 @@ def test_a_stored_curve_and_a_submission_get_their_cards_parts(tmp_path):
     svg = (folder / "ideal-line-dagger-of-clik-dls-curve.svg").read_text()
     assert svg.startswith("<svg") and "polyline" in svg and "seed 0 (chosen)" in svg
     assert "Model file | not stored in the repository" in student
+    assert "python train.py --algo dagger --env UR3LineTracking-v0 --expert clik-dls --seed 0" in student
+    assert "the run's `config.yaml` is not kept" not in student  # its record's command holds its settings
     submission = re.sub(r"\s*\\\n\s*", " ", (folder / "submission-my-agent.md").read_text())  # one line
     assert "--submit onnx:policies/my.onnx --name my-agent --track ideal" in submission
     assert "[my-agent](agents/submission-my-agent.md)" in (tmp_path / "docs" / "results" / "agents.md").read_text()

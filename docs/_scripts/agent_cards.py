@@ -12,8 +12,9 @@ track, task and agent kind, which is one shipped model) shows, each from where i
   memory): the zip's ``data``;
 * its per-episode errors, drawn here (``card_plots``) from every stored ``episodes.csv`` that holds its model,
   and the plots of its first test episode (and of its seeds, for an agent added by ``--add``) stored beside them;
-* the ``train.py`` command of its chosen run, from the run's record, the model file and the run script that
-  trained it (``RECIPES``: what the script passes that no stored record holds), and the command that scores it;
+* the ``train.py`` command of its chosen run: its record's own where it keeps one (``recorded_command``), else
+  made from the record, the model file and the run script that trained it (``RECIPES``: what the script passes
+  that no stored record holds); and the command that scores it;
 * its training curve where one is stored (``curve_file``), else the words "not stored".
 
 A controller's card is short (its spec, its section of the controllers page, its rows); a submission's gives its
@@ -188,7 +189,7 @@ def collect(board: pathlib.Path = LEADERBOARD, models: pathlib.Path = MODELS) ->
     for suite, row in stored_rows(board):
         key = card_key(suite, row)
         cards.setdefault(key, Card(key, card_slug(key))).rows.append((suite, row))
-        median = _stats(suite, row).get("median")
+        median = row_stats(suite, row).get("median")
         where = (suite, row["track"], row["sim"], row["env_id"])
         if row.get("kind") == "classical" and median is not None and median < best.get(where, (float("inf"),))[0]:
             best[where] = (median, str(row["policy"]))
@@ -206,7 +207,7 @@ def collect(board: pathlib.Path = LEADERBOARD, models: pathlib.Path = MODELS) ->
     return Board(cards, episodes_of(board), best, board, models)
 
 
-def _stats(suite: str, row: dict) -> dict:
+def row_stats(suite: str, row: dict) -> dict:
     """A row's statistics as one shape: median, mean (each with its interval), success, n."""
     if suite == "test":
         stats = row.get("all") or {}
@@ -243,10 +244,11 @@ def chosen_run(card: Card) -> dict | None:
     shipped = [run for run in card.runs if run.get("shipped")]
     if shipped:
         return shipped[0]
-    return min(card.runs, key=_score) if card.runs else None
+    return min(card.runs, key=selection_score) if card.runs else None
 
 
-def _score(run: dict) -> float:
+def selection_score(run: dict) -> float:
+    """The score a kind's seeds are chosen on (its validation median, or mean), as ``baselines/leaderboard.py``'s."""
     return run.get("validation_score", run["validation_median_rms_position_error_m"])
 
 
@@ -319,6 +321,17 @@ def train_command(card: Card, run: dict, record: dict) -> list[str]:
     for flag, value in flags + [("--seed", str(run["seed"])), ("--out", f"runs/{run['run']}")]:
         words += [flag, value]
     return words
+
+
+def recorded_command(run: dict) -> list[str] | None:
+    """The run's own ``train.py`` command where its record keeps one (``command``: its ``command.txt``), or None.
+
+    None is kept today; the interpreter's path becomes ``python``.
+    """
+    words = shlex.split(run["command"]) if isinstance(run.get("command"), str) else list(run.get("command") or [])
+    if not words:
+        return None
+    return ["python", *words[1:]] if words[0].endswith(("python", "python3")) or "/python" in words[0] else words
 
 
 def script_command(run: dict) -> str | None:

@@ -35,7 +35,7 @@ def board_rows(leaderboard: pathlib.Path = rp.LEADERBOARD) -> list[dict]:
     """
     out = []
     for suite, row in ac.stored_rows(leaderboard):
-        stats = ac._stats(suite, row)
+        stats = ac.row_stats(suite, row)
         success = stats.get("success") or {}
         step = row.get("p50_step_time_s") if suite == "test" else None
         out.append({

@@ -88,7 +88,7 @@ def scores(card: ac.Card, with_task: bool = False) -> list[str]:
     header += ["Median RMS [mm]", "Mean RMS [mm]", "Success", "Step p50 [us]"]
     rows, wins = [], []
     for suite, row in _sorted_rows(card):
-        stats = ac._stats(suite, row)
+        stats = ac.row_stats(suite, row)
         success = stats.get("success") or {}
         step = row.get("p50_step_time_s")
         where = f"{suite}, {row['sim']}"
@@ -140,12 +140,12 @@ def describe(card: ac.Card, record: dict) -> str:
 def _why(run: dict, runs: list[dict], residual: bool) -> str:
     selection = run.get("selection", "median")
     suite = run.get("validation_suite") or "validation"
-    scores = {ac._score(r) for r in runs}
+    scores = {ac.selection_score(r) for r in runs}
     seeds = (f"its {len(runs)} seeds tie: the first" if len(runs) > 1 and len(scores) == 1 else
              f"the lowest of its {len(runs)} seeds" if len(runs) > 1 else "the board stores this seed's run only")
     last = " (the last evaluation)" if run["selected_at_timesteps"] == run["timesteps"] else ""
     text = (f"seed {run['seed']}, by its validation {selection} on the `{suite}` suite, "
-            f"{ac._score(run) * 1e3:.3g} mm ({seeds}), at step {run['selected_at_timesteps']:,} of "
+            f"{ac.selection_score(run) * 1e3:.3g} mm ({seeds}), at step {run['selected_at_timesteps']:,} of "
             f"{run['timesteps']:,}{last}")
     if selection != "median":
         text += f"; its validation median there: {run['validation_median_rms_position_error_m'] * 1e3:.3g} mm"
@@ -191,7 +191,7 @@ def _recorded(record: dict) -> str:
     return "; ".join(parts) or "-"
 
 
-def facts(card: ac.Card, board: ac.Board, run: dict | None, model: pathlib.Path | None, record: dict) -> list[str]:
+def facts(card: ac.Card, run: dict | None, model: pathlib.Path | None, record: dict) -> list[str]:
     """The card's first table: kind, task, track, spec, seeds, budget, wall time, the choice, the model file."""
     _, track, env_id, kind = card.key
     rows = [["Agent kind", _code(kind)],
@@ -232,13 +232,13 @@ def runs_table(card: ac.Card, run: dict | None) -> list[str]:
     for r in sorted(card.runs, key=lambda r: r["seed"]):
         mark = "**" if run is not None and r["run"] == run["run"] else ""
         selection = r.get("selection", "median")
-        score = f"{ac._score(r) * 1e3:.3g}" + ("" if selection == "median" else f" ({selection})")
+        score = f"{ac.selection_score(r) * 1e3:.3g}" + ("" if selection == "median" else f" ({selection})")
         to_1mm = r.get("wall_s_to_1mm")
         rows.append([f"{mark}{r['run']}{mark}", str(r["seed"]), f"{r['timesteps']:,}", f"{r['wall_time_s'] / 60:.1f}",
                      score, f"{r['selected_at_timesteps']:,}", "-" if to_1mm is None else f"{to_1mm / 60:.1f}"])
     if not rows:
         return ["No run of this agent is stored with the board.", ""]
-    return _table(["Run (bold: chosen)", "Seed", "Steps (labels)", "Wall [min]", "Validation [mm]",
+    return _table(["Run (bold: chosen)", "Seed", "Steps (labels)", "Wall [min]", "Validation score [mm]",
                    "Chosen at step", "To 1 mm [min]"], rows)
 
 
@@ -366,8 +366,9 @@ def reproduce(card: ac.Card, run: dict | None, model: pathlib.Path | None, recor
     _, track, env_id, kind = card.key
     out = []
     if run:
-        out += [f"Its chosen run, `{run['run']}` (another seed: its `--seed`):", ""]
-        out += _bash(ac.shell(ac.train_command(card, run, record), WRAP))
+        out += [f"Its chosen run, `{run['run']}` (another seed: its `--seed`)"
+                + (", as its record keeps it:" if run.get("command") else ":"), ""]
+        out += _bash(ac.shell(ac.recorded_command(run) or ac.train_command(card, run, record), WRAP))
         script = ac.script_command(run)
         if script:
             out += [f"Every seed of the kind as the board's runs were trained (the run script, which skips a finished "
@@ -389,7 +390,7 @@ def not_stored(card: ac.Card, board: ac.Board, run: dict | None) -> list[str]:
     out = []
     if not any(ac.curve_file(board.board, r).is_file() for r in card.runs):
         out.append("the runs' validation curves (each run folder's `eval/curve.csv`);")
-    recipe = ac.recipe_of(run) if run else None
+    recipe = ac.recipe_of(run) if run and not run.get("command") else None
     if recipe:
         given = [f"`{flag} {value}`" for flag, value in recipe.flags] + [f"`{kw}`" for kw in recipe.env_kwargs]
         out.append(f"the settings {', '.join(given)} of the command above: the run's `config.yaml` is not kept, so "
@@ -422,7 +423,7 @@ def learner_page(card: ac.Card, board: ac.Board, files: dict) -> str:
     out = [*ORPHAN, "# " + re.sub(r"([,:])(?=\S)", "\\1\u200b", card.title), "", describe(card, record) + " From "
            f"`baselines/results/leaderboard/leaderboard.json`{near}, the stored evaluations and the model file, read "
            "at the site's build.", ""]
-    out += facts(card, board, run, model, record)
+    out += facts(card, run, model, record)
     out += ["## Scores", "", "Its rows on the board (95 % bootstrap intervals in small type); each links to its "
             "table.", ""] + scores(card)
     out += ["## Runs", ""] + runs_table(card, run)
@@ -479,7 +480,7 @@ def index_page(cards: list[ac.Card]) -> str:
         for suite in ac.BOARD_SUITES:  # its chosen model's row on each suite's kinematic table
             row = next((r for s, r in _sorted_rows(card) if s == suite and r["sim"] == ac.MAIN_SIM
                         and "pooled" not in str(r.get("kind", ""))), None)
-            medians.append(_mm(ac._stats(suite, row).get("median")) if row else "-")
+            medians.append(_mm(ac.row_stats(suite, row).get("median")) if row else "-")
         rows.append([f"[{card.title}]({ac.FOLDER}/{card.slug}.md)", str(len(card.runs)),
                      f"seed {run['seed']}" if run else "-", *medians])
     if rows:
