@@ -304,7 +304,7 @@ def test_a_stored_curve_and_a_submission_get_their_cards_parts(tmp_path):
     (board / "curves" / "ideal").mkdir(parents=True)
     (board / "curves" / "ideal" / f"{run['run']}.csv").write_text(
         "timesteps,rms_position_error_m,wall_s\n500,0.01,1\n1000,0.001,2\n")
-    card_pages.write_cards(tmp_path / "docs", _write, ac.collect(board, models))
+    card_pages.write_cards(tmp_path / "docs", _write, ac.collect(board, models, tmp_path / "no-submissions"))
     folder = tmp_path / "docs" / "results" / "agents"
     student = (folder / "ideal-line-dagger-of-clik-dls.md").read_text()
     assert "ideal-line-dagger-of-clik-dls-curve.svg" in student and "validation curves" not in student

@@ -39,6 +39,7 @@ import results_pages as rp  # noqa: E402
 ROOT = rp.ROOT
 LEADERBOARD = rp.LEADERBOARD
 MODELS = ROOT / "baselines" / "models"
+SUBMISSIONS = ROOT / "baselines" / "submissions"  # leaderboard.py --submit --out baselines/submissions/NAME
 MAIN_SIM = "kinematic"  # the backend the agents train and are added on
 BOARD_SUITES = {"test": "leaderboard.json", "near-singular-test": "near_singular.json"}
 SUITE_PAGES = {"test": {"ideal": "ideal", "realistic": "realistic"}, "near-singular-test": "near_singular"}
@@ -93,8 +94,12 @@ RECIPES = (
 # ------------------------------------------------------------------------------------------------ the stored board
 
 
-def stored_rows(board: pathlib.Path = LEADERBOARD) -> list[tuple[str, dict]]:
-    """Every stored row of the boards as (suite, row); a near-singular row gets its file's backend."""
+def stored_rows(board: pathlib.Path = LEADERBOARD, submissions: pathlib.Path = SUBMISSIONS) -> list[tuple[str, dict]]:
+    """Every stored row of the boards as (suite, row); a near-singular row gets its file's backend.
+
+    The stored submissions (``submissions/*/submission.json``) are entries of their own, after the board's; one
+    whose name the board's rows hold already, or a re-score of another (``--check``), adds none.
+    """
     out: list[tuple[str, dict]] = []
     main = board / BOARD_SUITES["test"]
     if main.exists():
@@ -104,6 +109,14 @@ def stored_rows(board: pathlib.Path = LEADERBOARD) -> list[tuple[str, dict]]:
         stored = json.loads(near.read_text())
         out += [("near-singular-test", {**row, "sim": row.get("sim", stored.get("sim", MAIN_SIM))})
                 for row in stored.get("rows", [])]
+    named = {str(row["policy"]) for _, row in out if row.get("kind") == "submitted"}
+    for path in sorted(submissions.glob("*/submission.json")):
+        data = json.loads(path.read_text())
+        if data.get("check_of") or data.get("name") in named:
+            continue
+        out += [("test", {**row, "kind": "submitted", "policy": row.get("policy", data["name"]),
+                          "spec": row.get("spec", data.get("spec")), "submission": path.parent.name})
+                for row in data.get("rows", [])]
     return out
 
 
@@ -166,7 +179,7 @@ class Card:
         """The model file of its rows' specs, where one of them is in the repository."""
         for _, row in self.rows:
             _, _, path = str(row.get("spec", "")).partition(":")
-            if path.endswith(".zip") and (ROOT / path).is_file():
+            if path and (ROOT / path).is_file():  # a model zip, an ONNX or TorchScript file
                 return ROOT / path
         return None
 
@@ -180,13 +193,15 @@ class Board:
     best: dict[tuple, tuple[float, str]]
     board: pathlib.Path
     models: pathlib.Path
+    submissions: pathlib.Path = SUBMISSIONS
 
 
-def collect(board: pathlib.Path = LEADERBOARD, models: pathlib.Path = MODELS) -> Board:
+def collect(board: pathlib.Path = LEADERBOARD, models: pathlib.Path = MODELS,
+            submissions: pathlib.Path = SUBMISSIONS) -> Board:
     """The cards of every stored row (in the board's order) with their runs, and what their pages draw on."""
     cards: dict[tuple, Card] = {}
     best: dict[tuple, tuple[float, str]] = {}
-    for suite, row in stored_rows(board):
+    for suite, row in stored_rows(board, submissions):
         key = card_key(suite, row)
         cards.setdefault(key, Card(key, card_slug(key))).rows.append((suite, row))
         median = row_stats(suite, row).get("median")
@@ -204,7 +219,8 @@ def collect(board: pathlib.Path = LEADERBOARD, models: pathlib.Path = MODELS) ->
         card = cards.get(("learner", run["track"], run["env_id"], run["kind"]))
         if card is not None and all(r["run"] != run["run"] for r in card.runs):
             card.runs.append(run)
-    return Board(cards, episodes_of(board), best, board, models)
+    return Board(cards, {**episodes_of(board), **episodes_of(submissions, submitted=True)}, best, board, models,
+                 submissions)
 
 
 def row_stats(suite: str, row: dict) -> dict:
@@ -217,14 +233,20 @@ def row_stats(suite: str, row: dict) -> dict:
     return {k: row.get(k) for k in ("median", "median_ci", "mean", "mean_ci", "n")} | {"success": row.get("success")}
 
 
-def episodes_of(board: pathlib.Path) -> dict[tuple, list[tuple[float, bool]]]:
-    """Every stored episode: (track, suite, backend, task, policy spec) -> [(RMS position error [m], hard)]."""
+def episodes_of(board: pathlib.Path, submitted: bool = False) -> dict[tuple, list[tuple[float, bool]]]:
+    """Every stored episode: (track, suite, backend, task, policy spec) -> [(RMS position error [m], hard)].
+
+    ``board``: the board's folder, or (``submitted``) the submissions', whose evaluations are ``NAME/TRACK/TASK``.
+    """
     out: dict[tuple, list[tuple[float, bool]]] = {}
     for path in sorted(board.rglob("episodes.csv")):
         parts = path.relative_to(board).parts
-        if "ceiling" in parts:
+        if "ceiling" in parts or (submitted and len(parts) < 2):
             continue
-        track = parts[1] if parts[0] == "near_singular" else ("realistic" if parts[0] == "realistic" else "ideal")
+        if submitted:
+            track = parts[1]
+        else:
+            track = parts[1] if parts[0] == "near_singular" else ("realistic" if parts[0] == "realistic" else "ideal")
         with path.open() as file:
             for row in csv.DictReader(file):
                 key = (track, row["suite"], row["sim"], row["env_id"], row["policy"])

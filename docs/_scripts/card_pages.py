@@ -297,30 +297,39 @@ def stored_plots(board: ac.Board, track: str, suite: str, sim: str, env_id: str,
 
 
 def episodes(card: ac.Card, board: ac.Board, run: dict | None, files: dict) -> list[str]:
-    """Its per-episode errors: a figure drawn from the stored episodes, and the evaluation's own plots."""
-    _, track, env_id, _ = card.key
+    """Its per-episode errors: a figure drawn from the stored episodes, and the evaluation's own plots.
+
+    A learner's are on its track and task; a submission's on every track and task it was scored on.
+    """
+    places = list(dict.fromkeys((row["track"], row["env_id"]) for _, row in _sorted_rows(card)))
     seeds = {r["run"]: r["seed"] for r in card.runs}
     specs = {str(row.get("spec")) for _, row in card.rows if row.get("spec")}
     chosen_seed = run["seed"] if run else None
     bands, plots, best = [], [], []
-    for suite in ac.BOARD_SUITES:
-        for sim in SIMS:
-            for (t, s, b, e, policy), values in sorted(board.episodes.items()):
-                folder = pathlib.PurePosixPath(policy.partition(":")[2]).parent.name
-                if (t, s, b, e) != (track, suite, sim, env_id) or not (policy in specs or folder in seeds):
-                    continue
-                seed = seeds.get(folder, chosen_seed)
-                median = card_plots.quantile([v for v, _ in values], 0.5)
-                reference = board.best.get((suite, track, sim, env_id))
+    for (track, env_id), suite, sim in ((p, u, b) for p in places for u in ac.BOARD_SUITES for b in SIMS):
+        for (t, s, b, e, policy), values in sorted(board.episodes.items()):
+            folder = pathlib.PurePosixPath(policy.partition(":")[2]).parent.name
+            if (t, s, b, e) != (track, suite, sim, env_id) or not (policy in specs or folder in seeds):
+                continue
+            seed = seeds.get(folder, chosen_seed)
+            median = card_plots.quantile([v for v, _ in values], 0.5)
+            reference = board.best.get((suite, track, sim, env_id))
+            if len(places) > 1:  # a submission's: its track and task name the band, the suite and backend if not main
+                where = f"{track}, {rp.TASK_NAMES.get(env_id, env_id)}"
+                label = where + ("" if (suite, sim) == ("test", ac.MAIN_SIM) else f", {suite}, {sim}")
+                where += ", "
+            else:
+                where = ""
                 label = f"{suite.removesuffix('-test')}, {sim}" + ("" if seed is None else f", seed {seed}")
-                chosen = " (chosen)" if seed is not None and seed == chosen_seed and len(card.runs) > 1 else ""
-                bands.append(card_plots.Band(label + chosen, values, reference[0] if reference else None,
-                                             f"n = {len(values)}, median {_mm(median)} mm"))
-                if reference and (suite, sim) not in {w for w, _ in best}:
-                    best.append(((suite, sim), f"{suite}, {sim}: `{reference[1]}` ({_mm(reference[0])} mm)"))
-                # The chosen model's plot first: the figure, the other seeds' the links after it.
-                plots += [(seed != chosen_seed, label, p) for p in stored_plots(board, track, suite, sim, env_id,
-                                                                                policy)]
+            chosen = " (chosen)" if seed is not None and seed == chosen_seed and len(card.runs) > 1 else ""
+            bands.append(card_plots.Band(label + chosen, values, reference[0] if reference else None,
+                                         f"n = {len(values)}, median {_mm(median)} mm"))
+            if reference and (track, env_id, suite, sim) not in {w for w, _ in best}:
+                best.append(((track, env_id, suite, sim), f"{where}{suite}, {sim}: `{reference[1]}` "
+                             f"({_mm(reference[0])} mm)"))
+            # The chosen model's plot first: the figure, the other seeds' the links after it.
+            plots += [(seed != chosen_seed, label, p) for p in stored_plots(board, track, suite, sim, env_id,
+                                                                            policy)]
     if not bands:
         return ["Not stored: no stored evaluation holds this agent's episodes.", ""]
     files[f"{card.slug}-episodes.svg"] = card_plots.episodes_svg(bands, f"{card.title}: per-episode errors")
@@ -337,7 +346,10 @@ def episodes(card: ac.Card, board: ac.Board, run: dict | None, files: dict) -> l
         if len(plots) > 1:
             out += ["The same for " + ", ".join(f"[{label}]({BASELINES}{p.relative_to(ac.ROOT / 'baselines')})"
                                               for label, p in plots[1:]) + ".", ""]
+    if card.key[0] != "learner":
+        return out
     # An agent added with --add was evaluated alone, all its seeds: its entry's folder holds their distribution.
+    _, track, env_id, _ = card.key
     entry = (board.board / ("" if track == "ideal" else track) / ac.MAIN_SIM / env_id / ac.ENTRIES
              / ac.shipped_file(board.models, *card.key[1:]).stem)
     picture = entry / "plots" / f"{env_id}_{ac.MAIN_SIM}_test_distribution.png"
@@ -448,19 +460,31 @@ def controller_page(card: ac.Card) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
-def submission_page(card: ac.Card) -> str:
-    """A submission's card: its spec, its model file's sha256 where the repository holds it, its rows."""
+def submission_page(card: ac.Card, board: ac.Board, files: dict) -> str:
+    """A submission's card: its spec and file's sha256, its rows, its per-episode errors, its commands."""
     spec = str(next((row.get("spec") for _, row in card.rows if row.get("spec")), ""))
-    tracks = sorted({row["track"] for _, row in card.rows})
+    tracks = [t for t in ("ideal", "realistic") if any(row["track"] == t for _, row in card.rows)]
+    folder = next((row["submission"] for _, row in card.rows if row.get("submission")), None)
     model = card.spec_path()
-    out = [*ORPHAN, f"# {card.title}", "", f"`{spec}`, scored by `python {ac.BOARD_SCRIPT} --submit` "
-           "([Your own agent](../../guides/own_agent.md)).", ""]
+    out = [*ORPHAN, f"# {card.title}", "", f"`{spec}`, scored by `python {ac.BOARD_SCRIPT} --submit` with the "
+           "board's protocol ([Your own agent](../../guides/own_agent.md), \"Submitting to the leaderboard\")"
+           + (f"; stored in `{board.submissions.relative_to(ac.ROOT).as_posix()}/{folder}/`." if folder else "."), ""]
     if model is not None:
-        out += _table(["", ""], [["Model file", _code(model.relative_to(ac.ROOT).as_posix())],
-                                 ["Model file's sha256", _code(ac.sha256(model))]])
-    out += ["## Scores", ""] + scores(card, with_task=True)
-    out += ["## Reproduce", ""] + _bash(ac.shell(["python", ac.BOARD_SCRIPT, "--submit", spec, "--name", card.key[1],
-                                                  "--track", *tracks], WRAP))
+        out += _table(["", ""], [["Policy spec", _code(spec)],
+                                 ["File", f"{_code(model.relative_to(ac.ROOT).as_posix())} "
+                                          f"({model.stat().st_size:,} bytes)"],
+                                 ["File's sha256", _code(ac.sha256(model))]])
+    out += ["## Scores", "", "Its rows, each against the table of its track, task and backend (95 % bootstrap "
+            "intervals in small type).", ""] + scores(card, with_task=True)
+    out += ["## Per-episode errors", ""] + episodes(card, board, None, files)
+    words = ["python", ac.BOARD_SCRIPT, "--submit", spec, "--name", card.key[1], "--track", *tracks]
+    if folder:
+        words += ["--out", f"{board.submissions.relative_to(ac.ROOT).as_posix()}/{folder}"]
+    out += ["## Reproduce", "", "Scored with:", ""] + _bash(ac.shell(words, WRAP))
+    if folder:
+        out += ["Whether its stored rows reproduce (re-scored into `checks/`, the stored submission untouched):", ""]
+        out += _bash(ac.shell(["python", ac.BOARD_SCRIPT, "--check",
+                               f"{board.submissions.relative_to(ac.ROOT).as_posix()}/{folder}/submission.json"], WRAP))
     return "\n".join(out).rstrip() + "\n"
 
 
@@ -561,7 +585,7 @@ def write_cards(docs: pathlib.Path, write, stored: ac.Board | None = None) -> li
         elif card.key[0] == "controller":
             text = controller_page(card)
         else:
-            text = submission_page(card)
+            text = submission_page(card, stored, files)
         written[folder / f"{card.slug}.md"] = text
         written.update({folder / name: content for name, content in files.items()})
     written[docs / "results" / f"{ac.FOLDER}.md"] = index_page(list(stored.cards.values()))
