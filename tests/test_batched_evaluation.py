@@ -138,7 +138,7 @@ def test_a_worker_error_reaches_the_caller():
         # The pool still works after a task failed: the good chunk alone.
         (ep,) = collect(submit_episodes(pool, 2, ENV, {"sim": "pybullet", **SHORT}, spec, plan[:1]))
     here = run_episode(env, make_policy(spec, env), 0, {"reference": good})
-    np.testing.assert_array_equal(ep["q"], here["q"])
+    np.testing.assert_array_equal(ep.q, here.q)
 
 
 def test_sb3_networks_act_on_a_batch_row_by_row_exactly():
@@ -182,12 +182,12 @@ def test_run_policies_is_run_batch_of_each_policy():
         alone = run_batch(make_batch_env(ENV, 3, SHORT), make_policy(parse_policy_spec(spec), env), poses, [5, 6, 7],
                           timing_policy=twin)  # fmt: skip
         # Timed on the twin: one single-observation call a step, every running episode's step time.
-        assert np.all(alone[0]["step_time"] > 0) and np.array_equal(alone[0]["step_time"], alone[2]["step_time"])
+        assert np.all(alone[0].step_time > 0) and np.array_equal(alone[0].step_time, alone[2].step_time)
         one = run_episode(env, make_policy(parse_policy_spec(spec), env), 6, {"reference": poses[1]})
         for a, b in zip(eps, alone, strict=True):
-            np.testing.assert_array_equal(a["position_error"], b["position_error"])
-        np.testing.assert_allclose(eps[1]["q"], one["q"], rtol=0, atol=1e-12)
-    assert not np.array_equal(together[0][0]["q"], together[1][0]["q"])
+            np.testing.assert_array_equal(a.position_error, b.position_error)
+        np.testing.assert_allclose(eps[1].q, one.q, rtol=0, atol=1e-12)
+    assert not np.array_equal(together[0][0].q, together[1][0].q)
 
 
 def test_run_batch_input_errors():

@@ -339,6 +339,6 @@ def test_a_controller_of_another_robot_is_refused_by_the_evaluation():
         # Built from the env (or for its robot): accepted, and the episode runs.
         for ctrl in (controllers.make("analytic-ik", env), AnalyticIK(robot="ur10", control_period=0.04)):
             episode = run_episode(env, ctrl, seed=0)
-            assert episode["position_error"].max() < 1e-6
+            assert episode.position_error.max() < 1e-6
     finally:
         env.close()

@@ -1,6 +1,7 @@
 """The evaluation: policy specs, the report folder (what it records, all-or-nothing writing), user references."""
 
 import csv
+import dataclasses
 import json
 import pathlib
 import zipfile
@@ -434,15 +435,15 @@ def test_episode_figure_path_is_equal_aspect_and_legends_are_outside(line_episod
         per_unit = spans / np.asarray(ax3.get_box_aspect())
         assert per_unit == pytest.approx(np.full(3, per_unit[0]), rel=1e-9)
         # Every point of both paths is in the cube.
-        pts = np.vstack([ep["desired_position"], ep["position"]])
+        pts = np.vstack([ep.desired_position, ep.position])
         for k, lim in enumerate((ax3.get_xlim(), ax3.get_ylim(), ax3.get_zlim())):
             assert lim[0] <= pts[:, k].min() and pts[:, k].max() <= lim[1]
         _assert_legends_outside_the_axes(fig, n_legends=2)
         reports.pyplot().close(fig)
     # A path that is flat in one direction does not fill the box in that direction.
-    flat = {**line_episodes[0][1]}
-    flat["position"] = flat["desired_position"] * [1, 1, 0] + [0, 0, 0.2]
-    flat["desired_position"] = flat["position"] + [0, 0, 3e-4]  # 0.3 mm apart in z
+    episode = line_episodes[0][1]
+    position = episode.desired_position * [1, 1, 0] + [0, 0, 0.2]
+    flat = dataclasses.replace(episode, position=position, desired_position=position + [0, 0, 3e-4])  # 0.3 mm in z
     fig = reports._episode_figure(flat, "flat")
     (ax3,) = [ax for ax in fig.axes if ax.name == "3d"]
     assert np.ptp(ax3.get_zlim()) == pytest.approx(np.ptp(ax3.get_xlim())) and np.ptp(ax3.get_zlim()) > 100 * 3e-4

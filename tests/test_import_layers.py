@@ -85,8 +85,9 @@ def test_library_modules_do_not_import_the_command_line_helpers():
 # lower layers only, and units of one layer do not import each other. Every unit has its layer, the root package
 # and the command-line helpers included.
 LAYERS = [
-    # errors: the failures the command lines report; threads: torch's thread count; neither imports the package
-    {"ur3_gym.errors", "ur3_gym.kinematics", "ur3_gym.threads"},
+    # errors: the failures the command lines report; threads: torch's thread count; records: the evaluation's
+    # records and the run folder, which every layer above reads or writes; none imports the package
+    {"ur3_gym.errors", "ur3_gym.kinematics", "ur3_gym.records", "ur3_gym.threads"},
     {"ur3_gym.robots"},
     {"ur3_gym.tasks", "ur3_gym.sim"},
     # The root registers the tasks' envs. Every module runs it first, so it imports nothing above them at import

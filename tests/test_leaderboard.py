@@ -795,12 +795,12 @@ def test_step_percentiles_are_those_of_the_episodes_own_step_times():
     eps = [run_episode(env, policy, seed) for seed in (0, 1)]
     metrics = [episode_metrics(ep, env) for ep in eps]
     for ep, m in zip(eps, metrics, strict=True):
-        assert ep["step_time"].shape == (m["steps"],)
-        assert m["p50_step_time_s"] == np.percentile(ep["step_time"], 50)
-        assert m["p99_step_time_s"] == np.percentile(ep["step_time"], 99)
-        assert 0 < m["p50_step_time_s"] <= m["p95_step_time_s"] <= m["p99_step_time_s"] <= ep["step_time"].max()
+        assert ep.step_time.shape == (m["steps"],)
+        assert m["p50_step_time_s"] == np.percentile(ep.step_time, 50)
+        assert m["p99_step_time_s"] == np.percentile(ep.step_time, 99)
+        assert 0 < m["p50_step_time_s"] <= m["p95_step_time_s"] <= m["p99_step_time_s"] <= ep.step_time.max()
     record = aggregate(eps, metrics)
-    every = np.concatenate([ep["step_time"] for ep in eps])
+    every = np.concatenate([ep.step_time for ep in eps])
     assert record["p50_step_time_s"] == np.percentile(every, 50)
     assert record["p99_step_time_s"] == np.percentile(every, 99)
     assert record["mean_step_time_s"] == every.mean()

@@ -523,7 +523,7 @@ def test_make_policy_refuses_an_env_without_the_model_preview(tiny_config, tmp_p
     env = gym.make(ENV, sim="kinematic", preview_steps=1)
     policy = make_policy(spec, env)
     assert isinstance(policy, DeterministicActor) and isinstance(policy.model, PPO)  # no features, no action scale
-    assert run_episode(env, policy, seed=0)["position_error"].size > 1
+    assert run_episode(env, policy, seed=0).position_error.size > 1
 
 
 def test_trained_policy_applies_the_action_scale_to_the_model(tiny_config, tmp_path):

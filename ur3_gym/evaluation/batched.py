@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from ur3_gym.controllers import check_robot
+from ur3_gym.records import EpisodeRecord, EpisodeRecorder
 from ur3_gym.sim import BATCHED_BACKEND
 
 __all__ = ["batch_actions", "make_batch_env", "row_exact", "run_batch", "run_policies"]
@@ -119,8 +120,8 @@ def _step_time(timing_policy, obs: np.ndarray, start: bool) -> float:
     return time.perf_counter() - tic
 
 
-def run_batch(venv, policy, poses, seed: int | list[int], timing_policy=None) -> list[dict[str, np.ndarray]]:
-    """Run one episode per reference, all at once; the episodes in ``rollout.run_episode``'s layout.
+def run_batch(venv, policy, poses, seed: int | list[int], timing_policy=None) -> list[EpisodeRecord]:
+    """Run one episode per reference, all at once; the episodes as ``rollout.run_episode`` records them.
 
     Args:
         venv: A native vector env with one env per reference (``make_batch_env``).
@@ -133,9 +134,9 @@ def run_batch(venv, policy, poses, seed: int | list[int], timing_policy=None) ->
             path measures. None: the batch's policy time over N (the amortised cost, far below the latency).
 
     Returns:
-        N dicts of arrays: ``t``, ``q`` (true joints), ``position_error``, ``orientation_error``,
-        ``desired_position``, ``position``, ``reward``, ``step_time``, ``saturated``, ``joint_limit`` and
-        ``terminated``.
+        N ``EpisodeRecord`` (``ur3_gym.records``): ``t``, ``q`` (true joints), ``position_error``,
+        ``orientation_error``, ``desired_position``, ``position``, ``reward``, ``step_time``, ``saturated``,
+        ``joint_limit`` and ``terminated``, recorded by the ``EpisodeRecorder`` that ``run_episode`` records with.
 
     Raises:
         ValueError: ``poses`` or ``seed`` is not one per env, or the policy is built for another robot.
@@ -144,7 +145,7 @@ def run_batch(venv, policy, poses, seed: int | list[int], timing_policy=None) ->
 
 
 def run_policies(venv, policies: list, poses, seed: int | list[int], timing_policies: list | None = None
-                 ) -> list[list[dict[str, np.ndarray]]]:  # fmt: skip
+                 ) -> list[list[EpisodeRecord]]:  # fmt: skip
     """``run_batch`` of P policies on the same N references in one vector env of P * N envs.
 
     Env ``p * N + i`` is policy p's episode on reference i, reset with the i-th seed (every policy's episode i
@@ -159,7 +160,7 @@ def run_policies(venv, policies: list, poses, seed: int | list[int], timing_poli
         timing_policies: P second instances (or None each) for the step times (``run_batch``), or None.
 
     Returns:
-        P lists of N episodes (``run_batch``'s dicts).
+        P lists of N episodes (``run_batch``'s records).
 
     Raises:
         ValueError: The env count is not P * N, ``seed`` is not one per reference, or a policy is built for
@@ -196,39 +197,14 @@ def run_policies(venv, policies: list, poses, seed: int | list[int], timing_poli
         m = int(steps[i])
         desired_p[i, : m + 1] = np.asarray(p)[: m + 1, :3, 3]
         desired_p[i, m + 1 :] = desired_p[i, m]
-    rows = {
-        "t": np.zeros((total, length + 1)),
-        "q": np.zeros((total, length + 1, 6)),
-        "position_error": np.zeros((total, length + 1)),
-        "orientation_error": np.zeros((total, length + 1)),
-        "desired_position": desired_p,
-        "position": np.zeros((total, length + 1, 3)),
-    }
-    per_step = {
-        "reward": np.zeros((total, length)),
-        "step_time": np.zeros((total, length)),
-        "saturated": np.zeros((total, length), dtype=bool),
-        "joint_limit": np.zeros((total, length), dtype=bool),
-    }
-
-    def record(k: int, active: np.ndarray, info: dict) -> None:
-        rows["t"][active, k] = info["time"][active]
-        rows["q"][active, k] = info["q"][active]
-        rows["position_error"][active, k] = info["position_error"][active]
-        rows["orientation_error"][active, k] = info["orientation_error"][active]
-        rows["position"][active, k] = info["actual_pose"][active, :3, 3]
-
-    record(0, np.ones(total, dtype=bool), info)
-    ended_at = np.full(total, -1)
-    terminated = np.zeros(total, dtype=bool)
-    active = np.ones(total, dtype=bool)
-    start = np.ones(total, dtype=bool)
+    recorder = EpisodeRecorder(total, length, desired_p)
+    recorder.record_reset(info)
     actions = np.zeros((total, 6), dtype=np.float32)
-    k = 0
-    while active.any():
+    while recorder.running.any():
+        start = np.full(total, recorder.step == 0)
         for p, policy in enumerate(policies):
             rows_p = slice(p * n, (p + 1) * n)
-            running = active[rows_p]
+            running = recorder.running[rows_p]
             if not running.any():  # this policy's episodes are over: its rows only autoreset now
                 continue
             tic = time.perf_counter()
@@ -237,24 +213,9 @@ def run_policies(venv, policies: list, poses, seed: int | list[int], timing_poli
             if timing[p] is not None:
                 j = p * n + int(np.argmax(running))  # the policy's first env still running
                 elapsed = _step_time(timing[p], obs[j], bool(start[j]))
-            per_step["step_time"][rows_p, k][running] = elapsed
-        per_step["saturated"][active, k] = np.any(np.abs(actions) >= 1.0 - 1e-6, axis=1)[active]
-        # The envs that ended keep stepping (NEXT_STEP autoreset) in the batch; their rows are not recorded.
+            recorder.record_step_time(rows_p, elapsed)
+        # The envs that ended keep stepping (NEXT_STEP autoreset) in the batch; the recorder leaves their rows out.
         obs, reward, term, trunc, info = venv.step(actions)
-        k += 1
-        per_step["reward"][active, k - 1] = reward[active]
-        per_step["joint_limit"][active, k - 1] = info["joint_limit_violation"][active]
-        record(k, active, info)
-        done = (term | trunc) & active
-        terminated |= term & active
-        ended_at[done] = k
-        active &= ~done
-        start[:] = False
-    episodes = []
-    for i in range(total):
-        m = int(ended_at[i])
-        ep = {key: value[i, : m + 1] for key, value in rows.items()}
-        ep.update({key: value[i, :m] for key, value in per_step.items()})
-        ep["terminated"] = np.asarray(bool(terminated[i]))
-        episodes.append(ep)
+        recorder.record_step(actions, reward, term, trunc, info)
+    episodes = recorder.episodes()
     return [episodes[p * n : (p + 1) * n] for p in range(n_pol)]

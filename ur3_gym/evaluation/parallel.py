@@ -20,6 +20,7 @@ import sys
 
 from ur3_gym.policies.rollout import run_episode
 from ur3_gym.policies.specs import PolicySpec, make_policy
+from ur3_gym.records import EpisodeRecord
 from ur3_gym.threads import torch_threads
 
 __all__ = ["collect", "default_workers", "episode_pool", "submit_episodes"]
@@ -59,7 +60,7 @@ def episode_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
                                                   initializer=_init_worker, initargs=(torch_threads(),))  # fmt: skip
 
 
-def _worker_episodes(env_id: str, kwargs: dict, spec: PolicySpec, plan: list) -> list[dict]:
+def _worker_episodes(env_id: str, kwargs: dict, spec: PolicySpec, plan: list) -> list[EpisodeRecord]:
     """The episodes of ``plan`` ([(seed, options, ...)]) of one policy on the worker's env of ``env_id``."""
     import gymnasium as gym
 
@@ -98,7 +99,7 @@ def submit_episodes(pool, workers: int, env_id: str, kwargs: dict, spec: PolicyS
     return [pool.submit(_worker_episodes, env_id, kwargs, spec, chunk) for chunk in _chunks(plan, workers)]
 
 
-def collect(futures: list) -> list[dict]:
+def collect(futures: list) -> list[EpisodeRecord]:
     """The episodes of ``submit_episodes``' futures, in plan order (a worker's exception is raised here).
 
     Raises:

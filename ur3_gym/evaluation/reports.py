@@ -20,10 +20,12 @@ import re
 import shutil
 import tempfile
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
 from ur3_gym.evaluation.tables import ci_cell, format_number, markdown_table, rate_cell, step_cell, suite_table
+from ur3_gym.records import EpisodeRecord, SuiteRecord
 
 __all__ = [
     "FOREIGN_MARKERS",
@@ -56,19 +58,31 @@ FOREIGN_MARKERS = {
 }
 
 
-def _write_steps_csv(path: pathlib.Path, ep: dict) -> None:
+@dataclass(frozen=True, eq=False)
+class _StoredStates:
+    """An episode's states as its ``steps/*.csv`` holds them: the ``EpisodeRecord`` fields that the plots read."""
+
+    t: np.ndarray
+    q: np.ndarray
+    position_error: np.ndarray
+    orientation_error: np.ndarray
+    desired_position: np.ndarray
+    position: np.ndarray
+
+
+def _write_steps_csv(path: pathlib.Path, ep: EpisodeRecord) -> None:
     with path.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(
             ["t", *[f"q{i + 1}" for i in range(6)], "position_error_m", "orientation_error_rad"]
             + ["desired_x", "desired_y", "desired_z", "x", "y", "z"]
         )
-        for i in range(len(ep["t"])):
+        for i in range(len(ep.t)):
             w.writerow(
-                [f"{ep['t'][i]:.6g}", *(f"{v:.9g}" for v in ep["q"][i])]
-                + [f"{ep['position_error'][i]:.9g}", f"{ep['orientation_error'][i]:.9g}"]
-                + [f"{v:.9g}" for v in ep["desired_position"][i]]
-                + [f"{v:.9g}" for v in ep["position"][i]]
+                [f"{ep.t[i]:.6g}", *(f"{v:.9g}" for v in ep.q[i])]
+                + [f"{ep.position_error[i]:.9g}", f"{ep.orientation_error[i]:.9g}"]
+                + [f"{v:.9g}" for v in ep.desired_position[i]]
+                + [f"{v:.9g}" for v in ep.position[i]]
             )
 
 
@@ -129,25 +143,25 @@ def equal_aspect_3d(ax, points: np.ndarray, margin: float = 0.05, floor: float =
     ax.set_box_aspect((1.0, 1.0, 1.0))
 
 
-def _episode_figure(ep: dict, title: str):
+def _episode_figure(ep: EpisodeRecord | _StoredStates, title: str):
     """Joint angles, tracking errors and the 3-D path (equal-aspect) of one episode."""
     plt = pyplot()
     fig = plt.figure(figsize=(15, 4.8))
     ax = fig.add_subplot(1, 3, 1)
-    ax.plot(ep["t"], np.degrees(ep["q"]))
+    ax.plot(ep.t, np.degrees(ep.q))
     ax.set(xlabel="t [s]", ylabel="joint angle [deg]", title="joint angles")
     _legend_outside(ax, ax.get_lines(), [f"q{i + 1}" for i in range(6)], where="below", ncol=6)
     ax.grid(alpha=0.3)
     ax = fig.add_subplot(1, 3, 2)
-    ax.plot(ep["t"][1:], ep["position_error"][1:] * 1e3, color="tab:blue")
+    ax.plot(ep.t[1:], ep.position_error[1:] * 1e3, color="tab:blue")
     ax.set(xlabel="t [s]", title="tracking errors")
     ax.set_ylabel("position error [mm]", color="tab:blue")  # the axis colours say which curve is which
     ax.grid(alpha=0.3)
     ax2 = ax.twinx()
-    ax2.plot(ep["t"][1:], np.degrees(ep["orientation_error"][1:]), color="tab:orange")
+    ax2.plot(ep.t[1:], np.degrees(ep.orientation_error[1:]), color="tab:orange")
     ax2.set_ylabel("orientation error [deg]", color="tab:orange")
     ax = fig.add_subplot(1, 3, 3, projection="3d")
-    d, p = ep["desired_position"], ep["position"]
+    d, p = ep.desired_position, ep.position
     ax.plot(d[:, 0], d[:, 1], d[:, 2], "k--", label="reference")
     ax.plot(p[:, 0], p[:, 1], p[:, 2], "tab:blue", label="achieved")
     equal_aspect_3d(ax, np.vstack([d, p]))
@@ -171,14 +185,14 @@ def _overlap_style(i: int, n: int) -> dict:
             "markevery": (0.1 * i / max(n, 1), 0.1)}  # fmt: skip
 
 
-def _comparison_figure(runs: list[tuple[str, dict]], title: str):
+def _comparison_figure(runs: list[tuple[str, EpisodeRecord | _StoredStates]], title: str):
     """Position and orientation errors of several policies on one episode; one legend, right of both."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(13, 4))
     for i, (label, ep) in enumerate(runs):
         style = _overlap_style(i, len(runs))
-        axes[0].semilogy(ep["t"][1:], np.maximum(ep["position_error"][1:] * 1e3, 1e-9), label=label, **style)
-        axes[1].semilogy(ep["t"][1:], np.maximum(np.degrees(ep["orientation_error"][1:]), 1e-9), label=label, **style)
+        axes[0].semilogy(ep.t[1:], np.maximum(ep.position_error[1:] * 1e3, 1e-9), label=label, **style)
+        axes[1].semilogy(ep.t[1:], np.maximum(np.degrees(ep.orientation_error[1:]), 1e-9), label=label, **style)
     axes[0].set(xlabel="t [s]", ylabel="position error [mm]")
     axes[1].set(xlabel="t [s]", ylabel="orientation error [deg]")
     for ax in axes:
@@ -217,12 +231,14 @@ def write_combination(
     folder: pathlib.Path,
     env_id: str,
     sim: str,
-    first_episodes: list,
+    first_episodes: list[tuple],
     plots: bool,
     suite: str = "fixed",
     labels: dict[str, str] | None = None,
 ) -> None:
     """The steps CSV and plots of one (environment, backend, suite): ``first_episodes`` is [(spec, episode), ...].
+
+    An episode is its ``EpisodeRecord`` (or, redrawn from a report, the states its steps file holds).
 
     The files of a held-out suite (its first reference) are named ``ENV_SIM_SUITE_*``; the fixed suite's keep
     the first release's names ``ENV_SIM_*``. ``labels`` maps a spec's text to how the plots name it (default
@@ -323,22 +339,22 @@ def write_suite_plots(
         _save(fig, folder / "plots" / f"{env_id}_{sim}_{name}_{kind}.png")
 
 
-def _read_steps(path: pathlib.Path) -> dict:
-    """An episode's time series as ``run_episode`` gives them, from its ``steps/*.csv``."""
+def _read_steps(path: pathlib.Path) -> _StoredStates:
+    """An episode's states as ``run_episode`` records them, from its ``steps/*.csv``."""
     with path.open() as f:
         rows = list(csv.DictReader(f))
 
     def col(*names):
         return np.array([[float(r[n]) for n in names] for r in rows])
 
-    return {
-        "t": col("t")[:, 0],
-        "q": col(*[f"q{i + 1}" for i in range(6)]),
-        "position_error": col("position_error_m")[:, 0],
-        "orientation_error": col("orientation_error_rad")[:, 0],
-        "desired_position": col("desired_x", "desired_y", "desired_z"),
-        "position": col("x", "y", "z"),
-    }
+    return _StoredStates(
+        t=col("t")[:, 0],
+        q=col(*[f"q{i + 1}" for i in range(6)]),
+        position_error=col("position_error_m")[:, 0],
+        orientation_error=col("orientation_error_rad")[:, 0],
+        desired_position=col("desired_x", "desired_y", "desired_z"),
+        position=col("x", "y", "z"),
+    )
 
 
 def replot_report(folder: str | pathlib.Path, labels: dict[str, str] | None = None) -> list[pathlib.Path]:
@@ -390,8 +406,9 @@ def replot_report(folder: str | pathlib.Path, labels: dict[str, str] | None = No
     return sorted((folder / "plots").glob("*.png"))
 
 
-def write_report(folder: pathlib.Path, suite: dict, records: list[dict], episode_rows: list[dict]) -> None:
+def write_report(folder: pathlib.Path, suite: dict, records: list[SuiteRecord], episode_rows: list[dict]) -> None:
     """``summary.json`` (``{"suite": ..., "records": [...]}``), ``episodes.csv`` and ``results.md`` in ``folder``."""
+    records = [record.to_json() for record in records]
     (folder / "summary.json").write_text(json.dumps({"suite": suite, "records": records}, indent=2))
     with (folder / "episodes.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(episode_rows[0]))

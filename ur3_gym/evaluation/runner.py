@@ -39,6 +39,7 @@ from ur3_gym.policies.specs import (
     trained_on,
 )
 from ur3_gym.policies.user import PolicyActionError, PolicyFailure, is_batchable
+from ur3_gym.records import EpisodeRecord, SuiteRecord
 from ur3_gym.sim import BACKENDS, backend
 from ur3_gym.suites import SUITE_SIZES, SUITE_VERSION, suite_for_env
 from ur3_gym.threads import torch_threads_set
@@ -59,27 +60,27 @@ class _Progress:
     done: int = 0
     started: float = field(default_factory=time.perf_counter)
 
-    def report(self, env_id: str, sim: str, spec: PolicySpec, record: dict, seconds: float) -> None:
+    def report(self, env_id: str, sim: str, spec: PolicySpec, record: SuiteRecord, seconds: float) -> None:
         self.done += 1
         if self.enabled:
             print(
-                f"[{self.done}/{self.total}] {env_id} sim={sim} suite={record['suite']} {spec.text}: "
+                f"[{self.done}/{self.total}] {env_id} sim={sim} suite={record.suite} {spec.text}: "
                 f"{_headline(record)} ({seconds:.1f} s, {time.perf_counter() - self.started:.0f} s total)",
                 file=sys.stderr,
                 flush=True,
             )
 
 
-def _headline(record: dict) -> str:
+def _headline(record: SuiteRecord) -> str:
     """The RMS position error of a record as its table shows it, for the progress line.
 
     A held-out suite's table leads with the median over the references, not the error pooled over every
     step of every episode (``rms_position_error_m``, in no column of that table), so that is what is printed.
     """
-    if record["suite"] == "fixed":
-        rms, over = record["rms_position_error_m"], f"{record['episodes']} episode(s)"
+    if not record.held_out:
+        rms, over = record.rms_position_error_m, f"{record.episodes} episode(s)"
         return f"RMS position error {format_number(rms * 1e3)} mm over {over}"
-    stats = record["statistics"]
+    stats = record.statistics
     median = stats["rms_position_error_m"]["median"]
     return f"median RMS position error {format_number(median * 1e3)} mm over {stats['n']} references"
 
@@ -95,14 +96,14 @@ def _episode_plan(env, suite_name, episodes, seed, options, suite_size):
     return [(seed + i, {"reference": held_out.poses[i]}, i, held_out.tags[i].as_dict()) for i in range(len(held_out))]
 
 
-def _suite_record(metrics, plan, seed) -> dict:
+def _held_out_statistics(metrics, plan, seed) -> dict:
     """A held-out suite's statistics: all references, the hard, near-singular and infeasible ones."""
     subsets = subset_statistics(metrics, [tags for _, _, _, tags in plan], seed)
     return {"statistics": subsets.pop("all"), **subsets}
 
 
-def _run_combination(env, env_id, sim, spec, eps, plan, suite_name):
-    """The episode rows and the record of one policy's episodes on one suite."""
+def _run_combination(env, env_id, sim, spec, eps, plan, suite_name) -> tuple[list[dict], dict]:
+    """The episode rows of one policy's episodes on one suite, and its record's fields but the env's and model's."""
     metrics = [episode_metrics(ep, env) for ep in eps]
     rows = []
     for i, (m, (s, _, ref, tags)) in enumerate(zip(metrics, plan, strict=True)):
@@ -120,10 +121,10 @@ def _run_combination(env, env_id, sim, spec, eps, plan, suite_name):
                 **m,
             }
         )
-    record = {"env_id": env_id, "sim": sim, "suite": suite_name, "policy": spec.text, **aggregate(eps, metrics)}
+    fields = {"env_id": env_id, "sim": sim, "suite": suite_name, "policy": spec.text, **aggregate(eps, metrics)}
     if suite_name != "fixed":
-        record.update(_suite_record(metrics, plan, 0))
-    return rows, record
+        fields.update(_held_out_statistics(metrics, plan, 0))
+    return rows, fields
 
 
 def _mode(sim: str, plan: list, run: dict, pool) -> str:
@@ -140,7 +141,7 @@ def _mode(sim: str, plan: list, run: dict, pool) -> str:
     return "serial"
 
 
-def _batch_episodes(env, env_id, kwargs, specs, policies, plan) -> tuple[list[list[dict]], float]:
+def _batch_episodes(env, env_id, kwargs, specs, policies, plan) -> tuple[list[list[EpisodeRecord]], float]:
     """Every policy's episodes of ``plan`` as one batch (``run_policies``), and the seconds it took a policy."""
     tic = time.perf_counter()
     # A second instance of each policy times single observations: the step times stay the per-step compute
@@ -209,7 +210,9 @@ def _run_batches(env_id, specs, suites, groups, policy) -> dict:
 
 
 def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
-    """Records, episode rows, {suite: [(spec, first episode, rows)]} and seconds a record on one (env, backend).
+    """Records (``SuiteRecord``), episode rows, {suite: [(spec, first episode, rows)]} and seconds a record.
+
+    One (env, backend)'s.
 
     Each policy acts in an env with the options it needs (``policies.policy_env_kwargs``: a model's
     ``preview_steps``, a controller's declared ones such as the MPC's preview), over the evaluation's: policies
@@ -250,9 +253,9 @@ def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
                 else:
                     eps = [_user_episode(env, policy(i), s, opts, ref, env_id, name)
                            for s, opts, ref, _ in plan]  # fmt: skip
-                new_rows, record = _run_combination(env, env_id, sim, spec, eps, plan, name)
-                record["env_kwargs"] = member[i]["resolved"]
-                record.update(_conditions(trained[i], member[i]["resolved"]))
+                new_rows, fields = _run_combination(env, env_id, sim, spec, eps, plan, name)
+                record = SuiteRecord(**fields, env_kwargs=member[i]["resolved"],
+                                     **_conditions(trained[i], member[i]["resolved"]))  # fmt: skip
                 records.append(record)
                 rows += new_rows
                 per_suite[name].append((spec, eps[0], new_rows))
@@ -290,7 +293,8 @@ def run_task(task: tuple) -> tuple:
             kwargs, reset options, suite size, batch; its episodes run here, in this process).
 
     Returns:
-        ``(records, episode rows, {suite: [(spec, first episode, rows)]}, seconds a record)``.
+        ``(records, episode rows, {suite: [(spec, first episode, rows)]}, seconds a record)``: the records are
+        ``SuiteRecord``, the episodes ``EpisodeRecord``.
     """
     env_id, sim, specs, suites, run = task
     return _evaluate_env(env_id, sim, specs, suites, run, None)
@@ -360,7 +364,9 @@ def evaluate(config: EvaluationConfig) -> list[dict]:
 
     Returns:
         One record per (environment, backend, policy, suite), with the resolved env kwargs; held-out suites'
-        records add ``statistics`` and ``hard`` (``ur3_gym.evaluation.stats.suite_statistics``).
+        records add ``statistics`` and ``hard`` (``ur3_gym.evaluation.stats.suite_statistics``). Each is a dict,
+        the record of ``summary.json``: ``ur3_gym.records.SuiteRecord.to_json()`` (``SuiteRecord.from_json``
+        gives it back typed).
 
     Raises:
         TypeError: ``config`` is not an ``EvaluationConfig``.
@@ -386,7 +392,7 @@ def _may_use_torch(specs: list[PolicySpec]) -> bool:
     return any(policy_kind(spec).runs_torch for spec in specs)
 
 
-def _warn_mismatches(records: list[dict]) -> None:
+def _warn_mismatches(records: list[SuiteRecord]) -> None:
     """One ``EnvMismatchWarning`` line per model and (task, backend) scored off its training conditions.
 
     Here, in the process that called ``evaluate``, from the records: a task mapped elsewhere (Ray, a worker)
@@ -394,10 +400,10 @@ def _warn_mismatches(records: list[dict]) -> None:
     """
     said = set()
     for record in records:
-        if "trained_on" not in record or (record["policy"], record["env_id"], record["sim"]) in said:
+        if record.trained_on is None or (record.policy, record.env_id, record.sim) in said:
             continue
-        said.add((record["policy"], record["env_id"], record["sim"]))
-        line = mismatch_line(record["policy"], record["env_id"], record["trained_on"], record["scored_on"])
+        said.add((record.policy, record.env_id, record.sim))
+        line = mismatch_line(record.policy, record.env_id, record.trained_on, record.scored_on)
         if line is not None:
             warnings.warn(line, EnvMismatchWarning, stacklevel=4)  # evaluate's caller: _evaluate, evaluate above
 
@@ -445,4 +451,4 @@ def _evaluate(c: EvaluationConfig) -> list[dict]:
                         write_suite_plots(folder, env_id, sim, name, [(spec, rows) for spec, _, rows in runs],
                                           labels)  # fmt: skip
             write_report(folder, suite, records, [row for _, _, _, rows, _ in results for row in rows])
-    return records
+    return [record.to_json() for record in records]

@@ -15,6 +15,7 @@ import numpy as np
 from ur3_gym import kinematics as kin
 from ur3_gym.controllers import check_robot
 from ur3_gym.env.observation import obs_slice
+from ur3_gym.records import EpisodeRecord, EpisodeRecorder
 
 __all__ = ["run_episode", "episode_metrics", "aggregate", "step_time_statistics", "STEP_TIME_KEYS"]
 
@@ -23,7 +24,21 @@ __all__ = ["run_episode", "episode_metrics", "aggregate", "step_time_statistics"
 STEP_TIME_KEYS = ("mean_step_time_s", "p50_step_time_s", "p95_step_time_s", "p99_step_time_s")
 
 
-def run_episode(env: gym.Env, policy, seed: int, options: dict | None = None) -> dict[str, np.ndarray]:
+def _as_batch(obs: np.ndarray, info: dict) -> dict[str, np.ndarray]:
+    """A single env's ``info`` as a batch of one, what ``EpisodeRecorder`` records from.
+
+    The true joints are ``info["q"]`` (under realism the observation holds the measured ones); an env whose
+    info has none gives the observation's.
+    """
+    q = np.asarray(info["q"], dtype=float) if "q" in info else obs[obs_slice("q")].astype(float)
+    batch = {"q": q[None]}
+    for key in ("time", "position_error", "orientation_error", "actual_pose", "desired_pose", "joint_limit_violation"):
+        if key in info:
+            batch[key] = np.asarray(info[key])[None]
+    return batch
+
+
+def run_episode(env: gym.Env, policy, seed: int, options: dict | None = None) -> EpisodeRecord:
     """Run one episode; return its time series.
 
     Args:
@@ -33,44 +48,29 @@ def run_episode(env: gym.Env, policy, seed: int, options: dict | None = None) ->
         options: ``reset`` options (e.g. ``{"reference": poses}``).
 
     Returns:
-        Arrays keyed by name: ``t``, ``q`` (n+1, 6), ``position_error``, ``orientation_error``, ``reward``,
-        ``step_time`` (policy only, s), ``saturated`` (a joint at its speed limit), ``joint_limit``,
-        ``desired_position``, ``position`` (n+1, 3), and ``terminated`` (bool).
+        The episode's record (``ur3_gym.records.EpisodeRecord``): ``t``, ``q`` (n+1, 6), ``position_error``,
+        ``orientation_error``, ``reward``, ``step_time`` (policy only, s), ``saturated`` (a joint at its speed
+        limit), ``joint_limit``, ``desired_position``, ``position`` (n+1, 3), and ``terminated`` (bool), as the
+        batched evaluation records them (one ``EpisodeRecorder`` for both).
 
     Raises:
         ValueError: The policy carries a robot model (a controller) of another robot than the env's.
     """
     check_robot(policy, env)
     obs, info = env.reset(seed=seed, options=options)
-    q_slice = obs_slice("q")
-    rows = {k: [] for k in ("t", "q", "position_error", "orientation_error", "desired_position", "position")}
-    steps = {k: [] for k in ("reward", "step_time", "saturated", "joint_limit")}
-
-    def record(obs, info):
-        rows["t"].append(info["time"])
-        # The true joints (info["q"]): under realism the observation holds the measured ones.
-        rows["q"].append(np.asarray(info["q"], dtype=float) if "q" in info else obs[q_slice].astype(float))
-        rows["position_error"].append(info["position_error"])
-        rows["orientation_error"].append(info["orientation_error"])
-        rows["desired_position"].append(info["desired_pose"][:3, 3])
-        rows["position"].append(info["actual_pose"][:3, 3])
-
-    record(obs, info)
-    state, start, done, terminated = None, True, False, False
-    while not done:
+    recorder = EpisodeRecorder(1, capacity=int(getattr(env.unwrapped, "n_steps", 0) or 0))
+    recorder.record_reset(_as_batch(obs, info))
+    state = None
+    while recorder.running[0]:
+        start = np.array([recorder.step == 0])
         tic = time.perf_counter()
-        action, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
-        steps["step_time"].append(time.perf_counter() - tic)
-        action = np.asarray(action, dtype=np.float32).reshape(6)
-        steps["saturated"].append(bool(np.any(np.abs(action) >= 1.0 - 1e-6)))
-        obs, reward, terminated, truncated, info = env.step(action)
-        steps["reward"].append(reward)
-        steps["joint_limit"].append(info["joint_limit_violation"])
-        record(obs, info)
-        start, done = False, terminated or truncated
-    out = {k: np.asarray(v) for k, v in {**rows, **steps}.items()}
-    out["terminated"] = np.asarray(terminated)
-    return out
+        action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        recorder.record_step_time(slice(None), time.perf_counter() - tic)
+        action = np.asarray(action, dtype=np.float32).reshape(1, 6)
+        obs, reward, terminated, truncated, info = env.step(action[0])
+        recorder.record_step(action, np.array([reward], dtype=float), np.array([bool(terminated)]),
+                             np.array([bool(truncated)]), _as_batch(obs, info))  # fmt: skip
+    return recorder.episodes()[0]
 
 
 def step_time_statistics(step_times) -> dict[str, float]:
@@ -84,10 +84,10 @@ def step_time_statistics(step_times) -> dict[str, float]:
     return dict(zip(STEP_TIME_KEYS, (float(st.mean()), float(p50), float(p95), float(p99)), strict=True))
 
 
-def episode_metrics(ep: dict, env: gym.Env) -> dict:
+def episode_metrics(ep: EpisodeRecord, env: gym.Env) -> dict:
     """Errors, compute time, manipulability, saturation, return and success of one ``run_episode`` result."""
     base = env.unwrapped
-    pe, oe = ep["position_error"][1:], ep["orientation_error"][1:]  # errors after each step
+    pe, oe = ep.position_error[1:], ep.orientation_error[1:]  # errors after each step
     return {
         "steps": len(pe),
         "rms_position_error_m": float(np.sqrt(np.mean(pe**2))),
@@ -96,25 +96,25 @@ def episode_metrics(ep: dict, env: gym.Env) -> dict:
         "rms_orientation_error_rad": float(np.sqrt(np.mean(oe**2))),
         "max_orientation_error_rad": float(oe.max()),
         "final_orientation_error_rad": float(oe[-1]),
-        **step_time_statistics(ep["step_time"]),
-        "min_manipulability": float(kin.manipulability(ep["q"], base.robot.dh).min()),
-        "saturation_steps": int(ep["saturated"].sum()),
-        "joint_limit_hits": int(ep["joint_limit"].sum()),
-        "terminated": bool(ep["terminated"]),
-        "return": float(ep["reward"].sum()),
+        **step_time_statistics(ep.step_time),
+        "min_manipulability": float(kin.manipulability(ep.q, base.robot.dh).min()),
+        "saturation_steps": int(ep.saturated.sum()),
+        "joint_limit_hits": int(ep.joint_limit.sum()),
+        "terminated": bool(ep.terminated),
+        "return": float(ep.reward.sum()),
         "success": bool(
-            not ep["terminated"]
+            not ep.terminated
             and pe.max() <= base.success_position_threshold
             and oe.max() <= base.success_orientation_threshold
         ),
     }
 
 
-def aggregate(episodes: list[dict], metrics: list[dict]) -> dict:
+def aggregate(episodes: list[EpisodeRecord], metrics: list[dict]) -> dict:
     """The metrics of several episodes of one combination: errors over all their steps, means of the rest."""
-    pe = np.concatenate([ep["position_error"][1:] for ep in episodes])
-    oe = np.concatenate([ep["orientation_error"][1:] for ep in episodes])
-    st = np.concatenate([ep["step_time"] for ep in episodes])
+    pe = np.concatenate([ep.position_error[1:] for ep in episodes])
+    oe = np.concatenate([ep.orientation_error[1:] for ep in episodes])
+    st = np.concatenate([ep.step_time for ep in episodes])
     returns = np.array([m["return"] for m in metrics])
     rms_per_episode = np.array([m["rms_position_error_m"] for m in metrics])
     return {
