@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ur3_gym.evaluation.tables import ci_cell, format_number, markdown_table, rate_cell, step_cell, suite_table
-from ur3_gym.records import EpisodeRecord, SuiteRecord
+from ur3_gym.records import EpisodeRecord, RunFolder, SuiteRecord
 
 __all__ = [
     "FOREIGN_MARKERS",
@@ -51,8 +51,8 @@ __all__ = [
 REPORT_ENTRIES = ("summary.json", "episodes.csv", "results.md", "steps", "plots")
 # Files that mark another tool's folder, and that tool: an evaluation does not write into one unless told to.
 FOREIGN_MARKERS = {
-    "config.yaml": "a train.py run",
-    "status.json": "a train.py run",
+    RunFolder.CONFIG: "a train.py run",
+    RunFolder.STATUS: "a train.py run",
     "sweep.json": "a sweep (baselines/sweep.py)",
     "leaderboard.json": "a leaderboard (baselines/leaderboard.py)",
 }

@@ -116,21 +116,19 @@ def run_trained_on(model_path: str | pathlib.Path) -> dict | None:
     """The ``TRAINED_ON`` options of the ``train.py`` run a model zip is in, from its ``config.yaml``; else None.
 
     The run folder is the zip's (``RUN/best_model.zip``, ``RUN/final_model.zip``) or, for a checkpoint, the one
-    above ``checkpoints/``. A zip elsewhere (a copy, such as the shipped models) or beside a file that is no
-    run's config gives None: nothing is known, so nothing is said.
+    above ``checkpoints/`` (``RunFolder.of_model``). A zip elsewhere (a copy, such as the shipped models) or beside
+    a file that is no run's config gives None: nothing is known, so nothing is said.
     """
     import gymnasium as gym
-    import yaml
 
     from ur3_gym.names import resolved_env_kwargs
+    from ur3_gym.records import RunFolder
 
-    path = pathlib.Path(model_path)
-    config = (path.parent.parent if path.parent.name == "checkpoints" else path.parent) / "config.yaml"
     try:
-        cfg = yaml.safe_load(config.read_text()) if config.is_file() else None
-    except (OSError, yaml.YAMLError):
+        cfg = RunFolder.of_model(model_path).config
+    except (OSError, ValueError):  # not a run folder, or a config that does not parse
         return None
-    if not (isinstance(cfg, dict) and isinstance(cfg.get("env_kwargs"), dict) and cfg.get("env_id") in gym.registry):
+    if not (isinstance(cfg.get("env_kwargs"), dict) and cfg.get("env_id") in gym.registry):
         return None
     try:
         return env_conditions(resolved_env_kwargs(cfg["env_id"], cfg["env_kwargs"]))

@@ -24,6 +24,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
 from ur3_gym.policies.rollout import episode_metrics, run_episode
+from ur3_gym.records import RunFolder, checkpoint_steps
 from ur3_gym.suites import VALIDATION_SUITES, suite_for_env
 
 __all__ = [
@@ -33,7 +34,6 @@ __all__ = [
     "PrunedCheckpoints",
     "TrackingMetrics",
     "ValidationSuiteEval",
-    "checkpoint_steps",
     "save_model",
 ]
 
@@ -116,11 +116,6 @@ class TrackingMetrics(BaseCallback):
         self._flush()
 
 
-def checkpoint_steps(path: pathlib.Path) -> int:
-    """The step count in a checkpoint's name (``ppo_57344_steps.zip`` -> 57344)."""
-    return int(pathlib.Path(path).stem.rsplit("_", 2)[-2])
-
-
 def save_model(model, path: pathlib.Path) -> None:
     """``model.save(path)`` that never leaves a partial file at ``path``.
 
@@ -201,7 +196,7 @@ class _ModelSelection(BaseCallback):
         self.last_evaluated: int | None = None  # num_timesteps of the latest evaluation
         self.wall_offset = 0.0
         self.started = time.time()
-        self.curve = self.run_dir / "eval" / "curve.csv"
+        self.curve = RunFolder(self.run_dir).curve_path
         self.curve.parent.mkdir(parents=True, exist_ok=True)
         self.columns = CURVE_HEADER
         if not self.curve.exists():
@@ -260,7 +255,7 @@ class _ModelSelection(BaseCallback):
             f.write(row + "\n")
         if score < self.best:
             self.best = score
-            save_model(self.model, self.run_dir / "best_model.zip")
+            save_model(self.model, RunFolder(self.run_dir).best_model)
         return m
 
 

@@ -26,6 +26,7 @@ from ur3_gym.cliutil import (
 from ur3_gym.controllers import controller_spec_forms
 from ur3_gym.imitation.teachers import PRIVILEGED_TEACHERS
 from ur3_gym.policies.algorithms import ACTIVATIONS, ALGORITHMS, IMITATION_ALGORITHMS, check_algorithm
+from ur3_gym.records import RunFolder
 from ur3_gym.sim import DEFAULT_BACKEND
 from ur3_gym.suites import VALIDATION_SUITES
 from ur3_gym.training.config import parse_overrides
@@ -258,7 +259,7 @@ def _run(argv: list[str] | None) -> int:
     except KeyboardInterrupt:
         print(f"interrupted: saved {out / 'final_model.zip'}; continue with --resume {out}", file=sys.stderr)
         return 130
-    cfg = read_run_config(out)  # the run's own task and backend, whether new or resumed
+    cfg = RunFolder(out).config  # the run's own task and backend, whether new or resumed
     evaluate = evaluate_command(cfg["algo"], cfg["env_id"], cfg["env_kwargs"], final, out)
     print(f"saved {final}; evaluate with: {evaluate}")
     return 0

@@ -7,7 +7,6 @@ run folder's ``config.yaml``, every setting given beside ``resume`` checked agai
 
 from __future__ import annotations
 
-import json
 import pathlib
 from dataclasses import dataclass
 
@@ -15,7 +14,6 @@ import gymnasium as gym
 import numpy as np
 import stable_baselines3 as sb3
 import torch
-import yaml
 
 import ur3_gym
 from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs
@@ -28,8 +26,8 @@ from ur3_gym.policies.algorithms import (
 )
 from ur3_gym.policies.io import IO_ATTRIBUTE, PolicyIO
 from ur3_gym.policies.residual import ResidualSpec, make_base
+from ur3_gym.records import RunFolder
 from ur3_gym.sim import backend_of
-from ur3_gym.training.callbacks import checkpoint_steps
 from ur3_gym.training.config import RunSettings, apply_overrides, load_config
 from ur3_gym.training.vec import check_vec, default_vec
 
@@ -212,8 +210,8 @@ def latest_checkpoint(path: str | pathlib.Path) -> pathlib.Path:
         return path
     if not path.is_dir():
         raise ValueError(f"--resume {str(path)!r}: no such run folder or checkpoint")
-    checkpoints = sorted((path / "checkpoints").glob("*_steps.zip"), key=checkpoint_steps)
-    final = path / "final_model.zip"
+    folder = RunFolder(path)
+    checkpoints, final = folder.checkpoints, folder.final_model
     if final.is_file() and (not checkpoints or saved_timesteps(final) > saved_timesteps(checkpoints[-1])):
         return final
     if not checkpoints:
@@ -224,44 +222,38 @@ def latest_checkpoint(path: str | pathlib.Path) -> pathlib.Path:
 def run_folder_for_resume(resume: str | pathlib.Path) -> pathlib.Path:
     """The run folder that ``resume`` (a run folder, or a model file in one) belongs to."""
     path = pathlib.Path(resume)
-    if path.is_dir():
-        return path
-    return path.parent.parent if path.parent.name == "checkpoints" else path.parent
+    return path if path.is_dir() else RunFolder.of_model(path).path
+
 
 def run_budget(run_dir: str | pathlib.Path, cfg: dict | None = None) -> int:
-    """The total step budget of the run in ``run_dir``: ``status.json``'s, else its ``config.yaml``'s timesteps.
+    """The total step budget of the run in ``run_dir`` (``RunFolder.budget``); ``cfg``: its config if read already.
 
     A resume with ``--timesteps N`` extends the budget in ``status.json``; ``config.yaml`` keeps the budget the run
     started with.
     """
-    try:
-        budget = json.loads((pathlib.Path(run_dir) / "status.json").read_text()).get("budget")
-    except (OSError, ValueError):
-        budget = None
-    if budget is not None:
-        return int(budget)
-    return int((cfg if cfg is not None else read_run_config(run_dir))["timesteps"])
+    folder = RunFolder(run_dir)
+    if cfg is None:
+        return folder.budget
+    budget = folder.status_budget
+    return int(cfg["timesteps"]) if budget is None else budget
 
 
 def read_run_config(run_dir: str | pathlib.Path) -> dict:
-    """The settings of the run in ``run_dir``: its ``config.yaml`` (what ``train`` resolved when it started).
+    """The settings of the RL run in ``run_dir`` that ``--resume`` continues: its ``config.yaml`` (``RunFolder``).
 
     Raises:
-        ValueError: No config.yaml (not a train.py run folder), or one without the settings of a run.
+        ValueError: No config.yaml (not a train.py run folder), one that does not parse, or one without the settings
+            of an RL run (a student's run is not resumed).
     """
-    path = pathlib.Path(run_dir) / "config.yaml"
-    if not path.is_file():
-        raise ValueError(
-            f"--resume: {str(run_dir)!r} is not a train.py run folder (no config.yaml); --resume continues a run "
-            "as it was configured, from its run folder or a checkpoint in it"
-        )
+    folder = RunFolder(run_dir)
     try:
-        cfg = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ValueError(f"--resume: {path} is not valid YAML: {err}") from None
-    missing = [key for key in _RUN_SETTINGS if not isinstance(cfg, dict) or key not in cfg]
+        cfg = folder.config
+    except ValueError as err:
+        raise ValueError(f"--resume: {err}; --resume continues a run as it was configured, from its run folder or "
+                         "a checkpoint in it") from None  # fmt: skip
+    missing = [key for key in _RUN_SETTINGS if key not in cfg]
     if missing:
-        raise ValueError(f"--resume: {path} lacks {missing}: not the config of a train.py run")
+        raise ValueError(f"--resume: {folder.config_path} lacks {missing}: not the config of a train.py run")
     return cfg
 
 
@@ -394,7 +386,7 @@ def resume_plan(c: TrainConfig) -> RunPlan:
     vec = cfg.get("vec") or default_vec(env_kwargs, int(cfg["n_envs"]))  # runs from before --vec: the old default
     spec = ResidualSpec.from_dict(cfg["residual"]) if cfg.get("residual") else None
     hp = cfg["hyperparameters"]
-    settings = RunSettings.from_hyperparameters(hp, f"{run_dir / 'config.yaml'}: hyperparameters")
+    settings = RunSettings.from_hyperparameters(hp, f"{RunFolder(run_dir).config_path}: hyperparameters")
     io = _resolve_io(cfg["env_id"], env_kwargs, settings, resume_from)
     return RunPlan(cfg["algo"], cfg["env_id"], env_kwargs, int(cfg["seed"]), int(cfg["n_envs"]), vec, hp, settings,
                    spec, io, run_dir, budget, resume_from, start, cfg.get("variant"), cfg.get("overrides"))  # fmt: skip

@@ -6,8 +6,6 @@ folder is touched), then carries the ``RunPlan`` out: the envs, the model, the c
 
 from __future__ import annotations
 
-import datetime
-import json
 import math
 import pathlib
 import shlex
@@ -18,7 +16,6 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch
-import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.noise import NormalActionNoise
@@ -32,6 +29,7 @@ from ur3_gym.policies.algorithms import activation_class, algorithm_class
 from ur3_gym.policies.io import IO_ATTRIBUTE, PolicyIO, RewardSpec, TrainedPolicy
 from ur3_gym.policies.residual import RESIDUAL_ATTRIBUTE, ResidualPolicy, ResidualSpec, make_base
 from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
+from ur3_gym.records import RunFolder, checkpoint_steps
 from ur3_gym.sim import backend_of
 from ur3_gym.suites import SUITE_SIZES
 from ur3_gym.threads import set_torch_threads
@@ -41,7 +39,6 @@ from ur3_gym.training.callbacks import (
     PrunedCheckpoints,
     TrackingMetrics,
     ValidationSuiteEval,
-    checkpoint_steps,
     save_model,
 )
 from ur3_gym.training.config import DEFAULT_KEEP_CHECKPOINTS, RUN_KEYS, RunSettings
@@ -76,10 +73,6 @@ __all__ = [
     "train",
 ]
 
-# What marks a folder as a run folder (safe to replace with overwrite=True).
-_RUN_MARKERS = ("config.yaml", "status.json")
-
-
 def _policy_kwargs(raw: dict | None, io: PolicyIO | None = None) -> dict:
     kwargs = dict(raw or {})
     if "activation_fn" in kwargs:
@@ -101,27 +94,21 @@ def prepare_run_dir(out: pathlib.Path, overwrite: bool) -> None:
             f"--out {str(out)!r}: already holds files (an earlier run?); pass --resume {out} to continue that run, "
             "--overwrite to replace it, or another --out"
         )
-    if not any((out / marker).is_file() for marker in _RUN_MARKERS):
-        raise ValueError(f"--overwrite: {str(out)!r} is not a run folder (no config.yaml, no status.json); kept it")
+    if not RunFolder(out).is_run():
+        raise ValueError(f"--overwrite: {str(out)!r} is not a run folder (no {RunFolder.CONFIG}, no "
+                         f"{RunFolder.STATUS}); kept it")  # fmt: skip
     shutil.rmtree(out)
 
 
 def write_status(run_dir: pathlib.Path, state: str, started: float, model=None, error: str | None = None,
                   resumed_from: dict | None = None, budget: int | None = None) -> None:  # fmt: skip
-    status = {
-        "state": state,  # running, finished, interrupted or failed
-        "finished": state == "finished",
-        "interrupted": state == "interrupted",
-        "error": error,
-        "timesteps": int(model.num_timesteps) if model is not None else (resumed_from or {}).get("timesteps", 0),
-        # The run's total budget now: config.yaml's timesteps, plus what each resume's --timesteps added
-        # (config.yaml is the run's start and is never rewritten).
-        "budget": None if budget is None else int(budget),
-        "resumed_from": resumed_from,  # this session's start: {"model": path, "timesteps": n}, or None
-        "wall_time_s": round(time.time() - started, 1),
-        "updated": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-    }
-    (run_dir / "status.json").write_text(json.dumps(status, indent=2) + "\n")
+    """``RunFolder.write_status`` of the session that started at ``started`` (``time.time()``), at ``model``'s steps.
+
+    Without a model (none built yet) the steps are the session's start: ``resumed_from``'s, else 0.
+    """
+    timesteps = int(model.num_timesteps) if model is not None else (resumed_from or {}).get("timesteps", 0)
+    RunFolder(run_dir).write_status(state, timesteps=timesteps, wall_time_s=time.time() - started, error=error,
+                                    resumed_from=resumed_from, budget=budget)  # fmt: skip
 
 
 def _check_env_builds(env_id: str, env_kwargs: dict) -> None:
@@ -251,13 +238,12 @@ def train(config: TrainConfig) -> pathlib.Path:
         print(f"resuming {run_dir} from {resume_from} at {plan.start} steps, to {budget}", flush=True)
     built: dict = {}  # the model, once built: its timesteps go into status.json whatever happens
     try:
-        command = (config.command or shlex.join([sys.executable, *sys.argv])) + "\n"
+        folder = RunFolder(run_dir)
         if resume_from is None:
-            (run_dir / "config.yaml").write_text(yaml.safe_dump(plan.resolved(), sort_keys=False))
-            (run_dir / "command.txt").write_text(command)
-        else:  # config.yaml stays byte for byte; a new budget is in status.json and this command
-            with (run_dir / "command.txt").open("a") as f:  # the run's first command, then each resume
-                f.write(command)
+            folder.write_config(plan.resolved())
+        # A resume leaves config.yaml byte for byte; a new budget is in status.json, and command.txt gets this
+        # command after the run's first one.
+        folder.append_command(config.command or shlex.join([sys.executable, *sys.argv]))
         _learn(plan, config.progress_bar, built)
     except KeyboardInterrupt:
         write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)", resumed,
@@ -267,7 +253,7 @@ def train(config: TrainConfig) -> pathlib.Path:
         write_status(run_dir, "failed", started, built.get("model"), f"{type(err).__name__}: {err}", resumed, budget)
         raise
     write_status(run_dir, "finished", started, built["model"], resumed_from=resumed, budget=budget)
-    return run_dir / "final_model.zip"
+    return RunFolder(run_dir).final_model
 
 
 def _acting_policy(io: PolicyIO, spec: ResidualSpec | None, base=None):
@@ -311,7 +297,7 @@ def _vecnormalize_file(resume_from: pathlib.Path) -> pathlib.Path:
     if resume_from.parent.name == "checkpoints":
         prefix, steps = resume_from.stem.rsplit("_", 2)[0], checkpoint_steps(resume_from)
         return resume_from.parent / f"{prefix}_vecnormalize_{steps}_steps.pkl"
-    return resume_from.parent / "vecnormalize.pkl"
+    return RunFolder(resume_from.parent).vecnormalize
 
 
 def _normalized(vec_env, hp: dict, resume_from: pathlib.Path | None):
@@ -346,7 +332,8 @@ def _learn(plan: RunPlan, progress_bar: bool, built: dict) -> None:
             setattr(model, RESIDUAL_ATTRIBUTE, spec.as_dict())
             if resume_from is None:
                 zero_action_head(model)
-        checkpoint = PrunedCheckpoints(save_freq=max(1, s.checkpoint_freq // n_envs), save_path=run_dir / "checkpoints",
+        folder = RunFolder(run_dir)
+        checkpoint = PrunedCheckpoints(save_freq=max(1, s.checkpoint_freq // n_envs), save_path=folder.checkpoints_path,
                                        name_prefix=algo, keep=s.keep_checkpoints,
                                        save_vecnormalize=s.normalize_reward)  # fmt: skip
         end, why = planned_timesteps(model, plan.budget)
@@ -364,10 +351,10 @@ def _learn(plan: RunPlan, progress_bar: bool, built: dict) -> None:
         except KeyboardInterrupt:
             interrupted = True
             print("\ninterrupted: saving the model", file=sys.stderr, flush=True)
-        save_model(model, run_dir / "final_model.zip")
+        save_model(model, folder.final_model)
         if s.normalize_reward:
-            vec_env.save(str(run_dir / "vecnormalize.pkl"))
-        if not (run_dir / "best_model.zip").exists():
+            vec_env.save(str(folder.vecnormalize))
+        if not folder.best_model.exists():
             evaluator.evaluate()  # a run shorter than eval_freq still gets a best model and a curve point
         if interrupted:
             raise KeyboardInterrupt

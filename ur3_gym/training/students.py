@@ -15,7 +15,6 @@ import warnings
 
 import gymnasium as gym
 import torch
-import yaml
 from stable_baselines3.common.logger import configure
 
 from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit
@@ -24,6 +23,7 @@ from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs, v
 from ur3_gym.policies.algorithms import ACTIVATIONS, IMITATION_ALGORITHMS
 from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
 from ur3_gym.policies.students import IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
+from ur3_gym.records import RunFolder
 from ur3_gym.sim import BATCHED_BACKEND, backend
 from ur3_gym.suites import SUITE_SIZES, VALIDATION_SUITES
 from ur3_gym.threads import set_torch_threads
@@ -270,7 +270,7 @@ def train_imitation(
         "torch_threads": torch.get_num_threads(),
         "versions": _versions(),
     }
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    RunFolder(run_dir).write_config(resolved)
     (run_dir / "command.txt").write_text((command or shlex.join([sys.executable, *sys.argv])) + "\n")
     built: dict = {}
     try:
