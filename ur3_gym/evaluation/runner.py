@@ -210,9 +210,9 @@ def _run_batches(env_id, specs, suites, groups, policy) -> dict:
 
 
 def _evaluate_env(env_id, sim, specs, suites, run, progress, pool=None):
-    """Records (``SuiteRecord``), episode rows, {suite: [(spec, first episode, rows)]} and seconds a record.
+    """One (env, backend)'s records, episode rows, {suite: [(spec, first episode, rows)]} and seconds a record.
 
-    One (env, backend)'s.
+    The records are ``SuiteRecord``, the episodes ``EpisodeRecord`` (``ur3_gym.records``).
 
     Each policy acts in an env with the options it needs (``policies.policy_env_kwargs``: a model's
     ``preview_steps``, a controller's declared ones such as the MPC's preview), over the evaluation's: policies

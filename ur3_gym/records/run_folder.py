@@ -143,7 +143,7 @@ class RunFolder:
         """
         try:
             budget = self.status.get("budget")
-        except ValueError:  # no status (yet), or an unreadable one
+        except (OSError, ValueError):  # no status (yet), or an unreadable one
             return None
         return None if budget is None else int(budget)
 
