@@ -23,6 +23,7 @@ import platform
 import tempfile
 
 from ur3_gym.cliutil import ListAction
+from ur3_gym.records import RunFolder
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3LineTracking-v0"
@@ -66,11 +67,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     args = parser.parse_args(argv)
     rows = []
     if args.runs:
-        import yaml
-
         for folder in args.runs:
             for curve in sorted(folder.glob(f"*{ENV}*/eval/curve.csv")):
-                cfg = yaml.safe_load((curve.parent.parent / "config.yaml").read_text())
+                cfg = RunFolder(curve.parent.parent).config
                 if cfg.get("residual") or "imitation" in cfg:  # a residual starts at its base's accuracy
                     continue
                 rows.append({"run": str(curve.parent.parent), **first_reach(curve)})
