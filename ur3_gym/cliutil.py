@@ -11,7 +11,6 @@ import contextlib
 import ctypes
 import inspect
 import os
-import pathlib
 import sys
 import types
 import typing
@@ -28,6 +27,7 @@ from ur3_gym.names import (
     did_you_mean,
     env_parameters,
     parameters_of,
+    portable_path,
     resolve_sim,
     resolved_env_kwargs,
     unknown_kwarg_error,
@@ -232,20 +232,6 @@ def apply_realism(realism: str | None, env_kwargs: dict) -> dict:
     except (TypeError, ValueError) as err:
         raise ValueError(f"--realism {realism}: {err}") from None
     return {**env_kwargs, "realism": realism}
-
-
-def portable_path(path: str | pathlib.Path) -> str:
-    """``path`` as a result file stores it: relative to the current folder when it lies under it.
-
-    A file that a repository keeps must not name one machine's folders, so the scripts that write results (the
-    leaderboard, the ablation) store run folders relative to where they ran (the repository root), in POSIX
-    form; a path outside it is kept as given.
-    """
-    path = pathlib.Path(path)
-    try:
-        return path.resolve().relative_to(pathlib.Path.cwd().resolve()).as_posix()
-    except ValueError:
-        return str(path)
 
 
 def positive_int(text: str) -> int:

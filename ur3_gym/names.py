@@ -7,7 +7,8 @@ module imports the command-line layer.
 * ``did_you_mean``: the close matches of a misspelt name, for an error message;
 * ``check_env_id``, ``env_parameters``, ``check_env_kwargs``, ``resolved_env_kwargs``: an env id and its
   keyword arguments, as ``gym.make`` takes them;
-* ``SIMS`` and ``resolve_sim``: the backends and the two ways of naming one (``--sim X``, ``sim=X``).
+* ``SIMS`` and ``resolve_sim``: the backends and the two ways of naming one (``--sim X``, ``sim=X``);
+* ``portable_path``: how a result file names a path (relative to the current folder, where it lies under it).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import difflib
 import importlib.metadata
 import inspect
+import pathlib
 import typing
 from collections.abc import Iterable, Sequence
 
@@ -28,6 +30,7 @@ __all__ = [
     "check_env_kwargs",
     "did_you_mean",
     "env_parameters",
+    "portable_path",
     "resolve_sim",
     "resolved_env_kwargs",
 ]
@@ -57,6 +60,20 @@ def versions(distributions: Iterable[str] = ()) -> dict[str, str | int | None]:
             out[dist] = None
     out["torch_threads"] = torch_threads()
     return out
+
+
+def portable_path(path: str | pathlib.Path) -> str:
+    """``path`` as a result file stores it: relative to the current folder when it lies under it.
+
+    A file that a repository keeps must not name one machine's folders, so the scripts that write results (the
+    leaderboard, the ablation) store run folders relative to where they ran (the repository root), in POSIX
+    form; a path outside it is kept as given.
+    """
+    path = pathlib.Path(path)
+    try:
+        return path.resolve().relative_to(pathlib.Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def check_env_id(env_id: str) -> None:
