@@ -7,7 +7,7 @@ The students with memory (``train.py --frame-stack 2 --command-history 2``: the 
 last two executed commands, the student's estimate of what the privileged teacher reads, the calibration draw,
 the commands in flight and the speed loop's state, from its recent states and actions, as RMA's student
 estimates its teacher's privileged parameters) are scored on the realistic track's test suite exactly as the
-leaderboard scores its students (``leaderboard.score``: the seed chosen on validation, and the three seeds
+leaderboard scores its students (``ur3_gym.leaderboard.score``: the seed chosen on validation, and the three seeds
 pooled), beside the leaderboard's stored rows of the same students without memory and of the controllers.
 Writes ``baselines/results/ablation/memory/memory.json`` and the section of ``baselines/RESULTS.md`` between
 the MEMORY markers.
@@ -15,48 +15,41 @@ the MEMORY markers.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import pathlib
 import sys
 
-import yaml
-
 from ur3_gym.cliutil import ArgumentParser, ListAction
-from ur3_gym.evaluation.reports import write_generated_section
+from ur3_gym.evaluation.reports import rate_cell, write_generated_section
+from ur3_gym.leaderboard import MAIN_SIM, REALISTIC, SuiteSettings, finished_runs, read_board, read_run_config, score
+from ur3_gym.leaderboard.rows import median, median_ci, rms_cell, table_key
 from ur3_gym.threads import set_torch_threads
 
 HERE = pathlib.Path(__file__).resolve().parent
 OUT = HERE / "results" / "ablation" / "memory"
+BOARD = HERE / "results" / "leaderboard"
 BEGIN = "<!-- BEGIN GENERATED MEMORY (python baselines/memory_ablation.py) -->"
 END = "<!-- END GENERATED MEMORY -->"
 
 
-def _leaderboard():
-    spec = importlib.util.spec_from_file_location("leaderboard", HERE / "leaderboard.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def ablation(sweeps, out: pathlib.Path = OUT) -> dict:
     """Score the memory students of ``sweeps``; ``{"tasks": {env id: {"memory": rows, "stored": rows}}}``."""
-    lb = _leaderboard()
-    runs = [r for r in lb.finished_runs(*sweeps) if r["track"] == "realistic" and " commands" in r["kind"]]
+    track = REALISTIC.name
+    runs = [r for r in finished_runs(*sweeps) if r["track"] == track and " commands" in r["kind"]]
     for r in runs:  # the budget tells the ablation's arms apart: each its own kind
-        settings = yaml.safe_load((pathlib.Path(r["path"]) / "config.yaml").read_text())["imitation"]
+        settings = read_run_config(r["path"])["imitation"]
         r["kind"] = f"{r['kind']}, {settings['rounds']} rounds x {settings['fit_steps']}"
     if not runs:
         raise SystemExit(f"error: no finished realistic runs of students with memory in {', '.join(map(str, sweeps))} "
                          "(bash baselines/imitation_runs.sh realistic-dagger-memory)")  # fmt: skip
-    stored = json.loads((lb.OUT / "leaderboard.json").read_text())
-    rows = lb.score(runs, [lb.MAIN_SIM], None, out, track="realistic", progress=False)
+    stored = read_board(BOARD)
+    rows = score(runs, out, track, SuiteSettings(progress=False))
     tasks = {}
     for env_id in dict.fromkeys(r["env_id"] for r in runs):
         memory = [r for r in rows if r["env_id"] == env_id and r["kind"] != "classical"]
         kinds = {r["agent"].split(", ", 1)[0] for r in memory}  # "dagger of privileged-clik:horizon=2"
-        without = [r for r in stored["rows"] if r["env_id"] == env_id and lb._track(r) == "realistic"
-                   and r["sim"] == lb.MAIN_SIM and (r["kind"] == "classical" or r.get("agent") in kinds)]  # fmt: skip
+        without = [r for r in stored["rows"] if table_key(r) == (track, env_id, MAIN_SIM)
+                   and (r["kind"] == "classical" or r.get("agent") in kinds)]  # fmt: skip
         tasks[env_id] = {"memory": memory, "stored": without}
     return {"sweeps": [str(s) for s in sweeps], "runs": [{k: v for k, v in r.items() if k != "path"} for r in runs],
             "tasks": tasks}  # fmt: skip
@@ -64,7 +57,6 @@ def ablation(sweeps, out: pathlib.Path = OUT) -> dict:
 
 def render(result: dict) -> list[str]:
     """The RESULTS.md section (Markdown lines)."""
-    lb = _leaderboard()
     out = [
         "## Memory: students that remember their last observations and commands (realistic track)\n",
         "DAgger students of the privileged teacher (horizon 2) with the last 2 observations and the last 2 "
@@ -78,24 +70,24 @@ def render(result: dict) -> list[str]:
     for env_id, task in result["tasks"].items():
         rows = task["stored"] + task["memory"]
         out += [f"### {env_id}\n", "| policy | kind | median RMS pos [mm] | success |", "|---|---|---|---|"]
-        for r in sorted(rows, key=lb._median):
-            out.append(f"| {r['policy']} | {r['kind']} | {lb._cell(r['all']['rms_position_error_m'], 'median')} | "
-                       f"{lb.rate_cell(r['all']['success_rate'])} |")  # fmt: skip
+        for r in sorted(rows, key=median):
+            out.append(f"| {r['policy']} | {r['kind']} | {rms_cell(r['all']['rms_position_error_m'], 'median')} | "
+                       f"{rate_cell(r['all']['success_rate'])} |")  # fmt: skip
         without = next((r for r in task["stored"] if r["kind"] == "student-pooled"), None)
         classical = [r for r in task["stored"] if r["kind"] == "classical"]
-        best = min(classical, key=lb._median)
+        best = min(classical, key=median)
         out.append("")
         for with_memory in [r for r in task["memory"] if r["kind"] == "student-pooled"]:
             arm = with_memory["agent"].split(", ", 1)[1]  # "2 frames, 2 commands, 6 rounds x 4000"
             if without:
-                ratio = lb._median(with_memory) / lb._median(without)
-                apart = lb._ci(with_memory)[1] < lb._ci(without)[0]
-                out.append(f"- Memory ({arm}), 3 seeds pooled: median {lb._median(with_memory) * 1e3:.3g} mm against "
-                           f"{lb._median(without) * 1e3:.3g} mm without ({ratio:.2f}x; intervals "
+                ratio = median(with_memory) / median(without)
+                apart = median_ci(with_memory)[1] < median_ci(without)[0]
+                out.append(f"- Memory ({arm}), 3 seeds pooled: median {median(with_memory) * 1e3:.3g} mm against "
+                           f"{median(without) * 1e3:.3g} mm without ({ratio:.2f}x; intervals "
                            f"{'apart' if apart else 'overlapping'}).")  # fmt: skip
-            goal = lb._ci(with_memory)[1] < min(lb._ci(r)[0] for r in classical)
-            out.append(f"- Against the best controller, {best['policy']} ({lb._median(best) * 1e3:.3g} mm): "
-                       f"{lb._median(with_memory) / lb._median(best):.2f}x; below every controller with the "
+            goal = median_ci(with_memory)[1] < min(median_ci(r)[0] for r in classical)
+            out.append(f"- Against the best controller, {best['policy']} ({median(best) * 1e3:.3g} mm): "
+                       f"{median(with_memory) / median(best):.2f}x; below every controller with the "
                        f"intervals apart: {'met' if goal else 'missed'}.")  # fmt: skip
         out.append("")
     return out

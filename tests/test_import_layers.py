@@ -15,7 +15,8 @@ import pytest
 
 PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "ur3_gym"
 # The command-line layer: these may import ur3_gym.cliutil.
-CLI_MODULES = {"ur3_gym.cliutil", "ur3_gym.evaluation.cli", "ur3_gym.policies.cli", "ur3_gym.training.cli"}
+CLI_MODULES = {"ur3_gym.cliutil", "ur3_gym.evaluation.cli", "ur3_gym.leaderboard.cli", "ur3_gym.policies.cli",
+               "ur3_gym.training.cli"}
 # Library modules that still import ur3_gym.cliutil, each for a reason that a later change removes; the test
 # below fails when one of them stops, so that this set only shrinks. ur3_gym.evaluation re-exports its
 # command line (main, build_parser) and parse_env_kwargs.
