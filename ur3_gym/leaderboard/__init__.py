@@ -25,9 +25,9 @@ from ur3_gym.leaderboard.ceiling import score_ceiling
 from ur3_gym.leaderboard.engines import engine_comparison, render_engines, write_engines
 from ur3_gym.leaderboard.goals import goals, precision_goals, student_goals, tasks_met, time_to_accuracy
 from ur3_gym.leaderboard.near_singular import (
-    near_singular,
     near_singular_agents,
     render_near_singular,
+    score_near_singular,
     ship_near_singular_agents,
     write_near_singular,
 )
@@ -56,7 +56,6 @@ __all__ = [
     "engine_comparison",
     "finished_runs",
     "goals",
-    "near_singular",
     "near_singular_agents",
     "placement",
     "plot_labels",
@@ -72,6 +71,7 @@ __all__ = [
     "score",
     "score_board",
     "score_ceiling",
+    "score_near_singular",
     "ship_near_singular_agents",
     "shipped_runs",
     "short_kind",

@@ -19,8 +19,8 @@ from ur3_gym.leaderboard.engines import write_engines
 from ur3_gym.leaderboard.near_singular import (
     NEAR_SELECTION,
     NEAR_SUITE,
-    near_singular,
     near_singular_agents,
+    score_near_singular,
     ship_near_singular_agents,
     write_near_singular,
 )
@@ -209,7 +209,7 @@ def _near_singular_command(args, paths: BoardPaths) -> int:
         ship_near_singular_agents(chosen_near, paths.models)
     runs += [r for r in near_singular_agents(paths.models)
              if r["track"] in args.track and (args.env is None or r["env_id"] in args.env)]  # fmt: skip
-    write_near_singular(near_singular(runs, paths.out, args.size), paths.out, paths.results_md)
+    write_near_singular(score_near_singular(runs, paths.out, args.size), paths.out, paths.results_md)
     return 0
 
 

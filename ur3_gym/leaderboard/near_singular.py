@@ -25,9 +25,9 @@ from ur3_gym.leaderboard.tracks import MAIN_SIM, TRACKS
 from ur3_gym.names import portable_path
 from ur3_gym.suites import NEAR_SINGULAR_DEG
 
-__all__ = ["NEAR_BEGIN", "NEAR_END", "NEAR_FOLDER", "NEAR_INDEX", "NEAR_SELECTION", "NEAR_SUITE", "near_singular",
+__all__ = ["NEAR_BEGIN", "NEAR_END", "NEAR_FOLDER", "NEAR_INDEX", "NEAR_SELECTION", "NEAR_SUITE",
            "near_singular_agents", "near_singular_goal", "near_singular_residual_goal", "render_near_singular",
-           "ship_near_singular_agents", "write_near_singular"]  # fmt: skip
+           "score_near_singular", "ship_near_singular_agents", "write_near_singular"]  # fmt: skip
 
 NEAR_SUITE = "near-singular-test"
 # The suite the near-singular agents (gated residuals, students of the singularities) are chosen on; their shipped
@@ -71,7 +71,7 @@ def near_singular_agents(models: pathlib.Path) -> list[dict]:
     return json.loads(index.read_text()) if index.is_file() else []
 
 
-def near_singular(runs: list[dict], out: pathlib.Path, size: int | None = None, progress: bool = True) -> dict:
+def score_near_singular(runs: list[dict], out: pathlib.Path, size: int | None = None, progress: bool = True) -> dict:
     """The controllers and the agents of ``runs`` on the near-singular test suite, on every track.
 
     Each track's controllers (``Track.classical``) and each run's model on ``NEAR_SUITE`` with the main
@@ -162,7 +162,7 @@ def near_singular_residual_goal(rows: list[dict]) -> list[str]:
 
 
 def render_near_singular(result: dict) -> list[str]:
-    """The near-singular section of RESULTS.md (Markdown lines) from ``near_singular``."""
+    """The near-singular section of RESULTS.md (Markdown lines) from ``score_near_singular``."""
     lo, hi = NEAR_SINGULAR_DEG
     out = [
         f"## The near-singular test suite ({result['sim']} backend)\n",
