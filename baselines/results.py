@@ -20,230 +20,27 @@ Usage: ``python baselines/results.py [--runs runs]``
    tracks), then the robustness study of
    ``baselines/robustness.py`` (from ``baselines/results/robustness/robustness.json``) and the training-settings
    ablation of ``baselines/ablation.py`` (from ``baselines/results/ablation/ablation_{random,fixed}.json``).
+
+The tables are ``ur3_gym.leaderboard.results``' (and the leaderboard's ``ur3_gym.leaderboard.render``); this
+script gives them this repository's folders.
 """
 
 import argparse
-import csv
 import json
 import pathlib
-import shutil
 import sys
 
-import numpy as np
-import yaml
-
-from ur3_gym.evaluation import DEFAULT_POLICIES, EvaluationConfig, evaluate, markdown_table
-from ur3_gym.evaluation.reports import write_generated_section
-from ur3_gym.leaderboard import ablation, robustness
-from ur3_gym.training.run import run_budget
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import leaderboard  # noqa: E402  (baselines/leaderboard.py, beside this script)
+from ur3_gym.leaderboard import ablation, read_board, render, robustness
+from ur3_gym.leaderboard.board import BOARD_FILE
+from ur3_gym.leaderboard.results import (
+    batch_learning_sections,
+    classical_sections,
+    learned_sections,
+    model_sections,
+    write_results,
+)
 
 HERE = pathlib.Path(__file__).resolve().parent
-RANDOM_EPISODES, RANDOM_SEED = 5, 1000  # random references: unseen by agents trained on the fixed ones
-# The ideal arm has no command delay or speed-loop lag: the MPC is scored as on the leaderboard's ideal track, beside
-# the evaluation's default controllers (the report's and their successors; evaluate.py's main job leaves it out).
-FIXED_POLICIES = (*DEFAULT_POLICIES, leaderboard.IDEAL_MPC)
-RANDOM_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-transpose:gain=10", "clik-dls:gain=10,damping=0.05",
-                   leaderboard.IDEAL_MPC)  # fmt: skip
-MODEL_POLICIES = ("analytic-ik", "clik-pinv:gain=10", "clik-dls:gain=10,damping=0.05", "clik-transpose:gain=10",
-                  leaderboard.IDEAL_MPC)  # fmt: skip
-BEGIN, END = "<!-- BEGIN GENERATED (python baselines/results.py) -->", "<!-- END GENERATED -->"
-
-
-def _learned(runs: pathlib.Path, out: pathlib.Path) -> tuple[list[dict], list[dict]]:
-    groups: dict[tuple[str, str, str], list[tuple[pathlib.Path, dict]]] = {}  # (run folder, its config)
-    for status in sorted(runs.glob("*/status.json")):
-        run = status.parent
-        state = json.loads(status.read_text()).get("state", "finished")  # runs older than the state key finished
-        has_best = (run / "best_model.zip").is_file()
-        if state not in ("finished", "interrupted") or not has_best:
-            print(
-                f"skipping {run}: status {state}, best_model.zip {'present' if has_best else 'missing'}",
-                file=sys.stderr,
-            )
-            continue
-        cfg = yaml.safe_load((run / "config.yaml").read_text())
-        if cfg.get("residual") or cfg.get("model_selection", "fixed") != "fixed":
-            # Residual agents and agents of the held-out protocol are the leaderboard's (baselines/leaderboard.py),
-            # not rows of this fixed-reference table, which groups runs by algorithm, task and backend only.
-            print(f"skipping {run}: a leaderboard run (baselines/leaderboard.py scores it)", file=sys.stderr)
-            continue
-        sim = cfg["env_kwargs"].get("sim", "pybullet")
-        groups.setdefault((cfg["algo"], cfg["env_id"], sim), []).append((run, cfg))
-    per_seed, aggregated = [], []
-    for i, ((algo, env_id, sim), group) in enumerate(sorted(groups.items())):
-        print(f"[{i + 1}/{len(groups)}] scoring {algo} on {env_id} ({sim}), {len(group)} seed(s)", file=sys.stderr)
-        specs = [f"{algo}:{run / 'best_model.zip'}" for run, _ in group]
-        records = evaluate(EvaluationConfig([env_id], specs, sims=(sim,), out=out / f"{algo}_{env_id}_{sim}",
-                                            plots=True, progress=False))  # fmt: skip
-        random_refs = evaluate(EvaluationConfig([env_id], specs, sims=(sim,), episodes=RANDOM_EPISODES,
-                                                seed=RANDOM_SEED, env_kwargs={"randomize": True},
-                                                out=out / f"{algo}_{env_id}_{sim}_random", plots=False,
-                                                progress=False))  # fmt: skip
-        for (run, cfg), r in zip(group, records, strict=True):
-            r.update(algo=algo, seed=cfg["seed"], run=run.name, timesteps=run_budget(run, cfg))
-            per_seed.append(r)
-        rms = np.array([r["rms_position_error_m"] for r in records])
-        ori = np.array([r["rms_orientation_error_rad"] for r in records])
-        best = group[int(np.argmin(rms))][0]
-        models = HERE / "models"
-        models.mkdir(exist_ok=True)
-        shutil.copy(best / "best_model.zip", models / f"{algo}_{env_id}_{sim}.zip")
-        aggregated.append({
-            "algo": algo, "env_id": env_id, "sim": sim, "seeds": len(group),
-            "timesteps": run_budget(*group[0]),
-            "rms_position_error_mm_mean": float(rms.mean() * 1e3), "rms_position_error_mm_std": float(rms.std() * 1e3),
-            "rms_orientation_error_deg_mean": float(np.degrees(ori.mean())),
-            "rms_orientation_error_deg_std": float(np.degrees(ori.std())),
-            "max_position_error_mm_best_seed": float(min(r["max_position_error_m"] for r in records) * 1e3),
-            "mean_step_time_us": float(np.mean([r["mean_step_time_s"] for r in records]) * 1e6),
-            "success_rate": float(np.mean([r["success_rate"] for r in records])),
-            "random_rms_position_error_mm_mean": float(np.mean([r["rms_position_error_m"] for r in random_refs]) * 1e3),
-            "random_success_rate": float(np.mean([r["success_rate"] for r in random_refs])),
-        })  # fmt: skip
-        _plot_curves(
-            [run for run, _ in group],
-            HERE / "results" / f"learning_curves_{algo}_{env_id}_{sim}.png",
-            f"{algo} {env_id} {sim}",
-        )
-    return per_seed, aggregated
-
-
-def _plot_curves(group: list[pathlib.Path], path: pathlib.Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.6))
-    for run in group:
-        rows = list(csv.DictReader((run / "eval" / "curve.csv").open()))
-        steps = [int(r["timesteps"]) for r in rows]
-        err = [float(r["rms_position_error_m"]) * 1e3 for r in rows]
-        ax.semilogy(steps, err, marker=".", label=run.name.rsplit("_", 1)[-1])
-    ax.set(xlabel="training timesteps", ylabel="RMS position error [mm]", title=f"{title}: fixed reference")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _model_table(records: list[dict]) -> str:
-    lines = [
-        "| task | backend | policy | RMS pos [mm] | max pos [mm] | RMS ori [deg] | saturated steps | limit hits "
-        "| success |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in records:
-        lines.append(
-            f"| {r['env_id']} | {r['sim']} | {r['policy']} | {r['rms_position_error_m'] * 1e3:.3g} "
-            f"| {r['max_position_error_m'] * 1e3:.3g} | {np.degrees(r['rms_orientation_error_rad']):.3g} "
-            f"| {r['saturation_steps']} | {r['joint_limit_hits']} | {r['success_rate']:.0%} |"
-        )
-    return "\n".join(lines)
-
-
-def _models(out: pathlib.Path) -> list[str]:
-    from ur3_gym.robots import ROBOTS
-
-    sections = [
-        "## Every UR model (fixed references scaled to the robot)\n",
-        "Positions scaled about the shoulder by the reach ratio, durations by the slowest joint's speed ratio "
-        "(`ur3_gym/tasks/base.py`); the figure-eight is then slid until its far tip bends the elbow as on the UR3.\n",
-    ]
-    for i, (name, spec) in enumerate(ROBOTS.items()):
-        print(f"[{i + 1}/{len(ROBOTS)}] every task on the {spec.name}", file=sys.stderr)
-        records = evaluate(EvaluationConfig(policies=MODEL_POLICIES, env_kwargs={"robot": name}, out=out / name,
-                                            plots=False, progress=False))  # fmt: skip
-        shutil.rmtree(out / name / "steps", ignore_errors=True)  # 15 MB of per-step series: regenerable, not kept
-        sections += [f"### {spec.name} (`robot=\"{name}\"`, reach {spec.reach:.4f} m)\n", _model_table(records), ""]
-    return sections
-
-
-def _mm(row: dict) -> str:
-    ended = " (ended)" if row["terminated"] == "True" else ""
-    return f"{float(row['rms_position_error_m']) * 1e3:.2f}{ended}"
-
-
-def _at(run: list[dict], steps: int) -> str:
-    return _mm(min(run, key=lambda r: abs(int(r["timesteps"]) - steps)))
-
-
-def _curve_row(config: str, seed: str, run: list[dict]) -> str:
-    ok = [r for r in run if r["terminated"] != "True"]
-    best = min(ok, key=lambda r: float(r["rms_position_error_m"])) if ok else None
-    best_text = f"{_mm(best)} ({int(best['timesteps']):,})" if best else "-"
-    failed = sum(r["terminated"] == "True" for r in run)
-    return (f"| {config} | {seed} | {_at(run, 300_000)} | {_at(run, 600_000)} | {_at(run, 1_200_000)} | {best_text} "
-            f"| {failed}/{len(run)} | {float(run[-1]['wall_s']):.0f} |")  # fmt: skip
-
-
-def _batch_learning(results: pathlib.Path) -> list[str]:
-    """The section on large-batch PPO (``benchmarks/learning_per_step.py``), from its CSV files."""
-    sections = []
-    for path in sorted(p for p in results.glob("learning_*.csv") if not p.name.startswith("learning_variants_")):
-        rows = list(csv.DictReader(path.open()))
-        task = path.stem.removeprefix("learning_")
-        lines = [
-            f"### {task}: PPO, default config (4 envs in one process) against the large-batch config (native)\n",
-            f"![learning curves](results/{path.stem}.png)\n",
-            "| config | seed | RMS pos at 300k [mm] | at 600k | at 1.2M | best [mm] (at) "
-            "| evaluations ended on a joint limit | wall [s] |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for config in dict.fromkeys(r["config"] for r in rows):
-            for seed in dict.fromkeys(r["seed"] for r in rows if r["config"] == config):
-                lines.append(_curve_row(config, seed, [r for r in rows if (r["config"], r["seed"]) == (config, seed)]))
-        sections += ["\n".join(lines), ""]
-    variants = results / "ppo_variants.json"
-    if variants.is_file():
-        data = json.loads(variants.read_text())
-        steps = range(100_000, 700_000, 100_000)
-        lines = [
-            f"### The trade-off: PPO learn steps/s against learning per step ({data['task']})\n",
-            "Steps/s: `python benchmarks/ppo_variants.py` (one run, end to end as train.py builds the model, "
-            "kinematic backend, random references); RMS: median over 3 seeds on the fixed reference "
-            "(`learning_per_step.py` and `learning_per_step.py --variants`). What makes PPO faster on this CPU "
-            "(fewer epochs, larger minibatches, smaller networks) costs learning per step.\n",
-            "| config | steps/s, 1 thread | 2 threads | best / default's best | "
-            + " | ".join(f"{s // 1000}k [mm]" for s in steps)
-            + " |",
-            "|---|---|---|---|" + "---|" * len(steps),
-        ]
-        def best(r):
-            return max(r["steps_per_s_1_threads"], r["steps_per_s_2_threads"])
-
-        base = best(data["rows"][0])
-        for r in data["rows"]:
-            curve = r["median_rms_m_by_timesteps"]
-            cells = ["-" if str(s) not in curve else f"{curve[str(s)] * 1e3:.2f}" for s in steps]
-            lines.append(f"| {r['config']} | {r['steps_per_s_1_threads']:,.0f} | {r['steps_per_s_2_threads']:,.0f} "
-                         f"| {best(r) / base:.1f} | " + " | ".join(cells) + " |")  # fmt: skip
-        sections += ["\n".join(lines), ""]
-    if sections:
-        title = "## Large-batch PPO on the native vector env (fixed reference, `benchmarks/learning_per_step.py`)\n"
-        sections.insert(0, title)
-    return sections
-
-
-def _learned_table(aggregated: list[dict]) -> str:
-    lines = [
-        "| agent | task | backend | seeds | timesteps | RMS pos [mm] mean ± std | RMS ori [deg] mean ± std "
-        "| max pos, best seed [mm] | step [us] | success | random refs: RMS pos [mm] | random refs: success |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for a in aggregated:
-        lines.append(
-            f"| {a['algo'].upper()} | {a['env_id']} | {a['sim']} | {a['seeds']} | {a['timesteps']:,} "
-            f"| {a['rms_position_error_mm_mean']:.1f} ± {a['rms_position_error_mm_std']:.1f} "
-            f"| {a['rms_orientation_error_deg_mean']:.2f} ± {a['rms_orientation_error_deg_std']:.2f} "
-            f"| {a['max_position_error_mm_best_seed']:.1f} | {a['mean_step_time_us']:.0f} | {a['success_rate']:.0%} "
-            f"| {a['random_rms_position_error_mm_mean']:.1f} | {a['random_success_rate']:.0%} |"
-        )
-    return "\n".join(lines)
 
 
 def main() -> None:
@@ -252,15 +49,12 @@ def main() -> None:
     parser.add_argument("--runs", default="runs", help="folder of train.py run folders (default runs)")
     args = parser.parse_args()
     results = HERE / "results"
-    classical = evaluate(EvaluationConfig(policies=FIXED_POLICIES, out=results / "classical", plots=True))
-    random_refs = evaluate(EvaluationConfig(policies=RANDOM_POLICIES, episodes=RANDOM_EPISODES, seed=RANDOM_SEED,
-                                            env_kwargs={"randomize": True}, out=results / "classical_random",
-                                            plots=False))  # fmt: skip
-    suite = json.loads((results / "classical" / "summary.json").read_text())["suite"]
-    board = results / "leaderboard" / "leaderboard.json"
-    sections = leaderboard.render(json.loads(board.read_text())) if board.is_file() else []
+    classical = classical_sections(results)
+    board = results / "leaderboard"
+    sections = render(read_board(board)) if (board / BOARD_FILE).is_file() else []
     if not sections:
-        print(f"no {board}: the leaderboard is left out (python baselines/leaderboard.py)", file=sys.stderr)
+        print(f"no {board / BOARD_FILE}: the leaderboard is left out (python baselines/leaderboard.py)",
+              file=sys.stderr)  # fmt: skip
     study = results / "robustness" / "robustness.json"
     if study.is_file():
         sections += robustness.render(json.loads(study.read_text()))
@@ -272,28 +66,12 @@ def main() -> None:
             sections += ablation.render(json.loads(study.read_text()))
         else:
             print(f"no {study}: left out (python baselines/ablation.py --reference {reference})", file=sys.stderr)
-    sections += [
-        "## Classical controllers (fixed references)\n", markdown_table(classical, suite),
-        f"## Classical controllers on random references ({RANDOM_EPISODES} episodes, seeds {RANDOM_SEED}.."
-        f"{RANDOM_SEED + RANDOM_EPISODES - 1})\n", markdown_table(random_refs),
-    ]  # fmt: skip
-    sections += _models(results / "models")
-    runs = pathlib.Path(args.runs)
-    stored = results / "learned_summary.json"
-    if runs.is_dir() and any(runs.glob("*/status.json")):
-        per_seed, aggregated = _learned(runs, results / "learned")
-        stored.write_text(json.dumps({"aggregated": aggregated, "per_seed": per_seed}, indent=2))
-    elif stored.is_file():
-        print(f"no trained runs in {runs}: learned rows from {stored}", file=sys.stderr)
-        aggregated = json.loads(stored.read_text())["aggregated"]
-    else:
-        aggregated = None
-        print(f"no trained runs in {runs}: learned rows left out (baselines/sweep.py --out runs)", file=sys.stderr)
-    if aggregated:
-        sections += ["## Learned agents (best model of each seed, fixed references)\n", _learned_table(aggregated)]
-    sections += _batch_learning(results)
+    sections += classical
+    sections += model_sections(results / "models")
+    sections += learned_sections(pathlib.Path(args.runs), results, HERE / "models")
+    sections += batch_learning_sections(results)
     path = HERE / "RESULTS.md"
-    write_generated_section(path, BEGIN, END, sections, missing=f"# Results\n\n{BEGIN}\n{END}\n")
+    write_results(path, sections)
     print(f"wrote {path}")
 
 
