@@ -14,16 +14,21 @@ the ground up:
   ``ceiling``: each track's reference that reads the truth;
 * ``goals`` and ``rendering``: the goals under the tables and the RESULTS.md section;
 * ``engines`` (the ideal track across backends), ``near_singular`` (the near-singular test suite),
-  ``submissions`` (any policy spec scored with the board's protocol), ``breakeven`` (where a learner overtakes
-  the best controller as the arm gets less ideal), ``results`` (the fixed-reference tables of RESULTS.md).
+  ``submissions`` (any policy spec scored with the board's protocol);
+* the studies: ``breakeven`` (where a learner overtakes the best controller as the arm gets less ideal),
+  ``results`` (the fixed-reference tables of RESULTS.md), ``robustness`` (the controllers under each realism
+  term), ``ablation`` (the precision training settings);
+* ``cli``: the command line of ``baselines/leaderboard.py`` (the only module here that imports
+  ``ur3_gym.cliutil``).
 
-The names below are the ones a script or a user needs; each module documents the rest.
+The names below are the ones a script or a user needs (none a module's name: ``goals.goals`` is the
+protocol's goals); each module documents the rest.
 """
 
 from ur3_gym.leaderboard.board import BoardPaths, read_board, write_board
 from ur3_gym.leaderboard.ceiling import score_ceiling
 from ur3_gym.leaderboard.engines import engine_comparison, render_engines, write_engines
-from ur3_gym.leaderboard.goals import goals, precision_goals, student_goals, tasks_met, time_to_accuracy
+from ur3_gym.leaderboard.goals import precision_goals, student_goals, tasks_met, time_to_accuracy
 from ur3_gym.leaderboard.near_singular import (
     near_singular_agents,
     render_near_singular,
@@ -55,7 +60,6 @@ __all__ = [
     "copy_models",
     "engine_comparison",
     "finished_runs",
-    "goals",
     "near_singular_agents",
     "placement",
     "plot_labels",
