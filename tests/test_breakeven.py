@@ -1,24 +1,17 @@
-"""The break-even map's grid, its contenders and its verdicts (baselines/breakeven.py)."""
+"""The break-even map's grid, its contenders and its verdicts (ur3_gym.leaderboard.breakeven)."""
 
-import importlib.util
 import pathlib
 
 import pytest
 
+from ur3_gym.leaderboard import breakeven as be
+from ur3_gym.leaderboard import read_board
 from ur3_gym.realism import PRESETS, resolve_realism
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("breakeven", ROOT / "baselines" / "breakeven.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_grid_moves_one_term_of_the_typical_preset_at_a_time():
-    be = _module()
     points = be.conditions()
     assert len(points) == 2 * (5 + 4)
     typical = PRESETS["typical"]
@@ -36,11 +29,10 @@ def test_the_grid_moves_one_term_of_the_typical_preset_at_a_time():
 
 
 def test_the_delay_compensated_controller_is_told_each_points_mean_latency():
-    be = _module()
     spec = "clik-delay-compensated:gain=10,damping=0.05,eps=0.05,delay=0.012"
-    assert be._controller_spec(spec, {"action_delay": 0.035}) == spec.replace("delay=0.012", "delay=0.039")
-    assert be._controller_spec(spec, {}) == spec  # the preset's 8 ms + half its 8 ms jitter
-    assert be._controller_spec("clik-pinv:gain=10", {"action_delay": 0.035}) == "clik-pinv:gain=10"
+    assert be.controller_spec(spec, {"action_delay": 0.035}) == spec.replace("delay=0.012", "delay=0.039")
+    assert be.controller_spec(spec, {}) == spec  # the preset's 8 ms + half its 8 ms jitter
+    assert be.controller_spec("clik-pinv:gain=10", {"action_delay": 0.035}) == "clik-pinv:gain=10"
 
 
 @pytest.mark.parametrize("spec, told", [
@@ -52,16 +44,14 @@ def test_the_delay_compensated_controller_is_told_each_points_mean_latency():
 def test_the_mpc_is_told_each_points_mean_latency_and_keeps_its_other_arguments(spec, told):
     from ur3_gym import controllers
 
-    be = _module()
-    assert be._controller_spec(spec, {"action_delay": 0.035}) == told
+    assert be.controller_spec(spec, {"action_delay": 0.035}) == told
     args = controllers.parse_controller_spec(told).args
     assert args["delay"] == pytest.approx(0.039)
     assert args["lag"] == controllers.parse_controller_spec(spec).args["lag"]  # no point moves the speed loop
-    assert be._controller_spec("mpc", {"action_delay": 0.0}) == "mpc:delay=0.004"  # the jitter's half stays
+    assert be.controller_spec("mpc", {"action_delay": 0.0}) == "mpc:delay=0.004"  # the jitter's half stays
 
 
 def test_a_point_scores_the_mpc_in_an_env_with_its_preview():
-    be = _module()
     point = next(p for p in be.conditions() if p["axis"] == "latency" and p["value"] == 0.035)
     # A plain CLIK stands in for the learner: what matters is that each policy gets its own env options.
     entry = be.score_point("UR3LineTracking-v0", "mpc:estimator=kalman", "clik-pinv:gain=10", point, size=2)
@@ -75,7 +65,6 @@ def test_a_point_scores_the_mpc_in_an_env_with_its_preview():
 
 
 def test_the_section_says_when_the_map_ran_on_fewer_references():
-    be = _module()
     entry = {"median": 1e-3, "median_ci": [9e-4, 1.1e-3], "success": 1.0}
     point = {"axis": "latency", "value": 0.008, "sensor": "pose sensor", "controller": entry, "learner": entry}
     task = {"controller": "mpc", "learner": "a learner", "points": [point]}
@@ -84,12 +73,9 @@ def test_the_section_says_when_the_map_ran_on_fewer_references():
 
 
 def test_the_contenders_are_the_best_controller_and_a_trained_learner():
-    import json
-
-    be = _module()
-    stored = json.loads(be.BOARD.read_text())
+    stored = read_board(ROOT / "baselines" / "results" / "leaderboard")
     for env_id in ("UR3LineTracking-v0", "UR3FigureEightTracking-v0"):
-        controller, learner = be.contenders(stored, env_id)
+        controller, learner = be.contenders(stored, env_id, ROOT / "baselines" / "models")
         rows = [r for r in stored["rows"] if r["env_id"] == env_id and r.get("track") == "realistic"
                 and r["sim"] == "kinematic" and r["kind"] == "classical"]  # fmt: skip
         best = min(r["all"]["rms_position_error_m"]["median"] for r in rows)
@@ -104,6 +90,5 @@ def test_the_contenders_are_the_best_controller_and_a_trained_learner():
     ((1.0, 0.8, 1.2), (0.9, 0.7, 1.1), "tie"),
 ])  # fmt: skip
 def test_a_verdict_needs_the_intervals_apart(c, lrn, expected):
-    be = _module()
     entry = lambda m, lo, hi: {"median": m, "median_ci": [lo, hi], "success": 1.0}  # noqa: E731
     assert be.verdict({"controller": entry(*c), "learner": entry(*lrn)}) == expected

@@ -262,12 +262,14 @@ def _load_script(name: str):
 
 def _parsers():
     from ur3_gym.evaluation.cli import build_parser as evaluate_parser
+    from ur3_gym.leaderboard.cli import build_parser as leaderboard_parser
     from ur3_gym.training.cli import build_parser as train_parser
 
     yield "evaluate.py", evaluate_parser()
     yield "train.py", train_parser()
-    for name in ("collect", "sweep", "leaderboard"):
+    for name in ("collect", "sweep"):
         yield f"{name}.py", _load_script(name).build_parser()
+    yield "leaderboard.py", leaderboard_parser(("runs/a", "runs/b"))  # baselines/leaderboard.py's, its sweeps aside
 
 
 def _two_values(action) -> list[str]:

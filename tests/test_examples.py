@@ -2,7 +2,6 @@
 API gives it: an skrl agent (python:), a plain torch policy (torchscript: and onnx: files), a plugin controller."""
 
 import importlib
-import importlib.util
 import json
 import os
 import pathlib
@@ -16,17 +15,6 @@ import ur3_gym
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3LineTracking-v0"
 K = 3  # test references: a small budget, the protocol's seeds and statistics
-
-
-def _leaderboard():
-    spec = importlib.util.spec_from_file_location("leaderboard", ROOT / "baselines" / "leaderboard.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(ROOT / "baselines"))
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(ROOT / "baselines"))
-    return module
 
 
 def _submit(spec: str, name: str, tmp_path) -> dict:
@@ -133,13 +121,16 @@ def test_a_plugin_controller_is_submitted_as_a_spec(tmp_path):
 
 
 def test_a_submission_reproduces_and_a_changed_one_does_not(tmp_path):
-    lb = _leaderboard()
-    sub = lb.submit("clik-pinv:gain=10", "pinv", ("ideal",), tmp_path / "s", K, [ENV], progress=False)
-    assert lb.check(tmp_path / "s" / "submission.json", tmp_path / "again") == (True, 0.0)
+    from ur3_gym.leaderboard import BoardPaths, SubmissionScope, check, cli, submit
+
+    sub = submit("clik-pinv:gain=10", "pinv", tmp_path / "s", SubmissionScope(("ideal",), (ENV,), K), progress=False)
+    assert check(tmp_path / "s" / "submission.json", tmp_path / "again") == (True, 0.0)
     sub["rows"][0]["all"]["rms_position_error_m"]["median"] *= 1.01
     (tmp_path / "s" / "submission.json").write_text(json.dumps(sub))
-    ok, worst = lb.check(tmp_path / "s" / "submission.json", tmp_path / "again2")
+    ok, worst = check(tmp_path / "s" / "submission.json", tmp_path / "again2")
     assert not ok and worst == pytest.approx(0.01 / 1.01, rel=1e-6)
-    board = (ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_bytes()
-    lb.main(["--submissions", str(tmp_path / "s")])  # the report places it; the published files stay
-    assert (ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_bytes() == board
+    published = ROOT / "baselines" / "results" / "leaderboard"
+    board = (published / "leaderboard.json").read_bytes()
+    paths = BoardPaths(published, ROOT / "baselines" / "models", ROOT / "baselines" / "RESULTS.md")
+    cli.main(paths, ["--submissions", str(tmp_path / "s")])  # the report places it; the published files stay
+    assert (published / "leaderboard.json").read_bytes() == board
