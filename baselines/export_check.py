@@ -20,16 +20,20 @@ import tempfile
 
 import ur3_gym
 from ur3_gym.evaluation import EvaluationConfig, evaluate, versions
+from ur3_gym.leaderboard import IDEAL, TRACKS, Track
 from ur3_gym.policies.algorithms import saved_algorithm
 from ur3_gym.policies.exported import export_model
 
 HERE = pathlib.Path(__file__).resolve().parent
-TEST_SEED = {"ideal": 0, "realistic": 1_000_000}  # leaderboard.py's
-TRACK_KWARGS = {"ideal": {}, "realistic": {"realism": "typical"}}
 
 
 def _task(path: pathlib.Path) -> str:
     return next(e for e in ur3_gym.ENV_IDS if e in path.name)
+
+
+def _track(path: pathlib.Path) -> Track:
+    """The track of a shipped model: the one whose folder holds it (``leaderboard/realistic/``), else the ideal."""
+    return next((t for t in TRACKS.values() if t.folder and t.folder in path.parts), IDEAL)
 
 
 def _largest(a: dict, b: dict) -> float:
@@ -48,14 +52,15 @@ def main() -> None:  # noqa: D103
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for i, path in enumerate(zips):
-            track = "realistic" if "realistic" in path.parts else "ideal"
+            track = _track(path)
             env_id, algo = _task(path), saved_algorithm(path)
             files = [export_model(path, pathlib.Path(tmp) / f"{i}{suffix}") for suffix in (".pt", ".onnx")]
             specs = [f"{algo}:{path}", f"torchscript:{files[0]}", f"onnx:{files[1]}"]
             records = evaluate(EvaluationConfig([env_id], specs, sims=("kinematic",), suites=("test",),
-                                                suite_size=args.size, seed=TEST_SEED[track],
-                                                env_kwargs=TRACK_KWARGS[track], out=None, progress=False))  # fmt: skip
-            row = {"model": path.relative_to(HERE).as_posix(), "env_id": env_id, "track": track, "algo": algo,
+                                                suite_size=args.size, seed=track.test_seed,
+                                                env_kwargs=dict(track.env_kwargs), out=None,
+                                                progress=False))  # fmt: skip
+            row = {"model": path.relative_to(HERE).as_posix(), "env_id": env_id, "track": track.name, "algo": algo,
                    "median_rms_m": records[0]["statistics"]["rms_position_error_m"]["median"],
                    "torchscript": _largest(records[0], records[1]), "onnx": _largest(records[0], records[2])}
             rows.append(row)

@@ -2,10 +2,10 @@
 
 Run: ``python benchmarks/bench_evaluation.py [--size K] [--skip-ppo] [--leaderboard] [--pybullet-size K]``.
 
-* ``classical``: ``evaluate.py --suite test --sim kinematic`` with the leaderboard's five classical controllers
-  (``baselines/leaderboard.py``'s ``CLASSICAL``) on the three tasks: one batch of the native vector env per
-  task (``EvaluationConfig(batch=True)``, the default) against the per-episode path (``batch=False``), measured one
-  after the other in this run. Target: at least 10x.
+* ``classical``: ``evaluate.py --suite test --sim kinematic`` with the leaderboard's classical controllers
+  (``ur3_gym.leaderboard.IDEAL.classical``, the ideal track's) on the three tasks: one batch of the native vector
+  env per task (``EvaluationConfig(batch=True)``, the default) against the per-episode path (``batch=False``),
+  measured one after the other in this run. Target: at least 10x.
 * ``classical + PPO``: the same with each task's shipped PPO agent added
   (``baselines/models/leaderboard/ENV_ppo_pure.zip``). Target: at least 5x.
 * ``--leaderboard``: the leaderboard's classical controllers and shipped agents (the seed of each agent kind
@@ -25,10 +25,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
 import json
 import pathlib
-import re
 import sys
 import tempfile
 import time
@@ -37,6 +35,9 @@ import gymnasium as gym
 
 import ur3_gym
 from ur3_gym.evaluation import EvaluationConfig, evaluate
+from ur3_gym.leaderboard import IDEAL
+from ur3_gym.leaderboard.rows import table_key
+from ur3_gym.leaderboard.shipping import model_name
 from ur3_gym.sim import backend
 from ur3_gym.suites import SUITE_SIZE, suite_for_env
 from ur3_gym.threads import set_torch_threads
@@ -47,15 +48,6 @@ BOARD = ROOT / "baselines" / "results" / "leaderboard"
 TIMING = ("mean_step_time_s", "p50_step_time_s", "p95_step_time_s", "p99_step_time_s")
 REL, ABS = 1e-6, 1e-12  # the records' rounding tolerance (tests/test_batched_evaluation.py)
 
-
-def _leaderboard():
-    spec = importlib.util.spec_from_file_location("leaderboard", ROOT / "baselines" / "leaderboard.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-LB = _leaderboard()
 
 
 def _warm(env_ids, size: int | None) -> None:
@@ -117,12 +109,12 @@ def _agents(rows: list[dict], env_id: str, sim: str) -> list[tuple[str, str, dic
     """[(shipped model spec, committed spec, leaderboard row)] of a task's chosen agents."""
     out = []
     for row in rows:
-        if (row["env_id"], row["sim"], row.get("track", "ideal")) != (env_id, sim, "ideal"):
+        if table_key(row) != (IDEAL.name, env_id, sim):
             continue
         if row["kind"] not in ("learned", "student"):
             continue
         algo = row.get("algo") or row["agent"].split()[0]
-        name = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{env_id}_{LB.short_kind(row['agent'])}") + ".zip"
+        name = model_name(env_id, row["agent"])
         # Where baselines/leaderboard_runs.sh and imitation_runs.sh put the run (the committed spec's path).
         folder = "runs/imitation" if row["kind"] == "student" else "runs/leaderboard/ideal"
         out.append((f"{algo}:{MODELS / name}", f"{algo}:{folder}/{row['run']}/best_model.zip", row))
@@ -163,7 +155,7 @@ def leaderboard_section(sim: str, size: int | None, workers: int | None) -> dict
     t_fast = t_slow = 0.0
     for env_id in ur3_gym.ENV_IDS:
         agents = _agents(data["rows"], env_id, sim)
-        specs = list(LB.CLASSICAL) + [spec for spec, _, _ in agents]
+        specs = list(IDEAL.classical) + [spec for spec, _, _ in agents]
         rename = {spec: committed for spec, committed, _ in agents}
         committed = _episode_rows(BOARD / sim / env_id)
         task = {"env_id": env_id, "policies": specs}
@@ -190,7 +182,7 @@ def leaderboard_section(sim: str, size: int | None, workers: int | None) -> dict
             task["fast_vs_slow_records"] = {"max_rel_diff": w, "mismatches": b[:10], "n_mismatches": len(b)}
             if size is None:  # the whole suite: the leaderboard's rows themselves
                 rows = {r["policy"]: r for r in data["rows"] if (r["env_id"], r["sim"]) == (env_id, sim)}
-                by_spec = {spec: rows[spec] for spec in LB.CLASSICAL} | {spec: row for spec, _, row in agents}
+                by_spec = {spec: rows[spec] for spec in IDEAL.classical} | {spec: row for spec, _, row in agents}
                 worst, bad = 0.0, []
                 for rec in runs["fast"][0]:
                     row = by_spec[rec["policy"]]
@@ -232,12 +224,12 @@ def main() -> None:
     _warm(env_ids, args.size)
     results: dict = {"size": args.size or SUITE_SIZE, "torch_threads": threads, "sections": []}
     if not args.skip_speed:
-        results["sections"].append(speed_section("classical", env_ids, lambda env_id: list(LB.CLASSICAL), args.size,
+        results["sections"].append(speed_section("classical", env_ids, lambda env_id: list(IDEAL.classical), args.size,
                                                  10))  # fmt: skip
         print(_table(results["sections"]), flush=True)
     if not (args.skip_ppo or args.skip_speed):
         def with_ppo(env_id):
-            return [*LB.CLASSICAL, f"ppo:{MODELS / f'{env_id}_ppo_pure.zip'}"]
+            return [*IDEAL.classical, f"ppo:{MODELS / f'{env_id}_ppo_pure.zip'}"]
 
         results["sections"].append(speed_section("classical + PPO", env_ids, with_ppo, args.size, 5))
     print(_table(results["sections"]))

@@ -22,18 +22,19 @@ import numpy as np
 
 import ur3_gym  # noqa: F401
 from ur3_gym import controllers, suites
+from ur3_gym.leaderboard import REALISTIC
+from ur3_gym.leaderboard.goals import RTDE_PERIOD_S  # a UR's control periods, which the board reads the MPC against
 from ur3_gym.threads import set_torch_threads
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ENV = "UR3CircleTracking-v0"
 CONTROLLERS = ("mpc", "mpc:estimator=kalman", "clik-dls:gain=10,damping=0.05")
-RTDE_PERIOD_S = {"CB3": 8e-3, "e-Series": 2e-3}  # a UR's control periods (baselines/leaderboard.py's)
-TEST_SEED = 1_000_000  # the realistic track's test seeds (baselines/leaderboard.py)
+TEST_SEED = REALISTIC.test_seed  # the realistic track's test seeds
 
 
 def time_controller(spec: str, n: int, steps: int) -> np.ndarray:
     """The seconds of each of ``steps`` batched calls of ``spec``'s law on ``n`` realistic envs."""
-    options = {"realism": "typical", **controllers.required_env_options(spec)}
+    options = {**REALISTIC.env_kwargs, **controllers.required_env_options(spec)}
     venv = gym.make_vec(ENV, num_envs=n, vectorization_mode="vector_entry_point", sim="kinematic",
                         autoreset_mode="SameStep", **options)  # fmt: skip
     policy = controllers.make(spec, venv)

@@ -17,14 +17,13 @@ import tempfile
 
 import ur3_gym  # noqa: F401
 from ur3_gym.evaluation import EvaluationConfig, evaluate
+from ur3_gym.leaderboard import IDEAL, TRACKS
 from ur3_gym.policies.algorithms import saved_algorithm
 from ur3_gym.policies.exported import export_model
 from ur3_gym.threads import set_torch_threads
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODELS = ROOT / "baselines" / "models" / "leaderboard"
-TRACK_KWARGS = {"ideal": {}, "realistic": {"realism": "typical"}}  # baselines/leaderboard.py's tracks
-TEST_SEED = {"ideal": 0, "realistic": 1_000_000}
 
 
 def main() -> None:
@@ -35,17 +34,18 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
         for path in sorted(MODELS.rglob("*.zip")):
-            track = "realistic" if path.parent.name == "realistic" else "ideal"
+            # The track whose models folder holds it (``leaderboard/realistic/``; the ideal track's: the top).
+            track = next((t for t in TRACKS.values() if t.folder and path.parent.name == t.folder), IDEAL)
             env_id = path.name.split("_", 1)[0]
-            onnx = export_model(path, pathlib.Path(scratch) / f"{track}_{path.stem}.onnx")
+            onnx = export_model(path, pathlib.Path(scratch) / f"{track.name}_{path.stem}.onnx")
             algo = saved_algorithm(path)
             zip_spec, onnx_spec = f"{algo}:{path}", f"onnx:{onnx}"
             records = evaluate(EvaluationConfig([env_id], [zip_spec, onnx_spec], sims=("kinematic",), suites=("test",),
-                                                suite_size=args.size, seed=TEST_SEED[track],
-                                                env_kwargs=TRACK_KWARGS[track], out=None, plots=False,
+                                                suite_size=args.size, seed=track.test_seed,
+                                                env_kwargs=dict(track.env_kwargs), out=None, plots=False,
                                                 progress=False))  # fmt: skip
             step = {r["policy"]: r["mean_step_time_s"] * 1e6 for r in records}
-            row = {"model": str(path.relative_to(ROOT)), "track": track, "algo": algo, "zip_us": step[zip_spec],
+            row = {"model": str(path.relative_to(ROOT)), "track": track.name, "algo": algo, "zip_us": step[zip_spec],
                    "onnx_us": step[onnx_spec], "ratio": step[zip_spec] / step[onnx_spec]}  # fmt: skip
             rows.append(row)
             print(f"{row['model'][len('baselines/models/leaderboard/'):]:<78} {row['zip_us']:8.0f} "
