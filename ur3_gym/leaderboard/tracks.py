@@ -22,8 +22,8 @@ from ur3_gym.realism import PRESETS
 from ur3_gym.sim import BATCHED_BACKEND
 
 __all__ = ["DELAY_COMPENSATED", "DELAY_COMPENSATED_KALMAN", "IDEAL", "IDEAL_MPC", "MAIN_SIM", "NOMINAL",
-           "REALISTIC", "REALISTIC_MPC", "TRACKS", "Track", "TrackGoals", "get_track", "register_track",
-           "track_name", "track_of_realism"]  # fmt: skip
+           "REALISTIC", "REALISTIC_MPC", "TRACKS", "TYPICAL_DELAY", "Track", "TrackGoals", "get_track",
+           "register_track", "track_name", "track_of_realism"]  # fmt: skip
 
 # The board's main backend: every track is scored on it and the goals are read there (the batched one: every
 # test reference of every task in minutes); a track with ``every_backend`` adds the others.
@@ -50,7 +50,7 @@ REALISTIC_MPC = ("mpc", "mpc:estimator=kalman")
 
 @dataclass(frozen=True)
 class TrackGoals:
-    """Which goals the tables of a track read (``ur3_gym.leaderboard.goals``), each under its main-backend table.
+    """Which goals the tables of a track read (``ur3_gym.leaderboard.goals``), under its main-backend tables.
 
     Attributes:
         protocol: The protocol's three goals (``goals.goals``: the best agent against the anchor controller, the
