@@ -280,8 +280,17 @@ def test_the_cards_train_commands_are_train_pys_and_their_run_scripts_give_the_f
             default = {"--rounds": defaults.rounds, "--fit-steps": defaults.fit_steps}.get(flag)
             assert f"{flag} {value}" in script or str(default) == value, (recipe.pattern, flag, value)
         assert all(kw in script for kw in recipe.env_kwargs), recipe.pattern
-    board = (ROOT / ac.BOARD_SCRIPT).read_text()
-    assert all(f'"{flag}"' in board for flag in ("--submit", "--name", "--track", "--env", "--near-singular"))
+    # The board's script takes the flags the cards' commands give (its parser: ur3_gym.leaderboard.cli's).
+    board = _script_parser(ROOT / ac.BOARD_SCRIPT)._option_string_actions
+    assert all(flag in board for flag in ("--submit", "--name", "--track", "--env", "--near-singular"))
+
+
+def _script_parser(path: pathlib.Path):
+    """The ``build_parser()`` of a script of the repository, loaded from its file."""
+    spec = importlib.util.spec_from_file_location(f"ur3_gym_site_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.build_parser()
 
 
 def test_a_stored_curve_and_a_submission_get_their_cards_parts(tmp_path):
