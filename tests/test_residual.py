@@ -18,7 +18,7 @@ from ur3_gym.policies.residual import (
     make_base,
 )
 from ur3_gym.robots import ROBOTS, UR3_SPEC
-from ur3_gym.training import TrainConfig, make_training_vec_env, train
+from ur3_gym.training import TrainConfig, TrainingWrappers, make_training_vec_env, train
 
 ENV = "UR3CircleTracking-v0"
 SHORT = {"sim": "kinematic", "duration": 2.0}
@@ -124,7 +124,7 @@ def _base_rollout(seed, steps, kwargs):
 @pytest.mark.parametrize("vec", ["dummy", "subproc", "native"])
 def test_residual_vec_env_with_a_zero_agent_follows_the_base(vec):
     kwargs = {**SHORT, "sim": "pybullet"} if vec == "subproc" else SHORT
-    venv = make_training_vec_env(ENV, 2, 5, kwargs, vec=vec, residual=ResidualSpec(DLS, 0.3))
+    venv = make_training_vec_env(ENV, 2, 5, kwargs, vec=vec, wrappers=TrainingWrappers(residual=ResidualSpec(DLS, 0.3)))
     try:
         if vec == "native":
             venv.venv.stagger = False  # full first episodes, to compare with a plain rollout

@@ -348,9 +348,10 @@ def test_config_file_errors(tmp_path):
 def test_training_vec_env_kinds():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from ur3_gym.training import make_training_vec_env
+    from ur3_gym.training import TrainingWrappers, make_training_vec_env
 
-    venv = make_training_vec_env("UR3LineTracking-v0", 2, 0, KINEMATIC_SHORT, vec=None, reward_scale=10.0)
+    venv = make_training_vec_env("UR3LineTracking-v0", 2, 0, KINEMATIC_SHORT, vec=None,
+                                 wrappers=TrainingWrappers(reward_scale=10.0))
     try:
         assert isinstance(venv, DummyVecEnv) and venv.num_envs == 2
         venv.reset()
