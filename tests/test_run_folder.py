@@ -21,12 +21,8 @@ ENV = "UR3CircleTracking-v0"
 TINY_PPO = {"default": {"ppo": {"n_steps": 64, "batch_size": 64, "n_epochs": 1, "n_envs": 1, "eval_freq": 128,
                                 "checkpoint_freq": 64, "keep_checkpoints": 3,
                                 "policy_kwargs": {"net_arch": [16, 16]}}}}  # fmt: skip
-# Modules that still name the run folder's files themselves, each for a reason; the list only shrinks. (An entry
-# whose module is not in this checkout, a package still being created, is not checked.)
-STILL_NAMING_THE_FILES = {
-    "training/sweep.py": "being reworked in parallel (reads status.json to skip finished trials)",
-    "leaderboard/ablation.py": "the leaderboard's package, being created (RunFolder.status and read_curve replace it)",
-}
+# Modules that still name the run folder's files themselves, each for a reason; the list only shrinks.
+STILL_NAMING_THE_FILES: dict[str, str] = {}
 
 
 @pytest.fixture(scope="module")

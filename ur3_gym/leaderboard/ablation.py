@@ -22,13 +22,14 @@ machines, the wall-clock axis only within one ablation.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import os
 import pathlib
 import platform
 import time
+
+from ur3_gym.records import RunFolder
 
 TASKS = ("UR3LineTracking-v0", "UR3CircleTracking-v0")
 REFERENCES = {"random": {"sim": "kinematic", "randomize": True}, "fixed": {"sim": "kinematic"}}
@@ -106,8 +107,7 @@ def _slug(index: int, name: str) -> str:
 
 def read_curve(run: pathlib.Path) -> list[dict]:
     """The validation curve of a run folder: timesteps, wall_s, median and mean RMS position error [m]."""
-    with (run / "eval" / "curve.csv").open() as f:
-        rows = list(csv.DictReader(f))
+    rows = RunFolder(run).read_curve()
     return [{"timesteps": int(r["timesteps"]), "wall_s": float(r["wall_s"]),
              "median_rms_m": float(r["rms_position_error_m"]), "mean_rms_m": float(r["mean_rms_position_error_m"])}
             for r in rows]  # fmt: skip
@@ -115,7 +115,7 @@ def read_curve(run: pathlib.Path) -> list[dict]:
 
 def _finished(run: pathlib.Path, timesteps: int) -> bool:
     try:
-        status = json.loads((run / "status.json").read_text())
+        status = RunFolder(run).status
     except (OSError, ValueError):
         return False
     return status.get("state") == "finished" and status.get("timesteps", 0) >= timesteps

@@ -30,8 +30,8 @@ import numpy as np
 
 from ur3_gym.evaluation import DEFAULT_POLICIES, EvaluationConfig, evaluate, markdown_table
 from ur3_gym.evaluation.reports import write_generated_section
-from ur3_gym.leaderboard.runs import read_run_config
 from ur3_gym.leaderboard.tracks import IDEAL_MPC
+from ur3_gym.records import RunFolder
 from ur3_gym.training.run import run_budget
 
 __all__ = ["BEGIN", "END", "FIXED_POLICIES", "MODEL_POLICIES", "RANDOM_EPISODES", "RANDOM_POLICIES", "RANDOM_SEED",
@@ -75,7 +75,7 @@ def learned_sections(runs: pathlib.Path, results: pathlib.Path, models: pathlib.
         The section's lines; none without runs or a stored summary.
     """
     stored = results / "learned_summary.json"
-    if runs.is_dir() and any(runs.glob("*/status.json")):
+    if runs.is_dir() and any(runs.glob(f"*/{RunFolder.STATUS}")):
         per_seed, aggregated = _learned(runs, results, models)
         stored.write_text(json.dumps({"aggregated": aggregated, "per_seed": per_seed}, indent=2))
     elif stored.is_file():
@@ -98,17 +98,18 @@ def _learned(runs: pathlib.Path, results: pathlib.Path, models: pathlib.Path) ->
     """Every fixed-reference run of ``runs`` scored (per seed, and aggregated over the seeds of a group)."""
     out = results / "learned"
     groups: dict[tuple[str, str, str], list[tuple[pathlib.Path, dict]]] = {}  # (run folder, its config)
-    for status in sorted(runs.glob("*/status.json")):
-        run = status.parent
-        state = json.loads(status.read_text()).get("state", "finished")  # runs older than the state key finished
-        has_best = (run / "best_model.zip").is_file()
+    for status in sorted(runs.glob(f"*/{RunFolder.STATUS}")):
+        folder = RunFolder(status.parent)
+        run = folder.path
+        state = folder.status.get("state", "finished")  # runs older than the state key finished
+        has_best = folder.best_model.is_file()
         if state not in ("finished", "interrupted") or not has_best:
             print(
                 f"skipping {run}: status {state}, best_model.zip {'present' if has_best else 'missing'}",
                 file=sys.stderr,
             )
             continue
-        cfg = read_run_config(run)
+        cfg = folder.config
         if cfg.get("residual") or cfg.get("model_selection", "fixed") != "fixed":
             # Residual agents and agents of the held-out protocol are the leaderboard's (baselines/leaderboard.py),
             # not rows of this fixed-reference table, which groups runs by algorithm, task and backend only.

@@ -8,15 +8,12 @@ with a ``best_model.zip`` chosen on the validation suite is a learned agent. Run
 
 from __future__ import annotations
 
-import csv
-import json
 import pathlib
 import sys
 
-import yaml
-
 from ur3_gym.leaderboard.tracks import MAIN_SIM, track_of_realism
 from ur3_gym.names import portable_path
+from ur3_gym.records import RunFolder
 
 __all__ = ["ACCURACY_M", "agent_kind", "agent_spec", "finished_runs", "model_file", "plot_labels",
            "read_run_config", "residual_base", "selection_score", "short_kind", "student_kind",
@@ -27,8 +24,8 @@ ACCURACY_M = 1e-3
 
 
 def read_run_config(run: pathlib.Path) -> dict:
-    """A run folder's ``config.yaml`` (what ``train.py`` recorded of the run) as a dict."""
-    return yaml.safe_load((pathlib.Path(run) / "config.yaml").read_text())
+    """A run folder's ``config.yaml`` (what ``train.py`` recorded of the run) as a dict (``RunFolder.config``)."""
+    return RunFolder(run).config
 
 
 def agent_kind(cfg: dict) -> str:
@@ -86,26 +83,25 @@ def finished_runs(*sweeps: pathlib.Path) -> list[dict]:
     """
     runs = []
     for sweep in sweeps:
-        for status_file in sorted(pathlib.Path(sweep).glob("*/status.json")):
-            run = _finished_run(status_file)
+        for status_file in sorted(pathlib.Path(sweep).glob(f"*/{RunFolder.STATUS}")):
+            run = _finished_run(RunFolder(status_file.parent))
             if run is not None:
                 runs.append(run)
     return runs
 
 
-def _finished_run(status_file: pathlib.Path) -> dict | None:
-    run = status_file.parent
-    status = json.loads(status_file.read_text())
-    if status.get("state") != "finished" or not (run / "best_model.zip").is_file():
+def _finished_run(folder: RunFolder) -> dict | None:
+    run = folder.path
+    status = folder.status
+    if status.get("state") != "finished" or not folder.best_model.is_file():
         print(f"skipping {run.name}: {status.get('state')}", file=sys.stderr)
         return None
-    cfg = read_run_config(run)
+    cfg = folder.config
     if cfg.get("model_selection") != "validation":  # trained on the fixed reference: not this protocol's agent
         print(f"skipping {run.name}: model selection {cfg.get('model_selection')!r}, not 'validation'",
               file=sys.stderr)  # fmt: skip
         return None
-    with (run / "eval" / "curve.csv").open() as f:
-        curve = list(csv.DictReader(f))
+    curve = folder.read_curve()
     key = "score" if "score" in curve[0] else "rms_position_error_m"
     # The first row of the lowest score, as the selection callback kept it (strictly lower replaces).
     best = min(curve, key=lambda r: float(r[key]))

@@ -5,7 +5,6 @@ The design behind it: ``docs/design.md``, section ``ur3_gym.training.sweep``.
 
 from __future__ import annotations
 
-import csv
 import ctypes
 import itertools
 import json
@@ -20,6 +19,7 @@ from dataclasses import asdict, dataclass
 from ur3_gym.names import check_env_id, check_env_kwargs
 from ur3_gym.policies.algorithms import check_algorithm
 from ur3_gym.policies.residual import ResidualSpec
+from ur3_gym.records import RunFolder
 from ur3_gym.sim import backend
 from ur3_gym.threads import TORCH_THREADS_VARIABLE
 
@@ -151,8 +151,8 @@ def grid(axes: SweepGrid, out) -> list[Trial]:
 
 def _finished(run: pathlib.Path) -> bool:
     try:
-        return json.loads((run / "status.json").read_text()).get("state") == "finished"
-    except (OSError, ValueError):
+        return RunFolder(run).status.get("state") == "finished"
+    except (OSError, ValueError):  # no status.json yet, or one being written
         return False
 
 
@@ -163,14 +163,13 @@ def trial_summary(trial: Trial) -> dict:
     lowest selection score (the median, or the mean / hard mean a run selects on; the median for curves written
     before the score column).
     """
-    run = pathlib.Path(trial.out)
+    run = RunFolder(trial.out)
     state = "missing"
-    if (run / "status.json").is_file():
-        state = json.loads((run / "status.json").read_text()).get("state", "unknown")
+    if run.status_path.is_file():
+        state = run.status.get("state", "unknown")
     best = score = None
-    if (run / "eval" / "curve.csv").is_file():
-        with (run / "eval" / "curve.csv").open() as f:
-            rows = list(csv.DictReader(f))
+    if run.curve_path.is_file():
+        rows = run.read_curve()
         best = min((float(r["rms_position_error_m"]) for r in rows), default=None)
         score = min((float(r.get("score") or r["rms_position_error_m"]) for r in rows), default=None)
     return {**asdict(trial), "name": trial.name, "state": state, "best_selection_rms_position_error_m": best,
