@@ -27,7 +27,9 @@ __all__ = [
     "StudentFeatures",
     "StudentPolicy",
     "input_scale",
+    "kinematic_scale",
     "make_student",
+    "nominal_kinematics",
     "normalisation",
     "student_policy",
 ]
@@ -39,14 +41,33 @@ IMITATION_ATTRIBUTE = IMITATION_KEY
 _Q = obs_slice("q")
 _E = obs_slice("position_error")
 _EO = obs_slice("orientation_error")
+_POSE = obs_slice("position").start, obs_slice("quaternion").stop  # the measured flange pose (position, quaternion)
+_NEXT = obs_slice("desired_position").start, obs_slice("desired_quaternion").stop  # the next desired pose
+_TWIST = obs_slice("desired_linear_velocity").start, obs_slice("desired_angular_velocity").stop
+# The damping [m, rad] of the nominal steps' damped least squares: the pseudo-inverse's steps wherever the smallest
+# singular value is a few times larger, finite ones at a singularity (at most 1 / (2 damping) per unit of error).
+NOMINAL_DAMPING = 0.01
+# The nominal steps are clipped to this many action bounds: a step beyond the bound saturates the command anyway,
+# and a state metres off the path (a student's excursion) does not blow its features up.
+_STEP_CLIP = 5.0
+# The floor of the nominal steps' scale [action units] (``kinematic_scale``): an entry that barely moves in the
+# data (a joint the references hardly turn) is not read in micro-units.
+_STEP_FLOOR = 0.01
 
 
 class StudentFeatures(BaseFeaturesExtractor):
-    """``(obs - mean) / scale`` per entry, and the sines and cosines of every frame's joints.
+    """``(obs - mean) / scale`` per entry, the sines and cosines of every frame's joints, and its nominal steps.
 
     The constants are fixed at construction and saved as buffers. The joints enter a second time as
-    ``sin q, cos q``: the kinematics (and so every expert's law) is a polynomial in them, which an MLP fits far
-    more precisely than the same function of the angles.
+    ``sin q, cos q``: the kinematics is a polynomial in them, which an MLP fits far more precisely than the same
+    function of the angles. The experts' laws are not: a CLIK step is ``J(q)^-1 e``, whose wrist rows grow as
+    ``1 / sin q5`` near the wrist singularity and turn with the joints. With ``kinematics`` every frame adds
+    its *nominal steps* (``steps``: the damped least-squares joint step of the nominal model to the next
+    desired pose, and the joint speeds of the desired twist, in action units, over ``kinematics["scale"]``),
+    so the MLP corrects a step it is given rather than inverting the Jacobian itself. They read the
+    observation and the nominal model only, as a controller does; an MLP without them does not learn that
+    inverse across the configurations of the near-singular references (their students drifted off at 150-300
+    mm where their teacher tracks at 0.15 mm).
 
     Args:
         observation_space: The student's observation space: (frame_stack * (39 + 7 k) + commands * 6,), k the
@@ -58,17 +79,21 @@ class StudentFeatures(BaseFeaturesExtractor):
         commands: Past actions at the end of the input (``History``).
         preview_steps: The env option ``preview_steps`` = k of the observations it reads (a student of the MPC
             reads the reference ahead as its teacher does).
+        kinematics: ``nominal_kinematics`` of the robot (with a ``"scale"`` of 12 entries a frame,
+            ``kinematic_scale``; default 1): append each frame's 12 nominal steps. None (the default, and every
+            student saved before them): none.
     """
 
     def __init__(self, observation_space: gym.spaces.Box, mean=None, scale=None, trig: bool = True,
-                 commands: int = 0, preview_steps: int = 0) -> None:  # fmt: skip
+                 commands: int = 0, preview_steps: int = 0, kinematics: dict | None = None) -> None:  # fmt: skip
         size = int(np.prod(observation_space.shape))
         width = observation_size(preview_steps)
         if commands < 0 or (size - 6 * commands) % width or size - 6 * commands < width:
             raise ValueError(f"StudentFeatures: expected k * {width} + {commands} * 6 entries (k >= 1 frames of "
                              f"preview_steps={preview_steps}, {commands} commands), got {size}")  # fmt: skip
         frames = (size - 6 * commands) // width
-        super().__init__(observation_space, features_dim=size + (12 * frames if trig else 0))
+        steps = 12 * frames if kinematics is not None else 0
+        super().__init__(observation_space, features_dim=size + (12 * frames if trig else 0) + steps)
         mean = np.zeros(size) if mean is None else np.asarray(mean, dtype=np.float64)
         scale = input_scale(frames, commands, preview_steps) if scale is None else np.asarray(scale, dtype=np.float64)
         if mean.shape != (size,) or scale.shape != (size,) or not (scale > 0).all():
@@ -80,14 +105,182 @@ class StudentFeatures(BaseFeaturesExtractor):
         # A Python bool fixed here, not the buffer's length read in forward: a branch on a tensor's shape is what
         # torch.jit.trace warns about (the export traces this module), and this one never changes after __init__.
         self.trig = bool(len(joints))
+        self.frames, self.width = frames, width
+        self.kinematics = kinematics is not None  # a Python bool, as ``trig``
+        if self.kinematics:
+            self.nominal = _NominalSteps(kinematics)
+            step_scale = np.asarray(kinematics.get("scale", np.ones(steps)), dtype=np.float64)
+            if step_scale.shape != (steps,) or not (step_scale > 0).all():
+                raise ValueError(f"StudentFeatures: expected a positive kinematics['scale'] of {steps} entries "
+                                 f"(12 a frame)")  # fmt: skip
+            self.register_buffer("inv_step_scale", torch.as_tensor(1.0 / step_scale, dtype=torch.float32))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        """Normalised observations, then ``sin q, cos q``."""
+        """Normalised observations, then ``sin q, cos q``, then the nominal steps."""
         x = (observations - self.mean) * self.inv_scale
-        if not self.trig:
-            return x
-        q = observations[:, self.joints]
-        return torch.cat([x, torch.sin(q), torch.cos(q)], dim=1)
+        parts = [x]
+        if self.trig:
+            q = observations[:, self.joints]
+            parts += [torch.sin(q), torch.cos(q)]
+        if self.kinematics:
+            parts.append(self.steps(observations) * self.inv_step_scale)
+        return torch.cat(parts, dim=1) if len(parts) > 1 else x
+
+    def steps(self, observations: torch.Tensor) -> torch.Tensor:
+        """Every frame's 12 nominal steps (``_NominalSteps``), unscaled: (n, 12 * frames)."""
+        frames = observations[:, : self.frames * self.width].reshape(-1, self.width)  # one row per frame
+        return self.nominal(frames).reshape(-1, 12 * self.frames)
+
+
+class _NominalSteps(torch.nn.Module):
+    """The nominal steps of observations (one frame a row): ``StudentFeatures``' and ``kinematic_scale``'s.
+
+    For a row's joints q, its measured flange pose (p, Q), the next desired pose (p*, Q*) and the desired twist
+    (v, w): the geometric Jacobian J of the nominal DH table, then the damped least squares
+    ``(J^T J + damping^2 I)^-1 J^T u`` of ``u = [p* - p; 2 e_o(Q*, Q)]`` (the step to the next desired pose, as the
+    CLIK laws and the privileged teacher's first Newton step take it) over ``dt qd_max``, and of ``u = [v; w]``
+    over ``qd_max``: 12 numbers in action units, clipped to ``_STEP_CLIP``. In float64; the solve is
+    ``torch.linalg.solve``, or an unrolled Cholesky while exporting to ONNX (which has no solver).
+    """
+
+    def __init__(self, kinematics: dict) -> None:
+        super().__init__()
+        table = {k: np.asarray(kinematics[k], dtype=np.float64) for k in ("d", "a", "alpha", "offset", "qd_max")}
+        if any(v.shape != (6,) for v in table.values()) or not (table["qd_max"] > 0).all():
+            raise ValueError("StudentFeatures: kinematics needs six d, a, alpha, offset and positive qd_max")
+        dt = float(kinematics["control_period"])
+        ca, sa = np.cos(table["alpha"]), np.sin(table["alpha"])
+        links = np.zeros((6, 4, 4))  # M_i = Tz(d_i) Tx(a_i) Rx(alpha_i)
+        links[:, 0, 0], links[:, 0, 3], links[:, 3, 3] = 1.0, table["a"], 1.0
+        links[:, 1, 1], links[:, 1, 2], links[:, 2, 1], links[:, 2, 2], links[:, 2, 3] = ca, -sa, sa, ca, table["d"]
+        self.register_buffer("links", torch.as_tensor(links))
+        self.register_buffer("offset", torch.as_tensor(table["offset"]))
+        self.register_buffer("embed", torch.as_tensor(np.eye(4)[:, :2].copy()))
+        self.register_buffer("lift", torch.as_tensor(np.diag([0.0, 0.0, 1.0, 1.0])))
+        inv = np.concatenate([1.0 / (dt * table["qd_max"]), 1.0 / table["qd_max"]])
+        self.register_buffer("inv_units", torch.as_tensor(inv.reshape(2, 6).T.copy()))  # (6, 2): fb, ff columns
+        damping = float(kinematics.get("damping", NOMINAL_DAMPING))
+        self.register_buffer("damped", torch.as_tensor(damping**2 * np.eye(6)))  # damping^2 I
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        o = frames.double()
+        J = _jacobian(o[:, _Q] + self.offset, self.links, self.embed, self.lift)
+        pose, target = o[:, _POSE[0] : _POSE[1]], o[:, _NEXT[0] : _NEXT[1]]
+        step = torch.cat([target[:, :3] - pose[:, :3], 2.0 * _orientation_error(target[:, 3:], pose[:, 3:])], dim=1)
+        u = torch.stack([step, o[:, _TWIST[0] : _TWIST[1]]], dim=2)  # (n, 6, 2)
+        Jt = J.transpose(1, 2)
+        A = Jt @ J + self.damped
+        x = _spd_solve(A, Jt @ u) * self.inv_units
+        return x.transpose(1, 2).reshape(-1, 12).clamp(-_STEP_CLIP, _STEP_CLIP).float()
+
+
+def _jacobian(theta, links, embed, lift) -> torch.Tensor:
+    """Geometric Jacobians (n, 6, 6) of a DH chain ``A_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` (base frame).
+
+    The columns ``[z_{i-1} x (p - o_{i-1}); z_{i-1}]`` of ``ur3_gym.kinematics.jacobian``, from the chain's
+    products of the link transforms ``Rz(theta_i) M_i`` (``links``: the constant (6, 4, 4) ``M_i``; ``embed``
+    (4, 2) and ``lift`` (4, 4) place a 2 x 2 rotation in a 4 x 4 transform).
+    """
+    c, s = torch.cos(theta), torch.sin(theta)
+    turn = torch.stack([c, -s, s, c], dim=-1).reshape(theta.shape[0], 6, 2, 2)
+    A = (embed @ turn @ embed.T + lift) @ links  # (n, 6, 4, 4)
+    T = A[:, 0]
+    frames = [T]
+    for i in range(1, 5):
+        T = T @ A[:, i]
+        frames.append(T)
+    tip = (T @ A[:, 5])[:, None, :3, 3]
+    inner = torch.stack(frames, dim=1)  # the frames of joints 2..6
+    z0 = torch.zeros_like(inner[:, :1, :3, 2])
+    base_axis = torch.cat([z0[..., :2], z0[..., 2:] + 1.0], dim=-1)  # the base's z axis, joint 1's
+    axes = torch.cat([base_axis, inner[:, :, :3, 2]], dim=1)
+    arm = tip - torch.cat([z0, inner[:, :, :3, 3]], dim=1)
+    return torch.cat([_cross(axes, arm), axes], dim=-1).transpose(1, 2)
+
+
+def _cross(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Cross products along the last axis (of 3), by index gathers (which ONNX exports, unlike ``linalg.cross``)."""
+    return u[..., [1, 2, 0]] * v[..., [2, 0, 1]] - u[..., [2, 0, 1]] * v[..., [1, 2, 0]]
+
+
+def _orientation_error(desired: torch.Tensor, actual: torch.Tensor) -> torch.Tensor:
+    """``kinematics.quaternion_error`` of (n, 4) quaternions ``(w, x, y, z)``, each normalised first."""
+    qd = desired / torch.linalg.vector_norm(desired, dim=1, keepdim=True)
+    qe = actual / torch.linalg.vector_norm(actual, dim=1, keepdim=True)
+    eta_d, eps_d, eta_e, eps_e = qd[:, :1], qd[:, 1:], qe[:, :1], qe[:, 1:]
+    err = eta_e * eps_d - eta_d * eps_e - _cross(eps_d, eps_e)
+    eta = eta_d * eta_e + torch.sum(eps_d * eps_e, dim=1, keepdim=True)
+    return torch.where(eta < 0.0, -err, err)
+
+
+def _spd_solve(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """``A^-1 B`` for symmetric positive definite (n, 6, 6) ``A`` and (n, 6, k) ``B``.
+
+    ``torch.linalg.solve``; while exporting to ONNX (no solver op there) the same solve by an unrolled Cholesky
+    factorisation and two triangular substitutions, of products and square roots only.
+    """
+    if not torch.onnx.is_in_onnx_export():
+        return torch.linalg.solve(A, B)
+    rows = torch.arange(6)
+    cols: list[torch.Tensor] = []
+    for j in range(6):  # L's columns: A = L L^T
+        v = A[:, :, j]
+        if j:
+            C = torch.stack(cols, dim=2)
+            v = v - (C @ C[:, j, :].unsqueeze(2)).squeeze(2)
+        cols.append(v / torch.sqrt(v[:, j : j + 1]) * (rows >= j).to(A.dtype))
+    L = torch.stack(cols, dim=2)
+    y: list[torch.Tensor] = []
+    for j in range(6):  # L y = B
+        r = B[:, j] if not j else B[:, j] - (L[:, j, :j].unsqueeze(1) @ torch.stack(y, dim=1)).squeeze(1)
+        y.append(r / L[:, j, j : j + 1])
+    x: list[torch.Tensor] = [y[0]] * 6
+    for j in reversed(range(6)):  # L^T x = y
+        r = y[j] if j == 5 else y[j] - (L[:, j + 1 :, j].unsqueeze(1) @ torch.stack(x[j + 1 :], dim=1)).squeeze(1)
+        x[j] = r / L[:, j, j : j + 1]
+    return torch.stack(x, dim=1)
+
+
+def nominal_kinematics(robot, control_period: float, damping: float = NOMINAL_DAMPING) -> dict:
+    """``StudentFeatures``' ``kinematics`` of a robot model: its nominal DH table, speed limits, control period.
+
+    Args:
+        robot: The robot model (``ur3_gym.robots.RobotSpec``: ``dh``, ``qd_max_array``), the nominal one.
+        control_period: Seconds between two actions (the env's ``dt``).
+        damping: The damped least squares' damping.
+
+    Returns:
+        A JSON-able dict (it goes into the model's saved ``policy_kwargs``); add ``"scale"``
+        (``kinematic_scale``).
+    """
+    dh = robot.dh
+    return {"d": [float(v) for v in dh.d], "a": [float(v) for v in dh.a], "alpha": [float(v) for v in dh.alpha],
+            "offset": [float(v) for v in dh.offset], "qd_max": [float(v) for v in robot.qd_max_array],
+            "control_period": float(control_period), "damping": float(damping)}  # fmt: skip
+
+
+def kinematic_scale(obs: np.ndarray, kinematics: dict, commands: int = 0, preview_steps: int = 0,
+                    floor: float = _STEP_FLOOR) -> list[float]:  # fmt: skip
+    """The scale of each frame's nominal steps over (stacked) observations: their deviation, floored.
+
+    Args:
+        obs: (n, k * (39 + 7 p) + commands * 6) inputs (``History``), p = ``preview_steps``.
+        kinematics: ``nominal_kinematics``.
+        commands: Past actions at the end of each input.
+        preview_steps: The previewed poses of each frame.
+        floor: The smallest scale [action units].
+
+    Returns:
+        12 scales a frame, as a list (``kinematics["scale"]``).
+    """
+    obs = np.asarray(obs, dtype=np.float32)
+    space = gym.spaces.Box(-np.inf, np.inf, (obs.shape[1],), np.float32)
+    features = StudentFeatures(space, trig=False, commands=commands, preview_steps=preview_steps,
+                               kinematics={k: v for k, v in kinematics.items() if k != "scale"})  # fmt: skip
+    with torch.no_grad():
+        steps = torch.cat([features.steps(torch.as_tensor(obs[i : i + 65536]))
+                           for i in range(0, len(obs), 65536)]).numpy()  # fmt: skip
+    return np.maximum(steps.std(axis=0, dtype=np.float64), floor).tolist()
 
 
 def input_scale(frames: int, commands: int = 0, preview_steps: int = 0) -> np.ndarray:
@@ -192,8 +385,8 @@ _CLASSES = {"bc": BC, "dagger": DAgger}
 
 
 def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activation: str = "silu",
-                 mean=None, scale=None, learning_rate: float = 1e-3, seed: int = 0,
-                 command_history: int = 0, preview_steps: int = 0) -> Student:  # fmt: skip
+                 mean=None, scale=None, learning_rate: float = 1e-3, seed: int = 0, command_history: int = 0,
+                 preview_steps: int = 0, kinematics: dict | None = None) -> Student:  # fmt: skip
     """A fresh student for the tracking envs' action space.
 
     Args:
@@ -209,6 +402,8 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
         preview_steps: The env option of the observations it reads (>= 0): a student of the MPC reads the
             reference ahead, as its teacher. The model's ``IO_ATTRIBUTE`` records it (as every model's), so that
             the evaluation builds its env with that preview.
+        kinematics: ``StudentFeatures``' nominal steps (``nominal_kinematics`` with its ``kinematic_scale``);
+            None: none (the students before them).
 
     Returns:
         The student (its ``IMITATION_ATTRIBUTE`` holds the algorithm, frame stack and command history; callers
@@ -234,6 +429,8 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
     }
     if io.preview_steps:  # absent otherwise: the saved policy_kwargs of a student without preview stay as they were
         kwargs["features_extractor_kwargs"]["preview_steps"] = io.preview_steps
+    if kinematics is not None:  # likewise
+        kwargs["features_extractor_kwargs"]["kinematics"] = dict(kinematics)
     model = _CLASSES[algo]("MlpPolicy", learning_rate=learning_rate, policy_kwargs=kwargs, observation_space=obs_space,
                            action_space=act_space, seed=seed)  # fmt: skip
     setattr(model, IMITATION_ATTRIBUTE, {"algo": algo, "frame_stack": int(frame_stack),

@@ -23,7 +23,14 @@ from ur3_gym.imitation.teachers import expert_env_options, make_expert
 from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs, versions
 from ur3_gym.policies.algorithms import ACTIVATIONS, IMITATION_ALGORITHMS
 from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
-from ur3_gym.policies.students import IMITATION_ATTRIBUTE, make_student, normalisation, student_policy
+from ur3_gym.policies.students import (
+    IMITATION_ATTRIBUTE,
+    kinematic_scale,
+    make_student,
+    nominal_kinematics,
+    normalisation,
+    student_policy,
+)
 from ur3_gym.sim import BATCHED_BACKEND, backend
 from ur3_gym.suites import SUITE_SIZES, VALIDATION_SUITES
 from ur3_gym.threads import set_torch_threads
@@ -56,6 +63,11 @@ class ImitationSettings:
             in flight: ``ur3_gym.policies.io.History``).
         validation_size: Validation references of the model selection (None: 100, or all of a smaller suite).
         validation_suite: The held-out suite of the model selection: "validation" or "near-singular-validation".
+        kinematic_features: The student reads each frame's nominal steps beside the observation
+            (``ur3_gym.policies.students.StudentFeatures``: the nominal model's damped least-squares joint steps
+            to the next desired pose and of the desired twist), scaled by their deviation over the first
+            labels' inputs. Without them, near the wrist singularity a student does not learn its teacher's
+            ``J^-1 e`` and drifts off the path.
     """
 
     n_envs: int = 128
@@ -75,6 +87,7 @@ class ImitationSettings:
     command_history: int = 0
     validation_size: int | None = None
     validation_suite: str = "validation"
+    kinematic_features: bool = True
 
     def check(self) -> None:
         """Raise ValueError naming the first bad setting."""
@@ -297,9 +310,8 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             from ur3_gym.imitation.datasets import transitions
 
             X, Y = transitions(minari.load_dataset(dataset), s.frame_stack, s.command_history)
-            mean, scale = normalisation(X, commands=s.command_history, preview_steps=preview)
-            model = built["model"] = _student(algo, s, (mean, scale), seed, run_dir, {"dataset": dataset}, trained,
-                                              preview)
+            normal = _input_scaling(X, s, preview, owned[0].unwrapped)
+            model = built["model"] = _student(algo, s, normal, seed, run_dir, {"dataset": dataset}, trained, preview)
             rounds = _Rounds(model, run_dir, selection, started)
             _log(f"bc on {dataset}: {len(X):,} labels")
             loss = fit(model, X, Y, fit_config, seed)
@@ -313,9 +325,8 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             memory = {"frame_stack": s.frame_stack, "command_history": s.command_history}
             X0, _, _ = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory).collect(steps)
             collector = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory)
-            mean, scale = normalisation(X0, commands=s.command_history, preview_steps=preview)
-            model = built["model"] = _student(algo, s, (mean, scale), seed, run_dir, {"expert": expert}, trained,
-                                              preview)
+            normal = _input_scaling(X0, s, preview, venv.unwrapped)
+            model = built["model"] = _student(algo, s, normal, seed, run_dir, {"expert": expert}, trained, preview)
             config = DAggerConfig(s.rounds, steps, s.beta_decay, s.action_noise, s.takeover, fit_config)
             _log(f"{algo} of {expert} on {env_id}: {s.rounds} rounds of {steps} steps x {s.n_envs} envs, "
                  f"{s.fit_steps} gradient steps a round")  # fmt: skip
@@ -326,10 +337,24 @@ def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings
             env.close()
 
 
+def _input_scaling(X, s: ImitationSettings, preview: int, env) -> tuple:
+    """``(mean, scale, kinematics)`` of a student's first inputs ``X``: ``normalisation``'s, and its nominal steps'.
+
+    ``kinematics`` is the env's nominal robot and control period with the steps' ``kinematic_scale``, or None
+    without ``kinematic_features``.
+    """
+    mean, scale = normalisation(X, commands=s.command_history, preview_steps=preview)
+    if not s.kinematic_features:
+        return mean, scale, None
+    kinematics = nominal_kinematics(env.robot, env.dt)
+    kinematics["scale"] = kinematic_scale(X, kinematics, s.command_history, preview)
+    return mean, scale, kinematics
+
+
 def _student(algo, s: ImitationSettings, normal: tuple, seed, run_dir, source: dict, trained: dict, preview: int):
-    mean, scale = normal  # normalisation's
+    mean, scale, kinematics = normal  # _input_scaling's
     model = make_student(algo, s.frame_stack, s.net_arch, s.activation, mean, scale, s.learning_rate, seed,
-                         command_history=s.command_history, preview_steps=preview)  # fmt: skip
+                         command_history=s.command_history, preview_steps=preview, kinematics=kinematics)  # fmt: skip
     getattr(model, IMITATION_ATTRIBUTE).update(source)
     setattr(model, TRAINED_ON_ATTRIBUTE, trained)
     model.set_logger(configure(str(run_dir / "tb"), ["csv"]))
