@@ -44,7 +44,7 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
   for p in $part; do
     case $p in
       ideal-dagger)
-        for env in "${ENVS[@]}"; do for s in "${SEEDS[@]}"; do
+        for s in "${SEEDS[@]}"; do for env in "${ENVS[@]}"; do
           run "dagger_${env}_ideal_s$s" --algo dagger --env "$env" --expert privileged-clik:horizon=1 --seed "$s"
         done; done ;;
       ideal-bc)
@@ -70,21 +70,21 @@ for part in "${@:-ideal-dagger realistic-dagger ideal-bc realistic-bc score}"; d
             --expert privileged-clik:horizon=2 --seed "$s" "${MEMORY[@]}"
         done; done ;;
       realistic-dagger-near-singular)  # students of the singularities: trained and chosen near them
-        for env in "${ENVS[@]}"; do
-          run "dagger_near_singular_${env}_realistic_s0" --algo dagger --env "$env" \
+        for s in "${SEEDS[@]}"; do for env in "${ENVS[@]}"; do
+          run "dagger_near_singular_${env}_realistic_s$s" --algo dagger --env "$env" \
             --env-kwargs realism=typical reference_distribution=near-singular --expert "$NEAR_SINGULAR_TEACHER" \
-            --seed 0 --validation-suite near-singular-validation "${SHORT[@]}" "${MEMORY[@]}"
-        done ;;
+            --seed "$s" --validation-suite near-singular-validation "${SHORT[@]}" "${MEMORY[@]}"
+        done; done ;;
       realistic-dagger-mpc)
         for s in "${MPC_SEEDS[@]}"; do for env in "${ENVS[@]}"; do
           run "dagger_mpc_${env}_realistic_s$s" --algo dagger --env "$env" --env-kwargs realism=typical \
             --expert mpc --seed "$s" "${MEMORY[@]}"
         done; done ;;
-      realistic-dagger-mpc-near-singular)  # the MPC's students of the singularities: trained and chosen near them
+      realistic-dagger-mpc-near-singular)  # the MPC's students of the singularities, trained and chosen near them (SHORT: its labels cost a QP each)
         for s in "${MPC_SEEDS[@]}"; do for env in "${ENVS[@]}"; do
           run "dagger_mpc_near_singular_${env}_realistic_s$s" --algo dagger --env "$env" \
             --env-kwargs realism=typical reference_distribution=near-singular --expert mpc --seed "$s" \
-            --validation-suite near-singular-validation "${MEMORY[@]}"
+            --validation-suite near-singular-validation "${SHORT[@]}" "${MEMORY[@]}"
         done; done ;;
       score)  # the students beside the controllers and the PPO agents: baselines/leaderboard.py
         python baselines/leaderboard.py --sweep runs/leaderboard/ideal runs/leaderboard/realistic "$OUT" \
