@@ -22,6 +22,7 @@ import sys
 from ur3_gym.cliutil import ArgumentParser, ListAction
 from ur3_gym.evaluation.reports import rate_cell, write_generated_section
 from ur3_gym.leaderboard import MAIN_SIM, REALISTIC, SuiteSettings, finished_runs, read_board, read_run_config, score
+from ur3_gym.leaderboard.entries import suite_entries
 from ur3_gym.leaderboard.rows import median, median_ci, rms_cell, table_key
 from ur3_gym.threads import set_torch_threads
 
@@ -48,7 +49,7 @@ def ablation(sweeps, out: pathlib.Path = OUT) -> dict:
     for env_id in dict.fromkeys(r["env_id"] for r in runs):
         memory = [r for r in rows if r["env_id"] == env_id and r["kind"] != "classical"]
         kinds = {r["agent"].split(", ", 1)[0] for r in memory}  # "dagger of privileged-clik:horizon=2"
-        without = [r for r in stored["rows"] if table_key(r) == (track, env_id, MAIN_SIM)
+        without = [r for r in suite_entries(stored) if table_key(r) == (track, env_id, MAIN_SIM)
                    and (r["kind"] == "classical" or r.get("agent") in kinds)]  # fmt: skip
         tasks[env_id] = {"memory": memory, "stored": without}
     return {"sweeps": [str(s) for s in sweeps], "runs": [{k: v for k, v in r.items() if k != "path"} for r in runs],

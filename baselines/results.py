@@ -14,15 +14,13 @@ Usage: ``python baselines/results.py [--runs runs]``
    ``baselines/results/learning_curves_*.png``. The best model of each (algorithm, task, backend) is copied to
    ``baselines/models/`` so that the learned rows can be re-scored without retraining.
    Without a ``RUNS`` folder the learned table is rebuilt from the stored ``baselines/results/learned_summary.json``.
-4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays. It
-   leads with the test-suite leaderboard of ``baselines/leaderboard.py`` (from its stored
-   ``baselines/results/leaderboard/leaderboard.json``: controllers, RL agents and imitation students on both
-   tracks), then the robustness study of
-   ``baselines/robustness.py`` (from ``baselines/results/robustness/robustness.json``) and the training-settings
-   ablation of ``baselines/ablation.py`` (from ``baselines/results/ablation/ablation_{random,fixed}.json``).
+4. Rewrites the part of ``baselines/RESULTS.md`` between the GENERATED markers; the prose around it stays: the
+   robustness study of ``baselines/robustness.py`` (from ``baselines/results/robustness/robustness.json``) and
+   the training-settings ablation of ``baselines/ablation.py`` (from
+   ``baselines/results/ablation/ablation_{random,fixed}.json``), then the tables above. The test-suite
+   leaderboard above them is ``python baselines/leaderboard.py --render``'s, from the stored board.
 
-The tables are ``ur3_gym.leaderboard.results``' (and the leaderboard's ``ur3_gym.leaderboard.render``); this
-script gives them this repository's folders.
+The tables are ``ur3_gym.leaderboard.results``'; this script gives them this repository's folders.
 """
 
 import argparse
@@ -30,8 +28,7 @@ import json
 import pathlib
 import sys
 
-from ur3_gym.leaderboard import ablation, read_board, render, robustness
-from ur3_gym.leaderboard.board import BOARD_FILE
+from ur3_gym.leaderboard import ablation, robustness
 from ur3_gym.leaderboard.results import (
     batch_learning_sections,
     classical_sections,
@@ -50,11 +47,7 @@ def main() -> None:
     args = parser.parse_args()
     results = HERE / "results"
     classical = classical_sections(results)
-    board = results / "leaderboard"
-    sections = render(read_board(board)) if (board / BOARD_FILE).is_file() else []
-    if not sections:
-        print(f"no {board / BOARD_FILE}: the leaderboard is left out (python baselines/leaderboard.py)",
-              file=sys.stderr)  # fmt: skip
+    sections = []  # the leaderboard's sections: python baselines/leaderboard.py --render
     study = results / "robustness" / "robustness.json"
     if study.is_file():
         sections += robustness.render(json.loads(study.read_text()))

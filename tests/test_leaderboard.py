@@ -13,6 +13,7 @@ import yaml
 import ur3_gym
 from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.leaderboard import BoardPaths, cli, render
+from ur3_gym.leaderboard.adding import add_agents, add_submission
 from ur3_gym.leaderboard.ceiling import score_ceiling
 from ur3_gym.leaderboard.engines import row_spec
 from ur3_gym.leaderboard.goals import (
@@ -27,6 +28,7 @@ from ur3_gym.leaderboard.goals import (
     tasks_met,
     time_to_accuracy,
 )
+from ur3_gym.leaderboard.entries import NEAR_SUITE, entry_key, suite_entries
 from ur3_gym.leaderboard.near_singular import (
     NEAR_BEGIN,
     NEAR_SELECTION,
@@ -34,13 +36,14 @@ from ur3_gym.leaderboard.near_singular import (
     near_singular_goal,
     near_singular_residual_goal,
     score_near_singular,
-    write_near_singular,
 )
+from ur3_gym.leaderboard.publish import render_all
 from ur3_gym.leaderboard.rendering import step_note
 from ur3_gym.leaderboard.rows import STEP_KEYS, reference_tags, step_times, wins
 from ur3_gym.leaderboard.runs import agent_kind, finished_runs, plot_labels, residual_base, short_kind
-from ur3_gym.leaderboard.scoring import SuiteSettings, add_agents, replot, score
+from ur3_gym.leaderboard.scoring import SuiteSettings, replot, score
 from ur3_gym.leaderboard.shipping import copy_models, models_folder, shipped_runs
+from ur3_gym.leaderboard.submissions import SubmissionScope, submit
 from ur3_gym.leaderboard.timing import retime
 from ur3_gym.leaderboard.tracks import (
     DELAY_COMPENSATED,
@@ -86,7 +89,9 @@ def board(tmp_path_factory):
 
 def test_rows_chosen_seed_and_pooled_seeds(board):
     tmp, data = board
-    rows = data["rows"]
+    rows = data["entries"]
+    assert {(r["suite"], r["source"]) for r in rows} == {("test", "controller"), ("test", "run")}
+    assert all(r["agent"] == r["spec"] for r in rows if r["source"] == "controller")
     assert [r["policy"] for r in rows if r["kind"] == "classical"] == list(IDEAL.classical)
     (chosen,) = [r for r in rows if r["kind"] == "learned"]
     (pooled,) = [r for r in rows if r["kind"] == "learned-pooled"]
@@ -106,7 +111,7 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
         rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
     # Pooled: each reference's RMS averaged over the two seeds, then the median over the references.
     with (tmp / "out" / "kinematic" / ENV / "episodes.csv").open() as f:
-        eps = [r for r in csv.DictReader(f) if "pure_s" in r["policy"]]
+        eps = [r for r in csv.DictReader(f) if r["policy"].startswith("ppo:")]  # the two seeds
     per_ref = {}
     for r in eps:
         per_ref.setdefault(int(r["reference"]), []).append(float(r["rms_position_error_m"]))
@@ -114,7 +119,16 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
     expected = np.median([np.mean(v) for v in per_ref.values()])
     # tolerance: the same episodes' numbers, two sums
     assert pooled["all"]["rms_position_error_m"]["median"] == pytest.approx(expected, rel=1e-12)
-    assert (tmp / "models" / "leaderboard" / f"{ENV}_ppo_pure.zip").is_file()
+    shipped = tmp / "models" / "leaderboard" / f"{ENV}_ppo_pure.zip"
+    assert shipped.is_file() and chosen["model"]["path"] == str(shipped) and len(chosen["model"]["sha256"]) == 64
+    # The chosen seed is scored as its shipped file; its run and the pooled entry's runs are named.
+    assert chosen["spec"] == f"ppo:{shipped}" and chosen["runs"] == [chosen["run"]]
+    assert pooled["runs"] == ["pure_s0", "pure_s1"] and pooled["model"] == chosen["model"]
+    assert chosen["versions"]["ur3_gym"] == ur3_gym.__version__
+    # What the agent's card needs of each run: its command and its curve, copied beside the board.
+    for run in data["runs"]:
+        assert run["command"].startswith("python ")  # its command.txt's first line, the interpreter as "python"
+        assert (tmp / "out" / run["curve"]).read_text() == (tmp / "sweep" / run["run"] / "eval" / "curve.csv").read_text()
     # One steps file per policy: the two best_model.zip files do not overwrite each other.
     assert len(list((tmp / "out" / "kinematic" / ENV / "steps").glob("*.csv"))) == len(IDEAL.classical) + 2
 
@@ -122,8 +136,8 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
 def test_render_and_goals(board):
     _, data = board
     # 256 training steps may leave the untrained model the best on validation; render as if chosen later.
-    rows = [{**r, "selected_at_timesteps": 128} if r["kind"] == "learned" else r for r in data["rows"]]
-    text = "\n".join(render({**data, "rows": rows}))
+    rows = [{**r, "selected_at_timesteps": 128} if r["kind"] == "learned" else r for r in data["entries"]]
+    text = "\n".join(render({**data, "entries": rows}))
     assert f"### {ENV}, ideal track, kinematic backend" in text and "goal 1" in text and "goal 3" in text
     assert "pure_s0" in text and "pure_s1" in text  # the runs table
     ik = next(r for r in rows if r["policy"] == "analytic-ik")["all"]["rms_position_error_m"]["median"]
@@ -162,13 +176,15 @@ def test_rescoring_one_task_keeps_the_rows(board, tmp_path):
     tmp, data = board
     out = tmp_path / "out"
     out.mkdir()
-    other = {**data["rows"][0], "env_id": "UR3LineTracking-v0"}  # a stored row of another task
-    (out / "leaderboard.json").write_text(json.dumps({**data, "rows": [other]}))
+    other = {**data["entries"][0], "env_id": "UR3LineTracking-v0"}  # a stored entry of another task
+    (out / "leaderboard.json").write_text(json.dumps({**data, "entries": [other]}))
     _main(["--sweep", str(tmp / "sweep"), "--sim", "kinematic", "--size", "3", "--env", ENV], out=out,
           models=tmp_path / "models")  # fmt: skip
-    rows = json.loads((out / "leaderboard.json").read_text())["rows"]
+    rows = json.loads((out / "leaderboard.json").read_text())["entries"]
     assert rows[0] == other  # the line comes first (registry order) and is kept as stored
-    assert [r["policy"] for r in rows[1:]] == [r["policy"] for r in data["rows"]]
+    assert [r["policy"] for r in rows[1:]] == [r["policy"] for r in data["entries"]]
+    # Every rendering of the board is written with it.
+    assert "### UR3CircleTracking-v0, ideal track, kinematic backend" in (out / "RESULTS.md").read_text()
 
 
 def test_shipped_models_score_on_another_backend_without_the_runs(board, tmp_path):
@@ -183,22 +199,22 @@ def test_shipped_models_score_on_another_backend_without_the_runs(board, tmp_pat
     stored = json.loads((out / "leaderboard.json").read_text())
     assert stored["runs"] == data["runs"]  # the runs' records stay: only their shipped seed was scored
     def kinematic_rows(board_data):
-        return [r for r in board_data["rows"] if r["sim"] == "kinematic"]
+        return [r for r in board_data["entries"] if r["sim"] == "kinematic"]
 
     assert kinematic_rows(stored) == kinematic_rows(data)
     chosen = min(data["runs"], key=lambda r: r["validation_median_rms_position_error_m"])
-    agents = [r for r in stored["rows"] if r["sim"] == "pybullet" and r["kind"] != "classical"]
+    agents = [r for r in stored["entries"] if r["sim"] == "pybullet" and r["kind"] != "classical"]
     assert [r["seeds"] for r in agents] == [[chosen["seed"]]]
     assert agents[0]["spec"].endswith(".zip") and (tmp / "models" / "leaderboard").name in agents[0]["spec"]
     # The cross-engine table: the same references on both backends (the first 2), its PyBullet column the rows'.
     engines = json.loads((out / "engines.json").read_text())
     task = engines["tasks"][ENV]
     assert engines["sims"] == [s for s in SIMS if s in ("kinematic", "pybullet")] and task["n"] == 2
-    pybullet = {r["policy"]: r["all"]["rms_position_error_m"]["median"] for r in stored["rows"]
+    pybullet = {r["policy"]: r["all"]["rms_position_error_m"]["median"] for r in stored["entries"]
                 if r["sim"] == "pybullet"}
     # tolerance: the rows' own numbers
     assert {r["policy"]: r["pybullet"]["median"] for r in task["rows"]} == pytest.approx(pybullet, rel=1e-12)
-    kinematic = {r["policy"]: r for r in stored["rows"] if r["sim"] == "kinematic"}
+    kinematic = {r["policy"]: r for r in stored["entries"] if r["sim"] == "kinematic"}
     with (out / "kinematic" / ENV / "episodes.csv").open() as f:
         episodes = list(csv.DictReader(f))
     for row in task["rows"]:  # kinematic: the first 2 of its 3 references, by hand from its episodes
@@ -287,9 +303,10 @@ def test_plots_name_the_agents_short(board):
     folder = tmp / "out" / "kinematic" / ENV
     labels = json.loads((folder / "summary.json").read_text())["suite"]["labels"]
     runs = {r["run"]: r for r in data["runs"]}
+    (shipped,) = [r for r in data["runs"] if r["shipped"]]  # the chosen seed, scored as its shipped file
     assert sorted(labels.values()) == ["PPO pure s0", "PPO pure s1"]
     for spec, label in labels.items():  # each label is its own run's
-        assert label == f"PPO pure s{runs[pathlib.Path(spec).parent.name]['seed']}"
+        assert label == f"PPO pure s{runs.get(pathlib.Path(spec).parent.name, shipped)['seed']}"
     # Drawn again from the stored files alone (the sweep's runs need not exist), with the same labels.
     before = sorted(p.name for p in (folder / "plots").iterdir())
     written = replot(tmp / "out")
@@ -393,7 +410,7 @@ def tracks(tmp_path_factory):
 
 def test_both_tracks_with_students_beside_the_controllers(tracks):
     tmp, data = tracks
-    rows = data["rows"]
+    rows = data["entries"]
     ideal = [r for r in rows if r["track"] == "ideal"]
     real = [r for r in rows if r["track"] == "realistic"]
     assert [r["policy"] for r in ideal if r["kind"] == "classical"] == list(IDEAL.classical)
@@ -429,30 +446,38 @@ def test_both_tracks_with_students_beside_the_controllers(tracks):
     assert {p.parent.parent.parent.parent.name for p in written} >= {"out", "realistic"}
 
 
+def _bytes(entries: list[dict]) -> list[str]:
+    return [json.dumps(e, sort_keys=True) for e in entries]
+
+
 def test_adding_an_agent_kind_changes_no_other_entry(tracks, tmp_path):
+    """A new kind scored into a copy of the board (test suite, then the near-singular one) and a submission entered:
+    every other entry stays byte for byte, in its order, and so does every other shipped file."""
     from ur3_gym.training.students import ImitationSettings, train_imitation
 
     tmp, data = tracks
     out, models = tmp_path / "out", tmp_path / "models"
     shutil.copytree(tmp / "out", out)
     shutil.copytree(tmp / "models", models)
+    paths = BoardPaths(out, models, out / "RESULTS.md")
     shipped = {p.name: p.read_bytes() for p in models.rglob("*.zip")}
     tiny = ImitationSettings(n_envs=4, rounds=1, steps_per_round=20, fit_steps=5, batch_size=32, validation_size=2,
                              command_history=1)  # fmt: skip
     train_imitation("dagger", ENV, tmp_path / "new" / "mpc_s0", expert="mpc", settings=tiny,
                     env_kwargs={"realism": "typical"})  # fmt: skip
     runs = finished_runs(tmp_path / "new")
-    added = add_agents(runs, out, models, progress=False)
+    added = add_agents(runs, paths, progress=False)
     kind = "dagger of mpc, 1 commands"
-    mine = [r for r in added["rows"] if r.get("agent") == kind]
-    others = [r for r in added["rows"] if r.get("agent") != kind]
-    # Every stored row stays as it was, in its order; the new kind's row joins its own table only.
-    assert [json.dumps(r, sort_keys=True) for r in others] == [json.dumps(r, sort_keys=True) for r in data["rows"]]
+    mine = [r for r in added["entries"] if r["agent"] == kind]
+    others = [r for r in added["entries"] if r["agent"] != kind]
+    # Every stored entry stays as it was, in its order; the new kind's entry joins its own table only.
+    assert _bytes(others) == _bytes(data["entries"])
     (row,) = mine
-    assert (row["track"], row["env_id"], row["sim"], row["kind"]) == ("realistic", ENV, "kinematic", "student")
-    table = [r for r in added["rows"] if (r["track"], r["env_id"], r["sim"]) == ("realistic", ENV, "kinematic")]
+    assert (row["track"], row["env_id"], row["sim"], row["kind"], row["suite"], row["source"]) == (
+        "realistic", ENV, "kinematic", "student", "test", "run")  # fmt: skip
+    table = [r for r in added["entries"] if (r["track"], r["env_id"], r["sim"]) == ("realistic", ENV, "kinematic")]
     assert table[-1] is row
-    assert json.loads((out / "leaderboard.json").read_text())["rows"] == added["rows"]
+    assert json.loads((out / "leaderboard.json").read_text())["entries"] == added["entries"]
     # Its statistics are those of an independent evaluation of its model under the table's protocol, with the
     # preview its teacher reads (the model asks for it).
     (rec,) = evaluate(EvaluationConfig([ENV], [f"dagger:{tmp_path / 'new' / 'mpc_s0' / 'best_model.zip'}"],
@@ -463,21 +488,59 @@ def test_adding_an_agent_kind_changes_no_other_entry(tracks, tmp_path):
     assert row["all"]["rms_position_error_m"]["median"] == pytest.approx(
         rec["statistics"]["rms_position_error_m"]["median"], rel=1e-4)  # fmt: skip
     assert row["wins"]["n"] == 3 and row["p50_step_time_s"] > 0
-    # Its model is shipped as its own file; every other shipped file is untouched.
+    # Its model is shipped as its own file, which its entry names (its spec too); every other file is untouched.
     after = {p.name: p.read_bytes() for p in models.rglob("*.zip")}
     assert set(after) - set(shipped) == {f"{ENV}_dagger_of_mpc_1_commands.zip"}
     assert all(after[name] == content for name, content in shipped.items())
+    file = models / "leaderboard" / "realistic" / f"{ENV}_dagger_of_mpc_1_commands.zip"
+    assert row["model"]["path"] == str(file) and row["spec"] == f"dagger:{file}"
     assert [r["run"] for r in added["runs"]] == [r["run"] for r in data["runs"]] + ["mpc_s0"]
+    assert added["runs"][-1]["shipped"] and added["runs"][-1]["curve"] == "curves/realistic/mpc_s0.csv"
     # Its goal line compares it with its teacher, the realistic track's MPC row.
     (line,) = [g for g in student_goals(table, "realistic", ENV) if "a student of mpc" in g]
     teacher = next(r for r in table if r["policy"] == "mpc")
     ratio = row["all"]["rms_position_error_m"]["median"] / teacher["all"]["rms_position_error_m"]["median"]
     assert f"({ratio:.3g}x)" in line
-    # Adding it again replaces its own rows, and leaves the rest.
-    again = add_agents(runs, out, models, progress=False)
-    assert [json.dumps(r, sort_keys=True) for r in again["rows"] if r.get("agent") != kind] == [
-        json.dumps(r, sort_keys=True) for r in data["rows"]]  # fmt: skip
-    assert len([r for r in again["rows"] if r.get("agent") == kind]) == 1
+    # Adding it again replaces its own entries, and leaves the rest.
+    again = add_agents(runs, paths, progress=False)
+    assert _bytes([r for r in again["entries"] if r["agent"] != kind]) == _bytes(data["entries"])
+    assert len([r for r in again["entries"] if r["agent"] == kind]) == 1
+
+    # A submission: its rows become entries of its name (nothing scored again), the rest byte for byte.
+    before = again["entries"]
+    submission = submit("clik-pinv:gain=10", "pinv-copy", tmp_path / "submissions" / "pinv-copy",
+                        SubmissionScope(("realistic",), (ENV,), 3), progress=False)  # fmt: skip
+    entered = add_submission(tmp_path / "submissions" / "pinv-copy" / "submission.json", paths)
+    (sub,) = [e for e in entered["entries"] if e["source"] == "submission"]
+    assert _bytes([e for e in entered["entries"] if e is not sub]) == _bytes(before)
+    assert (sub["agent"], sub["kind"], sub["suite"]) == ("pinv-copy", "submitted", "test")
+    assert {k: v for k, v in sub.items() if k in submission["rows"][0]} == submission["rows"][0]
+    # It stands in its table, and its goal lines are computed with the rest.
+    text = "\n".join(render(entered))
+    assert "| pinv-copy | " in text and "goal (submission pinv-copy below every controller's median" in text
+    with pytest.raises(ValueError, match="first 2 references"):  # another subset of references than its table's
+        submit("clik-pinv:gain=10", "short", tmp_path / "submissions" / "short", SubmissionScope(("realistic",),
+               (ENV,), 2), progress=False)  # fmt: skip
+        add_submission(tmp_path / "submissions" / "short" / "submission.json", paths)
+
+    # The near-singular suite: its tables scored, then the new kind added to them; the rest byte for byte.
+    assert _main(["--near-singular", "--size", "2", "--sweep", str(tmp_path / "none")], out=out, models=models) == 0
+    scored = json.loads((out / "leaderboard.json").read_text())
+    near = suite_entries(scored, NEAR_SUITE)
+    assert near and _bytes(suite_entries(scored)) == _bytes(entered["entries"])
+    shipped = {p: p.read_bytes() for p in models.rglob("*.zip")}
+    near_added = add_agents(runs, paths, suite=NEAR_SUITE, progress=False)
+    new = [e for e in near_added["entries"] if (e["agent"], e["suite"]) == (kind, NEAR_SUITE)]
+    assert len(new) == 1 and new[0]["all"]["n"] == 2
+    # (--near-singular scored its shipped test-suite model there already: the add replaces that entry, its own key.)
+    assert _bytes([e for e in near_added["entries"] if e not in new]) == _bytes(
+        [e for e in scored["entries"] if entry_key(e) != entry_key(new[0])])  # fmt: skip
+    near_file = models / "near_singular" / "realistic" / f"{ENV}_dagger_of_mpc_1_commands.zip"
+    assert new[0]["model"]["path"] == str(near_file)
+    after = {p: p.read_bytes() for p in models.rglob("*.zip")}
+    assert set(after) - set(shipped) == {near_file} and all(after[p] == b for p, b in shipped.items())
+    keys = [(*entry_key(e), e["kind"]) for e in near_added["entries"]]
+    assert len(keys) == len(set(keys))  # one entry of a key and kind
 
 
 def test_copy_goal_by_hand():
@@ -500,7 +563,7 @@ def test_hard_references_split_into_near_singular_and_infeasible(tracks):
     tags = reference_tags(eps)
     infeasible = [not t["feasible"] or t["max_speed_ratio"] > 1 for t in tags]
     near = [t["hard"] and not i for t, i in zip(tags, infeasible, strict=True)]
-    for r in data["rows"]:
+    for r in data["entries"]:
         # The two parts cover the hard subset exactly: an infeasible reference is a hard one.
         assert r["near_singular"]["n"] + r["infeasible"]["n"] == r["hard"]["n"]
         if r["track"] == "ideal" and r["policy"] == "analytic-ik":
@@ -514,7 +577,8 @@ def _track_row(policy, kind, median, ci=None, mean=None, success=1.0, **extra):
     stats = {"n": 10, "rms_position_error_m": entry, "success_rate": {"value": success, "ci": None},
              "max_position_error_m": {"median": median, "median_ci": None, "worst": median}}  # fmt: skip
     return {"policy": policy, "kind": kind, "all": stats, "hard": stats, "near_singular": stats, "infeasible": stats,
-            "mean_step_time_s": 1e-4, "track": "realistic", "sim": "kinematic", "env_id": ENV, **extra}  # fmt: skip
+            "mean_step_time_s": 1e-4, "track": "realistic", "sim": "kinematic", "env_id": ENV, "suite": "test",
+            **extra}  # fmt: skip
 
 
 def test_goals_by_hand():
@@ -561,34 +625,44 @@ def test_the_near_singular_suite_scores_the_shipped_models_beside_the_controller
     stored = json.loads((ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_text())
     runs = shipped_runs(stored, ROOT / "baselines" / "models", ["ideal"], ["UR3LineTracking-v0"])
     assert runs, "the ideal line's shipped models"
-    gated = [r for r in near_singular_agents(ROOT / "baselines" / "models")
+    gated = [r for r in near_singular_agents(stored, ROOT / "baselines" / "models")
              if r["track"] == "ideal" and r["env_id"] == "UR3LineTracking-v0" and ", gate " in r["kind"]]  # fmt: skip
     assert len(gated) == 1 and gated[0]["validation_suite"] == NEAR_SELECTION
+    assert not any(", gate " in r["kind"] for r in runs)  # the near-singular suite's agents are not the test's
     runs += gated
-    result = score_near_singular(runs, tmp_path, size=2, progress=False)
-    rows = result["rows"]
-    (row,) = [r for r in rows if "selected_at_timesteps" in r]
-    assert row["selected_at_timesteps"] == gated[0]["selected_at_timesteps"] and row["kind"] == gated[0]["kind"]
+    rows = score_near_singular(runs, tmp_path, size=2, progress=False)
+    (row,) = [r for r in rows if r.get("validation_suite")]
+    assert row["selected_at_timesteps"] == gated[0]["selected_at_timesteps"] and row["agent"] == gated[0]["kind"]
     assert {r["kind"] for r in rows} >= {"classical"} and len(rows) == len(IDEAL.classical) + len(runs)
-    assert all(r["n"] == 2 and r["track"] == "ideal" for r in rows)
+    assert all(r["all"]["n"] == 2 and r["track"] == "ideal" and r["suite"] == NEAR_SUITE for r in rows)
     # The analytic IK follows a feasible path exactly on the ideal arm, singularity or not.
     ik = next(r for r in rows if r["spec"] == "analytic-ik")
-    assert ik["median"] < 1e-6 and ik["success"]["value"] == 1.0
-    write_near_singular(result, tmp_path, tmp_path / "RESULTS.md")
+    assert ik["all"]["rms_position_error_m"]["median"] < 1e-6 and ik["all"]["success_rate"]["value"] == 1.0
+    (tmp_path / "leaderboard.json").write_text(json.dumps({"runs": [], "entries": rows}))
+    paths = BoardPaths(tmp_path, tmp_path / "models", tmp_path / "RESULTS.md")
+    render_all(paths)
     text = (tmp_path / "RESULTS.md").read_text()
     assert text.count(NEAR_BEGIN) == 1 and "UR3LineTracking-v0, ideal track (n = 2)" in text and "- Goal " in text
     assert text.count("- Residual goal (chosen after step 0 on near-singular-validation") == 1
-    write_near_singular(result, tmp_path, tmp_path / "RESULTS.md")  # rewrites its section in place
+    render_all(paths)  # rewrites its sections in place
     assert (tmp_path / "RESULTS.md").read_text() == text
 
 
+def _near_row(policy, kind, success, mean, **extra):
+    stats = {"n": 10, "rms_position_error_m": {"median": mean, "median_ci": None, "mean": mean, "mean_ci": None},
+             "success_rate": {"value": success, "ci": None}}  # fmt: skip
+    return {"policy": policy, "kind": kind, "all": stats, "suite": NEAR_SUITE, **extra}
+
+
 def test_near_singular_goal_by_hand():
-    row = lambda policy, kind, success, mean: {"policy": policy, "kind": kind, "mean": mean,  # noqa: E731
-                                               "success": {"value": success}}  # fmt: skip
-    controllers = [row("a", "classical", 0.6, 2e-3), row("b", "classical", 0.6, 1e-3)]
-    assert near_singular_goal([*controllers, row("x", "learned", 0.6, 0.9e-3)]).startswith("met")
-    missed = near_singular_goal([*controllers, row("x", "learned", 0.4, 0.5e-3)])
+    controllers = [_near_row("a", "classical", 0.6, 2e-3), _near_row("b", "classical", 0.6, 1e-3)]
+    assert near_singular_goal([*controllers, _near_row("x", "learned", 0.6, 0.9e-3)]).startswith("met")
+    missed = near_singular_goal([*controllers, _near_row("x", "learned", 0.4, 0.5e-3)])
     assert missed.startswith("missed") and "best controller b success 60%" in missed and "0.5x" in missed
+    # A submission counts as a learner; a pooled entry (no one model) does not.
+    assert near_singular_goal([*controllers, _near_row("s", "submitted", 0.6, 0.9e-3)]).startswith("met: best "
+                                                                                                    "learner s")
+    assert near_singular_goal([*controllers, _near_row("p", "learned-pooled", 1.0, 1e-4)]) == "no learner scored"
 
 
 def test_near_singular_residual_goal_by_hand():
@@ -597,15 +671,19 @@ def test_near_singular_residual_goal_by_hand():
                           "residual": {"base": dls, "scale": 0.5, "gate": 0.1, "gate_floor": 0.0}})  # fmt: skip
     assert kind == f"ppo residual on {dls} x0.5, gate 0.1" and residual_base(kind) == dls
     assert short_kind(kind) == "ppo residual on clik-adaptive-dls x0.5, gate 0.1"
-    base = {"policy": dls, "kind": "classical", "spec": dls, "mean": 2e-3}
-    agent = {"policy": "r", "kind": kind, "mean": 1.5e-3, "validation_suite": NEAR_SELECTION,
-             "selected_at_timesteps": 200_000}  # fmt: skip
+    base = _near_row(dls, "classical", 1.0, 2e-3, spec=dls)
+    agent = _near_row("r", "learned", 1.0, 1.5e-3, agent=kind, validation_suite=NEAR_SELECTION,
+                      selected_at_timesteps=200_000)  # fmt: skip
     (line,) = near_singular_residual_goal([base, agent])
     assert line.startswith("Residual goal") and " met: r, chosen at step 200000" in line and "(0.75x)" in line
     at_zero = {**agent, "selected_at_timesteps": 0}  # the untrained model: the base itself
     assert " missed: " in near_singular_residual_goal([base, at_zero])[0]
-    assert " missed: " in near_singular_residual_goal([base, {**agent, "mean": 2.5e-3}])[0]
+    worse = _near_row("r", "learned", 1.0, 2.5e-3, agent=kind, validation_suite=NEAR_SELECTION,
+                      selected_at_timesteps=200_000)  # fmt: skip
+    assert " missed: " in near_singular_residual_goal([base, worse])[0]
     assert near_singular_residual_goal([base]) == []  # no residual chosen on the near-singular suite
+    chosen_on_validation = {k: v for k, v in agent.items() if k != "validation_suite"}
+    assert near_singular_residual_goal([base, chosen_on_validation]) == []
 
 
 def test_the_ceiling_rows_read_the_truth_and_sit_beside_each_realistic_table(tmp_path):
@@ -721,21 +799,22 @@ def test_check_refuses_to_rescore_into_the_submission_folder(tmp_path, capsys):
 
 def test_retime_measures_every_rows_step_time_again_and_changes_nothing_else():
     stored = json.loads((ROOT / "baselines" / "results" / "leaderboard" / "leaderboard.json").read_text())
-    group = [r for r in stored["rows"] if (r["env_id"], r["sim"], r.get("track", "ideal")) == (
+    group = [r for r in suite_entries(stored) if (r["env_id"], r["sim"], r["track"]) == (
         "UR3CircleTracking-v0", "kinematic", "ideal") and r["kind"] in ("classical", "learned", "learned-pooled")]
-    orphan = {**group[-1], "agent": "ppo without a shipped model", "policy": "orphan"}
-    data = {"rows": [dict(r) for r in group] + [orphan], "ceiling": []}
-    for row in data["rows"]:
+    orphan = {k: v for k, v in group[-1].items() if k != "model"} | {"agent": "ppo without a shipped model",
+                                                                       "policy": "orphan"}  # fmt: skip
+    data = {"entries": [dict(r) for r in group] + [orphan], "ceiling": []}
+    for row in data["entries"]:
         row["mean_step_time_s"] = -1.0  # what retime must replace
     kept = retime(data, ROOT / "baselines" / "models", size=2)
-    assert kept == ["orphan"] and data["rows"][-1]["mean_step_time_s"] == -1.0
-    for before, after in zip(group, data["rows"], strict=False):
+    assert kept == ["orphan"] and data["entries"][-1]["mean_step_time_s"] == -1.0
+    for before, after in zip(group, data["entries"], strict=False):
         assert after["mean_step_time_s"] > 0 and 0 < after["p50_step_time_s"] <= after["p99_step_time_s"]
         assert {k: v for k, v in after.items() if k not in STEP_KEYS} == {
             k: v for k, v in before.items() if k not in STEP_KEYS}  # fmt: skip
     # A pooled row is timed with its kind's shipped model: the chosen seed's row, the same measurement.
-    (chosen,) = [r for r in data["rows"] if r["kind"] == "learned" and r["agent"] == "ppo pure"]
-    (pooled,) = [r for r in data["rows"] if r["kind"] == "learned-pooled" and r["agent"] == "ppo pure"]
+    (chosen,) = [r for r in data["entries"] if r["kind"] == "learned" and r["agent"] == "ppo pure"]
+    (pooled,) = [r for r in data["entries"] if r["kind"] == "learned-pooled" and r["agent"] == "ppo pure"]
     assert all(pooled[k] == chosen[k] for k in STEP_KEYS)
     assert data["step_time"]["references"] == 2 and data["step_time"]["batch_size"] == 1
     assert data["step_time"]["torch_threads"] == data["step_time"]["versions"]["torch_threads"] >= 1
@@ -758,11 +837,11 @@ def test_the_mpc_rows_are_scored_on_both_tracks_with_their_specs():
     for track, sims in (("ideal", ("kinematic", "pybullet", "mujoco")), ("realistic", ("kinematic",))):
         for env_id in ur3_gym.ENV_IDS:
             for sim in sims:
-                rows = [r for r in data["rows"] if (r["track"], r["env_id"], r["sim"], r["kind"]) == (
+                rows = [r for r in suite_entries(data) if (r["track"], r["env_id"], r["sim"], r["kind"]) == (
                     track, env_id, sim, "classical")]  # fmt: skip
                 assert [r["policy"] for r in rows] == list(TRACKS[track].classical), (track, env_id, sim)
-                assert all(r["spec"] == r["policy"] for r in rows)
-    near = json.loads((BOARD / "near_singular.json").read_text())["rows"]
+                assert all(r["spec"] == r["policy"] == r["agent"] for r in rows)
+    near = suite_entries(data, NEAR_SUITE)
     for track in TRACKS:
         for env_id in ur3_gym.ENV_IDS:
             specs = [r["spec"] for r in near if (r["track"], r["env_id"], r["kind"]) == (track, env_id, "classical")]
@@ -773,15 +852,16 @@ def test_the_mpc_rows_are_scored_on_both_tracks_with_their_specs():
 
 def test_every_stored_row_has_its_step_percentiles_and_the_tables_show_them():
     data = json.loads((BOARD / "leaderboard.json").read_text())
-    for row in [*data["rows"], *data["ceiling"]]:
+    for row in [*data["entries"], *data["ceiling"]]:
         assert 0 < row["p50_step_time_s"] <= row["p99_step_time_s"], row["policy"]
         assert row["mean_step_time_s"] > 0
     text = "\n".join(render(data))
-    assert text.count("| step p50 / p99 [us] |") == len({(r["track"], r["env_id"], r["sim"]) for r in data["rows"]})
+    tables = {(r["track"], r["env_id"], r["sim"]) for r in suite_entries(data)}
+    assert text.count("| step p50 / p99 [us] |") == len(tables)
     # One line a realistic table reads the MPC's p99 against the RTDE periods; the goals compare with the MPC too.
     assert text.count("- One MPC step for one env against a UR's RTDE control period (8 ms on CB3, 2 ms on "
                       "e-Series): `mpc` p99 ") == len(ur3_gym.ENV_IDS)  # fmt: skip
-    mpc = next(r for r in data["rows"] if r["track"] == "realistic" and r["policy"] == "mpc")
+    mpc = next(r for r in suite_entries(data) if r["track"] == "realistic" and r["policy"] == "mpc")
     cell = f"{mpc['p50_step_time_s'] * 1e6:.0f} / {mpc['p99_step_time_s'] * 1e6:.0f} |"
     assert any(line.startswith("| mpc | ") and line.endswith(cell) for line in text.splitlines())
 
@@ -892,7 +972,7 @@ def test_a_new_track_is_one_registration_and_its_tables_read_its_attributes(tmp_
         controller = _track_row("clik-pinv:gain=10", "classical", 1e-3, [0.9e-3, 1.1e-3], track="noisy")
         agent = _track_row("ppo pure, seed 0", "learned", 0.5e-3, [0.4e-3, 0.6e-3], track="noisy", agent="ppo pure",
                            validation_median_rms_position_error_m=1e-4, selected_at_timesteps=100)  # fmt: skip
-        text = "\n".join(render({"rows": [controller, agent], "runs": []}))
+        text = "\n".join(render({"entries": [controller, agent], "runs": []}))
         assert "### Noisy track\n\nThe arm with noise and no delay.\n" in text
         assert f"### {ENV}, noisy track, kinematic backend (n = 10 test references)" in text
         assert "- goal (best learned agent below every controller's median, 95 % intervals apart): met: " in text
@@ -931,3 +1011,20 @@ def test_no_track_name_is_compared_outside_the_registry():
     # The check sees a comparison of a track's name, in any of its forms.
     probe = 'ok = track == "ideal"\nok = r.get("track", "x") in ("realistic",)\nok = kind == "learned"\n'
     assert _compared_track_names(probe, "probe") == ["probe:1", "probe:2"]
+
+
+def test_the_stored_renderings_are_the_stored_boards(tmp_path):
+    """RESULTS.md's board sections and the README's headline table are ``--render``'s of the stored board."""
+    for name in ("RESULTS.md", "README.md"):
+        shutil.copy(ROOT / ("baselines" if name == "RESULTS.md" else "") / name, tmp_path / name)
+    out = tmp_path / "board"
+    out.mkdir()
+    shutil.copy(BOARD / "leaderboard.json", out / "leaderboard.json")
+    for sim in SIMS:  # the engines' comparison reads the evaluations' episodes
+        if (BOARD / sim).is_dir():
+            shutil.copytree(BOARD / sim, out / sim, ignore=shutil.ignore_patterns("plots", "steps"))
+    render_all(BoardPaths(out, ROOT / "baselines" / "models", tmp_path / "RESULTS.md", tmp_path / "README.md"))
+    assert (tmp_path / "RESULTS.md").read_text() == (ROOT / "baselines" / "RESULTS.md").read_text()
+    assert (tmp_path / "README.md").read_text() == (ROOT / "README.md").read_text()
+    assert (out / "engines.json").read_text() == (BOARD / "engines.json").read_text()
+    assert not (BOARD / "near_singular.json").exists()  # the near-singular suite's results are the board's entries

@@ -1,7 +1,8 @@
-"""Where a board lives: its folder (``leaderboard.json`` and the evaluations), its shipped models, its RESULTS.md.
+"""Where a board lives: its folder (``leaderboard.json`` and the evaluations), its shipped models, its renderings.
 
 The package names no folder of a repository: the command line (``baselines/leaderboard.py``) passes its own
-(``baselines/results/leaderboard``, ``baselines/models``, ``baselines/RESULTS.md``) as a ``BoardPaths``.
+(``baselines/results/leaderboard``, ``baselines/models``, ``baselines/RESULTS.md``, ``README.md``) as a
+``BoardPaths``.
 """
 
 from __future__ import annotations
@@ -10,9 +11,13 @@ import json
 import pathlib
 from dataclasses import dataclass
 
-__all__ = ["BOARD_FILE", "BoardPaths", "read_board", "write_board"]
+from ur3_gym.leaderboard.entries import TEST_SUITE
+from ur3_gym.leaderboard.tracks import get_track
+
+__all__ = ["BOARD_FILE", "NEAR_FOLDER", "BoardPaths", "read_board", "table_folder", "write_board"]
 
 BOARD_FILE = "leaderboard.json"
+NEAR_FOLDER = "near_singular"  # the near-singular suite's evaluations (<board>/near_singular/<track>/<task>/)
 
 
 @dataclass(frozen=True)
@@ -23,17 +28,31 @@ class BoardPaths:
         out: The board's folder: ``leaderboard.json``, ``engines.json``, ``near_singular.json`` and every
             evaluation (``<track folder>/<sim>/<task>/``).
         models: The shipped models' folder (``leaderboard/`` and ``near_singular/`` under it).
-        results_md: The RESULTS.md whose generated sections (engines, near-singular) the board rewrites.
+        results_md: The RESULTS.md whose generated sections (the leaderboard, engines, near-singular, submissions)
+            the board rewrites.
+        readme: The README whose headline table the board rewrites (None: none).
     """
 
     out: pathlib.Path
     models: pathlib.Path
     results_md: pathlib.Path
+    readme: pathlib.Path | None = None
 
     @property
     def board_file(self) -> pathlib.Path:
         """The stored board, ``out / leaderboard.json``."""
         return self.out / BOARD_FILE
+
+
+def table_folder(out: pathlib.Path, track: str, sim: str, env_id: str, suite: str = TEST_SUITE) -> pathlib.Path:
+    """The evaluation of one table under the board's folder ``out``: its controllers' and scored agents' episodes.
+
+    The test suite's ``<track folder>/<sim>/<task>/``, the near-singular suite's ``near_singular/<track>/<task>/``
+    (the main backend's); an agent added alone has its own under it (``adding.ENTRIES``).
+    """
+    if suite == TEST_SUITE:
+        return out / get_track(track).folder / sim / env_id
+    return out / NEAR_FOLDER / get_track(track).name / env_id
 
 
 def read_board(out: pathlib.Path) -> dict:

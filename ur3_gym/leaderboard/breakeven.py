@@ -29,6 +29,7 @@ import sys
 
 from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.evaluation.reports import write_generated_section
+from ur3_gym.leaderboard.entries import TEST_SUITE, suite_entries
 from ur3_gym.leaderboard.goals import trained_learners
 from ur3_gym.leaderboard.rows import median, rms_cell, table_key
 from ur3_gym.leaderboard.shipping import shipped_runs
@@ -70,7 +71,7 @@ def contenders(stored: dict, env_id: str, models: pathlib.Path) -> tuple[dict, d
         env_id: The task.
         models: The shipped models' folder (``shipping.shipped_runs``).
     """
-    rows = [r for r in stored["rows"] if table_key(r) == (REALISTIC.name, env_id, MAIN_SIM)
+    rows = [r for r in suite_entries(stored, TEST_SUITE) if table_key(r) == (REALISTIC.name, env_id, MAIN_SIM)
             and not r["kind"].endswith("-pooled")]  # fmt: skip
     controller = min((r for r in rows if r["kind"] == "classical"), key=median)
     learners = {r["kind"]: r for r in shipped_runs(stored, models, [REALISTIC.name], [env_id])}

@@ -1,7 +1,8 @@
 """The test-suite leaderboard: classical controllers, learned agents and imitation students on held-out references.
 
 The command line of ``baselines/leaderboard.py``, which passes its repository's folders (``BoardPaths``: the
-board's results, the shipped models, RESULTS.md) and its default sweeps; every command is a call of the package.
+board's results, the shipped models, RESULTS.md, the README) and its default sweeps; every command is a call of
+the package, and every command that changes the stored board renders it again (``publish.render_all``).
 """
 
 from __future__ import annotations
@@ -13,20 +14,15 @@ import sys
 import ur3_gym
 from ur3_gym.cliutil import SIMS, ArgumentParser, ListAction, positive_int
 from ur3_gym.evaluation.parallel import default_workers
+from ur3_gym.leaderboard.adding import add_agents, add_submission
 from ur3_gym.leaderboard.board import BoardPaths, read_board, write_board
 from ur3_gym.leaderboard.ceiling import score_ceiling
-from ur3_gym.leaderboard.engines import write_engines
-from ur3_gym.leaderboard.near_singular import (
-    NEAR_SELECTION,
-    NEAR_SUITE,
-    near_singular_agents,
-    score_near_singular,
-    ship_near_singular_agents,
-    write_near_singular,
-)
+from ur3_gym.leaderboard.entries import ENTRIES_KEY, NEAR_SUITE, SUITES, TEST_SUITE, entries_of, merge_entries
+from ur3_gym.leaderboard.near_singular import near_singular_agents, score_near_singular
+from ur3_gym.leaderboard.publish import render_all
 from ur3_gym.leaderboard.runs import finished_runs
-from ur3_gym.leaderboard.scoring import SuiteSettings, add_agents, replot, score_board
-from ur3_gym.leaderboard.shipping import shipped_runs
+from ur3_gym.leaderboard.scoring import SuiteSettings, replot, score_board
+from ur3_gym.leaderboard.shipping import NEAR_SELECTION, ship_runs, shipped_runs
 from ur3_gym.leaderboard.submissions import (
     CHECKS,
     SUBMISSION_FILE,
@@ -88,15 +84,26 @@ def build_parser(sweeps=()) -> ArgumentParser:
                         help="report every submission.json under FOLDER placed among the published rows (no scoring)")
     parser.add_argument("--add", action="store_true",
                         help="score the agent kinds of the runs in --sweep into the stored leaderboard.json: their "
-                             "rows added or replaced, every other row kept as stored, their models shipped as their "
-                             "own files (kinematic backend; --track, --env filter the runs)")  # fmt: skip
+                             "entries added or replaced, every other entry kept as stored, their models shipped as "
+                             "their own files (kinematic backend, the --suite tables; --track, --env filter the "
+                             "runs)")  # fmt: skip
+    parser.add_argument("--suite", choices=SUITES, default=TEST_SUITE,
+                        help=f"--add: the suite whose tables take the agents (default {TEST_SUITE}; {NEAR_SUITE}: the "
+                             f"agents chosen on {NEAR_SELECTION}, shipped under models/near_singular/)")  # fmt: skip
+    parser.add_argument("--add-submission", type=pathlib.Path, default=None, metavar="FILE",
+                        help="enter a stored submission.json (--submit's) on the board: its rows become entries of "
+                             "its name, nothing scored again, every other entry kept as stored")  # fmt: skip
+    parser.add_argument("--render", action="store_true",
+                        help="regenerate from the stored leaderboard.json every section of RESULTS.md that it "
+                             "renders (leaderboard, engines, near-singular, submissions) and the README's headline "
+                             "table; nothing is scored (the site reads the same files at its build)")  # fmt: skip
     parser.add_argument("--ceiling", action="store_true",
                         help="score the ceiling rows (the privileged teacher, reading the truth) of the tracks that "
                              "have one into the stored leaderboard.json; nothing else is rescored")  # fmt: skip
     parser.add_argument("--near-singular", action="store_true",
                         help=f"score the controllers and the shipped models on the {NEAR_SUITE} suite (both tracks, "
-                             "kinematic backend) into near_singular.json and its RESULTS.md section; --size: its "
-                             "first K references")  # fmt: skip
+                             "kinematic backend) into the stored leaderboard.json's entries of that suite; --size: "
+                             "its first K references")  # fmt: skip
     parser.add_argument("--replot", action="store_true",
                         help="only draw the plots of the stored evaluations in OUT again, from their files (with "
                              "the agents' short labels); no run is needed")  # fmt: skip
@@ -172,44 +179,71 @@ def _stored_board(paths: BoardPaths, missing: str) -> dict:
     return read_board(paths.out)
 
 
+def _rendered(paths: BoardPaths) -> None:
+    """Every rendering of the stored board written again (``publish.render_all``), and said so."""
+    print(f"rendered {', '.join(map(str, render_all(paths)))}")
+
+
 def _stored_command(args, paths: BoardPaths) -> int:
-    """``--replot`` or ``--retime``: the stored evaluations' plots drawn again, or the stored rows' step times."""
+    """``--replot``, ``--retime`` or ``--render``: from the stored files alone."""
     if args.replot:
         for path in replot(paths.out):
             print(f"wrote {path}")
         return 0
+    if args.render:
+        _stored_board(paths, "error: --render: no stored leaderboard at {stored} (run leaderboard.py first)")
+        _rendered(paths)
+        return 0
     data = _stored_board(paths, "error: --retime: no stored leaderboard at {stored} (run leaderboard.py first)")
     kept = retime(data, paths.models, args.size or RETIME_SIZE)
     if kept:
-        print(f"kept the stored step times of {len(kept)} rows without a shipped model: {kept[:4]}", file=sys.stderr)
-    print(f"wrote {write_board(paths.out, data)}; python baselines/results.py renders RESULTS.md")
+        print(f"kept the stored step times of {len(kept)} entries without a shipped model: {kept[:4]}",
+              file=sys.stderr)  # fmt: skip
+    print(f"wrote {write_board(paths.out, data)}")
+    _rendered(paths)
     return 0
 
 
 def _ceiling_command(args, paths: BoardPaths) -> int:
-    """``--ceiling``: the ceiling rows scored into the stored leaderboard.json (its other rows stay)."""
+    """``--ceiling``: the ceiling rows scored into the stored leaderboard.json (its entries stay)."""
     data = _stored_board(paths, "error: --ceiling adds rows to a stored leaderboard; {stored} is missing")
     data["ceiling"] = score_ceiling(paths.out, args.size)
     # Its step times are not --retime's any more: the step note says what they are only after another --retime.
     dropped = data.pop("step_time", None) is not None
     stored = write_board(paths.out, data)
-    print(f"wrote the ceiling rows into {stored} (python baselines/results.py renders them"
-          + ("; leaderboard.py --retime measures every row's step time alike again)" if dropped else ")"))
+    print(f"wrote the ceiling rows into {stored}"
+          + (" (leaderboard.py --retime measures every entry's step time alike again)" if dropped else ""))
+    _rendered(paths)
     return 0
 
 
 def _near_singular_command(args, paths: BoardPaths) -> int:
-    """``--near-singular``: the shipped models of the stored leaderboard and the controllers on ``NEAR_SUITE``."""
+    """``--near-singular``: the shipped models and the controllers on ``NEAR_SUITE``, into the board's entries."""
     stored = _stored_board(paths, "error: --near-singular scores the models of a stored leaderboard; {stored} is "
                                   "missing")  # fmt: skip
     runs = shipped_runs(stored, paths.models, args.track, args.env)
     chosen_near = [r for r in finished_runs(*map(pathlib.Path, args.sweep))
                    if r["validation_suite"] == NEAR_SELECTION and r["track"] in args.track]  # fmt: skip
-    if chosen_near:
-        ship_near_singular_agents(chosen_near, paths.models)
-    runs += [r for r in near_singular_agents(paths.models)
+    if chosen_near:  # runs of the sweeps chosen near singularities: shipped, their records the board's
+        ship_runs(chosen_near, paths, NEAR_SUITE)
+        keys = {(r["track"], r["env_id"], r["kind"]) for r in chosen_near}
+        stored["runs"] = [r for r in stored.get("runs", []) if (r["track"], r["env_id"], r["kind"]) not in keys]
+        stored["runs"] += [{k: v for k, v in r.items() if k != "path"} for r in chosen_near]
+    runs += [r for r in near_singular_agents(stored, paths.models)
              if r["track"] in args.track and (args.env is None or r["env_id"] in args.env)]  # fmt: skip
-    write_near_singular(score_near_singular(runs, paths.out, args.size), paths.out, paths.results_md)
+    entries = score_near_singular(runs, paths.out, args.size)
+    stored[ENTRIES_KEY] = merge_entries(entries_of(stored), entries, order=ur3_gym.ENV_IDS)
+    print(f"wrote {write_board(paths.out, stored)} ({len(entries)} {NEAR_SUITE} entries)")
+    _rendered(paths)
+    return 0
+
+
+def _add_command(args, paths: BoardPaths, runs: list[dict]) -> int:
+    """``--add``: the agent kinds of ``runs`` into the stored board's ``--suite`` tables, then rendered."""
+    if not runs:
+        raise SystemExit(f"error: --add: no finished runs of tracks {args.track} in {', '.join(args.sweep)}")
+    add_agents(runs, paths, args.suite)
+    _rendered(paths)
     return 0
 
 
@@ -219,15 +253,13 @@ def _score_command(args, paths: BoardPaths) -> int:
     runs = [r for r in finished_runs(*sweeps) if args.env is None or r["env_id"] in args.env]
     runs = [r for r in runs if r["track"] in args.track]
     if args.add:
-        if not runs:
-            raise SystemExit(f"error: --add: no finished runs of tracks {args.track} in {', '.join(args.sweep)}")
-        add_agents(runs, paths.out, paths.models)
-        return 0
+        return _add_command(args, paths, runs)
+    runs = [r for r in runs if r["validation_suite"] != NEAR_SELECTION]  # the near-singular suite's: --near-singular
     shipped = not runs and paths.board_file.is_file()
     if shipped:
         runs = shipped_runs(read_board(paths.out), paths.models, args.track, args.env)
         print(f"no finished runs in {', '.join(map(str, sweeps))}: scoring the {len(runs)} shipped models of "
-              f"{paths.models / 'leaderboard'} (one seed of each agent kind; the pooled rows stored stay)",
+              f"{paths.models / 'leaderboard'} (one seed of each agent kind; the pooled entries stored stay)",
               file=sys.stderr)  # fmt: skip
     if not runs:
         raise SystemExit(f"error: no finished runs of tracks {args.track}"
@@ -235,8 +267,8 @@ def _score_command(args, paths: BoardPaths) -> int:
                          "(bash baselines/leaderboard_runs.sh, bash baselines/imitation_runs.sh)")  # fmt: skip
     settings = SuiteSettings(sims=tuple(args.sim), size=args.size, pybullet_size=args.pybullet_size,
                              batch=not args.no_batch, workers=args.workers, ray=args.ray)  # fmt: skip
-    data = score_board(runs, paths, settings, sweeps, shipped)
-    write_engines(data, paths.out, paths.results_md)
+    score_board(runs, paths, settings, sweeps, shipped)
+    _rendered(paths)
     return 0
 
 
@@ -260,8 +292,16 @@ def main(paths: BoardPaths, argv: list[str] | None = None, sweeps=()) -> int:
         return _submission_command(parser, args, paths.out)
     if args.submissions is not None:
         return _submissions_command(parser, args.submissions, paths.out)
-    if args.replot or args.retime:  # from the stored files alone
+    if args.replot or args.retime or args.render:  # from the stored files alone
         return _stored_command(args, paths)
+    if args.add_submission is not None:
+        _stored_board(paths, "error: --add-submission adds to a stored leaderboard; {stored} is missing")
+        try:
+            add_submission(args.add_submission, paths)
+        except (ValueError, OSError) as err:
+            parser.error(str(err))
+        _rendered(paths)
+        return 0
     if args.near_singular:
         return _near_singular_command(args, paths)
     if args.ceiling:

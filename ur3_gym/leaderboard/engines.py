@@ -13,6 +13,7 @@ import pathlib
 
 from ur3_gym.evaluation.reports import rate_cell, write_generated_section
 from ur3_gym.evaluation.stats import subset_statistics
+from ur3_gym.leaderboard.entries import TEST_SUITE, suite_entries
 from ur3_gym.leaderboard.rows import read_episodes, reference_metrics, reference_tags, rms_cell
 from ur3_gym.leaderboard.tracks import IDEAL, Track, track_name
 from ur3_gym.names import SIMS
@@ -40,7 +41,7 @@ def engine_comparison(data: dict, out: pathlib.Path, track: Track = IDEAL) -> di
     references every backend scored, so the columns compare the same episodes.
 
     Args:
-        data: The board.
+        data: The board (its test-suite entries).
         out: The board's folder (its evaluations).
         track: The track compared (one scored on every backend: ``Track.every_backend``).
 
@@ -48,7 +49,8 @@ def engine_comparison(data: dict, out: pathlib.Path, track: Track = IDEAL) -> di
         ``{"sims": [...], "tasks": {env id: {"n": references, "rows": [{"policy", "kind", sim: {"median",
         "median_ci", "success"}}], "ranking": {sim: [controller, ...]}}}}``; ``sims`` empty with one backend.
     """
-    mine = [r for r in data["rows"] if track_name(r) == track.name and not r["kind"].endswith("-pooled")]
+    mine = [r for r in suite_entries(data, TEST_SUITE) if track_name(r) == track.name
+            and not r["kind"].endswith("-pooled")]  # fmt: skip
     sims = [s for s in SIMS if any(r["sim"] == s for r in mine)]
     if len(sims) < 2:
         return {"sims": [], "tasks": {}}
@@ -111,11 +113,15 @@ def render_engines(comparison: dict, track: Track = IDEAL) -> list[str]:
     return out
 
 
-def write_engines(data: dict, out: pathlib.Path, results_md: pathlib.Path) -> None:
-    """``engines.json`` beside ``leaderboard.json``, and its section of RESULTS.md between the ENGINES markers."""
+def write_engines(data: dict, out: pathlib.Path, results_md: pathlib.Path) -> bool:
+    """``engines.json`` beside ``leaderboard.json``, and its section of RESULTS.md between the ENGINES markers.
+
+    Returns:
+        Whether they were written (not where the board has one backend only).
+    """
     comparison = engine_comparison(data, out)
     if not comparison["sims"]:
-        return
+        return False
     (out / "engines.json").write_text(json.dumps(comparison, indent=2) + "\n")
     write_generated_section(results_md, ENGINES_BEGIN, ENGINES_END, render_engines(comparison))
-    print(f"wrote {out / 'engines.json'} and its section of {results_md}")
+    return True

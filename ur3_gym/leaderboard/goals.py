@@ -36,7 +36,11 @@ RTDE_PERIOD_S = {"CB3": 8e-3, "e-Series": 2e-3}
 
 
 def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
-    """The protocol's three goals, checked on one task and backend's rows: a line each, with the numbers."""
+    """The protocol's three goals, checked on one task and backend's rows: a line each, with the numbers.
+
+    The best learned agent is the lowest validation median of the runs' chosen seeds; each submission of the
+    table (which has no validation score) gets goals 1 and 2 of its own.
+    """
     classical = {r["policy"]: r for r in rows if r["kind"] == "classical"}
     chosen = [r for r in rows if r["kind"] in ("learned", "student")]
     # A model chosen at step 0 is the untrained one: for a residual agent its base controller, exactly (the
@@ -47,26 +51,33 @@ def goals(rows: list[dict], anchor: str = ANCHOR) -> list[str]:
     if not learned or anchor not in classical or "analytic-ik" not in classical:
         return [*note[: bool(base_only)], "no learned agent that improved on its start, or no anchor, on this task"]
     best = min(learned, key=lambda r: r["validation_median_rms_position_error_m"])
-    b, dls, ik = best["all"], classical[anchor]["all"], classical["analytic-ik"]["all"]
-    med = b["rms_position_error_m"]["median"]
-    ok1 = med <= dls["rms_position_error_m"]["median"] and b["success_rate"]["value"] >= 0.95
-    top = max(classical.values(), key=lambda r: r["all"]["success_rate"]["value"])
+    med, ik = median(best), median(classical["analytic-ik"])
     lines = [
         *note[: bool(base_only)],
         f"best learned agent (lowest validation median among those chosen after step 0): {best['policy']}",
-        f"goal 1 (median RMS <= {anchor}'s, success >= 95 %): {'met' if ok1 else 'not met'}: median "
-        f"{rms_cell(b['rms_position_error_m'], 'median')} mm against "
-        f"{rms_cell(dls['rms_position_error_m'], 'median')} mm, success {rate_cell(b['success_rate'])} (the most "
-        f"of any controller: {top['policy']}'s {top['all']['success_rate']['value']:.0%})",
+        _anchor_goal(best, classical, anchor),
+        _hard_goal(best, classical),
     ]
-    lines.append(_hard_goal(best, classical))
-    ik_med = ik["rms_position_error_m"]["median"]
-    ratio = f"{med / ik_med:.3g} times" if ik_med > 0 else "infinitely many times"
+    ratio = f"{med / ik:.3g} times" if ik > 0 else "infinitely many times"
     lines.append(
-        f"goal 3 (where learning cannot win): the analytic IK's median RMS is {ik_med * 1e3:.2g} mm; the best "
+        f"goal 3 (where learning cannot win): the analytic IK's median RMS is {ik * 1e3:.2g} mm; the best "
         f"agent's is {ratio} that"
     )
+    for r in [r for r in rows if r["kind"] == "submitted"]:
+        lines += [f"submission {r['policy']}: {_anchor_goal(r, classical, anchor)}",
+                  f"submission {r['policy']}: {_hard_goal(r, classical)}"]  # fmt: skip
     return lines
+
+
+def _anchor_goal(best: dict, classical: dict[str, dict], anchor: str) -> str:
+    """Goal 1 of the protocol: the agent's median at most the anchor controller's, with a success >= 95 %."""
+    b, dls = best["all"], classical[anchor]["all"]
+    ok1 = median(best) <= dls["rms_position_error_m"]["median"] and b["success_rate"]["value"] >= 0.95
+    top = max(classical.values(), key=lambda r: r["all"]["success_rate"]["value"])
+    return (f"goal 1 (median RMS <= {anchor}'s, success >= 95 %): {'met' if ok1 else 'not met'}: median "
+            f"{rms_cell(b['rms_position_error_m'], 'median')} mm against "
+            f"{rms_cell(dls['rms_position_error_m'], 'median')} mm, success {rate_cell(b['success_rate'])} (the most "
+            f"of any controller: {top['policy']}'s {top['all']['success_rate']['value']:.0%})")  # fmt: skip
 
 
 def _hard_goal(best: dict, classical: dict[str, dict]) -> str:
@@ -172,12 +183,14 @@ def precision_goals(rows: list[dict], track: str, env_id: str) -> list[str]:
         lines.append(f"goal (residual chosen after step 0, test mean RMS below its base's): "
                      f"{'met' if after and lower else 'not met'}: {r['policy']}: chosen at step "
                      f"{r['selected_at_timesteps']:,}, {against}")  # fmt: skip
-    if wanted.below_controllers:
+    if wanted.below_controllers and classical:
         learned = [r for r in rows if r["kind"] in ("learned", "student") and r.get("selected_at_timesteps", 1) > 0]
-        if learned and classical:
+        if learned:
             best = min(learned, key=lambda r: r["validation_median_rms_position_error_m"])
             lines.append(beats_line("goal (best learned agent below every controller's median, 95 % intervals "
                                     "apart)", best, classical))  # fmt: skip
+        lines += [beats_line(f"goal (submission {r['policy']} below every controller's median, 95 % intervals "
+                             "apart)", r, classical) for r in rows if r["kind"] == "submitted"]  # fmt: skip
     return lines
 
 
@@ -239,7 +252,7 @@ def tasks_met(rows: list[dict], goal_fn, track: str = REALISTIC.name) -> tuple[i
     """On how many tasks of a track (main backend) one of ``goal_fn``'s below-every-controller lines is met.
 
     Args:
-        rows: The board's rows.
+        rows: The board's test-suite entries.
         goal_fn: ``precision_goals`` or ``student_goals``.
         track: The track's name.
 
@@ -283,8 +296,11 @@ def trained_learners(rows: list[dict]) -> list[dict]:
 
 
 def ceiling_line(rows: list[dict], ceiling: dict) -> str:
-    """How far the best learner of a task's rows and its best controller are from the privileged teacher's median."""
-    learners = trained_learners(rows)
+    """How far the best learner of a task's rows and its best controller are from the privileged teacher's median.
+
+    The learners: the runs' trained chosen seeds (``trained_learners``) and the submissions.
+    """
+    learners = trained_learners(rows) + [r for r in rows if r["kind"] == "submitted"]
     classical = [r for r in rows if r["kind"] == "classical"]
     top = median(ceiling)
     parts = [f"The privileged teacher (reading the truth, 2 steps ahead): median {mm_text(top * 1e3)} mm"]

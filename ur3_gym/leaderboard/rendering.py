@@ -1,14 +1,18 @@
-"""The leaderboard's section of RESULTS.md: its tables, the goals under them and the runs, from ``leaderboard.json``.
+"""The leaderboard's renderings: its RESULTS.md sections and the README's headline table, from the board's entries.
 
-``render`` is what ``baselines/results.py`` puts at the top of RESULTS.md: an introduction, then for every track
+``render`` is the test-suite leaderboard at the top of RESULTS.md: an introduction, then for every track
 (``tracks.TRACKS``, in order) one table per task and backend, the main backend's first, each with the goals its
 track reads (``tracks.TrackGoals``, ``goals``), the reference-by-reference wins and links to its plots; then the
-table of every run.
+table of every run. ``render_submissions`` is the section of the submissions on the board, ``headline_table``
+the README's table. Every table reads every entry of its (track, task, backend, suite): the runs' agents, those
+added one at a time and the submissions.
 """
 
 from __future__ import annotations
 
+import ur3_gym
 from ur3_gym.evaluation.reports import rate_cell, step_cell
+from ur3_gym.leaderboard.entries import TEST_SUITE, suite_entries
 from ur3_gym.leaderboard.goals import (
     ACCURACY_TASK,
     ANCHOR,
@@ -20,11 +24,21 @@ from ur3_gym.leaderboard.goals import (
     tasks_met,
     time_to_accuracy,
 )
-from ur3_gym.leaderboard.rows import rms_cell
-from ur3_gym.leaderboard.tracks import MAIN_SIM, TRACKS, Track, track_name
+from ur3_gym.leaderboard.rows import median, mm_text, rms_cell
+from ur3_gym.leaderboard.shipping import NEAR_SELECTION
+from ur3_gym.leaderboard.tracks import IDEAL, MAIN_SIM, TRACKS, Track, track_name
 from ur3_gym.names import SIMS
 
-__all__ = ["render", "step_note", "table", "wins_lines"]
+__all__ = ["HEADLINE_KINDS", "headline_table", "render", "render_submissions", "step_note", "table", "test_runs",
+           "wins_lines"]  # fmt: skip
+
+# The README's headline: the ideal track on the main backend, the controllers and each learner's chosen seed.
+HEADLINE_KINDS = ("classical", "learned", "student")
+
+
+def test_runs(data: dict) -> list[dict]:
+    """The board's runs of the test suite's learners (not those chosen on the near-singular validation suite)."""
+    return [r for r in data.get("runs", []) if r.get("validation_suite") != NEAR_SELECTION]
 
 
 def table(rows: list[dict]) -> str:
@@ -82,7 +96,7 @@ def step_note(step_time: dict | None) -> str:
 
 
 def _introduction(data: dict) -> list[str]:
-    runs = data["runs"]
+    runs = test_runs(data)
     budgets = []
     for algo in sorted({r["algo"] for r in runs}):
         mine = [r for r in runs if r["algo"] == algo]
@@ -106,8 +120,11 @@ def _introduction(data: dict) -> list[str]:
         "degradation (mean RMS, max error) compares. " + step_note(data.get("step_time")) + " With PyBullet "
         "the agents run zero-shot (trained on the kinematic backend). Students (BC, DAgger: "
         "`ur3_gym.imitation.learners`) "
-        "count their expert's labels where the RL agents count steps. Regenerate: `python baselines/leaderboard.py`, "
-        "then `python baselines/results.py`.\n",
+        "count their expert's labels where the RL agents count steps. A *submission* (`leaderboard.py --submit`, "
+        "entered with `--add-submission`) is scored with the same protocol and stands in its tables under its "
+        "name. The tables are the board's entries (`baselines/results/leaderboard/leaderboard.json`): "
+        "`python baselines/leaderboard.py` scores them, `--add` and `--add-submission` add one agent's, and "
+        "`python baselines/leaderboard.py --render` regenerates this section and the others of the board.\n",
     ]
 
 
@@ -119,7 +136,7 @@ def _goal_lines(track: Track, mine: list[dict], ceiling: list[dict], data: dict)
     if track.goals.rtde:
         lines += [line for line in [rtde_line(mine)] if line]
     if track.goals.time_to_accuracy and env_id == ACCURACY_TASK:
-        lines += [line for line in [time_to_accuracy(data["runs"], track.name)] if line]
+        lines += [line for line in [time_to_accuracy(test_runs(data), track.name)] if line]
     return lines
 
 
@@ -147,7 +164,7 @@ def _table_section(track: Track, mine: list[dict], data: dict) -> list[str]:
 
 def _track_section(track: Track, data: dict) -> list[str]:
     """Every table of ``track`` (the main backend's first), under its heading where it has one."""
-    mine_track = [r for r in data["rows"] if track_name(r) == track.name]
+    mine_track = [r for r in suite_entries(data, TEST_SUITE) if track_name(r) == track.name]
     if not mine_track:
         return []
     out = [f"### {track.title}\n\n{track.intro}\n"] if track.intro else []
@@ -157,7 +174,7 @@ def _track_section(track: Track, data: dict) -> list[str]:
     if track.goals.below_controllers:
         for what, fn in (("the best learned agent", precision_goals),
                          ("a student of the privileged teacher", student_goals)):  # fmt: skip
-            met, n = tasks_met(data["rows"], fn, track.name)
+            met, n = tasks_met(suite_entries(data, TEST_SUITE), fn, track.name)
             out.append(f"{track.name.capitalize()}-track goal ({what} below every controller's median with the 95 % "
                        f"intervals apart, on at least 2 of the 3 tasks): met on {met} of {n} tasks: "
                        f"**{'met' if met >= 2 else 'not met'}**.\n")  # fmt: skip
@@ -165,7 +182,7 @@ def _track_section(track: Track, data: dict) -> list[str]:
 
 
 def render(data: dict) -> list[str]:
-    """The leaderboard section of RESULTS.md (Markdown lines) from ``leaderboard.json``."""
+    """The leaderboard section of RESULTS.md (Markdown lines) from the board's test-suite entries."""
     out = _introduction(data)
     for track in TRACKS.values():
         out += _track_section(track, data)
@@ -175,7 +192,7 @@ def render(data: dict) -> list[str]:
         "| chosen at step | wall to 1 mm [min] |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in data["runs"]:
+    for r in test_runs(data):
         to_mm = r.get("wall_s_to_1mm")
         out.append(
             f"| {r['run']} | {r['env_id']} | {track_name(r)} | {r['kind']} | {r['seed']} | {r['timesteps']:,} | "
@@ -184,3 +201,74 @@ def render(data: dict) -> list[str]:
         )
     out.append("")
     return out
+
+
+def render_submissions(data: dict) -> list[str]:
+    """The submissions' section of RESULTS.md (Markdown lines): each submission's entries placed in their tables.
+
+    A submission's rows stand in the test-suite tables above; here each gets its rank by median among its table's
+    entries (the pooled entries left out), beside the table's best controller.
+    """
+    tests = suite_entries(data, TEST_SUITE)
+    mine = [e for e in tests if e["source"] == "submission"]
+    out = ["## Submissions\n",
+           "Agents scored with the board's protocol by `python baselines/leaderboard.py --submit SPEC --name NAME` "
+           "into their own folder (nothing published changes), then entered with `--add-submission "
+           "FOLDER/submission.json` (its rows become the board's entries, nothing scored again; "
+           "`--check FILE` re-scores one elsewhere and says whether it reproduces). Rank: by median RMS position "
+           "error among its table's entries, the pooled seeds left out.\n"]
+    if not mine:
+        return out + ["No submission is on the stored board yet.\n"]
+    for name in dict.fromkeys(e["agent"] for e in mine):
+        entries = [e for e in mine if e["agent"] == name]
+        first = entries[0]
+        model = first.get("model")
+        out += [f"### {name}\n",
+                f"`{first['spec']}`; `{first['submission']}`"
+                + (f"; model file sha256 `{model['sha256']}`" if model else "")
+                + (f"; scored with ur3_gym {first['versions'].get('ur3_gym')}" if first.get("versions") else "")
+                + ".\n",
+                "| task | track | rank | median RMS pos [mm] | success | best controller | its median [mm] |",
+                "|---|---|---|---|---|---|---|"]  # fmt: skip
+        for e in entries:
+            table = [t for t in tests if (t["track"], t["env_id"], t["sim"]) == (e["track"], e["env_id"], e["sim"])
+                     and not t["kind"].endswith("-pooled")]  # fmt: skip
+            rank = 1 + sum(median(t) < median(e) for t in table if t is not e)
+            best = min((t for t in table if t["kind"] == "classical"), key=median)
+            out.append(f"| {e['env_id']} | {e['track']} | {rank} of {len(table)} | "
+                       f"{rms_cell(e['all']['rms_position_error_m'], 'median')} | "
+                       f"{rate_cell(e['all']['success_rate'])} | {best['policy']} | {mm_text(median(best) * 1e3)} |")
+        out.append("")
+    return out
+
+
+def headline_table(data: dict) -> tuple[list[str], list[list[str]]]:
+    """The README's headline table: every policy's median RMS position error [mm] and success on each task.
+
+    The ideal track on the main backend: the controllers, then each learner as its seed chosen on validation
+    (``HEADLINE_KINDS``: not the pooled entries). Its header and rows; a residual agent chosen at step 0 on
+    every task says that it is its base.
+    """
+    from ur3_gym.env.single import ENV_CLASSES
+
+    rows = [e for e in suite_entries(data, TEST_SUITE) if e["sim"] == MAIN_SIM and e["track"] == IDEAL.name
+            and e["kind"] in HEADLINE_KINDS]  # fmt: skip
+    env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(row["env_id"] == env_id for row in rows)]
+    labels: dict[str, dict[str, dict]] = {}
+    for row in rows:
+        label = f"`{row['policy']}`" if row["kind"] == "classical" else str(row["policy"]).split(", seed")[0]
+        labels.setdefault(label, {})[row["env_id"]] = row
+
+    def cell(row):
+        if row is None:
+            return "-"
+        stats = row["all"]
+        return f"{stats['rms_position_error_m']['median'] * 1e3:.3g} ({stats['success_rate']['value']:.0%})"
+
+    def name(label, by_env):
+        step0 = all(row.get("selected_at_timesteps") == 0 for row in by_env.values())
+        return label + (" (at step 0: its base)" if step0 and "residual" in label else "")
+
+    header = ["Policy", *(ENV_CLASSES[e].task.name.replace("_", "-").capitalize() for e in env_ids)]
+    return header, [[name(label, by_env), *(cell(by_env.get(e)) for e in env_ids)]
+                    for label, by_env in labels.items()]  # fmt: skip

@@ -1,12 +1,12 @@
-"""Scoring the board: the controllers and the agents of a track on the test suite, into its table rows.
+"""Scoring the board: the controllers and the agents of a track on the test suite, into its entries.
 
 For every track, task and backend, ``score`` evaluates the track's controllers (``Track.classical``) and every
 learned agent on the test suite (``evaluate``, ``suites=("test",)``) into the board's folder, and builds the
-rows: one per controller and, per agent kind, a row for the seed chosen on the validation suite and, with
-several seeds, a row of the seeds pooled (each reference's metrics averaged over the seeds, then the suite
-statistics over the references, so the intervals resample references, the unit the suite draws).
-``score_board`` merges a scoring into the stored board (the rows of tables not scored stay); ``add_agents``
-scores new agent kinds into it and leaves every other row as stored.
+entries (``entries``): one per controller and, per agent kind, an entry for the seed chosen on the validation
+suite and, with several seeds, an entry of the seeds pooled (each reference's metrics averaged over the seeds,
+then the suite statistics over the references, so the intervals resample references, the unit the suite draws).
+``score_board`` merges a scoring into the stored board: the entries of the agents scored are replaced, every
+other entry stays (``entries.merge_entries``); ``adding.add_agents`` scores new agent kinds into it alone.
 
 The kinematic suites run as one batch of the native vector env, the PyBullet ones in worker processes (the
 records of the per-episode path, which ``batch=False, workers=1`` gives); with ``ray`` or ``RAY_ADDRESS`` set,
@@ -25,9 +25,17 @@ from dataclasses import dataclass
 import numpy as np
 
 import ur3_gym
-from ur3_gym.evaluation import EvaluationConfig, evaluate
+from ur3_gym.evaluation import EvaluationConfig, evaluate, versions
 from ur3_gym.evaluation.reports import replot_report
 from ur3_gym.leaderboard.board import BoardPaths, read_board, write_board
+from ur3_gym.leaderboard.entries import (
+    ENTRIES_KEY,
+    TEST_SUITE,
+    entries_of,
+    make_entry,
+    merge_entries,
+    model_info,
+)
 from ur3_gym.leaderboard.goals import ANCHOR
 from ur3_gym.leaderboard.rows import (
     STEP_KEYS,
@@ -36,21 +44,17 @@ from ur3_gym.leaderboard.rows import (
     reference_metrics,
     reference_tags,
     step_times,
-    table_key,
     table_row,
     wins,
 )
-from ur3_gym.leaderboard.runs import agent_spec, plot_labels, selection_score, short_kind
-from ur3_gym.leaderboard.shipping import copy_models, model_name, models_folder
-from ur3_gym.leaderboard.timing import RETIME_SIZE, retime
+from ur3_gym.leaderboard.runs import agent_spec, model_file, plot_labels, selection_score, short_kind
+from ur3_gym.leaderboard.shipping import model_name, ship_runs
 from ur3_gym.leaderboard.tracks import IDEAL, MAIN_SIM, TRACKS, get_track, track_name
 from ur3_gym.sim import backend
 
-__all__ = ["ENTRIES", "SuiteSettings", "add_agents", "agent_rows", "place_pooled", "ray_map", "replot", "score",
-           "score_board"]  # fmt: skip
+__all__ = ["SuiteSettings", "agent_rows", "ray_map", "replot", "run_entries", "score", "score_board"]
 
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-ENTRIES = "entries"  # a task's folder of added agents' evaluations, one subfolder an agent kind (add_agents)
 
 
 @dataclass(frozen=True)
@@ -105,7 +109,7 @@ def ray_map(fn, tasks: list) -> list:
 
 def score(runs: list[dict], out: pathlib.Path, track: str = IDEAL.name,
           settings: SuiteSettings | None = None) -> list[dict]:  # fmt: skip
-    """Evaluate a track's controllers and agents on the test suite; the board's rows, per task and backend.
+    """Evaluate a track's controllers and agents on the test suite; the board's entries, per task and backend.
 
     Args:
         runs: ``runs.finished_runs`` of this track (or ``shipping.shipped_runs``).
@@ -116,7 +120,7 @@ def score(runs: list[dict], out: pathlib.Path, track: str = IDEAL.name,
     settings = settings or SuiteSettings()
     the_track = get_track(track)
     map_tasks = ray_map if settings.ray or os.environ.get("RAY_ADDRESS") else None
-    rows = []
+    entries = []
     env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(r["env_id"] == env_id for r in runs)]
     specs = list(the_track.classical)
     for sim in settings.sims:
@@ -137,14 +141,34 @@ def score(runs: list[dict], out: pathlib.Path, track: str = IDEAL.name,
             step = {r["policy"]: step_times(r) for r in records}
             episodes = read_episodes(folder / env_id)
             base = {"env_id": env_id, "sim": sim, "track": track}
+            scored_with = versions()
             for spec in specs:
                 eps = episodes[(env_id, sim, spec)]
-                rows.append({**base, **table_row(spec, "classical", reference_metrics(eps), reference_tags(eps),
-                                                 step[spec], suite_size=k, spec=spec)})  # fmt: skip
+                row = {**base, **table_row(spec, "classical", reference_metrics(eps), reference_tags(eps), step[spec],
+                                           suite_size=k, spec=spec)}  # fmt: skip
+                entries.append(make_entry(row, TEST_SUITE, "controller", spec, versions=scored_with))
             for kind in dict.fromkeys(r["kind"] for r in mine):
                 group = [(r, s) for r, s in zip(mine, agent_specs, strict=True) if r["kind"] == kind]
-                rows += [{**base, **row} for row in agent_rows(kind, group, episodes, env_id, sim, specs, step, k)]
-    return rows
+                rows = [{**base, **row} for row in agent_rows(kind, group, episodes, env_id, sim, specs, step, k)]
+                entries += run_entries(rows, [r for r, _ in group], TEST_SUITE, scored_with)
+    return entries
+
+
+def run_entries(rows: list[dict], runs: list[dict], suite: str, scored_with: dict) -> list[dict]:
+    """A kind's entries from its rows (``agent_rows``, with their table's fields): its runs, model and versions.
+
+    Args:
+        rows: The kind's chosen row and, with several seeds, its pooled row.
+        runs: Its runs, one a seed.
+        suite: The suite scored.
+        scored_with: The library versions it was scored with (``evaluation.versions``).
+    """
+    chosen = next(r for r in runs if r["run"] == rows[0]["run"])
+    file = model_file(chosen)  # its shipped copy where it has one
+    model = {"model": model_info(file)} if file.is_file() else {}
+    names = [r["run"] for r in sorted(runs, key=lambda r: r["seed"])]
+    return [make_entry(row, suite, "run", row["agent"], runs=[row["run"]] if "run" in row else names, **model,
+                       versions=scored_with) for row in rows]  # fmt: skip
 
 
 def agent_rows(kind, group, episodes, env_id, sim, specs, step, k) -> list[dict]:
@@ -165,8 +189,11 @@ def agent_rows(kind, group, episodes, env_id, sim, specs, step, k) -> list[dict]
     eps = episodes[(env_id, sim, chosen_spec)]
     at_zero = "" if student or chosen["selected_at_timesteps"] else ", at step 0: the untrained model"
     info = {"agent": kind, "algo": chosen["algo"], "expert": chosen.get("expert"), "suite_size": k}
+    chosen_on = chosen.get("validation_suite", "validation")
+    if chosen_on != "validation":  # chosen on another suite (the near-singular agents): the entry says which
+        info["validation_suite"] = chosen_on
     rows = [table_row(
-        f"{short_kind(kind)}, seed {chosen['seed']} (chosen on validation{at_zero})",
+        f"{short_kind(kind)}, seed {chosen['seed']} (chosen on {chosen_on}{at_zero})",
         "student" if student else "learned", reference_metrics(eps), reference_tags(eps), step[chosen_spec], **info,
         seeds=[chosen["seed"]], run=chosen["run"], spec=chosen_spec,
         selected_at_timesteps=chosen["selected_at_timesteps"],
@@ -188,49 +215,15 @@ def agent_rows(kind, group, episodes, env_id, sim, specs, step, k) -> list[dict]
     return rows
 
 
-def place_pooled(rows: list[dict]) -> list[dict]:
-    """The rows with each pooled row right after its kind's chosen row of the same table, where there is one.
-
-    A rescore of the shipped models keeps the stored pooled rows, which would otherwise stand before the new rows.
-    """
-
-    def table(r):
-        return *table_key(r), r.get("agent")
-
-    placed = [r for r in rows if not r["kind"].endswith("-pooled")]
-    for row in [r for r in rows if r["kind"].endswith("-pooled")]:
-        chosen = row["kind"].removesuffix("-pooled")
-        at = next((i for i, r in enumerate(placed) if r["kind"] == chosen and table(r) == table(row)), None)
-        if at is None:  # no chosen row of its kind: after the last row of its table, or at the end
-            at = max((i for i, r in enumerate(placed) if table(r)[:3] == table(row)[:3]), default=len(placed) - 1)
-        placed.insert(at + 1, row)
-    return placed
-
-
-def _merge_stored(rows: list[dict], runs: list[dict], old: dict, shipped: bool) -> tuple[list[dict], list[dict]]:
-    """The new rows among the stored board's rows of the tables not scored now, and the stored runs kept."""
-    redone = {table_key(r) for r in rows}
-    # Scoring shipped models rescores one seed of each kind: the stored rows of the seeds pooled stay.
-    kept = [r for r in old["rows"] if table_key(r) not in redone or (shipped and r["kind"].endswith("-pooled"))]
-    scored = set() if shipped else {(r["track"], r["env_id"]) for r in runs}
-    kept_runs = [r for r in old.get("runs", []) if (track_name(r), r["env_id"]) not in scored]
-    if kept:
-        triples = sorted({f"{r['env_id']} {track_name(r)} {r['sim']}" for r in kept})
-        print(f"kept the stored rows of {', '.join(triples)} (not rescored: runs finished since then are not "
-              "in them)", file=sys.stderr)  # fmt: skip
-    order = {env_id: i for i, env_id in enumerate(ur3_gym.ENV_IDS)}  # the stored rows and the new, in task order
-    return place_pooled(sorted(kept + rows, key=lambda r: order.get(r["env_id"], len(order)))), kept_runs
-
-
 def score_board(runs: list[dict], paths: BoardPaths, settings: SuiteSettings, sweeps,
                 shipped: bool = False) -> dict:  # fmt: skip
-    """Score ``runs`` on every track they are of, merge the rows into the stored board and write it.
+    """Score ``runs`` on every track they are of, merge the entries into the stored board and write it.
 
     Each track is scored on the backends of ``settings`` that it takes (``Track.every_backend``; a track left
-    with none is not scored); the chosen seeds' models are shipped (``shipping.copy_models``) unless the runs
-    are the shipped models themselves. The stored rows of the (track, task, backend) tables not scored now stay,
-    and so do the stored pooled rows when ``shipped``, the stored runs of the (track, task) pairs not scored, and
-    the ceiling rows.
+    with none is not scored). Unless the runs are the shipped models themselves, the chosen seed's model of each
+    kind is shipped first (``shipping.ship_runs``) and scored as that file. The entries scored replace the stored
+    entries of their keys (``shipped``: of their keys and kinds, so that the stored pooled entries stay); every
+    other stored entry stays, and so do the stored runs of the (track, task, kind) not scored and the ceiling rows.
 
     Args:
         runs: The runs to score (``runs.finished_runs``, or ``shipping.shipped_runs``).
@@ -242,104 +235,35 @@ def score_board(runs: list[dict], paths: BoardPaths, settings: SuiteSettings, sw
     Returns:
         The board, as written to ``paths.board_file``.
     """
-    rows = []
+    entries = []
     for track in [t for t in TRACKS.values() if any(r["track"] == t.name for r in runs)]:
         sims = settings.sims if track.every_backend else tuple(s for s in settings.sims if s == MAIN_SIM)
         if not sims:
             print(f"the {track.name} track is scored on the {MAIN_SIM} backend only: not scored", file=sys.stderr)
             continue
         mine = [r for r in runs if r["track"] == track.name]
-        rows += score(mine, paths.out, track.name, dataclasses.replace(settings, sims=sims))
         if not shipped:
-            copy_models(mine, models_folder(paths.models, track.name))
-    pybullet_size, kept_runs, ceiling = settings.pybullet_size, [], []
-    if paths.board_file.is_file():
-        old = read_board(paths.out)
-        ceiling = old.get("ceiling", [])  # kept: --ceiling's
-        rows, kept_runs = _merge_stored(rows, runs, old, shipped)
-        if all(backend(s).batched for s in settings.sims):  # no per-process backend rescored: keep its subset size
-            pybullet_size = old.get("pybullet_size")
+            ship_runs(mine, paths, TEST_SUITE)
+        entries += score(mine, paths.out, track.name, dataclasses.replace(settings, sims=sims))
+    old = read_board(paths.out) if paths.board_file.is_file() else {}
+    pybullet_size = settings.pybullet_size
+    if old and all(backend(s).batched for s in settings.sims):  # no per-process backend rescored: keep its size
+        pybullet_size = old.get("pybullet_size")
+    scored = set() if shipped else {(r["track"], r["env_id"], r["kind"]) for r in runs}
+    kept_runs = [r for r in old.get("runs", []) if (track_name(r), r["env_id"], r["kind"]) not in scored]
     data = {
+        # A rescore's step times are its evaluation's: the note of --retime's (``step_time``) no longer holds.
+        **{k: v for k, v in old.items() if k not in ("runs", ENTRIES_KEY, "step_time")},
         "sweeps": [str(p) for p in sweeps],
         "size": settings.size,
         "pybullet_size": pybullet_size,
         "anchor": ANCHOR,
         "test_seed": {t.name: t.test_seed for t in TRACKS.values()},
         "runs": kept_runs + ([] if shipped else [{k: v for k, v in r.items() if k != "path"} for r in runs]),
-        "rows": rows,
-        "ceiling": ceiling,
+        ENTRIES_KEY: merge_entries(entries_of(old), entries, by_kind=shipped, order=ur3_gym.ENV_IDS),
+        "ceiling": old.get("ceiling", []),  # kept: --ceiling's
     }
     print(f"wrote {write_board(paths.out, data)}")
-    return data
-
-
-def add_agents(runs: list[dict], out: pathlib.Path, models: pathlib.Path, progress: bool = True) -> dict:
-    """Score the agent kinds of ``runs`` into the stored board: their rows added or replaced, every other row kept.
-
-    Each kind is evaluated alone, on its table's test suite (its stored controllers' size, seeds and options,
-    the main backend), into ``<task folder>/entries/<kind>/``; its reference-by-reference wins are counted
-    against the controllers' stored episodes. The rows of the same kind on that table are replaced, the others
-    (controllers, other agents, pooled rows of other kinds, the ceiling) stay as stored, byte for byte; its
-    chosen seed's model is shipped as its own file only (``copy_models(only=True)``), its runs replace the
-    stored runs of its kind, and its step times are measured as ``timing.retime`` measures every row.
-
-    Args:
-        runs: ``finished_runs`` to add (any tracks and tasks that the stored board has tables for).
-        out: The board's folder (``leaderboard.json``).
-        models: The shipped models' folder.
-        progress: Print each evaluation's progress.
-
-    Returns:
-        The updated board (also written to ``out / "leaderboard.json"``).
-
-    Raises:
-        SystemExit: No stored board, or no stored table of the main backend for a run's track and task.
-    """
-    stored = out / "leaderboard.json"
-    if not stored.is_file():
-        raise SystemExit(f"error: --add: no stored leaderboard at {stored} (run leaderboard.py first)")
-    data = read_board(out)
-    rows, new_rows = data["rows"], []
-    for track, env_id in dict.fromkeys((r["track"], r["env_id"]) for r in runs):
-        key = (track, env_id, MAIN_SIM)
-        classical = [r for r in rows if table_key(r) == key and r["kind"] == "classical"]
-        if not classical:
-            raise SystemExit(f"error: --add: the stored board has no {track}-track table of {env_id} on {MAIN_SIM} "
-                             "to add to (score the track first: python baselines/leaderboard.py)")  # fmt: skip
-        the_track = get_track(track)
-        folder = out / the_track.folder / MAIN_SIM / env_id
-        controllers = read_episodes(folder)
-        specs = [r.get("spec", r["policy"]) for r in classical]
-        k = classical[0].get("suite_size")
-        mine = [r for r in runs if (r["track"], r["env_id"]) == (track, env_id)]
-        for kind in dict.fromkeys(r["kind"] for r in mine):
-            group = [r for r in mine if r["kind"] == kind]
-            agent_specs = [agent_spec(r) for r in group]
-            entry = folder / ENTRIES / model_name(env_id, kind).removesuffix(".zip")
-            print(f"adding {kind} to the {track}-track table of {env_id} ({len(group)} runs)", file=sys.stderr)
-            records = evaluate(EvaluationConfig([env_id], agent_specs, sims=(MAIN_SIM,), suites=("test",), suite_size=k,
-                                                seed=the_track.test_seed, env_kwargs=dict(the_track.env_kwargs),
-                                                out=entry, plots=True, progress=progress,
-                                                labels=plot_labels(group)))  # fmt: skip
-            step = {r["policy"]: step_times(r) for r in records}  # until retime below measures them as the others
-            episodes = {**controllers, **read_episodes(entry)}
-            base = {"env_id": env_id, "sim": MAIN_SIM, "track": track}
-            added = [{**base, **row} for row in agent_rows(kind, list(zip(group, agent_specs, strict=True)), episodes,
-                                                           env_id, MAIN_SIM, specs, step, k)]  # fmt: skip
-            copy_models(group, models_folder(models, track), only=True)
-            rows = [r for r in rows if not (table_key(r) == key and r.get("agent") == kind)]
-            at = max(i for i, r in enumerate(rows) if table_key(r) == key)
-            rows[at + 1:at + 1] = added
-            new_rows += added
-            data["runs"] = [r for r in data.get("runs", []) if (track_name(r), r["env_id"], r["kind"]) != (
-                track, env_id, kind)]  # fmt: skip
-            data["runs"] += [{field: v for field, v in r.items() if field != "path"} for r in group]
-    # The new rows' step times as --retime measures every row (its size, one process, one observation at a time).
-    size = (data.get("step_time") or {}).get("references", RETIME_SIZE)
-    retime({"rows": new_rows}, models, size)
-    data["rows"] = rows
-    write_board(out, data)
-    print(f"wrote {stored} ({len(new_rows)} rows added or replaced); python baselines/results.py renders RESULTS.md")
     return data
 
 
@@ -358,12 +282,18 @@ def replot(out: pathlib.Path) -> list[pathlib.Path]:
 
 def _replot_folder(folder: pathlib.Path, track: str, runs: list[dict]) -> list[pathlib.Path]:
     policies = json.loads((folder / "summary.json").read_text())["suite"]["policies"]
-    # The run of each agent spec, by its folder name (the spec's model file is RUN/best_model.zip).
-    by_name = {r["run"]: r for r in runs if r["env_id"] == folder.name and track_name(r) == track}
+    # The run of each agent spec: by its folder name (the spec's model file is RUN/best_model.zip), or the shipped
+    # run whose file it is.
+    env_id = folder.parent.parent.name if folder.parent.name == "entries" else folder.name
+    mine_runs = [r for r in runs if r["env_id"] == env_id and track_name(r) == track]
+    by_name = {r["run"]: r for r in mine_runs}
+    by_file = {model_name(r["env_id"], r["kind"]): r for r in mine_runs if r.get("shipped")}
     mine = []
     for text in policies:
         algo, _, path = text.partition(":")
-        run = by_name.get(pathlib.Path(path).parent.name) if path else None
-        if run is not None and algo == run["algo"]:
-            mine.append({**run, "path": str(pathlib.Path(path).parent)})
+        file = pathlib.Path(path)
+        run = (by_name.get(file.parent.name) or by_file.get(file.name)) if path else None
+        if run is None or algo != run["algo"]:
+            continue
+        mine.append({**run, "model": path} if run["run"] != file.parent.name else {**run, "path": str(file.parent)})
     return replot_report(folder, plot_labels(mine))

@@ -1,8 +1,10 @@
-"""The shipped models: the seed of each agent kind that its rows chose, copied out of its run to be scored again.
+"""The shipped models: the seed of each agent kind that its entries chose, copied out of its run to be scored again.
 
-A scoring copies the validation-chosen seed's best model of each (task, agent kind) into its track's models
-folder (``copy_models``), and marks which run each file is; without the run folders (a fresh clone) these files
-are what can be scored again (``shipped_runs``), zero-shot on another backend, re-timed, or on another suite.
+A scoring copies the validation-chosen seed's best model of each (task, agent kind) into its suite's and track's
+models folder as its own file (``ship_runs``, ``copy_models``), marks which run each file is, and keeps what the
+agent's card needs of each run (its ``command.txt`` and its validation curve, ``keep_run_files``); without the run
+folders (a fresh clone) these files are what can be scored again (``shipped_runs``), zero-shot on another backend,
+re-timed, or on another suite.
 """
 
 from __future__ import annotations
@@ -11,16 +13,30 @@ import pathlib
 import re
 import shutil
 
+from ur3_gym.leaderboard.board import NEAR_FOLDER, BoardPaths
+from ur3_gym.leaderboard.entries import TEST_SUITE
 from ur3_gym.leaderboard.runs import selection_score, short_kind
 from ur3_gym.leaderboard.tracks import get_track
 from ur3_gym.names import portable_path
+from ur3_gym.records import RunFolder
 
-__all__ = ["copy_models", "model_name", "models_folder", "shipped_runs"]
+__all__ = ["CURVES", "NEAR_FOLDER", "NEAR_SELECTION", "copy_models", "keep_run_files", "model_name", "models_folder",
+           "ship_runs", "shipped_runs", "suite_models"]  # fmt: skip
+
+CURVES = "curves"  # the board's folder of the shipped runs' validation curves: curves/<track>/<run>.csv
+# The suite the near-singular agents (gated residuals, students of the singularities) are chosen on: their runs
+# are the near-singular suite's, their models under models/NEAR_FOLDER.
+NEAR_SELECTION = "near-singular-validation"
 
 
 def models_folder(models: pathlib.Path, track: str) -> pathlib.Path:
     """Where a track's shipped models live under ``models``: ``leaderboard/`` and the track's ``folder``."""
     return models / "leaderboard" / get_track(track).folder
+
+
+def suite_models(models: pathlib.Path, track: str, suite: str = TEST_SUITE) -> pathlib.Path:
+    """Where a suite's shipped models of a track live: the test suite's ``models_folder``, else ``near_singular/``."""
+    return models_folder(models, track) if suite == TEST_SUITE else models / NEAR_FOLDER / get_track(track).name
 
 
 def model_name(env_id: str, kind: str) -> str:
@@ -42,7 +58,8 @@ def shipped_runs(stored: dict, models: pathlib.Path, tracks, env_ids) -> list[di
     """
     runs = []
     groups: dict[tuple, list[dict]] = {}
-    for run in stored.get("runs", []):
+    # The runs chosen on the near-singular validation suite are that suite's (``near_singular.near_singular_agents``).
+    for run in [r for r in stored.get("runs", []) if r.get("validation_suite") != NEAR_SELECTION]:
         if run["track"] in tracks and (env_ids is None or run["env_id"] in env_ids):
             groups.setdefault((run["track"], run["env_id"], run["kind"]), []).append(run)
     # A board written before runs were marked "shipped": copy_models chose on the validation median then.
@@ -88,3 +105,53 @@ def copy_models(runs: list[dict], models: pathlib.Path, only: bool = False) -> N
         shutil.copy(pathlib.Path(chosen["path"]) / "best_model.zip", models / name)
         for r in group:  # which run's model the file is, for shipped_runs to read back
             r["shipped"] = r is chosen
+
+
+def ship_runs(runs: list[dict], paths: BoardPaths, suite: str = TEST_SUITE) -> None:
+    """Ship the chosen seed's model of each (track, task, kind) of ``runs`` as its own file; keep their run files.
+
+    Each kind's file replaces its earlier copy only (``copy_models(only=True)``): every other shipped file stays.
+    The shipped run gets ``"model"`` (the copy, which is then what the board scores), every run ``"shipped"`` and
+    what ``keep_run_files`` keeps.
+
+    Args:
+        runs: ``runs.finished_runs`` (each with its ``path``), of any tracks.
+        paths: The board's folder (the curves go under it) and the shipped models' folder.
+        suite: The suite whose models folder takes them (``suite_models``).
+    """
+    for track in dict.fromkeys(r["track"] for r in runs):
+        mine = [r for r in runs if r["track"] == track]
+        folder = suite_models(paths.models, track, suite)
+        copy_models(mine, folder, only=True)
+        for r in mine:
+            if r["shipped"]:
+                r["model"] = portable_path(folder / model_name(r["env_id"], r["kind"]))
+        keep_run_files(mine, paths.out)
+
+
+def keep_run_files(runs: list[dict], out: pathlib.Path) -> None:
+    """What an agent's card needs of each run, kept beside the board: its command and its validation curve.
+
+    Each run with a ``path`` gets ``"command"`` (the first line of its ``command.txt``: the run's start;
+    ``"resumes"`` the others; the interpreter's path is ``python``, no machine's folder) and ``"curve"``: its
+    ``eval/curve.csv`` copied to ``out/curves/<track>/<run>.csv``, named relative to ``out``.
+    """
+    for run in [r for r in runs if r.get("path")]:
+        folder = RunFolder(run["path"])
+        if folder.command_path.is_file():
+            first, *resumes = [_portable_command(line) for line in folder.command_path.read_text().splitlines()
+                               if line.strip()] or [""]  # fmt: skip
+            run["command"] = first
+            if resumes:
+                run["resumes"] = resumes
+        if folder.curve_path.is_file():
+            target = out / CURVES / run["track"] / f"{run['run']}.csv"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(folder.curve_path, target)
+            run["curve"] = target.relative_to(out).as_posix()
+
+
+def _portable_command(line: str) -> str:
+    """A recorded command line with its interpreter's path (``/.../.venv/bin/python``) as ``python``."""
+    head, _, rest = line.strip().partition(" ")
+    return f"python {rest}" if pathlib.PurePath(head).name.startswith("python") else line.strip()

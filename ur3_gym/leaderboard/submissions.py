@@ -18,6 +18,7 @@ import ur3_gym
 from ur3_gym.evaluation import EvaluationConfig, evaluate, versions
 from ur3_gym.evaluation.reports import rate_cell
 from ur3_gym.leaderboard.board import BOARD_FILE
+from ur3_gym.leaderboard.entries import TEST_SUITE, suite_entries
 from ur3_gym.leaderboard.rows import (
     median,
     read_episodes,
@@ -143,14 +144,17 @@ def _score_submission(spec: str, name: str, scope: SubmissionScope, out: pathlib
 
 
 def placement(submission: dict, board: pathlib.Path) -> list[str]:
-    """Markdown tables: each submitted row among the published rows of its track and task, by median RMS.
+    """Markdown tables: each submitted row among the published entries of its track and task, by median RMS.
 
     Args:
         submission: The submission (``submit``'s, or a ``submission.json``).
-        board: The published board's folder (its ``leaderboard.json``; none there: no published rows).
+        board: The published board's folder (its ``leaderboard.json``'s test-suite entries, the submission's own
+            left out; none there: no published entries).
     """
     stored = board / BOARD_FILE
-    published = json.loads(stored.read_text())["rows"] if stored.is_file() else []
+    published = suite_entries(json.loads(stored.read_text()), TEST_SUITE) if stored.is_file() else []
+    # Its own entries, where it was added to the board (--add-submission), stand there once: as itself.
+    published = [e for e in published if (e["source"], e["agent"]) != ("submission", submission["name"])]
     lines = []
     for row in submission["rows"]:
         where = table_key(row)
