@@ -299,17 +299,18 @@ def test_a_stored_curve_and_a_submission_get_their_cards_parts(tmp_path):
     board, models = tmp_path / "board", tmp_path / "models"
     stats = {"n": 2, "rms_position_error_m": {"median": 1e-3, "median_ci": [5e-4, 2e-3], "mean": 1e-3,
                                               "mean_ci": [5e-4, 2e-3]}, "success_rate": {"value": 0.5, "ci": [0, 1]}}
-    row = {"env_id": "UR3LineTracking-v0", "sim": "kinematic", "track": "ideal", "all": stats}
+    row = {"env_id": "UR3LineTracking-v0", "sim": "kinematic", "track": "ideal", "suite": "test", "all": stats}
     run = {"run": "dagger_UR3LineTracking-v0_ideal_s0", "env_id": "UR3LineTracking-v0", "algo": "dagger",
            "kind": "dagger of clik-dls", "student": True, "track": "ideal", "seed": 0, "expert": "clik-dls",
            "variant": None, "timesteps": 1000, "wall_time_s": 60.0, "validation_median_rms_position_error_m": 1e-3,
            "validation_score": 1e-3, "selection": "median", "selected_at_timesteps": 1000, "wall_s_to_1mm": None,
            "command": "/venv/bin/python train.py --algo dagger --env UR3LineTracking-v0 --expert clik-dls --seed 0"}
     board.mkdir()
-    (board / "leaderboard.json").write_text(json.dumps({"runs": [run], "rows": [
-        {**row, "policy": "dagger of clik-dls, seed 0 (chosen on validation)", "kind": "student",
+    (board / "leaderboard.json").write_text(json.dumps({"runs": [run], "entries": [
+        {**row, "source": "run", "policy": "dagger of clik-dls, seed 0 (chosen on validation)", "kind": "student",
          "agent": "dagger of clik-dls", "run": run["run"], "spec": "dagger:nowhere.zip"},
-        {**row, "policy": "my-agent", "kind": "submitted", "spec": "onnx:policies/my.onnx"}]}))
+        {**row, "source": "submission", "agent": "my-agent", "policy": "my-agent", "kind": "submitted",
+         "spec": "onnx:policies/my.onnx", "submission": "baselines/submissions/my-agent/submission.json"}]}))
     (board / "curves" / "ideal").mkdir(parents=True)
     (board / "curves" / "ideal" / f"{run['run']}.csv").write_text(
         "timesteps,rms_position_error_m,wall_s\n500,0.01,1\n1000,0.001,2\n")
@@ -324,6 +325,7 @@ def test_a_stored_curve_and_a_submission_get_their_cards_parts(tmp_path):
     assert "the run's `config.yaml` is not kept" not in student  # its record's command holds its settings
     submission = re.sub(r"\s*\\\n\s*", " ", (folder / "submission-my-agent.md").read_text())  # one line
     assert "--submit onnx:policies/my.onnx --name my-agent --track ideal" in submission
+    assert "--check baselines/submissions/my-agent/submission.json" in submission  # its folder, from its entry
     assert "[my-agent](agents/submission-my-agent.md)" in (tmp_path / "docs" / "results" / "agents.md").read_text()
 
 

@@ -5,9 +5,9 @@ A card is a page per agent of the interactive board (``card_pages.py`` writes th
 card. A learner's card (an RL or residual agent, an imitation student, an agent chosen near singularities: one per
 track, task and agent kind, which is one shipped model) shows, each from where it is stored:
 
-* its rows on the board with their 95 % intervals: ``leaderboard.json``'s ``rows``, ``near_singular.json``'s;
-* its runs (seeds, budget, wall time, validation score, the step chosen): ``leaderboard.json``'s ``runs``, and
-  ``baselines/models/near_singular/agents.json`` for the agents chosen on the near-singular validation suite;
+* its entries on the board with their 95 % intervals: ``leaderboard.json``'s ``entries`` of both suites;
+* its runs (seeds, budget, wall time, validation score, the step chosen): ``leaderboard.json``'s ``runs``, those
+  of the agents chosen on the near-singular validation suite included;
 * the model file's size and sha256, computed here, and what the file records (seed, steps, residual base,
   memory): the zip's ``data``;
 * its per-episode errors, drawn here (``card_plots``) from every stored ``episodes.csv`` that holds its model,
@@ -17,8 +17,8 @@ track, task and agent kind, which is one shipped model) shows, each from where i
   that no stored record holds); and the command that scores it;
 * its training curve where one is stored (``curve_file``), else the words "not stored".
 
-A controller's card is short (its spec, its section of the controllers page, its rows); a submission's gives its
-``leaderboard.py --submit`` command.
+A controller's card is short (its spec, its section of the controllers page, its rows); a submission's (an entry of
+source ``submission``, entered with ``leaderboard.py --add-submission``) gives its ``--submit`` command.
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ LEADERBOARD = rp.LEADERBOARD
 MODELS = ROOT / "baselines" / "models"
 SUBMISSIONS = ROOT / "baselines" / "submissions"  # leaderboard.py --submit --out baselines/submissions/NAME
 MAIN_SIM = "kinematic"  # the backend the agents train and are added on
-BOARD_SUITES = {"test": "leaderboard.json", "near-singular-test": "near_singular.json"}
+BOARD_FILE = "leaderboard.json"
+BOARD_SUITES = ("test", "near-singular-test")  # the suites of the board's entries, in the order the cards show them
 SUITE_PAGES = {"test": {"ideal": "ideal", "realistic": "realistic"}, "near-singular-test": "near_singular"}
 RL_ALGOS = ("ppo", "sac", "td3")
 TRAIN = "train.py"  # the scripts the cards' commands run (tests/test_site.py checks their flags)
@@ -94,30 +95,15 @@ RECIPES = (
 # ------------------------------------------------------------------------------------------------ the stored board
 
 
-def stored_rows(board: pathlib.Path = LEADERBOARD, submissions: pathlib.Path = SUBMISSIONS) -> list[tuple[str, dict]]:
-    """Every stored row of the boards as (suite, row); a near-singular row gets its file's backend.
+def stored_rows(board: pathlib.Path = LEADERBOARD) -> list[tuple[str, dict]]:
+    """Every entry of the stored board (``leaderboard.json``'s ``entries``) as (suite, entry), in its order.
 
-    The stored submissions (``submissions/*/submission.json``) are entries of their own, after the board's; one
-    whose name the board's rows hold already, or a re-score of another (``--check``), adds none.
+    The submissions are the board's entries of source ``submission`` (``leaderboard.py --add-submission``): a
+    ``submission.json`` not entered is on no card.
     """
-    out: list[tuple[str, dict]] = []
-    main = board / BOARD_SUITES["test"]
-    if main.exists():
-        out += [("test", row) for row in json.loads(main.read_text()).get("rows", [])]
-    near = board / BOARD_SUITES["near-singular-test"]
-    if near.exists():
-        stored = json.loads(near.read_text())
-        out += [("near-singular-test", {**row, "sim": row.get("sim", stored.get("sim", MAIN_SIM))})
-                for row in stored.get("rows", [])]
-    named = {str(row["policy"]) for _, row in out if row.get("kind") == "submitted"}
-    for path in sorted(submissions.glob("*/submission.json")):
-        data = json.loads(path.read_text())
-        if data.get("check_of") or data.get("name") in named:
-            continue
-        out += [("test", {**row, "kind": "submitted", "policy": row.get("policy", data["name"]),
-                          "spec": row.get("spec", data.get("spec")), "submission": path.parent.name})
-                for row in data.get("rows", [])]
-    return out
+    main = board / BOARD_FILE
+    entries = json.loads(main.read_text()).get("entries", []) if main.exists() else []
+    return [(entry["suite"], entry) for entry in entries]
 
 
 def short_kind(kind: str) -> str:
@@ -140,9 +126,8 @@ def card_key(suite: str, row: dict) -> tuple:
     if row.get("kind") == "classical":
         return ("controller", row.get("spec") or str(row["policy"]))
     if row.get("kind") == "submitted":
-        return ("submission", str(row["policy"]))
-    kind = row.get("agent") if suite == "test" else row.get("kind")  # a near-singular row's kind is its agent's
-    return ("learner", row["track"], row["env_id"], kind or str(row["policy"]))
+        return ("submission", str(row.get("agent") or row["policy"]))
+    return ("learner", row["track"], row["env_id"], row.get("agent") or str(row["policy"]))
 
 
 def card_slug(key: tuple) -> str:
@@ -201,7 +186,7 @@ def collect(board: pathlib.Path = LEADERBOARD, models: pathlib.Path = MODELS,
     """The cards of every stored row (in the board's order) with their runs, and what their pages draw on."""
     cards: dict[tuple, Card] = {}
     best: dict[tuple, tuple[float, str]] = {}
-    for suite, row in stored_rows(board, submissions):
+    for suite, row in stored_rows(board):
         key = card_key(suite, row)
         cards.setdefault(key, Card(key, card_slug(key))).rows.append((suite, row))
         median = row_stats(suite, row).get("median")
@@ -211,10 +196,8 @@ def collect(board: pathlib.Path = LEADERBOARD, models: pathlib.Path = MODELS,
     slugs = [card.slug for card in cards.values()]
     if len(set(slugs)) != len(slugs):
         raise ValueError(f"two agents' cards would share a file name: {sorted(s for s in slugs if slugs.count(s) > 1)}")
-    main = board / BOARD_SUITES["test"]
+    main = board / BOARD_FILE
     runs = json.loads(main.read_text()).get("runs", []) if main.exists() else []
-    index = models / "near_singular" / "agents.json"
-    runs += json.loads(index.read_text()) if index.exists() else []
     for run in runs:
         card = cards.get(("learner", run["track"], run["env_id"], run["kind"]))
         if card is not None and all(r["run"] != run["run"] for r in card.runs):
@@ -224,13 +207,14 @@ def collect(board: pathlib.Path = LEADERBOARD, models: pathlib.Path = MODELS,
 
 
 def row_stats(suite: str, row: dict) -> dict:
-    """A row's statistics as one shape: median, mean (each with its interval), success, n."""
-    if suite == "test":
-        stats = row.get("all") or {}
-        rms = stats.get("rms_position_error_m") or {}
-        return {"median": rms.get("median"), "median_ci": rms.get("median_ci"), "mean": rms.get("mean"),
-                "mean_ci": rms.get("mean_ci"), "success": stats.get("success_rate"), "n": stats.get("n")}
-    return {k: row.get(k) for k in ("median", "median_ci", "mean", "mean_ci", "n")} | {"success": row.get("success")}
+    """An entry's statistics over all its references: median, mean (each with its interval), success, n.
+
+    Every suite's entries hold them alike (``all``); ``suite`` is the entry's.
+    """
+    stats = row.get("all") or {}
+    rms = stats.get("rms_position_error_m") or {}
+    return {"median": rms.get("median"), "median_ci": rms.get("median_ci"), "mean": rms.get("mean"),
+            "mean_ci": rms.get("mean_ci"), "success": stats.get("success_rate"), "n": stats.get("n")}
 
 
 def episodes_of(board: pathlib.Path, submitted: bool = False) -> dict[tuple, list[tuple[float, bool]]]:
@@ -305,9 +289,10 @@ def recipe_of(run: dict) -> Recipe | None:
 
 
 def curve_file(board: pathlib.Path, run: dict) -> pathlib.Path:
-    """Where a run's validation curve would be stored: its record's ``curve``, else ``curves/<track>/<run>.csv``.
+    """Where a run's validation curve is stored: its record's ``curve``, else ``curves/<track>/<run>.csv``.
 
-    None is stored today; the file is the run's ``eval/curve.csv`` as ``train.py`` writes it.
+    The file is the run's ``eval/curve.csv`` as ``train.py`` writes it, copied when its model was shipped
+    (``ur3_gym.leaderboard.shipping.keep_run_files``); runs shipped before that have none.
     """
     return board / run["curve"] if run.get("curve") else board / "curves" / run["track"] / f"{run['run']}.csv"
 
@@ -348,7 +333,8 @@ def train_command(card: Card, run: dict, record: dict) -> list[str]:
 def recorded_command(run: dict) -> list[str] | None:
     """The run's own ``train.py`` command where its record keeps one (``command``: its ``command.txt``), or None.
 
-    None is kept today; the interpreter's path becomes ``python``.
+    Kept since the runs' shipping keeps it (``ur3_gym.leaderboard.shipping.keep_run_files``); the interpreter's
+    path becomes ``python``.
     """
     words = shlex.split(run["command"]) if isinstance(run.get("command"), str) else list(run.get("command") or [])
     if not words:

@@ -1,8 +1,8 @@
 """The interactive leaderboard of the site: ``results/leaderboard.md`` and ``_generated/static/board-data.js``.
 
-``docs/_scripts/gen_pages.py`` calls ``write_board`` at every build: every stored row of
-``baselines/results/leaderboard/leaderboard.json``, ``near_singular.json`` and the stored submissions
-(``board_rows``: ``agent_cards.stored_rows``), which ``docs/_static/board.js`` filters and sorts in the browser.
+``docs/_scripts/gen_pages.py`` calls ``write_board`` at every build: every entry of
+``baselines/results/leaderboard/leaderboard.json``, both suites and the submissions entered on it (``board_rows``:
+``agent_cards.stored_rows``), which ``docs/_static/board.js`` filters and sorts in the browser.
 Each row names its agent's card (``card_pages``) and its table on its results page.
 """
 
@@ -25,8 +25,8 @@ def _interval(stats: dict | None, key: str = "median", scale: float = 1e3):
     return [stats[key] * scale, None if low is None else low * scale, None if high is None else high * scale]
 
 
-def board_rows(leaderboard: pathlib.Path = rp.LEADERBOARD, submissions: pathlib.Path = ac.SUBMISSIONS) -> list[dict]:
-    """Every row of the stored boards, flattened for the interactive table.
+def board_rows(leaderboard: pathlib.Path = rp.LEADERBOARD) -> list[dict]:
+    """Every entry of the stored board, flattened for the interactive table.
 
     Each row: agent, kind, task, track, backend, suite, the median and mean RMS position error [mm] and the
     success rate with their 95 % intervals ([value, low, high]), the step's p50 [us], the references (n), the
@@ -34,7 +34,7 @@ def board_rows(leaderboard: pathlib.Path = rp.LEADERBOARD, submissions: pathlib.
     are no entry.
     """
     out = []
-    for suite, row in ac.stored_rows(leaderboard, submissions):
+    for suite, row in ac.stored_rows(leaderboard):
         stats = ac.row_stats(suite, row)
         success = stats.get("success") or {}
         step = row.get("p50_step_time_s") if suite == "test" else None
@@ -79,9 +79,9 @@ def board_page(rows: list[dict]) -> str:
         # Without the page's table of contents (its only entry is the title), the table gets the room.
         "---", "hide-toc: true", "---", "",
         "# Interactive leaderboard", "",
-        f"Every row of the stored boards ({len(rows)} rows: the test suites of "
-        "`baselines/results/leaderboard/leaderboard.json`, the near-singular suite of `near_singular.json` and the "
-        "stored submissions, `baselines/submissions/*/submission.json`; "
+        f"Every entry of the stored board ({len(rows)} rows: the entries of "
+        "`baselines/results/leaderboard/leaderboard.json`, the controllers', the learners' and the submissions' "
+        "entered with `leaderboard.py --add-submission`; "
         f"suites {', '.join(f'`{s}`' for s in suites)}). Choose a track, task, backend, suite or kind to filter; "
         "select a column's header to sort by it (again to reverse). Errors: RMS position error over an episode, "
         "median and mean over the suite's references, with their 95 % bootstrap intervals in small type. Each "

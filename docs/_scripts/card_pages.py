@@ -393,7 +393,7 @@ def reproduce(card: ac.Card, run: dict | None, model: pathlib.Path | None, recor
             out += _bash(_score_command(spec, card.slug, [track], [env_id]))
         if any(suite == "near-singular-test" for suite, _ in card.rows):
             out += [f"Its near-singular row: `python {ac.BOARD_SCRIPT} --near-singular` scores every controller and "
-                    "shipped model on that suite again (into the stored `near_singular.json`).", ""]
+                    "shipped model on that suite again (into the stored board's entries).", ""]
     return out
 
 
@@ -429,11 +429,9 @@ def learner_page(card: ac.Card, board: ac.Board, files: dict) -> str:
     run = ac.chosen_run(card)
     model = ac.model_file(card, run, board.models)
     record = ac.model_record(model) if model is not None else {}
-    near = " and `baselines/models/near_singular/agents.json`" if card.runs and any(
-        r.get("model", "").startswith("baselines/models/near_singular") for r in card.runs) else ""
     # Zero-width spaces after the spec's commas and colons: the title wraps there, not inside a word.
     out = [*ORPHAN, "# " + re.sub(r"([,:])(?=\S)", "\\1\u200b", card.title), "", describe(card, record) + " From "
-           f"`baselines/results/leaderboard/leaderboard.json`{near}, the stored evaluations and the model file, read "
+           "`baselines/results/leaderboard/leaderboard.json`, the stored evaluations and the model file, read "
            "at the site's build.", ""]
     out += facts(card, run, model, record)
     out += ["## Scores", "", "Its rows on the board (95 % bootstrap intervals in small type); each links to its "
@@ -464,11 +462,13 @@ def submission_page(card: ac.Card, board: ac.Board, files: dict) -> str:
     """A submission's card: its spec and file's sha256, its rows, its per-episode errors, its commands."""
     spec = str(next((row.get("spec") for _, row in card.rows if row.get("spec")), ""))
     tracks = [t for t in ("ideal", "realistic") if any(row["track"] == t for _, row in card.rows)]
-    folder = next((row["submission"] for _, row in card.rows if row.get("submission")), None)
+    # Its folder, from its entry's submission.json (leaderboard.py --add-submission).
+    folder = next((pathlib.PurePosixPath(row["submission"]).parent for _, row in card.rows
+                   if row.get("submission")), None)  # fmt: skip
     model = card.spec_path()
     out = [*ORPHAN, f"# {card.title}", "", f"`{spec}`, scored by `python {ac.BOARD_SCRIPT} --submit` with the "
            "board's protocol ([Your own agent](../../guides/own_agent.md), \"Submitting to the leaderboard\")"
-           + (f"; stored in `{board.submissions.relative_to(ac.ROOT).as_posix()}/{folder}/`." if folder else "."), ""]
+           + (f"; stored in `{folder}/`." if folder else "."), ""]
     if model is not None:
         out += _table(["", ""], [["Policy spec", _code(spec)],
                                  ["File", f"{_code(model.relative_to(ac.ROOT).as_posix())} "
@@ -479,12 +479,11 @@ def submission_page(card: ac.Card, board: ac.Board, files: dict) -> str:
     out += ["## Per-episode errors", ""] + episodes(card, board, None, files)
     words = ["python", ac.BOARD_SCRIPT, "--submit", spec, "--name", card.key[1], "--track", *tracks]
     if folder:
-        words += ["--out", f"{board.submissions.relative_to(ac.ROOT).as_posix()}/{folder}"]
+        words += ["--out", str(folder)]
     out += ["## Reproduce", "", "Scored with:", ""] + _bash(ac.shell(words, WRAP))
     if folder:
         out += ["Whether its stored rows reproduce (re-scored into `checks/`, the stored submission untouched):", ""]
-        out += _bash(ac.shell(["python", ac.BOARD_SCRIPT, "--check",
-                               f"{board.submissions.relative_to(ac.ROOT).as_posix()}/{folder}/submission.json"], WRAP))
+        out += _bash(ac.shell(["python", ac.BOARD_SCRIPT, "--check", f"{folder}/submission.json"], WRAP))
     return "\n".join(out).rstrip() + "\n"
 
 

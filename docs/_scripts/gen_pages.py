@@ -511,10 +511,10 @@ def robots_fragment() -> str:
 
 
 def _step_costs(leaderboard: pathlib.Path) -> dict[str, list[tuple[str, str, str, float, str]]]:
-    """The leaderboard's classical rows by controller name: [(env id, backend, track, step time [s], spec)]."""
+    """The leaderboard's controllers' test-suite entries by name: [(env id, backend, track, step time [s], spec)]."""
     if not leaderboard.exists():
         return {}
-    rows = json.loads(leaderboard.read_text()).get("rows", [])
+    rows = [e for e in json.loads(leaderboard.read_text()).get("entries", []) if e["suite"] == "test"]
     out: dict[str, list] = {}
     for row in rows:
         if row.get("kind") != "classical" or row.get("mean_step_time_s") is None:
@@ -647,44 +647,16 @@ def _results_module():
     return _script("results_pages")
 
 
-# The headline of the leaderboard: which rows, on which backend and track.
-HEADLINE = {"sim": "kinematic", "track": "ideal", "kinds": ("classical", "learned", "student")}
-
-
 def headline_table(leaderboard: pathlib.Path, breakable: bool = False) -> str:
     """The leaderboard's headline table: every policy's median RMS position error and success on each task.
 
-    The ideal track on the kinematic backend (``HEADLINE``): the classical controllers, then each learned agent and
-    imitation student as the seed chosen on validation (not the pooled rows). README.md shows it as it is
-    (``tests/test_docs.py`` compares the two).
+    ``ur3_gym.leaderboard.headline_table``'s (the ideal track on the kinematic backend: the classical controllers,
+    then each learned agent and imitation student as the seed chosen on validation), which
+    ``baselines/leaderboard.py --render`` writes into README.md (``tests/test_docs.py`` compares the two).
     """
-    import ur3_gym
+    from ur3_gym.leaderboard import headline_table as rows_of
 
-    rows = [row for row in json.loads(leaderboard.read_text())["rows"]
-            if row["sim"] == HEADLINE["sim"] and row["track"] == HEADLINE["track"]
-            and row["kind"] in HEADLINE["kinds"]]  # fmt: skip
-    env_ids = [env_id for env_id in ur3_gym.ENV_IDS if any(row["env_id"] == env_id for row in rows)]
-    labels: dict[str, dict[str, dict]] = {}
-    for row in rows:
-        label = f"`{row['policy']}`" if row["kind"] == "classical" else str(row["policy"]).split(", seed")[0]
-        labels.setdefault(label, {})[row["env_id"]] = row
-
-    def entry(row):
-        if row is None:
-            return "-"
-        stats = row["all"]
-        return f"{stats['rms_position_error_m']['median'] * 1e3:.3g} ({stats['success_rate']['value']:.0%})"
-
-    from ur3_gym.env.single import ENV_CLASSES
-
-    def name(label, by_env):
-        step0 = all(row.get("selected_at_timesteps") == 0 for row in by_env.values())
-        return label + (" (at step 0: its base)" if step0 and "residual" in label else "")
-
-    names = {env_id: ENV_CLASSES[env_id].task.name.replace("_", "-").capitalize() for env_id in env_ids}
-    return table(["Policy", *(names[e] for e in env_ids)],
-                 [[name(label, by_env), *(entry(by_env.get(e)) for e in env_ids)] for label, by_env in labels.items()],
-                 breakable=breakable)
+    return table(*rows_of(json.loads(leaderboard.read_text())), breakable=breakable)
 
 
 # ------------------------------------------------------------------------------------------------ API
