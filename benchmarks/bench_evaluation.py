@@ -35,7 +35,7 @@ import gymnasium as gym
 
 import ur3_gym
 from ur3_gym.evaluation import EvaluationConfig, evaluate
-from ur3_gym.leaderboard import IDEAL
+from ur3_gym.leaderboard import IDEAL, suite_entries
 from ur3_gym.leaderboard.rows import table_key
 from ur3_gym.leaderboard.shipping import model_name
 from ur3_gym.sim import backend
@@ -154,7 +154,7 @@ def leaderboard_section(sim: str, size: int | None, workers: int | None) -> dict
     out = {"sim": sim, "size": size or SUITE_SIZE, "tasks": [], "fast": fast, "slow": slow}
     t_fast = t_slow = 0.0
     for env_id in ur3_gym.ENV_IDS:
-        agents = _agents(data["rows"], env_id, sim)
+        agents = _agents(suite_entries(data), env_id, sim)
         specs = list(IDEAL.classical) + [spec for spec, _, _ in agents]
         rename = {spec: committed for spec, committed, _ in agents}
         committed = _episode_rows(BOARD / sim / env_id)
@@ -181,7 +181,8 @@ def leaderboard_section(sim: str, size: int | None, workers: int | None) -> dict
             w, b = compare(runs["fast"][0], runs["slow"][0])
             task["fast_vs_slow_records"] = {"max_rel_diff": w, "mismatches": b[:10], "n_mismatches": len(b)}
             if size is None:  # the whole suite: the leaderboard's rows themselves
-                rows = {r["policy"]: r for r in data["rows"] if (r["env_id"], r["sim"]) == (env_id, sim)}
+                rows = {r["policy"]: r for r in suite_entries(data) if (r["env_id"], r["sim"], r["track"]) == (
+                    env_id, sim, IDEAL.name)}  # fmt: skip
                 by_spec = {spec: rows[spec] for spec in IDEAL.classical} | {spec: row for spec, _, row in agents}
                 worst, bad = 0.0, []
                 for rec in runs["fast"][0]:

@@ -76,8 +76,8 @@ def test_the_contenders_are_the_best_controller_and_a_trained_learner():
     stored = read_board(ROOT / "baselines" / "results" / "leaderboard")
     for env_id in ("UR3LineTracking-v0", "UR3FigureEightTracking-v0"):
         controller, learner = be.contenders(stored, env_id, ROOT / "baselines" / "models")
-        rows = [r for r in stored["rows"] if r["env_id"] == env_id and r.get("track") == "realistic"
-                and r["sim"] == "kinematic" and r["kind"] == "classical"]  # fmt: skip
+        rows = [r for r in stored["entries"] if r["env_id"] == env_id and r["track"] == "realistic"
+                and r["suite"] == "test" and r["sim"] == "kinematic" and r["kind"] == "classical"]  # fmt: skip
         best = min(r["all"]["rms_position_error_m"]["median"] for r in rows)
         assert controller["all"]["rms_position_error_m"]["median"] == best
         assert learner["selected_at_timesteps"] != 0  # never an untrained model (a residual at step 0 is its base)

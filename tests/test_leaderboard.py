@@ -16,6 +16,7 @@ from ur3_gym.leaderboard import BoardPaths, cli, render
 from ur3_gym.leaderboard.adding import add_agents, add_submission
 from ur3_gym.leaderboard.ceiling import score_ceiling
 from ur3_gym.leaderboard.engines import row_spec
+from ur3_gym.leaderboard.entries import NEAR_SUITE, entry_key, suite_entries
 from ur3_gym.leaderboard.goals import (
     ANCHOR,
     beats_line,
@@ -28,7 +29,6 @@ from ur3_gym.leaderboard.goals import (
     tasks_met,
     time_to_accuracy,
 )
-from ur3_gym.leaderboard.entries import NEAR_SUITE, entry_key, suite_entries
 from ur3_gym.leaderboard.near_singular import (
     NEAR_BEGIN,
     NEAR_SELECTION,
@@ -128,7 +128,8 @@ def test_rows_chosen_seed_and_pooled_seeds(board):
     # What the agent's card needs of each run: its command and its curve, copied beside the board.
     for run in data["runs"]:
         assert run["command"].startswith("python ")  # its command.txt's first line, the interpreter as "python"
-        assert (tmp / "out" / run["curve"]).read_text() == (tmp / "sweep" / run["run"] / "eval" / "curve.csv").read_text()
+        kept = (tmp / "out" / run["curve"]).read_text()
+        assert kept == (tmp / "sweep" / run["run"] / "eval" / "curve.csv").read_text()
     # One steps file per policy: the two best_model.zip files do not overwrite each other.
     assert len(list((tmp / "out" / "kinematic" / ENV / "steps").glob("*.csv"))) == len(IDEAL.classical) + 2
 
@@ -1028,3 +1029,38 @@ def test_the_stored_renderings_are_the_stored_boards(tmp_path):
     assert (tmp_path / "README.md").read_text() == (ROOT / "README.md").read_text()
     assert (out / "engines.json").read_text() == (BOARD / "engines.json").read_text()
     assert not (BOARD / "near_singular.json").exists()  # the near-singular suite's results are the board's entries
+
+
+def test_the_migration_turns_a_board_of_rows_into_entries_without_scoring(tracks, tmp_path):
+    """A board of the layout before the entries (rows, near_singular.json's flat rows, the near-singular agents'
+    index): the same statistics as entries, the near-singular ones rebuilt whole from their stored episodes."""
+    from ur3_gym.leaderboard.migration import migrate
+
+    tmp, _ = tracks
+    out, models = tmp_path / "out", tmp_path / "models"
+    shutil.copytree(tmp / "out", out)
+    shutil.copytree(tmp / "models", models)
+    assert _main(["--near-singular", "--size", "2", "--sweep", str(tmp_path / "none")], out=out, models=models) == 0
+    new = json.loads((out / "leaderboard.json").read_text())
+    entry_fields = ("agent", "suite", "source", "runs", "model", "versions")
+    rows = [{k: v for k, v in e.items() if k not in entry_fields or (k == "agent" and e["source"] == "run")}
+            for e in suite_entries(new)]  # fmt: skip
+    flat = [{"track": e["track"], "env_id": e["env_id"], "policy": e["policy"],
+             "kind": "classical" if e["kind"] == "classical" else e["agent"], "spec": e["spec"], "n": e["all"]["n"],
+             **{k: e["all"]["rms_position_error_m"][k] for k in ("median", "median_ci", "mean", "mean_ci")},
+             "success": e["all"]["success_rate"]} for e in suite_entries(new, NEAR_SUITE)]  # fmt: skip
+    old = {k: v for k, v in new.items() if k != "entries"} | {"rows": rows}
+    (out / "leaderboard.json").write_text(json.dumps(old))
+    (out / "near_singular.json").write_text(json.dumps({"suite": NEAR_SUITE, "sim": "kinematic", "size": 2,
+                                                         "rows": flat}))  # fmt: skip
+    migrated = migrate(BoardPaths(out, models, out / "RESULTS.md"))
+    assert not (out / "near_singular.json").exists()
+    assert [entry_key(e) for e in migrated["entries"]] == [entry_key(e) for e in new["entries"]]
+    for before, after in zip(new["entries"], migrated["entries"], strict=True):
+        assert (after["source"], after["kind"], after["policy"]) == (before["source"], before["kind"], before["policy"])
+        for part in ("all", "hard", "near_singular", "infeasible"):  # copied (test) or rebuilt alike (near-singular)
+            assert after[part] == before[part], (after["policy"], part)
+        assert (after.get("model") or {}).get("sha256") == (before.get("model") or {}).get("sha256")
+        assert after["versions"]["ur3_gym"] == ur3_gym.__version__
+    with pytest.raises(ValueError, match="entries already"):
+        migrate(BoardPaths(out, models, out / "RESULTS.md"))

@@ -237,7 +237,8 @@ def test_every_board_row_has_its_card_and_each_learner_the_sha256_of_its_model(c
         assert run is not None and model is not None, card.slug
         page = (tmp_path / "results" / "agents" / f"{card.slug}.md").read_text()
         assert hashlib.sha256(model.read_bytes()).hexdigest() in page, card.slug
-        assert f"seed {run['seed']}" in page and "Not stored" in page, card.slug
+        # What no stored file holds is said; a run shipped with its command and curve lacks nothing of it.
+        assert f"seed {run['seed']}" in page and ("Not stored" in page or run.get("curve")), card.slug
     assert all(row["agent"] in (tmp_path / "results" / row["card"]).with_suffix(".md").read_text()
                for row in rows), "a card does not name its row's agent"
 

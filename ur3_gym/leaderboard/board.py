@@ -25,8 +25,8 @@ class BoardPaths:
     """The folders and the file a board reads and writes.
 
     Attributes:
-        out: The board's folder: ``leaderboard.json``, ``engines.json``, ``near_singular.json`` and every
-            evaluation (``<track folder>/<sim>/<task>/``).
+        out: The board's folder: ``leaderboard.json``, ``engines.json``, the kept runs' ``curves/`` and every
+            evaluation (``table_folder``).
         models: The shipped models' folder (``leaderboard/`` and ``near_singular/`` under it).
         results_md: The RESULTS.md whose generated sections (the leaderboard, engines, near-singular, submissions)
             the board rewrites.
