@@ -458,8 +458,9 @@ def render_page(page: Page, sections: list[Section], link=None) -> tuple[str, di
     """
     files: dict[pathlib.Path, str] = {}
     out = [f"# {page.title}", "", page.lead, "",
-           "From `baselines/RESULTS.md` (`python baselines/results.py`); every table's full statistics are in the "
-           "CSV linked under it, and the [interactive leaderboard](leaderboard.md) filters and sorts every row.", ""]
+           "From `baselines/RESULTS.md` (the board's sections: `python baselines/leaderboard.py --render`, from its "
+           "stored entries; the others: `python baselines/results.py`); every table's full statistics are in the "
+           "CSV linked under it, and the [interactive leaderboard](leaderboard.md) filters and sorts every entry.", ""]
     blocks = select(sections, page)
     if not blocks:
         out += [page.empty, ""]
