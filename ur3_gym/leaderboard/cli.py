@@ -232,7 +232,8 @@ def _near_singular_command(args, paths: BoardPaths) -> int:
     runs += [r for r in near_singular_agents(stored, paths.models)
              if r["track"] in args.track and (args.env is None or r["env_id"] in args.env)]  # fmt: skip
     entries = score_near_singular(runs, paths.out, args.size)
-    stored[ENTRIES_KEY] = merge_entries(entries_of(stored), entries, order=ur3_gym.ENV_IDS)
+    # One seed of each kind scored again: the stored pooled entries of an agent added with its seeds stay.
+    stored[ENTRIES_KEY] = merge_entries(entries_of(stored), entries, by_kind=True, order=ur3_gym.ENV_IDS)
     print(f"wrote {write_board(paths.out, stored)} ({len(entries)} {NEAR_SUITE} entries)")
     _rendered(paths)
     return 0
