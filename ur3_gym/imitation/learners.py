@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from ur3_gym.env.observation import episode_starts, obs_slice
+from ur3_gym.imitation.adaptation import hidden_parameters
 from ur3_gym.imitation.teachers import Expert
 from ur3_gym.policies.io import History
 from ur3_gym.policies.students import Student
@@ -25,6 +26,7 @@ _EO = obs_slice("orientation_error")
 __all__ = [
     "FitConfig",
     "LabelCollector",
+    "adaptation_loss",
     "dagger",
     "fit",
 ]
@@ -45,6 +47,9 @@ class FitConfig:
         huber: 0 for the mean squared error; else the Huber loss with this threshold [action units]: quadratic
             below it, linear above, so that the few states whose labels the student cannot follow (references
             beyond the speed limits, where the expert itself fails) do not dominate the fit.
+        adaptation_weight: The weight of the adaptation loss beside the imitation loss: the mean squared error
+            of the student's adaptation head (``Student.actions_and_parameters``) against the episode's hidden
+            parameters (``fit``'s ``hidden``); 0: none.
     """
 
     steps: int = 2000
@@ -52,6 +57,7 @@ class FitConfig:
     learning_rate: float = 1e-3
     final_learning_rate: float = 1e-5
     huber: float = 0.0
+    adaptation_weight: float = 0.0
 
     def as_dict(self) -> dict:
         """The settings as a dict (for config.yaml)."""
@@ -59,10 +65,11 @@ class FitConfig:
 
 
 def fit(model: Student, obs: np.ndarray, actions: np.ndarray, config: FitConfig, seed: int = 0,
-        progress: Callable[[int, float], None] | None = None) -> float:  # fmt: skip
+        progress: Callable[[int, float], None] | None = None, hidden: np.ndarray | None = None) -> float:  # fmt: skip
     """Fit the student's mean action to the expert's actions by mean squared error (Adam, cosine decay).
 
-    (Or by the Huber loss: ``config.huber``.)
+    (Or by the Huber loss: ``config.huber``.) With ``config.adaptation_weight`` > 0 the loss adds that weight
+    times the mean squared error of the adaptation head against ``hidden``, the samples' hidden parameters.
 
     Args:
         model: The student (updated in place, warm: its current weights are the start).
@@ -71,6 +78,8 @@ def fit(model: Student, obs: np.ndarray, actions: np.ndarray, config: FitConfig,
         config: The settings.
         seed: Seed of the minibatch order.
         progress: Called as ``progress(step, loss)`` every 100 steps.
+        hidden: (n, p) targets of the adaptation head (``ur3_gym.imitation.adaptation.hidden_parameters``);
+            needed with ``config.adaptation_weight`` > 0, read only then.
 
     Returns:
         The mean squared error over ``obs`` after the fit (evaluated on every sample).
@@ -81,6 +90,11 @@ def fit(model: Student, obs: np.ndarray, actions: np.ndarray, config: FitConfig,
     if n == 0 or y.shape != (n, 6):
         raise ValueError(f"fit: expected n >= 1 observations and (n, 6) actions, got {tuple(x.shape)}, "
                          f"{tuple(y.shape)}")
+    weight = float(config.adaptation_weight)
+    if weight > 0:
+        if hidden is None or len(hidden) != n:
+            raise ValueError("fit: adaptation_weight > 0 needs the hidden parameters of every sample (hidden)")
+        h = torch.as_tensor(np.asarray(hidden, dtype=np.float32))
     policy = model.policy
     policy.set_training_mode(True)
     opt = policy.optimizer
@@ -96,11 +110,17 @@ def fit(model: Student, obs: np.ndarray, actions: np.ndarray, config: FitConfig,
             order, cursor = torch.randperm(n, generator=gen), 0
         idx = order[cursor : cursor + batch]
         cursor += batch
-        residual = model.mean_actions(x[idx]) - y[idx]
+        if weight > 0:
+            mean, estimate = model.actions_and_parameters(x[idx])
+        else:
+            mean = model.mean_actions(x[idx])
+        residual = mean - y[idx]
         if config.huber > 0:
             loss = torch.nn.functional.huber_loss(residual, torch.zeros_like(residual), delta=config.huber)
         else:
             loss = torch.mean(residual**2)
+        if weight > 0:
+            loss = loss + weight * torch.mean((estimate - h[idx]) ** 2)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -121,6 +141,17 @@ def training_loss(model: Student, obs, actions, chunk: int = 65536) -> float:
     return total / (len(x) * 6)
 
 
+def adaptation_loss(model: Student, obs, hidden, chunk: int = 65536) -> float:
+    """Mean squared error of the student's adaptation head against the hidden parameters, over every sample."""
+    x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+    h = torch.as_tensor(np.asarray(hidden, dtype=np.float32))
+    total = 0.0
+    with torch.no_grad():
+        for i in range(0, len(x), chunk):
+            total += float(torch.sum((model.actions_and_parameters(x[i : i + chunk])[1] - h[i : i + chunk]) ** 2))
+    return total / h.numel()
+
+
 # ---------------------------------------------------------------------------------------------- labels
 
 
@@ -138,13 +169,27 @@ class LabelCollector:
         frame_stack: Observations per student input.
         seed: Seed of the envs (env i: ``seed + i``) and of the expert/student mixing.
         command_history: Past executed actions per student input (``History``).
+        parameters: The episode's hidden parameters (``adaptation.hidden_parameters`` of the truth the
+            privileged teacher reads): "none"; "target" (each ``collect`` keeps them in ``hidden``, the
+            adaptation head's targets); "input" (appended to every student input too: the student given them).
+
+    Raises:
+        ValueError: Not a SameStep native vector env, or hidden parameters of an expert that reads no truth.
     """
 
-    def __init__(self, venv, expert: Expert, frame_stack: int = 1, seed: int = 0, command_history: int = 0) -> None:
+    def __init__(self, venv, expert: Expert, frame_stack: int = 1, seed: int = 0, command_history: int = 0,
+                 parameters: str = "none") -> None:  # fmt: skip
         if getattr(venv.unwrapped, "autoreset_mode", None) != gym.vector.AutoresetMode.SAME_STEP:
             raise ValueError("LabelCollector: expected a native vector env with autoreset_mode='SameStep'")
+        if parameters not in ("none", "target", "input"):
+            raise ValueError(f"LabelCollector: parameters {parameters!r}: expected 'none', 'target' or 'input'")
+        if parameters != "none" and not expert.privileged:
+            raise ValueError(f"LabelCollector: the hidden parameters are what a privileged teacher reads; expert "
+                             f"{expert.spec!r} reads the observation only (use privileged-clik)")  # fmt: skip
         self.venv = venv
         self.expert = expert
+        self.parameters = parameters
+        self.hidden: np.ndarray | None = None  # the last collect's hidden parameters (parameters != "none")
         # A frame is the env's whole observation: with the env option preview_steps, the reference ahead too.
         self.history = History(frame_stack, command_history, int(venv.single_observation_space.shape[0]))
         self.rng = np.random.default_rng(seed)
@@ -177,10 +222,14 @@ class LabelCollector:
         if beta < 1.0 and student is None:
             raise ValueError("collect: beta < 1 needs a student")
         venv, n = self.venv, self.venv.num_envs
-        xs, ys, taken, err, ended = [], [], 0, 0.0, 0
+        xs, ys, hs, taken, err, ended = [], [], [], 0, 0.0, 0
         for _ in range(int(steps)):
             truth = venv.unwrapped.privileged() if self.expert.privileged else None
             stacked = self.history.push(self.obs, episode_starts(self.obs, self.start))
+            if self.parameters != "none":  # the episode's: the truth is read before the step, as the label's
+                hs.append(hidden_parameters(truth, venv.unwrapped.robot.dh))
+                if self.parameters == "input":
+                    stacked = np.concatenate([stacked, hs[-1]], axis=1)
             label = self.expert.act(self.obs, self.start, truth)
             action = label
             mine = np.ones(n, dtype=bool)
@@ -209,6 +258,7 @@ class LabelCollector:
             err += float(pe.mean())
             ended += int(self.start.sum())
         self.episodes += ended
+        self.hidden = np.concatenate(hs) if hs else None
         stats = {"expert_fraction": taken / (n * steps), "episodes_ended": ended, "mean_position_error_m": err / steps}
         return np.concatenate(xs), np.concatenate(ys), stats
 
@@ -260,7 +310,11 @@ def dagger(collector: LabelCollector, model: Student, config: DAggerConfig, seed
         ``(obs, labels, records)``: the aggregated data and one record per round (beta, samples, loss, stats,
         seconds).
     """
-    xs, ys, records = [], [], []
+    xs, ys, hs, records = [], [], [], []
+    adapting = config.fit.adaptation_weight > 0
+    if adapting and collector.parameters == "none":
+        raise ValueError("dagger: an adaptation weight > 0 needs a collector of the hidden parameters "
+                         "(LabelCollector parameters='target')")  # fmt: skip
     for i in range(int(config.rounds)):
         tic = time.perf_counter()
         beta = float(config.beta_decay) ** i
@@ -269,15 +323,20 @@ def dagger(collector: LabelCollector, model: Student, config: DAggerConfig, seed
         xs.append(x)
         ys.append(y)
         X, Y = np.concatenate(xs), np.concatenate(ys)
+        if adapting:
+            hs.append(collector.hidden)
         collected = time.perf_counter() - tic
 
         def progress(step, loss, i=i):
             if log is not None and step % 1000 == 0:
                 log(f"round {i}: step {step}/{config.fit.steps}, batch loss {loss:.3g}")
 
-        loss = fit(model, X, Y, config.fit, seed + i, progress)
+        H = np.concatenate(hs) if adapting else None
+        loss = fit(model, X, Y, config.fit, seed + i, progress, hidden=H)
         record = {"round": i, "beta": beta, "samples": len(X), "loss": loss, "collect_s": collected,
                   "fit_s": time.perf_counter() - tic - collected, **stats}  # fmt: skip
+        if adapting:
+            record["adaptation_loss"] = adaptation_loss(model, X, H)
         records.append(record)
         if log is not None:
             log(f"round {i}: beta {beta:.3g}, {len(X):,} labels, training loss {loss:.3g}, visited-state error "

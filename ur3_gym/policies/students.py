@@ -5,6 +5,9 @@ The design behind it: ``docs/design.md``, section ``ur3_gym.policies.students``.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import gymnasium as gym
 import numpy as np
 import torch
@@ -24,6 +27,8 @@ __all__ = [
     "DAgger",
     "IMITATION_ATTRIBUTE",
     "Student",
+    "StudentActorCritic",
+    "StudentArchitecture",
     "StudentFeatures",
     "StudentPolicy",
     "input_scale",
@@ -82,20 +87,28 @@ class StudentFeatures(BaseFeaturesExtractor):
         kinematics: ``nominal_kinematics`` of the robot (with a ``"scale"`` of 12 entries a frame,
             ``kinematic_scale``; default 1): append each frame's 12 nominal steps. None (the default, and every
             student saved before them): none.
+        privileged: Entries after the commands that are the episode's true parameters, already normalised
+            (``ur3_gym.imitation.adaptation.hidden_parameters``): the upper bound of adaptation, a student given
+            the truth (0, the default: none; a student that reads them acts only where the truth is given).
     """
 
     def __init__(self, observation_space: gym.spaces.Box, mean=None, scale=None, trig: bool = True,
-                 commands: int = 0, preview_steps: int = 0, kinematics: dict | None = None) -> None:  # fmt: skip
+                 commands: int = 0, preview_steps: int = 0, kinematics: dict | None = None,
+                 privileged: int = 0) -> None:  # fmt: skip
         size = int(np.prod(observation_space.shape))
         width = observation_size(preview_steps)
-        if commands < 0 or (size - 6 * commands) % width or size - 6 * commands < width:
-            raise ValueError(f"StudentFeatures: expected k * {width} + {commands} * 6 entries (k >= 1 frames of "
-                             f"preview_steps={preview_steps}, {commands} commands), got {size}")  # fmt: skip
-        frames = (size - 6 * commands) // width
+        inputs = size - 6 * commands - privileged
+        if commands < 0 or privileged < 0 or inputs % width or inputs < width:
+            raise ValueError(f"StudentFeatures: expected k * {width} + {commands} * 6 + {privileged} entries (k >= 1 "
+                             f"frames of preview_steps={preview_steps}, {commands} commands, {privileged} "
+                             f"privileged), got {size}")  # fmt: skip
+        frames = inputs // width
         steps = 12 * frames if kinematics is not None else 0
         super().__init__(observation_space, features_dim=size + (12 * frames if trig else 0) + steps)
         mean = np.zeros(size) if mean is None else np.asarray(mean, dtype=np.float64)
-        scale = input_scale(frames, commands, preview_steps) if scale is None else np.asarray(scale, dtype=np.float64)
+        if scale is None:
+            scale = np.concatenate([input_scale(frames, commands, preview_steps), np.ones(privileged)])
+        scale = np.asarray(scale, dtype=np.float64)
         if mean.shape != (size,) or scale.shape != (size,) or not (scale > 0).all():
             raise ValueError(f"StudentFeatures: expected mean and positive scale of {size} entries")
         self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
@@ -311,6 +324,31 @@ def normalisation(obs: np.ndarray, floor: float = 0.1, commands: int = 0,
     return obs.mean(axis=0).tolist(), np.maximum(obs.std(axis=0), floor * base).tolist()
 
 
+class StudentActorCritic(ActorCriticPolicy):
+    """SB3's ``ActorCriticPolicy`` with an adaptation head: the episode's hidden parameters from the actor's trunk.
+
+    The head is one linear layer on the actor's last hidden layer (``mlp_extractor.forward_actor``), the features
+    the action head reads: trained beside the action (``ur3_gym.imitation.learners.fit``'s auxiliary loss), it
+    makes the trunk carry an estimate of the arm (RMA's adaptation module, as an auxiliary target of one
+    network). The action never reads it: the exported network and ``predict`` are the action path alone.
+
+    Args:
+        *args: ``ActorCriticPolicy``'s.
+        hidden_parameters: Outputs of the head (``ur3_gym.imitation.adaptation.PARAMETER_NAMES``' count).
+        **kwargs: ``ActorCriticPolicy``'s.
+    """
+
+    def __init__(self, *args, hidden_parameters: int = 0, **kwargs) -> None:
+        if int(hidden_parameters) < 1:
+            raise ValueError(f"StudentActorCritic: expected hidden_parameters >= 1, got {hidden_parameters}")
+        self.hidden_parameters = int(hidden_parameters)
+        super().__init__(*args, **kwargs)
+
+    def _build_mlp_extractor(self) -> None:  # before _build makes the optimizer: the head's weights are in it
+        super()._build_mlp_extractor()
+        self.hidden_head = torch.nn.Linear(self.mlp_extractor.latent_dim_pi, self.hidden_parameters)
+
+
 class Student(BaseAlgorithm):
     """An imitation student: an SB3 ``ActorCriticPolicy`` trained by regression on expert actions (``fit``).
 
@@ -318,25 +356,24 @@ class Student(BaseAlgorithm):
     It saves and loads like every SB3 model; ``predict(obs, deterministic=True)`` is the policy's mean action.
 
     Args:
-        policy: "MlpPolicy" (``ActorCriticPolicy``) or the class.
+        policy: "MlpPolicy" (``ActorCriticPolicy``), "AdaptationPolicy" (``StudentActorCritic``) or the class.
         env: Unused (a student is built from spaces); kept for SB3's ``load``.
         learning_rate: Adam's initial learning rate (``fit`` schedules it).
-        policy_kwargs: ``ActorCriticPolicy`` arguments (net_arch, activation_fn, features extractor).
-        observation_space: The student's observation space.
-        action_space: The env's action space.
+        policy_kwargs: The policy's arguments (net_arch, activation_fn, features extractor).
+        spaces: ``(observation_space, action_space)``: the student's input and the env's action space.
         seed: Seed of the network's initialisation.
         device: Torch device ("cpu").
     """
 
-    policy_aliases = {"MlpPolicy": ActorCriticPolicy}
+    policy_aliases = {"MlpPolicy": ActorCriticPolicy, "AdaptationPolicy": StudentActorCritic}
 
     def __init__(self, policy="MlpPolicy", env=None, learning_rate: float = 1e-3, policy_kwargs: dict | None = None,
-                 observation_space: gym.spaces.Box | None = None, action_space: gym.spaces.Box | None = None,
-                 seed: int | None = None, device: str = "cpu", _init_setup_model: bool = True) -> None:  # fmt: skip
+                 spaces: tuple[gym.spaces.Box, gym.spaces.Box] | None = None, seed: int | None = None,
+                 device: str = "cpu", _init_setup_model: bool = True) -> None:  # fmt: skip
         super().__init__(policy, env=None, learning_rate=learning_rate, policy_kwargs=policy_kwargs, device=device,
                          seed=seed, support_multi_env=True)  # fmt: skip
-        if observation_space is not None:
-            self.observation_space, self.action_space = observation_space, action_space
+        if spaces is not None:
+            self.observation_space, self.action_space = spaces
         if _init_setup_model:
             self._setup_model()
 
@@ -350,17 +387,38 @@ class Student(BaseAlgorithm):
         """Not how a student trains: use ``ur3_gym.imitation.learners``' ``dagger`` or ``fit`` (or ``train.py``)."""
         raise NotImplementedError(f"{type(self).__name__} learns by regression: see ur3_gym.imitation.learners")
 
+    def trunk(self, obs: torch.Tensor) -> torch.Tensor:
+        """The actor's last hidden layer of a batch of observations: what the action and adaptation heads read."""
+        policy = self.policy
+        return policy.mlp_extractor.forward_actor(policy.extract_features(obs, policy.pi_features_extractor))
+
     def mean_actions(self, obs: torch.Tensor) -> torch.Tensor:
         """The policy's mean action (before the action space's clipping) of a batch of observations."""
-        policy = self.policy
-        features = policy.extract_features(obs, policy.pi_features_extractor)
-        return policy.action_net(policy.mlp_extractor.forward_actor(features))
+        return self.policy.action_net(self.trunk(obs))
+
+    def actions_and_parameters(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The mean actions and the adaptation head's estimate of the hidden parameters, from one trunk pass.
+
+        Raises:
+            ValueError: The student has no adaptation head (``StudentArchitecture.hidden_parameters`` 0).
+        """
+        head = getattr(self.policy, "hidden_head", None)
+        if head is None:
+            raise ValueError(f"{type(self).__name__}: no adaptation head (trained without an adaptation target)")
+        latent = self.trunk(obs)
+        return self.policy.action_net(latent), head(latent)
+
+    @property
+    def privileged_inputs(self) -> int:
+        """Entries of the episode's true parameters at the end of its input (0: it reads the observations only)."""
+        return int((getattr(self, IMITATION_ATTRIBUTE, None) or {}).get("privileged_inputs", 0))
 
     @property
     def frame_stack(self) -> int:
         """Observations the student reads at once (1: the current one)."""
         width = observation_size(self.preview_steps)
-        return (int(np.prod(self.observation_space.shape)) - 6 * self.command_history) // width
+        size = int(np.prod(self.observation_space.shape)) - 6 * self.command_history - self.privileged_inputs
+        return size // width
 
     @property
     def preview_steps(self) -> int:
@@ -384,26 +442,60 @@ class DAgger(Student):
 _CLASSES = {"bc": BC, "dagger": DAgger}
 
 
-def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activation: str = "silu",
-                 mean=None, scale=None, learning_rate: float = 1e-3, seed: int = 0, command_history: int = 0,
-                 preview_steps: int = 0, kinematics: dict | None = None) -> Student:  # fmt: skip
-    """A fresh student for the tracking envs' action space.
+@dataclass(frozen=True)
+class StudentArchitecture:
+    """What a student reads and the network that reads it (``make_student``).
 
-    Args:
-        algo: "bc" or "dagger".
+    Attributes:
         frame_stack: Observations it reads at once (>= 1).
         net_arch: Hidden layer widths of the policy's MLP (the value head is unused: a single linear layer).
         activation: A key of ``ACTIVATIONS``.
-        mean: ``StudentFeatures``' offsets (``normalisation`` of the first data); default 0.
-        scale: Its scales; default the training scale.
-        learning_rate: Adam's initial learning rate.
-        seed: Seed of the initialisation.
         command_history: Past actions it reads beside the observations (>= 0; ``History``).
         preview_steps: The env option of the observations it reads (>= 0): a student of the MPC reads the
             reference ahead, as its teacher. The model's ``IO_ATTRIBUTE`` records it (as every model's), so that
             the evaluation builds its env with that preview.
         kinematics: ``StudentFeatures``' nominal steps (``nominal_kinematics`` with its ``kinematic_scale``);
             None: none (the students before them).
+        hidden_parameters: Outputs of an adaptation head on the actor's trunk (``StudentActorCritic``), trained
+            to estimate the episode's hidden parameters; 0: none (the policy is SB3's ``ActorCriticPolicy``).
+        privileged_inputs: Entries of the episode's true parameters appended to its input (``StudentFeatures``'
+            ``privileged``): the upper bound of adaptation, which acts only where the env's truth is given.
+    """
+
+    frame_stack: int = 1
+    net_arch: tuple[int, ...] = (256, 256)
+    activation: str = "silu"
+    command_history: int = 0
+    preview_steps: int = 0
+    kinematics: dict | None = None
+    hidden_parameters: int = 0
+    privileged_inputs: int = 0
+
+    def check(self) -> None:
+        """Raise ValueError naming the first bad field."""
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation {self.activation!r}: expected one of {list(ACTIVATIONS)}")
+        for name, low in (("frame_stack", 1), ("command_history", 0), ("hidden_parameters", 0),
+                          ("privileged_inputs", 0)):  # fmt: skip
+            value = getattr(self, name)
+            if int(value) != value or value < low:
+                raise ValueError(f"{name}: expected an integer >= {low}, got {value}")
+        PolicyIO(preview_steps=self.preview_steps)  # checks it: an integer >= 0
+
+
+def make_student(algo: str, architecture: StudentArchitecture | None = None, mean=None, scale=None,
+                 learning_rate: float = 1e-3, seed: int = 0, **fields) -> Student:  # fmt: skip
+    """A fresh student for the tracking envs' action space.
+
+    Args:
+        algo: "bc" or "dagger".
+        architecture: What it reads and its network (default ``StudentArchitecture()``).
+        mean: ``StudentFeatures``' offsets (``normalisation`` of the first data); default 0.
+        scale: Its scales; default the training scale.
+        learning_rate: Adam's initial learning rate.
+        seed: Seed of the initialisation.
+        **fields: ``StudentArchitecture`` fields that replace the architecture's
+            (``make_student("dagger", frame_stack=2, command_history=2)``).
 
     Returns:
         The student (its ``IMITATION_ATTRIBUTE`` holds the algorithm, frame stack and command history; callers
@@ -411,30 +503,31 @@ def make_student(algo: str, frame_stack: int = 1, net_arch=(256, 256), activatio
     """
     if algo not in _CLASSES:
         raise ValueError(f"algo {algo!r}: expected one of {list(_CLASSES)}")
-    if activation not in ACTIVATIONS:
-        raise ValueError(f"activation {activation!r}: expected one of {list(ACTIVATIONS)}")
-    if int(frame_stack) != frame_stack or frame_stack < 1:
-        raise ValueError(f"frame_stack: expected an integer >= 1, got {frame_stack}")
-    if int(command_history) != command_history or command_history < 0:
-        raise ValueError(f"command_history: expected an integer >= 0, got {command_history}")
-    io = PolicyIO(preview_steps=preview_steps)  # checks it: an integer >= 0
-    size = observation_size(io.preview_steps) * int(frame_stack) + 6 * int(command_history)
-    obs_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
-    act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
-    kwargs = {
-        "net_arch": {"pi": [int(w) for w in net_arch], "vf": []},
-        "activation_fn": activation_class(activation),
-        "features_extractor_class": StudentFeatures,
-        "features_extractor_kwargs": {"mean": mean, "scale": scale, "commands": int(command_history)},
-    }
-    if io.preview_steps:  # absent otherwise: the saved policy_kwargs of a student without preview stay as they were
-        kwargs["features_extractor_kwargs"]["preview_steps"] = io.preview_steps
-    if kinematics is not None:  # likewise
-        kwargs["features_extractor_kwargs"]["kinematics"] = dict(kinematics)
-    model = _CLASSES[algo]("MlpPolicy", learning_rate=learning_rate, policy_kwargs=kwargs, observation_space=obs_space,
-                           action_space=act_space, seed=seed)  # fmt: skip
-    setattr(model, IMITATION_ATTRIBUTE, {"algo": algo, "frame_stack": int(frame_stack),
-                                         "command_history": int(command_history)})  # fmt: skip
+    arch = dataclasses.replace(architecture or StudentArchitecture(), **fields)
+    arch.check()
+    io = PolicyIO(preview_steps=arch.preview_steps)
+    frames, commands, privileged = int(arch.frame_stack), int(arch.command_history), int(arch.privileged_inputs)
+    size = observation_size(io.preview_steps) * frames + 6 * commands + privileged
+    spaces = (gym.spaces.Box(-np.inf, np.inf, (size,), np.float32), gym.spaces.Box(-1.0, 1.0, (6,), np.float32))
+    extractor = {"mean": mean, "scale": scale, "commands": commands}
+    # Each only when set: the saved policy_kwargs of a student without it stay as they were.
+    if io.preview_steps:
+        extractor["preview_steps"] = io.preview_steps
+    if arch.kinematics is not None:
+        extractor["kinematics"] = dict(arch.kinematics)
+    if privileged:
+        extractor["privileged"] = privileged
+    kwargs = {"net_arch": {"pi": [int(w) for w in arch.net_arch], "vf": []},
+              "activation_fn": activation_class(arch.activation), "features_extractor_class": StudentFeatures,
+              "features_extractor_kwargs": extractor}  # fmt: skip
+    policy = "MlpPolicy"
+    if arch.hidden_parameters:
+        policy, kwargs["hidden_parameters"] = "AdaptationPolicy", int(arch.hidden_parameters)
+    model = _CLASSES[algo](policy, learning_rate=learning_rate, policy_kwargs=kwargs, spaces=spaces, seed=seed)
+    record = {"algo": algo, "frame_stack": frames, "command_history": commands}
+    if privileged:
+        record["privileged_inputs"] = privileged
+    setattr(model, IMITATION_ATTRIBUTE, record)
     if io.preview_steps:
         setattr(model, IO_ATTRIBUTE, io.as_dict())
     return model

@@ -56,7 +56,8 @@ FLAG_FAMILIES: dict[str, frozenset[str]] = {
     "beta_decay": frozenset({"dagger"}), "action_noise": _STUDENTS, "takeover": _STUDENTS, "fit_steps": _STUDENTS,
     "batch_size": _STUDENTS, "learning_rate": _STUDENTS, "huber": _STUDENTS, "final_learning_rate": _STUDENTS,
     "net_arch": _STUDENTS, "activation": _STUDENTS, "frame_stack": _STUDENTS, "command_history": _STUDENTS,
-    "validation_size": _STUDENTS, "validation_suite": _STUDENTS,
+    "validation_size": _STUDENTS, "validation_suite": _STUDENTS, "adaptation_weight": _STUDENTS,
+    "privileged_inputs": _STUDENTS,
 }  # fmt: skip
 
 
@@ -161,6 +162,15 @@ def add_imitation_arguments(parser) -> None:
     g.add_argument("--command-history", type=int, default=d.command_history, metavar="M",
                    help="the student's last M executed actions beside its observations: its memory of the commands "
                    "in flight (default 0)")  # fmt: skip
+    g.add_argument("--adaptation-weight", type=float, default=d.adaptation_weight, metavar="W",
+                   help="weight of the adaptation target: an extra head on the student's trunk fitted, beside the "
+                   "action, to the episode's hidden parameters the privileged teacher reads (the calibration draw's "
+                   "DH deviations, the delay); the action never reads it (default 0: off; needs memory and "
+                   "--expert privileged-clik)")  # fmt: skip
+    g.add_argument("--privileged-inputs", action="store_true",
+                   help="give the student the episode's true hidden parameters as inputs: the upper bound of "
+                   "adaptation, scored only where the env's truth is read (python:ur3_gym.imitation.adaptation:"
+                   "informed_student:model=PATH); not an entry of the learner track")  # fmt: skip
     g.add_argument("--validation-size", type=int, default=d.validation_size,
                    help="validation references (default 100, or all of a smaller suite)")
     g.add_argument("--validation-suite", default=d.validation_suite, choices=list(VALIDATION_SUITES),

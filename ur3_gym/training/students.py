@@ -17,13 +17,15 @@ import gymnasium as gym
 import torch
 from stable_baselines3.common.logger import configure
 
+from ur3_gym.imitation.adaptation import PARAMETER_NAMES, InformedStudentPolicy
 from ur3_gym.imitation.learners import DAggerConfig, FitConfig, LabelCollector, dagger, fit
-from ur3_gym.imitation.teachers import expert_env_options, make_expert
+from ur3_gym.imitation.teachers import PRIVILEGED_TEACHERS, expert_env_options, make_expert
 from ur3_gym.names import check_env_id, check_env_kwargs, resolved_env_kwargs, versions
 from ur3_gym.policies.algorithms import ACTIVATIONS, IMITATION_ALGORITHMS
 from ur3_gym.policies.specs import TRAINED_ON_ATTRIBUTE, env_conditions
 from ur3_gym.policies.students import (
     IMITATION_ATTRIBUTE,
+    StudentArchitecture,
     kinematic_scale,
     make_student,
     nominal_kinematics,
@@ -37,7 +39,7 @@ from ur3_gym.threads import set_torch_threads
 from ur3_gym.training.callbacks import ValidationSuiteEval
 from ur3_gym.training.run import prepare_run_dir, write_status
 
-__all__ = ["ImitationSettings", "run_imitation", "settings_from_args", "train_imitation"]
+__all__ = ["ImitationSettings", "RunOptions", "run_imitation", "settings_from_args", "train_imitation"]
 
 
 @dataclasses.dataclass
@@ -68,6 +70,18 @@ class ImitationSettings:
             to the next desired pose and of the desired twist), scaled by their deviation over the first
             labels' inputs. Without them, near the wrist singularity a student does not learn its teacher's
             ``J^-1 e`` and drifts off the path.
+        dataset: BC only: a Minari dataset id (``ur3_gym.imitation.datasets``) to learn from instead of an
+            expert's labels.
+        adaptation_weight: The weight of the adaptation target beside the imitation loss (RMA's adaptation
+            module as an auxiliary target): an adaptation head on the student's trunk is fitted to the episode's
+            hidden parameters (``ur3_gym.imitation.adaptation.hidden_parameters``: the calibration draw's DH
+            deviations and the delay, as the privileged teacher reads them) by mean squared error times this
+            weight; the action never reads the head. 0: off. Needs a student with memory (``frame_stack`` > 1
+            or ``command_history`` > 0) and a privileged teacher.
+        privileged_inputs: The student is given the episode's true parameters (the same vector) as extra
+            inputs: the upper bound of what inferring them can give. It acts only where the env's truth is read
+            (``ur3_gym.imitation.adaptation.informed_student``): a ceiling, not an entry of the learner track.
+            Needs a privileged teacher.
     """
 
     n_envs: int = 128
@@ -88,9 +102,13 @@ class ImitationSettings:
     validation_size: int | None = None
     validation_suite: str = "validation"
     kinematic_features: bool = True
+    dataset: str | None = None
+    adaptation_weight: float = 0.0
+    privileged_inputs: bool = False
 
     def check(self) -> None:
         """Raise ValueError naming the first bad setting."""
+        self._check_adaptation()
         if self.validation_suite not in VALIDATION_SUITES:
             raise ValueError(f"--validation-suite: expected one of {list(VALIDATION_SUITES)}, got "
                              f"{self.validation_suite!r}")  # fmt: skip
@@ -121,6 +139,17 @@ class ImitationSettings:
             raise ValueError(f"--activation: expected one of {list(ACTIVATIONS)}, got {self.activation!r}")
 
 
+    def _check_adaptation(self) -> None:
+        if not self.adaptation_weight >= 0:
+            raise ValueError(f"--adaptation-weight: expected a number >= 0, got {self.adaptation_weight}")
+        if self.adaptation_weight > 0 and self.frame_stack == 1 and self.command_history == 0:
+            raise ValueError("--adaptation-weight: the adaptation target is inferred from the student's memory; give "
+                             "it one (--frame-stack 2 and/or --command-history 2)")  # fmt: skip
+        if self.adaptation_weight > 0 and self.privileged_inputs:
+            raise ValueError("--adaptation-weight with --privileged-inputs: a student given the true parameters has "
+                             "nothing to infer; use one or the other")  # fmt: skip
+
+
 def settings_from_args(args) -> ImitationSettings:
     """The settings of parsed ``train.py`` arguments (``--n-envs`` included)."""
     fields = {f.name for f in dataclasses.fields(ImitationSettings)}
@@ -132,15 +161,27 @@ def settings_from_args(args) -> ImitationSettings:
     return ImitationSettings(**values)
 
 
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """How a run folder is written (``train_imitation``).
+
+    Attributes:
+        overwrite: Replace an earlier run in the folder.
+        command: The command line to record (default this process's).
+    """
+
+    overwrite: bool = False
+    command: str | None = None
+
+
 def run_imitation(args, env_kwargs: dict, seed: int, out: pathlib.Path, command: str) -> pathlib.Path:
     """``train.py --algo bc|dagger``: the parsed arguments' run (``train_imitation``).
 
     The flags a student does not use (``--timesteps``, ``--vec``, ``--residual``, ...) are refused before, by
     ``train.py``'s table of which flags each algorithm takes.
     """
-    return train_imitation(args.algo, args.env, out, expert=args.expert, dataset=args.dataset, seed=seed,
-                           env_kwargs=env_kwargs, settings=settings_from_args(args), overwrite=args.overwrite,
-                           command=command)  # fmt: skip
+    return train_imitation(args.algo, args.env, out, expert=args.expert, seed=seed, env_kwargs=env_kwargs,
+                           settings=settings_from_args(args), run=RunOptions(args.overwrite, command))  # fmt: skip
 
 
 def _versions() -> dict:
@@ -184,7 +225,10 @@ def _selection(env_id: str, env_kwargs: dict, s: ImitationSettings, run_dir: pat
     eval_env = gym.make(env_id, **{**kwargs, "randomize": False})
     vector_env = gym.make_vec(env_id, num_envs=size, vectorization_mode="vector_entry_point",
                               **{**kwargs, "randomize": True})  # fmt: skip
-    selection = ValidationSuiteEval(eval_env, run_dir, 1, size, student_policy, vector_env,
+    def policy(model):  # a student given the true parameters reads them from the env it acts in
+        return InformedStudentPolicy(model, vector_env) if model.privileged_inputs else student_policy(model)
+
+    selection = ValidationSuiteEval(eval_env, run_dir, 1, size, policy, vector_env,
                                     suite_name=s.validation_suite)  # fmt: skip
     return selection, [eval_env, vector_env]
 
@@ -194,12 +238,10 @@ def train_imitation(
     env_id: str,
     out: str | pathlib.Path,
     expert: str | None = None,
-    dataset: str | None = None,
     seed: int = 0,
     env_kwargs: dict | None = None,
     settings: ImitationSettings | None = None,
-    overwrite: bool = False,
-    command: str | None = None,
+    run: RunOptions | None = None,
 ) -> pathlib.Path:
     """Train a BC or DAgger student into the run folder ``out``; return the path of ``final_model.zip``.
 
@@ -207,21 +249,21 @@ def train_imitation(
         algo: "bc" or "dagger".
         env_id: The task.
         out: Run folder (new or empty, or an earlier run folder with ``overwrite``).
-        expert: The labeller's spec (``teachers.make_expert``); required for DAgger, or BC without a dataset.
-        dataset: BC only: a Minari dataset id (``ur3_gym.imitation.datasets``) instead of an expert.
+        expert: The labeller's spec (``teachers.make_expert``); required for DAgger, or BC without a dataset
+            (``settings.dataset``).
         seed: Seed of the network, the minibatches and the envs: env i of the collection is seeded
             ``seed * n_envs + i``, so that two seeds' runs never share an env stream.
         env_kwargs: ``gym.make`` arguments; the kinematic backend (the native vector env) and
             ``randomize=True`` (the task's random references) unless given.
         settings: The run's settings (default ``ImitationSettings()``; BC from an expert uses ``beta_decay=1``).
-        overwrite: Replace an earlier run in ``out``.
-        command: The command line to record.
+        run: How the folder is written (``RunOptions``: overwrite an earlier run, the command line to record).
 
     Returns:
         Path of ``final_model.zip``.
 
     Raises:
-        ValueError: A bad input (algorithm, env, expert, dataset, settings, folder).
+        ValueError: A bad input (algorithm, env, expert, dataset, settings, folder), or the adaptation target or
+            the true parameters asked of a teacher that does not read them.
 
     Warns:
         HeldOutDataWarning: The dataset holds episodes of a test suite, or of the validation suite the run chooses
@@ -234,8 +276,16 @@ def train_imitation(
     if algo == "bc":
         settings.beta_decay = 1.0  # the expert acts in every round
     settings.check()
+    run = run or RunOptions()
+    dataset = settings.dataset
     if (expert is None) == (dataset is None) or (dataset is not None and algo != "bc"):
         raise ValueError("--expert SPEC (bc, dagger) or --dataset ID (bc only): expected exactly one")
+    if (settings.adaptation_weight > 0 or settings.privileged_inputs) and (
+            expert is None or expert.partition(":")[0] not in PRIVILEGED_TEACHERS):  # fmt: skip
+        flag = "--adaptation-weight" if settings.adaptation_weight > 0 else "--privileged-inputs"
+        raise ValueError(f"{flag}: the episode's hidden parameters are what a privileged teacher reads (its true arm); "
+                         f"expected --expert {'|'.join(PRIVILEGED_TEACHERS)}[:...], got "
+                         f"{'--dataset ' + dataset if expert is None else expert!r}")  # fmt: skip
     env_kwargs = {"sim": BATCHED_BACKEND, "randomize": True, **dict(env_kwargs or {})}
     if not backend(env_kwargs["sim"]).batched:
         raise ValueError(f"--algo bc/dagger: the students train on the native vector env of the {BATCHED_BACKEND} "
@@ -265,7 +315,7 @@ def train_imitation(
     check_env_kwargs(env_id, env_kwargs)
     set_torch_threads()
     run_dir = pathlib.Path(out)
-    prepare_run_dir(run_dir, overwrite)
+    prepare_run_dir(run_dir, run.overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
     started = time.time()
     write_status(run_dir, "running", started)
@@ -284,10 +334,10 @@ def train_imitation(
         "versions": _versions(),
     }
     RunFolder(run_dir).write_config(resolved)
-    (run_dir / "command.txt").write_text((command or shlex.join([sys.executable, *sys.argv])) + "\n")
+    (run_dir / "command.txt").write_text((run.command or shlex.join([sys.executable, *sys.argv])) + "\n")
     built: dict = {}
     try:
-        _train(algo, env_id, env_kwargs, expert, dataset, seed, settings, run_dir, started, built)
+        _train(_Job(algo, env_id, env_kwargs, expert, seed, settings, run_dir, started), built)
     except KeyboardInterrupt:
         write_status(run_dir, "interrupted", started, built.get("model"), "interrupted (Ctrl-C / SIGINT)")
         raise
@@ -298,39 +348,66 @@ def train_imitation(
     return run_dir / "final_model.zip"
 
 
-def _train(algo, env_id, env_kwargs, expert, dataset, seed, s: ImitationSettings, run_dir, started, built) -> None:
-    selection, owned = _selection(env_id, env_kwargs, s, run_dir)
-    trained = env_conditions(resolved_env_kwargs(env_id, env_kwargs))  # saved in the model: a copy still says
-    preview = int(env_kwargs.get("preview_steps", 0))  # each frame the student reads holds the previewed poses
+@dataclasses.dataclass
+class _Job:
+    """What ``_train`` trains: the run's resolved inputs and its folder."""
+
+    algo: str
+    env_id: str
+    env_kwargs: dict
+    expert: str | None
+    seed: int
+    settings: ImitationSettings
+    run_dir: pathlib.Path
+    started: float
+
+    @property
+    def parameters(self) -> str:
+        """``LabelCollector``'s ``parameters``: the hidden parameters as targets, as inputs, or neither."""
+        s = self.settings
+        return "input" if s.privileged_inputs else "target" if s.adaptation_weight > 0 else "none"
+
+
+def _train(job: _Job, built: dict) -> None:
+    s, seed, run_dir = job.settings, job.seed, job.run_dir
+    selection, owned = _selection(job.env_id, job.env_kwargs, s, run_dir)
+    trained = env_conditions(resolved_env_kwargs(job.env_id, job.env_kwargs))  # saved in the model: a copy still says
+    preview = int(job.env_kwargs.get("preview_steps", 0))  # each frame the student reads holds the previewed poses
     try:
-        fit_config = FitConfig(s.fit_steps, s.batch_size, s.learning_rate, s.final_learning_rate, s.huber)
-        if dataset is not None:
+        fit_config = FitConfig(s.fit_steps, s.batch_size, s.learning_rate, s.final_learning_rate, s.huber,
+                               s.adaptation_weight)  # fmt: skip
+        if s.dataset is not None:
             import minari
 
             from ur3_gym.imitation.datasets import transitions
 
-            X, Y = transitions(minari.load_dataset(dataset), s.frame_stack, s.command_history)
+            X, Y = transitions(minari.load_dataset(s.dataset), s.frame_stack, s.command_history)
             normal = _input_scaling(X, s, preview, owned[0].unwrapped)
-            model = built["model"] = _student(algo, s, normal, seed, run_dir, {"dataset": dataset}, trained, preview)
-            rounds = _Rounds(model, run_dir, selection, started)
-            _log(f"bc on {dataset}: {len(X):,} labels")
+            model = built["model"] = _student(job, normal, {"dataset": s.dataset}, trained, preview)
+            rounds = _Rounds(model, run_dir, selection, job.started)
+            _log(f"bc on {s.dataset}: {len(X):,} labels")
             loss = fit(model, X, Y, fit_config, seed)
             rounds(0, {"round": 0, "beta": 1.0, "samples": len(X), "loss": loss})
         else:
-            venv = gym.make_vec(env_id, num_envs=s.n_envs, vectorization_mode="vector_entry_point",
-                                autoreset_mode="SameStep", **env_kwargs)  # fmt: skip
+            venv = gym.make_vec(job.env_id, num_envs=s.n_envs, vectorization_mode="vector_entry_point",
+                                autoreset_mode="SameStep", **job.env_kwargs)  # fmt: skip
             owned.append(venv)
             steps = s.steps_per_round or int(venv.unwrapped.episode_steps.max())
             # The scaling from a first look at the expert's own episodes; round 0 then collects them afresh.
-            memory = {"frame_stack": s.frame_stack, "command_history": s.command_history}
-            X0, _, _ = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory).collect(steps)
-            collector = LabelCollector(venv, make_expert(expert, venv), seed=seed * s.n_envs, **memory)
+            memory = {"frame_stack": s.frame_stack, "command_history": s.command_history,
+                      "parameters": job.parameters}  # fmt: skip
+            first = LabelCollector(venv, make_expert(job.expert, venv), seed=seed * s.n_envs, **memory)
+            X0, _, _ = first.collect(steps)
+            collector = LabelCollector(venv, make_expert(job.expert, venv), seed=seed * s.n_envs, **memory)
             normal = _input_scaling(X0, s, preview, venv.unwrapped)
-            model = built["model"] = _student(algo, s, normal, seed, run_dir, {"expert": expert}, trained, preview)
+            model = built["model"] = _student(job, normal, {"expert": job.expert}, trained, preview)
             config = DAggerConfig(s.rounds, steps, s.beta_decay, s.action_noise, s.takeover, fit_config)
-            _log(f"{algo} of {expert} on {env_id}: {s.rounds} rounds of {steps} steps x {s.n_envs} envs, "
+            _log(f"{job.algo} of {job.expert} on {job.env_id}: {s.rounds} rounds of {steps} steps x {s.n_envs} envs, "
                  f"{s.fit_steps} gradient steps a round")  # fmt: skip
-            dagger(collector, model, config, seed, _Rounds(model, run_dir, selection, started), _log)
+            if job.parameters != "none":
+                _log(f"hidden parameters ({len(PARAMETER_NAMES)}) as {job.parameters}s of the student"
+                     + (f", adaptation weight {s.adaptation_weight:g}" if s.adaptation_weight > 0 else ""))
+            dagger(collector, model, config, seed, _Rounds(model, run_dir, selection, job.started), _log)
         model.save(run_dir / "final_model.zip")
     finally:
         for env in owned:
@@ -341,9 +418,13 @@ def _input_scaling(X, s: ImitationSettings, preview: int, env) -> tuple:
     """``(mean, scale, kinematics)`` of a student's first inputs ``X``: ``normalisation``'s, and its nominal steps'.
 
     ``kinematics`` is the env's nominal robot and control period with the steps' ``kinematic_scale``, or None
-    without ``kinematic_features``.
+    without ``kinematic_features``. The true parameters at the end of a student given them
+    (``privileged_inputs``) are normalised already (offset 0, scale 1).
     """
+    extra = len(PARAMETER_NAMES) if s.privileged_inputs else 0
+    X = X[:, : X.shape[1] - extra]
     mean, scale = normalisation(X, commands=s.command_history, preview_steps=preview)
+    mean, scale = mean + [0.0] * extra, scale + [1.0] * extra
     if not s.kinematic_features:
         return mean, scale, None
     kinematics = nominal_kinematics(env.robot, env.dt)
@@ -351,13 +432,25 @@ def _input_scaling(X, s: ImitationSettings, preview: int, env) -> tuple:
     return mean, scale, kinematics
 
 
-def _student(algo, s: ImitationSettings, normal: tuple, seed, run_dir, source: dict, trained: dict, preview: int):
+def _student(job: _Job, normal: tuple, source: dict, trained: dict, preview: int):
+    s = job.settings
     mean, scale, kinematics = normal  # _input_scaling's
-    model = make_student(algo, s.frame_stack, s.net_arch, s.activation, mean, scale, s.learning_rate, seed,
-                         command_history=s.command_history, preview_steps=preview, kinematics=kinematics)  # fmt: skip
+    architecture = StudentArchitecture(
+        frame_stack=s.frame_stack, net_arch=tuple(s.net_arch), activation=s.activation,
+        command_history=s.command_history, preview_steps=preview, kinematics=kinematics,
+        hidden_parameters=len(PARAMETER_NAMES) if s.adaptation_weight > 0 else 0,
+        privileged_inputs=len(PARAMETER_NAMES) if s.privileged_inputs else 0,
+    )  # fmt: skip
+    model = make_student(job.algo, architecture, mean, scale, s.learning_rate, job.seed)
     getattr(model, IMITATION_ATTRIBUTE).update(source)
+    if job.parameters != "none":  # how the student met the hidden parameters: the model's record of it
+        getattr(model, IMITATION_ATTRIBUTE)["adaptation"] = {
+            "weight": s.adaptation_weight, "privileged_inputs": s.privileged_inputs,
+            "parameters": list(PARAMETER_NAMES),
+            "normalisation": "DH deviation less dh_error, over the realism's dh_error_std; the delay placed in "
+                             "[action_delay, action_delay + action_delay_jitter] as [-1, 1]",
+        }  # fmt: skip
     setattr(model, TRAINED_ON_ATTRIBUTE, trained)
-    model.set_logger(configure(str(run_dir / "tb"), ["csv"]))
+    model.set_logger(configure(str(job.run_dir / "tb"), ["csv"]))
     model.num_timesteps = 0
     return model
-
