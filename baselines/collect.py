@@ -78,14 +78,14 @@ def _run(argv) -> int:
         env_kwargs = {**env_kwargs, "sim": sims[0]}
     factory = _policy_factory(args.policy)
     set_torch_threads()
-    from ur3_gym.imitation.datasets import collect_dataset
+    from ur3_gym.imitation.datasets import DatasetEpisodes, collect_dataset
 
     def progress(i, n):
         print(f"\r[{i}/{n}] episodes", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
-    dataset = collect_dataset(args.env, factory, args.out, policy_spec=args.policy, env_kwargs=env_kwargs,
-                              suite=args.suite, suite_size=args.suite_size, episodes=args.episodes, seed=args.seed,
-                              progress=progress)  # fmt: skip
+    episodes = DatasetEpisodes(args.suite, args.suite_size, args.episodes, args.seed)
+    dataset = collect_dataset(args.env, factory, args.out, policy_spec=args.policy, episodes=episodes,
+                              env_kwargs=env_kwargs, progress=progress)  # fmt: skip
     print(f"wrote dataset {args.out}: {dataset.total_episodes} episodes, {dataset.total_steps} steps "
           f"(minari.load_dataset({args.out!r}))")  # fmt: skip
     return 0

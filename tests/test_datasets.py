@@ -14,6 +14,7 @@ from ur3_gym import controllers
 from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.imitation.datasets import (
     METADATA_KEY,
+    DatasetEpisodes,
     FixedShapeInfo,
     SuiteReferences,
     collect_dataset,
@@ -51,8 +52,8 @@ def _replay(dataset, env_id, env_kwargs, suite=None):
 
 def test_suite_dataset_round_trip_replays_its_observations():
     ds = collect_dataset(ENV, lambda env: controllers.make("clik-adaptive-dls", env), "ur3/circle-dls-test-v0",
-                         policy_spec="clik-adaptive-dls", env_kwargs={"sim": "kinematic"}, suite="test",
-                         suite_size=3, seed=5)  # fmt: skip
+                         policy_spec="clik-adaptive-dls", env_kwargs={"sim": "kinematic"},
+                         episodes=DatasetEpisodes(suite="test", suite_size=3, seed=5))  # fmt: skip
     loaded = minari.load_dataset("ur3/circle-dls-test-v0")
     # The same episodes as the evaluation of the same policy on the same suite (one ends at a joint limit).
     scored = evaluate(EvaluationConfig([ENV], ["clik-adaptive-dls"], sims=("kinematic",), suites=("test",),
@@ -79,7 +80,8 @@ def test_suite_dataset_round_trip_replays_its_observations():
 def test_realistic_random_dataset_replays_with_its_seeds_and_names_its_realism():
     kwargs = {"sim": "kinematic", "randomize": True, "realism": "typical"}
     collect_dataset(ENV, lambda env: ExpertPolicy(make_expert("privileged-clik", env), env), "ur3/circle-teacher-v0",
-                    policy_spec="privileged-clik", env_kwargs=kwargs, episodes=2, seed=11)  # fmt: skip
+                    policy_spec="privileged-clik", env_kwargs=kwargs,
+                    episodes=DatasetEpisodes(count=2, seed=11))  # fmt: skip
     loaded = minari.load_dataset("ur3/circle-teacher-v0")
     record = loaded.storage.metadata[METADATA_KEY]
     assert record["env_kwargs"]["realism"] == "typical" and record["suite"] is None and record["episodes"] == 2
@@ -146,9 +148,9 @@ def test_collect_command_line_writes_a_dataset(tmp_path):
     ids=["kinematic-suite", "realistic-random"],
 )
 def test_recovered_environment_steps_like_the_collected_one(env_kwargs, suite):
-    where = {"suite": suite, "suite_size": 2} if suite else {"episodes": 2}
+    where = DatasetEpisodes(suite=suite, suite_size=2, seed=3) if suite else DatasetEpisodes(count=2, seed=3)
     collect_dataset(ENV, lambda env: controllers.make("clik-pinv:gain=10", env), "ur3/circle-recover-v0",
-                    policy_spec="clik-pinv:gain=10", env_kwargs=env_kwargs, seed=3, **where)  # fmt: skip
+                    policy_spec="clik-pinv:gain=10", env_kwargs=env_kwargs, episodes=where)  # fmt: skip
     loaded = minari.load_dataset("ur3/circle-recover-v0")
     metas = list(loaded.storage.get_episode_metadata(loaded.episode_indices))
     for eval_env in (False, True):

@@ -344,23 +344,23 @@ def _require(module: str):
 
 @pytest.mark.parametrize("where, warned", [({"suite": "test", "suite_size": 2}, "test"),
                                            ({"suite": "validation", "suite_size": 2}, "validation"),
-                                           ({"episodes": 2}, None)])  # fmt: skip
+                                           ({"count": 2}, None)])  # fmt: skip
 def test_bc_on_a_dataset_of_a_held_out_suite_warns_and_its_run_records_it(where, warned, tmp_path, monkeypatch):
     import warnings
 
     _require("minari")
     _require("jax")  # minari[create]: DataCollector's episode buffers
-    from ur3_gym.imitation.datasets import HeldOutDataWarning, collect_dataset
+    from ur3_gym.imitation.datasets import DatasetEpisodes, HeldOutDataWarning, collect_dataset
     from ur3_gym.training.students import ImitationSettings, train_imitation
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
     dataset = "ur3/circle-pinv-held-out-v0"
     collect_dataset(ENV, lambda env: controllers.make("clik-pinv:gain=10", env), dataset,
-                    policy_spec="clik-pinv:gain=10", env_kwargs={"sim": "kinematic"}, **where)  # fmt: skip
-    tiny = ImitationSettings(fit_steps=2, batch_size=16, net_arch=(8,), validation_size=2)
+                    policy_spec="clik-pinv:gain=10", env_kwargs={"sim": "kinematic"}, episodes=DatasetEpisodes(**where))
+    tiny = ImitationSettings(fit_steps=2, batch_size=16, net_arch=(8,), validation_size=2, dataset=dataset)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        train_imitation("bc", ENV, tmp_path / "run", dataset=dataset, settings=tiny)
+        train_imitation("bc", ENV, tmp_path / "run", settings=tiny)
     lines = [str(w.message) for w in caught if issubclass(w.category, HeldOutDataWarning)]
     config = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
     if warned is None:
@@ -374,5 +374,5 @@ def test_bc_on_a_dataset_of_a_held_out_suite_warns_and_its_run_records_it(where,
         other = ImitationSettings(**{**vars(tiny), "validation_suite": "near-singular-validation"})
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            train_imitation("bc", ENV, tmp_path / "run2", dataset=dataset, settings=other)
+            train_imitation("bc", ENV, tmp_path / "run2", settings=other)
         assert not [w for w in caught if issubclass(w.category, HeldOutDataWarning)]

@@ -38,11 +38,12 @@ def ppo_run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def student_run(tmp_path_factory):
-    from ur3_gym.training.students import ImitationSettings, train_imitation
+    from ur3_gym.training.students import ImitationSettings, RunOptions, train_imitation
 
     tiny = ImitationSettings(n_envs=4, rounds=1, steps_per_round=20, fit_steps=5, batch_size=32, validation_size=2)
     out = tmp_path_factory.mktemp("student") / "run"
-    train_imitation("dagger", ENV, out, expert="clik-dls", settings=tiny, command="train.py --algo dagger")
+    train_imitation("dagger", ENV, out, expert="clik-dls", settings=tiny,
+                    run=RunOptions(command="train.py --algo dagger"))
     return RunFolder(out)
 
 

@@ -19,13 +19,7 @@ MAX_MODULE_LINES = 600
 PACKAGE = pathlib.Path(ur3_gym.__file__).parent
 
 # "path/in/package.py:Qualified.name" -> why it still takes more than MAX_PARAMETERS.
-ALLOWED = {
-    "imitation/datasets.py:collect_dataset": "imitation/ is being reworked in parallel",
-    "policies/students.py:Student.__init__": "SB3's BaseAlgorithm constructor form; being reworked with the students",
-    "policies/students.py:make_student": "being reworked with the students",
-    "training/students.py:train_imitation": "being reworked with the students (ImitationSettings holds the rest)",
-    "training/students.py:_train": "being reworked with the students",
-}
+ALLOWED: dict[str, str] = {}
 
 
 def _parameters(node: ast.FunctionDef | ast.AsyncFunctionDef, in_class: bool) -> list[str]:

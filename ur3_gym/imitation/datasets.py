@@ -6,6 +6,7 @@ The design behind it: ``docs/design.md``, section ``ur3_gym.imitation.datasets``
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
@@ -16,8 +17,8 @@ from ur3_gym.names import resolved_env_kwargs, versions
 from ur3_gym.policies.io import History
 from ur3_gym.suites import SUITE_VERSION, VALIDATION_SUITES, suite_for_env
 
-__all__ = ["METADATA_KEY", "FixedShapeInfo", "HeldOutDataWarning", "SuiteReferences", "collect_dataset",
-           "dataset_record", "held_out_note", "transitions"]  # fmt: skip
+__all__ = ["METADATA_KEY", "DatasetEpisodes", "FixedShapeInfo", "HeldOutDataWarning", "SuiteReferences",
+           "collect_dataset", "dataset_record", "held_out_note", "transitions"]  # fmt: skip
 
 METADATA_KEY = "ur3_gym"  # the dataset metadata entry that records how the dataset was made
 
@@ -94,19 +95,25 @@ def _jsonable(value):
     return value
 
 
-def collect_dataset(
-    env_id: str,
-    policy_factory,
-    dataset_id: str,
-    *,
-    policy_spec: str,
-    env_kwargs: dict | None = None,
-    suite: str | None = None,
-    suite_size: int | None = None,
-    episodes: int | None = None,
-    seed: int = 0,
-    progress=None,
-):
+@dataclass(frozen=True)
+class DatasetEpisodes:
+    """Which episodes ``collect_dataset`` runs: one per reference of a held-out suite, or N of the env's own.
+
+    Attributes:
+        suite: "validation" or "test": one episode per suite reference (reset seed ``seed + i``).
+        suite_size: Its first K references (default all).
+        count: Without a suite: this many episodes of the env's own references (reset seeds ``seed + i``).
+        seed: The first reset seed.
+    """
+
+    suite: str | None = None
+    suite_size: int | None = None
+    count: int | None = None
+    seed: int = 0
+
+
+def collect_dataset(env_id: str, policy_factory, dataset_id: str, *, policy_spec: str,
+                    episodes: int | DatasetEpisodes, env_kwargs: dict | None = None, progress=None):  # fmt: skip
     """Run a policy's episodes in ``minari.DataCollector`` and write them as the local Minari dataset ``dataset_id``.
 
     Args:
@@ -114,22 +121,23 @@ def collect_dataset(
         policy_factory: ``policy_factory(env) -> policy`` (SB3's ``predict``), built for the collecting env.
         dataset_id: Minari's id, ``[namespace/]name-vN`` (e.g. ``ur3/circle-analytic-ik-v0``).
         policy_spec: The spec the policy was built from (for the metadata).
+        episodes: The episodes (``DatasetEpisodes``: a suite's references, or a count of the env's own and the
+            first seed); a number N: N episodes of the env's own references, seeds 0 .. N - 1.
         env_kwargs: ``gym.make`` keyword arguments (``sim``, ``realism``, ``randomize``, ...).
-        suite: "validation" or "test": one episode per suite reference (reset seed ``seed + i``).
-        suite_size: Its first K references (default all).
-        episodes: Without a suite: this many episodes of the env's own references (reset seeds ``seed + i``).
-        seed: The first reset seed.
         progress: Called as ``progress(i, n)`` after each episode.
 
     Returns:
         The ``minari.MinariDataset``.
 
     Raises:
-        ValueError: Neither or both of ``suite`` and ``episodes``, or a bad value.
+        ValueError: Neither or both of a suite and a count, or a bad value.
     """
     import minari
 
-    if (suite is None) == (episodes is None):
+    if not isinstance(episodes, DatasetEpisodes):
+        episodes = DatasetEpisodes(count=episodes)
+    suite, suite_size, seed = episodes.suite, episodes.suite_size, episodes.seed
+    if (suite is None) == (episodes.count is None):
         raise ValueError("collect: expected a suite or a number of episodes, not both or neither")
     env_kwargs = dict(env_kwargs or {})
     env = FixedShapeInfo(gym.make(env_id, **env_kwargs))
@@ -137,9 +145,9 @@ def collect_dataset(
         env = SuiteReferences(env, suite, suite_size)
         n = len(env.suite)
     else:
-        if int(episodes) < 1:
-            raise ValueError(f"episodes: expected at least 1, got {episodes}")
-        n = int(episodes)
+        if int(episodes.count) < 1:
+            raise ValueError(f"episodes: expected at least 1, got {episodes.count}")
+        n = int(episodes.count)
     collector = minari.DataCollector(env, record_infos=True)
     try:
         policy = policy_factory(collector)

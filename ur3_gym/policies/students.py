@@ -569,7 +569,16 @@ class StudentPolicy:
 
 
 def student_policy(model: Student):
-    """The policy that acts for a student in an env: the model (``deterministic_actor``), or a ``StudentPolicy``."""
+    """The policy that acts for a student in an env: the model (``deterministic_actor``), or a ``StudentPolicy``.
+
+    Raises:
+        ValueError: The student reads the episode's true parameters (``privileged_inputs``): only a policy that
+            reads the env's truth acts for it (``ur3_gym.imitation.adaptation.informed_student``).
+    """
+    if model.privileged_inputs:
+        raise ValueError("this student is given the episode's true parameters (train.py --privileged-inputs): it acts "
+                         "only where the env's truth is read; score it as "
+                         "python:ur3_gym.imitation.adaptation:informed_student:model=PATH")  # fmt: skip
     if model.frame_stack == 1 and model.command_history == 0:
         return deterministic_actor(model)
     return StudentPolicy(model)
