@@ -172,3 +172,12 @@ def test_r2_per_group_and_the_linear_probe():
     features = target[:, :24] @ rng.normal(size=(24, 40))  # the targets, linearly mixed
     estimate = linear_probe((features[:400], target[:400]), features[400:], ridge=1e-9)
     assert r2_by_group(estimate, target[400:])["dh"] > 0.999
+
+
+def test_the_ablation_names_each_runs_arm_from_its_config():
+    from ur3_gym.leaderboard.adaptation import variant_of
+
+    assert variant_of({"imitation": {"adaptation_weight": 0.0}}) == "no adaptation target"
+    assert variant_of({"imitation": {}}) == "no adaptation target"  # a run from before the option
+    assert variant_of({"imitation": {"adaptation_weight": 0.001}}) == "adaptation target, weight 0.001"
+    assert variant_of({"imitation": {"privileged_inputs": True, "adaptation_weight": 0.0}}) == "true parameters given"
