@@ -170,7 +170,7 @@ def test_r2_per_group_and_the_linear_probe():
     assert set(r2) == {*PARAMETER_GROUPS, "dh"}
     assert abs(r2_by_group(np.zeros_like(target) + target.mean(axis=0), target)["dh"]) < 1e-9
     features = target[:, :24] @ rng.normal(size=(24, 40))  # the targets, linearly mixed
-    estimate = linear_probe((features[:400], target[:400]), features[400:], ridge=1e-9)
+    estimate = linear_probe((features[:400], target[:400]), features[400:], ridges=(1e-9,))
     assert r2_by_group(estimate, target[400:])["dh"] > 0.999
 
 

@@ -209,6 +209,7 @@ _FLAG_VALUES = {
     "fit_steps": ["10"], "batch_size": ["8"], "learning_rate": ["0.001"], "huber": ["0"],
     "final_learning_rate": ["0.0001"], "net_arch": ["8"], "activation": ["relu"], "frame_stack": ["2"],
     "command_history": ["2"], "validation_size": ["4"], "validation_suite": ["near-singular-validation"],
+    "adaptation_weight": ["0.001"], "privileged_inputs": [],
 }  # fmt: skip
 _ALGOS = ("ppo", "sac", "td3", "bc", "dagger")
 

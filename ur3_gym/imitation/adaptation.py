@@ -83,27 +83,46 @@ def r2_by_group(estimate: np.ndarray, target: np.ndarray) -> dict[str, float | N
     return out
 
 
-def linear_probe(train: tuple[np.ndarray, np.ndarray], test: np.ndarray, ridge: float = 1e-3) -> np.ndarray:
+def linear_probe(train: tuple[np.ndarray, np.ndarray], test: np.ndarray, groups: np.ndarray | None = None,
+                 ridges: tuple[float, ...] = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)) -> np.ndarray:  # fmt: skip
     """A ridge regression of targets on features, fitted on ``train`` and applied to the ``test`` features.
 
     The probe of a student trained without the adaptation target: how much of the hidden parameters its trunk
-    holds, read linearly (as the adaptation head reads them).
+    holds, read linearly (as the adaptation head reads them). The targets are constant over an episode, so a
+    probe of as many features as episodes could fit each episode's own targets: with ``groups`` (each training
+    row's episode) the penalty is chosen on held-out episodes (two folds of the episodes), else the smallest.
 
     Args:
         train: ``(features (n, f), targets (n, p))``.
         test: Features (m, f).
-        ridge: The ridge penalty, relative to the features' mean variance.
+        groups: (n,) episode labels of the training rows, or None.
+        ridges: The penalties tried, relative to the features' mean variance.
 
     Returns:
         (m, p) estimates.
     """
     X, Y = (np.asarray(a, dtype=float) for a in train)
-    mu, nu = X.mean(axis=0), Y.mean(axis=0)
-    Xc = X - mu
-    gram = Xc.T @ Xc
-    penalty = ridge * max(float(np.trace(gram)) / len(gram), 1e-12)
-    W = np.linalg.solve(gram + penalty * np.eye(len(gram)), Xc.T @ (Y - nu))
-    return (np.asarray(test, dtype=float) - mu) @ W + nu
+
+    def solve(X, Y, ridge):
+        mu, nu = X.mean(axis=0), Y.mean(axis=0)
+        Xc = X - mu
+        gram = Xc.T @ Xc
+        penalty = ridge * max(float(np.trace(gram)) / len(gram), 1e-12)
+        W = np.linalg.solve(gram + penalty * np.eye(len(gram)), Xc.T @ (Y - nu))
+        return lambda F: (np.asarray(F, dtype=float) - mu) @ W + nu
+
+    ridge = min(ridges)
+    if groups is not None and len(ridges) > 1:
+        labels = np.unique(groups)
+        fold = np.isin(groups, labels[::2])
+        errors = []
+        for r in ridges:
+            error = 0.0
+            for inside in (fold, ~fold):
+                error += float(np.sum((solve(X[inside], Y[inside], r)(X[~inside]) - Y[~inside]) ** 2))
+            errors.append(error)
+        ridge = ridges[int(np.argmin(errors))]
+    return solve(X, Y, ridge)(test)
 
 
 class InformedStudentPolicy:

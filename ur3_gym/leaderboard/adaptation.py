@@ -111,7 +111,8 @@ def parameter_r2(runs: list[dict], envs: int = 256) -> dict[str, dict]:
     """R² per parameter group on held-out episodes of each run that reads the observations only.
 
     ``{run name: {"head": r2 or None, "probe": r2}}``: the adaptation head's estimate (None without one) and a
-    ridge probe of the trunk's last hidden layer fitted on as many other episodes (``PROBE_SEEDS``), each
+    ridge probe of the trunk's last hidden layer fitted on as many other episodes (``PROBE_SEEDS``; its penalty
+    chosen on held-out episodes of those), each
     ``ur3_gym.imitation.adaptation.r2_by_group`` over every step of ``envs`` held-out episodes.
     """
     from ur3_gym.policies.students import DAgger
@@ -130,6 +131,6 @@ def parameter_r2(runs: list[dict], envs: int = 256) -> dict[str, dict]:
         F_test, estimate = _trunk(model, X_test)
         out[run["path"].name] = {
             "head": None if estimate is None else r2_by_group(estimate, H_test),
-            "probe": r2_by_group(linear_probe((F_fit, H_fit), F_test), H_test),
+            "probe": r2_by_group(linear_probe((F_fit, H_fit), F_test, np.arange(len(F_fit)) % envs), H_test),
         }
     return out
