@@ -24,7 +24,7 @@ import sys
 
 from ur3_gym.cliutil import ArgumentParser
 from ur3_gym.evaluation.reports import write_generated_section
-from ur3_gym.leaderboard.adaptation import parameter_r2, score_suite, variant_runs
+from ur3_gym.leaderboard.adaptation import parameter_r2, run_name, score_suite, variant_runs
 from ur3_gym.threads import set_torch_threads
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -47,7 +47,7 @@ def ablation(runs_folder: pathlib.Path, out: pathlib.Path = OUT, quick: bool = F
         size = 5 if quick else None
         row["validation"] = score_suite(run, "validation", out / "evaluation", size)
         row["test"] = score_suite(run, "test", out / "evaluation", size)
-        row["r2"] = r2.get(run["path"].name)
+        row["r2"] = r2.get(run_name(run))
         rows.append(row)
         print(f"{row['env_id']} {row['variant']} s{row['seed']}: validation {row['validation']['median_m'] * 1e3:.4g} "
               f"mm, test {row['test']['median_m'] * 1e3:.4g} mm", file=sys.stderr)  # fmt: skip

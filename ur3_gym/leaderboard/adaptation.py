@@ -23,7 +23,7 @@ from ur3_gym.imitation.teachers import make_expert
 from ur3_gym.leaderboard.tracks import REALISTIC
 from ur3_gym.records import RunFolder
 
-__all__ = ["PROBE_SEEDS", "parameter_r2", "score_suite", "variant_of", "variant_runs"]
+__all__ = ["PROBE_SEEDS", "parameter_r2", "policy_spec", "run_name", "score_suite", "variant_of", "variant_runs"]
 
 # The seeds of the probe's episodes: its fit's envs and the held-out envs, apart from training's (env i of a run
 # of seed s: s * n_envs + i), validation's (0 .. 99) and the test suite's (the track's test seed + i).
@@ -54,6 +54,11 @@ def variant_runs(folder: pathlib.Path) -> list[dict]:
     return runs
 
 
+def run_name(run: dict) -> str:
+    """A run's name in the results: its task and its folder's name (``ENV/NAME``)."""
+    return f"{run['env_id']}/{run['path'].name}"
+
+
 def policy_spec(run: dict) -> str:
     """The evaluation's spec of a run's chosen model: a student given the truth reads it from its env."""
     model = run["path"] / "best_model.zip"
@@ -72,7 +77,7 @@ def score_suite(run: dict, suite: str, out: pathlib.Path, size: int | None = Non
     from ur3_gym.evaluation import main as evaluate
 
     seed = REALISTIC.test_seed if suite == "test" else 0
-    folder = out / run["path"].name / suite
+    folder = out / run["env_id"] / run["path"].name / suite
     argv = ["--env", run["env_id"], "--sim", "kinematic", "--policy", policy_spec(run), "--suite", suite,
             "--seed", str(seed), "--env-kwargs", "realism=typical", "--out", str(folder), "--overwrite",
             "--no-plots", *(["--suite-size", str(size)] if size else [])]  # fmt: skip
@@ -110,7 +115,7 @@ def _trunk(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
 def parameter_r2(runs: list[dict], envs: int = 256) -> dict[str, dict]:
     """R² per parameter group on held-out episodes of each run that reads the observations only.
 
-    ``{run name: {"head": r2 or None, "probe": r2}}``: the adaptation head's estimate (None without one) and a
+    ``{run_name(run): {"head": r2 or None, "probe": r2}}``: the adaptation head's estimate (None without one) and a
     ridge probe of the trunk's last hidden layer fitted on as many other episodes (``PROBE_SEEDS``; its penalty
     chosen on held-out episodes of those), each
     ``ur3_gym.imitation.adaptation.r2_by_group`` over every step of ``envs`` held-out episodes.
@@ -129,7 +134,7 @@ def parameter_r2(runs: list[dict], envs: int = 256) -> dict[str, dict]:
         model = DAgger.load(str(run["path"] / "best_model.zip"), device="cpu")
         F_fit, _ = _trunk(model, X_fit)
         F_test, estimate = _trunk(model, X_test)
-        out[run["path"].name] = {
+        out[run_name(run)] = {
             "head": None if estimate is None else r2_by_group(estimate, H_test),
             "probe": r2_by_group(linear_probe((F_fit, H_fit), F_test, np.arange(len(F_fit)) % envs), H_test),
         }
