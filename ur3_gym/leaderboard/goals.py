@@ -9,6 +9,7 @@ controller's student against its teacher), the time to accuracy, and the MPC's s
 
 from __future__ import annotations
 
+from ur3_gym.controllers import required_env_options
 from ur3_gym.evaluation.reports import rate_cell
 from ur3_gym.leaderboard.rows import mean, median, median_ci, mm_text, rms_cell
 from ur3_gym.leaderboard.runs import ACCURACY_M, residual_base
@@ -107,9 +108,13 @@ def _possessive(name: str) -> str:
 
 
 def rtde_line(rows: list[dict]) -> str | None:
-    """The MPC rows' one-step p99 against a UR's RTDE control periods (``RTDE_PERIOD_S``), or None without one."""
-    mpc = [r for r in rows if r["kind"] == "classical" and r.get("spec", r["policy"]).split(":")[0] == "mpc"
-           and r.get("p99_step_time_s") is not None]  # fmt: skip
+    """The planners' one-step p99 against a UR's RTDE control periods (``RTDE_PERIOD_S``), or None without one.
+
+    A planner is a controller that reads the previewed reference (``controllers.required_env_options`` asks for a
+    preview): the MPC among the built-in ones, whose step is the one that might not fit a control period.
+    """
+    mpc = [r for r in rows if r["kind"] == "classical" and r.get("p99_step_time_s") is not None
+           and "preview_steps" in required_env_options(r.get("spec", r["policy"]))]  # fmt: skip
     if not mpc:
         return None
     parts = []
