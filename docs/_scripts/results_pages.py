@@ -95,9 +95,10 @@ PAGES: tuple[Page, ...] = (
          (Part("Every UR model", own_heading=False),)),
     Page("ablations", "Robustness and ablations",
          "The classical controllers under each realism term, the break-even map of learner against controller, "
-         "the training settings one at a time, memory, and the first release's learned agents.",
+         "the training settings one at a time, memory, adaptation, and the first release's learned agents.",
          (Part("Robustness"), Part("Where learning pays"), Part("Ablation (random references)"),
-          Part("Ablation (fixed references)"), Part("Memory"), Part("The precision and student goals"),
+          Part("Ablation (fixed references)"), Part("Memory"), Part("Adaptation"),
+          Part("The precision and student goals"),
           Part("Large-batch PPO"), Part("Learned agents (best model of each seed"), Part("Learned agents"))),
     Page("submissions", "Submissions",
          "Agents scored by `python baselines/leaderboard.py --submit` "
