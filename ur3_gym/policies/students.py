@@ -575,7 +575,7 @@ def student_policy(model: Student):
         ValueError: The student reads the episode's true parameters (``privileged_inputs``): only a policy that
             reads the env's truth acts for it (``ur3_gym.imitation.adaptation.informed_student``).
     """
-    if model.privileged_inputs:
+    if getattr(model, "privileged_inputs", 0):  # an exported network (policies.exported.Network) has none
         raise ValueError("this student is given the episode's true parameters (train.py --privileged-inputs): it acts "
                          "only where the env's truth is read; score it as "
                          "python:ur3_gym.imitation.adaptation:informed_student:model=PATH")  # fmt: skip
