@@ -14,22 +14,19 @@ import pathlib
 import sys
 
 import ur3_gym
-from ur3_gym.evaluation import EvaluationConfig, evaluate, versions
+from ur3_gym.evaluation import EvaluationConfig, evaluate
 from ur3_gym.evaluation.reports import rate_cell
 from ur3_gym.leaderboard.board import NEAR_FOLDER, table_folder
-from ur3_gym.leaderboard.entries import NEAR_SUITE, make_entry
+from ur3_gym.leaderboard.entries import NEAR_SUITE
 from ur3_gym.leaderboard.rows import (
     mean,
     mm_text,
     read_episodes,
-    reference_metrics,
-    reference_tags,
     rms_cell,
     step_times,
-    table_row,
 )
 from ur3_gym.leaderboard.runs import agent_spec, plot_labels, residual_base
-from ur3_gym.leaderboard.scoring import agent_rows, run_entries
+from ur3_gym.leaderboard.scoring import table_entries
 from ur3_gym.leaderboard.shipping import NEAR_SELECTION, model_name, suite_models
 from ur3_gym.leaderboard.tracks import MAIN_SIM, TRACKS
 from ur3_gym.names import portable_path
@@ -93,17 +90,9 @@ def score_near_singular(runs: list[dict], out: pathlib.Path, size: int | None = 
                                                 env_kwargs=dict(track.env_kwargs), out=folder, plots=False,
                                                 progress=progress, labels=plot_labels(agents)))  # fmt: skip
             step = {r["policy"]: step_times(r) for r in records}
-            episodes = read_episodes(folder)
-            base, scored_with = {"track": track.name, "env_id": env_id, "sim": MAIN_SIM}, versions()
-            for spec in specs:
-                eps = episodes[(env_id, MAIN_SIM, spec)]
-                row = {**base, **table_row(spec, "classical", reference_metrics(eps), reference_tags(eps), step[spec],
-                                           suite_size=size, spec=spec)}  # fmt: skip
-                entries.append(make_entry(row, NEAR_SUITE, "controller", spec, versions=scored_with))
-            for kind in dict.fromkeys(r["kind"] for r in agents):
-                group = [(r, s) for r, s in zip(agents, agent_specs, strict=True) if r["kind"] == kind]
-                rows = agent_rows(kind, group, episodes, env_id, MAIN_SIM, specs, step, size)
-                entries += run_entries([{**base, **r} for r in rows], [r for r, _ in group], NEAR_SUITE, scored_with)
+            base = {"track": track.name, "env_id": env_id, "sim": MAIN_SIM}
+            entries += table_entries(base, NEAR_SUITE, size, specs, list(zip(agents, agent_specs, strict=True)),
+                                     read_episodes(folder), step)
     return entries
 
 

@@ -139,18 +139,37 @@ def score(runs: list[dict], out: pathlib.Path, track: str = IDEAL.name,
                                                 batch=settings.batch, workers=settings.workers,
                                                 map_tasks=map_tasks))  # fmt: skip
             step = {r["policy"]: step_times(r) for r in records}
-            episodes = read_episodes(folder / env_id)
             base = {"env_id": env_id, "sim": sim, "track": track}
-            scored_with = versions()
-            for spec in specs:
-                eps = episodes[(env_id, sim, spec)]
-                row = {**base, **table_row(spec, "classical", reference_metrics(eps), reference_tags(eps), step[spec],
-                                           suite_size=k, spec=spec)}  # fmt: skip
-                entries.append(make_entry(row, TEST_SUITE, "controller", spec, versions=scored_with))
-            for kind in dict.fromkeys(r["kind"] for r in mine):
-                group = [(r, s) for r, s in zip(mine, agent_specs, strict=True) if r["kind"] == kind]
-                rows = [{**base, **row} for row in agent_rows(kind, group, episodes, env_id, sim, specs, step, k)]
-                entries += run_entries(rows, [r for r, _ in group], TEST_SUITE, scored_with)
+            agents = list(zip(mine, agent_specs, strict=True))
+            entries += table_entries(base, TEST_SUITE, k, specs, agents, read_episodes(folder / env_id), step)
+    return entries
+
+
+def table_entries(base: dict, suite: str, size: int | None, specs: list[str], agents: list[tuple[dict, str]],
+                  episodes: dict, step: dict) -> list[dict]:  # fmt: skip
+    """One evaluated table's entries: each controller's, then each agent kind's (``agent_rows``, ``run_entries``).
+
+    Args:
+        base: The table's fields (``env_id``, ``sim``, ``track``), in the order its entries store them.
+        suite: The suite scored.
+        size: Its references scored (None: all).
+        specs: The controllers' specs.
+        agents: (run, its policy spec) of every agent on the table.
+        episodes: The evaluation's episodes (``read_episodes``).
+        step: Each policy's step times (``step_times``).
+    """
+    env_id, sim = base["env_id"], base["sim"]
+    scored_with = versions()
+    entries = []
+    for spec in specs:
+        eps = episodes[(env_id, sim, spec)]
+        row = {**base, **table_row(spec, "classical", reference_metrics(eps), reference_tags(eps), step[spec],
+                                   suite_size=size, spec=spec)}  # fmt: skip
+        entries.append(make_entry(row, suite, "controller", spec, versions=scored_with))
+    for kind in dict.fromkeys(r["kind"] for r, _ in agents):
+        group = [(r, s) for r, s in agents if r["kind"] == kind]
+        rows = [{**base, **row} for row in agent_rows(kind, group, episodes, env_id, sim, specs, step, size)]
+        entries += run_entries(rows, [r for r, _ in group], suite, scored_with)
     return entries
 
 
